@@ -1,0 +1,84 @@
+"""jfmaps: a JAX engine for non-rigid 3D shape correspondence with functional maps.
+
+Host side (NumPy/SciPy): meshes, Laplacians, eigenbases, geodesics, datasets, CLI.
+Device side (jax.numpy; jittable, vmappable, differentiable): descriptors, energies,
+solvers, conversions, transfer errors.
+
+Conventions: ``C_12`` (k2, k1) maps coefficients of shape 1 to shape 2; ``p2p_21`` (n2,)
+gives for each vertex of shape 2 its vertex on shape 1; bases are mass-orthonormal.
+"""
+
+from .basis import BasisError, compute_basis, default_cache_dir
+from .convert import fmap_to_p2p, nn_search, p2p_to_fmap
+from .datasets import ShapePair, find_shared_data, load_sample_pair, load_shared_pair, shared_pairs
+from .descriptors import (
+    compute_descriptors,
+    heat_kernel_landmarks,
+    hks,
+    hks_times,
+    normalize_descriptors,
+    wave_kernel_landmarks,
+    wks,
+    wks_energies,
+)
+from .evaluate import Correspondence, GeodesicErrors, error_curve, geodesic_errors, transfer_error
+from .fmap import descriptor_term, laplacian_mask, laplacian_term, solve_standard, standard_energy
+from .io import read_landmarks, read_p2p, read_vts, write_p2p
+from .laplacian import cotangent_stiffness, laplacian, lumped_mass
+from .mesh import Mesh, MeshError, MeshReport, MeshWarning, load_mesh, normalize_mesh, save_mesh, validate_mesh
+from .spectral import Basis, pad_basis, project, reconstruct, truncate
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Basis",
+    "BasisError",
+    "Correspondence",
+    "GeodesicErrors",
+    "Mesh",
+    "MeshError",
+    "MeshReport",
+    "MeshWarning",
+    "ShapePair",
+    "__version__",
+    "compute_basis",
+    "compute_descriptors",
+    "cotangent_stiffness",
+    "default_cache_dir",
+    "descriptor_term",
+    "error_curve",
+    "find_shared_data",
+    "fmap_to_p2p",
+    "geodesic_errors",
+    "heat_kernel_landmarks",
+    "hks",
+    "hks_times",
+    "laplacian",
+    "laplacian_mask",
+    "laplacian_term",
+    "load_mesh",
+    "load_sample_pair",
+    "load_shared_pair",
+    "lumped_mass",
+    "nn_search",
+    "normalize_descriptors",
+    "normalize_mesh",
+    "p2p_to_fmap",
+    "pad_basis",
+    "project",
+    "read_landmarks",
+    "read_p2p",
+    "read_vts",
+    "reconstruct",
+    "save_mesh",
+    "shared_pairs",
+    "solve_standard",
+    "standard_energy",
+    "transfer_error",
+    "truncate",
+    "validate_mesh",
+    "wave_kernel_landmarks",
+    "wks",
+    "wks_energies",
+    "write_p2p",
+]

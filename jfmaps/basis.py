@@ -1,0 +1,172 @@
+"""Laplace-Beltrami eigenbases and their on-disk cache (host-only, SciPy, float64)."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import warnings
+from pathlib import Path
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse as sp
+import scipy.sparse.linalg as sla
+
+from .laplacian import MassType, laplacian
+from .mesh import Mesh, MeshError, atomic_write
+from .spectral import Basis
+
+__all__ = ["compute_basis", "BasisError", "default_cache_dir", "sign_fix"]
+
+_CACHE_VERSION = "1"
+_DENSE_MAX_N = 600
+
+
+class BasisError(RuntimeError):
+    """The eigensolver failed; the message says what was tried and what to do."""
+
+
+def default_cache_dir() -> Path:
+    """``$JFMAPS_CACHE_DIR``, else ``$XDG_CACHE_HOME/jfmaps``, else ``~/.cache/jfmaps``."""
+    env = os.environ.get("JFMAPS_CACHE_DIR")
+    if env:
+        return Path(env)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return Path(xdg) / "jfmaps" if xdg else Path.home() / ".cache" / "jfmaps"
+
+
+def sign_fix(evecs: np.ndarray) -> np.ndarray:
+    """Deterministic eigenvector signs: the entry of largest magnitude is made positive
+    (ties go to the lowest vertex index). Applied column-wise, returns a new array."""
+    idx = np.argmax(np.abs(evecs), axis=0)
+    signs = np.sign(evecs[idx, np.arange(evecs.shape[1])])
+    signs[signs == 0] = 1.0
+    return evecs * signs
+
+
+def _cache_key(mesh: Mesh, k: int, mass: str) -> str:
+    h = hashlib.sha256()
+    h.update(f"jfmaps-basis-v{_CACHE_VERSION}|k={k}|mass={mass}|".encode())
+    h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
+    return h.hexdigest()[:32]
+
+
+def _checksum(*arrays: np.ndarray) -> str:
+    h = hashlib.sha256()
+    for a in arrays:
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
+def _load_cached(path: Path, n: int, k: int) -> Basis | None:
+    """A cached basis, or None when absent; a corrupt entry is reported and ignored."""
+    if not path.exists():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            evecs, evals, mass, digest = z["evecs"], z["evals"], z["mass"], str(z["checksum"])
+        if evecs.shape != (n, k) or evals.shape != (k,) or mass.shape != (n,):
+            raise ValueError("shapes do not match the mesh")
+        if digest != _checksum(evecs, evals, mass):
+            raise ValueError("checksum mismatch")
+    except Exception as exc:  # any unreadable entry is recomputed, never trusted
+        warnings.warn(f"corrupt basis cache entry {path} ({exc}); recomputing", stacklevel=3)
+        return None
+    return Basis(evecs=evecs, evals=evals, mass=mass)
+
+
+def _save_cached(path: Path, basis: Basis) -> None:
+    digest = _checksum(basis.evecs, basis.evals, basis.mass)
+
+    def write(tmp):
+        with open(tmp, "wb") as fh:
+            np.savez(fh, evecs=basis.evecs, evals=basis.evals, mass=basis.mass, checksum=digest)
+
+    atomic_write(path, write)
+
+
+def _eigsh(W: sp.csr_matrix, A: np.ndarray, k: int, sigma: float):
+    n = W.shape[0]
+    if n <= _DENSE_MAX_N or k >= n - 1:
+        return scipy.linalg.eigh(W.toarray(), np.diag(A), subset_by_index=(0, k - 1))
+    v0 = np.full(n, 1.0 / np.sqrt(n))  # deterministic start vector
+    return sla.eigsh(W, k=k, M=sp.diags(A), sigma=sigma, which="LM", v0=v0)
+
+
+def compute_basis(
+    mesh: Mesh,
+    k: int,
+    *,
+    mass: MassType = "barycentric",
+    sigma: float | None = None,
+    cache_dir: str | os.PathLike | None = None,
+) -> Basis:
+    """First k eigenpairs of ``W phi = lambda A phi`` (cotangent W, lumped A), float64.
+
+    Solved by SciPy's shift-invert Lanczos (ARPACK) at a small negative shift, so that
+    ``W - sigma A`` is positive definite; small meshes use a dense solve. Eigenvalues are
+    ascending and clipped at 0; eigenvectors are mass-orthonormal (``Phi^T A Phi = I``)
+    with the sign rule of `sign_fix`.
+
+    Args:
+        mesh: the mesh (validated beforehand, e.g. by `load_mesh`).
+        k: number of eigenpairs, 1 <= k <= n.
+        mass: ``"barycentric"`` (default, the thesis) or ``"voronoi"`` (original MATLAB).
+        sigma: shift; default ``-1e-2 / area`` (scale-invariant). On failure the solver is
+            retried once with a shift ten times larger.
+        cache_dir: where to keep computed bases, keyed by a hash of the vertices, faces
+            and settings; ``None`` (default) disables caching. Entries are written
+            atomically and verified by checksum when read.
+
+    Returns:
+        `Basis` with numpy float64 arrays evecs (n, k), evals (k,), mass (n,).
+
+    Raises:
+        ValueError: k out of range.
+        MeshError: a vertex with zero mass.
+        BasisError: the eigensolver failed twice.
+
+    Example:
+        >>> basis = compute_basis(mesh, 50)  # doctest: +SKIP
+        >>> basis.evecs.shape
+        (4344, 50)
+    """
+    n = mesh.n_vertices
+    if not isinstance(k, (int, np.integer)) or isinstance(k, bool) or k < 1:
+        raise ValueError(f"k must be a positive integer, got {k!r}")
+    if k > n:
+        raise ValueError(f"k={k} exceeds the number of vertices ({n}); use k <= {n}")
+    k = int(k)
+    path = None
+    if cache_dir is not None:
+        path = Path(cache_dir) / f"basis-{_cache_key(mesh, k, mass)}.npz"
+        cached = _load_cached(path, n, k)
+        if cached is not None:
+            return cached
+
+    W, A = laplacian(mesh, mass)
+    if sigma is None:
+        sigma = -1e-2 / float(A.sum())
+    try:
+        evals, evecs = _eigsh(W, A, k, sigma)
+    except (sla.ArpackError, sla.ArpackNoConvergence, RuntimeError, ValueError) as first:
+        try:
+            evals, evecs = _eigsh(W, A, k, 10.0 * sigma)
+        except (sla.ArpackError, sla.ArpackNoConvergence, RuntimeError, ValueError) as exc:
+            raise BasisError(
+                f"eigensolver failed for k={k} at shifts {sigma:g} and {10 * sigma:g} "
+                f"({first}; {exc}); try a smaller k, or repair the mesh (degenerate "
+                "triangles, disconnected pieces)"
+            ) from exc
+    if not (np.all(np.isfinite(evals)) and np.all(np.isfinite(evecs))):
+        raise BasisError("eigensolver returned non-finite values; repair the mesh")
+    order = np.argsort(evals)
+    evals = np.clip(evals[order], 0.0, None)
+    evecs = sign_fix(evecs[:, order])
+    # ARPACK returns M-orthonormal vectors; normalise once more to remove round-off.
+    evecs = evecs / np.sqrt(np.einsum("nk,n,nk->k", evecs, A, evecs))
+    basis = Basis(evecs=np.ascontiguousarray(evecs), evals=evals, mass=A)
+    if path is not None:
+        _save_cached(path, basis)
+    return basis

@@ -1,0 +1,130 @@
+"""Shape pairs with ground truth: the embedded sample pair and the shared benchmark data
+(host-only).
+
+The embedded pair is TOSCA wolf0 / wolf1 (Bronstein, Bronstein & Kimmel, "Numerical
+geometry of non-rigid shapes", Springer 2008; 4,344 vertices, shared connectivity, so the
+ground truth is the identity; a per-vertex left-right mirror map is included).
+
+The shared data (``../shared/data``, or ``$JFMAPS_DATA``) is described by its
+``manifest.json``: ``gt`` is ``identity`` or ``vts_common`` (``corres/X.vts``, 1-based,
+``A.vts[k] <-> B.vts[k]``), with mirrored truth from ``corres/X.sym.vts`` or a per-vertex
+mirror file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from .evaluate import Correspondence
+from .io import read_indices, read_vts
+from .mesh import Mesh, load_mesh, make_mesh
+
+__all__ = ["ShapePair", "load_sample_pair", "find_shared_data", "load_shared_pair", "shared_pairs"]
+
+
+@dataclasses.dataclass(frozen=True)
+class ShapePair:
+    """Two meshes and their ground truth; shape 1 is the source, shape 2 the target."""
+
+    name: str
+    mesh1: Mesh
+    mesh2: Mesh
+    gt: Correspondence
+
+
+def load_sample_pair() -> ShapePair:
+    """The embedded TOSCA wolf0 (shape 1) / wolf1 (shape 2) pair, identity ground truth
+    with the mirror map.
+
+    Example:
+        >>> pair = load_sample_pair()
+        >>> pair.mesh1.n_vertices
+        4344
+    """
+    with resources.files("jfmaps").joinpath("data", "tosca_wolf.npz").open("rb") as fh:
+        z = np.load(fh)
+        v1, v2, faces, sym = z["vertices1"], z["vertices2"], z["faces"], z["sym"]
+    return ShapePair(
+        name="tosca_wolf0-wolf1",
+        mesh1=make_mesh(v1, faces),
+        mesh2=make_mesh(v2, faces),
+        gt=Correspondence.identity(v1.shape[0], sym=sym.astype(np.int64)),
+    )
+
+
+def find_shared_data() -> Path | None:
+    """The shared data folder: ``$JFMAPS_DATA``, else the first ``shared/data`` with a
+    ``manifest.json`` found upwards from the working directory; None when absent."""
+    env = os.environ.get("JFMAPS_DATA")
+    if env:
+        p = Path(env)
+        return p if (p / "manifest.json").is_file() else None
+    here = Path.cwd().resolve()
+    for d in (here, *here.parents):
+        for cand in (d / "shared" / "data", d.parent / "shared" / "data"):
+            if (cand / "manifest.json").is_file():
+                return cand
+    return None
+
+
+def _manifest(root: Path) -> dict:
+    with open(root / "manifest.json") as fh:
+        return json.load(fh)
+
+
+def load_shared_pair(split: str, set_name: str, a: str, b: str, *, root: Path | None = None) -> ShapePair:
+    """Load pair (a, b) of set ``set_name`` in ``split`` ('tests' or 'bench') of the shared
+    data, a being shape 1 (source) and b shape 2 (target).
+
+    Raises:
+        FileNotFoundError: no shared data found.
+        KeyError: unknown set or shape.
+    """
+    root = find_shared_data() if root is None else Path(root)
+    if root is None:
+        raise FileNotFoundError("shared data not found; set JFMAPS_DATA to its folder")
+    info = _manifest(root)[split][set_name]
+    base = root / split / set_name
+
+    def path_of(name: str) -> Path:
+        if name in info["files"]:
+            return root / split / info["files"][name]
+        return (base / f"{name}.off").resolve()
+
+    pa, pb = path_of(a), path_of(b)
+    m1, m2 = load_mesh(pa), load_mesh(pb)
+    gt_kind = info["gt"]
+    if gt_kind == "identity":
+        sym = None
+        sym_file = base / f"{set_name.split('_')[-1]}.sym.txt"
+        if "sym" in info and sym_file.is_file():
+            sym = read_indices(sym_file, one_based=True, n=m1.n_vertices, what="mirror map")
+        gt = Correspondence.identity(m1.n_vertices, sym=sym)
+    else:
+        ca, cb = pa.parent / "corres", pb.parent / "corres"
+        if set_name == "faust_cross":  # the original shape's samples are listed apart
+            ca, idx1 = None, read_vts(base / "sampleID.vts", n=m1.n_vertices)
+        else:
+            idx1 = read_vts(ca / f"{a}.vts", n=m1.n_vertices)
+        idx2 = read_vts(cb / f"{pb.stem}.vts", n=m2.n_vertices)
+        sym1 = sym2 = None
+        if ca is not None and (ca / f"{a}.sym.vts").is_file():
+            sym1 = read_vts(ca / f"{a}.sym.vts", n=m1.n_vertices)
+        elif (cb / f"{pb.stem}.sym.vts").is_file():
+            sym2 = read_vts(cb / f"{pb.stem}.sym.vts", n=m2.n_vertices)
+        gt = Correspondence(idx1=idx1, idx2=idx2, idx1_sym=sym1, idx2_sym=sym2)
+    return ShapePair(name=f"{set_name}:{Path(a).name}-{Path(b).name}", mesh1=m1, mesh2=m2, gt=gt)
+
+
+def shared_pairs(split: str, set_name: str, *, root: Path | None = None) -> list[tuple[str, str]]:
+    """The (a, b) pair names listed for a set in the manifest."""
+    root = find_shared_data() if root is None else Path(root)
+    if root is None:
+        raise FileNotFoundError("shared data not found; set JFMAPS_DATA to its folder")
+    return [tuple(p) for p in _manifest(root)[split][set_name]["pairs"]]

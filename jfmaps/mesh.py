@@ -1,0 +1,373 @@
+"""Triangle meshes: the `Mesh` record, file I/O, validation and normalisation (host-only).
+
+Meshes are read through trimesh with ``process=False`` so that the vertex order is exactly
+the file's: trimesh's default processing merges and reorders vertices, which silently
+breaks ground-truth indices.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tempfile
+import warnings
+from pathlib import Path
+
+import jax
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse import csgraph
+
+__all__ = [
+    "Mesh",
+    "MeshError",
+    "MeshWarning",
+    "MeshReport",
+    "load_mesh",
+    "save_mesh",
+    "validate_mesh",
+    "normalize_mesh",
+    "face_areas",
+    "atomic_write",
+]
+
+MESH_SUFFIXES = (".off", ".ply", ".obj")
+
+
+class MeshError(ValueError):
+    """A mesh that the pipeline cannot use; the message names the problem and the remedy."""
+
+
+class MeshWarning(UserWarning):
+    """A mesh defect that weakens, but does not prevent, the pipeline."""
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Mesh:
+    """A triangle mesh.
+
+    Attributes:
+        vertices: (n, 3) float64 coordinates.
+        faces: (m, 3) integer vertex indices, 0-based.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+
+    @property
+    def n_vertices(self) -> int:
+        return int(self.vertices.shape[0])
+
+    @property
+    def n_faces(self) -> int:
+        return int(self.faces.shape[0])
+
+    @property
+    def area(self) -> float:
+        """Total surface area (in squared units of the coordinates)."""
+        return float(face_areas(self).sum())
+
+
+def face_areas(mesh: Mesh) -> np.ndarray:
+    """Areas of the faces, (m,) float64."""
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces)
+    return 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+
+
+def make_mesh(vertices, faces) -> Mesh:
+    """Build a `Mesh` with canonical dtypes, checking only the array shapes.
+
+    Raises:
+        MeshError: if vertices are not (n, 3) or faces not (m, 3).
+    """
+    v = np.ascontiguousarray(vertices, dtype=np.float64)
+    f = np.asarray(faces)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise MeshError(f"vertices must have shape (n, 3), got {v.shape}")
+    if f.ndim != 2 or f.shape[1] != 3:
+        raise MeshError(
+            f"faces must have shape (m, 3) (triangles), got {f.shape}; "
+            "triangulate polygons before building a Mesh"
+        )
+    if f.size and not np.issubdtype(f.dtype, np.integer):
+        if not np.all(np.equal(np.mod(f, 1), 0)):
+            raise MeshError("face indices must be integers")
+    return Mesh(vertices=v, faces=np.ascontiguousarray(f, dtype=np.int64))
+
+
+def load_mesh(path: str | os.PathLike, *, validate: bool = True) -> Mesh:
+    """Read an OFF, PLY or OBJ triangle mesh without merging or reordering vertices.
+
+    Polygonal faces are fan-triangulated by trimesh. With ``validate=True`` the mesh is
+    passed through `validate_mesh`, which raises on fatal defects and warns on the others.
+
+    Args:
+        path: file path with suffix .off, .ply or .obj.
+        validate: run `validate_mesh` on the result.
+
+    Returns:
+        The `Mesh`, vertex i being the i-th vertex of the file.
+
+    Raises:
+        MeshError: missing, empty or unreadable file, unsupported suffix, or (with
+            ``validate``) a mesh the pipeline cannot use.
+
+    Example:
+        >>> mesh = load_mesh("wolf0.off")  # doctest: +SKIP
+        >>> mesh.vertices.shape
+        (4344, 3)
+    """
+    import trimesh  # host-only, heavy import kept lazy
+
+    p = Path(path)
+    if not p.exists():
+        raise MeshError(f"{p}: no such file; check the path")
+    if not p.is_file():
+        raise MeshError(f"{p}: not a regular file")
+    if p.suffix.lower() not in MESH_SUFFIXES:
+        raise MeshError(f"{p}: unsupported mesh format {p.suffix!r}; use one of {MESH_SUFFIXES}")
+    if p.stat().st_size == 0:
+        raise MeshError(f"{p}: the file is empty")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            tm = trimesh.load(str(p), process=False, force="mesh")
+    except Exception as exc:  # trimesh raises many unrelated types on malformed files
+        raise MeshError(f"{p}: cannot be read as a mesh ({type(exc).__name__}: {exc})") from exc
+    vertices = np.asarray(getattr(tm, "vertices", np.zeros((0, 3))), dtype=np.float64)
+    faces = np.asarray(getattr(tm, "faces", np.zeros((0, 3))), dtype=np.int64)
+    if vertices.size == 0 or faces.size == 0:
+        raise MeshError(f"{p}: no triangles could be read (a point cloud, or a truncated file?)")
+    _check_off_counts(p, vertices.shape[0], faces.shape[0])
+    mesh = make_mesh(vertices, faces.reshape(-1, 3))
+    if validate:
+        validate_mesh(mesh, name=str(p))
+    return mesh
+
+
+def _check_off_counts(p: Path, n_read: int, m_read: int) -> None:
+    """Detect truncated OFF files, which trimesh reads without complaint."""
+    if p.suffix.lower() != ".off":
+        return
+    with open(p, "r", errors="replace") as fh:
+        tokens: list[str] = []
+        for line in fh:
+            line = line.split("#", 1)[0].strip()
+            if not line:
+                continue
+            tokens.extend(line.split())
+            if len(tokens) >= 4:
+                break
+    if tokens and tokens[0].upper().endswith("OFF"):
+        tokens = tokens[1:]
+    try:
+        n_decl = int(tokens[0])
+        m_decl = int(tokens[1])
+    except (IndexError, ValueError):
+        raise MeshError(f"{p}: malformed OFF header") from None
+    if n_read != n_decl:
+        raise MeshError(
+            f"{p}: the OFF header declares {n_decl} vertices but {n_read} were read "
+            "(truncated or malformed file)"
+        )
+    if m_read < m_decl:
+        raise MeshError(
+            f"{p}: the OFF header declares {m_decl} faces but only {m_read} triangles were "
+            "read (truncated or malformed file)"
+        )
+
+
+def atomic_write(path: str | os.PathLike, write) -> None:
+    """Write a file atomically: ``write(tmp_path)`` then rename over ``path``.
+
+    A reader never sees a half-written file, and an interrupted write leaves the old file.
+    """
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp" + p.suffix, dir=p.parent)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, p)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def save_mesh(mesh: Mesh, path: str | os.PathLike, *, overwrite: bool = False) -> None:
+    """Write a mesh (format from the suffix: .off, .ply, .obj), atomically.
+
+    Raises:
+        FileExistsError: if ``path`` exists and ``overwrite`` is False.
+        MeshError: unsupported suffix.
+    """
+    import trimesh
+
+    p = Path(path)
+    if p.suffix.lower() not in MESH_SUFFIXES:
+        raise MeshError(f"{p}: unsupported mesh format {p.suffix!r}; use one of {MESH_SUFFIXES}")
+    if p.exists() and not overwrite:
+        raise FileExistsError(f"{p} exists; pass overwrite=True to replace it")
+    tm = trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=False)
+    atomic_write(p, lambda tmp: tm.export(tmp, file_type=p.suffix.lower()[1:]))
+
+
+@dataclasses.dataclass(frozen=True)
+class MeshReport:
+    """What `validate_mesh` found. Counts, with up to 5 example indices each.
+
+    Attributes:
+        n_vertices, n_faces: sizes.
+        nonfinite_vertices: vertices with a NaN or infinite coordinate (fatal).
+        out_of_range_faces: faces with an index outside [0, n) (fatal).
+        degenerate_faces: faces of zero area, repeated indices included (warned; the
+            Laplacian ignores them).
+        duplicate_faces: faces listing the same vertex set as an earlier face (warned).
+        unreferenced_vertices: vertices in no face of positive area (fatal: zero mass).
+        nonmanifold_edges: edges shared by more than two faces (warned).
+        boundary_loops: number of boundary loops (information).
+        components: number of connected components (warned when > 1: each one adds a
+            zero eigenvalue).
+    """
+
+    n_vertices: int
+    n_faces: int
+    nonfinite_vertices: tuple[int, tuple[int, ...]]
+    out_of_range_faces: tuple[int, tuple[int, ...]]
+    degenerate_faces: tuple[int, tuple[int, ...]]
+    duplicate_faces: tuple[int, tuple[int, ...]]
+    unreferenced_vertices: tuple[int, tuple[int, ...]]
+    nonmanifold_edges: tuple[int, tuple[int, ...]]
+    boundary_loops: int
+    components: int
+
+
+def _count(idx: np.ndarray) -> tuple[int, tuple[int, ...]]:
+    idx = np.asarray(idx).ravel()
+    return int(idx.size), tuple(int(i) for i in idx[:5])
+
+
+def validate_mesh(mesh: Mesh, *, name: str = "mesh", warn: bool = True) -> MeshReport:
+    """Check a mesh for the defects that break or weaken the pipeline.
+
+    Fatal (raise `MeshError`): no faces, non-finite coordinates, face indices out of range,
+    vertices in no face of positive area (they get zero mass, which makes the generalised
+    eigenproblem singular). Warned (`MeshWarning`): degenerate and duplicate faces,
+    non-manifold edges, several connected components. Boundary loops are only reported.
+
+    Args:
+        mesh: the mesh.
+        name: how messages refer to the mesh (a file name, say).
+        warn: emit `MeshWarning`s for the non-fatal defects.
+
+    Returns:
+        A `MeshReport` with counts and example indices.
+
+    Raises:
+        MeshError: for the fatal defects above, naming counts, examples and a remedy.
+    """
+    v = np.asarray(mesh.vertices)
+    f = np.asarray(mesh.faces)
+    n, m = v.shape[0], f.shape[0]
+    if m == 0 or n < 3:
+        raise MeshError(f"{name}: needs at least one triangle (has {n} vertices, {m} faces)")
+    nonfinite = np.flatnonzero(~np.all(np.isfinite(v), axis=1))
+    if nonfinite.size:
+        c, ex = _count(nonfinite)
+        raise MeshError(
+            f"{name}: {c} vertices have non-finite coordinates (e.g. {list(ex)}); "
+            "repair or remove them"
+        )
+    bad_faces = np.flatnonzero(np.any((f < 0) | (f >= n), axis=1))
+    if bad_faces.size:
+        c, ex = _count(bad_faces)
+        raise MeshError(
+            f"{name}: {c} faces index vertices outside [0, {n}) (e.g. faces {list(ex)}); "
+            "the file is corrupt or 1-based"
+        )
+    areas = face_areas(mesh)
+    scale = max(float(np.ptp(v, axis=0).max()), np.finfo(float).tiny)
+    degenerate = np.flatnonzero(areas <= 1e-14 * scale**2)
+    good = np.setdiff1d(np.arange(m), degenerate)
+    srt = np.sort(f, axis=1)
+    _, first = np.unique(srt, axis=0, return_index=True)
+    duplicate = np.setdiff1d(np.arange(m), first)
+    referenced = np.zeros(n, dtype=bool)
+    referenced[f[good].ravel()] = True
+    unreferenced = np.flatnonzero(~referenced)
+
+    edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    uniq, counts = np.unique(edges, axis=0, return_counts=True)
+    nonmanifold = np.flatnonzero(counts > 2)
+    bnd = uniq[counts == 1]
+    if bnd.size:
+        g = sp.coo_matrix((np.ones(len(bnd)), (bnd[:, 0], bnd[:, 1])), shape=(n, n))
+        n_bc, labels = csgraph.connected_components(g, directed=False)
+        boundary_loops = int(np.unique(labels[np.unique(bnd)]).size)
+    else:
+        boundary_loops = 0
+    adj = sp.coo_matrix((np.ones(len(uniq)), (uniq[:, 0], uniq[:, 1])), shape=(n, n))
+    n_comp, labels = csgraph.connected_components(adj, directed=False)
+    components = int(np.unique(labels[referenced]).size) if referenced.any() else 0
+
+    report = MeshReport(
+        n_vertices=n,
+        n_faces=m,
+        nonfinite_vertices=_count(nonfinite),
+        out_of_range_faces=_count(bad_faces),
+        degenerate_faces=_count(degenerate),
+        duplicate_faces=_count(duplicate),
+        unreferenced_vertices=_count(unreferenced),
+        nonmanifold_edges=_count(nonmanifold),
+        boundary_loops=boundary_loops,
+        components=components,
+    )
+    if unreferenced.size:
+        c, ex = report.unreferenced_vertices
+        raise MeshError(
+            f"{name}: {c} vertices belong to no triangle of positive area (e.g. {list(ex)}); "
+            "they would get zero mass. Remove them (this renumbers vertices, so remap any "
+            "ground truth) or fix the faces"
+        )
+    if warn:
+        notes = []
+        if degenerate.size:
+            notes.append(
+                f"{report.degenerate_faces[0]} degenerate (zero-area) faces, e.g. "
+                f"{list(report.degenerate_faces[1])}, ignored by the Laplacian"
+            )
+        if duplicate.size:
+            notes.append(f"{report.duplicate_faces[0]} duplicate faces, e.g. {list(report.duplicate_faces[1])}")
+        if nonmanifold.size:
+            notes.append(f"{report.nonmanifold_edges[0]} non-manifold edges")
+        if components > 1:
+            notes.append(
+                f"{components} connected components (each adds a zero eigenvalue; "
+                "descriptors cannot tell the components apart)"
+            )
+        if notes:
+            warnings.warn(f"{name}: " + "; ".join(notes), MeshWarning, stacklevel=2)
+    return report
+
+
+def normalize_mesh(mesh: Mesh, *, unit_area: bool = True, center: bool = True) -> Mesh:
+    """Centre a mesh at its area-weighted centroid and/or scale it to unit total area.
+
+    Returns:
+        A new `Mesh`; the input is unchanged. Vertex order and faces are kept.
+    """
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces)
+    areas = face_areas(mesh)
+    total = areas.sum()
+    if total <= 0:
+        raise MeshError("cannot normalise a mesh of zero area")
+    if center:
+        centroids = v[f].mean(axis=1)
+        v = v - (areas[:, None] * centroids).sum(axis=0) / total
+    if unit_area:
+        v = v / np.sqrt(total)
+    return Mesh(vertices=v, faces=f)

@@ -1,0 +1,197 @@
+"""Matching recipes as functions: basis -> descriptors -> fit -> point map.
+
+`match` is what the CLI, batch evaluation and notebooks call; every stage is also a
+public function of its own module. Shape 1 is the source, shape 2 the target; the result
+``p2p_21`` gives for each target vertex its source vertex.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .basis import compute_basis
+from .convert import fmap_to_p2p
+from .descriptors import DescriptorKind, compute_descriptors
+from .fmap import MaskKind, laplacian_mask, solve_standard
+from .mesh import Mesh, normalize_mesh
+from .spectral import Basis, project, truncate
+
+__all__ = ["MatchSettings", "MatchResult", "match", "fit_fmap", "RefineKind", "SolverKind"]
+
+RefineKind = Literal["none"]
+SolverKind = Literal["std"]
+
+
+@dataclasses.dataclass(frozen=True)
+class MatchSettings:
+    """Settings of the matching recipe (all static: they fix shapes or branches).
+
+    Attributes:
+        k: basis size of the functional map (k1 = k2 = k).
+        k_descr: eigenpairs used to compute descriptors (>= k is typical).
+        descriptor: ``"wks"`` or ``"hks"``.
+        n_descr: automatic descriptor scales before subsampling.
+        subsample: keep every ``subsample``-th scale.
+        solver: ``"std"`` (classical energy).
+        mask: Laplacian mask, ``"standard"`` or ``"resolvent"``.
+        w_desc, w_lap: weights of descriptor preservation and Laplacian commutativity
+            (meshes are scaled to unit area first, so these are scale-free).
+        refine: ``"none"``.
+        adjoint: use the adjoint conversion to a point map.
+        mass: lumped mass, ``"barycentric"`` or ``"voronoi"``.
+    """
+
+    k: int = 30
+    k_descr: int = 100
+    descriptor: DescriptorKind = "wks"
+    n_descr: int = 100
+    subsample: int = 5
+    solver: SolverKind = "std"
+    mask: MaskKind = "standard"
+    w_desc: float = 1.0
+    w_lap: float = 1e-3
+    refine: RefineKind = "none"
+    adjoint: bool = False
+    mass: Literal["barycentric", "voronoi"] = "barycentric"
+
+    def __post_init__(self):
+        for name in ("k", "k_descr", "n_descr", "subsample"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if self.descriptor not in ("wks", "hks"):
+            raise ValueError(f"descriptor must be 'wks' or 'hks', got {self.descriptor!r}")
+        if self.solver not in ("std",):
+            raise ValueError(f"solver must be 'std', got {self.solver!r}")
+        if self.mask not in ("standard", "resolvent"):
+            raise ValueError(f"mask must be 'standard' or 'resolvent', got {self.mask!r}")
+        if self.refine not in ("none",):
+            raise ValueError(f"refine must be 'none', got {self.refine!r}")
+        if not (self.w_desc >= 0 and self.w_lap >= 0 and self.w_desc + self.w_lap > 0):
+            raise ValueError(
+                f"weights must be non-negative and not all zero, got w_desc={self.w_desc}, "
+                f"w_lap={self.w_lap}"
+            )
+
+
+@dataclasses.dataclass(frozen=True)
+class MatchResult:
+    """Output of `match`.
+
+    Attributes:
+        p2p_21: (n2,) int point map, target vertex -> source vertex.
+        C_12: (k, k) functional map.
+        basis1, basis2: the bases used (of the unit-area meshes), size max(k, k_descr).
+        timings: wall times in seconds per stage: basis_s, descr_s, fit_s, refine_s,
+            p2p_s, total_s (compilation included on a first call).
+        settings: the `MatchSettings` used.
+    """
+
+    p2p_21: np.ndarray
+    C_12: np.ndarray
+    basis1: Basis
+    basis2: Basis
+    timings: dict
+    settings: MatchSettings
+
+
+def _to_device(basis: Basis) -> Basis:
+    return jax.tree_util.tree_map(jnp.asarray, basis)
+
+
+def fit_fmap(
+    basis1: Basis, basis2: Basis, descr1: jax.Array, descr2: jax.Array, settings: MatchSettings
+) -> jax.Array:
+    """Functional map C_12 (k, k) from descriptors (n1, p), (n2, p), with the settings'
+    solver, mask and weights; the bases are truncated to ``settings.k``."""
+    b1, b2 = truncate(basis1, settings.k), truncate(basis2, settings.k)
+    F, G = project(b1, descr1), project(b2, descr2)
+    mask = laplacian_mask(b1.evals, b2.evals, settings.mask)
+    return solve_standard(F, G, mask, settings.w_desc, settings.w_lap)
+
+
+def match(
+    mesh1: Mesh,
+    mesh2: Mesh,
+    settings: MatchSettings | None = None,
+    *,
+    cache_dir: str | os.PathLike | None = None,
+    **overrides,
+) -> MatchResult:
+    """Match two meshes with the classical functional map pipeline.
+
+    Steps: scale both meshes to unit area; eigenbases of size ``max(k, k_descr)``;
+    descriptors (WKS/HKS, normalised); exact solve of the map energy at size k; conversion
+    to a point map by nearest neighbours in the spectral embedding.
+
+    Args:
+        mesh1: source shape (shape 1).
+        mesh2: target shape (shape 2).
+        settings: a `MatchSettings`; keyword ``overrides`` replace its fields.
+        cache_dir: basis cache folder (None: no cache).
+
+    Returns:
+        `MatchResult` with ``p2p_21`` of length ``mesh2.n_vertices``.
+
+    Raises:
+        ValueError: bad settings, or k larger than a mesh allows.
+        MeshError, BasisError: from the basis stage.
+
+    Example:
+        >>> pair = load_sample_pair()  # doctest: +SKIP
+        >>> res = match(pair.mesh1, pair.mesh2, k=30)  # doctest: +SKIP
+        >>> res.p2p_21.shape
+        (4344,)
+
+    Reference: Ovsjanikov et al., "Functional maps", SIGGRAPH 2012.
+    """
+    settings = dataclasses.replace(settings or MatchSettings(), **overrides)
+    if settings.k > settings.k_descr:
+        settings = dataclasses.replace(settings, k_descr=settings.k)
+    t_start = time.perf_counter()
+    timings = {}
+
+    t0 = time.perf_counter()
+    k_basis = settings.k_descr
+    bases = [
+        compute_basis(normalize_mesh(m, center=False), k_basis, mass=settings.mass, cache_dir=cache_dir)
+        for m in (mesh1, mesh2)
+    ]
+    basis1, basis2 = (_to_device(b) for b in bases)
+    timings["basis_s"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    descr = [
+        compute_descriptors(b, settings.descriptor, settings.n_descr, subsample=settings.subsample)
+        for b in (basis1, basis2)
+    ]
+    descr = jax.block_until_ready(descr)
+    timings["descr_s"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    C_12 = jax.block_until_ready(fit_fmap(basis1, basis2, descr[0], descr[1], settings))
+    timings["fit_s"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    timings["refine_s"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    b1, b2 = truncate(basis1, settings.k), truncate(basis2, settings.k)
+    p2p_21 = np.asarray(fmap_to_p2p(C_12, b1, b2, adjoint=settings.adjoint))
+    timings["p2p_s"] = time.perf_counter() - t0
+    timings["total_s"] = time.perf_counter() - t_start
+    return MatchResult(
+        p2p_21=p2p_21,
+        C_12=np.asarray(C_12),
+        basis1=basis1,
+        basis2=basis2,
+        timings=timings,
+        settings=settings,
+    )
