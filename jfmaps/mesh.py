@@ -130,6 +130,7 @@ def load_mesh(path: str | os.PathLike, *, validate: bool = True) -> Mesh:
         raise MeshError(f"{p}: unsupported mesh format {p.suffix!r}; use one of {MESH_SUFFIXES}")
     if p.stat().st_size == 0:
         raise MeshError(f"{p}: the file is empty")
+    _check_off_header(p)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -140,42 +141,36 @@ def load_mesh(path: str | os.PathLike, *, validate: bool = True) -> Mesh:
     faces = np.asarray(getattr(tm, "faces", np.zeros((0, 3))), dtype=np.int64)
     if vertices.size == 0 or faces.size == 0:
         raise MeshError(f"{p}: no triangles could be read (a point cloud, or a truncated file?)")
-    _check_off_counts(p, vertices.shape[0], faces.shape[0])
     mesh = make_mesh(vertices, faces.reshape(-1, 3))
     if validate:
         validate_mesh(mesh, name=str(p))
     return mesh
 
 
-def _check_off_counts(p: Path, n_read: int, m_read: int) -> None:
-    """Detect truncated OFF files, which trimesh reads without complaint."""
+def _check_off_header(p: Path) -> None:
+    """Detect malformed and truncated OFF files before trimesh, which reads some of them
+    without complaint and fails obscurely on others."""
     if p.suffix.lower() != ".off":
         return
     with open(p, "r", errors="replace") as fh:
-        tokens: list[str] = []
-        for line in fh:
-            line = line.split("#", 1)[0].strip()
-            if not line:
-                continue
-            tokens.extend(line.split())
-            if len(tokens) >= 4:
-                break
-    if tokens and tokens[0].upper().endswith("OFF"):
+        lines = [ln.split("#", 1)[0].strip() for ln in fh]
+    lines = [ln for ln in lines if ln]
+    if not lines:
+        raise MeshError(f"{p}: the file holds no data")
+    tokens = lines[0].split()
+    body = lines[1:]
+    if tokens[0].upper().endswith("OFF"):
         tokens = tokens[1:]
+        if not tokens and body:
+            tokens, body = body[0].split(), body[1:]
     try:
-        n_decl = int(tokens[0])
-        m_decl = int(tokens[1])
+        n_decl, m_decl = int(tokens[0]), int(tokens[1])
     except (IndexError, ValueError):
-        raise MeshError(f"{p}: malformed OFF header") from None
-    if n_read != n_decl:
+        raise MeshError(f"{p}: malformed OFF header (expected 'OFF' then 'n_vertices n_faces n_edges')") from None
+    if len(body) < n_decl + m_decl:
         raise MeshError(
-            f"{p}: the OFF header declares {n_decl} vertices but {n_read} were read "
-            "(truncated or malformed file)"
-        )
-    if m_read < m_decl:
-        raise MeshError(
-            f"{p}: the OFF header declares {m_decl} faces but only {m_read} triangles were "
-            "read (truncated or malformed file)"
+            f"{p}: the OFF header declares {n_decl} vertices and {m_decl} faces but the file "
+            f"has only {len(body)} data lines (truncated file?)"
         )
 
 

@@ -1,0 +1,63 @@
+"""Shared fixtures: x64 on, synthetic meshes, the embedded pair, the shared data (skipped
+cleanly when absent)."""
+
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+jax.config.update("jax_enable_x64", True)
+
+from jfmaps import Mesh, load_sample_pair  # noqa: E402
+from jfmaps.datasets import find_shared_data  # noqa: E402
+from jfmaps.mesh import make_mesh  # noqa: E402
+
+SHARED = find_shared_data() or (
+    Path(__file__).resolve().parents[2] / "shared" / "data"
+    if (Path(__file__).resolve().parents[2] / "shared" / "data" / "manifest.json").is_file()
+    else None
+)
+
+
+def shared_path(rel: str) -> Path:
+    """Path inside the shared data, skipping the test when it is absent."""
+    if SHARED is None or not (SHARED / rel).exists():
+        pytest.skip(f"shared data {rel} not available")
+    return SHARED / rel
+
+
+def icosphere(subdivisions: int = 3) -> Mesh:
+    import trimesh
+
+    s = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
+    return make_mesh(s.vertices, s.faces)
+
+
+def grid(nx: int = 6, ny: int = 5, h: float = 1.0) -> Mesh:
+    """Flat (nx x ny) vertex grid of spacing h, triangulated along one diagonal."""
+    x, y = np.meshgrid(np.arange(nx) * h, np.arange(ny) * h, indexing="ij")
+    v = np.stack([x.ravel(), y.ravel(), np.zeros(nx * ny)], axis=1)
+    idx = np.arange(nx * ny).reshape(nx, ny)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    f = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    return make_mesh(v, f)
+
+
+@pytest.fixture(scope="session")
+def sample_pair():
+    return load_sample_pair()
+
+
+@pytest.fixture(scope="session")
+def sphere():
+    return icosphere(3)
+
+
+@pytest.fixture(scope="session")
+def sample_bases(sample_pair):
+    from jfmaps import compute_basis, normalize_mesh
+
+    return tuple(
+        compute_basis(normalize_mesh(m, center=False), 60) for m in (sample_pair.mesh1, sample_pair.mesh2)
+    )

@@ -1,0 +1,99 @@
+import numpy as np
+import pytest
+
+from conftest import grid, icosphere, shared_path
+from jfmaps import BasisError, Mesh, compute_basis, load_mesh, project, reconstruct, truncate
+from jfmaps.basis import sign_fix
+
+
+def test_orthonormal_ascending_constant_first(sphere):
+    b = compute_basis(sphere, 30)
+    gram = b.evecs.T @ (b.mass[:, None] * b.evecs)
+    np.testing.assert_allclose(gram, np.eye(30), atol=1e-8)
+    assert np.all(np.diff(b.evals) >= 0) and b.evals[0] == pytest.approx(0, abs=1e-10)
+    assert np.all(b.evals >= 0)
+    np.testing.assert_allclose(b.evecs[:, 0], 1 / np.sqrt(sphere.area), rtol=1e-8)
+
+
+def test_sphere_spectrum_multiplicities():
+    b = compute_basis(icosphere(4), 25)
+    expected = np.concatenate([[l * (l + 1)] * (2 * l + 1) for l in range(5)])
+    np.testing.assert_allclose(b.evals[1:], expected[1:], rtol=0.03)
+
+
+def test_matches_matlab_reference_spectrum():
+    mesh = load_mesh(shared_path("tests/faust_orig/tr_reg_000.off"))
+    ref = np.load(shared_path("tests/faust_orig/tr_reg_000_matlab_ref.npz"))
+    b = compute_basis(mesh, 50, mass="voronoi")
+    np.testing.assert_allclose(b.evals[1:], ref["evals"][1:], rtol=1e-6)
+    assert abs(b.evals[0]) < 1e-8
+
+
+def test_sparse_equals_dense_solver(sphere):
+    import jfmaps.basis as basis_mod
+
+    sparse = compute_basis(sphere, 12)
+    old = basis_mod._DENSE_MAX_N
+    basis_mod._DENSE_MAX_N = 10**9
+    try:
+        dense = compute_basis(sphere, 12)
+    finally:
+        basis_mod._DENSE_MAX_N = old
+    np.testing.assert_allclose(sparse.evals, dense.evals, rtol=1e-9, atol=1e-10)
+
+
+def test_sign_rule_is_deterministic():
+    rng = np.random.default_rng(0)
+    v = rng.normal(size=(50, 4))
+    fixed = sign_fix(v)
+    np.testing.assert_array_equal(sign_fix(-v), fixed)
+    assert np.all(fixed[np.argmax(np.abs(fixed), axis=0), range(4)] > 0)
+
+
+def test_project_reconstruct(sphere):
+    b = compute_basis(sphere, 20)
+    a = np.random.default_rng(1).normal(size=(20, 3))
+    np.testing.assert_allclose(project(b, reconstruct(b, a)), a, atol=1e-10)
+    t = truncate(b, 5)
+    assert t.evecs.shape == (sphere.n_vertices, 5) and t.evals.shape == (5,)
+
+
+def test_bad_k(sphere):
+    with pytest.raises(ValueError, match="exceeds the number of vertices"):
+        compute_basis(sphere, sphere.n_vertices + 1)
+    with pytest.raises(ValueError, match="positive integer"):
+        compute_basis(sphere, 0)
+
+
+def test_small_mesh_full_spectrum():
+    g = grid(4, 3)
+    b = compute_basis(g, g.n_vertices)
+    assert b.evals.shape == (12,)
+
+
+def test_cache_round_trip_and_corruption(tmp_path, sphere):
+    b = compute_basis(sphere, 10, cache_dir=tmp_path)
+    files = list(tmp_path.glob("basis-*.npz"))
+    assert len(files) == 1 and not list(tmp_path.glob("*.tmp*"))
+    again = compute_basis(sphere, 10, cache_dir=tmp_path)
+    np.testing.assert_array_equal(again.evecs, b.evecs)
+    files[0].write_bytes(files[0].read_bytes()[:100])  # truncate the entry
+    with pytest.warns(UserWarning, match="corrupt basis cache"):
+        fixed = compute_basis(sphere, 10, cache_dir=tmp_path)
+    np.testing.assert_allclose(fixed.evals, b.evals)
+    np.load(files[0])  # rewritten, readable
+    other = compute_basis(sphere, 10, mass="voronoi", cache_dir=tmp_path)
+    assert len(list(tmp_path.glob("basis-*.npz"))) == 2 and not np.array_equal(other.mass, b.mass)
+
+
+def test_solver_failure_is_reported(sphere, monkeypatch):
+    import scipy.sparse.linalg as sla
+
+    import jfmaps.basis as basis_mod
+
+    def fail(*a, **k):
+        raise sla.ArpackNoConvergence("no convergence", np.zeros(0), np.zeros((0, 0)))
+
+    monkeypatch.setattr(basis_mod.sla, "eigsh", fail)
+    with pytest.raises(BasisError, match="eigensolver failed"):
+        compute_basis(icosphere(3), 10)

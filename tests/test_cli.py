@@ -1,0 +1,97 @@
+import hashlib
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from jfmaps import read_p2p, save_mesh
+from jfmaps.cli import main
+
+
+@pytest.fixture(autouse=True)
+def cache_in_tmp(tmp_path, monkeypatch):
+    monkeypatch.setenv("JFMAPS_CACHE_DIR", str(tmp_path / "cache"))
+
+
+@pytest.fixture(scope="module")
+def pair_files(tmp_path_factory, sample_pair):
+    d = tmp_path_factory.mktemp("pair")
+    save_mesh(sample_pair.mesh1, d / "wolf0.off")
+    save_mesh(sample_pair.mesh2, d / "wolf1.off")
+    np.savetxt(d / "wolf.sym.txt", sample_pair.gt.idx1_sym + 1, fmt="%d")
+    return d
+
+
+def digest(p):
+    return hashlib.sha256(p.read_bytes()).hexdigest()
+
+
+def test_match_then_eval_round_trip(pair_files, tmp_path, capsys):
+    src, tgt = pair_files / "wolf0.off", pair_files / "wolf1.off"
+    before = digest(src), digest(tgt)
+    out = tmp_path / "map.txt"
+    assert main(["match", str(src), str(tgt), "--out", str(out), "--k", "20", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    for key in ("load_s", "basis_s", "descr_s", "fit_s", "refine_s", "p2p_s", "total_s"):
+        assert rep[key] >= 0
+    assert rep["n_src"] == rep["n_tgt"] == 4344 and rep["settings"]["k"] == 20
+    p2p = read_p2p(out, n2=4344)
+    assert p2p.min() >= 0 and p2p.max() < 4344
+    assert (digest(src), digest(tgt)) == before
+    assert main(["eval", str(src), str(tgt), str(out), "--gt", "identity", "--sym-src",
+                 str(pair_files / "wolf.sym.txt"), "--json"]) == 0
+    ev = json.loads(capsys.readouterr().out)
+    assert 0 < ev["mean"] < 0.1 and ev["mean_sym"] <= ev["mean"]
+    assert len(ev["curve"]["thresholds"]) == len(ev["curve"]["fraction"]) == 101
+    assert main(["eval", str(src), str(tgt), str(out), "--gt", "identity"]) == 0
+    assert "mean geodesic error" in capsys.readouterr().out
+
+
+def test_eval_with_vts(pair_files, tmp_path, capsys):
+    src, tgt = pair_files / "wolf0.off", pair_files / "wolf1.off"
+    idx = np.arange(1, 4345)
+    np.savetxt(tmp_path / "a.vts", idx, fmt="%d")
+    np.savetxt(tmp_path / "map.txt", np.arange(4344), fmt="%d")
+    assert main(["eval", str(src), str(tgt), str(tmp_path / "map.txt"), "--gt-src",
+                 str(tmp_path / "a.vts"), "--gt-tgt", str(tmp_path / "a.vts")]) == 0
+    assert "0.0000" in capsys.readouterr().out
+
+
+def test_demo(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["demo"]) == 0
+    text = capsys.readouterr().out
+    assert "mean geodesic error" in text and (tmp_path / "demo_map.txt").is_file()
+
+
+@pytest.mark.parametrize(
+    "argv, match",
+    [
+        (["match", "missing1.off", "missing2.off"], "no such file"),
+        (["eval", "{src}", "{tgt}", "{bad_map}", "--gt", "identity"], "has 3 lines"),
+        (["eval", "{src}", "{tgt}", "{map}"], "give the ground truth"),
+        (["match", "{src}", "{tgt}", "--out", "{src}"], "is one of the inputs"),
+        (["match", "{src}", "{tgt}", "--k", "0"], "positive integer"),
+    ],
+)
+def test_bad_input_one_line_exit_2(pair_files, tmp_path, capsys, argv, match):
+    (tmp_path / "bad_map.txt").write_text("1\n2\n3\n")
+    np.savetxt(tmp_path / "map.txt", np.arange(4344), fmt="%d")
+    paths = {"src": pair_files / "wolf0.off", "tgt": pair_files / "wolf1.off",
+             "bad_map": tmp_path / "bad_map.txt", "map": tmp_path / "map.txt"}
+    before = digest(paths["src"])
+    assert main([a.format(**paths) for a in argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("jfmaps: error:") and match in err and "\n" not in err
+    assert digest(paths["src"]) == before
+
+
+def test_console_script_no_traceback(tmp_path):
+    bad = tmp_path / "bad.off"
+    bad.write_text("OFF\n100 10 0\n")
+    r = subprocess.run([sys.executable, "-m", "jfmaps.cli", "match", str(bad), str(bad)],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert r.stderr.count("\n") == 1 and "truncated" in r.stderr

@@ -1,0 +1,134 @@
+import hashlib
+import warnings
+
+import numpy as np
+import pytest
+
+from conftest import grid, icosphere, shared_path
+from jfmaps import Mesh, MeshError, MeshWarning, load_mesh, normalize_mesh, save_mesh, validate_mesh
+from jfmaps.mesh import make_mesh
+
+
+def plain_off(path):
+    """An independent OFF parser: header counts, then vertices, then faces."""
+    tokens = [t for line in open(path) for t in line.split("#")[0].split()]
+    assert tokens[0] == "OFF"
+    n, m = int(tokens[1]), int(tokens[2])
+    vals = tokens[4:]
+    v = np.array(vals[: 3 * n], dtype=float).reshape(n, 3)
+    f = np.array(vals[3 * n : 3 * n + 4 * m], dtype=int).reshape(m, 4)[:, 1:]
+    return v, f
+
+
+@pytest.mark.parametrize(
+    "rel", ["tests/tosca_wolf/wolf0.off", "tests/scape_orig/mesh002.off", "tests/faust_cross/tr_reg_000_5k.off"]
+)
+def test_load_keeps_file_order(rel):
+    path = shared_path(rel)
+    v, f = plain_off(path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MeshWarning)
+        mesh = load_mesh(path)
+    np.testing.assert_array_equal(mesh.vertices, v)
+    np.testing.assert_array_equal(mesh.faces, f)
+    assert mesh.vertices.dtype == np.float64
+
+
+def test_formats_round_trip(tmp_path, sphere):
+    for suffix in (".off", ".ply", ".obj"):
+        p = tmp_path / f"s{suffix}"
+        save_mesh(sphere, p)
+        back = load_mesh(p)
+        np.testing.assert_allclose(back.vertices, sphere.vertices, rtol=0, atol=1e-6)
+        np.testing.assert_array_equal(back.faces, sphere.faces)
+
+
+def test_save_never_overwrites(tmp_path, sphere):
+    p = tmp_path / "s.off"
+    save_mesh(sphere, p)
+    digest = hashlib.sha256(p.read_bytes()).hexdigest()
+    with pytest.raises(FileExistsError):
+        save_mesh(grid(), p)
+    assert hashlib.sha256(p.read_bytes()).hexdigest() == digest
+
+
+def test_valid_mesh_report(sphere):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        rep = validate_mesh(sphere)
+    assert rep.components == 1 and rep.boundary_loops == 0
+    assert rep.degenerate_faces[0] == 0 and rep.nonmanifold_edges[0] == 0
+
+
+def test_boundary_loops_and_components():
+    g = grid()
+    assert validate_mesh(g).boundary_loops == 1
+    two = make_mesh(
+        np.concatenate([g.vertices, g.vertices + [100.0, 0, 0]]),
+        np.concatenate([g.faces, g.faces + g.n_vertices]),
+    )
+    with pytest.warns(MeshWarning, match="2 connected components"):
+        rep = validate_mesh(two)
+    assert rep.components == 2 and rep.boundary_loops == 2
+
+
+@pytest.mark.parametrize(
+    "mutate, match",
+    [
+        (lambda v, f: (np.where(np.arange(len(v))[:, None] == 3, np.nan, v), f), "non-finite"),
+        (lambda v, f: (v, np.vstack([f, [[0, 1, len(v)]]])), "outside"),
+        (lambda v, f: (v, f[:0]), "at least one triangle"),
+        (lambda v, f: (np.vstack([v, [[9.0, 9.0, 9.0]]]), f), "belong to no triangle"),
+    ],
+)
+def test_fatal_defects_raise(mutate, match):
+    s = icosphere(1)
+    v, f = mutate(s.vertices.copy(), s.faces.copy())
+    with pytest.raises(MeshError, match=match):
+        validate_mesh(Mesh(vertices=v, faces=f))
+
+
+def test_degenerate_duplicate_nonmanifold_warn():
+    s = icosphere(1)
+    f = np.vstack([s.faces, s.faces[:1], [[0, 0, 1]]])  # a duplicate and a degenerate face
+    with pytest.warns(MeshWarning) as rec:
+        rep = validate_mesh(Mesh(vertices=s.vertices, faces=f))
+    text = str(rec[0].message)
+    assert "degenerate" in text and "duplicate" in text and "non-manifold" in text
+    assert rep.degenerate_faces[0] == 1 and rep.duplicate_faces[0] == 1
+    assert rep.nonmanifold_edges[0] >= 1
+
+
+def test_make_mesh_rejects_non_triangles():
+    with pytest.raises(MeshError, match="triangles"):
+        make_mesh(np.zeros((4, 3)), np.array([[0, 1, 2, 3]]))
+
+
+@pytest.mark.parametrize(
+    "content, match",
+    [
+        (b"", "empty"),
+        (b"OFF\n10 5 0\n0 0 0\n", "declares 10 vertices and 5 faces"),
+        (b"hello world\n", "malformed OFF header"),
+        (b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n4 0 1 2 9\n", "outside"),
+    ],
+)
+def test_bad_files(tmp_path, content, match):
+    p = tmp_path / "bad.off"
+    p.write_bytes(content)
+    with pytest.raises(MeshError, match=match):
+        load_mesh(p)
+
+
+def test_missing_and_unsupported(tmp_path):
+    with pytest.raises(MeshError, match="no such file"):
+        load_mesh(tmp_path / "nope.off")
+    (tmp_path / "x.stl").write_text("solid")
+    with pytest.raises(MeshError, match="unsupported"):
+        load_mesh(tmp_path / "x.stl")
+
+
+def test_normalize(sphere):
+    m = normalize_mesh(Mesh(vertices=sphere.vertices * 3 + 5, faces=sphere.faces))
+    assert abs(m.area - 1.0) < 1e-12
+    assert np.abs(m.vertices.mean(0)).max() < 1e-3

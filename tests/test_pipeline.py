@@ -1,0 +1,32 @@
+import numpy as np
+import pytest
+
+from jfmaps import geodesic_errors
+from jfmaps.pipeline import MatchSettings, match
+
+
+def test_match_sample_pair(sample_pair):
+    res = match(sample_pair.mesh1, sample_pair.mesh2, k=30)
+    assert res.p2p_21.shape == (4344,) and res.C_12.shape == (30, 30)
+    err = geodesic_errors(sample_pair.mesh1, res.p2p_21, sample_pair.gt)
+    assert err.mean < 0.05 and not err.flipped  # measured 0.029 with these settings
+    assert set(res.timings) == {"basis_s", "descr_s", "fit_s", "refine_s", "p2p_s", "total_s"}
+
+
+@pytest.mark.parametrize(
+    "kw, match_",
+    [({"k": 0}, "positive integer"), ({"descriptor": "shot"}, "descriptor"),
+     ({"w_desc": -1.0}, "non-negative"), ({"mask": "x"}, "mask")],
+)
+def test_bad_settings(kw, match_):
+    with pytest.raises(ValueError, match=match_):
+        MatchSettings(**kw)
+
+
+def test_k_too_large(sample_pair):
+    from jfmaps import Mesh
+    from conftest import icosphere
+
+    m = icosphere(1)
+    with pytest.raises(ValueError, match="exceeds the number of vertices"):
+        match(m, m, k=50)
