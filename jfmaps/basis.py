@@ -13,7 +13,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
 from .laplacian import MassType, laplacian
-from .mesh import Mesh, MeshError, atomic_write
+from .mesh import Mesh, atomic_write
 from .spectral import Basis
 
 __all__ = ["compute_basis", "BasisError", "default_cache_dir", "sign_fix"]
@@ -87,11 +87,26 @@ def _save_cached(path: Path, basis: Basis) -> None:
 
 
 def _eigsh(W: sp.csr_matrix, A: np.ndarray, k: int, sigma: float):
+    """Smallest k eigenpairs of ``W phi = lambda diag(A) phi``.
+
+    Since A is diagonal the problem is solved in its symmetric standard form
+    ``A^-1/2 W A^-1/2 u = lambda u``, ``phi = A^-1/2 u``: ARPACK then needs no mass inner
+    products, and ``A^-1/2 W A^-1/2 - sigma I`` (positive definite for sigma < 0) is
+    factorised once by SuperLU in symmetric mode (minimum degree on A^T + A, no pivoting),
+    which fills in less than the default. Measured 15-25% faster than
+    ``eigsh(W, M=A, sigma=sigma)`` (bench/RESULTS.md).
+    """
     n = W.shape[0]
     if n <= _DENSE_MAX_N or k >= n - 1:
         return scipy.linalg.eigh(W.toarray(), np.diag(A), subset_by_index=(0, k - 1))
+    d = 1.0 / np.sqrt(A)
+    Ws = sp.diags(d) @ W @ sp.diags(d)
+    shifted = (Ws - sigma * sp.identity(n, format="csr")).tocsc()
+    lu = sla.splu(shifted, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    op_inv = sla.LinearOperator((n, n), matvec=lu.solve, dtype=np.float64)
     v0 = np.full(n, 1.0 / np.sqrt(n))  # deterministic start vector
-    return sla.eigsh(W, k=k, M=sp.diags(A), sigma=sigma, which="LM", v0=v0)
+    evals, u = sla.eigsh(Ws, k=k, sigma=sigma, which="LM", OPinv=op_inv, v0=v0)
+    return evals, d[:, None] * u
 
 
 def compute_basis(

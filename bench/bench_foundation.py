@@ -1,0 +1,86 @@
+"""Laplacian + eigenbasis and descriptor timings, jfmaps vs pyfmaps 1.3.1, in one run.
+
+Usage: python bench/bench_foundation.py [--repeats 3]   (needs the `bench` extra)
+
+Data: shared FAUST 5k tr_reg_080 (~5k vertices) and TOSCA high-resolution cat0 (27,894).
+Basis: cotangent W + barycentric lumped mass, k = 50, 100, 200 eigenpairs, shift-invert
+Lanczos in both libraries (jfmaps.compute_basis without cache vs pyFM TriMesh.process).
+Descriptors: 100 WKS and 100 HKS (automatic scales, scaled, L2-normalised) from a
+k = 100 basis, for one shape; jfmaps compiled (compile time separate) vs pyfmaps NumPy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import warnings
+
+import numpy as np
+from _common import machine, median_time, shared_root
+
+import jax
+import jax.numpy as jnp
+from jfmaps import compute_basis, compute_descriptors, load_mesh
+from jfmaps.pipeline import _to_device
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    import pyFM.mesh
+    import pyFM.signatures as sg
+
+    root = shared_root()
+    shapes = {
+        "FAUST 5k tr_reg_080": root / "bench/faust_5k/tr_reg_080.off",
+        "TOSCA hires cat0": root / "bench/tosca_hires/cat0.off",
+    }
+    print(f"machine: {machine()}\n")
+    print("| shape | n | k | jfmaps basis s | pyfmaps basis s | ratio pyfmaps/jfmaps |")
+    print("|---|---|---|---|---|---|")
+    bases = {}
+    for name, path in shapes.items():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            mesh = load_mesh(path)
+        for k in (50, 100, 200):
+            tj, b = median_time(lambda: compute_basis(mesh, k), args.repeats)
+
+            def pyfm_basis():
+                tm = pyFM.mesh.TriMesh(mesh.vertices.copy(), mesh.faces.copy())
+                tm.process(k=k, intrinsic=False)
+                return tm
+
+            tp, tm = median_time(pyfm_basis, args.repeats)
+            rel = np.abs(b.evals[1:] - tm.eigenvalues[1:]) / tm.eigenvalues[1:]
+            assert rel.max() < 1e-6, f"spectra disagree: {rel.max()}"
+            print(f"| {name} | {mesh.n_vertices} | {k} | {tj:.3f} | {tp:.3f} | {tp / tj:.2f} |")
+            if k == 100:
+                bases[name] = (b, tm)
+
+    print("\n| shape | descriptor | jfmaps compile s | jfmaps s | pyfmaps s | ratio | max rel diff |")
+    print("|---|---|---|---|---|---|---|")
+    for name, (b, tm) in bases.items():
+        db = _to_device(b)
+        for kind, pyfn in (("wks", sg.mesh_WKS), ("hks", sg.mesh_HKS)):
+            import time
+
+            t0 = time.perf_counter()
+            jax.block_until_ready(compute_descriptors(db, kind, 100, subsample=1))
+            compile_s = time.perf_counter() - t0
+            tj, ours = median_time(lambda: compute_descriptors(db, kind, 100, subsample=1), 10 * args.repeats)
+
+            def pyfm_descr():
+                d = pyfn(tm, 100, k=100)
+                return d / np.sqrt(tm.l2_sqnorm(d))[None, :]
+
+            tp, theirs = median_time(pyfm_descr, 10 * args.repeats)
+            diff = float(np.max(np.abs(np.asarray(ours) - theirs)) / np.max(np.abs(theirs)))
+            print(
+                f"| {name} | {kind.upper()} x100 | {compile_s:.3f} | {tj:.4f} | {tp:.4f} | "
+                f"{tp / tj:.1f} | {diff:.1e} |"
+            )
+
+
+if __name__ == "__main__":
+    main()
