@@ -94,7 +94,7 @@ def load_shared_pair(split: str, set_name: str, a: str, b: str, *, root: Path | 
 
     def path_of(name: str) -> Path:
         if name in info["files"]:
-            return root / split / info["files"][name]
+            return root / info["files"][name]
         return (base / f"{name}.off").resolve()
 
     pa, pb = path_of(a), path_of(b)
@@ -102,12 +102,13 @@ def load_shared_pair(split: str, set_name: str, a: str, b: str, *, root: Path | 
     gt_kind = info["gt"]
     if gt_kind == "identity":
         sym = None
-        sym_file = base / f"{set_name.split('_')[-1]}.sym.txt"
+        # e.g. "tests/tosca_wolf/wolf.sym.txt: line i (1-based) holds ..."
+        sym_file = root / info.get("sym", "").split(":", 1)[0].strip()
         if "sym" in info and sym_file.is_file():
             sym = read_indices(sym_file, one_based=True, n=m1.n_vertices, what="mirror map")
         gt = Correspondence.identity(m1.n_vertices, sym=sym)
     else:
-        ca, cb = pa.parent / "corres", pb.parent / "corres"
+        ca, cb = (p.parent / "corres" if (p.parent / "corres").is_dir() else p.parent for p in (pa, pb))
         if set_name == "faust_cross":  # the original shape's samples are listed apart
             ca, idx1 = None, read_vts(base / "sampleID.vts", n=m1.n_vertices)
         else:
