@@ -31,6 +31,10 @@ from jfmaps.spectral import project, truncate
 
 
 def run_pyfmaps(mesh1, mesh2, k: int, w_lap_ours: float, evals1, evals2):
+    """pyfmaps' pipeline on the same energy; the fit at its default L-BFGS tolerance
+    (factr=1e7, pgtol=1e-5) and at a tight one (factr=1e2, pgtol=1e-12).
+
+    Returns ({tol: (p2p_21, C_12, seconds)}, preprocessing seconds, the pyFM meshes)."""
     import pyFM.functional
     import pyFM.mesh
 
@@ -41,15 +45,23 @@ def run_pyfmaps(mesh1, mesh2, k: int, w_lap_ours: float, evals1, evals2):
     model.preprocess(n_descr=100, descr_type="WKS", subsample_step=5, k_process=100, k_descr=100)
     t_pre = time.perf_counter() - t0
     S = float(np.sum(np.asarray(laplacian_mask(evals1[:k], evals2[:k]))))
-    t0 = time.perf_counter()
-    model.fit(K=(k, k), w_descr=1.0, w_lap=w_lap_ours * S, w_dcomm=0.0, w_orient=0.0,
-              use_resolvent_laplacian=False, normalize_weights=False)
-    t_fit = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    p2p = model.get_p2p()
-    t_p2p = time.perf_counter() - t0
-    return p2p, model.FM_12, {"pre_s": t_pre, "fit_s": t_fit, "p2p_s": t_p2p,
-                              "total_s": t_pre + t_fit + t_p2p}
+    out = {}
+    for tol, (factr, pgtol) in {"default": (1e7, 1e-5), "tight": (1e2, 1e-12)}.items():
+        t0 = time.perf_counter()
+        model.fit(K=(k, k), w_descr=1.0, w_lap=w_lap_ours * S, w_dcomm=0.0, w_orient=0.0,
+                  use_resolvent_laplacian=False, normalize_weights=False, factr=factr, pgtol=pgtol)
+        p2p = model.get_p2p()
+        out[tol] = (p2p, model.FM_12.copy(), time.perf_counter() - t0)
+    return out, t_pre, (model.mesh1, model.mesh2)
+
+
+def sign_align(C_py, meshes_py, b1, b2):
+    """pyfmaps' C in our eigenvector signs (each library fixes signs its own way)."""
+    s = []
+    for m, b in zip(meshes_py, (b1, b2)):
+        k = b.evecs.shape[1]
+        s.append(np.sign(np.sum(m.eigenvectors[:, :k] * np.asarray(b.evecs) * m.vertex_areas[:, None], 0)))
+    return s[1][:, None] * C_py * s[0][None, :]
 
 
 def main():
@@ -61,9 +73,12 @@ def main():
     settings = MatchSettings(k=args.k)
     print(f"machine: {machine()}")
     print(f"settings: {settings}\n")
-    print("| pair | jfmaps err | jfmaps sym | pyfmaps err | pyfmaps sym | energy ratio py/ours | "
-          "jfmaps s | pyfmaps s |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("Errors are direct / symmetry-aware means; energy ratio = pyfmaps' energy / ours "
+          "(our energy, pyfmaps' C in our eigenvector signs); times in seconds from meshes in "
+          "memory to point map.\n")
+    print("| pair | jfmaps err | jfmaps s | pyfmaps (default tol) err | energy ratio | s | "
+          "pyfmaps (tight tol) err | energy ratio | s |")
+    print("|---|---|---|---|---|---|---|---|---|")
     summary = {}
     first = True
     for set_name in args.sets:
@@ -78,9 +93,8 @@ def main():
             res = match(pair.mesh1, pair.mesh2, settings)
             e_ours = geodesic_errors(pair.mesh1, res.p2p_21, pair.gt)
             b1, b2 = truncate(res.basis1, args.k), truncate(res.basis2, args.k)
-            p2p_py, C_py, t_py = run_pyfmaps(pair.mesh1, pair.mesh2, args.k, settings.w_lap,
-                                            np.asarray(res.basis1.evals), np.asarray(res.basis2.evals))
-            e_py = geodesic_errors(pair.mesh1, p2p_py, pair.gt)
+            fits, t_pre, meshes_py = run_pyfmaps(pair.mesh1, pair.mesh2, args.k, settings.w_lap,
+                                                 np.asarray(res.basis1.evals), np.asarray(res.basis2.evals))
             # energies of both maps under our energy, with our descriptors
             from jfmaps import compute_descriptors
 
@@ -89,22 +103,32 @@ def main():
             F, G = project(b1, f1), project(b2, f2)
             mask = laplacian_mask(b1.evals, b2.evals)
             E = lambda C: float(standard_energy(jax.numpy.asarray(C), F, G, mask, 1.0, settings.w_lap))
-            ratio = E(C_py) / E(res.C_12)
-            rows.append((e_ours.mean, e_ours.mean_sym, e_py.mean, e_py.mean_sym, ratio,
-                         res.timings["total_s"], t_py["total_s"], e_ours.flipped, e_py.flipped))
-            print(f"| {a}-{b} | {e_ours.mean:.4f} | {e_ours.mean_sym:.4f} | {e_py.mean:.4f} | "
-                  f"{e_py.mean_sym:.4f} | {ratio:.6f} | {res.timings['total_s']:.2f} | "
-                  f"{t_py['total_s']:.2f} |", flush=True)
+            row = [e_ours.mean, e_ours.mean_sym, res.timings["total_s"]]
+            cells = []
+            flips = [e_ours.flipped]
+            for tol in ("default", "tight"):
+                p2p_py, C_py, t_fit = fits[tol]
+                e_py = geodesic_errors(pair.mesh1, p2p_py, pair.gt)
+                ratio = E(sign_align(C_py, meshes_py, b1, b2)) / E(res.C_12)
+                row += [e_py.mean, e_py.mean_sym, ratio, t_pre + t_fit]
+                flips.append(e_py.flipped)
+                cells.append(f"{e_py.mean:.4f} / {e_py.mean_sym:.4f} | {ratio:.4f} | {t_pre + t_fit:.2f}")
+            rows.append(row + flips)
+            print(f"| {a}-{b} | {e_ours.mean:.4f} / {e_ours.mean_sym:.4f} | {res.timings['total_s']:.2f} | "
+                  + " | ".join(cells) + " |", flush=True)
         summary[set_name] = rows
-    print("\n| set | pairs | jfmaps mean err | jfmaps mean sym | pyfmaps mean err | pyfmaps mean sym | "
-          "jfmaps median s | pyfmaps median s | flipped (ours/py) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("\n| set | pairs | jfmaps err | pyfmaps default err | pyfmaps tight err | "
+          "median energy ratio default / tight | median s jfmaps / default / tight | "
+          "flipped (ours / default / tight) |")
+    print("|---|---|---|---|---|---|---|---|")
     for set_name, rows in summary.items():
-        r = np.array([x[:7] for x in rows])
-        fl = (sum(x[7] for x in rows), sum(x[8] for x in rows))
-        print(f"| {set_name} | {len(rows)} | {r[:, 0].mean():.4f} | {r[:, 1].mean():.4f} | "
-              f"{r[:, 2].mean():.4f} | {r[:, 3].mean():.4f} | {statistics.median(r[:, 5]):.2f} | "
-              f"{statistics.median(r[:, 6]):.2f} | {fl[0]}/{fl[1]} |")
+        r = np.array([x[:11] for x in rows], dtype=float)
+        fl = [sum(x[11 + i] for x in rows) for i in range(3)]
+        med = lambda c: statistics.median(r[:, c])
+        print(f"| {set_name} | {len(rows)} | {r[:, 0].mean():.4f} / {r[:, 1].mean():.4f} | "
+              f"{r[:, 3].mean():.4f} / {r[:, 4].mean():.4f} | {r[:, 7].mean():.4f} / {r[:, 8].mean():.4f} | "
+              f"{med(5):.3g} / {med(9):.6f} | {med(2):.2f} / {med(6):.2f} / {med(10):.2f} | "
+              f"{fl[0]} / {fl[1]} / {fl[2]} |")
 
 
 if __name__ == "__main__":

@@ -44,6 +44,8 @@ class MatchSettings:
         w_desc, w_lap: weights of descriptor preservation and Laplacian commutativity
             (meshes are scaled to unit area first, so these are scale-free).
         refine: ``"none"``.
+        fix_constant: fix ``C e_1`` to the value every point map gives (constants to
+            constants), as the thesis' theorem 2.4.2 assumes.
         adjoint: use the adjoint conversion to a point map.
         mass: lumped mass, ``"barycentric"`` or ``"voronoi"``.
     """
@@ -58,6 +60,7 @@ class MatchSettings:
     w_desc: float = 1.0
     w_lap: float = 1e-3
     refine: RefineKind = "none"
+    fix_constant: bool = True
     adjoint: bool = False
     mass: Literal["barycentric", "voronoi"] = "barycentric"
 
@@ -114,7 +117,16 @@ def fit_fmap(
     b1, b2 = truncate(basis1, settings.k), truncate(basis2, settings.k)
     F, G = project(b1, descr1), project(b2, descr2)
     mask = laplacian_mask(b1.evals, b2.evals, settings.mask)
-    return solve_standard(F, G, mask, settings.w_desc, settings.w_lap)
+    c0 = constant_column(b1, b2) if settings.fix_constant else None
+    return solve_standard(F, G, mask, settings.w_desc, settings.w_lap, c0)
+
+
+def constant_column(basis1: Basis, basis2: Basis) -> jax.Array:
+    """``C_12 e_1`` of any map that comes from a point map, (k2,): constants go to
+    constants, ``sqrt(area_2 / area_1) e_1`` (signs of the constant eigenvectors included)."""
+    sign = jnp.sign(basis1.evecs[0, 0] * basis2.evecs[0, 0])
+    ratio = jnp.sqrt(jnp.sum(basis2.mass) / jnp.sum(basis1.mass))
+    return jnp.zeros(basis2.evecs.shape[1], basis2.evecs.dtype).at[0].set(sign * ratio)
 
 
 def match(

@@ -31,6 +31,21 @@ def test_row_solve_equals_dense_lstsq(kind):
     np.testing.assert_allclose(C, ref, rtol=1e-8, atol=1e-10)
 
 
+def test_fixed_constant_column_equals_constrained_lstsq():
+    F, G, ev1, ev2 = problem(seed=7)
+    k1, k2 = F.shape[0], G.shape[0]
+    mask = np.asarray(laplacian_mask(jnp.array(ev1), jnp.array(ev2)))
+    c0 = np.zeros(k2)
+    c0[0] = 1.3
+    C = np.asarray(solve_standard(F, G, mask, 1.0, 0.05, c0))
+    np.testing.assert_allclose(C[:, 0], c0, atol=1e-14)
+    A = np.vstack([np.kron(F.T, np.eye(k2)), np.diag(np.sqrt(0.05 * mask.ravel(order="F")))])
+    b = np.concatenate([G.ravel(order="F"), np.zeros(k1 * k2)])
+    free = np.arange(k2, k1 * k2)  # column-major: the first k2 unknowns are column 0
+    x = np.linalg.lstsq(A[:, free], b - A[:, :k2] @ c0, rcond=None)[0]
+    np.testing.assert_allclose(C[:, 1:], x.reshape((k2, k1 - 1), order="F"), rtol=1e-8, atol=1e-10)
+
+
 def test_solution_beats_perturbations():
     F, G, ev1, ev2 = problem(seed=3)
     mask = laplacian_mask(jnp.array(ev1), jnp.array(ev2))
