@@ -68,6 +68,8 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--sets", nargs="+", default=["faust_5k", "tosca_5k"])
     ap.add_argument("--k", type=int, default=30)
+    ap.add_argument("--cli", action="store_true",
+                    help="also run `jfmaps match` and `jfmaps eval` from files on each pair")
     args = ap.parse_args()
     root = shared_root()
     settings = MatchSettings(k=args.k)
@@ -80,6 +82,7 @@ def main():
           "pyfmaps (tight tol) err | energy ratio | s |")
     print("|---|---|---|---|---|---|---|---|---|")
     summary = {}
+    cli_rows = []
     first = True
     for set_name in args.sets:
         rows = []
@@ -116,6 +119,8 @@ def main():
             rows.append(row + flips)
             print(f"| {a}-{b} | {e_ours.mean:.4f} / {e_ours.mean_sym:.4f} | {res.timings['total_s']:.2f} | "
                   + " | ".join(cells) + " |", flush=True)
+            if args.cli:
+                cli_rows.append(run_cli(root, set_name, a, b, args.k, e_ours.mean))
         summary[set_name] = rows
     print("\n| set | pairs | jfmaps err | pyfmaps default err | pyfmaps tight err | "
           "median energy ratio default / tight | median s jfmaps / default / tight | "
@@ -129,6 +134,42 @@ def main():
               f"{r[:, 3].mean():.4f} / {r[:, 4].mean():.4f} | {r[:, 7].mean():.4f} / {r[:, 8].mean():.4f} | "
               f"{med(5):.3g} / {med(9):.6f} | {med(2):.2f} / {med(6):.2f} / {med(10):.2f} | "
               f"{fl[0]} / {fl[1]} / {fl[2]} |")
+    if cli_rows:
+        print("\n`jfmaps match` + `jfmaps eval` from the OFF files (one process each, JAX start-up "
+              "included, warm caches):\n")
+        print("| pair | CLI err (eval) | API err | match total_s (in-process) | match wall s | eval wall s |")
+        print("|---|---|---|---|---|---|")
+        for row in cli_rows:
+            print("| " + " | ".join(row) + " |")
+
+
+def run_cli(root, set_name, a, b, k, api_err):
+    """`jfmaps match` then `jfmaps eval` on one pair through the console script."""
+    import json
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    base = root / "bench" / set_name
+    src, tgt = base / f"{a}.off", base / f"{b}.off"
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "map.txt"
+        exe = [sys.executable, "-m", "jfmaps.cli"]
+        t0 = time.perf_counter()
+        m = subprocess.run(exe + ["match", str(src), str(tgt), "--out", str(out), "--k", str(k), "--json"],
+                           capture_output=True, text=True, check=True)
+        t_match = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        e = subprocess.run(exe + ["eval", str(src), str(tgt), str(out),
+                                  "--gt-src", str(base / "corres" / f"{a}.vts"),
+                                  "--gt-tgt", str(base / "corres" / f"{b}.vts"),
+                                  "--sym-src", str(base / "corres" / f"{a}.sym.vts"), "--json"],
+                           capture_output=True, text=True, check=True)
+        t_eval = time.perf_counter() - t0
+    rm, re_ = json.loads(m.stdout), json.loads(e.stdout)
+    return [f"{a}-{b}", f"{re_['mean']:.4f} / {re_['mean_sym']:.4f}", f"{api_err:.4f}",
+            f"{rm['total_s']:.2f}", f"{t_match:.2f}", f"{t_eval:.2f}"]
 
 
 if __name__ == "__main__":

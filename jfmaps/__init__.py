@@ -26,6 +26,7 @@ from .fmap import descriptor_term, laplacian_mask, laplacian_term, solve_standar
 from .io import read_landmarks, read_p2p, read_vts, write_p2p
 from .laplacian import cotangent_stiffness, laplacian, lumped_mass
 from .mesh import Mesh, MeshError, MeshReport, MeshWarning, load_mesh, normalize_mesh, save_mesh, validate_mesh
+from .pipeline import MatchResult, MatchSettings, constant_column, fit_fmap, match
 from .spectral import Basis, pad_basis, project, reconstruct, truncate
 
 __version__ = "0.1.0"
@@ -38,16 +39,20 @@ __all__ = [
     "Mesh",
     "MeshError",
     "MeshReport",
+    "MatchResult",
+    "MatchSettings",
     "MeshWarning",
     "ShapePair",
     "__version__",
     "compute_basis",
     "compute_descriptors",
+    "constant_column",
     "cotangent_stiffness",
     "default_cache_dir",
     "descriptor_term",
     "error_curve",
     "find_shared_data",
+    "fit_fmap",
     "fmap_to_p2p",
     "geodesic_errors",
     "heat_kernel_landmarks",
@@ -60,6 +65,7 @@ __all__ = [
     "load_sample_pair",
     "load_shared_pair",
     "lumped_mass",
+    "match",
     "nn_search",
     "normalize_descriptors",
     "normalize_mesh",
