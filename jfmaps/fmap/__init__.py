@@ -7,15 +7,30 @@ Convention: ``C_12`` has shape (k2, k1) and maps coefficients on shape 1 to shap
 
 from .energies import (
     MaskKind,
+    commutator_term,
     descriptor_term,
+    descriptor_term_weighted,
     laplacian_mask,
     laplacian_term,
     standard_energy,
 )
+from .operators import FaceGeometry, multiplication_operators, orientation_operators
+from .problem import FmapProblem, FmapWeights, SolveInfo, SolverMethod, fmap_energy, solve_fmap
 from .solve import solve_standard
 
 __all__ = [
+    "FaceGeometry",
+    "FmapProblem",
+    "FmapWeights",
     "MaskKind",
+    "SolveInfo",
+    "SolverMethod",
+    "commutator_term",
+    "descriptor_term_weighted",
+    "fmap_energy",
+    "multiplication_operators",
+    "orientation_operators",
+    "solve_fmap",
     "descriptor_term",
     "laplacian_mask",
     "laplacian_term",

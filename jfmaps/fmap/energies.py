@@ -12,7 +12,15 @@ from typing import Literal
 import jax
 import jax.numpy as jnp
 
-__all__ = ["MaskKind", "descriptor_term", "laplacian_mask", "laplacian_term", "standard_energy"]
+__all__ = [
+    "MaskKind",
+    "commutator_term",
+    "descriptor_term",
+    "descriptor_term_weighted",
+    "laplacian_mask",
+    "laplacian_term",
+    "standard_energy",
+]
 
 MaskKind = Literal["standard", "resolvent"]
 
@@ -20,6 +28,11 @@ MaskKind = Literal["standard", "resolvent"]
 def descriptor_term(C_12: jax.Array, F: jax.Array, G: jax.Array) -> jax.Array:
     """Descriptor preservation ``||C_12 F - G||_F^2``; F (k1, p), G (k2, p)."""
     return jnp.sum((C_12 @ F - G) ** 2)
+
+
+def descriptor_term_weighted(C_12: jax.Array, F: jax.Array, G: jax.Array, weights: jax.Array) -> jax.Array:
+    """Weighted descriptor preservation ``sum_p w_p ||C_12 F_p - G_p||^2``; weights (p,)."""
+    return jnp.sum(weights * jnp.sum((C_12 @ F - G) ** 2, axis=0))
 
 
 def laplacian_mask(
@@ -61,3 +74,10 @@ def standard_energy(
 ) -> jax.Array:
     """``w_desc ||C F - G||^2 + w_lap sum M * C^2`` (the classical energy)."""
     return w_desc * descriptor_term(C_12, F, G) + w_lap * laplacian_term(C_12, mask)
+
+
+def commutator_term(C_12: jax.Array, ops1: jax.Array, ops2: jax.Array, weights: jax.Array) -> jax.Array:
+    """``sum_q w_q ||C X_q - Y_q C||_F^2`` for operator stacks ops1 (q, k1, k1), ops2
+    (q, k2, k2) and weights (q,) (descriptor commutativity, orientation)."""
+    diff = jnp.einsum("ab,qbc->qac", C_12, ops1) - jnp.einsum("qab,bc->qac", ops2, C_12)
+    return jnp.sum(weights[:, None, None] * diff**2)
