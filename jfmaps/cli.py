@@ -41,10 +41,15 @@ def _add_match_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--n-descr", type=int, default=d.n_descr, help="descriptor scales before subsampling")
     p.add_argument("--subsample", type=int, default=d.subsample, help="keep every n-th scale")
     p.add_argument("--descriptor", choices=("wks", "hks"), default=d.descriptor)
-    p.add_argument("--solver", choices=("std",), default=d.solver)
+    p.add_argument("--solver", choices=("comm", "std"), default=d.solver,
+                   help="comm: descriptor commutativity (thesis ch. 2); std: classical energy")
+    p.add_argument("--orient", choices=("none", "preserve", "reverse"), default=d.orient,
+                   help="orientation term (Ren et al. 2018); reverse for mirrored shapes")
     p.add_argument("--mask", choices=("standard", "resolvent"), default=d.mask)
     p.add_argument("--w-desc", type=float, default=d.w_desc, help="descriptor preservation weight")
     p.add_argument("--w-lap", type=float, default=d.w_lap, help="Laplacian commutativity weight")
+    p.add_argument("--w-comm", type=float, default=d.w_comm, help="descriptor commutativity weight")
+    p.add_argument("--w-orient", type=float, default=d.w_orient, help="orientation weight")
     p.add_argument("--refine", choices=("none",), default=d.refine)
     p.add_argument("--adjoint", action="store_true", help="adjoint point-map conversion")
     p.add_argument("--no-cache", action="store_true", help="do not read or write the basis cache")
@@ -61,9 +66,12 @@ def _settings(args):
         n_descr=args.n_descr,
         subsample=args.subsample,
         solver=args.solver,
+        orient=args.orient,
         mask=args.mask,
         w_desc=args.w_desc,
         w_lap=args.w_lap,
+        w_comm=args.w_comm,
+        w_orient=args.w_orient,
         refine=args.refine,
         adjoint=args.adjoint,
     )
@@ -252,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
             warnings.simplefilter("always", MeshWarning)
             warnings.showwarning = _warning_line
             return args.func(args)
-    except (MeshError, BasisError, ValueError, OSError) as exc:
+    except (MeshError, BasisError, ValueError, OSError, RuntimeError) as exc:
         print(f"jfmaps: error: {exc}", file=sys.stderr)
         return 2
 

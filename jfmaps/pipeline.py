@@ -19,14 +19,37 @@ import numpy as np
 from .basis import compute_basis
 from .convert import fmap_to_p2p
 from .descriptors import DescriptorKind, compute_descriptors
-from .fmap import MaskKind, laplacian_mask, solve_standard
+from .fmap import (
+    FaceGeometry,
+    FmapProblem,
+    FmapWeights,
+    MaskKind,
+    SolveInfo,
+    laplacian_mask,
+    multiplication_operators,
+    orientation_operators,
+    solve_fmap,
+    solve_standard,
+)
+from .geometry import compute_face_geometry
 from .mesh import Mesh, normalize_mesh
 from .spectral import Basis, project, truncate
 
-__all__ = ["MatchSettings", "MatchResult", "match", "fit_fmap", "RefineKind", "SolverKind"]
+__all__ = [
+    "MatchSettings",
+    "MatchResult",
+    "match",
+    "fit_fmap",
+    "build_problem",
+    "constant_column",
+    "OrientKind",
+    "RefineKind",
+    "SolverKind",
+]
 
 RefineKind = Literal["none"]
-SolverKind = Literal["std"]
+SolverKind = Literal["std", "comm"]
+OrientKind = Literal["none", "preserve", "reverse"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,10 +62,15 @@ class MatchSettings:
         descriptor: ``"wks"`` or ``"hks"``.
         n_descr: automatic descriptor scales before subsampling.
         subsample: keep every ``subsample``-th scale.
-        solver: ``"std"`` (classical energy).
+        solver: ``"comm"`` (the full energy of thesis ch. 2: descriptor preservation,
+            Laplacian and descriptor commutativity, optional orientation; exact solve by
+            `solve_fmap`) or ``"std"`` (the classical energy, exact row solves).
+        orient: orientation term of Ren et al. 2018 (``"comm"`` only): ``"none"``,
+            ``"preserve"`` or ``"reverse"`` (for mirrored shapes).
         mask: Laplacian mask, ``"standard"`` or ``"resolvent"``.
-        w_desc, w_lap: weights of descriptor preservation and Laplacian commutativity
-            (meshes are scaled to unit area first, so these are scale-free).
+        w_desc, w_lap, w_comm, w_orient: weights of descriptor preservation, Laplacian
+            commutativity, descriptor commutativity and orientation (meshes are scaled to
+            unit area first, so these are scale-free).
         refine: ``"none"``.
         fix_constant: fix ``C e_1`` to the value every point map gives (constants to
             constants), as the thesis' theorem 2.4.2 assumes.
@@ -55,10 +83,13 @@ class MatchSettings:
     descriptor: DescriptorKind = "wks"
     n_descr: int = 100
     subsample: int = 5
-    solver: SolverKind = "std"
+    solver: SolverKind = "comm"
+    orient: OrientKind = "preserve"
     mask: MaskKind = "standard"
     w_desc: float = 1.0
     w_lap: float = 1e-3
+    w_comm: float = 1.0
+    w_orient: float = 1e-3
     refine: RefineKind = "none"
     fix_constant: bool = True
     adjoint: bool = False
@@ -71,17 +102,19 @@ class MatchSettings:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
         if self.descriptor not in ("wks", "hks"):
             raise ValueError(f"descriptor must be 'wks' or 'hks', got {self.descriptor!r}")
-        if self.solver not in ("std",):
-            raise ValueError(f"solver must be 'std', got {self.solver!r}")
+        if self.solver not in ("std", "comm"):
+            raise ValueError(f"solver must be 'std' or 'comm', got {self.solver!r}")
+        if self.orient not in ("none", "preserve", "reverse"):
+            raise ValueError(f"orient must be 'none', 'preserve' or 'reverse', got {self.orient!r}")
+        if self.orient != "none" and self.solver != "comm":
+            raise ValueError("the orientation term needs solver='comm'")
         if self.mask not in ("standard", "resolvent"):
             raise ValueError(f"mask must be 'standard' or 'resolvent', got {self.mask!r}")
         if self.refine not in ("none",):
             raise ValueError(f"refine must be 'none', got {self.refine!r}")
-        if not (self.w_desc >= 0 and self.w_lap >= 0 and self.w_desc + self.w_lap > 0):
-            raise ValueError(
-                f"weights must be non-negative and not all zero, got w_desc={self.w_desc}, "
-                f"w_lap={self.w_lap}"
-            )
+        weights = {n: getattr(self, n) for n in ("w_desc", "w_lap", "w_comm", "w_orient")}
+        if not all(w >= 0 for w in weights.values()) or self.w_desc + self.w_lap + self.w_comm <= 0:
+            raise ValueError(f"weights must be non-negative and not all zero, got {weights}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,6 +124,7 @@ class MatchResult:
     Attributes:
         p2p_21: (n2,) int point map, target vertex -> source vertex.
         C_12: (k, k) functional map.
+        info: `SolveInfo` of the solver (None for ``solver="std"``, which is direct).
         basis1, basis2: the bases used (of the unit-area meshes), size max(k, k_descr).
         timings: wall times in seconds per stage: basis_s, descr_s, fit_s, refine_s,
             p2p_s, total_s (compilation included on a first call).
@@ -99,6 +133,7 @@ class MatchResult:
 
     p2p_21: np.ndarray
     C_12: np.ndarray
+    info: SolveInfo | None
     basis1: Basis
     basis2: Basis
     timings: dict
@@ -109,16 +144,66 @@ def _to_device(basis: Basis) -> Basis:
     return jax.tree_util.tree_map(jnp.asarray, basis)
 
 
-def fit_fmap(
-    basis1: Basis, basis2: Basis, descr1: jax.Array, descr2: jax.Array, settings: MatchSettings
-) -> jax.Array:
-    """Functional map C_12 (k, k) from descriptors (n1, p), (n2, p), with the settings'
-    solver, mask and weights; the bases are truncated to ``settings.k``."""
+def build_problem(
+    basis1: Basis,
+    basis2: Basis,
+    descr1: jax.Array,
+    descr2: jax.Array,
+    settings: MatchSettings,
+    geom1: FaceGeometry | None = None,
+    geom2: FaceGeometry | None = None,
+) -> FmapProblem:
+    """The `FmapProblem` of a pair at size ``settings.k``: projected descriptors, mask,
+    multiplication operators, orientation operators (when ``settings.orient`` is not
+    "none"; needs the face geometries) and the fixed constant column."""
     b1, b2 = truncate(basis1, settings.k), truncate(basis2, settings.k)
-    F, G = project(b1, descr1), project(b2, descr2)
-    mask = laplacian_mask(b1.evals, b2.evals, settings.mask)
-    c0 = constant_column(b1, b2) if settings.fix_constant else None
-    return solve_standard(F, G, mask, settings.w_desc, settings.w_lap, c0)
+    dtype = b1.evecs.dtype
+    if settings.orient != "none":
+        if geom1 is None or geom2 is None:
+            raise ValueError("the orientation term needs the face geometry of both shapes")
+        O1 = orientation_operators(geom1, b1, descr1)
+        O2 = orientation_operators(geom2, b2, descr2, reversing=settings.orient == "reverse")
+    else:
+        O1 = jnp.zeros((0, settings.k, settings.k), dtype)
+        O2 = jnp.zeros((0, settings.k, settings.k), dtype)
+    return FmapProblem(
+        F=project(b1, descr1),
+        G=project(b2, descr2),
+        mask=laplacian_mask(b1.evals, b2.evals, settings.mask),
+        X=multiplication_operators(b1, descr1),
+        Y=multiplication_operators(b2, descr2),
+        O1=O1,
+        O2=O2,
+        c0=constant_column(b1, b2) if settings.fix_constant else None,
+    )
+
+
+def fit_fmap(
+    basis1: Basis,
+    basis2: Basis,
+    descr1: jax.Array,
+    descr2: jax.Array,
+    settings: MatchSettings,
+    geom1: FaceGeometry | None = None,
+    geom2: FaceGeometry | None = None,
+) -> tuple[jax.Array, SolveInfo | None]:
+    """Functional map C_12 (k, k) from descriptors (n1, p), (n2, p) with the settings'
+    solver, mask and weights; the bases are truncated to ``settings.k``.
+
+    Returns:
+        C_12 and the solver's `SolveInfo` (None for the direct ``"std"`` solver).
+    """
+    if settings.solver == "std":
+        b1, b2 = truncate(basis1, settings.k), truncate(basis2, settings.k)
+        F, G = project(b1, descr1), project(b2, descr2)
+        mask = laplacian_mask(b1.evals, b2.evals, settings.mask)
+        c0 = constant_column(b1, b2) if settings.fix_constant else None
+        return solve_standard(F, G, mask, settings.w_desc, settings.w_lap, c0), None
+    problem = build_problem(basis1, basis2, descr1, descr2, settings, geom1, geom2)
+    weights = FmapWeights(
+        desc=settings.w_desc, lap=settings.w_lap, comm=settings.w_comm, orient=settings.w_orient
+    )
+    return solve_fmap(problem, weights)
 
 
 def constant_column(basis1: Basis, basis2: Basis) -> jax.Array:
@@ -140,8 +225,9 @@ def match(
     """Match two meshes with the classical functional map pipeline.
 
     Steps: scale both meshes to unit area; eigenbases of size ``max(k, k_descr)``;
-    descriptors (WKS/HKS, normalised); exact solve of the map energy at size k; conversion
-    to a point map by nearest neighbours in the spectral embedding.
+    descriptors (WKS/HKS, normalised); exact solve of the map energy at size k (by
+    default the full energy with descriptor commutativity, thesis ch. 2); conversion to a
+    point map by nearest neighbours in the spectral embedding.
 
     Args:
         mesh1: source shape (shape 1).
@@ -155,6 +241,7 @@ def match(
     Raises:
         ValueError: bad settings, or k larger than a mesh allows.
         MeshError, BasisError: from the basis stage.
+        RuntimeError: the solver did not converge or produced non-finite values.
 
     Example:
         >>> pair = load_sample_pair()  # doctest: +SKIP
@@ -172,11 +259,12 @@ def match(
 
     t0 = time.perf_counter()
     k_basis = settings.k_descr
-    bases = [
-        compute_basis(normalize_mesh(m, center=False), k_basis, mass=settings.mass, cache_dir=cache_dir)
-        for m in (mesh1, mesh2)
-    ]
+    unit = [normalize_mesh(m, center=False) for m in (mesh1, mesh2)]
+    bases = [compute_basis(m, k_basis, mass=settings.mass, cache_dir=cache_dir) for m in unit]
     basis1, basis2 = (_to_device(b) for b in bases)
+    geoms = [None, None]
+    if settings.orient != "none":
+        geoms = [_to_device(compute_face_geometry(m)) for m in unit]
     timings["basis_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -188,7 +276,14 @@ def match(
     timings["descr_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    C_12 = jax.block_until_ready(fit_fmap(basis1, basis2, descr[0], descr[1], settings))
+    C_12, info = jax.block_until_ready(fit_fmap(basis1, basis2, descr[0], descr[1], settings, *geoms))
+    if info is not None and not bool(info.converged):
+        raise RuntimeError(
+            f"the map solver did not converge (relative residual {float(info.residual):.2e} "
+            f"after {int(info.iterations)} iterations); lower k or the weights' spread"
+        )
+    if not bool(jnp.all(jnp.isfinite(C_12))):
+        raise RuntimeError("the functional map has non-finite entries; check the descriptors")
     timings["fit_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -202,6 +297,7 @@ def match(
     return MatchResult(
         p2p_21=p2p_21,
         C_12=np.asarray(C_12),
+        info=info,
         basis1=basis1,
         basis2=basis2,
         timings=timings,

@@ -1,0 +1,183 @@
+"""The full map energy (thesis ch. 2) and its exact solver."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jfmaps import compute_descriptors, load_sample_pair, normalize_mesh, truncate
+from jfmaps.fmap import FmapProblem, FmapWeights, fmap_energy, multiplication_operators, solve_fmap
+from jfmaps.geometry import compute_face_geometry
+from jfmaps.pipeline import MatchSettings, _to_device, build_problem
+
+
+@pytest.fixture(scope="module")
+def pair_data(sample_pair, sample_bases):
+    b1, b2 = (_to_device(b) for b in sample_bases)
+    d1 = compute_descriptors(b1, "wks", 30, subsample=6)
+    d2 = compute_descriptors(b2, "wks", 30, subsample=6)
+    geoms = [_to_device(compute_face_geometry(normalize_mesh(m, center=False)))
+             for m in (sample_pair.mesh1, sample_pair.mesh2)]
+    return b1, b2, d1, d2, geoms
+
+
+def problem_at(pair_data, k, orient="preserve", fix_constant=True):
+    b1, b2, d1, d2, geoms = pair_data
+    s = MatchSettings(k=k, orient=orient, fix_constant=fix_constant)
+    return build_problem(b1, b2, d1, d2, s, *geoms)
+
+
+def kron_reference(P, W):
+    """Independent dense float64 solve of the vectorised energy (column-major vec)."""
+    F, G, M = (np.asarray(a) for a in (P.F, P.G, P.mask))
+    k2, k1 = M.shape
+    wd = np.broadcast_to(np.asarray(W.desc, float), (F.shape[1],))
+    rows, rhs = [], []
+    I1, I2 = np.eye(k1), np.eye(k2)
+    # ||C F - G||^2: vec(C F) = (F^T kron I2) vec(C)
+    rows.append(np.sqrt(wd)[:, None].repeat(k2, 1).reshape(-1, 1) * np.kron(F.T, I2))
+    rhs.append((np.sqrt(wd)[None, :] * G).ravel(order="F"))
+    rows.append(np.diag(np.sqrt(W.lap * M.ravel(order="F"))))
+    rhs.append(np.zeros(k1 * k2))
+    pairs = [(np.asarray(P.X), np.asarray(P.Y), W.comm), (np.asarray(P.O1), np.asarray(P.O2), W.orient)]
+    for ops1, ops2, w in pairs:
+        for a, b in zip(ops1, ops2):
+            # vec(C A - B C) = (A^T kron I2 - I1 kron B) vec(C)
+            rows.append(np.sqrt(w) * (np.kron(a.T, I2) - np.kron(I1, b)))
+            rhs.append(np.zeros(k1 * k2))
+    A, y = np.vstack(rows), np.concatenate(rhs)
+    if P.c0 is not None:
+        c0 = np.asarray(P.c0)
+        x = np.linalg.lstsq(A[:, k2:], y - A[:, :k2] @ c0, rcond=None)[0]
+        return np.concatenate([c0, x]).reshape((k2, k1), order="F")
+    return np.linalg.lstsq(A, y, rcond=None)[0].reshape((k2, k1), order="F")
+
+
+@pytest.mark.parametrize("method", ["cg", "dense"])
+@pytest.mark.parametrize("k, orient, fix", [(12, "preserve", True), (16, "none", False), (20, "reverse", True)])
+def test_equals_dense_kronecker_solve(pair_data, method, k, orient, fix):
+    P = problem_at(pair_data, k, orient, fix)
+    W = FmapWeights(desc=1.0, lap=1e-3, comm=0.5, orient=0.05)
+    C, info = solve_fmap(P, W, method=method)
+    ref = kron_reference(P, W)
+    assert bool(info.converged)
+    np.testing.assert_allclose(C, ref, rtol=1e-6, atol=1e-6 * np.abs(ref).max())
+
+
+def test_solution_beats_random_perturbations(pair_data):
+    P = problem_at(pair_data, 15)
+    W = FmapWeights(comm=1.0, orient=1e-2)
+    C, _ = solve_fmap(P, W, method="cg")
+    e0 = fmap_energy(C, P, W)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        D = rng.normal(size=C.shape) * 1e-3
+        D[:, 0] = 0  # stay on the constraint C e_1 = c0
+        assert fmap_energy(C + D, P, W) > e0
+
+
+def test_theorem_2_4_2_commutativity_implies_preservation(pair_data):
+    # With C e_1 = e_1 (unit areas), (C X_p - Y_p C) e_1 = C F_p - G_p (phi_1 is constant):
+    # the descriptor residual is one column of the commutator residual.
+    P = problem_at(pair_data, 20, orient="none")
+    np.testing.assert_allclose(P.c0, np.eye(20)[0], atol=1e-9)
+    C, _ = solve_fmap(P, FmapWeights(desc=0.0, lap=1e-3, comm=1.0))  # commutativity only
+    comm = jnp.einsum("ab,qbc->qac", C, P.X) - jnp.einsum("qab,bc->qac", P.Y, C)
+    desc = C @ P.F - P.G  # (k2, p)
+    np.testing.assert_allclose(comm[:, :, 0].T, desc, atol=1e-8)
+    assert float(jnp.sum(desc**2)) <= float(jnp.sum(comm**2))
+    # and the commutativity-only map preserves the descriptors far better than zero does
+    assert float(jnp.sum(desc**2)) < 0.05 * float(jnp.sum((P.G - P.G[:, :1] * 0) ** 2))
+
+
+def test_vmap_over_pairs_equals_loop(pair_data):
+    b1, b2, d1, d2, geoms = pair_data
+    s = MatchSettings(k=18, orient="preserve")
+    probs = [build_problem(b1, b2, d1[:, i : i + 2], d2[:, i : i + 2], s, *geoms) for i in range(4)]
+    stacked = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *probs)
+    W = FmapWeights(comm=1.0, orient=1e-2)
+    for method in ("cg", "dense"):
+        batched, info = jax.vmap(lambda p: solve_fmap(p, W, method=method))(stacked)
+        for i, p in enumerate(probs):
+            np.testing.assert_allclose(batched[i], solve_fmap(p, W, method=method)[0], atol=1e-9)
+        assert bool(jnp.all(info.converged))
+
+
+@pytest.mark.parametrize("method", ["cg", "dense"])
+def test_grad_wrt_weights_matches_finite_differences(pair_data, method):
+    P = problem_at(pair_data, 14)
+    R = jnp.asarray(np.random.default_rng(1).normal(size=(14, 14)))
+    p = P.X.shape[0]
+
+    def loss(wd, wc, wo):
+        C, _ = solve_fmap(P, FmapWeights(desc=wd, lap=1e-3, comm=wc, orient=wo), method=method)
+        return jnp.sum(R * C)
+
+    wd0, wc0, wo0 = 1.0, jnp.linspace(0.5, 1.5, p), 0.02
+    grads = jax.grad(loss, argnums=(0, 1, 2))(wd0, wc0, wo0)
+    h = 1e-5
+    fd_d = (loss(wd0 + h, wc0, wo0) - loss(wd0 - h, wc0, wo0)) / (2 * h)
+    e2 = jnp.zeros(p).at[2].set(h)
+    fd_c2 = (loss(wd0, wc0 + e2, wo0) - loss(wd0, wc0 - e2, wo0)) / (2 * h)
+    fd_o = (loss(wd0, wc0, wo0 + h) - loss(wd0, wc0, wo0 - h)) / (2 * h)
+    assert float(grads[0]) == pytest.approx(float(fd_d), rel=1e-5)
+    assert float(grads[1][2]) == pytest.approx(float(fd_c2), rel=1e-5)
+    assert float(grads[2]) == pytest.approx(float(fd_o), rel=1e-5)
+
+
+def test_grad_wrt_descriptors_flows(pair_data):
+    b1, b2, d1, d2, _ = pair_data
+    k = 12
+    t1, t2 = truncate(b1, k), truncate(b2, k)
+
+    def loss(scale):
+        s = MatchSettings(k=k, orient="none")
+        P = build_problem(b1, b2, d1 * scale, d2, s)
+        return jnp.sum(solve_fmap(P, FmapWeights(), method="cg")[0] ** 2)
+
+    g = jax.grad(loss)(1.0)
+    h = 1e-5
+    assert float(g) == pytest.approx(float((loss(1 + h) - loss(1 - h)) / (2 * h)), rel=1e-5)
+
+
+def test_no_recompilation_on_second_call(pair_data):
+    P = problem_at(pair_data, 22)
+    W = FmapWeights(comm=1.0, orient=1e-2)
+    solve_fmap(P, W, method="cg")
+    size = solve_fmap._cache_size()
+    P2 = jax.tree_util.tree_map(lambda a: a * 1.01, P)
+    solve_fmap(P2, FmapWeights(comm=0.7, orient=2e-2), method="cg")
+    assert solve_fmap._cache_size() == size
+
+
+def test_multiplication_operator_of_constant_is_scaled_identity(pair_data):
+    b1 = truncate(pair_data[0], 10)
+    X = multiplication_operators(b1, jnp.full((b1.n, 1), 2.5))
+    np.testing.assert_allclose(X[0], 2.5 * np.eye(10), atol=1e-10)
+
+
+def test_orientation_distinguishes_mirror(sample_pair, sample_bases):
+    """The ground-truth map of wolf0 -> wolf1 nearly commutes with the orientation-preserving
+    operators; onto a mirrored wolf1 it commutes with the reversing ones instead."""
+    from jfmaps import Mesh, compute_basis, p2p_to_fmap
+    from jfmaps.fmap import orientation_operators
+
+    m1 = normalize_mesh(sample_pair.mesh1, center=False)
+    m2 = normalize_mesh(sample_pair.mesh2, center=False)
+    mirror = Mesh(vertices=m2.vertices * np.array([-1.0, 1.0, 1.0]), faces=m2.faces[:, ::-1])
+    b1 = _to_device(truncate(sample_bases[0], 20))
+    g1 = _to_device(compute_face_geometry(m1))
+    d1 = compute_descriptors(_to_device(sample_bases[0]), "wks", 30, subsample=6)
+    O1 = orientation_operators(g1, b1, d1)
+    ratios = {}
+    for name, m in (("same", m2), ("mirror", mirror)):
+        full = _to_device(compute_basis(m, 60))
+        b2 = truncate(full, 20)
+        d2 = compute_descriptors(full, "wks", 30, subsample=6)
+        C = p2p_to_fmap(jnp.arange(m.n_vertices), b1, b2)
+        g2 = _to_device(compute_face_geometry(m))
+        O2 = orientation_operators(g2, b2, d2)
+        pres = jnp.sum((jnp.einsum("ab,qbc->qac", C, O1) - jnp.einsum("qab,bc->qac", O2, C)) ** 2)
+        rev = jnp.sum((jnp.einsum("ab,qbc->qac", C, O1) + jnp.einsum("qab,bc->qac", O2, C)) ** 2)
+        ratios[name] = float(pres / rev)
+    assert ratios["same"] < 0.2 and ratios["mirror"] > 5.0
