@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import time
+from functools import partial
 from typing import Literal
 
 import jax
@@ -178,6 +179,7 @@ def build_problem(
     )
 
 
+@partial(jax.jit, static_argnames=("settings",))
 def fit_fmap(
     basis1: Basis,
     basis2: Basis,
@@ -192,6 +194,7 @@ def fit_fmap(
 
     Returns:
         C_12 and the solver's `SolveInfo` (None for the direct ``"std"`` solver).
+        One compiled program per settings and shapes (operators, solve and all).
     """
     if settings.solver == "std":
         b1, b2 = truncate(basis1, settings.k), truncate(basis2, settings.k)

@@ -33,7 +33,7 @@ from .energies import commutator_term, descriptor_term_weighted, laplacian_term
 __all__ = ["FmapProblem", "FmapWeights", "SolveInfo", "SolverMethod", "fmap_energy", "solve_fmap"]
 
 SolverMethod = Literal["auto", "cg", "dense"]
-DENSE_MAX_UNKNOWNS = 1600  # k1 * k2 up to which "auto" uses the dense solve
+DENSE_MAX_UNKNOWNS = 1024  # k1 * k2 up to which "auto" uses the dense solve (k = 32; measured)
 
 
 @jax.tree_util.register_dataclass
@@ -45,8 +45,9 @@ class FmapProblem:
         F: (k1, p) projected descriptors of shape 1.
         G: (k2, p) projected descriptors of shape 2.
         mask: (k2, k1) Laplacian mask.
-        X: (p, k1, k1) multiplication operators on shape 1 (p may be 0).
-        Y: (p, k2, k2) multiplication operators on shape 2.
+        X: (p, k1, k1) multiplication operators on shape 1 (p may be 0); symmetric, as
+            every ``Phi^T Diag(A f) Phi`` is (the solver relies on it).
+        Y: (p, k2, k2) multiplication operators on shape 2, symmetric.
         O1: (r, k1, k1) orientation operators on shape 1 (r may be 0).
         O2: (r, k2, k2) orientation operators on shape 2 (negated for reversing maps).
         c0: (k2,) fixed first column ``C e_1``, or None for a free column.
@@ -91,39 +92,71 @@ def _weights_vectors(problem: FmapProblem, weights: FmapWeights):
     wd = jnp.broadcast_to(jnp.asarray(weights.desc, dtype), (problem.F.shape[1],))
     wc = jnp.broadcast_to(jnp.asarray(weights.comm, dtype), (p,))
     wo = jnp.broadcast_to(jnp.asarray(weights.orient, dtype), (r,))
-    return wd, jnp.concatenate([wc, wo])
+    return wd, wc, wo
 
 
 def fmap_energy(C_12: jax.Array, problem: FmapProblem, weights: FmapWeights) -> jax.Array:
     """The energy E(C) of the module docstring (scalar)."""
-    wd, wq = _weights_vectors(problem, weights)
-    ops1 = jnp.concatenate([problem.X, problem.O1])
-    ops2 = jnp.concatenate([problem.Y, problem.O2])
+    wd, wc, wo = _weights_vectors(problem, weights)
     return (
         descriptor_term_weighted(C_12, problem.F, problem.G, wd)
         + weights.lap * laplacian_term(C_12, problem.mask)
-        + commutator_term(C_12, ops1, ops2, wq)
+        + commutator_term(C_12, problem.X, problem.Y, wc)
+        + commutator_term(C_12, problem.O1, problem.O2, wo)
     )
 
 
-def _parts(problem: FmapProblem, weights: FmapWeights):
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class _Parts:
+    """H(C) = C A + S C + M * C - 2 sum_p wc_p Y_p C X_p - sum_r wo_r (O2 C O1^T + O2^T C O1),
+    using that multiplication operators are symmetric (orientation operators are not)."""
+
+    A: jax.Array
+    S: jax.Array
+    M: jax.Array
+    X: jax.Array
+    Y: jax.Array
+    wc: jax.Array
+    O1: jax.Array
+    O2: jax.Array
+    wo: jax.Array
+    B: jax.Array
+    Xw: jax.Array  # (k1, p k1): [X_1 ... X_p], so that C @ Xw = [C X_1 ... C X_p]
+    Yw: jax.Array  # (k2, p k2): [2 wc_1 Y_1 ... 2 wc_p Y_p]
+
+
+def _parts(problem: FmapProblem, weights: FmapWeights) -> _Parts:
     """Precomputed pieces of H and B."""
-    wd, wq = _weights_vectors(problem, weights)
-    X = jnp.concatenate([problem.X, problem.O1])
-    Y = jnp.concatenate([problem.Y, problem.O2])
-    A = (problem.F * wd) @ problem.F.T + jnp.einsum("q,qab,qcb->ac", wq, X, X)
-    Syy = jnp.einsum("q,qba,qbc->ac", wq, Y, Y)
-    lapM = weights.lap * problem.mask
-    B = (problem.G * wd) @ problem.F.T
-    return A, Syy, lapM, X, Y, wq, B
+    wd, wc, wo = _weights_vectors(problem, weights)
+    X, Y, O1, O2 = problem.X, problem.Y, problem.O1, problem.O2
+    A = (
+        (problem.F * wd) @ problem.F.T
+        + jnp.einsum("p,pab,pbc->ac", wc, X, X)
+        + jnp.einsum("r,rab,rcb->ac", wo, O1, O1)
+    )
+    S = jnp.einsum("p,pab,pbc->ac", wc, Y, Y) + jnp.einsum("r,rba,rbc->ac", wo, O2, O2)
+    p, k1, k2 = X.shape[0], X.shape[-1], Y.shape[-1]
+    return _Parts(
+        A=A, S=S, M=weights.lap * problem.mask, X=X, Y=Y, wc=wc, O1=O1, O2=O2, wo=wo,
+        B=(problem.G * wd) @ problem.F.T,
+        Xw=jnp.transpose(X, (1, 0, 2)).reshape(k1, p * k1),
+        Yw=jnp.transpose(2.0 * wc[:, None, None] * Y, (1, 0, 2)).reshape(k2, p * k2),
+    )
 
 
-def _matvec(parts, C):
-    A, Syy, lapM, X, Y, wq, _ = parts
-    YC = jnp.einsum("qab,bc->qac", Y, C)
-    CX = jnp.einsum("ab,qbc->qac", C, X)
-    cross = jnp.einsum("q,qac,qdc->ad", wq, YC, X) + jnp.einsum("q,qba,qbd->ad", wq, Y, CX)
-    return C @ A + Syy @ C + lapM * C - cross
+def _matvec(parts: _Parts, C):
+    # sum_p 2 wc_p Y_p C X_p as two GEMMs over the stacked operators
+    k2, k1 = C.shape
+    p = parts.X.shape[0]
+    CX = jnp.transpose((C @ parts.Xw).reshape(k2, p, k1), (1, 0, 2)).reshape(p * k2, k1)
+    cross = parts.Yw @ CX
+    if parts.O1.shape[0]:
+        CO = jnp.einsum("ab,rcb->rac", C, parts.O1)  # C O1^T
+        CO_t = jnp.einsum("ab,rbc->rac", C, parts.O1)  # C O1
+        cross = cross + jnp.einsum("r,ria,rac->ic", parts.wo, parts.O2, CO)
+        cross = cross + jnp.einsum("r,rai,rac->ic", parts.wo, parts.O2, CO_t)
+    return C @ parts.A + parts.S @ C + parts.M * C - cross
 
 
 def _free_mask(problem: FmapProblem):
@@ -138,18 +171,21 @@ def _fixed_part(problem: FmapProblem):
     return C0 if problem.c0 is None else C0.at[:, 0].set(problem.c0)
 
 
-def _row_block_inverses(parts, free):
+def _row_block_inverses(parts: _Parts, free):
     """Inverses of the diagonal (row) blocks of H restricted to the free entries,
-    (k2, k1, k1): block i = A + (S_y)_ii I + diag(w M_i) - sum_q w_q (Y_q)_ii (X_q + X_q^T)."""
-    A, Syy, lapM, X, Y, wq, _ = parts
-    k2, k1 = lapM.shape
-    eye = jnp.eye(k1, dtype=A.dtype)
-    diagY = jnp.einsum("qii->qi", Y)  # (q, k2)
+    (k2, k1, k1): block i = A + S_ii I + diag(M_i) - 2 sum_p wc_p (Y_p)_ii X_p
+    - sum_r wo_r (O2_r)_ii (O1_r + O1_r^T)."""
+    eye = jnp.eye(parts.A.shape[0], dtype=parts.A.dtype)
     blocks = (
-        A[None]
-        + jnp.diagonal(Syy)[:, None, None] * eye
-        + lapM[:, :, None] * eye
-        - jnp.einsum("qi,qab->iab", wq[:, None] * diagY, X + jnp.swapaxes(X, 1, 2))
+        parts.A[None]
+        + jnp.diagonal(parts.S)[:, None, None] * eye
+        + parts.M[:, :, None] * eye
+        - 2.0 * jnp.einsum("pi,pab->iab", parts.wc[:, None] * jnp.einsum("pii->pi", parts.Y), parts.X)
+        - jnp.einsum(
+            "ri,rab->iab",
+            parts.wo[:, None] * jnp.einsum("rii->ri", parts.O2),
+            parts.O1 + jnp.swapaxes(parts.O1, 1, 2),
+        )
     )
     # pin fixed unknowns: identity rows/columns keep the blocks invertible
     pin = (1.0 - free)[:, :, None]  # (k2, k1, 1), 1 on fixed entries
@@ -182,14 +218,15 @@ def _pcg(matvec, b, precond, x0, tol, maxiter):
     return x, it
 
 
-def _dense_matrix(parts):
+def _dense_matrix(parts: _Parts):
     """H in the row-major Kronecker form, (k2 k1, k2 k1); only for small maps."""
-    A, Syy, lapM, X, Y, wq, _ = parts
-    k2, k1 = lapM.shape
+    k2, k1 = parts.M.shape
     n = k1 * k2
-    H = jnp.kron(jnp.eye(k2, dtype=A.dtype), A.T) + jnp.kron(Syy, jnp.eye(k1, dtype=A.dtype))
-    H = H + jnp.diag(lapM.ravel())
-    cross = jnp.einsum("q,qia,qjb->ijab", wq, Y, X) + jnp.einsum("q,qai,qbj->ijab", wq, Y, X)
+    eye1, eye2 = jnp.eye(k1, dtype=parts.A.dtype), jnp.eye(k2, dtype=parts.A.dtype)
+    H = jnp.kron(eye2, parts.A.T) + jnp.kron(parts.S, eye1) + jnp.diag(parts.M.ravel())
+    cross = 2.0 * jnp.einsum("p,pia,pjb->ijab", parts.wc, parts.Y, parts.X)
+    cross = cross + jnp.einsum("r,ria,rjb->ijab", parts.wo, parts.O2, parts.O1)
+    cross = cross + jnp.einsum("r,rai,rbj->ijab", parts.wo, parts.O2, parts.O1)
     return H - cross.reshape(n, n)
 
 
@@ -233,7 +270,7 @@ def solve_fmap(
     parts = _parts(problem, weights)
     free = _free_mask(problem)
     C0 = _fixed_part(problem)
-    rhs = free * (parts[-1] - _matvec(parts, C0))
+    rhs = free * (parts.B - _matvec(parts, C0))
 
     def restricted(C):
         return free * _matvec(parts, free * C)
@@ -242,7 +279,7 @@ def solve_fmap(
         H = _dense_matrix(parts)
         f = free.ravel()
         H = H * f[:, None] * f[None, :] + jnp.diag(1.0 - f)
-        X = jnp.linalg.solve(H, rhs.ravel()).reshape(k2, k1)
+        X = jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(H), rhs.ravel()).reshape(k2, k1)
         iterations = jnp.array(0)
     else:
         inv_blocks = _row_block_inverses(parts, free)

@@ -1,0 +1,265 @@
+"""Thesis chapter 2 on the shared bench pairs: descriptor commutativity vs the classical
+energy, and the solver's speed against pyfmaps 1.3.1.
+
+Usage: python bench/bench_commutativity.py --part {fig24,fig21,speed,batch,all}
+
+fig24  (thesis fig. 2.4): two descriptors (WKS at the middle of 100 automatic energies and
+       HKS at the middle of 100 automatic times), mean point-map error vs k in 10..100,
+       standard vs commutativity energy.
+fig21  (thesis figs. 2.1-2.3): 1, 2, 10, 100 WKS descriptors (evenly chosen among 100
+       automatic energies), k = 100, standard vs commutativity, with and without ICP
+       (10 iterations).
+speed  FAUST 5k pair tr_reg_080 -> tr_reg_085, 100 WKS subsampled to 20 and 100, k = 30,
+       50, 100, the same energy in both libraries with descriptor commutativity: fit time
+       (ours compiled, compile time apart) and the energy reached.
+batch  16 pairs (10 FAUST + 6 TOSCA) at k = 50 with 20 descriptors, one vmapped call vs 16
+       sequential calls.
+
+Common settings: unit-area meshes, 100 eigenpairs, barycentric mass, descriptors
+L2-normalised, weights w_desc = 1, w_lap = 1e-3 (standard mask), w_comm = 1 for the
+commutativity energy, no orientation term, C e_1 fixed. Errors: mean geodesic error /
+sqrt(area) on 1,000 ground-truth points per pair drawn with a fixed seed (Dijkstra on the
+edge graph), symmetry-aware = min of the direct and mirrored means.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+import warnings
+
+import numpy as np
+from _common import machine, median_time, shared_root
+
+import jax
+import jax.numpy as jnp
+from jfmaps import (
+    Correspondence,
+    compute_basis,
+    compute_descriptors,
+    fmap_to_p2p,
+    geodesic_errors,
+    hks,
+    hks_times,
+    load_shared_pair,
+    normalize_descriptors,
+    normalize_mesh,
+    shared_pairs,
+    truncate,
+    wks,
+    wks_energies,
+)
+from jfmaps.fmap import FmapWeights, fmap_energy, solve_fmap
+from jfmaps.pipeline import MatchSettings, _to_device, build_problem, fit_fmap
+from jfmaps.refine import icp_refine
+
+SETS = ("faust_5k", "tosca_5k")
+
+
+def load_pairs(root, n_points=1000):
+    """All bench pairs with unit-area bases (100) and a fixed subsample of the ground truth."""
+    out = []
+    rng = np.random.default_rng(0)
+    for set_name in SETS:
+        for a, b in shared_pairs("bench", set_name, root=root):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                pair = load_shared_pair("bench", set_name, a, b, root=root)
+            bases = [_to_device(compute_basis(normalize_mesh(m, center=False), 100))
+                     for m in (pair.mesh1, pair.mesh2)]
+            gt = pair.gt
+            sel = rng.choice(gt.idx1.size, size=min(n_points, gt.idx1.size), replace=False)
+            sub = Correspondence(
+                idx1=gt.idx1[sel], idx2=gt.idx2[sel],
+                idx1_sym=None if gt.idx1_sym is None else gt.idx1_sym[sel],
+                idx2_sym=None if gt.idx2_sym is None else gt.idx2_sym[sel],
+            )
+            out.append((set_name, f"{a}-{b}", pair.mesh1, bases, sub))
+    return out
+
+
+def two_descriptors(basis):
+    e, s = wks_energies(basis.evals, 100)
+    t = hks_times(basis.evals, 100)
+    f = jnp.concatenate([wks(basis, e[50:51], s), hks(basis, t[50:51], scaled=True)], axis=1)
+    return normalize_descriptors(f, basis.mass)
+
+
+def wks_subset(basis, p):
+    f = compute_descriptors(basis, "wks", 100, subsample=1)
+    idx = np.arange(100) if p == 100 else np.round(np.linspace(0, 99, p + 2)[1:-1]).astype(int)
+    return f[:, idx]
+
+
+def errors(mesh1, C, b1, b2, gt):
+    e = geodesic_errors(mesh1, np.asarray(fmap_to_p2p(C, b1, b2)), gt)
+    return e.mean, e.mean_sym
+
+
+def settings_for(solver, k):
+    return MatchSettings(k=k, solver=solver, orient="none", w_comm=1.0)
+
+
+def table(title, header, rows):
+    print(f"\n{title}\n")
+    print("| " + " | ".join(header) + " |")
+    print("|" + "---|" * len(header))
+    for r in rows:
+        print("| " + " | ".join(r) + " |")
+
+
+def part_fig24(pairs):
+    ks = list(range(10, 101, 10))
+    res = {s: {solver: [] for solver in ("std", "comm")} for s in SETS}
+    for set_name, name, mesh1, (b1, b2), gt in pairs:
+        d1, d2 = two_descriptors(b1), two_descriptors(b2)
+        for solver in ("std", "comm"):
+            row = []
+            for k in ks:
+                C, _ = fit_fmap(b1, b2, d1, d2, settings_for(solver, k))
+                row.append(errors(mesh1, C, truncate(b1, k), truncate(b2, k), gt))
+            res[set_name][solver].append(row)
+        print(f"  fig24 {name} done", flush=True)
+    for sym, label in ((0, "direct"), (1, "symmetry-aware")):
+        rows = []
+        for set_name in SETS:
+            for solver in ("std", "comm"):
+                arr = np.array(res[set_name][solver])[:, :, sym]  # (pairs, ks)
+                rows.append([set_name, solver] + [f"{v:.3f}" for v in arr.mean(0)])
+        table(f"Fig. 2.4: 2 descriptors, mean {label} error vs k (mean over pairs)",
+              ["set", "energy"] + [f"k={k}" for k in ks], rows)
+
+
+def part_fig21(pairs):
+    k = 100
+    ps = (1, 2, 10, 100)
+    res = {}
+    for set_name, name, mesh1, (b1, b2), gt in pairs:
+        t1, t2 = truncate(b1, k), truncate(b2, k)
+        for p in ps:
+            d1, d2 = wks_subset(b1, p), wks_subset(b2, p)
+            for solver in ("std", "comm"):
+                C, _ = fit_fmap(b1, b2, d1, d2, settings_for(solver, k))
+                C_icp = icp_refine(C, t1, t2, n_iter=10)
+                for tag, CC in (("", C), ("+ICP", C_icp)):
+                    res.setdefault((set_name, p, solver + tag), []).append(errors(mesh1, CC, t1, t2, gt))
+        print(f"  fig21 {name} done", flush=True)
+    rows = []
+    for set_name in SETS:
+        for p in ps:
+            cells = [set_name, str(p)]
+            for method in ("std", "comm", "std+ICP", "comm+ICP"):
+                arr = np.array(res[(set_name, p, method)])
+                cells.append(f"{arr[:, 0].mean():.3f} / {arr[:, 1].mean():.3f}")
+            rows.append(cells)
+    table("Figs. 2.1-2.3: k = 100, mean error direct / symmetry-aware (mean over pairs)",
+          ["set", "descriptors", "standard", "commutativity", "standard + ICP", "commutativity + ICP"],
+          rows)
+
+
+def part_speed(root):
+    import pyFM.functional
+    import pyFM.mesh
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        pair = load_shared_pair("bench", "faust_5k", "tr_reg_080", "tr_reg_085", root=root)
+    m1 = pyFM.mesh.TriMesh(pair.mesh1.vertices.copy(), pair.mesh1.faces.copy(), area_normalize=True)
+    m2 = pyFM.mesh.TriMesh(pair.mesh2.vertices.copy(), pair.mesh2.faces.copy(), area_normalize=True)
+    rows = []
+    for sub in (5, 1):
+        model = pyFM.functional.FunctionalMapping(m1, m2)
+        model.preprocess(n_descr=100, descr_type="WKS", subsample_step=sub, k_process=100, k_descr=100)
+        b1 = _to_device(pyfm_basis(model.mesh1))
+        b2 = _to_device(pyfm_basis(model.mesh2))
+        d1, d2 = jnp.asarray(model.descr1), jnp.asarray(model.descr2)
+        for k in (30, 50, 100):
+            s = settings_for("comm", k)
+            W = FmapWeights(desc=1.0, lap=1e-3, comm=1.0)
+
+            def ours(method):
+                P = build_problem(b1, b2, d1, d2, s)
+                return solve_fmap(P, W, method=method)
+
+            cells = [str(d1.shape[1]), str(k)]
+            P = build_problem(b1, b2, d1, d2, s)
+            for method in ("dense", "cg"):
+                if method == "dense" and k > 50:
+                    cells += ["-", "-"]
+                    continue
+                t0 = time.perf_counter()
+                jax.block_until_ready(ours(method))
+                compile_s = time.perf_counter() - t0
+                t, (C, info) = median_time(lambda: ours(method), 5)
+                cells += [f"{t:.3f} (+{compile_s:.1f} compile)", f"{float(fmap_energy(C, P, W)):.6g}"]
+                if method == "cg":
+                    cells.append(str(int(info.iterations)))
+                E_ours = float(fmap_energy(C, P, W))
+            S = float(jnp.sum(P.mask))
+            t0 = time.perf_counter()
+            model.fit(K=(k, k), w_descr=1.0, w_lap=1e-3 * S, w_dcomm=1.0, w_orient=0.0,
+                      use_resolvent_laplacian=False, normalize_weights=False)
+            t_py = time.perf_counter() - t0
+            E_py = float(fmap_energy(jnp.asarray(model.FM_12), P, W))
+            cells += [f"{t_py:.2f}", f"{E_py:.6g}", f"{t_py / min(t, 1e9):.1f}x", f"{E_py / E_ours:.4f}"]
+            rows.append(cells)
+            print("  speed", cells, flush=True)
+    table("Speed: FAUST 5k tr_reg_080 -> tr_reg_085, descriptor commutativity (same energy)",
+          ["descriptors", "k", "ours dense s", "ours dense energy", "ours cg s", "ours cg energy",
+           "cg iterations", "pyfmaps s", "pyfmaps energy", "speed-up (cg)", "energy ratio py/ours"],
+          rows)
+
+
+def pyfm_basis(m):
+    """pyfmaps' own basis as a jfmaps Basis, so both libraries solve the very same problem."""
+    from jfmaps import Basis
+
+    return Basis(evecs=np.asarray(m.eigenvectors[:, :100]), evals=np.asarray(m.eigenvalues[:100]),
+                 mass=np.asarray(m.vertex_areas))
+
+
+def part_batch(pairs):
+    chosen = [p for p in pairs if p[0] == "faust_5k"][:10] + [p for p in pairs if p[0] == "tosca_5k"][:6]
+    s = settings_for("comm", 50)
+    W = FmapWeights(desc=1.0, lap=1e-3, comm=1.0)
+    probs = []
+    for _, _, _, (b1, b2), _ in chosen:
+        d1 = compute_descriptors(b1, "wks", 100, subsample=5)
+        d2 = compute_descriptors(b2, "wks", 100, subsample=5)
+        probs.append(build_problem(b1, b2, d1, d2, s))
+    probs = jax.block_until_ready(probs)
+    stacked = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *probs)
+    batched = jax.jit(jax.vmap(lambda p: solve_fmap(p, W, method="cg")))
+    t0 = time.perf_counter()
+    jax.block_until_ready(batched(stacked))
+    c_b = time.perf_counter() - t0
+    jax.block_until_ready(solve_fmap(probs[0], W, method="cg"))
+    t_b, (Cb, _) = median_time(lambda: batched(stacked), 3)
+    t_s, Cs = median_time(lambda: [solve_fmap(p, W, method="cg")[0] for p in probs], 3)
+    diff = max(float(jnp.abs(Cb[i] - Cs[i]).max()) for i in range(16))
+    table("Batch: 16 pairs, k = 50, 20 WKS, descriptor commutativity (cg)",
+          ["vmapped call s", "compile s", "16 sequential calls s", "ratio", "max |C_vmap - C_loop|"],
+          [[f"{t_b:.3f}", f"{c_b:.1f}", f"{t_s:.3f}", f"{t_s / t_b:.2f}", f"{diff:.1e}"]])
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--part", choices=("fig24", "fig21", "speed", "batch", "all"), default="all")
+    args = ap.parse_args()
+    root = shared_root()
+    print(f"machine: {machine()}")
+    if args.part == "speed":
+        part_speed(root)
+        return
+    pairs = load_pairs(root)
+    parts = ("fig24", "fig21", "speed", "batch") if args.part == "all" else (args.part,)
+    for part in parts:
+        if part == "speed":
+            part_speed(root)
+        else:
+            globals()[f"part_{part}"](pairs)
+
+
+if __name__ == "__main__":
+    main()
