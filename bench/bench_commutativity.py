@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import statistics
+from functools import partial
 import time
 import warnings
 
@@ -51,6 +52,7 @@ from jfmaps import (
     wks_energies,
 )
 from jfmaps.fmap import FmapWeights, fmap_energy, solve_fmap
+from jfmaps.fmap.problem import DENSE_MAX_UNKNOWNS
 from jfmaps.pipeline import MatchSettings, _to_device, build_problem, fit_fmap
 from jfmaps.refine import icp_refine
 
@@ -158,6 +160,12 @@ def part_fig21(pairs):
           rows)
 
 
+@partial(jax.jit, static_argnames=("settings", "method", "tol"))
+def _fit(b1, b2, d1, d2, settings, method, tol):
+    P = build_problem(b1, b2, d1, d2, settings)
+    return solve_fmap(P, FmapWeights(desc=1.0, lap=1e-3, comm=1.0), method=method, tol=tol)
+
+
 def part_speed(root):
     import pyFM.functional
     import pyFM.mesh
@@ -167,6 +175,7 @@ def part_speed(root):
         pair = load_shared_pair("bench", "faust_5k", "tr_reg_080", "tr_reg_085", root=root)
     m1 = pyFM.mesh.TriMesh(pair.mesh1.vertices.copy(), pair.mesh1.faces.copy(), area_normalize=True)
     m2 = pyFM.mesh.TriMesh(pair.mesh2.vertices.copy(), pair.mesh2.faces.copy(), area_normalize=True)
+    W = FmapWeights(desc=1.0, lap=1e-3, comm=1.0)
     rows = []
     for sub in (5, 1):
         model = pyFM.functional.FunctionalMapping(m1, m2)
@@ -176,38 +185,33 @@ def part_speed(root):
         d1, d2 = jnp.asarray(model.descr1), jnp.asarray(model.descr2)
         for k in (30, 50, 100):
             s = settings_for("comm", k)
-            W = FmapWeights(desc=1.0, lap=1e-3, comm=1.0)
-
-            def ours(method):
-                P = build_problem(b1, b2, d1, d2, s)
-                return solve_fmap(P, W, method=method)
-
-            cells = [str(d1.shape[1]), str(k)]
             P = build_problem(b1, b2, d1, d2, s)
-            for method in ("dense", "cg"):
-                if method == "dense" and k > 50:
-                    cells += ["-", "-"]
-                    continue
-                t0 = time.perf_counter()
-                jax.block_until_ready(ours(method))
-                compile_s = time.perf_counter() - t0
-                t, (C, info) = median_time(lambda: ours(method), 5)
-                cells += [f"{t:.3f} (+{compile_s:.1f} compile)", f"{float(fmap_energy(C, P, W)):.6g}"]
-                if method == "cg":
-                    cells.append(str(int(info.iterations)))
-                E_ours = float(fmap_energy(C, P, W))
             S = float(jnp.sum(P.mask))
-            t0 = time.perf_counter()
-            model.fit(K=(k, k), w_descr=1.0, w_lap=1e-3 * S, w_dcomm=1.0, w_orient=0.0,
-                      use_resolvent_laplacian=False, normalize_weights=False)
-            t_py = time.perf_counter() - t0
+            times_py = []
+            for _ in range(3):
+                t0 = time.perf_counter()
+                model.fit(K=(k, k), w_descr=1.0, w_lap=1e-3 * S, w_dcomm=1.0, w_orient=0.0,
+                          use_resolvent_laplacian=False, normalize_weights=False)
+                times_py.append(time.perf_counter() - t0)
+            t_py = statistics.median(times_py)
             E_py = float(fmap_energy(jnp.asarray(model.FM_12), P, W))
-            cells += [f"{t_py:.2f}", f"{E_py:.6g}", f"{t_py / min(t, 1e9):.1f}x", f"{E_py / E_ours:.4f}"]
+            cells = [str(d1.shape[1]), str(k), f"{t_py:.3f}", f"{E_py:.5g}"]
+            for tol in (1e-10, 1e-3):
+                t0 = time.perf_counter()
+                jax.block_until_ready(_fit(b1, b2, d1, d2, s, "auto", tol))
+                compile_s = time.perf_counter() - t0
+                t, (C, info) = median_time(lambda: _fit(b1, b2, d1, d2, s, "auto", tol), 5)
+                E = float(fmap_energy(C, P, W))
+                method = "dense" if k * k <= DENSE_MAX_UNKNOWNS else f"cg {int(info.iterations)} it"
+                cells += [f"{t:.3f} (+{compile_s:.1f})", method, f"{E:.5g}", f"{t_py / t:.1f}x",
+                          f"{E_py / E:.3f}"]
             rows.append(cells)
             print("  speed", cells, flush=True)
-    table("Speed: FAUST 5k tr_reg_080 -> tr_reg_085, descriptor commutativity (same energy)",
-          ["descriptors", "k", "ours dense s", "ours dense energy", "ours cg s", "ours cg energy",
-           "cg iterations", "pyfmaps s", "pyfmaps energy", "speed-up (cg)", "energy ratio py/ours"],
+    table("Speed: FAUST 5k tr_reg_080 -> tr_reg_085, descriptor commutativity (same energy, "
+          "same basis and descriptors: pyfmaps')",
+          ["descriptors", "k", "pyfmaps fit s", "pyfmaps energy",
+           "ours exact s (+compile)", "method", "energy", "speed-up", "pyfmaps/ours energy",
+           "ours tol 1e-3 s (+compile)", "method", "energy", "speed-up", "pyfmaps/ours energy"],
           rows)
 
 
