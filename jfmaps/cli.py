@@ -110,6 +110,12 @@ def _run_match(mesh1, mesh2, args, load_s: float, out: Path, report: dict):
             **times,
         }
     )
+    if res.info is not None:
+        report["solver"] = {
+            "residual": float(res.info.residual),
+            "iterations": int(res.info.iterations),
+            "converged": bool(res.info.converged),
+        }
     return res
 
 
