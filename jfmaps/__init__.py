@@ -27,6 +27,7 @@ from .io import read_landmarks, read_p2p, read_vts, write_p2p
 from .laplacian import cotangent_stiffness, laplacian, lumped_mass
 from .mesh import Mesh, MeshError, MeshReport, MeshWarning, load_mesh, normalize_mesh, save_mesh, validate_mesh
 from .pipeline import MatchResult, MatchSettings, constant_column, fit_fmap, match
+from .refine import icp_refine, orthonormal_projection
 from .spectral import Basis, pad_basis, project, reconstruct, truncate
 
 __version__ = "0.1.0"
@@ -58,6 +59,7 @@ __all__ = [
     "heat_kernel_landmarks",
     "hks",
     "hks_times",
+    "icp_refine",
     "laplacian",
     "laplacian_mask",
     "laplacian_term",
@@ -69,6 +71,7 @@ __all__ = [
     "nn_search",
     "normalize_descriptors",
     "normalize_mesh",
+    "orthonormal_projection",
     "p2p_to_fmap",
     "pad_basis",
     "project",

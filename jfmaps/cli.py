@@ -50,7 +50,9 @@ def _add_match_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--w-lap", type=float, default=d.w_lap, help="Laplacian commutativity weight")
     p.add_argument("--w-comm", type=float, default=d.w_comm, help="descriptor commutativity weight")
     p.add_argument("--w-orient", type=float, default=d.w_orient, help="orientation weight")
-    p.add_argument("--refine", choices=("none",), default=d.refine)
+    p.add_argument("--refine", choices=("none", "icp"), default=d.refine,
+                   help="refinement of the map (icp: Ovsjanikov et al. 2012)")
+    p.add_argument("--icp-iters", type=int, default=d.icp_iters, help="ICP iterations")
     p.add_argument("--adjoint", action="store_true", help="adjoint point-map conversion")
     p.add_argument("--no-cache", action="store_true", help="do not read or write the basis cache")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
@@ -73,6 +75,7 @@ def _settings(args):
         w_comm=args.w_comm,
         w_orient=args.w_orient,
         refine=args.refine,
+        icp_iters=args.icp_iters,
         adjoint=args.adjoint,
     )
 

@@ -34,6 +34,7 @@ from .fmap import (
 )
 from .geometry import compute_face_geometry
 from .mesh import Mesh, normalize_mesh
+from .refine import icp_refine
 from .spectral import Basis, project, truncate
 
 __all__ = [
@@ -48,7 +49,7 @@ __all__ = [
     "SolverKind",
 ]
 
-RefineKind = Literal["none"]
+RefineKind = Literal["none", "icp"]
 SolverKind = Literal["std", "comm"]
 OrientKind = Literal["none", "preserve", "reverse"]
 
@@ -72,7 +73,9 @@ class MatchSettings:
         w_desc, w_lap, w_comm, w_orient: weights of descriptor preservation, Laplacian
             commutativity, descriptor commutativity and orientation (meshes are scaled to
             unit area first, so these are scale-free).
-        refine: ``"none"``.
+        refine: ``"none"`` or ``"icp"`` (`jfmaps.refine.icp_refine`, ``icp_iters``
+            iterations at size k).
+        icp_iters: ICP iterations.
         fix_constant: fix ``C e_1`` to the value every point map gives (constants to
             constants), as the thesis' theorem 2.4.2 assumes.
         adjoint: use the adjoint conversion to a point map.
@@ -92,12 +95,13 @@ class MatchSettings:
     w_comm: float = 1.0
     w_orient: float = 1e-3
     refine: RefineKind = "none"
+    icp_iters: int = 10
     fix_constant: bool = True
     adjoint: bool = False
     mass: Literal["barycentric", "voronoi"] = "barycentric"
 
     def __post_init__(self):
-        for name in ("k", "k_descr", "n_descr", "subsample"):
+        for name in ("k", "k_descr", "n_descr", "subsample", "icp_iters"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
@@ -111,8 +115,8 @@ class MatchSettings:
             raise ValueError("the orientation term needs solver='comm'")
         if self.mask not in ("standard", "resolvent"):
             raise ValueError(f"mask must be 'standard' or 'resolvent', got {self.mask!r}")
-        if self.refine not in ("none",):
-            raise ValueError(f"refine must be 'none', got {self.refine!r}")
+        if self.refine not in ("none", "icp"):
+            raise ValueError(f"refine must be 'none' or 'icp', got {self.refine!r}")
         weights = {n: getattr(self, n) for n in ("w_desc", "w_lap", "w_comm", "w_orient")}
         if not all(w >= 0 for w in weights.values()) or self.w_desc + self.w_lap + self.w_comm <= 0:
             raise ValueError(f"weights must be non-negative and not all zero, got {weights}")
@@ -230,7 +234,7 @@ def match(
     Steps: scale both meshes to unit area; eigenbases of size ``max(k, k_descr)``;
     descriptors (WKS/HKS, normalised); exact solve of the map energy at size k (by
     default the full energy with descriptor commutativity, thesis ch. 2); conversion to a
-    point map by nearest neighbours in the spectral embedding.
+    point map by nearest neighbours in the spectral embedding, after optional ICP.
 
     Args:
         mesh1: source shape (shape 1).
@@ -290,10 +294,14 @@ def match(
     timings["fit_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
+    b1, b2 = truncate(basis1, settings.k), truncate(basis2, settings.k)
+    if settings.refine == "icp":
+        C_12 = jax.block_until_ready(
+            icp_refine(C_12, b1, b2, n_iter=settings.icp_iters, adjoint=settings.adjoint)
+        )
     timings["refine_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    b1, b2 = truncate(basis1, settings.k), truncate(basis2, settings.k)
     p2p_21 = np.asarray(fmap_to_p2p(C_12, b1, b2, adjoint=settings.adjoint))
     timings["p2p_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_start

@@ -16,11 +16,20 @@ def test_match_sample_pair(sample_pair):
 @pytest.mark.parametrize(
     "kw, match_",
     [({"k": 0}, "positive integer"), ({"descriptor": "shot"}, "descriptor"),
-     ({"w_desc": -1.0}, "non-negative"), ({"mask": "x"}, "mask")],
+     ({"w_desc": -1.0}, "non-negative"), ({"mask": "x"}, "mask"), ({"solver": "x"}, "solver"),
+     ({"orient": "x"}, "orient"), ({"solver": "std", "orient": "preserve"}, "needs solver"),
+     ({"refine": "zoomout"}, "refine")],
 )
 def test_bad_settings(kw, match_):
     with pytest.raises(ValueError, match=match_):
         MatchSettings(**kw)
+
+
+def test_icp_refine_in_pipeline(sample_pair):
+    res = match(sample_pair.mesh1, sample_pair.mesh2, k=30, refine="icp", icp_iters=5)
+    np.testing.assert_allclose(res.C_12.T @ res.C_12, np.eye(30), atol=1e-8)
+    assert res.timings["refine_s"] > 0
+    assert bool(res.info.converged)
 
 
 def test_k_too_large(sample_pair):
