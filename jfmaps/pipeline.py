@@ -200,13 +200,13 @@ def fit_fmap(
         C_12 and the solver's `SolveInfo` (None for the direct ``"std"`` solver).
         One compiled program per settings and shapes (operators, solve and all).
     """
-    if settings.solver == "std":
-        b1, b2 = truncate(basis1, settings.k), truncate(basis2, settings.k)
-        F, G = project(b1, descr1), project(b2, descr2)
-        mask = laplacian_mask(b1.evals, b2.evals, settings.mask)
-        c0 = constant_column(b1, b2) if settings.fix_constant else None
-        return solve_standard(F, G, mask, settings.w_desc, settings.w_lap, c0), None
     problem = build_problem(basis1, basis2, descr1, descr2, settings, geom1, geom2)
+    if settings.solver == "std":
+        # under jit the unused operators of the problem are never computed
+        C_12 = solve_standard(
+            problem.F, problem.G, problem.mask, settings.w_desc, settings.w_lap, problem.c0
+        )
+        return C_12, None
     weights = FmapWeights(
         desc=settings.w_desc, lap=settings.w_lap, comm=settings.w_comm, orient=settings.w_orient
     )
