@@ -134,7 +134,8 @@ def load_mesh(path: str | os.PathLike, *, validate: bool = True) -> Mesh:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            tm = trimesh.load(str(p), process=False, force="mesh")
+            # maintain_order: trimesh's OBJ reader otherwise drops unreferenced vertices
+            tm = trimesh.load(str(p), process=False, force="mesh", maintain_order=True)
     except Exception as exc:  # trimesh raises many unrelated types on malformed files
         raise MeshError(f"{p}: cannot be read as a mesh ({type(exc).__name__}: {exc})") from exc
     vertices = np.asarray(getattr(tm, "vertices", np.zeros((0, 3))), dtype=np.float64)
@@ -193,21 +194,39 @@ def atomic_write(path: str | os.PathLike, write) -> None:
 
 
 def save_mesh(mesh: Mesh, path: str | os.PathLike, *, overwrite: bool = False) -> None:
-    """Write a mesh (format from the suffix: .off, .ply, .obj), atomically.
+    """Write a mesh (format from the suffix: .off, .ply, .obj), atomically, keeping every
+    vertex in order (unreferenced ones included). OFF and OBJ are written as text with
+    17 significant digits (exact round trip of float64); PLY through trimesh.
 
     Raises:
         FileExistsError: if ``path`` exists and ``overwrite`` is False.
         MeshError: unsupported suffix.
     """
-    import trimesh
-
     p = Path(path)
-    if p.suffix.lower() not in MESH_SUFFIXES:
+    suffix = p.suffix.lower()
+    if suffix not in MESH_SUFFIXES:
         raise MeshError(f"{p}: unsupported mesh format {p.suffix!r}; use one of {MESH_SUFFIXES}")
     if p.exists() and not overwrite:
         raise FileExistsError(f"{p} exists; pass overwrite=True to replace it")
-    tm = trimesh.Trimesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), process=False)
-    atomic_write(p, lambda tmp: tm.export(tmp, file_type=p.suffix.lower()[1:]))
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces, dtype=np.int64)
+
+    def write(tmp):
+        if suffix == ".ply":
+            import trimesh
+
+            trimesh.Trimesh(v, f, process=False).export(tmp, file_type="ply")
+            return
+        with open(tmp, "w") as fh:
+            if suffix == ".off":
+                fh.write(f"OFF\n{len(v)} {len(f)} 0\n")
+                np.savetxt(fh, v, fmt="%.17g")
+                np.savetxt(fh, np.hstack([np.full((len(f), 1), 3), f]), fmt="%d")
+            else:
+                np.savetxt(fh, v, fmt="v %.17g %.17g %.17g")
+                np.savetxt(fh, f + 1, fmt="f %d %d %d")
+
+    atomic_write(p, write)
 
 
 @dataclasses.dataclass(frozen=True)
