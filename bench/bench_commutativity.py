@@ -196,12 +196,14 @@ def part_speed(root):
             t_py = statistics.median(times_py)
             E_py = float(fmap_energy(jnp.asarray(model.FM_12), P, W))
             cells = [str(d1.shape[1]), str(k), f"{t_py:.3f}", f"{E_py:.5g}"]
-            for tol in (1e-10, 1e-3):
+            f32 = lambda t: jax.tree_util.tree_map(lambda a: jnp.asarray(a, jnp.float32), t)
+            variants = ((1e-10, (b1, b2, d1, d2)), (1e-3, (b1, b2, d1, d2)), (1e-3, f32((b1, b2, d1, d2))))
+            for tol, args_ in variants:
                 t0 = time.perf_counter()
-                jax.block_until_ready(_fit(b1, b2, d1, d2, s, "auto", tol))
+                jax.block_until_ready(_fit(*args_, s, "auto", tol))
                 compile_s = time.perf_counter() - t0
-                t, (C, info) = median_time(lambda: _fit(b1, b2, d1, d2, s, "auto", tol), 5)
-                E = float(fmap_energy(C, P, W))
+                t, (C, info) = median_time(lambda: _fit(*args_, s, "auto", tol), 5)
+                E = float(fmap_energy(jnp.asarray(C, jnp.float64), P, W))
                 method = "dense" if k * k <= DENSE_MAX_UNKNOWNS else f"cg {int(info.iterations)} it"
                 cells += [f"{t:.3f} (+{compile_s:.1f})", method, f"{E:.5g}", f"{t_py / t:.1f}x",
                           f"{E_py / E:.3f}"]
@@ -211,7 +213,8 @@ def part_speed(root):
           "same basis and descriptors: pyfmaps')",
           ["descriptors", "k", "pyfmaps fit s", "pyfmaps energy",
            "ours exact s (+compile)", "method", "energy", "speed-up", "pyfmaps/ours energy",
-           "ours tol 1e-3 s (+compile)", "method", "energy", "speed-up", "pyfmaps/ours energy"],
+           "ours tol 1e-3 s (+compile)", "method", "energy", "speed-up", "pyfmaps/ours energy",
+           "ours float32 tol 1e-3 s (+compile)", "method", "energy", "speed-up", "pyfmaps/ours energy"],
           rows)
 
 
