@@ -195,7 +195,13 @@ def part_speed(root):
                 times_py.append(time.perf_counter() - t0)
             t_py = statistics.median(times_py)
             E_py = float(fmap_energy(jnp.asarray(model.FM_12), P, W))
-            cells = [str(d1.shape[1]), str(k), f"{t_py:.3f}", f"{E_py:.5g}"]
+            t0 = time.perf_counter()
+            model.fit(K=(k, k), w_descr=1.0, w_lap=1e-3 * S, w_dcomm=1.0, w_orient=0.0,
+                      use_resolvent_laplacian=False, normalize_weights=False, factr=1e2, pgtol=1e-12)
+            t_tight = time.perf_counter() - t0
+            E_tight = float(fmap_energy(jnp.asarray(model.FM_12), P, W))
+            cells = [str(d1.shape[1]), str(k), f"{t_py:.3f}", f"{E_py:.5g}", f"{t_tight:.2f}",
+                     f"{E_tight:.5g}"]
             f32 = lambda t: jax.tree_util.tree_map(lambda a: jnp.asarray(a, jnp.float32), t)
             variants = ((1e-10, (b1, b2, d1, d2)), (1e-3, (b1, b2, d1, d2)), (1e-3, f32((b1, b2, d1, d2))))
             for tol, args_ in variants:
@@ -211,7 +217,8 @@ def part_speed(root):
             print("  speed", cells, flush=True)
     table("Speed: FAUST 5k tr_reg_080 -> tr_reg_085, descriptor commutativity (same energy, "
           "same basis and descriptors: pyfmaps')",
-          ["descriptors", "k", "pyfmaps fit s", "pyfmaps energy",
+          ["descriptors", "k", "pyfmaps fit s", "pyfmaps energy", "pyfmaps tight s",
+           "pyfmaps tight energy",
            "ours exact s (+compile)", "method", "energy", "speed-up", "pyfmaps/ours energy",
            "ours tol 1e-3 s (+compile)", "method", "energy", "speed-up", "pyfmaps/ours energy",
            "ours float32 tol 1e-3 s (+compile)", "method", "energy", "speed-up", "pyfmaps/ours energy"],
