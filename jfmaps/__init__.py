@@ -27,7 +27,7 @@ from .io import read_landmarks, read_p2p, read_vts, write_p2p
 from .laplacian import cotangent_stiffness, laplacian, lumped_mass
 from .mesh import Mesh, MeshError, MeshReport, MeshWarning, load_mesh, normalize_mesh, save_mesh, validate_mesh
 from .pipeline import MatchResult, MatchSettings, constant_column, fit_fmap, match
-from .refine import icp_refine, orthonormal_projection
+from .refine import icp_refine, orthonormal_projection, zoomout_refine
 from .spectral import Basis, pad_basis, project, reconstruct, truncate
 
 __version__ = "0.1.0"
@@ -90,4 +90,5 @@ __all__ = [
     "wks",
     "wks_energies",
     "write_p2p",
+    "zoomout_refine",
 ]

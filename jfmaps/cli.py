@@ -50,8 +50,10 @@ def _add_match_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--w-lap", type=float, default=d.w_lap, help="Laplacian commutativity weight")
     p.add_argument("--w-comm", type=float, default=d.w_comm, help="descriptor commutativity weight")
     p.add_argument("--w-orient", type=float, default=d.w_orient, help="orientation weight")
-    p.add_argument("--refine", choices=("none", "icp"), default=d.refine,
-                   help="refinement of the map (icp: Ovsjanikov et al. 2012)")
+    p.add_argument("--refine", choices=("none", "icp", "zoomout"), default=d.refine,
+                   help="refinement (icp: Ovsjanikov et al. 2012; zoomout: Melzi et al. 2019)")
+    p.add_argument("--k-final", type=int, default=d.k_final, help="ZoomOut's final basis size")
+    p.add_argument("--zoomout-step", type=int, default=d.zoomout_step, help="ZoomOut's step")
     p.add_argument("--icp-iters", type=int, default=d.icp_iters, help="ICP iterations")
     p.add_argument("--adjoint", action="store_true", help="adjoint point-map conversion")
     p.add_argument("--no-cache", action="store_true", help="do not read or write the basis cache")
@@ -76,6 +78,8 @@ def _settings(args):
         w_orient=args.w_orient,
         refine=args.refine,
         icp_iters=args.icp_iters,
+        k_final=args.k_final,
+        zoomout_step=args.zoomout_step,
         adjoint=args.adjoint,
     )
 

@@ -34,7 +34,7 @@ from .fmap import (
 )
 from .geometry import compute_face_geometry
 from .mesh import Mesh, normalize_mesh
-from .refine import icp_refine
+from .refine import icp_refine, zoomout_refine
 from .spectral import Basis, project, truncate
 
 __all__ = [
@@ -49,7 +49,7 @@ __all__ = [
     "SolverKind",
 ]
 
-RefineKind = Literal["none", "icp"]
+RefineKind = Literal["none", "icp", "zoomout"]
 SolverKind = Literal["std", "comm"]
 OrientKind = Literal["none", "preserve", "reverse"]
 
@@ -73,9 +73,11 @@ class MatchSettings:
         w_desc, w_lap, w_comm, w_orient: weights of descriptor preservation, Laplacian
             commutativity, descriptor commutativity and orientation (meshes are scaled to
             unit area first, so these are scale-free).
-        refine: ``"none"`` or ``"icp"`` (`jfmaps.refine.icp_refine`, ``icp_iters``
-            iterations at size k).
+        refine: ``"none"``, ``"icp"`` (`jfmaps.refine.icp_refine`, ``icp_iters``
+            iterations at size k) or ``"zoomout"`` (`jfmaps.refine.zoomout_refine` from k
+            to ``k_final`` by ``zoomout_step``; the point map is then taken at k_final).
         icp_iters: ICP iterations.
+        k_final, zoomout_step: ZoomOut's final size and step.
         fix_constant: fix ``C e_1`` to the value every point map gives (constants to
             constants), as the thesis' theorem 2.4.2 assumes.
         adjoint: use the adjoint conversion to a point map.
@@ -96,12 +98,14 @@ class MatchSettings:
     w_orient: float = 1e-3
     refine: RefineKind = "none"
     icp_iters: int = 10
+    k_final: int = 100
+    zoomout_step: int = 5
     fix_constant: bool = True
     adjoint: bool = False
     mass: Literal["barycentric", "voronoi"] = "barycentric"
 
     def __post_init__(self):
-        for name in ("k", "k_descr", "n_descr", "subsample", "icp_iters"):
+        for name in ("k", "k_descr", "n_descr", "subsample", "icp_iters", "k_final", "zoomout_step"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
@@ -115,8 +119,10 @@ class MatchSettings:
             raise ValueError("the orientation term needs solver='comm'")
         if self.mask not in ("standard", "resolvent"):
             raise ValueError(f"mask must be 'standard' or 'resolvent', got {self.mask!r}")
-        if self.refine not in ("none", "icp"):
-            raise ValueError(f"refine must be 'none' or 'icp', got {self.refine!r}")
+        if self.refine not in ("none", "icp", "zoomout"):
+            raise ValueError(f"refine must be 'none', 'icp' or 'zoomout', got {self.refine!r}")
+        if self.refine == "zoomout" and self.k_final <= self.k:
+            raise ValueError(f"k_final ({self.k_final}) must exceed k ({self.k}) for ZoomOut")
         weights = {n: getattr(self, n) for n in ("w_desc", "w_lap", "w_comm", "w_orient")}
         if not all(w >= 0 for w in weights.values()) or self.w_desc + self.w_lap + self.w_comm <= 0:
             raise ValueError(f"weights must be non-negative and not all zero, got {weights}")
@@ -128,9 +134,10 @@ class MatchResult:
 
     Attributes:
         p2p_21: (n2,) int point map, target vertex -> source vertex.
-        C_12: (k, k) functional map.
+        C_12: (k, k) functional map ((k_final, k_final) after ZoomOut).
         info: `SolveInfo` of the solver (None for ``solver="std"``, which is direct).
-        basis1, basis2: the bases used (of the unit-area meshes), size max(k, k_descr).
+        basis1, basis2: the bases used (of the unit-area meshes), size
+            max(k, k_descr, k_final if ZoomOut).
         timings: wall times in seconds per stage: basis_s, descr_s, fit_s, refine_s,
             p2p_s, total_s (compilation included on a first call).
         settings: the `MatchSettings` used.
@@ -261,11 +268,12 @@ def match(
     settings = dataclasses.replace(settings or MatchSettings(), **overrides)
     if settings.k > settings.k_descr:
         settings = dataclasses.replace(settings, k_descr=settings.k)
+    k_out = settings.k_final if settings.refine == "zoomout" else settings.k
     t_start = time.perf_counter()
     timings = {}
 
     t0 = time.perf_counter()
-    k_basis = settings.k_descr
+    k_basis = max(settings.k_descr, k_out)
     unit = [normalize_mesh(m, center=False) for m in (mesh1, mesh2)]
     bases = [compute_basis(m, k_basis, mass=settings.mass, cache_dir=cache_dir) for m in unit]
     basis1, basis2 = (_to_device(b) for b in bases)
@@ -298,6 +306,12 @@ def match(
     if settings.refine == "icp":
         C_12 = jax.block_until_ready(
             icp_refine(C_12, b1, b2, n_iter=settings.icp_iters, adjoint=settings.adjoint)
+        )
+    elif settings.refine == "zoomout":
+        b1, b2 = truncate(basis1, k_out), truncate(basis2, k_out)
+        C_12 = jax.block_until_ready(
+            zoomout_refine(C_12, b1, b2, k_final=k_out, step=settings.zoomout_step,
+                           adjoint=settings.adjoint)
         )
     timings["refine_s"] = time.perf_counter() - t0
 

@@ -4,6 +4,13 @@ ICP (Ovsjanikov et al., "Functional maps", SIGGRAPH 2012, section 6.1): alternat
 point map of the current C_12 and the closest orthonormal map to the functional map of
 that point map (orthogonal Procrustes by SVD), until C stops moving or a fixed number of
 iterations. One compiled program per shape signature.
+
+ZoomOut (Melzi, Ren, Rodola, Sharma, Wonka & Ovsjanikov, "ZoomOut: spectral upsampling
+for efficient shape correspondence", SIGGRAPH Asia 2019): from a small map, alternate the
+point map at the current size k and the functional map of that point map at size
+k + step, up to k_final. All arrays keep the final size, with an active-size mask, inside
+one `lax.fori_loop`: the whole refinement is one compiled program, which a second pair of
+the same sizes reuses.
 """
 
 from __future__ import annotations
@@ -16,7 +23,7 @@ import jax.numpy as jnp
 from .convert import fmap_to_p2p, p2p_to_fmap
 from .spectral import Basis
 
-__all__ = ["icp_refine", "orthonormal_projection"]
+__all__ = ["icp_refine", "orthonormal_projection", "zoomout_refine"]
 
 
 def orthonormal_projection(C: jax.Array) -> jax.Array:
@@ -67,3 +74,61 @@ def icp_refine(
 
     C, _, _ = jax.lax.while_loop(cond, body, (C_12, jnp.array(jnp.inf, C_12.dtype), 0))
     return C
+
+
+def _masked(basis: Basis, k: jax.Array, k_max: int) -> Basis:
+    """The first k_max basis functions with those past the active size k zeroed."""
+    active = (jnp.arange(k_max) < k).astype(basis.evecs.dtype)
+    return Basis(evecs=basis.evecs[:, :k_max] * active, evals=basis.evals[:k_max], mass=basis.mass)
+
+
+@partial(jax.jit, static_argnames=("k_final", "step", "adjoint"))
+def zoomout_refine(
+    C_12: jax.Array,
+    basis1: Basis,
+    basis2: Basis,
+    k_final: int,
+    step: int = 1,
+    adjoint: bool = False,
+) -> jax.Array:
+    """ZoomOut from a square map C_12 (k0, k0) to size (k_final, k_final) (module doc).
+
+    Iterations: sizes k0 + step, k0 + 2 step, ..., up to k_final (the last step is cut
+    to land exactly on k_final). Each computes the point map at the current size and the
+    functional map of that point map at the next size.
+
+    Args:
+        C_12: (k0, k0) initial map.
+        basis1, basis2: bases with at least k_final functions.
+        k_final: final size (static).
+        step: size increase per iteration (static).
+        adjoint: use the adjoint point-map conversion.
+
+    Returns:
+        C_12 (k_final, k_final). Convert with `fmap_to_p2p` for the final point map.
+
+    Example:
+        >>> C = zoomout_refine(C_30, basis1, basis2, k_final=100, step=5)  # doctest: +SKIP
+    """
+    k0 = C_12.shape[0]
+    if C_12.shape[0] != C_12.shape[1]:
+        raise ValueError(f"ZoomOut starts from a square map, got {C_12.shape}")
+    if not k0 < k_final <= min(basis1.k, basis2.k):
+        raise ValueError(
+            f"k_final={k_final} must exceed the initial size {k0} and fit both bases "
+            f"({basis1.k}, {basis2.k})"
+        )
+    if step < 1:
+        raise ValueError(f"step must be >= 1, got {step}")
+    n_iter = -(-(k_final - k0) // step)
+    C = jnp.zeros((k_final, k_final), C_12.dtype).at[:k0, :k0].set(C_12)
+
+    def body(i, C):
+        k_cur = jnp.minimum(k0 + i * step, k_final)
+        k_next = jnp.minimum(k_cur + step, k_final)
+        p2p_21 = fmap_to_p2p(C, _masked(basis1, k_cur, k_final), _masked(basis2, k_cur, k_final),
+                             adjoint=adjoint)
+        return p2p_to_fmap(p2p_21, _masked(basis1, k_next, k_final), _masked(basis2, k_next, k_final),
+                           k1=k_final, k2=k_final)
+
+    return jax.lax.fori_loop(0, n_iter, body, C)

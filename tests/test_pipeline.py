@@ -18,7 +18,7 @@ def test_match_sample_pair(sample_pair):
     [({"k": 0}, "positive integer"), ({"descriptor": "shot"}, "descriptor"),
      ({"w_desc": -1.0}, "non-negative"), ({"mask": "x"}, "mask"), ({"solver": "x"}, "solver"),
      ({"orient": "x"}, "orient"), ({"solver": "std", "orient": "preserve"}, "needs solver"),
-     ({"refine": "zoomout"}, "refine")],
+     ({"refine": "x"}, "refine"), ({"refine": "zoomout", "k": 50, "k_final": 40}, "k_final")],
 )
 def test_bad_settings(kw, match_):
     with pytest.raises(ValueError, match=match_):
@@ -30,6 +30,15 @@ def test_icp_refine_in_pipeline(sample_pair):
     np.testing.assert_allclose(res.C_12.T @ res.C_12, np.eye(30), atol=1e-8)
     assert res.timings["refine_s"] > 0
     assert bool(res.info.converged)
+
+
+def test_zoomout_in_pipeline(sample_pair):
+    res = match(sample_pair.mesh1, sample_pair.mesh2, k=20, refine="zoomout", k_final=60, zoomout_step=10)
+    assert res.C_12.shape == (60, 60) and res.basis1.k >= 60
+    err = geodesic_errors(sample_pair.mesh1, res.p2p_21, sample_pair.gt)
+    base = geodesic_errors(sample_pair.mesh1, match(sample_pair.mesh1, sample_pair.mesh2, k=20).p2p_21,
+                           sample_pair.gt)
+    assert err.mean < base.mean
 
 
 def test_k_too_large(sample_pair):

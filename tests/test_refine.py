@@ -31,3 +31,50 @@ def test_icp_no_recompilation(sample_bases):
     size = icp_refine._cache_size()
     icp_refine(C * 0.9, b1, b2, n_iter=3)
     assert icp_refine._cache_size() == size
+
+
+def zoomout_reference(C, b1, b2, k_final, step):
+    """Growing-shape ZoomOut, written independently of the masked implementation."""
+    k = C.shape[0]
+    while k < k_final:
+        k_next = min(k + step, k_final)
+        t1, t2 = truncate(b1, k), truncate(b2, k)
+        p2p = fmap_to_p2p(C, t1, t2)
+        C = p2p_to_fmap(p2p, truncate(b1, k_next), truncate(b2, k_next))
+        k = k_next
+    return C
+
+
+def test_masked_zoomout_equals_growing_reference(sample_bases):
+    from jfmaps.refine import zoomout_refine
+
+    b1, b2 = (_to_device(truncate(b, 40)) for b in sample_bases)
+    C0 = p2p_to_fmap(jnp.asarray(np.random.default_rng(2).integers(0, b1.n, b2.n)), truncate(b1, 10),
+                     truncate(b2, 10))
+    C0 = 0.5 * C0 + 0.5 * p2p_to_fmap(jnp.arange(b2.n), truncate(b1, 10), truncate(b2, 10))
+    for step in (1, 4, 7):
+        ref = zoomout_reference(C0, b1, b2, 40, step)
+        np.testing.assert_allclose(zoomout_refine(C0, b1, b2, k_final=40, step=step), ref, atol=1e-10)
+
+
+def test_zoomout_keeps_ground_truth(sample_pair, sample_bases):
+    from jfmaps.refine import zoomout_refine
+
+    b1, b2 = (_to_device(b) for b in sample_bases)
+    gt = Correspondence.identity(b1.n)
+    C0 = p2p_to_fmap(jnp.arange(b2.n), truncate(b1, 20), truncate(b2, 20))
+    C = zoomout_refine(C0, b1, b2, k_final=60, step=5)
+    err0 = geodesic_errors(sample_pair.mesh1, fmap_to_p2p(p2p_to_fmap(jnp.arange(b2.n), b1, b2), b1, b2), gt).mean
+    err = geodesic_errors(sample_pair.mesh1, fmap_to_p2p(C, b1, b2), gt).mean
+    assert err <= err0 + 1e-3  # as good as the ground truth's own round trip at k = 60
+
+
+def test_zoomout_no_recompilation(sample_bases):
+    from jfmaps.refine import zoomout_refine
+
+    b1, b2 = (_to_device(truncate(b, 30)) for b in sample_bases)
+    C0 = p2p_to_fmap(jnp.arange(b2.n), truncate(b1, 10), truncate(b2, 10))
+    zoomout_refine(C0, b1, b2, k_final=30, step=5)
+    size = zoomout_refine._cache_size()
+    zoomout_refine(C0 * 0.9, b1, b2, k_final=30, step=5)
+    assert zoomout_refine._cache_size() == size
