@@ -18,7 +18,6 @@ import numpy as np
 from _common import machine, median_time, shared_root
 
 import jax
-import jax.numpy as jnp
 from jfmaps import compute_basis, compute_descriptors, load_mesh
 from jfmaps.pipeline import _to_device
 

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from conftest import grid, icosphere, shared_path
-from jfmaps import BasisError, Mesh, compute_basis, load_mesh, project, reconstruct, truncate
+from jfmaps import BasisError, compute_basis, load_mesh, project, reconstruct, truncate
 from jfmaps.basis import sign_fix
 
 

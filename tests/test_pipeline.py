@@ -42,7 +42,6 @@ def test_zoomout_in_pipeline(sample_pair):
 
 
 def test_k_too_large(sample_pair):
-    from jfmaps import Mesh
     from conftest import icosphere
 
     m = icosphere(1)

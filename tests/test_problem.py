@@ -5,8 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jfmaps import compute_descriptors, load_sample_pair, normalize_mesh, truncate
-from jfmaps.fmap import FmapProblem, FmapWeights, fmap_energy, multiplication_operators, solve_fmap
+from jfmaps import compute_descriptors, normalize_mesh, truncate
+from jfmaps.fmap import FmapWeights, fmap_energy, multiplication_operators, solve_fmap
 from jfmaps.geometry import compute_face_geometry
 from jfmaps.pipeline import MatchSettings, _to_device, build_problem
 
@@ -128,7 +128,6 @@ def test_grad_wrt_weights_matches_finite_differences(pair_data, method):
 def test_grad_wrt_descriptors_flows(pair_data):
     b1, b2, d1, d2, _ = pair_data
     k = 12
-    t1, t2 = truncate(b1, k), truncate(b2, k)
 
     def loss(scale):
         s = MatchSettings(k=k, orient="none")

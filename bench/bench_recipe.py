@@ -1,0 +1,154 @@
+"""Matching recipes with ZoomOut on the bench pairs, jfmaps vs pyfmaps 1.3.1, and ZoomOut's
+speed on FAUST 5k and the TOSCA high-resolution cat.
+
+Usage: python bench/bench_recipe.py [--part {accuracy,speed,all}]
+
+accuracy: all 17 bench pairs (10 FAUST 5k, 7 TOSCA 5k), no landmarks.
+  jfmaps: `match(..., refine="zoomout")`: the default recipe (k = 30, 20 WKS, descriptor
+  commutativity + orientation) then ZoomOut 30 -> 100, step 5.
+  pyfmaps: its documented recipe: preprocess(n_descr=100, descr_type="WKS",
+  subsample_step=5, k_process=200), fit(K=30) with its default weights (w_descr=0.1,
+  w_lap=1e-3, w_dcomm=1, resolvent mask, normalised weights), then its ZoomOut to 100
+  (nit=14, step=5) and the point map.
+  Both scored by the same evaluator (mean geodesic error / sqrt(area), Dijkstra on the edge
+  graph), direct and symmetry-aware; "flipped" = closer to the mirrored ground truth.
+speed: ZoomOut 30 -> 100 (step 5) from the same initial map, jfmaps (compiled; compile
+  time apart) vs pyfmaps, on FAUST 5k tr_reg_080 -> tr_reg_085 and on TOSCA hires
+  cat0 -> cat1 (27,894 vertices).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+import warnings
+
+import numpy as np
+from _common import machine, median_time, shared_root
+
+import jax
+import jax.numpy as jnp
+from jfmaps import (
+    compute_basis,
+    fmap_to_p2p,
+    geodesic_errors,
+    load_mesh,
+    load_shared_pair,
+    match,
+    normalize_mesh,
+    shared_pairs,
+)
+from jfmaps.pipeline import _to_device
+from jfmaps.refine import zoomout_refine
+
+
+def pyfmaps_recipe(mesh1, mesh2):
+    import pyFM.functional
+    import pyFM.mesh
+
+    t0 = time.perf_counter()
+    m1 = pyFM.mesh.TriMesh(mesh1.vertices.copy(), mesh1.faces.copy(), area_normalize=True)
+    m2 = pyFM.mesh.TriMesh(mesh2.vertices.copy(), mesh2.faces.copy(), area_normalize=True)
+    model = pyFM.functional.FunctionalMapping(m1, m2)
+    model.preprocess(n_descr=100, descr_type="WKS", subsample_step=5, k_process=200)
+    model.fit(K=(30, 30))
+    C = model.zoomout_refine(nit=14, step=5)
+    p2p = model.get_p2p(FM=C)
+    return p2p, time.perf_counter() - t0
+
+
+def part_accuracy(root):
+    rows, summary = [], {}
+    first = True
+    for set_name in ("faust_5k", "tosca_5k"):
+        for a, b in shared_pairs("bench", set_name, root=root):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                pair = load_shared_pair("bench", set_name, a, b, root=root)
+            if first:
+                match(pair.mesh1, pair.mesh2, refine="zoomout")  # compile once
+                first = False
+            t0 = time.perf_counter()
+            res = match(pair.mesh1, pair.mesh2, refine="zoomout")
+            t_ours = time.perf_counter() - t0
+            e_ours = geodesic_errors(pair.mesh1, res.p2p_21, pair.gt)
+            p2p_py, t_py = pyfmaps_recipe(pair.mesh1, pair.mesh2)
+            e_py = geodesic_errors(pair.mesh1, p2p_py, pair.gt)
+            summary.setdefault(set_name, []).append(
+                (e_ours.mean, e_ours.mean_sym, e_py.mean, e_py.mean_sym, e_ours.flipped, e_py.flipped,
+                 t_ours, t_py))
+            rows.append([f"{a}-{b}", f"{e_ours.mean:.4f} / {e_ours.mean_sym:.4f}",
+                         "yes" if e_ours.flipped else "no", f"{t_ours:.2f}",
+                         f"{e_py.mean:.4f} / {e_py.mean_sym:.4f}", "yes" if e_py.flipped else "no",
+                         f"{t_py:.2f}"])
+            print("  ", rows[-1], flush=True)
+    print("\n| pair | jfmaps err (direct / sym) | flipped | s | pyfmaps err | flipped | s |")
+    print("|---|---|---|---|---|---|---|")
+    for r in rows:
+        print("| " + " | ".join(r) + " |")
+    print("\n| set | pairs | jfmaps mean err | pyfmaps mean err | flipped (ours / py) | "
+          "median s (ours / py) |")
+    print("|---|---|---|---|---|---|")
+    for set_name, r in summary.items():
+        arr = np.array([x[:4] for x in r])
+        fl = (sum(x[4] for x in r), sum(x[5] for x in r))
+        print(f"| {set_name} | {len(r)} | {arr[:, 0].mean():.4f} / {arr[:, 1].mean():.4f} | "
+              f"{arr[:, 2].mean():.4f} / {arr[:, 3].mean():.4f} | {fl[0]} / {fl[1]} | "
+              f"{statistics.median(x[6] for x in r):.2f} / {statistics.median(x[7] for x in r):.2f} |")
+
+
+def part_speed(root):
+    import pyFM.mesh
+    import pyFM.refine
+
+    cases = {
+        "FAUST 5k tr_reg_080 -> tr_reg_085": (root / "bench/faust_5k/tr_reg_080.off",
+                                             root / "bench/faust_5k/tr_reg_085.off"),
+        "TOSCA hires cat0 -> cat1": (root / "bench/tosca_hires/cat0.off", root / "bench/tosca_hires/cat1.off"),
+    }
+    print("\n| pair | n | jfmaps s (compile s) | pyfmaps s | speed-up | same point map |")
+    print("|---|---|---|---|---|---|")
+    for name, (pa, pb) in cases.items():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            m1, m2 = (normalize_mesh(load_mesh(p), center=False) for p in (pa, pb))
+        b1, b2 = (compute_basis(m, 100) for m in (m1, m2))
+        d1, d2 = _to_device(b1), _to_device(b2)
+        # the same initial map for both: our default fit at k = 30
+        C0 = jnp.asarray(match(m1, m2).C_12)
+        t0 = time.perf_counter()
+        jax.block_until_ready(zoomout_refine(C0, d1, d2, k_final=100, step=5))
+        compile_s = time.perf_counter() - t0
+        t_ours, C = median_time(lambda: zoomout_refine(C0, d1, d2, k_final=100, step=5), 3)
+        p2p_ours = np.asarray(fmap_to_p2p(C, d1, d2))
+        tm1 = pyFM.mesh.TriMesh(m1.vertices, m1.faces)
+        tm2 = pyFM.mesh.TriMesh(m2.vertices, m2.faces)
+        tm1.eigenvalues, tm1.eigenvectors = b1.evals, b1.evecs
+        tm2.eigenvalues, tm2.eigenvectors = b2.evals, b2.evecs
+        times = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            C_py = pyFM.refine.mesh_zoomout_refine(np.asarray(C0), tm1, tm2, nit=14, step=5)
+            times.append(time.perf_counter() - t0)
+        t_py = statistics.median(times)
+        p2p_py = pyFM.spectral.mesh_FM_to_p2p(C_py, tm1, tm2)
+        same = float(np.mean(p2p_py == p2p_ours))
+        print(f"| {name} | {m1.n_vertices} | {t_ours:.3f} ({compile_s:.1f}) | {t_py:.3f} | "
+              f"{t_py / t_ours:.1f}x | {100 * same:.1f}% |", flush=True)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--part", choices=("accuracy", "speed", "all"), default="all")
+    args = ap.parse_args()
+    root = shared_root()
+    print(f"machine: {machine()}")
+    if args.part in ("speed", "all"):
+        part_speed(root)
+    if args.part in ("accuracy", "all"):
+        part_accuracy(root)
+
+
+if __name__ == "__main__":
+    main()
