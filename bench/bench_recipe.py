@@ -116,7 +116,7 @@ def part_speed(root):
         b1, b2 = (compute_basis(m, 100) for m in (m1, m2))
         d1, d2 = _to_device(b1), _to_device(b2)
         # the same initial map for both: our default fit at k = 30
-        C0 = jnp.asarray(match(m1, m2).C_12)
+        C0 = jnp.asarray(match(m1, m2, refine="none").C_12)
         t0 = time.perf_counter()
         jax.block_until_ready(zoomout_refine(C0, d1, d2, k_final=100, step=5))
         compile_s = time.perf_counter() - t0

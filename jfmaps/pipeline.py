@@ -96,7 +96,7 @@ class MatchSettings:
     w_lap: float = 1e-3
     w_comm: float = 1.0
     w_orient: float = 1e-3
-    refine: RefineKind = "none"
+    refine: RefineKind = "zoomout"
     icp_iters: int = 10
     k_final: int = 100
     zoomout_step: int = 5

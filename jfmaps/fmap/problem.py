@@ -191,7 +191,10 @@ def _row_block_inverses(parts: _Parts, free):
     pin = (1.0 - free)[:, :, None]  # (k2, k1, 1), 1 on fixed entries
     keep = free[:, :, None] * free[:, None, :]
     blocks = blocks * keep + pin * eye
-    return jnp.linalg.inv(blocks)
+    # the blocks are SPD (diagonal blocks of H): Cholesky is both safer and much faster
+    # on CPU than a general LU inverse
+    chol = jnp.linalg.cholesky(blocks)
+    return jax.scipy.linalg.cho_solve((chol, True), jnp.broadcast_to(eye, blocks.shape))
 
 
 def _pcg(matvec, b, precond, x0, tol, maxiter):
