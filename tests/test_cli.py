@@ -43,7 +43,7 @@ def test_match_then_eval_round_trip(pair_files, tmp_path, capsys):
     assert main(["eval", str(src), str(tgt), str(out), "--gt", "identity", "--sym-src",
                  str(pair_files / "wolf.sym.txt"), "--json"]) == 0
     ev = json.loads(capsys.readouterr().out)
-    assert 0 < ev["mean"] < 0.1 and ev["mean_sym"] <= ev["mean"]
+    assert 0 <= ev["mean"] < 0.05 and ev["mean_sym"] <= ev["mean"]
     assert len(ev["curve"]["thresholds"]) == len(ev["curve"]["fraction"]) == 101
     assert main(["eval", str(src), str(tgt), str(out), "--gt", "identity"]) == 0
     assert "mean geodesic error" in capsys.readouterr().out

@@ -6,10 +6,17 @@ from jfmaps.pipeline import MatchSettings, match
 
 
 def test_match_sample_pair(sample_pair):
-    res = match(sample_pair.mesh1, sample_pair.mesh2, k=30)
+    res = match(sample_pair.mesh1, sample_pair.mesh2, k=30, refine="none")
     assert res.p2p_21.shape == (4344,) and res.C_12.shape == (30, 30)
     err = geodesic_errors(sample_pair.mesh1, res.p2p_21, sample_pair.gt)
-    assert err.mean < 0.05 and not err.flipped  # measured 0.029 with these settings
+    assert err.mean < 0.05 and not err.flipped  # measured 0.038 with these settings
+
+
+def test_default_recipe_sample_pair(sample_pair):
+    res = match(sample_pair.mesh1, sample_pair.mesh2)  # comm + orientation, ZoomOut 30 -> 100
+    assert res.C_12.shape == (100, 100)
+    err = geodesic_errors(sample_pair.mesh1, res.p2p_21, sample_pair.gt)
+    assert err.mean < 0.01 and not err.flipped  # measured 0.0022
     assert set(res.timings) == {"basis_s", "descr_s", "fit_s", "refine_s", "p2p_s", "total_s"}
 
 
@@ -36,8 +43,10 @@ def test_zoomout_in_pipeline(sample_pair):
     res = match(sample_pair.mesh1, sample_pair.mesh2, k=20, refine="zoomout", k_final=60, zoomout_step=10)
     assert res.C_12.shape == (60, 60) and res.basis1.k >= 60
     err = geodesic_errors(sample_pair.mesh1, res.p2p_21, sample_pair.gt)
-    base = geodesic_errors(sample_pair.mesh1, match(sample_pair.mesh1, sample_pair.mesh2, k=20).p2p_21,
-                           sample_pair.gt)
+    base = geodesic_errors(
+        sample_pair.mesh1, match(sample_pair.mesh1, sample_pair.mesh2, k=20, refine="none").p2p_21,
+        sample_pair.gt,
+    )
     assert err.mean < base.mean
 
 
