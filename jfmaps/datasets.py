@@ -58,18 +58,18 @@ def load_sample_pair() -> ShapePair:
     )
 
 
-def find_shared_data() -> Path | None:
-    """The shared data folder: ``$JFMAPS_DATA``, else the first ``shared/data`` with a
-    ``manifest.json`` found upwards from the working directory; None when absent."""
+def find_shared_data(start: str | os.PathLike | None = None) -> Path | None:
+    """The shared data folder: ``$JFMAPS_DATA``, else the first ``shared/data`` holding a
+    ``manifest.json`` in ``start`` (default: the working directory) or above it; None when
+    absent."""
     env = os.environ.get("JFMAPS_DATA")
     if env:
         p = Path(env)
         return p if (p / "manifest.json").is_file() else None
-    here = Path.cwd().resolve()
-    for d in (here, *here.parents):
-        for cand in (d / "shared" / "data", d.parent / "shared" / "data"):
-            if (cand / "manifest.json").is_file():
-                return cand
+    here = Path.cwd() if start is None else Path(start)
+    for d in (here.resolve(), *here.resolve().parents):
+        if (d / "shared" / "data" / "manifest.json").is_file():
+            return d / "shared" / "data"
     return None
 
 

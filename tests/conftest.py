@@ -13,11 +13,7 @@ from jfmaps import Mesh, load_sample_pair  # noqa: E402
 from jfmaps.datasets import find_shared_data  # noqa: E402
 from jfmaps.mesh import make_mesh  # noqa: E402
 
-SHARED = find_shared_data() or (
-    Path(__file__).resolve().parents[2] / "shared" / "data"
-    if (Path(__file__).resolve().parents[2] / "shared" / "data" / "manifest.json").is_file()
-    else None
-)
+SHARED = find_shared_data() or find_shared_data(Path(__file__).parent)
 
 
 def shared_path(rel: str) -> Path:
