@@ -12,8 +12,8 @@ fig21  (thesis figs. 2.1-2.3): 1, 2, 10, 100 WKS descriptors (evenly chosen amon
 speed  FAUST 5k pair tr_reg_080 -> tr_reg_085, 100 WKS subsampled to 20 and 100, k = 30,
        50, 100, the same energy in both libraries with descriptor commutativity: fit time
        (ours compiled, compile time apart) and the energy reached.
-batch  16 pairs (10 FAUST + 6 TOSCA) at k = 50 with 20 descriptors, one vmapped call vs 16
-       sequential calls.
+batch  16 pairs (10 FAUST + 6 TOSCA) with 20 descriptors at k = 30 (dense solve) and
+       k = 50 (cg), one vmapped call vs 16 sequential calls.
 
 Common settings: unit-area meshes, 100 eigenpairs, barycentric mass, descriptors
 L2-normalised, weights w_desc = 1, w_lap = 1e-3 (standard mask), w_comm = 1 for the
@@ -235,26 +235,32 @@ def pyfm_basis(m):
 
 def part_batch(pairs):
     chosen = [p for p in pairs if p[0] == "faust_5k"][:10] + [p for p in pairs if p[0] == "tosca_5k"][:6]
-    s = settings_for("comm", 50)
     W = FmapWeights(desc=1.0, lap=1e-3, comm=1.0)
-    probs = []
-    for _, _, _, (b1, b2), _ in chosen:
-        d1 = compute_descriptors(b1, "wks", 100, subsample=5)
-        d2 = compute_descriptors(b2, "wks", 100, subsample=5)
-        probs.append(build_problem(b1, b2, d1, d2, s))
-    probs = jax.block_until_ready(probs)
-    stacked = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *probs)
-    batched = jax.jit(jax.vmap(lambda p: solve_fmap(p, W, method="cg")))
-    t0 = time.perf_counter()
-    jax.block_until_ready(batched(stacked))
-    c_b = time.perf_counter() - t0
-    jax.block_until_ready(solve_fmap(probs[0], W, method="cg"))
-    t_b, (Cb, _) = median_time(lambda: batched(stacked), 3)
-    t_s, Cs = median_time(lambda: [solve_fmap(p, W, method="cg")[0] for p in probs], 3)
-    diff = max(float(jnp.abs(Cb[i] - Cs[i]).max()) for i in range(16))
-    table("Batch: 16 pairs, k = 50, 20 WKS, descriptor commutativity (cg)",
-          ["vmapped call s", "compile s", "16 sequential calls s", "ratio", "max |C_vmap - C_loop|"],
-          [[f"{t_b:.3f}", f"{c_b:.1f}", f"{t_s:.3f}", f"{t_s / t_b:.2f}", f"{diff:.1e}"]])
+    rows = []
+    for k, method in ((30, "dense"), (50, "cg")):
+        s = settings_for("comm", k)
+        probs = []
+        for _, _, _, (b1, b2), _ in chosen:
+            d1 = compute_descriptors(b1, "wks", 100, subsample=5)
+            d2 = compute_descriptors(b2, "wks", 100, subsample=5)
+            probs.append(build_problem(b1, b2, d1, d2, s))
+        probs = jax.block_until_ready(probs)
+        stacked = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *probs)
+        batched = jax.jit(jax.vmap(lambda p: solve_fmap(p, W, method=method)))
+        t0 = time.perf_counter()
+        jax.block_until_ready(batched(stacked))
+        c_b = time.perf_counter() - t0
+        jax.block_until_ready(solve_fmap(probs[0], W, method=method))
+        t_b, (Cb, _) = median_time(lambda: batched(stacked), 3)
+        t_s, outs = median_time(lambda: [solve_fmap(p, W, method=method) for p in probs], 3)
+        diff = max(float(jnp.abs(Cb[i] - outs[i][0]).max()) for i in range(16))
+        iters = [int(o[1].iterations) for o in outs]
+        it_cell = "-" if method == "dense" else f"{min(iters)} / {int(np.median(iters))} / {max(iters)}"
+        rows.append([str(k), method, f"{t_b:.3f}", f"{c_b:.1f}", f"{t_s:.3f}", f"{t_s / t_b:.2f}",
+                     f"{diff:.1e}", it_cell])
+    table("Batch: 16 pairs, 20 WKS, descriptor commutativity",
+          ["k", "method", "vmapped call s", "compile s", "16 sequential calls s", "speed-up of vmap",
+           "max |C_vmap - C_loop|", "cg iterations per pair (min / median / max)"], rows)
 
 
 def main():

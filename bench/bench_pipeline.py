@@ -72,7 +72,7 @@ def main():
                     help="also run `jfmaps match` and `jfmaps eval` from files on each pair")
     args = ap.parse_args()
     root = shared_root()
-    settings = MatchSettings(k=args.k)
+    settings = MatchSettings(k=args.k, solver="std", orient="none", refine="none")
     print(f"machine: {machine()}")
     print(f"settings: {settings}\n")
     print("Errors are direct / symmetry-aware means; energy ratio = pyfmaps' energy / ours "
@@ -157,7 +157,9 @@ def run_cli(root, set_name, a, b, k, api_err):
         out = Path(tmp) / "map.txt"
         exe = [sys.executable, "-m", "jfmaps.cli"]
         t0 = time.perf_counter()
-        m = subprocess.run(exe + ["match", str(src), str(tgt), "--out", str(out), "--k", str(k), "--json"],
+        classical = ["--solver", "std", "--orient", "none", "--refine", "none"]
+        m = subprocess.run(exe + ["match", str(src), str(tgt), "--out", str(out), "--k", str(k), "--json"]
+                           + classical,
                            capture_output=True, text=True, check=True)
         t_match = time.perf_counter() - t0
         t0 = time.perf_counter()
