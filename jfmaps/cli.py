@@ -56,6 +56,7 @@ def _add_match_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--zoomout-step", type=int, default=d.zoomout_step, help="ZoomOut's step")
     p.add_argument("--icp-iters", type=int, default=d.icp_iters, help="ICP iterations")
     p.add_argument("--adjoint", action="store_true", help="adjoint point-map conversion")
+    p.add_argument("--landmarks", help="file of landmark pairs: 'src_index tgt_index' per line, 0-based")
     p.add_argument("--no-cache", action="store_true", help="do not read or write the basis cache")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
@@ -104,7 +105,12 @@ def _run_match(mesh1, mesh2, args, load_s: float, out: Path, report: dict):
     from .io import write_p2p
     from .pipeline import match
 
-    res = match(mesh1, mesh2, _settings(args), cache_dir=_cache_dir(args))
+    from .io import read_landmarks
+
+    landmarks = None
+    if getattr(args, "landmarks", None):
+        landmarks = read_landmarks(args.landmarks, mesh1.n_vertices, mesh2.n_vertices)
+    res = match(mesh1, mesh2, _settings(args), landmarks=landmarks, cache_dir=_cache_dir(args))
     write_p2p(out, res.p2p_21)
     times = {"load_s": load_s, **res.timings}
     times["total_s"] = load_s + res.timings["total_s"]
@@ -117,6 +123,8 @@ def _run_match(mesh1, mesh2, args, load_s: float, out: Path, report: dict):
             **times,
         }
     )
+    if landmarks is not None:
+        report["n_landmarks"] = int(landmarks.shape[0])
     if res.info is not None:
         report["solver"] = {
             "residual": float(res.info.residual),

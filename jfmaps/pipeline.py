@@ -152,6 +152,26 @@ class MatchResult:
     settings: MatchSettings
 
 
+def _check_landmarks(landmarks, n1: int, n2: int) -> np.ndarray | None:
+    """Validated (L, 2) landmark array, or None."""
+    if landmarks is None:
+        return None
+    lm = np.asarray(landmarks)
+    if lm.ndim != 2 or lm.shape[1] != 2 or lm.shape[0] == 0 or not np.issubdtype(lm.dtype, np.integer):
+        raise ValueError(
+            f"landmarks must be an (L, 2) integer array of (source, target) vertices, got "
+            f"shape {lm.shape} and dtype {lm.dtype}"
+        )
+    for col, n, side in ((0, n1, "source"), (1, n2, "target")):
+        bad = (lm[:, col] < 0) | (lm[:, col] >= n)
+        if bad.any():
+            raise ValueError(
+                f"landmark {int(np.flatnonzero(bad)[0])}: {side} vertex {int(lm[bad, col][0])} is "
+                f"outside [0, {n})"
+            )
+    return lm.astype(np.int64)
+
+
 def _to_device(basis: Basis) -> Basis:
     return jax.tree_util.tree_map(jnp.asarray, basis)
 
@@ -233,10 +253,11 @@ def match(
     mesh2: Mesh,
     settings: MatchSettings | None = None,
     *,
+    landmarks: np.ndarray | None = None,
     cache_dir: str | os.PathLike | None = None,
     **overrides,
 ) -> MatchResult:
-    """Match two meshes with the classical functional map pipeline.
+    """Match two meshes with the functional map pipeline.
 
     Steps: scale both meshes to unit area; eigenbases of size ``max(k, k_descr)``;
     descriptors (WKS/HKS, normalised); exact solve of the map energy at size k (by
@@ -247,6 +268,9 @@ def match(
         mesh1: source shape (shape 1).
         mesh2: target shape (shape 2).
         settings: a `MatchSettings`; keyword ``overrides`` replace its fields.
+        landmarks: optional (L, 2) int array of corresponding vertices (source index,
+            target index), 0-based; they add landmark kernel descriptors of the settings'
+            kind (16 scales per landmark, subsampled like the others).
         cache_dir: basis cache folder (None: no cache).
 
     Returns:
@@ -266,6 +290,7 @@ def match(
     Reference: Ovsjanikov et al., "Functional maps", SIGGRAPH 2012.
     """
     settings = dataclasses.replace(settings or MatchSettings(), **overrides)
+    lm = _check_landmarks(landmarks, mesh1.n_vertices, mesh2.n_vertices)
     if settings.k > settings.k_descr:
         settings = dataclasses.replace(settings, k_descr=settings.k)
     k_out = settings.k_final if settings.refine == "zoomout" else settings.k
@@ -284,8 +309,11 @@ def match(
 
     t0 = time.perf_counter()
     descr = [
-        compute_descriptors(b, settings.descriptor, settings.n_descr, subsample=settings.subsample)
-        for b in (basis1, basis2)
+        compute_descriptors(
+            b, settings.descriptor, settings.n_descr, subsample=settings.subsample,
+            landmarks=None if lm is None else jnp.asarray(lm[:, i]),
+        )
+        for i, b in enumerate((basis1, basis2))
     ]
     descr = jax.block_until_ready(descr)
     timings["descr_s"] = time.perf_counter() - t0

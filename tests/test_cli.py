@@ -49,6 +49,15 @@ def test_match_then_eval_round_trip(pair_files, tmp_path, capsys):
     assert "mean geodesic error" in capsys.readouterr().out
 
 
+def test_match_with_landmarks(pair_files, tmp_path, capsys):
+    lm = tmp_path / "lm.txt"
+    lm.write_text("0 0\n1000 1000\n3000 3000\n")
+    out = tmp_path / "map.txt"
+    assert main(["match", str(pair_files / "wolf0.off"), str(pair_files / "wolf1.off"), "--out", str(out),
+                 "--landmarks", str(lm), "--refine", "none", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["n_landmarks"] == 3
+
+
 def test_eval_with_vts(pair_files, tmp_path, capsys):
     src, tgt = pair_files / "wolf0.off", pair_files / "wolf1.off"
     idx = np.arange(1, 4345)
@@ -74,6 +83,7 @@ def test_demo(tmp_path, monkeypatch, capsys):
         (["eval", "{src}", "{tgt}", "{map}"], "give the ground truth"),
         (["match", "{src}", "{tgt}", "--out", "{src}"], "is one of the inputs"),
         (["match", "{src}", "{tgt}", "--k", "0"], "positive integer"),
+        (["match", "{src}", "{tgt}", "--landmarks", "{bad_map}"], "expected 2 integer(s)"),
     ],
 )
 def test_bad_input_one_line_exit_2(pair_files, tmp_path, capsys, argv, match):

@@ -56,3 +56,22 @@ def test_k_too_large(sample_pair):
     m = icosphere(1)
     with pytest.raises(ValueError, match="exceeds the number of vertices"):
         match(m, m, k=50)
+
+
+def test_landmarks_feed_descriptors(sample_pair):
+    lm = np.array([[0, 0], [1000, 1000], [2000, 2000], [3000, 3000]])
+    res = match(sample_pair.mesh1, sample_pair.mesh2, k=20, refine="none", orient="none", landmarks=lm)
+    base = match(sample_pair.mesh1, sample_pair.mesh2, k=20, refine="none", orient="none")
+    e_lm = geodesic_errors(sample_pair.mesh1, res.p2p_21, sample_pair.gt).mean
+    e_0 = geodesic_errors(sample_pair.mesh1, base.p2p_21, sample_pair.gt).mean
+    assert e_lm < e_0
+
+
+@pytest.mark.parametrize(
+    "lm, msg",
+    [(np.array([[0, 5000]]), "target vertex 5000"), (np.array([0, 1, 2]), "(L, 2)"),
+     (np.array([[-1, 0]]), "source vertex -1"), (np.zeros((0, 2), int), "(L, 2)")],
+)
+def test_bad_landmarks(sample_pair, lm, msg):
+    with pytest.raises(ValueError, match=msg.replace("(", r"\(").replace(")", r"\)")):
+        match(sample_pair.mesh1, sample_pair.mesh2, k=20, landmarks=lm)
