@@ -13,7 +13,7 @@ accuracy: all 17 bench pairs (10 FAUST 5k, 7 TOSCA 5k), no landmarks.
   Both scored by the same evaluator (mean geodesic error / sqrt(area), Dijkstra on the edge
   graph), direct and symmetry-aware; "flipped" = closer to the mirrored ground truth.
 speed: ZoomOut 30 -> 100 (step 5) from the same initial map, jfmaps (compiled; compile
-  time apart) vs pyfmaps, on FAUST 5k tr_reg_080 -> tr_reg_085 and on TOSCA hires
+  time apart; float32 searches, as `match` runs it) vs pyfmaps, on FAUST 5k tr_reg_080 -> tr_reg_085 and on TOSCA hires
   cat0 -> cat1 (27,894 vertices).
 """
 
@@ -118,9 +118,10 @@ def part_speed(root):
         # the same initial map for both: our default fit at k = 30
         C0 = jnp.asarray(match(m1, m2, refine="none").C_12)
         t0 = time.perf_counter()
-        jax.block_until_ready(zoomout_refine(C0, d1, d2, k_final=100, step=5))
+        zo = lambda: zoomout_refine(C0, d1, d2, k_final=100, step=5, nn_dtype=jnp.float32)
+        jax.block_until_ready(zo())
         compile_s = time.perf_counter() - t0
-        t_ours, C = median_time(lambda: zoomout_refine(C0, d1, d2, k_final=100, step=5), 3)
+        t_ours, C = median_time(zo, 3)
         p2p_ours = np.asarray(fmap_to_p2p(C, d1, d2))
         tm1 = pyFM.mesh.TriMesh(m1.vertices, m1.faces)
         tm2 = pyFM.mesh.TriMesh(m2.vertices, m2.faces)

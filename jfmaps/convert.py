@@ -37,18 +37,23 @@ def _nn_chunked(query, db, db_valid, chunk: int):
     return idx.reshape(-1)[:q]
 
 
-def nn_search(query: jax.Array, db: jax.Array, db_valid: jax.Array | None = None) -> jax.Array:
+def nn_search(
+    query: jax.Array, db: jax.Array, db_valid: jax.Array | None = None, *, dtype=None
+) -> jax.Array:
     """Index of the nearest row of ``db`` for every row of ``query`` (Euclidean, exact).
 
     Args:
         query: (q, d) points.
         db: (n, d) points.
         db_valid: optional (n,) bool; invalid rows are never returned.
+        dtype: compute the distances in this dtype (e.g. float32, twice as fast on a CPU;
+            near-ties may then resolve differently); default: the inputs' dtype.
 
     Returns:
-        (q,) int indices into db. Ties go to the lowest index. Computed in the dtype of
-        the inputs.
+        (q,) int indices into db. Ties go to the lowest index.
     """
+    if dtype is not None:
+        query, db = query.astype(dtype), db.astype(dtype)
     n = db.shape[0]
     if db_valid is None:
         db_valid = jnp.ones(n, dtype=bool)
@@ -56,7 +61,9 @@ def nn_search(query: jax.Array, db: jax.Array, db_valid: jax.Array | None = None
     return _nn_chunked(query, db, db_valid, chunk)
 
 
-def fmap_to_p2p(C_12: jax.Array, basis1: Basis, basis2: Basis, *, adjoint: bool = False) -> jax.Array:
+def fmap_to_p2p(
+    C_12: jax.Array, basis1: Basis, basis2: Basis, *, adjoint: bool = False, nn_dtype=None
+) -> jax.Array:
     """Point map p2p_21 (n2,) from a functional map C_12 (k2, k1).
 
     Standard: the rows of ``Phi1 C_12^T`` (shape 1 pushed into the k2-dimensional spectral
@@ -68,6 +75,7 @@ def fmap_to_p2p(C_12: jax.Array, basis1: Basis, basis2: Basis, *, adjoint: bool 
         C_12: (k2, k1) map; the first k1 / k2 basis functions are used.
         basis1, basis2: bases with at least k1 / k2 functions.
         adjoint: use the adjoint embedding.
+        nn_dtype: dtype of the nearest-neighbour search (see `nn_search`).
 
     Returns:
         p2p_21 (n2,) int, vertex indices on shape 1.
@@ -80,8 +88,8 @@ def fmap_to_p2p(C_12: jax.Array, basis1: Basis, basis2: Basis, *, adjoint: bool 
     phi2 = basis2.evecs[:, :k2]
     valid1 = basis1.mass > 0
     if adjoint:
-        return nn_search(phi2 @ C_12, phi1, valid1)
-    return nn_search(phi2, phi1 @ C_12.T, valid1)
+        return nn_search(phi2 @ C_12, phi1, valid1, dtype=nn_dtype)
+    return nn_search(phi2, phi1 @ C_12.T, valid1, dtype=nn_dtype)
 
 
 @partial(jax.jit, static_argnames=("k1", "k2"))

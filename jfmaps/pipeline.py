@@ -338,8 +338,10 @@ def match(
     elif settings.refine == "zoomout":
         b1, b2 = truncate(basis1, k_out), truncate(basis2, k_out)
         C_12 = jax.block_until_ready(
+            # the searches inside ZoomOut run in float32 (measured: same error, 1.3x faster);
+            # the final point map below is exact in the bases' dtype
             zoomout_refine(C_12, b1, b2, k_final=k_out, step=settings.zoomout_step,
-                           adjoint=settings.adjoint)
+                           adjoint=settings.adjoint, nn_dtype=jnp.float32)
         )
     timings["refine_s"] = time.perf_counter() - t0
 

@@ -82,7 +82,7 @@ def _masked(basis: Basis, k: jax.Array, k_max: int) -> Basis:
     return Basis(evecs=basis.evecs[:, :k_max] * active, evals=basis.evals[:k_max], mass=basis.mass)
 
 
-@partial(jax.jit, static_argnames=("k_final", "step", "adjoint"))
+@partial(jax.jit, static_argnames=("k_final", "step", "adjoint", "nn_dtype"))
 def zoomout_refine(
     C_12: jax.Array,
     basis1: Basis,
@@ -90,6 +90,7 @@ def zoomout_refine(
     k_final: int,
     step: int = 1,
     adjoint: bool = False,
+    nn_dtype=None,
 ) -> jax.Array:
     """ZoomOut from a square map C_12 (k0, k0) to size (k_final, k_final) (module doc).
 
@@ -103,6 +104,8 @@ def zoomout_refine(
         k_final: final size (static).
         step: size increase per iteration (static).
         adjoint: use the adjoint point-map conversion.
+        nn_dtype: dtype of the nearest-neighbour searches (e.g. ``jnp.float32``, about
+            twice as fast on a CPU); default: the inputs' dtype (exact).
 
     Returns:
         C_12 (k_final, k_final). Convert with `fmap_to_p2p` for the final point map.
@@ -127,7 +130,7 @@ def zoomout_refine(
         k_cur = jnp.minimum(k0 + i * step, k_final)
         k_next = jnp.minimum(k_cur + step, k_final)
         p2p_21 = fmap_to_p2p(C, _masked(basis1, k_cur, k_final), _masked(basis2, k_cur, k_final),
-                             adjoint=adjoint)
+                             adjoint=adjoint, nn_dtype=nn_dtype)
         return p2p_to_fmap(p2p_21, _masked(basis1, k_next, k_final), _masked(basis2, k_next, k_final),
                            k1=k_final, k2=k_final)
 

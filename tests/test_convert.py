@@ -69,3 +69,11 @@ def test_padded_equals_unpadded(sample_bases):
     np.testing.assert_array_equal(np.asarray(fmap_to_p2p(C, p1, p2))[: b2.n], ref)
     with pytest.raises(ValueError):
         pad_basis(b1, 3)
+
+
+def test_float32_search_agrees_when_separated():
+    rng = np.random.default_rng(3)
+    db = rng.normal(size=(300, 5))
+    q = db[rng.integers(0, 300, 500)] + 1e-3 * rng.normal(size=(500, 5))
+    exact = nn_search(jnp.array(q), jnp.array(db))
+    np.testing.assert_array_equal(nn_search(jnp.array(q), jnp.array(db), dtype=jnp.float32), exact)
