@@ -35,3 +35,15 @@ def test_shared_pairs_load_and_gt_scores_zero(split, set_name):
     assert hit.mean() > 0.6 and np.all(err.direct[hit] == 0) and np.all(err.direct[~hit] > 0)
     if gt.has_sym:
         assert not err.flipped and np.mean(err.mirrored) > 0.1
+
+
+@needs_shared
+@pytest.mark.filterwarnings("ignore::jfmaps.MeshWarning")
+@pytest.mark.parametrize("set_name, bound", [("faust_cross", 0.02), ("scape_orig", 0.05)])
+def test_default_recipe_across_triangulations(set_name, bound):
+    from jfmaps import match
+
+    a, b = shared_pairs("tests", set_name, root=SHARED)[0]
+    pair = load_shared_pair("tests", set_name, a, b, root=SHARED)
+    err = geodesic_errors(pair.mesh1, match(pair.mesh1, pair.mesh2).p2p_21, pair.gt)
+    assert err.mean < bound and not err.flipped  # measured 0.0085 and 0.0232
