@@ -14,7 +14,9 @@ accuracy: all 17 bench pairs (10 FAUST 5k, 7 TOSCA 5k), no landmarks.
   graph), direct and symmetry-aware; "flipped" = closer to the mirrored ground truth.
 speed: ZoomOut 30 -> 100 (step 5) from the same initial map, jfmaps (compiled; compile
   time apart; float32 searches, as `match` runs it) vs pyfmaps, on FAUST 5k tr_reg_080 -> tr_reg_085 and on TOSCA hires
-  cat0 -> cat1 (27,894 vertices).
+  cat0 -> cat1 (27,894 vertices); and the fast variants on 2,000 farthest-point samples
+  per shape (ours Euclidean FPS on device; pyfmaps' FPS with geodesic=False), errors on
+  the full ground truth.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from jfmaps import (
     compute_basis,
     fmap_to_p2p,
     geodesic_errors,
-    load_mesh,
+    farthest_point_sampling,
     load_shared_pair,
     match,
     normalize_mesh,
@@ -103,16 +105,19 @@ def part_speed(root):
     import pyFM.refine
 
     cases = {
-        "FAUST 5k tr_reg_080 -> tr_reg_085": (root / "bench/faust_5k/tr_reg_080.off",
-                                             root / "bench/faust_5k/tr_reg_085.off"),
-        "TOSCA hires cat0 -> cat1": (root / "bench/tosca_hires/cat0.off", root / "bench/tosca_hires/cat1.off"),
+        "FAUST 5k tr_reg_080 -> tr_reg_085": ("faust_5k", "tr_reg_080", "tr_reg_085"),
+        "TOSCA hires cat0 -> cat1": ("tosca_hires", "cat0", "cat1"),
     }
-    print("\n| pair | n | jfmaps s (compile s) | pyfmaps s | speed-up | same point map |")
-    print("|---|---|---|---|---|---|")
-    for name, (pa, pb) in cases.items():
+    print("\n| pair | n | jfmaps s (compile s) | pyfmaps s | speed-up | same point map | "
+          "jfmaps fast (FPS 2000) s | pyfmaps fast (FPS 2000) s | speed-up incl. FPS | "
+          "errors: full ours / full py / fast ours / fast py |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for name, (set_name, a, b) in cases.items():
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            m1, m2 = (normalize_mesh(load_mesh(p), center=False) for p in (pa, pb))
+            pair = load_shared_pair("bench", set_name, a, b, root=root)
+        m1, m2 = (normalize_mesh(m, center=False) for m in (pair.mesh1, pair.mesh2))
+        gt = pair.gt
         b1, b2 = (compute_basis(m, 100) for m in (m1, m2))
         d1, d2 = _to_device(b1), _to_device(b2)
         # the same initial map for both: our default fit at k = 30
@@ -123,6 +128,13 @@ def part_speed(root):
         compile_s = time.perf_counter() - t0
         t_ours, C = median_time(zo, 3)
         p2p_ours = np.asarray(fmap_to_p2p(C, d1, d2))
+        s1 = farthest_point_sampling(jnp.asarray(m1.vertices), 2000)
+        s2 = farthest_point_sampling(jnp.asarray(m2.vertices), 2000)
+        fast = lambda: zoomout_refine(C0, d1, d2, k_final=100, step=5, nn_dtype=jnp.float32, sub1=s1, sub2=s2)
+        jax.block_until_ready(fast())
+        t_fast, C_fast = median_time(fast, 3)
+        t_fps, _ = median_time(lambda: farthest_point_sampling(jnp.asarray(m1.vertices), 2000), 3)
+        p2p_fast = np.asarray(fmap_to_p2p(C_fast, d1, d2))
         tm1 = pyFM.mesh.TriMesh(m1.vertices, m1.faces)
         tm2 = pyFM.mesh.TriMesh(m2.vertices, m2.faces)
         tm1.eigenvalues, tm1.eigenvectors = b1.evals, b1.evecs
@@ -135,8 +147,20 @@ def part_speed(root):
         t_py = statistics.median(times)
         p2p_py = pyFM.spectral.mesh_FM_to_p2p(C_py, tm1, tm2)
         same = float(np.mean(p2p_py == p2p_ours))
+        t0 = time.perf_counter()
+        sub_py = (tm1.farthest_point_sampling(2000, geodesic=False), tm2.farthest_point_sampling(2000, geodesic=False))
+        t_fps_py = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        C_py_fast = pyFM.refine.mesh_zoomout_refine(np.asarray(C0), tm1, tm2, nit=14, step=5, subsample=sub_py)
+        t_py_fast = time.perf_counter() - t0
+        err = ""
+        if gt is not None:
+            err = " / ".join(f"{geodesic_errors(m1, p, gt).mean:.4f}" for p in
+                             (p2p_ours, p2p_py, p2p_fast, pyFM.spectral.mesh_FM_to_p2p(C_py_fast, tm1, tm2)))
         print(f"| {name} | {m1.n_vertices} | {t_ours:.3f} ({compile_s:.1f}) | {t_py:.3f} | "
-              f"{t_py / t_ours:.1f}x | {100 * same:.1f}% |", flush=True)
+              f"{t_py / t_ours:.1f}x | {100 * same:.1f}% | {t_fast:.3f} (+FPS {t_fps:.3f}) | "
+              f"{t_py_fast:.3f} (+FPS {t_fps_py:.3f}) | {(t_py_fast + t_fps_py) / (t_fast + t_fps):.1f}x | {err} |",
+              flush=True)
 
 
 def main():

@@ -28,6 +28,7 @@ from .laplacian import cotangent_stiffness, laplacian, lumped_mass
 from .mesh import Mesh, MeshError, MeshReport, MeshWarning, load_mesh, normalize_mesh, save_mesh, validate_mesh
 from .pipeline import MatchResult, MatchSettings, constant_column, fit_fmap, match
 from .refine import icp_refine, orthonormal_projection, zoomout_refine
+from .sampling import farthest_point_sampling
 from .spectral import Basis, pad_basis, project, reconstruct, truncate
 
 __version__ = "0.1.0"
@@ -52,6 +53,7 @@ __all__ = [
     "default_cache_dir",
     "descriptor_term",
     "error_curve",
+    "farthest_point_sampling",
     "find_shared_data",
     "fit_fmap",
     "fmap_to_p2p",

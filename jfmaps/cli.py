@@ -54,6 +54,8 @@ def _add_match_flags(p: argparse.ArgumentParser) -> None:
                    help="refinement (icp: Ovsjanikov et al. 2012; zoomout: Melzi et al. 2019)")
     p.add_argument("--k-final", type=int, default=d.k_final, help="ZoomOut's final basis size")
     p.add_argument("--zoomout-step", type=int, default=d.zoomout_step, help="ZoomOut's step")
+    p.add_argument("--zoomout-subsample", type=int, default=d.zoomout_subsample,
+                   help="fast ZoomOut on this many farthest-point samples per shape (0: all vertices)")
     p.add_argument("--icp-iters", type=int, default=d.icp_iters, help="ICP iterations")
     p.add_argument("--adjoint", action="store_true", help="adjoint point-map conversion")
     p.add_argument("--landmarks", help="file of landmark pairs: 'src_index tgt_index' per line, 0-based")
@@ -81,6 +83,7 @@ def _settings(args):
         icp_iters=args.icp_iters,
         k_final=args.k_final,
         zoomout_step=args.zoomout_step,
+        zoomout_subsample=args.zoomout_subsample,
         adjoint=args.adjoint,
     )
 

@@ -35,6 +35,7 @@ from .fmap import (
 from .geometry import compute_face_geometry
 from .mesh import Mesh, normalize_mesh
 from .refine import icp_refine, zoomout_refine
+from .sampling import farthest_point_sampling
 from .spectral import Basis, project, truncate
 
 __all__ = [
@@ -78,6 +79,9 @@ class MatchSettings:
             to ``k_final`` by ``zoomout_step``; the point map is then taken at k_final).
         icp_iters: ICP iterations.
         k_final, zoomout_step: ZoomOut's final size and step.
+        zoomout_subsample: 0 (exact ZoomOut on all vertices) or the number of farthest
+            point samples per shape for the fast variant (the final point map is still
+            computed on all vertices).
         fix_constant: fix ``C e_1`` to the value every point map gives (constants to
             constants), as the thesis' theorem 2.4.2 assumes.
         adjoint: use the adjoint conversion to a point map.
@@ -100,11 +104,14 @@ class MatchSettings:
     icp_iters: int = 10
     k_final: int = 100
     zoomout_step: int = 5
+    zoomout_subsample: int = 0
     fix_constant: bool = True
     adjoint: bool = False
     mass: Literal["barycentric", "voronoi"] = "barycentric"
 
     def __post_init__(self):
+        if not isinstance(self.zoomout_subsample, int) or self.zoomout_subsample < 0:
+            raise ValueError(f"zoomout_subsample must be an integer >= 0, got {self.zoomout_subsample!r}")
         for name in ("k", "k_descr", "n_descr", "subsample", "icp_iters", "k_final", "zoomout_step"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
@@ -337,11 +344,15 @@ def match(
         )
     elif settings.refine == "zoomout":
         b1, b2 = truncate(basis1, k_out), truncate(basis2, k_out)
+        subs = [None, None]
+        if settings.zoomout_subsample:
+            subs = [farthest_point_sampling(jnp.asarray(m.vertices), min(settings.zoomout_subsample, m.n_vertices))
+                    for m in unit]
         C_12 = jax.block_until_ready(
             # the searches inside ZoomOut run in float32 (measured: same error, 1.3x faster);
             # the final point map below is exact in the bases' dtype
             zoomout_refine(C_12, b1, b2, k_final=k_out, step=settings.zoomout_step,
-                           adjoint=settings.adjoint, nn_dtype=jnp.float32)
+                           adjoint=settings.adjoint, nn_dtype=jnp.float32, sub1=subs[0], sub2=subs[1])
         )
     timings["refine_s"] = time.perf_counter() - t0
 

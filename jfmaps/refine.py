@@ -91,6 +91,8 @@ def zoomout_refine(
     step: int = 1,
     adjoint: bool = False,
     nn_dtype=None,
+    sub1: jax.Array | None = None,
+    sub2: jax.Array | None = None,
 ) -> jax.Array:
     """ZoomOut from a square map C_12 (k0, k0) to size (k_final, k_final) (module doc).
 
@@ -106,6 +108,11 @@ def zoomout_refine(
         adjoint: use the adjoint point-map conversion.
         nn_dtype: dtype of the nearest-neighbour searches (e.g. ``jnp.float32``, about
             twice as fast on a CPU); default: the inputs' dtype (exact).
+        sub1, sub2: optional vertex subsamples (e.g. `farthest_point_sampling`) of each
+            shape, both or neither: the fast variant, which iterates between the
+            subsamples only (maps by least squares on the sampled rows, as the paper's
+            fast variant); convert the returned map on the full bases for a
+            full-resolution point map.
 
     Returns:
         C_12 (k_final, k_final). Convert with `fmap_to_p2p` for the final point map.
@@ -125,6 +132,8 @@ def zoomout_refine(
         raise ValueError(f"step must be >= 1, got {step}")
     n_iter = -(-(k_final - k0) // step)
     C = jnp.zeros((k_final, k_final), C_12.dtype).at[:k0, :k0].set(C_12)
+    if sub1 is not None:
+        return _zoomout_subsampled(C, basis1, basis2, sub1, sub2, k0, k_final, step, n_iter, adjoint, nn_dtype)
 
     def body(i, C):
         k_cur = jnp.minimum(k0 + i * step, k_final)
@@ -133,5 +142,25 @@ def zoomout_refine(
                              adjoint=adjoint, nn_dtype=nn_dtype)
         return p2p_to_fmap(p2p_21, _masked(basis1, k_next, k_final), _masked(basis2, k_next, k_final),
                            k1=k_final, k2=k_final)
+
+    return jax.lax.fori_loop(0, n_iter, body, C)
+
+
+def _zoomout_subsampled(C, basis1, basis2, sub1, sub2, k0, k_final, step, n_iter, adjoint, nn_dtype):
+    phi1, phi2 = basis1.evecs[sub1, :k_final], basis2.evecs[sub2, :k_final]
+    ones1 = jnp.ones(phi1.shape[0], phi1.dtype)
+    ones2 = jnp.ones(phi2.shape[0], phi2.dtype)
+
+    def body(i, C):
+        k_cur = jnp.minimum(k0 + i * step, k_final)
+        k_next = jnp.minimum(k_cur + step, k_final)
+        cur = (jnp.arange(k_final) < k_cur).astype(phi1.dtype)
+        nxt = (jnp.arange(k_final) < k_next).astype(phi1.dtype)
+        p2p = fmap_to_p2p(C, Basis(phi1 * cur, basis1.evals[:k_final], ones1),
+                          Basis(phi2 * cur, basis2.evals[:k_final], ones2), adjoint=adjoint, nn_dtype=nn_dtype)
+        a2, a1 = phi2 * nxt, phi1[p2p] * nxt
+        # least squares on the samples: C = argmin ||Phi2_sub C - Phi1_sub[p2p]||, active block
+        gram = a2.T @ a2 + jnp.diag(1.0 - nxt)
+        return jnp.linalg.solve(gram, a2.T @ a1)
 
     return jax.lax.fori_loop(0, n_iter, body, C)

@@ -50,6 +50,12 @@ def test_zoomout_in_pipeline(sample_pair):
     assert err.mean < base.mean
 
 
+def test_fast_zoomout_in_pipeline(sample_pair):
+    res = match(sample_pair.mesh1, sample_pair.mesh2, zoomout_subsample=1500)
+    err = geodesic_errors(sample_pair.mesh1, res.p2p_21, sample_pair.gt)
+    assert res.p2p_21.shape == (4344,) and err.mean < 0.01 and not err.flipped
+
+
 def test_k_too_large(sample_pair):
     from conftest import icosphere
 

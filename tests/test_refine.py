@@ -78,3 +78,33 @@ def test_zoomout_no_recompilation(sample_bases):
     size = zoomout_refine._cache_size()
     zoomout_refine(C0 * 0.9, b1, b2, k_final=30, step=5)
     assert zoomout_refine._cache_size() == size
+
+
+def test_farthest_point_sampling_properties():
+    from jfmaps.sampling import farthest_point_sampling
+
+    rng = np.random.default_rng(4)
+    pts = rng.normal(size=(400, 3))
+    idx = np.asarray(farthest_point_sampling(jnp.asarray(pts), 30, start=5))
+    assert idx[0] == 5 and len(set(idx.tolist())) == 30
+    for i in range(1, 30):  # each sample is the farthest from the previous ones
+        d = ((pts[:, None] - pts[idx[:i]][None]) ** 2).sum(-1).min(1)
+        assert d[idx[i]] == d.max()
+
+
+def test_subsampled_zoomout_close_to_full(sample_pair, sample_bases):
+    from jfmaps.refine import zoomout_refine
+    from jfmaps.sampling import farthest_point_sampling
+
+    b1, b2 = (_to_device(b) for b in sample_bases)
+    gt = Correspondence.identity(b1.n)
+    C0 = p2p_to_fmap(jnp.arange(b2.n), truncate(b1, 15), truncate(b2, 15))
+    C0 = C0 + 0.05 * jnp.asarray(np.random.default_rng(5).normal(size=C0.shape))
+    full = zoomout_refine(C0, b1, b2, k_final=60, step=5)
+    s1 = farthest_point_sampling(jnp.asarray(sample_pair.mesh1.vertices), 1000)
+    s2 = farthest_point_sampling(jnp.asarray(sample_pair.mesh2.vertices), 1000)
+    fast = zoomout_refine(C0, b1, b2, k_final=60, step=5, sub1=s1, sub2=s2)
+    e_full = geodesic_errors(sample_pair.mesh1, fmap_to_p2p(full, b1, b2), gt).mean
+    e_fast = geodesic_errors(sample_pair.mesh1, fmap_to_p2p(fast, b1, b2), gt).mean
+    e_init = geodesic_errors(sample_pair.mesh1, fmap_to_p2p(C0, truncate(b1, 15), truncate(b2, 15)), gt).mean
+    assert e_fast < e_init and e_fast < 1.5 * e_full + 0.005
