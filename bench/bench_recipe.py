@@ -1,7 +1,7 @@
 """Matching recipes with ZoomOut on the bench pairs, jfmaps vs pyfmaps 1.3.1, and ZoomOut's
 speed on FAUST 5k and the TOSCA high-resolution cat.
 
-Usage: python bench/bench_recipe.py [--part {accuracy,speed,all}]
+Usage: python bench/bench_recipe.py [--part {accuracy,speed,whole,all}]
 
 accuracy: all 17 bench pairs (10 FAUST 5k, 7 TOSCA 5k), no landmarks.
   jfmaps: `match(..., refine="zoomout")`: the default recipe (k = 30, 20 WKS, descriptor
@@ -12,6 +12,8 @@ accuracy: all 17 bench pairs (10 FAUST 5k, 7 TOSCA 5k), no landmarks.
   (nit=14, step=5) and the point map.
   Both scored by the same evaluator (mean geodesic error / sqrt(area), Dijkstra on the edge
   graph), direct and symmetry-aware; "flipped" = closer to the mirrored ground truth.
+whole: `jfmaps match` from files in a fresh process (cold: empty basis and compilation
+  caches; warm: second call) vs pyfmaps' recipe as a fresh Python script, same pairs.
 speed: ZoomOut 30 -> 100 (step 5) from the same initial map, jfmaps (compiled; compile
   time apart; float32 searches, as `match` runs it) vs pyfmaps, on FAUST 5k tr_reg_080 -> tr_reg_085 and on TOSCA hires
   cat0 -> cat1 (27,894 vertices); and the fast variants on 2,000 farthest-point samples
@@ -163,14 +165,55 @@ def part_speed(root):
               flush=True)
 
 
+PYFMAPS_WHOLE = """
+import sys, numpy as np, pyFM.functional, pyFM.mesh
+m1 = pyFM.mesh.TriMesh.load(sys.argv[1], area_normalize=True)
+m2 = pyFM.mesh.TriMesh.load(sys.argv[2], area_normalize=True)
+model = pyFM.functional.FunctionalMapping(m1, m2)
+model.preprocess(n_descr=100, descr_type="WKS", subsample_step=5, k_process=200)
+model.fit(K=(30, 30))
+C = model.zoomout_refine(nit=14, step=5)
+np.savetxt(sys.argv[3], model.get_p2p(FM=C), fmt="%d")
+"""
+
+
+def part_whole(root):
+    """Whole match from files in a fresh process: `jfmaps match` with empty caches (so
+    JAX compiles everything) and warm, vs pyfmaps' recipe as a script."""
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    print("\n| pair | jfmaps match cold s (empty caches) | jfmaps match warm s | pyfmaps script s |")
+    print("|---|---|---|---|")
+    for set_name, a, b in (("faust_5k", "tr_reg_080", "tr_reg_085"), ("tosca_5k", "cat0", "cat1")):
+        src, tgt = (root / "bench" / set_name / f"{x}.off" for x in (a, b))
+        with tempfile.TemporaryDirectory() as tmp:
+            env = dict(os.environ, JFMAPS_CACHE_DIR=str(tmp) + "/cache")
+            cmd = [sys.executable, "-m", "jfmaps.cli", "match", str(src), str(tgt), "--out", tmp + "/m.txt"]
+            times = []
+            for _ in range(2):
+                t0 = time.perf_counter()
+                subprocess.run(cmd, check=True, env=env, capture_output=True)
+                times.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-c", PYFMAPS_WHOLE, str(src), str(tgt), tmp + "/p.txt"],
+                           check=True, capture_output=True)
+            t_py = time.perf_counter() - t0
+        print(f"| {a}-{b} | {times[0]:.2f} | {times[1]:.2f} | {t_py:.2f} |", flush=True)
+
+
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--part", choices=("accuracy", "speed", "all"), default="all")
+    ap.add_argument("--part", choices=("accuracy", "speed", "whole", "all"), default="all")
     args = ap.parse_args()
     root = shared_root()
     print(f"machine: {machine()}")
     if args.part in ("speed", "all"):
         part_speed(root)
+    if args.part in ("whole", "all"):
+        part_whole(root)
     if args.part in ("accuracy", "all"):
         part_accuracy(root)
 
