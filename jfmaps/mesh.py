@@ -173,6 +173,13 @@ def _check_off_header(p: Path) -> None:
             f"{p}: the OFF header declares {n_decl} vertices and {m_decl} faces but the file "
             f"has only {len(body)} data lines (truncated file?)"
         )
+    polygons = sum(1 for ln in body[n_decl : n_decl + m_decl] if ln.split()[0] != "3")
+    if polygons:
+        warnings.warn(
+            f"{p}: {polygons} faces are not triangles; they are fan-triangulated on loading",
+            MeshWarning,
+            stacklevel=3,
+        )
 
 
 def atomic_write(path: str | os.PathLike, write) -> None:
@@ -242,6 +249,8 @@ class MeshReport:
         duplicate_faces: faces listing the same vertex set as an earlier face (warned).
         unreferenced_vertices: vertices in no face of positive area (fatal: zero mass).
         nonmanifold_edges: edges shared by more than two faces (warned).
+        nonmanifold_vertices: vertices whose faces form several fans ("bow-ties",
+            warned).
         boundary_loops: number of boundary loops (information).
         components: number of connected components (warned when > 1: each one adds a
             zero eigenvalue).
@@ -255,8 +264,36 @@ class MeshReport:
     duplicate_faces: tuple[int, tuple[int, ...]]
     unreferenced_vertices: tuple[int, tuple[int, ...]]
     nonmanifold_edges: tuple[int, tuple[int, ...]]
+    nonmanifold_vertices: tuple[int, tuple[int, ...]]
     boundary_loops: int
     components: int
+
+
+def _nonmanifold_vertices(f: np.ndarray, n: int) -> np.ndarray:
+    """Vertices whose incident faces split into more than one edge-connected fan.
+
+    Nodes are face corners (node ``c * m + face``); two corners are joined when their faces
+    share an edge through the corners' common vertex. A vertex is manifold when all its
+    corners fall into one connected component.
+    """
+    m = f.shape[0]
+    faces = np.repeat(np.arange(m), 3)
+    c0, c1 = np.tile([0, 1, 2], m), np.tile([1, 2, 0], m)  # the corners of each half-edge
+    key = np.sort(np.stack([f[faces, c0], f[faces, c1]], 1), axis=1)
+    order = np.lexsort((key[:, 1], key[:, 0]))
+    key, faces, c0, c1 = key[order], faces[order], c0[order], c1[order]
+    u = np.flatnonzero(np.all(key[1:] == key[:-1], axis=1))  # half-edges u, u+1: same edge
+    w = u + 1
+    rows, cols = [], []
+    for end in (0, 1):  # join the corners at each endpoint of the shared edge
+        v = key[u, end]
+        rows.append(np.where(f[faces[u], c0[u]] == v, c0[u], c1[u]) * m + faces[u])
+        cols.append(np.where(f[faces[w], c0[w]] == v, c0[w], c1[w]) * m + faces[w])
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
+    g = sp.coo_matrix((np.ones(rows.size), (rows, cols)), shape=(3 * m, 3 * m))
+    _, labels = csgraph.connected_components(g, directed=False)
+    fans = np.unique(np.stack([f.T.ravel(), labels], 1), axis=0)
+    return np.flatnonzero(np.bincount(fans[:, 0], minlength=n) > 1)
 
 
 def _count(idx: np.ndarray) -> tuple[int, tuple[int, ...]]:
@@ -336,6 +373,7 @@ def validate_mesh(mesh: Mesh, *, name: str = "mesh", warn: bool = True) -> MeshR
         duplicate_faces=_count(duplicate),
         unreferenced_vertices=_count(unreferenced),
         nonmanifold_edges=_count(nonmanifold),
+        nonmanifold_vertices=_count(_nonmanifold_vertices(f[good], n)),
         boundary_loops=boundary_loops,
         components=components,
     )
@@ -357,6 +395,9 @@ def validate_mesh(mesh: Mesh, *, name: str = "mesh", warn: bool = True) -> MeshR
             notes.append(f"{report.duplicate_faces[0]} duplicate faces, e.g. {list(report.duplicate_faces[1])}")
         if nonmanifold.size:
             notes.append(f"{report.nonmanifold_edges[0]} non-manifold edges")
+        if report.nonmanifold_vertices[0]:
+            c, ex = report.nonmanifold_vertices
+            notes.append(f"{c} non-manifold vertices (bow-ties), e.g. {list(ex)}")
         if components > 1:
             notes.append(
                 f"{components} connected components (each adds a zero eigenvalue; "

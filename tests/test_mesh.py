@@ -132,3 +132,26 @@ def test_normalize(sphere):
     m = normalize_mesh(Mesh(vertices=sphere.vertices * 3 + 5, faces=sphere.faces))
     assert abs(m.area - 1.0) < 1e-12
     assert np.abs(m.vertices.mean(0)).max() < 1e-3
+
+
+def test_nonmanifold_vertex_bow_tie():
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0.0]])
+    with pytest.warns(MeshWarning, match="1 non-manifold vertices"):
+        rep = validate_mesh(make_mesh(v, np.array([[0, 1, 2], [0, 3, 4]])))
+    assert rep.nonmanifold_vertices == (1, (0,))
+    assert validate_mesh(icosphere(2)).nonmanifold_vertices[0] == 0
+    assert validate_mesh(grid()).nonmanifold_vertices[0] == 0  # boundary vertices are fine
+
+
+def test_scape_nonmanifold_vertex_detected():
+    with pytest.warns(MeshWarning, match="non-manifold vertices"):
+        rep = validate_mesh(load_mesh(shared_path("tests/scape_orig/mesh002.off"), validate=False))
+    assert rep.nonmanifold_vertices[0] == 1  # as the manifest says
+
+
+def test_polygon_faces_warned(tmp_path):
+    p = tmp_path / "quad.off"
+    p.write_text("OFF\n4 1 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n4 0 1 2 3\n")
+    with pytest.warns(MeshWarning, match="1 faces are not triangles"):
+        mesh = load_mesh(p)
+    assert mesh.faces.shape == (2, 3)
