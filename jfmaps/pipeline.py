@@ -179,6 +179,13 @@ def _check_landmarks(landmarks, n1: int, n2: int) -> np.ndarray | None:
     return lm.astype(np.int64)
 
 
+def _check_finite(what: str, *arrays) -> None:
+    """Stage-boundary guard: NaN or inf never flows silently into a result."""
+    for a in arrays:
+        if not bool(jnp.all(jnp.isfinite(a))):
+            raise RuntimeError(f"{what} have non-finite entries; check the meshes and settings")
+
+
 def _to_device(basis: Basis) -> Basis:
     return jax.tree_util.tree_map(jnp.asarray, basis)
 
@@ -286,7 +293,8 @@ def match(
     Raises:
         ValueError: bad settings, or k larger than a mesh allows.
         MeshError, BasisError: from the basis stage.
-        RuntimeError: the solver did not converge or produced non-finite values.
+        RuntimeError: the solver did not converge, or a stage (descriptors, fit,
+            refinement) produced non-finite values.
 
     Example:
         >>> pair = load_sample_pair()  # doctest: +SKIP
@@ -323,6 +331,7 @@ def match(
         for i, b in enumerate((basis1, basis2))
     ]
     descr = jax.block_until_ready(descr)
+    _check_finite("descriptors", *descr)
     timings["descr_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -332,8 +341,7 @@ def match(
             f"the map solver did not converge (relative residual {float(info.residual):.2e} "
             f"after {int(info.iterations)} iterations); lower k or the weights' spread"
         )
-    if not bool(jnp.all(jnp.isfinite(C_12))):
-        raise RuntimeError("the functional map has non-finite entries; check the descriptors")
+    _check_finite("the functional map", C_12)
     timings["fit_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -354,6 +362,7 @@ def match(
             zoomout_refine(C_12, b1, b2, k_final=k_out, step=settings.zoomout_step,
                            adjoint=settings.adjoint, nn_dtype=jnp.float32, sub1=subs[0], sub2=subs[1])
         )
+    _check_finite("the refined functional map", C_12)
     timings["refine_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()

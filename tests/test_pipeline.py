@@ -1,3 +1,4 @@
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -81,3 +82,11 @@ def test_landmarks_feed_descriptors(sample_pair):
 def test_bad_landmarks(sample_pair, lm, msg):
     with pytest.raises(ValueError, match=msg.replace("(", r"\(").replace(")", r"\)")):
         match(sample_pair.mesh1, sample_pair.mesh2, k=20, landmarks=lm)
+
+
+def test_non_finite_stage_output_is_refused(sample_pair, monkeypatch):
+    import jfmaps.pipeline as pl
+
+    monkeypatch.setattr(pl, "compute_descriptors", lambda b, *a, **k: jnp.full((b.n, 3), jnp.nan))
+    with pytest.raises(RuntimeError, match="descriptors have non-finite entries"):
+        match(sample_pair.mesh1, sample_pair.mesh2, k=20, refine="none")
