@@ -133,34 +133,24 @@ def zoomout_refine(
     n_iter = -(-(k_final - k0) // step)
     C = jnp.zeros((k_final, k_final), C_12.dtype).at[:k0, :k0].set(C_12)
     if sub1 is not None:
-        return _zoomout_subsampled(C, basis1, basis2, sub1, sub2, k0, k_final, step, n_iter, adjoint, nn_dtype)
+        # the fast variant: the subsampled rows with unit weights, maps by least squares
+        basis1, basis2 = (
+            Basis(evecs=b.evecs[sub], evals=b.evals, mass=jnp.ones(sub.shape[0], b.evecs.dtype))
+            for b, sub in ((basis1, sub1), (basis2, sub2))
+        )
 
     def body(i, C):
         k_cur = jnp.minimum(k0 + i * step, k_final)
         k_next = jnp.minimum(k_cur + step, k_final)
         p2p_21 = fmap_to_p2p(C, _masked(basis1, k_cur, k_final), _masked(basis2, k_cur, k_final),
                              adjoint=adjoint, nn_dtype=nn_dtype)
-        return p2p_to_fmap(p2p_21, _masked(basis1, k_next, k_final), _masked(basis2, k_next, k_final),
-                           k1=k_final, k2=k_final)
-
-    return jax.lax.fori_loop(0, n_iter, body, C)
-
-
-def _zoomout_subsampled(C, basis1, basis2, sub1, sub2, k0, k_final, step, n_iter, adjoint, nn_dtype):
-    phi1, phi2 = basis1.evecs[sub1, :k_final], basis2.evecs[sub2, :k_final]
-    ones1 = jnp.ones(phi1.shape[0], phi1.dtype)
-    ones2 = jnp.ones(phi2.shape[0], phi2.dtype)
-
-    def body(i, C):
-        k_cur = jnp.minimum(k0 + i * step, k_final)
-        k_next = jnp.minimum(k_cur + step, k_final)
-        cur = (jnp.arange(k_final) < k_cur).astype(phi1.dtype)
-        nxt = (jnp.arange(k_final) < k_next).astype(phi1.dtype)
-        p2p = fmap_to_p2p(C, Basis(phi1 * cur, basis1.evals[:k_final], ones1),
-                          Basis(phi2 * cur, basis2.evals[:k_final], ones2), adjoint=adjoint, nn_dtype=nn_dtype)
-        a2, a1 = phi2 * nxt, phi1[p2p] * nxt
-        # least squares on the samples: C = argmin ||Phi2_sub C - Phi1_sub[p2p]||, active block
-        gram = a2.T @ a2 + jnp.diag(1.0 - nxt)
-        return jnp.linalg.solve(gram, a2.T @ a1)
+        b1, b2 = _masked(basis1, k_next, k_final), _masked(basis2, k_next, k_final)
+        if sub1 is None:
+            return p2p_to_fmap(p2p_21, b1, b2, k1=k_final, k2=k_final)
+        # least squares on the samples: C = argmin ||Phi2_sub C - Phi1_sub[p2p]|| on the
+        # active block (identity rows keep the inactive part at zero)
+        a2, a1 = b2.evecs, b1.evecs[p2p_21]
+        inactive = (jnp.arange(k_final) >= k_next).astype(a2.dtype)
+        return jnp.linalg.solve(a2.T @ a2 + jnp.diag(inactive), a2.T @ a1)
 
     return jax.lax.fori_loop(0, n_iter, body, C)
