@@ -33,24 +33,28 @@ def _setup_jax() -> None:
 
 
 def _add_match_flags(p: argparse.ArgumentParser) -> None:
-    from .pipeline import MatchSettings
+    from typing import get_args
+
+    from .descriptors import DescriptorKind
+    from .fmap import MaskKind
+    from .pipeline import MatchSettings, OrientKind, RefineKind, SolverKind
 
     d = MatchSettings()
     p.add_argument("--k", type=int, default=d.k, help=f"basis size of the map (default {d.k})")
     p.add_argument("--k-descr", type=int, default=d.k_descr, help="eigenpairs for the descriptors")
     p.add_argument("--n-descr", type=int, default=d.n_descr, help="descriptor scales before subsampling")
     p.add_argument("--subsample", type=int, default=d.subsample, help="keep every n-th scale")
-    p.add_argument("--descriptor", choices=("wks", "hks"), default=d.descriptor)
-    p.add_argument("--solver", choices=("comm", "std"), default=d.solver,
+    p.add_argument("--descriptor", choices=get_args(DescriptorKind), default=d.descriptor)
+    p.add_argument("--solver", choices=get_args(SolverKind), default=d.solver,
                    help="comm: descriptor commutativity (thesis ch. 2); std: classical energy")
-    p.add_argument("--orient", choices=("none", "preserve", "reverse"), default=d.orient,
+    p.add_argument("--orient", choices=get_args(OrientKind), default=d.orient,
                    help="orientation term (Ren et al. 2018); reverse for mirrored shapes")
-    p.add_argument("--mask", choices=("standard", "resolvent"), default=d.mask)
+    p.add_argument("--mask", choices=get_args(MaskKind), default=d.mask)
     p.add_argument("--w-desc", type=float, default=d.w_desc, help="descriptor preservation weight")
     p.add_argument("--w-lap", type=float, default=d.w_lap, help="Laplacian commutativity weight")
     p.add_argument("--w-comm", type=float, default=d.w_comm, help="descriptor commutativity weight")
     p.add_argument("--w-orient", type=float, default=d.w_orient, help="orientation weight")
-    p.add_argument("--refine", choices=("none", "icp", "zoomout"), default=d.refine,
+    p.add_argument("--refine", choices=get_args(RefineKind), default=d.refine,
                    help="refinement (icp: Ovsjanikov et al. 2012; zoomout: Melzi et al. 2019)")
     p.add_argument("--k-final", type=int, default=d.k_final, help="ZoomOut's final basis size")
     p.add_argument("--zoomout-step", type=int, default=d.zoomout_step, help="ZoomOut's step")
@@ -105,13 +109,11 @@ def _run_match(mesh1, mesh2, args, load_s: float, out: Path, report: dict):
     returns the `MatchResult`."""
     import dataclasses
 
-    from .io import write_p2p
+    from .io import read_landmarks, write_p2p
     from .pipeline import match
 
-    from .io import read_landmarks
-
     landmarks = None
-    if getattr(args, "landmarks", None):
+    if args.landmarks:
         landmarks = read_landmarks(args.landmarks, mesh1.n_vertices, mesh2.n_vertices)
     res = match(mesh1, mesh2, _settings(args), landmarks=landmarks, cache_dir=_cache_dir(args))
     write_p2p(out, res.p2p_21)

@@ -11,7 +11,7 @@ import dataclasses
 import os
 import time
 from functools import partial
-from typing import Literal
+from typing import Literal, get_args
 
 import jax
 import jax.numpy as jnp
@@ -33,6 +33,7 @@ from .fmap import (
     solve_standard,
 )
 from .geometry import compute_face_geometry
+from .laplacian import MassType
 from .mesh import Mesh, normalize_mesh
 from .refine import icp_refine, zoomout_refine
 from .sampling import farthest_point_sampling
@@ -107,7 +108,7 @@ class MatchSettings:
     zoomout_subsample: int = 0
     fix_constant: bool = True
     adjoint: bool = False
-    mass: Literal["barycentric", "voronoi"] = "barycentric"
+    mass: MassType = "barycentric"
 
     def __post_init__(self):
         if not isinstance(self.zoomout_subsample, int) or self.zoomout_subsample < 0:
@@ -116,18 +117,13 @@ class MatchSettings:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
-        if self.descriptor not in ("wks", "hks"):
-            raise ValueError(f"descriptor must be 'wks' or 'hks', got {self.descriptor!r}")
-        if self.solver not in ("std", "comm"):
-            raise ValueError(f"solver must be 'std' or 'comm', got {self.solver!r}")
-        if self.orient not in ("none", "preserve", "reverse"):
-            raise ValueError(f"orient must be 'none', 'preserve' or 'reverse', got {self.orient!r}")
+        choices = {"descriptor": DescriptorKind, "solver": SolverKind, "orient": OrientKind,
+                   "mask": MaskKind, "refine": RefineKind, "mass": MassType}
+        for name, kind in choices.items():
+            if getattr(self, name) not in get_args(kind):
+                raise ValueError(f"{name} must be one of {get_args(kind)}, got {getattr(self, name)!r}")
         if self.orient != "none" and self.solver != "comm":
             raise ValueError("the orientation term needs solver='comm'")
-        if self.mask not in ("standard", "resolvent"):
-            raise ValueError(f"mask must be 'standard' or 'resolvent', got {self.mask!r}")
-        if self.refine not in ("none", "icp", "zoomout"):
-            raise ValueError(f"refine must be 'none', 'icp' or 'zoomout', got {self.refine!r}")
         if self.refine == "zoomout" and self.k_final <= self.k:
             raise ValueError(f"k_final ({self.k_final}) must exceed k ({self.k}) for ZoomOut")
         weights = {n: getattr(self, n) for n in ("w_desc", "w_lap", "w_comm", "w_orient")}
@@ -273,10 +269,12 @@ def match(
 ) -> MatchResult:
     """Match two meshes with the functional map pipeline.
 
-    Steps: scale both meshes to unit area; eigenbases of size ``max(k, k_descr)``;
-    descriptors (WKS/HKS, normalised); exact solve of the map energy at size k (by
-    default the full energy with descriptor commutativity, thesis ch. 2); conversion to a
-    point map by nearest neighbours in the spectral embedding, after optional ICP.
+    Steps: scale both meshes to unit area; eigenbases of size
+    ``max(k_descr, k, k_final if ZoomOut)``; descriptors (WKS/HKS, normalised, plus
+    landmark kernels if given); exact solve of the map energy at size k (by default the
+    full energy with descriptor commutativity and orientation, thesis ch. 2); refinement
+    (by default ZoomOut to k_final, or ICP, or none); conversion to a point map by nearest
+    neighbours in the spectral embedding.
 
     Args:
         mesh1: source shape (shape 1).
