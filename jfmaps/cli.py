@@ -37,7 +37,7 @@ def _add_match_flags(p: argparse.ArgumentParser) -> None:
 
     from .descriptors import DescriptorKind
     from .fmap import MaskKind
-    from .pipeline import MatchSettings, OrientKind, RefineKind, SolverKind
+    from .pipeline import MatchSettings, OrientKind, PrecisionKind, RefineKind, SolverKind
 
     d = MatchSettings()
     p.add_argument("--k", type=int, default=d.k, help=f"basis size of the map (default {d.k})")
@@ -62,6 +62,8 @@ def _add_match_flags(p: argparse.ArgumentParser) -> None:
                    help="fast ZoomOut on this many farthest-point samples per shape (0: all vertices)")
     p.add_argument("--icp-iters", type=int, default=d.icp_iters, help="ICP iterations")
     p.add_argument("--adjoint", action="store_true", help="adjoint point-map conversion")
+    p.add_argument("--search", choices=get_args(PrecisionKind), default=d.search,
+                   help=f"precision of the point-map searches (default {d.search})")
     p.add_argument("--landmarks", help="file of landmark pairs: 'src_index tgt_index' per line, 0-based")
     p.add_argument("--no-cache", action="store_true", help="do not read or write the basis cache")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
@@ -89,6 +91,7 @@ def _settings(args):
         zoomout_step=args.zoomout_step,
         zoomout_subsample=args.zoomout_subsample,
         adjoint=args.adjoint,
+        search=args.search,
     )
 
 

@@ -33,7 +33,7 @@ def orthonormal_projection(C: jax.Array) -> jax.Array:
     return U @ Vt
 
 
-@partial(jax.jit, static_argnames=("n_iter", "adjoint"))
+@partial(jax.jit, static_argnames=("n_iter", "adjoint", "nn_dtype"))
 def icp_refine(
     C_12: jax.Array,
     basis1: Basis,
@@ -41,6 +41,7 @@ def icp_refine(
     n_iter: int = 10,
     tol: float = 1e-10,
     adjoint: bool = False,
+    nn_dtype=None,
 ) -> jax.Array:
     """ICP refinement of C_12 (k2, k1) (module docstring).
 
@@ -50,6 +51,7 @@ def icp_refine(
         n_iter: maximum number of iterations (static).
         tol: stop when ``||C_new - C||_F <= tol``.
         adjoint: use the adjoint point-map conversion.
+        nn_dtype: dtype of the nearest-neighbour searches (see `jfmaps.convert.nn_search`).
 
     Returns:
         The refined C_12, (k2, k1), with orthonormal columns (k2 >= k1) or rows.
@@ -60,7 +62,7 @@ def icp_refine(
     k2, k1 = C_12.shape
 
     def step(C):
-        p2p_21 = fmap_to_p2p(C, basis1, basis2, adjoint=adjoint)
+        p2p_21 = fmap_to_p2p(C, basis1, basis2, adjoint=adjoint, nn_dtype=nn_dtype)
         return orthonormal_projection(p2p_to_fmap(p2p_21, basis1, basis2, k1=k1, k2=k2))
 
     def cond(state):
