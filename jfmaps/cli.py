@@ -59,7 +59,8 @@ def _add_match_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--k-final", type=int, default=d.k_final, help="ZoomOut's final basis size")
     p.add_argument("--zoomout-step", type=int, default=d.zoomout_step, help="ZoomOut's step")
     p.add_argument("--zoomout-subsample", type=int, default=d.zoomout_subsample,
-                   help="fast ZoomOut on this many farthest-point samples per shape (0: all vertices)")
+                   help="fast ZoomOut on this many farthest-point samples per shape (0: all "
+                        "vertices; default: all up to 15,000 vertices, else 2,000 samples)")
     p.add_argument("--icp-iters", type=int, default=d.icp_iters, help="ICP iterations")
     p.add_argument("--adjoint", action="store_true", help="adjoint point-map conversion")
     p.add_argument("--search", choices=get_args(PrecisionKind), default=d.search,

@@ -53,6 +53,9 @@ __all__ = [
 ]
 
 RefineKind = Literal["none", "icp", "zoomout"]
+
+FULL_ZOOMOUT_MAX_VERTICES = 15_000  # above this, the default ZoomOut runs on samples
+FAST_ZOOMOUT_SAMPLES = 2_000
 SolverKind = Literal["std", "comm"]
 OrientKind = Literal["none", "preserve", "reverse"]
 PrecisionKind = Literal["float32", "float64"]
@@ -82,9 +85,12 @@ class MatchSettings:
             to ``k_final`` by ``zoomout_step``; the point map is then taken at k_final).
         icp_iters: ICP iterations.
         k_final, zoomout_step: ZoomOut's final size and step.
-        zoomout_subsample: 0 (exact ZoomOut on all vertices) or the number of farthest
+        zoomout_subsample: 0 (exact ZoomOut on all vertices), the number of farthest
             point samples per shape for the fast variant (the final point map is still
-            computed on all vertices).
+            computed on all vertices), or None (default): all vertices when both meshes
+            have at most `FULL_ZOOMOUT_MAX_VERTICES`, else `FAST_ZOOMOUT_SAMPLES` samples
+            (measured on the 27,894-vertex TOSCA cat: the same error, 4x less time; the
+            exact searches cost n1 n2 k per step).
         fix_constant: fix ``C e_1`` to the value every point map gives (constants to
             constants), as the thesis' theorem 2.4.2 assumes.
         adjoint: use the adjoint conversion to a point map.
@@ -110,15 +116,16 @@ class MatchSettings:
     icp_iters: int = 10
     k_final: int = 100
     zoomout_step: int = 5
-    zoomout_subsample: int = 0
+    zoomout_subsample: int | None = None
     fix_constant: bool = True
     adjoint: bool = False
     mass: MassType = "barycentric"
     search: PrecisionKind = "float32"
 
     def __post_init__(self):
-        if not isinstance(self.zoomout_subsample, int) or self.zoomout_subsample < 0:
-            raise ValueError(f"zoomout_subsample must be an integer >= 0, got {self.zoomout_subsample!r}")
+        sub = self.zoomout_subsample
+        if sub is not None and (not isinstance(sub, int) or isinstance(sub, bool) or sub < 0):
+            raise ValueError(f"zoomout_subsample must be None or an integer >= 0, got {sub!r}")
         for name in ("k", "k_descr", "n_descr", "subsample", "icp_iters", "k_final", "zoomout_step"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
@@ -180,6 +187,13 @@ def _check_landmarks(landmarks, n1: int, n2: int) -> np.ndarray | None:
                 f"outside [0, {n})"
             )
     return lm.astype(np.int64)
+
+
+def _zoomout_samples(zoomout_subsample: int | None, n1: int, n2: int) -> int:
+    """Samples per shape for ZoomOut (0: all vertices); None picks by size (MatchSettings)."""
+    if zoomout_subsample is not None:
+        return zoomout_subsample
+    return 0 if max(n1, n2) <= FULL_ZOOMOUT_MAX_VERTICES else FAST_ZOOMOUT_SAMPLES
 
 
 def _check_finite(what: str, *arrays) -> None:
@@ -359,8 +373,9 @@ def match(
     elif settings.refine == "zoomout":
         b1, b2 = truncate(basis1, k_out), truncate(basis2, k_out)
         subs = [None, None]
-        if settings.zoomout_subsample:
-            subs = [farthest_point_sampling(jnp.asarray(m.vertices), min(settings.zoomout_subsample, m.n_vertices))
+        n_samples = _zoomout_samples(settings.zoomout_subsample, mesh1.n_vertices, mesh2.n_vertices)
+        if n_samples:
+            subs = [farthest_point_sampling(jnp.asarray(m.vertices), min(n_samples, m.n_vertices))
                     for m in unit]
         C_12 = jax.block_until_ready(
             zoomout_refine(C_12, b1, b2, k_final=k_out, step=settings.zoomout_step,

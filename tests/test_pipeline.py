@@ -26,7 +26,9 @@ def test_default_recipe_sample_pair(sample_pair):
     [({"k": 0}, "positive integer"), ({"descriptor": "shot"}, "descriptor"),
      ({"w_desc": -1.0}, "non-negative"), ({"mask": "x"}, "mask"), ({"solver": "x"}, "solver"),
      ({"orient": "x"}, "orient"), ({"solver": "std", "orient": "preserve"}, "needs solver"),
-     ({"refine": "x"}, "refine"), ({"refine": "zoomout", "k": 50, "k_final": 40}, "k_final")],
+     ({"refine": "x"}, "refine"), ({"refine": "zoomout", "k": 50, "k_final": 40}, "k_final"),
+     ({"search": "float16"}, "search"), ({"zoomout_subsample": -1}, "zoomout_subsample"),
+     ({"zoomout_subsample": True}, "zoomout_subsample")],
 )
 def test_bad_settings(kw, match_):
     with pytest.raises(ValueError, match=match_):
@@ -55,6 +57,24 @@ def test_fast_zoomout_in_pipeline(sample_pair):
     res = match(sample_pair.mesh1, sample_pair.mesh2, zoomout_subsample=1500)
     err = geodesic_errors(sample_pair.mesh1, res.p2p_21, sample_pair.gt)
     assert res.p2p_21.shape == (4344,) and err.mean < 0.01 and not err.flipped
+
+
+def test_zoomout_samples_by_size():
+    from jfmaps.pipeline import FAST_ZOOMOUT_SAMPLES, FULL_ZOOMOUT_MAX_VERTICES, _zoomout_samples
+
+    big = FULL_ZOOMOUT_MAX_VERTICES + 1
+    assert _zoomout_samples(None, 5000, FULL_ZOOMOUT_MAX_VERTICES) == 0
+    assert _zoomout_samples(None, 5000, big) == FAST_ZOOMOUT_SAMPLES
+    assert _zoomout_samples(0, big, big) == 0 and _zoomout_samples(300, 10, 10) == 300
+
+
+def test_float32_search_matches_float64(sample_pair):
+    kw = dict(k=20, refine="icp", icp_iters=3, orient="none")
+    r32 = match(sample_pair.mesh1, sample_pair.mesh2, **kw)
+    r64 = match(sample_pair.mesh1, sample_pair.mesh2, search="float64", **kw)
+    e32, e64 = (geodesic_errors(sample_pair.mesh1, r.p2p_21, sample_pair.gt).mean for r in (r32, r64))
+    assert np.mean(r32.p2p_21 == r64.p2p_21) > 0.95  # measured 0.986 (ICP compounds near-ties)
+    assert abs(e32 - e64) < 0.05 * e64
 
 
 def test_k_too_large(sample_pair):

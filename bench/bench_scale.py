@@ -1,0 +1,105 @@
+"""Scale: `jfmaps match` (default recipe) on the TOSCA high-resolution cat pair and on the
+same pair subdivided once and twice (about 28k, 111k and 446k vertices).
+
+Usage: python bench/bench_scale.py [--levels 0 1 2] [--eval-points 1000]
+
+Each level runs `/usr/bin/time -v jfmaps match cat0.off cat1.off --json` in a fresh
+process with empty basis and compilation caches (compilation included), and reads the
+per-stage times from --json and the peak resident memory from /usr/bin/time. Subdivision
+(`trimesh.remesh.subdivide`: each triangle into four, new vertices at edge midpoints) keeps
+the original vertices first and gives both shapes the same connectivity, so the ground
+truth stays the identity; the error is measured at ``--eval-points`` random target
+vertices (mean geodesic error / sqrt(area)). Prints a markdown table and the growth
+exponents (least-squares slope of log time / log memory against log n).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from _common import machine, shared_root
+
+from jfmaps import Correspondence, geodesic_errors, load_mesh, read_p2p, save_mesh
+
+STAGES = ("load_s", "basis_s", "descr_s", "fit_s", "refine_s", "p2p_s", "total_s")
+
+
+def subdivided(mesh, level: int):
+    v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    for _ in range(level):
+        v, f = trimesh.remesh.subdivide(v, f)
+    return v, f
+
+
+def run_level(root: Path, level: int, eval_points: int, tmp: Path) -> dict:
+    from jfmaps.mesh import Mesh
+
+    paths = []
+    for name in ("cat0", "cat1"):
+        v, f = subdivided(load_mesh(root / "bench" / "tosca_hires" / f"{name}.off"), level)
+        path = tmp / f"{name}_l{level}.off"
+        save_mesh(Mesh(vertices=v, faces=f), path)
+        paths.append(path)
+    env = dict(os.environ, JFMAPS_CACHE_DIR=str(tmp / f"cache{level}"))
+    jfmaps_exe = Path(sys.executable).parent / "jfmaps"
+    out = tmp / f"map{level}.txt"
+    cmd = ["/usr/bin/time", "-v", str(jfmaps_exe), "match", str(paths[0]), str(paths[1]),
+           "--json", "--out", str(out)]
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise SystemExit(f"level {level} failed:\n{proc.stderr[-2000:]}")
+    report = json.loads(proc.stdout)
+    rss_kb = int(re.search(r"Maximum resident set size \(kbytes\): (\d+)", proc.stderr).group(1))
+    mesh1 = load_mesh(paths[0])
+    p2p_21 = read_p2p(out, n2=mesh1.n_vertices, n1=mesh1.n_vertices)
+    pts = np.random.default_rng(0).choice(mesh1.n_vertices, min(eval_points, mesh1.n_vertices), replace=False)
+    err = geodesic_errors(mesh1, p2p_21, Correspondence(idx1=pts, idx2=pts))
+    return dict(n=mesh1.n_vertices, wall=wall, rss_gb=rss_kb / 2**20, err=err.mean,
+                **{s: report[s] for s in STAGES})
+
+
+def slope(ns, ys) -> float:
+    return float(np.polyfit(np.log(ns), np.log(np.maximum(ys, 1e-9)), 1)[0])
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--levels", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--eval-points", type=int, default=1000)
+    args = ap.parse_args()
+    root = shared_root()
+    print(f"machine: {machine()}")
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for level in args.levels:
+            rows.append(run_level(root, level, args.eval_points, Path(tmp)))
+            r = rows[-1]
+            print(f"level {level}: n={r['n']} wall {r['wall']:.1f} s, peak {r['rss_gb']:.2f} GB, "
+                  f"error {r['err']:.4f}", flush=True)
+    print("\n| vertices | " + " | ".join(s[:-2] + " s" for s in STAGES) + " | wall s | peak RSS GB | mean err |")
+    print("|---" * (len(STAGES) + 4) + "|")
+    for r in rows:
+        print(f"| {r['n']:,} | " + " | ".join(f"{r[s]:.2f}" for s in STAGES)
+              + f" | {r['wall']:.1f} | {r['rss_gb']:.2f} | {r['err']:.4f} |")
+    if len(rows) > 1:
+        ns = [r["n"] for r in rows]
+        parts = [f"{s[:-2]} n^{slope(ns, [r[s] for r in rows]):.2f}" for s in STAGES]
+        parts += [f"wall n^{slope(ns, [r['wall'] for r in rows]):.2f}",
+                  f"peak memory n^{slope(ns, [r['rss_gb'] for r in rows]):.2f}"]
+        print("\ngrowth exponents: " + ", ".join(parts))
+
+
+if __name__ == "__main__":
+    main()
