@@ -24,7 +24,7 @@ from .descriptors import (
 from .evaluate import Correspondence, GeodesicErrors, error_curve, geodesic_errors, transfer_error
 from .fmap import descriptor_term, laplacian_mask, laplacian_term, solve_standard, standard_energy
 from .io import read_landmarks, read_p2p, read_vts, write_p2p
-from .laplacian import cotangent_stiffness, laplacian, lumped_mass
+from .laplacian import IntrinsicTriangulation, cotangent_stiffness, intrinsic_delaunay, laplacian, lumped_mass
 from .mesh import Mesh, MeshError, MeshReport, MeshWarning, load_mesh, normalize_mesh, save_mesh, validate_mesh
 from .pipeline import MatchResult, MatchSettings, constant_column, fit_fmap, match
 from .refine import icp_refine, orthonormal_projection, zoomout_refine
@@ -63,6 +63,8 @@ __all__ = [
     "hks_times",
     "icp_refine",
     "laplacian",
+    "intrinsic_delaunay",
+    "IntrinsicTriangulation",
     "laplacian_mask",
     "laplacian_term",
     "load_mesh",

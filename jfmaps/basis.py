@@ -12,7 +12,7 @@ import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
-from .laplacian import MassType, laplacian
+from .laplacian import MassType, TriangulationKind, laplacian
 from .mesh import Mesh, atomic_write
 from .spectral import Basis
 
@@ -44,9 +44,9 @@ def sign_fix(evecs: np.ndarray) -> np.ndarray:
     return evecs * signs
 
 
-def _cache_key(mesh: Mesh, k: int, mass: str) -> str:
+def _cache_key(mesh: Mesh, k: int, mass: str, triangulation: str) -> str:
     h = hashlib.sha256()
-    h.update(f"jfmaps-basis-v{_CACHE_VERSION}|k={k}|mass={mass}|".encode())
+    h.update(f"jfmaps-basis-v{_CACHE_VERSION}|k={k}|mass={mass}|triangulation={triangulation}|".encode())
     h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
     h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
     return h.hexdigest()[:32]
@@ -114,6 +114,7 @@ def compute_basis(
     k: int,
     *,
     mass: MassType = "barycentric",
+    triangulation: TriangulationKind = "mesh",
     sigma: float | None = None,
     cache_dir: str | os.PathLike | None = None,
 ) -> Basis:
@@ -128,6 +129,9 @@ def compute_basis(
         mesh: the mesh (validated beforehand, e.g. by `load_mesh`).
         k: number of eigenpairs, 1 <= k <= n.
         mass: ``"barycentric"`` (default, the thesis) or ``"voronoi"`` (original MATLAB).
+        triangulation: ``"mesh"`` (default) or ``"intrinsic_delaunay"``: the cotangent
+            Laplacian of the intrinsic Delaunay triangulation, non-negative weights on
+            meshes with obtuse or sliver triangles (`jfmaps.laplacian`).
         sigma: shift; default ``-1e-2 / area`` (scale-invariant). On failure the solver is
             retried once with a shift ten times larger.
         cache_dir: where to keep computed bases, keyed by a hash of the vertices, faces
@@ -155,12 +159,12 @@ def compute_basis(
     k = int(k)
     path = None
     if cache_dir is not None:
-        path = Path(cache_dir) / f"basis-{_cache_key(mesh, k, mass)}.npz"
+        path = Path(cache_dir) / f"basis-{_cache_key(mesh, k, mass, triangulation)}.npz"
         cached = _load_cached(path, n, k)
         if cached is not None:
             return cached
 
-    W, A = laplacian(mesh, mass)
+    W, A = laplacian(mesh, mass, triangulation)
     if sigma is None:
         sigma = -1e-2 / float(A.sum())
     try:

@@ -37,6 +37,7 @@ def _add_match_flags(p: argparse.ArgumentParser) -> None:
 
     from .descriptors import DescriptorKind
     from .fmap import MaskKind
+    from .laplacian import TriangulationKind
     from .pipeline import MatchSettings, OrientKind, PrecisionKind, RefineKind, SolverKind
 
     d = MatchSettings()
@@ -63,6 +64,9 @@ def _add_match_flags(p: argparse.ArgumentParser) -> None:
                         "vertices; default: all up to 15,000 vertices, else 2,000 samples)")
     p.add_argument("--icp-iters", type=int, default=d.icp_iters, help="ICP iterations")
     p.add_argument("--adjoint", action="store_true", help="adjoint point-map conversion")
+    p.add_argument("--triangulation", choices=get_args(TriangulationKind), default=d.triangulation,
+                   help="Laplacian on the mesh's triangles or on its intrinsic Delaunay "
+                        "triangulation (robust to obtuse and sliver triangles)")
     p.add_argument("--search", choices=get_args(PrecisionKind), default=d.search,
                    help=f"precision of the point-map searches (default {d.search})")
     p.add_argument("--landmarks", help="file of landmark pairs: 'src_index tgt_index' per line, 0-based")
@@ -93,6 +97,7 @@ def _settings(args):
         zoomout_subsample=args.zoomout_subsample,
         adjoint=args.adjoint,
         search=args.search,
+        triangulation=args.triangulation,
     )
 
 

@@ -33,7 +33,7 @@ from .fmap import (
     solve_standard,
 )
 from .geometry import compute_face_geometry
-from .laplacian import MassType
+from .laplacian import MassType, TriangulationKind
 from .mesh import Mesh, normalize_mesh
 from .refine import icp_refine, zoomout_refine
 from .sampling import farthest_point_sampling
@@ -95,6 +95,9 @@ class MatchSettings:
             constants), as the thesis' theorem 2.4.2 assumes.
         adjoint: use the adjoint conversion to a point map.
         mass: lumped mass, ``"barycentric"`` or ``"voronoi"``.
+        triangulation: Laplacian on the mesh's triangles (``"mesh"``) or on its intrinsic
+            Delaunay triangulation (``"intrinsic_delaunay"``, for obtuse or sliver
+            triangles; `jfmaps.laplacian`).
         search: precision of the nearest-neighbour searches that make point maps (inside
             ZoomOut and the final map): ``"float32"`` (default; twice the speed on a CPU,
             same errors on the bench, near-ties may resolve differently) or ``"float64"``.
@@ -120,6 +123,7 @@ class MatchSettings:
     fix_constant: bool = True
     adjoint: bool = False
     mass: MassType = "barycentric"
+    triangulation: TriangulationKind = "mesh"
     search: PrecisionKind = "float32"
 
     def __post_init__(self):
@@ -132,7 +136,7 @@ class MatchSettings:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
         choices = {"descriptor": DescriptorKind, "solver": SolverKind, "orient": OrientKind,
                    "mask": MaskKind, "refine": RefineKind, "mass": MassType,
-                   "search": PrecisionKind}
+                   "search": PrecisionKind, "triangulation": TriangulationKind}
         for name, kind in choices.items():
             if getattr(self, name) not in get_args(kind):
                 raise ValueError(f"{name} must be one of {get_args(kind)}, got {getattr(self, name)!r}")
@@ -334,7 +338,8 @@ def match(
     t0 = time.perf_counter()
     k_basis = max(settings.k_descr, k_out)
     unit = [normalize_mesh(m, center=False) for m in (mesh1, mesh2)]
-    bases = [compute_basis(m, k_basis, mass=settings.mass, cache_dir=cache_dir) for m in unit]
+    bases = [compute_basis(m, k_basis, mass=settings.mass, triangulation=settings.triangulation,
+                           cache_dir=cache_dir) for m in unit]
     basis1, basis2 = (_to_device(b) for b in bases)
     geoms = [None, None]
     if settings.orient != "none":

@@ -58,6 +58,20 @@ def test_match_with_landmarks(pair_files, tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["n_landmarks"] == 3
 
 
+def test_match_flags_reach_the_settings(pair_files, tmp_path, capsys):
+    out = tmp_path / "map.txt"
+    argv = ["match", str(pair_files / "wolf0.off"), str(pair_files / "wolf1.off"), "--out", str(out),
+            "--triangulation", "intrinsic_delaunay", "--search", "float64", "--zoomout-subsample", "1000",
+            "--json"]
+    assert main(argv) == 0
+    settings = json.loads(capsys.readouterr().out)["settings"]
+    assert (settings["triangulation"], settings["search"], settings["zoomout_subsample"]) == (
+        "intrinsic_delaunay", "float64", 1000)
+    assert main(["eval", str(pair_files / "wolf0.off"), str(pair_files / "wolf1.off"), str(out),
+                 "--gt", "identity", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["mean"] < 0.01
+
+
 def test_eval_with_vts(pair_files, tmp_path, capsys):
     src, tgt = pair_files / "wolf0.off", pair_files / "wolf1.off"
     idx = np.arange(1, 4345)

@@ -46,3 +46,95 @@ def test_degenerate_faces_are_ignored():
     assert np.all(np.isfinite(W.data))
     assert abs(W - cotangent_stiffness(g)).max() == 0
     assert isinstance(W, sp.csr_matrix)
+
+
+# --- intrinsic Delaunay ------------------------------------------------------------
+
+
+def _planar_delaunay_and_flipped(n_points=150, seed=1):
+    """A planar Delaunay triangulation of random points, and the same points with a set of
+    its interior edges flipped (face-disjoint, convex quads): no longer Delaunay."""
+    from scipy.spatial import Delaunay
+
+    from jfmaps.mesh import make_mesh
+
+    rng = np.random.default_rng(seed)
+    P = rng.random((n_points, 2))
+    F = Delaunay(P).simplices.copy()
+    a, b, c = P[F[:, 0]], P[F[:, 1]], P[F[:, 2]]
+    cw = (b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0] < 0
+    F[cw] = F[cw][:, [0, 2, 1]]
+    edges = {}
+    for fi, f in enumerate(F):
+        for cc in range(3):
+            u, v = f[(cc + 1) % 3], f[(cc + 2) % 3]
+            edges.setdefault((min(u, v), max(u, v)), []).append((fi, cc))
+
+    def side(p, q, r):
+        return np.sign((q - p)[0] * (r - p)[1] - (q - p)[1] * (r - p)[0])
+
+    F2, used = F.copy(), set()
+    for (u, v), hs in edges.items():
+        if len(hs) != 2 or hs[0][0] in used or hs[1][0] in used:
+            continue
+        (f1, c1), (f2, c2) = hs
+        x, y = F[f1, c1], F[f2, c2]
+        if side(P[x], P[y], P[u]) * side(P[x], P[y], P[v]) >= 0:
+            continue  # not a convex quad
+        F2[f1] = [x, F[f1, (c1 + 1) % 3], y]
+        F2[f2] = [x, y, F[f1, (c1 + 2) % 3]]
+        used |= {f1, f2}
+    V = np.c_[P, np.zeros(n_points)]
+    return make_mesh(V, F), make_mesh(V, F2), len(used) // 2
+
+
+def test_intrinsic_delaunay_recovers_the_planar_delaunay_laplacian():
+    from jfmaps import intrinsic_delaunay
+
+    dt, flipped, n_flipped = _planar_delaunay_and_flipped()
+    assert n_flipped > 20
+    tri = intrinsic_delaunay(flipped)
+    assert tri.n_flips >= n_flipped
+    W_dt = cotangent_stiffness(dt)
+    W_flipped = cotangent_stiffness(flipped)
+    W_idt = cotangent_stiffness(flipped, "intrinsic_delaunay")
+    assert abs(W_flipped - W_dt).max() > 1.0  # the flips changed the plain Laplacian
+    assert abs(W_idt - W_dt).max() < 1e-8 * abs(W_dt).max()
+    for kind in ("barycentric", "voronoi"):
+        np.testing.assert_allclose(lumped_mass(flipped, kind, "intrinsic_delaunay"), lumped_mass(dt, kind),
+                                   rtol=1e-10, atol=1e-15)
+    # already Delaunay: no flips, the same operator
+    assert intrinsic_delaunay(dt).n_flips == 0
+    assert abs(cotangent_stiffness(dt, "intrinsic_delaunay") - W_dt).max() < 1e-12
+
+
+def test_intrinsic_delaunay_weights_are_non_negative_on_obtuse_meshes(sample_pair):
+    """The wolf has about 2,300 negative cotangent weights; intrinsic Delaunay has none, keeps
+    the area, W 1 = 0, and the low spectrum moves little."""
+    from jfmaps import compute_basis
+
+    mesh = sample_pair.mesh1
+    W = sp.triu(cotangent_stiffness(mesh), 1)
+    Wi = cotangent_stiffness(mesh, "intrinsic_delaunay")
+    assert (W.data > 0).sum() > 1000
+    assert (sp.triu(Wi, 1).data > 1e-12 * abs(Wi).max()).sum() == 0
+    assert abs(Wi - Wi.T).max() < 1e-12 and abs(Wi @ np.ones(mesh.n_vertices)).max() < 1e-9
+    assert lumped_mass(mesh, triangulation="intrinsic_delaunay").sum() == pytest.approx(mesh.area, rel=1e-12)
+    ev = compute_basis(mesh, 20).evals[1:]
+    ev_i = compute_basis(mesh, 20, triangulation="intrinsic_delaunay").evals[1:]
+    assert np.max(np.abs(ev_i - ev) / ev) < 0.05
+
+
+def test_intrinsic_delaunay_refuses_non_manifold_and_misoriented_meshes():
+    from jfmaps import MeshError, intrinsic_delaunay
+    from jfmaps.mesh import make_mesh
+
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1]], float)
+    fin = make_mesh(v, np.array([[0, 1, 2], [1, 0, 3], [0, 1, 4]]))  # edge 0-1 in three faces
+    with pytest.raises(MeshError, match="more than two faces"):
+        intrinsic_delaunay(fin)
+    misoriented = make_mesh(v[:4], np.array([[0, 1, 2], [0, 1, 3]]))
+    with pytest.raises(MeshError, match="consistently oriented"):
+        intrinsic_delaunay(misoriented)
+    with pytest.raises(ValueError, match="triangulation"):
+        cotangent_stiffness(misoriented, "delaunay")

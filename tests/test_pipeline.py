@@ -59,6 +59,12 @@ def test_fast_zoomout_in_pipeline(sample_pair):
     assert res.p2p_21.shape == (4344,) and err.mean < 0.01 and not err.flipped
 
 
+def test_intrinsic_delaunay_recipe(sample_pair):
+    res = match(sample_pair.mesh1, sample_pair.mesh2, triangulation="intrinsic_delaunay")
+    err = geodesic_errors(sample_pair.mesh1, res.p2p_21, sample_pair.gt)
+    assert err.mean < 0.01 and not err.flipped
+
+
 def test_zoomout_samples_by_size():
     from jfmaps.pipeline import FAST_ZOOMOUT_SAMPLES, FULL_ZOOMOUT_MAX_VERTICES, _zoomout_samples
 
