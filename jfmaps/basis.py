@@ -165,19 +165,24 @@ def compute_basis(
             return cached
 
     W, A = laplacian(mesh, mass, triangulation)
+    area = float(A.sum())
     if sigma is None:
-        sigma = -1e-2 / float(A.sum())
+        sigma = -1e-2 / area
+    # solved at unit area and scaled back: ARPACK's convergence test has an absolute floor
+    # (eps^(2/3) on the Ritz values), which stopped it early at tiny coordinate scales
+    A_unit, sigma_unit = A / area, sigma * area
     try:
-        evals, evecs = _eigsh(W, A, k, sigma)
+        evals, evecs = _eigsh(W, A_unit, k, sigma_unit)
     except (sla.ArpackError, sla.ArpackNoConvergence, RuntimeError, ValueError) as first:
         try:
-            evals, evecs = _eigsh(W, A, k, 10.0 * sigma)
+            evals, evecs = _eigsh(W, A_unit, k, 10.0 * sigma_unit)
         except (sla.ArpackError, sla.ArpackNoConvergence, RuntimeError, ValueError) as exc:
             raise BasisError(
                 f"eigensolver failed for k={k} at shifts {sigma:g} and {10 * sigma:g} "
                 f"({first}; {exc}); try a smaller k, or repair the mesh (degenerate "
                 "triangles, disconnected pieces)"
             ) from exc
+    evals, evecs = evals / area, evecs / np.sqrt(area)
     if not (np.all(np.isfinite(evals)) and np.all(np.isfinite(evecs))):
         raise BasisError("eigensolver returned non-finite values; repair the mesh")
     order = np.argsort(evals)

@@ -337,6 +337,13 @@ def match(
 
     t0 = time.perf_counter()
     k_basis = max(settings.k_descr, k_out)
+    n_min = min(mesh1.n_vertices, mesh2.n_vertices)
+    if k_basis > n_min:
+        raise ValueError(
+            f"the recipe needs {k_basis} eigenpairs (k={settings.k}, k_descr={settings.k_descr}"
+            + (f", k_final={settings.k_final}" if settings.refine == "zoomout" else "")
+            + f") but a mesh has only {n_min} vertices; lower them to at most {n_min}"
+        )
     unit = [normalize_mesh(m, center=False) for m in (mesh1, mesh2)]
     bases = [compute_basis(m, k_basis, mass=settings.mass, triangulation=settings.triangulation,
                            cache_dir=cache_dir) for m in unit]

@@ -65,6 +65,29 @@ def test_bad_k(sphere):
         compute_basis(sphere, 0)
 
 
+@pytest.mark.parametrize("scale", [1e-8, 1e8])
+def test_basis_scales_with_the_coordinates(sphere, scale):
+    """Eigenvalues scale as 1/s^2 and mass-orthonormal eigenvectors as 1/s (tiny and huge units)."""
+    from jfmaps.mesh import make_mesh
+
+    b0 = compute_basis(sphere, 9)  # l <= 2: complete eigenspaces (1 + 3 + 5)
+    b = compute_basis(make_mesh(sphere.vertices * scale, sphere.faces), 9)
+    np.testing.assert_allclose(b.evals[1:] * scale**2, b0.evals[1:], rtol=1e-8)
+    np.testing.assert_allclose(b.mass / scale**2, b0.mass, rtol=1e-12)
+    # the sphere's eigenspaces are degenerate: compare the spanned subspaces (projectors)
+    P0 = b0.evecs @ (b0.mass[:, None] * b0.evecs).T
+    P = (b.evecs * scale) @ (b0.mass[:, None] * b.evecs * scale).T
+    assert np.abs(P - P0).max() < 1e-6
+
+
+def test_single_triangle_basis():
+    from jfmaps.mesh import make_mesh
+
+    b = compute_basis(make_mesh(np.eye(3), np.array([[0, 1, 2]])), 3)
+    assert b.evals[0] == pytest.approx(0.0, abs=1e-12) and np.all(b.evals[1:] > 0)
+    np.testing.assert_allclose(b.evecs.T @ (b.mass[:, None] * b.evecs), np.eye(3), atol=1e-12)
+
+
 def test_small_mesh_full_spectrum():
     g = grid(4, 3)
     b = compute_basis(g, g.n_vertices)

@@ -87,8 +87,27 @@ def test_k_too_large(sample_pair):
     from conftest import icosphere
 
     m = icosphere(1)
-    with pytest.raises(ValueError, match="exceeds the number of vertices"):
+    with pytest.raises(ValueError, match="needs 100 eigenpairs .* only 42 vertices"):
         match(m, m, k=50)
+
+
+def test_single_triangle_is_refused_with_the_remedy():
+    from jfmaps.mesh import make_mesh
+
+    tri = make_mesh(np.eye(3), np.array([[0, 1, 2]]))
+    with pytest.raises(ValueError, match="only 3 vertices; lower them to at most 3"):
+        match(tri, tri)
+
+
+@pytest.mark.parametrize("scale", [1e-8, 1e8])
+def test_tiny_and_huge_coordinates_give_the_same_map(sample_pair, scale):
+    """Meshes are scaled to unit area first: the map does not depend on the units."""
+    from jfmaps.mesh import make_mesh
+
+    kw = dict(k=20, refine="none", orient="none")
+    ref = match(sample_pair.mesh1, sample_pair.mesh2, **kw).p2p_21
+    scaled = [make_mesh(m.vertices * scale, m.faces) for m in (sample_pair.mesh1, sample_pair.mesh2)]
+    assert np.mean(match(*scaled, **kw).p2p_21 == ref) > 0.999
 
 
 def test_landmarks_feed_descriptors(sample_pair):
