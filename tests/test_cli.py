@@ -98,13 +98,15 @@ def test_demo(tmp_path, monkeypatch, capsys):
         (["match", "{src}", "{tgt}", "--out", "{src}"], "is one of the inputs"),
         (["match", "{src}", "{tgt}", "--k", "0"], "positive integer"),
         (["match", "{src}", "{tgt}", "--landmarks", "{bad_map}"], "expected 2 integer(s)"),
+        (["match", "{tri}", "{tri}"], "only 3 vertices"),
     ],
 )
 def test_bad_input_one_line_exit_2(pair_files, tmp_path, capsys, argv, match):
     (tmp_path / "bad_map.txt").write_text("1\n2\n3\n")
+    (tmp_path / "tri.off").write_text("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")
     np.savetxt(tmp_path / "map.txt", np.arange(4344), fmt="%d")
     paths = {"src": pair_files / "wolf0.off", "tgt": pair_files / "wolf1.off",
-             "bad_map": tmp_path / "bad_map.txt", "map": tmp_path / "map.txt"}
+             "bad_map": tmp_path / "bad_map.txt", "map": tmp_path / "map.txt", "tri": tmp_path / "tri.off"}
     before = digest(paths["src"])
     assert main([a.format(**paths) for a in argv]) == 2
     err = capsys.readouterr().err.strip()
