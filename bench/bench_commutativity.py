@@ -160,6 +160,9 @@ def part_fig21(pairs):
           rows)
 
 
+MATCHED_TOLS = (3e-1, 1e-1, 3e-2, 1e-2, 3e-3, 1e-3)  # tried loosest first
+
+
 @partial(jax.jit, static_argnames=("settings", "method", "tol"))
 def _fit(b1, b2, d1, d2, settings, method, tol):
     P = build_problem(b1, b2, d1, d2, settings)
@@ -203,16 +206,29 @@ def part_speed(root):
             cells = [str(d1.shape[1]), str(k), f"{t_py:.3f}", f"{E_py:.5g}", f"{t_tight:.2f}",
                      f"{E_tight:.5g}"]
             f32 = lambda t: jax.tree_util.tree_map(lambda a: jnp.asarray(a, jnp.float32), t)
-            variants = ((1e-10, (b1, b2, d1, d2)), (1e-3, (b1, b2, d1, d2)), (1e-3, f32((b1, b2, d1, d2))))
-            for tol, args_ in variants:
+            args64, args32 = (b1, b2, d1, d2), f32((b1, b2, d1, d2))
+
+            def run(args_, tol):
                 t0 = time.perf_counter()
                 jax.block_until_ready(_fit(*args_, s, "auto", tol))
                 compile_s = time.perf_counter() - t0
                 t, (C, info) = median_time(lambda: _fit(*args_, s, "auto", tol), 5)
                 E = float(fmap_energy(jnp.asarray(C, jnp.float64), P, W))
                 method = "dense" if k * k <= DENSE_MAX_UNKNOWNS else f"cg {int(info.iterations)} it"
-                cells += [f"{t:.3f} (+{compile_s:.1f})", method, f"{E:.5g}", f"{t_py / t:.1f}x",
-                          f"{E_py / E:.3f}"]
+                return t, compile_s, E, method
+
+            def cells_of(t, compile_s, E, method, label=""):
+                return [f"{t:.3f} (+{compile_s:.1f}){label}", method, f"{E:.5g}", f"{t_py / t:.1f}x",
+                        f"{E_py / E:.3f}"]
+
+            for args_, tol in ((args64, 1e-10), (args64, 1e-3), (args32, 1e-3)):
+                cells += cells_of(*run(args_, tol))
+            # float32 stopped at the loosest tolerance whose energy is still <= pyfmaps'
+            for tol in MATCHED_TOLS:
+                t, compile_s, E, method = run(args32, tol)
+                if E <= E_py or k * k <= DENSE_MAX_UNKNOWNS:
+                    break
+            cells += cells_of(t, compile_s, E, method, f" tol {tol:g}")
             rows.append(cells)
             print("  speed", cells, flush=True)
     table("Speed: FAUST 5k tr_reg_080 -> tr_reg_085, descriptor commutativity (same energy, "
@@ -221,7 +237,9 @@ def part_speed(root):
            "pyfmaps tight energy",
            "ours exact s (+compile)", "method", "energy", "speed-up", "pyfmaps/ours energy",
            "ours tol 1e-3 s (+compile)", "method", "energy", "speed-up", "pyfmaps/ours energy",
-           "ours float32 tol 1e-3 s (+compile)", "method", "energy", "speed-up", "pyfmaps/ours energy"],
+           "ours float32 tol 1e-3 s (+compile)", "method", "energy", "speed-up", "pyfmaps/ours energy",
+           "ours float32 at pyfmaps' energy s (+compile)", "method", "energy", "speed-up",
+           "pyfmaps/ours energy"],
           rows)
 
 

@@ -1,7 +1,7 @@
 """Matching recipes with ZoomOut on the bench pairs, jfmaps vs pyfmaps 1.3.1, and ZoomOut's
 speed on FAUST 5k and the TOSCA high-resolution cat.
 
-Usage: python bench/bench_recipe.py [--part {accuracy,speed,whole,all}]
+Usage: python bench/bench_recipe.py [--part {accuracy,speed,whole,triangulation,all}]
 
 accuracy: all 17 bench pairs (10 FAUST 5k, 7 TOSCA 5k), no landmarks.
   jfmaps: `match(..., refine="zoomout")`: the default recipe (k = 30, 20 WKS, descriptor
@@ -14,6 +14,9 @@ accuracy: all 17 bench pairs (10 FAUST 5k, 7 TOSCA 5k), no landmarks.
   graph), direct and symmetry-aware; "flipped" = closer to the mirrored ground truth.
 whole: `jfmaps match` from files in a fresh process (cold: empty basis and compilation
   caches; warm: second call) vs pyfmaps' recipe as a fresh Python script, same pairs.
+triangulation: the default recipe with the mesh's own triangles vs the intrinsic Delaunay
+  triangulation, on the shared test pairs (different triangulations) and three pairs of
+  each bench split: negative cotangent weights, flips and their time, errors.
 speed: ZoomOut 30 -> 100 (step 5) from the same initial map, jfmaps (compiled; compile
   time apart; float32 searches, as `match` runs it) vs pyfmaps, on FAUST 5k tr_reg_080 -> tr_reg_085 and on TOSCA hires
   cat0 -> cat1 (27,894 vertices); and the fast variants on 2,000 farthest-point samples
@@ -204,9 +207,43 @@ def part_whole(root):
         print(f"| {a}-{b} | {times[0]:.2f} | {times[1]:.2f} | {t_py:.2f} |", flush=True)
 
 
+def part_triangulation(root):
+    """The default recipe on the mesh's triangles vs on the intrinsic Delaunay
+    triangulation: negative cotangent weights, flips, flip time, errors."""
+    import scipy.sparse as sp
+
+    from jfmaps import cotangent_stiffness, intrinsic_delaunay
+
+    cases = [("tests", "tosca_wolf"), ("tests", "faust_orig"), ("tests", "faust_cross"), ("tests", "scape_orig")]
+    cases += [("bench", "faust_5k"), ("bench", "tosca_5k")]
+    print("\n| pair | n (src) | negative weights (mesh / intrinsic) | flips | flip s | "
+          "err mesh (direct / sym) | err intrinsic (direct / sym) | flipped (mesh / intrinsic) |")
+    print("|---|---|---|---|---|---|---|---|")
+    for split, set_name in cases:
+        pairs = shared_pairs(split, set_name, root=root)
+        for a, b in pairs[: 3 if split == "bench" else 1]:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                pair = load_shared_pair(split, set_name, a, b, root=root)
+            m = pair.mesh1
+            t0 = time.perf_counter()
+            tri = intrinsic_delaunay(m)
+            t_flip = time.perf_counter() - t0
+            neg = [int((sp.triu(cotangent_stiffness(m, t), 1).data > 1e-12).sum())
+                   for t in ("mesh", "intrinsic_delaunay")]
+            errs = []
+            for t in ("mesh", "intrinsic_delaunay"):
+                res = match(pair.mesh1, pair.mesh2, triangulation=t)
+                errs.append(geodesic_errors(pair.mesh1, res.p2p_21, pair.gt))
+            print(f"| {set_name} {a}-{b} | {m.n_vertices} | {neg[0]} / {neg[1]} | {tri.n_flips} | "
+                  f"{t_flip:.2f} | {errs[0].mean:.4f} / {errs[0].mean_sym:.4f} | "
+                  f"{errs[1].mean:.4f} / {errs[1].mean_sym:.4f} | "
+                  f"{'yes' if errs[0].flipped else 'no'} / {'yes' if errs[1].flipped else 'no'} |", flush=True)
+
+
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--part", choices=("accuracy", "speed", "whole", "all"), default="all")
+    ap.add_argument("--part", choices=("accuracy", "speed", "whole", "triangulation", "all"), default="all")
     args = ap.parse_args()
     root = shared_root()
     print(f"machine: {machine()}")
@@ -216,6 +253,8 @@ def main():
         part_whole(root)
     if args.part in ("accuracy", "all"):
         part_accuracy(root)
+    if args.part in ("triangulation", "all"):
+        part_triangulation(root)
 
 
 if __name__ == "__main__":
