@@ -20,6 +20,7 @@ __all__ = ["compute_basis", "BasisError", "default_cache_dir", "sign_fix"]
 
 _CACHE_VERSION = "1"
 _DENSE_MAX_N = 600
+_MMD_MAX_N = 50_000  # minimum-degree column order up to here, COLAMD above (measured)
 
 
 class BasisError(RuntimeError):
@@ -92,9 +93,12 @@ def _eigsh(W: sp.csr_matrix, A: np.ndarray, k: int, sigma: float):
     Since A is diagonal the problem is solved in its symmetric standard form
     ``A^-1/2 W A^-1/2 u = lambda u``, ``phi = A^-1/2 u``: ARPACK then needs no mass inner
     products, and ``A^-1/2 W A^-1/2 - sigma I`` (positive definite for sigma < 0) is
-    factorised once by SuperLU in symmetric mode (minimum degree on A^T + A, no pivoting),
-    which fills in less than the default. Measured 15-25% faster than
-    ``eigsh(W, M=A, sigma=sigma)`` (bench/RESULTS.md).
+    factorised once by SuperLU in symmetric mode (no pivoting) with a fill-reducing
+    column order: minimum degree on A^T + A up to `_MMD_MAX_N` vertices (less fill than the
+    default; measured 15-25% faster than ``eigsh(W, M=A, sigma=sigma)`` on 5k meshes,
+    2.8 s vs 3.5 s for COLAMD on the 28k cat), COLAMD above (on the cat subdivided once,
+    111k vertices: 18.8 s vs 25.0 s for minimum degree; subdivided twice, 446k: 7 s to
+    factorise where minimum degree had not finished after 400 s).
     """
     n = W.shape[0]
     if n <= _DENSE_MAX_N or k >= n - 1:
@@ -102,7 +106,8 @@ def _eigsh(W: sp.csr_matrix, A: np.ndarray, k: int, sigma: float):
     d = 1.0 / np.sqrt(A)
     Ws = sp.diags(d) @ W @ sp.diags(d)
     shifted = (Ws - sigma * sp.identity(n, format="csr")).tocsc()
-    lu = sla.splu(shifted, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    order = "MMD_AT_PLUS_A" if n <= _MMD_MAX_N else "COLAMD"
+    lu = sla.splu(shifted, permc_spec=order, diag_pivot_thresh=0.0, options={"SymmetricMode": True})
     op_inv = sla.LinearOperator((n, n), matvec=lu.solve, dtype=np.float64)
     v0 = np.full(n, 1.0 / np.sqrt(n))  # deterministic start vector
     evals, u = sla.eigsh(Ws, k=k, sigma=sigma, which="LM", OPinv=op_inv, v0=v0)

@@ -80,6 +80,19 @@ def test_basis_scales_with_the_coordinates(sphere, scale):
     assert np.abs(P - P0).max() < 1e-6
 
 
+def test_column_orders_agree(sphere, monkeypatch):
+    """The large-mesh COLAMD order gives the eigenpairs of the minimum-degree one."""
+    import jfmaps.basis as jb
+
+    ref = compute_basis(sphere, 9)
+    monkeypatch.setattr(jb, "_MMD_MAX_N", 0)
+    other = compute_basis(sphere, 9)
+    np.testing.assert_allclose(other.evals, ref.evals, rtol=1e-9, atol=1e-9)
+    P0 = ref.evecs @ (ref.mass[:, None] * ref.evecs).T
+    P1 = other.evecs @ (other.mass[:, None] * other.evecs).T
+    assert np.abs(P1 - P0).max() < 1e-8
+
+
 def test_single_triangle_basis():
     from jfmaps.mesh import make_mesh
 
