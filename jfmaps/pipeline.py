@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import threading
 import time
 from functools import partial
 from typing import Literal, get_args
@@ -203,12 +204,14 @@ def _zoomout_samples(zoomout_subsample: int | None, n1: int, n2: int) -> int:
 def _check_finite(what: str, *arrays) -> None:
     """Stage-boundary guard: NaN or inf never flows silently into a result."""
     for a in arrays:
-        if not bool(jnp.all(jnp.isfinite(a))):
+        if not np.isfinite(np.asarray(a)).all():
             raise RuntimeError(f"{what} have non-finite entries; check the meshes and settings")
 
 
-def _to_device(basis: Basis) -> Basis:
-    return jax.tree_util.tree_map(jnp.asarray, basis)
+def _to_device(tree):
+    """Host arrays to device arrays (`jax.device_put`: unlike `jnp.asarray`, it compiles
+    no copy program per shape)."""
+    return jax.tree_util.tree_map(jax.device_put, tree)
 
 
 def build_problem(
@@ -283,6 +286,68 @@ def constant_column(basis1: Basis, basis2: Basis) -> jax.Array:
     return jnp.zeros(basis2.evecs.shape[1], basis2.evecs.dtype).at[0].set(sign * ratio)
 
 
+@partial(jax.jit, static_argnames=("settings",))
+def _descriptors_stage(basis: Basis, landmarks: jax.Array | None, settings: MatchSettings) -> jax.Array:
+    return compute_descriptors(
+        basis, settings.descriptor, settings.n_descr, subsample=settings.subsample, landmarks=landmarks
+    )
+
+
+@partial(jax.jit, static_argnames=("settings",))
+def _refine_stage(C_12, basis1: Basis, basis2: Basis, sub1, sub2, settings: MatchSettings) -> jax.Array:
+    """The settings' refinement of C_12 (k, k): none, ICP at k, or ZoomOut to k_final."""
+    nn_dtype = jnp.dtype(settings.search)
+    if settings.refine == "icp":
+        b1, b2 = truncate(basis1, settings.k), truncate(basis2, settings.k)
+        return icp_refine(C_12, b1, b2, n_iter=settings.icp_iters, adjoint=settings.adjoint, nn_dtype=nn_dtype)
+    if settings.refine == "zoomout":
+        b1, b2 = truncate(basis1, settings.k_final), truncate(basis2, settings.k_final)
+        return zoomout_refine(C_12, b1, b2, k_final=settings.k_final, step=settings.zoomout_step,
+                              adjoint=settings.adjoint, nn_dtype=nn_dtype, sub1=sub1, sub2=sub2)
+    return C_12
+
+
+@partial(jax.jit, static_argnames=("settings",))
+def _p2p_stage(C_12, basis1: Basis, basis2: Basis, settings: MatchSettings) -> jax.Array:
+    return fmap_to_p2p(C_12, basis1, basis2, adjoint=settings.adjoint, nn_dtype=jnp.dtype(settings.search))
+
+
+def _compile_stages(settings: MatchSettings, meshes, k_basis: int, landmarks, n_samples: int, geoms) -> None:
+    """Compile `match`'s device stages for these shapes ahead of time (run in a thread
+    while the host computes the eigenbases: XLA compiles outside the GIL). The compiled
+    programs land in JAX's caches, so the stages' calls in `match` do not compile again.
+    Errors are left to those calls to raise."""
+    try:
+        dtype = jax.dtypes.canonicalize_dtype(np.float64)  # float64 under jax_enable_x64
+        spec = lambda tree: jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype), tree)
+        bases = [
+            Basis(evecs=jax.ShapeDtypeStruct((m.n_vertices, k_basis), dtype),
+                  evals=jax.ShapeDtypeStruct((k_basis,), dtype), mass=jax.ShapeDtypeStruct((m.n_vertices,), dtype))
+            for m in meshes
+        ]
+        descr = []
+        for b, lm in zip(bases, landmarks):
+            lowered = _descriptors_stage.lower(b, spec(lm), settings)
+            lowered.compile()
+            descr.append(lowered.out_info)
+        lowered = fit_fmap.lower(bases[0], bases[1], descr[0], descr[1], settings, *spec(geoms))
+        lowered.compile()
+        C_12 = lowered.out_info[0]
+        subs = [None, None]
+        if n_samples:
+            subs = []
+            for m in meshes:
+                lowered = farthest_point_sampling.lower(
+                    jax.ShapeDtypeStruct((m.n_vertices, 3), dtype), min(n_samples, m.n_vertices))
+                lowered.compile()
+                subs.append(lowered.out_info)
+        lowered = _refine_stage.lower(C_12, bases[0], bases[1], subs[0], subs[1], settings)
+        lowered.compile()
+        _p2p_stage.lower(lowered.out_info, bases[0], bases[1], settings).compile()
+    except Exception:  # noqa: BLE001 - the real calls raise with their own context
+        pass
+
+
 def match(
     mesh1: Mesh,
     mesh2: Mesh,
@@ -345,23 +410,26 @@ def match(
             + f") but a mesh has only {n_min} vertices; lower them to at most {n_min}"
         )
     unit = [normalize_mesh(m, center=False) for m in (mesh1, mesh2)]
-    bases = [compute_basis(m, k_basis, mass=settings.mass, triangulation=settings.triangulation,
-                           cache_dir=cache_dir) for m in unit]
-    basis1, basis2 = (_to_device(b) for b in bases)
     geoms = [None, None]
     if settings.orient != "none":
         geoms = [_to_device(compute_face_geometry(m)) for m in unit]
+    lms = [None, None] if lm is None else [_to_device(lm[:, 0]), _to_device(lm[:, 1])]
+    n_samples = 0
+    if settings.refine == "zoomout":
+        n_samples = _zoomout_samples(settings.zoomout_subsample, mesh1.n_vertices, mesh2.n_vertices)
+    # compile the device stages while the host computes the eigenbases
+    ahead = threading.Thread(
+        target=_compile_stages, args=(settings, unit, k_basis, lms, n_samples, geoms), daemon=True
+    )
+    ahead.start()
+    bases = [compute_basis(m, k_basis, mass=settings.mass, triangulation=settings.triangulation,
+                           cache_dir=cache_dir) for m in unit]
+    basis1, basis2 = (_to_device(b) for b in bases)
     timings["basis_s"] = time.perf_counter() - t0
+    ahead.join()
 
     t0 = time.perf_counter()
-    descr = [
-        compute_descriptors(
-            b, settings.descriptor, settings.n_descr, subsample=settings.subsample,
-            landmarks=None if lm is None else jnp.asarray(lm[:, i]),
-        )
-        for i, b in enumerate((basis1, basis2))
-    ]
-    descr = jax.block_until_ready(descr)
+    descr = jax.block_until_ready([_descriptors_stage(b, lms[i], settings) for i, b in enumerate((basis1, basis2))])
     _check_finite("descriptors", *descr)
     timings["descr_s"] = time.perf_counter() - t0
 
@@ -376,28 +444,15 @@ def match(
     timings["fit_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    nn_dtype = jnp.dtype(settings.search)
-    b1, b2 = truncate(basis1, settings.k), truncate(basis2, settings.k)
-    if settings.refine == "icp":
-        C_12 = jax.block_until_ready(
-            icp_refine(C_12, b1, b2, n_iter=settings.icp_iters, adjoint=settings.adjoint, nn_dtype=nn_dtype)
-        )
-    elif settings.refine == "zoomout":
-        b1, b2 = truncate(basis1, k_out), truncate(basis2, k_out)
-        subs = [None, None]
-        n_samples = _zoomout_samples(settings.zoomout_subsample, mesh1.n_vertices, mesh2.n_vertices)
-        if n_samples:
-            subs = [farthest_point_sampling(jnp.asarray(m.vertices), min(n_samples, m.n_vertices))
-                    for m in unit]
-        C_12 = jax.block_until_ready(
-            zoomout_refine(C_12, b1, b2, k_final=k_out, step=settings.zoomout_step,
-                           adjoint=settings.adjoint, nn_dtype=nn_dtype, sub1=subs[0], sub2=subs[1])
-        )
+    subs = [None, None]
+    if n_samples:
+        subs = [farthest_point_sampling(_to_device(m.vertices), min(n_samples, m.n_vertices)) for m in unit]
+    C_12 = jax.block_until_ready(_refine_stage(C_12, basis1, basis2, subs[0], subs[1], settings))
     _check_finite("the refined functional map", C_12)
     timings["refine_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    p2p_21 = np.asarray(fmap_to_p2p(C_12, b1, b2, adjoint=settings.adjoint, nn_dtype=nn_dtype))
+    p2p_21 = np.asarray(_p2p_stage(C_12, basis1, basis2, settings))
     timings["p2p_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_start
     return MatchResult(
