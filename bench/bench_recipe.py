@@ -188,23 +188,27 @@ def part_whole(root):
     import sys
     import tempfile
 
-    print("\n| pair | jfmaps match cold s (empty caches) | jfmaps match warm s | pyfmaps script s |")
-    print("|---|---|---|---|")
+    repeats = 5
+    print(f"\n| pair | jfmaps match cold s (empty caches) | jfmaps match warm s | pyfmaps script s | "
+          f"cold speed-up | (medians of {repeats}, alternating) |")
+    print("|---|---|---|---|---|---|")
     for set_name, a, b in (("faust_5k", "tr_reg_080", "tr_reg_085"), ("tosca_5k", "cat0", "cat1")):
         src, tgt = (root / "bench" / set_name / f"{x}.off" for x in (a, b))
-        with tempfile.TemporaryDirectory() as tmp:
-            env = dict(os.environ, JFMAPS_CACHE_DIR=str(tmp) + "/cache")
-            cmd = [sys.executable, "-m", "jfmaps.cli", "match", str(src), str(tgt), "--out", tmp + "/m.txt"]
-            times = []
-            for _ in range(2):
+        cold, warm, py = [], [], []
+        for _ in range(repeats):
+            with tempfile.TemporaryDirectory() as tmp:
+                env = dict(os.environ, JFMAPS_CACHE_DIR=str(tmp) + "/cache")
+                cmd = [sys.executable, "-m", "jfmaps.cli", "match", str(src), str(tgt), "--out", tmp + "/m.txt"]
+                for times in (cold, warm):
+                    t0 = time.perf_counter()
+                    subprocess.run(cmd, check=True, env=env, capture_output=True, cwd=tmp)
+                    times.append(time.perf_counter() - t0)
                 t0 = time.perf_counter()
-                subprocess.run(cmd, check=True, env=env, capture_output=True)
-                times.append(time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            subprocess.run([sys.executable, "-c", PYFMAPS_WHOLE, str(src), str(tgt), tmp + "/p.txt"],
-                           check=True, capture_output=True)
-            t_py = time.perf_counter() - t0
-        print(f"| {a}-{b} | {times[0]:.2f} | {times[1]:.2f} | {t_py:.2f} |", flush=True)
+                subprocess.run([sys.executable, "-c", PYFMAPS_WHOLE, str(src), str(tgt), tmp + "/p.txt"],
+                               check=True, capture_output=True, cwd=tmp)
+                py.append(time.perf_counter() - t0)
+        c, w, p = (statistics.median(x) for x in (cold, warm, py))
+        print(f"| {a}-{b} | {c:.2f} | {w:.2f} | {p:.2f} | {p / c:.2f}x | |", flush=True)
 
 
 def part_triangulation(root):

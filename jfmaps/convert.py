@@ -22,16 +22,29 @@ __all__ = ["nn_search", "fmap_to_p2p", "p2p_to_fmap", "NN_BLOCK_ELEMS"]
 NN_BLOCK_ELEMS = 1 << 23  # 8M distances per block: 32 MiB in float32, 64 MiB in float64
 
 
+_ARGMIN_BLOCK = 128  # columns per block of the two-level argmin
+
+
 @partial(jax.jit, static_argnames=("chunk",))
 def _nn_chunked(query, db, db_valid, chunk: int):
-    q = query.shape[0]
+    q, n = query.shape[0], db.shape[0]
     n_chunks = -(-q // chunk)
     padded = jnp.pad(query, ((0, n_chunks * chunk - q), (0, 0)))
     # ||x - y||^2 = ||x||^2 - 2 x.y + ||y||^2; ||x||^2 is constant per query row.
-    db_sq = jnp.where(db_valid, jnp.sum(db**2, axis=1), jnp.inf)
+    B = _ARGMIN_BLOCK
+    n_blocks = -(-n // B)
+    db = jnp.pad(db, ((0, n_blocks * B - n), (0, 0)))
+    db_sq = jnp.pad(jnp.where(db_valid, jnp.sum(db[:n] ** 2, axis=1), jnp.inf), (0, n_blocks * B - n),
+                    constant_values=jnp.inf)
 
     def one(block):
-        return jnp.argmin(db_sq[None, :] - 2.0 * block @ db.T, axis=1)
+        # two-level argmin: a plain min per block of B columns (vectorised), the first
+        # block holding the row minimum, then the argmin inside it (a full-width argmin
+        # is a scalar loop on CPU). Ties go to the lowest index, as with argmin.
+        d = (db_sq[None, :] - 2.0 * block @ db.T).reshape(block.shape[0], n_blocks, B)
+        best = jnp.argmin(jnp.min(d, axis=2), axis=1)
+        inner = jnp.take_along_axis(d, best[:, None, None], axis=1)[:, 0, :]
+        return best * B + jnp.argmin(inner, axis=1)
 
     idx = jax.lax.map(one, padded.reshape(n_chunks, chunk, -1))
     return idx.reshape(-1)[:q]

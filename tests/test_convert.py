@@ -29,6 +29,20 @@ def test_chunked_nn_equals_brute_force(monkeypatch):
     np.testing.assert_array_equal(nn_search(jnp.array(q), jnp.array(db), jnp.array(valid)), d.argmin(1))
 
 
+def test_nn_ties_go_to_the_lowest_index_across_argmin_blocks():
+    """Duplicated database rows in different blocks of the two-level argmin: the lowest
+    index wins, as with a plain argmin; a database size that is not a block multiple."""
+    rng = np.random.default_rng(1)
+    db = rng.normal(size=(300, 4))
+    db[250] = db[3]  # same point in the first and the third block of 128
+    db[200] = db[140]  # same point twice in the second block
+    q = np.vstack([db[[3, 140, 250, 200]] + 1e-9, rng.normal(size=(50, 4))])
+    ref = np.argmin(((q[:, None, :] - db[None]) ** 2).sum(-1), axis=1)
+    got = np.asarray(nn_search(jnp.array(q), jnp.array(db)))
+    np.testing.assert_array_equal(got, ref)
+    assert got[:4].tolist() == [3, 140, 3, 140]
+
+
 def test_self_map_round_trip_is_exact(sample_bases):
     b = _to_device(truncate(sample_bases[0], 40))
     perm = np.random.default_rng(1).permutation(b.n)
