@@ -100,7 +100,7 @@ def errors(mesh1, C, b1, b2, gt):
 
 
 def settings_for(solver, k):
-    return MatchSettings(k=k, solver=solver, orient="none", w_comm=1.0)
+    return MatchSettings(k=k, solver=solver, orient="none", w_comm=1.0, refine="none")
 
 
 def table(title, header, rows):
