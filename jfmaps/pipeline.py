@@ -90,7 +90,7 @@ class MatchSettings:
             point samples per shape for the fast variant (the final point map is still
             computed on all vertices), or None (default): all vertices when both meshes
             have at most `FULL_ZOOMOUT_MAX_VERTICES`, else `FAST_ZOOMOUT_SAMPLES` samples
-            (measured on the 27,894-vertex TOSCA cat: the same error, 4x less time; the
+            (measured on the 27,894-vertex TOSCA cat: the same error in 1/18 of the time; the
             exact searches cost n1 n2 k per step).
         fix_constant: fix ``C e_1`` to the value every point map gives (constants to
             constants), as the thesis' theorem 2.4.2 assumes.
