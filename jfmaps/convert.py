@@ -31,11 +31,11 @@ def _nn_chunked(query, db, db_valid, chunk: int):
     n_chunks = -(-q // chunk)
     padded = jnp.pad(query, ((0, n_chunks * chunk - q), (0, 0)))
     # ||x - y||^2 = ||x||^2 - 2 x.y + ||y||^2; ||x||^2 is constant per query row.
+    db_sq = jnp.where(db_valid, jnp.sum(db**2, axis=1), jnp.inf)
     B = _ARGMIN_BLOCK
     n_blocks = -(-n // B)
     db = jnp.pad(db, ((0, n_blocks * B - n), (0, 0)))
-    db_sq = jnp.pad(jnp.where(db_valid, jnp.sum(db[:n] ** 2, axis=1), jnp.inf), (0, n_blocks * B - n),
-                    constant_values=jnp.inf)
+    db_sq = jnp.pad(db_sq, (0, n_blocks * B - n), constant_values=jnp.inf)
 
     def one(block):
         # two-level argmin: a plain min per block of B columns (vectorised), the first

@@ -131,9 +131,8 @@ def intrinsic_delaunay(mesh: Mesh, max_flips: int | None = None) -> IntrinsicTri
         >>> tri = intrinsic_delaunay(mesh)  # doctest: +SKIP
         >>> W, A = laplacian(mesh, triangulation="intrinsic_delaunay")  # doctest: +SKIP
     """
-    f, _, _, sq = _mesh_geometry(mesh)
+    f, _, cot, sq = _mesh_geometry(mesh)
     twin = _halfedge_twins(f, mesh.n_vertices)
-    _, cot = _areas_cots(sq)
     cot_flat = cot.ravel()
     interior = np.flatnonzero(twin >= 0)
     bad = interior[(interior < twin[interior]) & (cot_flat[interior] + cot_flat[twin[interior]] < -_DELAUNAY_TOL)]
