@@ -54,12 +54,12 @@ __all__ = [
 ]
 
 RefineKind = Literal["none", "icp", "zoomout"]
-
-FULL_ZOOMOUT_MAX_VERTICES = 15_000  # above this, the default ZoomOut runs on samples
-FAST_ZOOMOUT_SAMPLES = 2_000
 SolverKind = Literal["std", "comm"]
 OrientKind = Literal["none", "preserve", "reverse"]
 PrecisionKind = Literal["float32", "float64"]
+
+FULL_ZOOMOUT_MAX_VERTICES = 15_000  # above this, the default ZoomOut runs on samples
+FAST_ZOOMOUT_SAMPLES = 2_000
 
 
 @dataclasses.dataclass(frozen=True)
@@ -312,10 +312,11 @@ def _p2p_stage(C_12, basis1: Basis, basis2: Basis, settings: MatchSettings) -> j
     return fmap_to_p2p(C_12, basis1, basis2, adjoint=settings.adjoint, nn_dtype=jnp.dtype(settings.search))
 
 
-def _compile_stages(settings: MatchSettings, meshes, k_basis: int, landmarks, n_samples: int, geoms) -> None:
+def _compile_stages(settings: MatchSettings, meshes, k_basis: int, landmarks, samples, geoms) -> None:
     """Compile `match`'s device stages for these shapes ahead of time (run in a thread
     while the host computes the eigenbases: XLA compiles outside the GIL). The compiled
     programs land in JAX's caches, so the stages' calls in `match` do not compile again.
+    ``samples``: farthest-point samples per mesh for the fast ZoomOut (0: none).
     Errors are left to those calls to raise."""
     try:
         dtype = jax.dtypes.canonicalize_dtype(np.float64)  # float64 under jax_enable_x64
@@ -334,11 +335,10 @@ def _compile_stages(settings: MatchSettings, meshes, k_basis: int, landmarks, n_
         lowered.compile()
         C_12 = lowered.out_info[0]
         subs = [None, None]
-        if n_samples:
+        if samples[0]:
             subs = []
-            for m in meshes:
-                lowered = farthest_point_sampling.lower(
-                    jax.ShapeDtypeStruct((m.n_vertices, 3), dtype), min(n_samples, m.n_vertices))
+            for m, n_samples in zip(meshes, samples):
+                lowered = farthest_point_sampling.lower(jax.ShapeDtypeStruct((m.n_vertices, 3), dtype), n_samples)
                 lowered.compile()
                 subs.append(lowered.out_info)
         lowered = _refine_stage.lower(C_12, bases[0], bases[1], subs[0], subs[1], settings)
@@ -417,9 +417,10 @@ def match(
     n_samples = 0
     if settings.refine == "zoomout":
         n_samples = _zoomout_samples(settings.zoomout_subsample, mesh1.n_vertices, mesh2.n_vertices)
+    samples = [min(n_samples, m.n_vertices) for m in unit]  # per mesh; 0: all vertices
     # compile the device stages while the host computes the eigenbases
     ahead = threading.Thread(
-        target=_compile_stages, args=(settings, unit, k_basis, lms, n_samples, geoms), daemon=True
+        target=_compile_stages, args=(settings, unit, k_basis, lms, samples, geoms), daemon=True
     )
     ahead.start()
     bases = [compute_basis(m, k_basis, mass=settings.mass, triangulation=settings.triangulation,
@@ -446,7 +447,7 @@ def match(
     t0 = time.perf_counter()
     subs = [None, None]
     if n_samples:
-        subs = [farthest_point_sampling(_to_device(m.vertices), min(n_samples, m.n_vertices)) for m in unit]
+        subs = [farthest_point_sampling(_to_device(m.vertices), n) for m, n in zip(unit, samples)]
     C_12 = jax.block_until_ready(_refine_stage(C_12, basis1, basis2, subs[0], subs[1], settings))
     _check_finite("the refined functional map", C_12)
     timings["refine_s"] = time.perf_counter() - t0

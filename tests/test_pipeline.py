@@ -78,7 +78,7 @@ def test_stages_are_compiled_ahead():
     settings = MatchSettings(k=12, k_descr=40, n_descr=20, k_final=40, zoomout_step=7)
     unit = [normalize_mesh(m, center=False) for m in (m1, m1)]
     geoms = [jax.tree_util.tree_map(jnp.asarray, compute_face_geometry(m)) for m in unit]
-    pl._compile_stages(settings, unit, 40, [None, None], 0, geoms)
+    pl._compile_stages(settings, unit, 40, [None, None], [0, 0], geoms)
     compiled = []
 
     def listen(name, *_args, **_kwargs):
