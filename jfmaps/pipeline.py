@@ -27,6 +27,7 @@ from .fmap import (
     FmapWeights,
     MaskKind,
     SolveInfo,
+    compress_descriptor_pairs,
     laplacian_mask,
     multiplication_operators,
     orientation_operators,
@@ -102,6 +103,10 @@ class MatchSettings:
         search: precision of the nearest-neighbour searches that make point maps (inside
             ZoomOut and the final map): ``"float32"`` (default; twice the speed on a CPU,
             same errors on the bench, near-ties may resolve differently) or ``"float64"``.
+        compress: build the commutativity and orientation operators from the descriptor
+            pairs' numerically nonzero combinations (`jfmaps.fmap.compress_descriptor_pairs`:
+            the same energy, 24 instead of 100 operators for 100 WKS on FAUST); off for
+            problems that take per-descriptor weights.
     """
 
     k: int = 30
@@ -126,6 +131,7 @@ class MatchSettings:
     mass: MassType = "barycentric"
     triangulation: TriangulationKind = "mesh"
     search: PrecisionKind = "float32"
+    compress: bool = True
 
     def __post_init__(self):
         sub = self.zoomout_subsample
@@ -228,11 +234,15 @@ def build_problem(
     "none"; needs the face geometries) and the fixed constant column."""
     b1, b2 = truncate(basis1, settings.k), truncate(basis2, settings.k)
     dtype = b1.evecs.dtype
+    if settings.compress:
+        f1, f2, n_active = compress_descriptor_pairs(descr1, b1.mass, descr2, b2.mass)
+    else:
+        f1, f2, n_active = descr1, descr2, None
     if settings.orient != "none":
         if geom1 is None or geom2 is None:
             raise ValueError("the orientation term needs the face geometry of both shapes")
-        O1 = orientation_operators(geom1, b1, descr1)
-        O2 = orientation_operators(geom2, b2, descr2, reversing=settings.orient == "reverse")
+        O1 = orientation_operators(geom1, b1, f1, n_active=n_active)
+        O2 = orientation_operators(geom2, b2, f2, reversing=settings.orient == "reverse", n_active=n_active)
     else:
         O1 = jnp.zeros((0, settings.k, settings.k), dtype)
         O2 = jnp.zeros((0, settings.k, settings.k), dtype)
@@ -240,11 +250,12 @@ def build_problem(
         F=project(b1, descr1),
         G=project(b2, descr2),
         mask=laplacian_mask(b1.evals, b2.evals, settings.mask),
-        X=multiplication_operators(b1, descr1),
-        Y=multiplication_operators(b2, descr2),
+        X=multiplication_operators(b1, f1, n_active),
+        Y=multiplication_operators(b2, f2, n_active),
         O1=O1,
         O2=O2,
         c0=constant_column(b1, b2) if settings.fix_constant else None,
+        n_active=n_active,
     )
 
 

@@ -1,12 +1,22 @@
 """The full map energy (thesis ch. 2) and its exact solver."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from jfmaps import compute_descriptors, normalize_mesh, truncate
-from jfmaps.fmap import FmapWeights, fmap_energy, multiplication_operators, solve_fmap
+from jfmaps.fmap import (
+    FmapWeights,
+    commutator_term,
+    compress_descriptor_pairs,
+    fmap_energy,
+    multiplication_operators,
+    solve_fmap,
+)
+from jfmaps.fmap.operators import OP_CHUNK
 from jfmaps.geometry import compute_face_geometry
 from jfmaps.pipeline import MatchSettings, _to_device, build_problem
 
@@ -21,9 +31,10 @@ def pair_data(sample_pair, sample_bases):
     return b1, b2, d1, d2, geoms
 
 
-def problem_at(pair_data, k, orient="preserve", fix_constant=True):
+def problem_at(pair_data, k, orient="preserve", fix_constant=True, compress=False):
+    """One operator per descriptor by default (per-descriptor weights, theorem 2.4.2)."""
     b1, b2, d1, d2, geoms = pair_data
-    s = MatchSettings(k=k, orient=orient, fix_constant=fix_constant)
+    s = MatchSettings(k=k, orient=orient, fix_constant=fix_constant, compress=compress)
     return build_problem(b1, b2, d1, d2, s, *geoms)
 
 
@@ -54,9 +65,10 @@ def kron_reference(P, W):
 
 
 @pytest.mark.parametrize("method", ["cg", "dense"])
-@pytest.mark.parametrize("k, orient, fix", [(12, "preserve", True), (16, "none", False), (20, "reverse", True)])
-def test_equals_dense_kronecker_solve(pair_data, method, k, orient, fix):
-    P = problem_at(pair_data, k, orient, fix)
+@pytest.mark.parametrize("k, orient, fix, compress", [(12, "preserve", True, False), (16, "none", False, True),
+                                                      (20, "reverse", True, True)])
+def test_equals_dense_kronecker_solve(pair_data, method, k, orient, fix, compress):
+    P = problem_at(pair_data, k, orient, fix, compress)
     W = FmapWeights(desc=1.0, lap=1e-3, comm=0.5, orient=0.05)
     C, info = solve_fmap(P, W, method=method)
     ref = kron_reference(P, W)
@@ -125,18 +137,66 @@ def test_grad_wrt_weights_matches_finite_differences(pair_data, method):
     assert float(grads[2]) == pytest.approx(float(fd_o), rel=1e-5)
 
 
-def test_grad_wrt_descriptors_flows(pair_data):
-    b1, b2, d1, d2, _ = pair_data
-    k = 12
+@pytest.fixture(scope="module")
+def many_descriptors(pair_data):
+    """40 WKS: several chunks of operators, of which the compression keeps fewer."""
+    b1, b2 = pair_data[:2]
+    return compute_descriptors(b1, "wks", 40, subsample=1), compute_descriptors(b2, "wks", 40, subsample=1)
+
+
+@pytest.mark.parametrize("compress", [False, True])
+def test_grad_wrt_descriptors_flows(pair_data, many_descriptors, compress):
+    b1, b2, _, _, geoms = pair_data
+    d1, d2 = many_descriptors
 
     def loss(scale):
-        s = MatchSettings(k=k, orient="none")
-        P = build_problem(b1, b2, d1 * scale, d2, s)
-        return jnp.sum(solve_fmap(P, FmapWeights(), method="cg")[0] ** 2)
+        s = MatchSettings(k=12, orient="preserve", compress=compress)
+        P = build_problem(b1, b2, d1 * scale, d2, s, *geoms)
+        return jnp.sum(solve_fmap(P, FmapWeights(orient=1e-2), method="cg")[0] ** 2)
 
     g = jax.grad(loss)(1.0)
     h = 1e-5
     assert float(g) == pytest.approx(float((loss(1 + h) - loss(1 - h)) / (2 * h)), rel=1e-5)
+
+
+def test_compressed_pairs_have_the_same_commutativity_energy(pair_data, many_descriptors):
+    """sum_p ||C X(f_p) - Y(g_p) C||^2 is unchanged for every C (exact identity, rtol 0)."""
+    b1, b2 = (truncate(b, 15) for b in pair_data[:2])
+    d1, d2 = many_descriptors
+    g1, g2, n = compress_descriptor_pairs(d1, b1.mass, d2, b2.mass, rtol=0.0)
+    ops = [multiplication_operators(b, f) for b, f in ((b1, d1), (b2, d2), (b1, g1), (b2, g2))]
+    w = jnp.ones(d1.shape[1])
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        C = jnp.asarray(rng.normal(size=(15, 15)))
+        np.testing.assert_allclose(commutator_term(C, ops[2], ops[3], w), commutator_term(C, ops[0], ops[1], w),
+                                   rtol=1e-10)
+
+
+def test_compression_skips_chunks_and_keeps_the_minimiser(pair_data, many_descriptors):
+    b1, b2, _, _, geoms = pair_data
+    d1, d2 = many_descriptors
+    s = MatchSettings(k=20, orient="preserve")
+    P = build_problem(b1, b2, d1, d2, dataclasses.replace(s, compress=False), *geoms)
+    Pc = build_problem(b1, b2, d1, d2, s, *geoms)
+    n = int(Pc.n_active)
+    live = -(-n // OP_CHUNK) * OP_CHUNK
+    assert live < d1.shape[1] - OP_CHUNK  # at least one chunk of the 5 is skipped
+    for ops in (Pc.X, Pc.Y, Pc.O1, Pc.O2):
+        assert not np.any(np.asarray(ops[live:]))  # never built
+    W = FmapWeights(comm=1.0, orient=1e-2)
+    rng = np.random.default_rng(4)
+    C_rand = jnp.asarray(rng.normal(size=(20, 20)))
+    assert float(fmap_energy(C_rand, Pc, W)) == pytest.approx(float(fmap_energy(C_rand, P, W)), rel=1e-9)
+    for method in ("cg", "dense"):
+        C, info = solve_fmap(P, W, method=method)
+        Cc, info_c = solve_fmap(Pc, W, method=method)
+        assert bool(info_c.converged)
+        np.testing.assert_allclose(Cc, C, atol=1e-7 * float(jnp.abs(C).max()))
+        # the solver skips the zero chunks: same map as the problem cut to its live slots
+        cut = dataclasses.replace(Pc, X=Pc.X[:live], Y=Pc.Y[:live], O1=Pc.O1[:live], O2=Pc.O2[:live],
+                                  n_active=None)
+        np.testing.assert_allclose(Cc, solve_fmap(cut, W, method=method)[0], atol=1e-12)
 
 
 def test_no_recompilation_on_second_call(pair_data):

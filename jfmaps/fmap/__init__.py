@@ -14,7 +14,12 @@ from .energies import (
     laplacian_term,
     standard_energy,
 )
-from .operators import FaceGeometry, multiplication_operators, orientation_operators
+from .operators import (
+    FaceGeometry,
+    compress_descriptor_pairs,
+    multiplication_operators,
+    orientation_operators,
+)
 from .problem import FmapProblem, FmapWeights, SolveInfo, SolverMethod, fmap_energy, solve_fmap
 from .solve import solve_standard
 
@@ -26,6 +31,7 @@ __all__ = [
     "SolveInfo",
     "SolverMethod",
     "commutator_term",
+    "compress_descriptor_pairs",
     "descriptor_term_weighted",
     "fmap_energy",
     "multiplication_operators",

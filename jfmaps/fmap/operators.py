@@ -11,6 +11,14 @@ orientation-preserving correspondences via functional maps", SIGGRAPH Asia 2018)
 ``C O_f = O_g C``; a reversing one ``C O_f = -O_g C``. Gradients are per face (piecewise
 linear functions), and the per-vertex value is the area-weighted average of the adjacent
 faces, so ``O_f[i, j] = sum_faces area * mean_corners(phi_i) * <n x grad f, grad phi_j>``.
+
+Both are linear in the function, so the commutativity energy of p descriptor pairs
+``sum_p ||C X(f_p) - Y(g_p) C||^2`` only depends on the span of the stacked pairs
+``h_p = (f_p, g_p)``: `compress_descriptor_pairs` replaces them by orthogonal
+combinations ordered by mass norm and says how many are numerically nonzero (WKS
+descriptors are smooth and highly correlated: 100 of a FAUST pair have 24 above 1e-12 of
+the largest). The operator builders then skip the negligible ones in chunks of
+`OP_CHUNK`, and so does the solver.
 """
 
 from __future__ import annotations
@@ -22,7 +30,21 @@ import jax.numpy as jnp
 
 from ..spectral import Basis
 
-__all__ = ["FaceGeometry", "multiplication_operators", "orientation_operators"]
+__all__ = [
+    "COMPRESS_RTOL",
+    "OP_CHUNK",
+    "FaceGeometry",
+    "compress_descriptor_pairs",
+    "multiplication_operators",
+    "orientation_operators",
+]
+
+OP_CHUNK = 8  # operators built and applied together; chunks past the numerical rank are skipped
+_CHUNK_ELEMENTS = 1 << 22  # cap on the (n, chunk, k) intermediate of one chunk (32 MiB in float64)
+# relative eigenvalue of the pairs' Gram matrix below which a combination is dropped: the
+# energy at the solution then moves by ~1e-16 (float64) / ~2e-8 (float32) relative on the
+# FAUST and TOSCA bench pairs (bench_commutativity.py measures it)
+COMPRESS_RTOL = {"float64": 1e-12, "float32": 1e-6}
 
 
 @jax.tree_util.register_dataclass
@@ -44,21 +66,97 @@ class FaceGeometry:
     grad_bary: jax.Array
 
 
-def multiplication_operators(basis: Basis, f: jax.Array) -> jax.Array:
+def compress_descriptor_pairs(
+    f1: jax.Array, mass1: jax.Array, f2: jax.Array, mass2: jax.Array, rtol: float | None = None
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Orthogonal combinations of descriptor pairs with the same commutativity energy.
+
+    With ``H = [f1; f2]`` (the pairs stacked, mass inner product) and V the eigenvectors of
+    its Gram matrix ``f1^T A1 f1 + f2^T A2 f2`` (p, p) by decreasing eigenvalue, the columns
+    ``f1 V``, ``f2 V`` satisfy ``sum_r ||C X(f1 V_r) - Y(f2 V_r) C||^2 = sum_p ||C X(f1_p) -
+    Y(f2_p) C||^2`` for every C (and likewise for the orientation operators), since
+    ``H V V^T H^T = H H^T``. Combinations whose eigenvalue is below ``rtol`` times the
+    largest carry (almost) nothing: the returned count of the others lets the operator
+    builders and `jfmaps.fmap.solve_fmap` skip them. V is held constant under
+    differentiation: at the pairs themselves the energy and its derivatives in them are
+    unchanged to first order (``H V V^T = H``), and no derivative of an eigendecomposition
+    with near-equal eigenvalues is taken. The descriptor term keeps the original columns.
+
+    Args:
+        f1: (n1, p) descriptors on shape 1; mass1 (n1,) its lumped mass.
+        f2: (n2, p) the corresponding descriptors on shape 2; mass2 (n2,).
+        rtol: relative eigenvalue threshold; default `COMPRESS_RTOL` of the dtype.
+
+    Returns:
+        f1 V (n1, p), f2 V (n2, p) and the number of leading columns above the threshold
+        (int32 scalar; the slots after it are negligible).
+
+    Example:
+        >>> g1, g2, n = compress_descriptor_pairs(d1, b1.mass, d2, b2.mass)  # doctest: +SKIP
+        >>> X = multiplication_operators(b1, g1, n_active=n)  # doctest: +SKIP
+    """
+    if rtol is None:
+        rtol = COMPRESS_RTOL["float64" if f1.dtype == jnp.float64 else "float32"]
+    gram = f1.T @ (mass1[:, None] * f1) + f2.T @ (mass2[:, None] * f2)
+    lam, V = jnp.linalg.eigh(jax.lax.stop_gradient(gram))
+    lam, V = lam[::-1], V[:, ::-1]
+    n_active = jnp.sum(lam > rtol * lam[0]).astype(jnp.int32)
+    return f1 @ V, f2 @ V, n_active
+
+
+def _chunked_operators(build, f: jax.Array, k: int, n_active: jax.Array | None, chunk: int) -> jax.Array:
+    """``build(fc)`` (c, k, k) for chunks fc (n, c) of the columns of f (n, p), stacked to
+    (p, k, k); chunks that start at or after ``n_active`` are zeros, not built."""
+    n, p = f.shape
+    n_chunks = -(-p // chunk)
+    fc = jnp.pad(f, ((0, 0), (0, n_chunks * chunk - p))).reshape(n, n_chunks, chunk).transpose(1, 0, 2)
+    if n_active is None:
+        ops = jax.lax.map(build, fc)
+    else:
+        zeros = jnp.zeros((chunk, k, k), f.dtype)
+
+        def one(args):
+            i, block = args
+            return jax.lax.cond(i * chunk < n_active, build, lambda _: zeros, block)
+
+        ops = jax.lax.map(one, (jnp.arange(n_chunks), fc))
+    return ops.reshape(n_chunks * chunk, k, k)[:p]
+
+
+def _chunk_size(n: int, k: int) -> int:
+    return max(1, min(OP_CHUNK, _CHUNK_ELEMENTS // max(1, n * k)))
+
+
+def multiplication_operators(basis: Basis, f: jax.Array, n_active: jax.Array | None = None) -> jax.Array:
     """Operators ``X_p = Phi^T Diag(A f_p) Phi`` for each column of f, (p, k, k).
 
-    Built one descriptor at a time (never an (n, p, k) or n x n array).
+    Built a few descriptors at a time as one GEMM (at most an (n, 8, k) intermediate,
+    never an n x n array).
 
     Args:
         basis: (n, k) basis.
         f: (n, p) functions.
+        n_active: optional count from `compress_descriptor_pairs`: the chunks of columns
+            past it are left zero (not computed).
     """
+    n, k = basis.evecs.shape
     weighted = basis.mass[:, None] * f  # (n, p)
-    return jax.lax.map(lambda w: basis.evecs.T @ (w[:, None] * basis.evecs), weighted.T)
+
+    def build(w):  # (n, c) -> (c, k, k)
+        c = w.shape[1]
+        prod = basis.evecs.T @ (w[:, :, None] * basis.evecs[:, None, :]).reshape(n, c * k)
+        return prod.reshape(k, c, k).transpose(1, 0, 2)
+
+    return _chunked_operators(build, weighted, k, n_active, _chunk_size(n, k))
 
 
 def orientation_operators(
-    geom: FaceGeometry, basis: Basis, f: jax.Array, *, reversing: bool = False
+    geom: FaceGeometry,
+    basis: Basis,
+    f: jax.Array,
+    *,
+    reversing: bool = False,
+    n_active: jax.Array | None = None,
 ) -> jax.Array:
     """Orientation operators ``O_p`` of each column of f, (p, k, k); negated when
     ``reversing`` (so that the energy is always ``||C O1 - O2 C||^2``).
@@ -68,6 +166,8 @@ def orientation_operators(
         basis: (n, k) basis of the same shape.
         f: (n, p) functions (descriptors).
         reversing: build the operators for orientation-reversing maps (on shape 2).
+        n_active: optional count from `compress_descriptor_pairs` (as in
+            `multiplication_operators`).
     """
     corners = basis.evecs[geom.faces]  # (m, 3, k)
     grad_phi = jnp.einsum("mcd,mck->mdk", geom.grad_bary, corners)  # (m, 3, k)
@@ -79,5 +179,6 @@ def orientation_operators(
         s = jnp.einsum("md,mdk->mk", rot, grad_phi)  # (m, k)
         return phi_face.T @ s
 
-    ops = jax.lax.map(one, f.T)
+    k = basis.evecs.shape[1]
+    ops = _chunked_operators(jax.vmap(one, in_axes=1), f, k, n_active, _chunk_size(geom.faces.shape[0], k))
     return -ops if reversing else ops

@@ -29,6 +29,7 @@ import jax
 import jax.numpy as jnp
 
 from .energies import commutator_term, descriptor_term_weighted, laplacian_term
+from .operators import OP_CHUNK
 
 __all__ = ["FmapProblem", "FmapWeights", "SolveInfo", "SolverMethod", "fmap_energy", "solve_fmap"]
 
@@ -51,6 +52,10 @@ class FmapProblem:
         O1: (r, k1, k1) orientation operators on shape 1 (r may be 0).
         O2: (r, k2, k2) orientation operators on shape 2 (negated for reversing maps).
         c0: (k2,) fixed first column ``C e_1``, or None for a free column.
+        n_active: optional int scalar from `compress_descriptor_pairs`: X, Y, O1 and O2
+            are zero past their leading ``n_active`` slots (up to the chunk of
+            `OP_CHUNK` slots it falls in), and the solver skips those chunks. None: use
+            every slot (per-descriptor weights need this uncompressed form).
     """
 
     F: jax.Array
@@ -61,6 +66,7 @@ class FmapProblem:
     O1: jax.Array
     O2: jax.Array
     c0: jax.Array | None = None
+    n_active: jax.Array | None = None
 
 
 @jax.tree_util.register_dataclass
@@ -106,56 +112,94 @@ def fmap_energy(C_12: jax.Array, problem: FmapProblem, weights: FmapWeights) -> 
     )
 
 
+def _chunked(n_active, *stacks):
+    """Operator stacks (q, ...) as chunks (n_chunks, c, ...) and which chunks to use: one
+    chunk of all q slots without a count (``live`` None); chunks of `OP_CHUNK` zero-padded
+    slots with one, live while they start below ``n_active``."""
+    q = stacks[0].shape[0]
+    if n_active is None or q == 0:
+        return tuple(a[None] for a in stacks), None
+    n_chunks = -(-q // OP_CHUNK)
+    pad = n_chunks * OP_CHUNK - q
+    out = tuple(
+        jnp.pad(a, [(0, pad)] + [(0, 0)] * (a.ndim - 1)).reshape(n_chunks, OP_CHUNK, *a.shape[1:])
+        for a in stacks
+    )
+    return out, jnp.arange(n_chunks) * OP_CHUNK < n_active
+
+
+def _chunk_sum(fn, live, chunks):
+    """``sum_i fn(*chunk_i)`` over the chunks (tuple of (n_chunks, c, ...) arrays); the
+    chunks that are not live are skipped (their slots are zero)."""
+    if live is None:
+        return fn(*(a[0] for a in chunks))
+    out = jax.eval_shape(fn, *(a[0] for a in chunks))
+    zero = jnp.zeros(out.shape, out.dtype)
+
+    def body(acc, xs):
+        alive, chunk = xs
+        return acc + jax.lax.cond(alive, lambda c: fn(*c), lambda c: zero, chunk), None
+
+    return jax.lax.scan(body, zero, (live, chunks))[0]
+
+
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class _Parts:
     """H(C) = C A + S C + M * C - 2 sum_p wc_p Y_p C X_p - sum_r wo_r (O2 C O1^T + O2^T C O1),
-    using that multiplication operators are symmetric (orientation operators are not)."""
+    using that multiplication operators are symmetric (orientation operators are not).
+    The operator stacks are chunked (`_chunked`); ``*_live`` says which chunks count."""
 
     A: jax.Array
     S: jax.Array
     M: jax.Array
-    X: jax.Array
-    Y: jax.Array
-    wc: jax.Array
-    O1: jax.Array
-    O2: jax.Array
-    wo: jax.Array
     B: jax.Array
-    Xw: jax.Array  # (k1, p k1): [X_1 ... X_p], so that C @ Xw = [C X_1 ... C X_p]
-    Yw: jax.Array  # (k2, p k2): [2 wc_1 Y_1 ... 2 wc_p Y_p]
+    comm: tuple  # chunks of X (k1, k1), Y (k2, k2), wc, Xw (k1, c k1) = [X_1 .. X_c],
+    #              Yw (k2, c k2) = [2 wc_1 Y_1 .. 2 wc_c Y_c]
+    comm_live: jax.Array | None
+    orient: tuple  # chunks of O1, O2, wo
+    orient_live: jax.Array | None
 
 
 def _parts(problem: FmapProblem, weights: FmapWeights) -> _Parts:
     """Precomputed pieces of H and B."""
     wd, wc, wo = _weights_vectors(problem, weights)
-    X, Y, O1, O2 = problem.X, problem.Y, problem.O1, problem.O2
+    (X, Y, wc), comm_live = _chunked(problem.n_active, problem.X, problem.Y, wc)
+    orient, orient_live = _chunked(problem.n_active, problem.O1, problem.O2, wo)
+    k1, k2 = X.shape[-1], Y.shape[-1]
+    Xw = jnp.transpose(X, (0, 2, 1, 3)).reshape(X.shape[0], k1, -1)
+    Yw = jnp.transpose(2.0 * wc[..., None, None] * Y, (0, 2, 1, 3)).reshape(Y.shape[0], k2, -1)
+    comm = (X, Y, wc, Xw, Yw)
     A = (
         (problem.F * wd) @ problem.F.T
-        + jnp.einsum("p,pab,pbc->ac", wc, X, X)
-        + jnp.einsum("r,rab,rcb->ac", wo, O1, O1)
+        + _chunk_sum(lambda X, Y, w, *_: jnp.einsum("p,pab,pbc->ac", w, X, X), comm_live, comm)
+        + _chunk_sum(lambda O1, O2, w: jnp.einsum("r,rab,rcb->ac", w, O1, O1), orient_live, orient)
     )
-    S = jnp.einsum("p,pab,pbc->ac", wc, Y, Y) + jnp.einsum("r,rba,rbc->ac", wo, O2, O2)
-    p, k1, k2 = X.shape[0], X.shape[-1], Y.shape[-1]
+    S = _chunk_sum(lambda X, Y, w, *_: jnp.einsum("p,pab,pbc->ac", w, Y, Y), comm_live, comm) + _chunk_sum(
+        lambda O1, O2, w: jnp.einsum("r,rba,rbc->ac", w, O2, O2), orient_live, orient
+    )
     return _Parts(
-        A=A, S=S, M=weights.lap * problem.mask, X=X, Y=Y, wc=wc, O1=O1, O2=O2, wo=wo,
-        B=(problem.G * wd) @ problem.F.T,
-        Xw=jnp.transpose(X, (1, 0, 2)).reshape(k1, p * k1),
-        Yw=jnp.transpose(2.0 * wc[:, None, None] * Y, (1, 0, 2)).reshape(k2, p * k2),
+        A=A, S=S, M=weights.lap * problem.mask, B=(problem.G * wd) @ problem.F.T,
+        comm=comm, comm_live=comm_live, orient=orient, orient_live=orient_live,
     )
 
 
 def _matvec(parts: _Parts, C):
-    # sum_p 2 wc_p Y_p C X_p as two GEMMs over the stacked operators
     k2, k1 = C.shape
-    p = parts.X.shape[0]
-    CX = jnp.transpose((C @ parts.Xw).reshape(k2, p, k1), (1, 0, 2)).reshape(p * k2, k1)
-    cross = parts.Yw @ CX
-    if parts.O1.shape[0]:
-        CO = jnp.einsum("ab,rcb->rac", C, parts.O1)  # C O1^T
-        CO_t = jnp.einsum("ab,rbc->rac", C, parts.O1)  # C O1
-        cross = cross + jnp.einsum("r,ria,rac->ic", parts.wo, parts.O2, CO)
-        cross = cross + jnp.einsum("r,rai,rac->ic", parts.wo, parts.O2, CO_t)
+
+    def comm_cross(X, Y, w, Xw, Yw):  # sum_p 2 wc_p Y_p C X_p as two GEMMs over the chunk
+        c = X.shape[0]
+        CX = jnp.transpose((C @ Xw).reshape(k2, c, k1), (1, 0, 2)).reshape(c * k2, k1)
+        return Yw @ CX
+
+    def orient_cross(O1, O2, w):
+        CO = jnp.einsum("ab,rcb->rac", C, O1)  # C O1^T
+        CO_t = jnp.einsum("ab,rbc->rac", C, O1)  # C O1
+        return jnp.einsum("r,ria,rac->ic", w, O2, CO) + jnp.einsum("r,rai,rac->ic", w, O2, CO_t)
+
+    cross = _chunk_sum(comm_cross, parts.comm_live, parts.comm)
+    if parts.orient[0].shape[1]:
+        cross = cross + _chunk_sum(orient_cross, parts.orient_live, parts.orient)
     return C @ parts.A + parts.S @ C + parts.M * C - cross
 
 
@@ -176,16 +220,19 @@ def _row_block_inverses(parts: _Parts, free):
     (k2, k1, k1): block i = A + S_ii I + diag(M_i) - 2 sum_p wc_p (Y_p)_ii X_p
     - sum_r wo_r (O2_r)_ii (O1_r + O1_r^T)."""
     eye = jnp.eye(parts.A.shape[0], dtype=parts.A.dtype)
+
+    def comm_blocks(X, Y, w, *_):
+        return 2.0 * jnp.einsum("pi,pab->iab", w[:, None] * jnp.einsum("pii->pi", Y), X)
+
+    def orient_blocks(O1, O2, w):
+        return jnp.einsum("ri,rab->iab", w[:, None] * jnp.einsum("rii->ri", O2), O1 + jnp.swapaxes(O1, 1, 2))
+
     blocks = (
         parts.A[None]
         + jnp.diagonal(parts.S)[:, None, None] * eye
         + parts.M[:, :, None] * eye
-        - 2.0 * jnp.einsum("pi,pab->iab", parts.wc[:, None] * jnp.einsum("pii->pi", parts.Y), parts.X)
-        - jnp.einsum(
-            "ri,rab->iab",
-            parts.wo[:, None] * jnp.einsum("rii->ri", parts.O2),
-            parts.O1 + jnp.swapaxes(parts.O1, 1, 2),
-        )
+        - _chunk_sum(comm_blocks, parts.comm_live, parts.comm)
+        - _chunk_sum(orient_blocks, parts.orient_live, parts.orient)
     )
     # pin fixed unknowns: identity rows/columns keep the blocks invertible
     pin = (1.0 - free)[:, :, None]  # (k2, k1, 1), 1 on fixed entries
@@ -227,9 +274,15 @@ def _dense_matrix(parts: _Parts):
     n = k1 * k2
     eye1, eye2 = jnp.eye(k1, dtype=parts.A.dtype), jnp.eye(k2, dtype=parts.A.dtype)
     H = jnp.kron(eye2, parts.A.T) + jnp.kron(parts.S, eye1) + jnp.diag(parts.M.ravel())
-    cross = 2.0 * jnp.einsum("p,pia,pjb->ijab", parts.wc, parts.Y, parts.X)
-    cross = cross + jnp.einsum("r,ria,rjb->ijab", parts.wo, parts.O2, parts.O1)
-    cross = cross + jnp.einsum("r,rai,rbj->ijab", parts.wo, parts.O2, parts.O1)
+
+    def comm_cross(X, Y, w, *_):
+        return 2.0 * jnp.einsum("p,pia,pjb->ijab", w, Y, X)
+
+    def orient_cross(O1, O2, w):
+        return jnp.einsum("r,ria,rjb->ijab", w, O2, O1) + jnp.einsum("r,rai,rbj->ijab", w, O2, O1)
+
+    cross = _chunk_sum(comm_cross, parts.comm_live, parts.comm)
+    cross = cross + _chunk_sum(orient_cross, parts.orient_live, parts.orient)
     return H - cross.reshape(n, n)
 
 
