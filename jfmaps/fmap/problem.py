@@ -112,35 +112,29 @@ def fmap_energy(C_12: jax.Array, problem: FmapProblem, weights: FmapWeights) -> 
     )
 
 
-def _chunked(n_active, *stacks):
-    """Operator stacks (q, ...) as chunks (n_chunks, c, ...) and which chunks to use: one
-    chunk of all q slots without a count (``live`` None); chunks of `OP_CHUNK` zero-padded
-    slots with one, live while they start below ``n_active``."""
-    q = stacks[0].shape[0]
-    if n_active is None or q == 0:
-        return tuple(a[None] for a in stacks), None
-    n_chunks = -(-q // OP_CHUNK)
-    pad = n_chunks * OP_CHUNK - q
-    out = tuple(
-        jnp.pad(a, [(0, pad)] + [(0, 0)] * (a.ndim - 1)).reshape(n_chunks, OP_CHUNK, *a.shape[1:])
-        for a in stacks
-    )
-    return out, jnp.arange(n_chunks) * OP_CHUNK < n_active
-
-
-def _chunk_sum(fn, live, chunks):
-    """``sum_i fn(*chunk_i)`` over the chunks (tuple of (n_chunks, c, ...) arrays); the
-    chunks that are not live are skipped (their slots are zero)."""
-    if live is None:
-        return fn(*(a[0] for a in chunks))
-    out = jax.eval_shape(fn, *(a[0] for a in chunks))
+def _chunk_sum(fn, q: int, n_active):
+    """``sum over chunks of fn(take, own)`` for a stack of q operator slots, in chunks of
+    `OP_CHUNK` slots; chunks that start at or after ``n_active`` are skipped (their slots
+    are zero). ``take(a, axis=0, width=1)`` cuts the chunk's slots out of an array whose
+    ``axis`` holds ``width`` entries per slot; ``own`` (c,) is 1 on the slots the chunk owns
+    (the last chunk starts early to stay in range: its slots of the previous chunk get 0;
+    multiply the slot weights by it). Without a count: one chunk of all q slots."""
+    c = OP_CHUNK
+    if n_active is None or q <= c:
+        return fn(lambda a, axis=0, width=1: a, 1.0)
+    out = jax.eval_shape(lambda: fn(lambda a, axis=0, width=1: jax.lax.slice_in_dim(a, 0, c * width, axis=axis), 1.0))
     zero = jnp.zeros(out.shape, out.dtype)
 
-    def body(acc, xs):
-        alive, chunk = xs
-        return acc + jax.lax.cond(alive, lambda c: fn(*c), lambda c: zero, chunk), None
+    def body(acc, i):
+        start = jnp.minimum(i * c, q - c)
+        own = (start + jnp.arange(c) >= i * c).astype(out.dtype)
 
-    return jax.lax.scan(body, zero, (live, chunks))[0]
+        def take(a, axis=0, width=1):
+            return jax.lax.dynamic_slice_in_dim(a, start * width, c * width, axis=axis)
+
+        return jax.lax.cond(i * c < n_active, lambda acc: acc + fn(take, own), lambda acc: acc, acc), None
+
+    return jax.lax.scan(body, zero, jnp.arange(-(-q // c)))[0]
 
 
 @jax.tree_util.register_dataclass
@@ -148,58 +142,72 @@ def _chunk_sum(fn, live, chunks):
 class _Parts:
     """H(C) = C A + S C + M * C - 2 sum_p wc_p Y_p C X_p - sum_r wo_r (O2 C O1^T + O2^T C O1),
     using that multiplication operators are symmetric (orientation operators are not).
-    The operator stacks are chunked (`_chunked`); ``*_live`` says which chunks count."""
+    Sums over operators run in chunks (`_chunk_sum`) past ``n_active`` skipped."""
 
     A: jax.Array
     S: jax.Array
     M: jax.Array
     B: jax.Array
-    comm: tuple  # chunks of X (k1, k1), Y (k2, k2), wc, Xw (k1, c k1) = [X_1 .. X_c],
-    #              Yw (k2, c k2) = [2 wc_1 Y_1 .. 2 wc_c Y_c]
-    comm_live: jax.Array | None
-    orient: tuple  # chunks of O1, O2, wo
-    orient_live: jax.Array | None
+    X: jax.Array
+    Y: jax.Array
+    wc: jax.Array
+    Xw: jax.Array  # (k1, p k1): [X_1 ... X_p], so that C @ Xw = [C X_1 ... C X_p]
+    Yw: jax.Array  # (k2, p k2): [2 wc_1 Y_1 ... 2 wc_p Y_p]
+    O1: jax.Array
+    O2: jax.Array
+    wo: jax.Array
+    n_active: jax.Array | None
+
+
+def _comm_sum(fn, parts: _Parts):
+    """`_chunk_sum` over the multiplication operators: ``fn(take, own)``."""
+    return _chunk_sum(fn, parts.X.shape[0], parts.n_active)
+
+
+def _orient_sum(fn, parts: _Parts):
+    """`_chunk_sum` over the orientation operators (zero without any)."""
+    return _chunk_sum(fn, parts.O1.shape[0], parts.n_active)
 
 
 def _parts(problem: FmapProblem, weights: FmapWeights) -> _Parts:
     """Precomputed pieces of H and B."""
     wd, wc, wo = _weights_vectors(problem, weights)
-    (X, Y, wc), comm_live = _chunked(problem.n_active, problem.X, problem.Y, wc)
-    orient, orient_live = _chunked(problem.n_active, problem.O1, problem.O2, wo)
-    k1, k2 = X.shape[-1], Y.shape[-1]
-    Xw = jnp.transpose(X, (0, 2, 1, 3)).reshape(X.shape[0], k1, -1)
-    Yw = jnp.transpose(2.0 * wc[..., None, None] * Y, (0, 2, 1, 3)).reshape(Y.shape[0], k2, -1)
-    comm = (X, Y, wc, Xw, Yw)
+    X, Y, O1, O2 = problem.X, problem.Y, problem.O1, problem.O2
+    p, k1, k2 = X.shape[0], X.shape[-1], Y.shape[-1]
+    parts = _Parts(
+        A=(problem.F * wd) @ problem.F.T, S=jnp.zeros((k2, k2), X.dtype), M=weights.lap * problem.mask,
+        B=(problem.G * wd) @ problem.F.T, X=X, Y=Y, wc=wc,
+        Xw=jnp.transpose(X, (1, 0, 2)).reshape(k1, p * k1),
+        Yw=jnp.transpose(2.0 * wc[:, None, None] * Y, (1, 0, 2)).reshape(k2, p * k2),
+        O1=O1, O2=O2, wo=wo, n_active=problem.n_active,
+    )
     A = (
-        (problem.F * wd) @ problem.F.T
-        + _chunk_sum(lambda X, Y, w, *_: jnp.einsum("p,pab,pbc->ac", w, X, X), comm_live, comm)
-        + _chunk_sum(lambda O1, O2, w: jnp.einsum("r,rab,rcb->ac", w, O1, O1), orient_live, orient)
+        parts.A
+        + _comm_sum(lambda t, own: jnp.einsum("p,pab,pbc->ac", t(wc) * own, t(X), t(X)), parts)
+        + _orient_sum(lambda t, own: jnp.einsum("r,rab,rcb->ac", t(wo) * own, t(O1), t(O1)), parts)
     )
-    S = _chunk_sum(lambda X, Y, w, *_: jnp.einsum("p,pab,pbc->ac", w, Y, Y), comm_live, comm) + _chunk_sum(
-        lambda O1, O2, w: jnp.einsum("r,rba,rbc->ac", w, O2, O2), orient_live, orient
+    S = _comm_sum(lambda t, own: jnp.einsum("p,pab,pbc->ac", t(wc) * own, t(Y), t(Y)), parts) + _orient_sum(
+        lambda t, own: jnp.einsum("r,rba,rbc->ac", t(wo) * own, t(O2), t(O2)), parts
     )
-    return _Parts(
-        A=A, S=S, M=weights.lap * problem.mask, B=(problem.G * wd) @ problem.F.T,
-        comm=comm, comm_live=comm_live, orient=orient, orient_live=orient_live,
-    )
+    return dataclasses.replace(parts, A=A, S=S)
 
 
 def _matvec(parts: _Parts, C):
     k2, k1 = C.shape
 
-    def comm_cross(X, Y, w, Xw, Yw):  # sum_p 2 wc_p Y_p C X_p as two GEMMs over the chunk
-        c = X.shape[0]
-        CX = jnp.transpose((C @ Xw).reshape(k2, c, k1), (1, 0, 2)).reshape(c * k2, k1)
-        return Yw @ CX
+    def comm_cross(t, own):  # sum_p 2 wc_p Y_p C X_p as two GEMMs over the chunk
+        CX = jnp.transpose((C @ t(parts.Xw, 1, k1)).reshape(k2, -1, k1), (1, 0, 2))
+        return t(parts.Yw, 1, k2) @ (CX * jnp.reshape(own, (-1, 1, 1))).reshape(-1, k1)
 
-    def orient_cross(O1, O2, w):
+    def orient_cross(t, own):
+        O1, O2, w = t(parts.O1), t(parts.O2), t(parts.wo) * own
         CO = jnp.einsum("ab,rcb->rac", C, O1)  # C O1^T
         CO_t = jnp.einsum("ab,rbc->rac", C, O1)  # C O1
         return jnp.einsum("r,ria,rac->ic", w, O2, CO) + jnp.einsum("r,rai,rac->ic", w, O2, CO_t)
 
-    cross = _chunk_sum(comm_cross, parts.comm_live, parts.comm)
-    if parts.orient[0].shape[1]:
-        cross = cross + _chunk_sum(orient_cross, parts.orient_live, parts.orient)
+    cross = _comm_sum(comm_cross, parts)
+    if parts.O1.shape[0]:
+        cross = cross + _orient_sum(orient_cross, parts)
     return C @ parts.A + parts.S @ C + parts.M * C - cross
 
 
@@ -221,18 +229,20 @@ def _row_block_inverses(parts: _Parts, free):
     - sum_r wo_r (O2_r)_ii (O1_r + O1_r^T)."""
     eye = jnp.eye(parts.A.shape[0], dtype=parts.A.dtype)
 
-    def comm_blocks(X, Y, w, *_):
-        return 2.0 * jnp.einsum("pi,pab->iab", w[:, None] * jnp.einsum("pii->pi", Y), X)
+    def comm_blocks(t, own):
+        w = t(parts.wc) * own
+        return 2.0 * jnp.einsum("pi,pab->iab", w[:, None] * jnp.einsum("pii->pi", t(parts.Y)), t(parts.X))
 
-    def orient_blocks(O1, O2, w):
-        return jnp.einsum("ri,rab->iab", w[:, None] * jnp.einsum("rii->ri", O2), O1 + jnp.swapaxes(O1, 1, 2))
+    def orient_blocks(t, own):
+        w, O1 = t(parts.wo) * own, t(parts.O1)
+        return jnp.einsum("ri,rab->iab", w[:, None] * jnp.einsum("rii->ri", t(parts.O2)), O1 + jnp.swapaxes(O1, 1, 2))
 
     blocks = (
         parts.A[None]
         + jnp.diagonal(parts.S)[:, None, None] * eye
         + parts.M[:, :, None] * eye
-        - _chunk_sum(comm_blocks, parts.comm_live, parts.comm)
-        - _chunk_sum(orient_blocks, parts.orient_live, parts.orient)
+        - _comm_sum(comm_blocks, parts)
+        - _orient_sum(orient_blocks, parts)
     )
     # pin fixed unknowns: identity rows/columns keep the blocks invertible
     pin = (1.0 - free)[:, :, None]  # (k2, k1, 1), 1 on fixed entries
@@ -275,14 +285,14 @@ def _dense_matrix(parts: _Parts):
     eye1, eye2 = jnp.eye(k1, dtype=parts.A.dtype), jnp.eye(k2, dtype=parts.A.dtype)
     H = jnp.kron(eye2, parts.A.T) + jnp.kron(parts.S, eye1) + jnp.diag(parts.M.ravel())
 
-    def comm_cross(X, Y, w, *_):
-        return 2.0 * jnp.einsum("p,pia,pjb->ijab", w, Y, X)
+    def comm_cross(t, own):
+        return 2.0 * jnp.einsum("p,pia,pjb->ijab", t(parts.wc) * own, t(parts.Y), t(parts.X))
 
-    def orient_cross(O1, O2, w):
+    def orient_cross(t, own):
+        w, O1, O2 = t(parts.wo) * own, t(parts.O1), t(parts.O2)
         return jnp.einsum("r,ria,rjb->ijab", w, O2, O1) + jnp.einsum("r,rai,rbj->ijab", w, O2, O1)
 
-    cross = _chunk_sum(comm_cross, parts.comm_live, parts.comm)
-    cross = cross + _chunk_sum(orient_cross, parts.orient_live, parts.orient)
+    cross = _comm_sum(comm_cross, parts) + _orient_sum(orient_cross, parts)
     return H - cross.reshape(n, n)
 
 
