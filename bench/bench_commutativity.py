@@ -16,7 +16,8 @@ batch  16 pairs (10 FAUST + 6 TOSCA) with 20 descriptors at k = 30 (dense solve)
        k = 50 (cg), one vmapped call vs 16 sequential calls.
 
 Common settings: unit-area meshes, 100 eigenpairs, barycentric mass, descriptors
-L2-normalised, weights w_desc = 1, w_lap = 1e-3 (standard mask), w_comm = 1 for the
+L2-normalised, commutativity operators from the compressed descriptor pairs
+(`compress=True`: the same energy), weights w_desc = 1, w_lap = 1e-3 (standard mask), w_comm = 1 for the
 commutativity energy, no orientation term, C e_1 fixed. Errors: mean geodesic error /
 sqrt(area) on 1,000 ground-truth points per pair drawn with a fixed seed (Dijkstra on the
 edge graph), symmetry-aware = min of the direct and mirrored means.
@@ -100,7 +101,7 @@ def errors(mesh1, C, b1, b2, gt):
 
 
 def settings_for(solver, k):
-    return MatchSettings(k=k, solver=solver, orient="none", w_comm=1.0, refine="none")
+    return MatchSettings(k=k, solver=solver, orient="none", w_comm=1.0, refine="none", compress=True)
 
 
 def table(title, header, rows):

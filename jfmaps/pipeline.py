@@ -61,6 +61,7 @@ PrecisionKind = Literal["float32", "float64"]
 
 FULL_ZOOMOUT_MAX_VERTICES = 15_000  # above this, the default ZoomOut runs on samples
 FAST_ZOOMOUT_SAMPLES = 2_000
+COMPRESS_MIN_DESCRIPTORS = 32  # the default compression of descriptor pairs starts here
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,8 +106,10 @@ class MatchSettings:
             same errors on the bench, near-ties may resolve differently) or ``"float64"``.
         compress: build the commutativity and orientation operators from the descriptor
             pairs' numerically nonzero combinations (`jfmaps.fmap.compress_descriptor_pairs`:
-            the same energy, 24 instead of 100 operators for 100 WKS on FAUST); off for
-            problems that take per-descriptor weights.
+            the same energy, 24 instead of 100 operators for 100 WKS on FAUST): True,
+            False (needed for per-descriptor weights) or None (default): on from
+            `COMPRESS_MIN_DESCRIPTORS` descriptors (below it the rank is close to their
+            number in float64, and the skipping costs compile time: 0.4 s at 20 WKS).
     """
 
     k: int = 30
@@ -131,7 +134,7 @@ class MatchSettings:
     mass: MassType = "barycentric"
     triangulation: TriangulationKind = "mesh"
     search: PrecisionKind = "float32"
-    compress: bool = True
+    compress: bool | None = None
 
     def __post_init__(self):
         sub = self.zoomout_subsample
@@ -234,7 +237,10 @@ def build_problem(
     "none"; needs the face geometries) and the fixed constant column."""
     b1, b2 = truncate(basis1, settings.k), truncate(basis2, settings.k)
     dtype = b1.evecs.dtype
-    if settings.compress:
+    compress = settings.compress
+    if compress is None:
+        compress = descr1.shape[1] >= COMPRESS_MIN_DESCRIPTORS
+    if compress:
         f1, f2, n_active = compress_descriptor_pairs(descr1, b1.mass, descr2, b2.mass)
     else:
         f1, f2, n_active = descr1, descr2, None

@@ -178,7 +178,8 @@ def test_compression_skips_chunks_and_keeps_the_minimiser(pair_data, many_descri
     d1, d2 = many_descriptors
     s = MatchSettings(k=20, orient="preserve")
     P = build_problem(b1, b2, d1, d2, dataclasses.replace(s, compress=False), *geoms)
-    Pc = build_problem(b1, b2, d1, d2, s, *geoms)
+    Pc = build_problem(b1, b2, d1, d2, s, *geoms)  # compressed by default from 32 descriptors
+    assert problem_at(pair_data, 12, compress=None).n_active is None  # 5 descriptors: not
     n = int(Pc.n_active)
     live = -(-n // OP_CHUNK) * OP_CHUNK
     assert live < d1.shape[1] - OP_CHUNK  # at least one chunk of the 5 is skipped

@@ -41,9 +41,9 @@ __all__ = [
 
 OP_CHUNK = 8  # operators built and applied together; chunks past the numerical rank are skipped
 _CHUNK_ELEMENTS = 1 << 22  # cap on the (n, chunk, k) intermediate of one chunk (32 MiB in float64)
-# relative eigenvalue of the pairs' Gram matrix below which a combination is dropped: the
-# energy at the solution then moves by ~1e-16 (float64) / ~2e-8 (float32) relative on the
-# FAUST and TOSCA bench pairs (bench_commutativity.py measures it)
+# relative eigenvalue of the pairs' Gram matrix below which a combination is dropped:
+# measured on the FAUST 5k pair tr_reg_080 -> 085 (20 and 100 WKS, k = 50 and 100), the
+# minimum energy then moves by < 1e-15 (float64) / < 2e-8 (float32) relative
 COMPRESS_RTOL = {"float64": 1e-12, "float32": 1e-6}
 
 
