@@ -192,7 +192,7 @@ def part_speed(root):
             P = build_problem(b1, b2, d1, d2, s)
             S = float(jnp.sum(P.mask))
             times_py = []
-            for _ in range(3):
+            for _ in range(5):
                 t0 = time.perf_counter()
                 model.fit(K=(k, k), w_descr=1.0, w_lap=1e-3 * S, w_dcomm=1.0, w_orient=0.0,
                           use_resolvent_laplacian=False, normalize_weights=False)
@@ -209,14 +209,14 @@ def part_speed(root):
             f32 = lambda t: jax.tree_util.tree_map(lambda a: jnp.asarray(a, jnp.float32), t)
             args64, args32 = (b1, b2, d1, d2), f32((b1, b2, d1, d2))
 
-            def run(args_, tol):
+            def run(args_, tol, method="auto"):
                 t0 = time.perf_counter()
-                jax.block_until_ready(_fit(*args_, s, "auto", tol))
+                jax.block_until_ready(_fit(*args_, s, method, tol))
                 compile_s = time.perf_counter() - t0
-                t, (C, info) = median_time(lambda: _fit(*args_, s, "auto", tol), 5)
+                t, (C, info) = median_time(lambda: _fit(*args_, s, method, tol), 5)
                 E = float(fmap_energy(jnp.asarray(C, jnp.float64), P, W))
-                method = "dense" if k * k <= DENSE_MAX_UNKNOWNS else f"cg {int(info.iterations)} it"
-                return t, compile_s, E, method
+                dense = method == "dense" or (method == "auto" and k * k <= DENSE_MAX_UNKNOWNS)
+                return t, compile_s, E, "dense" if dense else f"cg {int(info.iterations)} it"
 
             def cells_of(t, compile_s, E, method, label=""):
                 return [f"{t:.3f} (+{compile_s:.1f}){label}", method, f"{E:.5g}", f"{t_py / t:.1f}x",
@@ -224,12 +224,16 @@ def part_speed(root):
 
             for args_, tol in ((args64, 1e-10), (args64, 1e-3), (args32, 1e-3)):
                 cells += cells_of(*run(args_, tol))
-            # float32 stopped at the loosest tolerance whose energy is still <= pyfmaps'
+            # float32 cg stopped at the loosest tolerance whose energy is still <= pyfmaps'
+            # (or the dense solve, where it is faster)
             for tol in MATCHED_TOLS:
-                t, compile_s, E, method = run(args32, tol)
-                if E <= E_py or k * k <= DENSE_MAX_UNKNOWNS:
+                best = run(args32, tol, "cg") + (f" tol {tol:g}",)
+                if best[2] <= E_py:
                     break
-            cells += cells_of(t, compile_s, E, method, f" tol {tol:g}")
+            if k * k <= DENSE_MAX_UNKNOWNS:
+                dense = run(args32, 1e-3, "dense") + ("",)
+                best = min(best, dense) if best[2] <= E_py else dense
+            cells += cells_of(*best)
             rows.append(cells)
             print("  speed", cells, flush=True)
     table("Speed: FAUST 5k tr_reg_080 -> tr_reg_085, descriptor commutativity (same energy, "

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import threading
 import time
 from functools import partial
 from typing import Literal, get_args
@@ -329,42 +328,6 @@ def _p2p_stage(C_12, basis1: Basis, basis2: Basis, settings: MatchSettings) -> j
     return fmap_to_p2p(C_12, basis1, basis2, adjoint=settings.adjoint, nn_dtype=jnp.dtype(settings.search))
 
 
-def _compile_stages(settings: MatchSettings, meshes, k_basis: int, landmarks, samples, geoms) -> None:
-    """Compile `match`'s device stages for these shapes ahead of time (run in a thread
-    while the host computes the eigenbases: XLA compiles outside the GIL). The compiled
-    programs land in JAX's caches, so the stages' calls in `match` do not compile again.
-    ``samples``: farthest-point samples per mesh for the fast ZoomOut (0: none).
-    Errors are left to those calls to raise."""
-    try:
-        dtype = jax.dtypes.canonicalize_dtype(np.float64)  # float64 under jax_enable_x64
-        spec = lambda tree: jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype), tree)
-        bases = [
-            Basis(evecs=jax.ShapeDtypeStruct((m.n_vertices, k_basis), dtype),
-                  evals=jax.ShapeDtypeStruct((k_basis,), dtype), mass=jax.ShapeDtypeStruct((m.n_vertices,), dtype))
-            for m in meshes
-        ]
-        descr = []
-        for b, lm in zip(bases, landmarks):
-            lowered = _descriptors_stage.lower(b, spec(lm), settings)
-            lowered.compile()
-            descr.append(lowered.out_info)
-        lowered = fit_fmap.lower(bases[0], bases[1], descr[0], descr[1], settings, *spec(geoms))
-        lowered.compile()
-        C_12 = lowered.out_info[0]
-        subs = [None, None]
-        if samples[0]:
-            subs = []
-            for m, n_samples in zip(meshes, samples):
-                lowered = farthest_point_sampling.lower(jax.ShapeDtypeStruct((m.n_vertices, 3), dtype), n_samples)
-                lowered.compile()
-                subs.append(lowered.out_info)
-        lowered = _refine_stage.lower(C_12, bases[0], bases[1], subs[0], subs[1], settings)
-        lowered.compile()
-        _p2p_stage.lower(lowered.out_info, bases[0], bases[1], settings).compile()
-    except Exception:  # noqa: BLE001 - the real calls raise with their own context
-        pass
-
-
 def match(
     mesh1: Mesh,
     mesh2: Mesh,
@@ -435,16 +398,12 @@ def match(
     if settings.refine == "zoomout":
         n_samples = _zoomout_samples(settings.zoomout_subsample, mesh1.n_vertices, mesh2.n_vertices)
     samples = [min(n_samples, m.n_vertices) for m in unit]  # per mesh; 0: all vertices
-    # compile the device stages while the host computes the eigenbases
-    ahead = threading.Thread(
-        target=_compile_stages, args=(settings, unit, k_basis, lms, samples, geoms), daemon=True
-    )
-    ahead.start()
+    # (compiling the device stages in a thread during the eigensolve was measured slower:
+    # XLA's compiler and ARPACK's BLAS then fight over the cores)
     bases = [compute_basis(m, k_basis, mass=settings.mass, triangulation=settings.triangulation,
                            cache_dir=cache_dir) for m in unit]
     basis1, basis2 = (_to_device(b) for b in bases)
     timings["basis_s"] = time.perf_counter() - t0
-    ahead.join()
 
     t0 = time.perf_counter()
     descr = jax.block_until_ready([_descriptors_stage(b, lms[i], settings) for i, b in enumerate((basis1, basis2))])

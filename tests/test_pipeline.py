@@ -2,8 +2,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jfmaps import geodesic_errors, normalize_mesh
-from jfmaps.geometry import compute_face_geometry
+from jfmaps import geodesic_errors
 from jfmaps.pipeline import MatchSettings, match
 
 
@@ -64,34 +63,6 @@ def test_intrinsic_delaunay_recipe(sample_pair):
     res = match(sample_pair.mesh1, sample_pair.mesh2, triangulation="intrinsic_delaunay")
     err = geodesic_errors(sample_pair.mesh1, res.p2p_21, sample_pair.gt)
     assert err.mean < 0.01 and not err.flipped
-
-
-def test_stages_are_compiled_ahead():
-    """`match` compiles its device stages in a thread while the bases are computed: after
-    `_compile_stages` for a new shape, the stages' calls compile nothing."""
-    import jax
-
-    import jfmaps.pipeline as pl
-    from conftest import icosphere
-
-    m1 = icosphere(3)  # a shape no other test matches with these settings
-    settings = MatchSettings(k=12, k_descr=40, n_descr=20, k_final=40, zoomout_step=7)
-    unit = [normalize_mesh(m, center=False) for m in (m1, m1)]
-    geoms = [jax.tree_util.tree_map(jnp.asarray, compute_face_geometry(m)) for m in unit]
-    pl._compile_stages(settings, unit, 40, [None, None], [0, 0], geoms)
-    compiled = []
-
-    def listen(name, *_args, **_kwargs):
-        if name == "/jax/core/compile/backend_compile_duration":
-            compiled.append(name)
-
-    jax.monitoring.register_event_duration_secs_listener(listen)
-    try:
-        res = match(m1, m1, settings)
-    finally:
-        jax.monitoring.unregister_event_duration_listener(listen)
-    assert res.p2p_21.shape == (m1.n_vertices,)
-    assert compiled == []
 
 
 def test_zoomout_samples_by_size():

@@ -336,15 +336,24 @@ def solve_fmap(
     parts = _parts(problem, weights)
     free = _free_mask(problem)
     C0 = _fixed_part(problem)
-    rhs = free * (parts.B - _matvec(parts, C0))
+    if method == "dense":
+        H_full = _dense_matrix(parts)
+
+        def apply(C):  # H(C) from the Kronecker form (no second, matrix-free program)
+            return (H_full @ C.ravel()).reshape(k2, k1)
+    else:
+
+        def apply(C):
+            return _matvec(parts, C)
+
+    rhs = free * (parts.B - apply(C0))
 
     def restricted(C):
-        return free * _matvec(parts, free * C)
+        return free * apply(free * C)
 
     if method == "dense":
-        H = _dense_matrix(parts)
         f = free.ravel()
-        H = H * f[:, None] * f[None, :] + jnp.diag(1.0 - f)
+        H = H_full * f[:, None] * f[None, :] + jnp.diag(1.0 - f)
         X = jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(H), rhs.ravel()).reshape(k2, k1)
         iterations = jnp.array(0)
     else:
