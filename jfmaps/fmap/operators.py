@@ -108,6 +108,8 @@ def _chunked_operators(build, f: jax.Array, k: int, n_active: jax.Array | None, 
     """``build(fc)`` (c, k, k) for chunks fc (n, c) of the columns of f (n, p), stacked to
     (p, k, k); chunks that start at or after ``n_active`` are zeros, not built."""
     n, p = f.shape
+    if n_active is None and p <= chunk:
+        return build(f)
     n_chunks = -(-p // chunk)
     fc = jnp.pad(f, ((0, 0), (0, n_chunks * chunk - p))).reshape(n, n_chunks, chunk).transpose(1, 0, 2)
     if n_active is None:
@@ -123,8 +125,10 @@ def _chunked_operators(build, f: jax.Array, k: int, n_active: jax.Array | None, 
     return ops.reshape(n_chunks * chunk, k, k)[:p]
 
 
-def _chunk_size(n: int, k: int) -> int:
-    return max(1, min(OP_CHUNK, _CHUNK_ELEMENTS // max(1, n * k)))
+def _chunk_size(n: int, k: int, p: int, n_active) -> int:
+    """Columns per chunk: `OP_CHUNK` when skipping, else all that fit the budget."""
+    fit = max(1, _CHUNK_ELEMENTS // max(1, n * k))
+    return min(OP_CHUNK, fit) if n_active is not None else min(p, fit)
 
 
 def multiplication_operators(basis: Basis, f: jax.Array, n_active: jax.Array | None = None) -> jax.Array:
@@ -147,7 +151,7 @@ def multiplication_operators(basis: Basis, f: jax.Array, n_active: jax.Array | N
         prod = basis.evecs.T @ (w[:, :, None] * basis.evecs[:, None, :]).reshape(n, c * k)
         return prod.reshape(k, c, k).transpose(1, 0, 2)
 
-    return _chunked_operators(build, weighted, k, n_active, _chunk_size(n, k))
+    return _chunked_operators(build, weighted, k, n_active, _chunk_size(n, k, f.shape[1], n_active))
 
 
 def orientation_operators(
@@ -180,5 +184,6 @@ def orientation_operators(
         return phi_face.T @ s
 
     k = basis.evecs.shape[1]
-    ops = _chunked_operators(jax.vmap(one, in_axes=1), f, k, n_active, _chunk_size(geom.faces.shape[0], k))
+    chunk = _chunk_size(geom.faces.shape[0], k, f.shape[1], n_active)
+    ops = _chunked_operators(jax.vmap(one, in_axes=1), f, k, n_active, chunk)
     return -ops if reversing else ops
