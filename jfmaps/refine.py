@@ -23,7 +23,12 @@ import jax.numpy as jnp
 from .convert import fmap_to_p2p, p2p_to_fmap
 from .spectral import Basis
 
-__all__ = ["icp_refine", "orthonormal_projection", "zoomout_refine"]
+__all__ = ["BUCKETED_ZOOMOUT_MIN_PAIRS", "icp_refine", "orthonormal_projection", "zoomout_refine"]
+
+# n1 * n2 from which ZoomOut's searches run at a few bucketed widths instead of k_final
+# (each width compiles its own search; below this the searches are too cheap to pay for it)
+BUCKETED_ZOOMOUT_MIN_PAIRS = 10_000 * 10_000
+_AUTO_WIDTH_BUCKETS = 4
 
 
 def orthonormal_projection(C: jax.Array) -> jax.Array:
@@ -84,7 +89,34 @@ def _masked(basis: Basis, k: jax.Array, k_max: int) -> Basis:
     return Basis(evecs=basis.evecs[:, :k_max] * active, evals=basis.evals[:k_max], mass=basis.mass)
 
 
-@partial(jax.jit, static_argnames=("k_final", "step", "adjoint", "nn_dtype"))
+def _search_widths(k0: int, step: int, k_final: int, n_buckets: int) -> tuple[int, ...]:
+    """Widths of ZoomOut's point-map searches: the iterations' sizes k0, k0 + step, ...
+    (all below k_final) split in at most ``n_buckets`` runs of consecutive sizes, each
+    searched at the largest size of its run (exact: the map and the masked bases are zero
+    past the current size); the split minimises the total width searched."""
+    sizes = list(range(k0, k_final, step))
+    L, B = len(sizes), max(1, min(n_buckets, len(sizes)))
+    # cost[b][j]: least total width for the first j sizes in b runs; cut[b][j]: last run start
+    inf = float("inf")
+    cost = [[inf] * (L + 1) for _ in range(B + 1)]
+    cut = [[0] * (L + 1) for _ in range(B + 1)]
+    cost[0][0] = 0
+    for b in range(1, B + 1):
+        for j in range(1, L + 1):
+            for i in range(j):
+                c = cost[b - 1][i] + (j - i) * sizes[j - 1]
+                if c < cost[b][j]:
+                    cost[b][j], cut[b][j] = c, i
+    widths, j = [], L
+    for b in range(B, 0, -1):
+        if j == 0:
+            break
+        widths.append(sizes[j - 1])
+        j = cut[b][j]
+    return tuple(sorted(set(widths)))
+
+
+@partial(jax.jit, static_argnames=("k_final", "step", "adjoint", "nn_dtype", "width_buckets"))
 def zoomout_refine(
     C_12: jax.Array,
     basis1: Basis,
@@ -95,6 +127,7 @@ def zoomout_refine(
     nn_dtype=None,
     sub1: jax.Array | None = None,
     sub2: jax.Array | None = None,
+    width_buckets: int | None = None,
 ) -> jax.Array:
     """ZoomOut from a square map C_12 (k0, k0) to size (k_final, k_final) (module doc).
 
@@ -115,6 +148,12 @@ def zoomout_refine(
             subsamples only (maps by least squares on the sampled rows, as the paper's
             fast variant); convert the returned map on the full bases for a
             full-resolution point map.
+        width_buckets: the searches of the iterations run at this many widths (static;
+            each compiles its own search, the iterations pick theirs with a
+            ``lax.switch``): the iterations' sizes are split in runs searched at their
+            largest size (the same result, fewer flops: 1 searches all at the largest
+            size below k_final, 4 cut 30 -> 100 by 5 to 0.66x of the flops of searching
+            at k_final). Default: 1, or 4 when ``n1 * n2 >= BUCKETED_ZOOMOUT_MIN_PAIRS``.
 
     Returns:
         C_12 (k_final, k_final). Convert with `fmap_to_p2p` for the final point map.
@@ -141,11 +180,26 @@ def zoomout_refine(
             for b, sub in ((basis1, sub1), (basis2, sub2))
         )
 
+    if width_buckets is None:
+        pairs = basis1.evecs.shape[0] * basis2.evecs.shape[0]
+        width_buckets = _AUTO_WIDTH_BUCKETS if pairs >= BUCKETED_ZOOMOUT_MIN_PAIRS else 1
+    if width_buckets < 1:
+        raise ValueError(f"width_buckets must be >= 1, got {width_buckets}")
+    widths = _search_widths(k0, step, k_final, width_buckets)
+
+    def search(C, k_cur):
+        def at(w):
+            return lambda C: fmap_to_p2p(C[:w, :w], _masked(basis1, k_cur, w), _masked(basis2, k_cur, w),
+                                         adjoint=adjoint, nn_dtype=nn_dtype)
+
+        if len(widths) == 1:
+            return at(widths[0])(C)
+        return jax.lax.switch(jnp.searchsorted(jnp.asarray(widths), k_cur), [at(w) for w in widths], C)
+
     def body(i, C):
         k_cur = jnp.minimum(k0 + i * step, k_final)
         k_next = jnp.minimum(k_cur + step, k_final)
-        p2p_21 = fmap_to_p2p(C, _masked(basis1, k_cur, k_final), _masked(basis2, k_cur, k_final),
-                             adjoint=adjoint, nn_dtype=nn_dtype)
+        p2p_21 = search(C, k_cur)
         b1, b2 = _masked(basis1, k_next, k_final), _masked(basis2, k_next, k_final)
         if sub1 is None:
             return p2p_to_fmap(p2p_21, b1, b2, k1=k_final, k2=k_final)

@@ -55,6 +55,26 @@ def test_masked_zoomout_equals_growing_reference(sample_bases):
     for step in (1, 4, 7):
         ref = zoomout_reference(C0, b1, b2, 40, step)
         np.testing.assert_allclose(zoomout_refine(C0, b1, b2, k_final=40, step=step), ref, atol=1e-10)
+        # searches at bucketed widths (each run of sizes at its largest): the same maps
+        bucketed = zoomout_refine(C0, b1, b2, k_final=40, step=step, width_buckets=3)
+        np.testing.assert_allclose(bucketed, ref, atol=1e-10)
+
+
+def test_search_widths_cover_every_size():
+    from jfmaps.refine import _search_widths
+
+    sizes = list(range(30, 100, 5))  # the iterations of 30 -> 100 by 5
+    for buckets in (1, 2, 4, 6):
+        widths = _search_widths(30, 5, 100, buckets)
+        assert len(widths) <= buckets and widths[-1] == 95  # every size below a width
+        # minimal total width: no split into as many runs is cheaper (brute force)
+        import itertools
+
+        best = min(sum(min(w for w in cuts if w >= k) for k in sizes)
+                   for r in range(1, buckets + 1)
+                   for cuts in itertools.combinations(sizes, r) if cuts[-1] == 95)
+        assert sum(min(w for w in widths if w >= k) for k in sizes) == best
+    assert _search_widths(10, 7, 40, 9) == (10, 17, 24, 31, 38)  # at most one per size
 
 
 def test_zoomout_keeps_ground_truth(sample_pair, sample_bases):
