@@ -23,12 +23,13 @@ import jax.numpy as jnp
 from .convert import fmap_to_p2p, p2p_to_fmap
 from .spectral import Basis
 
-__all__ = ["BUCKETED_ZOOMOUT_MIN_PAIRS", "icp_refine", "orthonormal_projection", "zoomout_refine"]
+__all__ = ["WIDTH_BUCKETS_BY_PAIRS", "icp_refine", "orthonormal_projection", "zoomout_refine"]
 
-# n1 * n2 from which ZoomOut's searches run at a few bucketed widths instead of k_final
-# (each width compiles its own search; below this the searches are too cheap to pay for it)
-BUCKETED_ZOOMOUT_MIN_PAIRS = 10_000 * 10_000
-_AUTO_WIDTH_BUCKETS = 4
+# Default number of widths of ZoomOut's searches by n1 * n2 (first row that applies):
+# each width compiles its own search (~0.1-0.15 s), which pays off from about 4k x 4k
+# vertices (measured on FAUST 5k: 2 widths cost 0.14 s more compilation and save 0.15 s
+# per run; on the 28k cat 4 widths take 14.2 s instead of 17.1 s)
+WIDTH_BUCKETS_BY_PAIRS = ((10_000 * 10_000, 4), (4_000 * 4_000, 2), (0, 1))
 
 
 def orthonormal_projection(C: jax.Array) -> jax.Array:
@@ -153,7 +154,7 @@ def zoomout_refine(
             ``lax.switch``): the iterations' sizes are split in runs searched at their
             largest size (the same result, fewer flops: 1 searches all at the largest
             size below k_final, 4 cut 30 -> 100 by 5 to 0.66x of the flops of searching
-            at k_final). Default: 1, or 4 when ``n1 * n2 >= BUCKETED_ZOOMOUT_MIN_PAIRS``.
+            at k_final). Default by ``n1 * n2``: `WIDTH_BUCKETS_BY_PAIRS`.
 
     Returns:
         C_12 (k_final, k_final). Convert with `fmap_to_p2p` for the final point map.
@@ -182,7 +183,7 @@ def zoomout_refine(
 
     if width_buckets is None:
         pairs = basis1.evecs.shape[0] * basis2.evecs.shape[0]
-        width_buckets = _AUTO_WIDTH_BUCKETS if pairs >= BUCKETED_ZOOMOUT_MIN_PAIRS else 1
+        width_buckets = next(b for least, b in WIDTH_BUCKETS_BY_PAIRS if pairs >= least)
     if width_buckets < 1:
         raise ValueError(f"width_buckets must be >= 1, got {width_buckets}")
     widths = _search_widths(k0, step, k_final, width_buckets)
