@@ -119,8 +119,6 @@ def load_mesh(path: str | os.PathLike, *, validate: bool = True) -> Mesh:
         >>> mesh.vertices.shape
         (4344, 3)
     """
-    import trimesh  # host-only, heavy import kept lazy
-
     p = Path(path)
     if not p.exists():
         raise MeshError(f"{p}: no such file; check the path")
@@ -131,6 +129,14 @@ def load_mesh(path: str | os.PathLike, *, validate: bool = True) -> Mesh:
     if p.stat().st_size == 0:
         raise MeshError(f"{p}: the file is empty")
     _check_off_header(p)
+    fast = _read_triangle_off(p)
+    if fast is not None:
+        mesh = make_mesh(*fast)
+        if validate:
+            validate_mesh(mesh, name=str(p))
+        return mesh
+    import trimesh  # host-only; its import alone takes ~0.6 s, so plain triangle OFF skips it
+
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -146,6 +152,31 @@ def load_mesh(path: str | os.PathLike, *, validate: bool = True) -> Mesh:
     if validate:
         validate_mesh(mesh, name=str(p))
     return mesh
+
+
+def _read_triangle_off(p: Path) -> tuple[np.ndarray, np.ndarray] | None:
+    """Vertices and faces of a plain triangle OFF file, parsed with NumPy; None for
+    anything else (other suffixes, polygons, per-face colours, odd headers), which trimesh
+    reads. Vertex lines may carry colours after x y z (ignored, as trimesh does)."""
+    if p.suffix.lower() != ".off":
+        return None
+    with open(p, "r", errors="replace") as fh:
+        lines = [ln.split("#", 1)[0].split() for ln in fh]
+    lines = [ln for ln in lines if ln]
+    if not lines or lines[0][0] != "OFF":
+        return None
+    counts, body = lines[0][1:], lines[1:]
+    if not counts:
+        counts, body = body[0], body[1:]
+    try:
+        n, m = int(counts[0]), int(counts[1])
+        vertices = np.array([ln[:3] for ln in body[:n]], dtype=np.float64)
+        faces = np.array(body[n : n + m], dtype=np.int64)
+    except (IndexError, ValueError):  # ragged rows, polygons, colours: trimesh's job
+        return None
+    if vertices.shape != (n, 3) or faces.shape != (m, 4) or np.any(faces[:, 0] != 3):
+        return None
+    return vertices, faces[:, 1:]
 
 
 def _check_off_header(p: Path) -> None:

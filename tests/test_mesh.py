@@ -155,3 +155,32 @@ def test_polygon_faces_warned(tmp_path):
     with pytest.warns(MeshWarning, match="1 faces are not triangles"):
         mesh = load_mesh(p)
     assert mesh.faces.shape == (2, 3)
+
+
+@pytest.mark.parametrize(
+    "text, fast",
+    [
+        ("OFF\n4 2 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 1 2\n3 0 2 3\n", True),
+        ("OFF 4 2 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 1 2\n3 0 2 3\n", True),  # counts on line 1
+        ("OFF\n# comment\n4 2 0\n0 0 0 255 0 0\n1 0 0 0 255 0\n0 1 0 0 0 255\n0 0 1 9 9 9\n"
+         "3 0 1 2\n3 0 2 3  # tail\n", True),  # vertex colours, comments
+        ("OFF\n4 2 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 1 2 255 0 0\n3 0 2 3 0 255 0\n", False),  # face colours
+        ("OFF\n4 1 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n4 0 1 2 3\n", False),  # a quad
+    ],
+)
+def test_plain_off_reader_matches_trimesh(tmp_path, text, fast):
+    """Plain triangle OFF is parsed with NumPy (no trimesh import on the CLI's path), with
+    exactly trimesh's result; anything else goes to trimesh."""
+    import trimesh
+
+    from jfmaps.mesh import _read_triangle_off
+
+    p = tmp_path / "m.off"
+    p.write_text(text)
+    assert (_read_triangle_off(p) is not None) == fast
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        mesh = load_mesh(p, validate=False)
+        tm = trimesh.load(str(p), process=False, force="mesh", maintain_order=True)
+    np.testing.assert_array_equal(mesh.vertices, np.asarray(tm.vertices))
+    np.testing.assert_array_equal(mesh.faces, np.asarray(tm.faces))
