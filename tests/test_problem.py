@@ -194,6 +194,8 @@ def test_compression_skips_chunks_and_keeps_the_minimiser(pair_data, many_descri
         Cc, info_c = solve_fmap(Pc, W, method=method)
         assert bool(info_c.converged)
         np.testing.assert_allclose(Cc, C, atol=1e-7 * float(jnp.abs(C).max()))
+        with pytest.raises(ValueError, match="compress=False"):  # weights per descriptor
+            solve_fmap(Pc, FmapWeights(comm=jnp.ones(d1.shape[1])), method=method)
         # the solver skips the zero chunks: same map as the problem cut to its live slots
         cut = dataclasses.replace(Pc, X=Pc.X[:live], Y=Pc.Y[:live], O1=Pc.O1[:live], O2=Pc.O2[:live],
                                   n_active=None)

@@ -333,6 +333,12 @@ def solve_fmap(
         method = "dense" if k1 * k2 <= DENSE_MAX_UNKNOWNS else "cg"
     if method not in ("dense", "cg"):
         raise ValueError(f"unknown solver method {method!r}; use 'auto', 'cg' or 'dense'")
+    if problem.n_active is not None and (jnp.ndim(weights.comm) or jnp.ndim(weights.orient)):
+        raise ValueError(
+            "per-descriptor commutativity or orientation weights need one operator per "
+            "descriptor, but this problem's operators are compressed combinations; build it "
+            "with MatchSettings(compress=False)"
+        )
     parts = _parts(problem, weights)
     free = _free_mask(problem)
     C0 = _fixed_part(problem)
