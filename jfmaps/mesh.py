@@ -128,13 +128,13 @@ def load_mesh(path: str | os.PathLike, *, validate: bool = True) -> Mesh:
         raise MeshError(f"{p}: unsupported mesh format {p.suffix!r}; use one of {MESH_SUFFIXES}")
     if p.stat().st_size == 0:
         raise MeshError(f"{p}: the file is empty")
-    _check_off_header(p)
     fast = _read_triangle_off(p)
     if fast is not None:
         mesh = make_mesh(*fast)
         if validate:
             validate_mesh(mesh, name=str(p))
         return mesh
+    _check_off_header(p)
     import trimesh  # host-only; its import alone takes ~0.6 s, so plain triangle OFF skips it
 
     try:

@@ -173,23 +173,22 @@ def _parts(problem: FmapProblem, weights: FmapWeights) -> _Parts:
     """Precomputed pieces of H and B."""
     wd, wc, wo = _weights_vectors(problem, weights)
     X, Y, O1, O2 = problem.X, problem.Y, problem.O1, problem.O2
-    p, k1, k2 = X.shape[0], X.shape[-1], Y.shape[-1]
-    parts = _Parts(
-        A=(problem.F * wd) @ problem.F.T, S=jnp.zeros((k2, k2), X.dtype), M=weights.lap * problem.mask,
-        B=(problem.G * wd) @ problem.F.T, X=X, Y=Y, wc=wc,
+    p, r, k1, k2 = X.shape[0], O1.shape[0], X.shape[-1], Y.shape[-1]
+    n_active = problem.n_active
+    A = (
+        (problem.F * wd) @ problem.F.T
+        + _chunk_sum(lambda t, own: jnp.einsum("p,pab,pbc->ac", t(wc) * own, t(X), t(X)), p, n_active)
+        + _chunk_sum(lambda t, own: jnp.einsum("r,rab,rcb->ac", t(wo) * own, t(O1), t(O1)), r, n_active)
+    )
+    S = _chunk_sum(lambda t, own: jnp.einsum("p,pab,pbc->ac", t(wc) * own, t(Y), t(Y)), p, n_active) + _chunk_sum(
+        lambda t, own: jnp.einsum("r,rba,rbc->ac", t(wo) * own, t(O2), t(O2)), r, n_active
+    )
+    return _Parts(
+        A=A, S=S, M=weights.lap * problem.mask, B=(problem.G * wd) @ problem.F.T, X=X, Y=Y, wc=wc,
         Xw=jnp.transpose(X, (1, 0, 2)).reshape(k1, p * k1),
         Yw=jnp.transpose(2.0 * wc[:, None, None] * Y, (1, 0, 2)).reshape(k2, p * k2),
-        O1=O1, O2=O2, wo=wo, n_active=problem.n_active,
+        O1=O1, O2=O2, wo=wo, n_active=n_active,
     )
-    A = (
-        parts.A
-        + _comm_sum(lambda t, own: jnp.einsum("p,pab,pbc->ac", t(wc) * own, t(X), t(X)), parts)
-        + _orient_sum(lambda t, own: jnp.einsum("r,rab,rcb->ac", t(wo) * own, t(O1), t(O1)), parts)
-    )
-    S = _comm_sum(lambda t, own: jnp.einsum("p,pab,pbc->ac", t(wc) * own, t(Y), t(Y)), parts) + _orient_sum(
-        lambda t, own: jnp.einsum("r,rba,rbc->ac", t(wo) * own, t(O2), t(O2)), parts
-    )
-    return dataclasses.replace(parts, A=A, S=S)
 
 
 def _matvec(parts: _Parts, C):
