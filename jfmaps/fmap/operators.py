@@ -39,7 +39,8 @@ __all__ = [
     "orientation_operators",
 ]
 
-OP_CHUNK = 8  # operators built and applied together; chunks past the numerical rank are skipped
+OP_CHUNK = 4  # operators built and applied together; chunks past the numerical rank are skipped
+# (4 rather than 8: 15-23% faster fits with 20 WKS at k = 50 / 100 in float32, measured A/B)
 _CHUNK_ELEMENTS = 1 << 22  # cap on the (n, chunk, k) intermediate of one chunk (32 MiB in float64)
 # relative eigenvalue of the pairs' Gram matrix below which a combination is dropped:
 # measured on the FAUST 5k pair tr_reg_080 -> 085 (20 and 100 WKS, k = 50 and 100), the
@@ -134,8 +135,8 @@ def _chunk_size(n: int, k: int, p: int, n_active) -> int:
 def multiplication_operators(basis: Basis, f: jax.Array, n_active: jax.Array | None = None) -> jax.Array:
     """Operators ``X_p = Phi^T Diag(A f_p) Phi`` for each column of f, (p, k, k).
 
-    Built a few descriptors at a time as one GEMM (at most an (n, 8, k) intermediate,
-    never an n x n array).
+    Built a chunk of descriptors at a time as one GEMM (an (n, chunk, k) intermediate of
+    at most 4M entries, never an n x n array).
 
     Args:
         basis: (n, k) basis.
