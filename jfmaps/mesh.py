@@ -166,13 +166,13 @@ def _read_triangle_off(p: Path) -> tuple[np.ndarray, np.ndarray] | None:
     if not lines or lines[0][0] != "OFF":
         return None
     counts, body = lines[0][1:], lines[1:]
-    if not counts:
-        counts, body = body[0], body[1:]
     try:
+        if not counts:
+            counts, body = body[0], body[1:]
         n, m = int(counts[0]), int(counts[1])
         vertices = np.array([ln[:3] for ln in body[:n]], dtype=np.float64)
         faces = np.array(body[n : n + m], dtype=np.int64)
-    except (IndexError, ValueError):  # ragged rows, polygons, colours: trimesh's job
+    except (IndexError, ValueError):  # no counts, ragged rows, polygons, colours: the slow path
         return None
     if vertices.shape != (n, 3) or faces.shape != (m, 4) or np.any(faces[:, 0] != 3):
         return None

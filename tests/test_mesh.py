@@ -110,6 +110,8 @@ def test_make_mesh_rejects_non_triangles():
         (b"", "empty"),
         (b"OFF\n10 5 0\n0 0 0\n", "declares 10 vertices and 5 faces"),
         (b"hello world\n", "malformed OFF header"),
+        (b"OFF\n", "malformed OFF header"),  # found by the property test: no counts line
+        (b"OFF\n# just a comment\n", "malformed OFF header"),
         (b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n4 0 1 2 9\n", "outside"),
     ],
 )
