@@ -28,7 +28,7 @@ __all__ = ["WIDTH_BUCKETS_BY_PAIRS", "icp_refine", "orthonormal_projection", "zo
 # Default number of widths of ZoomOut's searches by n1 * n2 (first row that applies):
 # each width compiles its own search (~0.1-0.15 s), which pays off from about 4k x 4k
 # vertices (measured on FAUST 5k: 2 widths cost 0.14 s more compilation and save 0.15 s
-# per run; on the 28k cat 4 widths take 14.2 s instead of 17.1 s)
+# per run; the 28k cat took 14.2-16.5 s with 4 widths, 17.1 s before, in separate runs)
 WIDTH_BUCKETS_BY_PAIRS = ((10_000 * 10_000, 4), (4_000 * 4_000, 2), (0, 1))
 
 
@@ -153,7 +153,7 @@ def zoomout_refine(
             each compiles its own search, the iterations pick theirs with a
             ``lax.switch``): the iterations' sizes are split in runs searched at their
             largest size (the same result, fewer flops: 1 searches all at the largest
-            size below k_final, 4 cut 30 -> 100 by 5 to 0.66x of the flops of searching
+            size below k_final, 4 cut 30 -> 100 by 5 to 0.69x of the flops of searching
             at k_final). Default by ``n1 * n2``: `WIDTH_BUCKETS_BY_PAIRS`.
 
     Returns:
