@@ -105,10 +105,14 @@ def compress_descriptor_pairs(
     return f1 @ V, f2 @ V, n_active
 
 
-def _chunked_operators(build, f: jax.Array, k: int, n_active: jax.Array | None, chunk: int) -> jax.Array:
+def _chunked_operators(build, f: jax.Array, k: int, n_active: jax.Array | None, rows: int) -> jax.Array:
     """``build(fc)`` (c, k, k) for chunks fc (n, c) of the columns of f (n, p), stacked to
-    (p, k, k); chunks that start at or after ``n_active`` are zeros, not built."""
+    (p, k, k); ``rows`` x c x k is the size of a chunk's intermediate, which sets c:
+    `OP_CHUNK` when skipping (chunks that start at or after ``n_active`` are zeros, not
+    built), else all columns that fit `_CHUNK_ELEMENTS`."""
     n, p = f.shape
+    fit = max(1, _CHUNK_ELEMENTS // max(1, rows * k))
+    chunk = min(OP_CHUNK, fit) if n_active is not None else min(p, fit)
     if n_active is None and p <= chunk:
         return build(f)
     n_chunks = -(-p // chunk)
@@ -124,12 +128,6 @@ def _chunked_operators(build, f: jax.Array, k: int, n_active: jax.Array | None, 
 
         ops = jax.lax.map(one, (jnp.arange(n_chunks), fc))
     return ops.reshape(n_chunks * chunk, k, k)[:p]
-
-
-def _chunk_size(n: int, k: int, p: int, n_active) -> int:
-    """Columns per chunk: `OP_CHUNK` when skipping, else all that fit the budget."""
-    fit = max(1, _CHUNK_ELEMENTS // max(1, n * k))
-    return min(OP_CHUNK, fit) if n_active is not None else min(p, fit)
 
 
 def multiplication_operators(basis: Basis, f: jax.Array, n_active: jax.Array | None = None) -> jax.Array:
@@ -152,7 +150,7 @@ def multiplication_operators(basis: Basis, f: jax.Array, n_active: jax.Array | N
         prod = basis.evecs.T @ (w[:, :, None] * basis.evecs[:, None, :]).reshape(n, c * k)
         return prod.reshape(k, c, k).transpose(1, 0, 2)
 
-    return _chunked_operators(build, weighted, k, n_active, _chunk_size(n, k, f.shape[1], n_active))
+    return _chunked_operators(build, weighted, k, n_active, rows=n)
 
 
 def orientation_operators(
@@ -185,6 +183,5 @@ def orientation_operators(
         return phi_face.T @ s
 
     k = basis.evecs.shape[1]
-    chunk = _chunk_size(geom.faces.shape[0], k, f.shape[1], n_active)
-    ops = _chunked_operators(jax.vmap(one, in_axes=1), f, k, n_active, chunk)
+    ops = _chunked_operators(jax.vmap(one, in_axes=1), f, k, n_active, rows=geom.faces.shape[0])
     return -ops if reversing else ops
