@@ -3,7 +3,10 @@
 Commands:
     jfmaps match SRC TGT [--out map.txt] ...   point map from SRC (shape 1) to TGT (shape 2)
     jfmaps eval SRC TGT MAP (--gt identity | --gt-src A.vts --gt-tgt B.vts) [--sym-src F]
+    jfmaps view SRC TGT MAP [--out match.html] [--gt identity | --gt-src A.vts --gt-tgt B.vts]
     jfmaps demo                                 match the embedded TOSCA wolf pair
+
+``--plot`` (match, eval), ``view`` and the demo's picture need the ``viz`` extra.
 
 Errors in the input give one line on stderr and exit status 2.
 """
@@ -107,10 +110,10 @@ def _cache_dir(args):
     return None if args.no_cache else default_cache_dir() / "bases"
 
 
-def _check_out(out: Path, inputs: list[Path]) -> None:
+def _check_out(out: Path, inputs: list[Path], flag: str = "--out") -> None:
     for p in inputs:
         if p.exists() and out.exists() and out.resolve() == p.resolve():
-            raise ValueError(f"--out {out} is one of the inputs; choose another output path")
+            raise ValueError(f"{flag} {out} is one of the inputs; choose another output path")
 
 
 def _run_match(mesh1, mesh2, args, load_s: float, out: Path, report: dict):
@@ -148,30 +151,50 @@ def _run_match(mesh1, mesh2, args, load_s: float, out: Path, report: dict):
     return res
 
 
+def _check_plot(plot: str | None, inputs: list[Path]) -> Path | None:
+    """The ``--plot`` path, checked before any work: not an input, matplotlib present."""
+    if plot is None:
+        return None
+    from .viz import require
+
+    _check_out(Path(plot), inputs, "--plot")
+    require("matplotlib")
+    return Path(plot)
+
+
 def cmd_match(args) -> int:
     from .mesh import load_mesh
 
     src, tgt, out = Path(args.src), Path(args.tgt), Path(args.out)
     _check_out(out, [src, tgt])
+    plot = _check_plot(args.plot, [src, tgt, out])
     t0 = time.perf_counter()
     mesh1, mesh2 = load_mesh(src), load_mesh(tgt)
     load_s = time.perf_counter() - t0
     report = {"src": str(src), "tgt": str(tgt)}
-    _run_match(mesh1, mesh2, args, load_s, out, report)
+    res = _run_match(mesh1, mesh2, args, load_s, out, report)
+    if plot is not None:
+        from .viz import plot_correspondence
+
+        report["plot"] = str(plot_correspondence(mesh1, mesh2, res.p2p_21, plot))
     if args.json:
         print(json.dumps(report))
     else:
         print(
             f"wrote {out}: {report['n_tgt']} target vertices matched to {report['n_src']} source "
-            f"vertices in {report['total_s']:.2f} s"
+            f"vertices in {report['total_s']:.2f} s" + (f"; picture {plot}" if plot else "")
         )
     return 0
 
 
-def _eval_report(mesh1, p2p_21, gt, with_curve: bool) -> dict:
+def _eval_report(mesh1, p2p_21, gt, with_curve: bool, plot: Path | None = None) -> dict:
     from .evaluate import error_curve, geodesic_errors
 
     errs = geodesic_errors(mesh1, p2p_21, gt)
+    if plot is not None:
+        from .viz import plot_error_map
+
+        plot_error_map(mesh1, errs, gt, plot)
     rep = {
         "mean": errs.mean,
         "mean_sym": errs.mean_sym,
@@ -193,15 +216,24 @@ def _print_eval(rep: dict) -> None:
     print(line + f"  [x sqrt(area), {rep['method']}, {rep['n_points']} points]")
 
 
-def cmd_eval(args) -> int:
+def _add_gt_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--gt", choices=("identity",), help="shapes share vertex order")
+    p.add_argument("--gt-src", help=".vts file on SRC (1-based)")
+    p.add_argument("--gt-tgt", help=".vts file on TGT (1-based)")
+
+
+def _paths(*names: str | None) -> list[Path]:
+    return [Path(a) for a in names if a]
+
+
+def _read_gt(args, mesh1, mesh2, *, required: bool, sym_src: str | None = None):
+    """The `Correspondence` given by ``--gt`` / ``--gt-src --gt-tgt`` (and a mirror map on
+    SRC); None when none is given and ``required`` is false."""
     import numpy as np
 
     from .evaluate import Correspondence
-    from .io import read_indices, read_p2p, read_vts
-    from .mesh import load_mesh
+    from .io import read_indices, read_vts
 
-    mesh1, mesh2 = load_mesh(args.src), load_mesh(args.tgt)
-    p2p = read_p2p(args.map, n2=mesh2.n_vertices, n1=mesh1.n_vertices)
     if args.gt == "identity":
         if mesh1.n_vertices != mesh2.n_vertices:
             raise ValueError(
@@ -212,17 +244,49 @@ def cmd_eval(args) -> int:
     elif args.gt_src and args.gt_tgt:
         idx1 = read_vts(args.gt_src, n=mesh1.n_vertices)
         idx2 = read_vts(args.gt_tgt, n=mesh2.n_vertices)
-    else:
+    elif required or args.gt_src or args.gt_tgt:
         raise ValueError("give the ground truth: --gt identity, or both --gt-src and --gt-tgt")
+    else:
+        return None
     sym = None
-    if args.sym_src:
-        sym = read_indices(args.sym_src, one_based=True, n=mesh1.n_vertices, what="mirror")
-    gt = Correspondence(idx1=idx1, idx2=idx2, idx1_sym=sym)
-    rep = _eval_report(mesh1, p2p, gt, args.json)
+    if sym_src:
+        sym = read_indices(sym_src, one_based=True, n=mesh1.n_vertices, what="mirror")
+    return Correspondence(idx1=idx1, idx2=idx2, idx1_sym=sym)
+
+
+def cmd_eval(args) -> int:
+    from .io import read_p2p
+    from .mesh import load_mesh
+
+    plot = _check_plot(args.plot, _paths(args.src, args.tgt, args.map, args.gt_src, args.gt_tgt, args.sym_src))
+    mesh1, mesh2 = load_mesh(args.src), load_mesh(args.tgt)
+    p2p = read_p2p(args.map, n2=mesh2.n_vertices, n1=mesh1.n_vertices)
+    gt = _read_gt(args, mesh1, mesh2, required=True, sym_src=args.sym_src)
+    rep = _eval_report(mesh1, p2p, gt, args.json, plot)
+    if plot is not None:
+        rep["plot"] = str(plot)
     if args.json:
         print(json.dumps(rep))
     else:
         _print_eval(rep)
+        if plot is not None:
+            print(f"picture written to {plot}")
+    return 0
+
+
+def cmd_view(args) -> int:
+    from .io import read_p2p
+    from .mesh import load_mesh
+    from .viz import require, write_viewer
+
+    out = Path(args.out)
+    _check_out(out, _paths(args.src, args.tgt, args.map, args.gt_src, args.gt_tgt))
+    require("plotly")
+    mesh1, mesh2 = load_mesh(args.src), load_mesh(args.tgt)
+    p2p = read_p2p(args.map, n2=mesh2.n_vertices, n1=mesh1.n_vertices)
+    gt = _read_gt(args, mesh1, mesh2, required=False)
+    write_viewer(mesh1, mesh2, p2p, out, gt=gt)
+    print(f"wrote {out}: open it in a browser" + (" (error map: the button above the shapes)" if gt else ""))
     return 0
 
 
@@ -238,6 +302,8 @@ def cmd_demo(args) -> int:
     t0 = time.perf_counter()
     report["eval"] = _eval_report(pair.mesh1, res.p2p_21, pair.gt, False)
     report["eval_s"] = time.perf_counter() - t0
+    if not args.no_plot:
+        report["plot"] = _demo_picture(pair, res.p2p_21, out.with_name("demo_match.png"))
     if args.json:
         print(json.dumps(report))
     else:
@@ -246,8 +312,21 @@ def cmd_demo(args) -> int:
             f"k={report['settings']['k']}, {report['settings']['descriptor']} descriptors"
         )
         _print_eval(report["eval"])
-        print(f"matched in {report['total_s']:.2f} s; point map written to {out}")
+        print(f"matched in {report['total_s']:.2f} s; point map written to {out}"
+              + (f", picture to {report['plot']}" if report.get("plot") else ""))
     return 0
+
+
+def _demo_picture(pair, p2p_21, path: Path) -> str | None:
+    """The demo's correspondence picture; without matplotlib, one warning line and None
+    (the first README command installs jfmaps without the viz extra)."""
+    from .viz import VizDependencyError, plot_correspondence
+
+    try:
+        return str(plot_correspondence(pair.mesh1, pair.mesh2, p2p_21, path))
+    except VizDependencyError as exc:
+        print(f"jfmaps: warning: no picture: {exc}", file=sys.stderr)
+        return None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -261,6 +340,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("src", help="source mesh (shape 1): .off, .ply or .obj")
     p.add_argument("tgt", help="target mesh (shape 2)")
     p.add_argument("--out", default="map.txt", help="output: line i = SRC vertex of TGT vertex i")
+    p.add_argument("--plot", help="also write a PNG of the map (colour transfer); needs jfmaps[viz]")
     _add_match_flags(p)
     p.set_defaults(func=cmd_match)
 
@@ -268,15 +348,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("src")
     p.add_argument("tgt")
     p.add_argument("map", help="point map file (0-based, one line per TGT vertex)")
-    p.add_argument("--gt", choices=("identity",), help="shapes share vertex order")
-    p.add_argument("--gt-src", help=".vts file on SRC (1-based)")
-    p.add_argument("--gt-tgt", help=".vts file on TGT (1-based)")
+    _add_gt_flags(p)
     p.add_argument("--sym-src", help="mirrored ground truth on SRC (1-based, .sym.vts or mirror map)")
     p.add_argument("--json", action="store_true", help="print JSON with the error curve")
+    p.add_argument("--plot", help="also write a PNG of the error map and curve; needs jfmaps[viz]")
     p.set_defaults(func=cmd_eval)
+
+    p = sub.add_parser("view", help="interactive HTML page of a point map (needs jfmaps[viz])")
+    p.add_argument("src")
+    p.add_argument("tgt")
+    p.add_argument("map", help="point map file (0-based, one line per TGT vertex)")
+    p.add_argument("--out", default="match.html", help="output HTML file (self-contained)")
+    _add_gt_flags(p)
+    p.set_defaults(func=cmd_view)
 
     p = sub.add_parser("demo", help="match the embedded TOSCA wolf pair and report the error")
     p.add_argument("--out", default="demo_map.txt")
+    p.add_argument("--no-plot", action="store_true", help="do not write demo_match.png beside the map")
     _add_match_flags(p)
     p.set_defaults(func=cmd_demo)
     return parser
@@ -288,6 +376,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     from .basis import BasisError
     from .mesh import MeshError, MeshWarning
+    from .viz import VizDependencyError
 
     _setup_jax()
     try:
@@ -295,7 +384,7 @@ def main(argv: list[str] | None = None) -> int:
             warnings.simplefilter("always", MeshWarning)
             warnings.showwarning = _warning_line
             return args.func(args)
-    except (MeshError, BasisError, ValueError, OSError, RuntimeError) as exc:
+    except (MeshError, BasisError, ValueError, OSError, RuntimeError, VizDependencyError) as exc:
         print(f"jfmaps: error: {exc}", file=sys.stderr)
         return 2
 

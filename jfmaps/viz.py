@@ -54,7 +54,7 @@ PANEL_PX = 360  # side of one view's square panel, in pixels
 _DPI = 100
 _BAR_PX = 90  # width of the colorbar strip
 _TITLE_PX = 30  # height of the title strip above the panels
-_CURVE_PX = 420  # width of the error-curve panel of `plot_error_map`
+_CURVE_PX = 460  # width of the error-curve panel of `plot_error_map`
 _AMBIENT, _DIFFUSE = 0.35, 0.65
 _FLOOR_SLAB = 0.03  # fraction of the extent that counts as "touching the floor"
 
@@ -452,7 +452,7 @@ def plot_error_map(
     The errors known at the ground-truth points are spread to all vertices by
     `spread_errors`, drawn in each view (colour range 0 to ``vmax``, in units of
     sqrt(area)), with the cumulative curve (`error_curve`) on the right. The PNG is
-    ``len(views) * PANEL_PX + 90 + 420`` x ``PANEL_PX + 30`` pixels.
+    ``len(views) * PANEL_PX + 90 + 460`` x ``PANEL_PX + 30`` pixels.
 
     Args:
         mesh1: shape 1, where the errors are measured.
@@ -479,7 +479,7 @@ def plot_error_map(
     _draw_row(fig, [mesh1], [colormap(norm(per_vertex))[:, :3]], [f"geodesic error (mean {direct.mean():.4f})"],
               views, up)
     _colorbar(fig, norm, colormap, "error / sqrt(area)", len(views) * PANEL_PX)
-    ax = _px_axes(fig, width + 60, _TITLE_PX + 10, _CURVE_PX - 80, PANEL_PX - 60)
+    ax = _px_axes(fig, width + 100, _TITLE_PX + 10, _CURVE_PX - 120, PANEL_PX - 60)
     _curve_axes(ax, {"this map": direct})
     return _save(fig, path)
 
@@ -519,3 +519,116 @@ def plot_error_curves(
     ax = fig.add_axes((0.12, 0.12, 0.83, 0.83))
     _curve_axes(ax, {k: np.asarray(v, dtype=np.float64) for k, v in curves.items()}, thresholds)
     return _save(fig, path)
+
+
+# ---------------------------------------------------------------------------- viewer
+
+# Rotating one shape rotates the other: the two scenes share their camera.
+_LINK_CAMERAS_JS = """
+var gd = document.getElementById('{plot_id}');
+var linking = false;
+gd.on('plotly_relayout', function (ev) {
+  if (linking) { return; }
+  var src = ev['scene.camera'] ? 'scene' : (ev['scene2.camera'] ? 'scene2' : null);
+  if (src === null) { return; }
+  var upd = {};
+  upd[(src === 'scene' ? 'scene2' : 'scene') + '.camera'] = ev[src + '.camera'];
+  linking = true;
+  Plotly.relayout(gd, upd).then(function () { linking = false; });
+});
+"""
+
+
+def write_viewer(
+    mesh1: Mesh,
+    mesh2: Mesh,
+    p2p_21,
+    path: str | os.PathLike,
+    *,
+    gt: Correspondence | None = None,
+    titles: Sequence[str] = ("source (shape 1)", "target (shape 2)"),
+    vmax: float = 0.1,
+    up: str = "auto",
+) -> Path:
+    """An interactive, self-contained HTML page of a point map: both shapes side by side
+    with the transferred colours (`correspondence_colors`), rotated together with the
+    mouse; with ground truth, a button switches to the error map (geodesic errors,
+    `geodesic_errors`, spread to every vertex of each shape by `spread_errors`: on shape 2
+    at ``gt.idx2``, so each target vertex shows how far its match lands from the truth).
+
+    plotly.js is embedded in the file (about 5 MB), so the page opens without a network.
+
+    Args:
+        mesh1: source shape (n1 vertices).
+        mesh2: target shape (n2 vertices).
+        p2p_21: (n2,) int, 0-based vertices of shape 1.
+        path: output ``.html`` file.
+        gt: optional ground truth; adds the error-map toggle.
+        titles: the two shapes' titles.
+        vmax: top of the error colour range, in units of sqrt(area of shape 1).
+        up: ``"auto"`` or the up axis; found on shape 1 and used for both.
+
+    Returns:
+        the path written.
+
+    Raises:
+        ValueError: the map or the ground truth does not fit the meshes.
+        VizDependencyError: plotly is missing.
+    """
+    require("plotly")
+    import plotly.graph_objects as go
+    from plotly.subplots import make_subplots
+
+    from .evaluate import geodesic_errors
+
+    colors1, colors2 = correspondence_colors(mesh1, p2p_21)
+    if colors2.shape[0] != mesh2.n_vertices:
+        raise ValueError(f"the point map has {colors2.shape[0]} entries for {mesh2.n_vertices} target vertices")
+    up = find_up_axis(mesh1) if up == "auto" else up
+    frame = _frame(mesh1, up)
+    rot = _rotation(frame, DEFAULT_VIEWS[0])
+    fig = make_subplots(rows=1, cols=2, specs=[[{"type": "scene"}, {"type": "scene"}]],
+                        subplot_titles=list(titles), horizontal_spacing=0.02)
+    meshes = (mesh1, mesh2)
+    for col, (mesh, rgb) in enumerate(zip(meshes, (colors1, colors2)), 1):
+        fig.add_trace(_mesh_trace(go, mesh, vertexcolor=_hex(rgb)), row=1, col=col)
+    buttons = None
+    if gt is not None:
+        direct = geodesic_errors(mesh1, p2p_21, gt).direct
+        for col, (mesh, idx) in enumerate(zip(meshes, (gt.idx1, gt.idx2)), 1):
+            fig.add_trace(_mesh_trace(go, mesh, intensity=spread_errors(mesh, direct, idx),
+                                      coloraxis="coloraxis", visible=False), row=1, col=col)
+        fig.update_layout(coloraxis={"colorscale": "Inferno", "reversescale": True, "cmin": 0.0,
+                                     "cmax": vmax, "colorbar": {"title": {"text": "error / sqrt(area)"}}})
+        buttons = [
+            {"label": "transferred colours", "method": "update", "args": [{"visible": [True, True, False, False]}]},
+            {"label": f"geodesic error (mean {direct.mean():.4f})", "method": "update",
+             "args": [{"visible": [False, False, True, True]}]},
+        ]
+    camera = {"up": dict(zip("xyz", frame[1])), "eye": dict(zip("xyz", 1.8 * rot[2])),
+              "projection": {"type": "orthographic"}}
+    hidden = {"visible": False}
+    scene = {"xaxis": hidden, "yaxis": hidden, "zaxis": hidden, "aspectmode": "data", "camera": camera}
+    fig.update_layout(
+        scene=scene, scene2=scene, margin={"l": 0, "r": 0, "t": 60, "b": 0}, height=700,
+        updatemenus=[{"type": "buttons", "direction": "right", "x": 0.0, "y": 1.08, "xanchor": "left",
+                      "buttons": buttons}] if buttons else [],
+    )
+    path = Path(path)
+    fig.write_html(path, include_plotlyjs=True, full_html=True, post_script=_LINK_CAMERAS_JS)
+    return path
+
+
+def _mesh_trace(go, mesh: Mesh, **kwargs):
+    v = np.asarray(mesh.vertices, dtype=np.float32)
+    f = np.asarray(mesh.faces, dtype=np.int32)
+    return go.Mesh3d(x=v[:, 0], y=v[:, 1], z=v[:, 2], i=f[:, 0], j=f[:, 1], k=f[:, 2],
+                     flatshading=False, hoverinfo="skip", showscale=False,
+                     lighting={"ambient": 0.45, "diffuse": 0.7, "specular": 0.05}, **kwargs)
+
+
+def _hex(rgb: np.ndarray) -> list[str]:
+    """(n, 3) RGB in [0, 1] -> '#rrggbb' strings (plotly's vertex colours)."""
+    b = np.round(np.clip(rgb, 0.0, 1.0) * 255).astype(np.int64)
+    code = (b[:, 0] << 16) | (b[:, 1] << 8) | b[:, 2]
+    return [f"#{c:06x}" for c in code]
