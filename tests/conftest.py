@@ -57,3 +57,28 @@ def sample_bases(sample_pair):
     return tuple(
         compute_basis(normalize_mesh(m, center=False), 60) for m in (sample_pair.mesh1, sample_pair.mesh2)
     )
+
+
+def read_png(path: Path) -> np.ndarray:
+    """A PNG file as an (h, w, channels) float array in [0, 1], after checking that it is
+    one (signature and IHDR chunk)."""
+    data = Path(path).read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and data[12:16] == b"IHDR", f"{path} is not a PNG"
+    import matplotlib.image
+
+    img = matplotlib.image.imread(path)
+    w, h = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    assert img.shape[:2] == (h, w)
+    return img
+
+
+def assert_picture(path: Path, size: tuple[int, int] | None = None) -> np.ndarray:
+    """``path`` is a PNG of ``size`` = (width, height) pixels with a drawing on it: many
+    pixels neither white nor grey (the shapes are in colour)."""
+    img = read_png(path)
+    if size is not None:
+        assert img.shape[1::-1] == size
+    rgb = img[..., :3]
+    colourful = (rgb.max(axis=-1) - rgb.min(axis=-1)) > 0.1
+    assert colourful.mean() > 0.02, f"{path} looks blank"
+    return img
