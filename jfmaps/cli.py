@@ -281,10 +281,10 @@ def cmd_view(args) -> int:
 
     out = Path(args.out)
     _check_out(out, _paths(args.src, args.tgt, args.map, args.gt_src, args.gt_tgt))
-    require("plotly")
     mesh1, mesh2 = load_mesh(args.src), load_mesh(args.tgt)
     p2p = read_p2p(args.map, n2=mesh2.n_vertices, n1=mesh1.n_vertices)
     gt = _read_gt(args, mesh1, mesh2, required=False)
+    require("plotly")
     write_viewer(mesh1, mesh2, p2p, out, gt=gt)
     print(f"wrote {out}: open it in a browser" + (" (error map: the button above the shapes)" if gt else ""))
     return 0

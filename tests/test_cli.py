@@ -1,4 +1,5 @@
 import hashlib
+import importlib.util
 import json
 import subprocess
 import sys
@@ -6,8 +7,12 @@ import sys
 import numpy as np
 import pytest
 
+from conftest import assert_picture
 from jfmaps import read_p2p, save_mesh
 from jfmaps.cli import main
+from jfmaps.viz import PANEL_PX
+
+HAVE_MATPLOTLIB = importlib.util.find_spec("matplotlib") is not None
 
 
 @pytest.fixture(autouse=True)
@@ -31,9 +36,13 @@ def digest(p):
 def test_match_then_eval_round_trip(pair_files, tmp_path, capsys):
     src, tgt = pair_files / "wolf0.off", pair_files / "wolf1.off"
     before = digest(src), digest(tgt)
-    out = tmp_path / "map.txt"
-    assert main(["match", str(src), str(tgt), "--out", str(out), "--k", "20", "--json"]) == 0
+    out, plot = tmp_path / "map.txt", tmp_path / "match.png"
+    plot_args = ["--plot", str(plot)] if HAVE_MATPLOTLIB else []  # the --plot flag, where it can run
+    assert main(["match", str(src), str(tgt), "--out", str(out), "--k", "20", "--json", *plot_args]) == 0
     rep = json.loads(capsys.readouterr().out)
+    if HAVE_MATPLOTLIB:
+        assert rep["plot"] == str(plot)
+        assert_picture(plot, (4 * PANEL_PX, PANEL_PX + 30))
     for key in ("load_s", "basis_s", "descr_s", "fit_s", "refine_s", "p2p_s", "total_s"):
         assert rep[key] >= 0
     assert rep["n_src"] == rep["n_tgt"] == 4344 and rep["settings"]["k"] == 20
@@ -83,10 +92,52 @@ def test_eval_with_vts(pair_files, tmp_path, capsys):
 
 
 def test_demo(tmp_path, monkeypatch, capsys):
+    pytest.importorskip("matplotlib")
     monkeypatch.chdir(tmp_path)
     assert main(["demo"]) == 0
     text = capsys.readouterr().out
     assert "mean geodesic error" in text and (tmp_path / "demo_map.txt").is_file()
+    assert "demo_match.png" in text
+    assert_picture(tmp_path / "demo_match.png", (4 * PANEL_PX, PANEL_PX + 30))
+
+
+def test_demo_without_matplotlib_warns_and_succeeds(tmp_path, monkeypatch, capsys):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "matplotlib" else real(name, *a))
+    monkeypatch.chdir(tmp_path)
+    assert main(["demo", "--k", "10", "--k-descr", "20", "--refine", "none"]) == 0
+    out, err = capsys.readouterr()
+    assert "mean geodesic error" in out and (tmp_path / "demo_map.txt").is_file()
+    assert err.count("\n") == 1 and err.startswith("jfmaps: warning: no picture") and 'jfmaps[viz]' in err
+    assert not (tmp_path / "demo_match.png").exists()
+    assert main(["demo", "--no-plot", "--k", "10", "--k-descr", "20", "--refine", "none"]) == 0
+    assert capsys.readouterr().err == ""
+
+
+def test_eval_plot(pair_files, tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    src, tgt, out = pair_files / "wolf0.off", pair_files / "wolf1.off", tmp_path / "map.txt"
+    p2p = np.arange(4344)
+    p2p[::10] = p2p[::10][::-1]  # one vertex in ten sent far away
+    np.savetxt(out, p2p, fmt="%d")
+    assert main(["eval", str(src), str(tgt), str(out), "--gt", "identity", "--plot", str(tmp_path / "e.png")]) == 0
+    assert "picture written to" in capsys.readouterr().out
+    assert_picture(tmp_path / "e.png", (2 * PANEL_PX + 90 + 460, PANEL_PX + 30))
+
+
+def test_view(pair_files, tmp_path, capsys):
+    pytest.importorskip("plotly")
+    src, tgt = pair_files / "wolf0.off", pair_files / "wolf1.off"
+    np.savetxt(tmp_path / "map.txt", np.arange(4344), fmt="%d")
+    np.savetxt(tmp_path / "a.vts", np.arange(1, 4345, 3), fmt="%d")
+    assert main(["view", str(src), str(tgt), str(tmp_path / "map.txt"), "--gt-src", str(tmp_path / "a.vts"),
+                 "--gt-tgt", str(tmp_path / "a.vts"), "--out", str(tmp_path / "m.html")]) == 0
+    assert "error map" in capsys.readouterr().out
+    assert "geodesic error (mean 0.0000)" in (tmp_path / "m.html").read_text()
+    assert main(["view", str(src), str(tgt), str(tmp_path / "map.txt"), "--out", str(tmp_path / "p.html")]) == 0
+    assert "geodesic error" not in (tmp_path / "p.html").read_text()
 
 
 @pytest.mark.parametrize(
@@ -99,19 +150,29 @@ def test_demo(tmp_path, monkeypatch, capsys):
         (["match", "{src}", "{tgt}", "--k", "0"], "positive integer"),
         (["match", "{src}", "{tgt}", "--landmarks", "{bad_map}"], "expected 2 integer(s)"),
         (["match", "{tri}", "{tri}"], "only 3 vertices"),
+        (["match", "{src}", "{tgt}", "--plot", "{src}"], "--plot"),
+        (["eval", "{src}", "{tgt}", "{map}", "--gt", "identity", "--plot", "{map}"], "is one of the inputs"),
+        (["view", "missing.off", "{tgt}", "{map}"], "no such file"),
+        (["view", "{src}", "{tgt}", "{bad_map}"], "has 3 lines"),
+        (["view", "{src}", "{tgt}", "{far_map}"], "out of range"),
+        (["view", "{src}", "{tgt}", "{map}", "--out", "{map}"], "is one of the inputs"),
+        (["view", "{src}", "{tgt}", "{map}", "--out", "{tgt}"], "is one of the inputs"),
+        (["view", "{src}", "{tgt}", "{map}", "--gt-src", "{map}"], "give the ground truth"),
+        (["view", "{src}", "{tri}", "{map}"], "4344 lines but the target mesh has 3"),
     ],
 )
 def test_bad_input_one_line_exit_2(pair_files, tmp_path, capsys, argv, match):
     (tmp_path / "bad_map.txt").write_text("1\n2\n3\n")
     (tmp_path / "tri.off").write_text("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")
     np.savetxt(tmp_path / "map.txt", np.arange(4344), fmt="%d")
-    paths = {"src": pair_files / "wolf0.off", "tgt": pair_files / "wolf1.off",
-             "bad_map": tmp_path / "bad_map.txt", "map": tmp_path / "map.txt", "tri": tmp_path / "tri.off"}
-    before = digest(paths["src"])
+    np.savetxt(tmp_path / "far_map.txt", np.arange(4344) * 2, fmt="%d")
+    paths = {"src": pair_files / "wolf0.off", "tgt": pair_files / "wolf1.off", "bad_map": tmp_path / "bad_map.txt",
+             "map": tmp_path / "map.txt", "far_map": tmp_path / "far_map.txt", "tri": tmp_path / "tri.off"}
+    before = {k: digest(p) for k, p in paths.items()}
     assert main([a.format(**paths) for a in argv]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("jfmaps: error:") and match in err and "\n" not in err
-    assert digest(paths["src"]) == before
+    assert {k: digest(p) for k, p in paths.items()} == before
 
 
 def test_console_script_no_traceback(tmp_path):
