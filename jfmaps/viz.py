@@ -4,8 +4,11 @@
 PNG pictures are drawn with matplotlib's Agg canvas (no display needed) by a small
 painter's-algorithm renderer: each view projects the triangles orthographically, sorts
 them back to front by depth and draws them as one 2D ``PolyCollection``, each face in its
-colour times a Lambertian term of its normal. This is several times faster than
-``mpl_toolkits.mplot3d`` at 30k faces (measured in ``bench/RESULTS.md``, "Pictures").
+colour times a Lambertian term of its normal; on closed, consistently oriented meshes the
+faces turned away are culled first (half the drawing). Against mplot3d's
+``Poly3DCollection`` it gives exact aspect and orthographic views, shading and no seams,
+at the same speed on open meshes and faster on closed ones (``bench/RESULTS.md``,
+"Pictures").
 The HTML viewer embeds plotly.js (``Mesh3d`` traces), so it opens without a network.
 
 matplotlib and plotly are imported inside the functions that need them: importing jfmaps
@@ -40,6 +43,7 @@ __all__ = [
     "coordinate_colors",
     "correspondence_colors",
     "find_up_axis",
+    "outward_sign",
     "plot_correspondence",
     "plot_error_curves",
     "plot_error_map",
@@ -227,11 +231,38 @@ def _rotation(frame: np.ndarray, view: tuple[float, float]) -> np.ndarray:
     return tilt @ turn @ frame
 
 
-def _face_colors(mesh: Mesh, vertex_rgb: np.ndarray, rot: np.ndarray):
-    """Projected triangles sorted back to front, with shaded colours.
+def outward_sign(mesh: Mesh) -> float:
+    """Whether back faces can be culled: +1 (or -1) when the mesh is closed and
+    consistently oriented with outward (inward) normals, 0 otherwise (open surfaces,
+    inconsistent or non-manifold faces: every face is drawn).
+
+    Closed and consistent: every directed edge appears once, and so does its reverse; the
+    normals' side is the sign of the enclosed signed volume.
+
+    Args:
+        mesh: the shape.
 
     Returns:
-        tri (m, 3, 2) screen coordinates, rgb (m, 3) in [0, 1].
+        +1.0, -1.0 or 0.0.
+    """
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    n = np.int64(mesh.n_vertices)
+    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    directed = np.sort(e[:, 0] * n + e[:, 1])
+    reverse = np.sort(e[:, 1] * n + e[:, 0])
+    if np.any(directed[1:] == directed[:-1]) or not np.array_equal(directed, reverse):
+        return 0.0
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    volume = np.einsum("ij,ij->i", v[f[:, 0]], np.cross(v[f[:, 1]], v[f[:, 2]])).sum()
+    return float(np.sign(volume))
+
+
+def _face_colors(mesh: Mesh, vertex_rgb: np.ndarray, rot: np.ndarray, cull: float):
+    """Projected triangles sorted back to front, with shaded colours; faces turned away
+    from the viewer are left out when ``cull`` (`outward_sign`) is nonzero.
+
+    Returns:
+        tri (m', 3, 2) screen coordinates, rgb (m', 3) in [0, 1].
     """
     p = np.asarray(mesh.vertices, dtype=np.float64) @ rot.T
     f = np.asarray(mesh.faces)
@@ -240,10 +271,11 @@ def _face_colors(mesh: Mesh, vertex_rgb: np.ndarray, rot: np.ndarray):
     normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
     light = np.array([-0.35, 0.45, 0.82])  # from the upper left, behind the viewer
     light /= np.linalg.norm(light)
-    # two-sided: meshes' face orientations are not guaranteed consistent
+    # two-sided: on open surfaces the viewer sees both sides of the faces
     shade = _AMBIENT + _DIFFUSE * np.abs(normal @ light)
     rgb = vertex_rgb[f].mean(axis=1) * shade[:, None]
-    order = np.argsort(tri[:, :, 2].mean(axis=1))
+    keep = np.flatnonzero(cull * normal[:, 2] >= 0.0) if cull else np.arange(f.shape[0])
+    order = keep[np.argsort(tri[keep, :, 2].mean(axis=1))]
     return tri[order, :, :2], np.clip(rgb[order], 0.0, 1.0)
 
 
@@ -266,12 +298,13 @@ def _px_axes(fig, x: int, y: int, w: int, h: int):
     return fig.add_axes((x / W, 1.0 - (y + h) / H, w / W, h / H))
 
 
-def _draw(ax, mesh: Mesh, vertex_rgb: np.ndarray, rot: np.ndarray, bounds) -> None:
+def _draw(ax, mesh: Mesh, vertex_rgb: np.ndarray, rot: np.ndarray, cull: float, bounds) -> None:
     from matplotlib.collections import PolyCollection
 
-    tri, rgb = _face_colors(mesh, vertex_rgb, rot)
-    # edges in the face colour hide the hairline seams that antialiasing leaves
-    ax.add_collection(PolyCollection(tri, facecolors=rgb, edgecolors=rgb, linewidths=0.3))
+    tri, rgb = _face_colors(mesh, vertex_rgb, rot, cull)
+    # not antialiased: antialiasing leaves hairline seams between the triangles, and
+    # hiding them with edges in the face colour costs 1.6x the drawing time
+    ax.add_collection(PolyCollection(tri, facecolors=rgb, linewidths=0, antialiaseds=False))
     (x0, y0), (x1, y1) = bounds
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1)
@@ -305,10 +338,10 @@ def _draw_row(fig, meshes, rgbs, titles, views, up, x0: int = 0) -> None:
     bounds = _bounds([m for m in meshes for _ in views], [r for rs in rots for r in rs])
     x = x0
     for i, (mesh, rgb) in enumerate(zip(meshes, rgbs)):
-        centered = _centered(mesh)
-        for j, rot in enumerate(rots[i]):
+        centered, cull = _centered(mesh), outward_sign(mesh)
+        for rot in rots[i]:
             ax = _px_axes(fig, x, _TITLE_PX, PANEL_PX, PANEL_PX)
-            _draw(ax, centered, rgb, rot, bounds)
+            _draw(ax, centered, rgb, rot, cull, bounds)
             x += PANEL_PX
         if titles is not None:
             fig.text((x - PANEL_PX * len(views) / 2) / fig.get_size_inches()[0] / _DPI,
@@ -546,6 +579,7 @@ def write_viewer(
     path: str | os.PathLike,
     *,
     gt: Correspondence | None = None,
+    errors=None,
     titles: Sequence[str] = ("source (shape 1)", "target (shape 2)"),
     vmax: float = 0.1,
     up: str = "auto",
@@ -564,6 +598,8 @@ def write_viewer(
         p2p_21: (n2,) int, 0-based vertices of shape 1.
         path: output ``.html`` file.
         gt: optional ground truth; adds the error-map toggle.
+        errors: optional (m,) errors at the ground-truth points, if already measured
+            (default: ``geodesic_errors(mesh1, p2p_21, gt).direct``).
         titles: the two shapes' titles.
         vmax: top of the error colour range, in units of sqrt(area of shape 1).
         up: ``"auto"`` or the up axis; found on shape 1 and used for both.
@@ -594,7 +630,7 @@ def write_viewer(
         fig.add_trace(_mesh_trace(go, mesh, vertexcolor=_hex(rgb)), row=1, col=col)
     buttons = None
     if gt is not None:
-        direct = geodesic_errors(mesh1, p2p_21, gt).direct
+        direct = geodesic_errors(mesh1, p2p_21, gt).direct if errors is None else np.asarray(errors, float)
         for col, (mesh, idx) in enumerate(zip(meshes, (gt.idx1, gt.idx2)), 1):
             fig.add_trace(_mesh_trace(go, mesh, intensity=spread_errors(mesh, direct, idx),
                                       coloraxis="coloraxis", visible=False), row=1, col=col)

@@ -75,6 +75,28 @@ def test_up_axis_follows_the_floor(sample_pair):
         viz.plot_correspondence(m, m, np.arange(m.n_vertices), "x.png", up="z")
 
 
+def test_back_faces_are_culled_only_on_closed_oriented_meshes(tmp_path, sphere, sample_pair):
+    from conftest import grid
+
+    assert viz.outward_sign(sphere) == 1.0
+    assert viz.outward_sign(make_mesh(sphere.vertices, sphere.faces[:, ::-1])) == -1.0
+    assert viz.outward_sign(grid()) == 0.0  # open
+    flipped_one = sphere.faces.copy()
+    flipped_one[0] = flipped_one[0, ::-1]
+    assert viz.outward_sign(make_mesh(sphere.vertices, flipped_one)) == 0.0  # inconsistent
+    # culling changes nothing visible: the faces it drops are hidden
+    m = sample_pair.mesh1
+    rgb = viz.coordinate_colors(m)
+    rot = viz._rotation(viz._frame(m, "+z"), viz.DEFAULT_VIEWS[0])
+    images = []
+    for cull in (0.0, viz.outward_sign(m)):
+        fig = viz._figure(P, P)
+        viz._draw(viz._px_axes(fig, 0, 0, P, P), viz._centered(m), rgb, rot, cull, viz._bounds([m], [rot]))
+        images.append(read_png(viz._save(fig, tmp_path / f"cull{cull}.png")))
+    assert viz.outward_sign(m) == 1.0
+    assert (np.abs(images[0] - images[1]).max(axis=-1) > 0.1).mean() < 0.002
+
+
 def test_plot_functions_png(tmp_path, sample_pair):
     m1, m2 = sample_pair.mesh1, sample_pair.mesh2
     path = viz.plot_functions([m1, m2], [m1.vertices[:, 2], m2.vertices[:, 2]], tmp_path / "f.png",
