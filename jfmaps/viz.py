@@ -523,7 +523,7 @@ def _curve_axes(ax, curves: Mapping[str, np.ndarray], thresholds=None) -> None:
         ax.plot(t, 100.0 * frac, label=f"{name} (mean {np.mean(errs):.4f})")
     ax.set_xlabel("geodesic error / sqrt(area)")
     ax.set_ylabel("% of points within")
-    ax.set_ylim(0, 100)
+    ax.set_ylim(-1, 102)  # curves at 0% and 100% stay clear of the frame
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right", fontsize=8)
 
