@@ -71,14 +71,14 @@ def require(*modules: str) -> None:
     """Check that the ``viz`` extra's modules are importable.
 
     Args:
-        modules: module names, default ``("matplotlib",)``.
+        modules: module names, e.g. ``"matplotlib"``, ``"plotly"``.
 
     Raises:
         VizDependencyError: one is missing.
     """
     import importlib.util
 
-    for name in modules or ("matplotlib",):
+    for name in modules:
         if importlib.util.find_spec(name) is None:
             raise VizDependencyError(
                 f"pictures need {name}, which is not installed: pip install \"jfmaps[viz]\""
@@ -125,6 +125,13 @@ def correspondence_colors(mesh1: Mesh, p2p_21) -> tuple[np.ndarray, np.ndarray]:
     p2p = _check_p2p(p2p_21, mesh1.n_vertices)
     colors1 = coordinate_colors(mesh1)
     return colors1, colors1[p2p]
+
+
+def _pair_colors(mesh1: Mesh, mesh2: Mesh, p2p_21):
+    colors1, colors2 = correspondence_colors(mesh1, p2p_21)
+    if colors2.shape[0] != mesh2.n_vertices:
+        raise ValueError(f"the point map has {colors2.shape[0]} entries for {mesh2.n_vertices} target vertices")
+    return colors1, colors2
 
 
 def spread_errors(mesh1: Mesh, errors, idx1) -> np.ndarray:
@@ -331,21 +338,21 @@ def _centered(mesh: Mesh) -> Mesh:
     return Mesh(vertices=np.asarray(mesh.vertices, dtype=np.float64) - _center(mesh), faces=mesh.faces)
 
 
-def _draw_row(fig, meshes, rgbs, titles, views, up, x0: int = 0) -> None:
-    """One row of panels: each mesh in each view, its title over its first panel."""
-    frames = [_frame(m, up) for m in meshes]
-    rots = [[_rotation(fr, v) for v in views] for fr in frames]
-    bounds = _bounds([m for m in meshes for _ in views], [r for rs in rots for r in rs])
-    x = x0
+def _draw_row(fig, meshes, rgbs, titles, views, up) -> None:
+    """One row of panels from the left edge: each mesh in each view (one frame, that of
+    the first mesh, so that a view looks the same way at every shape), its title centred
+    over its panels."""
+    frame = _frame(meshes[0], up)
+    rots = [_rotation(frame, v) for v in views]
+    bounds = _bounds([m for m in meshes for _ in views], rots * len(meshes))
+    width, height = fig.get_size_inches() * _DPI
     for i, (mesh, rgb) in enumerate(zip(meshes, rgbs)):
         centered, cull = _centered(mesh), outward_sign(mesh)
-        for rot in rots[i]:
-            ax = _px_axes(fig, x, _TITLE_PX, PANEL_PX, PANEL_PX)
-            _draw(ax, centered, rgb, rot, cull, bounds)
-            x += PANEL_PX
+        x = i * len(views) * PANEL_PX
+        for j, rot in enumerate(rots):
+            _draw(_px_axes(fig, x + j * PANEL_PX, _TITLE_PX, PANEL_PX, PANEL_PX), centered, rgb, rot, cull, bounds)
         if titles is not None:
-            fig.text((x - PANEL_PX * len(views) / 2) / fig.get_size_inches()[0] / _DPI,
-                     1.0 - 0.5 * _TITLE_PX / (fig.get_size_inches()[1] * _DPI), titles[i],
+            fig.text((x + 0.5 * len(views) * PANEL_PX) / width, 1.0 - 0.5 * _TITLE_PX / height, titles[i],
                      ha="center", va="center", fontsize=11)
 
 
@@ -384,7 +391,8 @@ def plot_functions(
         cmap: matplotlib colormap name.
         vmin, vmax: colour range; default: the range of all values.
         views: (azimuth, elevation) pairs in degrees (see the module docstring).
-        up: ``"auto"`` or the up axis, e.g. ``"+y"``.
+        up: ``"auto"`` or the up axis, e.g. ``"+y"``; found on the first mesh and used
+            for all (views look the same way at every shape).
 
     Returns:
         the path written.
@@ -461,10 +469,7 @@ def plot_correspondence(
         ValueError: the map does not fit the meshes.
         VizDependencyError: matplotlib is missing.
     """
-    colors1, colors2 = correspondence_colors(mesh1, p2p_21)
-    if colors2.shape[0] != mesh2.n_vertices:
-        raise ValueError(f"the point map has {colors2.shape[0]} entries for {mesh2.n_vertices} target vertices")
-    up = find_up_axis(mesh1) if up == "auto" else up
+    colors1, colors2 = _pair_colors(mesh1, mesh2, p2p_21)
     fig = _figure(2 * len(views) * PANEL_PX, PANEL_PX + _TITLE_PX)
     _draw_row(fig, [mesh1, mesh2], [colors1, colors2], titles, views, up)
     return _save(fig, path)
@@ -617,10 +622,7 @@ def write_viewer(
 
     from .evaluate import geodesic_errors
 
-    colors1, colors2 = correspondence_colors(mesh1, p2p_21)
-    if colors2.shape[0] != mesh2.n_vertices:
-        raise ValueError(f"the point map has {colors2.shape[0]} entries for {mesh2.n_vertices} target vertices")
-    up = find_up_axis(mesh1) if up == "auto" else up
+    colors1, colors2 = _pair_colors(mesh1, mesh2, p2p_21)
     frame = _frame(mesh1, up)
     rot = _rotation(frame, DEFAULT_VIEWS[0])
     fig = make_subplots(rows=1, cols=2, specs=[[{"type": "scene"}, {"type": "scene"}]],
