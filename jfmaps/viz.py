@@ -643,7 +643,7 @@ def write_viewer(
             {"label": f"geodesic error (mean {direct.mean():.4f})", "method": "update",
              "args": [{"visible": [False, False, True, True]}]},
         ]
-    camera = {"up": dict(zip("xyz", frame[1])), "eye": dict(zip("xyz", 1.8 * rot[2])),
+    camera = {"up": dict(zip("xyz", frame[1])), "eye": dict(zip("xyz", 2.4 * rot[2])),
               "projection": {"type": "orthographic"}}
     hidden = {"visible": False}
     scene = {"xaxis": hidden, "yaxis": hidden, "zaxis": hidden, "aspectmode": "data", "camera": camera}
