@@ -81,7 +81,8 @@ def require(*modules: str) -> None:
     for name in modules:
         if importlib.util.find_spec(name) is None:
             raise VizDependencyError(
-                f"pictures need {name}, which is not installed: pip install \"jfmaps[viz]\""
+                f"pictures and the viewer need {name}, which is not installed: "
+                "pip install \"jfmaps[viz]\""
             )
 
 
