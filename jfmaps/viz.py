@@ -375,7 +375,7 @@ def plot_functions(
     vmax: float | None = None,
     views: Sequence[tuple[float, float]] = DEFAULT_VIEWS,
     up: str = "auto",
-):
+) -> Path:
     """Shapes side by side, each coloured by a function on its vertices, shaded, in each
     view, with one shared colorbar; written as a PNG.
 
@@ -447,7 +447,7 @@ def plot_correspondence(
     titles: Sequence[str] = ("source (shape 1)", "target (shape 2): colours pulled through the map"),
     views: Sequence[tuple[float, float]] = DEFAULT_VIEWS,
     up: str = "auto",
-):
+) -> Path:
     """A point map pictured by colour transfer (`correspondence_colors`): the source
     coloured by its coordinates, the target by the colours of its matched source
     vertices; a good map gives the same smooth colouring on both, a left-right flip
@@ -485,7 +485,7 @@ def plot_error_map(
     vmax: float = 0.1,
     views: Sequence[tuple[float, float]] = DEFAULT_VIEWS,
     up: str = "auto",
-):
+) -> Path:
     """Geodesic errors of a point map on the source, beside their cumulative curve.
 
     The errors known at the ground-truth points are spread to all vertices by
@@ -536,7 +536,7 @@ def _curve_axes(ax, curves: Mapping[str, np.ndarray], thresholds=None) -> None:
 
 def plot_error_curves(
     curves: Mapping[str, np.ndarray], path: str | os.PathLike, *, thresholds=None
-):
+) -> Path:
     """Cumulative geodesic-error curves of several methods, labelled with their mean
     errors, as a 640 x 480 PNG.
 

@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import assert_picture, icosphere, read_png
+from conftest import assert_picture, read_png
 from jfmaps import Correspondence, geodesic_errors
 from jfmaps.mesh import make_mesh
 
