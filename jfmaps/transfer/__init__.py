@@ -1,0 +1,83 @@
+"""Function transfer between shapes (device: pure jax.numpy).
+
+- `standard`: ``f2 = Phi2 C_12 Phi1^+ f`` and the pull-back ``f1[p2p_21]``;
+- `product`: the product-preserving transfer of thesis ch. 3 (extended basis, ``C~``);
+- `recovery`: point maps from heat kernels, standard or extended (thesis figs. 3.12-3.13).
+
+`transfer` picks one by name.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import jax
+
+from ..spectral import Basis
+from .product import (
+    DEFAULT_CUT,
+    ExtendedBasis,
+    ProductApproach,
+    canonical_coefficients,
+    extended_basis,
+    extended_fmap,
+    extended_size,
+    heat_embedding,
+    product_coefficients,
+    product_expand,
+    product_transfer,
+)
+from .recovery import RecoveryKind, heat_p2p
+from .standard import p2p_transfer, standard_transfer
+
+__all__ = [
+    "DEFAULT_CUT",
+    "ExtendedBasis",
+    "ProductApproach",
+    "RecoveryKind",
+    "TransferMethod",
+    "canonical_coefficients",
+    "extended_basis",
+    "extended_fmap",
+    "extended_size",
+    "heat_embedding",
+    "heat_p2p",
+    "p2p_transfer",
+    "product_coefficients",
+    "product_expand",
+    "product_transfer",
+    "standard_transfer",
+    "transfer",
+]
+
+TransferMethod = Literal["standard", "product"]
+
+
+def transfer(
+    C_12: jax.Array, basis1: Basis, basis2: Basis, f: jax.Array, method: TransferMethod = "product",
+    *, approach: ProductApproach = "svd", cut: float = DEFAULT_CUT, eps: float = 1e-3,
+) -> jax.Array:
+    """Transfer functions f (n1,) or (n1, q) of shape 1 to shape 2 through C_12 (k2, k1).
+
+    Args:
+        C_12: (k2, k1) functional map (a rectangular map, k2 > k1, suits ``"product"``).
+        basis1, basis2: bases with at least k1 / k2 functions.
+        f: (n1,) or (n1, q) functions.
+        method: ``"standard"`` (`standard_transfer`) or ``"product"`` (`product_transfer`,
+            the extended bases built here; build them once with `extended_basis` to
+            transfer many batches).
+        approach, cut, eps: the product method's coefficients (`product_coefficients`).
+
+    Returns:
+        (n2,) or (n2, q) functions on shape 2, in the order of f's columns.
+
+    Example:
+        >>> g = transfer(C_12, basis1, basis2, xyz, method="product")  # doctest: +SKIP
+    """
+    if method == "standard":
+        return standard_transfer(C_12, basis1, basis2, f)
+    if method == "product":
+        k2, k1 = C_12.shape
+        ext1, ext2 = extended_basis(basis1, k1), extended_basis(basis2, k2)
+        return product_transfer(C_12, ext1, ext2, f, approach, cut, eps)
+    raise ValueError(f"method must be 'standard' or 'product', got {method!r}")

@@ -1,0 +1,291 @@
+"""Product-preserving function transfer: the extended basis and its transfer matrix
+(device: pure jax.numpy; the lasso uses jaxopt, and only here).
+
+Thesis ch. 3; Nogneng, Melzi, Rodolà, Castellani, Bronstein & Ovsjanikov, "Improved
+functional mappings via product preservation", Eurographics 2018.
+
+A functional map that comes from a point map preserves pointwise products,
+``C(f h) = C(f) C(h)``. A basis of k functions ``Phi = (phi_0 = const, phi_1 .. phi_{k-1})``
+is extended with the symmetric products,
+
+    B = (phi_0 .. phi_{k-1}, phi_l phi_m for 1 <= l <= m <= k-1),  K = k + k (k - 1) / 2
+
+columns (products with phi_0 are multiples of basis functions and are left out). The image
+of ``phi_l phi_m`` is ``psi_l psi_m`` with ``Psi = Phi2 C_12``; expanding it in the extended
+basis of shape 2 gives the extended map ``C~`` (K2, K1) of `extended_fmap` (lemma 3.4.2):
+
+    C~ = [[C, R(C)], [0, C' (x) C']],   C' = C[1:, 1:],
+
+where ``C' (x) C'`` is the Kronecker product restricted to symmetric products and ``R(C)``
+holds the terms of ``psi_l psi_m`` that involve the constant function. A function is fitted
+as ``f1 ~ B1 a`` and transferred as ``f2 = B2 C~ a``. The thesis writes both orders
+``(l, m)`` and ``(m, l)``; the duplicate columns carry nothing (tests/test_transfer.py shows
+the same transfer).
+
+Index convention: ``k`` counts every basis function, the constant included (the library's
+``C_12`` is (k2, k1) in these units); the thesis' ``k1`` (non-constant functions) is our
+``k1 - 1``.
+
+The constant function: ``phi_0 phi_i = c phi_i`` with ``c = phi_0``'s value, which holds on
+a connected mesh (one zero eigenvalue). On a mesh with several components phi_0 is
+piecewise constant and the products with it are not in the basis.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import partial
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..spectral import Basis
+
+__all__ = [
+    "ExtendedBasis",
+    "ProductApproach",
+    "extended_basis",
+    "extended_size",
+    "extended_fmap",
+    "product_expand",
+    "product_coefficients",
+    "product_transfer",
+    "canonical_coefficients",
+    "heat_embedding",
+]
+
+ProductApproach = Literal["svd", "ridge", "lasso"]
+
+DEFAULT_CUT = 1e-3  # approach B: singular values under 0.1% of the largest are dropped
+LASSO_MAXITER = 2000
+LASSO_TOL = 1e-9
+
+
+def _pairs(k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Indices (l, m), 1 <= l <= m <= k - 1, of the product columns, row-major (static)."""
+    l, m = np.triu_indices(k - 1)
+    return l + 1, m + 1
+
+
+def extended_size(k: int) -> int:
+    """Number of columns K = k + k (k - 1) / 2 of the extended basis of k functions."""
+    return k + k * (k - 1) // 2
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class ExtendedBasis:
+    """The extended basis of one shape and the SVD of ``sqrt(A) B``.
+
+    Computed once per shape (`extended_basis`) and reused for any number of functions.
+
+    Attributes:
+        functions: (n, K) the columns of B: k basis functions, then the products
+            ``phi_l phi_m``, 1 <= l <= m <= k-1, in row-major order.
+        mass: (n,) lumped vertex areas (0 on padded vertices).
+        V: (K, K) right singular vectors of ``sqrt(A) B`` (columns), singular values
+            descending.
+        s: (K,) singular values of ``sqrt(A) B``, descending (units: sqrt(area) x the
+            functions' units).
+        const: scalar, the value of the constant basis function ``phi_0``.
+    """
+
+    functions: jax.Array
+    mass: jax.Array
+    V: jax.Array
+    s: jax.Array
+    const: jax.Array
+
+    @property
+    def k(self) -> int:
+        K = self.functions.shape[-1]
+        return int(round((np.sqrt(1 + 8 * K) - 1) / 2))
+
+    @property
+    def K(self) -> int:
+        return int(self.functions.shape[-1])
+
+
+def product_expand(u: jax.Array, v: jax.Array, const: jax.Array) -> jax.Array:
+    """Coefficients in the extended basis of the product of two functions of the basis.
+
+    For ``u, v`` (k,) or (k, q), coefficients in ``(phi_0 .. phi_{k-1})`` with ``phi_0 =
+    const``, returns the (K,) or (K, q) coefficients of ``(Phi u) (Phi v)`` in B: exact, the
+    expansion behind lemma 3.4.2.
+    """
+    k = u.shape[0]
+    i, j = _pairs(k)
+    lin = const * (u[0] * v + v[0] * u)
+    lin = lin.at[0].multiply(0.5)  # phi_0 phi_0 = const phi_0, counted once
+    quad = u[i] * v[j] + jnp.where(jnp.asarray(i != j).reshape((-1,) + (1,) * (u.ndim - 1)), u[j] * v[i], 0)
+    return jnp.concatenate([lin, quad], axis=0)
+
+
+@partial(jax.jit, static_argnames=("k",))
+def extended_basis(basis: Basis, k: int) -> ExtendedBasis:
+    """The extended basis of the first k basis functions and the SVD of ``sqrt(A) B``.
+
+    The SVD is taken from the Gram matrix ``B^T A B = V S^2 V^T`` (n K^2 flops, one
+    symmetric eigensolve of K x K): singular values below ``sqrt(eps) s_1`` of the basis'
+    dtype are not resolved (1.5e-8 in float64; use float64 bases, which `compute_basis`
+    gives, for the 0.1% cut of approach B in float32 it would be marginal).
+
+    Args:
+        basis: a basis with at least k functions, the first constant (a connected mesh).
+        k: number of basis functions (static), the constant included.
+
+    Returns:
+        `ExtendedBasis` with K = k + k (k - 1) / 2 columns. Memory: two (n, K) arrays in
+        the course of the computation, one kept: n K 8 bytes in float64, e.g. 184 MB at
+        k = 40, n = 28k.
+
+    Example:
+        >>> ext1 = extended_basis(basis1, 30)   # doctest: +SKIP
+        >>> ext1.K
+        465
+    """
+    if not 1 < k <= basis.k:
+        raise ValueError(f"the extended basis needs 2 <= k <= {basis.k} basis functions, got k={k}")
+    phi = basis.evecs[:, :k]
+    l, m = _pairs(k)
+    B = jnp.concatenate([phi, phi[:, l] * phi[:, m]], axis=1)
+    gram = B.T @ (basis.mass[:, None] * B)
+    w, V = jnp.linalg.eigh(gram)
+    w, V = w[::-1], V[:, ::-1]
+    area = jnp.sum(basis.mass)
+    const = jnp.sum(basis.mass * phi[:, 0]) / area
+    return ExtendedBasis(functions=B, mass=basis.mass, V=V, s=jnp.sqrt(jnp.clip(w, 0.0)), const=const)
+
+
+@jax.jit
+def extended_fmap(C_12: jax.Array, const2: jax.Array) -> jax.Array:
+    """The extended transfer matrix ``C~`` (K2, K1) of a functional map (lemma 3.4.2).
+
+    Column j of ``C~`` holds the coefficients in B2 of the image of the j-th column of B1:
+    ``C e_j`` for a basis function, the expansion of ``psi_l psi_m`` for a product
+    (``Psi = Phi2 C``), exactly, with no Python loop over basis pairs.
+
+    Args:
+        C_12: (k2, k1) functional map.
+        const2: value of the constant basis function of shape 2 (`ExtendedBasis.const`).
+
+    Returns:
+        (K2, K1) with K = k + k (k - 1) / 2.
+    """
+    k2, k1 = C_12.shape
+    l, m = _pairs(k1)
+    products = product_expand(C_12[:, l], C_12[:, m], const2)  # (K2, P1)
+    linear = jnp.concatenate([C_12, jnp.zeros((extended_size(k2) - k2, k1), C_12.dtype)], axis=0)
+    return jnp.concatenate([linear, products], axis=1)
+
+
+def _lasso(ext: ExtendedBasis, b: jax.Array, eps: float) -> jax.Array:
+    """argmin_a ||sqrt(A) (B a - f)||^2 + lam ||a||_1 by accelerated proximal gradient
+    (jaxopt), all columns at once; ``lam = eps lam_max`` per column, ``lam_max =
+    2 ||B^T A f||_inf`` (the smallest weight with a = 0)."""
+    from jaxopt import ProximalGradient
+    from jaxopt.prox import prox_lasso
+
+    # scaled by the Lipschitz constant s_1^2 of the gradient, so that the step is 1
+    s2 = (ext.s / ext.s[0]) ** 2
+    V = ext.V
+    b = b / ext.s[0] ** 2
+
+    def fun(a, _):  # half the data term, constant dropped; its gradient is G a - b
+        Va = V.T @ a
+        return 0.5 * jnp.sum(s2[:, None] * Va**2) - jnp.sum(a * b)
+
+    l1 = jnp.broadcast_to(eps * jnp.max(jnp.abs(b), axis=0, keepdims=True), b.shape)
+    solver = ProximalGradient(fun=fun, prox=prox_lasso, stepsize=1.0, maxiter=LASSO_MAXITER,
+                              tol=LASSO_TOL, acceleration=True, jit=True)
+    return solver.run(jnp.zeros_like(b), hyperparams_prox=l1, _=None).params
+
+
+@partial(jax.jit, static_argnames=("approach",))
+def product_coefficients(
+    ext: ExtendedBasis, f: jax.Array, approach: ProductApproach = "svd", cut: float = DEFAULT_CUT,
+    eps: float = 1e-3,
+) -> jax.Array:
+    """Coefficients ``a`` with ``f ~ B a`` in the extended basis (B is not full rank).
+
+    Approaches (thesis section 3.5):
+        ``"svd"`` (approach B, default): ``a = V S^+ U^T sqrt(A) f`` with the singular values
+        below ``cut`` times the largest set to zero (the thesis: 0.1%);
+        ``"ridge"`` (approach A, p = 2): ``argmin ||sqrt(A)(B a - f)||^2 + lam ||a||^2`` in
+        closed form, ``lam = eps s_1^2`` (relative to the largest singular value, so scale
+        free);
+        ``"lasso"`` (approach A, p = 1): the same with ``lam ||a||_1``, ``lam = eps lam_max``
+        where ``lam_max = 2 ||B^T A f||_inf`` is the weight from which a = 0; accelerated
+        proximal gradient (jaxopt), at most 2,000 iterations, tolerance 1e-9 on the step.
+
+    Args:
+        ext: the extended basis of the shape f lives on.
+        f: (n,) or (n, q) functions.
+        approach: see above (static).
+        cut: relative singular value cut of ``"svd"``.
+        eps: relative weight of ``"ridge"`` / ``"lasso"``.
+
+    Returns:
+        (K,) or (K, q) coefficients. Linear in f (svd, ridge); differentiable in f.
+    """
+    vec = f.ndim == 1
+    F = f[:, None] if vec else f
+    b = ext.functions.T @ (ext.mass[:, None] * F)  # B^T A f = V S U^T sqrt(A) f
+    s2 = ext.s**2
+    if approach == "svd":
+        inv = jnp.where(ext.s > cut * ext.s[0], 1.0 / jnp.where(s2 > 0, s2, 1.0), 0.0)
+        a = ext.V @ (inv[:, None] * (ext.V.T @ b))
+    elif approach == "ridge":
+        a = ext.V @ ((ext.V.T @ b) / (s2 + eps * s2[0])[:, None])
+    elif approach == "lasso":
+        a = _lasso(ext, b, eps)
+    else:
+        raise ValueError(f"approach must be 'svd', 'ridge' or 'lasso', got {approach!r}")
+    return a[:, 0] if vec else a
+
+
+@partial(jax.jit, static_argnames=("approach",))
+def product_transfer(
+    C_12: jax.Array, ext1: ExtendedBasis, ext2: ExtendedBasis, f: jax.Array,
+    approach: ProductApproach = "svd", cut: float = DEFAULT_CUT, eps: float = 1e-3,
+) -> jax.Array:
+    """Product-preserving transfer ``f2 = B2 C~ a`` of functions on shape 1 (thesis ch. 3).
+
+    Args:
+        C_12: (k2, k1) functional map, with ``ext1.k == k1`` and ``ext2.k == k2``.
+        ext1, ext2: extended bases of the two shapes (`extended_basis`).
+        f: (n1,) or (n1, q) functions on shape 1.
+        approach, cut, eps: how the coefficients are fitted (`product_coefficients`).
+
+    Returns:
+        (n2,) or (n2, q) transferred functions. Differentiable in C_12 and f.
+
+    Example:
+        >>> ext1, ext2 = extended_basis(basis1, 30), extended_basis(basis2, 40)  # doctest: +SKIP
+        >>> g = product_transfer(C_12, ext1, ext2, f)  # C_12 (40, 30)  # doctest: +SKIP
+    """
+    k2, k1 = C_12.shape
+    if (ext1.k, ext2.k) != (k1, k2):
+        raise ValueError(
+            f"C_12 is {C_12.shape} but the extended bases have k = {ext2.k} (target) and "
+            f"{ext1.k} (source); build them with k2 = {k2} and k1 = {k1}"
+        )
+    a = product_coefficients(ext1, f, approach, cut, eps)
+    return ext2.functions @ (extended_fmap(C_12, ext2.const) @ a)
+
+
+def canonical_coefficients(ext: ExtendedBasis, a: jax.Array) -> jax.Array:
+    """Canonical coefficients ``S V^T a`` (K,) or (K, q): their Euclidean distance is the
+    area-weighted L2 distance of the functions ``B a`` (``||B a||_A^2 = a^T V S^2 V^T a``)."""
+    return ext.s.reshape((-1,) + (1,) * (a.ndim - 1)) * (ext.V.T @ a)
+
+
+def heat_embedding(basis: Basis, k: int, t: float, C_12: jax.Array | None = None) -> jax.Array:
+    """Heat-kernel coefficients of every vertex, ``h(x) = e^{-t Lambda} Phi[x]`` (k, n),
+    mapped by ``C_12`` (k2, k) when given: the coefficients of ``k_t(x, .)`` (or its image).
+
+    ``t`` is in the units of 1 / eigenvalue (area units on a unit-area mesh)."""
+    h = jnp.exp(-t * basis.evals[:k])[:, None] * basis.evecs[:, :k].T
+    return h if C_12 is None else C_12 @ h
