@@ -3,6 +3,7 @@
 Commands:
     jfmaps match SRC TGT [--out map.txt] ...   point map from SRC (shape 1) to TGT (shape 2)
     jfmaps eval SRC TGT MAP (--gt identity | --gt-src A.vts --gt-tgt B.vts) [--sym-src F]
+    jfmaps transfer SRC TGT --function F.npy --out G.npy [--p2p MAP] [--method product]
     jfmaps demo                                 match the embedded TOSCA wolf pair
 
 Errors in the input give one line on stderr and exit status 2.
@@ -250,6 +251,45 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def cmd_transfer(args) -> int:
+    import numpy as np
+
+    from .io import read_functions, read_p2p, save_functions
+    from .mesh import load_mesh
+    from .transfer_pipeline import transfer_meshes
+
+    src, tgt, fpath, out = Path(args.src), Path(args.tgt), Path(args.function), Path(args.out)
+    inputs = [src, tgt, fpath] + ([Path(args.p2p)] if args.p2p else [])
+    _check_out(out, inputs)
+    if out.suffix != ".npy":
+        raise ValueError(f"--out {out}: the transferred functions are written as .npy; name it *.npy")
+    if args.method == "mlp":
+        raise ValueError("--method mlp (thesis ch. 4) is not available in this version; use "
+                         "--method product or standard")
+    t0 = time.perf_counter()
+    mesh1, mesh2 = load_mesh(src), load_mesh(tgt)
+    f = read_functions(fpath)
+    p2p = read_p2p(args.p2p, n2=mesh2.n_vertices, n1=mesh1.n_vertices) if args.p2p else None
+    load_s = time.perf_counter() - t0
+    res = transfer_meshes(
+        mesh1, mesh2, f, method=args.method, k1=args.k1, k2=args.k2, p2p_21=p2p,
+        settings=None if p2p is not None else _settings(args), approach=args.approach,
+        cut=args.cut, eps=args.eps, cache_dir=_cache_dir(args),
+    )
+    save_functions(out, res.g)
+    report = {"src": str(src), "tgt": str(tgt), "function": str(fpath), "out": str(out),
+              "method": args.method, "k1": args.k1, "k2": args.k2, "shape": list(res.g.shape),
+              "map": "given" if p2p is not None else "computed", "load_s": load_s, **res.timings}
+    if args.json:
+        print(json.dumps(report))
+    else:
+        q = 1 if res.g.ndim == 1 else res.g.shape[1]
+        print(f"wrote {out}: {q} function(s) transferred to {mesh2.n_vertices} target vertices "
+              f"({args.method}, {args.k2} x {args.k1} map, {report['map']}) in "
+              f"{load_s + res.timings['total_s']:.2f} s")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -274,6 +314,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sym-src", help="mirrored ground truth on SRC (1-based, .sym.vts or mirror map)")
     p.add_argument("--json", action="store_true", help="print JSON with the error curve")
     p.set_defaults(func=cmd_eval)
+
+    from typing import get_args
+
+    from .transfer import ProductApproach
+    from .transfer.product import DEFAULT_CUT
+    from .transfer_pipeline import DEFAULT_K1, DEFAULT_K2
+
+    p = sub.add_parser("transfer", help="transfer functions from SRC to TGT (thesis ch. 3)")
+    p.add_argument("src", help="source mesh (shape 1), where the functions live")
+    p.add_argument("tgt", help="target mesh (shape 2)")
+    p.add_argument("--function", required=True, help=".npy file: (n_src,) or (n_src, q) values")
+    p.add_argument("--out", required=True, help=".npy output: (n_tgt,) or (n_tgt, q)")
+    p.add_argument("--method", choices=("standard", "product", "mlp"), default="product")
+    p.add_argument("--k1", type=int, default=DEFAULT_K1, help=f"source basis size (default {DEFAULT_K1})")
+    p.add_argument("--k2", type=int, default=DEFAULT_K2, help=f"target basis size (default {DEFAULT_K2})")
+    p.add_argument("--p2p", help="point map file (as `jfmaps match --out` writes); default: "
+                                 "computed with the default recipe (the match flags below)")
+    p.add_argument("--approach", choices=get_args(ProductApproach), default="svd",
+                   help="product coefficients: svd (thesis approach B), ridge or lasso (approach A)")
+    p.add_argument("--cut", type=float, default=DEFAULT_CUT, help="svd: relative singular value cut")
+    p.add_argument("--eps", type=float, default=1e-3, help="ridge / lasso: relative weight")
+    _add_match_flags(p)
+    p.set_defaults(func=cmd_transfer)
 
     p = sub.add_parser("demo", help="match the embedded TOSCA wolf pair and report the error")
     p.add_argument("--out", default="demo_map.txt")

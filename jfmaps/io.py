@@ -5,6 +5,7 @@ Formats:
     point map: one 0-based index per line; line i is the vertex of shape 1 (SRC) matched to
     vertex i of shape 2 (TGT), the ``p2p_21`` convention.
     landmarks: one pair ``src_index tgt_index`` of 0-based indices per line.
+    functions: a NumPy ``.npy`` array, (n,) or (n, q) (no pickles).
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import numpy as np
 
 from .mesh import atomic_write
 
-__all__ = ["read_indices", "read_vts", "read_p2p", "write_p2p", "read_landmarks"]
+__all__ = ["read_indices", "read_vts", "read_p2p", "write_p2p", "read_landmarks", "read_functions", "save_functions"]
 
 
 def _read_int_table(path: str | os.PathLike, what: str, n_cols: int) -> np.ndarray:
@@ -96,3 +97,21 @@ def read_landmarks(path: str | os.PathLike, n1: int | None = None, n2: int | Non
     _check_range(lm[:, 0], n1, path, "landmark (source column)")
     _check_range(lm[:, 1], n2, path, "landmark (target column)")
     return lm
+
+
+def read_functions(path: str | os.PathLike) -> np.ndarray:
+    """Read functions from a ``.npy`` file (no pickles); shape and values are checked by
+    the caller (`jfmaps.transfer_pipeline.check_functions`)."""
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"{p}: no such function file")
+    try:
+        return np.load(p, allow_pickle=False)
+    except (ValueError, OSError, EOFError) as exc:
+        raise ValueError(f"{p}: not a readable .npy array ({exc}); save it with numpy.save") from None
+
+
+def save_functions(path: str | os.PathLike, g) -> None:
+    """Write functions to a ``.npy`` file, atomically."""
+    arr = np.asarray(g)
+    atomic_write(path, lambda tmp: np.save(tmp, arr, allow_pickle=False))
