@@ -274,7 +274,7 @@ def cmd_transfer(args) -> int:
     res = transfer_meshes(
         mesh1, mesh2, f, method=args.method, k1=args.k1, k2=args.k2, p2p_21=p2p,
         settings=None if p2p is not None else _settings(args), approach=args.approach,
-        cut=args.cut, eps=args.eps, cache_dir=_cache_dir(args),
+        cut=args.cut, eps=args.eps, gamma=args.gamma, cache_dir=_cache_dir(args),
     )
     save_functions(out, res.g)
     report = {"src": str(src), "tgt": str(tgt), "function": str(fpath), "out": str(out),
@@ -318,7 +318,7 @@ def build_parser() -> argparse.ArgumentParser:
     from typing import get_args
 
     from .transfer import ProductApproach
-    from .transfer.product import DEFAULT_CUT
+    from .transfer.product import DEFAULT_CUT, DEFAULT_GAMMA
     from .transfer_pipeline import DEFAULT_K1, DEFAULT_K2
 
     p = sub.add_parser("transfer", help="transfer functions from SRC to TGT (thesis ch. 3)")
@@ -331,10 +331,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--k2", type=int, default=DEFAULT_K2, help=f"target basis size (default {DEFAULT_K2})")
     p.add_argument("--p2p", help="point map file (as `jfmaps match --out` writes); default: "
                                  "computed with the default recipe (the match flags below)")
-    p.add_argument("--approach", choices=get_args(ProductApproach), default="svd",
-                   help="product coefficients: svd (thesis approach B), ridge or lasso (approach A)")
+    p.add_argument("--approach", choices=get_args(ProductApproach), default="uncertainty",
+                   help="product coefficients: uncertainty (default: source fit + estimated "
+                        "transfer error), svd (thesis approach B), ridge or lasso (approach A)")
     p.add_argument("--cut", type=float, default=DEFAULT_CUT, help="svd: relative singular value cut")
     p.add_argument("--eps", type=float, default=1e-3, help="ridge / lasso: relative weight")
+    p.add_argument("--gamma", type=float, default=DEFAULT_GAMMA,
+                   help=f"uncertainty: weight of the estimated transfer error (default {DEFAULT_GAMMA})")
     _add_match_flags(p)
     p.set_defaults(func=cmd_transfer)
 

@@ -18,7 +18,7 @@ from .convert import p2p_to_fmap
 from .mesh import Mesh, normalize_mesh
 from .pipeline import MatchSettings, match
 from .spectral import Basis, truncate
-from .transfer import DEFAULT_CUT, ProductApproach, TransferMethod, transfer
+from .transfer import DEFAULT_CUT, DEFAULT_GAMMA, ProductApproach, TransferMethod, transfer
 
 __all__ = ["TransferResult", "transfer_meshes", "check_functions", "DEFAULT_K1", "DEFAULT_K2"]
 
@@ -76,9 +76,10 @@ def transfer_meshes(
     k2: int = DEFAULT_K2,
     p2p_21=None,
     settings: MatchSettings | None = None,
-    approach: ProductApproach = "svd",
+    approach: ProductApproach = "uncertainty",
     cut: float = DEFAULT_CUT,
     eps: float = 1e-3,
+    gamma: float = DEFAULT_GAMMA,
     cache_dir: str | os.PathLike | None = None,
 ) -> TransferResult:
     """Transfer functions from mesh1 to mesh2.
@@ -95,7 +96,7 @@ def transfer_meshes(
         k1, k2: basis sizes of the map on the source / target (constant included).
         p2p_21: optional (n2,) int point map, target vertex -> source vertex.
         settings: the matching recipe used when ``p2p_21`` is None.
-        approach, cut, eps: the product method's coefficients
+        approach, cut, eps, gamma: the product method's coefficients
             (`jfmaps.transfer.product_coefficients`).
         cache_dir: basis cache folder (None: no cache).
 
@@ -144,7 +145,8 @@ def transfer_meshes(
     timings["basis_s"] = time.perf_counter() - t0 - timings.get("match_s", 0.0)
     t0 = time.perf_counter()
     C_12 = p2p_to_fmap(jax.device_put(p2p_21), basis1, basis2, k1, k2)
-    g = np.asarray(transfer(C_12, basis1, basis2, jax.device_put(f), method, approach=approach, cut=cut, eps=eps))
+    g = np.asarray(transfer(C_12, basis1, basis2, jax.device_put(f), method, approach=approach, cut=cut, eps=eps,
+                            gamma=gamma))
     timings["transfer_s"] = time.perf_counter() - t0
     if not np.isfinite(g).all():
         raise RuntimeError("the transferred functions have non-finite values; check the meshes")

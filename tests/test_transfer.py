@@ -207,3 +207,43 @@ def test_shapes_checked(setup):
         product_transfer(C, e2, e1, b1.evecs[:, 1])
     with pytest.raises(ValueError, match="2 <= k"):
         extended_basis(b1, 1)
+
+
+def test_uncertainty_weights(setup):
+    b1, b2, C, e1, e2 = setup
+    from jfmaps.transfer import product_uncertainty
+
+    w = product_uncertainty(C, gamma=1.0, floor=0.0)
+    assert w.shape == (e1.K,)
+    assert float(jnp.min(w)) >= 0 and float(jnp.max(jnp.abs(w[:K1]))) == 0.0
+    # an exact map of a shape to itself loses nothing: no penalty on any product
+    I = jnp.eye(K2, K1)
+    np.testing.assert_allclose(product_uncertainty(I, 1.0, 0.0), 0.0, atol=1e-14)
+    # a column that lost energy penalises exactly its products
+    Cd = I.at[:, 3].multiply(0.5)
+    wd = product_uncertainty(Cd, 1.0, 0.0)
+    L, M = _pairs(K1)
+    touched = (L == 3) | (M == 3)
+    assert np.all(np.asarray(wd[K1:])[touched] > 0) and np.all(np.asarray(wd[K1:])[~touched] == 0)
+
+
+def test_uncertainty_closed_form_and_square_map(setup):
+    """The default fit solves (G + diag(w)) a = B^T A f; on a square map (k2 = k1) it is not
+    worse than standard transfer on the coordinates (approach B is, measured)."""
+    b1, b2, _, e1, _ = setup
+    from jfmaps.transfer import product_uncertainty
+
+    C = jfmaps.p2p_to_fmap(jnp.arange(b2.n), b1, b2, K1, K1)
+    e1s, e2s = e1, extended_basis(b2, K1)
+    f = jnp.asarray(jfmaps.load_sample_pair().mesh1.vertices)
+    a = product_coefficients(e1s, f, "uncertainty", C_12=C, gamma=1.0, floor=0.02)
+    B, A = np.asarray(e1s.functions), np.asarray(b1.mass)
+    G = B.T @ (A[:, None] * B)
+    w = np.asarray(product_uncertainty(C, 1.0, 0.02)) + 1e-6 * np.linalg.eigvalsh(G)[-1]
+    np.testing.assert_allclose(a, np.linalg.solve(G + np.diag(w), B.T @ (A[:, None] * np.asarray(f))),
+                               rtol=1e-6, atol=1e-8)
+    err = lambda g: float(jnp.mean(jfmaps.transfer_error(g - f.mean(0), f - f.mean(0), b2.mass)))
+    std = err(standard_transfer(C, b1, b2, f))
+    assert err(product_transfer(C, e1s, e2s, f, "uncertainty")) <= 1.05 * std
+    with pytest.raises(ValueError, match="needs the map"):
+        product_coefficients(e1s, f, "uncertainty")

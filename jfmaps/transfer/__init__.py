@@ -16,6 +16,8 @@ import jax
 from ..spectral import Basis
 from .product import (
     DEFAULT_CUT,
+    DEFAULT_FLOOR,
+    DEFAULT_GAMMA,
     ExtendedBasis,
     ProductApproach,
     canonical_coefficients,
@@ -26,6 +28,7 @@ from .product import (
     product_coefficients,
     product_expand,
     product_transfer,
+    product_uncertainty,
 )
 from .recovery import RecoveryKind, heat_p2p
 from .standard import p2p_transfer, standard_transfer
@@ -46,6 +49,7 @@ __all__ = [
     "product_coefficients",
     "product_expand",
     "product_transfer",
+    "product_uncertainty",
     "standard_transfer",
     "transfer",
 ]
@@ -55,7 +59,8 @@ TransferMethod = Literal["standard", "product"]
 
 def transfer(
     C_12: jax.Array, basis1: Basis, basis2: Basis, f: jax.Array, method: TransferMethod = "product",
-    *, approach: ProductApproach = "svd", cut: float = DEFAULT_CUT, eps: float = 1e-3,
+    *, approach: ProductApproach = "uncertainty", cut: float = DEFAULT_CUT, eps: float = 1e-3,
+    gamma: float = DEFAULT_GAMMA, floor: float = DEFAULT_FLOOR,
 ) -> jax.Array:
     """Transfer functions f (n1,) or (n1, q) of shape 1 to shape 2 through C_12 (k2, k1).
 
@@ -66,7 +71,8 @@ def transfer(
         method: ``"standard"`` (`standard_transfer`) or ``"product"`` (`product_transfer`,
             the extended bases built here; build them once with `extended_basis` to
             transfer many batches).
-        approach, cut, eps: the product method's coefficients (`product_coefficients`).
+        approach, cut, eps, gamma, floor: the product method's coefficients
+            (`product_coefficients`).
 
     Returns:
         (n2,) or (n2, q) functions on shape 2, in the order of f's columns.
@@ -79,5 +85,5 @@ def transfer(
     if method == "product":
         k2, k1 = C_12.shape
         ext1, ext2 = extended_basis(basis1, k1), extended_basis(basis2, k2)
-        return product_transfer(C_12, ext1, ext2, f, approach, cut, eps)
+        return product_transfer(C_12, ext1, ext2, f, approach, cut, eps, gamma, floor)
     raise ValueError(f"method must be 'standard' or 'product', got {method!r}")

@@ -51,14 +51,18 @@ __all__ = [
     "extended_fmap",
     "product_expand",
     "product_coefficients",
+    "product_uncertainty",
     "product_transfer",
     "canonical_coefficients",
     "heat_embedding",
 ]
 
-ProductApproach = Literal["svd", "ridge", "lasso"]
+ProductApproach = Literal["uncertainty", "svd", "ridge", "lasso"]
 
 DEFAULT_CUT = 1e-3  # approach B: singular values under 0.1% of the largest are dropped
+DEFAULT_GAMMA = 1.0  # "uncertainty": weight of the estimated transfer error
+DEFAULT_FLOOR = 0.02  # "uncertainty": least error assumed for a basis function's image
+_NUMERICAL_RIDGE = 1e-6  # "uncertainty": relative ridge that keeps the solve regular
 LASSO_MAXITER = 2000
 LASSO_TOL = 1e-9
 
@@ -203,14 +207,50 @@ def _lasso(ext: ExtendedBasis, b: jax.Array, eps: float) -> jax.Array:
     return solver.run(jnp.zeros_like(b), hyperparams_prox=l1, _=None).params
 
 
+def product_uncertainty(C_12: jax.Array, gamma: float = DEFAULT_GAMMA, floor: float = DEFAULT_FLOOR) -> jax.Array:
+    """Estimated squared transfer error of each extended-basis column under C_12 (K1,).
+
+    No ground truth is used. For a map that comes from a point map (``C = Phi2^+ Pi Phi1``)
+    of an area-preserving correspondence, ``psi_l = Phi2 C e_l`` is the projection of
+    ``phi_l o T`` (norm 1 on unit-area shapes), so ``d_l = 1 - ||C e_l||^2`` is the energy
+    its image lost (at least ``floor``, for errors that keep the norm: a computed map is
+    never exact). The image of a product is wrong by ``psi_l r_m + r_l psi_m + r_l r_m``
+    (``r = phi o T - psi``), of squared norm about ``n_l d_m + n_m d_l + d_l d_m`` with
+    ``n_l = ||C e_l||^2`` (errors uncorrelated with the functions). Basis functions get 0:
+    their coefficients are those of standard transfer.
+
+    Args:
+        C_12: (k2, k1) functional map.
+        gamma: scale of the estimate (1: the estimate as it is).
+        floor: least ``d_l``.
+
+    Returns:
+        (K1,) non-negative weights, K1 = k1 + k1 (k1 - 1) / 2.
+    """
+    k1 = C_12.shape[1]
+    n = jnp.sum(C_12**2, axis=0)
+    d = jnp.clip(1.0 - n, floor)
+    l, m = _pairs(k1)
+    w = n[l] * d[m] + n[m] * d[l] + d[l] * d[m]
+    return gamma * jnp.concatenate([jnp.zeros(k1, C_12.dtype), w])
+
+
 @partial(jax.jit, static_argnames=("approach",))
 def product_coefficients(
     ext: ExtendedBasis, f: jax.Array, approach: ProductApproach = "svd", cut: float = DEFAULT_CUT,
-    eps: float = 1e-3,
+    eps: float = 1e-3, C_12: jax.Array | None = None, gamma: float = DEFAULT_GAMMA,
+    floor: float = DEFAULT_FLOOR,
 ) -> jax.Array:
     """Coefficients ``a`` with ``f ~ B a`` in the extended basis (B is not full rank).
 
-    Approaches (thesis section 3.5):
+    Approaches:
+        ``"uncertainty"`` (jfmaps' default, beyond the thesis; needs ``C_12``): the fit
+        that minimises the source approximation error plus the estimated transfer error,
+        ``||sqrt(A)(B a - f)||^2 + sum_j w_j a_j^2`` with ``w = product_uncertainty(C_12,
+        gamma, floor)`` (+ a 1e-6 relative ridge): products whose images the map cannot
+        carry are not used, so a square or computed map degrades to standard transfer
+        instead of amplifying its errors (measured in bench/RESULTS.md);
+    thesis section 3.5:
         ``"svd"`` (approach B, default): ``a = V S^+ U^T sqrt(A) f`` with the singular values
         below ``cut`` times the largest set to zero (the thesis: 0.1%);
         ``"ridge"`` (approach A, p = 2): ``argmin ||sqrt(A)(B a - f)||^2 + lam ||a||^2`` in
@@ -234,7 +274,13 @@ def product_coefficients(
     F = f[:, None] if vec else f
     b = ext.functions.T @ (ext.mass[:, None] * F)  # B^T A f = V S U^T sqrt(A) f
     s2 = ext.s**2
-    if approach == "svd":
+    if approach == "uncertainty":
+        if C_12 is None:
+            raise ValueError("approach='uncertainty' needs the map C_12")
+        gram = (ext.V * s2) @ ext.V.T
+        w = product_uncertainty(C_12, gamma, floor) + _NUMERICAL_RIDGE * s2[0]
+        a = jnp.linalg.solve(gram + jnp.diag(w), b)
+    elif approach == "svd":
         inv = jnp.where(ext.s > cut * ext.s[0], 1.0 / jnp.where(s2 > 0, s2, 1.0), 0.0)
         a = ext.V @ (inv[:, None] * (ext.V.T @ b))
     elif approach == "ridge":
@@ -242,14 +288,15 @@ def product_coefficients(
     elif approach == "lasso":
         a = _lasso(ext, b, eps)
     else:
-        raise ValueError(f"approach must be 'svd', 'ridge' or 'lasso', got {approach!r}")
+        raise ValueError(f"approach must be 'uncertainty', 'svd', 'ridge' or 'lasso', got {approach!r}")
     return a[:, 0] if vec else a
 
 
 @partial(jax.jit, static_argnames=("approach",))
 def product_transfer(
     C_12: jax.Array, ext1: ExtendedBasis, ext2: ExtendedBasis, f: jax.Array,
-    approach: ProductApproach = "svd", cut: float = DEFAULT_CUT, eps: float = 1e-3,
+    approach: ProductApproach = "uncertainty", cut: float = DEFAULT_CUT, eps: float = 1e-3,
+    gamma: float = DEFAULT_GAMMA, floor: float = DEFAULT_FLOOR,
 ) -> jax.Array:
     """Product-preserving transfer ``f2 = B2 C~ a`` of functions on shape 1 (thesis ch. 3).
 
@@ -257,7 +304,8 @@ def product_transfer(
         C_12: (k2, k1) functional map, with ``ext1.k == k1`` and ``ext2.k == k2``.
         ext1, ext2: extended bases of the two shapes (`extended_basis`).
         f: (n1,) or (n1, q) functions on shape 1.
-        approach, cut, eps: how the coefficients are fitted (`product_coefficients`).
+        approach, cut, eps, gamma, floor: how the coefficients are fitted
+            (`product_coefficients`; default ``"uncertainty"``, thesis: ``"svd"``).
 
     Returns:
         (n2,) or (n2, q) transferred functions. Differentiable in C_12 and f.
@@ -272,7 +320,7 @@ def product_transfer(
             f"C_12 is {C_12.shape} but the extended bases have k = {ext2.k} (target) and "
             f"{ext1.k} (source); build them with k2 = {k2} and k1 = {k1}"
         )
-    a = product_coefficients(ext1, f, approach, cut, eps)
+    a = product_coefficients(ext1, f, approach, cut, eps, C_12, gamma, floor)
     return ext2.functions @ (extended_fmap(C_12, ext2.const) @ a)
 
 

@@ -1,0 +1,83 @@
+"""`jfmaps transfer`: functions through a given or computed map; bad input exits 2."""
+
+import hashlib
+
+import numpy as np
+import pytest
+
+from jfmaps import save_mesh, transfer_error
+from jfmaps.cli import main
+
+
+@pytest.fixture(autouse=True)
+def cache_in_tmp(tmp_path, monkeypatch):
+    monkeypatch.setenv("JFMAPS_CACHE_DIR", str(tmp_path / "cache"))
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory, sample_pair):
+    d = tmp_path_factory.mktemp("transfer")
+    save_mesh(sample_pair.mesh1, d / "wolf0.off")
+    save_mesh(sample_pair.mesh2, d / "wolf1.off")
+    np.save(d / "xyz.npy", sample_pair.mesh1.vertices)
+    np.save(d / "x.npy", sample_pair.mesh1.vertices[:, 0])
+    np.savetxt(d / "id.txt", np.arange(sample_pair.mesh2.n_vertices), fmt="%d")
+    return d
+
+
+def _digests(d):
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(d.iterdir()) if p.is_file()}
+
+
+@pytest.mark.parametrize("method", ["standard", "product"])
+def test_transfer_with_given_map(files, tmp_path, method, capsys):
+    before = _digests(files)
+    out = tmp_path / "g.npy"
+    argv = ["transfer", str(files / "wolf0.off"), str(files / "wolf1.off"), "--function",
+            str(files / "xyz.npy"), "--p2p", str(files / "id.txt"), "--out", str(out), "--method", method,
+            "--k1", "10", "--k2", "20"]
+    assert main(argv) == 0
+    g, f = np.load(out), np.load(files / "xyz.npy")
+    assert g.shape == f.shape
+    # the identity map: the transferred coordinates are close to the source's own
+    from jfmaps import load_sample_pair, normalize_mesh, compute_basis
+    mass = compute_basis(normalize_mesh(load_sample_pair().mesh2, center=False), 2).mass
+    err = np.asarray(transfer_error(g - f.mean(0), f - f.mean(0), mass))
+    assert err.max() < 0.35
+    assert _digests(files) == before
+    assert "wrote" in capsys.readouterr().out
+    # one column keeps its shape
+    assert main(argv[:4] + [str(files / "x.npy")] + argv[5:]) == 0
+    assert np.load(out).shape == (f.shape[0],)
+
+
+@pytest.mark.parametrize(
+    "make, extra, match",
+    [
+        (lambda d: np.save(d / "f.npy", np.ones(10)), [], "must have shape (4344,)"),
+        (lambda d: np.save(d / "f.npy", np.full(4344, np.nan)), [], "non-finite"),
+        (lambda d: np.save(d / "f.npy", np.array(["a"] * 4344)), [], "must be numeric"),
+        (lambda d: (d / "f.npy").write_text("garbage"), [], "not a readable .npy"),
+        (lambda d: np.save(d / "f.npy", np.ones(4344)), ["--p2p", "{bad_map}"], "has 3 lines"),
+        (lambda d: np.save(d / "f.npy", np.ones(4344)), ["--p2p", "{far_map}"], "out of range"),
+        (lambda d: np.save(d / "f.npy", np.ones(4344)), ["--k1", "5000"], "lower them"),
+        (lambda d: np.save(d / "f.npy", np.ones(4344)), ["--method", "mlp"], "mlp"),
+        (lambda d: np.save(d / "f.npy", np.ones(4344)), ["--out", "{f}"], "is one of the inputs"),
+        (lambda d: np.save(d / "f.npy", np.ones(4344)), ["--out", "{txt}"], "name it *.npy"),
+    ],
+)
+def test_bad_input_exit_2(files, tmp_path, capsys, make, extra, match):
+    make(tmp_path)
+    (tmp_path / "bad_map.txt").write_text("1\n2\n3\n")
+    np.savetxt(tmp_path / "far_map.txt", np.full(4344, 99999), fmt="%d")
+    paths = {"bad_map": tmp_path / "bad_map.txt", "far_map": tmp_path / "far_map.txt",
+             "f": tmp_path / "f.npy", "txt": tmp_path / "g.txt"}
+    argv = ["transfer", str(files / "wolf0.off"), str(files / "wolf1.off"), "--function",
+            str(tmp_path / "f.npy"), "--out", str(tmp_path / "g.npy"), "--k1", "8", "--k2", "10",
+            "--p2p", str(files / "id.txt")]
+    argv += [a.format(**paths) for a in extra]
+    before = _digests(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("jfmaps: error:") and match in err and "\n" not in err
+    assert _digests(tmp_path) == before  # nothing written, inputs untouched
