@@ -177,7 +177,7 @@ def cmd_match(args) -> int:
     if plot is not None:
         from .viz import plot_correspondence
 
-        report["plot"] = str(plot_correspondence(mesh1, mesh2, res.p2p_21, plot))
+        report["plot"] = str(plot_correspondence(mesh1, mesh2, res.p2p_21, plot, up=args.up))
     if args.json:
         print(json.dumps(report))
     else:
@@ -188,14 +188,14 @@ def cmd_match(args) -> int:
     return 0
 
 
-def _eval_report(mesh1, p2p_21, gt, with_curve: bool, plot: Path | None = None) -> dict:
+def _eval_report(mesh1, p2p_21, gt, with_curve: bool, plot: Path | None = None, up: str = "auto") -> dict:
     from .evaluate import error_curve, geodesic_errors
 
     errs = geodesic_errors(mesh1, p2p_21, gt)
     if plot is not None:
         from .viz import plot_error_map
 
-        plot_error_map(mesh1, errs, gt, plot)
+        plot_error_map(mesh1, errs, gt, plot, up=up)
     rep = {
         "mean": errs.mean,
         "mean_sym": errs.mean_sym,
@@ -221,6 +221,12 @@ def _add_gt_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gt", choices=("identity",), help="shapes share vertex order")
     p.add_argument("--gt-src", help=".vts file on SRC (1-based)")
     p.add_argument("--gt-tgt", help=".vts file on TGT (1-based)")
+
+
+def _add_up_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--up", choices=("auto", "+x", "-x", "+y", "-y", "+z", "-z"), default="auto",
+                   help="the shapes' up axis in pictures, e.g. --up +y or --up=-z (default: "
+                        "found from the floor the shape stands on)")
 
 
 def _paths(*names: str | None) -> list[Path]:
@@ -263,7 +269,7 @@ def cmd_eval(args) -> int:
     mesh1, mesh2 = load_mesh(args.src), load_mesh(args.tgt)
     p2p = read_p2p(args.map, n2=mesh2.n_vertices, n1=mesh1.n_vertices)
     gt = _read_gt(args, mesh1, mesh2, required=True, sym_src=args.sym_src)
-    rep = _eval_report(mesh1, p2p, gt, args.json, plot)
+    rep = _eval_report(mesh1, p2p, gt, args.json, plot, args.up)
     if plot is not None:
         rep["plot"] = str(plot)
     if args.json:
@@ -286,7 +292,7 @@ def cmd_view(args) -> int:
     p2p = read_p2p(args.map, n2=mesh2.n_vertices, n1=mesh1.n_vertices)
     gt = _read_gt(args, mesh1, mesh2, required=False)
     require("plotly")
-    write_viewer(mesh1, mesh2, p2p, out, gt=gt)
+    write_viewer(mesh1, mesh2, p2p, out, gt=gt, up=args.up)
     print(f"wrote {out}: open it in a browser" + (" (error map: the button above the shapes)" if gt else ""))
     return 0
 
@@ -381,6 +387,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("tgt", help="target mesh (shape 2)")
     p.add_argument("--out", default="map.txt", help="output: line i = SRC vertex of TGT vertex i")
     p.add_argument("--plot", help="also write a PNG of the map (colour transfer); needs jfmaps[viz]")
+    _add_up_flag(p)
     _add_match_flags(p)
     p.set_defaults(func=cmd_match)
 
@@ -392,6 +399,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sym-src", help="mirrored ground truth on SRC (1-based, .sym.vts or mirror map)")
     p.add_argument("--json", action="store_true", help="print JSON with the error curve")
     p.add_argument("--plot", help="also write a PNG of the error map and curve; needs jfmaps[viz]")
+    _add_up_flag(p)
     p.set_defaults(func=cmd_eval)
 
     p = sub.add_parser("view", help="interactive HTML page of a point map (needs jfmaps[viz])")
@@ -400,6 +408,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("map", help="point map file (0-based, one line per TGT vertex)")
     p.add_argument("--out", default="match.html", help="output HTML file (self-contained)")
     _add_gt_flags(p)
+    _add_up_flag(p)
     p.set_defaults(func=cmd_view)
 
     from typing import get_args

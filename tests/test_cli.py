@@ -136,8 +136,10 @@ def test_view(pair_files, tmp_path, capsys):
                  "--gt-tgt", str(tmp_path / "a.vts"), "--out", str(tmp_path / "m.html")]) == 0
     assert "error map" in capsys.readouterr().out
     assert "geodesic error (mean 0.0000)" in (tmp_path / "m.html").read_text()
-    assert main(["view", str(src), str(tgt), str(tmp_path / "map.txt"), "--out", str(tmp_path / "p.html")]) == 0
-    assert "geodesic error" not in (tmp_path / "p.html").read_text()
+    assert main(["view", str(src), str(tgt), str(tmp_path / "map.txt"), "--out", str(tmp_path / "p.html"),
+                 "--up=-y"]) == 0
+    html = (tmp_path / "p.html").read_text()
+    assert "geodesic error" not in html and '"up":{"x":0.0,"y":-1.0,"z":0.0}' in html
 
 
 @pytest.mark.parametrize(
