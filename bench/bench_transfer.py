@@ -1,16 +1,21 @@
 """Product-preserving function transfer (thesis ch. 3) on the shared bench pairs.
 
-Usage: python bench/bench_transfer.py [--part {tables,defaults,recovery,speed,all}] [--pairs N]
+Usage: python bench/bench_transfer.py [--part {tables,defaults,sweep,recovery,speed,all}] [--pairs N]
 
 tables: thesis tables 3.1-3.3 on the FAUST 5k bench pairs: transfer error (relative
   area-weighted L2 on the target, against the function pulled back by the dense
-  ground-truth map) of standard vs product transfer (approach B, 0.1% cut), per function
-  family; (a) ground-truth map k1 = k2 = 10, (b) the map of the default `jfmaps match`
+  ground-truth map) of standard vs product transfer (the thesis' approach B, 0.1% cut, and
+  jfmaps' default, the uncertainty-weighted fit), per function family; (a) ground-truth map k1 = k2 = 10, (b) the map of the default `jfmaps match`
   (commutativity + ZoomOut) at k1 = 30, k2 = 40, (c) ground truth k1 = 7, k2 = 8 and
   k1 = 28, k2 = 36. Our k counts the constant: the thesis' k1 = 9 is our 10.
-defaults: the same families on FAUST 5k, TOSCA 5k, SCAPE_a and SMAL_r pairs, ground-truth
-  and computed maps, for candidate defaults (map shape, cut, ridge weight): the worst and
-  mean ratio product / standard per family.
+defaults: the same families on FAUST 5k, FAUST_a, TOSCA 5k, SCAPE_a and SMAL_r pairs (3
+  each), ground-truth and computed maps, maps 10 x 10, 40 x 30 and 40 x 10, for candidate
+  coefficient fits (cut, ridge and lasso weights, uncertainty weights): per (set, map,
+  family) the mean ratio product / standard over the pairs; the worst of those, their mean,
+  and in how many product is better.
+sweep: why approach B fails on square maps: k1 = 10, k2 from 10 to 60, ground-truth maps on
+  3 FAUST 5k pairs: the energy the map's columns lose (1 - ||C e_l||^2, mean and max over
+  l) and the errors of standard, approach B and the default per family; plot in bench/out.
 recovery: thesis figs. 3.12-3.13: point maps from a (40, 30) map (ground truth and
   computed) by heat-kernel embeddings, standard vs extended, mean geodesic error and
   cumulative curves.
@@ -42,7 +47,8 @@ from scipy.spatial import cKDTree
 
 import jfmaps
 from jfmaps.geodesic import geodesics_from
-from jfmaps.transfer import extended_basis, extended_fmap, heat_p2p, product_transfer, standard_transfer
+from jfmaps.transfer import (DEFAULT_FLOOR, DEFAULT_GAMMA, extended_basis, heat_p2p, product_transfer,
+                             standard_transfer)
 
 K_MAX = 200
 FAMILIES = ("HK k1", "HK 200", "HKS", "WKS", "random", "XYZ", "indicator")
@@ -111,17 +117,18 @@ def std_method(C, b1, b2, exts, f):
     return standard_transfer(C, b1, b2, f)
 
 
-def product_method(approach="svd", cut=1e-3, eps=1e-3):
+def product_method(approach="uncertainty", cut=1e-3, eps=1e-3, gamma=DEFAULT_GAMMA, floor=DEFAULT_FLOOR):
     def run(C, b1, b2, exts, f):
-        return product_transfer(C, exts[0], exts[1], f, approach, cut, eps)
+        return product_transfer(C, exts[0], exts[1], f, approach, cut, eps, gamma, floor)
     return run
 
 
 def table(rows: dict, title: str) -> str:
-    """rows: {label: {method: {family: err}}} -> markdown with std -> product per family."""
+    """rows: {label: {method: {family: err}}} -> markdown, per family
+    "standard -> product (thesis, approach B) / product (jfmaps default)"."""
     lines = [f"**{title}**", "", "| map | " + " | ".join(FAMILIES) + " |", "|---" * (len(FAMILIES) + 1) + "|"]
     for label, r in rows.items():
-        cells = [f"{r['standard'][f]:.3f} -> {r['product'][f]:.3f}" for f in FAMILIES]
+        cells = [f"{r['standard'][f]:.3f} -> {r['svd'][f]:.3f} / **{r['default'][f]:.3f}**" for f in FAMILIES]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -130,7 +137,7 @@ def part_tables(n_pairs: int) -> str:
     pairs = jfmaps.shared_pairs("bench", "faust_5k")[:n_pairs]
     settings = {"(a) gt 10x10": ("gt", 10, 10), "(b) computed 40x30": ("computed", 30, 40),
                 "(c) gt 8x7": ("gt", 7, 8), "(c) gt 36x28": ("gt", 28, 36)}
-    methods = {"standard": std_method, "product": product_method()}
+    methods = {"standard": std_method, "svd": product_method("svd"), "default": product_method()}
     acc = {s: [] for s in settings}
     for i, (a, b) in enumerate(pairs):
         pair, unit, b1, b2, maps = prepare("bench", "faust_5k", a, b, computed=True)
@@ -140,17 +147,22 @@ def part_tables(n_pairs: int) -> str:
             acc[s].append(transfer_errors(funcs, maps[which], C, b1, b2, methods))
         print(f"tables: {a}-{b} done", file=sys.stderr)
     rows = {s: {m: {f: statistics.mean(r[m][f] for r in acc[s]) for f in FAMILIES} for m in methods} for s in settings}
-    return table(rows, f"Transfer error, standard -> product (approach B, cut 0.1%), mean over {len(pairs)} FAUST 5k pairs")
+    return table(rows, f"Transfer error, standard -> product (thesis: approach B, cut 0.1%) / **product "
+                       f"(jfmaps default: uncertainty weights)**, mean over {len(pairs)} FAUST 5k pairs")
 
 
-DEFAULT_SETS = (("faust_5k", 3), ("tosca_5k", 3), ("scape_a", 3), ("smal_r", 3))
+DEFAULT_SETS = (("faust_5k", 3), ("faust_a", 3), ("tosca_5k", 3), ("scape_a", 3), ("smal_r", 3))
 CANDIDATES = {
-    "svd cut 1e-3": product_method("svd", 1e-3),
+    "svd cut 1e-3 (thesis)": product_method("svd", 1e-3),
     "svd cut 1e-2": product_method("svd", 1e-2),
     "svd cut 3e-2": product_method("svd", 3e-2),
-    "ridge 1e-4": product_method("ridge", eps=1e-4),
     "ridge 1e-3": product_method("ridge", eps=1e-3),
     "ridge 1e-2": product_method("ridge", eps=1e-2),
+    "lasso 1e-3": product_method("lasso", eps=1e-3),
+    "uncertainty g=1 floor=0": product_method("uncertainty", gamma=1.0, floor=0.0),
+    "uncertainty g=1 floor=0.02 (default)": product_method("uncertainty", gamma=1.0, floor=0.02),
+    "uncertainty g=1 floor=0.05": product_method("uncertainty", gamma=1.0, floor=0.05),
+    "uncertainty g=3 floor=0.02": product_method("uncertainty", gamma=3.0, floor=0.02),
 }
 
 
@@ -183,6 +195,50 @@ def part_defaults(shapes=((10, 10), (30, 40), (10, 40))) -> str:
         lines.append(f"| {k2} x {k1} | {cand} | {g[worst]:.3f} | {'/'.join(worst)} | "
                      f"{statistics.mean(g.values()):.3f} | {better}/{len(g)} |")
     return "\n".join(lines)
+
+
+def part_sweep(n_pairs: int = 3, k1: int = 10, k2s=(10, 12, 15, 20, 30, 40, 60)) -> str:
+    methods = {"standard": std_method, "svd": product_method("svd"), "default": product_method()}
+    fams = ("HK 200", "HKS", "XYZ", "indicator")
+    acc = {}
+    for i, (a, b) in enumerate(jfmaps.shared_pairs("bench", "faust_5k")[:n_pairs]):
+        pair, unit, b1, b2, maps = prepare("bench", "faust_5k", a, b, computed=False)
+        funcs = {f: v for f, v in families(unit[0], b1, k1, seed=i).items() if f in fams}
+        for k2 in k2s:
+            C = jfmaps.p2p_to_fmap(jnp.asarray(maps["gt"]), b1, b2, k1, k2)
+            lost = np.asarray(1.0 - jnp.sum(C**2, axis=0))[1:]
+            r = transfer_errors(funcs, maps["gt"], C, b1, b2, methods)
+            acc.setdefault(k2, []).append((lost.mean(), lost.max(), r))
+    lines = ["| k2 (k1 = 10) | lost energy mean / max | " + " | ".join(fams) + " |", "|---" * (len(fams) + 2) + "|"]
+    for k2, rows in acc.items():
+        mean_lost, max_lost = (statistics.mean(x[j] for x in rows) for j in (0, 1))
+        cells = []
+        for f in fams:
+            v = {m: statistics.mean(x[2][m][f] for x in rows) for m in methods}
+            cells.append(f"{v['standard']:.3f} / {v['svd']:.3f} / **{v['default']:.3f}**")
+        lines.append(f"| {k2} | {mean_lost:.3f} / {max_lost:.3f} | " + " | ".join(cells) + " |")
+    _plot_sweep(acc, fams, methods)
+    return "cells: standard / approach B (thesis) / **default**\n\n" + "\n".join(lines)
+
+
+def _plot_sweep(acc, fams, methods):
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return
+    fig, axes = plt.subplots(1, len(fams), figsize=(4 * len(fams), 3.2))
+    k2s = list(acc)
+    for ax, f in zip(axes, fams):
+        for m in methods:
+            ax.plot(k2s, [statistics.mean(x[2][m][f] for x in acc[k2]) for k2 in k2s], marker="o", label=m)
+        ax.set_title(f)
+        ax.set_xlabel("k2 (k1 = 10)")
+        ax.set_yscale("log")
+    axes[0].set_ylabel("transfer error")
+    axes[0].legend()
+    fig.savefig(OUT / "transfer_sweep.png", dpi=110, bbox_inches="tight")
 
 
 def part_recovery(n_pairs: int, k1=30, k2=40) -> str:
@@ -288,7 +344,7 @@ def part_speed() -> str:
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--part", default="all", choices=("tables", "defaults", "recovery", "speed", "all"))
+    ap.add_argument("--part", default="all", choices=("tables", "defaults", "sweep", "recovery", "speed", "all"))
     ap.add_argument("--pairs", type=int, default=10)
     ap.add_argument("--speed-child", nargs=4)
     args = ap.parse_args()
@@ -298,13 +354,15 @@ def main():
     OUT.mkdir(exist_ok=True)
     _ = shared_root()
     print(machine())
-    parts = ("tables", "defaults", "recovery", "speed") if args.part == "all" else (args.part,)
+    parts = ("tables", "defaults", "sweep", "recovery", "speed") if args.part == "all" else (args.part,)
     for part in parts:
         t0 = time.perf_counter()
         if part == "tables":
             text = part_tables(args.pairs)
         elif part == "defaults":
             text = part_defaults()
+        elif part == "sweep":
+            text = part_sweep()
         elif part == "recovery":
             text = part_recovery(min(args.pairs, 5))
         else:

@@ -2,7 +2,8 @@
 
 Host side (NumPy/SciPy): meshes, Laplacians, eigenbases, geodesics, datasets, CLI.
 Device side (jax.numpy; jittable, vmappable, differentiable): descriptors, energies,
-solvers, conversions, transfer errors.
+solvers, conversions, function transfer (standard and product-preserving, thesis ch. 3;
+the subpackage `jfmaps.transfer`), transfer errors.
 
 Conventions: ``C_12`` (k2, k1) maps coefficients of shape 1 to shape 2; ``p2p_21`` (n2,)
 gives for each vertex of shape 2 its vertex on shape 1; bases are mass-orthonormal.
@@ -30,10 +31,20 @@ from .pipeline import MatchResult, MatchSettings, constant_column, fit_fmap, mat
 from .refine import icp_refine, orthonormal_projection, zoomout_refine
 from .sampling import farthest_point_sampling
 from .spectral import Basis, pad_basis, project, reconstruct, truncate
+from .transfer import ExtendedBasis, extended_basis, heat_p2p, p2p_transfer, product_transfer, standard_transfer
+from .transfer_pipeline import TransferResult, transfer_meshes
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "transfer_meshes",
+    "standard_transfer",
+    "product_transfer",
+    "p2p_transfer",
+    "heat_p2p",
+    "extended_basis",
+    "TransferResult",
+    "ExtendedBasis",
     "Basis",
     "BasisError",
     "Correspondence",

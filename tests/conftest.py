@@ -57,3 +57,25 @@ def sample_bases(sample_pair):
     return tuple(
         compute_basis(normalize_mesh(m, center=False), 60) for m in (sample_pair.mesh1, sample_pair.mesh2)
     )
+
+
+@pytest.fixture
+def cache_in_tmp(tmp_path, monkeypatch):
+    """The basis and compilation caches of a CLI call in the test's own folder."""
+    monkeypatch.setenv("JFMAPS_CACHE_DIR", str(tmp_path / "cache"))
+
+
+@pytest.fixture(scope="module")
+def pair_files(tmp_path_factory, sample_pair):
+    """The embedded pair as files: wolf0.off, wolf1.off, the mirror map, the identity point
+    map id.txt, and the source coordinates as xyz.npy (n, 3) and x.npy (n,)."""
+    from jfmaps import save_mesh
+
+    d = tmp_path_factory.mktemp("pair")
+    save_mesh(sample_pair.mesh1, d / "wolf0.off")
+    save_mesh(sample_pair.mesh2, d / "wolf1.off")
+    np.savetxt(d / "wolf.sym.txt", sample_pair.gt.idx1_sym + 1, fmt="%d")
+    np.savetxt(d / "id.txt", np.arange(sample_pair.mesh2.n_vertices), fmt="%d")
+    np.save(d / "xyz.npy", sample_pair.mesh1.vertices)
+    np.save(d / "x.npy", sample_pair.mesh1.vertices[:, 0])
+    return d

@@ -6,22 +6,11 @@ import sys
 import numpy as np
 import pytest
 
-from jfmaps import read_p2p, save_mesh
+from jfmaps import read_p2p
 from jfmaps.cli import main
 
 
-@pytest.fixture(autouse=True)
-def cache_in_tmp(tmp_path, monkeypatch):
-    monkeypatch.setenv("JFMAPS_CACHE_DIR", str(tmp_path / "cache"))
-
-
-@pytest.fixture(scope="module")
-def pair_files(tmp_path_factory, sample_pair):
-    d = tmp_path_factory.mktemp("pair")
-    save_mesh(sample_pair.mesh1, d / "wolf0.off")
-    save_mesh(sample_pair.mesh2, d / "wolf1.off")
-    np.savetxt(d / "wolf.sym.txt", sample_pair.gt.idx1_sym + 1, fmt="%d")
-    return d
+pytestmark = pytest.mark.usefixtures("cache_in_tmp")
 
 
 def digest(p):

@@ -5,24 +5,16 @@ import hashlib
 import numpy as np
 import pytest
 
-from jfmaps import save_mesh, transfer_error
+from jfmaps import transfer_error
 from jfmaps.cli import main
 
 
-@pytest.fixture(autouse=True)
-def cache_in_tmp(tmp_path, monkeypatch):
-    monkeypatch.setenv("JFMAPS_CACHE_DIR", str(tmp_path / "cache"))
+pytestmark = pytest.mark.usefixtures("cache_in_tmp")
 
 
 @pytest.fixture(scope="module")
-def files(tmp_path_factory, sample_pair):
-    d = tmp_path_factory.mktemp("transfer")
-    save_mesh(sample_pair.mesh1, d / "wolf0.off")
-    save_mesh(sample_pair.mesh2, d / "wolf1.off")
-    np.save(d / "xyz.npy", sample_pair.mesh1.vertices)
-    np.save(d / "x.npy", sample_pair.mesh1.vertices[:, 0])
-    np.savetxt(d / "id.txt", np.arange(sample_pair.mesh2.n_vertices), fmt="%d")
-    return d
+def files(pair_files):
+    return pair_files
 
 
 def _digests(d):
