@@ -123,7 +123,8 @@ def product_expand(u: jax.Array, v: jax.Array, const: jax.Array) -> jax.Array:
     i, j = _pairs(k)
     lin = const * (u[0] * v + v[0] * u)
     lin = lin.at[0].multiply(0.5)  # phi_0 phi_0 = const phi_0, counted once
-    quad = u[i] * v[j] + jnp.where(jnp.asarray(i != j).reshape((-1,) + (1,) * (u.ndim - 1)), u[j] * v[i], 0)
+    off_diagonal = (i != j).reshape((-1,) + (1,) * (u.ndim - 1))  # l < m: both orders
+    quad = u[i] * v[j] + off_diagonal * (u[j] * v[i])
     return jnp.concatenate([lin, quad], axis=0)
 
 
@@ -133,8 +134,8 @@ def extended_basis(basis: Basis, k: int) -> ExtendedBasis:
 
     The SVD is taken from the Gram matrix ``B^T A B = V S^2 V^T`` (n K^2 flops, one
     symmetric eigensolve of K x K): singular values below ``sqrt(eps) s_1`` of the basis'
-    dtype are not resolved (1.5e-8 in float64; use float64 bases, which `compute_basis`
-    gives, for the 0.1% cut of approach B in float32 it would be marginal).
+    dtype are not resolved: 1.5e-8 in float64 (the bases of `compute_basis`), 3.5e-4 in
+    float32, where the 0.1% cut of approach B would be marginal.
 
     Args:
         basis: a basis with at least k functions, the first constant (a connected mesh).
