@@ -7,7 +7,7 @@ Commands:
     jfmaps transfer SRC TGT --function F.npy --out G.npy [--p2p MAP] [--method product]
     jfmaps demo                                 match the embedded TOSCA wolf pair
 
-``--plot`` (match, eval), ``view`` and the demo's picture need the ``viz`` extra.
+``--plot`` (match, eval, transfer), ``view`` and the demo's picture need the ``viz`` extra.
 
 Errors in the input give one line on stderr and exit status 2.
 """
@@ -346,6 +346,7 @@ def cmd_transfer(args) -> int:
     src, tgt, fpath, out = Path(args.src), Path(args.tgt), Path(args.function), Path(args.out)
     inputs = [src, tgt, fpath] + ([Path(args.p2p)] if args.p2p else [])
     _check_out(out, inputs)
+    plot = _check_plot(args.plot, inputs + [out])
     if out.suffix != ".npy":
         raise ValueError(f"--out {out}: the transferred functions are written as .npy; name it *.npy")
     if args.method == "mlp":
@@ -365,13 +366,20 @@ def cmd_transfer(args) -> int:
     report = {"src": str(src), "tgt": str(tgt), "function": str(fpath), "out": str(out),
               "method": args.method, "k1": args.k1, "k2": args.k2, "shape": list(res.g.shape),
               "map": "given" if p2p is not None else "computed", "load_s": load_s, **res.timings}
+    if plot is not None:
+        from .viz import plot_functions
+
+        first = (lambda a: a if a.ndim == 1 else a[:, 0])
+        report["plot"] = str(plot_functions(
+            [mesh1, mesh2], [first(np.asarray(f)), first(res.g)], plot, up=args.up,
+            titles=["source", f"target ({args.method} transfer)"], label="function (first column)"))
     if args.json:
         print(json.dumps(report))
     else:
         q = 1 if res.g.ndim == 1 else res.g.shape[1]
         print(f"wrote {out}: {q} function(s) transferred to {mesh2.n_vertices} target vertices "
               f"({args.method}, {args.k2} x {args.k1} map, {report['map']}) in "
-              f"{load_s + res.timings['total_s']:.2f} s")
+              f"{load_s + res.timings['total_s']:.2f} s" + (f"; picture {plot}" if plot else ""))
     return 0
 
 
@@ -432,6 +440,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "transfer error), svd (thesis approach B), ridge or lasso (approach A)")
     p.add_argument("--cut", type=float, default=DEFAULT_CUT, help="svd: relative singular value cut")
     p.add_argument("--eps", type=float, default=1e-3, help="ridge / lasso: relative weight")
+    p.add_argument("--plot", help="also write a PNG of the (first) function on SRC and its transfer "
+                                  "on TGT; needs jfmaps[viz]")
+    _add_up_flag(p)
     p.add_argument("--gamma", type=float, default=DEFAULT_GAMMA,
                    help=f"uncertainty: weight of the estimated transfer error (default {DEFAULT_GAMMA})")
     _add_match_flags(p)

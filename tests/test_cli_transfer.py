@@ -38,9 +38,14 @@ def test_transfer_with_given_map(files, tmp_path, method, capsys):
     assert err.max() < 0.35
     assert _digests(files) == before
     assert "wrote" in capsys.readouterr().out
-    # one column keeps its shape
+    # one column keeps its shape; --plot draws it
+    if method == "product":
+        pytest.importorskip("matplotlib")
+        argv += ["--plot", str(tmp_path / "g.png")]
     assert main(argv[:4] + [str(files / "x.npy")] + argv[5:]) == 0
     assert np.load(out).shape == (f.shape[0],)
+    if method == "product":
+        assert (tmp_path / "g.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 @pytest.mark.parametrize(
@@ -56,6 +61,7 @@ def test_transfer_with_given_map(files, tmp_path, method, capsys):
         (lambda d: np.save(d / "f.npy", np.ones(4344)), ["--method", "mlp"], "mlp"),
         (lambda d: np.save(d / "f.npy", np.ones(4344)), ["--out", "{f}"], "is one of the inputs"),
         (lambda d: np.save(d / "f.npy", np.ones(4344)), ["--out", "{txt}"], "name it *.npy"),
+        (lambda d: np.save(d / "f.npy", np.ones(4344)), ["--plot", "{f}"], "--plot"),
     ],
 )
 def test_bad_input_exit_2(files, tmp_path, capsys, make, extra, match):
