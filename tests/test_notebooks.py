@@ -1,21 +1,77 @@
-"""Every notebook runs top to bottom (its code cells executed in order, in one namespace)."""
+"""Every notebook in notebooks/ runs top to bottom in a Jupyter kernel (nbclient), in
+fast mode: ``JFMAPS_FAST=1`` in the kernel's environment, which each notebook reads in its
+first cell to use smaller bases, fewer pairs and fewer steps.
 
-import json
+Each notebook is executed as a temporary copy, in a temporary working folder (the
+committed file is never rewritten), under a wall-clock budget for the whole notebook; a
+cell error or an exhausted budget fails the test.
+"""
+
+import hashlib
+import math
+import shutil
+import sys
+import time
 from pathlib import Path
 
+import nbformat
 import pytest
+from nbclient import NotebookClient
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
+NOTEBOOK_BUDGET_S = 150  # per notebook, kernel start included (fast mode takes well under)
+
+
+def execute(path: Path, workdir: Path, budget_s: float = NOTEBOOK_BUDGET_S):
+    """Execute a copy of ``path`` in ``workdir`` with the project's interpreter; return
+    the executed notebook (also written over the copy, for a look after a failure)."""
+    copy = workdir / path.name
+    shutil.copyfile(path, copy)
+    nb = nbformat.read(copy, as_version=4)
+    deadline = time.monotonic() + budget_s
+    client = NotebookClient(
+        nb,
+        # what is left of the notebook's budget bounds each cell
+        timeout_func=lambda cell: max(1, math.ceil(deadline - time.monotonic())),
+        startup_timeout=60,
+        kernel_name="python3",
+        resources={"metadata": {"path": str(workdir)}},
+    )
+    try:
+        client.execute()
+    finally:
+        nbformat.write(nb, copy)
+    return nb
+
+
+def test_kernel_is_this_interpreter(tmp_path):
+    """The kernel that runs the notebooks is the interpreter running the tests (the
+    project's environment, with jfmaps and its extras), not some other Python."""
+    nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell("import sys; print(sys.executable)")])
+    path = tmp_path / "src" / "which.ipynb"
+    path.parent.mkdir()
+    nbformat.write(nb, path)
+    out = execute(path, tmp_path, budget_s=60).cells[0].outputs
+    assert Path(out[0]["text"].strip()).resolve() == Path(sys.executable).resolve()
+
+
+def test_a_cell_error_fails(tmp_path):
+    from nbclient.exceptions import CellExecutionError
+
+    nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell("1 / 0")])
+    path = tmp_path / "src" / "broken.ipynb"
+    path.parent.mkdir()
+    nbformat.write(nb, path)
+    with pytest.raises(CellExecutionError, match="ZeroDivisionError"):
+        execute(path, tmp_path, budget_s=60)
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
 def test_notebook_runs(path, monkeypatch, tmp_path):
-    monkeypatch.chdir(tmp_path)
-    nb = json.loads(path.read_text())
-    namespace = {"__name__": "__main__"}
-    for i, cell in enumerate(nb["cells"]):
-        if cell["cell_type"] == "code":
-            exec(compile("".join(cell["source"]), f"{path.name}[cell {i}]", "exec"), namespace)
+    monkeypatch.setenv("JFMAPS_FAST", "1")  # the kernel inherits this process' environment
+    before = hashlib.sha256(path.read_bytes()).hexdigest()
+    execute(path, tmp_path)
+    assert hashlib.sha256(path.read_bytes()).hexdigest() == before
 
 
 def test_there_are_notebooks():
