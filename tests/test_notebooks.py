@@ -66,9 +66,19 @@ def test_a_cell_error_fails(tmp_path):
         execute(path, tmp_path, budget_s=60)
 
 
+@pytest.fixture(scope="session")
+def xla_cache(tmp_path_factory):
+    """One JAX compilation cache for the session's kernels: the notebooks' fast modes use
+    the same sizes, so a program compiled by one notebook is loaded by the next."""
+    return tmp_path_factory.mktemp("xla")
+
+
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
-def test_notebook_runs(path, monkeypatch, tmp_path):
-    monkeypatch.setenv("JFMAPS_FAST", "1")  # the kernel inherits this process' environment
+def test_notebook_runs(path, monkeypatch, tmp_path, xla_cache):
+    # the kernel inherits this process' environment
+    monkeypatch.setenv("JFMAPS_FAST", "1")
+    monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(xla_cache))
+    monkeypatch.setenv("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
     before = hashlib.sha256(path.read_bytes()).hexdigest()
     execute(path, tmp_path)
     assert hashlib.sha256(path.read_bytes()).hexdigest() == before
