@@ -19,7 +19,7 @@ import pytest
 from nbclient import NotebookClient
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
-NOTEBOOK_BUDGET_S = 150  # per notebook, kernel start included (fast mode takes well under)
+NOTEBOOK_BUDGET_S = 300  # per notebook, kernel start included; fast mode takes 20-90 s on 2 busy cores
 
 
 def execute(path: Path, workdir: Path, budget_s: float = NOTEBOOK_BUDGET_S):
@@ -64,6 +64,18 @@ def test_a_cell_error_fails(tmp_path):
     nbformat.write(nb, path)
     with pytest.raises(CellExecutionError, match="ZeroDivisionError"):
         execute(path, tmp_path, budget_s=60)
+
+
+def test_the_budget_bounds_the_whole_notebook(tmp_path):
+    """Two cells each well within the budget, together over it: the second is cut off."""
+    from nbclient.exceptions import CellTimeoutError
+
+    nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell("import time; time.sleep(4)") for _ in range(2)])
+    path = tmp_path / "src" / "slow.ipynb"
+    path.parent.mkdir()
+    nbformat.write(nb, path)
+    with pytest.raises(CellTimeoutError):
+        execute(path, tmp_path, budget_s=6)
 
 
 @pytest.fixture(scope="session")
