@@ -47,12 +47,13 @@ def execute(path: Path, workdir: Path, budget_s: float = NOTEBOOK_BUDGET_S):
 def test_kernel_is_this_interpreter(tmp_path):
     """The kernel that runs the notebooks is the interpreter running the tests (the
     project's environment, with jfmaps and its extras), not some other Python."""
-    nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell("import sys; print(sys.executable)")])
+    nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell("import sys; print(sys.prefix)")])
     path = tmp_path / "src" / "which.ipynb"
     path.parent.mkdir()
     nbformat.write(nb, path)
     out = execute(path, tmp_path, budget_s=60).cells[0].outputs
-    assert Path(out[0]["text"].strip()).resolve() == Path(sys.executable).resolve()
+    # the prefix, not the resolved executable: a venv's python links to the system's
+    assert out[0]["text"].strip() == sys.prefix
 
 
 def test_a_cell_error_fails(tmp_path):
