@@ -99,3 +99,9 @@ def test_notebook_runs(path, monkeypatch, tmp_path, xla_cache):
 
 def test_there_are_notebooks():
     assert NOTEBOOKS
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
+def test_notebook_file_is_small(path):
+    """Committed with outputs, pictures included, a notebook stays under 2 MB."""
+    assert path.stat().st_size < 2_000_000
