@@ -248,16 +248,17 @@ def part_recovery(n_pairs: int, k1=30, k2=40) -> str:
         ext2 = extended_basis(b2, k2)
         for which, p2p in maps.items():
             C = jfmaps.p2p_to_fmap(jnp.asarray(p2p), b1, b2, k1, k2)
-            for t in (0.0, 1.0 / float(b1.evals[k1 - 1])):
+            for c in (0.0, 1.0, 3.0):  # heat time in units of 1 / lambda_k1
+                t = c / float(b1.evals[k1 - 1])
                 for kind in ("standard", "extended"):
                     p = np.asarray(heat_p2p(C, b1, b2, t, ext2, kind=kind))
                     errs = jfmaps.geodesic_errors(pair.mesh1, p, pair.gt)
-                    key = (which, f"{t:.4f}", kind)
+                    key = (which, f"{c:g}", kind)
                     means.setdefault(key, []).append(errs.mean)
                     curves.setdefault(key, []).append(jfmaps.error_curve(errs.direct)[1])
     (OUT / "transfer_recovery.json").write_text(json.dumps(
         {" ".join(k): np.mean(v, 0).tolist() for k, v in curves.items()}))
-    lines = ["| map | heat time t | standard | extended |", "|---|---|---|---|"]
+    lines = ["| map | heat time t x lambda_k1 | standard | extended |", "|---|---|---|---|"]
     for which in ("gt", "computed"):
         for t in sorted({k[1] for k in means}):
             s, e = (statistics.mean(means[(which, t, kind)]) for kind in ("standard", "extended"))
