@@ -2,7 +2,8 @@
 
 - `standard`: ``f2 = Phi2 C_12 Phi1^+ f`` and the pull-back ``f1[p2p_21]``;
 - `product`: the product-preserving transfer of thesis ch. 3 (extended basis, ``C~``);
-- `recovery`: point maps from heat kernels, standard or extended (thesis figs. 3.12-3.13).
+- `recovery`: point maps from heat kernels, standard or extended (thesis figs. 3.12-3.13);
+- `mlp`: the non-linear transfer of thesis ch. 4 (a small network fitted on shape 1).
 
 `transfer` picks one by name.
 """
@@ -14,6 +15,15 @@ from typing import Literal
 import jax
 
 from ..spectral import Basis
+from .mlp import (
+    MLPParams,
+    MLPTransfer,
+    apply_mlp,
+    fit_mlp,
+    init_mlp,
+    map_uncertainty,
+    mlp_transfer,
+)
 from .product import (
     DEFAULT_CUT,
     ExtendedBasis,
@@ -33,15 +43,22 @@ from .standard import p2p_transfer, standard_transfer
 __all__ = [
     "DEFAULT_CUT",
     "ExtendedBasis",
+    "MLPParams",
+    "MLPTransfer",
     "ProductApproach",
     "RecoveryKind",
     "TransferMethod",
+    "apply_mlp",
     "canonical_coefficients",
     "extended_basis",
     "extended_fmap",
     "extended_size",
+    "fit_mlp",
     "heat_embedding",
     "heat_p2p",
+    "init_mlp",
+    "map_uncertainty",
+    "mlp_transfer",
     "p2p_transfer",
     "product_coefficients",
     "product_expand",
