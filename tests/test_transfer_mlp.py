@@ -73,15 +73,16 @@ def test_reported_loss_is_the_networks(setup):
 
 def test_vmap_equals_separate_trainings(setup):
     b1, b2, C, f = setup
-    # a tolerance at which the functions stop after different numbers of steps
-    g, fit = mlp_transfer(C, b1, b2, f, steps=3 * CHUNK, chunk=CHUNK, tol=0.2)
+    # a tolerance at which the functions stop after different numbers of steps (50, 100)
+    g, fit = mlp_transfer(C, b1, b2, f, steps=100, chunk=50, tol=0.1)
     assert len(set(np.asarray(fit.steps).tolist())) > 1
     for j in range(f.shape[1]):
-        gj, fj = mlp_transfer(C, b1, b2, f[:, j], steps=3 * CHUNK, chunk=CHUNK, tol=0.2)
+        gj, fj = mlp_transfer(C, b1, b2, f[:, j], steps=100, chunk=50, tol=0.1)
         assert gj.shape == (b2.n,) and fj.loss.shape == (1,)
         assert int(fj.steps[0]) == int(fit.steps[j])
-        # batched and single matrix products round differently (1e-16), and Adam's first
-        # steps amplify it: 1e-10 in the loss, 2e-8 in the weights after 100 steps
+        # batched and single matrix products round differently (1e-16), and training
+        # amplifies it: 1e-9 in the loss after 100 steps, 1e-5 after 300 (a ReLU kink
+        # crossing vertices), hence 100 steps
         np.testing.assert_allclose(fj.loss[0], fit.loss[j], rtol=1e-8)
         np.testing.assert_allclose(gj, g[:, j], rtol=0, atol=1e-8 * float(jnp.max(jnp.abs(g[:, j]))))
         for got, want in zip(jax.tree_util.tree_leaves(fj.params), jax.tree_util.tree_leaves(fit.params)):
