@@ -17,10 +17,11 @@ fig42     (thesis fig. 4.2): the 10 FAUST 5k pairs, k1 = 10, k2 in 10, 30, ..., 
           ``[Psi, psi_l psi_m] a`` with ``Psi = Phi2 C`` (equal by lemma 3.4.2, checked
           against `product_transfer` at k2 = 30 on every pair): the extended basis of
           shape 2 at k2 = 210 would have 22,155 columns.
-computed  2 pairs of each of faust_5k, scape_a, smal_r: the default `jfmaps.match`
+computed  3 pairs of each of faust_5k, scape_a, smal_r: the default `jfmaps.match`
           (commutativity + orientation, ZoomOut 30 -> 100), ``C_12 = p2p_to_fmap(res.p2p_21,
           b1, b2, 10, 50)``; standard, p2p (``f[res.p2p_21]``), product, mlp with
-          ``robust`` in 0 (the thesis), 1e2, 1e4.
+          ``robust`` in 0 (the thesis), 10, 100; and, for reference, standard and the
+          same (robust = 0) networks through the true map at the same sizes.
 speed     13 functions, k1 = 10 and 30, FAUST 5k tr_reg_080 (5,000 vertices): one vmapped
           training vs a loop of 13, 1,000 steps each (tol = 0), compiled (compile time apart),
           median of 3.
@@ -198,15 +199,15 @@ def plot42(out: dict) -> None:
 
 
 COMPUTED_SETS = ("faust_5k", "scape_a", "smal_r")
-ROBUST = (0.0, 1e2, 1e4)
+ROBUST = (0.0, 10.0, 1e2)  # the first is the thesis' plain fit
 K2_COMPUTED = 50
 
 
 def computed(n_pairs: int) -> dict:
     out = {}
     print(f"\n| set | pair | geo. err. | standard | p2p | product | "
-          + " | ".join(f"mlp r={r:g}" for r in ROBUST) + " |  (xyz / seg)")
-    print("|---|---|---:|" + "---:|" * (3 + len(ROBUST)))
+          + " | ".join(f"mlp r={r:g}" for r in ROBUST) + " | standard, true map | mlp r=0, true map |  (xyz / seg)")
+    print("|---|---|---:|" + "---:|" * (5 + len(ROBUST)))
     for set_name in COMPUTED_SETS:
         for a, b in shared_pairs("bench", set_name)[:n_pairs]:
             pair = load_shared_pair("bench", set_name, a, b)
@@ -223,8 +224,13 @@ def computed(n_pairs: int) -> dict:
                 "p2p": F[jnp.asarray(res.p2p_21)],
                 "product": product_on_target(C, b2, product_coefficients(ext1, F)),
             }
-            for r in ROBUST:
+            g["mlp r=0"], fit = mlp_transfer(C, b1, b2, F, progress=False)
+            for r in ROBUST[1:]:
                 g[f"mlp r={r:g}"] = mlp_transfer(C, b1, b2, F, robust=r, progress=False)[0]
+            # the same networks through the true map: what the map's errors cost
+            C_gt = p2p_to_fmap(gt, b1, b2, K1, K2_COMPUTED)
+            g["standard, true map"] = standard_transfer(C_gt, b1, b2, F)
+            g["mlp r=0, true map"] = apply_mlp(fit.params, b2.evecs[:, :K2_COMPUTED] @ C_gt)
             errs = {m: split_means(transfer_error(v, ref, b2.mass)) for m, v in g.items()}
             out[pair.name] = {"geodesic_error": geo, **errs}
             print(f"| {set_name} | {a}-{b} | {geo:.4f} | " + " | ".join(
@@ -270,7 +276,7 @@ def speed() -> dict:
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--part", choices=("fig42", "computed", "speed", "all"), default="all")
-    parser.add_argument("--pairs", type=int, default=None, help="pairs per set (default 10 / 2)")
+    parser.add_argument("--pairs", type=int, default=None, help="pairs per set (default 10 / 3)")
     args = parser.parse_args()
     shared_root()
     print(machine(), "(2 cores shared with other jobs)")
@@ -280,7 +286,7 @@ def main():
     if args.part in ("fig42", "all"):
         results["fig42"] = fig42(args.pairs or 10)
     if args.part in ("computed", "all"):
-        results["computed"] = computed(args.pairs or 2)
+        results["computed"] = computed(args.pairs or 3)
     if args.part in ("speed", "all"):
         results["speed"] = speed()
     print(f"\ntotal {time.perf_counter() - t0:.0f} s")
