@@ -295,14 +295,19 @@ def fit_mlp(
 
     Raises:
         ValueError: bad shapes, a zero or non-finite function, bad settings.
+
+    Example:
+        >>> fit = fit_mlp(basis1.evecs[:, :10], xyz1, basis1.mass, steps=2000)  # doctest: +SKIP
+        >>> bool(jnp.all(fit.loss <= fit.projection_loss))
+        True
     """
     X, f, mass = jnp.asarray(X), jnp.asarray(f), jnp.asarray(mass)
     vec = f.ndim == 1
     F = f[:, None] if vec else f
     if X.ndim != 2 or F.ndim != 2 or F.shape[0] != X.shape[0] or mass.shape != (X.shape[0],):
         raise ValueError(
-            f"X must be (n, k1), f (n,) or (n, q) and mass (n,) with the same n; got X "
-            f"{X.shape}, f {f.shape}, mass {mass.shape}"
+            f"X must be (n, k1) (the source's basis rows), f (n,) or (n, q) and mass (n,) "
+            f"with the same n; got X {X.shape}, f {f.shape}, mass {mass.shape}"
         )
     for name, value in (("steps", steps), ("chunk", chunk)):
         _check_positive_int(name, value)
