@@ -349,9 +349,6 @@ def cmd_transfer(args) -> int:
     plot = _check_plot(args.plot, inputs + [out])
     if out.suffix != ".npy":
         raise ValueError(f"--out {out}: the transferred functions are written as .npy; name it *.npy")
-    if args.method == "mlp":
-        raise ValueError("--method mlp (thesis ch. 4) is not available in this version; use "
-                         "--method product or standard")
     t0 = time.perf_counter()
     mesh1, mesh2 = load_mesh(src), load_mesh(tgt)
     f = read_functions(fpath)
@@ -360,7 +357,8 @@ def cmd_transfer(args) -> int:
     res = transfer_meshes(
         mesh1, mesh2, f, method=args.method, k1=args.k1, k2=args.k2, p2p_21=p2p,
         settings=None if p2p is not None else _settings(args), approach=args.approach,
-        cut=args.cut, eps=args.eps, gamma=args.gamma, cache_dir=_cache_dir(args),
+        cut=args.cut, eps=args.eps, gamma=args.gamma, steps=args.steps, seed=args.seed,
+        cache_dir=_cache_dir(args),
     )
     save_functions(out, res.g)
     report = {"src": str(src), "tgt": str(tgt), "function": str(fpath), "out": str(out),
@@ -421,11 +419,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     from typing import get_args
 
-    from .transfer import ProductApproach
+    from .transfer import MLP_STEPS, ProductApproach
     from .transfer.product import DEFAULT_CUT, DEFAULT_GAMMA
     from .transfer_pipeline import DEFAULT_K1, DEFAULT_K2
 
-    p = sub.add_parser("transfer", help="transfer functions from SRC to TGT (thesis ch. 3)")
+    p = sub.add_parser("transfer", help="transfer functions from SRC to TGT (thesis ch. 3, 4)")
     p.add_argument("src", help="source mesh (shape 1), where the functions live")
     p.add_argument("tgt", help="target mesh (shape 2)")
     p.add_argument("--function", required=True, help=".npy file: (n_src,) or (n_src, q) values")
@@ -440,6 +438,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "transfer error), svd (thesis approach B), ridge or lasso (approach A)")
     p.add_argument("--cut", type=float, default=DEFAULT_CUT, help="svd: relative singular value cut")
     p.add_argument("--eps", type=float, default=1e-3, help="ridge / lasso: relative weight")
+    p.add_argument("--steps", type=int, default=MLP_STEPS,
+                   help=f"mlp: most training steps per function (default {MLP_STEPS})")
+    p.add_argument("--seed", type=int, default=0, help="mlp: random seed of the initialisation")
     p.add_argument("--plot", help="also write a PNG of the (first) function on SRC and its transfer "
                                   "on TGT; needs jfmaps[viz]")
     _add_up_flag(p)

@@ -18,7 +18,7 @@ from .convert import p2p_to_fmap
 from .mesh import Mesh, normalize_mesh
 from .pipeline import MatchSettings, match
 from .spectral import Basis, truncate
-from .transfer import DEFAULT_CUT, DEFAULT_GAMMA, ProductApproach, TransferMethod, transfer
+from .transfer import DEFAULT_CUT, DEFAULT_GAMMA, MLP_STEPS, ProductApproach, TransferMethod, transfer
 
 __all__ = ["TransferResult", "transfer_meshes", "check_functions", "DEFAULT_K1", "DEFAULT_K2"]
 
@@ -80,6 +80,8 @@ def transfer_meshes(
     cut: float = DEFAULT_CUT,
     eps: float = 1e-3,
     gamma: float = DEFAULT_GAMMA,
+    steps: int = MLP_STEPS,
+    seed: int = 0,
     cache_dir: str | os.PathLike | None = None,
 ) -> TransferResult:
     """Transfer functions from mesh1 to mesh2.
@@ -92,12 +94,13 @@ def transfer_meshes(
     Args:
         mesh1, mesh2: source and target meshes.
         f: (n1,) or (n1, q) functions on mesh1.
-        method: ``"standard"`` or ``"product"`` (thesis ch. 3).
+        method: ``"standard"``, ``"product"`` (thesis ch. 3) or ``"mlp"`` (ch. 4).
         k1, k2: basis sizes of the map on the source / target (constant included).
         p2p_21: optional (n2,) int point map, target vertex -> source vertex.
         settings: the matching recipe used when ``p2p_21`` is None.
         approach, cut, eps, gamma: the product method's coefficients
             (`jfmaps.transfer.product_coefficients`).
+        steps, seed: the mlp method's training (`jfmaps.transfer.mlp_transfer`).
         cache_dir: basis cache folder (None: no cache).
 
     Returns:
@@ -146,7 +149,7 @@ def transfer_meshes(
     t0 = time.perf_counter()
     C_12 = p2p_to_fmap(jax.device_put(p2p_21), basis1, basis2, k1, k2)
     g = np.asarray(transfer(C_12, basis1, basis2, jax.device_put(f), method, approach=approach, cut=cut, eps=eps,
-                            gamma=gamma))
+                            gamma=gamma, steps=steps, seed=seed))
     timings["transfer_s"] = time.perf_counter() - t0
     if not np.isfinite(g).all():
         raise RuntimeError("the transferred functions have non-finite values; check the meshes")

@@ -21,13 +21,13 @@ def _digests(d):
     return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(d.iterdir()) if p.is_file()}
 
 
-@pytest.mark.parametrize("method", ["standard", "product"])
+@pytest.mark.parametrize("method", ["standard", "product", "mlp"])
 def test_transfer_with_given_map(files, tmp_path, method, capsys):
     before = _digests(files)
     out = tmp_path / "g.npy"
     argv = ["transfer", str(files / "wolf0.off"), str(files / "wolf1.off"), "--function",
             str(files / "xyz.npy"), "--p2p", str(files / "id.txt"), "--out", str(out), "--method", method,
-            "--k1", "10", "--k2", "20"]
+            "--k1", "10", "--k2", "20"] + (["--steps", "200"] if method == "mlp" else [])
     assert main(argv) == 0
     g, f = np.load(out), np.load(files / "xyz.npy")
     assert g.shape == f.shape
@@ -58,7 +58,7 @@ def test_transfer_with_given_map(files, tmp_path, method, capsys):
         (lambda d: np.save(d / "f.npy", np.ones(4344)), ["--p2p", "{bad_map}"], "has 3 lines"),
         (lambda d: np.save(d / "f.npy", np.ones(4344)), ["--p2p", "{far_map}"], "out of range"),
         (lambda d: np.save(d / "f.npy", np.ones(4344)), ["--k1", "5000"], "lower them"),
-        (lambda d: np.save(d / "f.npy", np.ones(4344)), ["--method", "mlp"], "mlp"),
+        (lambda d: np.save(d / "f.npy", np.ones(4344)), ["--method", "mlp", "--steps", "0"], "steps"),
         (lambda d: np.save(d / "f.npy", np.ones(4344)), ["--out", "{f}"], "is one of the inputs"),
         (lambda d: np.save(d / "f.npy", np.ones(4344)), ["--out", "{txt}"], "name it *.npy"),
         (lambda d: np.save(d / "f.npy", np.ones(4344)), ["--plot", "{f}"], "--plot"),

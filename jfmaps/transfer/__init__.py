@@ -16,6 +16,7 @@ import jax
 
 from ..spectral import Basis
 from .mlp import (
+    MLP_STEPS,
     MLPParams,
     MLPTransfer,
     apply_mlp,
@@ -71,13 +72,14 @@ __all__ = [
     "transfer",
 ]
 
-TransferMethod = Literal["standard", "product"]
+TransferMethod = Literal["standard", "product", "mlp"]
 
 
 def transfer(
     C_12: jax.Array, basis1: Basis, basis2: Basis, f: jax.Array, method: TransferMethod = "product",
     *, approach: ProductApproach = "uncertainty", cut: float = DEFAULT_CUT, eps: float = 1e-3,
-    gamma: float = DEFAULT_GAMMA, floor: float = DEFAULT_FLOOR,
+    gamma: float = DEFAULT_GAMMA, floor: float = DEFAULT_FLOOR, steps: int = MLP_STEPS, seed: int = 0,
+    progress: bool | None = None,
 ) -> jax.Array:
     """Transfer functions f (n1,) or (n1, q) of shape 1 to shape 2 through C_12 (k2, k1).
 
@@ -85,11 +87,13 @@ def transfer(
         C_12: (k2, k1) functional map (a rectangular map, k2 > k1, suits ``"product"``).
         basis1, basis2: bases with at least k1 / k2 functions.
         f: (n1,) or (n1, q) functions.
-        method: ``"standard"`` (`standard_transfer`) or ``"product"`` (`product_transfer`,
-            the extended bases built here; build them once with `extended_basis` to
-            transfer many batches).
+        method: ``"standard"`` (`standard_transfer`), ``"product"`` (`product_transfer`,
+            thesis ch. 3; the extended bases built here: build them once with
+            `extended_basis` to transfer many batches) or ``"mlp"`` (`mlp_transfer`, thesis
+            ch. 4; the fitted networks are dropped here: call `mlp_transfer` to keep them).
         approach, cut, eps, gamma, floor: the product method's coefficients
             (`product_coefficients`).
+        steps, seed, progress: the mlp method's training (`mlp_transfer`).
 
     Returns:
         (n2,) or (n2, q) functions on shape 2, in the order of f's columns.
@@ -103,4 +107,6 @@ def transfer(
         k2, k1 = C_12.shape
         ext1, ext2 = extended_basis(basis1, k1), extended_basis(basis2, k2)
         return product_transfer(C_12, ext1, ext2, f, approach, cut, eps, gamma, floor)
-    raise ValueError(f"method must be 'standard' or 'product', got {method!r}")
+    if method == "mlp":
+        return mlp_transfer(C_12, basis1, basis2, f, steps=steps, seed=seed, progress=progress)[0]
+    raise ValueError(f"method must be 'standard', 'product' or 'mlp', got {method!r}")
