@@ -408,7 +408,10 @@ def mlp_transfer(
             variances are ``robust * map_uncertainty(C_12, basis1, basis2)``, so at
             ``robust = 1`` the penalty is the first-order expected increase of the
             relative squared transfer error caused by the hidden branch, if the inputs on
-            shape 2 erred independently with those variances.
+            shape 2 erred independently with those variances. Measured (bench/RESULTS.md,
+            9 FAUST / SCAPE / SMAL pairs with computed maps): robust = 10 lowers the error
+            on poor maps (mean 0.553 -> 0.487 on coordinates) and costs a little on good
+            ones (0.158 -> 0.173).
 
     Returns:
         g: (n2,) or (n2, q) transferred functions; the network initialised at the
