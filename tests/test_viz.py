@@ -135,9 +135,9 @@ def test_error_pictures(tmp_path, sample_pair):
         viz.plot_error_curves({}, tmp_path / "k.png")
 
 
-def test_import_pays_for_no_plotting_library():
+def test_import_pays_for_no_plotting_or_training_library():
     code = ("import sys, jfmaps, jfmaps.cli, jfmaps.viz; "
-            "assert not {'matplotlib', 'plotly'} & set(sys.modules), 'imported'")
+            "assert not {'matplotlib', 'plotly', 'optax', 'jaxopt', 'tqdm'} & set(sys.modules), 'imported'")
     subprocess.run([sys.executable, "-c", code], check=True)
 
 

@@ -46,7 +46,6 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 
 from ..convert import nn_search
 from ..spectral import Basis
@@ -216,6 +215,8 @@ def _train_chunk(state: _State, X, F, w, noise, active, remaining, lr, n_steps: 
     """``n_steps`` Adam steps of every active network (vmapped); steps >= ``remaining``
     and inactive networks leave parameters, optimiser state and best record unchanged. Returns the new
     state and the objective at every step (q, n_steps)."""
+    import optax  # here, not at import: `import jfmaps` and the CLI do not pay for it
+
     opt = optax.adam(lr)
 
     def one(state: _State, f, active):
@@ -335,6 +336,8 @@ def fit_mlp(
     gram = Xn.T @ (w[:, None] * Xn)
     params = init_mlp(jax.random.key(seed), jnp.linalg.solve(gram, Xn.T @ (w[:, None] * Fn)), width)
     q = F.shape[1]
+    import optax
+
     state = _State(params, jax.vmap(optax.adam(lr).init)(params), params,
                    jnp.full(q, jnp.inf, X.dtype), jnp.full(q, jnp.inf, X.dtype))
     n_chunk = min(chunk, steps)
