@@ -103,7 +103,7 @@ def families(unit1, b1, k1: int, seed: int) -> dict[str, np.ndarray]:
 def transfer_errors(funcs, p2p_21, C_12, b1, b2, methods) -> dict:
     """{method: {family: mean relative error}} for one map."""
     k2, k1 = C_12.shape
-    exts = (extended_basis(b1, k1), extended_basis(b2, k2))
+    exts = (extended_basis(b1, k1, decompose=True), extended_basis(b2, k2))
     res = {}
     for mname, fn in methods.items():
         res[mname] = {}
@@ -245,7 +245,7 @@ def part_recovery(n_pairs: int, k1=30, k2=40) -> str:
     curves, means = {}, {}
     for a, b in jfmaps.shared_pairs("bench", "faust_5k")[:n_pairs]:
         pair, unit, b1, b2, maps = prepare("bench", "faust_5k", a, b, computed=True)
-        ext2 = extended_basis(b2, k2)
+        ext2 = extended_basis(b2, k2, decompose=True)
         for which, p2p in maps.items():
             C = jfmaps.p2p_to_fmap(jnp.asarray(p2p), b1, b2, k1, k2)
             for c in (0.0, 1.0, 3.0):  # heat time in units of 1 / lambda_k1

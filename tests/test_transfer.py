@@ -29,7 +29,7 @@ K1, K2 = 8, 14
 def setup(sample_bases):
     b1, b2 = (jax.tree_util.tree_map(jnp.asarray, b) for b in sample_bases)
     C = jfmaps.p2p_to_fmap(jnp.arange(b2.n), b1, b2, K1, K2)  # the identity map, (K2, K1)
-    return b1, b2, C, extended_basis(b1, K1), extended_basis(b2, K2)
+    return b1, b2, C, extended_basis(b1, K1, decompose=True), extended_basis(b2, K2, decompose=True)
 
 
 def _column(k, l, m):
@@ -123,6 +123,7 @@ def test_ridge_closed_form_and_lasso_optimality(setup):
 
 def test_canonical_distance_is_l2(setup):
     b1, _, _, e1, _ = setup
+    np.testing.assert_allclose(e1.gram, (e1.V * e1.s**2) @ e1.V.T, atol=1e-10 * float(e1.s[0]) ** 2)
     a, c = np.random.default_rng(4).normal(size=(2, e1.K))
     d_can = jnp.linalg.norm(canonical_coefficients(e1, jnp.asarray(a - c)))
     diff = e1.functions @ jnp.asarray(a - c)
@@ -239,7 +240,7 @@ def test_uncertainty_closed_form_and_square_map(setup):
     a = product_coefficients(e1s, f, "uncertainty", C_12=C, gamma=1.0, floor=0.02)
     B, A = np.asarray(e1s.functions), np.asarray(b1.mass)
     G = B.T @ (A[:, None] * B)
-    w = np.asarray(product_uncertainty(C, 1.0, 0.02)) + 1e-6 * np.linalg.eigvalsh(G)[-1]
+    w = np.asarray(product_uncertainty(C, 1.0, 0.02)) + 1e-6 * np.diag(G).max()
     np.testing.assert_allclose(a, np.linalg.solve(G + np.diag(w), B.T @ (A[:, None] * np.asarray(f))),
                                rtol=1e-6, atol=1e-8)
     err = lambda g: float(jnp.mean(jfmaps.transfer_error(g - f.mean(0), f - f.mean(0), b2.mass)))
@@ -247,3 +248,10 @@ def test_uncertainty_closed_form_and_square_map(setup):
     assert err(product_transfer(C, e1s, e2s, f, "uncertainty")) <= 1.05 * std
     with pytest.raises(ValueError, match="needs the map"):
         product_coefficients(e1s, f, "uncertainty")
+    # without the SVD: the default fit works and is the same; approach B is refused by name
+    e1n = extended_basis(b1, K1)
+    assert e1n.V is None and e1n.s is None
+    np.testing.assert_allclose(e1n.gram, e1s.gram, rtol=0, atol=0)
+    np.testing.assert_allclose(product_coefficients(e1n, f, "uncertainty", C_12=C, gamma=1.0, floor=0.02), a)
+    with pytest.raises(ValueError, match="decompose=True"):
+        product_coefficients(e1n, f, "svd")

@@ -105,7 +105,8 @@ def transfer(
         return standard_transfer(C_12, basis1, basis2, f)
     if method == "product":
         k2, k1 = C_12.shape
-        ext1, ext2 = extended_basis(basis1, k1), extended_basis(basis2, k2)
+        decompose = approach != "uncertainty"  # the SVD costs most of the time; only B, A need it
+        ext1, ext2 = extended_basis(basis1, k1, decompose), extended_basis(basis2, k2)
         return product_transfer(C_12, ext1, ext2, f, approach, cut, eps, gamma, floor)
     if method == "mlp":
         return mlp_transfer(C_12, basis1, basis2, f, steps=steps, seed=seed, progress=progress)[0]

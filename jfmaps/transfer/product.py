@@ -81,7 +81,8 @@ def extended_size(k: int) -> int:
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class ExtendedBasis:
-    """The extended basis of one shape and the SVD of ``sqrt(A) B``.
+    """The extended basis of one shape, its Gram matrix and (optionally) the SVD of
+    ``sqrt(A) B``.
 
     Computed once per shape (`extended_basis`) and reused for any number of functions.
 
@@ -89,18 +90,20 @@ class ExtendedBasis:
         functions: (n, K) the columns of B: k basis functions, then the products
             ``phi_l phi_m``, 1 <= l <= m <= k-1, in row-major order.
         mass: (n,) lumped vertex areas (0 on padded vertices).
-        V: (K, K) right singular vectors of ``sqrt(A) B`` (columns), singular values
-            descending.
-        s: (K,) singular values of ``sqrt(A) B``, descending (units: sqrt(area) x the
-            functions' units).
+        gram: (K, K) ``B^T A B``.
         const: scalar, the value of the constant basis function ``phi_0``.
+        V: (K, K) right singular vectors of ``sqrt(A) B`` (columns), singular values
+            descending; None unless built with ``decompose=True``.
+        s: (K,) singular values of ``sqrt(A) B``, descending (units: sqrt(area) x the
+            functions' units); None unless built with ``decompose=True``.
     """
 
     functions: jax.Array
     mass: jax.Array
-    V: jax.Array
-    s: jax.Array
+    gram: jax.Array
     const: jax.Array
+    V: jax.Array | None = None
+    s: jax.Array | None = None
 
     @property
     def k(self) -> int:
@@ -110,6 +113,12 @@ class ExtendedBasis:
     @property
     def K(self) -> int:
         return int(self.functions.shape[-1])
+
+    def require_svd(self, what: str) -> None:
+        """Raise ValueError naming ``what`` when the SVD was not computed."""
+        if self.V is None or self.s is None:
+            raise ValueError(f"{what} needs the SVD of the extended basis: build it with "
+                             "extended_basis(basis, k, decompose=True)")
 
 
 def product_expand(u: jax.Array, v: jax.Array, const: jax.Array) -> jax.Array:
@@ -128,23 +137,28 @@ def product_expand(u: jax.Array, v: jax.Array, const: jax.Array) -> jax.Array:
     return jnp.concatenate([lin, quad], axis=0)
 
 
-@partial(jax.jit, static_argnames=("k",))
-def extended_basis(basis: Basis, k: int) -> ExtendedBasis:
-    """The extended basis of the first k basis functions and the SVD of ``sqrt(A) B``.
+@partial(jax.jit, static_argnames=("k", "decompose"))
+def extended_basis(basis: Basis, k: int, decompose: bool = False) -> ExtendedBasis:
+    """The extended basis of the first k basis functions, its Gram matrix ``B^T A B``
+    (n K^2 flops) and, with ``decompose``, the SVD of ``sqrt(A) B``.
 
-    The SVD is taken from the Gram matrix ``B^T A B = V S^2 V^T`` (n K^2 flops, one
-    symmetric eigensolve of K x K): singular values below ``sqrt(eps) s_1`` of the basis'
-    dtype are not resolved: 1.5e-8 in float64 (the bases of `compute_basis`), 3.5e-4 in
-    float32, where the 0.1% cut of approach B would be marginal.
+    The SVD is taken from the Gram matrix, ``B^T A B = V S^2 V^T`` (one symmetric
+    eigensolve of K x K; 3 s at K = 465 and 7 s at K = 820 on a 2-core CPU, the bulk of the
+    cost, which is why it is optional: the default ``"uncertainty"`` coefficients need only
+    the Gram matrix; approach B, ridge, lasso, canonical coefficients and `heat_p2p` need the
+    SVD). Singular values below ``sqrt(eps) s_1`` of the basis' dtype are not resolved:
+    1.5e-8 in float64 (the bases of `compute_basis`), 3.5e-4 in float32, where the 0.1% cut
+    of approach B would be marginal.
 
     Args:
         basis: a basis with at least k functions, the first constant (a connected mesh).
         k: number of basis functions (static), the constant included.
+        decompose: also compute the SVD (static).
 
     Returns:
-        `ExtendedBasis` with K = k + k (k - 1) / 2 columns. Memory: two (n, K) arrays in
-        the course of the computation, one kept: n K 8 bytes in float64, e.g. 184 MB at
-        k = 40, n = 28k.
+        `ExtendedBasis` with K = k + k (k - 1) / 2 columns. Memory: the (n, K) functions
+        and one (n, K) temporary: n K 8 bytes each in float64, e.g. 184 MB at k = 40,
+        n = 28k (bench/RESULTS.md measures the peak).
 
     Example:
         >>> ext1 = extended_basis(basis1, 30)   # doctest: +SKIP
@@ -157,11 +171,13 @@ def extended_basis(basis: Basis, k: int) -> ExtendedBasis:
     l, m = _pairs(k)
     B = jnp.concatenate([phi, phi[:, l] * phi[:, m]], axis=1)
     gram = B.T @ (basis.mass[:, None] * B)
+    const = jnp.sum(basis.mass * phi[:, 0]) / jnp.sum(basis.mass)
+    if not decompose:
+        return ExtendedBasis(functions=B, mass=basis.mass, gram=gram, const=const)
     w, V = jnp.linalg.eigh(gram)
     w, V = w[::-1], V[:, ::-1]
-    area = jnp.sum(basis.mass)
-    const = jnp.sum(basis.mass * phi[:, 0]) / area
-    return ExtendedBasis(functions=B, mass=basis.mass, V=V, s=jnp.sqrt(jnp.clip(w, 0.0)), const=const)
+    return ExtendedBasis(functions=B, mass=basis.mass, gram=gram, const=const, V=V,
+                         s=jnp.sqrt(jnp.clip(w, 0.0)))
 
 
 @jax.jit
@@ -248,7 +264,7 @@ def product_coefficients(
         ``"uncertainty"`` (jfmaps' default, beyond the thesis; needs ``C_12``): the fit
         that minimises the source approximation error plus the estimated transfer error,
         ``||sqrt(A)(B a - f)||^2 + sum_j w_j a_j^2`` with ``w = product_uncertainty(C_12,
-        gamma, floor)`` (+ a 1e-6 relative ridge): products whose images the map cannot
+        gamma, floor)`` (+ a ridge of 1e-6 times the Gram's largest diagonal entry): products whose images the map cannot
         carry are not used, so a square or computed map degrades to standard transfer
         instead of amplifying its errors (measured in bench/RESULTS.md);
     thesis section 3.5:
@@ -274,22 +290,23 @@ def product_coefficients(
     vec = f.ndim == 1
     F = f[:, None] if vec else f
     b = ext.functions.T @ (ext.mass[:, None] * F)  # B^T A f = V S U^T sqrt(A) f
-    s2 = ext.s**2
     if approach == "uncertainty":
         if C_12 is None:
             raise ValueError("approach='uncertainty' needs the map C_12")
-        gram = (ext.V * s2) @ ext.V.T
-        w = product_uncertainty(C_12, gamma, floor) + _NUMERICAL_RIDGE * s2[0]
-        a = jnp.linalg.solve(gram + jnp.diag(w), b)
-    elif approach == "svd":
+        w = product_uncertainty(C_12, gamma, floor) + _NUMERICAL_RIDGE * jnp.max(jnp.diag(ext.gram))
+        a = jnp.linalg.solve(ext.gram + jnp.diag(w), b)
+        return a[:, 0] if vec else a
+    if approach not in ("svd", "ridge", "lasso"):
+        raise ValueError(f"approach must be 'uncertainty', 'svd', 'ridge' or 'lasso', got {approach!r}")
+    ext.require_svd(f"approach={approach!r}")
+    s2 = ext.s**2
+    if approach == "svd":
         inv = jnp.where(ext.s > cut * ext.s[0], 1.0 / jnp.where(s2 > 0, s2, 1.0), 0.0)
         a = ext.V @ (inv[:, None] * (ext.V.T @ b))
     elif approach == "ridge":
         a = ext.V @ ((ext.V.T @ b) / (s2 + eps * s2[0])[:, None])
-    elif approach == "lasso":
-        a = _lasso(ext, b, eps)
     else:
-        raise ValueError(f"approach must be 'uncertainty', 'svd', 'ridge' or 'lasso', got {approach!r}")
+        a = _lasso(ext, b, eps)
     return a[:, 0] if vec else a
 
 
@@ -327,7 +344,9 @@ def product_transfer(
 
 def canonical_coefficients(ext: ExtendedBasis, a: jax.Array) -> jax.Array:
     """Canonical coefficients ``S V^T a`` (K,) or (K, q): their Euclidean distance is the
-    area-weighted L2 distance of the functions ``B a`` (``||B a||_A^2 = a^T V S^2 V^T a``)."""
+    area-weighted L2 distance of the functions ``B a`` (``||B a||_A^2 = a^T V S^2 V^T a``).
+    Needs the SVD (``extended_basis(..., decompose=True)``)."""
+    ext.require_svd("canonical coefficients")
     return ext.s.reshape((-1,) + (1,) * (a.ndim - 1)) * (ext.V.T @ a)
 
 

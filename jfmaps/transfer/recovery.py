@@ -39,7 +39,8 @@ def heat_p2p(
         C_12: (k2, k1) functional map.
         basis1, basis2: bases with at least k1 / k2 functions.
         t: heat time, in units of 1 / eigenvalue (area on a unit-area mesh).
-        ext2: extended basis of shape 2 with k = k2 (needed for ``kind="extended"``).
+        ext2: extended basis of shape 2 with k = k2 and its SVD (``extended_basis(basis2,
+            k2, decompose=True)``; needed for ``kind="extended"``).
         kind: ``"standard"`` (heat kernels) or ``"extended"`` (squared heat kernels in
             canonical extended coefficients).
         nn_dtype: dtype of the nearest-neighbour search (`jfmaps.nn_search`).
