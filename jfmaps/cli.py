@@ -358,7 +358,7 @@ def cmd_transfer(args) -> int:
         mesh1, mesh2, f, method=args.method, k1=args.k1, k2=args.k2, p2p_21=p2p,
         settings=None if p2p is not None else _settings(args), approach=args.approach,
         cut=args.cut, eps=args.eps, gamma=args.gamma, steps=args.steps, seed=args.seed,
-        cache_dir=_cache_dir(args),
+        robust=args.robust, cache_dir=_cache_dir(args),
     )
     save_functions(out, res.g)
     report = {"src": str(src), "tgt": str(tgt), "function": str(fpath), "out": str(out),
@@ -441,6 +441,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=MLP_STEPS,
                    help=f"mlp: most training steps per function (default {MLP_STEPS})")
     p.add_argument("--seed", type=int, default=0, help="mlp: random seed of the initialisation")
+    p.add_argument("--robust", type=float, default=0.0,
+                   help="mlp: weight of the map-uncertainty penalty (0: the thesis' fit; 10 helped "
+                        "on poor computed maps and cost 5-8%% of the gain on good ones)")
     p.add_argument("--plot", help="also write a PNG of the (first) function on SRC and its transfer "
                                   "on TGT; needs jfmaps[viz]")
     _add_up_flag(p)

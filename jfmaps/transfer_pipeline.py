@@ -82,6 +82,7 @@ def transfer_meshes(
     gamma: float = DEFAULT_GAMMA,
     steps: int = MLP_STEPS,
     seed: int = 0,
+    robust: float = 0.0,
     cache_dir: str | os.PathLike | None = None,
 ) -> TransferResult:
     """Transfer functions from mesh1 to mesh2.
@@ -100,7 +101,7 @@ def transfer_meshes(
         settings: the matching recipe used when ``p2p_21`` is None.
         approach, cut, eps, gamma: the product method's coefficients
             (`jfmaps.transfer.product_coefficients`).
-        steps, seed: the mlp method's training (`jfmaps.transfer.mlp_transfer`).
+        steps, seed, robust: the mlp method's training (`jfmaps.transfer.mlp_transfer`).
         cache_dir: basis cache folder (None: no cache).
 
     Returns:
@@ -149,7 +150,7 @@ def transfer_meshes(
     t0 = time.perf_counter()
     C_12 = p2p_to_fmap(jax.device_put(p2p_21), basis1, basis2, k1, k2)
     g = np.asarray(transfer(C_12, basis1, basis2, jax.device_put(f), method, approach=approach, cut=cut, eps=eps,
-                            gamma=gamma, steps=steps, seed=seed))
+                            gamma=gamma, steps=steps, seed=seed, robust=robust))
     timings["transfer_s"] = time.perf_counter() - t0
     if not np.isfinite(g).all():
         raise RuntimeError("the transferred functions have non-finite values; check the meshes")

@@ -59,6 +59,7 @@ def test_transfer_with_given_map(files, tmp_path, method, capsys):
         (lambda d: np.save(d / "f.npy", np.ones(4344)), ["--p2p", "{far_map}"], "out of range"),
         (lambda d: np.save(d / "f.npy", np.ones(4344)), ["--k1", "5000"], "lower them"),
         (lambda d: np.save(d / "f.npy", np.ones(4344)), ["--method", "mlp", "--steps", "0"], "steps"),
+        (lambda d: np.save(d / "f.npy", np.ones(4344)), ["--method", "mlp", "--robust", "-1"], "robust"),
         (lambda d: np.save(d / "f.npy", np.ones(4344)), ["--out", "{f}"], "is one of the inputs"),
         (lambda d: np.save(d / "f.npy", np.ones(4344)), ["--out", "{txt}"], "name it *.npy"),
         (lambda d: np.save(d / "f.npy", np.ones(4344)), ["--plot", "{f}"], "--plot"),

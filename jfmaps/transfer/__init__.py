@@ -79,7 +79,7 @@ def transfer(
     C_12: jax.Array, basis1: Basis, basis2: Basis, f: jax.Array, method: TransferMethod = "product",
     *, approach: ProductApproach = "uncertainty", cut: float = DEFAULT_CUT, eps: float = 1e-3,
     gamma: float = DEFAULT_GAMMA, floor: float = DEFAULT_FLOOR, steps: int = MLP_STEPS, seed: int = 0,
-    progress: bool | None = None,
+    robust: float = 0.0, progress: bool | None = None,
 ) -> jax.Array:
     """Transfer functions f (n1,) or (n1, q) of shape 1 to shape 2 through C_12 (k2, k1).
 
@@ -93,7 +93,8 @@ def transfer(
             ch. 4; the fitted networks are dropped here: call `mlp_transfer` to keep them).
         approach, cut, eps, gamma, floor: the product method's coefficients
             (`product_coefficients`).
-        steps, seed, progress: the mlp method's training (`mlp_transfer`).
+        steps, seed, robust, progress: the mlp method's training (`mlp_transfer`; robust
+            = 10 helps on doubtful maps, bench/RESULTS.md).
 
     Returns:
         (n2,) or (n2, q) functions on shape 2, in the order of f's columns.
@@ -109,5 +110,6 @@ def transfer(
         ext1, ext2 = extended_basis(basis1, k1, decompose), extended_basis(basis2, k2)
         return product_transfer(C_12, ext1, ext2, f, approach, cut, eps, gamma, floor)
     if method == "mlp":
-        return mlp_transfer(C_12, basis1, basis2, f, steps=steps, seed=seed, progress=progress)[0]
+        return mlp_transfer(C_12, basis1, basis2, f, steps=steps, seed=seed, robust=robust,
+                            progress=progress)[0]
     raise ValueError(f"method must be 'standard', 'product' or 'mlp', got {method!r}")
