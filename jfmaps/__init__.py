@@ -24,7 +24,14 @@ from .descriptors import (
 from .evaluate import Correspondence, GeodesicErrors, error_curve, geodesic_errors, transfer_error
 from .fmap import descriptor_term, laplacian_mask, laplacian_term, solve_standard, standard_energy
 from .io import read_landmarks, read_p2p, read_vts, write_p2p
-from .laplacian import IntrinsicTriangulation, cotangent_stiffness, intrinsic_delaunay, laplacian, lumped_mass
+from .laplacian import (
+    IntrinsicTriangulation,
+    cotangent_stiffness,
+    intrinsic_delaunay,
+    laplacian,
+    lumped_mass,
+    tufted_delaunay,
+)
 from .mesh import Mesh, MeshError, MeshReport, MeshWarning, load_mesh, normalize_mesh, save_mesh, validate_mesh
 from .pipeline import MatchResult, MatchSettings, constant_column, fit_fmap, match
 from .refine import icp_refine, orthonormal_projection, zoomout_refine
@@ -64,6 +71,7 @@ __all__ = [
     "icp_refine",
     "laplacian",
     "intrinsic_delaunay",
+    "tufted_delaunay",
     "IntrinsicTriangulation",
     "laplacian_mask",
     "laplacian_term",

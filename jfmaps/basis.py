@@ -134,9 +134,11 @@ def compute_basis(
         mesh: the mesh (validated beforehand, e.g. by `load_mesh`).
         k: number of eigenpairs, 1 <= k <= n.
         mass: ``"barycentric"`` (default, the thesis) or ``"voronoi"`` (original MATLAB).
-        triangulation: ``"mesh"`` (default) or ``"intrinsic_delaunay"``: the cotangent
+        triangulation: ``"mesh"`` (default), ``"intrinsic_delaunay"``: the cotangent
             Laplacian of the intrinsic Delaunay triangulation, non-negative weights on
-            meshes with obtuse or sliver triangles (`jfmaps.laplacian`).
+            meshes with obtuse or sliver triangles, or ``"tufted"``: the same on Sharp &
+            Crane's tufted cover, which also accepts non-manifold edges
+            (`jfmaps.laplacian`).
         sigma: shift; default ``-1e-2 / area`` (scale-invariant). On failure the solver is
             retried once with a shift ten times larger.
         cache_dir: where to keep computed bases, keyed by a hash of the vertices, faces

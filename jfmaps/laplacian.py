@@ -11,13 +11,21 @@ measured along the surface) until every edge is Delaunay, so that every weight
 ``cot a_ij + cot b_ij`` is non-negative: the Laplacian then obeys a discrete maximum
 principle however obtuse or sliver-shaped the input triangles are, and its eigenpairs live
 on the same vertices. Mass is computed from the intrinsic triangles (same total area).
+``"tufted"`` does the same on the tufted cover of Sharp & Crane, which also accepts edges
+in more than two faces and inconsistently oriented faces: every face is doubled (front and
+back), the copies are glued around each edge in the radial order of the faces, so that
+every edge of the cover has exactly two faces, the edge lengths are mollified (so that
+degenerate triangles become valid ones) and the cover is flipped to intrinsic Delaunay;
+W and A are halved (the cover covers the surface twice). On an edge-manifold mesh without
+degenerate triangles it gives the intrinsic Delaunay Laplacian.
 
 References: Pinkall & Polthier 1993 (cotangent formula); Meyer, Desbrun, Schroeder & Barr,
 "Discrete differential-geometry operators for triangulated 2-manifolds", 2003 (mixed
 Voronoi areas); Bobenko & Springborn, "A discrete Laplace-Beltrami operator for simplicial
 surfaces", 2007, and Fisher, Springborn, Schroeder & Bobenko, "An algorithm for the
 construction of intrinsic Delaunay triangulations with applications to digital geometry
-processing", 2007 (intrinsic Delaunay by edge flips).
+processing", 2007 (intrinsic Delaunay by edge flips); Sharp & Crane, "A Laplacian for
+nonmanifold triangle meshes", SGP 2020 (tufted cover, intrinsic mollification).
 """
 
 from __future__ import annotations
@@ -35,15 +43,17 @@ __all__ = [
     "TriangulationKind",
     "IntrinsicTriangulation",
     "intrinsic_delaunay",
+    "tufted_delaunay",
     "cotangent_stiffness",
     "lumped_mass",
     "laplacian",
 ]
 
 MassType = Literal["barycentric", "voronoi"]
-TriangulationKind = Literal["mesh", "intrinsic_delaunay"]
+TriangulationKind = Literal["mesh", "intrinsic_delaunay", "tufted"]
 
 _DELAUNAY_TOL = 1e-12  # an edge is Delaunay when cot a + cot b >= -tol (cocircular ties)
+MOLLIFY_RTOL = 1e-5  # Sharp & Crane's mollification, relative to the mean edge length
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,11 +64,14 @@ class IntrinsicTriangulation:
         faces: (m, 3) int vertex indices; an edge may join the same two vertices twice.
         sq_lengths: (m, 3) float64, squared length of the edge opposite each corner.
         n_flips: edge flips made from the input triangulation.
+        sheets: how many times the triangles cover the surface (1; 2 for the tufted
+            cover): areas and cotangent weights are divided by it.
     """
 
     faces: np.ndarray
     sq_lengths: np.ndarray
     n_flips: int
+    sheets: int = 1
 
 
 def _areas_cots(sq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -91,8 +104,8 @@ def _halfedge_twins(faces: np.ndarray, n: int) -> np.ndarray:
     if counts.max(initial=0) > 2:
         raise MeshError(
             f"{int((counts > 2).sum())} edges lie in more than two faces: the intrinsic "
-            "Delaunay Laplacian needs an edge-manifold mesh; repair it or use "
-            "triangulation='mesh'"
+            "Delaunay Laplacian needs an edge-manifold mesh; use triangulation='tufted' "
+            "(Sharp & Crane's cover accepts them), repair it or use triangulation='mesh'"
         )
     twin = np.full(key.size, -1, dtype=np.int64)
     pair = starts[counts == 2]
@@ -101,7 +114,7 @@ def _halfedge_twins(faces: np.ndarray, n: int) -> np.ndarray:
         raise MeshError(
             f"{int((u[h0] == u[h1]).sum())} edges are traversed in the same direction by "
             "both of their faces: the faces are not consistently oriented; reorient them "
-            "(e.g. trimesh's fix_normals) or use triangulation='mesh'"
+            "(e.g. trimesh's fix_normals) or use triangulation='tufted' or 'mesh'"
         )
     twin[h0], twin[h1] = h1, h0
     return twin
@@ -131,8 +144,17 @@ def intrinsic_delaunay(mesh: Mesh, max_flips: int | None = None) -> IntrinsicTri
         >>> tri = intrinsic_delaunay(mesh)  # doctest: +SKIP
         >>> W, A = laplacian(mesh, triangulation="intrinsic_delaunay")  # doctest: +SKIP
     """
-    f, _, cot, sq = _mesh_geometry(mesh)
+    f, _, _, sq = _mesh_geometry(mesh)
     twin = _halfedge_twins(f, mesh.n_vertices)
+    faces, sq, n_flips = _flip_to_delaunay(f, sq, twin, max_flips)
+    return IntrinsicTriangulation(faces=faces, sq_lengths=sq, n_flips=n_flips)
+
+
+def _flip_to_delaunay(f: np.ndarray, sq: np.ndarray, twin: np.ndarray, max_flips: int | None):
+    """Flip the edges of a triangulation given by faces f (m, 3), squared lengths sq (m, 3)
+    and half-edge twins (m * 3,) (`_halfedge_twins`' convention) until every edge is
+    Delaunay. Returns the new faces, squared lengths and the number of flips."""
+    _, cot = _areas_cots(sq)
     cot_flat = cot.ravel()
     interior = np.flatnonzero(twin >= 0)
     bad = interior[(interior < twin[interior]) & (cot_flat[interior] + cot_flat[twin[interior]] < -_DELAUNAY_TOL)]
@@ -192,32 +214,129 @@ def intrinsic_delaunay(mesh: Mesh, max_flips: int | None = None) -> IntrinsicTri
         if n_flips > max_flips:
             raise MeshError(f"intrinsic Delaunay flipping did not finish within {max_flips} flips")
         stack.extend((fb, fb + 2, gb, gb + 1))
-    return IntrinsicTriangulation(
-        faces=np.asarray(F, dtype=np.int64).reshape(-1, 3),
-        sq_lengths=np.asarray(L, dtype=np.float64).reshape(-1, 3),
-        n_flips=n_flips,
-    )
+    return (np.asarray(F, dtype=np.int64).reshape(-1, 3), np.asarray(L, dtype=np.float64).reshape(-1, 3),
+            n_flips)
+
+
+def _mollify(sq: np.ndarray, rtol: float) -> np.ndarray:
+    """Intrinsic mollification (Sharp & Crane 2020, sec. 4.5): add the smallest epsilon to
+    every edge length such that each triangle satisfies the triangle inequality with
+    margin ``delta = rtol * mean edge length``. sq: (m, 3) squared lengths."""
+    length = np.sqrt(sq)
+    delta = rtol * length.mean()
+    slack = np.roll(length, -1, axis=1) + np.roll(length, -2, axis=1) - length  # l_j + l_k - l_i
+    eps = max(0.0, float(np.max(delta - slack, initial=-np.inf)))
+    return (length + eps) ** 2
+
+
+def _tufted_cover(mesh: Mesh, mollify: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The tufted cover (Sharp & Crane 2020, sec. 4.3): faces (2m, 3) (each face, then
+    each face reversed), mollified squared lengths (2m, 3) and half-edge twins (6m,).
+
+    Around each edge, the faces are sorted by the angle of their opposite vertex about the
+    edge; the copy of face i whose normal points to increasing angle is glued to the copy
+    of face i+1 whose normal points back (cyclically), so each cover edge has two faces
+    (a boundary edge glues a face's front to its back). Faces with a repeated vertex are
+    left out."""
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 2] != f[:, 0])]
+    m, n = f.shape[0], mesh.n_vertices
+    p = v[f]
+    e = np.roll(p, -2, axis=1) - np.roll(p, -1, axis=1)  # edge opposite corner c: c+1 -> c+2
+    sq = _mollify(np.einsum("mci,mci->mc", e, e), mollify)
+    swap = np.array([1, 0, 2])  # corner c of a face is corner swap[c] of its reversed copy
+    faces = np.concatenate([f, f[:, swap]])
+    sq_cover = np.concatenate([sq, sq[:, swap]])
+
+    u = np.roll(f, -1, axis=1).ravel()  # front half-edge 3 i + c runs u -> w
+    w = np.roll(f, -2, axis=1).ravel()
+    opp = f.ravel()
+    lo, hi = np.minimum(u, w), np.maximum(u, w)
+    axis = v[hi] - v[lo]
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    r = v[opp] - v[lo]
+    r -= np.einsum("hi,hi->h", r, axis)[:, None] * axis
+    key = lo * n + hi
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    starts = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
+    counts = np.diff(np.r_[starts, ks.size])
+    group_start = np.repeat(starts, counts)  # per sorted position
+    ref = r[order][starts]
+    ref = np.repeat(ref / np.linalg.norm(ref, axis=1, keepdims=True), counts, axis=0)
+    b2 = np.cross(axis[order], ref)
+    angle = np.arctan2(np.einsum("hi,hi->h", r[order], b2), np.einsum("hi,hi->h", r[order], ref))
+    order = order[np.lexsort((angle, ks))]  # by edge, then by angle about lo -> hi
+
+    front = order
+    back = 3 * (m + front // 3) + swap[front % 3]
+    forward = u[front] < w[front]  # the front copy runs lo -> hi: its normal faces + angle
+    plus = np.where(forward, front, back)
+    minus = np.where(forward, back, front)
+    pos = np.arange(order.size)
+    nxt = group_start + (pos - group_start + 1) % np.repeat(counts, counts)
+    twin = np.empty(6 * m, dtype=np.int64)
+    twin[plus] = minus[nxt]
+    twin[minus[nxt]] = plus
+    return faces, sq_cover, twin
+
+
+def tufted_delaunay(
+    mesh: Mesh, mollify: float = MOLLIFY_RTOL, max_flips: int | None = None
+) -> IntrinsicTriangulation:
+    """Intrinsic Delaunay triangulation of the tufted cover of a mesh (Sharp & Crane,
+    "A Laplacian for nonmanifold triangle meshes", SGP 2020; module docstring).
+
+    Accepts what `intrinsic_delaunay` refuses: edges in more than two faces, inconsistent
+    orientation, degenerate (zero-area) triangles. The result covers the surface twice
+    (``sheets=2``).
+
+    Args:
+        mesh: any triangle mesh (faces with a repeated vertex are left out).
+        mollify: mollification margin relative to the mean edge length (0: none).
+        max_flips: safety limit (default 50 x the number of cover edges).
+
+    Returns:
+        `IntrinsicTriangulation` with 2 m faces and ``sheets=2``.
+
+    Raises:
+        MeshError: the flip limit.
+
+    Example:
+        >>> W, A = laplacian(mesh, triangulation="tufted")  # doctest: +SKIP
+    """
+    faces, sq, twin = _tufted_cover(mesh, mollify)
+    faces, sq, n_flips = _flip_to_delaunay(faces, sq, twin, max_flips)
+    return IntrinsicTriangulation(faces=faces, sq_lengths=sq, n_flips=n_flips, sheets=2)
 
 
 def _face_geometry(mesh: Mesh, triangulation: TriangulationKind = "mesh"):
     """Faces of positive area, their areas and the cotangents of their corner angles, on
-    the mesh's triangles or its intrinsic Delaunay triangulation.
+    the mesh's triangles, its intrinsic Delaunay triangulation or its tufted cover.
 
     Returns:
         faces (m', 3), areas (m',), cot (m', 3) where cot[:, c] is the cotangent of the
         angle at corner c, and sq (m', 3) the squared length of the edge opposite corner c.
+        On the tufted cover, areas and cotangents are divided by its 2 sheets, so that
+        the stiffness and mass built from them are those of the surface.
 
     Raises:
         ValueError: unknown triangulation.
     """
     if triangulation == "mesh":
         return _mesh_geometry(mesh)
-    if triangulation != "intrinsic_delaunay":
-        raise ValueError(f"unknown triangulation {triangulation!r}; use 'mesh' or 'intrinsic_delaunay'")
-    tri = intrinsic_delaunay(mesh)
+    if triangulation == "intrinsic_delaunay":
+        tri = intrinsic_delaunay(mesh)
+    elif triangulation == "tufted":
+        tri = tufted_delaunay(mesh)
+    else:
+        raise ValueError(
+            f"unknown triangulation {triangulation!r}; use 'mesh', 'intrinsic_delaunay' or 'tufted'"
+        )
     areas, cot = _areas_cots(tri.sq_lengths)
     keep = areas > 0
-    return tri.faces[keep], areas[keep], cot[keep], tri.sq_lengths[keep]
+    return tri.faces[keep], areas[keep] / tri.sheets, cot[keep] / tri.sheets, tri.sq_lengths[keep]
 
 
 def _mesh_geometry(mesh: Mesh):
@@ -243,7 +362,8 @@ def cotangent_stiffness(mesh: Mesh, triangulation: TriangulationKind = "mesh") -
 
     Args:
         mesh: the mesh.
-        triangulation: ``"mesh"`` or ``"intrinsic_delaunay"`` (module docstring).
+        triangulation: ``"mesh"``, ``"intrinsic_delaunay"`` or ``"tufted"`` (module
+            docstring).
 
     Example:
         >>> W = cotangent_stiffness(mesh)  # doctest: +SKIP
@@ -271,7 +391,8 @@ def lumped_mass(
 
     Args:
         mesh: the mesh.
-        triangulation: ``"mesh"`` or ``"intrinsic_delaunay"`` (module docstring).
+        triangulation: ``"mesh"``, ``"intrinsic_delaunay"`` or ``"tufted"`` (module
+            docstring).
         kind: ``"barycentric"``: one third of the area of each adjacent triangle (the
             thesis' choice). ``"voronoi"``: mixed Voronoi areas of Meyer et al. 2003 (the
             original MATLAB code's choice): the Voronoi region inside non-obtuse triangles,
@@ -306,7 +427,8 @@ def laplacian(
     mesh: Mesh, mass: MassType = "barycentric", triangulation: TriangulationKind = "mesh"
 ) -> tuple[sp.csr_matrix, np.ndarray]:
     """Stiffness W and lumped mass diagonal of a mesh: ``(cotangent_stiffness, lumped_mass)``
-    on the same triangulation (``"mesh"`` or ``"intrinsic_delaunay"``, computed once).
+    on the same triangulation (``"mesh"``, ``"intrinsic_delaunay"`` or ``"tufted"``,
+    computed once).
 
     Raises:
         MeshError: if a vertex gets zero mass (it lies in no triangle of positive area),

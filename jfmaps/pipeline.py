@@ -97,9 +97,11 @@ class MatchSettings:
             constants), as the thesis' theorem 2.4.2 assumes.
         adjoint: use the adjoint conversion to a point map.
         mass: lumped mass, ``"barycentric"`` or ``"voronoi"``.
-        triangulation: Laplacian on the mesh's triangles (``"mesh"``) or on its intrinsic
+        triangulation: Laplacian on the mesh's triangles (``"mesh"``), on its intrinsic
             Delaunay triangulation (``"intrinsic_delaunay"``, for obtuse or sliver
-            triangles; `jfmaps.laplacian`).
+            triangles) or on the intrinsic Delaunay triangulation of its tufted cover
+            (``"tufted"``, Sharp & Crane 2020: the same, and non-manifold edges are
+            accepted; `jfmaps.laplacian`).
         search: precision of the nearest-neighbour searches that make point maps (inside
             ZoomOut and the final map): ``"float32"`` (default; twice the speed on a CPU,
             same errors on the bench, near-ties may resolve differently) or ``"float64"``.

@@ -138,3 +138,76 @@ def test_intrinsic_delaunay_refuses_non_manifold_and_misoriented_meshes():
         intrinsic_delaunay(misoriented)
     with pytest.raises(ValueError, match="triangulation"):
         cotangent_stiffness(misoriented, "delaunay")
+
+
+# --- tufted cover (Sharp & Crane 2020) ----------------------------------------------
+
+
+def _sphere_with_fins(sphere, n_fins=3):
+    """The sphere with ``n_fins`` extra triangles, each on an edge of the sphere (which
+    then lies in three faces), and one duplicated face."""
+    from jfmaps.mesh import make_mesh
+
+    v, f = np.asarray(sphere.vertices), np.asarray(sphere.faces)
+    new_v, new_f = [v], [f, f[:1]]
+    for i in range(n_fins):
+        a, b, c = f[10 * i + 5]
+        tip = 0.5 * (v[a] + v[b]) * 1.3
+        new_v.append(tip[None])
+        new_f.append(np.array([[a, b, v.shape[0] + i]]))
+    return make_mesh(np.vstack(new_v), np.vstack(new_f))
+
+
+def test_tufted_equals_intrinsic_delaunay_on_a_manifold_mesh(sample_pair):
+    """The wolf is edge-manifold: its tufted cover is two sheets, each flipped to the same
+    intrinsic Delaunay triangulation (about 2,300 negative weights removed)."""
+    from jfmaps import tufted_delaunay
+
+    mesh = sample_pair.mesh1
+    Wi = cotangent_stiffness(mesh, "intrinsic_delaunay")
+    Wt = cotangent_stiffness(mesh, "tufted")
+    assert abs(cotangent_stiffness(mesh) - Wi).max() > 1e-3 * abs(Wi).max()  # flips happened
+    assert abs(Wt - Wi).max() < 1e-10 * abs(Wi).max()
+    for kind in ("barycentric", "voronoi"):
+        np.testing.assert_allclose(lumped_mass(mesh, kind, "tufted"), lumped_mass(mesh, kind, "intrinsic_delaunay"),
+                                   rtol=1e-10)
+    tri = tufted_delaunay(mesh)
+    assert tri.sheets == 2 and tri.faces.shape[0] == 2 * mesh.n_faces
+
+
+def test_tufted_laplacian_on_non_manifold_edges(sphere):
+    from jfmaps import MeshError, compute_basis, intrinsic_delaunay
+    from jfmaps.mesh import face_areas
+
+    mesh = _sphere_with_fins(sphere)
+    with pytest.raises(MeshError, match="more than two faces"):
+        intrinsic_delaunay(mesh)
+    W = cotangent_stiffness(mesh, "tufted")
+    A = lumped_mass(mesh, triangulation="tufted")
+    n = mesh.n_vertices
+    assert abs(W - W.T).max() < 1e-12 * abs(W).max()
+    assert np.abs(W @ np.ones(n)).max() < 1e-10 * abs(W).max()
+    assert (sp.triu(W, 1).data <= 1e-12 * abs(W).max()).all()  # Delaunay: no negative weight
+    assert A.min() > 0 and A.sum() == pytest.approx(face_areas(mesh).sum(), rel=1e-12)
+    basis = compute_basis(mesh, 12, triangulation="tufted")
+    assert np.isfinite(basis.evecs).all() and abs(basis.evals[0]) < 1e-8 and basis.evals[1] > 1e-3
+    gram = basis.evecs.T @ (basis.mass[:, None] * basis.evecs)
+    np.testing.assert_allclose(gram, np.eye(12), atol=1e-8)
+
+
+def test_tufted_laplacian_on_an_anisotropic_scape_mesh():
+    """mesh055 of scape_a has non-manifold edges and a duplicate face: the tufted
+    eigenbasis exists and its low spectrum is close to the plain cotangent one."""
+    import warnings
+
+    from jfmaps import compute_basis
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        mesh = load_mesh(shared_path("bench/scape_a/mesh055.off"))
+    W = cotangent_stiffness(mesh, "tufted")
+    assert abs(W - W.T).max() < 1e-12 * abs(W).max()
+    assert lumped_mass(mesh, triangulation="tufted").sum() == pytest.approx(mesh.area, rel=1e-10)
+    ev = compute_basis(mesh, 10, triangulation="tufted").evals[1:]
+    ev0 = compute_basis(mesh, 10).evals[1:]
+    assert np.max(np.abs(ev - ev0) / ev0) < 0.02
