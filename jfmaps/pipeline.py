@@ -38,11 +38,13 @@ from .laplacian import MassType, TriangulationKind
 from .mesh import Mesh, normalize_mesh
 from .refine import icp_refine, zoomout_refine
 from .sampling import farthest_point_sampling
+from .select import orientation_score, select_candidate, spectral_defect
 from .spectral import Basis, project, truncate
 
 __all__ = [
     "MatchSettings",
     "MatchResult",
+    "DEFAULT_CANDIDATES",
     "match",
     "fit_fmap",
     "build_problem",
@@ -61,6 +63,9 @@ PrecisionKind = Literal["float32", "float64"]
 FULL_ZOOMOUT_MAX_VERTICES = 15_000  # above this, the default ZoomOut runs on samples
 FAST_ZOOMOUT_SAMPLES = 2_000
 COMPRESS_MIN_DESCRIPTORS = 32  # the default compression of descriptor pairs starts here
+# further (w_comm, w_orient) of the default recipe (solver "comm"); chosen on all bench
+# sets (README, "Defaults of jfmaps match and why")
+DEFAULT_CANDIDATES = ((0.1, 1e-3),)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -111,6 +116,12 @@ class MatchSettings:
             False (needed for per-descriptor weights) or None (default): on from
             `COMPRESS_MIN_DESCRIPTORS` descriptors (below it the rank is close to their
             number in float64, and the skipping costs compile time: 0.4 s at 20 WKS).
+        candidates: further ``(w_comm, w_orient)`` pairs: the map is also fitted and
+            refined with each (one vmapped solve and refinement), and the candidate with
+            the best ground-truth-free scores is kept (`jfmaps.select.select_candidate`:
+            the smallest spectral defect among those the orientation score does not call
+            left-right swapped). ``()``: only ``(w_comm, w_orient)``. None (default):
+            `DEFAULT_CANDIDATES` for ``solver="comm"``, ``()`` for ``"std"``.
     """
 
     k: int = 30
@@ -136,6 +147,7 @@ class MatchSettings:
     triangulation: TriangulationKind = "mesh"
     search: PrecisionKind = "float32"
     compress: bool | None = None
+    candidates: tuple[tuple[float, float], ...] | None = None
 
     def __post_init__(self):
         sub = self.zoomout_subsample
@@ -158,6 +170,25 @@ class MatchSettings:
         weights = {n: getattr(self, n) for n in ("w_desc", "w_lap", "w_comm", "w_orient")}
         if not all(w >= 0 for w in weights.values()) or self.w_desc + self.w_lap + self.w_comm <= 0:
             raise ValueError(f"weights must be non-negative and not all zero, got {weights}")
+        cands = self.candidates
+        if cands is not None:
+            ok = isinstance(cands, tuple) and all(
+                isinstance(c, tuple) and len(c) == 2 and all(isinstance(w, (int, float)) and w >= 0 for w in c)
+                for c in cands)
+            if not ok:
+                raise ValueError(
+                    f"candidates must be a tuple of (w_comm, w_orient) pairs of non-negative numbers, "
+                    f"got {cands!r}")
+            if cands and self.solver != "comm":
+                raise ValueError("candidate weights need solver='comm'; use candidates=() with 'std'")
+
+    @property
+    def weight_candidates(self) -> tuple[tuple[float, float], ...]:
+        """All ``(w_comm, w_orient)`` pairs the recipe fits: the settings' own first."""
+        extra = self.candidates
+        if extra is None:
+            extra = DEFAULT_CANDIDATES if self.solver == "comm" else ()
+        return ((self.w_comm, self.w_orient),) + tuple(extra)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -173,6 +204,9 @@ class MatchResult:
         timings: wall times in seconds per stage: basis_s, descr_s, fit_s, refine_s,
             p2p_s, total_s (compilation included on a first call).
         settings: the `MatchSettings` used.
+        selection: with several weight candidates, ``{"weights": [(w_comm, w_orient),
+            ...], "orientation": [...], "defect": [...], "chosen": i}`` (the scores of
+            `jfmaps.select`, one per candidate); None with one.
     """
 
     p2p_21: np.ndarray
@@ -182,6 +216,7 @@ class MatchResult:
     basis2: Basis
     timings: dict
     settings: MatchSettings
+    selection: dict | None = None
 
 
 def _check_landmarks(landmarks, n1: int, n2: int) -> np.ndarray | None:
@@ -326,6 +361,33 @@ def _refine_stage(C_12, basis1: Basis, basis2: Basis, sub1, sub2, settings: Matc
 
 
 @partial(jax.jit, static_argnames=("settings",))
+def _fit_candidates(basis1, basis2, descr1, descr2, comm, orient, settings: MatchSettings, geom1, geom2):
+    """C_12 (c, k, k) for each candidate weight pair (comm, orient: (c,)), one problem
+    and a vmapped solve; also the problem's orientation operators (for the scores)."""
+    problem = build_problem(basis1, basis2, descr1, descr2, settings, geom1, geom2)
+
+    def solve(wc, wo):
+        return solve_fmap(problem, FmapWeights(desc=settings.w_desc, lap=settings.w_lap, comm=wc, orient=wo))
+
+    C, info = jax.vmap(solve)(comm, orient)
+    return C, info, problem.O1, problem.O2
+
+
+@partial(jax.jit, static_argnames=("settings",))
+def _select_stage(C_12, basis1: Basis, basis2: Basis, sub1, sub2, O1, O2, settings: MatchSettings):
+    """Refine each candidate C_12 (c, k, k), score it (`jfmaps.select`) and pick one.
+
+    Returns:
+        the refined candidates, their orientation scores (c,), spectral defects (c,) and
+        the chosen index."""
+    refined = jax.vmap(lambda C: _refine_stage(C, basis1, basis2, sub1, sub2, settings))(C_12)
+    k = refined.shape[-1]
+    orient = jax.vmap(lambda C: orientation_score(C, O1, O2))(refined)
+    defect = jax.vmap(lambda C: spectral_defect(C, basis1.evals[:k], basis2.evals[:k]))(refined)
+    return refined, orient, defect, select_candidate(orient, defect)
+
+
+@partial(jax.jit, static_argnames=("settings",))
 def _p2p_stage(C_12, basis1: Basis, basis2: Basis, settings: MatchSettings) -> jax.Array:
     return fmap_to_p2p(C_12, basis1, basis2, adjoint=settings.adjoint, nn_dtype=jnp.dtype(settings.search))
 
@@ -344,9 +406,11 @@ def match(
     Steps: scale both meshes to unit area; eigenbases of size
     ``max(k_descr, k, k_final if ZoomOut)``; descriptors (WKS/HKS, normalised, plus
     landmark kernels if given); exact solve of the map energy at size k (by default the
-    full energy with descriptor commutativity and orientation, thesis ch. 2); refinement
-    (by default ZoomOut to k_final, or ICP, or none); conversion to a point map by nearest
-    neighbours in the spectral embedding.
+    full energy with descriptor commutativity and orientation, thesis ch. 2), at each
+    ``(w_comm, w_orient)`` of ``settings.weight_candidates``; refinement (by default
+    ZoomOut to k_final, or ICP, or none) of each; with several candidates, the one with
+    the best ground-truth-free scores (`jfmaps.select`); conversion to a point map by
+    nearest neighbours in the spectral embedding.
 
     Args:
         mesh1: source shape (shape 1).
@@ -413,20 +477,36 @@ def match(
     timings["descr_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    C_12, info = jax.block_until_ready(fit_fmap(basis1, basis2, descr[0], descr[1], settings, *geoms))
-    if info is not None and not bool(info.converged):
+    candidates = settings.weight_candidates
+    if len(candidates) == 1:
+        C_12, info = jax.block_until_ready(fit_fmap(basis1, basis2, descr[0], descr[1], settings, *geoms))
+    else:
+        comm, orient = (jnp.asarray(w, basis1.evecs.dtype) for w in zip(*candidates))
+        C_all, info, O1, O2 = jax.block_until_ready(
+            _fit_candidates(basis1, basis2, descr[0], descr[1], comm, orient, settings, *geoms))
+    if info is not None and not bool(jnp.all(info.converged)):
         raise RuntimeError(
-            f"the map solver did not converge (relative residual {float(info.residual):.2e} "
-            f"after {int(info.iterations)} iterations); lower k or the weights' spread"
+            f"the map solver did not converge (relative residual {float(jnp.max(info.residual)):.2e} "
+            f"after {int(jnp.max(info.iterations))} iterations); lower k or the weights' spread"
         )
-    _check_finite("the functional map", C_12)
+    _check_finite("the functional map", C_12 if len(candidates) == 1 else C_all)
     timings["fit_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     subs = [None, None]
     if n_samples:
         subs = [farthest_point_sampling(_to_device(m.vertices), n) for m, n in zip(unit, samples)]
-    C_12 = jax.block_until_ready(_refine_stage(C_12, basis1, basis2, subs[0], subs[1], settings))
+    selection = None
+    if len(candidates) == 1:
+        C_12 = jax.block_until_ready(_refine_stage(C_12, basis1, basis2, subs[0], subs[1], settings))
+    else:
+        refined, orient_s, defect, chosen = jax.block_until_ready(
+            _select_stage(C_all, basis1, basis2, subs[0], subs[1], O1, O2, settings))
+        chosen = int(chosen)
+        C_12 = refined[chosen]
+        info = jax.tree_util.tree_map(lambda x: x[chosen], info)
+        selection = {"weights": [tuple(c) for c in candidates], "orientation": np.asarray(orient_s).tolist(),
+                     "defect": np.asarray(defect).tolist(), "chosen": chosen}
     _check_finite("the refined functional map", C_12)
     timings["refine_s"] = time.perf_counter() - t0
 
@@ -442,4 +522,5 @@ def match(
         basis2=basis2,
         timings=timings,
         settings=settings,
+        selection=selection,
     )

@@ -1,0 +1,89 @@
+"""Ground-truth-free scores of a functional map, to pick the best of several candidate
+maps and to detect left-right swaps (device: pure jax.numpy, jitted).
+
+Two scores, both measured on a refined map:
+
+- `orientation_score`: the orientation operators of Ren et al. 2018 (`jfmaps.fmap`)
+  commute with an orientation-preserving map, ``C O1 = O2 C``, and anti-commute with a
+  reversing one, ``C O1 = -O2 C``. The score ``e+ / (e+ + e-)`` with
+  ``e+- = sum_p ||C O1_p -+ O2_p C||^2`` is near 0 for a preserving map and near 1 for a
+  left-right swap: an intrinsic symmetry of the shape reverses orientation, which no
+  isometry-based energy (Laplacian commutativity, bijectivity) can see.
+- `spectral_defect`: how far a refined map (ZoomOut's output is the functional map of
+  its last point map) is from a functional map of an isometry: ``||C^T C - I||^2`` (area preservation, the bijectivity
+  term of ZoomOut's energy) plus the Laplacian commutativity ``||Lambda2 C - C Lambda1||^2``
+  relative to ``||Lambda||^2``, both per basis function. A map stuck in a wrong basin
+  (a limb sent to another, a twisted torso) folds and stretches, and scores high.
+
+`select_candidate` keeps the candidate with the smallest defect among those the
+orientation score calls preserving (all candidates when none is).
+
+References: Ren, Poulenard, Wonka & Ovsjanikov, "Continuous and orientation-preserving
+correspondences via functional maps", SIGGRAPH Asia 2018; Melzi, Ren, Rodola, Sharma,
+Wonka & Ovsjanikov, "ZoomOut", SIGGRAPH Asia 2019 (the energy ZoomOut decreases).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+__all__ = ["SWAP_THRESHOLD", "orientation_score", "spectral_defect", "select_candidate"]
+
+SWAP_THRESHOLD = 0.5  # orientation scores above it are left-right swaps
+
+
+@jax.jit
+def orientation_score(C_12: jax.Array, O1: jax.Array, O2: jax.Array) -> jax.Array:
+    """Orientation score ``e+ / (e+ + e-)`` in [0, 1] (module docstring).
+
+    Args:
+        C_12: (k2, k1) map; its leading (r2, r1) block is scored, the operators' size.
+        O1: (p, r1, r1) orientation operators of shape 1 (`orientation_operators`).
+        O2: (p, r2, r2) orientation operators of shape 2, built for preserving maps.
+
+    Returns:
+        Scalar: below `SWAP_THRESHOLD` the map preserves orientation, above it the map
+        swaps left and right; 0 without operators (p = 0).
+    """
+    C = C_12[: O2.shape[1], : O1.shape[1]]
+    a = jnp.einsum("ab,pbc->pac", C, O1)
+    b = jnp.einsum("pab,bc->pac", O2, C)
+    e_plus, e_minus = jnp.sum((a - b) ** 2), jnp.sum((a + b) ** 2)
+    total = e_plus + e_minus
+    return jnp.where(total > 0, e_plus / jnp.where(total > 0, total, 1.0), 0.0)
+
+
+@jax.jit
+def spectral_defect(C_12: jax.Array, evals1: jax.Array, evals2: jax.Array) -> jax.Array:
+    """Distance of a refined map from the functional map of an isometry (module doc).
+
+    Args:
+        C_12: (k, k) map, e.g. the output of ZoomOut (the functional map of its last
+            point map).
+        evals1, evals2: (k,) eigenvalues of the unit-area shapes.
+
+    Returns:
+        Scalar ``||C^T C - I||^2 / k + ||Lambda2 C - C Lambda1||^2 / ||Lambda2||^2``.
+    """
+    k = C_12.shape[1]
+    ortho = jnp.sum((C_12.T @ C_12 - jnp.eye(k, dtype=C_12.dtype)) ** 2) / k
+    comm = jnp.sum((evals2[:, None] * C_12 - C_12 * evals1[None, :]) ** 2) / jnp.sum(evals2**2)
+    return ortho + comm
+
+
+@jax.jit
+def select_candidate(orient: jax.Array, defect: jax.Array) -> jax.Array:
+    """Index of the chosen candidate: the smallest ``defect`` among the candidates whose
+    ``orient`` score is below `SWAP_THRESHOLD` (among all when none is).
+
+    Args:
+        orient: (c,) orientation scores.
+        defect: (c,) spectral defects.
+
+    Returns:
+        int scalar in [0, c).
+    """
+    preserving = orient < SWAP_THRESHOLD
+    allowed = jnp.where(jnp.any(preserving), preserving, True)
+    return jnp.argmin(jnp.where(allowed, defect, jnp.inf))

@@ -1,0 +1,92 @@
+"""The ground-truth-free scores of jfmaps.select: the orientation score tells a map from
+its left-right mirror, and the selection keeps the unflipped one."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from conftest import icosphere
+from jfmaps import compute_basis, compute_descriptors, normalize_mesh, p2p_to_fmap
+from jfmaps.fmap import orientation_operators
+from jfmaps.geometry import compute_face_geometry
+from jfmaps.mesh import make_mesh
+from jfmaps.select import SWAP_THRESHOLD, orientation_score, select_candidate, spectral_defect
+from jfmaps.spectral import truncate
+
+
+def _scores(mesh1, mesh2, maps, k=30):
+    """Orientation score and spectral defect of the functional maps (k, k) of point maps
+    p2p_21, with orientation operators of 20 WKS."""
+    unit = [normalize_mesh(m, center=False) for m in (mesh1, mesh2)]
+    bases = [compute_basis(m, 60) for m in unit]
+    ops = []
+    for m, b in zip(unit, bases):
+        f = compute_descriptors(b, "wks", 100, subsample=5)
+        ops.append(orientation_operators(compute_face_geometry(m), truncate(b, k), f))
+    out = []
+    for p2p_21 in maps:
+        C = p2p_to_fmap(jnp.asarray(p2p_21), bases[0], bases[1], k1=k, k2=k)
+        out.append((float(orientation_score(C, *ops)),
+                    float(spectral_defect(C, bases[0].evals[:k], bases[1].evals[:k]))))
+    return np.array(out)
+
+
+def _assert_picks_unflipped(scores):
+    (o_id, d_id), (o_mir, d_mir) = scores
+    assert o_id < SWAP_THRESHOLD < o_mir
+    # the mirror is an isometry too: the isometry score alone could not tell them apart
+    assert abs(d_mir - d_id) < 0.5 * max(d_id, d_mir) + 1e-3
+    for order in ([0, 1], [1, 0]):
+        chosen = int(select_candidate(jnp.asarray(scores[order, 0]), jnp.asarray(scores[order, 1])))
+        assert order[chosen] == 0
+
+
+def test_swap_detector_on_the_wolf_pair(sample_pair):
+    """wolf0 -> wolf1: the ground-truth map and its left-right mirror (pair.gt's mirror map)."""
+    n = sample_pair.mesh2.n_vertices
+    identity = np.arange(n)
+    mirrored = sample_pair.gt.idx1_sym[identity]
+    _assert_picks_unflipped(_scores(sample_pair.mesh1, sample_pair.mesh2, [identity, mirrored]))
+
+
+def test_swap_detector_on_a_synthetic_mirrored_pair():
+    """A bumpy ellipsoid symmetric under x -> -x and a bent copy of it; the identity map
+    and its composite with the mirror."""
+    s = icosphere(3)
+    v = np.asarray(s.vertices) * [1.0, 1.6, 0.8]
+    x, y, z = v.T
+    v1 = v + np.c_[0 * x, 0 * y, 0.4 * np.exp(-((y - 0.8) ** 2 + x**2) / 0.2)]  # a bump on the mirror plane
+    v1[:, 1] += 0.3 * np.exp(-(z - 0.5) ** 2 / 0.1)  # an asymmetry front / back
+    v2 = v1.copy()
+    v2[:, 2] += 0.25 * v1[:, 1] ** 2  # bend, keeps the mirror symmetry
+    m1, m2 = make_mesh(v1, s.faces), make_mesh(v2, s.faces)
+    mirror = np.array([np.argmin(np.sum((v - v[i] * [-1, 1, 1]) ** 2, axis=1)) for i in range(len(v))])
+    assert np.allclose(v1[mirror] * [-1, 1, 1], v1)
+    identity = np.arange(len(v))
+    _assert_picks_unflipped(_scores(m1, m2, [identity, mirror]))
+
+
+def test_orientation_score_without_operators_is_zero():
+    C = jnp.eye(5)
+    assert float(orientation_score(C, jnp.zeros((0, 5, 5)), jnp.zeros((0, 5, 5)))) == 0.0
+
+
+def test_select_candidate_falls_back_to_the_defect_when_all_look_swapped():
+    assert int(select_candidate(jnp.array([0.9, 0.7]), jnp.array([0.2, 0.3]))) == 0
+    assert int(select_candidate(jnp.array([0.9, 0.2, 0.1]), jnp.array([0.0, 0.5, 0.3]))) == 2
+
+
+@pytest.mark.parametrize("bad", [((1.0,),), (("a", 1.0),), ((1.0, -1.0),), [(1.0, 1e-3)]])
+def test_bad_candidates_are_refused(bad):
+    from jfmaps import MatchSettings
+
+    with pytest.raises(ValueError, match="candidates"):
+        MatchSettings(candidates=bad)
+
+
+def test_candidates_need_the_comm_solver():
+    from jfmaps import MatchSettings
+
+    with pytest.raises(ValueError, match="solver='comm'"):
+        MatchSettings(solver="std", orient="none", candidates=((1.0, 0.0),))
+    assert MatchSettings(solver="std", orient="none").weight_candidates == ((1.0, 1e-3),)
