@@ -1,4 +1,5 @@
-"""Helpers shared by the benchmark scripts: timing, the shared data, machine facts."""
+"""Helpers shared by the benchmark scripts: timing, the shared data, machine facts, and
+pyfmaps 1.3.1 (the peer library): its model of a pair and its documented recipe."""
 
 from __future__ import annotations
 
@@ -30,6 +31,39 @@ def median_time(fn, repeats: int) -> tuple[float, object]:
         out = jax.block_until_ready(fn())
         times.append(time.perf_counter() - t0)
     return statistics.median(times), out
+
+
+def pyfmaps_model(mesh1, mesh2):
+    """pyfmaps' ``FunctionalMapping`` of two jfmaps meshes (copied, scaled to unit area by
+    pyfmaps itself, as its recipe does)."""
+    import pyFM.functional
+    import pyFM.mesh
+
+    m1 = pyFM.mesh.TriMesh(mesh1.vertices.copy(), mesh1.faces.copy(), area_normalize=True)
+    m2 = pyFM.mesh.TriMesh(mesh2.vertices.copy(), mesh2.faces.copy(), area_normalize=True)
+    return pyFM.functional.FunctionalMapping(m1, m2)
+
+
+# pyfmaps 1.3.1's documented recipe (its README's quickstart: WKS, descriptor
+# commutativity and orientation), with ZoomOut 30 -> 100 as ours
+PYFMAPS_PREPROCESS = dict(descr_type="WKS", subsample_step=2)
+PYFMAPS_FIT = dict(K=(30, 30), w_descr=1.0, w_lap=1e-1, w_dcomm=1.0, w_orient=1.0)
+
+
+def pyfmaps_recipe(mesh1, mesh2, preprocess=None, fit=None):
+    """A pyfmaps recipe: ``preprocess(**preprocess)``, ``fit(**fit)``, ZoomOut 30 -> 100
+    (nit=14, step=5) and the point map; default: its documented recipe
+    (`PYFMAPS_PREPROCESS`, `PYFMAPS_FIT`).
+
+    Returns:
+        p2p_21 (n2,) and the seconds taken (meshes in memory to point map)."""
+    t0 = time.perf_counter()
+    model = pyfmaps_model(mesh1, mesh2)
+    model.preprocess(**(PYFMAPS_PREPROCESS if preprocess is None else preprocess))
+    model.fit(**(PYFMAPS_FIT if fit is None else fit))
+    C = model.zoomout_refine(nit=14, step=5)
+    p2p = model.get_p2p(FM=C)
+    return p2p, time.perf_counter() - t0
 
 
 def machine() -> str:

@@ -32,7 +32,7 @@ import time
 import warnings
 
 import numpy as np
-from _common import machine, median_time, shared_root
+from _common import machine, median_time, pyfmaps_model, shared_root
 
 import jax
 import jax.numpy as jnp
@@ -171,18 +171,13 @@ def _fit(b1, b2, d1, d2, settings, method, tol):
 
 
 def part_speed(root):
-    import pyFM.functional
-    import pyFM.mesh
-
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         pair = load_shared_pair("bench", "faust_5k", "tr_reg_080", "tr_reg_085", root=root)
-    m1 = pyFM.mesh.TriMesh(pair.mesh1.vertices.copy(), pair.mesh1.faces.copy(), area_normalize=True)
-    m2 = pyFM.mesh.TriMesh(pair.mesh2.vertices.copy(), pair.mesh2.faces.copy(), area_normalize=True)
     W = FmapWeights(desc=1.0, lap=1e-3, comm=1.0)
     rows = []
     for sub in (5, 1):
-        model = pyFM.functional.FunctionalMapping(m1, m2)
+        model = pyfmaps_model(pair.mesh1, pair.mesh2)
         model.preprocess(n_descr=100, descr_type="WKS", subsample_step=sub, k_process=100, k_descr=100)
         b1 = _to_device(pyfm_basis(model.mesh1))
         b2 = _to_device(pyfm_basis(model.mesh2))

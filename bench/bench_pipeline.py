@@ -22,7 +22,7 @@ import time
 import warnings
 
 import numpy as np
-from _common import machine, shared_root
+from _common import machine, pyfmaps_model, shared_root
 
 import jax
 from jfmaps import geodesic_errors, laplacian_mask, load_shared_pair, shared_pairs, standard_energy
@@ -35,13 +35,8 @@ def run_pyfmaps(mesh1, mesh2, k: int, w_lap_ours: float, evals1, evals2):
     (factr=1e7, pgtol=1e-5) and at a tight one (factr=1e2, pgtol=1e-12).
 
     Returns ({tol: (p2p_21, C_12, seconds)}, preprocessing seconds, the pyFM meshes)."""
-    import pyFM.functional
-    import pyFM.mesh
-
     t0 = time.perf_counter()
-    m1 = pyFM.mesh.TriMesh(mesh1.vertices.copy(), mesh1.faces.copy(), area_normalize=True)
-    m2 = pyFM.mesh.TriMesh(mesh2.vertices.copy(), mesh2.faces.copy(), area_normalize=True)
-    model = pyFM.functional.FunctionalMapping(m1, m2)
+    model = pyfmaps_model(mesh1, mesh2)
     model.preprocess(n_descr=100, descr_type="WKS", subsample_step=5, k_process=100, k_descr=100)
     t_pre = time.perf_counter() - t0
     S = float(np.sum(np.asarray(laplacian_mask(evals1[:k], evals2[:k]))))

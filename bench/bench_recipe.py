@@ -32,7 +32,7 @@ import time
 import warnings
 
 import numpy as np
-from _common import machine, median_time, shared_root
+from _common import machine, median_time, pyfmaps_recipe, shared_root
 
 import jax
 import jax.numpy as jnp
@@ -50,19 +50,9 @@ from jfmaps.pipeline import _to_device
 from jfmaps.refine import zoomout_refine
 
 
-def pyfmaps_recipe(mesh1, mesh2):
-    import pyFM.functional
-    import pyFM.mesh
-
-    t0 = time.perf_counter()
-    m1 = pyFM.mesh.TriMesh(mesh1.vertices.copy(), mesh1.faces.copy(), area_normalize=True)
-    m2 = pyFM.mesh.TriMesh(mesh2.vertices.copy(), mesh2.faces.copy(), area_normalize=True)
-    model = pyFM.functional.FunctionalMapping(m1, m2)
-    model.preprocess(n_descr=100, descr_type="WKS", subsample_step=5, k_process=200)
-    model.fit(K=(30, 30))
-    C = model.zoomout_refine(nit=14, step=5)
-    p2p = model.get_p2p(FM=C)
-    return p2p, time.perf_counter() - t0
+# the recipe of issue 5's table: pyfmaps' default weights, no orientation term
+PYFMAPS_ISSUE5 = dict(preprocess=dict(n_descr=100, descr_type="WKS", subsample_step=5, k_process=200),
+                      fit=dict(K=(30, 30)))
 
 
 def part_accuracy(root):
@@ -80,7 +70,7 @@ def part_accuracy(root):
             res = match(pair.mesh1, pair.mesh2, refine="zoomout")
             t_ours = time.perf_counter() - t0
             e_ours = geodesic_errors(pair.mesh1, res.p2p_21, pair.gt)
-            p2p_py, t_py = pyfmaps_recipe(pair.mesh1, pair.mesh2)
+            p2p_py, t_py = pyfmaps_recipe(pair.mesh1, pair.mesh2, **PYFMAPS_ISSUE5)
             e_py = geodesic_errors(pair.mesh1, p2p_py, pair.gt)
             summary.setdefault(set_name, []).append(
                 (e_ours.mean, e_ours.mean_sym, e_py.mean, e_py.mean_sym, e_ours.flipped, e_py.flipped,

@@ -69,9 +69,27 @@ def _add_match_flags(p: argparse.ArgumentParser) -> None:
                         "triangulation (robust to obtuse and sliver triangles)")
     p.add_argument("--search", choices=get_args(PrecisionKind), default=d.search,
                    help=f"precision of the point-map searches (default {d.search})")
+    p.add_argument("--candidates", type=_candidates,
+                   help="further W_COMM:W_ORIENT pairs, comma-separated, fitted and refined besides "
+                        "--w-comm/--w-orient, the best kept by ground-truth-free scores; 'none' for "
+                        "one fit (default: the recipe's, jfmaps.pipeline.DEFAULT_CANDIDATES)")
     p.add_argument("--landmarks", help="file of landmark pairs: 'src_index tgt_index' per line, 0-based")
     p.add_argument("--no-cache", action="store_true", help="do not read or write the basis cache")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
+
+def _candidates(text: str) -> tuple[tuple[float, float], ...]:
+    """``--candidates``: 'none' or 'W_COMM:W_ORIENT,...'."""
+    if text.strip().lower() == "none":
+        return ()
+    try:
+        pairs = [tuple(float(w) for w in item.split(":")) for item in text.split(",")]
+    except ValueError:
+        pairs = [()]
+    if any(len(p) != 2 for p in pairs):
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not 'none' or a comma-separated list of W_COMM:W_ORIENT, e.g. 0.1:1e-3")
+    return tuple(pairs)
 
 
 def _settings(args):
@@ -98,6 +116,7 @@ def _settings(args):
         adjoint=args.adjoint,
         search=args.search,
         triangulation=args.triangulation,
+        candidates=args.candidates,
     )
 
 

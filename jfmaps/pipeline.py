@@ -205,8 +205,9 @@ class MatchResult:
             p2p_s, total_s (compilation included on a first call).
         settings: the `MatchSettings` used.
         selection: with several weight candidates, ``{"weights": [(w_comm, w_orient),
-            ...], "orientation": [...], "defect": [...], "chosen": i}`` (the scores of
-            `jfmaps.select`, one per candidate); None with one.
+            ...], "orientation": [...], "defect": [...], "chosen": i, "C_12": (c, k, k)}``
+            (the scores of `jfmaps.select` and the refined map of each candidate); None
+            with one.
     """
 
     p2p_21: np.ndarray
@@ -506,7 +507,7 @@ def match(
         C_12 = refined[chosen]
         info = jax.tree_util.tree_map(lambda x: x[chosen], info)
         selection = {"weights": [tuple(c) for c in candidates], "orientation": np.asarray(orient_s).tolist(),
-                     "defect": np.asarray(defect).tolist(), "chosen": chosen}
+                     "defect": np.asarray(defect).tolist(), "chosen": chosen, "C_12": np.asarray(refined)}
     _check_finite("the refined functional map", C_12)
     timings["refine_s"] = time.perf_counter() - t0
 

@@ -1,0 +1,188 @@
+"""The default recipe of `jfmaps match` on all bench sets, against the previous default and
+pyfmaps 1.3.1's documented recipe; per-stage errors; the swap detector's hit rate; whole
+`jfmaps match` time, new vs previous default.
+
+Usage: python bench/bench_defaults.py [--part {accuracy,time,all}] [--sets faust_5k,...]
+
+accuracy: every pair of faust_5k, tosca_5k, faust_a, scape_a and smal_r, no landmarks.
+  old: the previous default, `MatchSettings(candidates=())` (one fit, w_comm = 1,
+    w_orient = 1e-3); "init" is its error before refinement (the k = 30 map).
+  new: `MatchSettings()` (the default: the fit at every weight candidate, each refined,
+    the best kept by `jfmaps.select`); "picked better": the candidate it kept has the
+    smallest ground-truth error of the candidates (each candidate's refined map, from
+    `MatchResult.selection`, converted to a point map).
+  pyfmaps: its documented recipe (`_common.pyfmaps_recipe`: WKS, descriptor commutativity
+    and orientation, ZoomOut 30 -> 100).
+  swap detector: the old default's map against the map fitted with the orientation-
+    reversing term (usually the left-right swap), both refined; a hit when
+    `jfmaps.select.select_candidate` keeps the one with the smaller ground-truth error.
+  All scored by the same evaluator (mean geodesic error / sqrt(area), Dijkstra on the edge
+  graph); "flipped" = closer to the mirrored ground truth (faust_5k, tosca_5k only).
+time: whole `jfmaps match` from files in fresh processes, previous default
+  (`--candidates none`) and new default alternating, cold (empty basis and compilation
+  caches) and warm (the second call), medians.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+import warnings
+
+import numpy as np
+from _common import machine, pyfmaps_recipe, shared_root
+
+import jax.numpy as jnp
+from jfmaps import compute_descriptors, fmap_to_p2p, geodesic_errors, load_shared_pair, match, normalize_mesh, shared_pairs
+from jfmaps.fmap import orientation_operators
+from jfmaps.geometry import compute_face_geometry
+from jfmaps.pipeline import MatchSettings, _to_device
+from jfmaps.select import orientation_score, select_candidate, spectral_defect
+from jfmaps.spectral import truncate
+
+SETS = ("faust_5k", "tosca_5k", "faust_a", "scape_a", "smal_r")
+OLD = MatchSettings(candidates=())
+NEW = MatchSettings()
+
+
+def _scores(results, pair):
+    """Orientation scores and spectral defects of refined `MatchResult`s of one pair."""
+    r0 = results[0]
+    unit = [normalize_mesh(m, center=False) for m in (pair.mesh1, pair.mesh2)]
+    ops = []
+    for m, b in zip(unit, (r0.basis1, r0.basis2)):
+        f = compute_descriptors(b, NEW.descriptor, NEW.n_descr, subsample=NEW.subsample)
+        ops.append(orientation_operators(_to_device(compute_face_geometry(m)), truncate(b, NEW.k), f))
+    orient = [float(orientation_score(jnp.asarray(r.C_12), *ops)) for r in results]
+    defect = [float(spectral_defect(jnp.asarray(r.C_12), r0.basis1.evals, r0.basis2.evals)) for r in results]
+    return orient, defect
+
+
+def run_pair(set_name, a, b, root, cache):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        pair = load_shared_pair("bench", set_name, a, b, root=root)
+
+    def err(p2p):
+        return geodesic_errors(pair.mesh1, p2p, pair.gt)
+
+    init = err(match(pair.mesh1, pair.mesh2, OLD, refine="none", cache_dir=cache).p2p_21)
+    old = match(pair.mesh1, pair.mesh2, OLD, cache_dir=cache)
+    new = match(pair.mesh1, pair.mesh2, NEW, cache_dir=cache)
+    e_old, e_new = err(old.p2p_21), err(new.p2p_21)
+    # each candidate's refined map (the first has the old default's weights)
+    sel = new.selection or {"C_12": new.C_12[None], "chosen": 0}
+    cand_err = [err(np.asarray(fmap_to_p2p(jnp.asarray(C), new.basis1, new.basis2, nn_dtype=jnp.float32))).mean
+                for C in sel["C_12"]]
+    chosen = sel["chosen"]
+    rev = match(pair.mesh1, pair.mesh2, OLD, orient="reverse", cache_dir=cache)
+    e_rev = err(rev.p2p_21)
+    orient, defect = _scores([old, rev], pair)
+    pick = int(select_candidate(jnp.asarray(orient), jnp.asarray(defect)))
+    p2p_py, t_py = pyfmaps_recipe(pair.mesh1, pair.mesh2)
+    e_py = err(p2p_py)
+    return dict(
+        set=set_name, pair=f"{a}-{b}", init=init.mean, old=e_old.mean, new=e_new.mean, py=e_py.mean,
+        flipped_old=e_old.flipped, flipped_new=e_new.flipped, flipped_py=e_py.flipped,
+        has_mirror=e_old.mirrored is not None, cand_err=cand_err, chosen=chosen,
+        picked_better=bool(cand_err[chosen] <= min(cand_err) + 1e-12),
+        selection={k: v for k, v in sel.items() if k != "C_12"}, swap_orient=orient, swap_defect=defect, swap_err=[e_old.mean, e_rev.mean],
+        swap_flipped=[e_old.flipped, e_rev.flipped],
+        swap_hit=bool([e_old.mean, e_rev.mean][pick] <= min(e_old.mean, e_rev.mean)),
+        t_old=old.timings["total_s"], t_new=new.timings["total_s"], t_py=t_py,
+    )
+
+
+def part_accuracy(root, sets, out_path):
+    cache = tempfile.mkdtemp(prefix="jfmaps-bench-")
+    rows = []
+    with open(out_path, "a") as out:
+        for set_name in sets:
+            for a, b in shared_pairs("bench", set_name, root=root):
+                r = run_pair(set_name, a, b, root, cache)
+                rows.append(r)
+                out.write(json.dumps(r) + "\n")
+                out.flush()
+                print(f"  {set_name} {r['pair']}: init {r['init']:.3f} old {r['old']:.3f} new {r['new']:.3f} "
+                      f"(cands {' / '.join(f'{e:.3f}' for e in r['cand_err'])}, kept {r['chosen']}) "
+                      f"py {r['py']:.3f} | swap: orient {r['swap_orient'][0]:.2f} / {r['swap_orient'][1]:.2f}, "
+                      f"hit {r['swap_hit']}", flush=True)
+    print_tables(rows)
+
+
+def print_tables(rows):
+    print("\n| set | pair | init (old, k = 30) | old default | new default | candidates' errors (kept) | "
+          "pyfmaps | flipped (old / new / py) |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        fl = " / ".join("yes" if r[k] else "no" for k in ("flipped_old", "flipped_new", "flipped_py")) \
+            if r["has_mirror"] else "n/a"
+        cands = " / ".join(f"{e:.3f}" for e in r["cand_err"])
+        print(f"| {r['set']} | {r['pair']} | {r['init']:.3f} | {r['old']:.3f} | {r['new']:.3f} | {cands} "
+              f"({r['chosen']}) | {r['py']:.3f} | {fl} |")
+    print("\n| set | pairs | old default | new default | new / old | pyfmaps | worst pair (old / new / py) | "
+          "flips (old / new / py) | selection picked the better candidate | swap detector hits |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for set_name in dict.fromkeys(r["set"] for r in rows):
+        rs = [r for r in rows if r["set"] == set_name]
+        m = {k: float(np.mean([r[k] for r in rs])) for k in ("old", "new", "py")}
+        worst = " / ".join(f"{max(r[k] for r in rs):.3f}" for k in ("old", "new", "py"))
+        flips = " / ".join(str(sum(r[k] for r in rs)) for k in ("flipped_old", "flipped_new", "flipped_py")) \
+            if rs[0]["has_mirror"] else "n/a"
+        print(f"| {set_name} | {len(rs)} | {m['old']:.4f} | {m['new']:.4f} | {m['new'] / m['old']:.2f} | "
+              f"{m['py']:.4f} | {worst} | {flips} | {sum(r['picked_better'] for r in rs)}/{len(rs)} | "
+              f"{sum(r['swap_hit'] for r in rs)}/{len(rs)} |")
+
+
+def part_time(root, repeats=5):
+    """Whole `jfmaps match` (CLI, fresh processes), old vs new default: cold (empty basis
+    and compilation caches) then warm (second call), the variants alternating."""
+    print(f"\n| pair | old cold s | new cold s | new / old cold | old warm s | new warm s | "
+          f"new / old warm | (medians of {repeats}, alternating) |")
+    print("|---|---|---|---|---|---|---|---|")
+    for set_name, a, b in (("faust_5k", "tr_reg_080", "tr_reg_085"), ("scape_a", "mesh055", "mesh056")):
+        src, tgt = (root / "bench" / set_name / f"{x}.off" for x in (a, b))
+        times = {(v, c): [] for v in ("old", "new") for c in ("cold", "warm")}
+        for i in range(repeats):
+            for variant in (("old", "new") if i % 2 == 0 else ("new", "old")):
+                with tempfile.TemporaryDirectory() as tmp:
+                    cmd = [sys.executable, "-m", "jfmaps.cli", "match", str(src), str(tgt), "--out", tmp + "/m.txt"]
+                    if variant == "old":
+                        cmd += ["--candidates", "none"]
+                    env = dict(os.environ, JFMAPS_CACHE_DIR=tmp + "/cache")
+                    for cache in ("cold", "warm"):
+                        t0 = time.perf_counter()
+                        subprocess.run(cmd, check=True, env=env, capture_output=True, cwd=tmp)
+                        times[variant, cache].append(time.perf_counter() - t0)
+        med = {key: statistics.median(v) for key, v in times.items()}
+        print(f"| {set_name} {a}-{b} | {med['old', 'cold']:.2f} | {med['new', 'cold']:.2f} | "
+              f"{med['new', 'cold'] / med['old', 'cold']:.2f} | {med['old', 'warm']:.2f} | "
+              f"{med['new', 'warm']:.2f} | {med['new', 'warm'] / med['old', 'warm']:.2f} | |", flush=True)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--part", choices=("accuracy", "time", "all"), default="all")
+    ap.add_argument("--sets", default=",".join(SETS))
+    ap.add_argument("--out", default="bench_defaults.jsonl", help="per-pair results, one JSON line each")
+    ap.add_argument("--table", help="only print the tables of a results file")
+    args = ap.parse_args()
+    if args.table:
+        print_tables([json.loads(line) for line in open(args.table)])
+        return
+    root = shared_root()
+    print(f"machine: {machine()}")
+    if args.part in ("accuracy", "all"):
+        part_accuracy(root, args.sets.split(","), args.out)
+    if args.part in ("time", "all"):
+        part_time(root)
+
+
+if __name__ == "__main__":
+    main()
