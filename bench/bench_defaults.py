@@ -2,7 +2,7 @@
 pyfmaps 1.3.1's documented recipe; per-stage errors; the swap detector's hit rate; whole
 `jfmaps match` time, new vs previous default.
 
-Usage: python bench/bench_defaults.py [--part {accuracy,time,all}] [--sets faust_5k,...]
+Usage: python bench/bench_defaults.py [--part {accuracy,time,tufted,all}] [--sets faust_5k,...]
 
 accuracy: every pair of faust_5k, tosca_5k, faust_a, scape_a and smal_r, no landmarks.
   old: the previous default, `MatchSettings(candidates=())` (one fit, w_comm = 1,
@@ -21,6 +21,9 @@ accuracy: every pair of faust_5k, tosca_5k, faust_a, scape_a and smal_r, no land
 time: whole `jfmaps match` from files in fresh processes, previous default
   (`--candidates none`) and new default alternating, cold (empty basis and compilation
   caches) and warm (the second call), medians.
+tufted: the default recipe on the mesh's triangles vs on the tufted cover
+  (`triangulation="tufted"`), on scape_a and faust_a (non-manifold edges), and the time of
+  the tufted Laplacian.
 """
 
 from __future__ import annotations
@@ -166,9 +169,35 @@ def part_time(root, repeats=5):
               f"{med['new', 'warm']:.2f} | {med['new', 'warm'] / med['old', 'warm']:.2f} | |", flush=True)
 
 
+def part_tufted(root, sets=("scape_a", "faust_a")):
+    """The default recipe on the mesh's triangles vs the tufted cover (the sets whose
+    meshes have non-manifold edges, which intrinsic Delaunay refuses)."""
+    from jfmaps import cotangent_stiffness, tufted_delaunay
+
+    print("\n| set | pair | err mesh | err tufted | flips (src) | tufted Laplacian s (src) |")
+    print("|---|---|---|---|---|---|")
+    means = {}
+    for set_name in sets:
+        for a, b in shared_pairs("bench", set_name, root=root):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                pair = load_shared_pair("bench", set_name, a, b, root=root)
+            errs = [geodesic_errors(pair.mesh1, match(pair.mesh1, pair.mesh2, NEW, triangulation=t).p2p_21,
+                                    pair.gt).mean for t in ("mesh", "tufted")]
+            t0 = time.perf_counter()
+            cotangent_stiffness(pair.mesh1, "tufted")
+            t_lap = time.perf_counter() - t0
+            means.setdefault(set_name, []).append(errs)
+            print(f"| {set_name} | {a}-{b} | {errs[0]:.3f} | {errs[1]:.3f} | {tufted_delaunay(pair.mesh1).n_flips} | "
+                  f"{t_lap:.2f} |", flush=True)
+    for set_name, e in means.items():
+        e = np.array(e)
+        print(f"| {set_name} | mean | {e[:, 0].mean():.4f} | {e[:, 1].mean():.4f} | | |")
+
+
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--part", choices=("accuracy", "time", "all"), default="all")
+    ap.add_argument("--part", choices=("accuracy", "time", "tufted", "all"), default="all")
     ap.add_argument("--sets", default=",".join(SETS))
     ap.add_argument("--out", default="bench_defaults.jsonl", help="per-pair results, one JSON line each")
     ap.add_argument("--table", help="only print the tables of a results file")
@@ -182,6 +211,8 @@ def main():
         part_accuracy(root, args.sets.split(","), args.out)
     if args.part in ("time", "all"):
         part_time(root)
+    if args.part in ("tufted", "all"):
+        part_tufted(root)
 
 
 if __name__ == "__main__":

@@ -135,3 +135,19 @@ def test_non_finite_stage_output_is_refused(sample_pair, monkeypatch):
     monkeypatch.setattr(pl, "_descriptors_stage", lambda b, *a: jnp.full((b.n, 3), jnp.nan))
     with pytest.raises(RuntimeError, match="descriptors have non-finite entries"):
         match(sample_pair.mesh1, sample_pair.mesh2, k=20, refine="none")
+
+
+def test_weight_candidates_equal_their_single_runs(sample_pair):
+    """The vmapped fit and refinement of two weight candidates give each candidate's own
+    map (vmap == loop); the selection keeps one and reports both scores."""
+    m1, m2 = sample_pair.mesh1, sample_pair.mesh2
+    cands = ((0.1, 1e-2),)
+    res = match(m1, m2, refine="none", candidates=cands)
+    sel = res.selection
+    assert sel["weights"] == [(1.0, 1e-3), (0.1, 1e-2)] and sel["C_12"].shape == (2, 30, 30)
+    assert len(sel["orientation"]) == len(sel["defect"]) == 2
+    for i, (wc, wo) in enumerate(sel["weights"]):
+        single = match(m1, m2, refine="none", candidates=(), w_comm=wc, w_orient=wo)
+        np.testing.assert_allclose(sel["C_12"][i], single.C_12, atol=1e-8)
+    np.testing.assert_allclose(res.C_12, sel["C_12"][sel["chosen"]])
+    assert match(m1, m2, refine="none", candidates=()).selection is None
