@@ -17,7 +17,8 @@ accuracy: every pair of faust_5k, tosca_5k, faust_a, scape_a and smal_r, no land
     reversing term (usually the left-right swap), both refined; a hit when
     `jfmaps.select.select_candidate` keeps the one with the smaller ground-truth error.
   All scored by the same evaluator (mean geodesic error / sqrt(area), Dijkstra on the edge
-  graph); "flipped" = closer to the mirrored ground truth (faust_5k, tosca_5k only).
+  graph: `geodesic_errors`' numbers, from one Dijkstra run per pair); "flipped" = closer
+  to the mirrored ground truth (faust_5k, tosca_5k only).
 time: whole `jfmaps match` from files in fresh processes, previous default
   (`--candidates none`) and new default alternating, cold (empty basis and compilation
   caches) and warm (the second call), medians.
@@ -43,7 +44,9 @@ from _common import machine, pyfmaps_recipe, shared_root
 
 import jax.numpy as jnp
 from jfmaps import compute_descriptors, fmap_to_p2p, geodesic_errors, load_shared_pair, match, normalize_mesh, shared_pairs
+from jfmaps.evaluate import GeodesicErrors
 from jfmaps.fmap import orientation_operators
+from jfmaps.geodesic import geodesics_from
 from jfmaps.geometry import compute_face_geometry
 from jfmaps.pipeline import MatchSettings, _to_device
 from jfmaps.select import orientation_score, select_candidate, spectral_defect
@@ -67,13 +70,29 @@ def _scores(results, pair):
     return orient, defect
 
 
+def evaluator(pair):
+    """``geodesic_errors`` of point maps of one pair, from one Dijkstra run from every
+    ground-truth vertex of shape 1 (the same numbers; the bench scores seven maps a pair)."""
+    gt, mesh1 = pair.gt, pair.mesh1
+    sym1 = gt.idx1 if gt.idx1_sym is None else gt.idx1_sym
+    sym2 = gt.idx2 if gt.idx2_sym is None else gt.idx2_sym
+    sources, inverse = np.unique(np.r_[gt.idx1, sym1] if gt.has_sym else gt.idx1, return_inverse=True)
+    dist = geodesics_from(mesh1, sources).astype(np.float32) / np.float32(np.sqrt(mesh1.area))
+    rows, rows_sym = inverse[: gt.idx1.size], inverse[gt.idx1.size:]
+
+    def err(p2p_21):
+        p2p_21 = np.asarray(p2p_21)
+        return GeodesicErrors(direct=dist[rows, p2p_21[gt.idx2]].astype(np.float64),
+                              mirrored=dist[rows_sym, p2p_21[sym2]].astype(np.float64) if gt.has_sym else None)
+
+    return err
+
+
 def run_pair(set_name, a, b, root, cache):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         pair = load_shared_pair("bench", set_name, a, b, root=root)
-
-    def err(p2p):
-        return geodesic_errors(pair.mesh1, p2p, pair.gt)
+    err = evaluator(pair)
 
     init = err(match(pair.mesh1, pair.mesh2, OLD, refine="none", cache_dir=cache).p2p_21)
     old = match(pair.mesh1, pair.mesh2, OLD, cache_dir=cache)
