@@ -2,7 +2,7 @@
 pyfmaps 1.3.1's documented recipe; per-stage errors; the swap detector's hit rate; whole
 `jfmaps match` time, new vs previous default.
 
-Usage: python bench/bench_defaults.py [--part {accuracy,time,tufted,all}] [--sets faust_5k,...]
+Usage: python bench/bench_defaults.py [--part {accuracy,time,tufted,diagnose,all}] [--sets ...]
 
 accuracy: every pair of faust_5k, tosca_5k, faust_a, scape_a and smal_r, no landmarks.
   old: the previous default, `MatchSettings(candidates=())` (one fit, w_comm = 1,
@@ -25,6 +25,8 @@ time: whole `jfmaps match` from files in fresh processes, previous default
 tufted: the default recipe on the mesh's triangles vs on the tufted cover
   (`triangulation="tufted"`), on scape_a and faust_a (non-manifold edges), and the time of
   the tufted Laplacian.
+diagnose: per-stage errors (k = 30 map, after ZoomOut) of the previous default and of
+  one-setting variants on the two scape_a pairs it fails.
 """
 
 from __future__ import annotations
@@ -162,7 +164,7 @@ def print_tables(rows):
               f"{sum(r['swap_hit'] for r in rs)}/{len(rs)} |")
 
 
-def part_time(root, repeats=5):
+def part_time(root, repeats=3):
     """Whole `jfmaps match` (CLI, fresh processes), old vs new default: cold (empty basis
     and compilation caches) then warm (second call), the variants alternating."""
     print(f"\n| pair | old cold s | new cold s | new / old cold | old warm s | new warm s | "
@@ -186,6 +188,31 @@ def part_time(root, repeats=5):
         print(f"| {set_name} {a}-{b} | {med['old', 'cold']:.2f} | {med['new', 'cold']:.2f} | "
               f"{med['new', 'cold'] / med['old', 'cold']:.2f} | {med['old', 'warm']:.2f} | "
               f"{med['new', 'warm']:.2f} | {med['new', 'warm'] / med['old', 'warm']:.2f} | |", flush=True)
+
+
+# the diagnosis of the scape_a failures: the previous default with one setting changed
+DIAGNOSE_PAIRS = (("mesh055", "mesh056"), ("mesh054", "mesh057"))
+DIAGNOSE = (dict(), dict(w_orient=1e-2), dict(w_orient=1e-1), dict(w_orient=1.0), dict(orient="none"),
+            dict(mass="voronoi"), dict(triangulation="tufted"), dict(mask="resolvent"), dict(k=20), dict(k=50),
+            dict(k_descr=200), dict(subsample=1), dict(n_descr=50), dict(descriptor="hks"),
+            dict(descriptor="hks", w_orient=1e-2), dict(w_comm=0.1), dict(w_comm=0.01),
+            dict(w_comm=0.1, w_orient=1e-2))
+
+
+def part_diagnose(root):
+    """Per-stage errors (the k = 30 map, then after ZoomOut) of the previous default and
+    of one-setting variants on the two scape_a pairs it fails."""
+    print("\n| pair | variant of the previous default | init (k = 30) | after ZoomOut |")
+    print("|---|---|---|---|")
+    for a, b in DIAGNOSE_PAIRS:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            pair = load_shared_pair("bench", "scape_a", a, b, root=root)
+        err = evaluator(pair)
+        for cfg in DIAGNOSE:
+            e0 = err(match(pair.mesh1, pair.mesh2, OLD, refine="none", **cfg).p2p_21).mean
+            e1 = err(match(pair.mesh1, pair.mesh2, OLD, **cfg).p2p_21).mean
+            print(f"| {a}-{b} | {cfg or 'previous default'} | {e0:.3f} | {e1:.3f} |", flush=True)
 
 
 def part_tufted(root, sets=("scape_a", "faust_a")):
@@ -216,7 +243,7 @@ def part_tufted(root, sets=("scape_a", "faust_a")):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--part", choices=("accuracy", "time", "tufted", "all"), default="all")
+    ap.add_argument("--part", choices=("accuracy", "time", "tufted", "diagnose", "all"), default="all")
     ap.add_argument("--sets", default=",".join(SETS))
     ap.add_argument("--out", default="bench_defaults.jsonl", help="per-pair results, one JSON line each")
     ap.add_argument("--table", help="only print the tables of a results file")
@@ -232,6 +259,8 @@ def main():
         part_time(root)
     if args.part in ("tufted", "all"):
         part_tufted(root)
+    if args.part in ("diagnose", "all"):
+        part_diagnose(root)
 
 
 if __name__ == "__main__":
