@@ -69,7 +69,7 @@ def _add_match_flags(p: argparse.ArgumentParser) -> None:
                         "triangulation (robust to obtuse and sliver triangles)")
     p.add_argument("--search", choices=get_args(PrecisionKind), default=d.search,
                    help=f"precision of the point-map searches (default {d.search})")
-    p.add_argument("--candidates", type=_candidates,
+    p.add_argument("--candidates",
                    help="further W_COMM:W_ORIENT pairs, comma-separated, fitted and refined besides "
                         "--w-comm/--w-orient, the best kept by ground-truth-free scores; 'none' for "
                         "one fit (default: the recipe's, jfmaps.pipeline.DEFAULT_CANDIDATES)")
@@ -87,8 +87,9 @@ def _candidates(text: str) -> tuple[tuple[float, float], ...]:
     except ValueError:
         pairs = [()]
     if any(len(p) != 2 for p in pairs):
-        raise argparse.ArgumentTypeError(
-            f"{text!r} is not 'none' or a comma-separated list of W_COMM:W_ORIENT, e.g. 0.1:1e-3")
+        raise ValueError(
+            f"--candidates {text!r} is not 'none' or a comma-separated list of W_COMM:W_ORIENT; "
+            "write e.g. --candidates 0.1:1e-3")
     return tuple(pairs)
 
 
@@ -116,7 +117,7 @@ def _settings(args):
         adjoint=args.adjoint,
         search=args.search,
         triangulation=args.triangulation,
-        candidates=args.candidates,
+        candidates=None if args.candidates is None else _candidates(args.candidates),
     )
 
 

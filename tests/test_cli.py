@@ -62,11 +62,11 @@ def test_match_flags_reach_the_settings(pair_files, tmp_path, capsys):
     out = tmp_path / "map.txt"
     argv = ["match", str(pair_files / "wolf0.off"), str(pair_files / "wolf1.off"), "--out", str(out),
             "--triangulation", "intrinsic_delaunay", "--search", "float64", "--zoomout-subsample", "1000",
-            "--json"]
+            "--candidates", "none", "--json"]
     assert main(argv) == 0
     settings = json.loads(capsys.readouterr().out)["settings"]
-    assert (settings["triangulation"], settings["search"], settings["zoomout_subsample"]) == (
-        "intrinsic_delaunay", "float64", 1000)
+    assert (settings["triangulation"], settings["search"], settings["zoomout_subsample"], settings["candidates"]) == (
+        "intrinsic_delaunay", "float64", 1000, [])
     assert main(["eval", str(pair_files / "wolf0.off"), str(pair_files / "wolf1.off"), str(out),
                  "--gt", "identity", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["mean"] < 0.01
@@ -99,6 +99,8 @@ def test_demo(tmp_path, monkeypatch, capsys):
         (["match", "{src}", "{tgt}", "--k", "0"], "positive integer"),
         (["match", "{src}", "{tgt}", "--landmarks", "{bad_map}"], "expected 2 integer(s)"),
         (["match", "{tri}", "{tri}"], "only 3 vertices"),
+        (["match", "{src}", "{tgt}", "--candidates", "0.1"], "W_COMM:W_ORIENT"),
+        (["match", "{src}", "{tgt}", "--candidates", "0.1:-1"], "non-negative"),
     ],
 )
 def test_bad_input_one_line_exit_2(pair_files, tmp_path, capsys, argv, match):
