@@ -90,13 +90,12 @@ def evaluator(pair):
     return err
 
 
-def run_pair(set_name, a, b, root, cache):
+def run_pair(set_name, a, b, root, cache, light=False):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         pair = load_shared_pair("bench", set_name, a, b, root=root)
     err = evaluator(pair)
 
-    init = err(match(pair.mesh1, pair.mesh2, OLD, refine="none", cache_dir=cache).p2p_21)
     old = match(pair.mesh1, pair.mesh2, OLD, cache_dir=cache)
     new = match(pair.mesh1, pair.mesh2, NEW, cache_dir=cache)
     e_old, e_new = err(old.p2p_21), err(new.p2p_21)
@@ -105,38 +104,43 @@ def run_pair(set_name, a, b, root, cache):
     cand_err = [err(np.asarray(fmap_to_p2p(jnp.asarray(C), new.basis1, new.basis2, nn_dtype=jnp.float32))).mean
                 for C in sel["C_12"]]
     chosen = sel["chosen"]
+    row = dict(set=set_name, pair=f"{a}-{b}", old=e_old.mean, new=e_new.mean, flipped_old=e_old.flipped,
+               flipped_new=e_new.flipped, has_mirror=e_old.mirrored is not None, cand_err=cand_err,
+               chosen=chosen, picked_better=bool(cand_err[chosen] <= min(cand_err) + 1e-12),
+               selection={k: v for k, v in sel.items() if k != "C_12"},
+               t_old=old.timings["total_s"], t_new=new.timings["total_s"])
+    if light:
+        return row
+    init = err(match(pair.mesh1, pair.mesh2, OLD, refine="none", cache_dir=cache).p2p_21)
     rev = match(pair.mesh1, pair.mesh2, OLD, orient="reverse", cache_dir=cache)
     e_rev = err(rev.p2p_21)
     orient, defect = _scores([old, rev], pair)
     pick = int(select_candidate(jnp.asarray(orient), jnp.asarray(defect)))
     p2p_py, t_py = pyfmaps_recipe(pair.mesh1, pair.mesh2)
     e_py = err(p2p_py)
-    return dict(
-        set=set_name, pair=f"{a}-{b}", init=init.mean, old=e_old.mean, new=e_new.mean, py=e_py.mean,
-        flipped_old=e_old.flipped, flipped_new=e_new.flipped, flipped_py=e_py.flipped,
-        has_mirror=e_old.mirrored is not None, cand_err=cand_err, chosen=chosen,
-        picked_better=bool(cand_err[chosen] <= min(cand_err) + 1e-12),
-        selection={k: v for k, v in sel.items() if k != "C_12"}, swap_orient=orient, swap_defect=defect, swap_err=[e_old.mean, e_rev.mean],
-        swap_flipped=[e_old.flipped, e_rev.flipped],
-        swap_hit=bool([e_old.mean, e_rev.mean][pick] <= min(e_old.mean, e_rev.mean)),
-        t_old=old.timings["total_s"], t_new=new.timings["total_s"], t_py=t_py,
-    )
+    row.update(init=init.mean, py=e_py.mean, flipped_py=e_py.flipped, swap_orient=orient, swap_defect=defect,
+               swap_err=[e_old.mean, e_rev.mean], swap_flipped=[e_old.flipped, e_rev.flipped],
+               swap_hit=bool([e_old.mean, e_rev.mean][pick] <= min(e_old.mean, e_rev.mean)), t_py=t_py)
+    return row
 
 
-def part_accuracy(root, sets, out_path):
+def part_accuracy(root, sets, out_path, light=False, reverse=False):
+    """Every pair of the sets (last first with ``reverse``); ``light``: old and new
+    default only (no per-stage error, swap test or pyfmaps)."""
     cache = tempfile.mkdtemp(prefix="jfmaps-bench-")
     rows = []
     with open(out_path, "a") as out:
         for set_name in sets:
-            for a, b in shared_pairs("bench", set_name, root=root):
-                r = run_pair(set_name, a, b, root, cache)
+            pairs = shared_pairs("bench", set_name, root=root)
+            for a, b in (pairs[::-1] if reverse else pairs):
+                r = run_pair(set_name, a, b, root, cache, light)
                 rows.append(r)
                 out.write(json.dumps(r) + "\n")
                 out.flush()
-                print(f"  {set_name} {r['pair']}: init {r['init']:.3f} old {r['old']:.3f} new {r['new']:.3f} "
-                      f"(cands {' / '.join(f'{e:.3f}' for e in r['cand_err'])}, kept {r['chosen']}) "
-                      f"py {r['py']:.3f} | swap: orient {r['swap_orient'][0]:.2f} / {r['swap_orient'][1]:.2f}, "
-                      f"hit {r['swap_hit']}", flush=True)
+                print(f"  {set_name} {r['pair']}: old {r['old']:.3f} new {r['new']:.3f} "
+                      f"(cands {' / '.join(f'{e:.3f}' for e in r['cand_err'])}, kept {r['chosen']})"
+                      + ("" if light else f" init {r['init']:.3f} py {r['py']:.3f} | swap: orient "
+                         f"{r['swap_orient'][0]:.2f} / {r['swap_orient'][1]:.2f}, hit {r['swap_hit']}"), flush=True)
     print_tables(rows)
 
 
@@ -144,24 +148,34 @@ def print_tables(rows):
     print("\n| set | pair | init (old, k = 30) | old default | new default | candidates' errors (kept) | "
           "pyfmaps | flipped (old / new / py) |")
     print("|---|---|---|---|---|---|---|---|")
+    def cell(r, key):
+        return f"{r[key]:.3f}" if key in r else "-"
+
+    def flag(r, key):
+        return ("yes" if r[key] else "no") if key in r else "-"
+
     for r in rows:
-        fl = " / ".join("yes" if r[k] else "no" for k in ("flipped_old", "flipped_new", "flipped_py")) \
-            if r["has_mirror"] else "n/a"
+        fl = " / ".join(flag(r, k) for k in ("flipped_old", "flipped_new", "flipped_py")) if r["has_mirror"] else "n/a"
         cands = " / ".join(f"{e:.3f}" for e in r["cand_err"])
-        print(f"| {r['set']} | {r['pair']} | {r['init']:.3f} | {r['old']:.3f} | {r['new']:.3f} | {cands} "
-              f"({r['chosen']}) | {r['py']:.3f} | {fl} |")
+        print(f"| {r['set']} | {r['pair']} | {cell(r, 'init')} | {r['old']:.3f} | {r['new']:.3f} | {cands} "
+              f"({r['chosen']}) | {cell(r, 'py')} | {fl} |")
     print("\n| set | pairs | old default | new default | new / old | pyfmaps | worst pair (old / new / py) | "
           "flips (old / new / py) | selection picked the better candidate | swap detector hits |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for set_name in dict.fromkeys(r["set"] for r in rows):
         rs = [r for r in rows if r["set"] == set_name]
-        m = {k: float(np.mean([r[k] for r in rs])) for k in ("old", "new", "py")}
-        worst = " / ".join(f"{max(r[k] for r in rs):.3f}" for k in ("old", "new", "py"))
-        flips = " / ".join(str(sum(r[k] for r in rs)) for k in ("flipped_old", "flipped_new", "flipped_py")) \
-            if rs[0]["has_mirror"] else "n/a"
-        print(f"| {set_name} | {len(rs)} | {m['old']:.4f} | {m['new']:.4f} | {m['new'] / m['old']:.2f} | "
-              f"{m['py']:.4f} | {worst} | {flips} | {sum(r['picked_better'] for r in rs)}/{len(rs)} | "
-              f"{sum(r['swap_hit'] for r in rs)}/{len(rs)} |")
+        full = [r for r in rs if "py" in r]  # pyfmaps and the swap test (not in light rows)
+        m = {k: float(np.mean([r[k] for r in rs])) for k in ("old", "new")}
+        py = f"{np.mean([r['py'] for r in full]):.4f} ({len(full)} pairs; ours there: " \
+             f"{np.mean([r['new'] for r in full]):.4f})" if full else "-"
+        worst = " / ".join(f"{max(r[k] for r in rs):.3f}" for k in ("old", "new"))
+        worst += f" / {max(r['py'] for r in full):.3f}" if full else " / -"
+        flips = " / ".join(str(sum(r[k] for r in rs)) for k in ("flipped_old", "flipped_new"))
+        flips += f" / {sum(r['flipped_py'] for r in full)} of {len(full)}"
+        print(f"| {set_name} | {len(rs)} | {m['old']:.4f} | {m['new']:.4f} | {m['new'] / m['old']:.2f} | {py} | "
+              f"{worst} | {flips if rs[0]['has_mirror'] else 'n/a'} | "
+              f"{sum(r['picked_better'] for r in rs)}/{len(rs)} | "
+              f"{sum(r['swap_hit'] for r in full)}/{len(full)} |")
 
 
 def part_time(root, repeats=3):
@@ -246,15 +260,23 @@ def main():
     ap.add_argument("--part", choices=("accuracy", "time", "tufted", "diagnose", "all"), default="all")
     ap.add_argument("--sets", default=",".join(SETS))
     ap.add_argument("--out", default="bench_defaults.jsonl", help="per-pair results, one JSON line each")
-    ap.add_argument("--table", help="only print the tables of a results file")
+    ap.add_argument("--table", nargs="+", help="only print the tables of results files (a pair's last row wins)")
+    ap.add_argument("--light", action="store_true", help="old and new default only")
+    ap.add_argument("--reverse", action="store_true", help="the pairs of each set last first")
     args = ap.parse_args()
     if args.table:
-        print_tables([json.loads(line) for line in open(args.table)])
+        rows = {}
+        for path in args.table:
+            for line in open(path):
+                r = json.loads(line)
+                if "py" in r or (r["set"], r["pair"]) not in rows:  # full rows over light ones
+                    rows[r["set"], r["pair"]] = r
+        print_tables(sorted(rows.values(), key=lambda r: (SETS.index(r["set"]), r["pair"])))
         return
     root = shared_root()
     print(f"machine: {machine()}")
     if args.part in ("accuracy", "all"):
-        part_accuracy(root, args.sets.split(","), args.out)
+        part_accuracy(root, args.sets.split(","), args.out, args.light, args.reverse)
     if args.part in ("time", "all"):
         part_time(root)
     if args.part in ("tufted", "all"):
