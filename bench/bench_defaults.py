@@ -51,7 +51,7 @@ from jfmaps.fmap import orientation_operators
 from jfmaps.geodesic import geodesics_from
 from jfmaps.geometry import compute_face_geometry
 from jfmaps.pipeline import MatchSettings, _to_device
-from jfmaps.select import orientation_score, select_candidate, spectral_defect
+from jfmaps.select import SWAP_THRESHOLD, orientation_score, select_candidate, spectral_defect
 from jfmaps.spectral import truncate
 
 SETS = ("faust_5k", "tosca_5k", "faust_a", "scape_a", "smal_r")
@@ -144,6 +144,20 @@ def part_accuracy(root, sets, out_path, light=False, reverse=False):
     print_tables(rows)
 
 
+def agree(rows):
+    """Maps (the old default's and the reversed fit's, per pair) whose orientation score
+    says 'swapped' (>= 0.5) exactly when the mirrored ground truth says flipped."""
+    hits = sum((o >= SWAP_THRESHOLD) == f for r in rows for o, f in zip(r["swap_orient"], r["swap_flipped"]))
+    return f"{hits}/{2 * len(rows)}"
+
+
+def picked(rows):
+    """Pairs whose kept candidate has the smaller error, of those whose candidates' errors
+    differ by more than 5% (the others are ties)."""
+    differ = [r for r in rows if max(r["cand_err"]) > 1.05 * min(r["cand_err"])]
+    return f"{sum(r['cand_err'][r['chosen']] == min(r['cand_err']) for r in differ)}/{len(differ)}"
+
+
 def print_tables(rows):
     print("\n| set | pair | init (old, k = 30) | old default | new default | candidates' errors (kept) | "
           "pyfmaps | flipped (old / new / py) |")
@@ -160,8 +174,10 @@ def print_tables(rows):
         print(f"| {r['set']} | {r['pair']} | {cell(r, 'init')} | {r['old']:.3f} | {r['new']:.3f} | {cands} "
               f"({r['chosen']}) | {cell(r, 'py')} | {fl} |")
     print("\n| set | pairs | old default | new default | new / old | pyfmaps | worst pair (old / new / py) | "
-          "flips (old / new / py) | selection picked the better candidate | swap detector hits |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "flips (old / new / py) | selection kept the better candidate (of pairs whose candidates differ by > 5%) | "
+          "swap detector hits | "
+          "orientation score agrees with the mirror GT (maps) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for set_name in dict.fromkeys(r["set"] for r in rows):
         rs = [r for r in rows if r["set"] == set_name]
         full = [r for r in rs if "py" in r]  # pyfmaps and the swap test (not in light rows)
@@ -174,8 +190,8 @@ def print_tables(rows):
         flips += f" / {sum(r['flipped_py'] for r in full)} of {len(full)}"
         print(f"| {set_name} | {len(rs)} | {m['old']:.4f} | {m['new']:.4f} | {m['new'] / m['old']:.2f} | {py} | "
               f"{worst} | {flips if rs[0]['has_mirror'] else 'n/a'} | "
-              f"{sum(r['picked_better'] for r in rs)}/{len(rs)} | "
-              f"{sum(r['swap_hit'] for r in full)}/{len(full)} |")
+              f"{picked(rs)} | "
+              f"{sum(r['swap_hit'] for r in full)}/{len(full)} | {agree(full) if rs[0]['has_mirror'] else 'n/a'} |")
 
 
 def part_time(root, repeats=3):
