@@ -210,13 +210,11 @@ def _lasso(ext: ExtendedBasis, b: jax.Array, eps: float) -> jax.Array:
     from jaxopt.prox import prox_lasso
 
     # scaled by the Lipschitz constant s_1^2 of the gradient, so that the step is 1
-    s2 = (ext.s / ext.s[0]) ** 2
-    V = ext.V
+    G = ext.gram / ext.s[0] ** 2
     b = b / ext.s[0] ** 2
 
     def fun(a, _):  # half the data term, constant dropped; its gradient is G a - b
-        Va = V.T @ a
-        return 0.5 * jnp.sum(s2[:, None] * Va**2) - jnp.sum(a * b)
+        return 0.5 * jnp.sum(a * (G @ a)) - jnp.sum(a * b)
 
     l1 = jnp.broadcast_to(eps * jnp.max(jnp.abs(b), axis=0, keepdims=True), b.shape)
     solver = ProximalGradient(fun=fun, prox=prox_lasso, stepsize=1.0, maxiter=LASSO_MAXITER,

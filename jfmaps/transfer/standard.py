@@ -9,7 +9,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ..spectral import Basis, project
+from ..spectral import Basis, project, truncate
 
 __all__ = ["standard_transfer", "p2p_transfer"]
 
@@ -30,7 +30,7 @@ def standard_transfer(C_12: jax.Array, basis1: Basis, basis2: Basis, f: jax.Arra
         >>> g = standard_transfer(C_12, basis1, basis2, f)  # doctest: +SKIP
     """
     k2, k1 = C_12.shape
-    a1 = project(Basis(basis1.evecs[:, :k1], basis1.evals[:k1], basis1.mass), f)
+    a1 = project(truncate(basis1, k1), f)
     return basis2.evecs[:, :k2] @ (C_12 @ a1)
 
 
