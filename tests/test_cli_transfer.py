@@ -12,37 +12,32 @@ from jfmaps.cli import main
 pytestmark = pytest.mark.usefixtures("cache_in_tmp")
 
 
-@pytest.fixture(scope="module")
-def files(pair_files):
-    return pair_files
-
-
 def _digests(d):
     return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(d.iterdir()) if p.is_file()}
 
 
 @pytest.mark.parametrize("method", ["standard", "product", "mlp"])
-def test_transfer_with_given_map(files, tmp_path, method, capsys):
-    before = _digests(files)
+def test_transfer_with_given_map(pair_files, tmp_path, method, capsys):
+    before = _digests(pair_files)
     out = tmp_path / "g.npy"
-    argv = ["transfer", str(files / "wolf0.off"), str(files / "wolf1.off"), "--function",
-            str(files / "xyz.npy"), "--p2p", str(files / "id.txt"), "--out", str(out), "--method", method,
+    argv = ["transfer", str(pair_files / "wolf0.off"), str(pair_files / "wolf1.off"), "--function",
+            str(pair_files / "xyz.npy"), "--p2p", str(pair_files / "id.txt"), "--out", str(out), "--method", method,
             "--k1", "10", "--k2", "20"] + (["--steps", "200"] if method == "mlp" else [])
     assert main(argv) == 0
-    g, f = np.load(out), np.load(files / "xyz.npy")
+    g, f = np.load(out), np.load(pair_files / "xyz.npy")
     assert g.shape == f.shape
     # the identity map: the transferred coordinates are close to the source's own
     from jfmaps import load_sample_pair, normalize_mesh, compute_basis
     mass = compute_basis(normalize_mesh(load_sample_pair().mesh2, center=False), 2).mass
     err = np.asarray(transfer_error(g - f.mean(0), f - f.mean(0), mass))
     assert err.max() < 0.35
-    assert _digests(files) == before
+    assert _digests(pair_files) == before
     assert "wrote" in capsys.readouterr().out
     # one column keeps its shape; --plot draws it
     if method == "product":
         pytest.importorskip("matplotlib")
         argv += ["--plot", str(tmp_path / "g.png")]
-    assert main(argv[:4] + [str(files / "x.npy")] + argv[5:]) == 0
+    assert main(argv[:4] + [str(pair_files / "x.npy")] + argv[5:]) == 0
     assert np.load(out).shape == (f.shape[0],)
     if method == "product":
         assert (tmp_path / "g.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -65,15 +60,15 @@ def test_transfer_with_given_map(files, tmp_path, method, capsys):
         (lambda d: np.save(d / "f.npy", np.ones(4344)), ["--plot", "{f}"], "--plot"),
     ],
 )
-def test_bad_input_exit_2(files, tmp_path, capsys, make, extra, match):
+def test_bad_input_exit_2(pair_files, tmp_path, capsys, make, extra, match):
     make(tmp_path)
     (tmp_path / "bad_map.txt").write_text("1\n2\n3\n")
     np.savetxt(tmp_path / "far_map.txt", np.full(4344, 99999), fmt="%d")
     paths = {"bad_map": tmp_path / "bad_map.txt", "far_map": tmp_path / "far_map.txt",
              "f": tmp_path / "f.npy", "txt": tmp_path / "g.txt"}
-    argv = ["transfer", str(files / "wolf0.off"), str(files / "wolf1.off"), "--function",
+    argv = ["transfer", str(pair_files / "wolf0.off"), str(pair_files / "wolf1.off"), "--function",
             str(tmp_path / "f.npy"), "--out", str(tmp_path / "g.npy"), "--k1", "8", "--k2", "10",
-            "--p2p", str(files / "id.txt")]
+            "--p2p", str(pair_files / "id.txt")]
     argv += [a.format(**paths) for a in extra]
     before = _digests(tmp_path)
     assert main(argv) == 2
