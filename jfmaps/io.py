@@ -20,11 +20,13 @@ from .mesh import atomic_write
 __all__ = ["read_indices", "read_vts", "read_p2p", "write_p2p", "read_landmarks", "read_functions", "save_functions"]
 
 
-def _read_int_table(path: str | os.PathLike, what: str, n_cols: int) -> np.ndarray:
+def _read_int_table(path: str | os.PathLike, what: str, n_cols: int, *, with_lines: bool = False):
+    """(m, n_cols) int64 rows of an integer table; with ``with_lines`` also the (m,) 1-based
+    line number of each row (blank and ``#`` comment lines are skipped), for messages."""
     p = Path(path)
     if not p.is_file():
         raise ValueError(f"{p}: no such {what} file")
-    rows = []
+    rows, linenos = [], []
     with open(p, "r", errors="replace") as fh:
         for lineno, line in enumerate(fh, 1):
             text = line.split("#", 1)[0].strip()
@@ -43,29 +45,52 @@ def _read_int_table(path: str | os.PathLike, what: str, n_cols: int) -> np.ndarr
             if not all(np.isfinite(v) and v == int(v) for v in vals):
                 raise ValueError(f"{p}:{lineno}: not an integer: {text!r}")
             rows.append([int(v) for v in vals])
+            linenos.append(lineno)
     if not rows:
         raise ValueError(f"{p}: the {what} file is empty")
-    return np.asarray(rows, dtype=np.int64).reshape(-1, n_cols)
+    table = np.asarray(rows, dtype=np.int64).reshape(-1, n_cols)
+    return (table, np.asarray(linenos, dtype=np.int64)) if with_lines else table
 
 
-def _check_range(idx: np.ndarray, n: int | None, path, what: str) -> None:
-    if idx.min() < 0:
-        raise ValueError(f"{path}: negative index {int(idx.min())} in the {what} file")
-    if n is not None and idx.max() >= n:
-        raise ValueError(
-            f"{path}: index {int(idx.max())} in the {what} file is out of range for a mesh "
-            f"of {n} vertices"
-        )
+def _check_range(idx: np.ndarray, n: int | None, path, what: str, lines: np.ndarray | None = None,
+                 offset: int = 0) -> None:
+    """Every index in [0, n); the message names the first offending line (``lines``: the
+    line of each entry) and shows the index as written (``offset`` added back)."""
+
+    def where(i: int) -> str:
+        return f"{path}:{int(lines[i])}" if lines is not None else f"{path}"
+
+    neg = np.flatnonzero(idx < 0)
+    if neg.size:
+        i = int(neg[0])
+        raise ValueError(f"{where(i)}: negative index {int(idx[i]) + offset} in the {what} file")
+    if n is not None:
+        big = np.flatnonzero(idx >= n)
+        if big.size:
+            i = int(big[0])
+            raise ValueError(
+                f"{where(i)}: index {int(idx[i]) + offset} in the {what} file is out of range for "
+                f"a mesh of {n} vertices" + (" (the file is 1-based: 1..n)" if offset else "")
+            )
 
 
 def read_indices(path: str | os.PathLike, *, one_based: bool, n: int | None = None, what: str = "index") -> np.ndarray:
-    """Read one integer per line, returned 0-based, (m,) int64; checked against ``n``."""
-    idx = _read_int_table(path, what, 1)[:, 0]
+    """Read one integer per line, returned 0-based, (m,) int64; checked against ``n``.
+
+    Raises:
+        ValueError: missing or empty file, a line that is not one integer, or an index out
+            of range (below 1 in a 1-based file, or >= ``n`` 0-based), naming file and line.
+    """
+    table, lines = _read_int_table(path, what, 1, with_lines=True)
+    idx = table[:, 0]
     if one_based:
-        if idx.min() < 1:
-            raise ValueError(f"{path}: index {int(idx.min())} in a 1-based {what} file")
+        low = np.flatnonzero(idx < 1)
+        if low.size:
+            i = int(low[0])
+            raise ValueError(f"{path}:{int(lines[i])}: index {int(idx[i])} in a 1-based {what} file "
+                             "(indices start at 1)")
         idx = idx - 1
-    _check_range(idx, n, path, what)
+    _check_range(idx, n, path, what, lines, offset=1 if one_based else 0)
     return idx
 
 
