@@ -5,6 +5,8 @@ Commands:
     jfmaps eval SRC TGT MAP (--gt identity | --gt-src A.vts --gt-tgt B.vts) [--sym-src F]
     jfmaps view SRC TGT MAP [--out match.html] [--gt identity | --gt-src A.vts --gt-tgt B.vts]
     jfmaps transfer SRC TGT --function F.npy --out G.npy [--p2p MAP] [--method product]
+    jfmaps evaluate MANIFEST_OR_DIR [--split NAME] [--sets A,B] [--json] [--plot curves.png]
+                    [--out DIR]                 every pair of a dataset, one process
     jfmaps demo                                 match the embedded TOSCA wolf pair
 
 ``--plot`` (match, eval, transfer), ``view`` and the demo's picture need the ``viz`` extra.
@@ -317,6 +319,111 @@ def cmd_view(args) -> int:
     return 0
 
 
+def _check_out_dir(out: Path, inputs) -> None:
+    """``--out DIR`` of ``evaluate``, checked before any work: a folder (created) that we
+    may write to, none of whose files would be an input."""
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file, not a folder; give a folder for the point maps")
+    inputs = {Path(p).resolve() for p in inputs}
+    if out.resolve() in inputs:
+        raise ValueError(f"--out {out} is one of the inputs; choose another folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        import tempfile
+
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        raise OSError(f"--out {out}: cannot write there ({exc.strerror or exc}); choose a writable folder") from None
+
+
+def _init_distributed(args) -> None:
+    """JAX's multi-process runtime, before any computation: ``--distributed`` (the
+    cluster's own description, e.g. SLURM's variables) or ``--coordinator`` with
+    ``--num-processes`` and ``--process-id``."""
+    if not (args.distributed or args.coordinator):
+        return
+    import jax
+
+    # gathering the results on CPU-only processes needs CPU collectives (gloo); no effect on
+    # GPUs. (Asking for the backend here would start it before the runtime is joined.)
+    jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    if args.coordinator:
+        if args.num_processes is None or args.process_id is None:
+            raise ValueError("--coordinator needs --num-processes and --process-id (or use --distributed "
+                             "under a cluster manager such as SLURM)")
+        jax.distributed.initialize(args.coordinator, num_processes=args.num_processes, process_id=args.process_id)
+    else:
+        jax.distributed.initialize()
+
+
+def cmd_evaluate(args) -> int:
+    from .dataset_eval import evaluate_dataset, pair_map_path
+    from .datasets import open_dataset
+    from .io import write_p2p
+    from .mesh import atomic_write
+    from .recipe import recipe_from_args
+
+    config, weights = recipe_from_args(args)
+    sets = [s.strip() for s in args.sets.split(",") if s.strip()] if args.sets else None
+    dataset = open_dataset(args.dataset, args.split, sets)
+    inputs = list(dataset.inputs)
+    out = Path(args.out) if args.out else None
+    if out is not None:
+        _check_out_dir(out, inputs)
+        for spec in dataset.pairs:
+            _check_out(pair_map_path(out, spec), inputs)
+    plot = _check_plot(args.plot, inputs)
+    _init_distributed(args)
+    import jax
+
+    ev = evaluate_dataset(dataset, config, weights, cache_dir=_cache_dir(args), workers=args.workers,
+                          strategy=args.strategy, warn=lambda msg: print(f"jfmaps: warning: {msg}", file=sys.stderr))
+    if jax.process_index() != 0:  # process 0 reports for all
+        return 0
+    rep = ev.report()
+    rep["source"] = str(dataset.source)
+    if out is not None:
+        for spec, res in zip(dataset.pairs, ev.pairs):
+            write_p2p(pair_map_path(out, spec), res.p2p_21)
+        rep["out"] = str(out)
+        atomic_write(out / "evaluation.json", lambda tmp: Path(tmp).write_text(json.dumps(rep, indent=1)))
+    if plot is not None:
+        import numpy as np
+
+        from .viz import plot_error_curves
+
+        curves = {s: np.concatenate([p.errors.direct for p in ev.pairs if p.set_name == s])
+                  for s in dict.fromkeys(p.set_name for p in ev.pairs)}
+        rep["plot"] = str(plot_error_curves(curves, plot))
+    if args.json:
+        print(json.dumps(rep))
+        return 0
+    _print_evaluation(rep)
+    return 0
+
+
+def _print_evaluation(rep: dict) -> None:
+    width = max(len("pair"), *(len(r["pair"]) for r in rep["pairs"]))
+
+    def sym(v):
+        return f"{v:10.4f}" if v is not None else f"{'-':>10}"
+
+    print(f"{'pair':<{width}} {'n1':>6} {'n2':>6} {'error':>8} {'sym-aware':>10}")
+    for r in rep["pairs"]:
+        print(f"{r['pair']:<{width}} {r['n1']:>6} {r['n2']:>6} {r['mean']:8.4f} {sym(r['mean_sym'])}"
+              + ("  (flipped)" if r["flipped"] else ""))
+    if len(rep["sets"]) > 1:
+        for name, s in rep["sets"].items():
+            print(f"{'mean ' + name + ' (' + str(s['n_pairs']) + ')':<{width}} {'':>6} {'':>6} "
+                  f"{s['mean']:8.4f} {s['mean_sym']:10.4f}")
+    print(f"{'mean (' + str(rep['n_pairs']) + ' pairs)':<{width}} {'':>6} {'':>6} {rep['mean']:8.4f} "
+          f"{rep['mean_sym']:10.4f}")
+    print(f"[x sqrt(area), {rep['method']}; {rep['total_s']:.1f} s: bases {rep['prepare_s']:.1f} s, "
+          f"matching {rep['match_s']:.1f} s, errors {rep['errors_s']:.1f} s]"
+          + (f"; maps in {rep['out']}" if rep.get("out") else "") + (f"; curves {rep['plot']}" if rep.get("plot") else ""))
+
+
 def cmd_demo(args) -> int:
     from .datasets import load_sample_pair
 
@@ -471,6 +578,34 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"uncertainty: weight of the estimated transfer error (default {DEFAULT_GAMMA})")
     _add_match_flags(p)
     p.set_defaults(func=cmd_transfer)
+
+    p = sub.add_parser("evaluate", help="match and evaluate every pair of a dataset in one process")
+    p.add_argument("dataset", metavar="MANIFEST_OR_DIR",
+                   help="a manifest.json (splits -> sets -> files, gt, pairs) or a folder of meshes with "
+                        "corres/X.vts (1-based) and an optional pairs.txt")
+    p.add_argument("--split", help="the manifest's split (e.g. bench); needed when it has several")
+    p.add_argument("--sets", help="comma-separated sets of the split (default: all)")
+    p.add_argument("--json", action="store_true", help="print one JSON object: per-pair rows, mean, mean_sym")
+    p.add_argument("--plot", help="write the cumulative error curves (one per set) as a PNG; needs jfmaps[viz]")
+    p.add_argument("--out", help="folder for the point maps (OUT/SET/A-B.txt) and evaluation.json")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes for bases and geodesic errors (default: the CPUs, at most 8; "
+                        "0: none)")
+    p.add_argument("--strategy", choices=("auto", "vmap", "map", "loop"), default="auto",
+                   help="how a bucket of pairs runs on a device (default: measured best per device kind)")
+    p.add_argument("--no-cache", action="store_true", help="do not read or write the basis cache")
+    p.add_argument("--distributed", action="store_true",
+                   help="join JAX's multi-process runtime as described by the cluster manager (SLURM, ...)")
+    p.add_argument("--coordinator", help="HOST:PORT of process 0, for a multi-process run without a cluster manager")
+    p.add_argument("--num-processes", type=int, help="with --coordinator: the number of processes")
+    p.add_argument("--process-id", type=int, help="with --coordinator: this process' rank, 0 .. N-1")
+    try:
+        from .recipe import add_recipe_flags
+    except ImportError:  # TEMPORARY until issue 14 (jfmaps.recipe) is merged
+        def add_recipe_flags(parser):
+            pass
+    add_recipe_flags(p)
+    p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("demo", help="match the embedded TOSCA wolf pair and report the error")
     p.add_argument("--out", default="demo_map.txt")

@@ -1,0 +1,224 @@
+"""Many pairs in few compiled calls: buckets by size, the padding contract, strategies per
+device kind, sharding over devices (device side).
+
+`iter_match_pairs` runs `jfmaps.pair.match_pair` over prepared pairs:
+
+1. pairs are bucketed by size (`bucket_pairs`: sorted by vertex count, a bucket closes when
+   padding would add more than ``max_waste`` of its vertices), so that padding stays small
+   and each bucket is one padded size, i.e. one compiled program;
+2. both shapes of every pair of a bucket are padded to the bucket's size
+   (`jfmaps.pair.pad_shape`: zero mass, zero basis rows, zero-area faces; padded vertices
+   are never returned by nearest neighbours nor sampled), so every mass-weighted product
+   and every map is the unpadded pair's;
+3. the bucket runs with one of three strategies: ``"vmap"`` (one vectorised program: the
+   pairs advance in lockstep, so iterative solvers run to the slowest pair), ``"map"``
+   (`jax.lax.map`: one compiled loop over the pairs) or ``"loop"`` (a Python loop over one
+   compiled single-pair program, asynchronous dispatch). ``"auto"`` picks what measured
+   fastest on the device kind (`AUTO_STRATEGY`; `bench/RESULTS.md`, issue 15);
+4. with several local devices, the stacked pairs are sharded along the pair axis
+   (`jax.sharding.NamedSharding` over a 1-D `jax.sharding.Mesh` named ``"pairs"``, and
+   `jax.shard_map` so that each device runs its share with the strategy); a bucket is
+   padded to a multiple of the device count by repeating its last pair (dropped after).
+
+Multi-process runs (`jax.distributed`) split the pairs before this module
+(`jfmaps.dataset_eval`): each process uses its local devices.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from collections.abc import Iterator, Sequence
+from typing import Literal
+
+import jax
+import numpy as np
+from jax.sharding import Mesh as DeviceMesh
+from jax.sharding import NamedSharding, PartitionSpec
+
+__all__ = [
+    "Strategy",
+    "AUTO_STRATEGY",
+    "PairResult",
+    "bucket_pairs",
+    "stack_shapes",
+    "iter_match_pairs",
+    "match_pairs",
+    "resolve_strategy",
+]
+
+Strategy = Literal["auto", "vmap", "map", "loop"]
+# measured on a 2-core CPU (bench/RESULTS.md, issue 15); vmap is the usual choice on GPUs
+AUTO_STRATEGY = {"cpu": "loop", "gpu": "vmap", "tpu": "vmap"}
+MAX_WASTE = 0.05  # padding may add at most 5% of a bucket's vertices
+MAX_BUCKET = 16  # pairs per compiled call (bounds a vmapped bucket's memory)
+
+
+@dataclasses.dataclass(frozen=True)
+class PairResult:
+    """One pair's result, unpadded, on the host.
+
+    Attributes:
+        p2p_21: (n2,) int64 point map, target vertex -> source vertex.
+        C_12: (k_out, k_out) refined functional map.
+        converged, iterations, residual: the solver's `SolveInfo` of the chosen fit.
+    """
+
+    p2p_21: np.ndarray
+    C_12: np.ndarray
+    converged: bool
+    iterations: int
+    residual: float
+
+
+def _n_vertices(shape) -> int:
+    return int(shape.basis.evecs.shape[0])
+
+
+def _n_faces(shape) -> int | None:
+    return None if shape.geom is None else int(jax.tree_util.tree_leaves(shape.geom)[0].shape[0])
+
+
+def bucket_pairs(
+    sizes: Sequence[tuple[int, int]], *, max_waste: float = MAX_WASTE, max_bucket: int = MAX_BUCKET
+) -> list[list[int]]:
+    """Group pairs of similar size: each group is padded to one size.
+
+    Args:
+        sizes: (n1, n2) vertex counts per pair.
+        max_waste: the padded vertices of a group (both shapes of every pair padded to the
+            group's largest mesh) may exceed its real vertices by at most this fraction.
+        max_bucket: most pairs per group.
+
+    Returns:
+        lists of pair indices, the smallest meshes first.
+
+    Example:
+        >>> bucket_pairs([(5000, 5001), (27894, 27894), (4999, 5000)])
+        [[2, 0], [1]]
+    """
+    order = sorted(range(len(sizes)), key=lambda i: (max(sizes[i]), i))
+    buckets: list[list[int]] = []
+    for i in order:
+        if buckets and len(buckets[-1]) < max_bucket:
+            cand = buckets[-1] + [i]
+            real = sum(sizes[j][0] + sizes[j][1] for j in cand)
+            padded = 2 * len(cand) * max(max(sizes[j]) for j in cand)
+            if padded <= (1.0 + max_waste) * real:
+                buckets[-1] = cand
+                continue
+        buckets.append([i])
+    return buckets
+
+
+def stack_shapes(shapes: Sequence) -> object:
+    """Stack `Shape` records of equal (padded) sizes along a new leading pair axis."""
+    return jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *shapes)
+
+
+def resolve_strategy(strategy: Strategy, devices: Sequence | None = None) -> str:
+    """``"auto"`` -> the measured best of the devices' kind (`AUTO_STRATEGY`)."""
+    if strategy != "auto":
+        if strategy not in ("vmap", "map", "loop"):
+            raise ValueError(f"strategy must be 'auto', 'vmap', 'map' or 'loop', got {strategy!r}")
+        return strategy
+    platform = (devices or jax.local_devices())[0].platform
+    return AUTO_STRATEGY.get(platform, "vmap")
+
+
+@functools.lru_cache(maxsize=32)
+def _program(config, strategy: str, n_devices: int):
+    """The compiled program of a bucket: (stacked shapes 1, stacked shapes 2, weights) ->
+    stacked `PairMatch`, cached per (config, strategy, device count)."""
+    from .pair import match_pair
+
+    def one(s1, s2, w):
+        return match_pair(s1, s2, config, w)
+
+    if strategy == "vmap":
+        body = jax.vmap(one, in_axes=(0, 0, None))
+    else:  # "map"; "loop" also uses it on several devices (one pair at a time per device)
+        def body(S1, S2, w):
+            return jax.lax.map(lambda s: one(s[0], s[1], w), (S1, S2))
+
+    if n_devices > 1:
+        mesh = DeviceMesh(np.array(jax.local_devices()[:n_devices]), ("pairs",))
+        pairs, rep = PartitionSpec("pairs"), PartitionSpec()
+        body = jax.shard_map(body, mesh=mesh, in_specs=(pairs, pairs, rep), out_specs=pairs)
+    return jax.jit(body)
+
+
+def _to_result(m, n2: int) -> PairResult:
+    info = m.info
+    return PairResult(p2p_21=np.asarray(m.p2p_21)[:n2].astype(np.int64), C_12=np.asarray(m.C_12),
+                      converged=bool(np.all(info.converged)), iterations=int(np.max(info.iterations)),
+                      residual=float(np.max(info.residual)))
+
+
+def _index(tree, i: int):
+    return jax.tree_util.tree_map(lambda x: x[i], tree)
+
+
+def iter_match_pairs(
+    pairs: Sequence[tuple[object, object]],
+    config,
+    weights=None,
+    *,
+    strategy: Strategy = "auto",
+    devices: int | None = None,
+    max_waste: float = MAX_WASTE,
+    max_bucket: int = MAX_BUCKET,
+) -> Iterator[tuple[list[int], list[PairResult]]]:
+    """Match prepared pairs bucket by bucket; yields each bucket's results as soon as they
+    are on the host.
+
+    Args:
+        pairs: (shape1, shape2) `jfmaps.pair.Shape` records, unpadded (from `prepare_shape`
+            with the same ``config``).
+        config: the static `MatchConfig`; weights: traced `FmapWeights` (default
+            `DEFAULT_WEIGHTS`), shared by all pairs.
+        strategy: ``"auto"``, ``"vmap"``, ``"map"`` or ``"loop"`` (module docstring).
+        devices: local devices to shard over (default: all local devices).
+        max_waste, max_bucket: see `bucket_pairs`.
+
+    Yields:
+        (indices into ``pairs``, their `PairResult` s), one bucket at a time.
+    """
+    from .pair import match_pair, pad_shape
+    from .recipe import DEFAULT_WEIGHTS
+
+    weights = DEFAULT_WEIGHTS if weights is None else weights
+    local = jax.local_devices()
+    n_dev = len(local) if devices is None else max(1, min(int(devices), len(local)))
+    strategy = resolve_strategy(strategy, local)
+    sizes = [(_n_vertices(a), _n_vertices(b)) for a, b in pairs]
+    for bucket in bucket_pairs(sizes, max_waste=max_waste, max_bucket=max_bucket):
+        n = max(max(sizes[i]) for i in bucket)
+        faces = [f for i in bucket for f in (_n_faces(pairs[i][0]), _n_faces(pairs[i][1])) if f is not None]
+        n_faces = max(faces) if faces else None
+        padded = [(pad_shape(pairs[i][0], n, n_faces), pad_shape(pairs[i][1], n, n_faces)) for i in bucket]
+        if strategy == "loop" and n_dev == 1:
+            # one compiled program per padded size; dispatch is asynchronous, so the host
+            # prepares the next pair while the device runs this one
+            outs = [match_pair(a, b, config, weights) for a, b in padded]
+            results = [_to_result(m, sizes[i][1]) for i, m in zip(bucket, outs)]
+        else:
+            fill = (-len(padded)) % n_dev
+            padded = padded + [padded[-1]] * fill
+            S1, S2 = stack_shapes([a for a, _ in padded]), stack_shapes([b for _, b in padded])
+            if n_dev > 1:
+                mesh = DeviceMesh(np.array(local[:n_dev]), ("pairs",))
+                shard = NamedSharding(mesh, PartitionSpec("pairs"))
+                S1, S2 = jax.device_put(S1, shard), jax.device_put(S2, shard)
+            out = jax.device_get(_program(config, strategy, n_dev)(S1, S2, weights))
+            results = [_to_result(_index(out, j), sizes[i][1]) for j, i in enumerate(bucket)]
+        yield bucket, results
+
+
+def match_pairs(pairs: Sequence[tuple[object, object]], config, weights=None, **kwargs) -> list[PairResult]:
+    """`iter_match_pairs` collected in the order of ``pairs``."""
+    out: list[PairResult | None] = [None] * len(pairs)
+    for idx, res in iter_match_pairs(pairs, config, weights, **kwargs):
+        for i, r in zip(idx, res):
+            out[i] = r
+    return out  # type: ignore[return-value]
