@@ -384,8 +384,9 @@ def cmd_evaluate(args) -> int:
     rep = ev.report()
     rep["source"] = str(dataset.source)
     if out is not None:
-        for spec, res in zip(dataset.pairs, ev.pairs):
-            write_p2p(pair_map_path(out, spec), res.p2p_21)
+        for spec, res, row in zip(dataset.pairs, ev.pairs, rep["pairs"]):
+            row["map"] = str(pair_map_path(out, spec))
+            write_p2p(row["map"], res.p2p_21)
         rep["out"] = str(out)
         atomic_write(out / "evaluation.json", lambda tmp: Path(tmp).write_text(json.dumps(rep, indent=1)))
     if plot is not None:

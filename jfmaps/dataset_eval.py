@@ -29,6 +29,7 @@ import functools
 import multiprocessing
 import os
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -174,9 +175,10 @@ def _mesh(path: str):
     return load_mesh(path)
 
 
-def _prepare(path: str, config, cache_dir) -> tuple[int, object]:
-    """Load and prepare one mesh (`jfmaps.pair.prepare_shape`); its vertex count and the
-    `Shape` as NumPy arrays (sent back to the parent by pickling)."""
+def _prepare(path: str, config, cache_dir: str, samples: int) -> tuple[int, object, list[str]]:
+    """Load and prepare one mesh (`jfmaps.pair.prepare_shape` with ``samples`` ZoomOut
+    samples); its vertex count, the `Shape` as NumPy arrays (sent back to the parent by
+    pickling) and the mesh warnings as lines."""
     import warnings
 
     import jax
@@ -186,7 +188,7 @@ def _prepare(path: str, config, cache_dir) -> tuple[int, object]:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         mesh = _mesh(path)
-        shape = prepare_shape(mesh, config, cache_dir=cache_dir)
+        shape = prepare_shape(mesh, config, cache_dir=cache_dir, samples=samples)
     notes = sorted({f"{path}: {w.message}" for w in caught})
     return mesh.n_vertices, jax.tree_util.tree_map(np.asarray, shape), notes
 
@@ -248,7 +250,7 @@ def evaluate_dataset(
         dataset: the pairs (`jfmaps.datasets.open_dataset`).
         config: `MatchConfig` (default: the default recipe); weights: `FmapWeights`
             (default `DEFAULT_WEIGHTS`).
-        cache_dir: basis cache folder (None: bases are computed, not kept).
+        cache_dir: basis cache folder (None: a temporary one for this run).
         workers: worker processes for the host work (bases, geodesic errors); default
             `default_workers`; 0 runs it in this process.
         progress: a progress bar on stderr; None (default): when stderr is a terminal.
@@ -267,7 +269,7 @@ def evaluate_dataset(
     import jax
 
     from . import batch
-    from .recipe import DEFAULT_WEIGHTS, MatchConfig
+    from .recipe import DEFAULT_WEIGHTS, MatchConfig, ZoomOut
 
     config = MatchConfig() if config is None else config
     weights = DEFAULT_WEIGHTS if weights is None else weights
@@ -283,32 +285,42 @@ def evaluate_dataset(
     n_proc, rank = jax.process_count(), jax.process_index()
     mine = list(range(rank, len(dataset.pairs), n_proc))
     specs = [dataset.pairs[i] for i in mine]
+    _check_gt_files(specs)
     paths = list(dict.fromkeys(str(p.resolve()) for s in specs for p in (s.path1, s.path2)))
     workers = default_workers() if workers is None else workers
+    # without a cache folder, one for this run: the samples' second preparation reads it
+    scratch = tempfile.TemporaryDirectory(prefix="jfmaps-bases-") if cache_dir is None else None
+    cache = str(cache_dir) if cache_dir is not None else scratch.name
     pool = _executor(min(workers, len(paths)))
     bar = _progress(len(paths) + 2 * len(specs), progress)
     timings = {}
     try:
-        # 1. meshes and bases, each once
+        # 1. meshes and bases, each once (ZoomOut samples later: their count depends on
+        # the pair, as in `jfmaps.match`)
         bar.set_description("bases")
-        futures = {p: pool.submit(_prepare, p, config, None if cache_dir is None else str(cache_dir))
-                   for p in paths}
+        futures = {p: pool.submit(_prepare, p, config, cache, 0) for p in paths}
         shapes, sizes = {}, {}
         for p, fut in futures.items():
-            sizes[p], shapes[p], notes = fut.result()
+            sizes[p], shapes[(p, 0)], notes = fut.result()
             for note in notes:
                 warn(note)
             bar.update()
+        key = [(str(s.path1.resolve()), str(s.path2.resolve())) for s in specs]
+        counts = [config.refine.samples_for(sizes[a], sizes[b]) if isinstance(config.refine, ZoomOut) else 0
+                  for a, b in key]
+        more = {(p, c) for (a, b), c in zip(key, counts) if c for p in (a, b)}
+        futures = {pc: pool.submit(_prepare, pc[0], config, cache, pc[1]) for pc in sorted(more)}
+        for pc, fut in futures.items():  # the bases come from the cache now
+            shapes[pc] = fut.result()[1]
         timings["prepare_s"] = time.perf_counter() - t_start
 
         # 2. ground truth, checked before any device work
-        key = [(str(s.path1.resolve()), str(s.path2.resolve())) for s in specs]
         gts = [load_ground_truth(s, sizes[a], sizes[b]) for s, (a, b) in zip(specs, key)]
 
         # 3. device stages, bucket by bucket; 4. each bucket's errors in the workers
         t0 = time.perf_counter()
         bar.set_description("matching")
-        pair_shapes = [(shapes[a], shapes[b]) for a, b in key]
+        pair_shapes = [(shapes[(a, c)], shapes[(b, c)]) for (a, b), c in zip(key, counts)]
         results, err_futs = [None] * len(specs), [None] * len(specs)
         for idx, res in batch.iter_match_pairs(pair_shapes, config, weights, strategy=strategy):
             for i, r in zip(idx, res):
@@ -326,6 +338,8 @@ def evaluate_dataset(
     finally:
         bar.close()
         pool.shutdown(wait=True, cancel_futures=True)
+        if scratch is not None:
+            scratch.cleanup()
 
     local = [
         PairEvaluation(name=s.name, set_name=s.set_name, n1=sizes[a], n2=sizes[b], p2p_21=r.p2p_21,
@@ -337,6 +351,17 @@ def evaluate_dataset(
     timings["total_s"] = time.perf_counter() - t_start
     return DatasetEvaluation(pairs=tuple(local), timings=timings, config=config, weights=weights,
                              n_processes=n_proc)
+
+
+def _check_gt_files(specs: Sequence[PairSpec]) -> None:
+    """Read every ground-truth file once before any work (malformed lines are named now;
+    the ranges are checked against the meshes by `load_ground_truth` later)."""
+    from .io import read_indices
+
+    files = {p: ".vts" for s in specs for p in (s.vts1, s.vts2, s.sym1, s.sym2) if p is not None}
+    files.update({s.mirror: "mirror map" for s in specs if s.mirror is not None})
+    for p, what in files.items():
+        read_indices(p, one_based=True, what=what)
 
 
 def _gather(local: Sequence[PairEvaluation], dataset: Dataset, n_proc: int) -> list[PairEvaluation]:

@@ -1,0 +1,196 @@
+"""Issue 15: whole-dataset evaluation, `jfmaps evaluate` against what a user would
+otherwise script.
+
+All bench pairs of faust_5k + tosca_5k (17) with the default recipe, three ways, each cold
+(a fresh cache folder: no basis cache, no XLA compilation cache) and then warm (the same
+folder again):
+
+- ``evaluate``: one ``jfmaps evaluate MANIFEST --split bench --sets faust_5k,tosca_5k --out DIR``;
+- ``cli``: 17 x (``jfmaps match A B --out map`` + ``jfmaps eval A B map --gt-src --gt-tgt --sym-src``);
+- ``loop``: one Python process looping over ``jfmaps.match`` and ``jfmaps.geodesic_errors``
+  (with the CLI's caches: bases in the cache folder, JAX's persistent compilation cache).
+
+Every figure is recorded with the load average (``os.getloadavg``) at its start and end;
+the machine is shared. The per-pair mean errors of the three must be equal (same maps).
+
+    python bench/bench_evaluate.py                  # one round (upper bound on a busy machine)
+    python bench/bench_evaluate.py --repeats 3      # medians of 3 rounds (quiet machine)
+    python bench/bench_evaluate.py --pairs 3        # the first 3 pairs only (a quick check)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+SETS = ("faust_5k", "tosca_5k")
+
+
+def load() -> float:
+    return os.getloadavg()[0]
+
+
+def run(cmd: list[str], env: dict) -> str:
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    if res.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed ({res.returncode}): {res.stderr.strip()[-2000:]}")
+    return res.stdout
+
+
+def manifest_subset(root: Path, n_pairs: int | None, folder: Path) -> tuple[Path, list]:
+    """The manifest to evaluate (the shared one, or a copy limited to the first pairs) and
+    its pairs as `jfmaps.datasets.PairSpec` s."""
+    from jfmaps.datasets import read_manifest
+
+    manifest = root / "manifest.json"
+    if n_pairs is not None:
+        data = json.loads(manifest.read_text())
+        bench, left = {}, n_pairs
+        for s in SETS:
+            entry = dict(data["bench"][s])
+            entry["files"] = {k: str(root / v) for k, v in entry["files"].items()}
+            entry["pairs"] = entry["pairs"][:left]
+            left -= len(entry["pairs"])
+            if entry["pairs"]:
+                bench[s] = entry
+        manifest = folder / "manifest.json"
+        manifest.write_text(json.dumps({"bench": bench}))
+    specs = read_manifest(manifest, "bench", [s for s in SETS if s in json.loads(manifest.read_text())["bench"]]).pairs
+    return manifest, list(specs)
+
+
+def way_evaluate(manifest: Path, sets: list[str], env: dict, out: Path) -> dict:
+    t0 = time.perf_counter()
+    rep = json.loads(run(["jfmaps", "evaluate", str(manifest), "--split", "bench", "--sets", ",".join(sets),
+                          "--json", "--out", str(out)], env))
+    return {"s": time.perf_counter() - t0, "means": {r["pair"]: r["mean"] for r in rep["pairs"]},
+            "maps": {r["pair"]: r["map"] for r in rep["pairs"]}}
+
+
+def way_cli(specs, env: dict, out: Path) -> dict:
+    t0 = time.perf_counter()
+    means, maps = {}, {}
+    for s in specs:
+        m = out / s.set_name / f"{s.path1.stem}-{s.path2.stem}.txt"
+        m.parent.mkdir(parents=True, exist_ok=True)
+        run(["jfmaps", "match", str(s.path1), str(s.path2), "--out", str(m)], env)
+        sym = ["--sym-src", str(s.sym1)] if s.sym1 is not None else []
+        rep = json.loads(run(["jfmaps", "eval", str(s.path1), str(s.path2), str(m), "--gt-src", str(s.vts1),
+                              "--gt-tgt", str(s.vts2), *sym, "--json"], env))
+        means[s.name], maps[s.name] = rep["mean"], str(m)
+    return {"s": time.perf_counter() - t0, "means": means, "maps": maps}
+
+
+def way_loop(manifest: Path, sets: list[str], env: dict, out: Path) -> dict:
+    t0 = time.perf_counter()
+    rep = json.loads(run([sys.executable, str(Path(__file__)), "--loop-child", str(manifest), ",".join(sets),
+                          str(out)], env))
+    return {"s": time.perf_counter() - t0, **rep}
+
+
+def loop_child(manifest: str, sets: str, out: str) -> None:
+    """The ``loop`` way, in its own process: the CLI's caches, a loop over `jfmaps.match`."""
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import jfmaps
+    from jfmaps.datasets import load_pair, read_manifest
+
+    cache = jfmaps.default_cache_dir()
+    jax.config.update("jax_compilation_cache_dir", str(cache / "xla"))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    means, maps = {}, {}
+    for spec in read_manifest(manifest, "bench", sets.split(",")).pairs:
+        pair = load_pair(spec)
+        res = jfmaps.match(pair.mesh1, pair.mesh2, cache_dir=cache / "bases")
+        m = Path(out) / spec.set_name / f"{spec.path1.stem}-{spec.path2.stem}.txt"
+        jfmaps.write_p2p(m, res.p2p_21)
+        means[spec.name] = jfmaps.geodesic_errors(pair.mesh1, res.p2p_21, pair.gt).mean
+        maps[spec.name] = str(m)
+    print(json.dumps({"means": means, "maps": maps}))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--repeats", type=int, default=1)
+    ap.add_argument("--pairs", type=int, default=None, help="only the first N pairs")
+    ap.add_argument("--ways", default="evaluate,loop,cli")
+    ap.add_argument("--json", default=str(HERE / "out" / "evaluate.json"))
+    ap.add_argument("--loop-child", nargs=3, help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.loop_child:
+        return loop_child(*args.loop_child)
+
+    sys.path.insert(0, str(HERE))
+    from _common import machine, shared_root
+
+    import numpy as np
+
+    work = Path(tempfile.mkdtemp(prefix="jfmaps-bench15-"))
+    manifest, specs = manifest_subset(shared_root(), args.pairs, work)
+    sets = list(dict.fromkeys(s.set_name for s in specs))
+    ways = args.ways.split(",")
+    rows = {w: {"cold": [], "warm": []} for w in ways}
+    means, maps = {}, {}
+    try:
+        for r in range(args.repeats):
+            for w in ways:
+                cache = work / f"cache-{w}-{r}"
+                env = dict(os.environ, JFMAPS_CACHE_DIR=str(cache))
+                for phase in ("cold", "warm"):
+                    out = work / f"out-{w}-{r}-{phase}"
+                    l0 = load()
+                    if w == "evaluate":
+                        res = way_evaluate(manifest, sets, env, out)
+                    elif w == "cli":
+                        res = way_cli(specs, env, out)
+                    else:
+                        res = way_loop(manifest, sets, env, out)
+                    rows[w][phase].append({"s": res["s"], "load": [l0, load()]})
+                    means[(w, phase, r)], maps[(w, phase, r)] = res["means"], res["maps"]
+                    print(f"{w:8s} {phase} round {r}: {res['s']:7.1f} s (load {l0:.1f} -> {load():.1f})",
+                          file=sys.stderr, flush=True)
+                shutil.rmtree(cache, ignore_errors=True)
+        # same maps, same errors
+        ref = next(iter(means))
+        names = list(means[ref])
+        same_maps = {k: sum(np.array_equal(np.loadtxt(maps[k][n]), np.loadtxt(maps[ref][n])) for n in names)
+                     for k in maps}
+        diff = {k: max(abs(means[k][n] - means[ref][n]) for n in names) for k in means}
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    summary = {
+        "machine": machine(), "pairs": len(specs), "repeats": args.repeats,
+        "times": rows,
+        "median_s": {w: {ph: statistics.median(x["s"] for x in rows[w][ph]) for ph in rows[w]} for w in ways},
+        "mean_error": {w: float(np.mean(list(means[(w, "cold", 0)].values()))) for w in ways},
+        "max_mean_diff_vs_first": {f"{k[0]}/{k[1]}/{k[2]}": v for k, v in diff.items()},
+        "identical_maps_vs_first": {f"{k[0]}/{k[1]}/{k[2]}": f"{v}/{len(names)}" for k, v in same_maps.items()},
+    }
+    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.json).write_text(json.dumps(summary, indent=1))
+    med = summary["median_s"]
+    print(f"{summary['machine']}\n{len(specs)} pairs, {args.repeats} round(s)\n")
+    print("| way | cold s | warm s | cold / evaluate | warm / evaluate | load avg (start-end, per run) |")
+    print("|---|---|---|---|---|---|")
+    for w in ways:
+        loads = "; ".join(f"{x['load'][0]:.1f}-{x['load'][1]:.1f}" for ph in ("cold", "warm") for x in rows[w][ph])
+        ratio = {ph: med[w][ph] / med["evaluate"][ph] if "evaluate" in med else float("nan") for ph in ("cold", "warm")}
+        print(f"| {w} | {med[w]['cold']:.1f} | {med[w]['warm']:.1f} | {ratio['cold']:.2f} | {ratio['warm']:.2f} | {loads} |")
+    print(f"\nmean error per way: {summary['mean_error']}")
+    print(f"identical maps vs {ref}: {summary['identical_maps_vs_first']}")
+    print(f"largest per-pair mean difference: {max(diff.values()):.2e}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,95 @@
+"""Batched device stages (`jfmaps.batch`): buckets, padded batch == per-pair results for
+every strategy, sharded == unsharded (two CPU devices in a subprocess)."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+from conftest import grid
+from jfmaps import MatchConfig
+from jfmaps.batch import bucket_pairs, match_pairs
+from jfmaps.mesh import make_mesh
+from jfmaps.pair import match_pair, prepare_shape
+
+# small and fast: 20 eigenpairs for the descriptors, a map of 10, ZoomOut to 20, two candidates
+CONFIG = MatchConfig.from_flat(k=10, k_descr=20, n_descr=20, subsample=2, k_final=20, zoomout_step=5)
+
+
+def bumpy(nx: int, ny: int, amp: float, seed: int = 0):
+    """A bumpy, asymmetric (nx x ny) grid surface."""
+    m = grid(nx, ny, h=1.0 / max(nx, ny))
+    v = np.array(m.vertices)
+    x, y = v[:, 0], v[:, 1]
+    v[:, 2] = amp * (np.sin(3 * x + 1) * np.cos(2 * y) + 0.5 * x**2 + 0.3 * x * y)
+    return make_mesh(v, m.faces)
+
+
+@pytest.fixture(scope="module")
+def pairs():
+    """Three pairs of three sizes (300, 300 and 352 vertices)."""
+    a, b = bumpy(20, 15, 0.20), bumpy(20, 15, 0.25)
+    c, d = bumpy(22, 16, 0.20), bumpy(22, 16, 0.30)
+    shapes = {n: prepare_shape(m, CONFIG) for n, m in zip("abcd", (a, b, c, d))}
+    return [(shapes["a"], shapes["b"]), (shapes["b"], shapes["a"]), (shapes["c"], shapes["d"])]
+
+
+def test_buckets_cover_every_pair_and_bound_the_padding():
+    rng = np.random.default_rng(0)
+    sizes = [tuple(int(x) for x in rng.integers(3000, 30000, 2)) for _ in range(40)]
+    buckets = bucket_pairs(sizes, max_waste=0.1, max_bucket=8)
+    assert sorted(i for b in buckets for i in b) == list(range(40))
+    for b in buckets:
+        assert len(b) <= 8
+        real = sum(sum(sizes[i]) for i in b)
+        assert len(b) == 1 or 2 * len(b) * max(max(sizes[i]) for i in b) <= 1.1 * real
+    assert bucket_pairs([(5000, 5001), (27894, 27894), (4999, 5000)]) == [[2, 0], [1]]
+
+
+@pytest.mark.parametrize("strategy", ["loop", "map", "vmap"])
+def test_padded_batch_equals_per_pair(pairs, strategy):
+    # one bucket for the three pairs: the 300-vertex ones padded to 352 vertices
+    batched = match_pairs(pairs, CONFIG, strategy=strategy, max_waste=1.0)
+    for (s1, s2), res in zip(pairs, batched):
+        one = match_pair(s1, s2, CONFIG)
+        assert res.p2p_21.shape == (s2.n,)
+        np.testing.assert_array_equal(res.p2p_21, np.asarray(one.p2p_21))
+        np.testing.assert_allclose(res.C_12, np.asarray(one.C_12), atol=1e-10)
+        assert res.converged and res.iterations == int(one.info.iterations)
+
+
+SHARDED = textwrap.dedent("""
+    import json, sys
+    import jax
+    jax.config.update("jax_enable_x64", True)
+    sys.path.insert(0, {tests!r})
+    from test_batch import CONFIG, bumpy
+    from jfmaps.batch import match_pairs
+    from jfmaps.pair import prepare_shape
+    assert len(jax.local_devices()) == 2, jax.local_devices()
+    a, b, c = bumpy(20, 15, 0.20), bumpy(20, 15, 0.25), bumpy(20, 15, 0.30)
+    s = [prepare_shape(m, CONFIG) for m in (a, b, c)]
+    pairs = [(s[0], s[1]), (s[1], s[2]), (s[2], s[0])]  # three: one filler pair on the 2nd device
+    out = {{}}
+    for devices in (1, 2):
+        for strategy in ("map", "vmap"):
+            res = match_pairs(pairs, CONFIG, strategy=strategy, devices=devices)
+            out[f"{{strategy}}{{devices}}"] = [r.p2p_21.tolist() for r in res]
+    print(json.dumps(out))
+""")
+
+
+def test_sharded_equals_unsharded(tmp_path):
+    script = tmp_path / "sharded.py"
+    script.write_text(SHARDED.format(tests=str(Path(__file__).parent)))
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
+    res = subprocess.run([sys.executable, str(script)], env=env, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    out = json.loads(res.stdout.strip().splitlines()[-1])
+    assert out["map2"] == out["map1"] and out["vmap2"] == out["vmap1"] == out["map1"]
