@@ -34,7 +34,29 @@ from .laplacian import (
     tufted_delaunay,
 )
 from .mesh import Mesh, MeshError, MeshReport, MeshWarning, load_mesh, normalize_mesh, save_mesh, validate_mesh
-from .pipeline import MatchResult, MatchSettings, constant_column, fit_fmap, match
+from .fmap import FmapProblem, FmapWeights, SolveInfo, solve_fmap
+from .pair import (
+    CandidateScores,
+    PairMatch,
+    Shape,
+    build_problem,
+    constant_column,
+    fit_fmap,
+    match_pair,
+    pad_shape,
+    prepare_shape,
+)
+from .pipeline import MatchResult, match
+from .recipe import (
+    DEFAULT_WEIGHTS,
+    ICP,
+    BasisConfig,
+    DescriptorConfig,
+    FitConfig,
+    MatchConfig,
+    NoRefine,
+    ZoomOut,
+)
 from .refine import icp_refine, orthonormal_projection, zoomout_refine
 from .sampling import farthest_point_sampling
 from .spectral import Basis, pad_basis, project, reconstruct, truncate
@@ -43,7 +65,38 @@ from .transfer_pipeline import TransferResult, transfer_meshes
 
 __version__ = "0.1.0"
 
+# optional modules (their dependencies load on first use, not at `import jfmaps`)
+_LAZY = {"viz": ".viz", "learn": ".learn", "batch": ".batch"}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        return importlib.import_module(_LAZY[name], __name__)
+    raise AttributeError(f"module 'jfmaps' has no attribute {name!r}")
+
+
 __all__ = [
+    "prepare_shape",
+    "match_pair",
+    "pad_shape",
+    "Shape",
+    "PairMatch",
+    "CandidateScores",
+    "build_problem",
+    "solve_fmap",
+    "FmapProblem",
+    "FmapWeights",
+    "SolveInfo",
+    "DEFAULT_WEIGHTS",
+    "MatchConfig",
+    "BasisConfig",
+    "DescriptorConfig",
+    "FitConfig",
+    "ZoomOut",
+    "ICP",
+    "NoRefine",
     "transfer_meshes",
     "standard_transfer",
     "product_transfer",
@@ -60,7 +113,6 @@ __all__ = [
     "MeshError",
     "MeshReport",
     "MatchResult",
-    "MatchSettings",
     "MeshWarning",
     "ShapePair",
     "__version__",

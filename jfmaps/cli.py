@@ -37,92 +37,31 @@ def _setup_jax() -> None:
 
 
 def _add_match_flags(p: argparse.ArgumentParser) -> None:
-    from typing import get_args
+    from .recipe import add_recipe_flags
 
-    from .descriptors import DescriptorKind
-    from .fmap import MaskKind
-    from .laplacian import TriangulationKind
-    from .pipeline import MatchSettings, OrientKind, PrecisionKind, RefineKind, SolverKind
-
-    d = MatchSettings()
-    p.add_argument("--k", type=int, default=d.k, help=f"basis size of the map (default {d.k})")
-    p.add_argument("--k-descr", type=int, default=d.k_descr, help="eigenpairs for the descriptors")
-    p.add_argument("--n-descr", type=int, default=d.n_descr, help="descriptor scales before subsampling")
-    p.add_argument("--subsample", type=int, default=d.subsample, help="keep every n-th scale")
-    p.add_argument("--descriptor", choices=get_args(DescriptorKind), default=d.descriptor)
-    p.add_argument("--solver", choices=get_args(SolverKind), default=d.solver,
-                   help="comm: descriptor commutativity (thesis ch. 2); std: classical energy")
-    p.add_argument("--orient", choices=get_args(OrientKind), default=d.orient,
-                   help="orientation term (Ren et al. 2018); reverse for mirrored shapes")
-    p.add_argument("--mask", choices=get_args(MaskKind), default=d.mask)
-    p.add_argument("--w-desc", type=float, default=d.w_desc, help="descriptor preservation weight")
-    p.add_argument("--w-lap", type=float, default=d.w_lap, help="Laplacian commutativity weight")
-    p.add_argument("--w-comm", type=float, default=d.w_comm, help="descriptor commutativity weight")
-    p.add_argument("--w-orient", type=float, default=d.w_orient, help="orientation weight")
-    p.add_argument("--refine", choices=get_args(RefineKind), default=d.refine,
-                   help="refinement (icp: Ovsjanikov et al. 2012; zoomout: Melzi et al. 2019)")
-    p.add_argument("--k-final", type=int, default=d.k_final, help="ZoomOut's final basis size")
-    p.add_argument("--zoomout-step", type=int, default=d.zoomout_step, help="ZoomOut's step")
-    p.add_argument("--zoomout-subsample", type=int, default=d.zoomout_subsample,
-                   help="fast ZoomOut on this many farthest-point samples per shape (0: all "
-                        "vertices; default: all up to 15,000 vertices, else 2,000 samples)")
-    p.add_argument("--icp-iters", type=int, default=d.icp_iters, help="ICP iterations")
-    p.add_argument("--adjoint", action="store_true", help="adjoint point-map conversion")
-    p.add_argument("--triangulation", choices=get_args(TriangulationKind), default=d.triangulation,
-                   help="Laplacian on the mesh's triangles or on its intrinsic Delaunay "
-                        "triangulation (robust to obtuse and sliver triangles)")
-    p.add_argument("--search", choices=get_args(PrecisionKind), default=d.search,
-                   help=f"precision of the point-map searches (default {d.search})")
-    p.add_argument("--candidates",
-                   help="further W_COMM:W_ORIENT pairs, comma-separated, fitted and refined besides "
-                        "--w-comm/--w-orient, the best kept by ground-truth-free scores; 'none' for "
-                        "one fit (default: the recipe's, jfmaps.pipeline.DEFAULT_CANDIDATES)")
+    add_recipe_flags(p)
     p.add_argument("--landmarks", help="file of landmark pairs: 'src_index tgt_index' per line, 0-based")
     p.add_argument("--no-cache", action="store_true", help="do not read or write the basis cache")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
 
-def _candidates(text: str) -> tuple[tuple[float, float], ...]:
-    """``--candidates``: 'none' or 'W_COMM:W_ORIENT,...'."""
-    if text.strip().lower() == "none":
-        return ()
-    try:
-        pairs = [tuple(float(w) for w in item.split(":")) for item in text.split(",")]
-    except ValueError:
-        pairs = [()]
-    if any(len(p) != 2 for p in pairs):
-        raise ValueError(
-            f"--candidates {text!r} is not 'none' or a comma-separated list of W_COMM:W_ORIENT; "
-            "write e.g. --candidates 0.1:1e-3")
-    return tuple(pairs)
+def _recipe(args):
+    """(MatchConfig, FmapWeights) of the recipe flags."""
+    from .recipe import recipe_from_args
+
+    return recipe_from_args(args)
 
 
-def _settings(args):
-    from .pipeline import MatchSettings
+def _settings_report(config, weights) -> dict:
+    """The recipe and weights as one flat JSON-able dict (the CLI's flag names)."""
+    import numpy as np
 
-    return MatchSettings(
-        k=args.k,
-        k_descr=args.k_descr,
-        descriptor=args.descriptor,
-        n_descr=args.n_descr,
-        subsample=args.subsample,
-        solver=args.solver,
-        orient=args.orient,
-        mask=args.mask,
-        w_desc=args.w_desc,
-        w_lap=args.w_lap,
-        w_comm=args.w_comm,
-        w_orient=args.w_orient,
-        refine=args.refine,
-        icp_iters=args.icp_iters,
-        k_final=args.k_final,
-        zoomout_step=args.zoomout_step,
-        zoomout_subsample=args.zoomout_subsample,
-        adjoint=args.adjoint,
-        search=args.search,
-        triangulation=args.triangulation,
-        candidates=None if args.candidates is None else _candidates(args.candidates),
-    )
+    from .recipe import WEIGHT_FLAGS
+
+    flat = config.to_flat()
+    for name, (attr, _) in WEIGHT_FLAGS.items():
+        flat[name] = np.asarray(getattr(weights, attr)).tolist()
+    return flat
 
 
 def _cache_dir(args):
@@ -140,15 +79,14 @@ def _check_out(out: Path, inputs: list[Path], flag: str = "--out") -> None:
 def _run_match(mesh1, mesh2, args, load_s: float, out: Path, report: dict):
     """Match, write the point map to ``out``, add settings and stage times to ``report``;
     returns the `MatchResult`."""
-    import dataclasses
-
     from .io import read_landmarks, write_p2p
     from .pipeline import match
 
     landmarks = None
     if args.landmarks:
         landmarks = read_landmarks(args.landmarks, mesh1.n_vertices, mesh2.n_vertices)
-    res = match(mesh1, mesh2, _settings(args), landmarks=landmarks, cache_dir=_cache_dir(args))
+    config, weights = _recipe(args)
+    res = match(mesh1, mesh2, config, weights, landmarks=landmarks, cache_dir=_cache_dir(args))
     write_p2p(out, res.p2p_21)
     times = {"load_s": load_s, **res.timings}
     times["total_s"] = load_s + res.timings["total_s"]
@@ -157,18 +95,17 @@ def _run_match(mesh1, mesh2, args, load_s: float, out: Path, report: dict):
             "out": str(out),
             "n_src": mesh1.n_vertices,
             "n_tgt": mesh2.n_vertices,
-            "settings": dataclasses.asdict(res.settings),
+            "settings": _settings_report(res.config, res.weights),
             **times,
         }
     )
     if landmarks is not None:
         report["n_landmarks"] = int(landmarks.shape[0])
-    if res.info is not None:
-        report["solver"] = {
-            "residual": float(res.info.residual),
-            "iterations": int(res.info.iterations),
-            "converged": bool(res.info.converged),
-        }
+    report["solver"] = {
+        "residual": float(res.info.residual),
+        "iterations": int(res.info.iterations),
+        "converged": bool(res.info.converged),
+    }
     return res
 
 
@@ -376,7 +313,7 @@ def cmd_transfer(args) -> int:
     load_s = time.perf_counter() - t0
     res = transfer_meshes(
         mesh1, mesh2, f, method=args.method, k1=args.k1, k2=args.k2, p2p_21=p2p,
-        settings=None if p2p is not None else _settings(args), approach=args.approach,
+        **(dict(zip(("config", "weights"), _recipe(args))) if p2p is None else {}), approach=args.approach,
         cut=args.cut, eps=args.eps, gamma=args.gamma, steps=args.steps, seed=args.seed,
         robust=args.robust, cache_dir=_cache_dir(args),
     )

@@ -175,9 +175,10 @@ def zoomout_refine(
     n_iter = -(-(k_final - k0) // step)
     C = jnp.zeros((k_final, k_final), C_12.dtype).at[:k0, :k0].set(C_12)
     if sub1 is not None:
-        # the fast variant: the subsampled rows with unit weights, maps by least squares
+        # the fast variant: the subsampled rows with unit weights (zero on padded
+        # vertices, which keep zero mass), maps by least squares
         basis1, basis2 = (
-            Basis(evecs=b.evecs[sub], evals=b.evals, mass=jnp.ones(sub.shape[0], b.evecs.dtype))
+            Basis(evecs=b.evecs[sub], evals=b.evals, mass=(b.mass[sub] > 0).astype(b.evecs.dtype))
             for b, sub in ((basis1, sub1), (basis2, sub2))
         )
 

@@ -16,7 +16,9 @@ import numpy as np
 from .basis import compute_basis
 from .convert import p2p_to_fmap
 from .mesh import Mesh, normalize_mesh
-from .pipeline import MatchSettings, match
+from .fmap import FmapWeights
+from .pipeline import match
+from .recipe import MatchConfig
 from .spectral import Basis, truncate
 from .transfer import DEFAULT_CUT, DEFAULT_GAMMA, MLP_STEPS, ProductApproach, TransferMethod, transfer
 
@@ -75,7 +77,8 @@ def transfer_meshes(
     k1: int = DEFAULT_K1,
     k2: int = DEFAULT_K2,
     p2p_21=None,
-    settings: MatchSettings | None = None,
+    config: MatchConfig | None = None,
+    weights: FmapWeights | None = None,
     approach: ProductApproach = "uncertainty",
     cut: float = DEFAULT_CUT,
     eps: float = 1e-3,
@@ -89,7 +92,7 @@ def transfer_meshes(
 
     The meshes are scaled to unit area, their bases computed (cached when ``cache_dir`` is
     given); the (k2, k1) functional map is ``Phi2^+ Pi_21 Phi1`` of the point map
-    ``p2p_21`` (given, or computed by `jfmaps.match` with ``settings``, the default
+    ``p2p_21`` (given, or computed by `jfmaps.match` with ``config`` and ``weights``, the default
     recipe when None); then `jfmaps.transfer.transfer`.
 
     Args:
@@ -98,7 +101,7 @@ def transfer_meshes(
         method: ``"standard"``, ``"product"`` (thesis ch. 3) or ``"mlp"`` (ch. 4).
         k1, k2: basis sizes of the map on the source / target (constant included).
         p2p_21: optional (n2,) int point map, target vertex -> source vertex.
-        settings: the matching recipe used when ``p2p_21`` is None.
+        config, weights: the matching recipe used when ``p2p_21`` is None.
         approach, cut, eps, gamma: the product method's coefficients
             (`jfmaps.transfer.product_coefficients`).
         steps, seed, robust: the mlp method's training (`jfmaps.transfer.mlp_transfer`).
@@ -137,7 +140,7 @@ def transfer_meshes(
     t0 = time.perf_counter()
     bases = [None, None]
     if p2p_21 is None:
-        res = match(mesh1, mesh2, settings, cache_dir=cache_dir)
+        res = match(mesh1, mesh2, config, weights, cache_dir=cache_dir)
         p2p_21 = res.p2p_21
         timings["match_s"] = res.timings["total_s"]
         bases = [res.basis1, res.basis2]  # of the same unit-area meshes

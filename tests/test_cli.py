@@ -32,7 +32,7 @@ def test_match_then_eval_round_trip(pair_files, tmp_path, capsys):
     if HAVE_MATPLOTLIB:
         assert rep["plot"] == str(plot)
         assert_picture(plot, (4 * PANEL_PX, PANEL_PX + 30))
-    for key in ("load_s", "basis_s", "descr_s", "fit_s", "refine_s", "p2p_s", "total_s"):
+    for key in ("load_s", "basis_s", "match_s", "total_s"):
         assert rep[key] >= 0
     assert rep["n_src"] == rep["n_tgt"] == 4344 and rep["settings"]["k"] == 20
     p2p = read_p2p(out, n2=4344)
@@ -68,6 +68,31 @@ def test_match_flags_reach_the_settings(pair_files, tmp_path, capsys):
     assert main(["eval", str(pair_files / "wolf0.off"), str(pair_files / "wolf1.off"), str(out),
                  "--gt", "identity", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["mean"] < 0.01
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--icp-iters", "3"], "--icp-iters needs --refine icp"),
+    (["--refine", "icp", "--k-final", "60"], "--k-final needs --refine zoomout"),
+    (["--solver", "std", "--orient", "preserve"], "--orient preserve needs --solver comm"),
+    (["--solver", "std", "--candidates", "0.1:1e-3"], "--candidates needs --solver comm"),
+    (["--w-comm", "-1"], "comm weight must be finite and non-negative"),
+])
+def test_recipe_flags_that_need_another_flag(pair_files, tmp_path, capsys, flags, message):
+    out = tmp_path / "map.txt"
+    argv = ["match", str(pair_files / "wolf0.off"), str(pair_files / "wolf1.off"), "--out", str(out), *flags]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_standard_solver_alone_turns_the_orientation_off(pair_files, tmp_path, capsys):
+    out = tmp_path / "map.txt"
+    argv = ["match", str(pair_files / "wolf0.off"), str(pair_files / "wolf1.off"), "--out", str(out),
+            "--solver", "std", "--refine", "none", "--k", "20", "--json"]
+    assert main(argv) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert (rep["settings"]["solver"], rep["settings"]["orient"], rep["solver"]["iterations"]) == ("std", "none", 0)
 
 
 def test_eval_with_vts(pair_files, tmp_path, capsys):

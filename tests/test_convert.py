@@ -1,3 +1,4 @@
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -12,7 +13,6 @@ from jfmaps import (
     pad_basis,
     truncate,
 )
-from jfmaps.pipeline import _to_device
 from jfmaps.spectral import Basis
 
 
@@ -44,7 +44,7 @@ def test_nn_ties_go_to_the_lowest_index_across_argmin_blocks():
 
 
 def test_self_map_round_trip_is_exact(sample_bases):
-    b = _to_device(truncate(sample_bases[0], 40))
+    b = jax.device_put(truncate(sample_bases[0], 40))
     perm = np.random.default_rng(1).permutation(b.n)
     # shape 2 = shape 1 with vertices permuted: vertex i of shape 2 is vertex perm[i] of shape 1
     b2 = Basis(evecs=b.evecs[perm], evals=b.evals, mass=b.mass[perm])
@@ -55,7 +55,7 @@ def test_self_map_round_trip_is_exact(sample_bases):
 
 
 def test_ground_truth_round_trip_on_sample_pair(sample_pair, sample_bases):
-    b1, b2 = (_to_device(b) for b in sample_bases)
+    b1, b2 = (jax.device_put(b) for b in sample_bases)
     gt = np.arange(b2.n)
     C = p2p_to_fmap(jnp.array(gt), b1, b2)
     p2p = np.asarray(fmap_to_p2p(C, b1, b2))
@@ -66,7 +66,7 @@ def test_ground_truth_round_trip_on_sample_pair(sample_pair, sample_bases):
 
 
 def test_rectangular_and_truncated(sample_bases):
-    b1, b2 = (_to_device(b) for b in sample_bases)
+    b1, b2 = (jax.device_put(b) for b in sample_bases)
     C = p2p_to_fmap(jnp.arange(b2.n), b1, b2, k1=20, k2=35)
     assert C.shape == (35, 20)
     assert fmap_to_p2p(C, b1, b2).shape == (b2.n,)
@@ -74,7 +74,7 @@ def test_rectangular_and_truncated(sample_bases):
 
 
 def test_padded_equals_unpadded(sample_bases):
-    b1, b2 = (_to_device(truncate(b, 30)) for b in sample_bases)
+    b1, b2 = (jax.device_put(truncate(b, 30)) for b in sample_bases)
     C = p2p_to_fmap(jnp.arange(b2.n), b1, b2)
     ref = np.asarray(fmap_to_p2p(C, b1, b2))
     p1, p2 = pad_basis(b1, b1.n + 57), pad_basis(b2, b2.n + 13)

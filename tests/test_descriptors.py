@@ -14,7 +14,6 @@ from jfmaps import (
     wks,
     wks_energies,
 )
-from jfmaps.pipeline import _to_device
 
 
 @pytest.fixture(scope="module")
@@ -22,7 +21,7 @@ def basis(sphere):
     from jfmaps import normalize_mesh
     from conftest import icosphere
 
-    return _to_device(compute_basis(normalize_mesh(icosphere(3)), 40))
+    return jax.device_put(compute_basis(normalize_mesh(icosphere(3)), 40))
 
 
 def test_hks_closed_form(basis):

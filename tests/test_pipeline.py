@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from jfmaps import geodesic_errors
-from jfmaps.pipeline import MatchSettings, match
+from jfmaps import MatchConfig, ZoomOut
+from jfmaps.pipeline import match
 
 
 def test_match_sample_pair(sample_pair):
@@ -18,27 +19,34 @@ def test_default_recipe_sample_pair(sample_pair):
     assert res.C_12.shape == (100, 100)
     err = geodesic_errors(sample_pair.mesh1, res.p2p_21, sample_pair.gt)
     assert err.mean < 0.01 and not err.flipped  # measured 0.0022
-    assert set(res.timings) == {"basis_s", "descr_s", "fit_s", "refine_s", "p2p_s", "total_s"}
+    assert set(res.timings) == {"basis_s", "match_s", "total_s"}
 
 
 @pytest.mark.parametrize(
     "kw, match_",
-    [({"k": 0}, "positive integer"), ({"descriptor": "shot"}, "descriptor"),
-     ({"w_desc": -1.0}, "non-negative"), ({"mask": "x"}, "mask"), ({"solver": "x"}, "solver"),
+    [({"k": 0}, "k must be an integer >= 1"), ({"descriptor": "shot"}, "descriptor"),
+     ({"mask": "x"}, "mask"), ({"solver": "x"}, "solver"),
      ({"orient": "x"}, "orient"), ({"solver": "std", "orient": "preserve"}, "needs solver"),
      ({"refine": "x"}, "refine"), ({"refine": "zoomout", "k": 50, "k_final": 40}, "k_final"),
      ({"search": "float16"}, "search"), ({"zoomout_subsample": -1}, "zoomout_subsample"),
-     ({"zoomout_subsample": True}, "zoomout_subsample")],
+     ({"zoomout_subsample": True}, "zoomout_subsample"), ({"refine": "icp", "k_final": 60}, "belongs to refine"),
+     ({"kk": 3}, "unknown recipe settings")],
 )
 def test_bad_settings(kw, match_):
     with pytest.raises(ValueError, match=match_):
-        MatchSettings(**kw)
+        MatchConfig.from_flat(**kw)
+
+
+@pytest.mark.parametrize("kw", [{"w_desc": -1.0}, {"w_comm": float("nan")},
+                                {"w_desc": 0.0, "w_lap": 0.0, "w_comm": 0.0}])
+def test_bad_weights(sample_pair, kw):
+    with pytest.raises(ValueError, match="weight"):
+        match(sample_pair.mesh1, sample_pair.mesh2, **kw)
 
 
 def test_icp_refine_in_pipeline(sample_pair):
     res = match(sample_pair.mesh1, sample_pair.mesh2, k=30, refine="icp", icp_iters=5)
     np.testing.assert_allclose(res.C_12.T @ res.C_12, np.eye(30), atol=1e-8)
-    assert res.timings["refine_s"] > 0
     assert bool(res.info.converged)
 
 
@@ -66,12 +74,12 @@ def test_intrinsic_delaunay_recipe(sample_pair):
 
 
 def test_zoomout_samples_by_size():
-    from jfmaps.pipeline import FAST_ZOOMOUT_SAMPLES, FULL_ZOOMOUT_MAX_VERTICES, _zoomout_samples
+    from jfmaps.recipe import FAST_ZOOMOUT_SAMPLES, FULL_ZOOMOUT_MAX_VERTICES
 
     big = FULL_ZOOMOUT_MAX_VERTICES + 1
-    assert _zoomout_samples(None, 5000, FULL_ZOOMOUT_MAX_VERTICES) == 0
-    assert _zoomout_samples(None, 5000, big) == FAST_ZOOMOUT_SAMPLES
-    assert _zoomout_samples(0, big, big) == 0 and _zoomout_samples(300, 10, 10) == 300
+    assert ZoomOut().samples_for(5000, FULL_ZOOMOUT_MAX_VERTICES) == 0
+    assert ZoomOut().samples_for(5000, big) == FAST_ZOOMOUT_SAMPLES
+    assert ZoomOut(samples=0).samples_for(big, big) == 0 and ZoomOut(samples=300).samples_for(10, 10) == 300
 
 
 def test_float32_search_matches_float64(sample_pair):
@@ -130,11 +138,12 @@ def test_bad_landmarks(sample_pair, lm, msg):
 
 
 def test_non_finite_stage_output_is_refused(sample_pair, monkeypatch):
-    import jfmaps.pipeline as pl
+    import jfmaps.pair as pair
 
-    monkeypatch.setattr(pl, "_descriptors_stage", lambda b, *a: jnp.full((b.n, 3), jnp.nan))
-    with pytest.raises(RuntimeError, match="descriptors have non-finite entries"):
-        match(sample_pair.mesh1, sample_pair.mesh2, k=20, refine="none")
+    # a recipe no other test compiles, so that the patched descriptors are traced
+    monkeypatch.setattr(pair, "compute_descriptors", lambda b, *a, **kw: jnp.full((b.n, 3), jnp.nan))
+    with pytest.raises(RuntimeError, match="non-finite entries|did not converge"):
+        match(sample_pair.mesh1, sample_pair.mesh2, k=19, refine="none", orient="none", candidates=())
 
 
 def test_weight_candidates_equal_their_single_runs(sample_pair):

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jfmaps import compute_descriptors, normalize_mesh, truncate
+from jfmaps import FitConfig, build_problem, compute_descriptors, normalize_mesh, truncate
 from jfmaps.fmap import (
     FmapWeights,
     commutator_term,
@@ -18,15 +18,14 @@ from jfmaps.fmap import (
 )
 from jfmaps.fmap.operators import OP_CHUNK
 from jfmaps.geometry import compute_face_geometry
-from jfmaps.pipeline import MatchSettings, _to_device, build_problem
 
 
 @pytest.fixture(scope="module")
 def pair_data(sample_pair, sample_bases):
-    b1, b2 = (_to_device(b) for b in sample_bases)
+    b1, b2 = (jax.device_put(b) for b in sample_bases)
     d1 = compute_descriptors(b1, "wks", 30, subsample=6)
     d2 = compute_descriptors(b2, "wks", 30, subsample=6)
-    geoms = [_to_device(compute_face_geometry(normalize_mesh(m, center=False)))
+    geoms = [jax.device_put(compute_face_geometry(normalize_mesh(m, center=False)))
              for m in (sample_pair.mesh1, sample_pair.mesh2)]
     return b1, b2, d1, d2, geoms
 
@@ -34,7 +33,7 @@ def pair_data(sample_pair, sample_bases):
 def problem_at(pair_data, k, orient="preserve", fix_constant=True, compress=False):
     """One operator per descriptor by default (per-descriptor weights, theorem 2.4.2)."""
     b1, b2, d1, d2, geoms = pair_data
-    s = MatchSettings(k=k, orient=orient, fix_constant=fix_constant, compress=compress)
+    s = FitConfig(k=k, orient=orient, fix_constant=fix_constant, compress=compress)
     return build_problem(b1, b2, d1, d2, s, *geoms)
 
 
@@ -104,7 +103,7 @@ def test_theorem_2_4_2_commutativity_implies_preservation(pair_data):
 
 def test_vmap_over_pairs_equals_loop(pair_data):
     b1, b2, d1, d2, geoms = pair_data
-    s = MatchSettings(k=18, orient="preserve")
+    s = FitConfig(k=18, orient="preserve")
     probs = [build_problem(b1, b2, d1[:, i : i + 2], d2[:, i : i + 2], s, *geoms) for i in range(4)]
     stacked = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *probs)
     W = FmapWeights(comm=1.0, orient=1e-2)
@@ -150,7 +149,7 @@ def test_grad_wrt_descriptors_flows(pair_data, many_descriptors, compress):
     d1, d2 = many_descriptors
 
     def loss(scale):
-        s = MatchSettings(k=12, orient="preserve", compress=compress)
+        s = FitConfig(k=12, orient="preserve", compress=compress)
         P = build_problem(b1, b2, d1 * scale, d2, s, *geoms)
         return jnp.sum(solve_fmap(P, FmapWeights(orient=1e-2), method="cg")[0] ** 2)
 
@@ -176,7 +175,7 @@ def test_compressed_pairs_have_the_same_commutativity_energy(pair_data, many_des
 def test_compression_skips_chunks_and_keeps_the_minimiser(pair_data, many_descriptors):
     b1, b2, _, _, geoms = pair_data
     d1, d2 = many_descriptors
-    s = MatchSettings(k=20, orient="preserve")
+    s = FitConfig(k=20, orient="preserve")
     P = build_problem(b1, b2, d1, d2, dataclasses.replace(s, compress=False), *geoms)
     Pc = build_problem(b1, b2, d1, d2, s, *geoms)  # compressed by default from 32 descriptors
     assert problem_at(pair_data, 12, compress=None).n_active is None  # 5 descriptors: not
@@ -227,17 +226,17 @@ def test_orientation_distinguishes_mirror(sample_pair, sample_bases):
     m1 = normalize_mesh(sample_pair.mesh1, center=False)
     m2 = normalize_mesh(sample_pair.mesh2, center=False)
     mirror = Mesh(vertices=m2.vertices * np.array([-1.0, 1.0, 1.0]), faces=m2.faces[:, ::-1])
-    b1 = _to_device(truncate(sample_bases[0], 20))
-    g1 = _to_device(compute_face_geometry(m1))
-    d1 = compute_descriptors(_to_device(sample_bases[0]), "wks", 30, subsample=6)
+    b1 = jax.device_put(truncate(sample_bases[0], 20))
+    g1 = jax.device_put(compute_face_geometry(m1))
+    d1 = compute_descriptors(jax.device_put(sample_bases[0]), "wks", 30, subsample=6)
     O1 = orientation_operators(g1, b1, d1)
     ratios = {}
     for name, m in (("same", m2), ("mirror", mirror)):
-        full = _to_device(compute_basis(m, 60))
+        full = jax.device_put(compute_basis(m, 60))
         b2 = truncate(full, 20)
         d2 = compute_descriptors(full, "wks", 30, subsample=6)
         C = p2p_to_fmap(jnp.arange(m.n_vertices), b1, b2)
-        g2 = _to_device(compute_face_geometry(m))
+        g2 = jax.device_put(compute_face_geometry(m))
         O2 = orientation_operators(g2, b2, d2)
         pres = jnp.sum((jnp.einsum("ab,qbc->qac", C, O1) - jnp.einsum("qab,bc->qac", O2, C)) ** 2)
         rev = jnp.sum((jnp.einsum("ab,qbc->qac", C, O1) + jnp.einsum("qab,bc->qac", O2, C)) ** 2)

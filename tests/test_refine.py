@@ -1,8 +1,8 @@
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from jfmaps import Correspondence, fmap_to_p2p, geodesic_errors, p2p_to_fmap, truncate
-from jfmaps.pipeline import _to_device
 from jfmaps.refine import icp_refine, orthonormal_projection
 
 
@@ -13,7 +13,7 @@ def test_orthonormal_projection():
 
 
 def test_icp_output_orthonormal_and_improves_a_noisy_map(sample_pair, sample_bases):
-    b1, b2 = (_to_device(truncate(b, 30)) for b in sample_bases)
+    b1, b2 = (jax.device_put(truncate(b, 30)) for b in sample_bases)
     C_gt = p2p_to_fmap(jnp.arange(b2.n), b1, b2)
     noisy = C_gt + 0.08 * jnp.asarray(np.random.default_rng(1).normal(size=C_gt.shape))
     C = icp_refine(noisy, b1, b2, n_iter=15)
@@ -25,7 +25,7 @@ def test_icp_output_orthonormal_and_improves_a_noisy_map(sample_pair, sample_bas
 
 
 def test_icp_no_recompilation(sample_bases):
-    b1, b2 = (_to_device(truncate(b, 20)) for b in sample_bases)
+    b1, b2 = (jax.device_put(truncate(b, 20)) for b in sample_bases)
     C = p2p_to_fmap(jnp.arange(b2.n), b1, b2)
     icp_refine(C, b1, b2, n_iter=3)
     size = icp_refine._cache_size()
@@ -48,7 +48,7 @@ def zoomout_reference(C, b1, b2, k_final, step):
 def test_masked_zoomout_equals_growing_reference(sample_bases):
     from jfmaps.refine import zoomout_refine
 
-    b1, b2 = (_to_device(truncate(b, 40)) for b in sample_bases)
+    b1, b2 = (jax.device_put(truncate(b, 40)) for b in sample_bases)
     C0 = p2p_to_fmap(jnp.asarray(np.random.default_rng(2).integers(0, b1.n, b2.n)), truncate(b1, 10),
                      truncate(b2, 10))
     C0 = 0.5 * C0 + 0.5 * p2p_to_fmap(jnp.arange(b2.n), truncate(b1, 10), truncate(b2, 10))
@@ -80,7 +80,7 @@ def test_search_widths_cover_every_size():
 def test_zoomout_keeps_ground_truth(sample_pair, sample_bases):
     from jfmaps.refine import zoomout_refine
 
-    b1, b2 = (_to_device(b) for b in sample_bases)
+    b1, b2 = (jax.device_put(b) for b in sample_bases)
     gt = Correspondence.identity(b1.n)
     C0 = p2p_to_fmap(jnp.arange(b2.n), truncate(b1, 20), truncate(b2, 20))
     C = zoomout_refine(C0, b1, b2, k_final=60, step=5)
@@ -92,7 +92,7 @@ def test_zoomout_keeps_ground_truth(sample_pair, sample_bases):
 def test_zoomout_no_recompilation(sample_bases):
     from jfmaps.refine import zoomout_refine
 
-    b1, b2 = (_to_device(truncate(b, 30)) for b in sample_bases)
+    b1, b2 = (jax.device_put(truncate(b, 30)) for b in sample_bases)
     C0 = p2p_to_fmap(jnp.arange(b2.n), truncate(b1, 10), truncate(b2, 10))
     zoomout_refine(C0, b1, b2, k_final=30, step=5)
     size = zoomout_refine._cache_size()
@@ -116,7 +116,7 @@ def test_subsampled_zoomout_close_to_full(sample_pair, sample_bases):
     from jfmaps.refine import zoomout_refine
     from jfmaps.sampling import farthest_point_sampling
 
-    b1, b2 = (_to_device(b) for b in sample_bases)
+    b1, b2 = (jax.device_put(b) for b in sample_bases)
     gt = Correspondence.identity(b1.n)
     C0 = p2p_to_fmap(jnp.arange(b2.n), truncate(b1, 15), truncate(b2, 15))
     C0 = C0 + 0.05 * jnp.asarray(np.random.default_rng(5).normal(size=C0.shape))

@@ -78,15 +78,15 @@ def test_select_candidate_falls_back_to_the_defect_when_all_look_swapped():
 
 @pytest.mark.parametrize("bad", [((1.0,),), (("a", 1.0),), ((1.0, -1.0),), [(1.0, 1e-3)]])
 def test_bad_candidates_are_refused(bad):
-    from jfmaps import MatchSettings
+    from jfmaps import MatchConfig
 
     with pytest.raises(ValueError, match="candidates"):
-        MatchSettings(candidates=bad)
+        MatchConfig(candidates=bad)
 
 
 def test_candidates_need_the_comm_solver():
-    from jfmaps import MatchSettings
+    from jfmaps import MatchConfig
 
     with pytest.raises(ValueError, match="solver='comm'"):
-        MatchSettings(solver="std", orient="none", candidates=((1.0, 0.0),))
-    assert MatchSettings(solver="std", orient="none").weight_candidates == ((1.0, 1e-3),)
+        MatchConfig.from_flat(solver="std", candidates=((1.0, 0.0),))
+    assert MatchConfig.from_flat(solver="std").extra_candidates == ()

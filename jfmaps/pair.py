@@ -1,0 +1,394 @@
+"""One pure program per pair: prepared shapes in, maps out.
+
+The host prepares each shape once (`prepare_shape`: unit area, eigenbasis, face geometry,
+samples); the device part of a match is one jitted, vmappable, differentiable function
+`match_pair(shape1, shape2, config, weights)`: descriptors -> the map energy's exact
+minimiser (thesis ch. 2) at every weight candidate -> refinement -> ground-truth-free
+scores and choice (`jfmaps.select`) -> point map. ``config`` (a `MatchConfig`) is static;
+``weights`` (`FmapWeights`) are traced: changing them does not recompile, gradients flow
+into them through ``C_fit`` (the solver's map, differentiated implicitly), and a batch can
+vmap over them. Batches pad ragged shapes with `pad_shape` (zero mass, zero basis rows,
+zero-area faces; padded vertices are never sampled nor returned by nearest neighbours).
+
+Shape 1 is the source, shape 2 the target: ``p2p_21`` gives for each target vertex its
+source vertex, ``C_12`` maps coefficients of shape 1 to shape 2.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+
+from .basis import compute_basis
+from .convert import fmap_to_p2p
+from .descriptors import compute_descriptors
+from .fmap import (
+    FaceGeometry,
+    FmapProblem,
+    FmapWeights,
+    SolveInfo,
+    compress_descriptor_pairs,
+    laplacian_mask,
+    multiplication_operators,
+    orientation_operators,
+    solve_fmap,
+    solve_standard,
+)
+from .geometry import compute_face_geometry
+from .mesh import Mesh, normalize_mesh
+from .recipe import DEFAULT_WEIGHTS, ICP, FitConfig, MatchConfig, ZoomOut
+from .refine import icp_refine, zoomout_refine
+from .sampling import farthest_point_sampling
+from .select import orientation_score, select_candidate, spectral_defect
+from .spectral import Basis, pad_basis, project, truncate
+
+__all__ = [
+    "Shape",
+    "PairMatch",
+    "CandidateScores",
+    "prepare_shape",
+    "pad_shape",
+    "match_pair",
+    "build_problem",
+    "fit_fmap",
+    "refine_fmap",
+    "constant_column",
+    "require_x64",
+]
+
+X64_REMEDY = "call jax.config.update('jax_enable_x64', True) before using jfmaps (the CLI does it)"
+
+
+def require_x64() -> None:
+    """Raise a clear error when JAX runs in 32-bit mode (the bases would silently become
+    float32 and the maps change)."""
+    if not jax.config.jax_enable_x64:
+        raise RuntimeError(f"jfmaps computes in float64 but JAX's 64-bit mode is off; {X64_REMEDY}")
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Shape:
+    """A shape prepared for matching (device arrays; a pytree, stackable for vmap).
+
+    Attributes:
+        basis: `Basis` of the unit-area mesh: evecs (n, K), evals (K,), mass (n,);
+            K = ``config.k_basis``.
+        geom: `FaceGeometry` (faces (m, 3), areas (m,), normals (m, 3), grad_bary
+            (m, 3, 3)) of the unit-area mesh, for the orientation term; None without it.
+        samples: (s,) int32 farthest-point samples for fast ZoomOut, or None.
+    """
+
+    basis: Basis
+    geom: FaceGeometry | None = None
+    samples: jax.Array | None = None
+
+    @property
+    def n(self) -> int:
+        return self.basis.n
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class CandidateScores:
+    """The weight candidates of a match and their scores (`jfmaps.select`).
+
+    Attributes:
+        orientation: (c,) orientation scores of the refined maps (> 0.5: swapped).
+        defect: (c,) spectral defects of the refined maps.
+        chosen: int scalar, the kept candidate.
+        C_12: (c, k_out, k_out) refined map of each candidate.
+    """
+
+    orientation: jax.Array
+    defect: jax.Array
+    chosen: jax.Array
+    C_12: jax.Array
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class PairMatch:
+    """Output of `match_pair` (device arrays).
+
+    Attributes:
+        C_12: (k_out, k_out) refined map of the chosen candidate.
+        p2p_21: (n2,) int point map, target vertex -> source vertex.
+        C_fit: (k, k) the solver's map of the chosen candidate, before refinement
+            (differentiable in the weights).
+        info: `SolveInfo` of the chosen candidate's solve.
+        scores: `CandidateScores` of all candidates.
+    """
+
+    C_12: jax.Array
+    p2p_21: jax.Array
+    C_fit: jax.Array
+    info: SolveInfo
+    scores: CandidateScores
+
+
+def prepare_shape(
+    mesh: Mesh,
+    config: MatchConfig | None = None,
+    *,
+    cache_dir: str | os.PathLike | None = None,
+    samples: int | None = None,
+) -> Shape:
+    """Host preparation of one shape: scale to unit area, eigenbasis of size
+    ``config.k_basis`` (`jfmaps.basis.compute_basis`, cached in ``cache_dir``), face
+    geometry when the fit has an orientation term, farthest-point samples for fast
+    ZoomOut.
+
+    Args:
+        mesh: the shape.
+        config: the recipe (default `MatchConfig()`).
+        cache_dir: basis cache folder (None: no cache).
+        samples: ZoomOut samples to draw (0: none); None: from ``config.refine`` and this
+            mesh's size alone (`ZoomOut.samples_for`). `jfmaps.match` passes the count of
+            the pair, so that both shapes of a pair agree.
+
+    Returns:
+        `Shape` (float64 device arrays).
+
+    Raises:
+        RuntimeError: JAX's 64-bit mode is off.
+        ValueError: the recipe needs more eigenpairs than the mesh has vertices.
+        MeshError, BasisError: from the basis stage.
+
+    Example:
+        >>> shape = prepare_shape(mesh, MatchConfig())  # doctest: +SKIP
+        >>> shape.basis.evecs.shape
+        (5000, 100)
+    """
+    require_x64()
+    config = config or MatchConfig()
+    if config.k_basis > mesh.n_vertices:
+        raise ValueError(
+            f"the recipe needs {config.k_basis} eigenpairs (k={config.fit.k}, k_descr={config.descriptors.k}"
+            + (f", k_final={config.refine.k_final}" if isinstance(config.refine, ZoomOut) else "")
+            + f") but a mesh has only {mesh.n_vertices} vertices; lower them to at most {mesh.n_vertices}"
+        )
+    unit = normalize_mesh(mesh, center=False)
+    basis = jax.device_put(compute_basis(unit, config.k_basis, mass=config.basis.mass,
+                                         triangulation=config.basis.triangulation, cache_dir=cache_dir))
+    geom = jax.device_put(compute_face_geometry(unit)) if config.fit.orient != "none" else None
+    if samples is None:
+        samples = config.refine.samples_for(mesh.n_vertices, mesh.n_vertices) if isinstance(config.refine, ZoomOut) else 0
+    sub = None
+    if samples and isinstance(config.refine, ZoomOut):
+        sub = farthest_point_sampling(jax.device_put(unit.vertices), min(samples, mesh.n_vertices))
+    return Shape(basis=basis, geom=geom, samples=sub)
+
+
+def pad_shape(shape: Shape, n_vertices: int, n_faces: int | None = None) -> Shape:
+    """Pad a shape to ``n_vertices`` vertices (zero mass, zero basis rows) and, with a
+    face geometry, to ``n_faces`` faces (zero area, zero normals and gradients, corner
+    0); the samples are unchanged (they index real vertices). Padded pairs give the same
+    maps as unpadded ones (on the real vertices)."""
+    geom = shape.geom
+    if geom is not None:
+        m = geom.faces.shape[0]
+        n_faces = m if n_faces is None else n_faces
+        if n_faces < m:
+            raise ValueError(f"cannot pad {m} faces to n_faces={n_faces}")
+        pad = n_faces - m
+        geom = FaceGeometry(
+            faces=jnp.pad(geom.faces, ((0, pad), (0, 0))),
+            areas=jnp.pad(geom.areas, (0, pad)),
+            normals=jnp.pad(geom.normals, ((0, pad), (0, 0))),
+            grad_bary=jnp.pad(geom.grad_bary, ((0, pad), (0, 0), (0, 0))),
+        )
+    return Shape(basis=pad_basis(shape.basis, n_vertices), geom=geom, samples=shape.samples)
+
+
+def constant_column(basis1: Basis, basis2: Basis) -> jax.Array:
+    """``C_12 e_1`` of any map that comes from a point map, (k2,): constants go to
+    constants, ``sqrt(area_2 / area_1) e_1`` (signs of the constant eigenvectors included;
+    padding is appended, so vertex 0 is real)."""
+    sign = jnp.sign(basis1.evecs[0, 0] * basis2.evecs[0, 0])
+    ratio = jnp.sqrt(jnp.sum(basis2.mass) / jnp.sum(basis1.mass))
+    return jnp.zeros(basis2.evecs.shape[1], basis2.evecs.dtype).at[0].set(sign * ratio)
+
+
+def build_problem(
+    basis1: Basis,
+    basis2: Basis,
+    descr1: jax.Array,
+    descr2: jax.Array,
+    fit: FitConfig,
+    geom1: FaceGeometry | None = None,
+    geom2: FaceGeometry | None = None,
+) -> FmapProblem:
+    """The `FmapProblem` of a pair at size ``fit.k``: projected descriptors (n, p) ->
+    (k, p), Laplacian mask, multiplication operators, orientation operators (when
+    ``fit.orient`` is not "none"; needs the face geometries) and the fixed constant
+    column. The operators are compressed (`compress_descriptor_pairs`) when
+    ``fit.compressed(p)``.
+
+    Example:
+        >>> P = build_problem(b1, b2, d1, d2, FitConfig(k=30, orient="none"))  # doctest: +SKIP
+    """
+    b1, b2 = truncate(basis1, fit.k), truncate(basis2, fit.k)
+    dtype = b1.evecs.dtype
+    if fit.compressed(descr1.shape[1]):
+        f1, f2, n_active = compress_descriptor_pairs(descr1, b1.mass, descr2, b2.mass)
+    else:
+        f1, f2, n_active = descr1, descr2, None
+    if fit.orient != "none":
+        if geom1 is None or geom2 is None:
+            raise ValueError("the orientation term needs the face geometry of both shapes")
+        O1 = orientation_operators(geom1, b1, f1, n_active=n_active)
+        O2 = orientation_operators(geom2, b2, f2, reversing=fit.orient == "reverse", n_active=n_active)
+    else:
+        O1 = O2 = jnp.zeros((0, fit.k, fit.k), dtype)
+    return FmapProblem(
+        F=project(b1, descr1),
+        G=project(b2, descr2),
+        mask=laplacian_mask(b1.evals, b2.evals, fit.mask),
+        X=multiplication_operators(b1, f1, n_active),
+        Y=multiplication_operators(b2, f2, n_active),
+        O1=O1,
+        O2=O2,
+        c0=constant_column(b1, b2) if fit.fix_constant else None,
+        n_active=n_active,
+    )
+
+
+def fit_fmap(problem: FmapProblem, weights: FmapWeights, fit: FitConfig) -> tuple[jax.Array, SolveInfo]:
+    """The one fit entry point: C_12 (k, k) minimising the energy of ``fit.solver`` and
+    its `SolveInfo`.
+
+    ``"comm"``: the full energy (`jfmaps.fmap.solve_fmap`). ``"std"``: descriptor
+    preservation and Laplacian commutativity only (the commutativity and orientation
+    weights are ignored), by exact row solves (`jfmaps.fmap.solve_standard`); its info has
+    ``iterations = 0`` and the relative residual of the normal equations.
+    Differentiable in the problem and the weights; traceable under jit and vmap.
+    """
+    if fit.solver == "comm":
+        return solve_fmap(problem, weights)
+    C = solve_standard(problem.F, problem.G, problem.mask, weights.desc, weights.lap, problem.c0)
+    wd = jnp.broadcast_to(jnp.asarray(weights.desc, C.dtype), (problem.F.shape[1],))
+    residual = (C @ (problem.F * wd) @ problem.F.T + weights.lap * problem.mask * C
+                - (problem.G * wd) @ problem.F.T)
+    rhs = (problem.G * wd) @ problem.F.T
+    if problem.c0 is not None:
+        residual, rhs = residual[:, 1:], rhs[:, 1:]
+    rel = jnp.linalg.norm(residual) / jnp.maximum(jnp.linalg.norm(rhs), jnp.finfo(C.dtype).tiny)
+    tol = 1e-8 if C.dtype == jnp.float64 else 1e-4
+    return C, SolveInfo(residual=rel, iterations=jnp.zeros((), jnp.int32), converged=rel <= tol)
+
+
+def refine_fmap(C_12: jax.Array, basis1: Basis, basis2: Basis, config: MatchConfig,
+                sub1: jax.Array | None = None, sub2: jax.Array | None = None) -> jax.Array:
+    """The recipe's refinement of C_12 (k, k): none, ICP at k, or ZoomOut to k_final
+    (fast variant on the samples ``sub1``, ``sub2`` when given)."""
+    nn_dtype = jnp.dtype(config.search)
+    k = config.fit.k
+    if isinstance(config.refine, ICP):
+        return icp_refine(C_12, truncate(basis1, k), truncate(basis2, k), n_iter=config.refine.n_iter,
+                          adjoint=config.adjoint, nn_dtype=nn_dtype)
+    if isinstance(config.refine, ZoomOut):
+        kf = config.refine.k_final
+        return zoomout_refine(C_12, truncate(basis1, kf), truncate(basis2, kf), k_final=kf,
+                              step=config.refine.step, adjoint=config.adjoint, nn_dtype=nn_dtype,
+                              sub1=sub1, sub2=sub2)
+    return C_12
+
+
+def _candidate_weights(weights: FmapWeights, config: MatchConfig) -> tuple[jax.Array, jax.Array] | None:
+    """The (c,) comm and orient weights of every candidate (the given ones first), or
+    None with one candidate."""
+    extra = config.extra_candidates
+    if not extra:
+        return None
+    if jnp.ndim(weights.comm) or jnp.ndim(weights.orient):
+        raise ValueError("weight candidates need scalar comm and orient weights; use candidates=() with "
+                         "per-descriptor weights")
+    dtype = jnp.result_type(float)
+    comm = jnp.stack([jnp.asarray(weights.comm, dtype)] + [jnp.asarray(c, dtype) for c, _ in extra])
+    orient = jnp.stack([jnp.asarray(weights.orient, dtype)] + [jnp.asarray(o, dtype) for _, o in extra])
+    return comm, orient
+
+
+@partial(jax.jit, static_argnames=("config",))
+def match_pair(
+    shape1: Shape,
+    shape2: Shape,
+    config: MatchConfig,
+    weights: FmapWeights = DEFAULT_WEIGHTS,
+    landmarks: jax.Array | None = None,
+) -> PairMatch:
+    """The device part of a match (module docstring): a pure function of two prepared
+    shapes, the static recipe and the traced weights.
+
+    Steps: descriptors of ``config.descriptors`` (plus landmark kernels) from the first
+    ``config.k_descr`` eigenpairs; the problem at size k; the exact solve at the weights
+    and at each further ``(w_comm, w_orient)`` of ``config.extra_candidates`` (vmapped);
+    refinement of each; orientation score and spectral defect of each and the choice
+    (`jfmaps.select.select_candidate`); the point map of the chosen refined map.
+
+    Args:
+        shape1, shape2: `prepare_shape` outputs (padded or not; the fast ZoomOut runs when
+            both carry samples).
+        config: the `MatchConfig` (static).
+        weights: `FmapWeights` (traced); per-descriptor desc (p,), comm (p,), orient (p,)
+            arrays need ``candidates=()`` and, for comm and orient, uncompressed operators
+            (``FitConfig(compress=False)``).
+        landmarks: optional (L, 2) int (source vertex, target vertex).
+
+    Returns:
+        `PairMatch`. Host checks (convergence, finiteness) are the caller's: see
+        `jfmaps.match`.
+
+    Example:
+        >>> s1, s2 = prepare_shape(mesh1, cfg), prepare_shape(mesh2, cfg)  # doctest: +SKIP
+        >>> out = match_pair(s1, s2, cfg, FmapWeights(comm=0.5))  # doctest: +SKIP
+        >>> loss = lambda w: jnp.sum((match_pair(s1, s2, cfg, w).C_fit - C_gt) ** 2)  # doctest: +SKIP
+        >>> grads = jax.grad(loss)(FmapWeights())  # doctest: +SKIP
+    """
+    for shape in (shape1, shape2):
+        if shape.basis.evecs.dtype != jnp.float64:
+            raise TypeError(f"the shapes' bases are {shape.basis.evecs.dtype}, jfmaps needs float64; {X64_REMEDY} "
+                            "before prepare_shape")
+    if (shape1.samples is None) != (shape2.samples is None):
+        raise ValueError("one shape carries ZoomOut samples and the other not; prepare both with the same samples")
+    descr = config.descriptors
+    lms = (None, None) if landmarks is None else (landmarks[:, 0], landmarks[:, 1])
+    d1, d2 = (compute_descriptors(truncate(s.basis, config.k_descr), descr.kind, descr.n,
+                                  subsample=descr.subsample, landmarks=lm)
+              for s, lm in zip((shape1, shape2), lms))
+    b1, b2 = shape1.basis, shape2.basis
+    problem = build_problem(b1, b2, d1, d2, config.fit, shape1.geom, shape2.geom)
+    stacked = _candidate_weights(weights, config)
+    if stacked is None:
+        C_fit, info = fit_fmap(problem, weights, config.fit)
+        C_fit, info = jax.tree_util.tree_map(lambda x: x[None], (C_fit, info))
+    else:
+        C_fit, info = jax.vmap(lambda wc, wo: fit_fmap(
+            problem, FmapWeights(desc=weights.desc, lap=weights.lap, comm=wc, orient=wo), config.fit))(*stacked)
+    sub1 = sub2 = None
+    if shape1.samples is not None and isinstance(config.refine, ZoomOut):
+        sub1, sub2 = shape1.samples, shape2.samples
+
+    def refine(C):
+        return refine_fmap(C, b1, b2, config, sub1, sub2)
+
+    refined = refine(C_fit[0])[None] if stacked is None else jax.vmap(refine)(C_fit)
+    k = refined.shape[-1]
+    orient = jax.vmap(lambda C: orientation_score(C, problem.O1, problem.O2))(refined)
+    defect = jax.vmap(lambda C: spectral_defect(C, b1.evals[:k], b2.evals[:k]))(refined)
+    chosen = select_candidate(orient, defect) if stacked is not None else jnp.zeros((), jnp.int32)
+    C_12 = refined[chosen]
+    p2p_21 = fmap_to_p2p(C_12, b1, b2, adjoint=config.adjoint, nn_dtype=jnp.dtype(config.search))
+    return PairMatch(
+        C_12=C_12,
+        p2p_21=p2p_21,
+        C_fit=C_fit[chosen],
+        info=jax.tree_util.tree_map(lambda x: x[chosen], info),
+        scores=CandidateScores(orientation=orient, defect=defect, chosen=chosen, C_12=refined),
+    )
+

@@ -1,0 +1,485 @@
+"""The matching recipe as small frozen records, one per stage (host; static under jit).
+
+A recipe is a `MatchConfig`: how to build the bases (`BasisConfig`), the descriptors
+(`DescriptorConfig`), the fit (`FitConfig`) and the refinement (one of `ZoomOut`, `ICP`,
+`NoRefine`), plus the point-map search. Every field fixes shapes or branches of the
+compiled program; the energy weights are not here: they are traced arguments
+(`jfmaps.fmap.FmapWeights`), so that changing them does not recompile and gradients flow
+into them.
+
+Each record validates itself, so an invalid combination cannot be built (ICP fields on a
+ZoomOut recipe, orientation with the standard solver). The flat names that users type
+(``k``, ``k_descr``, ``refine``, ``zoomout_step``, ...) live in each field's metadata: one
+list, from which `MatchConfig.from_flat` / `MatchConfig.replace`, the CLI flags
+(`add_recipe_flags`, `recipe_from_args`) and `MatchConfig.to_flat` are all generated.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+from typing import Literal, Union, get_args, get_type_hints
+
+from .descriptors import DescriptorKind
+from .fmap import FmapWeights
+from .fmap.energies import MaskKind
+from .laplacian import MassType, TriangulationKind
+
+__all__ = [
+    "BasisConfig",
+    "DescriptorConfig",
+    "FitConfig",
+    "ZoomOut",
+    "ICP",
+    "NoRefine",
+    "Refinement",
+    "MatchConfig",
+    "DEFAULT_WEIGHTS",
+    "DEFAULT_CANDIDATES",
+    "check_weights",
+    "add_recipe_flags",
+    "recipe_from_args",
+    "SolverKind",
+    "OrientKind",
+    "PrecisionKind",
+    "RefineKind",
+]
+
+SolverKind = Literal["std", "comm"]
+OrientKind = Literal["none", "preserve", "reverse"]
+PrecisionKind = Literal["float32", "float64"]
+RefineKind = Literal["none", "icp", "zoomout"]
+
+FULL_ZOOMOUT_MAX_VERTICES = 15_000  # above this, the default ZoomOut runs on samples
+FAST_ZOOMOUT_SAMPLES = 2_000
+COMPRESS_MIN_DESCRIPTORS = 32  # the default compression of descriptor pairs starts here
+# further (w_comm, w_orient) of the default recipe (solver "comm"); chosen on all bench
+# sets (README, "Defaults of jfmaps match and why")
+DEFAULT_CANDIDATES = ((0.1, 1e-3),)
+# the energy weights of the default recipe (meshes are scaled to unit area first)
+DEFAULT_WEIGHTS = FmapWeights(desc=1.0, lap=1e-3, comm=1.0, orient=1e-3)
+
+
+def _field(default, flat: str, help: str):
+    """A record field with its flat (CLI) name and help text."""
+    return dataclasses.field(default=default, metadata={"flat": flat, "help": help})
+
+
+def _check_int(record, *names, minimum: int = 1) -> None:
+    for name in names:
+        value = getattr(record, name)
+        if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
+            flat = _flat_of(type(record), name)
+            raise ValueError(f"{flat} must be an integer >= {minimum}, got {value!r}")
+
+
+def _check_choices(record) -> None:
+    hints = get_type_hints(type(record))
+    for f in dataclasses.fields(record):
+        choices = get_args(hints[f.name]) if getattr(hints[f.name], "__origin__", None) is Literal else None
+        if choices and getattr(record, f.name) not in choices:
+            raise ValueError(f"{f.metadata['flat']} must be one of {choices}, got {getattr(record, f.name)!r}")
+
+
+def _flat_of(cls, name: str) -> str:
+    return next(f.metadata["flat"] for f in dataclasses.fields(cls) if f.name == name)
+
+
+@dataclasses.dataclass(frozen=True)
+class BasisConfig:
+    """How each shape's eigenbasis is built (`jfmaps.basis.compute_basis`).
+
+    Attributes:
+        mass: lumped mass, ``"barycentric"`` or ``"voronoi"``.
+        triangulation: Laplacian on the mesh's triangles (``"mesh"``), on its intrinsic
+            Delaunay triangulation (``"intrinsic_delaunay"``) or on that of its tufted
+            cover (``"tufted"``, Sharp & Crane 2020; non-manifold edges accepted).
+    """
+
+    mass: MassType = _field("barycentric", "mass", "lumped mass matrix")
+    triangulation: TriangulationKind = _field(
+        "mesh", "triangulation", "Laplacian on the mesh, its intrinsic Delaunay triangulation, or its tufted cover")
+
+    def __post_init__(self):
+        _check_choices(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class DescriptorConfig:
+    """Descriptors (`jfmaps.descriptors.compute_descriptors`).
+
+    Attributes:
+        kind: ``"wks"`` or ``"hks"``.
+        n: automatic scales before subsampling.
+        subsample: keep every ``subsample``-th scale: ``p = ceil(n / subsample)``
+            descriptors (plus landmark kernels).
+        k: eigenpairs the descriptors are computed from (at least the fit's k).
+    """
+
+    kind: DescriptorKind = _field("wks", "descriptor", "descriptor kind")
+    n: int = _field(100, "n_descr", "descriptor scales before subsampling")
+    subsample: int = _field(5, "subsample", "keep every n-th scale")
+    k: int = _field(100, "k_descr", "eigenpairs for the descriptors")
+
+    def __post_init__(self):
+        _check_choices(self)
+        _check_int(self, "n", "subsample", "k")
+
+    @property
+    def count(self) -> int:
+        """Number of descriptor columns p (without landmark kernels)."""
+        return math.ceil(self.n / self.subsample)
+
+
+@dataclasses.dataclass(frozen=True)
+class FitConfig:
+    """The map energy and its exact solve (`jfmaps.fmap.solve_fmap`, thesis ch. 2).
+
+    Attributes:
+        k: basis size of the map (k1 = k2 = k).
+        solver: ``"comm"`` (descriptor preservation, Laplacian and descriptor
+            commutativity, optional orientation; Nogneng & Ovsjanikov 2017) or ``"std"``
+            (descriptor preservation and Laplacian commutativity only; Ovsjanikov 2012).
+        orient: orientation term of Ren et al. 2018: ``"none"``, ``"preserve"`` or
+            ``"reverse"`` (mirrored shapes); needs ``solver="comm"``.
+        mask: Laplacian mask, ``"standard"`` or ``"resolvent"``.
+        fix_constant: fix ``C e_1`` to the value every point map gives (thesis thm 2.4.2).
+        compress: build the commutativity and orientation operators from the
+            descriptor pairs' numerically nonzero combinations
+            (`jfmaps.fmap.compress_descriptor_pairs`; same energy, fewer operators):
+            True, False (needed for per-descriptor commutativity weights) or None: on
+            from `COMPRESS_MIN_DESCRIPTORS` descriptors.
+    """
+
+    k: int = _field(30, "k", "basis size of the map")
+    solver: SolverKind = _field("comm", "solver", "comm: full energy of thesis ch. 2; std: classical energy")
+    orient: OrientKind = _field("preserve", "orient", "orientation term (needs --solver comm)")
+    mask: MaskKind = _field("standard", "mask", "Laplacian commutativity mask")
+    fix_constant: bool = _field(True, "fix_constant", "fix C e_1 (constants to constants)")
+    compress: bool | None = _field(None, "compress", "compress the descriptor pairs' operators (auto: from 32 descriptors)")
+
+    def __post_init__(self):
+        _check_choices(self)
+        _check_int(self, "k")
+        if self.orient != "none" and self.solver != "comm":
+            raise ValueError(f"orient={self.orient!r} needs solver='comm'; with solver='std' use orient='none'")
+        if self.compress not in (None, True, False) or not isinstance(self.fix_constant, bool):
+            raise ValueError("compress must be None, True or False and fix_constant a bool")
+
+    def compressed(self, p: int) -> bool:
+        """Whether the operators of ``p`` descriptor pairs are compressed."""
+        return p >= COMPRESS_MIN_DESCRIPTORS if self.compress is None else self.compress
+
+
+@dataclasses.dataclass(frozen=True)
+class ZoomOut:
+    """ZoomOut refinement (Melzi et al. 2019; `jfmaps.refine.zoomout_refine`).
+
+    Attributes:
+        k_final: final map size (> the fit's k).
+        step: size increase per iteration.
+        samples: 0 (exact, all vertices), the number of farthest-point samples per shape
+            (the fast variant; the final point map is still on all vertices), or None:
+            all vertices when both meshes have at most `FULL_ZOOMOUT_MAX_VERTICES`, else
+            `FAST_ZOOMOUT_SAMPLES` samples.
+    """
+
+    k_final: int = _field(100, "k_final", "ZoomOut's final basis size")
+    step: int = _field(5, "zoomout_step", "ZoomOut's step")
+    samples: int | None = _field(None, "zoomout_subsample", "ZoomOut samples per shape (0: all vertices; auto by size)")
+
+    def __post_init__(self):
+        _check_int(self, "k_final", "step")
+        if self.samples is not None:
+            _check_int(self, "samples", minimum=0)
+
+    def samples_for(self, n1: int, n2: int) -> int:
+        """Samples per shape for meshes of n1, n2 vertices (0: all vertices)."""
+        if self.samples is not None:
+            return self.samples
+        return 0 if max(n1, n2) <= FULL_ZOOMOUT_MAX_VERTICES else FAST_ZOOMOUT_SAMPLES
+
+
+@dataclasses.dataclass(frozen=True)
+class ICP:
+    """ICP refinement at the fit's size (Ovsjanikov et al. 2012; `jfmaps.refine.icp_refine`).
+
+    Attributes:
+        n_iter: iterations.
+    """
+
+    n_iter: int = _field(10, "icp_iters", "ICP iterations")
+
+    def __post_init__(self):
+        _check_int(self, "n_iter")
+
+
+@dataclasses.dataclass(frozen=True)
+class NoRefine:
+    """No refinement: the point map of the fitted map."""
+
+
+Refinement = Union[ZoomOut, ICP, NoRefine]
+_REFINE_KINDS = {"zoomout": ZoomOut, "icp": ICP, "none": NoRefine}
+
+
+@dataclasses.dataclass(frozen=True)
+class MatchConfig:
+    """The whole static recipe of a match (module docstring).
+
+    Attributes:
+        basis, descriptors, fit: the stages' records.
+        refine: `ZoomOut`, `ICP` or `NoRefine`.
+        search: precision of the nearest-neighbour searches that make point maps:
+            ``"float32"`` (twice the speed on a CPU, same errors on the bench, near-ties
+            may resolve differently) or ``"float64"``.
+        adjoint: adjoint conversion to a point map.
+        candidates: further ``(w_comm, w_orient)`` pairs: the map is also fitted and
+            refined with each (one vmapped solve and refinement), and the candidate with
+            the best ground-truth-free scores is kept (`jfmaps.select`). ``()``: none;
+            None: `DEFAULT_CANDIDATES` for ``solver="comm"``, ``()`` for ``"std"``.
+
+    Example:
+        >>> cfg = MatchConfig.from_flat(k=40, refine="icp", icp_iters=5)
+        >>> cfg.fit.k, cfg.refine
+        (40, ICP(n_iter=5))
+    """
+
+    basis: BasisConfig = BasisConfig()
+    descriptors: DescriptorConfig = DescriptorConfig()
+    fit: FitConfig = FitConfig()
+    refine: Refinement = ZoomOut()
+    search: PrecisionKind = _field("float32", "search", "precision of the nearest-neighbour searches")
+    adjoint: bool = _field(False, "adjoint", "adjoint point-map conversion")
+    candidates: tuple[tuple[float, float], ...] | None = _field(
+        None, "candidates", "further w_comm:w_orient weight pairs to fit and score, comma-separated "
+        "(e.g. 0.1:1e-3); 'none' for only the given weights; default: the recipe's")
+
+    def __post_init__(self):
+        if self.search not in get_args(PrecisionKind):
+            raise ValueError(f"search must be one of {get_args(PrecisionKind)}, got {self.search!r}")
+        if not isinstance(self.refine, tuple(_REFINE_KINDS.values())):
+            raise ValueError(f"refine must be ZoomOut, ICP or NoRefine, got {self.refine!r}")
+        if isinstance(self.refine, ZoomOut) and self.refine.k_final <= self.fit.k:
+            raise ValueError(f"k_final ({self.refine.k_final}) must exceed k ({self.fit.k}) for ZoomOut")
+        cands = self.candidates
+        if cands is not None:
+            ok = isinstance(cands, tuple) and all(
+                isinstance(c, tuple) and len(c) == 2
+                and all(isinstance(w, (int, float)) and not isinstance(w, bool) and w >= 0 for w in c)
+                for c in cands)
+            if not ok:
+                raise ValueError(
+                    f"candidates must be a tuple of (w_comm, w_orient) pairs of non-negative numbers, got {cands!r}")
+            if cands and self.fit.solver != "comm":
+                raise ValueError("candidate weights need solver='comm'; use candidates=() with solver='std'")
+
+    @property
+    def refine_kind(self) -> RefineKind:
+        return next(name for name, cls in _REFINE_KINDS.items() if isinstance(self.refine, cls))
+
+    @property
+    def k_out(self) -> int:
+        """Size of the returned map: k_final after ZoomOut, else the fit's k."""
+        return self.refine.k_final if isinstance(self.refine, ZoomOut) else self.fit.k
+
+    @property
+    def k_descr(self) -> int:
+        """Eigenpairs the descriptors use: ``max(descriptors.k, fit.k)``."""
+        return max(self.descriptors.k, self.fit.k)
+
+    @property
+    def k_basis(self) -> int:
+        """Eigenpairs each shape needs."""
+        return max(self.k_descr, self.k_out)
+
+    @property
+    def extra_candidates(self) -> tuple[tuple[float, float], ...]:
+        """The further ``(w_comm, w_orient)`` pairs fitted besides the given weights."""
+        if self.candidates is None:
+            return DEFAULT_CANDIDATES if self.fit.solver == "comm" else ()
+        return self.candidates
+
+    # --- the flat names -------------------------------------------------------------
+    def to_flat(self) -> dict:
+        """The recipe as flat names (those of `from_flat` and the CLI flags)."""
+        flat = {"refine": self.refine_kind}
+        for record in (self.basis, self.descriptors, self.fit, self.refine, self):
+            for f in dataclasses.fields(record):
+                if "flat" in f.metadata:
+                    flat[f.metadata["flat"]] = getattr(record, f.name)
+        return flat
+
+    @classmethod
+    def from_flat(cls, **flat) -> "MatchConfig":
+        """A recipe from flat names (defaults for the others); see `replace`."""
+        return cls().replace(**flat)
+
+    def replace(self, **flat) -> "MatchConfig":
+        """This recipe with some flat names replaced.
+
+        ``refine`` picks the refinement record; a field of another refinement (say
+        ``icp_iters`` with ``refine="zoomout"``) is refused. Switching to
+        ``solver="std"`` turns the orientation term off unless ``orient`` is given.
+
+        Raises:
+            ValueError: an unknown name, a field of another refinement, or an invalid
+                value (the message names the flat name).
+        """
+        unknown = set(flat) - set(FLAT_NAMES)
+        if unknown:
+            raise ValueError(f"unknown recipe settings {sorted(unknown)}; known: {sorted(FLAT_NAMES)}")
+        kind = flat.get("refine", self.refine_kind)
+        if kind not in _REFINE_KINDS:
+            raise ValueError(f"refine must be one of {tuple(_REFINE_KINDS)}, got {kind!r}")
+        refine_cls = _REFINE_KINDS[kind]
+        for name in flat:
+            owner = FLAT_NAMES[name][0]
+            if owner in _REFINE_KINDS.values() and owner is not refine_cls:
+                need = next(k for k, c in _REFINE_KINDS.items() if c is owner)
+                raise ValueError(f"{name} belongs to refine={need!r}, but the recipe has refine={kind!r}")
+        if flat.get("solver") == "std" and "orient" not in flat:
+            flat = {**flat, "orient": "none"}
+        current = self.to_flat()
+        if refine_cls is not type(self.refine):
+            current = {n: v for n, v in current.items() if FLAT_NAMES.get(n, (None,))[0] is not type(self.refine)}
+        values = {**current, **flat}
+
+        def build(record_cls):
+            kwargs = {f.name: values[f.metadata["flat"]] for f in dataclasses.fields(record_cls)
+                      if f.metadata.get("flat") in values}
+            return record_cls(**kwargs)
+
+        top = {f.name: values[f.metadata["flat"]] for f in dataclasses.fields(MatchConfig) if "flat" in f.metadata}
+        return MatchConfig(basis=build(BasisConfig), descriptors=build(DescriptorConfig), fit=build(FitConfig),
+                           refine=build(refine_cls), **top)
+
+
+def _flat_names() -> dict:
+    names = {}
+    for cls in (BasisConfig, DescriptorConfig, FitConfig, ZoomOut, ICP, MatchConfig):
+        for f in dataclasses.fields(cls):
+            if "flat" in f.metadata:
+                names[f.metadata["flat"]] = (cls, f)
+    names["refine"] = (MatchConfig, None)
+    return names
+
+
+FLAT_NAMES = _flat_names()  # flat name -> (record class, field)
+
+WEIGHT_FLAGS = {  # flat name -> (FmapWeights field, help)
+    "w_desc": ("desc", "descriptor preservation weight"),
+    "w_lap": ("lap", "Laplacian commutativity weight"),
+    "w_comm": ("comm", "descriptor commutativity weight"),
+    "w_orient": ("orient", "orientation weight"),
+}
+
+
+def check_weights(weights: FmapWeights) -> None:
+    """Host-side check of energy weights: finite, non-negative, not all zero.
+
+    Raises:
+        ValueError: naming the offending term.
+    """
+    import numpy as np
+
+    total = 0.0
+    for name in ("desc", "lap", "comm", "orient"):
+        w = np.asarray(getattr(weights, name), dtype=float)
+        if not np.all(np.isfinite(w)) or np.any(w < 0):
+            raise ValueError(f"the {name} weight must be finite and non-negative, got {w}")
+        if name != "orient":
+            total += float(np.sum(w))
+    if total <= 0:
+        raise ValueError("the desc, lap and comm weights are all zero: nothing to fit")
+
+
+# --- CLI ------------------------------------------------------------------------------
+def _parse_candidates(text: str) -> tuple[tuple[float, float], ...]:
+    if text.strip().lower() == "none":
+        return ()
+    try:
+        pairs = tuple(tuple(float(w) for w in item.split(":")) for item in text.split(","))
+    except ValueError:
+        pairs = ((),)
+    if not pairs or any(len(p) != 2 for p in pairs):
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated w_comm:w_orient pairs such as 0.1:1e-3, or 'none'; got {text!r}")
+    return pairs
+
+
+def _flag_kwargs(cls, f) -> dict:
+    """argparse keywords of one record field (type from the annotation)."""
+    hint = get_type_hints(cls)[f.name]
+    default = f.default
+    help_text = f.metadata["help"]
+    if f.metadata["flat"] == "candidates":
+        return {"type": _parse_candidates, "help": help_text}
+    if getattr(hint, "__origin__", None) is Literal:
+        return {"choices": get_args(hint), "help": f"{help_text} (default {default})"}
+    args = set(get_args(hint)) or {hint}
+    if bool in args:
+        if type(None) in args:  # bool | None
+            return {"type": {"auto": None, "on": True, "off": False}.__getitem__, "metavar": "{auto,on,off}",
+                    "help": f"{help_text}: auto, on or off (default auto)"}
+        return {"action": argparse.BooleanOptionalAction, "help": f"{help_text} (default {default})"}
+    scalar = int if int in args else float
+    shown = "auto" if default is None else default
+    return {"type": scalar, "help": f"{help_text} (default {shown})"}
+
+
+def add_recipe_flags(parser: argparse.ArgumentParser) -> None:
+    """Add one flag per recipe field (``--k``, ``--k-descr``, ``--refine``, ...) and per
+    energy weight (``--w-desc``, ...), generated from the records. Flags default to
+    "not given" (the record's default applies); see `recipe_from_args`."""
+    group = parser.add_argument_group("recipe")
+    group.add_argument("--refine", choices=tuple(_REFINE_KINDS), default=None,
+                       help="refinement (default zoomout)")
+    for name, (cls, f) in FLAT_NAMES.items():
+        if f is not None:
+            group.add_argument("--" + name.replace("_", "-"), dest=name, default=None, **_flag_kwargs(cls, f))
+    d = DEFAULT_WEIGHTS
+    for name, (attr, help_text) in WEIGHT_FLAGS.items():
+        group.add_argument("--" + name.replace("_", "-"), dest=name, type=float, default=None,
+                           help=f"{help_text} (default {getattr(d, attr)})")
+
+
+def given_recipe_flags(args: argparse.Namespace) -> dict:
+    """The recipe and weight flags given on the command line, by flat name."""
+    return {n: getattr(args, n) for n in list(FLAT_NAMES) + list(WEIGHT_FLAGS) if getattr(args, n, None) is not None}
+
+
+def recipe_from_args(args: argparse.Namespace, base: MatchConfig | None = None,
+                     weights: FmapWeights | None = None) -> tuple[MatchConfig, FmapWeights]:
+    """The `MatchConfig` and `FmapWeights` of parsed `add_recipe_flags` flags, on top of
+    ``base`` and ``weights`` (defaults: the default recipe and `DEFAULT_WEIGHTS`).
+
+    Raises:
+        ValueError: one line naming the flag and what it needs (e.g. ``--orient
+            preserve needs --solver comm``).
+    """
+    given = given_recipe_flags(args)
+    flat = {n: v for n, v in given.items() if n in FLAT_NAMES}
+    weights = weights or DEFAULT_WEIGHTS
+    for name, (attr, _) in WEIGHT_FLAGS.items():
+        if name in given:
+            weights = dataclasses.replace(weights, **{attr: given[name]})
+    kind = flat.get("refine", (base or MatchConfig()).refine_kind)
+    for name in flat:
+        owner = FLAT_NAMES[name][0]
+        if owner in (ZoomOut, ICP) and owner is not _REFINE_KINDS[kind]:
+            need = next(k for k, c in _REFINE_KINDS.items() if c is owner)
+            raise ValueError(f"--{name.replace('_', '-')} needs --refine {need} (the recipe has --refine {kind})")
+    solver = flat.get("solver", (base or MatchConfig()).fit.solver)
+    if solver == "std":
+        if flat.get("orient", "none") != "none":
+            raise ValueError(f"--orient {flat['orient']} needs --solver comm")
+        if flat.get("candidates"):
+            raise ValueError("--candidates needs --solver comm")
+    try:
+        config = (base or MatchConfig()).replace(**flat)
+    except ValueError as e:
+        raise ValueError(f"bad recipe flags: {e}") from None
+    check_weights(weights)
+    return config, weights
