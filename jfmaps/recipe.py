@@ -39,6 +39,7 @@ __all__ = [
     "DEFAULT_CANDIDATES",
     "check_weights",
     "add_recipe_flags",
+    "parse_candidates",
     "recipe_from_args",
     "SolverKind",
     "OrientKind",
@@ -396,7 +397,8 @@ def check_weights(weights: FmapWeights) -> None:
 
 
 # --- CLI ------------------------------------------------------------------------------
-def _parse_candidates(text: str) -> tuple[tuple[float, float], ...]:
+def parse_candidates(text: str) -> tuple[tuple[float, float], ...]:
+    """``--candidates``: ``'none'`` or comma-separated ``W_COMM:W_ORIENT`` pairs."""
     if text.strip().lower() == "none":
         return ()
     try:
@@ -404,8 +406,8 @@ def _parse_candidates(text: str) -> tuple[tuple[float, float], ...]:
     except ValueError:
         pairs = ((),)
     if not pairs or any(len(p) != 2 for p in pairs):
-        raise argparse.ArgumentTypeError(
-            f"expected comma-separated w_comm:w_orient pairs such as 0.1:1e-3, or 'none'; got {text!r}")
+        raise ValueError(f"--candidates {text!r} is not 'none' or a comma-separated list of W_COMM:W_ORIENT; "
+                         "write e.g. --candidates 0.1:1e-3")
     return pairs
 
 
@@ -415,7 +417,7 @@ def _flag_kwargs(cls, f) -> dict:
     default = f.default
     help_text = f.metadata["help"]
     if f.metadata["flat"] == "candidates":
-        return {"type": _parse_candidates, "help": help_text}
+        return {"metavar": "W_COMM:W_ORIENT,...", "help": help_text}
     if getattr(hint, "__origin__", None) is Literal:
         return {"choices": get_args(hint), "help": f"{help_text} (default {default})"}
     args = set(get_args(hint)) or {hint}
@@ -450,6 +452,15 @@ def given_recipe_flags(args: argparse.Namespace) -> dict:
     return {n: getattr(args, n) for n in list(FLAT_NAMES) + list(WEIGHT_FLAGS) if getattr(args, n, None) is not None}
 
 
+def _as_flags(message: str) -> str:
+    """A record's message in the CLI's words: ``k_final must ...`` -> ``--k-final must ...``."""
+    import re
+
+    names = "|".join(sorted(FLAT_NAMES, key=len, reverse=True))
+    return re.sub(rf"\b({names})\b(?=( must|=| belongs| \())",
+                  lambda m: "--" + m.group(1).replace("_", "-"), message)
+
+
 def recipe_from_args(args: argparse.Namespace, base: MatchConfig | None = None,
                      weights: FmapWeights | None = None) -> tuple[MatchConfig, FmapWeights]:
     """The `MatchConfig` and `FmapWeights` of parsed `add_recipe_flags` flags, on top of
@@ -461,6 +472,8 @@ def recipe_from_args(args: argparse.Namespace, base: MatchConfig | None = None,
     """
     given = given_recipe_flags(args)
     flat = {n: v for n, v in given.items() if n in FLAT_NAMES}
+    if isinstance(flat.get("candidates"), str):
+        flat["candidates"] = parse_candidates(flat["candidates"])
     weights = weights or DEFAULT_WEIGHTS
     for name, (attr, _) in WEIGHT_FLAGS.items():
         if name in given:
@@ -480,6 +493,6 @@ def recipe_from_args(args: argparse.Namespace, base: MatchConfig | None = None,
     try:
         config = (base or MatchConfig()).replace(**flat)
     except ValueError as e:
-        raise ValueError(f"bad recipe flags: {e}") from None
+        raise ValueError(_as_flags(str(e))) from None
     check_weights(weights)
     return config, weights

@@ -1,0 +1,158 @@
+"""The pure per-pair program (issue 14): prepare_shape / match_pair, traced weights,
+padding, vmap, the recipe records and their flat names."""
+
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from conftest import icosphere
+from jfmaps import (
+    DEFAULT_WEIGHTS,
+    FmapWeights,
+    MatchConfig,
+    Shape,
+    match,
+    match_pair,
+    pad_shape,
+    prepare_shape,
+)
+from jfmaps.mesh import make_mesh
+from jfmaps.recipe import FLAT_NAMES, ZoomOut
+from jfmaps.spectral import Basis
+
+# small recipes: 4 WKS (no compression), exact dense solves (k^2 <= 1024)
+GRAD_CFG = MatchConfig.from_flat(k=12, k_descr=30, n_descr=20, subsample=5, refine="none", orient="preserve",
+                                 compress=False, candidates=())
+PAD_CFG = MatchConfig.from_flat(k=16, k_descr=30, n_descr=20, subsample=5, refine="zoomout", k_final=30,
+                                zoomout_step=7)
+
+
+@pytest.fixture(scope="module")
+def grad_shapes(sample_pair):
+    return tuple(prepare_shape(m, GRAD_CFG) for m in (sample_pair.mesh1, sample_pair.mesh2))
+
+
+@pytest.fixture(scope="module")
+def pad_shapes(sample_pair):
+    return tuple(prepare_shape(m, PAD_CFG, samples=400) for m in (sample_pair.mesh1, sample_pair.mesh2))
+
+
+def test_match_is_prepare_plus_match_pair(sample_pair, pad_shapes):
+    """`match` is the two halves: the same map from the same shapes."""
+    res = match(sample_pair.mesh1, sample_pair.mesh2, PAD_CFG, zoomout_subsample=400)
+    out = match_pair(*pad_shapes, PAD_CFG, DEFAULT_WEIGHTS)
+    np.testing.assert_array_equal(res.p2p_21, np.asarray(out.p2p_21))
+    np.testing.assert_allclose(res.C_12, np.asarray(out.C_12), atol=1e-12)
+    assert res.C_12.shape == (30, 30) and out.C_fit.shape == (16, 16) and out.scores.C_12.shape == (2, 30, 30)
+
+
+def test_grad_through_match_pair_matches_finite_differences(grad_shapes):
+    """d loss / d weights through descriptors, operators and the exact solve (implicit
+    differentiation) equals central differences, per-descriptor weights included."""
+    s1, s2 = grad_shapes
+    target = jnp.eye(12)
+
+    def loss(w):
+        return jnp.sum((match_pair(s1, s2, GRAD_CFG, w).C_fit - target) ** 2)
+
+    w0 = FmapWeights(desc=jnp.array([1.0, 0.5, 2.0, 1.0]), lap=jnp.asarray(1e-3),
+                     comm=jnp.array([1.0, 0.3, 0.7, 1.5]), orient=jnp.asarray(1e-3))
+    g = jax.grad(loss)(w0)
+    for name, index, h in (("desc", 1, 1e-5), ("comm", 2, 1e-5), ("lap", None, 1e-7), ("orient", None, 1e-5)):
+        base = getattr(w0, name)
+
+        def bumped(delta, base=base, name=name, index=index):
+            value = base + delta if index is None else base.at[index].add(delta)
+            return loss(FmapWeights(**{**w0.__dict__, name: value}))
+
+        fd = (bumped(h) - bumped(-h)) / (2 * h)
+        an = getattr(g, name) if index is None else getattr(g, name)[index]
+        np.testing.assert_allclose(float(an), float(fd), rtol=2e-4, atol=1e-9)
+
+
+def test_changing_a_weight_does_not_recompile(grad_shapes):
+    s1, s2 = grad_shapes
+    match_pair(*grad_shapes, GRAD_CFG, FmapWeights(comm=0.5))
+    compiled = match_pair._cache_size()
+    maps = [match_pair(s1, s2, GRAD_CFG, FmapWeights(comm=c, orient=o)).C_fit for c, o in ((0.1, 0.0), (2.0, 1e-2))]
+    assert match_pair._cache_size() == compiled
+    assert not np.allclose(maps[0], maps[1])  # the weights do reach the solve
+
+
+def test_padded_equals_unpadded(pad_shapes):
+    """Zero mass, zero rows and zero-area faces change nothing: the same map on the real
+    vertices (fast ZoomOut on samples included), never a padded source vertex."""
+    s1, s2 = pad_shapes
+    ref = match_pair(s1, s2, PAD_CFG)
+    n1, n2 = s1.n, s2.n
+    p1 = pad_shape(s1, n1 + 37, s1.geom.faces.shape[0] + 11)
+    p2 = pad_shape(s2, n2 + 5, s2.geom.faces.shape[0] + 3)
+    out = match_pair(p1, p2, PAD_CFG)
+    np.testing.assert_array_equal(np.asarray(out.p2p_21)[:n2], np.asarray(ref.p2p_21))
+    assert int(jnp.max(out.p2p_21)) < n1
+    np.testing.assert_allclose(np.asarray(out.C_12), np.asarray(ref.C_12), atol=1e-9)
+    np.testing.assert_allclose(np.asarray(out.C_fit), np.asarray(ref.C_fit), atol=1e-9)
+
+
+def test_vmap_over_padded_pairs_equals_single_calls(sample_pair, pad_shapes):
+    """Two pairs of different sizes, padded to one size and stacked: vmap(match_pair)
+    gives each pair's own map."""
+    sphere = icosphere(3)
+    rng = np.random.default_rng(0)
+    bumpy = make_mesh(sphere.vertices * (1 + 0.05 * rng.standard_normal((sphere.n_vertices, 1))), sphere.faces)
+    small = tuple(prepare_shape(m, PAD_CFG, samples=400) for m in (sphere, bumpy))
+    pairs = [pad_shapes, small]
+    n = max(s.n for p in pairs for s in p)
+    m = max(s.geom.faces.shape[0] for p in pairs for s in p)
+    padded = [[pad_shape(s, n, m) for s in p] for p in pairs]
+    stack = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *padded)  # [shape1s, shape2s] stacked per pair
+    weights = FmapWeights(desc=jnp.array([1.0, 1.0]), lap=jnp.array([1e-3, 1e-3]),
+                          comm=jnp.array([1.0, 0.5]), orient=jnp.array([1e-3, 1e-3]))
+    batched = jax.vmap(lambda a, b, w: match_pair(a, b, PAD_CFG, w))(stack[0], stack[1], weights)
+    for i, (a, b) in enumerate(pairs):
+        w = jax.tree_util.tree_map(lambda x: x[i], weights)
+        single = match_pair(a, b, PAD_CFG, w)
+        np.testing.assert_array_equal(np.asarray(batched.p2p_21[i, : b.n]), np.asarray(single.p2p_21))
+        np.testing.assert_allclose(np.asarray(batched.C_12[i]), np.asarray(single.C_12), atol=1e-9)
+
+
+def test_float32_bases_are_refused_with_the_remedy(grad_shapes):
+    s1, s2 = grad_shapes
+    b = s1.basis
+    f32 = Shape(basis=Basis(evecs=b.evecs.astype(jnp.float32), evals=b.evals.astype(jnp.float32),
+                            mass=b.mass.astype(jnp.float32)), geom=s1.geom)
+    with pytest.raises(TypeError, match="jax_enable_x64"):
+        match_pair(f32, s2, GRAD_CFG)
+
+
+def test_x64_off_is_a_clear_error_and_import_is_light():
+    """Without 64-bit JAX, prepare_shape names the remedy; `import jfmaps` loads none of
+    the optional dependencies (matplotlib, plotly, optax)."""
+    code = (
+        "import sys, jfmaps\n"
+        "heavy = [m for m in ('matplotlib', 'plotly', 'optax', 'nbformat') if m in sys.modules]\n"
+        "assert not heavy, heavy\n"
+        "try:\n"
+        "    jfmaps.prepare_shape(jfmaps.load_sample_pair().mesh1)\n"
+        "except RuntimeError as e:\n"
+        "    print(e)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "jax_enable_x64" in out.stdout
+
+
+def test_flat_names_round_trip_and_generate_the_cli_flags():
+    from jfmaps.cli import build_parser
+
+    cfg = MatchConfig.from_flat(k=40, refine="icp", icp_iters=4, solver="std", mass="voronoi", compress=False)
+    assert cfg.fit.orient == "none" and cfg.refine.n_iter == 4
+    assert MatchConfig.from_flat(**cfg.to_flat()) == cfg
+    assert cfg.replace(refine="zoomout").refine == ZoomOut()
+    help_text = build_parser()._subparsers._group_actions[0].choices["match"].format_help()
+    for name in FLAT_NAMES:
+        assert "--" + name.replace("_", "-") in help_text
