@@ -81,3 +81,40 @@ def machine() -> str:
         f"{os.cpu_count()} cores ({cpu}), Python {platform.python_version()}, jax {jax.__version__}, "
         f"numpy {numpy.__version__}, scipy {scipy.__version__}, pyfmaps {pyfm}"
     )
+
+
+def cli_match_times(pairs, variants: dict, repeats: int = 3) -> dict:
+    """Wall times of `jfmaps match` from files in fresh processes, cold (empty basis and
+    compilation caches) then warm (the same call again), the variants alternating.
+
+    Args:
+        pairs: (src_path, tgt_path) pairs.
+        variants: name -> (extra CLI flags, extra environment variables), e.g.
+            ``{"old": (["--candidates", "none"], {}), "new": ([], {})}`` or a
+            ``PYTHONPATH`` pointing at another checkout.
+        repeats: repeats per variant (the order alternates between repeats).
+
+    Returns:
+        ``{(pair_index, variant, "cold" | "warm"): median seconds}``.
+    """
+    import subprocess
+    import sys
+    import tempfile
+
+    names = list(variants)
+    med = {}
+    for p, (src, tgt) in enumerate(pairs):
+        times = {(v, c): [] for v in names for c in ("cold", "warm")}
+        for i in range(repeats):
+            for variant in (names if i % 2 == 0 else names[::-1]):
+                flags, env_extra = variants[variant]
+                with tempfile.TemporaryDirectory() as tmp:
+                    cmd = [sys.executable, "-m", "jfmaps.cli", "match", str(src), str(tgt), "--out",
+                           tmp + "/m.txt", *flags]
+                    env = dict(os.environ, JFMAPS_CACHE_DIR=tmp + "/cache", **env_extra)
+                    for cache in ("cold", "warm"):
+                        t0 = time.perf_counter()
+                        subprocess.run(cmd, check=True, env=env, capture_output=True, cwd=tmp)
+                        times[variant, cache].append(time.perf_counter() - t0)
+        med.update({(p, *key): statistics.median(v) for key, v in times.items()})
+    return med
