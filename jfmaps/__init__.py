@@ -11,7 +11,19 @@ gives for each vertex of shape 2 its vertex on shape 1; bases are mass-orthonorm
 
 from .basis import BasisError, compute_basis, default_cache_dir
 from .convert import fmap_to_p2p, nn_search, p2p_to_fmap
-from .datasets import ShapePair, find_shared_data, load_sample_pair, load_shared_pair, shared_pairs
+from .datasets import (
+    Dataset,
+    PairSpec,
+    ShapePair,
+    find_shared_data,
+    load_pair,
+    load_sample_pair,
+    load_shared_pair,
+    open_dataset,
+    read_folder,
+    read_manifest,
+    shared_pairs,
+)
 from .descriptors import (
     compute_descriptors,
     heat_kernel_landmarks,
@@ -66,7 +78,7 @@ from .transfer_pipeline import TransferResult, transfer_meshes
 __version__ = "0.1.0"
 
 # optional modules (their dependencies load on first use, not at `import jfmaps`)
-_LAZY = {"viz": ".viz", "learn": ".learn", "batch": ".batch"}
+_LAZY = {"viz": ".viz", "learn": ".learn", "batch": ".batch", "dataset_eval": ".dataset_eval"}
 
 
 def __getattr__(name: str):
@@ -78,6 +90,12 @@ def __getattr__(name: str):
 
 
 __all__ = [
+    "Dataset",
+    "PairSpec",
+    "load_pair",
+    "open_dataset",
+    "read_folder",
+    "read_manifest",
     "prepare_shape",
     "match_pair",
     "pad_shape",

@@ -16,9 +16,10 @@ device kind, sharding over devices (device side).
    compiled single-pair program, asynchronous dispatch). ``"auto"`` picks what measured
    fastest on the device kind (`AUTO_STRATEGY`; `bench/RESULTS.md`, issue 15);
 4. with several local devices, the stacked pairs are sharded along the pair axis
-   (`jax.sharding.NamedSharding` over a 1-D `jax.sharding.Mesh` named ``"pairs"``, and
-   `jax.shard_map` so that each device runs its share with the strategy); a bucket is
-   padded to a multiple of the device count by repeating its last pair (dropped after).
+   (`jax.sharding.NamedSharding` over a 1-D `jax.sharding.Mesh` named ``"pairs"``) and
+   each device runs its block with the strategy's one-device program, all devices at
+   once; a bucket is padded to a multiple of the device count by repeating its last pair
+   (dropped after).
 
 Multi-process runs (`jax.distributed`) split the pairs before this module
 (`jfmaps.dataset_eval`): each process uses its local devices.
@@ -127,25 +128,45 @@ def resolve_strategy(strategy: Strategy, devices: Sequence | None = None) -> str
 
 
 @functools.lru_cache(maxsize=32)
-def _program(config, strategy: str, n_devices: int):
-    """The compiled program of a bucket: (stacked shapes 1, stacked shapes 2, weights) ->
-    stacked `PairMatch`, cached per (config, strategy, device count)."""
+def _program(config, strategy: str):
+    """The compiled program of a stacked bucket on one device: (stacked shapes 1, stacked
+    shapes 2, weights) -> stacked `PairMatch`, cached per (config, strategy)."""
     from .pair import match_pair
 
     def one(s1, s2, w):
         return match_pair(s1, s2, config, w)
 
     if strategy == "vmap":
-        body = jax.vmap(one, in_axes=(0, 0, None))
-    else:  # "map"; "loop" also uses it on several devices (one pair at a time per device)
-        def body(S1, S2, w):
-            return jax.lax.map(lambda s: one(s[0], s[1], w), (S1, S2))
+        return jax.jit(jax.vmap(one, in_axes=(0, 0, None)))
+    # "map"; "loop" on several devices too (each device one pair at a time)
+    return jax.jit(lambda S1, S2, w: jax.lax.map(lambda s: one(s[0], s[1], w), (S1, S2)))
 
-    if n_devices > 1:
-        mesh = DeviceMesh(np.array(jax.local_devices()[:n_devices]), ("pairs",))
-        pairs, rep = PartitionSpec("pairs"), PartitionSpec()
-        body = jax.shard_map(body, mesh=mesh, in_specs=(pairs, pairs, rep), out_specs=pairs)
-    return jax.jit(body)
+
+def _per_device(tree, devices) -> list:
+    """The blocks of a pytree sharded along its leading axis, one per device, in the
+    order of ``devices`` (each leaf's addressable shard on that device)."""
+    def block(x, d):
+        return next(s.data for s in x.addressable_shards if s.device == d)
+
+    return [jax.tree_util.tree_map(lambda x: block(x, d), tree) for d in devices]
+
+
+def _run_sharded(S1, S2, weights, config, strategy: str, devices) -> object:
+    """Shard the stacked pairs along the pair axis (`NamedSharding` over a 1-D mesh
+    ``"pairs"``) and run each device's block with the one-device program; the blocks run
+    concurrently (asynchronous dispatch) and are gathered in order on the host.
+
+    (One SPMD program over the mesh, by `jax.shard_map` or by jit's partitioner, never
+    finished on two XLA CPU devices of a 2-core machine once a ZoomOut or a second weight
+    candidate was in it (jax 0.10.2); the blocks' own programs do.)"""
+    mesh = DeviceMesh(np.array(devices), ("pairs",))
+    shard = NamedSharding(mesh, PartitionSpec("pairs"))
+    S1, S2 = jax.device_put(S1, shard), jax.device_put(S2, shard)
+    prog = _program(config, strategy)
+    outs = [prog(a, b, jax.device_put(weights, d))
+            for a, b, d in zip(_per_device(S1, devices), _per_device(S2, devices), devices)]
+    outs = jax.device_get(outs)
+    return jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *outs)
 
 
 def _to_result(m, n2: int) -> PairResult:
@@ -207,10 +228,9 @@ def iter_match_pairs(
             padded = padded + [padded[-1]] * fill
             S1, S2 = stack_shapes([a for a, _ in padded]), stack_shapes([b for _, b in padded])
             if n_dev > 1:
-                mesh = DeviceMesh(np.array(local[:n_dev]), ("pairs",))
-                shard = NamedSharding(mesh, PartitionSpec("pairs"))
-                S1, S2 = jax.device_put(S1, shard), jax.device_put(S2, shard)
-            out = jax.device_get(_program(config, strategy, n_dev)(S1, S2, weights))
+                out = _run_sharded(S1, S2, weights, config, strategy, local[:n_dev])
+            else:
+                out = jax.device_get(_program(config, strategy)(S1, S2, weights))
             results = [_to_result(_index(out, j), sizes[i][1]) for j, i in enumerate(bucket)]
         yield bucket, results
 

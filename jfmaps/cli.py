@@ -299,9 +299,7 @@ def cmd_evaluate(args) -> int:
     from .datasets import open_dataset
     from .io import write_p2p
     from .mesh import atomic_write
-    from .recipe import recipe_from_args
-
-    config, weights = recipe_from_args(args)
+    config, weights = _recipe(args)
     sets = [s.strip() for s in args.sets.split(",") if s.strip()] if args.sets else None
     dataset = open_dataset(args.dataset, args.split, sets)
     inputs = list(dataset.inputs)
@@ -537,11 +535,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--coordinator", help="HOST:PORT of process 0, for a multi-process run without a cluster manager")
     p.add_argument("--num-processes", type=int, help="with --coordinator: the number of processes")
     p.add_argument("--process-id", type=int, help="with --coordinator: this process' rank, 0 .. N-1")
-    try:
-        from .recipe import add_recipe_flags
-    except ImportError:  # TEMPORARY until issue 14 (jfmaps.recipe) is merged
-        def add_recipe_flags(parser):
-            pass
+    from .recipe import add_recipe_flags
+
     add_recipe_flags(p)
     p.set_defaults(func=cmd_evaluate)
 

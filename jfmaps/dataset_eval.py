@@ -24,6 +24,7 @@ Host-only.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import multiprocessing
@@ -347,10 +348,31 @@ def evaluate_dataset(
         for s, (a, b), r, e, gt in zip(specs, key, results, errors, gts)
     ]
     if n_proc > 1:
-        local = _gather(local, dataset, n_proc)
+        with _stdout_to_stderr():  # gloo announces its connections on stdout
+            local = _gather(local, dataset, n_proc)
     timings["total_s"] = time.perf_counter() - t_start
     return DatasetEvaluation(pairs=tuple(local), timings=timings, config=config, weights=weights,
                              n_processes=n_proc)
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr():
+    """File descriptor 1 points at stderr inside the block (C and C++ writes included), so
+    that stdout keeps only the report (``--json``)."""
+    import ctypes
+
+    sys.stdout.flush()
+    saved = os.dup(1)
+    os.dup2(2, 1)
+    try:
+        yield
+    finally:
+        try:
+            ctypes.CDLL(None).fflush(None)
+        except (OSError, AttributeError):  # no C library to flush: nothing buffered there
+            pass
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def _check_gt_files(specs: Sequence[PairSpec]) -> None:

@@ -13,7 +13,7 @@ import sys
 import numpy as np
 import pytest
 
-from conftest import assert_picture
+from conftest import read_png
 from jfmaps import read_p2p
 from jfmaps.cli import main
 
@@ -50,7 +50,8 @@ def test_evaluate_equals_match_and_eval(manifest, pair_files, tmp_path, capsys):
     assert rep["mean_sym"] <= rep["mean"] < 0.1 and rep["units"].startswith("geodesic")
     assert json.loads((out / "evaluation.json").read_text())["mean"] == rep["mean"]
     if HAVE_MATPLOTLIB:
-        assert_picture(plot, (640, 480))
+        img = read_png(plot)
+        assert img.shape[:2] == (480, 640) and img[..., :3].std() > 0.05
     # the same maps and errors as one `jfmaps match` + `jfmaps eval` per pair
     src, tgt = pair_files / "wolf0.off", pair_files / "wolf1.off"
     single = tmp_path / "single.txt"
