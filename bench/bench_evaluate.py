@@ -16,6 +16,7 @@ the machine is shared. The per-pair mean errors of the three must be equal (same
     python bench/bench_evaluate.py                  # one round (upper bound on a busy machine)
     python bench/bench_evaluate.py --repeats 3      # medians of 3 rounds (quiet machine)
     python bench/bench_evaluate.py --pairs 3        # the first 3 pairs only (a quick check)
+    python bench/bench_evaluate.py --strategies 4   # vmap vs lax.map vs loop on one bucket of 4 pairs
 """
 
 from __future__ import annotations
@@ -32,6 +33,8 @@ import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+# the jfmaps command of this interpreter's environment (activated or not)
+JFMAPS = str(Path(sys.executable).parent / "jfmaps") if (Path(sys.executable).parent / "jfmaps").exists() else "jfmaps"
 SETS = ("faust_5k", "tosca_5k")
 
 
@@ -70,7 +73,7 @@ def manifest_subset(root: Path, n_pairs: int | None, folder: Path) -> tuple[Path
 
 def way_evaluate(manifest: Path, sets: list[str], env: dict, out: Path) -> dict:
     t0 = time.perf_counter()
-    rep = json.loads(run(["jfmaps", "evaluate", str(manifest), "--split", "bench", "--sets", ",".join(sets),
+    rep = json.loads(run([JFMAPS, "evaluate", str(manifest), "--split", "bench", "--sets", ",".join(sets),
                           "--json", "--out", str(out)], env))
     return {"s": time.perf_counter() - t0, "means": {r["pair"]: r["mean"] for r in rep["pairs"]},
             "maps": {r["pair"]: r["map"] for r in rep["pairs"]}}
@@ -82,9 +85,9 @@ def way_cli(specs, env: dict, out: Path) -> dict:
     for s in specs:
         m = out / s.set_name / f"{s.path1.stem}-{s.path2.stem}.txt"
         m.parent.mkdir(parents=True, exist_ok=True)
-        run(["jfmaps", "match", str(s.path1), str(s.path2), "--out", str(m)], env)
+        run([JFMAPS, "match", str(s.path1), str(s.path2), "--out", str(m)], env)
         sym = ["--sym-src", str(s.sym1)] if s.sym1 is not None else []
-        rep = json.loads(run(["jfmaps", "eval", str(s.path1), str(s.path2), str(m), "--gt-src", str(s.vts1),
+        rep = json.loads(run([JFMAPS, "eval", str(s.path1), str(s.path2), str(m), "--gt-src", str(s.vts1),
                               "--gt-tgt", str(s.vts2), *sym, "--json"], env))
         means[s.name], maps[s.name] = rep["mean"], str(m)
     return {"s": time.perf_counter() - t0, "means": means, "maps": maps}
@@ -120,16 +123,73 @@ def loop_child(manifest: str, sets: str, out: str) -> None:
     print(json.dumps({"means": means, "maps": maps}))
 
 
+def strategies(n_pairs: int, repeats: int, order: str = "loop,map,vmap") -> None:
+    """The device part of one bucket (the first ``n_pairs`` tosca_5k pairs, default recipe)
+    with each strategy of `jfmaps.batch`: first call (compilation included) and the median
+    of ``repeats`` further calls; the maps compared with the loop's."""
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import numpy as np
+
+    import jfmaps
+    from jfmaps.batch import match_pairs
+    from jfmaps.datasets import load_pair, read_manifest
+
+    sys.path.insert(0, str(HERE))
+    from _common import machine, shared_root
+
+    config = jfmaps.MatchConfig()
+    cache = Path(tempfile.mkdtemp(prefix="jfmaps-bench15-bases-"))
+    specs = read_manifest(shared_root(), "bench", ["tosca_5k"]).pairs[:n_pairs]
+    shapes = {}
+    pairs = []
+    for spec in specs:
+        pair = load_pair(spec)
+        for p, m in ((spec.path1, pair.mesh1), (spec.path2, pair.mesh2)):
+            if p not in shapes:
+                shapes[p] = jfmaps.prepare_shape(m, config, cache_dir=cache)
+        pairs.append((shapes[spec.path1], shapes[spec.path2]))
+    print(machine())
+    print(f"{len(pairs)} tosca_5k pairs, one bucket, default recipe\n")
+    print("| strategy | first call s (compile incl.) | median of next calls s | per pair s | maps = first's | "
+          "load avg | solver iterations per pair |")
+    print("|---|---|---|---|---|---|---|")
+    ref = None
+    for strategy in order.split(","):
+        l0 = load()
+        t0 = time.perf_counter()
+        res = match_pairs(pairs, config, strategy=strategy, max_waste=1.0)
+        first = time.perf_counter() - t0
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            res = match_pairs(pairs, config, strategy=strategy, max_waste=1.0)
+            times.append(time.perf_counter() - t0)
+        ref = ref or [r.p2p_21 for r in res]
+        same = sum(np.array_equal(r.p2p_21, q) for r, q in zip(res, ref))  # vs the first strategy run
+        med = statistics.median(times)
+        iters = [r.iterations for r in res]
+        print(f"| {strategy} | {first:.1f} | {med:.2f} | {med / len(pairs):.2f} | {same}/{len(pairs)} | "
+              f"{l0:.1f}-{load():.1f} | {iters} |", flush=True)
+    shutil.rmtree(cache, ignore_errors=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--pairs", type=int, default=None, help="only the first N pairs")
     ap.add_argument("--ways", default="evaluate,loop,cli")
     ap.add_argument("--json", default=str(HERE / "out" / "evaluate.json"))
+    ap.add_argument("--strategies", type=int, default=None, metavar="N",
+                    help="instead: the strategies of jfmaps.batch on one bucket of N pairs")
+    ap.add_argument("--order", default="loop,map,vmap", help="with --strategies: the order of the runs")
     ap.add_argument("--loop-child", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.loop_child:
         return loop_child(*args.loop_child)
+    if args.strategies:
+        return strategies(args.strategies, max(args.repeats, 1), args.order)
 
     sys.path.insert(0, str(HERE))
     from _common import machine, shared_root

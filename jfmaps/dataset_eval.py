@@ -223,7 +223,7 @@ def _executor(workers: int):
 
 
 def _progress(total: int, enabled: bool | None):
-    from tqdm.auto import tqdm
+    from tqdm import tqdm  # (tqdm.auto warns in notebooks without ipywidgets)
 
     if enabled is None:
         enabled = sys.stderr.isatty()
@@ -274,6 +274,8 @@ def evaluate_dataset(
 
     config = MatchConfig() if config is None else config
     weights = DEFAULT_WEIGHTS if weights is None else weights
+    if not dataset.pairs:
+        raise ValueError(f"{dataset.source}: no pairs to evaluate; list them under 'pairs' (or in pairs.txt)")
     if warn is None:
         import warnings
 
