@@ -16,11 +16,11 @@ from jfmaps.transfer import (
     p2p_transfer,
     product_coefficients,
     product_expand,
+    product_pairs,
     product_transfer,
     standard_transfer,
     transfer,
 )
-from jfmaps.transfer.product import _pairs
 
 K1, K2 = 8, 14
 
@@ -33,7 +33,7 @@ def setup(sample_bases):
 
 
 def _column(k, l, m):
-    L, M = _pairs(k)
+    L, M = product_pairs(k)
     return k + int(np.flatnonzero((L == l) & (M == m))[0])
 
 
@@ -223,7 +223,7 @@ def test_uncertainty_weights(setup):
     # a column that lost energy penalises exactly its products
     Cd = I.at[:, 3].multiply(0.5)
     wd = product_uncertainty(Cd, 1.0, 0.0)
-    L, M = _pairs(K1)
+    L, M = product_pairs(K1)
     touched = (L == 3) | (M == 3)
     assert np.all(np.asarray(wd[K1:])[touched] > 0) and np.all(np.asarray(wd[K1:])[~touched] == 0)
 

@@ -336,7 +336,7 @@ def solve_fmap(
         raise ValueError(
             "per-descriptor commutativity or orientation weights need one operator per "
             "descriptor, but this problem's operators are compressed combinations; build it "
-            "with MatchSettings(compress=False)"
+            "with FitConfig(compress=False) (flat name compress=False)"
         )
     parts = _parts(problem, weights)
     free = _free_mask(problem)

@@ -38,6 +38,7 @@ from .product import (
     heat_embedding,
     product_coefficients,
     product_expand,
+    product_pairs,
     product_transfer,
     product_uncertainty,
 )
@@ -66,6 +67,7 @@ __all__ = [
     "p2p_transfer",
     "product_coefficients",
     "product_expand",
+    "product_pairs",
     "product_transfer",
     "product_uncertainty",
     "standard_transfer",

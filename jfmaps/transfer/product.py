@@ -48,6 +48,7 @@ __all__ = [
     "ProductApproach",
     "extended_basis",
     "extended_size",
+    "product_pairs",
     "extended_fmap",
     "product_expand",
     "product_coefficients",
@@ -67,8 +68,21 @@ LASSO_MAXITER = 2000
 LASSO_TOL = 1e-9
 
 
-def _pairs(k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Indices (l, m), 1 <= l <= m <= k - 1, of the product columns, row-major (static)."""
+def product_pairs(k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The basis indices ``(l, m)`` of the product columns of the extended basis of ``k``
+    functions: column ``k + j`` of `ExtendedBasis.functions` is ``phi_l[j] * phi_m[j]``.
+
+    Host NumPy (static under jit): all pairs ``1 <= l <= m <= k - 1``, row-major, so
+    ``K = k + len(l)`` (`extended_size`).
+
+    Returns:
+        l, m: (k (k - 1) / 2,) int arrays.
+
+    Example:
+        >>> l, m = product_pairs(4)
+        >>> list(zip(l.tolist(), m.tolist()))
+        [(1, 1), (1, 2), (1, 3), (2, 2), (2, 3), (3, 3)]
+    """
     l, m = np.triu_indices(k - 1)
     return l + 1, m + 1
 
@@ -129,7 +143,7 @@ def product_expand(u: jax.Array, v: jax.Array, const: jax.Array) -> jax.Array:
     expansion behind lemma 3.4.2.
     """
     k = u.shape[0]
-    i, j = _pairs(k)
+    i, j = product_pairs(k)
     lin = const * (u[0] * v + v[0] * u)
     lin = lin.at[0].multiply(0.5)  # phi_0 phi_0 = const phi_0, counted once
     off_diagonal = (i != j).reshape((-1,) + (1,) * (u.ndim - 1))  # l < m: both orders
@@ -168,7 +182,7 @@ def extended_basis(basis: Basis, k: int, decompose: bool = False) -> ExtendedBas
     if not 1 < k <= basis.k:
         raise ValueError(f"the extended basis needs 2 <= k <= {basis.k} basis functions, got k={k}")
     phi = basis.evecs[:, :k]
-    l, m = _pairs(k)
+    l, m = product_pairs(k)
     B = jnp.concatenate([phi, phi[:, l] * phi[:, m]], axis=1)
     gram = B.T @ (basis.mass[:, None] * B)
     const = jnp.sum(basis.mass * phi[:, 0]) / jnp.sum(basis.mass)
@@ -196,7 +210,7 @@ def extended_fmap(C_12: jax.Array, const2: jax.Array) -> jax.Array:
         (K2, K1) with K = k + k (k - 1) / 2.
     """
     k2, k1 = C_12.shape
-    l, m = _pairs(k1)
+    l, m = product_pairs(k1)
     products = product_expand(C_12[:, l], C_12[:, m], const2)  # (K2, P1)
     linear = jnp.concatenate([C_12, jnp.zeros((extended_size(k2) - k2, k1), C_12.dtype)], axis=0)
     return jnp.concatenate([linear, products], axis=1)
@@ -245,7 +259,7 @@ def product_uncertainty(C_12: jax.Array, gamma: float = DEFAULT_GAMMA, floor: fl
     k1 = C_12.shape[1]
     n = jnp.sum(C_12**2, axis=0)
     d = jnp.clip(1.0 - n, floor)
-    l, m = _pairs(k1)
+    l, m = product_pairs(k1)
     w = n[l] * d[m] + n[m] * d[l] + d[l] * d[m]
     return gamma * jnp.concatenate([jnp.zeros(k1, C_12.dtype), w])
 
