@@ -1,5 +1,6 @@
-"""Helpers shared by the benchmark scripts: timing, the shared data, machine facts, and
-pyfmaps 1.3.1 (the peer library): its model of a pair and its documented recipe."""
+"""Helpers shared by the benchmark scripts: timing, the shared data, machine facts, the
+dense ground truth, one jitted fit, and pyfmaps 1.3.1 (the peer library): its meshes, its
+model of a pair and its documented recipe."""
 
 from __future__ import annotations
 
@@ -7,13 +8,17 @@ import os
 import platform
 import statistics
 import time
+from functools import partial
 from pathlib import Path
 
 import jax
 
 jax.config.update("jax_enable_x64", True)
 
-from jfmaps.datasets import find_shared_data  # noqa: E402
+import numpy as np  # noqa: E402
+
+import jfmaps  # noqa: E402
+from jfmaps import find_shared_data  # noqa: E402
 
 
 def shared_root() -> Path:
@@ -33,14 +38,63 @@ def median_time(fn, repeats: int) -> tuple[float, object]:
     return statistics.median(times), out
 
 
+def dense_gt(pair) -> np.ndarray:
+    """Dense ground-truth point map p2p_21 (n2,) of a `jfmaps.ShapePair` from its listed
+    correspondences ``(gt.idx1[i], gt.idx2[i])``.
+
+    Policy: a listed vertex of shape 2 takes the shape-1 partner of its FIRST listed
+    occurrence (the bench sets list some target vertices several times, with different
+    partners); any other vertex of shape 2 takes the partner of its nearest (Euclidean)
+    listed vertex of shape 2.
+
+    (bench_transfer.py used to query a k-d tree over every listing, duplicates included,
+    so a duplicated target took whichever of its partners the tree returned; against this
+    policy that changes 9-23% of the target vertices of the first three pairs of each
+    bench set. The transfer tables in RESULTS.md up to issue 14 were computed that way.)
+    """
+    from scipy.spatial import cKDTree
+
+    idx1, idx2 = np.asarray(pair.gt.idx1), np.asarray(pair.gt.idx2)
+    n2 = pair.mesh2.n_vertices
+    listed, first = np.unique(idx2, return_index=True)
+    p2p = np.full(n2, -1, np.int64)
+    p2p[listed] = idx1[first]
+    missing = np.flatnonzero(p2p < 0)
+    if missing.size:
+        v = np.asarray(pair.mesh2.vertices)
+        _, near = cKDTree(v[listed]).query(v[missing])
+        p2p[missing] = p2p[listed[near]]
+    return p2p
+
+
+@partial(jax.jit, static_argnames=("fit",))
+def fit_pair(basis1, basis2, descr1, descr2, fit: jfmaps.FitConfig, weights: jfmaps.FmapWeights,
+             geom1=None, geom2=None):
+    """One compiled fit: `jfmaps.build_problem` then `jfmaps.fit_fmap` (the bases are
+    truncated to ``fit.k``); returns C_12 (k, k) and its `jfmaps.SolveInfo`. The weights
+    are traced (changing them does not recompile)."""
+    problem = jfmaps.build_problem(basis1, basis2, descr1, descr2, fit, geom1, geom2)
+    return jfmaps.fit_fmap(problem, weights, fit)
+
+
+def pyfmaps_mesh(mesh, *, area_normalize: bool = False, basis=None):
+    """pyfmaps' ``TriMesh`` of a jfmaps mesh (arrays copied); ``area_normalize``: scaled
+    to unit area by pyfmaps itself; ``basis``: a jfmaps `Basis` set as its eigenpairs (so
+    both libraries use the same basis)."""
+    import pyFM.mesh
+
+    tm = pyFM.mesh.TriMesh(np.array(mesh.vertices), np.array(mesh.faces), area_normalize=area_normalize)
+    if basis is not None:
+        tm.eigenvalues, tm.eigenvectors = np.asarray(basis.evals), np.asarray(basis.evecs)
+    return tm
+
+
 def pyfmaps_model(mesh1, mesh2):
     """pyfmaps' ``FunctionalMapping`` of two jfmaps meshes (copied, scaled to unit area by
     pyfmaps itself, as its recipe does)."""
     import pyFM.functional
-    import pyFM.mesh
 
-    m1 = pyFM.mesh.TriMesh(mesh1.vertices.copy(), mesh1.faces.copy(), area_normalize=True)
-    m2 = pyFM.mesh.TriMesh(mesh2.vertices.copy(), mesh2.faces.copy(), area_normalize=True)
+    m1, m2 = (pyfmaps_mesh(m, area_normalize=True) for m in (mesh1, mesh2))
     return pyFM.functional.FunctionalMapping(m1, m2)
 
 

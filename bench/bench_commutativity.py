@@ -32,12 +32,16 @@ import time
 import warnings
 
 import numpy as np
-from _common import machine, median_time, pyfmaps_model, shared_root
+from _common import fit_pair, machine, median_time, pyfmaps_model, shared_root
 
 import jax
 import jax.numpy as jnp
 from jfmaps import (
+    Basis,
     Correspondence,
+    FitConfig,
+    FmapWeights,
+    build_problem,
     compute_basis,
     compute_descriptors,
     fmap_to_p2p,
@@ -48,13 +52,13 @@ from jfmaps import (
     normalize_descriptors,
     normalize_mesh,
     shared_pairs,
+    solve_fmap,
     truncate,
     wks,
     wks_energies,
 )
-from jfmaps.fmap import FmapWeights, fmap_energy, solve_fmap
+from jfmaps.fmap import fmap_energy
 from jfmaps.fmap.problem import DENSE_MAX_UNKNOWNS
-from jfmaps.pipeline import MatchSettings, _to_device, build_problem, fit_fmap
 from jfmaps.refine import icp_refine
 
 SETS = ("faust_5k", "tosca_5k")
@@ -69,7 +73,7 @@ def load_pairs(root, n_points=1000):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 pair = load_shared_pair("bench", set_name, a, b, root=root)
-            bases = [_to_device(compute_basis(normalize_mesh(m, center=False), 100))
+            bases = [jax.device_put(compute_basis(normalize_mesh(m, center=False), 100))
                      for m in (pair.mesh1, pair.mesh2)]
             gt = pair.gt
             sel = rng.choice(gt.idx1.size, size=min(n_points, gt.idx1.size), replace=False)
@@ -100,8 +104,12 @@ def errors(mesh1, C, b1, b2, gt):
     return e.mean, e.mean_sym
 
 
-def settings_for(solver, k):
-    return MatchSettings(k=k, solver=solver, orient="none", w_comm=1.0, refine="none", compress=True)
+# the weights of every fit here (the standard energy uses desc and lap only)
+WEIGHTS = FmapWeights(desc=1.0, lap=1e-3, comm=1.0)
+
+
+def fit_for(solver, k):
+    return FitConfig(k=k, solver=solver, orient="none", compress=True)
 
 
 def table(title, header, rows):
@@ -120,7 +128,7 @@ def part_fig24(pairs):
         for solver in ("std", "comm"):
             row = []
             for k in ks:
-                C, _ = fit_fmap(b1, b2, d1, d2, settings_for(solver, k))
+                C, _ = fit_pair(b1, b2, d1, d2, fit_for(solver, k), WEIGHTS)
                 row.append(errors(mesh1, C, truncate(b1, k), truncate(b2, k), gt))
             res[set_name][solver].append(row)
         print(f"  fig24 {name} done", flush=True)
@@ -143,7 +151,7 @@ def part_fig21(pairs):
         for p in ps:
             d1, d2 = wks_subset(b1, p), wks_subset(b2, p)
             for solver in ("std", "comm"):
-                C, _ = fit_fmap(b1, b2, d1, d2, settings_for(solver, k))
+                C, _ = fit_pair(b1, b2, d1, d2, fit_for(solver, k), WEIGHTS)
                 C_icp = icp_refine(C, t1, t2, n_iter=10)
                 for tag, CC in (("", C), ("+ICP", C_icp)):
                     res.setdefault((set_name, p, solver + tag), []).append(errors(mesh1, CC, t1, t2, gt))
@@ -164,26 +172,26 @@ def part_fig21(pairs):
 MATCHED_TOLS = (3e-1, 1e-1, 3e-2, 1e-2, 3e-3, 1e-3)  # tried loosest first
 
 
-@partial(jax.jit, static_argnames=("settings", "method", "tol"))
-def _fit(b1, b2, d1, d2, settings, method, tol):
-    P = build_problem(b1, b2, d1, d2, settings)
-    return solve_fmap(P, FmapWeights(desc=1.0, lap=1e-3, comm=1.0), method=method, tol=tol)
+@partial(jax.jit, static_argnames=("fit", "method", "tol"))
+def _fit(b1, b2, d1, d2, fit, method, tol):
+    P = build_problem(b1, b2, d1, d2, fit)
+    return solve_fmap(P, WEIGHTS, method=method, tol=tol)
 
 
 def part_speed(root):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         pair = load_shared_pair("bench", "faust_5k", "tr_reg_080", "tr_reg_085", root=root)
-    W = FmapWeights(desc=1.0, lap=1e-3, comm=1.0)
+    W = WEIGHTS
     rows = []
     for sub in (5, 1):
         model = pyfmaps_model(pair.mesh1, pair.mesh2)
         model.preprocess(n_descr=100, descr_type="WKS", subsample_step=sub, k_process=100, k_descr=100)
-        b1 = _to_device(pyfm_basis(model.mesh1))
-        b2 = _to_device(pyfm_basis(model.mesh2))
+        b1 = jax.device_put(pyfm_basis(model.mesh1))
+        b2 = jax.device_put(pyfm_basis(model.mesh2))
         d1, d2 = jnp.asarray(model.descr1), jnp.asarray(model.descr2)
         for k in (30, 50, 100):
-            s = settings_for("comm", k)
+            s = fit_for("comm", k)
             P = build_problem(b1, b2, d1, d2, s)
             S = float(jnp.sum(P.mask))
             times_py = []
@@ -245,18 +253,16 @@ def part_speed(root):
 
 def pyfm_basis(m):
     """pyfmaps' own basis as a jfmaps Basis, so both libraries solve the very same problem."""
-    from jfmaps import Basis
-
     return Basis(evecs=np.asarray(m.eigenvectors[:, :100]), evals=np.asarray(m.eigenvalues[:100]),
                  mass=np.asarray(m.vertex_areas))
 
 
 def part_batch(pairs):
     chosen = [p for p in pairs if p[0] == "faust_5k"][:10] + [p for p in pairs if p[0] == "tosca_5k"][:6]
-    W = FmapWeights(desc=1.0, lap=1e-3, comm=1.0)
+    W = WEIGHTS
     rows = []
     for k, method in ((30, "dense"), (50, "cg")):
-        s = settings_for("comm", k)
+        s = fit_for("comm", k)
         probs = []
         for _, _, _, (b1, b2), _ in chosen:
             d1 = compute_descriptors(b1, "wks", 100, subsample=5)

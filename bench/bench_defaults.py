@@ -5,9 +5,9 @@ pyfmaps 1.3.1's documented recipe; per-stage errors; the swap detector's hit rat
 Usage: python bench/bench_defaults.py [--part {accuracy,time,tufted,diagnose,all}] [--sets ...]
 
 accuracy: every pair of faust_5k, tosca_5k, faust_a, scape_a and smal_r, no landmarks.
-  old: the previous default, `MatchSettings(candidates=())` (one fit, w_comm = 1,
+  old: the previous default, `MatchConfig.from_flat(candidates=())` (one fit, w_comm = 1,
     w_orient = 1e-3); "init" is its error before refinement (the k = 30 map).
-  new: `MatchSettings()` (the default: the fit at every weight candidate, each refined,
+  new: `MatchConfig()` (the default: the fit at every weight candidate, each refined,
     the best kept by `jfmaps.select`); "picked better": the candidate it kept has the
     smallest ground-truth error of the candidates (each candidate's refined map, from
     `MatchResult.selection`, converted to a point map).
@@ -44,19 +44,18 @@ import warnings
 import numpy as np
 from _common import machine, pyfmaps_recipe, shared_root
 
+import jax
 import jax.numpy as jnp
-from jfmaps import compute_descriptors, fmap_to_p2p, geodesic_errors, load_shared_pair, match, normalize_mesh, shared_pairs
-from jfmaps.evaluate import GeodesicErrors
+from jfmaps import (GeodesicErrors, MatchConfig, compute_descriptors, fmap_to_p2p, geodesic_errors, load_shared_pair,
+                    match, normalize_mesh, shared_pairs, truncate)
 from jfmaps.fmap import orientation_operators
 from jfmaps.geodesic import geodesics_from
 from jfmaps.geometry import compute_face_geometry
-from jfmaps.pipeline import MatchSettings, _to_device
 from jfmaps.select import SWAP_THRESHOLD, orientation_score, select_candidate, spectral_defect
-from jfmaps.spectral import truncate
 
 SETS = ("faust_5k", "tosca_5k", "faust_a", "scape_a", "smal_r")
-OLD = MatchSettings(candidates=())
-NEW = MatchSettings()
+OLD = MatchConfig.from_flat(candidates=())
+NEW = MatchConfig()
 
 
 def _scores(results, pair):
@@ -65,8 +64,9 @@ def _scores(results, pair):
     unit = [normalize_mesh(m, center=False) for m in (pair.mesh1, pair.mesh2)]
     ops = []
     for m, b in zip(unit, (r0.basis1, r0.basis2)):
-        f = compute_descriptors(b, NEW.descriptor, NEW.n_descr, subsample=NEW.subsample)
-        ops.append(orientation_operators(_to_device(compute_face_geometry(m)), truncate(b, NEW.k), f))
+        d = NEW.descriptors
+        f = compute_descriptors(b, d.kind, d.n, subsample=d.subsample)
+        ops.append(orientation_operators(jax.device_put(compute_face_geometry(m)), truncate(b, NEW.fit.k), f))
     orient = [float(orientation_score(jnp.asarray(r.C_12), *ops)) for r in results]
     defect = [float(spectral_defect(jnp.asarray(r.C_12), r0.basis1.evals, r0.basis2.evals)) for r in results]
     return orient, defect

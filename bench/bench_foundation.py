@@ -15,18 +15,16 @@ import argparse
 import warnings
 
 import numpy as np
-from _common import machine, median_time, shared_root
+from _common import machine, median_time, pyfmaps_mesh, shared_root
 
 import jax
 from jfmaps import compute_basis, compute_descriptors, load_mesh
-from jfmaps.pipeline import _to_device
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
-    import pyFM.mesh
     import pyFM.signatures as sg
 
     root = shared_root()
@@ -46,7 +44,7 @@ def main():
             tj, b = median_time(lambda: compute_basis(mesh, k), args.repeats)
 
             def pyfm_basis():
-                tm = pyFM.mesh.TriMesh(mesh.vertices.copy(), mesh.faces.copy())
+                tm = pyfmaps_mesh(mesh)
                 tm.process(k=k, intrinsic=False)
                 return tm
 
@@ -60,7 +58,7 @@ def main():
     print("\n| shape | descriptor | jfmaps compile s | jfmaps s | pyfmaps s | ratio | max rel diff |")
     print("|---|---|---|---|---|---|---|")
     for name, (b, tm) in bases.items():
-        db = _to_device(b)
+        db = jax.device_put(b)
         for kind, pyfn in (("wks", sg.mesh_WKS), ("hks", sg.mesh_HKS)):
             import time
 

@@ -28,8 +28,8 @@ speed     13 functions, k1 = 10 and 30, FAUST 5k tr_reg_080 (5,000 vertices): on
 
 Errors: ``transfer_error(g, f1[p2p_gt_21], mass2)`` (relative L2 with the area element) on
 every vertex of shape 2. The ground truth lists corresponding vertices (idx1, idx2); the
-dense p2p_gt_21 gives a listed vertex of shape 2 its first listed partner, and any other
-vertex the partner of its nearest (Euclidean) listed vertex of shape 2.
+dense p2p_gt_21 (`_common.dense_gt`) gives a listed vertex of shape 2 its first listed
+partner, and any other vertex the partner of its nearest (Euclidean) listed vertex of shape 2.
 """
 
 from __future__ import annotations
@@ -40,8 +40,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _common import machine, median_time, shared_root
-from scipy.spatial import cKDTree
+from _common import dense_gt, machine, median_time, shared_root
 
 import jax
 import jax.numpy as jnp
@@ -58,17 +57,16 @@ from jfmaps import (
     transfer_error,
 )
 from jfmaps.geodesic import geodesics_from
-from jfmaps.pipeline import _to_device
 from jfmaps.transfer import (
     apply_mlp,
     extended_basis,
     fit_mlp,
     mlp_transfer,
     product_coefficients,
+    product_pairs,
     product_transfer,
     standard_transfer,
 )
-from jfmaps.transfer.product import _pairs
 
 OUT = Path(__file__).parent / "out"
 FIG = Path(__file__).parent / "figures"
@@ -76,21 +74,6 @@ K1 = 10
 K2S = tuple(range(10, 211, 20))
 METHODS = ("standard", "p2p", "product", "mlp")
 CACHE = default_cache_dir() / "bases"
-
-
-def dense_gt(pair) -> np.ndarray:
-    """p2p_21 (n2,) from the listed correspondences (see the module doc)."""
-    idx1, idx2 = np.asarray(pair.gt.idx1), np.asarray(pair.gt.idx2)
-    n2 = pair.mesh2.n_vertices
-    listed, first = np.unique(idx2, return_index=True)
-    p2p = np.full(n2, -1, np.int64)
-    p2p[listed] = idx1[first]
-    missing = np.flatnonzero(p2p < 0)
-    if missing.size:
-        v = np.asarray(pair.mesh2.vertices)
-        _, near = cKDTree(v[listed]).query(v[missing])
-        p2p[missing] = p2p[listed[near]]
-    return p2p
 
 
 def functions(mesh1) -> np.ndarray:
@@ -102,14 +85,14 @@ def functions(mesh1) -> np.ndarray:
 
 
 def bases(pair, k):
-    return [_to_device(compute_basis(normalize_mesh(m, center=False), k, cache_dir=CACHE))
+    return [jax.device_put(compute_basis(normalize_mesh(m, center=False), k, cache_dir=CACHE))
             for m in (pair.mesh1, pair.mesh2)]
 
 
 def product_on_target(C, b2, a):
     """``B2 C~ a`` as the extended functions of the images ``Psi = Phi2 C`` (lemma 3.4.2)."""
     psi = b2.evecs[:, : C.shape[0]] @ C
-    l, m = _pairs(C.shape[1])
+    l, m = product_pairs(C.shape[1])
     return jnp.concatenate([psi, psi[:, l] * psi[:, m]], axis=1) @ a
 
 

@@ -25,9 +25,8 @@ import numpy as np
 from _common import machine, pyfmaps_model, shared_root
 
 import jax
-from jfmaps import geodesic_errors, laplacian_mask, load_shared_pair, shared_pairs, standard_energy
-from jfmaps.pipeline import MatchSettings, match
-from jfmaps.spectral import project, truncate
+from jfmaps import (FmapWeights, MatchConfig, compute_descriptors, geodesic_errors, laplacian_mask, load_shared_pair,
+                    match, project, shared_pairs, standard_energy, truncate)
 
 
 def run_pyfmaps(mesh1, mesh2, k: int, w_lap_ours: float, evals1, evals2):
@@ -67,9 +66,10 @@ def main():
                     help="also run `jfmaps match` and `jfmaps eval` from files on each pair")
     args = ap.parse_args()
     root = shared_root()
-    settings = MatchSettings(k=args.k, solver="std", orient="none", refine="none")
+    config = MatchConfig.from_flat(k=args.k, solver="std", orient="none", refine="none")
+    weights = FmapWeights(desc=1.0, lap=1e-3)  # the standard energy uses only these two
     print(f"machine: {machine()}")
-    print(f"settings: {settings}\n")
+    print(f"recipe: {config}, weights: {weights}\n")
     print("Errors are direct / symmetry-aware means; energy ratio = pyfmaps' energy / ours "
           "(our energy, pyfmaps' C in our eigenvector signs); times in seconds from meshes in "
           "memory to point map.\n")
@@ -86,21 +86,19 @@ def main():
                 warnings.simplefilter("ignore")
                 pair = load_shared_pair("bench", set_name, a, b, root=root)
             if first:  # compile once outside the timings, as a warm CLI call would
-                match(pair.mesh1, pair.mesh2, settings)
+                match(pair.mesh1, pair.mesh2, config, weights)
                 first = False
-            res = match(pair.mesh1, pair.mesh2, settings)
+            res = match(pair.mesh1, pair.mesh2, config, weights)
             e_ours = geodesic_errors(pair.mesh1, res.p2p_21, pair.gt)
             b1, b2 = truncate(res.basis1, args.k), truncate(res.basis2, args.k)
-            fits, t_pre, meshes_py = run_pyfmaps(pair.mesh1, pair.mesh2, args.k, settings.w_lap,
+            fits, t_pre, meshes_py = run_pyfmaps(pair.mesh1, pair.mesh2, args.k, weights.lap,
                                                  np.asarray(res.basis1.evals), np.asarray(res.basis2.evals))
             # energies of both maps under our energy, with our descriptors
-            from jfmaps import compute_descriptors
-
             f1 = compute_descriptors(res.basis1, "wks", 100, subsample=5)
             f2 = compute_descriptors(res.basis2, "wks", 100, subsample=5)
             F, G = project(b1, f1), project(b2, f2)
             mask = laplacian_mask(b1.evals, b2.evals)
-            E = lambda C: float(standard_energy(jax.numpy.asarray(C), F, G, mask, 1.0, settings.w_lap))
+            E = lambda C: float(standard_energy(jax.numpy.asarray(C), F, G, mask, weights.desc, weights.lap))
             row = [e_ours.mean, e_ours.mean_sym, res.timings["total_s"]]
             cells = []
             flips = [e_ours.flipped]

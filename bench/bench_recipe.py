@@ -32,7 +32,7 @@ import time
 import warnings
 
 import numpy as np
-from _common import machine, median_time, pyfmaps_recipe, shared_root
+from _common import machine, median_time, pyfmaps_mesh, pyfmaps_recipe, shared_root
 
 import jax
 import jax.numpy as jnp
@@ -46,7 +46,6 @@ from jfmaps import (
     normalize_mesh,
     shared_pairs,
 )
-from jfmaps.pipeline import _to_device
 from jfmaps.refine import zoomout_refine
 
 
@@ -96,8 +95,8 @@ def part_accuracy(root):
 
 
 def part_speed(root):
-    import pyFM.mesh
     import pyFM.refine
+    import pyFM.spectral
 
     cases = {
         "FAUST 5k tr_reg_080 -> tr_reg_085": ("faust_5k", "tr_reg_080", "tr_reg_085"),
@@ -114,7 +113,7 @@ def part_speed(root):
         m1, m2 = (normalize_mesh(m, center=False) for m in (pair.mesh1, pair.mesh2))
         gt = pair.gt
         b1, b2 = (compute_basis(m, 100) for m in (m1, m2))
-        d1, d2 = _to_device(b1), _to_device(b2)
+        d1, d2 = jax.device_put(b1), jax.device_put(b2)
         # the same initial map for both: our default fit at k = 30
         C0 = jnp.asarray(match(m1, m2, refine="none").C_12)
         t0 = time.perf_counter()
@@ -130,10 +129,7 @@ def part_speed(root):
         t_fast, C_fast = median_time(fast, 3)
         t_fps, _ = median_time(lambda: farthest_point_sampling(jnp.asarray(m1.vertices), 2000), 3)
         p2p_fast = np.asarray(fmap_to_p2p(C_fast, d1, d2))
-        tm1 = pyFM.mesh.TriMesh(m1.vertices, m1.faces)
-        tm2 = pyFM.mesh.TriMesh(m2.vertices, m2.faces)
-        tm1.eigenvalues, tm1.eigenvectors = b1.evals, b1.evecs
-        tm2.eigenvalues, tm2.eigenvectors = b2.evals, b2.evecs
+        tm1, tm2 = pyfmaps_mesh(m1, basis=b1), pyfmaps_mesh(m2, basis=b2)  # our bases
         times = []
         for _ in range(3):
             t0 = time.perf_counter()

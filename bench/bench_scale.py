@@ -5,8 +5,8 @@ Usage: python bench/bench_scale.py [--levels 0 1 2] [--eval-points 1000]
 
 Each level runs `/usr/bin/time -v jfmaps match cat0.off cat1.off --json` in a fresh
 process with empty basis and compilation caches (compilation included), and reads the
-per-stage times from --json and the peak resident memory from /usr/bin/time. Subdivision
-(`trimesh.remesh.subdivide`: each triangle into four, new vertices at edge midpoints) keeps
+times (load, basis, match, total) from --json and the peak resident memory from
+/usr/bin/time. Subdivision (`trimesh.remesh.subdivide`: each triangle into four, new vertices at edge midpoints) keeps
 the original vertices first and gives both shapes the same connectivity, so the ground
 truth stays the identity; the error is measured at ``--eval-points`` random target
 vertices (mean geodesic error / sqrt(area)). Prints a markdown table and the growth
@@ -29,9 +29,9 @@ import numpy as np
 import trimesh
 from _common import machine, shared_root
 
-from jfmaps import Correspondence, geodesic_errors, load_mesh, read_p2p, save_mesh
+from jfmaps import Correspondence, Mesh, geodesic_errors, load_mesh, read_p2p, save_mesh
 
-STAGES = ("load_s", "basis_s", "descr_s", "fit_s", "refine_s", "p2p_s", "total_s")
+STAGES = ("load_s", "basis_s", "match_s", "total_s")  # the times `jfmaps match --json` reports
 
 
 def subdivided(mesh, level: int):
@@ -42,8 +42,6 @@ def subdivided(mesh, level: int):
 
 
 def run_level(root: Path, level: int, eval_points: int, tmp: Path) -> dict:
-    from jfmaps.mesh import Mesh
-
     paths = []
     for name in ("cat0", "cat1"):
         v, f = subdivided(load_mesh(root / "bench" / "tosca_hires" / f"{name}.off"), level)

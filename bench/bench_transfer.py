@@ -23,8 +23,11 @@ speed: 100 functions at k1 = 30, k2 = 40 on a FAUST 5k pair and the 28k TOSCA ca
   extended bases, C~, transfer; compiled and cold; peak memory (tracemalloc does not see
   XLA's buffers, so the figure is the process' peak RSS growth, from a fresh process).
 
-Dense ground truth: for each target vertex, the source vertex of the nearest (Euclidean)
-ground-truth point of the target ("vts_common": A.vts[k] <-> B.vts[k]).
+Dense ground truth (`_common.dense_gt`; "vts_common": A.vts[k] <-> B.vts[k]): a listed
+target vertex takes the source vertex of its first listing, any other target vertex that of
+its nearest (Euclidean) listed target vertex. (Until issue 14 this script broke the ties of
+duplicated listings by k-d tree order instead; the RESULTS tables up to then were computed
+that way.)
 """
 
 from __future__ import annotations
@@ -39,11 +42,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _common import machine, shared_root
+from _common import dense_gt, machine, shared_root
 
 import jax
 import jax.numpy as jnp
-from scipy.spatial import cKDTree
 
 import jfmaps
 from jfmaps.geodesic import geodesics_from
@@ -53,14 +55,6 @@ from jfmaps.transfer import (DEFAULT_FLOOR, DEFAULT_GAMMA, extended_basis, heat_
 K_MAX = 200
 FAMILIES = ("HK k1", "HK 200", "HKS", "WKS", "random", "XYZ", "indicator")
 OUT = Path(__file__).parent / "out"
-
-
-def dense_gt(pair) -> np.ndarray:
-    """p2p_21 (n2,) from sparse ground truth: each target vertex takes the source vertex of
-    its nearest ground-truth point."""
-    tree = cKDTree(pair.mesh2.vertices[pair.gt.idx2])
-    _, j = tree.query(pair.mesh2.vertices)
-    return np.asarray(pair.gt.idx1)[j]
 
 
 def prepare(split, set_name, a, b, computed: bool):
