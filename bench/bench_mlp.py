@@ -113,8 +113,8 @@ def fig42(n_pairs: int) -> dict:
         gt = jnp.asarray(dense_gt(pair))
         F = jnp.asarray(functions(pair.mesh1))
         ref = F[gt]
-        ext1 = extended_basis(b1, K1)
-        coef = product_coefficients(ext1, F)
+        ext1 = extended_basis(b1, K1, decompose=True)  # the svd approach needs the SVD
+        coef = product_coefficients(ext1, F, "svd")
         t0 = time.perf_counter()
         fit = fit_mlp(b1.evecs[:, :K1], F, b1.mass, progress=False)
         t_mlp.append(time.perf_counter() - t0)
@@ -131,7 +131,7 @@ def fig42(n_pairs: int) -> dict:
                 "mlp": apply_mlp(fit.params, b2.evecs[:, :k2] @ C),
             }
             if k2 == 30:
-                want = product_transfer(C, ext1, extended_basis(b2, k2), F)
+                want = product_transfer(C, ext1, extended_basis(b2, k2), F, "svd")
                 np.testing.assert_allclose(g["product"], want, atol=1e-8 * float(jnp.max(jnp.abs(want))))
             for m in METHODS:
                 rows[m][k2].append(split_means(transfer_error(g[m], ref, b2.mass)))
@@ -201,11 +201,11 @@ def computed(n_pairs: int) -> dict:
             F = jnp.asarray(functions(pair.mesh1))
             ref = F[gt]
             C = p2p_to_fmap(jnp.asarray(res.p2p_21), b1, b2, K1, K2_COMPUTED)
-            ext1 = extended_basis(b1, K1)
+            ext1 = extended_basis(b1, K1, decompose=True)
             g = {
                 "standard": standard_transfer(C, b1, b2, F),
                 "p2p": F[jnp.asarray(res.p2p_21)],
-                "product": product_on_target(C, b2, product_coefficients(ext1, F)),
+                "product": product_on_target(C, b2, product_coefficients(ext1, F, "svd")),
             }
             g["mlp r=0"], fit = mlp_transfer(C, b1, b2, F, progress=False)
             for r in ROBUST[1:]:
