@@ -307,7 +307,7 @@ def solve_fmap(
     """Exact minimiser C_12 (k2, k1) of the full map energy (module docstring).
 
     Args:
-        problem: the `FmapProblem` (see `build_problem` in the pipeline for the recipe).
+        problem: the `FmapProblem` (`jfmaps.pair.build_problem` builds the recipe's).
         weights: the `FmapWeights`.
         method: ``"dense"`` (Kronecker form, O((k1 k2)^3), small maps), ``"cg"``
             (block-Jacobi preconditioned conjugate gradients), or ``"auto"``: dense when
