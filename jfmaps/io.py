@@ -6,18 +6,37 @@ Formats:
     vertex i of shape 2 (TGT), the ``p2p_21`` convention.
     landmarks: one pair ``src_index tgt_index`` of 0-based indices per line.
     functions: a NumPy ``.npy`` array, (n,) or (n, q) (no pickles).
+    learned weights: a NumPy ``.npz`` archive written by `save_weights` (no pickles): the
+    per-descriptor weights and the recipe they belong to.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import os
+import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from .mesh import atomic_write
 
-__all__ = ["read_indices", "read_vts", "read_p2p", "write_p2p", "read_landmarks", "read_functions", "save_functions"]
+__all__ = [
+    "read_indices",
+    "read_vts",
+    "read_p2p",
+    "write_p2p",
+    "read_landmarks",
+    "read_functions",
+    "save_functions",
+    "WeightsFile",
+    "save_weights",
+    "load_weights",
+]
+
+WEIGHTS_FORMAT = "jfmaps-weights"
+WEIGHTS_VERSION = 1
 
 
 def _read_int_table(path: str | os.PathLike, what: str, n_cols: int) -> np.ndarray:
@@ -115,3 +134,120 @@ def save_functions(path: str | os.PathLike, g) -> None:
     """Write functions to a ``.npy`` file, atomically."""
     arr = np.asarray(g)
     atomic_write(path, lambda tmp: np.save(tmp, arr, allow_pickle=False))
+
+
+@dataclasses.dataclass(frozen=True)
+class WeightsFile:
+    """Learned weights and the recipe they belong to (`save_weights`, `load_weights`).
+
+    Attributes:
+        config: the `jfmaps.recipe.MatchConfig` the weights were learned with
+            (uncompressed operators, no weight candidates).
+        weights: `jfmaps.fmap.FmapWeights` of NumPy float64 arrays: desc (p,), comm (p,),
+            lap and orient scalars; p = ``config.descriptors.count``.
+        training: what produced them (pairs, steps, losses, ...): JSON-able dict.
+    """
+
+    config: object
+    weights: object
+    training: dict
+
+
+def _check_weights_recipe(config, weights, where: str) -> None:
+    p = config.descriptors.count
+    for name in ("desc", "comm"):
+        shape = np.shape(getattr(weights, name))
+        if shape != (p,):
+            raise ValueError(f"{where}: {name} weights have shape {shape}, the recipe has {p} descriptors")
+    for name in ("lap", "orient"):
+        if np.shape(getattr(weights, name)) != ():
+            raise ValueError(f"{where}: the {name} weight must be a scalar")
+    if config.fit.compressed(p) or config.extra_candidates:
+        raise ValueError(f"{where}: per-descriptor weights need compress=False and candidates=() in the recipe")
+
+
+def save_weights(path: str | os.PathLike, config, weights, training: dict | None = None) -> None:
+    """Write learned weights with their recipe to an ``.npz`` archive, atomically.
+
+    Keys: ``format`` ("jfmaps-weights"), ``version``, ``recipe`` (JSON of
+    ``config.to_flat()``), ``training`` (JSON), and float64 ``desc`` (p,), ``comm`` (p,),
+    ``lap`` (), ``orient`` (); no pickled objects.
+
+    Args:
+        path: output path, ending in ``.npz``.
+        config: `jfmaps.recipe.MatchConfig` (compress=False, candidates=()).
+        weights: `jfmaps.fmap.FmapWeights` with per-descriptor desc and comm.
+        training: optional JSON-able description of the training run.
+
+    Raises:
+        ValueError: the path does not end in .npz, or the weights do not fit the recipe.
+    """
+    from .recipe import check_weights
+
+    p = Path(path)
+    if p.suffix != ".npz":
+        raise ValueError(f"{p}: learned weights are written as .npz; name the file *.npz")
+    _check_weights_recipe(config, weights, str(p))
+    check_weights(weights)
+    arrays = {
+        "format": np.asarray(WEIGHTS_FORMAT),
+        "version": np.asarray(WEIGHTS_VERSION),
+        "recipe": np.asarray(json.dumps(config.to_flat())),
+        "training": np.asarray(json.dumps(training or {})),
+        **{name: np.asarray(getattr(weights, name), dtype=np.float64) for name in ("desc", "comm", "lap", "orient")},
+    }
+
+    def write(tmp):
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+
+    atomic_write(p, write)
+
+
+def load_weights(path: str | os.PathLike) -> WeightsFile:
+    """Read a file written by `save_weights` (no pickles), checking that it is one.
+
+    Returns:
+        `WeightsFile`.
+
+    Raises:
+        ValueError: a missing, unreadable, corrupt or foreign file, or weights that do not
+            fit their recipe; the message names the file.
+    """
+    from .fmap import FmapWeights
+    from .recipe import MatchConfig, check_weights
+
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"{p}: no such weights file")
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            if "format" not in z.files or str(z["format"]) != WEIGHTS_FORMAT:
+                raise ValueError(f"{p}: not a jfmaps weights file (write one with `jfmaps learn`)")
+            if int(z["version"]) != WEIGHTS_VERSION:
+                raise ValueError(f"{p}: weights file version {int(z['version'])}; this jfmaps reads "
+                                 f"version {WEIGHTS_VERSION}")
+            flat = json.loads(str(z["recipe"]))
+            training = json.loads(str(z["training"]))
+            arrays = {name: np.asarray(z[name], dtype=np.float64) for name in ("desc", "comm", "lap", "orient")}
+    except (OSError, EOFError, KeyError, zipfile.BadZipFile, json.JSONDecodeError, TypeError) as exc:
+        raise ValueError(f"{p}: not a readable jfmaps weights file ({type(exc).__name__}: {exc})") from None
+    except ValueError as exc:
+        if str(exc).startswith(str(p)):
+            raise
+        raise ValueError(f"{p}: not a readable jfmaps weights file ({exc})") from None
+    if not isinstance(flat, dict) or not isinstance(training, dict):
+        raise ValueError(f"{p}: the recipe or training record is not a JSON object")
+    if flat.get("candidates") is not None:
+        flat["candidates"] = tuple(tuple(c) for c in flat["candidates"])
+    try:
+        config = MatchConfig.from_flat(**flat)
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"{p}: the stored recipe is invalid ({exc})") from None
+    weights = FmapWeights(**arrays)
+    _check_weights_recipe(config, weights, str(p))
+    try:
+        check_weights(weights)
+    except ValueError as exc:
+        raise ValueError(f"{p}: {exc}") from None
+    return WeightsFile(config=config, weights=weights, training=training)

@@ -1,0 +1,343 @@
+"""Learning descriptor weights through the exact map solver (device; optax).
+
+The map energy of thesis ch. 2 weighs each descriptor p twice: in descriptor
+preservation (``wd_p ||C F_p - G_p||^2``) and in descriptor commutativity
+(``wc_p ||C X_p - Y_p C||^2``). Here those 2p weights (and optionally the scales of the
+Laplacian, commutativity and orientation terms) are learned from pairs with ground
+truth, by gradient descent on a loss of the fitted map ``C_fit(w)``. The gradient flows
+from the loss, through the exact solve (differentiated implicitly: `jfmaps.fmap.solve_fmap`),
+into the weights; nothing is unrolled.
+
+Parametrisation (`WeightParams`): per-descriptor log-weights ``theta`` turned into
+relative weights of mean 1, ``w_p = p softmax(theta)_p = exp(theta_p) / mean(exp(theta))``
+(the energy's minimiser is invariant to a common scale, so the normalisation removes a
+direction the loss cannot see), times the recipe's term weights; log-scales ``s`` of the
+Laplacian, commutativity and orientation terms multiply those (``exp(s) = 1``: the
+recipe's weights). All zeros is the uniform, untrained recipe, where training starts.
+
+Loss (`map_loss`): the relative squared distance of ``C_fit`` to the ground-truth map
+``C_gt = Phi2^T A2 Pi_21 Phi1`` in the same k-dimensional, mass-orthonormal bases,
+``||C_fit - C_gt||_F^2 / ||C_gt||_F^2``. Because the bases are mass-orthonormal this is
+the mass-weighted distance ``||Phi2 C_fit - Pi_21 Phi1||^2_{A2}`` of the two spectral
+embeddings that the nearest-neighbour point map compares, up to a constant: the
+supervised functional-map loss of Donati et al. 2020 (Litany et al. 2017 score a soft
+point map with geodesic distances instead). A penalty ``reg * (var(theta_d) +
+var(theta_c) + mean(s^2))`` pulls the log-weights toward uniform: without it the
+weights spread over orders of magnitude and fit the training set's shapes only
+(the measurement in the README).
+
+Training (`learn_weights`): minibatches of training pairs (a fixed batch size, so one
+compiled step), Adam (optax), a validation set evaluated every ``eval_every`` steps with
+early stopping after ``patience`` evaluations without improvement (the best parameters
+are kept), a progress bar on stderr (tqdm; off when stderr is not a terminal), and
+determinism given the seed. A step is device work only: each pair's `FmapProblem` and
+``C_gt`` are built once (`prepare_training_pair`) from the shapes' cached bases.
+
+References:
+    Corman, Ovsjanikov & Chambolle, "Supervised descriptor learning for non-rigid shape
+    matching", ECCV workshops 2014 (learning descriptors through the map solve).
+    Litany et al., "Deep functional maps", ICCV 2017 (soft geodesic loss).
+    Donati, Sharma & Ovsjanikov, "Deep geometric functional maps", CVPR 2020
+    (loss on the map against the ground-truth map).
+    Nogneng & Ovsjanikov, "Informative descriptor preservation via commutativity for
+    shape matching", EG 2017 (the energy).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import statistics
+import sys
+import time
+from collections.abc import Sequence
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .fmap import FmapProblem, FmapWeights, solve_fmap
+
+__all__ = [
+    "TrainingPair",
+    "WeightParams",
+    "LearnResult",
+    "stack_pairs",
+    "uniform_params",
+    "params_to_weights",
+    "map_loss",
+    "weight_penalty",
+    "training_loss",
+    "learn_weights",
+]
+
+TERMS = ("lap", "comm", "orient")  # the term scales of `WeightParams.terms`, in order
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class TrainingPair:
+    """One training pair (device arrays; stack pairs on a leading axis for batches).
+
+    Attributes:
+        problem: the pair's `FmapProblem` at the recipe's size k, uncompressed (one
+            operator per descriptor, so that per-descriptor weights apply).
+        C_gt: (k, k) ground-truth functional map in the same bases,
+            ``Phi2^T A2 Pi_21 Phi1`` (`jfmaps.p2p_to_fmap` of the ground-truth point map).
+    """
+
+    problem: FmapProblem
+    C_gt: jax.Array
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class WeightParams:
+    """Learned parameters (module docstring); all zeros is the uniform recipe.
+
+    Attributes:
+        desc: (p,) log-weights of descriptor preservation.
+        comm: (p,) log-weights of descriptor commutativity.
+        terms: (3,) log-scales of the Laplacian, commutativity and orientation terms
+            (`TERMS`), relative to the recipe's weights.
+    """
+
+    desc: jax.Array
+    comm: jax.Array
+    terms: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class LearnResult:
+    """Output of `learn_weights` (host arrays).
+
+    Attributes:
+        params: the best `WeightParams` (lowest validation loss; the last without
+            validation pairs).
+        weights: the `FmapWeights` they give (desc (p,), comm (p,), lap, orient scalars).
+        history: one dict per evaluation: ``step``, ``train`` (mean minibatch
+            objective since the previous evaluation), ``val`` (validation loss, or None).
+        best_step: the step of ``params`` (0: the uniform start).
+        steps_run: steps taken (fewer than asked when stopped early).
+        stopped_early: whether early stopping ended the run.
+        compile_s: seconds of the first step (compilation included).
+        step_s: median seconds of the other steps.
+        total_s: seconds of the whole run.
+    """
+
+    params: WeightParams
+    weights: FmapWeights
+    history: list
+    best_step: int
+    steps_run: int
+    stopped_early: bool
+    compile_s: float
+    step_s: float
+    total_s: float
+
+
+def stack_pairs(pairs: Sequence[TrainingPair]) -> TrainingPair:
+    """Stack pairs of equal sizes (k, p) on a leading axis (no padding is needed: every
+    array of a `TrainingPair` is sized by k and p, not by the vertex count)."""
+    if not pairs:
+        raise ValueError("no training pairs given")
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *pairs)
+
+
+def uniform_params(p: int, dtype=jnp.float64) -> WeightParams:
+    """The starting point: uniform relative weights and the recipe's term weights."""
+    return WeightParams(desc=jnp.zeros(p, dtype), comm=jnp.zeros(p, dtype), terms=jnp.zeros(len(TERMS), dtype))
+
+
+def _relative(theta: jax.Array) -> jax.Array:
+    """Relative weights of mean 1: ``exp(theta) / mean(exp(theta))``."""
+    return theta.shape[0] * jax.nn.softmax(theta)
+
+
+def params_to_weights(params: WeightParams, base: FmapWeights) -> FmapWeights:
+    """The `FmapWeights` of ``params`` on top of the recipe's scalar weights ``base``:
+    desc (p,) = ``base.desc`` times relative weights of mean 1, comm (p,) likewise times
+    ``exp(terms[1])``, lap and orient scalars times ``exp(terms[0])``, ``exp(terms[2])``.
+    Jittable and differentiable."""
+    scale = jnp.exp(params.terms)
+    return FmapWeights(
+        desc=base.desc * _relative(params.desc),
+        lap=base.lap * scale[0],
+        comm=base.comm * scale[1] * _relative(params.comm),
+        orient=base.orient * scale[2],
+    )
+
+
+def map_loss(C_fit: jax.Array, C_gt: jax.Array) -> jax.Array:
+    """Relative squared distance ``||C_fit - C_gt||_F^2 / ||C_gt||_F^2`` of two (k2, k1)
+    maps in mass-orthonormal bases (module docstring; Donati et al. 2020). Scalar,
+    dimensionless."""
+    return jnp.sum((C_fit - C_gt) ** 2) / jnp.sum(C_gt**2)
+
+
+def weight_penalty(params: WeightParams) -> jax.Array:
+    """``var(theta_desc) + var(theta_comm) + mean(terms^2)``: zero at the uniform recipe,
+    the squared spread of the log-weights otherwise (scalar)."""
+    return jnp.var(params.desc) + jnp.var(params.comm) + jnp.mean(params.terms**2)
+
+
+def _pair_loss(params: WeightParams, pair: TrainingPair, base: FmapWeights) -> jax.Array:
+    C_fit, _ = solve_fmap(pair.problem, params_to_weights(params, base))
+    return map_loss(C_fit, pair.C_gt)
+
+
+def training_loss(
+    params: WeightParams, batch: TrainingPair, base: FmapWeights, reg: float | jax.Array = 0.0
+) -> jax.Array:
+    """The objective of `learn_weights` on a stacked batch: mean `map_loss` of the fitted
+    maps plus ``reg * weight_penalty(params)``. Jittable, differentiable in ``params``
+    (and in the problems), vmapped over the batch."""
+    losses = jax.vmap(lambda pair: _pair_loss(params, pair, base))(batch)
+    return jnp.mean(losses) + reg * weight_penalty(params)
+
+
+@partial(jax.jit, static_argnames=("learn_terms", "optimizer"))
+def _train_step(params, opt_state, train, idx, base, reg, *, learn_terms: bool, optimizer):
+    """One Adam step on the minibatch ``train[idx]``; returns (params, state, objective)."""
+    import optax
+
+    batch = jax.tree_util.tree_map(lambda x: x[idx], train)
+    value, grads = jax.value_and_grad(training_loss)(params, batch, base, reg)
+    if not learn_terms:
+        grads = dataclasses.replace(grads, terms=jnp.zeros_like(grads.terms))
+    updates, opt_state = optimizer.update(grads, opt_state, params)
+    return optax.apply_updates(params, updates), opt_state, value
+
+
+@jax.jit
+def _val_loss(params, pairs, base):
+    return training_loss(params, pairs, base, 0.0)
+
+
+def learn_weights(
+    train: Sequence[TrainingPair],
+    val: Sequence[TrainingPair] = (),
+    *,
+    base: FmapWeights,
+    steps: int = 200,
+    lr: float = 0.05,
+    batch_size: int = 4,
+    reg: float = 0.1,
+    learn_terms: bool = False,
+    eval_every: int = 5,
+    patience: int = 6,
+    seed: int = 0,
+    progress: bool | None = None,
+) -> LearnResult:
+    """Learn per-descriptor weights (and optionally the term scales) from pairs with
+    ground truth (module docstring).
+
+    Args:
+        train: training pairs (`prepare_training_pair`), all of the same k and p.
+        val: validation pairs for early stopping and the choice of the kept parameters
+            (none: keep the last).
+        base: the recipe's scalar weights (e.g. `jfmaps.DEFAULT_WEIGHTS`).
+        steps: most optimisation steps.
+        lr: Adam's learning rate (on log-weights: 0.05 changes a weight by about 5%
+            per step).
+        batch_size: pairs per minibatch (at most the number of training pairs);
+            minibatches run through a seeded random permutation of the pairs, epoch
+            after epoch.
+        reg: weight of `weight_penalty`.
+        learn_terms: also learn the Laplacian, commutativity and orientation scales.
+        eval_every: steps between validation evaluations.
+        patience: evaluations without a lower validation loss before stopping.
+        seed: seed of the minibatch order (the start is deterministic: uniform).
+        progress: show a tqdm bar on stderr; None: when stderr is a terminal.
+
+    Returns:
+        `LearnResult`.
+
+    Raises:
+        ValueError: no training pairs, mismatched sizes, or bad settings.
+        RuntimeError: the loss became non-finite.
+
+    Example:
+        >>> res = learn_weights(train, val, base=jfmaps.DEFAULT_WEIGHTS, steps=100)  # doctest: +SKIP
+        >>> res.weights.comm.shape
+        (20,)
+    """
+    import optax
+    from tqdm.auto import tqdm
+
+    for name, value, low in (("steps", steps, 1), ("batch_size", batch_size, 1), ("eval_every", eval_every, 1),
+                             ("patience", patience, 1)):
+        if not isinstance(value, int) or isinstance(value, bool) or value < low:
+            raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+    if not (lr > 0 and reg >= 0):
+        raise ValueError(f"lr must be > 0 and reg >= 0, got lr={lr!r}, reg={reg!r}")
+    train_set = stack_pairs(list(train))
+    val_set = stack_pairs(list(val)) if len(val) else None
+    n_train = train_set.C_gt.shape[0]
+    batch_size = min(batch_size, n_train)
+    p = train_set.problem.F.shape[-1]
+    if train_set.problem.X.shape[1] != p or train_set.problem.n_active is not None:
+        raise ValueError("training pairs need one commutativity operator per descriptor (uncompressed problems)")
+    dtype = train_set.problem.F.dtype
+    base = jax.tree_util.tree_map(lambda w: jnp.asarray(w, dtype), base)
+    params = uniform_params(p, dtype)
+    optimizer = optax.adam(lr)
+    opt_state = optimizer.init(params)
+    rng = np.random.default_rng(seed)
+    order = np.empty(0, np.int64)
+    reg_arr = jnp.asarray(reg, dtype)
+
+    def evaluate(step: int, train_value):
+        value = None if val_set is None else float(_val_loss(params, val_set, base))
+        if value is not None and not np.isfinite(value):
+            raise RuntimeError(f"the validation loss is {value} at step {step}; lower lr or raise reg")
+        history.append({"step": step, "train": train_value, "val": value})
+        return value
+
+    history: list = []
+    best_val = evaluate(0, float(_val_loss(params, train_set, base)))
+    best, best_step, since_best = params, 0, 0
+    times, window, stopped = [], [], False
+    t_start = time.perf_counter()
+    show = sys.stderr.isatty() if progress is None else progress
+    with tqdm(total=steps, desc="learn", file=sys.stderr, disable=not show, leave=False) as bar:
+        for step in range(1, steps + 1):
+            if order.size < batch_size:
+                order = np.concatenate([order, rng.permutation(n_train)])
+            idx, order = order[:batch_size], order[batch_size:]
+            t0 = time.perf_counter()
+            params, opt_state, value = _train_step(params, opt_state, train_set, jnp.asarray(idx), base, reg_arr,
+                                                   learn_terms=learn_terms, optimizer=optimizer)
+            value = float(value)
+            times.append(time.perf_counter() - t0)
+            if not np.isfinite(value):
+                raise RuntimeError(f"the training loss is {value} at step {step}; lower lr or raise reg")
+            window.append(value)
+            bar.update(1)
+            if step % eval_every and step != steps:
+                continue
+            val_value = evaluate(step, float(np.mean(window)))
+            window = []
+            bar.set_postfix(train=f"{history[-1]['train']:.4f}", val="-" if val_value is None else f"{val_value:.4f}")
+            if val_value is None:
+                best, best_step = params, step
+            elif val_value < best_val:
+                best, best_val, best_step, since_best = params, val_value, step, 0
+            else:
+                since_best += 1
+                if since_best >= patience:
+                    stopped = True
+                    break
+    host = jax.tree_util.tree_map(np.asarray, best)
+    weights = jax.tree_util.tree_map(np.asarray, params_to_weights(best, base))
+    return LearnResult(
+        params=host,
+        weights=weights,
+        history=history,
+        best_step=best_step,
+        steps_run=step,
+        stopped_early=stopped,
+        compile_s=times[0],
+        step_s=statistics.median(times[1:]) if len(times) > 1 else times[0],
+        total_s=time.perf_counter() - t_start,
+    )
