@@ -22,7 +22,7 @@ from .descriptors import (
     wks,
     wks_energies,
 )
-from .evaluate import Correspondence, GeodesicErrors, error_curve, geodesic_errors, transfer_error
+from .evaluate import Correspondence, GeodesicErrors, dense_p2p, error_curve, geodesic_errors, transfer_error
 from .fmap import descriptor_term, laplacian_mask, laplacian_term, solve_standard, standard_energy
 from .io import read_landmarks, read_p2p, read_vts, write_p2p
 from .laplacian import (
@@ -44,6 +44,7 @@ from .pair import (
     fit_fmap,
     match_pair,
     pad_shape,
+    pair_problem,
     prepare_shape,
 )
 from .pipeline import MatchResult, match
@@ -80,6 +81,7 @@ def __getattr__(name: str):
 __all__ = [
     "prepare_shape",
     "match_pair",
+    "pair_problem",
     "pad_shape",
     "Shape",
     "PairMatch",
@@ -108,6 +110,7 @@ __all__ = [
     "Basis",
     "BasisError",
     "Correspondence",
+    "dense_p2p",
     "GeodesicErrors",
     "Mesh",
     "MeshError",

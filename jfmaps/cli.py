@@ -5,7 +5,11 @@ Commands:
     jfmaps eval SRC TGT MAP (--gt identity | --gt-src A.vts --gt-tgt B.vts) [--sym-src F]
     jfmaps view SRC TGT MAP [--out match.html] [--gt identity | --gt-src A.vts --gt-tgt B.vts]
     jfmaps transfer SRC TGT --function F.npy --out G.npy [--p2p MAP] [--method product]
+    jfmaps learn MANIFEST --split NAME [--sets A,B] --out W.npz   learn descriptor weights
     jfmaps demo                                 match the embedded TOSCA wolf pair
+
+``--weights W.npz`` (match, transfer, demo) uses learned weights and the recipe stored
+with them.
 
 ``--plot`` (match, eval, transfer), ``view`` and the demo's picture need the ``viz`` extra.
 
@@ -40,16 +44,39 @@ def _add_match_flags(p: argparse.ArgumentParser) -> None:
     from .recipe import add_recipe_flags
 
     add_recipe_flags(p)
+    p.add_argument("--weights", help="learned weights (.npz from `jfmaps learn`): their recipe applies, and a "
+                                     "recipe flag that contradicts it is refused")
     p.add_argument("--landmarks", help="file of landmark pairs: 'src_index tgt_index' per line, 0-based")
     p.add_argument("--no-cache", action="store_true", help="do not read or write the basis cache")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
 
 
 def _recipe(args):
-    """(MatchConfig, FmapWeights) of the recipe flags."""
+    """(MatchConfig, FmapWeights) of the recipe flags, or of the ``--weights`` file (then a
+    given flag must agree with the file)."""
     from .recipe import recipe_from_args
 
-    return recipe_from_args(args)
+    if getattr(args, "weights", None) is None:
+        return recipe_from_args(args)
+    import numpy as np
+
+    from .io import load_weights
+    from .recipe import WEIGHT_FLAGS, given_recipe_flags
+
+    stored = load_weights(args.weights)
+    if getattr(args, "landmarks", None):
+        raise ValueError(f"--landmarks adds descriptors that the learned weights of {args.weights} do not cover; "
+                         "match without --weights to use landmarks")
+    flat = stored.config.to_flat()
+    for name, value in given_recipe_flags(args).items():
+        if name in WEIGHT_FLAGS:
+            have = np.asarray(getattr(stored.weights, WEIGHT_FLAGS[name][0]))
+            if have.ndim or float(have) != value:
+                shown = "learned per descriptor" if have.ndim else f"{float(have):g}"
+                raise ValueError(f"--{name.replace('_', '-')} {value:g} contradicts {args.weights} ({name}: {shown})")
+        elif flat[name] != value:
+            raise ValueError(f"--{name.replace('_', '-')} {value} contradicts {args.weights} ({name}={flat[name]})")
+    return stored.config, stored.weights
 
 
 def _settings_report(config, weights) -> dict:
@@ -124,8 +151,8 @@ def cmd_match(args) -> int:
     from .mesh import load_mesh
 
     src, tgt, out = Path(args.src), Path(args.tgt), Path(args.out)
-    _check_out(out, [src, tgt])
-    plot = _check_plot(args.plot, [src, tgt, out])
+    _check_out(out, _paths(args.src, args.tgt, args.weights))
+    plot = _check_plot(args.plot, _paths(args.src, args.tgt, args.out, args.weights))
     t0 = time.perf_counter()
     mesh1, mesh2 = load_mesh(src), load_mesh(tgt)
     load_s = time.perf_counter() - t0
@@ -301,7 +328,7 @@ def cmd_transfer(args) -> int:
     from .transfer_pipeline import transfer_meshes
 
     src, tgt, fpath, out = Path(args.src), Path(args.tgt), Path(args.function), Path(args.out)
-    inputs = [src, tgt, fpath] + ([Path(args.p2p)] if args.p2p else [])
+    inputs = [src, tgt, fpath] + _paths(args.p2p, args.weights)
     _check_out(out, inputs)
     plot = _check_plot(args.plot, inputs + [out])
     if out.suffix != ".npy":
@@ -335,6 +362,35 @@ def cmd_transfer(args) -> int:
         print(f"wrote {out}: {q} function(s) transferred to {mesh2.n_vertices} target vertices "
               f"({args.method}, {args.k2} x {args.k1} map, {report['map']}) in "
               f"{load_s + res.timings['total_s']:.2f} s" + (f"; picture {plot}" if plot else ""))
+    return 0
+
+
+def cmd_learn(args) -> int:
+    from .datasets import manifest_pairs
+    from .io import save_weights
+    from .learn import learn
+
+    manifest, out = Path(args.manifest), Path(args.out)
+    _check_out(out, [manifest, manifest / "manifest.json"])
+    if out.suffix != ".npz":
+        raise ValueError(f"--out {out}: learned weights are written as .npz; name it *.npz")
+    config, base = _recipe(args)
+    sets = None if args.sets is None else [s.strip() for s in args.sets.split(",") if s.strip()]
+    pairs = manifest_pairs(manifest, args.split, sets)
+    res = learn(pairs, config, base, n_val=args.val, seed=args.seed, cache_dir=_cache_dir(args), steps=args.steps,
+                lr=args.lr, batch_size=args.batch_size, reg=args.reg, learn_terms=args.learn_terms,
+                patience=args.patience)
+    training = {"manifest": str(manifest), "split": args.split, "sets": sets, **res.summary()}
+    save_weights(out, res.config, res.weights, training)
+    start, best = res.history[0]["val"], min((h["val"] for h in res.history if h["val"] is not None), default=None)
+    if args.json:
+        print(json.dumps({"out": str(out), "settings": _settings_report(res.config, res.weights), **training}))
+    else:
+        line = (f"wrote {out}: {res.weights.desc.size} descriptor weights learned on {len(res.train_pairs)} pairs "
+                f"in {res.steps_run} steps ({res.total_s:.1f} s, {res.step_s:.2f} s per step)")
+        if best is not None:
+            line += f"; validation loss {start:.4f} -> {best:.4f} on {len(res.val_pairs)} pairs (step {res.best_step})"
+        print(line)
     return 0
 
 
@@ -408,6 +464,31 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"uncertainty: weight of the estimated transfer error (default {DEFAULT_GAMMA})")
     _add_match_flags(p)
     p.set_defaults(func=cmd_transfer)
+
+    from . import learn as learn_module
+    from .recipe import add_recipe_flags
+
+    p = sub.add_parser("learn", help="learn per-descriptor weights through the solver from pairs with ground truth")
+    p.add_argument("manifest", help="manifest.json of a dataset (or its folder), in the format of the shared data")
+    p.add_argument("--split", required=True, help="the manifest's split, e.g. bench")
+    p.add_argument("--sets", help="comma-separated sets of the split (default: all)")
+    p.add_argument("--out", required=True, help=".npz output: the learned weights and their recipe")
+    p.add_argument("--steps", type=int, default=learn_module.STEPS, help=f"most steps (default {learn_module.STEPS})")
+    p.add_argument("--lr", type=float, default=learn_module.LR, help=f"Adam's learning rate (default {learn_module.LR})")
+    p.add_argument("--seed", type=int, default=0, help="seed of the validation split and the minibatches")
+    p.add_argument("--val", type=int, help="validation pairs for early stopping (default: a fifth)")
+    p.add_argument("--batch-size", type=int, default=learn_module.BATCH_SIZE,
+                   help=f"pairs per step (default {learn_module.BATCH_SIZE})")
+    p.add_argument("--reg", type=float, default=learn_module.REG,
+                   help=f"penalty on the log-weights' spread (default {learn_module.REG})")
+    p.add_argument("--learn-terms", action=argparse.BooleanOptionalAction, default=learn_module.LEARN_TERMS,
+                   help="also learn the Laplacian, commutativity and orientation scales")
+    p.add_argument("--patience", type=int, default=learn_module.PATIENCE,
+                   help="validation checks without improvement before stopping")
+    add_recipe_flags(p)
+    p.add_argument("--no-cache", action="store_true", help="do not read or write the basis cache")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.set_defaults(func=cmd_learn)
 
     p = sub.add_parser("demo", help="match the embedded TOSCA wolf pair and report the error")
     p.add_argument("--out", default="demo_map.txt")

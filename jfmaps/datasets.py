@@ -25,7 +25,7 @@ from .evaluate import Correspondence
 from .io import read_indices, read_vts
 from .mesh import Mesh, load_mesh, make_mesh
 
-__all__ = ["ShapePair", "load_sample_pair", "find_shared_data", "load_shared_pair", "shared_pairs"]
+__all__ = ["ShapePair", "load_sample_pair", "find_shared_data", "load_shared_pair", "shared_pairs", "manifest_pairs"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -129,3 +129,38 @@ def shared_pairs(split: str, set_name: str, *, root: Path | None = None) -> list
     if root is None:
         raise FileNotFoundError("shared data not found; set JFMAPS_DATA to its folder")
     return [tuple(p) for p in _manifest(root)[split][set_name]["pairs"]]
+
+
+def manifest_pairs(manifest: str | os.PathLike, split: str, sets: list[str] | None = None) -> list[ShapePair]:
+    """Every pair listed by a manifest (the format of the shared data's ``manifest.json``)
+    for a split, in the manifest's order: the sets ``sets`` (default: all of the split).
+
+    Args:
+        manifest: the ``manifest.json`` file or its folder.
+        split: e.g. ``"bench"``.
+        sets: set names of the split.
+
+    Returns:
+        `ShapePair` s with their ground truth (`load_shared_pair`).
+
+    Raises:
+        ValueError: no manifest there, or an unknown split or set (the message lists the
+            known ones).
+    """
+    path = Path(manifest)
+    root = path if path.is_dir() else path.parent
+    if path.name != "manifest.json" and not path.is_dir() or not (root / "manifest.json").is_file():
+        raise ValueError(f"{path}: no manifest.json there; give the manifest.json of a dataset or its folder")
+    try:
+        info = _manifest(root)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{root / 'manifest.json'}: not valid JSON ({exc})") from None
+    splits = [k for k, v in info.items() if isinstance(v, dict) and k != "format"]
+    if split not in splits:
+        raise ValueError(f"{root / 'manifest.json'} has no split {split!r}; it has {splits}")
+    known = list(info[split])
+    chosen = known if sets is None else sets
+    unknown = [s for s in chosen if s not in known]
+    if unknown or not chosen:
+        raise ValueError(f"split {split!r} of {root / 'manifest.json'} has no set(s) {unknown}; it has {known}")
+    return [load_shared_pair(split, s, a, b, root=root) for s in chosen for a, b in shared_pairs(split, s, root=root)]

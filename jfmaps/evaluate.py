@@ -20,6 +20,7 @@ from .mesh import Mesh
 
 __all__ = [
     "Correspondence",
+    "dense_p2p",
     "GeodesicErrors",
     "geodesic_errors",
     "error_curve",
@@ -98,6 +99,37 @@ class GeodesicErrors:
     def flipped(self) -> bool:
         """True when the map is closer to the mirrored ground truth than to the direct one."""
         return self.mirrored is not None and float(np.mean(self.mirrored)) < self.mean
+
+
+def dense_p2p(gt: Correspondence, mesh2: Mesh) -> np.ndarray:
+    """A ground-truth point map p2p_21 (n2,) on every vertex of shape 2 from listed
+    correspondences (host-only).
+
+    Listed target vertices take their listed source vertex (the first listing when a
+    vertex is listed twice, as happens when a dense template is sampled on a coarser
+    remesh); the others take the source vertex of their nearest listed target vertex
+    (Euclidean, on ``mesh2``). With identity ground truth this is ``arange(n2)``. Used to
+    build ground-truth functional maps (`jfmaps.p2p_to_fmap`) for learning and transfer.
+
+    Args:
+        gt: the ground truth (``idx1`` on shape 1, ``idx2`` on shape 2).
+        mesh2: shape 2.
+
+    Returns:
+        (n2,) int64 vertex indices on shape 1.
+    """
+    from scipy.spatial import cKDTree
+
+    idx1, idx2 = np.asarray(gt.idx1), np.asarray(gt.idx2)
+    listed, first = np.unique(idx2, return_index=True)
+    p2p = np.full(mesh2.n_vertices, -1, np.int64)
+    p2p[listed] = idx1[first]
+    missing = np.flatnonzero(p2p < 0)
+    if missing.size:
+        v = np.asarray(mesh2.vertices)
+        _, near = cKDTree(v[listed]).query(v[missing])
+        p2p[missing] = p2p[listed[near]]
+    return p2p
 
 
 def geodesic_errors(mesh1: Mesh, p2p_21, gt: Correspondence) -> GeodesicErrors:

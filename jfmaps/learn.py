@@ -56,9 +56,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .convert import p2p_to_fmap
 from .fmap import FmapProblem, FmapWeights, solve_fmap
+from .pair import Shape, pair_problem, prepare_shape
+from .recipe import DEFAULT_WEIGHTS, MatchConfig
 
 __all__ = [
+    "learn",
+    "training_config",
+    "prepare_training_pair",
+    "prepare_training_pairs",
+    "split_pairs",
     "TrainingPair",
     "WeightParams",
     "LearnResult",
@@ -72,6 +80,14 @@ __all__ = [
 ]
 
 TERMS = ("lap", "comm", "orient")  # the term scales of `WeightParams.terms`, in order
+# training defaults of `learn_weights` and `jfmaps learn` (bench/RESULTS.md, "Issue 16")
+STEPS = 200
+LR = 0.1
+BATCH_SIZE = 4
+REG = 0.01
+LEARN_TERMS = True
+EVAL_EVERY = 5
+PATIENCE = 6
 
 
 @jax.tree_util.register_dataclass
@@ -123,6 +139,9 @@ class LearnResult:
         compile_s: seconds of the first step (compilation included).
         step_s: median seconds of the other steps.
         total_s: seconds of the whole run.
+        config: the recipe the weights belong to (filled in by `learn`).
+        train_pairs, val_pairs: names of the pairs (filled in by `learn`).
+        options: the training settings (seed, n_val and `learn_weights` keywords; by `learn`).
     """
 
     params: WeightParams
@@ -134,6 +153,17 @@ class LearnResult:
     compile_s: float
     step_s: float
     total_s: float
+    config: MatchConfig | None = None
+    train_pairs: tuple = ()
+    val_pairs: tuple = ()
+    options: dict = dataclasses.field(default_factory=dict)
+
+    def summary(self) -> dict:
+        """The run as a JSON-able dict (what `jfmaps.io.save_weights` stores)."""
+        return {"loss": "map", "options": self.options, "train_pairs": list(self.train_pairs), "val_pairs": list(self.val_pairs),
+                "best_step": self.best_step, "steps_run": self.steps_run, "stopped_early": self.stopped_early,
+                "history": self.history, "compile_s": self.compile_s, "step_s": self.step_s,
+                "total_s": self.total_s}
 
 
 def stack_pairs(pairs: Sequence[TrainingPair]) -> TrainingPair:
@@ -182,6 +212,7 @@ def weight_penalty(params: WeightParams) -> jax.Array:
 
 
 def _pair_loss(params: WeightParams, pair: TrainingPair, base: FmapWeights) -> jax.Array:
+    # the full energy's solver: learning needs solver="comm" (`training_config`)
     C_fit, _ = solve_fmap(pair.problem, params_to_weights(params, base))
     return map_loss(C_fit, pair.C_gt)
 
@@ -219,13 +250,13 @@ def learn_weights(
     val: Sequence[TrainingPair] = (),
     *,
     base: FmapWeights,
-    steps: int = 200,
-    lr: float = 0.05,
-    batch_size: int = 4,
-    reg: float = 0.1,
-    learn_terms: bool = False,
-    eval_every: int = 5,
-    patience: int = 6,
+    steps: int = STEPS,
+    lr: float = LR,
+    batch_size: int = BATCH_SIZE,
+    reg: float = REG,
+    learn_terms: bool = LEARN_TERMS,
+    eval_every: int = EVAL_EVERY,
+    patience: int = PATIENCE,
     seed: int = 0,
     progress: bool | None = None,
 ) -> LearnResult:
@@ -238,7 +269,7 @@ def learn_weights(
             (none: keep the last).
         base: the recipe's scalar weights (e.g. `jfmaps.DEFAULT_WEIGHTS`).
         steps: most optimisation steps.
-        lr: Adam's learning rate (on log-weights: 0.05 changes a weight by about 5%
+        lr: Adam's learning rate (on log-weights: 0.1 changes a weight by about 10%
             per step).
         batch_size: pairs per minibatch (at most the number of training pairs);
             minibatches run through a seeded random permutation of the pairs, epoch
@@ -341,3 +372,128 @@ def learn_weights(
         step_s=statistics.median(times[1:]) if len(times) > 1 else times[0],
         total_s=time.perf_counter() - t_start,
     )
+
+
+def training_config(config: MatchConfig | None = None) -> MatchConfig:
+    """The recipe that learned weights belong to: ``config`` (default `MatchConfig()`)
+    with one operator per descriptor (``compress=False``) and no weight candidates
+    (``candidates=()``), which per-descriptor weights need.
+
+    Raises:
+        ValueError: the recipe asks for the classical solver, compression or candidates.
+    """
+    config = config or MatchConfig()
+    if config.fit.solver != "comm":
+        raise ValueError("learning weights needs the full energy: solver='comm' (--solver comm)")
+    if config.fit.compress:
+        raise ValueError("per-descriptor weights need one operator per descriptor: compress off (--compress off)")
+    if config.candidates:
+        raise ValueError("learned weights replace the weight candidates: use candidates=() (--candidates none)")
+    return config.replace(compress=False, candidates=())
+
+
+@partial(jax.jit, static_argnames=("config",))
+def prepare_training_pair(shape1: Shape, shape2: Shape, p2p_21: jax.Array, config: MatchConfig) -> TrainingPair:
+    """The `TrainingPair` of two prepared shapes: the pair's problem under ``config``
+    (`jfmaps.pair_problem`) and the ground-truth map ``C_gt`` (k, k) of the ground-truth
+    point map ``p2p_21`` (n2,) in the same bases (`jfmaps.p2p_to_fmap`).
+
+    Args:
+        shape1, shape2: `jfmaps.prepare_shape` outputs for ``config``.
+        p2p_21: (n2,) int ground-truth point map (e.g. `jfmaps.dense_p2p`).
+        config: a `training_config` recipe (static).
+    """
+    k = config.fit.k
+    return TrainingPair(problem=pair_problem(shape1, shape2, config),
+                        C_gt=p2p_to_fmap(p2p_21, shape1.basis, shape2.basis, k, k))
+
+
+def prepare_training_pairs(pairs: Sequence, config: MatchConfig, *, cache_dir=None) -> list[TrainingPair]:
+    """Host preparation of `jfmaps.datasets.ShapePair` s with ground truth: each distinct
+    mesh is prepared once (`jfmaps.prepare_shape`: unit area, basis from the cache in
+    ``cache_dir``, face geometry), even when it appears in several pairs; the ground
+    truth is made dense with `jfmaps.dense_p2p`. After this, training is device work
+    only.
+
+    Args:
+        pairs: `ShapePair` s (mesh1 the source, mesh2 the target, gt).
+        config: a `training_config` recipe.
+        cache_dir: basis cache folder (None: no disk cache).
+
+    Returns:
+        one `TrainingPair` per pair, in order.
+    """
+    import hashlib
+
+    from .evaluate import dense_p2p
+
+    shapes: dict = {}
+
+    def shape_of(mesh) -> Shape:
+        key = hashlib.sha1(np.ascontiguousarray(mesh.vertices).tobytes()
+                           + np.ascontiguousarray(mesh.faces).tobytes()).hexdigest()
+        if key not in shapes:
+            shapes[key] = prepare_shape(mesh, config, cache_dir=cache_dir, samples=0)
+        return shapes[key]
+
+    return [prepare_training_pair(shape_of(pair.mesh1), shape_of(pair.mesh2),
+                                  jnp.asarray(dense_p2p(pair.gt, pair.mesh2)), config) for pair in pairs]
+
+
+def split_pairs(n: int, n_val: int | None = None, seed: int = 0) -> tuple[list[int], list[int]]:
+    """A seeded split of n pairs into training and validation indices.
+
+    Args:
+        n: number of pairs.
+        n_val: validation pairs; None: a fifth of them (at least one from 3 pairs on,
+            none below).
+        seed: seed of the permutation.
+
+    Returns:
+        (train indices, validation indices), each sorted.
+    """
+    if n_val is None:
+        n_val = max(1, round(n / 5)) if n >= 3 else 0
+    if not 0 <= n_val < n:
+        raise ValueError(f"{n_val} validation pairs out of {n}: leave at least one training pair")
+    order = np.random.default_rng(seed).permutation(n)
+    return sorted(order[n_val:].tolist()), sorted(order[:n_val].tolist())
+
+
+def learn(
+    pairs: Sequence,
+    config: MatchConfig | None = None,
+    base: FmapWeights | None = None,
+    *,
+    n_val: int | None = None,
+    seed: int = 0,
+    cache_dir=None,
+    **options,
+) -> LearnResult:
+    """Learn descriptor weights from `jfmaps.datasets.ShapePair` s in one call: the
+    recipe made learnable (`training_config`), a seeded train/validation split
+    (`split_pairs`), the pairs prepared once (`prepare_training_pairs`), then
+    `learn_weights`.
+
+    Args:
+        pairs: pairs with ground truth.
+        config: the recipe (default `MatchConfig()`).
+        base: the scalar weights to start from (default `jfmaps.DEFAULT_WEIGHTS`).
+        n_val: validation pairs (`split_pairs`).
+        seed: seed of the split and of the minibatch order.
+        cache_dir: basis cache folder.
+        **options: the keywords of `learn_weights` (steps, lr, batch_size, reg, ...).
+
+    Returns:
+        `LearnResult` with ``config`` (the recipe the weights belong to) and the names of
+        the training and validation pairs filled in.
+    """
+    config = training_config(config)
+    base = DEFAULT_WEIGHTS if base is None else base
+    train_idx, val_idx = split_pairs(len(pairs), n_val, seed)
+    prepared = prepare_training_pairs(pairs, config, cache_dir=cache_dir)
+    res = learn_weights([prepared[i] for i in train_idx], [prepared[i] for i in val_idx],
+                        base=base, seed=seed, **options)
+    return dataclasses.replace(res, config=config, train_pairs=tuple(pairs[i].name for i in train_idx),
+                               val_pairs=tuple(pairs[i].name for i in val_idx),
+                               options={"seed": seed, "n_val": len(val_idx), **options})

@@ -54,6 +54,7 @@ __all__ = [
     "pad_shape",
     "match_pair",
     "build_problem",
+    "pair_problem",
     "fit_fmap",
     "refine_fmap",
     "constant_column",
@@ -258,6 +259,25 @@ def build_problem(
     )
 
 
+def pair_problem(shape1: Shape, shape2: Shape, config: MatchConfig, landmarks: jax.Array | None = None) -> FmapProblem:
+    """The `FmapProblem` of two prepared shapes under a recipe: the descriptors of
+    ``config.descriptors`` (plus landmark kernels) from the first ``config.k_descr``
+    eigenpairs, then `build_problem` at ``config.fit``. The first stage of `match_pair`;
+    also what `jfmaps.learn` trains on. Traceable under jit and vmap.
+
+    Args:
+        shape1, shape2: `prepare_shape` outputs.
+        config: the `MatchConfig`.
+        landmarks: optional (L, 2) int (source vertex, target vertex).
+    """
+    descr = config.descriptors
+    lms = (None, None) if landmarks is None else (landmarks[:, 0], landmarks[:, 1])
+    d1, d2 = (compute_descriptors(truncate(s.basis, config.k_descr), descr.kind, descr.n,
+                                  subsample=descr.subsample, landmarks=lm)
+              for s, lm in zip((shape1, shape2), lms))
+    return build_problem(shape1.basis, shape2.basis, d1, d2, config.fit, shape1.geom, shape2.geom)
+
+
 def fit_fmap(problem: FmapProblem, weights: FmapWeights, fit: FitConfig) -> tuple[jax.Array, SolveInfo]:
     """The one fit entry point: C_12 (k, k) minimising the energy of ``fit.solver`` and
     its `SolveInfo`.
@@ -356,13 +376,8 @@ def match_pair(
                             "before prepare_shape")
     if (shape1.samples is None) != (shape2.samples is None):
         raise ValueError("one shape carries ZoomOut samples and the other not; prepare both with the same samples")
-    descr = config.descriptors
-    lms = (None, None) if landmarks is None else (landmarks[:, 0], landmarks[:, 1])
-    d1, d2 = (compute_descriptors(truncate(s.basis, config.k_descr), descr.kind, descr.n,
-                                  subsample=descr.subsample, landmarks=lm)
-              for s, lm in zip((shape1, shape2), lms))
     b1, b2 = shape1.basis, shape2.basis
-    problem = build_problem(b1, b2, d1, d2, config.fit, shape1.geom, shape2.geom)
+    problem = pair_problem(shape1, shape2, config, landmarks)
     stacked = _candidate_weights(weights, config)
     if stacked is None:
         C_fit, info = fit_fmap(problem, weights, config.fit)

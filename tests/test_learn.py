@@ -1,0 +1,224 @@
+"""Learning descriptor weights through the solver (jfmaps.learn), weights files and the
+``jfmaps learn`` / ``--weights`` command line."""
+
+import dataclasses
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jfmaps
+from conftest import shared_path
+from jfmaps import learn as L
+from jfmaps.cli import main
+from jfmaps.io import load_weights, save_weights
+
+# a small recipe: 5 WKS from 30 eigenpairs, a 10 x 10 map with orientation, no refinement
+FLAT = dict(k=10, k_descr=30, n_descr=20, subsample=4, refine="none")
+FLAGS = ["--k", "10", "--k-descr", "30", "--n-descr", "20", "--subsample", "4", "--refine", "none"]
+
+
+@pytest.fixture(scope="module")
+def config():
+    return L.training_config(jfmaps.MatchConfig.from_flat(**FLAT))
+
+
+@pytest.fixture(scope="module")
+def pairs(sample_pair, config):
+    """wolf0 -> wolf1 and wolf1 -> wolf0 (identity ground truth) as training pairs."""
+    rev = jfmaps.ShapePair(name="wolf1-wolf0", mesh1=sample_pair.mesh2, mesh2=sample_pair.mesh1, gt=sample_pair.gt)
+    return L.prepare_training_pairs([sample_pair, rev], config)
+
+
+def random_params(p, seed=0):
+    rng = np.random.default_rng(seed)
+    return L.WeightParams(desc=jnp.asarray(rng.normal(0, 0.5, p)), comm=jnp.asarray(rng.normal(0, 0.5, p)),
+                          terms=jnp.asarray(rng.normal(0, 0.5, 3)))
+
+
+def test_training_config_is_learnable():
+    cfg = L.training_config()
+    assert cfg.fit.compress is False and cfg.candidates == () and cfg.fit.solver == "comm"
+    with pytest.raises(ValueError, match="candidates"):
+        L.training_config(jfmaps.MatchConfig.from_flat(candidates=((0.1, 1e-3),)))
+    with pytest.raises(ValueError, match="solver"):
+        L.training_config(jfmaps.MatchConfig.from_flat(solver="std"))
+
+
+def test_params_give_mean_one_weights():
+    base = jfmaps.DEFAULT_WEIGHTS
+    w = L.params_to_weights(L.uniform_params(5), base)
+    np.testing.assert_allclose(w.desc, base.desc)
+    np.testing.assert_allclose(w.comm, base.comm)
+    assert float(w.lap) == base.lap and float(w.orient) == base.orient
+    w = L.params_to_weights(random_params(5), base)
+    assert np.all(np.asarray(w.desc) > 0) and abs(float(jnp.mean(w.desc)) - base.desc) < 1e-12
+    assert float(L.weight_penalty(L.uniform_params(5))) == 0.0
+
+
+def test_ground_truth_map_has_zero_loss(pairs):
+    """The loss of C_gt itself is 0, and the identity ground truth of the near-isometric
+    wolf pair gives a C_gt close to diagonal with entries +-1 in the low frequencies."""
+    C_gt = pairs[0].C_gt
+    assert float(L.map_loss(C_gt, C_gt)) == 0.0
+    np.testing.assert_allclose(np.abs(np.diag(C_gt))[:4], 1.0, atol=0.1)
+
+
+def test_gradient_matches_central_differences(pairs):
+    """d/dt objective(params + t v) at t = 0 by jax.grad (through the implicitly
+    differentiated solve) equals central finite differences, for a random direction v and
+    for single coordinates."""
+    batch = L.stack_pairs(pairs)
+    base = jfmaps.DEFAULT_WEIGHTS
+    params = random_params(5)
+
+    def objective(p):
+        return L.training_loss(p, batch, base, 0.1)
+
+    grads = jax.grad(objective)(params)
+    directions = [random_params(5, seed=2)]
+    for field, i in (("desc", 0), ("comm", 3), ("terms", 1)):
+        zero = jax.tree_util.tree_map(jnp.zeros_like, params)
+        directions.append(dataclasses.replace(zero, **{field: getattr(zero, field).at[i].set(1.0)}))
+    for v in directions:
+        h = 1e-5
+        plus = jax.tree_util.tree_map(lambda a, b: a + h * b, params, v)
+        minus = jax.tree_util.tree_map(lambda a, b: a - h * b, params, v)
+        fd = (float(objective(plus)) - float(objective(minus))) / (2 * h)
+        ad = sum(float(jnp.vdot(g, d)) for g, d in zip(jax.tree_util.tree_leaves(grads), jax.tree_util.tree_leaves(v)))
+        assert abs(ad - fd) <= 1e-6 * max(1.0, abs(fd)), (ad, fd)
+        assert abs(ad) > 1e-8  # a direction the loss sees
+
+
+def test_a_step_lowers_the_loss_on_its_batch_and_runs_are_deterministic(pairs):
+    base = jfmaps.DEFAULT_WEIGHTS
+    batch = L.stack_pairs(pairs)
+    runs = [L.learn_weights(pairs, base=base, steps=1, batch_size=2, lr=0.05, progress=False) for _ in range(2)]
+    res = runs[0]
+    before = float(L.training_loss(L.uniform_params(5), batch, base, L.REG))
+    after = float(L.training_loss(jax.tree_util.tree_map(jnp.asarray, res.params), batch, base, L.REG))
+    assert after < before
+    assert res.steps_run == 1 and res.best_step == 1 and res.weights.desc.shape == (5,)
+    for a, b in zip(jax.tree_util.tree_leaves(runs[0].params), jax.tree_util.tree_leaves(runs[1].params)):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_early_stopping_keeps_the_best_validation_parameters(pairs):
+    """With the training pair also used for validation, the kept parameters are those of
+    the lowest validation loss in the history, and training stops after `patience`
+    evaluations without improvement (a large rate overshoots)."""
+    res = L.learn_weights(pairs[:1], pairs[1:], base=jfmaps.DEFAULT_WEIGHTS, steps=60, lr=2.0, reg=0.0,
+                          eval_every=2, patience=2, progress=False)
+    vals = [h["val"] for h in res.history]
+    best = min(range(len(vals)), key=vals.__getitem__)
+    assert res.history[best]["step"] == res.best_step
+    if res.stopped_early:
+        assert res.steps_run < 60 and len(vals) - 1 - best == 2
+
+
+def test_weights_file_round_trip_gives_bit_identical_maps(sample_pair, config, tmp_path):
+    rng = np.random.default_rng(0)
+    weights = jfmaps.FmapWeights(desc=rng.uniform(0.5, 2, 5), comm=rng.uniform(0.5, 2, 5), lap=2e-3, orient=1e-3)
+    path = tmp_path / "w.npz"
+    save_weights(path, config, weights, {"note": "test"})
+    stored = load_weights(path)
+    assert stored.config == config and stored.training == {"note": "test"}
+    for name in ("desc", "comm", "lap", "orient"):
+        np.testing.assert_array_equal(getattr(stored.weights, name), getattr(weights, name))
+    a = jfmaps.match(sample_pair.mesh1, sample_pair.mesh2, config, weights)
+    b = jfmaps.match(sample_pair.mesh1, sample_pair.mesh2, stored.config, stored.weights)
+    np.testing.assert_array_equal(a.p2p_21, b.p2p_21)
+    np.testing.assert_array_equal(a.C_12, b.C_12)
+
+
+def test_weights_files_are_checked(config, tmp_path):
+    weights = jfmaps.FmapWeights(desc=np.ones(5), comm=np.ones(5), lap=1e-3, orient=1e-3)
+    with pytest.raises(ValueError, match="npz"):
+        save_weights(tmp_path / "w.txt", config, weights)
+    with pytest.raises(ValueError, match="shape"):
+        save_weights(tmp_path / "w.npz", config, jfmaps.FmapWeights(desc=np.ones(4), comm=np.ones(5)))
+    corrupt = tmp_path / "corrupt.npz"
+    corrupt.write_bytes(b"PK\x03\x04 not really a zip archive")
+    foreign = tmp_path / "foreign.npz"
+    np.savez(foreign, a=np.zeros(3))
+    pickled = tmp_path / "pickled.npz"
+    np.savez(pickled, format=np.asarray("jfmaps-weights"), version=np.asarray(1), recipe=np.array([{}], dtype=object))
+    for path, what in ((corrupt, "not a readable"), (foreign, "not a jfmaps weights file"),
+                       (pickled, "not a readable"), (tmp_path / "missing.npz", "no such")):
+        with pytest.raises(ValueError, match=what) as exc:
+            load_weights(path)
+        assert str(path) in str(exc.value)
+
+
+@pytest.fixture
+def toy_manifest(pair_files):
+    """A manifest in the shared data's format over the embedded pair (both directions)."""
+    info = {"toy": {"wolf": {"gt": "identity", "files": {"wolf0": "wolf0.off", "wolf1": "wolf1.off"},
+                             "pairs": [["wolf0", "wolf1"], ["wolf1", "wolf0"]]}}}
+    (pair_files / "manifest.json").write_text(json.dumps(info))
+    return pair_files / "manifest.json"
+
+
+@pytest.mark.usefixtures("cache_in_tmp")
+def test_cli_learn_then_match_with_the_weights(toy_manifest, pair_files, tmp_path, capsys):
+    out = tmp_path / "w.npz"
+    argv = ["learn", str(toy_manifest), "--split", "toy", "--out", str(out), "--steps", "3", "--val", "1",
+            "--json", *FLAGS]
+    assert main(argv) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["steps_run"] == 3 and len(rep["train_pairs"]) == 1 and len(rep["val_pairs"]) == 1
+    stored = load_weights(out)
+    assert stored.config.fit.k == 10 and stored.weights.desc.shape == (5,)
+    src, tgt, m1, m2 = pair_files / "wolf0.off", pair_files / "wolf1.off", tmp_path / "a.txt", tmp_path / "b.txt"
+    # the file's recipe applies; flags that agree with it are accepted
+    assert main(["match", str(src), str(tgt), "--weights", str(out), "--out", str(m1)]) == 0
+    assert main(["match", str(src), str(tgt), "--weights", str(out), "--k", "10", "--out", str(m2)]) == 0
+    ref = jfmaps.match(jfmaps.load_mesh(src), jfmaps.load_mesh(tgt), stored.config, stored.weights)
+    np.testing.assert_array_equal(jfmaps.read_p2p(m1), ref.p2p_21)
+    np.testing.assert_array_equal(jfmaps.read_p2p(m2), ref.p2p_21)
+
+
+@pytest.mark.usefixtures("cache_in_tmp")
+def test_cli_weights_refuses_contradicting_flags_and_bad_files(pair_files, config, tmp_path, capsys):
+    path = tmp_path / "w.npz"
+    save_weights(path, config, jfmaps.FmapWeights(desc=np.ones(5), comm=np.ones(5), lap=1e-3, orient=1e-3))
+    src, tgt, out = str(pair_files / "wolf0.off"), str(pair_files / "wolf1.off"), str(tmp_path / "m.txt")
+    for extra, names in ((["--k", "12"], ("--k 12", "k=10")), (["--refine", "zoomout"], ("--refine zoomout", "refine=none")),
+                         (["--w-comm", "0.5"], ("--w-comm 0.5", "per descriptor")),
+                         (["--w-lap", "0.1"], ("--w-lap 0.1", "0.001"))):
+        assert main(["match", src, tgt, "--weights", str(path), "--out", out, *extra]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and all(n in err for n in names) and str(path) in err, err
+    corrupt = tmp_path / "bad.npz"
+    corrupt.write_bytes(b"garbage")
+    assert main(["match", src, tgt, "--weights", str(corrupt), "--out", out]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and str(corrupt) in err
+    # the output is never written onto an input
+    assert main(["learn", str(tmp_path), "--split", "x", "--out", str(path)]) == 2
+    assert main(["match", src, tgt, "--weights", str(path), "--out", str(path)]) == 2
+    capsys.readouterr()
+
+
+def test_cli_learn_refuses_unknown_splits_and_sets(toy_manifest, tmp_path, capsys):
+    out = str(tmp_path / "w.npz")
+    assert main(["learn", str(toy_manifest), "--split", "nope", "--out", out]) == 2
+    assert "no split 'nope'" in capsys.readouterr().err
+    assert main(["learn", str(toy_manifest), "--split", "toy", "--sets", "wolf,cat", "--out", out]) == 2
+    assert "cat" in capsys.readouterr().err
+    assert main(["learn", str(toy_manifest), "--split", "toy", "--out", out, "--candidates", "0.1:1e-3"]) == 2
+    assert "candidates" in capsys.readouterr().err
+
+
+def test_dense_ground_truth_on_a_remeshed_pair():
+    """faust_5k ground truth (a 6890-point template listed on 5k remeshes): the dense map
+    agrees with every listed correspondence's first listing, and covers every vertex."""
+    shared_path("bench/faust_5k")
+    pair = jfmaps.load_shared_pair("bench", "faust_5k", "tr_reg_080", "tr_reg_084")
+    p2p = jfmaps.dense_p2p(pair.gt, pair.mesh2)
+    assert p2p.shape == (pair.mesh2.n_vertices,) and p2p.min() >= 0 and p2p.max() < pair.mesh1.n_vertices
+    idx2, first = np.unique(pair.gt.idx2, return_index=True)
+    np.testing.assert_array_equal(p2p[idx2], pair.gt.idx1[first])
+    assert jfmaps.geodesic_errors(pair.mesh1, p2p, pair.gt).mean < 0.01
