@@ -28,8 +28,8 @@ speed     13 functions, k1 = 10 and 30, FAUST 5k tr_reg_080 (5,000 vertices): on
 
 Errors: ``transfer_error(g, f1[p2p_gt_21], mass2)`` (relative L2 with the area element) on
 every vertex of shape 2. The ground truth lists corresponding vertices (idx1, idx2); the
-dense p2p_gt_21 gives a listed vertex of shape 2 its first listed partner, and any other
-vertex the partner of its nearest (Euclidean) listed vertex of shape 2.
+dense p2p_gt_21 (`jfmaps.dense_p2p`) gives a listed vertex of shape 2 its first listed
+partner, and any other vertex the partner of its nearest (Euclidean) listed vertex of shape 2.
 """
 
 from __future__ import annotations
@@ -41,7 +41,6 @@ from pathlib import Path
 
 import numpy as np
 from _common import machine, median_time, shared_root
-from scipy.spatial import cKDTree
 
 import jax
 import jax.numpy as jnp
@@ -78,21 +77,6 @@ METHODS = ("standard", "p2p", "product", "mlp")
 CACHE = default_cache_dir() / "bases"
 
 
-def dense_gt(pair) -> np.ndarray:
-    """p2p_21 (n2,) from the listed correspondences (see the module doc)."""
-    idx1, idx2 = np.asarray(pair.gt.idx1), np.asarray(pair.gt.idx2)
-    n2 = pair.mesh2.n_vertices
-    listed, first = np.unique(idx2, return_index=True)
-    p2p = np.full(n2, -1, np.int64)
-    p2p[listed] = idx1[first]
-    missing = np.flatnonzero(p2p < 0)
-    if missing.size:
-        v = np.asarray(pair.mesh2.vertices)
-        _, near = cKDTree(v[listed]).query(v[missing])
-        p2p[missing] = p2p[listed[near]]
-    return p2p
-
-
 def functions(mesh1) -> np.ndarray:
     """(n1, 13): centred coordinates of the unit-area mesh, then 10 segment indicators."""
     unit = normalize_mesh(mesh1, center=True)
@@ -127,7 +111,7 @@ def fig42(n_pairs: int) -> dict:
     for a, b in pairs:
         pair = load_shared_pair("bench", "faust_5k", a, b)
         b1, b2 = bases(pair, max(K2S))
-        gt = jnp.asarray(dense_gt(pair))
+        gt = jnp.asarray(jfmaps.dense_p2p(pair.gt, pair.mesh2))
         F = jnp.asarray(functions(pair.mesh1))
         ref = F[gt]
         ext1 = extended_basis(b1, K1)
@@ -214,7 +198,7 @@ def computed(n_pairs: int) -> dict:
             res = jfmaps.match(pair.mesh1, pair.mesh2, cache_dir=CACHE)
             geo = jfmaps.geodesic_errors(pair.mesh1, res.p2p_21, pair.gt).mean
             b1, b2 = res.basis1, res.basis2
-            gt = jnp.asarray(dense_gt(pair))
+            gt = jnp.asarray(jfmaps.dense_p2p(pair.gt, pair.mesh2))
             F = jnp.asarray(functions(pair.mesh1))
             ref = F[gt]
             C = p2p_to_fmap(jnp.asarray(res.p2p_21), b1, b2, K1, K2_COMPUTED)

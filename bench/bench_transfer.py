@@ -43,7 +43,6 @@ from _common import machine, shared_root
 
 import jax
 import jax.numpy as jnp
-from scipy.spatial import cKDTree
 
 import jfmaps
 from jfmaps.geodesic import geodesics_from
@@ -55,20 +54,12 @@ FAMILIES = ("HK k1", "HK 200", "HKS", "WKS", "random", "XYZ", "indicator")
 OUT = Path(__file__).parent / "out"
 
 
-def dense_gt(pair) -> np.ndarray:
-    """p2p_21 (n2,) from sparse ground truth: each target vertex takes the source vertex of
-    its nearest ground-truth point."""
-    tree = cKDTree(pair.mesh2.vertices[pair.gt.idx2])
-    _, j = tree.query(pair.mesh2.vertices)
-    return np.asarray(pair.gt.idx1)[j]
-
-
 def prepare(split, set_name, a, b, computed: bool):
     pair = jfmaps.load_shared_pair(split, set_name, a, b)
     cache = jfmaps.default_cache_dir() / "bases"
     unit = [jfmaps.normalize_mesh(m, center=False) for m in (pair.mesh1, pair.mesh2)]
     b1, b2 = (jax.device_put(jfmaps.compute_basis(m, K_MAX, cache_dir=cache)) for m in unit)
-    maps = {"gt": dense_gt(pair)}
+    maps = {"gt": jfmaps.dense_p2p(pair.gt, pair.mesh2)}
     if computed:
         maps["computed"] = jfmaps.match(pair.mesh1, pair.mesh2, cache_dir=cache).p2p_21
     return pair, unit, b1, b2, maps
@@ -291,7 +282,7 @@ def _speed_child(set_name, a, b, split):
     unit = [jfmaps.normalize_mesh(m, center=False) for m in (pair.mesh1, pair.mesh2)]
     cache = jfmaps.default_cache_dir() / "bases"
     b1, b2 = (jax.device_put(jfmaps.compute_basis(m, 40, cache_dir=cache)) for m in unit)
-    p2p = dense_gt(pair)
+    p2p = jfmaps.dense_p2p(pair.gt, pair.mesh2)
     f = jnp.asarray(np.random.default_rng(0).normal(size=(b1.n, 100)))
     rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 

@@ -1,0 +1,173 @@
+"""Issue 16: descriptor weights learned through the solver vs uniform weights, on pairs
+not trained on.
+
+Split (stated in bench/RESULTS.md): the faust_5k pairs of the manifest, in its order,
+0-4 train, 5-6 validate (early stopping), 7-9 test; every pair of tosca_5k, faust_a,
+scape_a and smal_r is a test pair too. ``--split mixed`` trains instead on faust_5k 0-4
+plus the first pair of tosca_5k, scape_a and smal_r, validates on faust_5k 5-6 and the
+second pair of those three sets, and tests on all the other pairs.
+
+Recipe: the default (k = 30, 20 WKS, full energy with orientation) with one weight
+candidate (learned weights replace the candidates) and uncompressed operators; errors
+are mean geodesic errors (x sqrt(area), Dijkstra on the edge graph) of the unrefined map
+and of the map after the default ZoomOut (30 -> 100), with uniform weights
+(`jfmaps.DEFAULT_WEIGHTS`) and with the learned ones; the default recipe (its two
+candidates) is shown for reference.
+
+Writes bench/figures/learned_weights_SPLIT.png (the learned weights against WKS energy) and
+prints a Markdown table and one JSON line.
+
+Usage: python bench/bench_learn.py [--split faust|mixed] [--steps 200] [--out W.npz]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import time
+from pathlib import Path
+
+import _common  # noqa: F401  (x64 on)
+import jax
+import numpy as np
+
+import jfmaps
+from jfmaps import learn as L
+from jfmaps.datasets import manifest_pairs
+
+SETS = ("faust_5k", "tosca_5k", "faust_a", "scape_a", "smal_r")
+FIGURES = Path(__file__).parent / "figures"
+
+
+def split(pairs_by_set: dict, kind: str):
+    f = pairs_by_set["faust_5k"]
+    train, val = list(f[:5]), list(f[5:7])
+    if kind == "mixed":
+        for s in ("tosca_5k", "scape_a", "smal_r"):
+            train.append(pairs_by_set[s][0])
+            val.append(pairs_by_set[s][1])
+    used = {p.name for p in train + val}
+    test = {s: [p for p in ps if p.name not in used] for s, ps in pairs_by_set.items()}
+    return train, val, test
+
+
+def bucket(n: int, q: int) -> int:
+    return -(-n // q) * q
+
+
+def evaluate(test: dict, config, learned, cache) -> dict:
+    """Mean error per set and variant: (refine, weights) in {none, zoomout} x {uniform,
+    learned}, plus the default recipe."""
+    variants = {
+        ("none", "uniform"): (config.replace(refine="none"), jfmaps.DEFAULT_WEIGHTS),
+        ("none", "learned"): (config.replace(refine="none"), learned),
+        ("zoomout", "uniform"): (config, jfmaps.DEFAULT_WEIGHTS),
+        ("zoomout", "learned"): (config, learned),
+        ("zoomout", "default recipe"): (jfmaps.MatchConfig(), jfmaps.DEFAULT_WEIGHTS),
+    }
+    out = {}
+    for set_name, pairs in test.items():
+        errs = {v: [] for v in variants}
+        for pair in pairs:
+            # padded to buckets (zero mass, zero-area faces: the same maps) so that pairs of
+            # nearby sizes share one compiled program per variant
+            shapes = [jfmaps.pad_shape(jfmaps.prepare_shape(m, config, cache_dir=cache), bucket(m.n_vertices, 1024),
+                                       bucket(m.faces.shape[0], 2048)) for m in (pair.mesh1, pair.mesh2)]
+            for v, (cfg, w) in variants.items():
+                p2p = np.asarray(jfmaps.match_pair(*shapes, cfg, w).p2p_21)[: pair.mesh2.n_vertices]
+                errs[v].append(jfmaps.geodesic_errors(pair.mesh1, p2p, pair.gt).mean)
+        out[set_name] = {f"{r}/{w}": float(np.mean(e)) for (r, w), e in errs.items()} | {"n": len(pairs)}
+        print(set_name, out[set_name], flush=True)
+    return out
+
+
+def plot_weights(res, config, shape: jfmaps.Shape, path: Path, split_name: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    d = config.descriptors
+    energies, _ = jfmaps.wks_energies(shape.basis.evals[: config.k_descr], d.n)
+    e = np.asarray(energies)[:: d.subsample]
+    fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=120)
+    ax.semilogy(e, res.weights.desc, "o-", label="descriptor preservation (w_desc,p)")
+    ax.semilogy(e, res.weights.comm, "s-", label="descriptor commutativity (w_comm,p)")
+    ax.axhline(1.0, color="grey", lw=0.8, ls="--")
+    ax.set_xlabel("WKS log-energy (on tr_reg_080, unit area)")
+    ax.set_ylabel("learned weight (uniform = 1)")
+    scale = np.exp(res.params.terms)
+    ax.set_title(f"split {split_name}; term scales lap {scale[0]:.2f}, comm {scale[1]:.2f}, orient {scale[2]:.2f}",
+                 fontsize=8)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--split", choices=("faust", "mixed"), default="faust")
+    ap.add_argument("--steps", type=int, default=L.STEPS)
+    ap.add_argument("--out", help="also write the learned weights here (.npz)")
+    args = ap.parse_args()
+    root = _common.shared_root()
+    cache = jfmaps.default_cache_dir() / "bases"
+    load0 = os.getloadavg()
+    pairs_by_set = {s: manifest_pairs(root, "bench", [s]) for s in SETS}
+    train, val, test = split(pairs_by_set, args.split)
+    config = L.training_config(jfmaps.MatchConfig())
+    t0 = time.perf_counter()
+    prepared = L.prepare_training_pairs(train + val, config, cache_dir=cache)
+    prep_s = time.perf_counter() - t0
+    res = L.learn_weights(prepared[: len(train)], prepared[len(train):], base=jfmaps.DEFAULT_WEIGHTS,
+                          steps=args.steps, progress=False)
+    load1 = os.getloadavg()
+    if args.out:
+        from jfmaps.io import save_weights
+
+        save_weights(args.out, config, res.weights, {
+            "bench": "bench_learn.py", "split": args.split, **res.summary(),
+            "train_pairs": [p.name for p in train], "val_pairs": [p.name for p in val]})
+    to_best = res.compile_s + res.best_step * res.step_s
+    print(f"learned: best step {res.best_step} of {res.steps_run} (stopped early: {res.stopped_early}); "
+          f"prepare {prep_s:.1f} s, compile {res.compile_s:.1f} s, step {res.step_s:.3f} s (median), "
+          f"to the best step {to_best:.1f} s, total {res.total_s:.1f} s; load {load0[0]:.1f} -> {load1[0]:.1f}")
+    print("desc", np.round(res.weights.desc, 3).tolist())
+    print("comm", np.round(res.weights.comm, 3).tolist())
+    print("terms", np.round(np.exp(res.params.terms), 3).tolist(), flush=True)
+    ref = jfmaps.prepare_shape(pairs_by_set["faust_5k"][2].mesh1, config, cache_dir=cache)  # tr_reg_080
+    plot_weights(res, config, ref, FIGURES / f"learned_weights_{args.split}.png", args.split)
+    learned = jax.tree_util.tree_map(np.asarray, res.weights)
+    table = evaluate(test, config, learned, cache)
+    load2 = os.getloadavg()
+    rows = ["| set | pairs | unrefined uniform | unrefined learned | ratio | ZoomOut uniform | ZoomOut learned | ratio "
+            "| default recipe |", "|---|---|---|---|---|---|---|---|---|"]
+    allp = {k: [] for k in ("none/uniform", "none/learned", "zoomout/uniform", "zoomout/learned",
+                            "zoomout/default recipe")}
+    for s, r in table.items():
+        rows.append(f"| {s} | {r['n']} | {r['none/uniform']:.4f} | {r['none/learned']:.4f} | "
+                    f"{r['none/learned'] / r['none/uniform']:.3f} | {r['zoomout/uniform']:.4f} | "
+                    f"{r['zoomout/learned']:.4f} | {r['zoomout/learned'] / r['zoomout/uniform']:.3f} | "
+                    f"{r['zoomout/default recipe']:.4f} |")
+        for k in allp:
+            allp[k] += [r[k]] * r["n"]
+    m = {k: statistics.fmean(v) for k, v in allp.items()}
+    rows.append(f"| all test pairs | {len(allp['none/uniform'])} | {m['none/uniform']:.4f} | {m['none/learned']:.4f} | "
+                f"{m['none/learned'] / m['none/uniform']:.3f} | {m['zoomout/uniform']:.4f} | "
+                f"{m['zoomout/learned']:.4f} | {m['zoomout/learned'] / m['zoomout/uniform']:.3f} | "
+                f"{m['zoomout/default recipe']:.4f} |")
+    print("\n".join(rows))
+    print(f"load average (1 min): {load0[0]:.1f} at start, {load1[0]:.1f} after training, {load2[0]:.1f} at the end; "
+          f"{_common.machine()}")
+    print(json.dumps({"split": args.split, "table": table, "best_step": res.best_step, "steps_run": res.steps_run,
+                      "step_s": res.step_s, "compile_s": res.compile_s, "total_s": res.total_s,
+                      "weights": {"desc": learned.desc.tolist(), "comm": learned.comm.tolist()},
+                      "terms": np.exp(res.params.terms).tolist()}))
+
+
+if __name__ == "__main__":
+    main()
