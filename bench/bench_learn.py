@@ -17,7 +17,7 @@ candidates) is shown for reference.
 Writes bench/figures/learned_weights_SPLIT.png (the learned weights against WKS energy) and
 prints a Markdown table and one JSON line.
 
-Usage: python bench/bench_learn.py [--split faust|mixed] [--steps 200] [--out W.npz]
+Usage: python bench/bench_learn.py [--split faust|mixed] [--learn-terms] [--steps 200] [--out W.npz]
 """
 
 from __future__ import annotations
@@ -112,6 +112,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--split", choices=("faust", "mixed"), default="faust")
     ap.add_argument("--steps", type=int, default=L.STEPS)
+    ap.add_argument("--learn-terms", action=argparse.BooleanOptionalAction, default=L.LEARN_TERMS,
+                    help="also learn the Laplacian, commutativity and orientation scales")
     ap.add_argument("--out", help="also write the learned weights here (.npz)")
     args = ap.parse_args()
     root = _common.shared_root()
@@ -124,7 +126,7 @@ def main() -> None:
     prepared = L.prepare_training_pairs(train + val, config, cache_dir=cache)
     prep_s = time.perf_counter() - t0
     res = L.learn_weights(prepared[: len(train)], prepared[len(train):], base=jfmaps.DEFAULT_WEIGHTS,
-                          steps=args.steps, progress=False)
+                          steps=args.steps, learn_terms=args.learn_terms, progress=False)
     load1 = os.getloadavg()
     if args.out:
         from jfmaps.io import save_weights
@@ -140,7 +142,8 @@ def main() -> None:
     print("comm", np.round(res.weights.comm, 3).tolist())
     print("terms", np.round(np.exp(res.params.terms), 3).tolist(), flush=True)
     ref = jfmaps.prepare_shape(pairs_by_set["faust_5k"][2].mesh1, config, cache_dir=cache)  # tr_reg_080
-    plot_weights(res, config, ref, FIGURES / f"learned_weights_{args.split}.png", args.split)
+    tag = args.split + ("_terms" if args.learn_terms else "")
+    plot_weights(res, config, ref, FIGURES / f"learned_weights_{tag}.png", tag)
     learned = jax.tree_util.tree_map(np.asarray, res.weights)
     table = evaluate(test, config, learned, cache)
     load2 = os.getloadavg()
@@ -163,7 +166,8 @@ def main() -> None:
     print("\n".join(rows))
     print(f"load average (1 min): {load0[0]:.1f} at start, {load1[0]:.1f} after training, {load2[0]:.1f} at the end; "
           f"{_common.machine()}")
-    print(json.dumps({"split": args.split, "table": table, "best_step": res.best_step, "steps_run": res.steps_run,
+    print(json.dumps({"split": args.split, "learn_terms": args.learn_terms, "table": table,
+                      "best_step": res.best_step, "steps_run": res.steps_run,
                       "step_s": res.step_s, "compile_s": res.compile_s, "total_s": res.total_s,
                       "weights": {"desc": learned.desc.tolist(), "comm": learned.comm.tolist()},
                       "terms": np.exp(res.params.terms).tolist()}))

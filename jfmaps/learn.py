@@ -24,7 +24,7 @@ supervised functional-map loss of Donati et al. 2020 (Litany et al. 2017 score a
 point map with geodesic distances instead). A penalty ``reg * (var(theta_d) +
 var(theta_c) + mean(s^2))`` pulls the log-weights toward uniform: without it the
 weights spread over orders of magnitude and fit the training set's shapes only
-(the measurement in the README).
+(the first measurement of issue 16; `bench/RESULTS.md`).
 
 Training (`learn_weights`): minibatches of training pairs (a fixed batch size, so one
 compiled step), Adam (optax), a validation set evaluated every ``eval_every`` steps with
@@ -85,7 +85,7 @@ STEPS = 200
 LR = 0.1
 BATCH_SIZE = 4
 REG = 0.01
-LEARN_TERMS = True
+LEARN_TERMS = False  # the term scales learned on faust_5k alone broke TOSCA (RESULTS.md)
 EVAL_EVERY = 5
 PATIENCE = 6
 
@@ -294,7 +294,7 @@ def learn_weights(
         (20,)
     """
     import optax
-    from tqdm.auto import tqdm
+    from tqdm import tqdm
 
     for name, value, low in (("steps", steps, 1), ("batch_size", batch_size, 1), ("eval_every", eval_every, 1),
                              ("patience", patience, 1)):
