@@ -38,35 +38,6 @@ def median_time(fn, repeats: int) -> tuple[float, object]:
     return statistics.median(times), out
 
 
-def dense_gt(pair) -> np.ndarray:
-    """Dense ground-truth point map p2p_21 (n2,) of a `jfmaps.ShapePair` from its listed
-    correspondences ``(gt.idx1[i], gt.idx2[i])``.
-
-    Policy: a listed vertex of shape 2 takes the shape-1 partner of its FIRST listed
-    occurrence (the bench sets list some target vertices several times, with different
-    partners); any other vertex of shape 2 takes the partner of its nearest (Euclidean)
-    listed vertex of shape 2.
-
-    (bench_transfer.py used to query a k-d tree over every listing, duplicates included,
-    so a duplicated target took whichever of its partners the tree returned; against this
-    policy that changes 9-23% of the target vertices of the first three pairs of each
-    bench set. The transfer tables in RESULTS.md up to issue 14 were computed that way.)
-    """
-    from scipy.spatial import cKDTree
-
-    idx1, idx2 = np.asarray(pair.gt.idx1), np.asarray(pair.gt.idx2)
-    n2 = pair.mesh2.n_vertices
-    listed, first = np.unique(idx2, return_index=True)
-    p2p = np.full(n2, -1, np.int64)
-    p2p[listed] = idx1[first]
-    missing = np.flatnonzero(p2p < 0)
-    if missing.size:
-        v = np.asarray(pair.mesh2.vertices)
-        _, near = cKDTree(v[listed]).query(v[missing])
-        p2p[missing] = p2p[listed[near]]
-    return p2p
-
-
 @partial(jax.jit, static_argnames=("fit",))
 def fit_pair(basis1, basis2, descr1, descr2, fit: jfmaps.FitConfig, weights: jfmaps.FmapWeights,
              geom1=None, geom2=None):

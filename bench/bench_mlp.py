@@ -28,7 +28,7 @@ speed     13 functions, k1 = 10 and 30, FAUST 5k tr_reg_080 (5,000 vertices): on
 
 Errors: ``transfer_error(g, f1[p2p_gt_21], mass2)`` (relative L2 with the area element) on
 every vertex of shape 2. The ground truth lists corresponding vertices (idx1, idx2); the
-dense p2p_gt_21 (`_common.dense_gt`) gives a listed vertex of shape 2 its first listed
+dense p2p_gt_21 (`jfmaps.dense_p2p`) gives a listed vertex of shape 2 its first listed
 partner, and any other vertex the partner of its nearest (Euclidean) listed vertex of shape 2.
 """
 
@@ -40,7 +40,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _common import dense_gt, machine, median_time, shared_root
+from _common import machine, median_time, shared_root
 
 import jax
 import jax.numpy as jnp
@@ -110,7 +110,7 @@ def fig42(n_pairs: int) -> dict:
     for a, b in pairs:
         pair = load_shared_pair("bench", "faust_5k", a, b)
         b1, b2 = bases(pair, max(K2S))
-        gt = jnp.asarray(dense_gt(pair))
+        gt = jnp.asarray(jfmaps.dense_p2p(pair.gt, pair.mesh2))
         F = jnp.asarray(functions(pair.mesh1))
         ref = F[gt]
         ext1 = extended_basis(b1, K1, decompose=True)  # the svd approach needs the SVD
@@ -197,7 +197,7 @@ def computed(n_pairs: int) -> dict:
             res = jfmaps.match(pair.mesh1, pair.mesh2, cache_dir=CACHE)
             geo = jfmaps.geodesic_errors(pair.mesh1, res.p2p_21, pair.gt).mean
             b1, b2 = res.basis1, res.basis2
-            gt = jnp.asarray(dense_gt(pair))
+            gt = jnp.asarray(jfmaps.dense_p2p(pair.gt, pair.mesh2))
             F = jnp.asarray(functions(pair.mesh1))
             ref = F[gt]
             C = p2p_to_fmap(jnp.asarray(res.p2p_21), b1, b2, K1, K2_COMPUTED)

@@ -23,7 +23,7 @@ speed: 100 functions at k1 = 30, k2 = 40 on a FAUST 5k pair and the 28k TOSCA ca
   extended bases, C~, transfer; compiled and cold; peak memory (tracemalloc does not see
   XLA's buffers, so the figure is the process' peak RSS growth, from a fresh process).
 
-Dense ground truth (`_common.dense_gt`; "vts_common": A.vts[k] <-> B.vts[k]): a listed
+Dense ground truth (`jfmaps.dense_p2p`, first listed occurrence; "vts_common": A.vts[k] <-> B.vts[k]): a listed
 target vertex takes the source vertex of its first listing, any other target vertex that of
 its nearest (Euclidean) listed target vertex. (Until issue 14 this script broke the ties of
 duplicated listings by k-d tree order instead; the RESULTS tables up to then were computed
@@ -42,7 +42,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _common import dense_gt, machine, shared_root
+from _common import machine, shared_root
 
 import jax
 import jax.numpy as jnp
@@ -62,7 +62,7 @@ def prepare(split, set_name, a, b, computed: bool):
     cache = jfmaps.default_cache_dir() / "bases"
     unit = [jfmaps.normalize_mesh(m, center=False) for m in (pair.mesh1, pair.mesh2)]
     b1, b2 = (jax.device_put(jfmaps.compute_basis(m, K_MAX, cache_dir=cache)) for m in unit)
-    maps = {"gt": dense_gt(pair)}
+    maps = {"gt": jfmaps.dense_p2p(pair.gt, pair.mesh2)}
     if computed:
         maps["computed"] = jfmaps.match(pair.mesh1, pair.mesh2, cache_dir=cache).p2p_21
     return pair, unit, b1, b2, maps
@@ -285,7 +285,7 @@ def _speed_child(set_name, a, b, split):
     unit = [jfmaps.normalize_mesh(m, center=False) for m in (pair.mesh1, pair.mesh2)]
     cache = jfmaps.default_cache_dir() / "bases"
     b1, b2 = (jax.device_put(jfmaps.compute_basis(m, 40, cache_dir=cache)) for m in unit)
-    p2p = dense_gt(pair)
+    p2p = jfmaps.dense_p2p(pair.gt, pair.mesh2)
     f = jnp.asarray(np.random.default_rng(0).normal(size=(b1.n, 100)))
     rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 
