@@ -28,8 +28,8 @@ speed     13 functions, k1 = 10 and 30, FAUST 5k tr_reg_080 (5,000 vertices): on
 
 Errors: ``transfer_error(g, f1[p2p_gt_21], mass2)`` (relative L2 with the area element) on
 every vertex of shape 2. The ground truth lists corresponding vertices (idx1, idx2); the
-dense p2p_gt_21 gives a listed vertex of shape 2 its first listed partner, and any other
-vertex the partner of its nearest (Euclidean) listed vertex of shape 2.
+dense p2p_gt_21 (`jfmaps.dense_p2p`) gives a listed vertex of shape 2 its first listed
+partner, and any other vertex the partner of its nearest (Euclidean) listed vertex of shape 2.
 """
 
 from __future__ import annotations
@@ -41,7 +41,6 @@ from pathlib import Path
 
 import numpy as np
 from _common import machine, median_time, shared_root
-from scipy.spatial import cKDTree
 
 import jax
 import jax.numpy as jnp
@@ -58,17 +57,16 @@ from jfmaps import (
     transfer_error,
 )
 from jfmaps.geodesic import geodesics_from
-from jfmaps.pipeline import _to_device
 from jfmaps.transfer import (
     apply_mlp,
     extended_basis,
     fit_mlp,
     mlp_transfer,
     product_coefficients,
+    product_pairs,
     product_transfer,
     standard_transfer,
 )
-from jfmaps.transfer.product import _pairs
 
 OUT = Path(__file__).parent / "out"
 FIG = Path(__file__).parent / "figures"
@@ -76,21 +74,6 @@ K1 = 10
 K2S = tuple(range(10, 211, 20))
 METHODS = ("standard", "p2p", "product", "mlp")
 CACHE = default_cache_dir() / "bases"
-
-
-def dense_gt(pair) -> np.ndarray:
-    """p2p_21 (n2,) from the listed correspondences (see the module doc)."""
-    idx1, idx2 = np.asarray(pair.gt.idx1), np.asarray(pair.gt.idx2)
-    n2 = pair.mesh2.n_vertices
-    listed, first = np.unique(idx2, return_index=True)
-    p2p = np.full(n2, -1, np.int64)
-    p2p[listed] = idx1[first]
-    missing = np.flatnonzero(p2p < 0)
-    if missing.size:
-        v = np.asarray(pair.mesh2.vertices)
-        _, near = cKDTree(v[listed]).query(v[missing])
-        p2p[missing] = p2p[listed[near]]
-    return p2p
 
 
 def functions(mesh1) -> np.ndarray:
@@ -102,14 +85,14 @@ def functions(mesh1) -> np.ndarray:
 
 
 def bases(pair, k):
-    return [_to_device(compute_basis(normalize_mesh(m, center=False), k, cache_dir=CACHE))
+    return [jax.device_put(compute_basis(normalize_mesh(m, center=False), k, cache_dir=CACHE))
             for m in (pair.mesh1, pair.mesh2)]
 
 
 def product_on_target(C, b2, a):
     """``B2 C~ a`` as the extended functions of the images ``Psi = Phi2 C`` (lemma 3.4.2)."""
     psi = b2.evecs[:, : C.shape[0]] @ C
-    l, m = _pairs(C.shape[1])
+    l, m = product_pairs(C.shape[1])
     return jnp.concatenate([psi, psi[:, l] * psi[:, m]], axis=1) @ a
 
 
@@ -127,11 +110,11 @@ def fig42(n_pairs: int) -> dict:
     for a, b in pairs:
         pair = load_shared_pair("bench", "faust_5k", a, b)
         b1, b2 = bases(pair, max(K2S))
-        gt = jnp.asarray(dense_gt(pair))
+        gt = jnp.asarray(jfmaps.dense_p2p(pair.gt, pair.mesh2))
         F = jnp.asarray(functions(pair.mesh1))
         ref = F[gt]
-        ext1 = extended_basis(b1, K1)
-        coef = product_coefficients(ext1, F)
+        ext1 = extended_basis(b1, K1, decompose=True)  # the svd approach needs the SVD
+        coef = product_coefficients(ext1, F, "svd")
         t0 = time.perf_counter()
         fit = fit_mlp(b1.evecs[:, :K1], F, b1.mass, progress=False)
         t_mlp.append(time.perf_counter() - t0)
@@ -148,7 +131,7 @@ def fig42(n_pairs: int) -> dict:
                 "mlp": apply_mlp(fit.params, b2.evecs[:, :k2] @ C),
             }
             if k2 == 30:
-                want = product_transfer(C, ext1, extended_basis(b2, k2), F)
+                want = product_transfer(C, ext1, extended_basis(b2, k2), F, "svd")
                 np.testing.assert_allclose(g["product"], want, atol=1e-8 * float(jnp.max(jnp.abs(want))))
             for m in METHODS:
                 rows[m][k2].append(split_means(transfer_error(g[m], ref, b2.mass)))
@@ -214,15 +197,15 @@ def computed(n_pairs: int) -> dict:
             res = jfmaps.match(pair.mesh1, pair.mesh2, cache_dir=CACHE)
             geo = jfmaps.geodesic_errors(pair.mesh1, res.p2p_21, pair.gt).mean
             b1, b2 = res.basis1, res.basis2
-            gt = jnp.asarray(dense_gt(pair))
+            gt = jnp.asarray(jfmaps.dense_p2p(pair.gt, pair.mesh2))
             F = jnp.asarray(functions(pair.mesh1))
             ref = F[gt]
             C = p2p_to_fmap(jnp.asarray(res.p2p_21), b1, b2, K1, K2_COMPUTED)
-            ext1 = extended_basis(b1, K1)
+            ext1 = extended_basis(b1, K1, decompose=True)
             g = {
                 "standard": standard_transfer(C, b1, b2, F),
                 "p2p": F[jnp.asarray(res.p2p_21)],
-                "product": product_on_target(C, b2, product_coefficients(ext1, F)),
+                "product": product_on_target(C, b2, product_coefficients(ext1, F, "svd")),
             }
             g["mlp r=0"], fit = mlp_transfer(C, b1, b2, F, progress=False)
             for r in ROBUST[1:]:

@@ -42,6 +42,7 @@ __all__ = [
     "manifest_splits",
     "load_ground_truth",
     "load_pair",
+    "manifest_pairs",
 ]
 
 
@@ -487,3 +488,23 @@ def shared_pairs(split: str, set_name: str, *, root: Path | None = None) -> list
     """The (a, b) pair names listed for a set in the manifest."""
     root = _shared_root(root)
     return [tuple(p) for p in _read_json(root / "manifest.json")[split][set_name]["pairs"]]
+
+
+def manifest_pairs(manifest: str | os.PathLike, split: str, sets: list[str] | None = None) -> list[ShapePair]:
+    """Every pair listed by a manifest (the format of the shared data's ``manifest.json``)
+    for a split, in the manifest's order, loaded with their ground truth: the sets ``sets``
+    (default: all of the split). `read_manifest` then `load_pair` on each.
+
+    Args:
+        manifest: the ``manifest.json`` file or its folder.
+        split: e.g. ``"bench"``.
+        sets: set names of the split.
+
+    Returns:
+        `ShapePair` s.
+
+    Raises:
+        FileNotFoundError: no manifest there, or a listed mesh is missing.
+        ValueError: an unknown split or set (the message lists the known ones).
+    """
+    return [load_pair(spec) for spec in read_manifest(manifest, split, sets).pairs]
