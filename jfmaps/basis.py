@@ -6,6 +6,7 @@ import hashlib
 import os
 import warnings
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import scipy.linalg
@@ -14,9 +15,12 @@ import scipy.sparse.linalg as sla
 
 from .laplacian import MassType, TriangulationKind, laplacian
 from .mesh import Mesh, atomic_write
+from .reduced import DEFAULT_SAMPLES, partition_of_unity, reduced_eigsh
 from .spectral import Basis
 
-__all__ = ["compute_basis", "BasisError", "default_cache_dir", "sign_fix"]
+__all__ = ["compute_basis", "BasisError", "BasisMethod", "default_cache_dir", "sign_fix"]
+
+BasisMethod = Literal["exact", "reduced"]
 
 _CACHE_VERSION = "1"
 _DENSE_MAX_N = 600
@@ -45,9 +49,11 @@ def sign_fix(evecs: np.ndarray) -> np.ndarray:
     return evecs * signs
 
 
-def _cache_key(mesh: Mesh, k: int, mass: str, triangulation: str) -> str:
+def _cache_key(mesh: Mesh, k: int, mass: str, triangulation: str, method: str, samples: int | None) -> str:
     h = hashlib.sha256()
     h.update(f"jfmaps-basis-v{_CACHE_VERSION}|k={k}|mass={mass}|triangulation={triangulation}|".encode())
+    if method != "exact":  # exact keys are unchanged, so existing cache entries stay valid
+        h.update(f"method={method}|samples={samples}|".encode())
     h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
     h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
     return h.hexdigest()[:32]
@@ -122,6 +128,8 @@ def compute_basis(
     triangulation: TriangulationKind = "mesh",
     sigma: float | None = None,
     cache_dir: str | os.PathLike | None = None,
+    method: BasisMethod = "exact",
+    samples: int | None = None,
 ) -> Basis:
     """First k eigenpairs of ``W phi = lambda A phi`` (cotangent W, lumped A), float64.
 
@@ -129,6 +137,12 @@ def compute_basis(
     ``W - sigma A`` is positive definite; small meshes use a dense solve. Eigenvalues are
     ascending and clipped at 0; eigenvectors are mass-orthonormal (``Phi^T A Phi = I``)
     with the sign rule of `sign_fix`.
+
+    ``method="reduced"`` solves the same problem in the span of ``samples`` locally
+    supported functions (`jfmaps.reduced`; Nasikun et al. 2018, Magnet & Ovsjanikov 2023)
+    and prolongs the eigenvectors to all vertices: mass-orthonormal under the full lumped
+    mass, eigenvalues upper bounds of the exact ones (accuracy and cost in
+    bench/RESULTS.md, "Dense meshes").
 
     Args:
         mesh: the mesh (validated beforehand, e.g. by `load_mesh`).
@@ -142,14 +156,18 @@ def compute_basis(
         sigma: shift; default ``-1e-2 / area`` (scale-invariant). On failure the solver is
             retried once with a shift ten times larger.
         cache_dir: where to keep computed bases, keyed by a hash of the vertices, faces
-            and settings; ``None`` (default) disables caching. Entries are written
-            atomically and verified by checksum when read.
+            and settings (method and samples included); ``None`` (default) disables
+            caching. Entries are written atomically and verified by checksum when read.
+        method: ``"exact"`` (default) or ``"reduced"``.
+        samples: samples of the reduced basis, k <= samples <= n (default
+            ``min(DEFAULT_SAMPLES, n)``); only with ``method="reduced"``.
 
     Returns:
         `Basis` with numpy float64 arrays evecs (n, k), evals (k,), mass (n,).
 
     Raises:
-        ValueError: k out of range.
+        ValueError: k out of range, an unknown method, samples out of range (or given
+            with the exact method).
         MeshError: a vertex with zero mass.
         BasisError: the eigensolver failed twice.
 
@@ -164,9 +182,19 @@ def compute_basis(
     if k > n:
         raise ValueError(f"k={k} exceeds the number of vertices ({n}); use k <= {n}")
     k = int(k)
+    if method not in ("exact", "reduced"):
+        raise ValueError(f"method must be 'exact' or 'reduced', got {method!r}")
+    if method == "exact" and samples is not None:
+        raise ValueError("samples applies to method='reduced' only; drop it or use method='reduced'")
+    if method == "reduced":
+        samples = min(DEFAULT_SAMPLES, n) if samples is None else samples
+        if not isinstance(samples, (int, np.integer)) or isinstance(samples, bool) or not k <= samples <= n:
+            raise ValueError(f"samples must be an integer with k={k} <= samples <= {n} (the number of vertices), "
+                             f"got {samples!r}")
+        samples = int(samples)
     path = None
     if cache_dir is not None:
-        path = Path(cache_dir) / f"basis-{_cache_key(mesh, k, mass, triangulation)}.npz"
+        path = Path(cache_dir) / f"basis-{_cache_key(mesh, k, mass, triangulation, method, samples)}.npz"
         cached = _load_cached(path, n, k)
         if cached is not None:
             return cached
@@ -178,11 +206,19 @@ def compute_basis(
     # solved at unit area and scaled back: ARPACK's convergence test has an absolute floor
     # (eps^(2/3) on the Ritz values), which stopped it early at tiny coordinate scales
     A_unit, sigma_unit = A / area, sigma * area
+    if method == "reduced":
+        U, _ = partition_of_unity(mesh.vertices, area, samples)
+
+        def solve(shift):
+            return reduced_eigsh(W, A_unit, U, k, shift)
+    else:
+        def solve(shift):
+            return _eigsh(W, A_unit, k, shift)
     try:
-        evals, evecs = _eigsh(W, A_unit, k, sigma_unit)
+        evals, evecs = solve(sigma_unit)
     except (sla.ArpackError, sla.ArpackNoConvergence, RuntimeError, ValueError) as first:
         try:
-            evals, evecs = _eigsh(W, A_unit, k, 10.0 * sigma_unit)
+            evals, evecs = solve(10.0 * sigma_unit)
         except (sla.ArpackError, sla.ArpackNoConvergence, RuntimeError, ValueError) as exc:
             raise BasisError(
                 f"eigensolver failed for k={k} at shifts {sigma:g} and {10 * sigma:g} "

@@ -6,10 +6,18 @@ shape 2, its vertex on shape 1, so functions move as ``f2 = f1[p2p_21]``.
 The nearest-neighbour search is exact (a full scan, no tree), chunked over the queries
 so that no n1 x n2 matrix is ever formed: memory is ``chunk * n1`` scalars with
 ``chunk * n1 <= NN_BLOCK_ELEMS``. Vertices with zero mass (padding) are never returned.
+
+For dense meshes, `fmap_to_p2p_cells` is the coarse-to-fine search: each shape's vertices
+are grouped in spatially compact cells of equal size (`Cells`, built on the host by
+`jfmaps.reduced.vertex_cells`); each target cell is matched first, through a few
+representative vertices, and its vertices are then searched only among the source
+vertices of the K cells around that image: about ``n2 * K * c`` distances instead of
+``n1 * n2``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from functools import partial
 
 import jax
@@ -17,7 +25,7 @@ import jax.numpy as jnp
 
 from .spectral import Basis
 
-__all__ = ["nn_search", "fmap_to_p2p", "p2p_to_fmap", "NN_BLOCK_ELEMS"]
+__all__ = ["nn_search", "fmap_to_p2p", "fmap_to_p2p_cells", "p2p_to_fmap", "Cells", "NN_BLOCK_ELEMS"]
 
 NN_BLOCK_ELEMS = 1 << 23  # 8M distances per block: 32 MiB in float32, 64 MiB in float64
 
@@ -103,6 +111,115 @@ def fmap_to_p2p(
     if adjoint:
         return nn_search(phi2 @ C_12, phi1, valid1, dtype=nn_dtype)
     return nn_search(phi2, phi1 @ C_12.T, valid1, dtype=nn_dtype)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Cells:
+    """The vertices of one shape in L spatially compact cells of at most c vertices each
+    (`jfmaps.reduced.vertex_cells`), for `fmap_to_p2p_cells`.
+
+    Attributes:
+        members: (L, c) int32 vertex indices of each cell, padded with -1.
+        centre: (L,) int32 the member nearest to each cell's centroid.
+        reps: (L, R) int32 representatives spread over each cell (the centres of R parts).
+        neighbours: (L, K) int32 the K cells with the nearest centroids (3D, Euclidean),
+            the cell itself first.
+        cell_of: (n,) int32 the cell of each vertex.
+    """
+
+    members: jax.Array
+    centre: jax.Array
+    reps: jax.Array
+    neighbours: jax.Array
+    cell_of: jax.Array
+
+
+def _search_candidates(query, db, db_valid, cand):
+    """For each group g, the index in ``cand[g]`` of the nearest ``db`` row to each row of
+    ``query[g]``: query (G, q, d), cand (G, r) int (-1: none), result (G, q) positions in
+    cand (ties to the lowest position). Groups are processed in blocks of at most
+    `NN_BLOCK_ELEMS` distances."""
+    G, q, d = query.shape
+    r = cand.shape[1]
+    # a block holds (per, q, r) distances and (per, r, d) gathered rows
+    per = max(1, min(G, NN_BLOCK_ELEMS // max(max(q, d) * r, 1)))
+    n_blocks = -(-G // per)
+    pad = n_blocks * per - G
+    query = jnp.pad(query, ((0, pad), (0, 0), (0, 0))).reshape(n_blocks, per, q, -1)
+    cand = jnp.pad(cand, ((0, pad), (0, 0)), constant_values=-1).reshape(n_blocks, per, r)
+
+    def one(args):
+        qb, cb = args
+        ok = (cb >= 0) & db_valid[jnp.maximum(cb, 0)]
+        x = db[jnp.maximum(cb, 0)]  # (per, r, d)
+        sq = jnp.where(ok, jnp.sum(x * x, axis=2), jnp.inf)
+        dist = sq[:, None, :] - 2.0 * jnp.einsum("gqd,grd->gqr", qb, x)
+        return jnp.argmin(dist, axis=2)
+
+    return jax.lax.map(one, (query, cand)).reshape(n_blocks * per, q)[:G]
+
+
+@partial(jax.jit, static_argnames=("adjoint", "nn_dtype"))
+def fmap_to_p2p_cells(
+    C_12: jax.Array, basis1: Basis, basis2: Basis, cells1: Cells, cells2: Cells, *,
+    adjoint: bool = False, nn_dtype=None,
+) -> jax.Array:
+    """Point map p2p_21 (n2,) from C_12 (k2, k1) by the coarse-to-fine search (module doc).
+
+    The embeddings are those of `fmap_to_p2p` (standard or adjoint). Steps: (1) the R
+    representatives of each target cell (spread over it) are matched to the nearest
+    source cell centres; (2) each match is refined among the vertices of the K source
+    cells around it; (3) every vertex of the target cell is searched among the vertices
+    of the K source cells around each of the R images (R K cells: a cell that straddles
+    two parts of the surface, or one stray image, still finds its part). The result equals
+    `fmap_to_p2p` wherever the exact nearest neighbour lies in these candidates (always
+    when they cover every source cell); the mismatch rate and its effect on the error on
+    real pairs are in bench/RESULTS.md ("Dense meshes"). Cost: about
+    ``(R L2 L1 + R L2 K c1 + n2 R K c1) k`` flops for L cells of c vertices.
+
+    Args:
+        C_12: (k2, k1) map.
+        basis1, basis2: bases with at least k1 / k2 functions.
+        cells1, cells2: `Cells` of shape 1 (source) and shape 2 (target).
+        adjoint: use the adjoint embedding (see `fmap_to_p2p`).
+        nn_dtype: dtype of the distance computations (e.g. float32); default: the inputs'.
+
+    Returns:
+        p2p_21 (n2,) int32, vertex indices on shape 1 (0 on padded target vertices, which
+        no cell holds).
+
+    Example:
+        >>> p2p_21 = fmap_to_p2p_cells(C_12, b1, b2, vertex_cells(v1), vertex_cells(v2))  # doctest: +SKIP
+    """
+    k2, k1 = C_12.shape
+    phi1, phi2 = basis1.evecs[:, :k1], basis2.evecs[:, :k2]
+    emb1, emb2 = (phi1, phi2 @ C_12) if adjoint else (phi1 @ C_12.T, phi2)
+    if nn_dtype is not None:
+        emb1, emb2 = emb1.astype(nn_dtype), emb2.astype(nn_dtype)
+    valid1 = basis1.mass > 0
+    m1 = cells1.members
+    L2 = cells2.members.shape[0]
+
+    def around(cells):  # (G, ...) source cells -> (G, ... * K * c1) candidate vertices
+        return m1[cells1.neighbours[cells]].reshape(cells.shape[0], -1)
+
+    # (1) coarse: the target cells' representatives among the source cell centres
+    reps = cells2.reps.reshape(-1)
+    coarse = nn_search(emb2[reps], emb1[cells1.centre], valid1[cells1.centre])
+    # (2) refine each image among the cells around it
+    cand = around(coarse)
+    pos = _search_candidates(emb2[reps][:, None, :], emb1, valid1, cand)[:, 0]
+    image_cell = cells1.cell_of[jnp.take_along_axis(cand, pos[:, None], axis=1)[:, 0]].reshape(L2, -1)
+    # (3) every target vertex among the cells around its cell's R images
+    cand = around(image_cell)
+    q_idx = cells2.members
+    queries = emb2[jnp.maximum(q_idx, 0)]
+    pos = _search_candidates(queries, emb1, valid1, cand)  # (L2, c2)
+    found = jnp.take_along_axis(cand, pos, axis=1)
+    n2 = emb2.shape[0]
+    target = jnp.where(q_idx >= 0, q_idx, n2).reshape(-1)  # padding slots write nowhere
+    return jnp.zeros(n2, jnp.int32).at[target].set(found.reshape(-1).astype(jnp.int32), mode="drop")
 
 
 @partial(jax.jit, static_argnames=("k1", "k2"))

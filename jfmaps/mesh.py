@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 import tempfile
 import warnings
 from pathlib import Path
@@ -157,24 +158,45 @@ def load_mesh(path: str | os.PathLike, *, validate: bool = True) -> Mesh:
 def _read_triangle_off(p: Path) -> tuple[np.ndarray, np.ndarray] | None:
     """Vertices and faces of a plain triangle OFF file, parsed with NumPy; None for
     anything else (other suffixes, polygons, per-face colours, odd headers), which trimesh
-    reads. Vertex lines may carry colours after x y z (ignored, as trimesh does)."""
+    reads. Vertex lines may carry colours after x y z (ignored, as trimesh does).
+
+    The body is first parsed by one C call (`numpy.fromstring`), taken when it holds
+    exactly ``3 n + 4 m`` numbers in ``n + m`` lines with every face starting with 3
+    (a 446k-vertex file: about 1 s, where splitting every line in Python took 20 s); files
+    with vertex colours go line by line."""
     if p.suffix.lower() != ".off":
         return None
-    with open(p, "r", errors="replace") as fh:
-        lines = [ln.split("#", 1)[0].split() for ln in fh]
-    lines = [ln for ln in lines if ln]
-    if not lines or lines[0][0] != "OFF":
+    text = p.read_text(errors="replace")
+    if "#" in text:
+        text = re.sub(r"#[^\n]*", "", text)
+    lines = [ln for ln in text.splitlines() if ln.strip()]
+    if not lines or lines[0].split()[0] != "OFF":
         return None
-    counts, body = lines[0][1:], lines[1:]
+    counts, start = lines[0].split()[1:], 1
+    if not counts and len(lines) > 1:
+        counts, start = lines[1].split(), 2
     try:
-        if not counts:
-            counts, body = body[0], body[1:]
         n, m = int(counts[0]), int(counts[1])
-        vertices = np.array([ln[:3] for ln in body[:n]], dtype=np.float64)
-        faces = np.array(body[n : n + m], dtype=np.int64)
-    except (IndexError, ValueError):  # no counts, ragged rows, polygons, colours: the slow path
+    except (IndexError, ValueError):
         return None
-    if vertices.shape != (n, 3) or faces.shape != (m, 4) or np.any(faces[:, 0] != 3):
+    if len(lines) - start != n + m:
+        return None
+    body = "\n".join(lines[start:])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # fromstring warns on non-numbers; the count check refuses them
+        numbers = np.fromstring(body, dtype=np.float64, sep=" ")
+    if numbers.size == 3 * n + 4 * m:
+        vertices, raw = numbers[: 3 * n].reshape(n, 3), numbers[3 * n :].reshape(m, 4)
+    else:  # vertex colours (ragged rows), or not a plain triangle OFF
+        try:
+            vertices = np.array([ln.split()[:3] for ln in lines[start : start + n]], dtype=np.float64)
+            raw = np.array([ln.split() for ln in lines[start + n :]], dtype=np.float64)
+        except ValueError:
+            return None
+    if vertices.shape != (n, 3) or raw.shape != (m, 4):
+        return None
+    faces = raw.astype(np.int64)
+    if np.any(faces != raw) or np.any(faces[:, 0] != 3):
         return None
     return vertices, faces[:, 1:]
 
@@ -300,6 +322,20 @@ class MeshReport:
     components: int
 
 
+def _row_ids(rows: np.ndarray, base: int) -> np.ndarray:
+    """One int64 per row of non-negative integers below ``base``, ordered and equal as the
+    rows are (mixed-radix digits; 1D sorts instead of ``np.unique(axis=0)``, which sorts
+    rows as byte strings and took most of the 29 s of validating a 446k-vertex mesh).
+    Rows too wide for 63 bits get their rank among the distinct rows instead."""
+    rows = np.asarray(rows, dtype=np.int64)
+    if float(base) ** rows.shape[1] < 2.0**63:
+        key = np.zeros(rows.shape[0], dtype=np.int64)
+        for j in range(rows.shape[1]):
+            key = key * base + rows[:, j]
+        return key
+    return np.unique(rows, axis=0, return_inverse=True)[1].ravel()
+
+
 def _nonmanifold_vertices(f: np.ndarray, n: int) -> np.ndarray:
     """Vertices whose incident faces split into more than one edge-connected fan.
 
@@ -311,9 +347,10 @@ def _nonmanifold_vertices(f: np.ndarray, n: int) -> np.ndarray:
     faces = np.repeat(np.arange(m), 3)
     c0, c1 = np.tile([0, 1, 2], m), np.tile([1, 2, 0], m)  # the corners of each half-edge
     key = np.sort(np.stack([f[faces, c0], f[faces, c1]], 1), axis=1)
-    order = np.lexsort((key[:, 1], key[:, 0]))
-    key, faces, c0, c1 = key[order], faces[order], c0[order], c1[order]
-    u = np.flatnonzero(np.all(key[1:] == key[:-1], axis=1))  # half-edges u, u+1: same edge
+    ids = _row_ids(key, n)
+    order = np.argsort(ids, kind="stable")
+    key, ids, faces, c0, c1 = key[order], ids[order], faces[order], c0[order], c1[order]
+    u = np.flatnonzero(ids[1:] == ids[:-1])  # half-edges u, u+1: same edge
     w = u + 1
     rows, cols = [], []
     for end in (0, 1):  # join the corners at each endpoint of the shared edge
@@ -323,8 +360,9 @@ def _nonmanifold_vertices(f: np.ndarray, n: int) -> np.ndarray:
     rows, cols = np.concatenate(rows), np.concatenate(cols)
     g = sp.coo_matrix((np.ones(rows.size), (rows, cols)), shape=(3 * m, 3 * m))
     _, labels = csgraph.connected_components(g, directed=False)
-    fans = np.unique(np.stack([f.T.ravel(), labels], 1), axis=0)
-    return np.flatnonzero(np.bincount(fans[:, 0], minlength=n) > 1)
+    fans = np.sort(_row_ids(np.stack([f.T.ravel(), labels], 1), 3 * m))
+    fans = fans[np.append(True, fans[1:] != fans[:-1])] // (3 * m)  # the vertex of each distinct fan
+    return np.flatnonzero(np.bincount(fans, minlength=n) > 1)
 
 
 def _count(idx: np.ndarray) -> tuple[int, tuple[int, ...]]:
@@ -372,28 +410,31 @@ def validate_mesh(mesh: Mesh, *, name: str = "mesh", warn: bool = True) -> MeshR
         )
     areas = face_areas(mesh)
     scale = max(float(np.ptp(v, axis=0).max()), np.finfo(float).tiny)
-    degenerate = np.flatnonzero(areas <= 1e-14 * scale**2)
-    good = np.setdiff1d(np.arange(m), degenerate)
-    srt = np.sort(f, axis=1)
-    _, first = np.unique(srt, axis=0, return_index=True)
-    duplicate = np.setdiff1d(np.arange(m), first)
+    positive = areas > 1e-14 * scale**2
+    degenerate = np.flatnonzero(~positive)
+    good = np.flatnonzero(positive)
+    _, first = np.unique(_row_ids(np.sort(f, axis=1), n), return_index=True)
+    is_first = np.zeros(m, dtype=bool)
+    is_first[first] = True
+    duplicate = np.flatnonzero(~is_first)
     referenced = np.zeros(n, dtype=bool)
     referenced[f[good].ravel()] = True
     unreferenced = np.flatnonzero(~referenced)
 
     edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    uniq, counts = np.unique(edges, axis=0, return_counts=True)
+    _, edge_first, counts = np.unique(_row_ids(edges, n), return_index=True, return_counts=True)
+    uniq = edges[edge_first]
     nonmanifold = np.flatnonzero(counts > 2)
     bnd = uniq[counts == 1]
     if bnd.size:
         g = sp.coo_matrix((np.ones(len(bnd)), (bnd[:, 0], bnd[:, 1])), shape=(n, n))
         n_bc, labels = csgraph.connected_components(g, directed=False)
-        boundary_loops = int(np.unique(labels[np.unique(bnd)]).size)
+        boundary_loops = int(np.count_nonzero(np.bincount(labels[bnd.ravel()])))
     else:
         boundary_loops = 0
     adj = sp.coo_matrix((np.ones(len(uniq)), (uniq[:, 0], uniq[:, 1])), shape=(n, n))
     n_comp, labels = csgraph.connected_components(adj, directed=False)
-    components = int(np.unique(labels[referenced]).size) if referenced.any() else 0
+    components = int(np.count_nonzero(np.bincount(labels[referenced]))) if referenced.any() else 0
 
     report = MeshReport(
         n_vertices=n,

@@ -1,0 +1,215 @@
+"""Dense meshes (host-only, NumPy/SciPy, float64): a reduced Laplace-Beltrami eigenbasis
+and the vertex cells of the coarse-to-fine point map (`jfmaps.convert.fmap_to_p2p_cells`).
+
+The eigenproblem ``W phi = lambda A phi`` is solved in the span of m << n locally
+supported functions, as in Nasikun, Brandt & Hildebrandt, "Fast approximation of
+Laplace-Beltrami eigenproblems" (SGP 2018), in the partition-of-unity form used by Magnet &
+Ovsjanikov, "Scalable and efficient functional map computations on dense meshes"
+(EG 2023):
+
+1. m farthest-point samples s_j of the vertices (Euclidean, `jfmaps.sampling`);
+2. ``U`` (n, m) sparse, ``U_ij = chi(|x_i - s_j| / rho) / sum_l chi(|x_i - s_l| / rho)``
+   with the compactly supported ``chi(t) = 1 - 3 t^2 + 2 t^3`` on [0, 1) (C^1, zero from
+   t = 1): a partition of unity, each row summing to 1, so constants are in the span;
+3. the reduced pencil ``(U^T W U, U^T A U)``, m x m sparse, and its first k eigenpairs
+   ``(lambda, x)`` (shift-invert Lanczos);
+4. the prolonged eigenvectors ``phi = U x``.
+
+Because ``U^T A U`` is the mass of the prolonged functions under the full lumped mass,
+``Phi^T A Phi = I`` holds exactly for the prolonged basis (up to round-off), and each
+reduced eigenvalue is the Rayleigh quotient of its prolonged vector: by Courant-Fischer
+it is an upper bound of the exact eigenvalue of the same index.
+
+The radius is ``rho = RADIUS_RATIO * sqrt(area / (pi m))`` (the radius of a disk of the
+area per sample, times 3, as in Magnet & Ovsjanikov), raised where needed so that every
+vertex lies within the support of some sample (at least 1.5 times the farthest distance
+of a vertex to its nearest sample). Distances are Euclidean, not geodesic: where two
+parts of a surface come closer than rho (fingers, touching legs), their functions bleed
+across the gap; more samples shrink rho.
+
+`vertex_cells` groups the vertices in cells of equal size by median bisection (a 3D
+KD-tree's leaves) for the coarse-to-fine point-map search.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse as sp
+import scipy.sparse.linalg as sla
+from scipy.spatial import cKDTree
+
+__all__ = ["DEFAULT_SAMPLES", "RADIUS_RATIO", "CELL_SIZE", "CELL_NEIGHBOURS", "CELL_REPS_LOG2",
+           "partition_of_unity",
+           "reduced_eigsh", "vertex_cells"]
+
+DEFAULT_SAMPLES = 3_000  # samples of the reduced basis by default (bench/RESULTS.md, "Dense meshes")
+RADIUS_RATIO = 3.0  # support radius in units of sqrt(area per sample / pi)
+_COVER_MARGIN = 1.5  # rho >= this times the largest vertex-to-nearest-sample distance
+_DENSE_MAX_M = 600  # reduced pencils up to this size are solved densely
+CELL_SIZE = 128  # vertices per cell of the coarse-to-fine search (at most)
+CELL_NEIGHBOURS = 4  # source cells searched around each image of a target cell's representative
+CELL_REPS_LOG2 = 3  # 2^3 = 8 representatives per cell
+
+
+def _chi(t: np.ndarray) -> np.ndarray:
+    """``1 - 3 t^2 + 2 t^3`` on [0, 1): 1 at 0, 0 with zero slope at 1."""
+    return 1.0 - t * t * (3.0 - 2.0 * t)
+
+
+def partition_of_unity(vertices: np.ndarray, area: float, n_samples: int) -> tuple[sp.csr_matrix, np.ndarray]:
+    """The locally supported functions of the reduced basis (module docstring).
+
+    Args:
+        vertices: (n, 3) float vertex positions (units: length).
+        area: total surface area (units: length^2), for the support radius.
+        n_samples: m, the number of samples, 1 <= m <= n.
+
+    Returns:
+        ``(U, samples)``: U (n, m) CSR float64 with rows summing to 1 and column j
+        supported within rho of sample j; samples (m,) int vertex indices (farthest-point
+        order, starting at vertex 0; deterministic).
+
+    Raises:
+        ValueError: n_samples out of range.
+
+    Example:
+        >>> U, samples = partition_of_unity(mesh.vertices, mesh.area, 3000)  # doctest: +SKIP
+        >>> U.shape
+        (445848, 3000)
+    """
+    import jax.numpy as jnp
+
+    from .sampling import farthest_point_sampling
+
+    v = np.asarray(vertices, dtype=np.float64)
+    n = v.shape[0]
+    if not isinstance(n_samples, (int, np.integer)) or isinstance(n_samples, bool) or not 1 <= n_samples <= n:
+        raise ValueError(f"samples must be an integer in [1, {n}] (the number of vertices), got {n_samples!r}")
+    # float32 sampling: half the memory traffic of the O(n m) loop; ties only move samples
+    samples = np.asarray(farthest_point_sampling(jnp.asarray(v, jnp.float32), int(n_samples))).astype(np.int64)
+    sample_tree = cKDTree(v[samples])
+    cover = float(sample_tree.query(v, k=1)[0].max())
+    rho = max(RADIUS_RATIO * np.sqrt(area / (np.pi * n_samples)), _COVER_MARGIN * cover)
+    # (m, n) distances up to rho; the COO output keeps zero distances (each sample itself)
+    D = sample_tree.sparse_distance_matrix(cKDTree(v), rho, output_type="coo_matrix")
+    U = sp.csr_matrix((_chi(np.minimum(D.data / rho, 1.0)), (D.col, D.row)), shape=(n, n_samples))
+    U = sp.diags(1.0 / np.asarray(U.sum(axis=1)).ravel()) @ U
+    return U.tocsr(), samples
+
+
+def reduced_eigsh(W: sp.spmatrix, A: np.ndarray, U: sp.spmatrix, k: int, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """First k eigenpairs of ``W phi = lambda A phi`` restricted to the span of U's columns.
+
+    Args:
+        W: (n, n) sparse stiffness (PSD).
+        A: (n,) lumped mass.
+        U: (n, m) sparse basis of the subspace (`partition_of_unity`), k <= m.
+        k: number of eigenpairs.
+        sigma: shift of the shift-invert Lanczos iteration (< 0, so that
+            ``U^T (W - sigma A) U`` is positive definite).
+
+    Returns:
+        ``(evals, evecs)``: (k,) eigenvalues (unsorted) and (n, k) prolonged
+        eigenvectors ``U x``, A-orthonormal.
+    """
+    Wr = (U.T @ W @ U).tocsc()
+    Ar = (U.T @ sp.diags(A) @ U).tocsc()
+    m = Wr.shape[0]
+    if m <= _DENSE_MAX_M or k >= m - 1:
+        evals, x = scipy.linalg.eigh(Wr.toarray(), Ar.toarray(), subset_by_index=(0, k - 1))
+    else:
+        lu = sla.splu((Wr - sigma * Ar).tocsc())
+        op_inv = sla.LinearOperator((m, m), matvec=lu.solve, dtype=np.float64)
+        v0 = np.full(m, 1.0 / np.sqrt(m))  # deterministic start vector
+        evals, x = sla.eigsh(Wr, k=k, M=Ar, sigma=sigma, which="LM", OPinv=op_inv, v0=v0)
+    return evals, np.asarray(U @ x)
+
+
+def _bisect(v: np.ndarray, depth: int) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Median bisection of the points v (n, 3) along each group's longest bounding-box
+    side, ``depth`` times: the final order (n,) and the group bounds at every level
+    (level d: 2^d + 1 offsets into the order; groups of floor or ceil of n / 2^d)."""
+    n = v.shape[0]
+    order = np.arange(n)
+    bounds = [np.array([0, n])]
+    for _ in range(depth):
+        b = bounds[-1]
+        seg = np.repeat(np.arange(b.size - 1), np.diff(b))
+        pts = v[order]
+        starts = b[:-1]
+        extent = np.maximum.reduceat(pts, starts, axis=0) - np.minimum.reduceat(pts, starts, axis=0)
+        axis = np.argmax(extent, axis=1)
+        order = order[np.lexsort((order, pts[np.arange(n), axis[seg]], seg))]
+        mids = starts + np.diff(b) // 2
+        bounds.append(np.append(np.stack([starts, mids], axis=1).ravel(), n))
+    return order, bounds
+
+
+def _groups(v: np.ndarray, order: np.ndarray, bounds: np.ndarray):
+    """(members (G, c) padded with -1, centroids (G, 3), the member nearest each centroid
+    (G,)) of the groups ``order[bounds[g]:bounds[g + 1]]``."""
+    sizes = np.diff(bounds)
+    G, n = sizes.size, order.size
+    members = np.full((G, int(sizes.max())), -1, dtype=np.int64)
+    seg = np.repeat(np.arange(G), sizes)
+    members[seg, np.arange(n) - bounds[:-1][seg]] = order
+    centroids = np.add.reduceat(v[order], bounds[:-1], axis=0) / sizes[:, None]
+    gap = np.where(members >= 0, np.linalg.norm(v[members] - centroids[:, None, :], axis=2), np.inf)
+    return members, centroids, members[np.arange(G), np.argmin(gap, axis=1)]
+
+
+def vertex_cells(vertices: np.ndarray, cell_size: int = CELL_SIZE, n_neighbours: int = CELL_NEIGHBOURS):
+    """The vertices grouped in cells of equal size for `jfmaps.convert.fmap_to_p2p_cells`.
+
+    Median bisection along the longest side of each group's bounding box (the leaves of a
+    balanced 3D KD-tree): ``depth = ceil(log2(n / cell_size))`` levels give ``L = 2^depth``
+    cells of ``floor(n / L)`` or ``ceil(n / L)`` vertices, and `CELL_REPS_LOG2` more levels
+    split each cell in ``R = 2^CELL_REPS_LOG2`` parts whose centre vertices are the cell's
+    representatives. Each cell's neighbours are the ``n_neighbours`` cells with the nearest
+    centroids (itself first). Deterministic.
+
+    Args:
+        vertices: (n, 3) positions.
+        cell_size: c, the largest number of vertices per cell (>= 1).
+        n_neighbours: K, cells searched around each image of a representative (clipped
+            to L).
+
+    Returns:
+        `jfmaps.convert.Cells` of NumPy int32 arrays: members (L, c'), c' = ceil(n / L) <=
+        cell_size; centre (L,), reps (L, R), neighbours (L, K), cell_of (n,).
+
+    Raises:
+        ValueError: cell_size or n_neighbours below 1.
+
+    Example:
+        >>> cells = vertex_cells(mesh.vertices)  # doctest: +SKIP
+        >>> cells.members.shape
+        (4096, 109)
+    """
+    from .convert import Cells
+
+    for name, value in (("cell_size", cell_size), ("n_neighbours", n_neighbours)):
+        if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < 1:
+            raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    v = np.asarray(vertices, dtype=np.float64)
+    n = v.shape[0]
+    depth = int(np.ceil(np.log2(n / cell_size))) if n > cell_size else 0
+    extra = max(0, min(CELL_REPS_LOG2, int(np.floor(np.log2(n))) - depth))  # parts of >= 1 vertex
+    order, bounds = _bisect(v, depth + extra)
+    members, centroids, centre = _groups(v, order, bounds[depth])
+    L = members.shape[0]
+    reps = _groups(v, order, bounds[depth + extra])[2].reshape(L, -1)
+    cell_of = np.empty(n, dtype=np.int64)
+    cell_of[order] = np.repeat(np.arange(L), np.diff(bounds[depth]))
+    K = min(int(n_neighbours), L)
+    _, nbrs = cKDTree(centroids).query(centroids, k=K)
+    nbrs = np.asarray(nbrs).reshape(L, K)
+    # the cell itself first, also where centroids coincide
+    own = nbrs == np.arange(L)[:, None]
+    nbrs = np.where(own.any(axis=1, keepdims=True),
+                    np.take_along_axis(nbrs, np.argsort(~own, axis=1, kind="stable"), axis=1),
+                    np.concatenate([np.arange(L)[:, None], nbrs[:, :-1]], axis=1))
+    i32 = np.int32
+    return Cells(members=members.astype(i32), centre=centre.astype(i32),
+                 reps=reps.astype(i32), neighbours=nbrs.astype(i32), cell_of=cell_of.astype(i32))
