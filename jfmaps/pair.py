@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 
 from .basis import compute_basis
-from .convert import fmap_to_p2p
+from .convert import Cells, fmap_to_p2p, fmap_to_p2p_cells
 from .descriptors import compute_descriptors
 from .fmap import (
     FaceGeometry,
@@ -41,6 +41,7 @@ from .fmap import (
 from .geometry import compute_face_geometry
 from .mesh import Mesh, normalize_mesh
 from .recipe import DEFAULT_WEIGHTS, ICP, FitConfig, MatchConfig, ZoomOut
+from .reduced import farthest_samples, vertex_cells
 from .refine import icp_refine, zoomout_refine
 from .sampling import farthest_point_sampling
 from .select import orientation_score, select_candidate, spectral_defect
@@ -81,11 +82,13 @@ class Shape:
         geom: `FaceGeometry` (faces (m, 3), areas (m,), normals (m, 3), grad_bary
             (m, 3, 3)) of the unit-area mesh, for the orientation term; None without it.
         samples: (s,) int32 farthest-point samples for fast ZoomOut, or None.
+        cells: `Cells` of the dense path's coarse-to-fine point map, or None (exact search).
     """
 
     basis: Basis
     geom: FaceGeometry | None = None
     samples: jax.Array | None = None
+    cells: Cells | None = None
 
     @property
     def n(self) -> int:
@@ -141,7 +144,9 @@ def prepare_shape(
     """Host preparation of one shape: scale to unit area, eigenbasis of size
     ``config.k_basis`` (`jfmaps.basis.compute_basis`, cached in ``cache_dir``), face
     geometry when the fit has an orientation term, farthest-point samples for fast
-    ZoomOut.
+    ZoomOut; on the dense path (``config.basis.method_for(n)`` is "reduced") the reduced
+    basis, the vertex cells of the coarse-to-fine point map, and samples drawn by
+    `jfmaps.reduced.farthest_samples`.
 
     Args:
         mesh: the shape.
@@ -173,15 +178,22 @@ def prepare_shape(
             + f") but a mesh has only {mesh.n_vertices} vertices; lower them to at most {mesh.n_vertices}"
         )
     unit = normalize_mesh(mesh, center=False)
-    basis = jax.device_put(compute_basis(unit, config.k_basis, mass=config.basis.mass,
+    method = config.basis.method_for(mesh.n_vertices)
+    basis = jax.device_put(compute_basis(unit, config.k_basis, mass=config.basis.mass, method=method,
                                          triangulation=config.basis.triangulation, cache_dir=cache_dir))
     geom = jax.device_put(compute_face_geometry(unit)) if config.fit.orient != "none" else None
     if samples is None:
         samples = config.refine.samples_for(mesh.n_vertices, mesh.n_vertices) if isinstance(config.refine, ZoomOut) else 0
-    sub = None
+    sub = cells = None
     if samples and isinstance(config.refine, ZoomOut):
-        sub = farthest_point_sampling(jax.device_put(unit.vertices), min(samples, mesh.n_vertices))
-    return Shape(basis=basis, geom=geom, samples=sub)
+        count = min(samples, mesh.n_vertices)
+        if method == "reduced":
+            sub = jax.device_put(farthest_samples(unit.vertices, unit.area, count).astype("int32"))
+        else:
+            sub = farthest_point_sampling(jax.device_put(unit.vertices), count)
+    if method == "reduced":
+        cells = jax.device_put(vertex_cells(unit.vertices))
+    return Shape(basis=basis, geom=geom, samples=sub, cells=cells)
 
 
 def pad_shape(shape: Shape, n_vertices: int, n_faces: int | None = None) -> Shape:
@@ -202,7 +214,7 @@ def pad_shape(shape: Shape, n_vertices: int, n_faces: int | None = None) -> Shap
             normals=jnp.pad(geom.normals, ((0, pad), (0, 0))),
             grad_bary=jnp.pad(geom.grad_bary, ((0, pad), (0, 0), (0, 0))),
         )
-    return Shape(basis=pad_basis(shape.basis, n_vertices), geom=geom, samples=shape.samples)
+    return Shape(basis=pad_basis(shape.basis, n_vertices), geom=geom, samples=shape.samples, cells=shape.cells)
 
 
 def constant_column(basis1: Basis, basis2: Basis) -> jax.Array:
@@ -329,7 +341,8 @@ def match_pair(
     ``config.k_descr`` eigenpairs; the problem at size k; the exact solve at the weights
     and at each further ``(w_comm, w_orient)`` of ``config.extra_candidates`` (vmapped);
     refinement of each; orientation score and spectral defect of each and the choice
-    (`jfmaps.select.select_candidate`); the point map of the chosen refined map.
+    (`jfmaps.select.select_candidate`); the point map of the chosen refined map (exact
+    search, or the coarse-to-fine search when both shapes carry cells).
 
     Args:
         shape1, shape2: `prepare_shape` outputs (padded or not; the fast ZoomOut runs when
@@ -356,6 +369,9 @@ def match_pair(
                             "before prepare_shape")
     if (shape1.samples is None) != (shape2.samples is None):
         raise ValueError("one shape carries ZoomOut samples and the other not; prepare both with the same samples")
+    if (shape1.cells is None) != (shape2.cells is None):
+        raise ValueError("one shape carries the dense path's cells and the other not; prepare both with the same "
+                         "basis method")
     descr = config.descriptors
     lms = (None, None) if landmarks is None else (landmarks[:, 0], landmarks[:, 1])
     d1, d2 = (compute_descriptors(truncate(s.basis, config.k_descr), descr.kind, descr.n,
@@ -383,7 +399,11 @@ def match_pair(
     defect = jax.vmap(lambda C: spectral_defect(C, b1.evals[:k], b2.evals[:k]))(refined)
     chosen = select_candidate(orient, defect) if stacked is not None else jnp.zeros((), jnp.int32)
     C_12 = refined[chosen]
-    p2p_21 = fmap_to_p2p(C_12, b1, b2, adjoint=config.adjoint, nn_dtype=jnp.dtype(config.search))
+    if shape1.cells is None:
+        p2p_21 = fmap_to_p2p(C_12, b1, b2, adjoint=config.adjoint, nn_dtype=jnp.dtype(config.search))
+    else:
+        p2p_21 = fmap_to_p2p_cells(C_12, b1, b2, shape1.cells, shape2.cells, adjoint=config.adjoint,
+                                   nn_dtype=jnp.dtype(config.search))
     return PairMatch(
         C_12=C_12,
         p2p_21=p2p_21,

@@ -45,15 +45,19 @@ __all__ = [
     "OrientKind",
     "PrecisionKind",
     "RefineKind",
+    "BasisMethodKind",
+    "DENSE_MIN_VERTICES",
 ]
 
 SolverKind = Literal["std", "comm"]
 OrientKind = Literal["none", "preserve", "reverse"]
 PrecisionKind = Literal["float32", "float64"]
 RefineKind = Literal["none", "icp", "zoomout"]
+BasisMethodKind = Literal["auto", "exact", "reduced"]
 
 FULL_ZOOMOUT_MAX_VERTICES = 15_000  # above this, the default ZoomOut runs on samples
 FAST_ZOOMOUT_SAMPLES = 2_000
+DENSE_MIN_VERTICES = 50_000  # above this, "auto" takes the dense path (README, "Dense meshes")
 COMPRESS_MIN_DESCRIPTORS = 32  # the default compression of descriptor pairs starts here
 # further (w_comm, w_orient) of the default recipe (solver "comm"); chosen on all bench
 # sets (README, "Defaults of jfmaps match and why")
@@ -96,14 +100,27 @@ class BasisConfig:
         triangulation: Laplacian on the mesh's triangles (``"mesh"``), on its intrinsic
             Delaunay triangulation (``"intrinsic_delaunay"``) or on that of its tufted
             cover (``"tufted"``, Sharp & Crane 2020; non-manifold edges accepted).
+        method: ``"exact"`` eigenbasis and exact point-map search, ``"reduced"``: the dense
+            path (the reduced basis of `jfmaps.reduced` and the coarse-to-fine search
+            `jfmaps.convert.fmap_to_p2p_cells`), or ``"auto"``: reduced when a mesh of
+            the pair has more than `DENSE_MIN_VERTICES` vertices.
     """
 
     mass: MassType = _field("barycentric", "mass", "lumped mass matrix")
     triangulation: TriangulationKind = _field(
         "mesh", "triangulation", "Laplacian on the mesh, its intrinsic Delaunay triangulation, or its tufted cover")
+    method: BasisMethodKind = _field(
+        "auto", "basis", f"exact basis and search, or the dense path (reduced basis, coarse-to-fine search); "
+        f"auto: reduced above {DENSE_MIN_VERTICES:,} vertices")
 
     def __post_init__(self):
         _check_choices(self)
+
+    def method_for(self, n: int) -> Literal["exact", "reduced"]:
+        """The method for a pair whose larger mesh has n vertices."""
+        if self.method != "auto":
+            return self.method
+        return "reduced" if n > DENSE_MIN_VERTICES else "exact"
 
 
 @dataclasses.dataclass(frozen=True)

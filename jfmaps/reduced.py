@@ -7,7 +7,7 @@ Laplace-Beltrami eigenproblems" (SGP 2018), in the partition-of-unity form used 
 Ovsjanikov, "Scalable and efficient functional map computations on dense meshes"
 (EG 2023):
 
-1. m farthest-point samples s_j of the vertices (Euclidean, `jfmaps.sampling`);
+1. m farthest-point samples s_j of the vertices (Euclidean, `farthest_samples`);
 2. ``U`` (n, m) sparse, ``U_ij = chi(|x_i - s_j| / rho) / sum_l chi(|x_i - s_l| / rho)``
    with the compactly supported ``chi(t) = 1 - 3 t^2 + 2 t^3`` on [0, 1) (C^1, zero from
    t = 1): a partition of unity, each row summing to 1, so constants are in the span;
@@ -39,7 +39,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 from scipy.spatial import cKDTree
 
-__all__ = ["DEFAULT_SAMPLES", "RADIUS_RATIO", "CELL_SIZE", "CELL_NEIGHBOURS", "CELL_REPS_LOG2",
+__all__ = ["DEFAULT_SAMPLES", "THIN_POINTS", "farthest_samples", "RADIUS_RATIO", "CELL_SIZE", "CELL_NEIGHBOURS", "CELL_REPS_LOG2",
            "partition_of_unity",
            "reduced_eigsh", "vertex_cells"]
 
@@ -47,6 +47,7 @@ DEFAULT_SAMPLES = 3_000  # samples of the reduced basis by default (bench/RESULT
 RADIUS_RATIO = 3.0  # support radius in units of sqrt(area per sample / pi)
 _COVER_MARGIN = 1.5  # rho >= this times the largest vertex-to-nearest-sample distance
 _DENSE_MAX_M = 600  # reduced pencils up to this size are solved densely
+THIN_POINTS = 50_000  # candidates of the farthest-point sampling of dense meshes (about)
 CELL_SIZE = 128  # vertices per cell of the coarse-to-fine search (at most)
 CELL_NEIGHBOURS = 4  # source cells searched around each image of a target cell's representative
 CELL_REPS_LOG2 = 3  # 2^3 = 8 representatives per cell
@@ -55,6 +56,48 @@ CELL_REPS_LOG2 = 3  # 2^3 = 8 representatives per cell
 def _chi(t: np.ndarray) -> np.ndarray:
     """``1 - 3 t^2 + 2 t^3`` on [0, 1): 1 at 0, 0 with zero slope at 1."""
     return 1.0 - t * t * (3.0 - 2.0 * t)
+
+
+def farthest_samples(vertices: np.ndarray, area: float, n_samples: int) -> np.ndarray:
+    """Farthest-point samples of a dense mesh's vertices, in O(n + THIN_POINTS m) time.
+
+    Farthest-point sampling over all n vertices costs O(n m) (19 s of CPU for 3,000
+    samples of a 446k-vertex mesh); here it runs over at most about `THIN_POINTS`
+    candidates: the first vertex of each occupied cube of a grid of side
+    ``sqrt(area / THIN_POINTS)`` (all vertices when n <= THIN_POINTS). The candidate grid
+    does not depend on m, so the first m' samples of m are the m' samples. Euclidean,
+    float32 distances (`jfmaps.sampling.farthest_point_sampling`), from the first
+    candidate; deterministic.
+
+    Args:
+        vertices: (n, 3) positions.
+        area: total surface area (units: length^2).
+        n_samples: m, 1 <= m <= n.
+
+    Returns:
+        (m,) int64 vertex indices, in sampling order.
+
+    Raises:
+        ValueError: n_samples out of range, or more samples than grid candidates.
+    """
+    import jax.numpy as jnp
+
+    from .sampling import farthest_point_sampling
+
+    v = np.asarray(vertices, dtype=np.float64)
+    n = v.shape[0]
+    if not isinstance(n_samples, (int, np.integer)) or isinstance(n_samples, bool) or not 1 <= n_samples <= n:
+        raise ValueError(f"samples must be an integer in [1, {n}] (the number of vertices), got {n_samples!r}")
+    candidates = np.arange(n)
+    if n > THIN_POINTS:
+        cube = np.floor((v - v.min(axis=0)) / np.sqrt(area / THIN_POINTS)).astype(np.int64)
+        key = (cube[:, 0] * (cube[:, 1].max() + 1) + cube[:, 1]) * (cube[:, 2].max() + 1) + cube[:, 2]
+        candidates = np.sort(np.unique(key, return_index=True)[1])
+    if n_samples > candidates.size:
+        raise ValueError(f"samples={n_samples} exceeds the {candidates.size} grid candidates of this mesh; "
+                         f"use at most {candidates.size}")
+    picked = farthest_point_sampling(jnp.asarray(v[candidates], jnp.float32), int(n_samples))
+    return candidates[np.asarray(picked)]
 
 
 def partition_of_unity(vertices: np.ndarray, area: float, n_samples: int) -> tuple[sp.csr_matrix, np.ndarray]:
@@ -67,8 +110,8 @@ def partition_of_unity(vertices: np.ndarray, area: float, n_samples: int) -> tup
 
     Returns:
         ``(U, samples)``: U (n, m) CSR float64 with rows summing to 1 and column j
-        supported within rho of sample j; samples (m,) int vertex indices (farthest-point
-        order, starting at vertex 0; deterministic).
+        supported within rho of sample j; samples (m,) int vertex indices
+        (`farthest_samples`).
 
     Raises:
         ValueError: n_samples out of range.
@@ -78,16 +121,9 @@ def partition_of_unity(vertices: np.ndarray, area: float, n_samples: int) -> tup
         >>> U.shape
         (445848, 3000)
     """
-    import jax.numpy as jnp
-
-    from .sampling import farthest_point_sampling
-
     v = np.asarray(vertices, dtype=np.float64)
     n = v.shape[0]
-    if not isinstance(n_samples, (int, np.integer)) or isinstance(n_samples, bool) or not 1 <= n_samples <= n:
-        raise ValueError(f"samples must be an integer in [1, {n}] (the number of vertices), got {n_samples!r}")
-    # float32 sampling: half the memory traffic of the O(n m) loop; ties only move samples
-    samples = np.asarray(farthest_point_sampling(jnp.asarray(v, jnp.float32), int(n_samples))).astype(np.int64)
+    samples = farthest_samples(v, area, n_samples)
     sample_tree = cKDTree(v[samples])
     cover = float(sample_tree.query(v, k=1)[0].max())
     rho = max(RADIUS_RATIO * np.sqrt(area / (np.pi * n_samples)), _COVER_MARGIN * cover)
