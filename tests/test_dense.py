@@ -1,0 +1,157 @@
+"""The dense path (issue 18): reduced basis, vertex cells, coarse-to-fine point map, the
+--basis switch."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from conftest import icosphere
+from jfmaps import compute_basis, normalize_mesh
+from jfmaps.convert import fmap_to_p2p, fmap_to_p2p_cells, p2p_to_fmap
+from jfmaps.recipe import DENSE_MIN_VERTICES, BasisConfig, MatchConfig
+from jfmaps.reduced import farthest_samples, partition_of_unity, vertex_cells
+
+
+@pytest.fixture(scope="module")
+def sphere4():
+    return icosphere(4)  # 2562 vertices
+
+
+def test_partition_of_unity(sphere4):
+    U, samples = partition_of_unity(sphere4.vertices, sphere4.area, 200)
+    assert U.shape == (sphere4.n_vertices, 200) and len(set(samples.tolist())) == 200
+    np.testing.assert_allclose(np.asarray(U.sum(axis=1)).ravel(), 1.0, rtol=1e-12)
+    assert U.min() >= 0
+    # each function peaks at its own sample
+    assert np.all(np.asarray(U[samples].argmax(axis=1)).ravel() == np.arange(200))
+
+
+def test_reduced_basis_is_mass_orthonormal_and_bounds_the_spectrum(sphere4):
+    exact = compute_basis(sphere4, 25)
+    red = compute_basis(sphere4, 25, method="reduced", samples=500)
+    gram = red.evecs.T @ (red.mass[:, None] * red.evecs)
+    np.testing.assert_allclose(gram, np.eye(25), atol=1e-10)
+    np.testing.assert_array_equal(red.mass, exact.mass)
+    assert np.all(np.diff(red.evals) >= 0) and red.evals[0] == pytest.approx(0, abs=1e-8)
+    # Rayleigh-Ritz: upper bounds of the exact eigenvalues, here within 3%
+    assert np.all(red.evals[1:] >= exact.evals[1:] * (1 - 1e-9))
+    np.testing.assert_allclose(red.evals[1:], exact.evals[1:], rtol=0.03)
+    # the span: each exact eigenspace of the sphere (degree l = 1..3) is kept
+    M = exact.evecs.T @ (exact.mass[:, None] * red.evecs)
+    for lo, hi in ((1, 4), (4, 9), (9, 16)):
+        s = np.linalg.svd(M[lo:hi, lo:hi], compute_uv=False)
+        assert s.min() > 0.99
+    # deterministic signs, as the exact basis
+    idx = np.argmax(np.abs(red.evecs), axis=0)
+    assert np.all(red.evecs[idx, np.arange(25)] > 0)
+
+
+def test_reduced_basis_is_cached_under_its_own_key(tmp_path, sphere4):
+    a = compute_basis(sphere4, 10, method="reduced", samples=300, cache_dir=tmp_path)
+    b = compute_basis(sphere4, 10, method="reduced", samples=300, cache_dir=tmp_path)
+    compute_basis(sphere4, 10, method="reduced", samples=400, cache_dir=tmp_path)
+    compute_basis(sphere4, 10, cache_dir=tmp_path)
+    np.testing.assert_array_equal(a.evecs, b.evecs)
+    assert len(list(tmp_path.glob("basis-*.npz"))) == 3
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(method="reduced", samples=10**6), "samples must be an integer with k=10 <= samples <= 2562"),
+        (dict(method="reduced", samples=5), "samples must be an integer with k=10"),
+        (dict(method="reduced", samples=2.5), "samples must be an integer"),
+        (dict(samples=100), "samples applies to method='reduced' only"),
+        (dict(method="fast"), "method must be 'exact' or 'reduced'"),
+    ],
+)
+def test_bad_reduced_settings(sphere4, kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        compute_basis(sphere4, 10, **kwargs)
+
+
+def test_farthest_samples_thinned_grid(sphere4, monkeypatch):
+    import jfmaps.reduced as reduced
+
+    full = farthest_samples(sphere4.vertices, sphere4.area, 50)
+    monkeypatch.setattr(reduced, "THIN_POINTS", 1000)  # thin the 2562 vertices to a grid
+    thin = farthest_samples(sphere4.vertices, sphere4.area, 50)
+    assert len(set(full.tolist())) == len(set(thin.tolist())) == 50
+    # the first samples of a longer run are the shorter run's
+    np.testing.assert_array_equal(farthest_samples(sphere4.vertices, sphere4.area, 80)[:50], thin)
+    # coverage stays close to that of sampling all vertices
+    from scipy.spatial import cKDTree
+
+    cover = [cKDTree(sphere4.vertices[s]).query(sphere4.vertices)[0].max() for s in (full, thin)]
+    assert cover[1] < 1.5 * cover[0]
+    n_grid = 1000  # about THIN_POINTS candidates, fewer than the 2562 vertices
+    with pytest.raises(ValueError, match="exceeds the .* grid candidates"):
+        farthest_samples(sphere4.vertices, sphere4.area, 2 * n_grid)
+
+
+def test_vertex_cells_partition_the_vertices(sphere4):
+    cells = vertex_cells(sphere4.vertices, cell_size=40, n_neighbours=3)
+    L, c = cells.members.shape
+    assert L == 2 ** int(np.ceil(np.log2(sphere4.n_vertices / 40))) and c <= 40
+    real = cells.members[cells.members >= 0]
+    np.testing.assert_array_equal(np.sort(real), np.arange(sphere4.n_vertices))
+    sizes = (cells.members >= 0).sum(axis=1)
+    assert sizes.max() - sizes.min() <= 1
+    np.testing.assert_array_equal(cells.cell_of[cells.members[0, : sizes[0]]], 0)
+    np.testing.assert_array_equal(cells.neighbours[:, 0], np.arange(L))
+    assert cells.reps.shape == (L, 8) and np.all(cells.cell_of[cells.reps] == np.arange(L)[:, None])
+    assert np.all(cells.cell_of[cells.centre] == np.arange(L))
+    with pytest.raises(ValueError, match="cell_size must be an integer >= 1"):
+        vertex_cells(sphere4.vertices, cell_size=0)
+
+
+@pytest.fixture(scope="module")
+def pair_maps(sample_pair, sample_bases):
+    b1, b2 = (jax.device_put(b) for b in sample_bases)
+    p2p_gt = jnp.arange(sample_pair.mesh2.n_vertices)
+    C = p2p_to_fmap(p2p_gt, b1, b2, 40, 40)
+    return b1, b2, C
+
+
+@pytest.mark.parametrize("adjoint", [False, True])
+def test_cells_search_equals_exact_when_the_candidates_cover_the_shape(sample_pair, pair_maps, adjoint):
+    """With K = L every source vertex is a candidate: the search is exact by construction."""
+    b1, b2, C = pair_maps
+    c1 = vertex_cells(sample_pair.mesh1.vertices, cell_size=256, n_neighbours=10**6)
+    c2 = vertex_cells(sample_pair.mesh2.vertices, cell_size=256)
+    exact = fmap_to_p2p(C, b1, b2, adjoint=adjoint)
+    cells = fmap_to_p2p_cells(C, b1, b2, jax.device_put(c1), jax.device_put(c2), adjoint=adjoint)
+    np.testing.assert_array_equal(np.asarray(cells), np.asarray(exact))
+
+
+def test_cells_search_with_the_default_cells_is_close_to_exact(sample_pair, pair_maps):
+    b1, b2, C = pair_maps
+    c1, c2 = (jax.device_put(vertex_cells(m.vertices)) for m in (sample_pair.mesh1, sample_pair.mesh2))
+    exact = np.asarray(fmap_to_p2p(C, b1, b2))
+    cells = np.asarray(fmap_to_p2p_cells(C, b1, b2, c1, c2))
+    assert np.mean(cells != exact) < 0.05
+
+
+def test_basis_method_switch():
+    cfg = BasisConfig()
+    assert cfg.method == "auto"
+    assert cfg.method_for(DENSE_MIN_VERTICES) == "exact" and cfg.method_for(DENSE_MIN_VERTICES + 1) == "reduced"
+    assert BasisConfig(method="exact").method_for(10**7) == "exact"
+    assert MatchConfig.from_flat(basis="reduced").basis.method == "reduced"
+    with pytest.raises(ValueError, match="basis must be one of"):
+        BasisConfig(method="fast")
+
+
+def test_match_on_the_dense_path(sample_pair):
+    import jfmaps
+    from jfmaps.pair import prepare_shape
+
+    res = jfmaps.match(sample_pair.mesh1, sample_pair.mesh2, basis="reduced", candidates=())
+    assert res.config.basis.method == "reduced" and res.p2p_21.shape == (sample_pair.mesh2.n_vertices,)
+    err = jfmaps.geodesic_errors(sample_pair.mesh1, res.p2p_21, sample_pair.gt)
+    assert err.mean < 0.01
+    auto = jfmaps.match(sample_pair.mesh1, sample_pair.mesh2, candidates=(), refine="none")
+    assert auto.config.basis.method == "exact"  # 4344 vertices: below the switch
+    shape = prepare_shape(normalize_mesh(sample_pair.mesh1), MatchConfig.from_flat(basis="reduced"))
+    assert shape.cells is not None and shape.samples is None  # the wolf is below the fast-ZoomOut size
