@@ -31,7 +31,9 @@ from _common import machine, shared_root
 
 from jfmaps import Correspondence, geodesic_errors, load_mesh, read_p2p, save_mesh
 
-STAGES = ("load_s", "basis_s", "descr_s", "fit_s", "refine_s", "p2p_s", "total_s")
+# the CLI's --json stage times since issue 14: host preparation (basis_s) and the device
+# program (match_s: descriptors, fit, refinement, point map, compilation included)
+STAGES = ("load_s", "basis_s", "match_s", "total_s")
 
 
 def subdivided(mesh, level: int):
@@ -41,20 +43,32 @@ def subdivided(mesh, level: int):
     return v, f
 
 
-def run_level(root: Path, level: int, eval_points: int, tmp: Path) -> dict:
+def level_files(root: Path, level: int, tmp: Path) -> list[Path]:
+    """The cat pair subdivided ``level`` times, written to ``tmp`` (once)."""
     from jfmaps.mesh import Mesh
 
     paths = []
     for name in ("cat0", "cat1"):
-        v, f = subdivided(load_mesh(root / "bench" / "tosca_hires" / f"{name}.off"), level)
         path = tmp / f"{name}_l{level}.off"
-        save_mesh(Mesh(vertices=v, faces=f), path)
+        if not path.exists():
+            v, f = subdivided(load_mesh(root / "bench" / "tosca_hires" / f"{name}.off"), level)
+            save_mesh(Mesh(vertices=v, faces=f), path)
         paths.append(path)
-    env = dict(os.environ, JFMAPS_CACHE_DIR=str(tmp / f"cache{level}"))
+    return paths
+
+
+def run_level(root: Path, level: int, eval_points: int, tmp: Path, flags: tuple[str, ...] = ()) -> dict:
+    """One fresh-process ``jfmaps match ... --json`` (plus ``flags``) with empty caches at one level."""
+    import shutil
+
+    paths = level_files(root, level, tmp)
+    cache = tmp / f"cache{level}"
+    shutil.rmtree(cache, ignore_errors=True)
+    env = dict(os.environ, JFMAPS_CACHE_DIR=str(cache))
     jfmaps_exe = Path(sys.executable).parent / "jfmaps"
     out = tmp / f"map{level}.txt"
     cmd = ["/usr/bin/time", "-v", str(jfmaps_exe), "match", str(paths[0]), str(paths[1]),
-           "--json", "--out", str(out)]
+           "--json", "--out", str(out), *flags]
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
     wall = time.perf_counter() - t0
@@ -66,8 +80,8 @@ def run_level(root: Path, level: int, eval_points: int, tmp: Path) -> dict:
     p2p_21 = read_p2p(out, n2=mesh1.n_vertices, n1=mesh1.n_vertices)
     pts = np.random.default_rng(0).choice(mesh1.n_vertices, min(eval_points, mesh1.n_vertices), replace=False)
     err = geodesic_errors(mesh1, p2p_21, Correspondence(idx1=pts, idx2=pts))
-    return dict(n=mesh1.n_vertices, wall=wall, rss_gb=rss_kb / 2**20, err=err.mean,
-                **{s: report[s] for s in STAGES})
+    return dict(n=mesh1.n_vertices, wall=wall, rss_gb=rss_kb / 2**20, err=err.mean, load=os.getloadavg()[0],
+                basis=report["settings"]["basis"], **{s: report[s] for s in STAGES})
 
 
 def slope(ns, ys) -> float:

@@ -1,0 +1,131 @@
+"""Dense meshes (issue 18): the exact path against the dense path (reduced basis and
+coarse-to-fine point map) on the TOSCA high-resolution cat pair, subdivided 0-3 times
+(27,894 / 111,500 / 445,848 / 1,783,088 vertices).
+
+Usage:
+    python bench/bench_dense.py --part scale [--levels 0 1 2] [--paths exact reduced]
+    python bench/bench_dense.py --part basis [--levels 0 1]
+    python bench/bench_dense.py --part search [--levels 0 1]
+
+``scale``: `bench_scale.run_level` with ``--basis exact`` / ``--basis reduced``: a fresh
+process per run with empty caches (compilation included), stage times from ``--json``,
+peak RSS from ``/usr/bin/time -v``, mean geodesic error / sqrt(area) at 1,000 random
+vertices against the identity ground truth; with the load average at the end of each run
+(the machine is shared: times are upper bounds).
+``basis``: the reduced basis (default samples) against the exact one, k = 100, on cat0:
+eigenvalue relative errors, the eigenspace alignment (mean squared cosine of the
+principal angles between the first j exact and reduced eigenvectors, and the smallest
+|diagonal| of Phi_exact^T A Phi_reduced over the first 30), and both times.
+``search``: on the map of the exact-path match (exact bases), the exact chunked search
+`jfmaps.convert.nn_search` (via `fmap_to_p2p`) against the coarse-to-fine
+`fmap_to_p2p_cells`: time (second call, compiled), the fraction of target vertices where
+they differ, and the mean error of both.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from _common import machine, shared_root
+from bench_scale import STAGES, level_files, run_level, slope
+
+import jax
+import jax.numpy as jnp
+
+from jfmaps import Correspondence, compute_basis, geodesic_errors, load_mesh, match, normalize_mesh
+from jfmaps.convert import fmap_to_p2p, fmap_to_p2p_cells
+from jfmaps.reduced import vertex_cells
+
+
+def part_scale(root, levels, paths, tmp):
+    rows = []
+    for level in levels:
+        for path in paths:
+            r = run_level(root, level, 1000, tmp, ("--basis", path))
+            rows.append(r)
+            print(f"level {level} {path}: n={r['n']} wall {r['wall']:.1f} s, peak {r['rss_gb']:.2f} GB, "
+                  f"error {r['err']:.4f}, load {r['load']:.1f}", flush=True)
+    print("\n| vertices | path | " + " | ".join(s[:-2] + " s" for s in STAGES)
+          + " | wall s | peak RSS GB | mean err | load avg |")
+    print("|---" * (len(STAGES) + 6) + "|")
+    for r in rows:
+        print(f"| {r['n']:,} | {r['basis']} | " + " | ".join(f"{r[s]:.2f}" for s in STAGES)
+              + f" | {r['wall']:.1f} | {r['rss_gb']:.2f} | {r['err']:.4f} | {r['load']:.1f} |")
+    for path in paths:
+        sel = [r for r in rows if r["basis"] == path]
+        if len(sel) > 1:
+            ns = [r["n"] for r in sel]
+            print(f"{path}: growth wall n^{slope(ns, [r['wall'] for r in sel]):.2f}, "
+                  f"peak memory n^{slope(ns, [r['rss_gb'] for r in sel]):.2f}")
+
+
+def part_basis(root, levels, tmp, k=100):
+    print("| vertices | exact s | reduced s | eval rel. err median / max (2..k) | cos^2 j=10 / 30 / 100 "
+          "| min |diag| first 30 | load avg |")
+    print("|---|---|---|---|---|---|---|")
+    for level in levels:
+        mesh = normalize_mesh(load_mesh(level_files(root, level, tmp)[0]), center=False)
+        t0 = time.perf_counter()
+        ex = compute_basis(mesh, k)
+        t1 = time.perf_counter()
+        red = compute_basis(mesh, k, method="reduced")
+        t2 = time.perf_counter()
+        rel = np.abs(red.evals[1:] - ex.evals[1:]) / ex.evals[1:]
+        M = ex.evecs.T @ (ex.mass[:, None] * red.evecs)
+        cos2 = [np.mean(np.linalg.svd(M[:j, :j], compute_uv=False) ** 2) for j in (10, 30, 100)]
+        print(f"| {mesh.n_vertices:,} | {t1 - t0:.1f} | {t2 - t1:.1f} | {np.median(rel):.4f} / {rel.max():.4f} | "
+              + " / ".join(f"{c:.4f}" for c in cos2)
+              + f" | {np.abs(np.diag(M))[:30].min():.3f} | {os.getloadavg()[0]:.1f} |", flush=True)
+
+
+def part_search(root, levels, tmp):
+    print("| vertices | exact search s | cells search s | mismatch | error exact / cells | load avg |")
+    print("|---|---|---|---|---|---|")
+    for level in levels:
+        m1, m2 = (load_mesh(p) for p in level_files(root, level, tmp))
+        res = match(m1, m2, basis="exact")
+        b1, b2 = jax.device_put(res.basis1), jax.device_put(res.basis2)
+        C = jnp.asarray(res.C_12)
+        c1, c2 = (jax.device_put(vertex_cells(normalize_mesh(m, center=False).vertices)) for m in (m1, m2))
+        maps, times = {}, {}
+        for name, fn in (("exact", lambda: fmap_to_p2p(C, b1, b2, nn_dtype=jnp.float32)),
+                         ("cells", lambda: fmap_to_p2p_cells(C, b1, b2, c1, c2, nn_dtype=jnp.float32))):
+            jax.block_until_ready(fn())
+            t0 = time.perf_counter()
+            maps[name] = np.asarray(jax.block_until_ready(fn()))
+            times[name] = time.perf_counter() - t0
+        pts = np.random.default_rng(0).choice(m1.n_vertices, min(1000, m1.n_vertices), replace=False)
+        gt = Correspondence(idx1=pts, idx2=pts)
+        errs = [geodesic_errors(m1, maps[n], gt).mean for n in ("exact", "cells")]
+        print(f"| {m1.n_vertices:,} | {times['exact']:.2f} | {times['cells']:.2f} | "
+              f"{np.mean(maps['exact'] != maps['cells']):.4f} | {errs[0]:.4f} / {errs[1]:.4f} | "
+              f"{os.getloadavg()[0]:.1f} |", flush=True)
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--part", choices=("scale", "basis", "search"), required=True)
+    ap.add_argument("--levels", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--paths", nargs="+", choices=("exact", "reduced"), default=["exact", "reduced"])
+    ap.add_argument("--tmp", help="folder for the subdivided meshes (kept between runs); default: a temporary one")
+    args = ap.parse_args()
+    root = shared_root()
+    print(f"machine: {machine()}")
+    with tempfile.TemporaryDirectory() as scratch:
+        tmp = Path(args.tmp or scratch)
+        tmp.mkdir(parents=True, exist_ok=True)
+        if args.part == "scale":
+            part_scale(root, args.levels, args.paths, tmp)
+        elif args.part == "basis":
+            part_basis(root, args.levels, tmp)
+        else:
+            part_search(root, args.levels, tmp)
+
+
+if __name__ == "__main__":
+    main()
