@@ -5,8 +5,8 @@ Usage: python bench/bench_scale.py [--levels 0 1 2] [--eval-points 1000]
 
 Each level runs `/usr/bin/time -v jfmaps match cat0.off cat1.off --json` in a fresh
 process with empty basis and compilation caches (compilation included), and reads the
-per-stage times from --json and the peak resident memory from /usr/bin/time. Subdivision
-(`trimesh.remesh.subdivide`: each triangle into four, new vertices at edge midpoints) keeps
+times (load, basis, match, total) from --json and the peak resident memory from
+/usr/bin/time. Subdivision (`trimesh.remesh.subdivide`: each triangle into four, new vertices at edge midpoints) keeps
 the original vertices first and gives both shapes the same connectivity, so the ground
 truth stays the identity; the error is measured at ``--eval-points`` random target
 vertices (mean geodesic error / sqrt(area)). Prints a markdown table and the growth
@@ -29,11 +29,9 @@ import numpy as np
 import trimesh
 from _common import machine, shared_root
 
-from jfmaps import Correspondence, geodesic_errors, load_mesh, read_p2p, save_mesh
+from jfmaps import Correspondence, Mesh, geodesic_errors, load_mesh, read_p2p, save_mesh
 
-# the CLI's --json stage times since issue 14: host preparation (basis_s) and the device
-# program (match_s: descriptors, fit, refinement, point map, compilation included)
-STAGES = ("load_s", "basis_s", "match_s", "total_s")
+STAGES = ("load_s", "basis_s", "match_s", "total_s")  # the times `jfmaps match --json` reports
 
 
 def subdivided(mesh, level: int):
@@ -45,8 +43,6 @@ def subdivided(mesh, level: int):
 
 def level_files(root: Path, level: int, tmp: Path) -> list[Path]:
     """The cat pair subdivided ``level`` times, written to ``tmp`` (once)."""
-    from jfmaps.mesh import Mesh
-
     paths = []
     for name in ("cat0", "cat1"):
         path = tmp / f"{name}_l{level}.off"

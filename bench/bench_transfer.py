@@ -23,8 +23,11 @@ speed: 100 functions at k1 = 30, k2 = 40 on a FAUST 5k pair and the 28k TOSCA ca
   extended bases, C~, transfer; compiled and cold; peak memory (tracemalloc does not see
   XLA's buffers, so the figure is the process' peak RSS growth, from a fresh process).
 
-Dense ground truth: for each target vertex, the source vertex of the nearest (Euclidean)
-ground-truth point of the target ("vts_common": A.vts[k] <-> B.vts[k]).
+Dense ground truth (`jfmaps.dense_p2p`, first listed occurrence; "vts_common": A.vts[k] <-> B.vts[k]): a listed
+target vertex takes the source vertex of its first listing, any other target vertex that of
+its nearest (Euclidean) listed target vertex. (Until issue 14 this script broke the ties of
+duplicated listings by k-d tree order instead; the RESULTS tables up to then were computed
+that way.)
 """
 
 from __future__ import annotations
@@ -43,7 +46,6 @@ from _common import machine, shared_root
 
 import jax
 import jax.numpy as jnp
-from scipy.spatial import cKDTree
 
 import jfmaps
 from jfmaps.geodesic import geodesics_from
@@ -55,20 +57,12 @@ FAMILIES = ("HK k1", "HK 200", "HKS", "WKS", "random", "XYZ", "indicator")
 OUT = Path(__file__).parent / "out"
 
 
-def dense_gt(pair) -> np.ndarray:
-    """p2p_21 (n2,) from sparse ground truth: each target vertex takes the source vertex of
-    its nearest ground-truth point."""
-    tree = cKDTree(pair.mesh2.vertices[pair.gt.idx2])
-    _, j = tree.query(pair.mesh2.vertices)
-    return np.asarray(pair.gt.idx1)[j]
-
-
 def prepare(split, set_name, a, b, computed: bool):
     pair = jfmaps.load_shared_pair(split, set_name, a, b)
     cache = jfmaps.default_cache_dir() / "bases"
     unit = [jfmaps.normalize_mesh(m, center=False) for m in (pair.mesh1, pair.mesh2)]
     b1, b2 = (jax.device_put(jfmaps.compute_basis(m, K_MAX, cache_dir=cache)) for m in unit)
-    maps = {"gt": dense_gt(pair)}
+    maps = {"gt": jfmaps.dense_p2p(pair.gt, pair.mesh2)}
     if computed:
         maps["computed"] = jfmaps.match(pair.mesh1, pair.mesh2, cache_dir=cache).p2p_21
     return pair, unit, b1, b2, maps
@@ -291,7 +285,7 @@ def _speed_child(set_name, a, b, split):
     unit = [jfmaps.normalize_mesh(m, center=False) for m in (pair.mesh1, pair.mesh2)]
     cache = jfmaps.default_cache_dir() / "bases"
     b1, b2 = (jax.device_put(jfmaps.compute_basis(m, 40, cache_dir=cache)) for m in unit)
-    p2p = dense_gt(pair)
+    p2p = jfmaps.dense_p2p(pair.gt, pair.mesh2)
     f = jnp.asarray(np.random.default_rng(0).normal(size=(b1.n, 100)))
     rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 
