@@ -9,7 +9,7 @@ Usage:
 
 ``scale``: `bench_scale.run_level` with ``--basis exact`` / ``--basis reduced``: a fresh
 process per run with empty caches (compilation included), stage times from ``--json``,
-peak RSS from ``/usr/bin/time -v``, mean geodesic error / sqrt(area) at 1,000 random
+peak RSS and user + system CPU time from ``/usr/bin/time -v``, mean geodesic error / sqrt(area) at 1,000 random
 vertices against the identity ground truth; with the load average at the end of each run
 (the machine is shared: times are upper bounds).
 ``basis``: the reduced basis (default samples) against the exact one, k = 100, on cat0:
@@ -48,19 +48,21 @@ def part_scale(root, levels, paths, tmp):
         for path in paths:
             r = run_level(root, level, 1000, tmp, ("--basis", path))
             rows.append(r)
-            print(f"level {level} {path}: n={r['n']} wall {r['wall']:.1f} s, peak {r['rss_gb']:.2f} GB, "
+            print(f"level {level} {path}: n={r['n']} wall {r['wall']:.1f} s, cpu {r['cpu']:.1f} s, "
+                  f"peak {r['rss_gb']:.2f} GB, "
                   f"error {r['err']:.4f}, load {r['load']:.1f}", flush=True)
     print("\n| vertices | path | " + " | ".join(s[:-2] + " s" for s in STAGES)
-          + " | wall s | peak RSS GB | mean err | load avg |")
-    print("|---" * (len(STAGES) + 6) + "|")
+          + " | wall s | CPU s | peak RSS GB | mean err | load avg |")
+    print("|---" * (len(STAGES) + 7) + "|")
     for r in rows:
         print(f"| {r['n']:,} | {r['basis']} | " + " | ".join(f"{r[s]:.2f}" for s in STAGES)
-              + f" | {r['wall']:.1f} | {r['rss_gb']:.2f} | {r['err']:.4f} | {r['load']:.1f} |")
+              + f" | {r['wall']:.1f} | {r['cpu']:.1f} | {r['rss_gb']:.2f} | {r['err']:.4f} | {r['load']:.1f} |")
     for path in paths:
         sel = [r for r in rows if r["basis"] == path]
         if len(sel) > 1:
             ns = [r["n"] for r in sel]
             print(f"{path}: growth wall n^{slope(ns, [r['wall'] for r in sel]):.2f}, "
+                  f"CPU n^{slope(ns, [r['cpu'] for r in sel]):.2f}, "
                   f"peak memory n^{slope(ns, [r['rss_gb'] for r in sel]):.2f}")
 
 

@@ -72,12 +72,15 @@ def run_level(root: Path, level: int, eval_points: int, tmp: Path, flags: tuple[
         raise SystemExit(f"level {level} failed:\n{proc.stderr[-2000:]}")
     report = json.loads(proc.stdout)
     rss_kb = int(re.search(r"Maximum resident set size \(kbytes\): (\d+)", proc.stderr).group(1))
+    # user + system CPU time: on a shared machine far steadier than the wall time
+    cpu = sum(float(re.search(rf"{kind} time \(seconds\): ([\d.]+)", proc.stderr).group(1))
+              for kind in ("User", "System"))
     mesh1 = load_mesh(paths[0])
     p2p_21 = read_p2p(out, n2=mesh1.n_vertices, n1=mesh1.n_vertices)
     pts = np.random.default_rng(0).choice(mesh1.n_vertices, min(eval_points, mesh1.n_vertices), replace=False)
     err = geodesic_errors(mesh1, p2p_21, Correspondence(idx1=pts, idx2=pts))
-    return dict(n=mesh1.n_vertices, wall=wall, rss_gb=rss_kb / 2**20, err=err.mean, load=os.getloadavg()[0],
-                basis=report["settings"]["basis"], **{s: report[s] for s in STAGES})
+    return dict(n=mesh1.n_vertices, wall=wall, cpu=cpu, rss_gb=rss_kb / 2**20, err=err.mean,
+                load=os.getloadavg()[0], basis=report["settings"]["basis"], **{s: report[s] for s in STAGES})
 
 
 def slope(ns, ys) -> float:

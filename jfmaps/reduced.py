@@ -39,9 +39,18 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 from scipy.spatial import cKDTree
 
-__all__ = ["DEFAULT_SAMPLES", "THIN_POINTS", "farthest_samples", "RADIUS_RATIO", "CELL_SIZE", "CELL_NEIGHBOURS", "CELL_REPS_LOG2",
-           "partition_of_unity",
-           "reduced_eigsh", "vertex_cells"]
+__all__ = [
+    "DEFAULT_SAMPLES",
+    "RADIUS_RATIO",
+    "THIN_POINTS",
+    "CELL_SIZE",
+    "CELL_NEIGHBOURS",
+    "CELL_REPS_LOG2",
+    "farthest_samples",
+    "partition_of_unity",
+    "reduced_eigsh",
+    "vertex_cells",
+]
 
 DEFAULT_SAMPLES = 3_000  # samples of the reduced basis by default (bench/RESULTS.md, "Dense meshes")
 RADIUS_RATIO = 3.0  # support radius in units of sqrt(area per sample / pi)
