@@ -344,6 +344,8 @@ def _nonmanifold_vertices(f: np.ndarray, n: int) -> np.ndarray:
     corners fall into one connected component.
     """
     m = f.shape[0]
+    if m == 0:
+        return np.zeros(0, dtype=np.int64)
     faces = np.repeat(np.arange(m), 3)
     c0, c1 = np.tile([0, 1, 2], m), np.tile([1, 2, 0], m)  # the corners of each half-edge
     key = np.sort(np.stack([f[faces, c0], f[faces, c1]], 1), axis=1)
@@ -361,7 +363,9 @@ def _nonmanifold_vertices(f: np.ndarray, n: int) -> np.ndarray:
     g = sp.coo_matrix((np.ones(rows.size), (rows, cols)), shape=(3 * m, 3 * m))
     _, labels = csgraph.connected_components(g, directed=False)
     fans = np.sort(_row_ids(np.stack([f.T.ravel(), labels], 1), 3 * m))
-    fans = fans[np.append(True, fans[1:] != fans[:-1])] // (3 * m)  # the vertex of each distinct fan
+    distinct = np.ones(fans.size, dtype=bool)
+    distinct[1:] = fans[1:] != fans[:-1]
+    fans = fans[distinct] // (3 * m)  # the vertex of each distinct fan
     return np.flatnonzero(np.bincount(fans, minlength=n) > 1)
 
 
