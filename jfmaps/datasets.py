@@ -255,7 +255,7 @@ def read_manifest(
         split = next(iter(splits))
         entries = data[split]
     elif split not in splits:
-        raise ValueError(f"{path}: unknown split {split!r}; choose one of {', '.join(splits)}")
+        raise ValueError(f"{path}: no split {split!r}; choose one of {', '.join(splits)}")
     else:
         entries = data[split]
     available = splits[split or ""]

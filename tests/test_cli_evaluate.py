@@ -83,7 +83,7 @@ def bad_cases(manifest, pair_files, tmp_path):
     locked.chmod(0o500)
     return [
         ([str(tmp_path / "none.json")], "no such manifest"),
-        ([str(manifest), "--split", "bench"], "unknown split 'bench'; choose one of tests"),
+        ([str(manifest), "--split", "bench"], "no split 'bench'; choose one of tests"),
         ([str(manifest), "--sets", "wolves"], "unknown set 'wolves'"),
         ([str(vts_dir)], "wolf0.vts:3: not an integer"),
         ([str(manifest), "--out", str(pair_files / "wolf0.off")], "is a file, not a folder"),

@@ -110,7 +110,7 @@ def test_manifest_bad_input(folder, tmp_path):
         read_manifest(tmp_path / "manifest.json")
     sets = {"grid": {"files": {n: f"set/{n}.off" for n in "ab"}, "gt": "vts_common", "pairs": [["a", "b"]]}}
     man = write_manifest(tmp_path / "manifest.json", sets)
-    with pytest.raises(ValueError, match=r"unknown split 'test'; choose one of bench"):
+    with pytest.raises(ValueError, match=r"no split 'test'; choose one of bench"):
         read_manifest(man, "test")
     with pytest.raises(ValueError, match=r"unknown set 'grd' in split 'bench'; choose among grid"):
         read_manifest(man, "bench", ["grd"])
