@@ -1,5 +1,6 @@
-"""Helpers shared by the benchmark scripts: timing, the shared data, machine facts, and
-pyfmaps 1.3.1 (the peer library): its model of a pair and its documented recipe."""
+"""Helpers shared by the benchmark scripts: timing, the shared data, machine facts, the
+dense ground truth, one jitted fit, and pyfmaps 1.3.1 (the peer library): its meshes, its
+model of a pair and its documented recipe."""
 
 from __future__ import annotations
 
@@ -7,13 +8,17 @@ import os
 import platform
 import statistics
 import time
+from functools import partial
 from pathlib import Path
 
 import jax
 
 jax.config.update("jax_enable_x64", True)
 
-from jfmaps.datasets import find_shared_data  # noqa: E402
+import numpy as np  # noqa: E402
+
+import jfmaps  # noqa: E402
+from jfmaps import find_shared_data  # noqa: E402
 
 
 def shared_root() -> Path:
@@ -33,14 +38,34 @@ def median_time(fn, repeats: int) -> tuple[float, object]:
     return statistics.median(times), out
 
 
+@partial(jax.jit, static_argnames=("fit",))
+def fit_pair(basis1, basis2, descr1, descr2, fit: jfmaps.FitConfig, weights: jfmaps.FmapWeights,
+             geom1=None, geom2=None):
+    """One compiled fit: `jfmaps.build_problem` then `jfmaps.fit_fmap` (the bases are
+    truncated to ``fit.k``); returns C_12 (k, k) and its `jfmaps.SolveInfo`. The weights
+    are traced (changing them does not recompile)."""
+    problem = jfmaps.build_problem(basis1, basis2, descr1, descr2, fit, geom1, geom2)
+    return jfmaps.fit_fmap(problem, weights, fit)
+
+
+def pyfmaps_mesh(mesh, *, area_normalize: bool = False, basis=None):
+    """pyfmaps' ``TriMesh`` of a jfmaps mesh (arrays copied); ``area_normalize``: scaled
+    to unit area by pyfmaps itself; ``basis``: a jfmaps `Basis` set as its eigenpairs (so
+    both libraries use the same basis)."""
+    import pyFM.mesh
+
+    tm = pyFM.mesh.TriMesh(np.array(mesh.vertices), np.array(mesh.faces), area_normalize=area_normalize)
+    if basis is not None:
+        tm.eigenvalues, tm.eigenvectors = np.asarray(basis.evals), np.asarray(basis.evecs)
+    return tm
+
+
 def pyfmaps_model(mesh1, mesh2):
     """pyfmaps' ``FunctionalMapping`` of two jfmaps meshes (copied, scaled to unit area by
     pyfmaps itself, as its recipe does)."""
     import pyFM.functional
-    import pyFM.mesh
 
-    m1 = pyFM.mesh.TriMesh(mesh1.vertices.copy(), mesh1.faces.copy(), area_normalize=True)
-    m2 = pyFM.mesh.TriMesh(mesh2.vertices.copy(), mesh2.faces.copy(), area_normalize=True)
+    m1, m2 = (pyfmaps_mesh(m, area_normalize=True) for m in (mesh1, mesh2))
     return pyFM.functional.FunctionalMapping(m1, m2)
 
 

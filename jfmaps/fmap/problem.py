@@ -308,7 +308,7 @@ def solve_fmap(
     """Exact minimiser C_12 (k2, k1) of the full map energy (module docstring).
 
     Args:
-        problem: the `FmapProblem` (see `build_problem` in the pipeline for the recipe).
+        problem: the `FmapProblem` (`jfmaps.pair.build_problem` builds the recipe's).
         weights: the `FmapWeights`.
         method: ``"dense"`` (Kronecker form, O((k1 k2)^3), small maps), ``"cg"``
             (block-Jacobi preconditioned conjugate gradients), or ``"auto"``: dense when
@@ -337,7 +337,7 @@ def solve_fmap(
         raise ValueError(
             "per-descriptor commutativity or orientation weights need one operator per "
             "descriptor, but this problem's operators are compressed combinations; build it "
-            "with MatchSettings(compress=False)"
+            "with FitConfig(compress=False) (flat name compress=False)"
         )
     parts = _parts(problem, weights)
     free = _free_mask(problem)
