@@ -1,6 +1,6 @@
-"""Helpers shared by the benchmark scripts: timing, the shared data, machine facts, the
-dense ground truth, one jitted fit, and pyfmaps 1.3.1 (the peer library): its meshes, its
-model of a pair and its documented recipe."""
+"""Helpers shared by the benchmark scripts: timing, the shared data, machine facts, one
+jitted fit, and pyfmaps 1.3.1 (the peer library): its meshes, its model of a pair and its
+documented recipe. (The dense ground truth is `jfmaps.dense_p2p`.)"""
 
 from __future__ import annotations
 
