@@ -352,11 +352,10 @@ class MatchConfig:
         if kind not in _REFINE_KINDS:
             raise ValueError(f"refine must be one of {tuple(_REFINE_KINDS)}, got {kind!r}")
         refine_cls = _REFINE_KINDS[kind]
-        for name in flat:
-            owner = FLAT_NAMES[name][0]
-            if owner in _REFINE_KINDS.values() and owner is not refine_cls:
-                need = next(k for k, c in _REFINE_KINDS.items() if c is owner)
-                raise ValueError(f"{name} belongs to refine={need!r}, but the recipe has refine={kind!r}")
+        conflict = _other_refinement_field(flat, kind)
+        if conflict:
+            name, need = conflict
+            raise ValueError(f"{name} belongs to refine={need!r}, but the recipe has refine={kind!r}")
         if flat.get("solver") == "std" and "orient" not in flat:
             flat = {**flat, "orient": "none"}
         current = self.to_flat()
@@ -385,6 +384,16 @@ def _flat_names() -> dict:
 
 
 FLAT_NAMES = _flat_names()  # flat name -> (record class, field)
+
+def _other_refinement_field(flat: dict, kind: str) -> tuple[str, str] | None:
+    """The first flat name in ``flat`` that belongs to a refinement other than ``kind``,
+    with that refinement's name; None when there is none."""
+    for name in flat:
+        owner = FLAT_NAMES[name][0]
+        if owner in _REFINE_KINDS.values() and owner is not _REFINE_KINDS[kind]:
+            return name, next(k for k, c in _REFINE_KINDS.items() if c is owner)
+    return None
+
 
 WEIGHT_FLAGS = {  # flat name -> (FmapWeights field, help)
     "w_desc": ("desc", "descriptor preservation weight"),
@@ -496,11 +505,10 @@ def recipe_from_args(args: argparse.Namespace, base: MatchConfig | None = None,
         if name in given:
             weights = dataclasses.replace(weights, **{attr: given[name]})
     kind = flat.get("refine", (base or MatchConfig()).refine_kind)
-    for name in flat:
-        owner = FLAT_NAMES[name][0]
-        if owner in (ZoomOut, ICP) and owner is not _REFINE_KINDS[kind]:
-            need = next(k for k, c in _REFINE_KINDS.items() if c is owner)
-            raise ValueError(f"--{name.replace('_', '-')} needs --refine {need} (the recipe has --refine {kind})")
+    conflict = _other_refinement_field(flat, kind)
+    if conflict:
+        name, need = conflict
+        raise ValueError(f"--{name.replace('_', '-')} needs --refine {need} (the recipe has --refine {kind})")
     solver = flat.get("solver", (base or MatchConfig()).fit.solver)
     if solver == "std":
         if flat.get("orient", "none") != "none":
