@@ -270,7 +270,7 @@ def evaluate_dataset(
     import jax
 
     from . import batch
-    from .recipe import DEFAULT_WEIGHTS, MatchConfig, ZoomOut
+    from .recipe import DEFAULT_WEIGHTS, MatchConfig
 
     config = MatchConfig() if config is None else config
     weights = DEFAULT_WEIGHTS if weights is None else weights
@@ -309,8 +309,7 @@ def evaluate_dataset(
                 warn(note)
             bar.update()
         key = [(str(s.path1.resolve()), str(s.path2.resolve())) for s in specs]
-        counts = [config.refine.samples_for(sizes[a], sizes[b]) if isinstance(config.refine, ZoomOut) else 0
-                  for a, b in key]
+        counts = [config.zoomout_samples(sizes[a], sizes[b]) for a, b in key]
         more = {(p, c) for (a, b), c in zip(key, counts) if c for p in (a, b)}
         futures = {pc: pool.submit(_prepare, pc[0], config, cache, pc[1]) for pc in sorted(more)}
         for pc, fut in futures.items():  # the bases come from the cache now

@@ -184,7 +184,7 @@ def prepare_shape(
                                          triangulation=config.basis.triangulation, cache_dir=cache_dir))
     geom = jax.device_put(compute_face_geometry(unit)) if config.fit.orient != "none" else None
     if samples is None:
-        samples = config.refine.samples_for(mesh.n_vertices, mesh.n_vertices) if isinstance(config.refine, ZoomOut) else 0
+        samples = config.zoomout_samples(mesh.n_vertices, mesh.n_vertices)
     sub = cells = None
     if samples and isinstance(config.refine, ZoomOut):
         count = min(samples, mesh.n_vertices)

@@ -18,7 +18,7 @@ import numpy as np
 from .fmap import FmapWeights, SolveInfo
 from .mesh import Mesh
 from .pair import match_pair, prepare_shape
-from .recipe import DEFAULT_WEIGHTS, WEIGHT_FLAGS, MatchConfig, ZoomOut, check_weights
+from .recipe import DEFAULT_WEIGHTS, WEIGHT_FLAGS, MatchConfig, check_weights
 from .spectral import Basis
 
 __all__ = ["MatchResult", "match", "check_landmarks"]
@@ -142,9 +142,7 @@ def match(
     check_weights(weights)
     lm = check_landmarks(landmarks, mesh1.n_vertices, mesh2.n_vertices)
     t_start = time.perf_counter()
-    samples = 0
-    if isinstance(config.refine, ZoomOut):
-        samples = config.refine.samples_for(mesh1.n_vertices, mesh2.n_vertices)
+    samples = config.zoomout_samples(mesh1.n_vertices, mesh2.n_vertices)
     # (compiling the device program in a thread during the eigensolve was measured slower:
     # XLA's compiler and ARPACK's BLAS then fight over the cores)
     shape1, shape2 = (prepare_shape(m, config, cache_dir=cache_dir, samples=samples) for m in (mesh1, mesh2))

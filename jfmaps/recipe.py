@@ -312,6 +312,11 @@ class MatchConfig:
         """Eigenpairs each shape needs."""
         return max(self.k_descr, self.k_out)
 
+    def zoomout_samples(self, n1: int, n2: int) -> int:
+        """ZoomOut samples per shape for a pair of n1, n2 vertices (0: all vertices, or no
+        ZoomOut in the recipe); `ZoomOut.samples_for`."""
+        return self.refine.samples_for(n1, n2) if isinstance(self.refine, ZoomOut) else 0
+
     @property
     def extra_candidates(self) -> tuple[tuple[float, float], ...]:
         """The further ``(w_comm, w_orient)`` pairs fitted besides the given weights."""
