@@ -213,11 +213,20 @@ def iter_match_pairs(
     n_dev = len(local) if devices is None else max(1, min(int(devices), len(local)))
     strategy = resolve_strategy(strategy, local)
     sizes = [(_n_vertices(a), _n_vertices(b)) for a, b in pairs]
-    for bucket in bucket_pairs(sizes, max_waste=max_waste, max_bucket=max_bucket):
-        n = max(max(sizes[i]) for i in bucket)
-        faces = [f for i in bucket for f in (_n_faces(pairs[i][0]), _n_faces(pairs[i][1])) if f is not None]
-        n_faces = max(faces) if faces else None
-        padded = [(pad_shape(pairs[i][0], n, n_faces), pad_shape(pairs[i][1], n, n_faces)) for i in bucket]
+    # dense pairs (the reduced path's cells) run one at a time, unpadded: their cells do
+    # not pad, and batching gains nothing at their size
+    dense = [i for i, (a, _) in enumerate(pairs) if a.cells is not None]
+    rest = [i for i, (a, _) in enumerate(pairs) if a.cells is None]
+    buckets = [[rest[j] for j in b] for b in bucket_pairs([sizes[i] for i in rest], max_waste=max_waste,
+                                                          max_bucket=max_bucket)]
+    for bucket in buckets + [[i] for i in dense]:
+        if pairs[bucket[0]][0].cells is not None:
+            padded = [pairs[bucket[0]]]
+        else:
+            n = max(max(sizes[i]) for i in bucket)
+            faces = [f for i in bucket for f in (_n_faces(pairs[i][0]), _n_faces(pairs[i][1])) if f is not None]
+            n_faces = max(faces) if faces else None
+            padded = [(pad_shape(pairs[i][0], n, n_faces), pad_shape(pairs[i][1], n, n_faces)) for i in bucket]
         if strategy == "loop" and n_dev == 1:
             # one compiled program per padded size; dispatch is asynchronous, so the host
             # prepares the next pair while the device runs this one

@@ -298,22 +298,27 @@ def evaluate_dataset(
     bar = _progress(len(paths) + 2 * len(specs), progress)
     timings = {}
     try:
-        # 1. meshes and bases, each once (ZoomOut samples later: their count depends on
-        # the pair, as in `jfmaps.match`)
+        # 1. meshes and bases, each once on the path of its own size; then what a pair
+        # needs besides (its ZoomOut samples, the larger mesh's path), as in `jfmaps.match`
         bar.set_description("bases")
         futures = {p: pool.submit(_prepare, p, config, cache, 0) for p in paths}
         shapes, sizes = {}, {}
         for p, fut in futures.items():
-            sizes[p], shapes[(p, 0)], notes = fut.result()
+            sizes[p], shape, notes = fut.result()
+            shapes[(p, config.basis.method_for(sizes[p]), 0)] = shape
             for note in notes:
                 warn(note)
             bar.update()
         key = [(str(s.path1.resolve()), str(s.path2.resolve())) for s in specs]
-        counts = [config.zoomout_samples(sizes[a], sizes[b]) for a, b in key]
-        more = {(p, c) for (a, b), c in zip(key, counts) if c for p in (a, b)}
-        futures = {pc: pool.submit(_prepare, pc[0], config, cache, pc[1]) for pc in sorted(more)}
-        for pc, fut in futures.items():  # the bases come from the cache now
-            shapes[pc] = fut.result()[1]
+        pair_keys, needed = [], {}
+        for a, b in key:
+            cfg = config.for_pair(sizes[a], sizes[b])
+            count = cfg.zoomout_samples(sizes[a], sizes[b])
+            pair_keys.append(((a, cfg.basis.method, count), (b, cfg.basis.method, count)))
+            needed.update({pk: cfg for pk in pair_keys[-1] if pk not in shapes})
+        futures = {pk: pool.submit(_prepare, pk[0], cfg, cache, pk[2]) for pk, cfg in sorted(needed.items())}
+        for pk, fut in futures.items():  # (a basis computed before comes from the cache)
+            shapes[pk] = fut.result()[1]
         timings["prepare_s"] = time.perf_counter() - t_start
 
         # 2. ground truth, checked before any device work
@@ -322,7 +327,7 @@ def evaluate_dataset(
         # 3. device stages, bucket by bucket; 4. each bucket's errors in the workers
         t0 = time.perf_counter()
         bar.set_description("matching")
-        pair_shapes = [(shapes[(a, c)], shapes[(b, c)]) for (a, b), c in zip(key, counts)]
+        pair_shapes = [(shapes[ka], shapes[kb]) for ka, kb in pair_keys]
         results, err_futs = [None] * len(specs), [None] * len(specs)
         for idx, res in batch.iter_match_pairs(pair_shapes, config, weights, strategy=strategy):
             for i, r in zip(idx, res):

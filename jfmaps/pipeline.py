@@ -136,9 +136,7 @@ def match(
     w_given = {WEIGHT_FLAGS[n][0]: flat.pop(n) for n in list(flat) if n in WEIGHT_FLAGS}
     weights = dataclasses.replace(weights, **w_given)
     config = (config or MatchConfig()).replace(**flat)
-    # the pair takes one path: "auto" is settled by the larger mesh
-    method = config.basis.method_for(max(mesh1.n_vertices, mesh2.n_vertices))
-    config = dataclasses.replace(config, basis=dataclasses.replace(config.basis, method=method))
+    config = config.for_pair(mesh1.n_vertices, mesh2.n_vertices)
     check_weights(weights)
     lm = check_landmarks(landmarks, mesh1.n_vertices, mesh2.n_vertices)
     t_start = time.perf_counter()

@@ -312,6 +312,12 @@ class MatchConfig:
         """Eigenpairs each shape needs."""
         return max(self.k_descr, self.k_out)
 
+    def for_pair(self, n1: int, n2: int) -> "MatchConfig":
+        """This recipe with the basis method settled for a pair of n1, n2 vertices: a pair
+        takes one path, so "auto" is settled by the larger mesh (`BasisConfig.method_for`)."""
+        method = self.basis.method_for(max(n1, n2))
+        return dataclasses.replace(self, basis=dataclasses.replace(self.basis, method=method))
+
     def zoomout_samples(self, n1: int, n2: int) -> int:
         """ZoomOut samples per shape for a pair of n1, n2 vertices (0: all vertices, or no
         ZoomOut in the recipe); `ZoomOut.samples_for`."""

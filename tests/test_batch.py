@@ -93,3 +93,25 @@ def test_sharded_equals_unsharded(tmp_path):
     assert res.returncode == 0, res.stderr[-3000:]
     out = json.loads(res.stdout.strip().splitlines()[-1])
     assert out["map2"] == out["map1"] and out["vmap2"] == out["vmap1"] == out["map1"]
+
+
+def test_evaluate_settles_the_path_per_pair(tmp_path, monkeypatch):
+    """A dataset with meshes on both sides of the dense switch: each pair takes its larger
+    mesh's path, as `jfmaps.match` does (the smaller mesh is prepared on both paths)."""
+    from jfmaps import match, recipe, save_mesh
+    from jfmaps.dataset_eval import evaluate_dataset
+    from jfmaps.datasets import read_folder
+
+    meshes = {"a": bumpy(20, 15, 0.20), "b": bumpy(20, 15, 0.25), "c": bumpy(22, 16, 0.30)}  # 300, 300, 352
+    (tmp_path / "corres").mkdir()
+    for name, mesh in meshes.items():
+        save_mesh(mesh, tmp_path / f"{name}.off")
+        np.savetxt(tmp_path / "corres" / f"{name}.vts", np.arange(1, 301), fmt="%d")
+    (tmp_path / "pairs.txt").write_text("a b\na c\n")
+    monkeypatch.setattr(recipe, "DENSE_MIN_VERTICES", 320)  # "c" is dense, "a" and "b" are not
+    cfg = MatchConfig.from_flat(k=10, k_descr=20, n_descr=20, subsample=2, refine="none", candidates=())
+    ev = evaluate_dataset(read_folder(tmp_path), cfg, workers=0, progress=False)
+    for pair, (x, y) in zip(ev.pairs, ("ab", "ac")):
+        single = match(meshes[x], meshes[y], cfg)
+        assert single.config.basis.method == ("reduced" if y == "c" else "exact")
+        np.testing.assert_array_equal(pair.p2p_21, single.p2p_21)
