@@ -5,12 +5,14 @@ pyfmaps 1.3.1's documented recipe; per-stage errors; the swap detector's hit rat
 Usage: python bench/bench_defaults.py [--part {accuracy,time,tufted,diagnose,all}] [--sets ...]
 
 accuracy: every pair of faust_5k, tosca_5k, faust_a, scape_a and smal_r, no landmarks.
-  old: the previous default, `MatchConfig.from_flat(candidates=())` (one fit, w_comm = 1,
-    w_orient = 1e-3); "init" is its error before refinement (the k = 30 map).
-  new: `MatchConfig()` (the default: the fit at every weight candidate, each refined,
-    the best kept by `jfmaps.select`); "picked better": the candidate it kept has the
-    smallest ground-truth error of the candidates (each candidate's refined map, from
-    `MatchResult.selection`, converted to a point map).
+  old: the default before issue 13, `MatchConfig.from_flat(candidates=(), seeds=0)` (one
+    fit, w_comm = 1, w_orient = 1e-3, ZoomOut from it); "init" is its error before
+    refinement (the k = 30 map).
+  new: `MatchConfig()` (the default: the fit at every weight candidate and ZoomOut's sign
+    seeds, each screened by the fast ZoomOut, the best kept by `jfmaps.select` and refined
+    in full); "picked better": the start it kept has the smallest ground-truth error of
+    the starts (each start's screened map, from `MatchResult.selection`, converted to a
+    point map).
   pyfmaps: its documented recipe (`_common.pyfmaps_recipe`: WKS, descriptor commutativity
     and orientation, ZoomOut 30 -> 100).
   swap detector: the old default's map against the map fitted with the orientation-
@@ -20,7 +22,7 @@ accuracy: every pair of faust_5k, tosca_5k, faust_a, scape_a and smal_r, no land
   graph: `geodesic_errors`' numbers, from one Dijkstra run per pair); "flipped" = closer
   to the mirrored ground truth (faust_5k, tosca_5k only).
 time: whole `jfmaps match` from files in fresh processes, previous default
-  (`--candidates none`) and new default alternating, cold (empty basis and compilation
+  (`--candidates none --seeds 0`) and new default alternating, cold (empty basis and compilation
   caches) and warm (the second call), medians.
 tufted: the default recipe on the mesh's triangles vs on the tufted cover
   (`triangulation="tufted"`), on scape_a and faust_a (non-manifold edges), and the time of
@@ -54,7 +56,7 @@ from jfmaps.geometry import compute_face_geometry
 from jfmaps.select import SWAP_THRESHOLD, orientation_score, select_candidate, spectral_defect
 
 SETS = ("faust_5k", "tosca_5k", "faust_a", "scape_a", "smal_r")
-OLD = MatchConfig.from_flat(candidates=())
+OLD = MatchConfig.from_flat(candidates=(), seeds=0)
 NEW = MatchConfig()
 
 
@@ -208,7 +210,7 @@ def part_time(root, repeats=3):
                 with tempfile.TemporaryDirectory() as tmp:
                     cmd = [sys.executable, "-m", "jfmaps.cli", "match", str(src), str(tgt), "--out", tmp + "/m.txt"]
                     if variant == "old":
-                        cmd += ["--candidates", "none"]
+                        cmd += ["--candidates", "none", "--seeds", "0"]
                     env = dict(os.environ, JFMAPS_CACHE_DIR=tmp + "/cache")
                     for cache in ("cold", "warm"):
                         t0 = time.perf_counter()

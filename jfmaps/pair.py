@@ -42,7 +42,7 @@ from .geometry import compute_face_geometry
 from .mesh import Mesh, normalize_mesh
 from .recipe import DEFAULT_WEIGHTS, ICP, FitConfig, MatchConfig, ZoomOut
 from .reduced import farthest_samples, vertex_cells
-from .refine import icp_refine, zoomout_refine
+from .refine import icp_refine, sign_seeds, zoomout_refine
 from .sampling import farthest_point_sampling
 from .select import orientation_score, select_candidate, spectral_defect
 from .spectral import Basis, pad_basis, project, truncate
@@ -58,6 +58,7 @@ __all__ = [
     "pair_problem",
     "fit_fmap",
     "refine_fmap",
+    "screen_starts",
     "constant_column",
     "require_x64",
 ]
@@ -84,12 +85,15 @@ class Shape:
             (m, 3, 3)) of the unit-area mesh, for the orientation term; None without it.
         samples: (s,) int32 farthest-point samples for fast ZoomOut, or None.
         cells: `Cells` of the dense path's coarse-to-fine point map, or None (exact search).
+        screen: (s',) int32 farthest-point samples on which ZoomOut's starts are screened
+            (``config.screens``), or None.
     """
 
     basis: Basis
     geom: FaceGeometry | None = None
     samples: jax.Array | None = None
     cells: Cells | None = None
+    screen: jax.Array | None = None
 
     @property
     def n(self) -> int:
@@ -105,7 +109,9 @@ class CandidateScores:
         orientation: (c,) orientation scores of the refined maps (> 0.5: swapped).
         defect: (c,) spectral defects of the refined maps.
         chosen: int scalar, the kept candidate.
-        C_12: (c, k_out, k_out) refined map of each candidate.
+        C_12: (c, k', k') refined map of each candidate: the screened maps (k' =
+            ``screen_k``) when ZoomOut starts from several maps (the weight candidates'
+            fits first, then the sign seeds), else the refined maps (k' = k_out).
     """
 
     orientation: jax.Array
@@ -123,8 +129,9 @@ class PairMatch:
         C_12: (k_out, k_out) refined map of the chosen candidate.
         p2p_21: (n2,) int point map, target vertex -> source vertex.
         C_fit: (k, k) the solver's map of the chosen candidate, before refinement
-            (differentiable in the weights).
-        info: `SolveInfo` of the chosen candidate's solve.
+            (differentiable in the weights); the given weights' map when a sign seed
+            was chosen.
+        info: `SolveInfo` of that solve.
         scores: `CandidateScores` of all candidates.
     """
 
@@ -145,7 +152,8 @@ def prepare_shape(
     """Host preparation of one shape: scale to unit area, eigenbasis of size
     ``config.k_basis`` (`jfmaps.basis.compute_basis`, cached in ``cache_dir``), face
     geometry when the fit has an orientation term, farthest-point samples for fast
-    ZoomOut; on the dense path (``config.basis.method_for(n)`` is "reduced") the reduced
+    ZoomOut and, when ZoomOut starts from several maps (``config.screens``), for its
+    screening; on the dense path (``config.basis.method_for(n)`` is "reduced") the reduced
     basis, the vertex cells of the coarse-to-fine point map, and samples drawn by
     `jfmaps.reduced.farthest_samples`.
 
@@ -185,16 +193,17 @@ def prepare_shape(
     geom = jax.device_put(compute_face_geometry(unit)) if config.fit.orient != "none" else None
     if samples is None:
         samples = config.zoomout_samples(mesh.n_vertices, mesh.n_vertices)
-    sub = cells = None
-    if samples and isinstance(config.refine, ZoomOut):
-        count = min(samples, mesh.n_vertices)
+
+    def draw(count):
+        count = min(count, mesh.n_vertices)
         if method == "reduced":
-            sub = jax.device_put(farthest_samples(unit.vertices, unit.area, count).astype("int32"))
-        else:
-            sub = farthest_point_sampling(jax.device_put(unit.vertices), count)
-    if method == "reduced":
-        cells = jax.device_put(vertex_cells(unit.vertices))
-    return Shape(basis=basis, geom=geom, samples=sub, cells=cells)
+            return jax.device_put(farthest_samples(unit.vertices, unit.area, count).astype("int32"))
+        return farthest_point_sampling(jax.device_put(unit.vertices), count)
+
+    sub = draw(samples) if samples and isinstance(config.refine, ZoomOut) else None
+    screen = draw(config.refine.screen_samples) if config.screens else None
+    cells = jax.device_put(vertex_cells(unit.vertices)) if method == "reduced" else None
+    return Shape(basis=basis, geom=geom, samples=sub, cells=cells, screen=screen)
 
 
 def pad_shape(shape: Shape, n_vertices: int, n_faces: int | None = None) -> Shape:
@@ -215,7 +224,8 @@ def pad_shape(shape: Shape, n_vertices: int, n_faces: int | None = None) -> Shap
             normals=jnp.pad(geom.normals, ((0, pad), (0, 0))),
             grad_bary=jnp.pad(geom.grad_bary, ((0, pad), (0, 0), (0, 0))),
         )
-    return Shape(basis=pad_basis(shape.basis, n_vertices), geom=geom, samples=shape.samples, cells=shape.cells)
+    return Shape(basis=pad_basis(shape.basis, n_vertices), geom=geom, samples=shape.samples, cells=shape.cells,
+                 screen=shape.screen)
 
 
 def constant_column(basis1: Basis, basis2: Basis) -> jax.Array:
@@ -346,6 +356,25 @@ def _candidate_weights(weights: FmapWeights, config: MatchConfig) -> tuple[jax.A
     return comm, orient
 
 
+def screen_starts(C_fit: jax.Array, basis1: Basis, basis2: Basis, config: MatchConfig,
+                  screen1: jax.Array, screen2: jax.Array) -> jax.Array:
+    """ZoomOut's starts, each refined by the fast ZoomOut on the screening samples up to
+    ``config.screen_size``: the fitted maps (c, k, k), then the sign seeds
+    (`jfmaps.refine.sign_seeds`, when ``config.refine.seeds``); (c + 2^(seeds-1), ks, ks)."""
+    z, ks = config.refine, config.screen_size
+    b1, b2 = truncate(basis1, ks), truncate(basis2, ks)
+
+    def zoom(C):
+        return zoomout_refine(C, b1, b2, k_final=ks, step=z.screen_step, adjoint=config.adjoint,
+                              nn_dtype=jnp.dtype(config.search), sub1=screen1, sub2=screen2)
+
+    starts = [jax.vmap(zoom)(C_fit)]
+    if z.seeds:
+        c0 = constant_column(basis1, basis2)[0]
+        starts.append(jax.vmap(zoom)(sign_seeds(c0, z.seeds)))
+    return jnp.concatenate(starts)
+
+
 @partial(jax.jit, static_argnames=("config",))
 def match_pair(
     shape1: Shape,
@@ -360,9 +389,12 @@ def match_pair(
     Steps: descriptors of ``config.descriptors`` (plus landmark kernels) from the first
     ``config.k_descr`` eigenpairs; the problem at size k; the exact solve at the weights
     and at each further ``(w_comm, w_orient)`` of ``config.extra_candidates`` (vmapped);
-    refinement of each; orientation score and spectral defect of each and the choice
-    (`jfmaps.select.select_candidate`); the point map of the chosen refined map (exact
-    search, or the coarse-to-fine search when both shapes carry cells).
+    refinement of each, or, when ZoomOut starts from several maps (``config.screens``:
+    the fits and the sign seeds), the screening of each (`screen_starts`); orientation
+    score and spectral defect of each and the choice (`jfmaps.select.select_candidate`);
+    after screening, the full ZoomOut of the chosen start from the (k, k) block of its
+    screened map; the point map (exact search, or the coarse-to-fine search when both
+    shapes carry cells).
 
     Args:
         shape1, shape2: `prepare_shape` outputs (padded or not; the fast ZoomOut runs when
@@ -408,12 +440,25 @@ def match_pair(
     def refine(C):
         return refine_fmap(C, b1, b2, config, sub1, sub2)
 
-    refined = refine(C_fit[0])[None] if stacked is None else jax.vmap(refine)(C_fit)
-    k = refined.shape[-1]
-    orient = jax.vmap(lambda C: orientation_score(C, problem.O1, problem.O2))(refined)
-    defect = jax.vmap(lambda C: spectral_defect(C, b1.evals[:k], b2.evals[:k]))(refined)
-    chosen = select_candidate(orient, defect) if stacked is not None else jnp.zeros((), jnp.int32)
-    C_12 = refined[chosen]
+    def scores(maps):
+        k = maps.shape[-1]
+        orient = jax.vmap(lambda C: orientation_score(C, problem.O1, problem.O2))(maps)
+        defect = jax.vmap(lambda C: spectral_defect(C, b1.evals[:k], b2.evals[:k]))(maps)
+        return orient, defect, select_candidate(orient, defect)
+
+    if config.screens:
+        # ZoomOut from many starts: screen each on samples, refine the chosen one in full
+        if shape1.screen is None or shape2.screen is None:
+            raise ValueError("the recipe screens ZoomOut's starts but a shape carries no screening samples; "
+                             "prepare both shapes with this recipe")
+        refined = screen_starts(C_fit, b1, b2, config, shape1.screen, shape2.screen)
+        orient, defect, chosen = scores(refined)
+        C_12 = refine(refined[chosen][: config.fit.k, : config.fit.k])
+        fit_index = jnp.where(chosen < C_fit.shape[0], chosen, 0)
+    else:
+        refined = jax.vmap(refine)(C_fit) if stacked is not None else refine(C_fit[0])[None]
+        orient, defect, chosen = scores(refined)
+        C_12, fit_index = refined[chosen], chosen
     if shape1.cells is None:
         p2p_21 = fmap_to_p2p(C_12, b1, b2, adjoint=config.adjoint, nn_dtype=jnp.dtype(config.search))
     else:
@@ -422,8 +467,8 @@ def match_pair(
     return PairMatch(
         C_12=C_12,
         p2p_21=p2p_21,
-        C_fit=C_fit[chosen],
-        info=jax.tree_util.tree_map(lambda x: x[chosen], info),
+        C_fit=C_fit[fit_index],
+        info=jax.tree_util.tree_map(lambda x: x[fit_index], info),
         scores=CandidateScores(orientation=orient, defect=defect, chosen=chosen, C_12=refined),
     )
 

@@ -37,9 +37,11 @@ class MatchResult:
             match_s (the device program, compilation included on a first call), total_s.
         config: the `MatchConfig` used.
         weights: the `FmapWeights` used.
-        selection: with several weight candidates, ``{"weights": [(w_comm, w_orient),
-            ...], "orientation": [...], "defect": [...], "chosen": i, "C_12": (c, k, k)}``
-            (the scores of `jfmaps.select` and the refined map of each candidate); None
+        selection: with several starts, ``{"starts": [...], "orientation": [...],
+            "defect": [...], "chosen": i, "C_12": (c, k', k')}``: each start's label (its
+            fit's weights ``"w_comm=.. w_orient=.."``, or ``"seed +-+-"``: the sign pattern
+            of eigenfunctions 2..K), the scores of `jfmaps.select`, the chosen index and
+            each start's refined (or screened) map (`jfmaps.pair.CandidateScores`); None
             with one.
     """
 
@@ -52,6 +54,19 @@ class MatchResult:
     config: MatchConfig
     weights: FmapWeights
     selection: dict | None = None
+
+
+def start_labels(config: MatchConfig, weights: FmapWeights) -> list[str]:
+    """A label per start of a match, in `jfmaps.pair.CandidateScores` order: the fits
+    (``"w_comm=1 w_orient=0.001"``), then the sign seeds (``"seed +-+-"``: the signs of
+    eigenfunctions 2..K, `jfmaps.refine.sign_seeds` order)."""
+    fits = [(float(np.asarray(weights.comm)), float(np.asarray(weights.orient)))] + list(config.extra_candidates)
+    labels = [f"w_comm={c:g} w_orient={o:g}" for c, o in fits]
+    if config.n_seeds:
+        k0 = config.refine.seeds
+        labels += ["seed " + "".join("-" if (b >> (k0 - 2 - j)) & 1 else "+" for j in range(k0 - 1))
+                   for b in range(config.n_seeds)]
+    return labels
 
 
 def check_landmarks(landmarks, n1: int, n2: int) -> np.ndarray | None:
@@ -157,10 +172,9 @@ def match(
         )
     _check_finite("the functional map", out.C_fit, out.C_12)
     selection = None
-    if config.extra_candidates:
-        cands = [(float(np.asarray(weights.comm)), float(np.asarray(weights.orient)))] + list(config.extra_candidates)
+    if config.extra_candidates or config.screens:
         sc = out.scores
-        selection = {"weights": [tuple(c) for c in cands], "orientation": np.asarray(sc.orientation).tolist(),
+        selection = {"starts": start_labels(config, weights), "orientation": np.asarray(sc.orientation).tolist(),
                      "defect": np.asarray(sc.defect).tolist(), "chosen": int(sc.chosen), "C_12": np.asarray(sc.C_12)}
     timings["total_s"] = time.perf_counter() - t_start
     return MatchResult(

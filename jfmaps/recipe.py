@@ -62,6 +62,8 @@ COMPRESS_MIN_DESCRIPTORS = 32  # the default compression of descriptor pairs sta
 # further (w_comm, w_orient) of the default recipe (solver "comm"); chosen on all bench
 # sets (README, "Defaults of jfmaps match and why")
 DEFAULT_CANDIDATES = ((0.1, 1e-3),)
+DEFAULT_SEEDS = 5  # ZoomOut's sign seeds (README, "Defaults of jfmaps match and why")
+SCREEN_K = 50  # default size up to which ZoomOut's starts are screened
 # the energy weights of the default recipe (meshes are scaled to unit area first)
 DEFAULT_WEIGHTS = FmapWeights(desc=1.0, lap=1e-3, comm=1.0, orient=1e-3)
 
@@ -201,16 +203,36 @@ class ZoomOut:
             (the fast variant; the final point map is still on all vertices), or None:
             all vertices when both meshes have at most `FULL_ZOOMOUT_MAX_VERTICES`, else
             `FAST_ZOOMOUT_SAMPLES` samples.
+        seeds: K: ZoomOut also starts from the ``2^(K-1)`` sign patterns of the first K
+            eigenfunctions (`jfmaps.refine.sign_seeds`), besides the fitted maps; 0: from
+            the fitted maps only.
+        screen_samples, screen_k, screen_step: with several starts (seeds, or several
+            weight candidates), each start is first refined by the fast ZoomOut on
+            ``screen_samples`` farthest-point samples up to ``screen_k`` in steps of
+            ``screen_step``, scored (`jfmaps.select`), and only the chosen one is refined
+            in full, from the leading (k, k) block of its screened map.
     """
 
     k_final: int = _field(100, "k_final", "ZoomOut's final basis size")
     step: int = _field(5, "zoomout_step", "ZoomOut's step")
     samples: int | None = _field(None, "zoomout_subsample", "ZoomOut samples per shape (0: all vertices; auto by size)")
+    seeds: int = _field(DEFAULT_SEEDS, "seeds", "also start ZoomOut from the 2^(K-1) sign patterns of the first K "
+                        "eigenfunctions (0: from the fitted maps only)")
+    screen_samples: int = _field(300, "screen_samples", "samples on which every start is refined and scored")
+    screen_k: int | None = _field(None, "screen_k", f"size up to which every start is refined before one is chosen "
+                                  f"(default {SCREEN_K}, within k < screen_k <= k_final)")
+    screen_step: int = _field(1, "screen_step", "step of the screening ZoomOut")
 
     def __post_init__(self):
-        _check_int(self, "k_final", "step")
-        if self.samples is not None:
-            _check_int(self, "samples", minimum=0)
+        _check_int(self, "k_final", "step", "screen_samples", "screen_step")
+        _check_int(self, "seeds", minimum=0)
+        for name in ("samples", "screen_k"):
+            if getattr(self, name) is not None:
+                _check_int(self, name, minimum=0 if name == "samples" else 1)
+        if self.seeds == 1:
+            raise ValueError("seeds must be 0 (none) or at least 2 (eigenfunctions whose signs are tried)")
+        if self.screen_k is not None and self.screen_k > self.k_final:
+            raise ValueError(f"screen_k ({self.screen_k}) must be at most k_final ({self.k_final})")
 
     def samples_for(self, n1: int, n2: int) -> int:
         """Samples per shape for meshes of n1, n2 vertices (0: all vertices)."""
@@ -253,10 +275,11 @@ class MatchConfig:
             ``"float32"`` (twice the speed on a CPU, same errors on the bench, near-ties
             may resolve differently) or ``"float64"``.
         adjoint: adjoint conversion to a point map.
-        candidates: further ``(w_comm, w_orient)`` pairs: the map is also fitted and
-            refined with each (one vmapped solve and refinement), and the candidate with
-            the best ground-truth-free scores is kept (`jfmaps.select`). ``()``: none;
-            None: `DEFAULT_CANDIDATES` for ``solver="comm"``, ``()`` for ``"std"``.
+        candidates: further ``(w_comm, w_orient)`` pairs: the map is also fitted with
+            each (one vmapped solve), every fit is refined (with ZoomOut: screened, with
+            the sign seeds, see `ZoomOut`), and the start with the best ground-truth-free
+            scores is kept (`jfmaps.select`). ``()``: none; None: `DEFAULT_CANDIDATES`
+            for ``solver="comm"``, ``()`` for ``"std"``.
 
     Example:
         >>> cfg = MatchConfig.from_flat(k=40, refine="icp", icp_iters=5)
@@ -281,6 +304,9 @@ class MatchConfig:
             raise ValueError(f"refine must be ZoomOut, ICP or NoRefine, got {self.refine!r}")
         if isinstance(self.refine, ZoomOut) and self.refine.k_final <= self.fit.k:
             raise ValueError(f"k_final ({self.refine.k_final}) must exceed k ({self.fit.k}) for ZoomOut")
+        if self.screens and not (self.refine.seeds < self.screen_size and self.fit.k < self.screen_size):
+            raise ValueError(f"need seeds < screen_k and k < screen_k (every start is refined past its size), got "
+                             f"seeds={self.refine.seeds}, k={self.fit.k}, screen_k={self.screen_size}")
         cands = self.candidates
         if cands is not None:
             ok = isinstance(cands, tuple) and all(
@@ -322,6 +348,26 @@ class MatchConfig:
         """ZoomOut samples per shape for a pair of n1, n2 vertices (0: all vertices, or no
         ZoomOut in the recipe); `ZoomOut.samples_for`."""
         return self.refine.samples_for(n1, n2) if isinstance(self.refine, ZoomOut) else 0
+
+    @property
+    def n_seeds(self) -> int:
+        """ZoomOut's sign seeds (`jfmaps.refine.sign_seeds`): ``2^(seeds-1)``, or 0."""
+        return 2 ** (self.refine.seeds - 1) if isinstance(self.refine, ZoomOut) and self.refine.seeds else 0
+
+    @property
+    def screen_size(self) -> int:
+        """Size up to which ZoomOut's starts are screened: ``refine.screen_k``, by default
+        `SCREEN_K` within ``k < screen_k <= k_final``."""
+        z = self.refine
+        if z.screen_k is not None:
+            return z.screen_k
+        return min(z.k_final, max(SCREEN_K, self.fit.k + 1))
+
+    @property
+    def screens(self) -> bool:
+        """True when ZoomOut starts from several maps (weight candidates or sign seeds),
+        which are screened on samples before one is refined in full."""
+        return isinstance(self.refine, ZoomOut) and 1 + len(self.extra_candidates) + self.n_seeds > 1
 
     @property
     def extra_candidates(self) -> tuple[tuple[float, float], ...]:

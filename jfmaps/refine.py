@@ -19,17 +19,37 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
+from jax.scipy.linalg import solve_triangular
 
 from .convert import fmap_to_p2p, p2p_to_fmap
 from .spectral import Basis
 
-__all__ = ["WIDTH_BUCKETS_BY_PAIRS", "icp_refine", "orthonormal_projection", "zoomout_refine"]
+__all__ = ["WIDTH_BUCKETS_BY_PAIRS", "icp_refine", "orthonormal_projection", "sign_seeds", "zoomout_refine"]
 
 # Default number of widths of ZoomOut's searches by n1 * n2 (first row that applies):
 # each width compiles its own search (~0.1-0.15 s), which pays off from about 4k x 4k
 # vertices (measured on FAUST 5k: 2 widths cost 0.14 s more compilation and save 0.15 s
 # per run; the 28k cat took 14.2-16.5 s with 4 widths, 17.1 s before, in separate runs)
 WIDTH_BUCKETS_BY_PAIRS = ((10_000 * 10_000, 4), (4_000 * 4_000, 2), (0, 1))
+
+
+def sign_seeds(c0: jax.Array, k0: int) -> jax.Array:
+    """Starting maps for ZoomOut that need no descriptor: the ``2^(k0-1)`` diagonal maps
+    ``diag(c0, +-1, ..., +-1)`` (k0, k0), one per sign pattern of eigenfunctions 2..k0.
+
+    A near-isometry maps each of the first, well separated eigenfunctions to plus or
+    minus its counterpart, so one of the patterns starts ZoomOut (Melzi et al. 2019, which
+    starts from such small maps) in the basin of the right map; `jfmaps.select` then
+    tells them apart. ``c0`` is ``C_12[0, 0]`` of any point map (`jfmaps.pair.constant_column`:
+    the sign of the constant eigenvectors).
+
+    Returns:
+        (2^(k0-1), k0, k0) maps, pattern b's sign of eigenfunction j + 1 being ``-1`` when
+        bit ``k0 - 2 - j`` of b is set (``itertools.product`` order, ``+1`` first).
+    """
+    bits = (jnp.arange(2 ** (k0 - 1))[:, None] >> jnp.arange(k0 - 2, -1, -1)[None, :]) & 1
+    signs = jnp.concatenate([jnp.full((bits.shape[0], 1), c0), 1.0 - 2.0 * bits.astype(c0.dtype)], axis=1)
+    return jax.vmap(jnp.diag)(signs)
 
 
 def orthonormal_projection(C: jax.Array) -> jax.Array:
@@ -176,11 +196,15 @@ def zoomout_refine(
     C = jnp.zeros((k_final, k_final), C_12.dtype).at[:k0, :k0].set(C_12)
     if sub1 is not None:
         # the fast variant: the subsampled rows with unit weights (zero on padded
-        # vertices, which keep zero mass), maps by least squares
+        # vertices, which keep zero mass), maps by least squares through one QR of the
+        # target's sampled rows: their leading k columns are Q[:, :k] R[:k, :k], so the fit
+        # at size k is inv(R)[:k, :k] Q[:, :k]^T (pulled rows), matrix products only
         basis1, basis2 = (
             Basis(evecs=b.evecs[sub], evals=b.evals, mass=(b.mass[sub] > 0).astype(b.evecs.dtype))
             for b, sub in ((basis1, sub1), (basis2, sub2))
         )
+        Q, R = jnp.linalg.qr(basis2.evecs[:, :k_final])
+        R_inv = solve_triangular(R, jnp.eye(k_final, dtype=R.dtype), lower=False)
 
     if width_buckets is None:
         pairs = basis1.evecs.shape[0] * basis2.evecs.shape[0]
@@ -206,9 +230,8 @@ def zoomout_refine(
         if sub1 is None:
             return p2p_to_fmap(p2p_21, b1, b2, k1=k_final, k2=k_final)
         # least squares on the samples: C = argmin ||Phi2_sub C - Phi1_sub[p2p]|| on the
-        # active block (identity rows keep the inactive part at zero)
-        a2, a1 = b2.evecs, b1.evecs[p2p_21]
-        inactive = (jnp.arange(k_final) >= k_next).astype(a2.dtype)
-        return jnp.linalg.solve(a2.T @ a2 + jnp.diag(inactive), a2.T @ a1)
+        # active (k_next, k_next) block, zero elsewhere (inv(R) is upper triangular)
+        active = (jnp.arange(k_final) < k_next).astype(Q.dtype)
+        return R_inv @ (active[:, None] * (Q.T @ b1.evecs[p2p_21]))
 
     return jax.lax.fori_loop(0, n_iter, body, C)

@@ -10,10 +10,13 @@ Two scores, both measured on a refined map:
   left-right swap: an intrinsic symmetry of the shape reverses orientation, which no
   isometry-based energy (Laplacian commutativity, bijectivity) can see.
 - `spectral_defect`: how far a refined map (ZoomOut's output is the functional map of
-  its last point map) is from a functional map of an isometry: ``||C^T C - I||^2`` (area preservation, the bijectivity
-  term of ZoomOut's energy) plus the Laplacian commutativity ``||Lambda2 C - C Lambda1||^2``
-  relative to ``||Lambda||^2``, both per basis function. A map stuck in a wrong basin
-  (a limb sent to another, a twisted torso) folds and stretches, and scores high.
+  its last point map) is from a functional map of an isometry: ``||C^T C - I||^2`` (area
+  preservation, the bijectivity term of ZoomOut's energy) plus the commutativity with
+  ``log(1 + Laplacian)``, ``sum_ij C_ij^2 (log(1 + mu_i) - log(1 + lambda_j))^2``, both per
+  basis function. A map stuck in a wrong basin (a limb sent to another, a twisted torso)
+  folds and stretches, and scores high. The logarithm weighs every band alike: with the
+  raw eigenvalues the highest frequencies outweigh the rest, and wrong basins that are
+  smooth there won on anisotropic and non-isometric pairs (bench/RESULTS.md, issue 13).
 
 `select_candidate` keeps the candidate with the smallest defect among those the
 orientation score calls preserving (all candidates when none is).
@@ -64,12 +67,13 @@ def spectral_defect(C_12: jax.Array, evals1: jax.Array, evals2: jax.Array) -> ja
         evals1, evals2: (k,) eigenvalues of the unit-area shapes.
 
     Returns:
-        Scalar ``||C^T C - I||^2 / k + ||Lambda2 C - C Lambda1||^2 / ||Lambda2||^2``.
+        Scalar ``(||C^T C - I||^2 + sum_ij C_ij^2 (log(1 + mu_i) - log(1 + lambda_j))^2) / k``
+        (mu: evals2, lambda: evals1).
     """
     k = C_12.shape[1]
-    ortho = jnp.sum((C_12.T @ C_12 - jnp.eye(k, dtype=C_12.dtype)) ** 2) / k
-    comm = jnp.sum((evals2[:, None] * C_12 - C_12 * evals1[None, :]) ** 2) / jnp.sum(evals2**2)
-    return ortho + comm
+    ortho = jnp.sum((C_12.T @ C_12 - jnp.eye(k, dtype=C_12.dtype)) ** 2)
+    comm = jnp.sum(C_12**2 * (jnp.log1p(evals2)[:, None] - jnp.log1p(evals1)[None, :]) ** 2)
+    return (ortho + comm) / k
 
 
 @jax.jit

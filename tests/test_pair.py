@@ -47,7 +47,8 @@ def test_match_is_prepare_plus_match_pair(sample_pair, pad_shapes):
     out = match_pair(*pad_shapes, PAD_CFG, DEFAULT_WEIGHTS)
     np.testing.assert_array_equal(res.p2p_21, np.asarray(out.p2p_21))
     np.testing.assert_allclose(res.C_12, np.asarray(out.C_12), atol=1e-12)
-    assert res.C_12.shape == (30, 30) and out.C_fit.shape == (16, 16) and out.scores.C_12.shape == (2, 30, 30)
+    assert res.C_12.shape == (30, 30) and out.C_fit.shape == (16, 16)
+    assert out.scores.C_12.shape == (2 + 16, 30, 30)  # two fits and 16 sign seeds, screened up to k_final
 
 
 def test_grad_through_match_pair_matches_finite_differences(grad_shapes):
@@ -156,3 +157,34 @@ def test_flat_names_round_trip_and_generate_the_cli_flags():
     help_text = build_parser()._subparsers._group_actions[0].choices["match"].format_help()
     for name in FLAT_NAMES:
         assert "--" + name.replace("_", "-") in help_text
+
+
+def test_screening_keeps_the_best_start_and_refines_it_in_full(sample_pair):
+    """ZoomOut from many starts: the screened maps are the fast ZoomOut of each start (the
+    fits, then the sign seeds), the selection is `select_candidate` on their scores, and
+    the returned map is the full ZoomOut from the chosen screened map's (k, k) block."""
+    from jfmaps.pair import constant_column, fit_fmap, pair_problem, refine_fmap, screen_starts
+    from jfmaps.refine import zoomout_refine
+    from jfmaps.select import orientation_score, select_candidate, spectral_defect
+    from jfmaps.spectral import truncate
+
+    cfg = PAD_CFG.replace(seeds=3, screen_samples=150, screen_k=24, candidates=((0.1, 1e-3),))
+    s1, s2 = (prepare_shape(m, cfg, samples=400) for m in (sample_pair.mesh1, sample_pair.mesh2))
+    assert s1.screen.shape == (150,) and cfg.screens and cfg.n_seeds == 4
+    out = match_pair(s1, s2, cfg)
+    problem = pair_problem(s1, s2, cfg)
+    fits = jnp.stack([fit_fmap(problem, FmapWeights(comm=wc, orient=wo), cfg.fit)[0] for wc, wo in ((1.0, 1e-3), (0.1, 1e-3))])
+    screened = screen_starts(fits, s1.basis, s2.basis, cfg, s1.screen, s2.screen)
+    assert screened.shape == (2 + 4, 24, 24)
+    np.testing.assert_allclose(out.scores.C_12, screened, atol=1e-9)
+    b1, b2 = truncate(s1.basis, 24), truncate(s2.basis, 24)
+    seed = jnp.diag(jnp.asarray([constant_column(s1.basis, s2.basis)[0], 1.0, -1.0]))  # pattern 1: "+-"
+    np.testing.assert_allclose(screened[3], zoomout_refine(seed, b1, b2, k_final=24, step=1, nn_dtype=jnp.float32,
+                                                           sub1=s1.screen, sub2=s2.screen), atol=1e-9)
+    orient = [float(orientation_score(C, problem.O1, problem.O2)) for C in screened]
+    defect = [float(spectral_defect(C, b1.evals, b2.evals)) for C in screened]
+    chosen = int(select_candidate(jnp.asarray(orient), jnp.asarray(defect)))
+    assert int(out.scores.chosen) == chosen
+    np.testing.assert_allclose(out.C_12, refine_fmap(screened[chosen][:16, :16], s1.basis, s2.basis, cfg, s1.samples,
+                                                     s2.samples), atol=1e-9)
+    np.testing.assert_allclose(out.C_fit, fits[chosen if chosen < 2 else 0], atol=1e-9)

@@ -153,9 +153,9 @@ def test_weight_candidates_equal_their_single_runs(sample_pair):
     cands = ((0.1, 1e-2),)
     res = match(m1, m2, refine="none", candidates=cands)
     sel = res.selection
-    assert sel["weights"] == [(1.0, 1e-3), (0.1, 1e-2)] and sel["C_12"].shape == (2, 30, 30)
-    assert len(sel["orientation"]) == len(sel["defect"]) == 2
-    for i, (wc, wo) in enumerate(sel["weights"]):
+    assert sel["starts"] == ["w_comm=1 w_orient=0.001", "w_comm=0.1 w_orient=0.01"]
+    assert sel["C_12"].shape == (2, 30, 30) and len(sel["orientation"]) == len(sel["defect"]) == 2
+    for i, (wc, wo) in enumerate([(1.0, 1e-3), (0.1, 1e-2)]):
         single = match(m1, m2, refine="none", candidates=(), w_comm=wc, w_orient=wo)
         np.testing.assert_allclose(sel["C_12"][i], single.C_12, atol=1e-8)
     np.testing.assert_allclose(res.C_12, sel["C_12"][sel["chosen"]])

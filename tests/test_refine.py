@@ -128,3 +128,13 @@ def test_subsampled_zoomout_close_to_full(sample_pair, sample_bases):
     e_fast = geodesic_errors(sample_pair.mesh1, fmap_to_p2p(fast, b1, b2), gt).mean
     e_init = geodesic_errors(sample_pair.mesh1, fmap_to_p2p(C0, truncate(b1, 15), truncate(b2, 15)), gt).mean
     assert e_fast < e_init and e_fast < 1.5 * e_full + 0.005
+
+
+def test_sign_seeds_enumerate_the_sign_patterns():
+    import itertools
+
+    from jfmaps.refine import sign_seeds
+
+    seeds = np.asarray(sign_seeds(jnp.asarray(-1.0), 4))
+    expected = [np.diag((-1.0,) + s) for s in itertools.product([1.0, -1.0], repeat=3)]
+    np.testing.assert_array_equal(seeds, np.array(expected))
