@@ -25,12 +25,13 @@ import jax.numpy as jnp
 
 from .spectral import Basis
 
-__all__ = ["nn_search", "fmap_to_p2p", "fmap_to_p2p_cells", "p2p_to_fmap", "Cells", "NN_BLOCK_ELEMS"]
+__all__ = ["nn_search", "fmap_to_p2p", "fmap_to_p2p_cells", "p2p_to_fmap", "Cells", "NN_BLOCK_ELEMS", "SEARCH_CELLS"]
 
 NN_BLOCK_ELEMS = 1 << 23  # 8M distances per block: 32 MiB in float32, 64 MiB in float64
 
 
 _ARGMIN_BLOCK = 128  # columns per block of the two-level argmin
+SEARCH_CELLS = 8  # source cells searched per target cell by `fmap_to_p2p_cells` (bench/RESULTS.md, "Dense meshes")
 
 
 @partial(jax.jit, static_argnames=("chunk",))
@@ -160,10 +161,23 @@ def _search_candidates(query, db, db_valid, cand):
     return jax.lax.map(one, (query, cand)).reshape(n_blocks * per, q)[:G]
 
 
-@partial(jax.jit, static_argnames=("adjoint", "nn_dtype"))
+def _first_unique(ids: jax.Array, size: int) -> jax.Array:
+    """The first ``size`` distinct entries of each row of ``ids`` (G, r) int >= 0, in order
+    of first occurrence, padded with -1 where a row has fewer: (G, size)."""
+    r = ids.shape[1]
+    order = jnp.argsort(ids, axis=1, stable=True)
+    ranked = jnp.take_along_axis(ids, order, axis=1)
+    first = jnp.concatenate([jnp.ones_like(ranked[:, :1], bool), ranked[:, 1:] != ranked[:, :-1]], axis=1)
+    keep = jnp.zeros_like(first).at[jnp.arange(ids.shape[0])[:, None], order].set(first)
+    pos = jnp.arange(r)
+    picked = jnp.argsort(jnp.where(keep, pos, r + pos), axis=1)[:, :size]
+    return jnp.where(jnp.take_along_axis(keep, picked, axis=1), jnp.take_along_axis(ids, picked, axis=1), -1)
+
+
+@partial(jax.jit, static_argnames=("adjoint", "nn_dtype", "n_cells"))
 def fmap_to_p2p_cells(
     C_12: jax.Array, basis1: Basis, basis2: Basis, cells1: Cells, cells2: Cells, *,
-    adjoint: bool = False, nn_dtype=None,
+    adjoint: bool = False, nn_dtype=None, n_cells: int = SEARCH_CELLS,
 ) -> jax.Array:
     """Point map p2p_21 (n2,) from C_12 (k2, k1) by the coarse-to-fine search (module doc).
 
@@ -172,11 +186,14 @@ def fmap_to_p2p_cells(
     source cell centres; (2) each match is refined among the vertices of the K source
     cells around it; (3) every vertex of the target cell is searched among the vertices
     of the K source cells around each of the R images (R K cells: a cell that straddles
-    two parts of the surface, or one stray image, still finds its part). The result equals
+    two parts of the surface, or one stray image, still finds its part), duplicates
+    removed and at most ``n_cells`` of them kept, nearest first (the images' own cells,
+    then their first neighbours, ...; the R images mostly fall in a few cells: on the
+    446k-vertex cat, 8.4 distinct cells of the 32 on average). The result equals
     `fmap_to_p2p` wherever the exact nearest neighbour lies in these candidates (always
     when they cover every source cell); the mismatch rate and its effect on the error on
     real pairs are in bench/RESULTS.md ("Dense meshes"). Cost: about
-    ``(R L2 L1 + R L2 K c1 + n2 R K c1) k`` flops for L cells of c vertices.
+    ``(R L2 L1 + R L2 K c1 + n2 n_cells c1) k`` flops for L cells of c vertices.
 
     Args:
         C_12: (k2, k1) map.
@@ -184,6 +201,8 @@ def fmap_to_p2p_cells(
         cells1, cells2: `Cells` of shape 1 (source) and shape 2 (target).
         adjoint: use the adjoint embedding (see `fmap_to_p2p`).
         nn_dtype: dtype of the distance computations (e.g. float32); default: the inputs'.
+        n_cells: the most source cells searched per target cell (static, >= 1; R K or
+            more: all of them).
 
     Returns:
         p2p_21 (n2,) int32, vertex indices on shape 1 (0 on padded target vertices, which
@@ -198,7 +217,8 @@ def fmap_to_p2p_cells(
     if nn_dtype is not None:
         emb1, emb2 = emb1.astype(nn_dtype), emb2.astype(nn_dtype)
     valid1 = basis1.mass > 0
-    m1 = cells1.members
+    # a last, empty cell for the slots of rows with fewer than n_cells distinct cells
+    m1 = jnp.concatenate([cells1.members, jnp.full_like(cells1.members[:1], -1)])
     L2 = cells2.members.shape[0]
 
     def around(cells):  # (G, ...) source cells -> (G, ... * K * c1) candidate vertices
@@ -211,8 +231,11 @@ def fmap_to_p2p_cells(
     cand = around(coarse)
     pos = _search_candidates(emb2[reps][:, None, :], emb1, valid1, cand)[:, 0]
     image_cell = cells1.cell_of[jnp.take_along_axis(cand, pos[:, None], axis=1)[:, 0]].reshape(L2, -1)
-    # (3) every target vertex among the cells around its cell's R images
-    cand = around(image_cell)
+    # (3) every target vertex among the distinct cells around its cell's R images, the
+    # images' own cells first (neighbour rank-major order)
+    near = cells1.neighbours[image_cell].transpose(0, 2, 1).reshape(L2, -1)  # (L2, K R)
+    near = _first_unique(near, min(n_cells, near.shape[1]))
+    cand = m1[jnp.where(near >= 0, near, m1.shape[0] - 1)].reshape(L2, -1)
     q_idx = cells2.members
     queries = emb2[jnp.maximum(q_idx, 0)]
     pos = _search_candidates(queries, emb1, valid1, cand)  # (L2, c2)

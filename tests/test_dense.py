@@ -116,13 +116,24 @@ def pair_maps(sample_pair, sample_bases):
 
 @pytest.mark.parametrize("adjoint", [False, True])
 def test_cells_search_equals_exact_when_the_candidates_cover_the_shape(sample_pair, pair_maps, adjoint):
-    """With K = L every source vertex is a candidate: the search is exact by construction."""
+    """With K = L and no cap on the cells searched every source vertex is a candidate: the
+    search is exact by construction; with the default cap it is not."""
     b1, b2, C = pair_maps
-    c1 = vertex_cells(sample_pair.mesh1.vertices, cell_size=256, n_neighbours=10**6)
-    c2 = vertex_cells(sample_pair.mesh2.vertices, cell_size=256)
-    exact = fmap_to_p2p(C, b1, b2, adjoint=adjoint)
-    cells = fmap_to_p2p_cells(C, b1, b2, jax.device_put(c1), jax.device_put(c2), adjoint=adjoint)
-    np.testing.assert_array_equal(np.asarray(cells), np.asarray(exact))
+    c1 = jax.device_put(vertex_cells(sample_pair.mesh1.vertices, cell_size=256, n_neighbours=10**6))
+    c2 = jax.device_put(vertex_cells(sample_pair.mesh2.vertices, cell_size=256))
+    exact = np.asarray(fmap_to_p2p(C, b1, b2, adjoint=adjoint))
+    cells = fmap_to_p2p_cells(C, b1, b2, c1, c2, adjoint=adjoint, n_cells=10**6)
+    np.testing.assert_array_equal(np.asarray(cells), exact)
+    capped = np.asarray(fmap_to_p2p_cells(C, b1, b2, c1, c2, adjoint=adjoint, n_cells=1))
+    assert np.mean(capped != exact) > 0.01  # one cell: the first representative's image cell only
+
+
+def test_first_unique_keeps_the_order_of_first_occurrence():
+    from jfmaps.convert import _first_unique
+
+    ids = jnp.array([[3, 1, 3, 2, 1], [0, 0, 0, 0, 0], [4, 3, 2, 1, 0]])
+    np.testing.assert_array_equal(_first_unique(ids, 3), [[3, 1, 2], [0, -1, -1], [4, 3, 2]])
+    np.testing.assert_array_equal(_first_unique(ids, 5)[0], [3, 1, 2, -1, -1])
 
 
 def test_cells_search_with_the_default_cells_is_close_to_exact(sample_pair, pair_maps):
@@ -155,3 +166,33 @@ def test_match_on_the_dense_path(sample_pair):
     assert auto.config.basis.method == "exact"  # 4344 vertices: below the switch
     shape = prepare_shape(normalize_mesh(sample_pair.mesh1), MatchConfig.from_flat(basis="reduced"))
     assert shape.cells is not None and shape.samples is None  # the wolf is below the fast-ZoomOut size
+
+
+@pytest.mark.parametrize("compressed", [False, True])
+def test_row_blocked_operators_equal_the_descriptor_chunked_ones(sample_pair, sample_bases, monkeypatch, compressed):
+    """Dense meshes build the operators in blocks of rows, all descriptors at once; the
+    same operators as the per-descriptor build (here forced on the 4,344-vertex wolf,
+    blocks of a few hundred rows, so several blocks and a padded last one)."""
+    import jfmaps.fmap.operators as ops
+    from jfmaps import compute_descriptors
+    from jfmaps.fmap import compress_descriptor_pairs, multiplication_operators, orientation_operators
+    from jfmaps.geometry import compute_face_geometry
+    from jfmaps.spectral import truncate
+
+    b1, b2 = (truncate(jax.device_put(b), 20) for b in sample_bases)
+    geom = jax.device_put(compute_face_geometry(normalize_mesh(sample_pair.mesh1, center=False)))
+    f = compute_descriptors(b1, "wks", 10)
+    n_active = None
+    if compressed:
+        f, _, n_active = compress_descriptor_pairs(f, b1.mass, compute_descriptors(b2, "wks", 10), b2.mass,
+                                                   rtol=1e-3)
+        assert 0 < int(n_active) < 9  # some chunks of OP_CHUNK slots are zero
+    X, O = multiplication_operators(b1, f, n_active), orientation_operators(geom, b1, f, n_active=n_active)
+    monkeypatch.setattr(ops, "BLOCKED_MIN_VERTICES", 0)
+    monkeypatch.setattr(ops, "_BLOCK_ELEMENTS", 37 * 10 * 20)  # blocks of 37 rows
+    Xb, Ob = multiplication_operators(b1, f, n_active), orientation_operators(geom, b1, f, n_active=n_active)
+    np.testing.assert_allclose(Xb, X, rtol=0, atol=1e-12 * float(jnp.abs(X).max()))
+    np.testing.assert_allclose(Ob, O, rtol=0, atol=1e-12 * float(jnp.abs(O).max()))
+    assert float(jnp.abs(O).max()) > 0
+    Or = orientation_operators(geom, b1, f, reversing=True, n_active=n_active)
+    np.testing.assert_array_equal(Or, -Ob)

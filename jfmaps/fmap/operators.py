@@ -24,6 +24,7 @@ the largest). The operator builders then skip the negligible ones in chunks of
 from __future__ import annotations
 
 import dataclasses
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -33,6 +34,7 @@ from ..spectral import Basis
 __all__ = [
     "COMPRESS_RTOL",
     "OP_CHUNK",
+    "BLOCKED_MIN_VERTICES",
     "FaceGeometry",
     "compress_descriptor_pairs",
     "multiplication_operators",
@@ -42,6 +44,10 @@ __all__ = [
 OP_CHUNK = 4  # operators built and applied together; chunks past the numerical rank are skipped
 # (4 rather than 8: 15-23% faster fits with 20 WKS at k = 50 / 100 in float32, measured A/B)
 _CHUNK_ELEMENTS = 1 << 22  # cap on the (n, chunk, k) intermediate of one chunk (32 MiB in float64)
+# meshes with more vertices build their operators in blocks of rows (`_row_blocked`): the
+# default recipe's maps on smaller meshes are those of the chunk-of-descriptors build
+BLOCKED_MIN_VERTICES = 60_000
+_BLOCK_ELEMENTS = 1 << 24  # cap on a row block's (rows, p, k) products (128 MiB in float64)
 # relative eigenvalue of the pairs' Gram matrix below which a combination is dropped:
 # measured on the FAUST 5k pair tr_reg_080 -> 085 (20 and 100 WKS, k = 50 and 100), the
 # minimum energy then moves by < 1e-15 (float64) / < 2e-8 (float32) relative
@@ -130,6 +136,26 @@ def _chunked_operators(build, f: jax.Array, k: int, n_active: jax.Array | None, 
     return ops.reshape(n_chunks * chunk, k, k)[:p]
 
 
+def _row_blocked(block_ops, rows: tuple, p: int, k: int, n_active: jax.Array | None) -> jax.Array:
+    """``sum_b block_ops(rows_b)`` (p, k, k) over blocks of the leading axis of the arrays
+    ``rows`` (zero-padded), each block small enough for its (block, p, k) products to fit
+    `_BLOCK_ELEMENTS`; slots in chunks of `OP_CHUNK` that start at or after ``n_active``
+    are zeroed, as `_chunked_operators` leaves them.
+
+    The dense meshes' build: all descriptors at once, one large GEMM per block, instead of
+    a pass over all rows per descriptor (at 446k vertices that pass re-read the (faces, 3,
+    k) gradients 20 times; 15 s of the orientation operators of one shape)."""
+    n = rows[0].shape[0]
+    per = max(1, _BLOCK_ELEMENTS // (p * k))
+    n_blocks = -(-n // per)
+    blocks = tuple(jnp.pad(x, [(0, n_blocks * per - n)] + [(0, 0)] * (x.ndim - 1)).reshape(n_blocks, per, *x.shape[1:])
+                   for x in rows)
+    ops = jax.lax.map(lambda b: block_ops(*b), blocks).sum(axis=0)
+    if n_active is None:
+        return ops
+    return jnp.where((jnp.arange(p) // OP_CHUNK * OP_CHUNK < n_active)[:, None, None], ops, 0.0)
+
+
 def multiplication_operators(basis: Basis, f: jax.Array, n_active: jax.Array | None = None) -> jax.Array:
     """Operators ``X_p = Phi^T Diag(A f_p) Phi`` for each column of f, (p, k, k).
 
@@ -145,12 +171,14 @@ def multiplication_operators(basis: Basis, f: jax.Array, n_active: jax.Array | N
     n, k = basis.evecs.shape
     weighted = basis.mass[:, None] * f  # (n, p)
 
-    def build(w):  # (n, c) -> (c, k, k)
-        c = w.shape[1]
-        prod = basis.evecs.T @ (w[:, :, None] * basis.evecs[:, None, :]).reshape(n, c * k)
+    def build(phi, w):  # (b, k), (b, c) -> (c, k, k)
+        b, c = w.shape
+        prod = phi.T @ (w[:, :, None] * phi[:, None, :]).reshape(b, c * k)
         return prod.reshape(k, c, k).transpose(1, 0, 2)
 
-    return _chunked_operators(build, weighted, k, n_active, rows=n)
+    if n > BLOCKED_MIN_VERTICES:
+        return _row_blocked(build, (basis.evecs, weighted), f.shape[1], k, n_active)
+    return _chunked_operators(partial(build, basis.evecs), weighted, k, n_active, rows=n)
 
 
 def orientation_operators(
@@ -172,6 +200,11 @@ def orientation_operators(
         n_active: optional count from `compress_descriptor_pairs` (as in
             `multiplication_operators`).
     """
+    n, k = basis.evecs.shape
+    if n > BLOCKED_MIN_VERTICES:
+        ops = _row_blocked(partial(_orientation_block, basis.evecs, f), (geom.faces, geom.areas, geom.normals,
+                           geom.grad_bary), f.shape[1], k, n_active)
+        return -ops if reversing else ops
     corners = basis.evecs[geom.faces]  # (m, 3, k)
     grad_phi = jnp.einsum("mcd,mck->mdk", geom.grad_bary, corners)  # (m, 3, k)
     phi_face = jnp.mean(corners, axis=1) * geom.areas[:, None]  # (m, k), area-weighted
@@ -182,6 +215,20 @@ def orientation_operators(
         s = jnp.einsum("md,mdk->mk", rot, grad_phi)  # (m, k)
         return phi_face.T @ s
 
-    k = basis.evecs.shape[1]
     ops = _chunked_operators(jax.vmap(one, in_axes=1), f, k, n_active, rows=geom.faces.shape[0])
     return -ops if reversing else ops
+
+
+def _orientation_block(evecs, f, faces, areas, normals, grad_bary):
+    """A block of b faces' share of all orientation operators, (p, k, k), with the
+    descriptors f (n, p) at once: ``<n x grad f_p, grad phi_j> = <grad f_p, grad phi_j x
+    n>``, so ``O_p = phi_face^T S_p`` with ``S[:, p, j] = sum_d grad f_p[:, d] (grad phi_j
+    x n)[:, d]``, (b, p, k), and one GEMM (k, b) x (b, p k)."""
+    corners = evecs[faces]  # (b, 3, k)
+    grad_phi = jnp.sum(grad_bary[:, :, :, None] * corners[:, :, None, :], axis=1)  # (b, 3, k)
+    turned = jnp.cross(grad_phi, normals[:, :, None], axis=1)  # (b, 3, k): grad phi_j x n
+    grad_f = jnp.sum(grad_bary[:, :, :, None] * f[faces][:, :, None, :], axis=1)  # (b, 3, p)
+    S = jnp.sum(grad_f[:, :, :, None] * turned[:, :, None, :], axis=1)  # (b, p, k)
+    phi_face = jnp.mean(corners, axis=1) * areas[:, None]  # (b, k), area-weighted
+    b, p, k = S.shape
+    return (phi_face.T @ S.reshape(b, p * k)).reshape(k, p, k).transpose(1, 0, 2)
