@@ -6,6 +6,7 @@ Usage:
     python bench/bench_dense.py --part scale [--levels 0 1 2] [--paths exact reduced]
     python bench/bench_dense.py --part basis [--levels 0 1]
     python bench/bench_dense.py --part search [--levels 0 1]
+    python bench/bench_dense.py --part stages [--levels 0 1 2]
 
 ``scale``: `bench_scale.run_level` with ``--basis exact`` / ``--basis reduced``: a fresh
 process per run with empty caches (compilation included), stage times from ``--json``,
@@ -20,12 +21,18 @@ principal angles between the first j exact and reduced eigenvectors, and the sma
 `jfmaps.convert.nn_search` (via `fmap_to_p2p`) against the coarse-to-fine
 `fmap_to_p2p_cells`: time (second call, compiled), the fraction of target vertices where
 they differ, and the mean error of both.
+``stages``: the dense path in this process, stage by stage (wall and process CPU time):
+loading both meshes, `prepare_shape` of both, the compilation of `match_pair` and the
+size of its device buffers (XLA's memory analysis: arguments and temporaries), one run
+of the compiled program, and the process's peak RSS so far (levels in ascending order).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
+import resource
 import tempfile
 import time
 from pathlib import Path
@@ -39,6 +46,8 @@ import jax.numpy as jnp
 
 from jfmaps import Correspondence, compute_basis, geodesic_errors, load_mesh, match, normalize_mesh
 from jfmaps.convert import fmap_to_p2p, fmap_to_p2p_cells
+from jfmaps.pair import DEFAULT_WEIGHTS, match_pair, prepare_shape
+from jfmaps.recipe import MatchConfig
 from jfmaps.reduced import vertex_cells
 
 
@@ -109,9 +118,44 @@ def part_search(root, levels, tmp):
               f"{os.getloadavg()[0]:.1f} |", flush=True)
 
 
+def part_stages(root, levels, tmp):
+    def clock():
+        return time.perf_counter(), time.process_time()
+
+    def since(start):
+        (w0, c0), (w1, c1) = start, clock()
+        return f"{w1 - w0:.1f} / {c1 - c0:.1f}"
+
+    print("| vertices | load s | prepare s | compile s | device program s | device buffers GB (args + temp) "
+          "| peak RSS GB | load avg |")
+    print("|---|---|---|---|---|---|---|---|")
+    print("(times: wall / CPU)")
+    for level in levels:
+        start = clock()
+        m1, m2 = (load_mesh(p) for p in level_files(root, level, tmp))
+        load = since(start)
+        config = MatchConfig()
+        config = dataclasses.replace(config, basis=dataclasses.replace(config.basis, method="reduced"))
+        samples = config.zoomout_samples(m1.n_vertices, m2.n_vertices)
+        start = clock()
+        s1, s2 = (prepare_shape(m, config, samples=samples) for m in (m1, m2))
+        prepare = since(start)
+        start = clock()
+        compiled = match_pair.lower(s1, s2, config, DEFAULT_WEIGHTS).compile()
+        mem = compiled.memory_analysis()
+        comp = since(start)
+        start = clock()
+        jax.block_until_ready(compiled(s1, s2, DEFAULT_WEIGHTS))
+        run = since(start)
+        peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+        print(f"| {m1.n_vertices:,} | {load} | {prepare} | {comp} | {run} | "
+              f"{mem.argument_size_in_bytes / 2**30:.2f} + {mem.temp_size_in_bytes / 2**30:.2f} | {peak:.2f} | "
+              f"{os.getloadavg()[0]:.1f} |", flush=True)
+
+
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--part", choices=("scale", "basis", "search"), required=True)
+    ap.add_argument("--part", choices=("scale", "basis", "search", "stages"), required=True)
     ap.add_argument("--levels", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--paths", nargs="+", choices=("exact", "reduced"), default=["exact", "reduced"])
     ap.add_argument("--tmp", help="folder for the subdivided meshes (kept between runs); default: a temporary one")
@@ -125,8 +169,10 @@ def main():
             part_scale(root, args.levels, args.paths, tmp)
         elif args.part == "basis":
             part_basis(root, args.levels, tmp)
-        else:
+        elif args.part == "search":
             part_search(root, args.levels, tmp)
+        else:
+            part_stages(root, args.levels, tmp)
 
 
 if __name__ == "__main__":
