@@ -164,10 +164,16 @@ def reduced_eigsh(W: sp.spmatrix, A: np.ndarray, U: sp.spmatrix, k: int, sigma: 
     if m <= _DENSE_MAX_M or k >= m - 1:
         evals, x = scipy.linalg.eigh(Wr.toarray(), Ar.toarray(), subset_by_index=(0, k - 1))
     else:
+        from threadpoolctl import threadpool_limits
+
         lu = sla.splu((Wr - sigma * Ar).tocsc())
         op_inv = sla.LinearOperator((m, m), matvec=lu.solve, dtype=np.float64)
         v0 = np.full(m, 1.0 / np.sqrt(m))  # deterministic start vector
-        evals, x = sla.eigsh(Wr, k=k, M=Ar, sigma=sigma, which="LM", OPinv=op_inv, v0=v0)
+        # one BLAS thread: ARPACK's level-2 BLAS calls on m-vectors are too small to share;
+        # threaded, they cost 3.7-4.9 s of CPU per 111k-vertex shape instead of 1.1 s
+        # (bench/RESULTS.md, "Dense meshes")
+        with threadpool_limits(limits=1, user_api="blas"):
+            evals, x = sla.eigsh(Wr, k=k, M=Ar, sigma=sigma, which="LM", OPinv=op_inv, v0=v0)
     return evals, np.asarray(U @ x)
 
 
