@@ -11,8 +11,8 @@ For dense meshes, `fmap_to_p2p_cells` is the coarse-to-fine search: each shape's
 are grouped in spatially compact cells of equal size (`Cells`, built on the host by
 `jfmaps.reduced.vertex_cells`); each target cell is matched first, through a few
 representative vertices, and its vertices are then searched only among the source
-vertices of the K cells around that image: about ``n2 * K * c`` distances instead of
-``n1 * n2``.
+vertices of the distinct cells around those images (at most `SEARCH_CELLS`): about
+``n2 * SEARCH_CELLS * c`` distances instead of ``n1 * n2``.
 """
 
 from __future__ import annotations
