@@ -51,6 +51,7 @@ import sys
 import time
 from collections.abc import Sequence
 from functools import partial
+from typing import Literal
 
 import jax
 import jax.numpy as jnp
@@ -60,6 +61,8 @@ from .convert import p2p_to_fmap
 from .fmap import FmapProblem, FmapWeights, solve_fmap
 from .pair import Shape, pair_problem, prepare_shape
 from .recipe import DEFAULT_WEIGHTS, MatchConfig
+
+LossKind = Literal["map", "geodesic", "sample"]
 
 __all__ = [
     "learn",
@@ -74,6 +77,11 @@ __all__ = [
     "uniform_params",
     "params_to_weights",
     "map_loss",
+    "geodesic_loss",
+    "sample_geodesic_error",
+    "pair_loss",
+    "soft_target",
+    "SoftTarget",
     "weight_penalty",
     "training_loss",
     "learn_weights",
@@ -86,6 +94,9 @@ LR = 0.1
 BATCH_SIZE = 4
 REG = 0.01
 LEARN_TERMS = False  # the term scales learned on faust_5k alone broke TOSCA (RESULTS.md)
+LOSS = "map"
+TAU = 1.0  # temperature of the soft point map (squared spectral distance, unit-area bases)
+SOFT_SAMPLES = 300  # target samples per pair of the soft point map
 EVAL_EVERY = 5
 PATIENCE = 6
 
@@ -104,6 +115,27 @@ class TrainingPair:
 
     problem: FmapProblem
     C_gt: jax.Array
+    soft: "SoftTarget | None" = None
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class SoftTarget:
+    """What `geodesic_loss` scores a fitted map with, for one pair (device arrays).
+
+    Attributes:
+        phi1: (n1, k) source basis (unit-area mesh; zero rows on padding).
+        log_mass1: (n1,) log of the source's lumped mass (-inf on padding): the soft
+            map's prior, so that its density does not depend on the triangulation.
+        phi2: (s, k) target basis rows at s farthest-point sample vertices.
+        dist: (s, n1) geodesic distances on the source from the ground-truth image of
+            each sample, over sqrt(area(source)) (Dijkstra on the edge graph; 0 on padding).
+    """
+
+    phi1: jax.Array
+    log_mass1: jax.Array
+    phi2: jax.Array
+    dist: jax.Array
 
 
 @jax.tree_util.register_dataclass
@@ -160,17 +192,30 @@ class LearnResult:
 
     def summary(self) -> dict:
         """The run as a JSON-able dict (what `jfmaps.io.save_weights` stores)."""
-        return {"loss": "map", "options": self.options, "train_pairs": list(self.train_pairs), "val_pairs": list(self.val_pairs),
+        return {"loss": self.options.get("loss", LOSS), "options": self.options, "train_pairs": list(self.train_pairs), "val_pairs": list(self.val_pairs),
                 "best_step": self.best_step, "steps_run": self.steps_run, "stopped_early": self.stopped_early,
                 "history": self.history, "compile_s": self.compile_s, "step_s": self.step_s,
                 "total_s": self.total_s}
 
 
+def _pad_soft(soft: SoftTarget, n1: int) -> SoftTarget:
+    """``soft`` with its source padded to n1 vertices (zero basis rows and distances,
+    -inf log-mass: padded vertices get no probability)."""
+    pad = n1 - soft.phi1.shape[0]
+    return SoftTarget(phi1=jnp.pad(soft.phi1, ((0, pad), (0, 0))),
+                      log_mass1=jnp.pad(soft.log_mass1, (0, pad), constant_values=-jnp.inf),
+                      phi2=soft.phi2, dist=jnp.pad(soft.dist, ((0, 0), (0, pad))))
+
+
 def stack_pairs(pairs: Sequence[TrainingPair]) -> TrainingPair:
-    """Stack pairs of equal sizes (k, p) on a leading axis (no padding is needed: every
-    array of a `TrainingPair` is sized by k and p, not by the vertex count)."""
+    """Stack pairs of equal sizes (k, p, and soft-map samples s) on a leading axis; the
+    soft-map targets' sources are padded to the largest vertex count (the rest of a
+    `TrainingPair` is sized by k and p alone)."""
     if not pairs:
         raise ValueError("no training pairs given")
+    if pairs[0].soft is not None:
+        n1 = max(pair.soft.phi1.shape[0] for pair in pairs)
+        pairs = [dataclasses.replace(pair, soft=_pad_soft(pair.soft, n1)) for pair in pairs]
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *pairs)
 
 
@@ -205,44 +250,83 @@ def map_loss(C_fit: jax.Array, C_gt: jax.Array) -> jax.Array:
     return jnp.sum((C_fit - C_gt) ** 2) / jnp.sum(C_gt**2)
 
 
+def _embedding_d2(C_fit: jax.Array, soft: SoftTarget) -> jax.Array:
+    """(s, n1) squared distances ``||phi2_s - C phi1_j||^2`` in the embedding of
+    `jfmaps.fmap_to_p2p` (standard direction)."""
+    k2, k1 = C_fit.shape
+    emb1, phi2 = soft.phi1[:, :k1] @ C_fit.T, soft.phi2[:, :k2]
+    return jnp.sum(phi2**2, axis=1)[:, None] - 2 * phi2 @ emb1.T + jnp.sum(emb1**2, axis=1)[None, :]
+
+
+def geodesic_loss(C_fit: jax.Array, soft: SoftTarget, tau: float | jax.Array) -> jax.Array:
+    """Expected geodesic error of the soft point map of ``C_fit`` (k2, k1) at the target
+    samples: ``mean_s sum_j P_sj dist_sj`` with ``P_s = softmax_j(-||phi2_s - C phi1_j||^2
+    / tau + log a1_j)``, a mass-weighted softmax over the source vertices (Litany et al.
+    2017's soft correspondence, scored with geodesic distances). Scalar, in units of
+    sqrt(area); as tau -> 0 it tends to the geodesic error of the nearest-neighbour map at
+    the samples (`sample_geodesic_error`). Differentiable in ``C_fit``."""
+    P = jax.nn.softmax(-_embedding_d2(C_fit, soft) / tau + soft.log_mass1[None, :], axis=1)
+    return jnp.mean(jnp.sum(P * soft.dist, axis=1))
+
+
+def sample_geodesic_error(C_fit: jax.Array, soft: SoftTarget) -> jax.Array:
+    """Mean geodesic error (x sqrt(area)) of the nearest-neighbour point map of ``C_fit``
+    at the soft target's samples: the hard limit of `geodesic_loss`, an estimate of the
+    unrefined map's error (not differentiable)."""
+    d2 = jnp.where(jnp.isfinite(soft.log_mass1)[None, :], _embedding_d2(C_fit, soft), jnp.inf)
+    j = jnp.argmin(d2, axis=1)
+    return jnp.mean(jnp.take_along_axis(soft.dist, j[:, None], axis=1))
+
+
 def weight_penalty(params: WeightParams) -> jax.Array:
     """``var(theta_desc) + var(theta_comm) + mean(terms^2)``: zero at the uniform recipe,
     the squared spread of the log-weights otherwise (scalar)."""
     return jnp.var(params.desc) + jnp.var(params.comm) + jnp.mean(params.terms**2)
 
 
-def _pair_loss(params: WeightParams, pair: TrainingPair, base: FmapWeights) -> jax.Array:
-    # the full energy's solver: learning needs solver="comm" (`training_config`)
+def pair_loss(params: WeightParams, pair: TrainingPair, base: FmapWeights, loss: LossKind = "map",
+              tau: float | jax.Array = TAU) -> jax.Array:
+    """The loss of one pair's fitted map ``C_fit(params)`` (the full energy's solver:
+    learning needs solver="comm", `training_config`): `map_loss` against ``pair.C_gt``,
+    `geodesic_loss` with temperature ``tau`` (needs ``pair.soft``), or
+    `sample_geodesic_error` ("sample": not differentiable, for evaluation)."""
     C_fit, _ = solve_fmap(pair.problem, params_to_weights(params, base))
-    return map_loss(C_fit, pair.C_gt)
+    if loss == "map":
+        return map_loss(C_fit, pair.C_gt)
+    if pair.soft is None:
+        raise ValueError(f"loss={loss!r} needs soft-map targets: prepare the pairs with soft_samples > 0")
+    if loss == "geodesic":
+        return geodesic_loss(C_fit, pair.soft, tau)
+    return sample_geodesic_error(C_fit, pair.soft)
 
 
 def training_loss(
-    params: WeightParams, batch: TrainingPair, base: FmapWeights, reg: float | jax.Array = 0.0
+    params: WeightParams, batch: TrainingPair, base: FmapWeights, reg: float | jax.Array = 0.0,
+    loss: LossKind = "map", tau: float | jax.Array = TAU,
 ) -> jax.Array:
-    """The objective of `learn_weights` on a stacked batch: mean `map_loss` of the fitted
-    maps plus ``reg * weight_penalty(params)``. Jittable, differentiable in ``params``
-    (and in the problems), vmapped over the batch."""
-    losses = jax.vmap(lambda pair: _pair_loss(params, pair, base))(batch)
+    """The objective of `learn_weights` on a stacked batch: the mean `pair_loss` of the
+    fitted maps plus ``reg * weight_penalty(params)``. Jittable, differentiable in
+    ``params`` (and in the problems), vmapped over the batch."""
+    losses = jax.vmap(lambda pair: pair_loss(params, pair, base, loss, tau))(batch)
     return jnp.mean(losses) + reg * weight_penalty(params)
 
 
-@partial(jax.jit, static_argnames=("learn_terms", "optimizer"))
-def _train_step(params, opt_state, train, idx, base, reg, *, learn_terms: bool, optimizer):
+@partial(jax.jit, static_argnames=("learn_terms", "optimizer", "loss"))
+def _train_step(params, opt_state, train, idx, base, reg, tau, *, learn_terms: tuple, optimizer, loss):
     """One Adam step on the minibatch ``train[idx]``; returns (params, state, objective)."""
     import optax
 
     batch = jax.tree_util.tree_map(lambda x: x[idx], train)
-    value, grads = jax.value_and_grad(training_loss)(params, batch, base, reg)
-    if not learn_terms:
-        grads = dataclasses.replace(grads, terms=jnp.zeros_like(grads.terms))
+    value, grads = jax.value_and_grad(training_loss)(params, batch, base, reg, loss, tau)
+    keep = jnp.asarray([name in learn_terms for name in TERMS], grads.terms.dtype)
+    grads = dataclasses.replace(grads, terms=grads.terms * keep)
     updates, opt_state = optimizer.update(grads, opt_state, params)
     return optax.apply_updates(params, updates), opt_state, value
 
 
-@jax.jit
-def _val_loss(params, pairs, base):
-    return training_loss(params, pairs, base, 0.0)
+@partial(jax.jit, static_argnames=("loss",))
+def _val_loss(params, pairs, base, tau, loss):
+    return training_loss(params, pairs, base, 0.0, loss, tau)
 
 
 def learn_weights(
@@ -254,7 +338,9 @@ def learn_weights(
     lr: float = LR,
     batch_size: int = BATCH_SIZE,
     reg: float = REG,
-    learn_terms: bool = LEARN_TERMS,
+    learn_terms: bool | Sequence[str] = LEARN_TERMS,
+    loss: LossKind = LOSS,
+    tau: float = TAU,
     eval_every: int = EVAL_EVERY,
     patience: int = PATIENCE,
     seed: int = 0,
@@ -275,7 +361,13 @@ def learn_weights(
             minibatches run through a seeded random permutation of the pairs, epoch
             after epoch.
         reg: weight of `weight_penalty`.
-        learn_terms: also learn the Laplacian, commutativity and orientation scales.
+        learn_terms: also learn the Laplacian, commutativity and orientation scales
+            (True), or those of the named `TERMS` (e.g. ``("lap", "comm")``).
+        loss: "map" (`map_loss`) or "geodesic" (`geodesic_loss`, temperature ``tau``;
+            needs pairs prepared with soft-map targets). Validation uses `map_loss` with
+            "map" and `sample_geodesic_error` (the unrefined error at the samples) with
+            "geodesic".
+        tau: the soft point map's temperature.
         eval_every: steps between validation evaluations.
         patience: evaluations without a lower validation loss before stopping.
         seed: seed of the minibatch order (the start is deterministic: uniform).
@@ -300,8 +392,13 @@ def learn_weights(
                              ("patience", patience, 1)):
         if not isinstance(value, int) or isinstance(value, bool) or value < low:
             raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
-    if not (lr > 0 and reg >= 0):
-        raise ValueError(f"lr must be > 0 and reg >= 0, got lr={lr!r}, reg={reg!r}")
+    if not (lr > 0 and reg >= 0 and tau > 0):
+        raise ValueError(f"lr and tau must be > 0 and reg >= 0, got lr={lr!r}, tau={tau!r}, reg={reg!r}")
+    terms = TERMS if learn_terms is True else () if learn_terms is False else tuple(learn_terms)
+    if not set(terms) <= set(TERMS) or loss not in ("map", "geodesic"):
+        raise ValueError(f"learn_terms must be a bool or names from {TERMS}, loss 'map' or 'geodesic'; "
+                         f"got learn_terms={learn_terms!r}, loss={loss!r}")
+    val_kind = "map" if loss == "map" else "sample"
     train_set = stack_pairs(list(train))
     val_set = stack_pairs(list(val)) if len(val) else None
     n_train = train_set.C_gt.shape[0]
@@ -316,17 +413,17 @@ def learn_weights(
     opt_state = optimizer.init(params)
     rng = np.random.default_rng(seed)
     order = np.empty(0, np.int64)
-    reg_arr = jnp.asarray(reg, dtype)
+    reg_arr, tau_arr = jnp.asarray(reg, dtype), jnp.asarray(tau, dtype)
 
     def evaluate(step: int, train_value):
-        value = None if val_set is None else float(_val_loss(params, val_set, base))
+        value = None if val_set is None else float(_val_loss(params, val_set, base, tau_arr, val_kind))
         if value is not None and not np.isfinite(value):
             raise RuntimeError(f"the validation loss is {value} at step {step}; lower lr or raise reg")
         history.append({"step": step, "train": train_value, "val": value})
         return value
 
     history: list = []
-    best_val = evaluate(0, float(_val_loss(params, train_set, base)))
+    best_val = evaluate(0, float(_val_loss(params, train_set, base, tau_arr, loss)))
     best, best_step, since_best = params, 0, 0
     times, window, stopped = [], [], False
     t_start = time.perf_counter()
@@ -338,7 +435,7 @@ def learn_weights(
             idx, order = order[:batch_size], order[batch_size:]
             t0 = time.perf_counter()
             params, opt_state, value = _train_step(params, opt_state, train_set, jnp.asarray(idx), base, reg_arr,
-                                                   learn_terms=learn_terms, optimizer=optimizer)
+                                                   tau_arr, learn_terms=terms, optimizer=optimizer, loss=loss)
             value = float(value)
             times.append(time.perf_counter() - t0)
             if not np.isfinite(value):
@@ -408,7 +505,37 @@ def prepare_training_pair(shape1: Shape, shape2: Shape, p2p_21: jax.Array, confi
                         C_gt=p2p_to_fmap(p2p_21, shape1.basis, shape2.basis, k, k))
 
 
-def prepare_training_pairs(pairs: Sequence, config: MatchConfig, *, cache_dir=None) -> list[TrainingPair]:
+def soft_target(shape1: Shape, shape2: Shape, mesh1, mesh2, p2p_21, k: int,
+                n_samples: int = SOFT_SAMPLES) -> SoftTarget:
+    """Host preparation of a pair's `SoftTarget`: ``n_samples`` farthest-point samples of
+    the target (on its unit-area vertices, so spread evenly over the surface), their
+    ground-truth images on the source, and Dijkstra distances (`jfmaps.geodesic`) from
+    each image to every source vertex over sqrt(area(mesh1)); unreachable vertices (other
+    components) take the largest finite distance.
+
+    Args:
+        shape1, shape2: `jfmaps.prepare_shape` outputs (not padded).
+        mesh1, mesh2: the meshes (distances are measured on mesh1).
+        p2p_21: (n2,) int ground-truth point map.
+        k: basis functions kept.
+        n_samples: target samples (at most n2).
+    """
+    from .geodesic import geodesics_from
+    from .sampling import farthest_point_sampling
+
+    n2 = shape2.n
+    samples = np.asarray(farthest_point_sampling(jnp.asarray(mesh2.vertices), min(n_samples, n2)))
+    dist = geodesics_from(mesh1, np.asarray(p2p_21)[samples]) / np.sqrt(mesh1.area)
+    finite = np.isfinite(dist)
+    dist = np.where(finite, dist, dist[finite].max())
+    mass1 = np.asarray(shape1.basis.mass)
+    return SoftTarget(phi1=jnp.asarray(shape1.basis.evecs[:, :k]),
+                      log_mass1=jnp.asarray(np.where(mass1 > 0, np.log(np.maximum(mass1, 1e-300)), -np.inf)),
+                      phi2=jnp.asarray(shape2.basis.evecs[samples, :k]), dist=jnp.asarray(dist))
+
+
+def prepare_training_pairs(pairs: Sequence, config: MatchConfig, *, cache_dir=None,
+                           soft_samples: int = 0) -> list[TrainingPair]:
     """Host preparation of `jfmaps.datasets.ShapePair` s with ground truth: each distinct
     mesh is prepared once (`jfmaps.prepare_shape`: unit area, basis from the cache in
     ``cache_dir``, face geometry), even when it appears in several pairs; the ground
@@ -419,6 +546,8 @@ def prepare_training_pairs(pairs: Sequence, config: MatchConfig, *, cache_dir=No
         pairs: `ShapePair` s (mesh1 the source, mesh2 the target, gt).
         config: a `training_config` recipe.
         cache_dir: basis cache folder (None: no disk cache).
+        soft_samples: target samples of each pair's `SoftTarget` (`soft_target`), which
+            ``loss="geodesic"`` needs; 0: none.
 
     Returns:
         one `TrainingPair` per pair, in order.
@@ -436,8 +565,15 @@ def prepare_training_pairs(pairs: Sequence, config: MatchConfig, *, cache_dir=No
             shapes[key] = prepare_shape(mesh, config, cache_dir=cache_dir, samples=0)
         return shapes[key]
 
-    return [prepare_training_pair(shape_of(pair.mesh1), shape_of(pair.mesh2),
-                                  jnp.asarray(dense_p2p(pair.gt, pair.mesh2)), config) for pair in pairs]
+    out = []
+    for pair in pairs:
+        s1, s2, p2p = shape_of(pair.mesh1), shape_of(pair.mesh2), dense_p2p(pair.gt, pair.mesh2)
+        tp = prepare_training_pair(s1, s2, jnp.asarray(p2p), config)
+        if soft_samples:
+            tp = dataclasses.replace(tp, soft=soft_target(s1, s2, pair.mesh1, pair.mesh2, p2p, config.fit.k,
+                                                          soft_samples))
+        out.append(tp)
+    return out
 
 
 def split_pairs(n: int, n_val: int | None = None, seed: int = 0) -> tuple[list[int], list[int]]:
@@ -491,7 +627,8 @@ def learn(
     config = training_config(config)
     base = DEFAULT_WEIGHTS if base is None else base
     train_idx, val_idx = split_pairs(len(pairs), n_val, seed)
-    prepared = prepare_training_pairs(pairs, config, cache_dir=cache_dir)
+    soft = SOFT_SAMPLES if options.get("loss", LOSS) == "geodesic" else 0
+    prepared = prepare_training_pairs(pairs, config, cache_dir=cache_dir, soft_samples=soft)
     res = learn_weights([prepared[i] for i in train_idx], [prepared[i] for i in val_idx],
                         base=base, seed=seed, **options)
     return dataclasses.replace(res, config=config, train_pairs=tuple(pairs[i].name for i in train_idx),

@@ -27,9 +27,10 @@ def config():
 
 @pytest.fixture(scope="module")
 def pairs(sample_pair, config):
-    """wolf0 -> wolf1 and wolf1 -> wolf0 (identity ground truth) as training pairs."""
+    """wolf0 -> wolf1 and wolf1 -> wolf0 (identity ground truth) as training pairs, with
+    soft-map targets on 60 samples."""
     rev = jfmaps.ShapePair(name="wolf1-wolf0", mesh1=sample_pair.mesh2, mesh2=sample_pair.mesh1, gt=sample_pair.gt)
-    return L.prepare_training_pairs([sample_pair, rev], config)
+    return L.prepare_training_pairs([sample_pair, rev], config, soft_samples=60)
 
 
 def random_params(p, seed=0):
@@ -66,16 +67,35 @@ def test_ground_truth_map_has_zero_loss(pairs):
     np.testing.assert_allclose(np.abs(np.diag(C_gt))[:4], 1.0, atol=0.1)
 
 
-def test_gradient_matches_central_differences(pairs):
+def test_soft_target_and_geodesic_loss(pairs, sample_pair):
+    """The soft target holds the geodesic distances from each sample's true image (zero
+    there); the ground-truth map scores close to 0 and far below a wrong map; as tau ->
+    0 the geodesic loss tends to the nearest-neighbour error at the samples; a source
+    padded by `stack_pairs` gives the same loss."""
+    soft = pairs[0].soft
+    assert soft.phi2.shape == (60, 10) and soft.dist.shape == (60, sample_pair.mesh1.n_vertices)
+    np.testing.assert_allclose(np.min(soft.dist, axis=1), 0.0)
+    C_gt = pairs[0].C_gt
+    good, hard = float(L.geodesic_loss(C_gt, soft, 0.1)), float(L.sample_geodesic_error(C_gt, soft))
+    wrong = float(L.geodesic_loss(-C_gt, soft, 0.1))
+    assert good < 0.05 and hard < 0.05 and wrong > 5 * good
+    np.testing.assert_allclose(float(L.geodesic_loss(C_gt, soft, 1e-10)), hard, atol=1e-9)
+    padded = L._pad_soft(soft, soft.phi1.shape[0] + 7)
+    np.testing.assert_allclose(float(L.geodesic_loss(C_gt, padded, 0.1)), good, rtol=1e-12)
+    assert float(L.sample_geodesic_error(C_gt, padded)) == hard
+
+
+@pytest.mark.parametrize("loss", ["map", "geodesic"])
+def test_gradient_matches_central_differences(pairs, loss):
     """d/dt objective(params + t v) at t = 0 by jax.grad (through the implicitly
     differentiated solve) equals central finite differences, for a random direction v and
-    for single coordinates."""
+    for single coordinates, for both losses."""
     batch = L.stack_pairs(pairs)
     base = jfmaps.DEFAULT_WEIGHTS
     params = random_params(5)
 
     def objective(p):
-        return L.training_loss(p, batch, base, 0.1)
+        return L.training_loss(p, batch, base, 0.1, loss, 0.1)
 
     grads = jax.grad(objective)(params)
     directions = [random_params(5, seed=2)]
@@ -92,13 +112,15 @@ def test_gradient_matches_central_differences(pairs):
         assert abs(ad) > 1e-8  # a direction the loss sees
 
 
-def test_a_step_lowers_the_loss_on_its_batch_and_runs_are_deterministic(pairs):
+@pytest.mark.parametrize("loss", ["map", "geodesic"])
+def test_a_step_lowers_the_loss_on_its_batch_and_runs_are_deterministic(pairs, loss):
     base = jfmaps.DEFAULT_WEIGHTS
     batch = L.stack_pairs(pairs)
-    runs = [L.learn_weights(pairs, base=base, steps=1, batch_size=2, lr=0.05, progress=False) for _ in range(2)]
+    runs = [L.learn_weights(pairs, base=base, steps=1, batch_size=2, lr=0.01, loss=loss, progress=False)
+            for _ in range(2)]
     res = runs[0]
-    before = float(L.training_loss(L.uniform_params(5), batch, base, L.REG))
-    after = float(L.training_loss(jax.tree_util.tree_map(jnp.asarray, res.params), batch, base, L.REG))
+    before = float(L.training_loss(L.uniform_params(5), batch, base, L.REG, loss))
+    after = float(L.training_loss(jax.tree_util.tree_map(jnp.asarray, res.params), batch, base, L.REG, loss))
     assert after < before
     assert res.steps_run == 1 and res.best_step == 1 and res.weights.desc.shape == (5,)
     for a, b in zip(jax.tree_util.tree_leaves(runs[0].params), jax.tree_util.tree_leaves(runs[1].params)):
