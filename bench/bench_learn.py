@@ -11,13 +11,17 @@ Recipe: the default (k = 30, 20 WKS, full energy with orientation) with one weig
 candidate (learned weights replace the candidates) and uncompressed operators; errors
 are mean geodesic errors (x sqrt(area), Dijkstra on the edge graph) of the unrefined map
 and of the map after the default ZoomOut (30 -> 100), with uniform weights
-(`jfmaps.DEFAULT_WEIGHTS`) and with the learned ones; the default recipe (its two
-candidates) is shown for reference.
+(`jfmaps.DEFAULT_WEIGHTS`) and with the learned ones; flips (maps closer to the
+mirrored ground truth) are counted on the sets that have one (faust_5k, tosca_5k).
 
 Writes bench/figures/learned_weights_SPLIT.png (the learned weights against WKS energy) and
 prints a Markdown table and one JSON line.
 
-Usage: python bench/bench_learn.py [--split faust|mixed] [--learn-terms] [--steps 200] [--out W.npz]
+Training: `jfmaps.learn` defaults (the soft geodesic loss, the Laplacian and
+commutativity scales learned, the orientation scale kept) unless flags say otherwise.
+
+Usage: python bench/bench_learn.py [--split faust|mixed] [--loss geodesic|map] [--tau 0.3]
+       [--learn-terms none|all|lap,comm] [--steps 200] [--out W.npz]
 """
 
 from __future__ import annotations
@@ -57,19 +61,23 @@ def bucket(n: int, q: int) -> int:
     return -(-n // q) * q
 
 
+VARIANTS = ("none/uniform", "none/learned", "zoomout/uniform", "zoomout/learned")
+
+
 def evaluate(test: dict, config, learned, cache) -> dict:
     """Mean error per set and variant: (refine, weights) in {none, zoomout} x {uniform,
-    learned}, plus the default recipe."""
+    learned}, and, where a mirrored ground truth exists, the number of flipped maps
+    (closer to the mirrored truth than to the direct one) of each variant."""
     variants = {
         ("none", "uniform"): (config.replace(refine="none"), jfmaps.DEFAULT_WEIGHTS),
         ("none", "learned"): (config.replace(refine="none"), learned),
         ("zoomout", "uniform"): (config, jfmaps.DEFAULT_WEIGHTS),
         ("zoomout", "learned"): (config, learned),
-        ("zoomout", "default recipe"): (jfmaps.MatchConfig(), jfmaps.DEFAULT_WEIGHTS),
     }
     out = {}
     for set_name, pairs in test.items():
         errs = {v: [] for v in variants}
+        flips = {v: 0 for v in variants}
         for pair in pairs:
             # padded to buckets (zero mass, zero-area faces: the same maps) so that pairs of
             # nearby sizes share one compiled program per variant
@@ -77,8 +85,12 @@ def evaluate(test: dict, config, learned, cache) -> dict:
                                        bucket(m.faces.shape[0], 2048)) for m in (pair.mesh1, pair.mesh2)]
             for v, (cfg, w) in variants.items():
                 p2p = np.asarray(jfmaps.match_pair(*shapes, cfg, w).p2p_21)[: pair.mesh2.n_vertices]
-                errs[v].append(jfmaps.geodesic_errors(pair.mesh1, p2p, pair.gt).mean)
+                e = jfmaps.geodesic_errors(pair.mesh1, p2p, pair.gt)
+                errs[v].append(e.mean)
+                flips[v] += e.flipped
         out[set_name] = {f"{r}/{w}": float(np.mean(e)) for (r, w), e in errs.items()} | {"n": len(pairs)}
+        if pairs and pairs[0].gt.has_sym:
+            out[set_name] |= {f"flips {r}/{w}": int(c) for (r, w), c in flips.items()}
         print(set_name, out[set_name], flush=True)
     return out
 
@@ -112,8 +124,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--split", choices=("faust", "mixed"), default="faust")
     ap.add_argument("--steps", type=int, default=L.STEPS)
-    ap.add_argument("--learn-terms", action=argparse.BooleanOptionalAction, default=L.LEARN_TERMS,
-                    help="also learn the Laplacian, commutativity and orientation scales")
+    ap.add_argument("--learn-terms", default=",".join(L.LEARN_TERMS) or "none",
+                    help="term scales learned too: none, all, or names from lap,comm,orient")
+    ap.add_argument("--loss", choices=("map", "geodesic"), default=L.LOSS)
+    ap.add_argument("--tau", type=float, default=L.TAU)
     ap.add_argument("--out", help="also write the learned weights here (.npz)")
     args = ap.parse_args()
     root = _common.shared_root()
@@ -123,10 +137,12 @@ def main() -> None:
     train, val, test = split(pairs_by_set, args.split)
     config = L.training_config(jfmaps.MatchConfig())
     t0 = time.perf_counter()
-    prepared = L.prepare_training_pairs(train + val, config, cache_dir=cache)
+    prepared = L.prepare_training_pairs(train + val, config, cache_dir=cache,
+                                        soft_samples=L.SOFT_SAMPLES if args.loss == "geodesic" else 0)
     prep_s = time.perf_counter() - t0
+    terms = L.parse_terms(args.learn_terms)
     res = L.learn_weights(prepared[: len(train)], prepared[len(train):], base=jfmaps.DEFAULT_WEIGHTS,
-                          steps=args.steps, learn_terms=args.learn_terms, progress=False)
+                          steps=args.steps, learn_terms=terms, loss=args.loss, tau=args.tau, progress=False)
     load1 = os.getloadavg()
     if args.out:
         from jfmaps.io import save_weights
@@ -142,31 +158,30 @@ def main() -> None:
     print("comm", np.round(res.weights.comm, 3).tolist())
     print("terms", np.round(np.exp(res.params.terms), 3).tolist(), flush=True)
     ref = jfmaps.prepare_shape(pairs_by_set["faust_5k"][2].mesh1, config, cache_dir=cache)  # tr_reg_080
-    tag = args.split + ("_terms" if args.learn_terms else "")
+    tag = f"{args.split}_{args.loss}" + (f"_{'-'.join(terms)}" if terms else "")
     plot_weights(res, config, ref, FIGURES / f"learned_weights_{tag}.png", tag)
     learned = jax.tree_util.tree_map(np.asarray, res.weights)
     table = evaluate(test, config, learned, cache)
     load2 = os.getloadavg()
     rows = ["| set | pairs | unrefined uniform | unrefined learned | ratio | ZoomOut uniform | ZoomOut learned | ratio "
-            "| default recipe |", "|---|---|---|---|---|---|---|---|---|"]
-    allp = {k: [] for k in ("none/uniform", "none/learned", "zoomout/uniform", "zoomout/learned",
-                            "zoomout/default recipe")}
+            "| flips (unrefined u/l, ZoomOut u/l) |", "|---|---|---|---|---|---|---|---|---|"]
+    allp = {k: [] for k in VARIANTS}
+
+    def row(name, n, r, flips):
+        return (f"| {name} | {n} | {r['none/uniform']:.4f} | {r['none/learned']:.4f} | "
+                f"{r['none/learned'] / r['none/uniform']:.3f} | {r['zoomout/uniform']:.4f} | "
+                f"{r['zoomout/learned']:.4f} | {r['zoomout/learned'] / r['zoomout/uniform']:.3f} | {flips} |")
+
     for s, r in table.items():
-        rows.append(f"| {s} | {r['n']} | {r['none/uniform']:.4f} | {r['none/learned']:.4f} | "
-                    f"{r['none/learned'] / r['none/uniform']:.3f} | {r['zoomout/uniform']:.4f} | "
-                    f"{r['zoomout/learned']:.4f} | {r['zoomout/learned'] / r['zoomout/uniform']:.3f} | "
-                    f"{r['zoomout/default recipe']:.4f} |")
+        flips = "/".join(str(r[f"flips {v}"]) for v in VARIANTS) if f"flips {VARIANTS[0]}" in r else "-"
+        rows.append(row(s, r["n"], r, flips))
         for k in allp:
             allp[k] += [r[k]] * r["n"]
-    m = {k: statistics.fmean(v) for k, v in allp.items()}
-    rows.append(f"| all test pairs | {len(allp['none/uniform'])} | {m['none/uniform']:.4f} | {m['none/learned']:.4f} | "
-                f"{m['none/learned'] / m['none/uniform']:.3f} | {m['zoomout/uniform']:.4f} | "
-                f"{m['zoomout/learned']:.4f} | {m['zoomout/learned'] / m['zoomout/uniform']:.3f} | "
-                f"{m['zoomout/default recipe']:.4f} |")
+    rows.append(row("all test pairs", len(allp[VARIANTS[0]]), {k: statistics.fmean(v) for k, v in allp.items()}, "-"))
     print("\n".join(rows))
     print(f"load average (1 min): {load0[0]:.1f} at start, {load1[0]:.1f} after training, {load2[0]:.1f} at the end; "
           f"{_common.machine()}")
-    print(json.dumps({"split": args.split, "learn_terms": args.learn_terms, "table": table,
+    print(json.dumps({"split": args.split, "loss": args.loss, "tau": args.tau, "learn_terms": terms, "table": table,
                       "best_step": res.best_step, "steps_run": res.steps_run,
                       "step_s": res.step_s, "compile_s": res.compile_s, "total_s": res.total_s,
                       "weights": {"desc": learned.desc.tolist(), "comm": learned.comm.tolist()},

@@ -474,7 +474,7 @@ def cmd_transfer(args) -> int:
 def cmd_learn(args) -> int:
     from .datasets import manifest_pairs
     from .io import save_weights
-    from .learn import learn
+    from .learn import learn, parse_terms
 
     manifest, out = Path(args.manifest), Path(args.out)
     _check_out(out, [manifest, manifest / "manifest.json"])
@@ -484,8 +484,8 @@ def cmd_learn(args) -> int:
     sets = None if args.sets is None else [s.strip() for s in args.sets.split(",") if s.strip()]
     pairs = manifest_pairs(manifest, args.split, sets)
     res = learn(pairs, config, base, n_val=args.val, seed=args.seed, cache_dir=_cache_dir(args), steps=args.steps,
-                lr=args.lr, batch_size=args.batch_size, reg=args.reg, learn_terms=args.learn_terms,
-                patience=args.patience)
+                lr=args.lr, batch_size=args.batch_size, reg=args.reg, learn_terms=parse_terms(args.learn_terms),
+                loss=args.loss, tau=args.tau, patience=args.patience)
     training = {"manifest": str(manifest), "split": args.split, "sets": sets, **res.summary()}
     save_weights(out, res.config, res.weights, training)
     start, best = res.history[0]["val"], min((h["val"] for h in res.history if h["val"] is not None), default=None)
@@ -613,8 +613,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"pairs per step (default {learn_module.BATCH_SIZE})")
     p.add_argument("--reg", type=float, default=learn_module.REG,
                    help=f"penalty on the log-weights' spread (default {learn_module.REG})")
-    p.add_argument("--learn-terms", action=argparse.BooleanOptionalAction, default=learn_module.LEARN_TERMS,
-                   help="also learn the Laplacian, commutativity and orientation scales")
+    p.add_argument("--learn-terms", default=",".join(learn_module.LEARN_TERMS) or "none",
+                   help="term scales learned too: none, all, or names from "
+                        f"{','.join(learn_module.TERMS)} (default {','.join(learn_module.LEARN_TERMS) or 'none'})")
+    p.add_argument("--loss", choices=("map", "geodesic"), default=learn_module.LOSS,
+                   help=f"training loss: the map's distance to the ground-truth map, or the soft point map's "
+                        f"geodesic error (default {learn_module.LOSS})")
+    p.add_argument("--tau", type=float, default=learn_module.TAU,
+                   help=f"temperature of the geodesic loss's soft point map (default {learn_module.TAU})")
     p.add_argument("--patience", type=int, default=learn_module.PATIENCE,
                    help="validation checks without improvement before stopping")
     add_recipe_flags(p)

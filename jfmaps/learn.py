@@ -15,23 +15,31 @@ direction the loss cannot see), times the recipe's term weights; log-scales ``s`
 Laplacian, commutativity and orientation terms multiply those (``exp(s) = 1``: the
 recipe's weights). All zeros is the uniform, untrained recipe, where training starts.
 
-Loss (`map_loss`): the relative squared distance of ``C_fit`` to the ground-truth map
-``C_gt = Phi2^T A2 Pi_21 Phi1`` in the same k-dimensional, mass-orthonormal bases,
-``||C_fit - C_gt||_F^2 / ||C_gt||_F^2``. Because the bases are mass-orthonormal this is
-the mass-weighted distance ``||Phi2 C_fit - Pi_21 Phi1||^2_{A2}`` of the two spectral
-embeddings that the nearest-neighbour point map compares, up to a constant: the
-supervised functional-map loss of Donati et al. 2020 (Litany et al. 2017 score a soft
-point map with geodesic distances instead). A penalty ``reg * (var(theta_d) +
-var(theta_c) + mean(s^2))`` pulls the log-weights toward uniform: without it the
-weights spread over orders of magnitude and fit the training set's shapes only
-(the first measurement of issue 16; `bench/RESULTS.md`).
+Losses. `geodesic_loss` (the default): the expected geodesic error of a soft point map
+(Litany et al. 2017). Each of s farthest-point samples of the target is spread over the
+source vertices by ``P_s = softmax_j(-||phi2_s - C_fit phi1_j||^2 / tau + log a1_j)``, the
+embedding that the nearest-neighbour point map compares (`jfmaps.fmap_to_p2p`) with the
+source's lumped mass as prior (so that the density does not depend on the triangulation),
+and scored with the geodesic distances on the source from the sample's true image
+(`SoftTarget`, Dijkstra, computed once per pair on the host). As tau -> 0 it tends to the
+unrefined map's error at the samples (`sample_geodesic_error`, what validation uses).
+`map_loss`: the relative squared distance of ``C_fit`` to the ground-truth map ``C_gt =
+Phi2^T A2 Pi_21 Phi1`` in the same mass-orthonormal bases, ``||C_fit - C_gt||_F^2 /
+||C_gt||_F^2``, i.e. the mass-weighted distance ``||Phi2 C_fit - Pi_21 Phi1||^2_{A2}`` of
+the two spectral embeddings up to a constant (Donati et al. 2020); it weighs every
+frequency alike and drove the orientation scale down 12-22x (`bench/RESULTS.md`). A
+penalty ``reg * (var(theta_d) + var(theta_c) + mean(s^2))`` pulls the log-weights toward
+uniform: without it the weights spread over orders of magnitude and fit the training
+set's shapes only (the first measurement of issue 16). By default the Laplacian and
+commutativity scales are learned and the orientation scale is kept (`LEARN_TERMS`).
 
 Training (`learn_weights`): minibatches of training pairs (a fixed batch size, so one
 compiled step), Adam (optax), a validation set evaluated every ``eval_every`` steps with
 early stopping after ``patience`` evaluations without improvement (the best parameters
 are kept), a progress bar on stderr (tqdm; off when stderr is not a terminal), and
 determinism given the seed. A step is device work only: each pair's `FmapProblem` and
-``C_gt`` are built once (`prepare_training_pair`) from the shapes' cached bases.
+``C_gt`` (and `SoftTarget`) are built once (`prepare_training_pairs`) from the shapes'
+cached bases.
 
 References:
     Corman, Ovsjanikov & Chambolle, "Supervised descriptor learning for non-rigid shape
@@ -74,6 +82,7 @@ __all__ = [
     "WeightParams",
     "LearnResult",
     "stack_pairs",
+    "parse_terms",
     "uniform_params",
     "params_to_weights",
     "map_loss",
@@ -93,9 +102,10 @@ STEPS = 200
 LR = 0.1
 BATCH_SIZE = 4
 REG = 0.01
-LEARN_TERMS = False  # the term scales learned on faust_5k alone broke TOSCA (RESULTS.md)
-LOSS = "map"
-TAU = 1.0  # temperature of the soft point map (squared spectral distance, unit-area bases)
+# the orientation scale stays: the map loss drove it down 12-22x and broke TOSCA (RESULTS.md)
+LEARN_TERMS = ("lap", "comm")
+LOSS = "geodesic"
+TAU = 0.3  # temperature of the soft point map (squared spectral distance, unit-area bases)
 SOFT_SAMPLES = 300  # target samples per pair of the soft point map
 EVAL_EVERY = 5
 PATIENCE = 6
@@ -205,6 +215,19 @@ def _pad_soft(soft: SoftTarget, n1: int) -> SoftTarget:
     return SoftTarget(phi1=jnp.pad(soft.phi1, ((0, pad), (0, 0))),
                       log_mass1=jnp.pad(soft.log_mass1, (0, pad), constant_values=-jnp.inf),
                       phi2=soft.phi2, dist=jnp.pad(soft.dist, ((0, 0), (0, pad))))
+
+
+def parse_terms(text: str) -> tuple[str, ...]:
+    """Term scales named on a command line: "none", "all" or comma-separated `TERMS`.
+
+    Raises:
+        ValueError: a name that is not one of `TERMS`.
+    """
+    text = text.strip()
+    names = () if text == "none" else TERMS if text == "all" else tuple(t.strip() for t in text.split(",") if t.strip())
+    if not set(names) <= set(TERMS):
+        raise ValueError(f"--learn-terms {text}: term scales are none, all, or names from {','.join(TERMS)}")
+    return names
 
 
 def stack_pairs(pairs: Sequence[TrainingPair]) -> TrainingPair:

@@ -127,6 +127,17 @@ def test_a_step_lowers_the_loss_on_its_batch_and_runs_are_deterministic(pairs, l
         np.testing.assert_array_equal(a, b)
 
 
+def test_only_the_named_term_scales_are_learned(pairs):
+    res = L.learn_weights(pairs, base=jfmaps.DEFAULT_WEIGHTS, steps=2, batch_size=2, learn_terms=("lap", "comm"),
+                          progress=False)
+    terms = np.asarray(res.params.terms)
+    assert terms[2] == 0.0 and np.all(terms[:2] != 0.0)
+    assert float(res.weights.orient) == jfmaps.DEFAULT_WEIGHTS.orient
+    assert L.parse_terms("none") == () and L.parse_terms("all") == L.TERMS and L.parse_terms("lap, comm") == ("lap", "comm")
+    with pytest.raises(ValueError, match="orientation"):
+        L.parse_terms("orientation")
+
+
 def test_early_stopping_keeps_the_best_validation_parameters(pairs):
     """With the training pair also used for validation, the kept parameters are those of
     the lowest validation loss in the history, and training stops after `patience`
@@ -232,6 +243,10 @@ def test_cli_learn_refuses_unknown_splits_and_sets(toy_manifest, tmp_path, capsy
     assert "cat" in capsys.readouterr().err
     assert main(["learn", str(toy_manifest), "--split", "toy", "--out", out, "--candidates", "0.1:1e-3"]) == 2
     assert "candidates" in capsys.readouterr().err
+    for flags, word in ((["--learn-terms", "lap,scale"], "--learn-terms"), (["--tau", "0"], "tau")):
+        assert main(["learn", str(toy_manifest), "--split", "toy", "--out", out, *flags]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and word in err, err
 
 
 def test_dense_ground_truth_on_a_remeshed_pair():
