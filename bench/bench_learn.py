@@ -21,7 +21,7 @@ Training: `jfmaps.learn` defaults (the soft geodesic loss, the Laplacian and
 commutativity scales learned, the orientation scale kept) unless flags say otherwise.
 
 Usage: python bench/bench_learn.py [--split faust|mixed] [--loss geodesic|map] [--tau 0.3]
-       [--learn-terms none|all|lap,comm] [--steps 200] [--out W.npz]
+       [--learn-terms none|all|lap,comm] [--steps 200] [--out W.npz] [--no-eval]
 """
 
 from __future__ import annotations
@@ -129,6 +129,8 @@ def main() -> None:
     ap.add_argument("--loss", choices=("map", "geodesic"), default=L.LOSS)
     ap.add_argument("--tau", type=float, default=L.TAU)
     ap.add_argument("--out", help="also write the learned weights here (.npz)")
+    ap.add_argument("--eval", action=argparse.BooleanOptionalAction, default=True,
+                    help="evaluate on the test pairs (--no-eval: training and its times only)")
     args = ap.parse_args()
     root = _common.shared_root()
     cache = jfmaps.default_cache_dir() / "bases"
@@ -160,6 +162,8 @@ def main() -> None:
     ref = jfmaps.prepare_shape(pairs_by_set["faust_5k"][2].mesh1, config, cache_dir=cache)  # tr_reg_080
     tag = f"{args.split}_{args.loss}" + (f"_{'-'.join(terms)}" if terms else "")
     plot_weights(res, config, ref, FIGURES / f"learned_weights_{tag}.png", tag)
+    if not args.eval:
+        return
     learned = jax.tree_util.tree_map(np.asarray, res.weights)
     table = evaluate(test, config, learned, cache)
     load2 = os.getloadavg()
