@@ -202,7 +202,8 @@ class LearnResult:
 
     def summary(self) -> dict:
         """The run as a JSON-able dict (what `jfmaps.io.save_weights` stores)."""
-        return {"loss": self.options.get("loss", LOSS), "options": self.options, "train_pairs": list(self.train_pairs), "val_pairs": list(self.val_pairs),
+        return {"loss": self.options.get("loss", LOSS), "options": self.options,
+                "train_pairs": list(self.train_pairs), "val_pairs": list(self.val_pairs),
                 "best_step": self.best_step, "steps_run": self.steps_run, "stopped_early": self.stopped_early,
                 "history": self.history, "compile_s": self.compile_s, "step_s": self.step_s,
                 "total_s": self.total_s}
@@ -531,7 +532,7 @@ def prepare_training_pair(shape1: Shape, shape2: Shape, p2p_21: jax.Array, confi
 def soft_target(shape1: Shape, shape2: Shape, mesh1, mesh2, p2p_21, k: int,
                 n_samples: int = SOFT_SAMPLES) -> SoftTarget:
     """Host preparation of a pair's `SoftTarget`: ``n_samples`` farthest-point samples of
-    the target (on its unit-area vertices, so spread evenly over the surface), their
+    the target's vertices (Euclidean, so spread evenly over the surface), their
     ground-truth images on the source, and Dijkstra distances (`jfmaps.geodesic`) from
     each image to every source vertex over sqrt(area(mesh1)); unreachable vertices (other
     components) take the largest finite distance.
@@ -541,7 +542,7 @@ def soft_target(shape1: Shape, shape2: Shape, mesh1, mesh2, p2p_21, k: int,
         mesh1, mesh2: the meshes (distances are measured on mesh1).
         p2p_21: (n2,) int ground-truth point map.
         k: basis functions kept.
-        n_samples: target samples (at most n2).
+        n_samples: target samples (at most n2; pairs stacked together need the same count).
     """
     from .geodesic import geodesics_from
     from .sampling import farthest_point_sampling
