@@ -68,7 +68,7 @@ import numpy as np
 from .convert import p2p_to_fmap
 from .fmap import FmapProblem, FmapWeights, solve_fmap
 from .pair import Shape, pair_problem, prepare_shape
-from .recipe import DEFAULT_WEIGHTS, MatchConfig
+from .recipe import DEFAULT_WEIGHTS, MatchConfig, ZoomOut
 
 LossKind = Literal["map", "geodesic", "sample"]
 
@@ -498,7 +498,8 @@ def learn_weights(
 def training_config(config: MatchConfig | None = None) -> MatchConfig:
     """The recipe that learned weights belong to: ``config`` (default `MatchConfig()`)
     with one operator per descriptor (``compress=False``) and no weight candidates
-    (``candidates=()``), which per-descriptor weights need.
+    (``candidates=()``), which per-descriptor weights need, and no sign seeds for ZoomOut
+    (``seeds=0``): the refined map starts from the learned weights' fit alone.
 
     Raises:
         ValueError: the recipe asks for the classical solver, compression or candidates.
@@ -510,7 +511,8 @@ def training_config(config: MatchConfig | None = None) -> MatchConfig:
         raise ValueError("per-descriptor weights need one operator per descriptor: compress off (--compress off)")
     if config.candidates:
         raise ValueError("learned weights replace the weight candidates: use candidates=() (--candidates none)")
-    return config.replace(compress=False, candidates=())
+    seeds = {"seeds": 0} if isinstance(config.refine, ZoomOut) else {}
+    return config.replace(compress=False, candidates=(), **seeds)
 
 
 @partial(jax.jit, static_argnames=("config",))

@@ -219,8 +219,8 @@ class ZoomOut:
     seeds: int = _field(DEFAULT_SEEDS, "seeds", "also start ZoomOut from the 2^(K-1) sign patterns of the first K "
                         "eigenfunctions (0: from the fitted maps only)")
     screen_samples: int = _field(300, "screen_samples", "samples on which every start is refined and scored")
-    screen_k: int | None = _field(None, "screen_k", f"size up to which every start is refined before one is chosen "
-                                  f"(default {SCREEN_K}, within k < screen_k <= k_final)")
+    screen_k: int | None = _field(None, "screen_k", f"size up to which every start is refined before one is chosen; "
+                                  f"auto: {SCREEN_K}, within k < screen_k <= k_final")
     screen_step: int = _field(1, "screen_step", "step of the screening ZoomOut")
 
     def __post_init__(self):

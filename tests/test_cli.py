@@ -76,6 +76,10 @@ def test_match_flags_reach_the_settings(pair_files, tmp_path, capsys):
     (["--solver", "std", "--orient", "preserve"], "--orient preserve needs --solver comm"),
     (["--solver", "std", "--candidates", "0.1:1e-3"], "--candidates needs --solver comm"),
     (["--w-comm", "-1"], "comm weight must be finite and non-negative"),
+    (["--refine", "none", "--seeds", "3"], "--seeds needs --refine zoomout"),
+    (["--seeds", "1"], "--seeds must be 0 (none) or at least 2"),
+    (["--screen-k", "200"], "--screen-k (200) must be at most --k-final (100)"),
+    (["--screen-k", "20"], "need seeds < screen_k and k < --screen-k"),
 ])
 def test_recipe_flags_that_need_another_flag(pair_files, tmp_path, capsys, flags, message):
     out = tmp_path / "map.txt"
