@@ -19,7 +19,8 @@ Two scores, both measured on a refined map:
   smooth there won on anisotropic and non-isometric pairs (bench/RESULTS.md, issue 13).
 
 `select_candidate` keeps the candidate with the smallest defect among those the
-orientation score calls preserving (all candidates when none is).
+orientation score calls preserving and that preserve about as well as the best one
+(all candidates when none preserves).
 
 References: Ren, Poulenard, Wonka & Ovsjanikov, "Continuous and orientation-preserving
 correspondences via functional maps", SIGGRAPH Asia 2018; Melzi, Ren, Rodola, Sharma,
@@ -31,9 +32,13 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-__all__ = ["SWAP_THRESHOLD", "orientation_score", "spectral_defect", "select_candidate"]
+__all__ = ["SWAP_THRESHOLD", "ORIENT_SLACK", "orientation_score", "spectral_defect", "select_candidate"]
 
 SWAP_THRESHOLD = 0.5  # orientation scores above it are left-right swaps
+# candidates whose orientation score exceeds the best one's by more than this are not
+# kept, even below SWAP_THRESHOLD: partly reversed maps (a wrong basin can be more
+# isometric than the right one; bench/RESULTS.md, issue 13)
+ORIENT_SLACK = 0.15
 
 
 @jax.jit
@@ -79,7 +84,8 @@ def spectral_defect(C_12: jax.Array, evals1: jax.Array, evals2: jax.Array) -> ja
 @jax.jit
 def select_candidate(orient: jax.Array, defect: jax.Array) -> jax.Array:
     """Index of the chosen candidate: the smallest ``defect`` among the candidates whose
-    ``orient`` score is below `SWAP_THRESHOLD` (among all when none is).
+    ``orient`` score is below `SWAP_THRESHOLD` and within `ORIENT_SLACK` of the smallest
+    score (among all when none is below the threshold).
 
     Args:
         orient: (c,) orientation scores.
@@ -88,6 +94,6 @@ def select_candidate(orient: jax.Array, defect: jax.Array) -> jax.Array:
     Returns:
         int scalar in [0, c).
     """
-    preserving = orient < SWAP_THRESHOLD
+    preserving = (orient < SWAP_THRESHOLD) & (orient <= jnp.min(orient) + ORIENT_SLACK)
     allowed = jnp.where(jnp.any(preserving), preserving, True)
     return jnp.argmin(jnp.where(allowed, defect, jnp.inf))

@@ -90,3 +90,14 @@ def test_candidates_need_the_comm_solver():
     with pytest.raises(ValueError, match="solver='comm'"):
         MatchConfig.from_flat(solver="std", candidates=((1.0, 0.0),))
     assert MatchConfig.from_flat(solver="std").extra_candidates == ()
+
+
+def test_select_candidate_drops_partly_reversed_maps():
+    """A lower defect does not win when the map preserves orientation clearly worse than
+    the best candidate (the scape_orig case: the right fits 0.11, a wrong seed 0.36 with a
+    lower defect)."""
+    from jfmaps.select import ORIENT_SLACK
+
+    orient = jnp.array([0.113, 0.364, 0.113 + 0.9 * ORIENT_SLACK])
+    assert int(select_candidate(orient, jnp.array([0.165, 0.141, 0.170]))) == 0
+    assert int(select_candidate(orient, jnp.array([0.165, 0.141, 0.150]))) == 2
