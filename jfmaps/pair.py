@@ -360,7 +360,7 @@ def screen_starts(C_fit: jax.Array, basis1: Basis, basis2: Basis, config: MatchC
                   screen1: jax.Array, screen2: jax.Array) -> jax.Array:
     """ZoomOut's starts, each refined by the fast ZoomOut on the screening samples up to
     ``config.screen_size``: the fitted maps (c, k, k), then the sign seeds
-    (`jfmaps.refine.sign_seeds`, when ``config.refine.seeds``); (c + 2^(seeds-1), ks, ks)."""
+    (`jfmaps.refine.sign_seeds`, when ``config.seed_count``); (c + 2^(K-1), ks, ks)."""
     z, ks = config.refine, config.screen_size
     b1, b2 = truncate(basis1, ks), truncate(basis2, ks)
 
@@ -369,9 +369,9 @@ def screen_starts(C_fit: jax.Array, basis1: Basis, basis2: Basis, config: MatchC
                               nn_dtype=jnp.dtype(config.search), sub1=screen1, sub2=screen2)
 
     starts = [jax.vmap(zoom)(C_fit)]
-    if z.seeds:
+    if config.seed_count:
         c0 = constant_column(basis1, basis2)[0]
-        starts.append(jax.vmap(zoom)(sign_seeds(c0, z.seeds)))
+        starts.append(jax.vmap(zoom)(sign_seeds(c0, config.seed_count)))
     return jnp.concatenate(starts)
 
 

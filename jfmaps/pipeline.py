@@ -63,7 +63,7 @@ def start_labels(config: MatchConfig, weights: FmapWeights) -> list[str]:
     fits = [(float(np.asarray(weights.comm)), float(np.asarray(weights.orient)))] + list(config.extra_candidates)
     labels = [f"w_comm={c:g} w_orient={o:g}" for c, o in fits]
     if config.n_seeds:
-        k0 = config.refine.seeds
+        k0 = config.seed_count
         labels += ["seed " + "".join("-" if (b >> (k0 - 2 - j)) & 1 else "+" for j in range(k0 - 1))
                    for b in range(config.n_seeds)]
     return labels

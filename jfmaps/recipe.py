@@ -205,7 +205,9 @@ class ZoomOut:
             `FAST_ZOOMOUT_SAMPLES` samples.
         seeds: K: ZoomOut also starts from the ``2^(K-1)`` sign patterns of the first K
             eigenfunctions (`jfmaps.refine.sign_seeds`), besides the fitted maps; 0: from
-            the fitted maps only.
+            the fitted maps only; None: `DEFAULT_SEEDS` when the fit has an orientation
+            term, else 0 (half the seeds are left-right mirrors, which only the
+            orientation score tells apart).
         screen_samples, screen_k, screen_step: with several starts (seeds, or several
             weight candidates), each start is first refined by the fast ZoomOut on
             ``screen_samples`` farthest-point samples up to ``screen_k`` in steps of
@@ -216,8 +218,9 @@ class ZoomOut:
     k_final: int = _field(100, "k_final", "ZoomOut's final basis size")
     step: int = _field(5, "zoomout_step", "ZoomOut's step")
     samples: int | None = _field(None, "zoomout_subsample", "ZoomOut samples per shape (0: all vertices; auto by size)")
-    seeds: int = _field(DEFAULT_SEEDS, "seeds", "also start ZoomOut from the 2^(K-1) sign patterns of the first K "
-                        "eigenfunctions (0: from the fitted maps only)")
+    seeds: int | None = _field(None, "seeds", f"also start ZoomOut from the 2^(K-1) sign patterns of the first K "
+                               f"eigenfunctions (0: from the fitted maps only); auto: {DEFAULT_SEEDS} with an "
+                               f"orientation term, else 0")
     screen_samples: int = _field(300, "screen_samples", "samples on which every start is refined and scored")
     screen_k: int | None = _field(None, "screen_k", f"size up to which every start is refined before one is chosen; "
                                   f"auto: {SCREEN_K}, within k < screen_k <= k_final")
@@ -225,10 +228,9 @@ class ZoomOut:
 
     def __post_init__(self):
         _check_int(self, "k_final", "step", "screen_samples", "screen_step")
-        _check_int(self, "seeds", minimum=0)
-        for name in ("samples", "screen_k"):
+        for name, minimum in (("samples", 0), ("screen_k", 1), ("seeds", 0)):
             if getattr(self, name) is not None:
-                _check_int(self, name, minimum=0 if name == "samples" else 1)
+                _check_int(self, name, minimum=minimum)
         if self.seeds == 1:
             raise ValueError("seeds must be 0 (none) or at least 2 (eigenfunctions whose signs are tried)")
         if self.screen_k is not None and self.screen_k > self.k_final:
@@ -304,9 +306,9 @@ class MatchConfig:
             raise ValueError(f"refine must be ZoomOut, ICP or NoRefine, got {self.refine!r}")
         if isinstance(self.refine, ZoomOut) and self.refine.k_final <= self.fit.k:
             raise ValueError(f"k_final ({self.refine.k_final}) must exceed k ({self.fit.k}) for ZoomOut")
-        if self.screens and not (self.refine.seeds < self.screen_size and self.fit.k < self.screen_size):
+        if self.screens and not (self.seed_count < self.screen_size and self.fit.k < self.screen_size):
             raise ValueError(f"need seeds < screen_k and k < screen_k (every start is refined past its size), got "
-                             f"seeds={self.refine.seeds}, k={self.fit.k}, screen_k={self.screen_size}")
+                             f"seeds={self.seed_count}, k={self.fit.k}, screen_k={self.screen_size}")
         cands = self.candidates
         if cands is not None:
             ok = isinstance(cands, tuple) and all(
@@ -350,9 +352,19 @@ class MatchConfig:
         return self.refine.samples_for(n1, n2) if isinstance(self.refine, ZoomOut) else 0
 
     @property
+    def seed_count(self) -> int:
+        """K of ZoomOut's sign seeds: ``refine.seeds``, by default `DEFAULT_SEEDS` when the
+        fit has an orientation term (else 0); 0 without ZoomOut."""
+        if not isinstance(self.refine, ZoomOut):
+            return 0
+        if self.refine.seeds is not None:
+            return self.refine.seeds
+        return DEFAULT_SEEDS if self.fit.orient != "none" else 0
+
+    @property
     def n_seeds(self) -> int:
-        """ZoomOut's sign seeds (`jfmaps.refine.sign_seeds`): ``2^(seeds-1)``, or 0."""
-        return 2 ** (self.refine.seeds - 1) if isinstance(self.refine, ZoomOut) and self.refine.seeds else 0
+        """ZoomOut's sign seeds (`jfmaps.refine.sign_seeds`): ``2^(K-1)``, or 0."""
+        return 2 ** (self.seed_count - 1) if self.seed_count else 0
 
     @property
     def screen_size(self) -> int:
