@@ -13,12 +13,14 @@ import os
 import time
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from .fmap import FmapWeights, SolveInfo
 from .mesh import Mesh
 from .pair import match_pair, prepare_shape
 from .recipe import DEFAULT_WEIGHTS, WEIGHT_FLAGS, MatchConfig, check_weights
+from .refine import sign_seeds
 from .spectral import Basis
 
 __all__ = ["MatchResult", "match", "check_landmarks"]
@@ -63,9 +65,8 @@ def start_labels(config: MatchConfig, weights: FmapWeights) -> list[str]:
     fits = [(float(np.asarray(weights.comm)), float(np.asarray(weights.orient)))] + list(config.extra_candidates)
     labels = [f"w_comm={c:g} w_orient={o:g}" for c, o in fits]
     if config.n_seeds:
-        k0 = config.seed_count
-        labels += ["seed " + "".join("-" if (b >> (k0 - 2 - j)) & 1 else "+" for j in range(k0 - 1))
-                   for b in range(config.n_seeds)]
+        signs = np.diagonal(np.asarray(sign_seeds(jnp.ones(()), config.seed_count)), axis1=1, axis2=2)
+        labels += ["seed " + "".join("+" if x > 0 else "-" for x in row[1:]) for row in signs]
     return labels
 
 
