@@ -13,7 +13,8 @@ device kind, sharding over devices (device side).
 3. the bucket runs with one of three strategies: ``"vmap"`` (one vectorised program: the
    pairs advance in lockstep, so iterative solvers run to the slowest pair), ``"map"``
    (`jax.lax.map`: one compiled loop over the pairs) or ``"loop"`` (a Python loop over one
-   compiled single-pair program, asynchronous dispatch). ``"auto"`` picks what measured
+   compiled single-pair program, asynchronous dispatch; the bucket is then not capped at
+   ``max_bucket`` pairs, since each compiled call holds one pair). ``"auto"`` picks what measured
    fastest on the device kind (`AUTO_STRATEGY`; `bench/RESULTS.md`, issue 15);
 4. with several local devices, the stacked pairs are sharded along the pair axis
    (`jax.sharding.NamedSharding` over a 1-D `jax.sharding.Mesh` named ``"pairs"``) and
@@ -190,8 +191,8 @@ def iter_match_pairs(
     max_waste: float = MAX_WASTE,
     max_bucket: int = MAX_BUCKET,
 ) -> Iterator[tuple[list[int], list[PairResult]]]:
-    """Match prepared pairs bucket by bucket; yields each bucket's results as soon as they
-    are on the host.
+    """Match prepared pairs bucket by bucket; yields results as soon as they are on the
+    host: a bucket at a time (``"vmap"``, ``"map"``, sharded), a pair at a time (``"loop"``).
 
     Args:
         pairs: (shape1, shape2) `jfmaps.pair.Shape` records, unpadded (from `prepare_shape`
@@ -203,7 +204,7 @@ def iter_match_pairs(
         max_waste, max_bucket: see `bucket_pairs`.
 
     Yields:
-        (indices into ``pairs``, their `PairResult` s), one bucket at a time.
+        (indices into ``pairs``, their `PairResult` s).
     """
     from .pair import match_pair, pad_shape
     from .recipe import DEFAULT_WEIGHTS
@@ -217,6 +218,8 @@ def iter_match_pairs(
     # not pad, and batching gains nothing at their size
     dense = [i for i, (a, _) in enumerate(pairs) if a.cells is not None]
     rest = [i for i, (a, _) in enumerate(pairs) if a.cells is None]
+    if strategy == "loop" and n_dev == 1:
+        max_bucket = max(len(rest), 1)  # a loop's compiled call is one pair: no memory bound
     buckets = [[rest[j] for j in b] for b in bucket_pairs([sizes[i] for i in rest], max_waste=max_waste,
                                                           max_bucket=max_bucket)]
     for bucket in buckets + [[i] for i in dense]:
@@ -228,20 +231,25 @@ def iter_match_pairs(
             n_faces = max(faces) if faces else None
             padded = [(pad_shape(pairs[i][0], n, n_faces), pad_shape(pairs[i][1], n, n_faces)) for i in bucket]
         if strategy == "loop" and n_dev == 1:
-            # one compiled program per padded size; dispatch is asynchronous, so the host
-            # prepares the next pair while the device runs this one
-            outs = [match_pair(a, b, config, weights) for a, b in padded]
-            results = [_to_result(m, sizes[i][1]) for i, m in zip(bucket, outs)]
+            # one compiled program per padded size; each pair is dispatched before the one
+            # before it is fetched (asynchronous dispatch) and yielded as soon as it is on
+            # the host, so that its host work (geodesic errors) starts meanwhile
+            pending = None
+            for i, (a, b) in zip(bucket, padded):
+                out = match_pair(a, b, config, weights)
+                if pending is not None:
+                    yield [pending[0]], [_to_result(pending[1], sizes[pending[0]][1])]
+                pending = (i, out)
+            yield [pending[0]], [_to_result(pending[1], sizes[pending[0]][1])]
+            continue
+        fill = (-len(padded)) % n_dev
+        padded = padded + [padded[-1]] * fill
+        S1, S2 = stack_shapes([a for a, _ in padded]), stack_shapes([b for _, b in padded])
+        if n_dev > 1:
+            out = _run_sharded(S1, S2, weights, config, strategy, local[:n_dev])
         else:
-            fill = (-len(padded)) % n_dev
-            padded = padded + [padded[-1]] * fill
-            S1, S2 = stack_shapes([a for a, _ in padded]), stack_shapes([b for _, b in padded])
-            if n_dev > 1:
-                out = _run_sharded(S1, S2, weights, config, strategy, local[:n_dev])
-            else:
-                out = jax.device_get(_program(config, strategy)(S1, S2, weights))
-            results = [_to_result(_index(out, j), sizes[i][1]) for j, i in enumerate(bucket)]
-        yield bucket, results
+            out = jax.device_get(_program(config, strategy)(S1, S2, weights))
+        yield bucket, [_to_result(_index(out, j), sizes[i][1]) for j, i in enumerate(bucket)]
 
 
 def match_pairs(pairs: Sequence[tuple[object, object]], config, weights=None, **kwargs) -> list[PairResult]:

@@ -154,10 +154,22 @@ def pair_map_path(out_dir: str | os.PathLike, spec: PairSpec) -> Path:
 # ------------------------------------------------------------------- worker processes
 
 
-def _init_worker(jax_options: dict) -> None:
-    """Worker start: x64 and the parent's compilation cache settings."""
-    import jax
+_BLAS_LIMITS = []  # the workers' one-thread BLAS limit, kept for the process's life
 
+
+def _init_worker(jax_options: dict) -> None:
+    """Worker start: x64, the parent's compilation cache settings, and one BLAS thread.
+
+    The workers share the machine's cores (one each): with OpenBLAS's own threads besides,
+    they spin against each other, and the eigensolves (ARPACK's level-2 BLAS calls) of 19
+    meshes on 2 workers took 30 s instead of 7 s on this 2-core machine (bench/RESULTS.md,
+    issue 15).
+    """
+    import jax
+    import scipy.linalg  # noqa: F401  (loads SciPy's BLAS, so that the limit reaches it)
+    from threadpoolctl import threadpool_limits
+
+    _BLAS_LIMITS.append(threadpool_limits(limits=1, user_api="blas"))
     jax.config.update("jax_enable_x64", True)
     for k, v in jax_options.items():
         jax.config.update(k, v)

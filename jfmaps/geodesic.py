@@ -16,7 +16,7 @@ from .mesh import Mesh
 __all__ = ["GEODESIC_METHOD", "edge_graph", "geodesics_from", "pair_geodesics"]
 
 GEODESIC_METHOD = "dijkstra-edge-graph"
-_BLOCK_ELEMS = 1 << 24  # distances held at once when running many sources
+_BLOCK_ELEMS = 1 << 20  # distances held at once when running many sources (8 MB: reused by malloc, no fresh pages per pass)
 
 
 def edge_graph(mesh: Mesh) -> sp.csr_matrix:
@@ -46,7 +46,11 @@ def pair_geodesics(
     fewer), in blocks of sources so that memory stays at ``_BLOCK_ELEMS`` distances; no
     all-pairs matrix is formed. A first pass stops each search at ``radius`` (default
     ``0.05 sqrt(area)``, where a good map's errors lie); the sources whose partner was not
-    reached are searched again without limit, so the result is exact either way.
+    reached are searched again with the radius doubled, and so on until every partner is
+    reached, so the result is exact either way. The doubling keeps long distances (the
+    mirrored errors of a good map, a flipped map's errors) from costing a whole-mesh search
+    each: a search costs about the area of its ball, and the balls of a doubling sequence
+    add up to 4/3 of the last one.
     """
     a = np.asarray(a, dtype=np.int64).ravel()
     b = np.asarray(b, dtype=np.int64).ravel()
@@ -55,11 +59,18 @@ def pair_geodesics(
     graph = edge_graph(mesh) if graph is None else graph
     if np.unique(a).size < np.unique(b).size:
         a, b = b, a
-    radius = 0.05 * np.sqrt(mesh.area) if radius is None else radius
-    out = _dijkstra_pairs(graph, a, b, limit=radius)
-    far = ~np.isfinite(out)
-    if far.any():
-        out[far] = _dijkstra_pairs(graph, a[far], b[far], limit=np.inf)
+    radius = 0.05 * np.sqrt(mesh.area) if radius is None else float(radius)
+    out = np.full(a.shape[0], np.inf)
+    todo = np.arange(a.shape[0])
+    longest = 0.5 * float(graph.data.sum())  # no finite path is longer than all edges
+    while todo.size:
+        # the last pass is unlimited: a partner in another connected component stays inf
+        limit = radius if radius < longest else np.inf
+        out[todo] = _dijkstra_pairs(graph, a[todo], b[todo], limit=limit)
+        if limit == np.inf:
+            break
+        todo = todo[~np.isfinite(out[todo])]
+        radius *= 2.0
     return out
 
 

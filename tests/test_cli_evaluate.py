@@ -137,3 +137,19 @@ def test_two_processes_equal_one(manifest, tmp_path):
         np.testing.assert_array_equal(read_p2p(tmp_path / "two0" / "wolf" / name),
                                       read_p2p(tmp_path / "one" / "wolf" / name))
     assert not (tmp_path / "two1").exists() or not any((tmp_path / "two1").rglob("*.txt"))
+
+
+def test_workers_run_blas_on_one_thread():
+    # two workers with OpenBLAS's own threads spin against each other on the eigensolves
+    # (30 s instead of 7 s for the 17 bench pairs' 19 meshes on 2 cores)
+    from threadpoolctl import threadpool_info
+
+    from jfmaps.dataset_eval import _executor
+
+    pool = _executor(1)
+    try:
+        info = pool.submit(threadpool_info).result()
+    finally:
+        pool.shutdown()
+    blas = [lib for lib in info if lib["user_api"] == "blas"]
+    assert blas and all(lib["num_threads"] == 1 for lib in blas)

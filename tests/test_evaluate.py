@@ -17,6 +17,28 @@ def test_dijkstra_matches_floyd_warshall():
     np.testing.assert_allclose(pair_geodesics(m, a, b, radius=0.3), ref[a, b], rtol=1e-12)
 
 
+@pytest.mark.parametrize("radius", [1e-3, 0.05, None, 100.0])
+def test_pair_geodesics_radius_doubling_is_exact(radius, monkeypatch):
+    # a tiny first radius needs many doublings; blocks of a few sources force several
+    # Dijkstra calls per pass; a second connected component is never reached (inf)
+    import jfmaps.geodesic as geo
+    from jfmaps.mesh import Mesh
+
+    monkeypatch.setattr(geo, "_BLOCK_ELEMS", 7 * 200)
+    one = grid(20, 10, h=0.3)
+    v = np.concatenate([np.asarray(one.vertices), np.asarray(one.vertices) + [100.0, 0, 0]])
+    f = np.concatenate([np.asarray(one.faces), np.asarray(one.faces) + one.n_vertices])
+    m = Mesh(v, f)
+    ref = csgraph.dijkstra(edge_graph(m), directed=False)
+    rng = np.random.default_rng(1)
+    a, b = rng.integers(0, m.n_vertices, 500), rng.integers(0, m.n_vertices, 500)
+    got = pair_geodesics(m, a, b, radius=radius)
+    assert np.isinf(ref[a, b]).any() and np.isfinite(ref[a, b]).any()
+    np.testing.assert_array_equal(np.isinf(got), np.isinf(ref[a, b]))
+    fin = np.isfinite(got)
+    np.testing.assert_allclose(got[fin], ref[a, b][fin], rtol=1e-12)
+
+
 def test_ground_truth_scores_zero(sample_pair):
     err = geodesic_errors(sample_pair.mesh1, np.arange(sample_pair.mesh2.n_vertices), sample_pair.gt)
     assert err.mean == 0.0 and err.method == "dijkstra-edge-graph"
