@@ -50,7 +50,9 @@ def pair_geodesics(
     reached, so the result is exact either way. The doubling keeps long distances (the
     mirrored errors of a good map, a flipped map's errors) from costing a whole-mesh search
     each: a search costs about the area of its ball, and the balls of a doubling sequence
-    add up to 4/3 of the last one.
+    add up to 4/3 of the last one. A pair joins the passes only once the radius reaches its
+    Euclidean distance (a lower bound of every path), which skips the passes that cannot
+    reach its partner.
     """
     a = np.asarray(a, dtype=np.int64).ravel()
     b = np.asarray(b, dtype=np.int64).ravel()
@@ -60,13 +62,17 @@ def pair_geodesics(
     if np.unique(a).size < np.unique(b).size:
         a, b = b, a
     radius = 0.05 * np.sqrt(mesh.area) if radius is None else float(radius)
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    euclid = np.linalg.norm(v[a] - v[b], axis=1)  # a lower bound of every path between them
     out = np.full(a.shape[0], np.inf)
     todo = np.arange(a.shape[0])
     longest = 0.5 * float(graph.data.sum())  # no finite path is longer than all edges
     while todo.size:
         # the last pass is unlimited: a partner in another connected component stays inf
         limit = radius if radius < longest else np.inf
-        out[todo] = _dijkstra_pairs(graph, a[todo], b[todo], limit=limit)
+        now = todo[euclid[todo] <= limit]  # the others cannot be reached within this radius
+        if now.size:
+            out[now] = _dijkstra_pairs(graph, a[now], b[now], limit=limit)
         if limit == np.inf:
             break
         todo = todo[~np.isfinite(out[todo])]

@@ -194,14 +194,17 @@ def prepare_shape(
     if samples is None:
         samples = config.zoomout_samples(mesh.n_vertices, mesh.n_vertices)
 
-    def draw(count):
-        count = min(count, mesh.n_vertices)
-        if method == "reduced":
-            return jax.device_put(farthest_samples(unit.vertices, unit.area, count).astype("int32"))
-        return farthest_point_sampling(jax.device_put(unit.vertices), count)
-
-    sub = draw(samples) if samples and isinstance(config.refine, ZoomOut) else None
-    screen = draw(config.refine.screen_samples) if config.screens else None
+    # ZoomOut's samples and the screening's are prefixes of one farthest-point sequence
+    # (same start, same candidates): one draw of the larger count serves both
+    counts = [samples if samples and isinstance(config.refine, ZoomOut) else 0,
+              config.refine.screen_samples if config.screens else 0]
+    count = min(max(counts), mesh.n_vertices)
+    order = None
+    if count and method == "reduced":
+        order = jax.device_put(farthest_samples(unit.vertices, unit.area, count).astype("int32"))
+    elif count:
+        order = farthest_point_sampling(jax.device_put(unit.vertices), count)
+    sub, screen = (order[: min(c, mesh.n_vertices)] if c else None for c in counts)
     cells = jax.device_put(vertex_cells(unit.vertices)) if method == "reduced" else None
     return Shape(basis=basis, geom=geom, samples=sub, cells=cells, screen=screen)
 

@@ -188,3 +188,23 @@ def test_screening_keeps_the_best_start_and_refines_it_in_full(sample_pair):
     np.testing.assert_allclose(out.C_12, refine_fmap(screened[chosen][:16, :16], s1.basis, s2.basis, cfg, s1.samples,
                                                      s2.samples), atol=1e-9)
     np.testing.assert_allclose(out.C_fit, fits[chosen if chosen < 2 else 0], atol=1e-9)
+
+
+@pytest.mark.parametrize("method", ["exact", "reduced"])
+def test_zoomout_and_screen_samples_are_their_own_farthest_point_draws(sample_pair, method):
+    # prepare_shape draws the larger count once and slices both from it (the farthest-point
+    # sequence from one start is its own prefix): each must equal its own draw
+    from jfmaps import normalize_mesh
+    from jfmaps.reduced import farthest_samples
+    from jfmaps.sampling import farthest_point_sampling
+
+    mesh = sample_pair.mesh1
+    cfg = PAD_CFG.replace(basis=method, screen_samples=60, seeds=3)
+    shape = prepare_shape(mesh, cfg, samples=150)
+    unit = normalize_mesh(mesh, center=False)
+    for got, count in ((shape.samples, 150), (shape.screen, 60)):
+        if method == "reduced":
+            want = farthest_samples(unit.vertices, unit.area, count)
+        else:
+            want = farthest_point_sampling(jax.device_put(unit.vertices), count)
+        np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
