@@ -9,6 +9,7 @@ shape 2 the target; ``p2p_21`` gives for each target vertex its source vertex.
 from __future__ import annotations
 
 import dataclasses
+from concurrent.futures import ThreadPoolExecutor
 import os
 import time
 
@@ -159,7 +160,21 @@ def match(
     samples = config.zoomout_samples(mesh1.n_vertices, mesh2.n_vertices)
     # (compiling the device program in a thread during the eigensolve was measured slower:
     # XLA's compiler and ARPACK's BLAS then fight over the cores)
-    shape1, shape2 = (prepare_shape(m, config, cache_dir=cache_dir, samples=samples) for m in (mesh1, mesh2))
+    def prepare(mesh):
+        return prepare_shape(mesh, config, cache_dir=cache_dir, samples=samples)
+
+    if config.basis.method == "reduced":
+        # the dense path's stages (farthest points, partitions of unity, one-BLAS-thread
+        # eigensolves) leave a core idle: both shapes at once, 111k vertices 14.9 -> 8.4 s
+        # (bench/RESULTS.md, "Dense meshes"); the exact path's threaded ARPACK gains nothing.
+        # One BLAS thread for both throughout (the eigensolves' own limit would otherwise be
+        # lifted by one thread while the other is in its solve: round-off would then differ)
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1, user_api="blas"), ThreadPoolExecutor(2) as pool:
+            shape1, shape2 = pool.map(prepare, (mesh1, mesh2))
+    else:
+        shape1, shape2 = prepare(mesh1), prepare(mesh2)
     timings = {"basis_s": time.perf_counter() - t_start}
     t0 = time.perf_counter()
     out = jax.block_until_ready(match_pair(shape1, shape2, config, weights,

@@ -162,6 +162,14 @@ def test_match_on_the_dense_path(sample_pair):
     assert res.config.basis.method == "reduced" and res.p2p_21.shape == (sample_pair.mesh2.n_vertices,)
     err = jfmaps.geodesic_errors(sample_pair.mesh1, res.p2p_21, sample_pair.gt)
     assert err.mean < 0.01
+    # match prepares the two shapes of the dense path in two threads: same as one by one
+    from jfmaps.pair import DEFAULT_WEIGHTS, match_pair
+
+    samples = res.config.zoomout_samples(sample_pair.mesh1.n_vertices, sample_pair.mesh2.n_vertices)
+    s1, s2 = (prepare_shape(m, res.config, samples=samples) for m in (sample_pair.mesh1, sample_pair.mesh2))
+    one_by_one = match_pair(s1, s2, res.config, DEFAULT_WEIGHTS)
+    np.testing.assert_array_equal(np.asarray(one_by_one.p2p_21), res.p2p_21)
+    np.testing.assert_array_equal(np.asarray(one_by_one.C_12), res.C_12)
     auto = jfmaps.match(sample_pair.mesh1, sample_pair.mesh2, candidates=(), refine="none")
     assert auto.config.basis.method == "exact"  # 4344 vertices: below the switch
     shape = prepare_shape(normalize_mesh(sample_pair.mesh1), MatchConfig.from_flat(basis="reduced"))
