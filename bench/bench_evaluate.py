@@ -16,6 +16,7 @@ the machine is shared. The per-pair mean errors of the three must be equal (same
     python bench/bench_evaluate.py                  # one round (upper bound on a busy machine)
     python bench/bench_evaluate.py --repeats 3      # medians of 3 rounds (quiet machine)
     python bench/bench_evaluate.py --pairs 3        # the first 3 pairs only (a quick check)
+    python bench/bench_evaluate.py --repeats 3 --ways evaluate,cli --phases cold   # cold medians only
     python bench/bench_evaluate.py --strategies 4   # vmap vs lax.map vs loop on one bucket of 4 pairs
 """
 
@@ -180,6 +181,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--pairs", type=int, default=None, help="only the first N pairs")
     ap.add_argument("--ways", default="evaluate,loop,cli")
+    ap.add_argument("--phases", default="cold,warm", help="cold, warm or both (cold: a fresh cache folder)")
     ap.add_argument("--json", default=str(HERE / "out" / "evaluate.json"))
     ap.add_argument("--strategies", type=int, default=None, metavar="N",
                     help="instead: the strategies of jfmaps.batch on one bucket of N pairs")
@@ -200,14 +202,17 @@ def main() -> None:
     manifest, specs = manifest_subset(shared_root(), args.pairs, work)
     sets = list(dict.fromkeys(s.set_name for s in specs))
     ways = args.ways.split(",")
-    rows = {w: {"cold": [], "warm": []} for w in ways}
+    phases = args.phases.split(",")
+    if not phases or not set(phases) <= {"cold", "warm"} or phases[0] != "cold" and "cold" in phases:
+        raise SystemExit("--phases: cold, warm or cold,warm")
+    rows = {w: {ph: [] for ph in phases} for w in ways}
     means, maps = {}, {}
     try:
         for r in range(args.repeats):
             for w in ways:
                 cache = work / f"cache-{w}-{r}"
                 env = dict(os.environ, JFMAPS_CACHE_DIR=str(cache))
-                for phase in ("cold", "warm"):
+                for phase in phases:
                     out = work / f"out-{w}-{r}-{phase}"
                     l0 = load()
                     if w == "evaluate":
@@ -233,7 +238,7 @@ def main() -> None:
         "machine": machine(), "pairs": len(specs), "repeats": args.repeats,
         "times": rows,
         "median_s": {w: {ph: statistics.median(x["s"] for x in rows[w][ph]) for ph in rows[w]} for w in ways},
-        "mean_error": {w: float(np.mean(list(means[(w, "cold", 0)].values()))) for w in ways},
+        "mean_error": {w: float(np.mean(list(means[(w, phases[0], 0)].values()))) for w in ways},
         "max_mean_diff_vs_first": {f"{k[0]}/{k[1]}/{k[2]}": v for k, v in diff.items()},
         "identical_maps_vs_first": {f"{k[0]}/{k[1]}/{k[2]}": f"{v}/{len(names)}" for k, v in same_maps.items()},
     }
@@ -244,9 +249,12 @@ def main() -> None:
     print("| way | cold s | warm s | cold / evaluate | warm / evaluate | load avg (start-end, per run) |")
     print("|---|---|---|---|---|---|")
     for w in ways:
-        loads = "; ".join(f"{x['load'][0]:.1f}-{x['load'][1]:.1f}" for ph in ("cold", "warm") for x in rows[w][ph])
-        ratio = {ph: med[w][ph] / med["evaluate"][ph] if "evaluate" in med else float("nan") for ph in ("cold", "warm")}
-        print(f"| {w} | {med[w]['cold']:.1f} | {med[w]['warm']:.1f} | {ratio['cold']:.2f} | {ratio['warm']:.2f} | {loads} |")
+        loads = "; ".join(f"{x['load'][0]:.1f}-{x['load'][1]:.1f}" for ph in phases for x in rows[w][ph])
+        cells = {ph: ("-", "-") for ph in ("cold", "warm")}
+        for ph in phases:
+            ratio = med[w][ph] / med["evaluate"][ph] if "evaluate" in med else float("nan")
+            cells[ph] = (f"{med[w][ph]:.1f}", f"{ratio:.2f}")
+        print(f"| {w} | {cells['cold'][0]} | {cells['warm'][0]} | {cells['cold'][1]} | {cells['warm'][1]} | {loads} |")
     print(f"\nmean error per way: {summary['mean_error']}")
     print(f"identical maps vs {ref}: {summary['identical_maps_vs_first']}")
     print(f"largest per-pair mean difference: {max(diff.values()):.2e}")
