@@ -43,12 +43,20 @@ def default_cache_dir() -> Path:
 def sign_fix(evecs: np.ndarray) -> np.ndarray:
     """Deterministic eigenvector signs: the entry of largest magnitude is made positive
     (ties go to the lowest vertex index). Applied column-wise, returns a new array."""
-    # the argmax along the rows of the contiguous transpose: numpy's argmax down the columns
-    # of a C-ordered (n, k) array is 20x slower (2.2 s at n = 111,500, k = 100)
-    idx = np.argmax(np.ascontiguousarray(np.abs(evecs).T), axis=1)
-    signs = np.sign(evecs[idx, np.arange(evecs.shape[1])])
-    signs[signs == 0] = 1.0
-    return evecs * signs
+    return evecs * _signs(evecs)
+
+
+def _signs(evecs: np.ndarray) -> np.ndarray:
+    """(k,) +-1 of `sign_fix` for an (n, k) array, from each column's largest and smallest
+    entries (reductions down the columns, no (n, k) temporary: at n = 111,500 each fresh
+    (n, 100) array costs up to a second of page faults on this machine); only a column
+    whose largest positive and negative magnitudes tie is searched for its first one."""
+    hi, lo = evecs.max(axis=0), evecs.min(axis=0)
+    signs = np.where(hi >= -lo, 1.0, -1.0)
+    for j in np.flatnonzero((hi == -lo) & (hi > 0)):
+        col = evecs[:, j]
+        signs[j] = 1.0 if np.argmax(col) < np.argmin(col) else -1.0
+    return signs
 
 
 def _cache_key(mesh: Mesh, k: int, mass: str, triangulation: str, method: str, samples: int | None) -> str:
@@ -227,15 +235,19 @@ def compute_basis(
                 f"({first}; {exc}); try a smaller k, or repair the mesh (degenerate "
                 "triangles, disconnected pieces)"
             ) from exc
-    evals, evecs = evals / area, evecs / np.sqrt(area)
+    evals = evals / area
+    order = np.argsort(evals)
+    # one new (n, k) array (the reordering), the rest in place: the values of scaling,
+    # reordering, `sign_fix` and normalising as separate steps, without their temporaries
+    evecs = np.ascontiguousarray(evecs[:, order])
+    evecs /= np.sqrt(area)
     if not (np.all(np.isfinite(evals)) and np.all(np.isfinite(evecs))):
         raise BasisError("eigensolver returned non-finite values; repair the mesh")
-    order = np.argsort(evals)
     evals = np.clip(evals[order], 0.0, None)
-    evecs = sign_fix(evecs[:, order])
+    evecs *= _signs(evecs)
     # ARPACK returns M-orthonormal vectors; normalise once more to remove round-off.
-    evecs = evecs / np.sqrt(np.einsum("nk,n,nk->k", evecs, A, evecs))
-    basis = Basis(evecs=np.ascontiguousarray(evecs), evals=evals, mass=A)
+    evecs /= np.sqrt(np.einsum("nk,n,nk->k", evecs, A, evecs))
+    basis = Basis(evecs=evecs, evals=evals, mass=A)
     if path is not None:
         _save_cached(path, basis)
     return basis

@@ -133,3 +133,23 @@ def test_solver_failure_is_reported(sphere, monkeypatch):
     monkeypatch.setattr(basis_mod.sla, "eigsh", fail)
     with pytest.raises(BasisError, match="eigensolver failed"):
         compute_basis(icosphere(3), 10)
+
+
+def test_sign_rule_ties_and_zero_columns():
+    # column 0: +3 at row 2 and -3 at row 1 tie: the first (row 1, negative) is made positive;
+    # column 1: the tie the other way round; column 2: all zero (kept); column 3: plain
+    v = np.zeros((4, 4))
+    v[[2, 1], 0] = [3.0, -3.0]
+    v[[0, 3], 1] = [3.0, -3.0]
+    v[:, 3] = [1.0, -2.0, 0.5, 0.0]
+    fixed = sign_fix(v)
+    np.testing.assert_array_equal(fixed[:, 0], -v[:, 0])
+    np.testing.assert_array_equal(fixed[:, 1], v[:, 1])
+    np.testing.assert_array_equal(fixed[:, 2], v[:, 2])
+    np.testing.assert_array_equal(fixed[:, 3], -v[:, 3])
+    # the same signs as the rule written out with argmax over |v| (first index of ties)
+    rng = np.random.default_rng(3)
+    w = np.round(rng.normal(size=(200, 30)), 1)  # rounded: many ties
+    idx = np.argmax(np.abs(w), axis=0)
+    ref = np.sign(w[idx, np.arange(30)])
+    np.testing.assert_array_equal(sign_fix(w), w * np.where(ref == 0, 1.0, ref))
