@@ -31,8 +31,11 @@ from .descriptors import (
     hks_times,
     normalize_descriptors,
     wave_kernel_landmarks,
+    WksParams,
     wks,
+    wks_default_params,
     wks_energies,
+    wks_scales,
 )
 from .evaluate import Correspondence, GeodesicErrors, dense_p2p, error_curve, geodesic_errors, transfer_error
 from .fmap import descriptor_term, laplacian_mask, laplacian_term, solve_standard, standard_energy
@@ -184,7 +187,10 @@ __all__ = [
     "validate_mesh",
     "wave_kernel_landmarks",
     "wks",
+    "WksParams",
+    "wks_default_params",
     "wks_energies",
+    "wks_scales",
     "write_p2p",
     "zoomout_refine",
 ]

@@ -14,11 +14,13 @@ References:
 
 from __future__ import annotations
 
+import dataclasses
 from functools import partial
 from typing import Literal
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .spectral import Basis
 
@@ -26,6 +28,9 @@ __all__ = [
     "DescriptorKind",
     "hks_times",
     "wks_energies",
+    "WksParams",
+    "wks_default_params",
+    "wks_scales",
     "hks",
     "wks",
     "heat_kernel_landmarks",
@@ -36,6 +41,8 @@ __all__ = [
 
 DescriptorKind = Literal["wks", "hks"]
 ZERO_EVAL_RTOL = 1e-8
+WKS_SIGMA_FACTOR = 7.0  # sigma = 7 (e_max - e_min) / n, as the field uses it
+WKS_MARGIN = 2.0  # the energies' ends are pulled in by 2 sigma
 
 
 def _nonzero(evals: jax.Array) -> jax.Array:
@@ -50,6 +57,12 @@ def hks_times(evals: jax.Array, n_scales: int) -> jax.Array:
     return jnp.exp(jnp.linspace(jnp.log(lo), jnp.log(hi), n_scales))
 
 
+def _log_range(evals: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(log lambda_1, log lambda_max) over the non-zero eigenvalues."""
+    valid = _nonzero(evals)
+    return jnp.log(jnp.min(jnp.where(valid, evals, jnp.inf))), jnp.log(jnp.max(evals))
+
+
 def wks_energies(evals: jax.Array, n_energies: int) -> tuple[jax.Array, jax.Array]:
     """WKS log-energies and bandwidth, as the field uses them.
 
@@ -60,11 +73,46 @@ def wks_energies(evals: jax.Array, n_energies: int) -> tuple[jax.Array, jax.Arra
     Returns:
         energies (n_energies,), sigma (scalar), both in log-eigenvalue units.
     """
-    valid = _nonzero(evals)
-    e_min = jnp.log(jnp.min(jnp.where(valid, evals, jnp.inf)))
-    e_max = jnp.log(jnp.max(evals))
-    sigma = 7.0 * (e_max - e_min) / n_energies
-    return jnp.linspace(e_min + 2 * sigma, e_max - 2 * sigma, n_energies), sigma
+    e_min, e_max = _log_range(evals)
+    sigma = WKS_SIGMA_FACTOR * (e_max - e_min) / n_energies
+    return jnp.linspace(e_min + WKS_MARGIN * sigma, e_max - WKS_MARGIN * sigma, n_energies), sigma
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class WksParams:
+    """WKS scales relative to each shape's spectrum, so that one record serves both shapes
+    of a pair (traced; what `jfmaps.learn` can learn). `wks_default_params` gives the
+    scales of `wks_energies`.
+
+    Attributes:
+        positions: (p,) where each energy lies in the shape's log-eigenvalue range:
+            ``e_j = e_min + positions_j (e_max - e_min)``, within [0, 1].
+        log_sigma: () log-multiplier of the bandwidth ``7 (e_max - e_min) / n`` (n the
+            recipe's count of energies before subsampling); 0: the field's bandwidth.
+    """
+
+    positions: jax.Array
+    log_sigma: jax.Array
+
+
+def wks_default_params(n_energies: int, subsample: int = 1) -> WksParams:
+    """The `WksParams` of `wks_energies` (``n_energies`` energies, every
+    ``subsample``-th kept): positions ``linspace(2 s, 1 - 2 s, n)[::subsample]`` with
+    ``s = 7 / n``, log_sigma 0 (float64 host arrays)."""
+    s = WKS_SIGMA_FACTOR / n_energies
+    return WksParams(positions=np.linspace(WKS_MARGIN * s, 1 - WKS_MARGIN * s, n_energies)[::subsample],
+                     log_sigma=np.zeros(()))
+
+
+def wks_scales(evals: jax.Array, n_energies: int, params: WksParams) -> tuple[jax.Array, jax.Array]:
+    """The log-energies (p,) and bandwidth (scalar) of ``params`` on a shape with
+    eigenvalues ``evals`` (`WksParams`); differentiable in ``params``. With
+    `wks_default_params` they are `wks_energies`' (subsampled), up to rounding."""
+    e_min, e_max = _log_range(evals)
+    width = e_max - e_min
+    return (e_min + jnp.asarray(params.positions) * width,
+            WKS_SIGMA_FACTOR * width / n_energies * jnp.exp(params.log_sigma))
 
 
 def hks(basis: Basis, times: jax.Array, *, scaled: bool = False) -> jax.Array:
@@ -157,6 +205,7 @@ def compute_descriptors(
     landmarks: jax.Array | None = None,
     n_landmark_scales: int = 16,
     normalize: bool = True,
+    wks_params: WksParams | None = None,
 ) -> jax.Array:
     """The descriptor recipe of the pipeline: automatic-scale WKS or HKS, optionally
     with landmark kernels of the same kind, every ``subsample``-th scale kept, each
@@ -170,20 +219,33 @@ def compute_descriptors(
         landmarks: optional (L,) vertex indices; adds ``L * n_landmark_scales`` columns.
         n_landmark_scales: scales per landmark (subsampled as well).
         normalize: area-weighted L2 normalisation of each column.
+        wks_params: optional `WksParams` (traced) of the kept WKS energies, positions
+            (ceil(n_descr / subsample),), instead of the automatic scales (landmark
+            kernels keep theirs); None: `wks_energies`.
 
     Returns:
         (n, p) descriptors with ``p = ceil(n_descr / subsample)`` (+ landmark columns).
 
     Raises:
-        ValueError: unknown kind, or non-positive counts.
+        ValueError: unknown kind, non-positive counts, or ``wks_params`` with HKS or of
+            the wrong size.
     """
     if kind not in ("wks", "hks"):
         raise ValueError(f"unknown descriptor kind {kind!r}; use 'wks' or 'hks'")
     if n_descr < 1 or subsample < 1:
         raise ValueError(f"n_descr and subsample must be >= 1, got {n_descr}, {subsample}")
+    if wks_params is not None:
+        p = len(range(0, n_descr, subsample))
+        if kind != "wks" or jnp.shape(wks_params.positions) != (p,):
+            raise ValueError(f"WKS parameters of shape {jnp.shape(wks_params.positions)} do not fit {kind!r} "
+                             f"descriptors with {p} scales; use descriptor 'wks' and {p} positions")
     if kind == "wks":
-        energies, sigma = wks_energies(basis.evals, n_descr)
-        parts = [wks(basis, energies[::subsample], sigma)]
+        if wks_params is None:
+            energies, sigma = wks_energies(basis.evals, n_descr)
+            energies = energies[::subsample]
+        else:
+            energies, sigma = wks_scales(basis.evals, n_descr, wks_params)
+        parts = [wks(basis, energies, sigma)]
         if landmarks is not None:
             e_l, s_l = wks_energies(basis.evals, n_landmark_scales)
             parts.append(wave_kernel_landmarks(basis, landmarks, e_l[::subsample], s_l))

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 
 from .basis import compute_basis
 from .convert import Cells, fmap_to_p2p, fmap_to_p2p_cells
-from .descriptors import compute_descriptors
+from .descriptors import WksParams, compute_descriptors
 from .fmap import (
     FaceGeometry,
     FmapProblem,
@@ -281,21 +281,25 @@ def build_problem(
     )
 
 
-def pair_problem(shape1: Shape, shape2: Shape, config: MatchConfig, landmarks: jax.Array | None = None) -> FmapProblem:
+def pair_problem(shape1: Shape, shape2: Shape, config: MatchConfig, landmarks: jax.Array | None = None,
+                 wks: WksParams | None = None) -> FmapProblem:
     """The `FmapProblem` of two prepared shapes under a recipe: the descriptors of
     ``config.descriptors`` (plus landmark kernels) from the first ``config.k_descr``
     eigenpairs, then `build_problem` at ``config.fit``. The first stage of `match_pair`;
-    also what `jfmaps.learn` trains on. Traceable under jit and vmap.
+    also what `jfmaps.learn` trains on. Traceable under jit and vmap, differentiable in
+    ``wks``.
 
     Args:
         shape1, shape2: `prepare_shape` outputs.
         config: the `MatchConfig`.
         landmarks: optional (L, 2) int (source vertex, target vertex).
+        wks: optional `WksParams` of the WKS descriptors (e.g. learned; ``FmapWeights.wks``);
+            None: the automatic scales.
     """
     descr = config.descriptors
     lms = (None, None) if landmarks is None else (landmarks[:, 0], landmarks[:, 1])
     d1, d2 = (compute_descriptors(truncate(s.basis, config.k_descr), descr.kind, descr.n,
-                                  subsample=descr.subsample, landmarks=lm)
+                                  subsample=descr.subsample, landmarks=lm, wks_params=wks)
               for s, lm in zip((shape1, shape2), lms))
     return build_problem(shape1.basis, shape2.basis, d1, d2, config.fit, shape1.geom, shape2.geom)
 
@@ -402,7 +406,8 @@ def match_pair(
         config: the `MatchConfig` (static).
         weights: `FmapWeights` (traced); per-descriptor desc (p,), comm (p,), orient (p,)
             arrays need ``candidates=()`` and, for comm and orient, uncompressed operators
-            (``FitConfig(compress=False)``).
+            (``FitConfig(compress=False)``); ``weights.wks`` (e.g. learned WKS scales)
+            replaces the automatic WKS scales.
         landmarks: optional (L, 2) int (source vertex, target vertex).
 
     Returns:
@@ -425,7 +430,7 @@ def match_pair(
         raise ValueError("one shape carries the dense path's cells and the other not; prepare both with the same "
                          "basis method")
     b1, b2 = shape1.basis, shape2.basis
-    problem = pair_problem(shape1, shape2, config, landmarks)
+    problem = pair_problem(shape1, shape2, config, landmarks, weights.wks)
     stacked = _candidate_weights(weights, config)
     if stacked is None:
         C_fit, info = fit_fmap(problem, weights, config.fit)

@@ -11,8 +11,11 @@ from jfmaps import (
     hks_times,
     normalize_descriptors,
     wave_kernel_landmarks,
+    WksParams,
     wks,
+    wks_default_params,
     wks_energies,
+    wks_scales,
 )
 
 
@@ -108,6 +111,47 @@ def test_normalization(basis):
     f = compute_descriptors(basis, "hks", 7, normalize=False)
     g = normalize_descriptors(f, basis.mass)
     np.testing.assert_allclose(jnp.sum(basis.mass[:, None] * g**2, axis=0), 1.0)
+
+
+def test_default_wks_params_are_the_automatic_scales(basis):
+    """`wks_default_params` puts the energies and bandwidth of `wks_energies` (every
+    subsample-th kept) on any spectrum, so compute_descriptors gives the same columns with
+    and without them; positions move the energies within the log range, log_sigma scales
+    the bandwidth."""
+    params = wks_default_params(20, 3)
+    e, s = wks_energies(basis.evals, 20)
+    e2, s2 = wks_scales(basis.evals, 20, params)
+    np.testing.assert_allclose(e2, e[::3], rtol=1e-14, atol=1e-14)
+    np.testing.assert_allclose(s2, s, rtol=1e-14)
+    np.testing.assert_allclose(compute_descriptors(basis, "wks", 20, subsample=3, wks_params=params),
+                               compute_descriptors(basis, "wks", 20, subsample=3), rtol=1e-12, atol=1e-12)
+    lo, hi = np.log(np.asarray(basis.evals)[1]), np.log(np.asarray(basis.evals)[-1])
+    ends = wks_scales(basis.evals, 20, WksParams(positions=jnp.array([0.0, 1.0]), log_sigma=jnp.log(2.0)))
+    np.testing.assert_allclose(ends[0], [lo, hi], rtol=1e-12)
+    np.testing.assert_allclose(ends[1], 2 * s, rtol=1e-12)
+
+
+def test_grad_wrt_wks_params_matches_finite_differences(basis):
+    def f(positions, log_sigma):
+        d = compute_descriptors(basis, "wks", 12, subsample=4, wks_params=WksParams(positions, log_sigma))
+        return jnp.sum(basis.mass[:, None] * d * jnp.arange(1.0, 4.0))
+
+    params = wks_default_params(12, 4)
+    t, ls = jnp.asarray(params.positions), jnp.asarray(0.1)
+    g_t, g_s = jax.grad(f, argnums=(0, 1))(t, ls)
+    h = 1e-6
+    for i in range(3):
+        dt = jnp.zeros(3).at[i].set(h)
+        np.testing.assert_allclose(g_t[i], (f(t + dt, ls) - f(t - dt, ls)) / (2 * h), rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(g_s, (f(t, ls + h) - f(t, ls - h)) / (2 * h), rtol=1e-6, atol=1e-9)
+    assert float(jnp.abs(g_s)) > 1e-6
+
+
+def test_wks_params_of_the_wrong_size_or_kind_are_refused(basis):
+    with pytest.raises(ValueError, match="3 positions"):
+        compute_descriptors(basis, "wks", 12, subsample=4, wks_params=wks_default_params(12, 3))
+    with pytest.raises(ValueError, match="descriptor 'wks'"):
+        compute_descriptors(basis, "hks", 12, subsample=4, wks_params=wks_default_params(12, 4))
 
 
 def test_bad_kind(basis):

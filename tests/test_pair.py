@@ -17,8 +17,10 @@ from jfmaps import (
     Shape,
     match,
     match_pair,
+    WksParams,
     pad_shape,
     prepare_shape,
+    wks_default_params,
 )
 from jfmaps.mesh import make_mesh
 from jfmaps.recipe import FLAT_NAMES, ZoomOut
@@ -73,6 +75,33 @@ def test_grad_through_match_pair_matches_finite_differences(grad_shapes):
         fd = (bumped(h) - bumped(-h)) / (2 * h)
         an = getattr(g, name) if index is None else getattr(g, name)[index]
         np.testing.assert_allclose(float(an), float(fd), rtol=2e-4, atol=1e-9)
+
+
+def test_wks_scales_in_the_weights_reach_the_descriptors(grad_shapes):
+    """``FmapWeights.wks`` at the automatic scales gives the map of no scales; its
+    gradient through descriptors, operators and the solve equals central differences."""
+    s1, s2 = grad_shapes
+    default = wks_default_params(20, 5)
+    w0 = FmapWeights(desc=1.0, lap=1e-3, comm=1.0, orient=1e-3)
+    ref, out = (match_pair(s1, s2, GRAD_CFG, FmapWeights(**{**w0.__dict__, "wks": wks})) for wks in (None, default))
+    np.testing.assert_allclose(np.asarray(out.C_fit), np.asarray(ref.C_fit), atol=1e-10)
+    np.testing.assert_array_equal(np.asarray(out.p2p_21), np.asarray(ref.p2p_21))
+    target = jnp.eye(12)
+
+    def loss(positions, log_sigma):
+        w = FmapWeights(**{**w0.__dict__, "wks": WksParams(positions, log_sigma)})
+        return jnp.sum((match_pair(s1, s2, GRAD_CFG, w).C_fit - target) ** 2)
+
+    t, ls = jnp.asarray(default.positions) + jnp.array([0.01, -0.02, 0.0, 0.03]), jnp.asarray(0.2)
+    g_t, g_s = jax.grad(loss, argnums=(0, 1))(t, ls)
+    h = 1e-6
+    for i in (0, 2):
+        dt = jnp.zeros(4).at[i].set(h)
+        np.testing.assert_allclose(float(g_t[i]), float((loss(t + dt, ls) - loss(t - dt, ls)) / (2 * h)),
+                                   rtol=2e-4, atol=1e-8)
+    np.testing.assert_allclose(float(g_s), float((loss(t, ls + h) - loss(t, ls - h)) / (2 * h)), rtol=2e-4,
+                               atol=1e-8)
+    assert float(jnp.abs(g_s)) > 1e-6
 
 
 def test_changing_a_weight_does_not_recompile(grad_shapes):

@@ -29,6 +29,7 @@ from typing import Literal
 import jax
 import jax.numpy as jnp
 
+from ..descriptors import WksParams
 from .energies import commutator_term, descriptor_term_weighted, laplacian_term
 from .operators import OP_CHUNK
 
@@ -74,12 +75,16 @@ class FmapProblem:
 @dataclasses.dataclass(frozen=True)
 class FmapWeights:
     """Weights of the energy terms: scalars, or per-descriptor arrays for ``desc`` (p,),
-    ``comm`` (p,) and ``orient`` (r,). All are traced values (differentiable)."""
+    ``comm`` (p,) and ``orient`` (r,); and optionally the WKS scales of the descriptors
+    the terms weigh (``wks``: `jfmaps.descriptors.WksParams`, used by
+    `jfmaps.pair_problem`; None: the recipe's automatic scales). All are traced values
+    (differentiable); the solver reads the four weights only."""
 
     desc: jax.Array | float = 1.0
     lap: jax.Array | float = 1e-3
     comm: jax.Array | float = 1.0
     orient: jax.Array | float = 0.0
+    wks: WksParams | None = None
 
 
 @jax.tree_util.register_dataclass
