@@ -36,7 +36,8 @@ __all__ = [
 ]
 
 WEIGHTS_FORMAT = "jfmaps-weights"
-WEIGHTS_VERSION = 1
+WEIGHTS_VERSION = 2  # 2: optional learned WKS scales (wks_positions, wks_log_sigma)
+WEIGHTS_READABLE = (1, 2)
 
 
 def _read_int_table(path: str | os.PathLike, what: str, n_cols: int, *, with_lines: bool = False):
@@ -169,7 +170,8 @@ class WeightsFile:
         config: the `jfmaps.recipe.MatchConfig` the weights were learned with
             (uncompressed operators, no weight candidates).
         weights: `jfmaps.fmap.FmapWeights` of NumPy float64 arrays: desc (p,), comm (p,),
-            lap and orient scalars; p = ``config.descriptors.count``.
+            lap and orient scalars, and ``wks`` (`jfmaps.WksParams`: positions (p,),
+            log_sigma ()) or None; p = ``config.descriptors.count``.
         training: what produced them (pairs, steps, losses, ...): JSON-able dict.
     """
 
@@ -189,6 +191,14 @@ def _check_weights_recipe(config, weights, where: str) -> None:
             raise ValueError(f"{where}: the {name} weight must be a scalar")
     if config.fit.compressed(p) or config.extra_candidates:
         raise ValueError(f"{where}: per-descriptor weights need compress=False and candidates=() in the recipe")
+    if weights.wks is not None:
+        if config.descriptors.kind != "wks":
+            raise ValueError(f"{where}: learned WKS scales need descriptor 'wks', the recipe has "
+                             f"{config.descriptors.kind!r}")
+        for name, shape in (("positions", (p,)), ("log_sigma", ())):
+            if np.shape(getattr(weights.wks, name)) != shape:
+                raise ValueError(f"{where}: the WKS {name} have shape {np.shape(getattr(weights.wks, name))}, "
+                                 f"the recipe needs {shape}")
 
 
 def save_weights(path: str | os.PathLike, config, weights, training: dict | None = None) -> None:
@@ -196,12 +206,14 @@ def save_weights(path: str | os.PathLike, config, weights, training: dict | None
 
     Keys: ``format`` ("jfmaps-weights"), ``version``, ``recipe`` (JSON of
     ``config.to_flat()``), ``training`` (JSON), and float64 ``desc`` (p,), ``comm`` (p,),
-    ``lap`` (), ``orient`` (); no pickled objects.
+    ``lap`` (), ``orient`` (), and with learned WKS scales ``wks_positions`` (p,) and
+    ``wks_log_sigma`` (); no pickled objects.
 
     Args:
         path: output path, ending in ``.npz``.
         config: `jfmaps.recipe.MatchConfig` (compress=False, candidates=()).
-        weights: `jfmaps.fmap.FmapWeights` with per-descriptor desc and comm.
+        weights: `jfmaps.fmap.FmapWeights` with per-descriptor desc and comm (and
+            optionally ``wks``).
         training: optional JSON-able description of the training run.
 
     Raises:
@@ -221,6 +233,9 @@ def save_weights(path: str | os.PathLike, config, weights, training: dict | None
         "training": np.asarray(json.dumps(training or {})),
         **{name: np.asarray(getattr(weights, name), dtype=np.float64) for name in ("desc", "comm", "lap", "orient")},
     }
+    if weights.wks is not None:
+        arrays |= {f"wks_{name}": np.asarray(getattr(weights.wks, name), dtype=np.float64)
+                   for name in ("positions", "log_sigma")}
 
     def write(tmp):
         with open(tmp, "wb") as fh:
@@ -230,7 +245,8 @@ def save_weights(path: str | os.PathLike, config, weights, training: dict | None
 
 
 def load_weights(path: str | os.PathLike) -> WeightsFile:
-    """Read a file written by `save_weights` (no pickles), checking that it is one.
+    """Read a file written by `save_weights` (no pickles), checking that it is one; files
+    of version 1 (no WKS scales) load with ``weights.wks = None``.
 
     Returns:
         `WeightsFile`.
@@ -239,6 +255,7 @@ def load_weights(path: str | os.PathLike) -> WeightsFile:
         ValueError: a missing, unreadable, corrupt or foreign file, or weights that do not
             fit their recipe; the message names the file.
     """
+    from .descriptors import WksParams
     from .fmap import FmapWeights
     from .recipe import MatchConfig, check_weights
 
@@ -249,12 +266,15 @@ def load_weights(path: str | os.PathLike) -> WeightsFile:
         with np.load(p, allow_pickle=False) as z:
             if "format" not in z.files or str(z["format"]) != WEIGHTS_FORMAT:
                 raise ValueError(f"{p}: not a jfmaps weights file (write one with `jfmaps learn`)")
-            if int(z["version"]) != WEIGHTS_VERSION:
+            if int(z["version"]) not in WEIGHTS_READABLE:
                 raise ValueError(f"{p}: weights file version {int(z['version'])}; this jfmaps reads "
-                                 f"version {WEIGHTS_VERSION}")
+                                 f"versions {', '.join(map(str, WEIGHTS_READABLE))}")
             flat = json.loads(str(z["recipe"]))
             training = json.loads(str(z["training"]))
             arrays = {name: np.asarray(z[name], dtype=np.float64) for name in ("desc", "comm", "lap", "orient")}
+            if "wks_positions" in z.files:
+                arrays["wks"] = WksParams(positions=np.asarray(z["wks_positions"], dtype=np.float64),
+                                          log_sigma=np.asarray(z["wks_log_sigma"], dtype=np.float64))
     except (OSError, EOFError, KeyError, zipfile.BadZipFile, json.JSONDecodeError, TypeError) as exc:
         raise ValueError(f"{p}: not a readable jfmaps weights file ({type(exc).__name__}: {exc})") from None
     except ValueError as exc:

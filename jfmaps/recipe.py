@@ -473,12 +473,18 @@ WEIGHT_FLAGS = {  # flat name -> (FmapWeights field, help)
 
 
 def check_weights(weights: FmapWeights) -> None:
-    """Host-side check of energy weights: finite, non-negative, not all zero.
+    """Host-side check of energy weights: finite, non-negative, not all zero; WKS scales
+    (``weights.wks``), when given, finite with positions in [0, 1].
 
     Raises:
         ValueError: naming the offending term.
     """
     import numpy as np
+
+    if weights.wks is not None:
+        t, ls = np.asarray(weights.wks.positions, dtype=float), np.asarray(weights.wks.log_sigma, dtype=float)
+        if not (np.all(np.isfinite(t)) and np.all((t >= 0) & (t <= 1)) and np.all(np.isfinite(ls))):
+            raise ValueError(f"the WKS positions must lie in [0, 1] and log_sigma be finite, got {t}, {ls}")
 
     total = 0.0
     for name in ("desc", "lap", "comm", "orient"):

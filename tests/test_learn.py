@@ -151,19 +151,48 @@ def test_early_stopping_keeps_the_best_validation_parameters(pairs):
         assert res.steps_run < 60 and len(vals) - 1 - best == 2
 
 
-def test_weights_file_round_trip_gives_bit_identical_maps(sample_pair, config, tmp_path):
+@pytest.mark.parametrize("with_wks", [False, True])
+def test_weights_file_round_trip_gives_bit_identical_maps(sample_pair, config, tmp_path, with_wks):
     rng = np.random.default_rng(0)
-    weights = jfmaps.FmapWeights(desc=rng.uniform(0.5, 2, 5), comm=rng.uniform(0.5, 2, 5), lap=2e-3, orient=1e-3)
+    wks = None
+    if with_wks:
+        default = jfmaps.wks_default_params(config.descriptors.n, config.descriptors.subsample)
+        wks = jfmaps.WksParams(positions=default.positions + rng.uniform(-0.02, 0.02, 5), log_sigma=np.asarray(0.2))
+    weights = jfmaps.FmapWeights(desc=rng.uniform(0.5, 2, 5), comm=rng.uniform(0.5, 2, 5), lap=2e-3, orient=1e-3,
+                                 wks=wks)
     path = tmp_path / "w.npz"
     save_weights(path, config, weights, {"note": "test"})
     stored = load_weights(path)
     assert stored.config == config and stored.training == {"note": "test"}
     for name in ("desc", "comm", "lap", "orient"):
         np.testing.assert_array_equal(getattr(stored.weights, name), getattr(weights, name))
+    assert (stored.weights.wks is None) == (wks is None)
+    if with_wks:
+        np.testing.assert_array_equal(stored.weights.wks.positions, wks.positions)
+        np.testing.assert_array_equal(stored.weights.wks.log_sigma, wks.log_sigma)
     a = jfmaps.match(sample_pair.mesh1, sample_pair.mesh2, config, weights)
     b = jfmaps.match(sample_pair.mesh1, sample_pair.mesh2, stored.config, stored.weights)
     np.testing.assert_array_equal(a.p2p_21, b.p2p_21)
     np.testing.assert_array_equal(a.C_12, b.C_12)
+    if with_wks:  # the scales reach the map
+        plain = jfmaps.match(sample_pair.mesh1, sample_pair.mesh2, config, dataclasses.replace(weights, wks=None))
+        assert not np.allclose(plain.C_12, a.C_12)
+
+
+def test_version_1_weights_files_still_load(config, tmp_path):
+    """A file of the first format (no WKS scales) loads, with ``wks = None``."""
+    weights = jfmaps.FmapWeights(desc=np.ones(5), comm=np.ones(5), lap=1e-3, orient=1e-3)
+    path = tmp_path / "w.npz"
+    save_weights(path, config, weights)
+    with np.load(path) as z:
+        arrays = {name: z[name] for name in z.files}
+    old = tmp_path / "old.npz"
+    np.savez(old, **(arrays | {"version": np.asarray(1)}))
+    stored = load_weights(old)
+    assert stored.weights.wks is None and stored.config == config
+    np.savez(old, **(arrays | {"version": np.asarray(3)}))
+    with pytest.raises(ValueError, match="version 3"):
+        load_weights(old)
 
 
 def test_weights_files_are_checked(config, tmp_path):
@@ -172,6 +201,10 @@ def test_weights_files_are_checked(config, tmp_path):
         save_weights(tmp_path / "w.txt", config, weights)
     with pytest.raises(ValueError, match="shape"):
         save_weights(tmp_path / "w.npz", config, jfmaps.FmapWeights(desc=np.ones(4), comm=np.ones(5)))
+    for positions, what in ((np.linspace(0.1, 0.9, 4), "positions have shape"), (np.linspace(0.1, 1.2, 5), "0, 1")):
+        wks = jfmaps.WksParams(positions=positions, log_sigma=np.asarray(0.0))
+        with pytest.raises(ValueError, match=what):
+            save_weights(tmp_path / "w.npz", config, dataclasses.replace(weights, wks=wks))
     corrupt = tmp_path / "corrupt.npz"
     corrupt.write_bytes(b"PK\x03\x04 not really a zip archive")
     foreign = tmp_path / "foreign.npz"
