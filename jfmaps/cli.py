@@ -90,6 +90,9 @@ def _settings_report(config, weights) -> dict:
     flat = config.to_flat()
     for name, (attr, _) in WEIGHT_FLAGS.items():
         flat[name] = np.asarray(getattr(weights, attr)).tolist()
+    if weights.wks is not None:
+        flat["wks_positions"] = np.asarray(weights.wks.positions).tolist()
+        flat["wks_sigma_scale"] = float(np.exp(weights.wks.log_sigma))
     return flat
 
 
@@ -485,14 +488,16 @@ def cmd_learn(args) -> int:
     pairs = manifest_pairs(manifest, args.split, sets)
     res = learn(pairs, config, base, n_val=args.val, seed=args.seed, cache_dir=_cache_dir(args), steps=args.steps,
                 lr=args.lr, batch_size=args.batch_size, reg=args.reg, learn_terms=parse_terms(args.learn_terms),
-                loss=args.loss, tau=args.tau, patience=args.patience)
+                loss=args.loss, tau=args.tau, patience=args.patience, learn_descriptors=args.learn_descriptors)
     training = {"manifest": str(manifest), "split": args.split, "sets": sets, **res.summary()}
     save_weights(out, res.config, res.weights, training)
     start, best = res.history[0]["val"], min((h["val"] for h in res.history if h["val"] is not None), default=None)
     if args.json:
         print(json.dumps({"out": str(out), "settings": _settings_report(res.config, res.weights), **training}))
     else:
-        line = (f"wrote {out}: {res.weights.desc.size} descriptor weights learned on {len(res.train_pairs)} pairs "
+        line = (f"wrote {out}: {res.weights.desc.size} descriptor weights"
+                + (" and their WKS scales" if res.weights.wks is not None else "")
+                + f" learned on {len(res.train_pairs)} pairs "
                 f"in {res.steps_run} steps ({res.total_s:.1f} s, {res.step_s:.2f} s per step)")
         if best is not None:
             line += f"; validation loss {start:.4f} -> {best:.4f} on {len(res.val_pairs)} pairs (step {res.best_step})"
@@ -623,6 +628,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"temperature of the geodesic loss's soft point map (default {learn_module.TAU})")
     p.add_argument("--patience", type=int, default=learn_module.PATIENCE,
                    help="validation checks without improvement before stopping")
+    p.add_argument("--learn-descriptors", action="store_true",
+                   help="also learn the WKS energies' positions and bandwidth (stored in the weights file)")
     add_recipe_flags(p)
     p.add_argument("--no-cache", action="store_true", help="do not read or write the basis cache")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")

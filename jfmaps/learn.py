@@ -33,6 +33,15 @@ uniform: without it the weights spread over orders of magnitude and fit the trai
 set's shapes only (the first measurement of issue 16). By default the Laplacian and
 commutativity scales are learned and the orientation scale is kept (`LEARN_TERMS`).
 
+WKS scales (``learn_descriptors=True``): the energies' positions in each shape's
+log-eigenvalue range and the bandwidth (`jfmaps.WksParams`, stored in ``FmapWeights.wks``)
+are learned too. Positions stay sorted inside (0, 1) through p+1 gaps, ``t =
+cumsum(softmax(log g0 + u))[:p]`` (g0 the gaps of the starting positions, u = 0 at the
+start), and the bandwidth is ``exp(s)`` times the recipe's; the penalty gains ``mean(((t -
+t0) / spacing)^2) + s^2`` (spacing: the mean gap of the starting positions t0). Then each
+step rebuilds the pairs' problems from their shapes (descriptors, operators), so training
+pairs carry their shapes (`prepare_training_pairs` with ``shapes=True``).
+
 Training (`learn_weights`): minibatches of training pairs (a fixed batch size, so one
 compiled step), Adam (optax), a validation set evaluated every ``eval_every`` steps with
 early stopping after ``patience`` evaluations without improvement (the best parameters
@@ -66,8 +75,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from .convert import p2p_to_fmap
+from .descriptors import WksParams, wks_default_params
 from .fmap import FmapProblem, FmapWeights, solve_fmap
-from .pair import Shape, pair_problem, prepare_shape
+from .pair import Shape, pad_shape, pair_problem, prepare_shape
 from .recipe import DEFAULT_WEIGHTS, MatchConfig, ZoomOut
 
 LossKind = Literal["map", "geodesic", "sample"]
@@ -121,11 +131,15 @@ class TrainingPair:
             operator per descriptor, so that per-descriptor weights apply).
         C_gt: (k, k) ground-truth functional map in the same bases,
             ``Phi2^T A2 Pi_21 Phi1`` (`jfmaps.p2p_to_fmap` of the ground-truth point map).
+        soft: the pair's `SoftTarget` (``loss="geodesic"``), or None.
+        shapes: (source, target) `Shape` s, from which the problem is rebuilt when WKS
+            scales are learned (`stack_pairs` pads them to common sizes), or None.
     """
 
     problem: FmapProblem
     C_gt: jax.Array
     soft: "SoftTarget | None" = None
+    shapes: tuple[Shape, Shape] | None = None
 
 
 @jax.tree_util.register_dataclass
@@ -158,11 +172,16 @@ class WeightParams:
         comm: (p,) log-weights of descriptor commutativity.
         terms: (3,) log-scales of the Laplacian, commutativity and orientation terms
             (`TERMS`), relative to the recipe's weights.
+        wks_gaps: (p+1,) offsets of the log-gaps between the WKS positions (module
+            docstring), or None: the WKS scales are not learned.
+        wks_sigma: () log-multiplier of the WKS bandwidth (with ``wks_gaps``), or None.
     """
 
     desc: jax.Array
     comm: jax.Array
     terms: jax.Array
+    wks_gaps: jax.Array | None = None
+    wks_sigma: jax.Array | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -233,19 +252,29 @@ def parse_terms(text: str) -> tuple[str, ...]:
 
 def stack_pairs(pairs: Sequence[TrainingPair]) -> TrainingPair:
     """Stack pairs of equal sizes (k, p, and soft-map samples s) on a leading axis; the
-    soft-map targets' sources are padded to the largest vertex count (the rest of a
-    `TrainingPair` is sized by k and p alone)."""
+    soft-map targets' sources and the shapes are padded to the largest vertex (and face)
+    counts (`jfmaps.pad_shape`: the same problems); the rest of a `TrainingPair` is sized
+    by k and p alone."""
     if not pairs:
         raise ValueError("no training pairs given")
     if pairs[0].soft is not None:
         n1 = max(pair.soft.phi1.shape[0] for pair in pairs)
         pairs = [dataclasses.replace(pair, soft=_pad_soft(pair.soft, n1)) for pair in pairs]
+    if pairs[0].shapes is not None:
+        shapes = [s for pair in pairs for s in pair.shapes]
+        n = max(s.n for s in shapes)
+        m = None if shapes[0].geom is None else max(s.geom.faces.shape[0] for s in shapes)
+        pairs = [dataclasses.replace(pair, shapes=tuple(pad_shape(s, n, m) for s in pair.shapes)) for pair in pairs]
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *pairs)
 
 
-def uniform_params(p: int, dtype=jnp.float64) -> WeightParams:
-    """The starting point: uniform relative weights and the recipe's term weights."""
-    return WeightParams(desc=jnp.zeros(p, dtype), comm=jnp.zeros(p, dtype), terms=jnp.zeros(len(TERMS), dtype))
+def uniform_params(p: int, dtype=jnp.float64, descriptors: bool = False) -> WeightParams:
+    """The starting point: uniform relative weights and the recipe's term weights (and,
+    with ``descriptors``, the starting WKS scales: zero gap offsets and bandwidth
+    log-multiplier)."""
+    wks = dict(wks_gaps=jnp.zeros(p + 1, dtype), wks_sigma=jnp.zeros((), dtype)) if descriptors else {}
+    return WeightParams(desc=jnp.zeros(p, dtype), comm=jnp.zeros(p, dtype), terms=jnp.zeros(len(TERMS), dtype),
+                        **wks)
 
 
 def _relative(theta: jax.Array) -> jax.Array:
@@ -253,17 +282,41 @@ def _relative(theta: jax.Array) -> jax.Array:
     return theta.shape[0] * jax.nn.softmax(theta)
 
 
+def _wks_positions(start: jax.Array, gaps: jax.Array) -> jax.Array:
+    """Positions in (0, 1), (p,), in the order of ``start`` (p,) (distinct, inside (0, 1)):
+    the gaps of the sorted ``start`` scaled by ``exp(gaps)`` (p+1,) and renormalised to
+    sum 1 (module docstring), so that they never cross. (The automatic scales run
+    downwards below 28 energies, where the 2-sigma margins overlap.)"""
+    order = jnp.argsort(start)
+    ends = jnp.zeros(1, start.dtype), jnp.ones(1, start.dtype)
+    g0 = jnp.diff(jnp.concatenate([ends[0], start[order], ends[1]]))
+    return jnp.zeros_like(start).at[order].set(jnp.cumsum(jax.nn.softmax(jnp.log(g0) + gaps))[:-1])
+
+
 def params_to_weights(params: WeightParams, base: FmapWeights) -> FmapWeights:
     """The `FmapWeights` of ``params`` on top of the recipe's scalar weights ``base``:
     desc (p,) = ``base.desc`` times relative weights of mean 1, comm (p,) likewise times
-    ``exp(terms[1])``, lap and orient scalars times ``exp(terms[0])``, ``exp(terms[2])``.
-    Jittable and differentiable."""
+    ``exp(terms[1])``, lap and orient scalars times ``exp(terms[0])``, ``exp(terms[2])``;
+    with learned WKS scales, ``base.wks`` moved by them (module docstring), else
+    ``base.wks``. Jittable and differentiable.
+
+    Raises:
+        ValueError: WKS scales are learned but ``base.wks`` is None.
+    """
     scale = jnp.exp(params.terms)
+    wks = base.wks
+    if params.wks_gaps is not None:
+        if base.wks is None:
+            raise ValueError("learned WKS scales move base.wks: give base weights with wks "
+                             "(e.g. jfmaps.wks_default_params of the recipe)")
+        wks = WksParams(positions=_wks_positions(jnp.asarray(base.wks.positions), params.wks_gaps),
+                        log_sigma=base.wks.log_sigma + params.wks_sigma)
     return FmapWeights(
         desc=base.desc * _relative(params.desc),
         lap=base.lap * scale[0],
         comm=base.comm * scale[1] * _relative(params.comm),
         orient=base.orient * scale[2],
+        wks=wks,
     )
 
 
@@ -302,19 +355,43 @@ def sample_geodesic_error(C_fit: jax.Array, soft: SoftTarget) -> jax.Array:
     return jnp.mean(jnp.take_along_axis(soft.dist, j[:, None], axis=1))
 
 
-def weight_penalty(params: WeightParams) -> jax.Array:
-    """``var(theta_desc) + var(theta_comm) + mean(terms^2)``: zero at the uniform recipe,
-    the squared spread of the log-weights otherwise (scalar)."""
-    return jnp.var(params.desc) + jnp.var(params.comm) + jnp.mean(params.terms**2)
+def weight_penalty(params: WeightParams, base: FmapWeights | None = None) -> jax.Array:
+    """``var(theta_desc) + var(theta_comm) + mean(terms^2)``, plus with learned WKS scales
+    ``mean(((t - t0) / spacing)^2) + wks_sigma^2`` (t the positions, t0 = ``base.wks``'s,
+    spacing their mean gap; needs ``base``): zero at the start, the squared spread of the
+    log-weights and the squared moves of the energies (in spacings) otherwise (scalar)."""
+    value = jnp.var(params.desc) + jnp.var(params.comm) + jnp.mean(params.terms**2)
+    if params.wks_gaps is None:
+        return value
+    if base is None or base.wks is None:
+        raise ValueError("the penalty on learned WKS scales needs the base weights with their wks")
+    t0 = jnp.asarray(base.wks.positions)
+    spacing = (jnp.max(t0) - jnp.min(t0)) / (t0.shape[0] - 1) if t0.shape[0] > 1 else 1.0
+    moved = (_wks_positions(t0, params.wks_gaps) - t0) / spacing
+    return value + jnp.mean(moved**2) + params.wks_sigma**2
 
 
 def pair_loss(params: WeightParams, pair: TrainingPair, base: FmapWeights, loss: LossKind = "map",
-              tau: float | jax.Array = TAU) -> jax.Array:
+              tau: float | jax.Array = TAU, config: MatchConfig | None = None) -> jax.Array:
     """The loss of one pair's fitted map ``C_fit(params)`` (the full energy's solver:
     learning needs solver="comm", `training_config`): `map_loss` against ``pair.C_gt``,
     `geodesic_loss` with temperature ``tau`` (needs ``pair.soft``), or
-    `sample_geodesic_error` ("sample": not differentiable, for evaluation)."""
-    C_fit, _ = solve_fmap(pair.problem, params_to_weights(params, base))
+    `sample_geodesic_error` ("sample": not differentiable, for evaluation). With WKS
+    scales in the weights, the problem is rebuilt from ``pair.shapes`` under ``config``
+    (`jfmaps.pair_problem`), else ``pair.problem`` is used.
+
+    Raises:
+        ValueError: WKS scales without ``pair.shapes`` or ``config``; "geodesic" or
+            "sample" without ``pair.soft``.
+    """
+    weights = params_to_weights(params, base)
+    problem = pair.problem
+    if weights.wks is not None:
+        if pair.shapes is None or config is None:
+            raise ValueError("learning WKS scales rebuilds the problems: prepare the pairs with shapes=True and "
+                             "pass the recipe (config)")
+        problem = pair_problem(*pair.shapes, config, wks=weights.wks)
+    C_fit, _ = solve_fmap(problem, weights)
     if loss == "map":
         return map_loss(C_fit, pair.C_gt)
     if pair.soft is None:
@@ -326,31 +403,32 @@ def pair_loss(params: WeightParams, pair: TrainingPair, base: FmapWeights, loss:
 
 def training_loss(
     params: WeightParams, batch: TrainingPair, base: FmapWeights, reg: float | jax.Array = 0.0,
-    loss: LossKind = "map", tau: float | jax.Array = TAU,
+    loss: LossKind = "map", tau: float | jax.Array = TAU, config: MatchConfig | None = None,
 ) -> jax.Array:
     """The objective of `learn_weights` on a stacked batch: the mean `pair_loss` of the
-    fitted maps plus ``reg * weight_penalty(params)``. Jittable, differentiable in
-    ``params`` (and in the problems), vmapped over the batch."""
-    losses = jax.vmap(lambda pair: pair_loss(params, pair, base, loss, tau))(batch)
-    return jnp.mean(losses) + reg * weight_penalty(params)
+    fitted maps plus ``reg * weight_penalty(params, base)``. Jittable, differentiable in
+    ``params`` (and in the problems), vmapped over the batch; ``config`` (static) is the
+    recipe, which learned WKS scales need."""
+    losses = jax.vmap(lambda pair: pair_loss(params, pair, base, loss, tau, config))(batch)
+    return jnp.mean(losses) + reg * weight_penalty(params, base)
 
 
-@partial(jax.jit, static_argnames=("learn_terms", "optimizer", "loss"))
-def _train_step(params, opt_state, train, idx, base, reg, tau, *, learn_terms: tuple, optimizer, loss):
+@partial(jax.jit, static_argnames=("learn_terms", "optimizer", "loss", "config"))
+def _train_step(params, opt_state, train, idx, base, reg, tau, *, learn_terms: tuple, optimizer, loss, config):
     """One Adam step on the minibatch ``train[idx]``; returns (params, state, objective)."""
     import optax
 
     batch = jax.tree_util.tree_map(lambda x: x[idx], train)
-    value, grads = jax.value_and_grad(training_loss)(params, batch, base, reg, loss, tau)
+    value, grads = jax.value_and_grad(training_loss)(params, batch, base, reg, loss, tau, config)
     keep = jnp.asarray([name in learn_terms for name in TERMS], grads.terms.dtype)
     grads = dataclasses.replace(grads, terms=grads.terms * keep)
     updates, opt_state = optimizer.update(grads, opt_state, params)
     return optax.apply_updates(params, updates), opt_state, value
 
 
-@partial(jax.jit, static_argnames=("loss",))
-def _val_loss(params, pairs, base, tau, loss):
-    return training_loss(params, pairs, base, 0.0, loss, tau)
+@partial(jax.jit, static_argnames=("loss", "config"))
+def _val_loss(params, pairs, base, tau, loss, config):
+    return training_loss(params, pairs, base, 0.0, loss, tau, config)
 
 
 def learn_weights(
@@ -369,9 +447,11 @@ def learn_weights(
     patience: int = PATIENCE,
     seed: int = 0,
     progress: bool | None = None,
+    learn_descriptors: bool = False,
+    config: MatchConfig | None = None,
 ) -> LearnResult:
-    """Learn per-descriptor weights (and optionally the term scales) from pairs with
-    ground truth (module docstring).
+    """Learn per-descriptor weights (and optionally the term scales and the WKS scales)
+    from pairs with ground truth (module docstring).
 
     Args:
         train: training pairs (`prepare_training_pair`), all of the same k and p.
@@ -396,6 +476,12 @@ def learn_weights(
         patience: evaluations without a lower validation loss before stopping.
         seed: seed of the minibatch order (the start is deterministic: uniform).
         progress: show a tqdm bar on stderr; None: when stderr is a terminal.
+        learn_descriptors: also learn the WKS energies' positions and bandwidth, starting
+            from ``base.wks`` (None: the recipe's automatic scales,
+            `jfmaps.wks_default_params`); needs ``config`` and pairs prepared with
+            ``shapes=True``.
+        config: the `training_config` recipe of the pairs (static; needed with
+            ``learn_descriptors``).
 
     Returns:
         `LearnResult`.
@@ -422,6 +508,16 @@ def learn_weights(
     if not set(terms) <= set(TERMS) or loss not in ("map", "geodesic"):
         raise ValueError(f"learn_terms must be a bool or names from {TERMS}, loss 'map' or 'geodesic'; "
                          f"got learn_terms={learn_terms!r}, loss={loss!r}")
+    if learn_descriptors and (config is None or config.descriptors.kind != "wks" or train[0].shapes is None):
+        raise ValueError("learn_descriptors needs WKS descriptors, the recipe (config) and pairs prepared with "
+                         "shapes=True")
+    if learn_descriptors and base.wks is None:
+        base = dataclasses.replace(base, wks=wks_default_params(config.descriptors.n, config.descriptors.subsample))
+    if learn_descriptors:
+        start = np.sort(np.asarray(base.wks.positions))
+        if not (start[0] > 0 and start[-1] < 1 and np.all(np.diff(start) > 0)):
+            raise ValueError(f"learned WKS scales start from distinct positions inside (0, 1), got {start}; with the "
+                             "automatic scales use n_descr >= 15")
     val_kind = "map" if loss == "map" else "sample"
     train_set = stack_pairs(list(train))
     val_set = stack_pairs(list(val)) if len(val) else None
@@ -432,7 +528,7 @@ def learn_weights(
         raise ValueError("training pairs need one commutativity operator per descriptor (uncompressed problems)")
     dtype = train_set.problem.F.dtype
     base = jax.tree_util.tree_map(lambda w: jnp.asarray(w, dtype), base)
-    params = uniform_params(p, dtype)
+    params = uniform_params(p, dtype, descriptors=learn_descriptors)
     optimizer = optax.adam(lr)
     opt_state = optimizer.init(params)
     rng = np.random.default_rng(seed)
@@ -440,14 +536,14 @@ def learn_weights(
     reg_arr, tau_arr = jnp.asarray(reg, dtype), jnp.asarray(tau, dtype)
 
     def evaluate(step: int, train_value):
-        value = None if val_set is None else float(_val_loss(params, val_set, base, tau_arr, val_kind))
+        value = None if val_set is None else float(_val_loss(params, val_set, base, tau_arr, val_kind, config))
         if value is not None and not np.isfinite(value):
             raise RuntimeError(f"the validation loss is {value} at step {step}; lower lr or raise reg")
         history.append({"step": step, "train": train_value, "val": value})
         return value
 
     history: list = []
-    best_val = evaluate(0, float(_val_loss(params, train_set, base, tau_arr, loss)))
+    best_val = evaluate(0, float(_val_loss(params, train_set, base, tau_arr, loss, config)))
     best, best_step, since_best = params, 0, 0
     times, window, stopped = [], [], False
     t_start = time.perf_counter()
@@ -459,7 +555,8 @@ def learn_weights(
             idx, order = order[:batch_size], order[batch_size:]
             t0 = time.perf_counter()
             params, opt_state, value = _train_step(params, opt_state, train_set, jnp.asarray(idx), base, reg_arr,
-                                                   tau_arr, learn_terms=terms, optimizer=optimizer, loss=loss)
+                                                   tau_arr, learn_terms=terms, optimizer=optimizer, loss=loss,
+                                                   config=config)
             value = float(value)
             times.append(time.perf_counter() - t0)
             if not np.isfinite(value):
@@ -561,7 +658,7 @@ def soft_target(shape1: Shape, shape2: Shape, mesh1, mesh2, p2p_21, k: int,
 
 
 def prepare_training_pairs(pairs: Sequence, config: MatchConfig, *, cache_dir=None,
-                           soft_samples: int = 0) -> list[TrainingPair]:
+                           soft_samples: int = 0, shapes: bool = False) -> list[TrainingPair]:
     """Host preparation of `jfmaps.datasets.ShapePair` s with ground truth: each distinct
     mesh is prepared once (`jfmaps.prepare_shape`: unit area, basis from the cache in
     ``cache_dir``, face geometry), even when it appears in several pairs; the ground
@@ -574,6 +671,7 @@ def prepare_training_pairs(pairs: Sequence, config: MatchConfig, *, cache_dir=No
         cache_dir: basis cache folder (None: no disk cache).
         soft_samples: target samples of each pair's `SoftTarget` (`soft_target`), which
             ``loss="geodesic"`` needs; 0: none.
+        shapes: keep each pair's prepared shapes (learning WKS scales needs them).
 
     Returns:
         one `TrainingPair` per pair, in order.
@@ -598,6 +696,8 @@ def prepare_training_pairs(pairs: Sequence, config: MatchConfig, *, cache_dir=No
         if soft_samples:
             tp = dataclasses.replace(tp, soft=soft_target(s1, s2, pair.mesh1, pair.mesh2, p2p, config.fit.k,
                                                           soft_samples))
+        if shapes:
+            tp = dataclasses.replace(tp, shapes=(s1, s2))
         out.append(tp)
     return out
 
@@ -654,9 +754,10 @@ def learn(
     base = DEFAULT_WEIGHTS if base is None else base
     train_idx, val_idx = split_pairs(len(pairs), n_val, seed)
     soft = SOFT_SAMPLES if options.get("loss", LOSS) == "geodesic" else 0
-    prepared = prepare_training_pairs(pairs, config, cache_dir=cache_dir, soft_samples=soft)
+    prepared = prepare_training_pairs(pairs, config, cache_dir=cache_dir, soft_samples=soft,
+                                      shapes=options.get("learn_descriptors", False))
     res = learn_weights([prepared[i] for i in train_idx], [prepared[i] for i in val_idx],
-                        base=base, seed=seed, **options)
+                        base=base, seed=seed, config=config, **options)
     return dataclasses.replace(res, config=config, train_pairs=tuple(pairs[i].name for i in train_idx),
                                val_pairs=tuple(pairs[i].name for i in val_idx),
                                options={"seed": seed, "n_val": len(val_idx), **options})

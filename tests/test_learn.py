@@ -33,6 +33,19 @@ def pairs(sample_pair, config):
     return L.prepare_training_pairs([sample_pair, rev], config, soft_samples=60)
 
 
+@pytest.fixture(scope="module")
+def shape_pairs(sample_pair, config):
+    """The two pairs of `pairs`, carrying their shapes (for learning WKS scales); the
+    reversed pair's meshes are padded by `stack_pairs` to the same sizes."""
+    rev = jfmaps.ShapePair(name="wolf1-wolf0", mesh1=sample_pair.mesh2, mesh2=sample_pair.mesh1, gt=sample_pair.gt)
+    return L.prepare_training_pairs([sample_pair, rev], config, soft_samples=60, shapes=True)
+
+
+def wks_base(config):
+    d = config.descriptors
+    return dataclasses.replace(jfmaps.DEFAULT_WEIGHTS, wks=jfmaps.wks_default_params(d.n, d.subsample))
+
+
 def random_params(p, seed=0):
     rng = np.random.default_rng(seed)
     return L.WeightParams(desc=jnp.asarray(rng.normal(0, 0.5, p)), comm=jnp.asarray(rng.normal(0, 0.5, p)),
@@ -57,6 +70,20 @@ def test_params_give_mean_one_weights():
     w = L.params_to_weights(random_params(5), base)
     assert np.all(np.asarray(w.desc) > 0) and abs(float(jnp.mean(w.desc)) - base.desc) < 1e-12
     assert float(L.weight_penalty(L.uniform_params(5))) == 0.0
+
+
+def test_starting_wks_scales_are_the_recipe_s_and_stay_sorted(config):
+    base = wks_base(config)
+    w = L.params_to_weights(L.uniform_params(5, descriptors=True), base)
+    np.testing.assert_allclose(w.wks.positions, base.wks.positions, atol=1e-15)
+    assert float(w.wks.log_sigma) == 0.0
+    assert float(L.weight_penalty(L.uniform_params(5, descriptors=True), base)) < 1e-24
+    moved = dataclasses.replace(L.uniform_params(5, descriptors=True), wks_gaps=jnp.array([3.0, -4, 2, 0, 5, -1]))
+    t = np.asarray(L.params_to_weights(moved, base).wks.positions)
+    # the order of the start (here downwards: 20 energies, overlapping margins), inside (0, 1)
+    assert np.all(np.sign(np.diff(t)) == np.sign(np.diff(base.wks.positions))) and np.all((t > 0) & (t < 1))
+    with pytest.raises(ValueError, match="base weights with wks"):
+        L.params_to_weights(moved, jfmaps.DEFAULT_WEIGHTS)
 
 
 def test_ground_truth_map_has_zero_loss(pairs):
@@ -110,6 +137,54 @@ def test_gradient_matches_central_differences(pairs, loss):
         ad = sum(float(jnp.vdot(g, d)) for g, d in zip(jax.tree_util.tree_leaves(grads), jax.tree_util.tree_leaves(v)))
         assert abs(ad - fd) <= 1e-6 * max(1.0, abs(fd)), (ad, fd)
         assert abs(ad) > 1e-8  # a direction the loss sees
+
+
+def test_gradient_in_the_wks_scales_matches_central_differences(shape_pairs, config):
+    """Learned WKS scales: the gradient of the training objective (problems rebuilt from
+    the shapes: descriptors, operators, the implicitly differentiated solve, the soft
+    map) in the gap offsets, the bandwidth and the weights equals central differences;
+    at the starting scales the objective is the one of the precomputed problems."""
+    batch = L.stack_pairs(shape_pairs)
+    base = wks_base(config)
+    rng = np.random.default_rng(1)
+    params = dataclasses.replace(random_params(5), wks_gaps=jnp.asarray(rng.normal(0, 0.3, 6)),
+                                 wks_sigma=jnp.asarray(0.2))
+
+    def objective(p):
+        return L.training_loss(p, batch, base, 0.1, "geodesic", 0.1, config)
+
+    start = dataclasses.replace(random_params(5), wks_gaps=jnp.zeros(6), wks_sigma=jnp.asarray(0.0))
+    np.testing.assert_allclose(float(objective(start)),
+                               float(L.training_loss(random_params(5), L.stack_pairs(shape_pairs),
+                                                     jfmaps.DEFAULT_WEIGHTS, 0.1, "geodesic", 0.1)), rtol=1e-9)
+    grads = jax.grad(objective)(params)
+    zero = jax.tree_util.tree_map(jnp.zeros_like, params)
+    directions = [jax.tree_util.tree_map(lambda x: jnp.asarray(rng.normal(size=np.shape(x))), params),
+                  dataclasses.replace(zero, wks_gaps=zero.wks_gaps.at[2].set(1.0)),
+                  dataclasses.replace(zero, wks_sigma=jnp.asarray(1.0))]
+    for v in directions:
+        h = 1e-5
+        plus = jax.tree_util.tree_map(lambda a, b: a + h * b, params, v)
+        minus = jax.tree_util.tree_map(lambda a, b: a - h * b, params, v)
+        fd = (float(objective(plus)) - float(objective(minus))) / (2 * h)
+        ad = sum(float(jnp.vdot(g, d)) for g, d in zip(jax.tree_util.tree_leaves(grads), jax.tree_util.tree_leaves(v)))
+        assert abs(ad - fd) <= 1e-6 * max(1.0, abs(fd)), (ad, fd)
+        assert abs(ad) > 1e-8
+
+
+def test_a_step_on_the_wks_scales_lowers_the_loss_on_its_batch(shape_pairs, config):
+    base = wks_base(config)
+    batch = L.stack_pairs(shape_pairs)
+    res = L.learn_weights(shape_pairs, base=base, steps=1, batch_size=2, lr=0.01, loss="geodesic",
+                          learn_descriptors=True, config=config, progress=False)
+    before = float(L.training_loss(L.uniform_params(5, descriptors=True), batch, base, L.REG, "geodesic",
+                                   config=config))
+    after = float(L.training_loss(jax.tree_util.tree_map(jnp.asarray, res.params), batch, base, L.REG, "geodesic",
+                                  config=config))
+    assert after < before
+    assert res.weights.wks.positions.shape == (5,) and float(res.weights.wks.log_sigma) != 0.0
+    with pytest.raises(ValueError, match="shapes=True"):
+        L.learn_weights(shape_pairs, base=base, steps=1, learn_descriptors=True, progress=False)
 
 
 @pytest.mark.parametrize("loss", ["map", "geodesic"])
@@ -228,15 +303,18 @@ def toy_manifest(pair_files):
 
 
 @pytest.mark.usefixtures("cache_in_tmp")
-def test_cli_learn_then_match_with_the_weights(toy_manifest, pair_files, tmp_path, capsys):
+@pytest.mark.parametrize("descriptors", [False, True])
+def test_cli_learn_then_match_with_the_weights(toy_manifest, pair_files, tmp_path, capsys, descriptors):
     out = tmp_path / "w.npz"
     argv = ["learn", str(toy_manifest), "--split", "toy", "--out", str(out), "--steps", "3", "--val", "1",
-            "--json", *FLAGS]
+            "--json", *FLAGS] + (["--learn-descriptors"] if descriptors else [])
     assert main(argv) == 0
     rep = json.loads(capsys.readouterr().out)
     assert rep["steps_run"] == 3 and len(rep["train_pairs"]) == 1 and len(rep["val_pairs"]) == 1
+    assert ("wks_positions" in rep["settings"]) == descriptors
     stored = load_weights(out)
     assert stored.config.fit.k == 10 and stored.weights.desc.shape == (5,)
+    assert (stored.weights.wks is not None) == descriptors
     src, tgt, m1, m2 = pair_files / "wolf0.off", pair_files / "wolf1.off", tmp_path / "a.txt", tmp_path / "b.txt"
     # the file's recipe applies; flags that agree with it are accepted
     assert main(["match", str(src), str(tgt), "--weights", str(out), "--out", str(m1)]) == 0
