@@ -18,10 +18,12 @@ Writes bench/figures/learned_weights_SPLIT.png (the learned weights against WKS 
 prints a Markdown table and one JSON line.
 
 Training: `jfmaps.learn` defaults (the soft geodesic loss, the Laplacian and
-commutativity scales learned, the orientation scale kept) unless flags say otherwise.
+commutativity scales learned, the orientation scale kept) unless flags say otherwise;
+``--learn-descriptors`` learns the WKS energies' positions and bandwidth too.
 
 Usage: python bench/bench_learn.py [--split faust|mixed] [--loss geodesic|map] [--tau 0.3]
-       [--learn-terms none|all|lap,comm] [--steps 200] [--out W.npz] [--no-eval]
+       [--learn-terms none|all|lap,comm] [--learn-descriptors] [--steps 200] [--out W.npz]
+       [--no-eval]
 """
 
 from __future__ import annotations
@@ -105,14 +107,18 @@ def plot_weights(res, config, shape: jfmaps.Shape, path: Path, split_name: str) 
     energies, _ = jfmaps.wks_energies(shape.basis.evals[: config.k_descr], d.n)
     e = np.asarray(energies)[:: d.subsample]
     fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=120)
+    if res.weights.wks is not None:  # learned energies: the weights at them, the start's marked below
+        ax.plot(e, np.full_like(e, 0.5), "|", color="grey", label="starting energies")
+        e = np.asarray(jfmaps.wks_scales(shape.basis.evals[: config.k_descr], d.n, res.weights.wks)[0])
     ax.semilogy(e, res.weights.desc, "o-", label="descriptor preservation (w_desc,p)")
     ax.semilogy(e, res.weights.comm, "s-", label="descriptor commutativity (w_comm,p)")
     ax.axhline(1.0, color="grey", lw=0.8, ls="--")
     ax.set_xlabel("WKS log-energy (on tr_reg_080, unit area)")
     ax.set_ylabel("learned weight (uniform = 1)")
     scale = np.exp(res.params.terms)
-    ax.set_title(f"split {split_name}; term scales lap {scale[0]:.2f}, comm {scale[1]:.2f}, orient {scale[2]:.2f}",
-                 fontsize=8)
+    sigma = "" if res.weights.wks is None else f"; WKS bandwidth x{float(np.exp(res.weights.wks.log_sigma)):.2f}"
+    ax.set_title(f"split {split_name}; term scales lap {scale[0]:.2f}, comm {scale[1]:.2f}, orient {scale[2]:.2f}"
+                 + sigma, fontsize=8)
     ax.legend(fontsize=8)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -128,6 +134,7 @@ def main() -> None:
                     help="term scales learned too: none, all, or names from lap,comm,orient")
     ap.add_argument("--loss", choices=("map", "geodesic"), default=L.LOSS)
     ap.add_argument("--tau", type=float, default=L.TAU)
+    ap.add_argument("--learn-descriptors", action="store_true", help="also learn the WKS energies and bandwidth")
     ap.add_argument("--out", help="also write the learned weights here (.npz)")
     ap.add_argument("--eval", action=argparse.BooleanOptionalAction, default=True,
                     help="evaluate on the test pairs (--no-eval: training and its times only)")
@@ -140,11 +147,13 @@ def main() -> None:
     config = L.training_config(jfmaps.MatchConfig())
     t0 = time.perf_counter()
     prepared = L.prepare_training_pairs(train + val, config, cache_dir=cache,
-                                        soft_samples=L.SOFT_SAMPLES if args.loss == "geodesic" else 0)
+                                        soft_samples=L.SOFT_SAMPLES if args.loss == "geodesic" else 0,
+                                        shapes=args.learn_descriptors)
     prep_s = time.perf_counter() - t0
     terms = L.parse_terms(args.learn_terms)
     res = L.learn_weights(prepared[: len(train)], prepared[len(train):], base=jfmaps.DEFAULT_WEIGHTS,
-                          steps=args.steps, learn_terms=terms, loss=args.loss, tau=args.tau, progress=False)
+                          steps=args.steps, learn_terms=terms, loss=args.loss, tau=args.tau, progress=False,
+                          learn_descriptors=args.learn_descriptors, config=config)
     load1 = os.getloadavg()
     if args.out:
         from jfmaps.io import save_weights
@@ -159,8 +168,12 @@ def main() -> None:
     print("desc", np.round(res.weights.desc, 3).tolist())
     print("comm", np.round(res.weights.comm, 3).tolist())
     print("terms", np.round(np.exp(res.params.terms), 3).tolist(), flush=True)
+    if res.weights.wks is not None:
+        print("wks positions", np.round(res.weights.wks.positions, 4).tolist(), "bandwidth x",
+              round(float(np.exp(res.weights.wks.log_sigma)), 4), flush=True)
     ref = jfmaps.prepare_shape(pairs_by_set["faust_5k"][2].mesh1, config, cache_dir=cache)  # tr_reg_080
-    tag = f"{args.split}_{args.loss}" + (f"_{'-'.join(terms)}" if terms else "")
+    tag = (f"{args.split}_{args.loss}" + (f"_{'-'.join(terms)}" if terms else "")
+           + ("_wks" if args.learn_descriptors else ""))
     plot_weights(res, config, ref, FIGURES / f"learned_weights_{tag}.png", tag)
     if not args.eval:
         return
@@ -185,7 +198,10 @@ def main() -> None:
     print("\n".join(rows))
     print(f"load average (1 min): {load0[0]:.1f} at start, {load1[0]:.1f} after training, {load2[0]:.1f} at the end; "
           f"{_common.machine()}")
-    print(json.dumps({"split": args.split, "loss": args.loss, "tau": args.tau, "learn_terms": terms, "table": table,
+    wks = None if learned.wks is None else {"positions": learned.wks.positions.tolist(),
+                                            "sigma_scale": float(np.exp(learned.wks.log_sigma))}
+    print(json.dumps({"split": args.split, "loss": args.loss, "tau": args.tau, "learn_terms": terms,
+                      "learn_descriptors": args.learn_descriptors, "wks": wks, "table": table,
                       "best_step": res.best_step, "steps_run": res.steps_run,
                       "step_s": res.step_s, "compile_s": res.compile_s, "total_s": res.total_s,
                       "weights": {"desc": learned.desc.tolist(), "comm": learned.comm.tolist()},
