@@ -116,7 +116,7 @@ def plot_weights(res, config, shape: jfmaps.Shape, path: Path, split_name: str) 
     ax.set_xlabel("WKS log-energy (on tr_reg_080, unit area)")
     ax.set_ylabel("learned weight (uniform = 1)")
     scale = np.exp(res.params.terms)
-    sigma = "" if res.weights.wks is None else f"; WKS bandwidth x{float(np.exp(res.weights.wks.log_sigma)):.2f}"
+    sigma = "" if res.weights.wks is None else f"\nWKS bandwidth x{float(np.exp(res.weights.wks.log_sigma)):.2f}"
     ax.set_title(f"split {split_name}; term scales lap {scale[0]:.2f}, comm {scale[1]:.2f}, orient {scale[2]:.2f}"
                  + sigma, fontsize=8)
     ax.legend(fontsize=8)
