@@ -191,7 +191,8 @@ class LearnResult:
     Attributes:
         params: the best `WeightParams` (lowest validation loss; the last without
             validation pairs).
-        weights: the `FmapWeights` they give (desc (p,), comm (p,), lap, orient scalars).
+        weights: the `FmapWeights` they give (desc (p,), comm (p,), lap, orient scalars;
+            wks: the learned `jfmaps.WksParams` with ``learn_descriptors``, else ``base.wks``).
         history: one dict per evaluation: ``step``, ``train`` (mean minibatch
             objective since the previous evaluation), ``val`` (validation loss, or None).
         best_step: the step of ``params`` (0: the uniform start).
