@@ -62,9 +62,13 @@ class MatchResult:
 def start_labels(config: MatchConfig, weights: FmapWeights) -> list[str]:
     """A label per start of a match, in `jfmaps.pair.CandidateScores` order: the fits
     (``"w_comm=1 w_orient=0.001"``), then the sign seeds (``"seed +-+-"``: the signs of
-    eigenfunctions 2..K, `jfmaps.refine.sign_seeds` order)."""
-    fits = [(float(np.asarray(weights.comm)), float(np.asarray(weights.orient)))] + list(config.extra_candidates)
-    labels = [f"w_comm={c:g} w_orient={o:g}" for c, o in fits]
+    eigenfunctions 2..K, `jfmaps.refine.sign_seeds` order); per-descriptor weights (learned
+    ones) are labelled ``per-descriptor``."""
+    def value(w):
+        return f"{float(np.asarray(w)):g}" if np.ndim(w) == 0 else "per-descriptor"
+
+    fits = [(weights.comm, weights.orient)] + list(config.extra_candidates)
+    labels = [f"w_comm={value(c)} w_orient={value(o)}" for c, o in fits]
     if config.n_seeds:
         signs = np.diagonal(np.asarray(sign_seeds(jnp.ones(()), config.seed_count)), axis1=1, axis2=2)
         labels += ["seed " + "".join("+" if x > 0 else "-" for x in row[1:]) for row in signs]

@@ -160,3 +160,20 @@ def test_weight_candidates_equal_their_single_runs(sample_pair):
         np.testing.assert_allclose(sel["C_12"][i], single.C_12, atol=1e-8)
     np.testing.assert_allclose(res.C_12, sel["C_12"][sel["chosen"]])
     assert match(m1, m2, refine="none", candidates=()).selection is None
+
+
+def test_per_descriptor_weights_with_sign_seeds(sample_pair):
+    # learned (per-descriptor) weights with ZoomOut's sign seeds: the screening runs and
+    # labels the fit (a float() of the weight arrays used to raise here)
+    import dataclasses
+
+    from jfmaps import DEFAULT_WEIGHTS
+
+    cfg = MatchConfig.from_flat(k=20, k_descr=30, n_descr=20, subsample=5, compress=False, candidates=(),
+                                k_final=30, zoomout_step=5, seeds=3)
+    p = cfg.descriptors.count
+    w = dataclasses.replace(DEFAULT_WEIGHTS, desc=np.linspace(0.5, 1.5, p), comm=np.linspace(1.5, 0.5, p))
+    res = match(sample_pair.mesh1, sample_pair.mesh2, config=cfg, weights=w)
+    starts = res.selection["starts"]
+    assert starts[0] == "w_comm=per-descriptor w_orient=0.001" and len(starts) == 1 + 4
+    assert starts[1].startswith("seed ")
