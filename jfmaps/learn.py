@@ -78,7 +78,7 @@ from .convert import p2p_to_fmap
 from .descriptors import WksParams, wks_default_params
 from .fmap import FmapProblem, FmapWeights, solve_fmap
 from .pair import Shape, pad_shape, pair_problem, prepare_shape
-from .recipe import DEFAULT_WEIGHTS, MatchConfig, ZoomOut
+from .recipe import DEFAULT_WEIGHTS, MatchConfig
 
 LossKind = Literal["map", "geodesic", "sample"]
 
@@ -596,8 +596,10 @@ def learn_weights(
 def training_config(config: MatchConfig | None = None) -> MatchConfig:
     """The recipe that learned weights belong to: ``config`` (default `MatchConfig()`)
     with one operator per descriptor (``compress=False``) and no weight candidates
-    (``candidates=()``), which per-descriptor weights need, and no sign seeds for ZoomOut
-    (``seeds=0``): the refined map starts from the learned weights' fit alone.
+    (``candidates=()``), which per-descriptor weights need. ZoomOut's sign seeds stay as
+    ``config`` has them (by default on, the fit having an orientation term): with them the
+    learned weights' refined maps are 0.58x those without on the 26 unseen pairs of the
+    mixed split (bench/RESULTS.md, issue 16; a wrong fit is then not the only start).
 
     Raises:
         ValueError: the recipe asks for the classical solver, compression or candidates.
@@ -609,8 +611,7 @@ def training_config(config: MatchConfig | None = None) -> MatchConfig:
         raise ValueError("per-descriptor weights need one operator per descriptor: compress off (--compress off)")
     if config.candidates:
         raise ValueError("learned weights replace the weight candidates: use candidates=() (--candidates none)")
-    seeds = {"seeds": 0} if isinstance(config.refine, ZoomOut) else {}
-    return config.replace(compress=False, candidates=(), **seeds)
+    return config.replace(compress=False, candidates=())
 
 
 @partial(jax.jit, static_argnames=("config",))

@@ -55,6 +55,8 @@ def random_params(p, seed=0):
 def test_training_config_is_learnable():
     cfg = L.training_config()
     assert cfg.fit.compress is False and cfg.candidates == () and cfg.fit.solver == "comm"
+    # ZoomOut's sign seeds stay on (the default recipe's): a learned fit is not the only start
+    assert cfg.n_seeds == jfmaps.MatchConfig().n_seeds > 0
     with pytest.raises(ValueError, match="candidates"):
         L.training_config(jfmaps.MatchConfig.from_flat(candidates=((0.1, 1e-3),)))
     with pytest.raises(ValueError, match="solver"):
