@@ -114,6 +114,18 @@ def test_soft_target_and_geodesic_loss(pairs, sample_pair):
     assert float(L.sample_geodesic_error(C_gt, padded)) == hard
 
 
+def check_directional_derivatives(objective, params, grads, directions, h=1e-5):
+    """For each direction v: <grad, v> equals the central difference of ``objective`` at
+    ``params`` along v (rtol 1e-6), and is not zero (a direction the loss sees)."""
+    for v in directions:
+        plus = jax.tree_util.tree_map(lambda a, b: a + h * b, params, v)
+        minus = jax.tree_util.tree_map(lambda a, b: a - h * b, params, v)
+        fd = (float(objective(plus)) - float(objective(minus))) / (2 * h)
+        ad = sum(float(jnp.vdot(g, d)) for g, d in zip(jax.tree_util.tree_leaves(grads), jax.tree_util.tree_leaves(v)))
+        assert abs(ad - fd) <= 1e-6 * max(1.0, abs(fd)), (ad, fd)
+        assert abs(ad) > 1e-8
+
+
 @pytest.mark.parametrize("loss", ["map", "geodesic"])
 def test_gradient_matches_central_differences(pairs, loss):
     """d/dt objective(params + t v) at t = 0 by jax.grad (through the implicitly
@@ -131,14 +143,7 @@ def test_gradient_matches_central_differences(pairs, loss):
     for field, i in (("desc", 0), ("comm", 3), ("terms", 1)):
         zero = jax.tree_util.tree_map(jnp.zeros_like, params)
         directions.append(dataclasses.replace(zero, **{field: getattr(zero, field).at[i].set(1.0)}))
-    for v in directions:
-        h = 1e-5
-        plus = jax.tree_util.tree_map(lambda a, b: a + h * b, params, v)
-        minus = jax.tree_util.tree_map(lambda a, b: a - h * b, params, v)
-        fd = (float(objective(plus)) - float(objective(minus))) / (2 * h)
-        ad = sum(float(jnp.vdot(g, d)) for g, d in zip(jax.tree_util.tree_leaves(grads), jax.tree_util.tree_leaves(v)))
-        assert abs(ad - fd) <= 1e-6 * max(1.0, abs(fd)), (ad, fd)
-        assert abs(ad) > 1e-8  # a direction the loss sees
+    check_directional_derivatives(objective, params, grads, directions)
 
 
 def test_gradient_in_the_wks_scales_matches_central_differences(shape_pairs, config):
@@ -164,14 +169,7 @@ def test_gradient_in_the_wks_scales_matches_central_differences(shape_pairs, con
     directions = [jax.tree_util.tree_map(lambda x: jnp.asarray(rng.normal(size=np.shape(x))), params),
                   dataclasses.replace(zero, wks_gaps=zero.wks_gaps.at[2].set(1.0)),
                   dataclasses.replace(zero, wks_sigma=jnp.asarray(1.0))]
-    for v in directions:
-        h = 1e-5
-        plus = jax.tree_util.tree_map(lambda a, b: a + h * b, params, v)
-        minus = jax.tree_util.tree_map(lambda a, b: a - h * b, params, v)
-        fd = (float(objective(plus)) - float(objective(minus))) / (2 * h)
-        ad = sum(float(jnp.vdot(g, d)) for g, d in zip(jax.tree_util.tree_leaves(grads), jax.tree_util.tree_leaves(v)))
-        assert abs(ad - fd) <= 1e-6 * max(1.0, abs(fd)), (ad, fd)
-        assert abs(ad) > 1e-8
+    check_directional_derivatives(objective, params, grads, directions)
 
 
 def test_a_step_on_the_wks_scales_lowers_the_loss_on_its_batch(shape_pairs, config):
