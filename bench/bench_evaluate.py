@@ -203,7 +203,7 @@ def main() -> None:
     sets = list(dict.fromkeys(s.set_name for s in specs))
     ways = args.ways.split(",")
     phases = args.phases.split(",")
-    if not phases or not set(phases) <= {"cold", "warm"} or phases[0] != "cold" and "cold" in phases:
+    if phases not in (["cold"], ["warm"], ["cold", "warm"]):
         raise SystemExit("--phases: cold, warm or cold,warm")
     rows = {w: {ph: [] for ph in phases} for w in ways}
     means, maps = {}, {}

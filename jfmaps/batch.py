@@ -218,7 +218,8 @@ def iter_match_pairs(
     # not pad, and batching gains nothing at their size
     dense = [i for i, (a, _) in enumerate(pairs) if a.cells is not None]
     rest = [i for i, (a, _) in enumerate(pairs) if a.cells is None]
-    if strategy == "loop" and n_dev == 1:
+    looping = strategy == "loop" and n_dev == 1
+    if looping:
         max_bucket = max(len(rest), 1)  # a loop's compiled call is one pair: no memory bound
     buckets = [[rest[j] for j in b] for b in bucket_pairs([sizes[i] for i in rest], max_waste=max_waste,
                                                           max_bucket=max_bucket)]
@@ -230,7 +231,7 @@ def iter_match_pairs(
             faces = [f for i in bucket for f in (_n_faces(pairs[i][0]), _n_faces(pairs[i][1])) if f is not None]
             n_faces = max(faces) if faces else None
             padded = [(pad_shape(pairs[i][0], n, n_faces), pad_shape(pairs[i][1], n, n_faces)) for i in bucket]
-        if strategy == "loop" and n_dev == 1:
+        if looping:
             # one compiled program per padded size; each pair is dispatched before the one
             # before it is fetched (asynchronous dispatch) and yielded as soon as it is on
             # the host, so that its host work (geodesic errors) starts meanwhile

@@ -204,7 +204,7 @@ def prepare_shape(
         order = jax.device_put(farthest_samples(unit.vertices, unit.area, count).astype("int32"))
     elif count:
         order = farthest_point_sampling(jax.device_put(unit.vertices), count)
-    sub, screen = (order[: min(c, mesh.n_vertices)] if c else None for c in counts)
+    sub, screen = (order[:c] if c else None for c in counts)
     cells = jax.device_put(vertex_cells(unit.vertices)) if method == "reduced" else None
     return Shape(basis=basis, geom=geom, samples=sub, cells=cells, screen=screen)
 
