@@ -15,7 +15,7 @@ import scipy.sparse.linalg as sla
 
 from .laplacian import MassType, TriangulationKind, laplacian
 from .mesh import Mesh, atomic_write
-from .reduced import DEFAULT_SAMPLES, partition_of_unity, reduced_eigsh
+from .reduced import DEFAULT_SAMPLES, REFINE_EXTRA, partition_of_unity, reduced_eigsh, refine_eigenpairs
 from .spectral import Basis
 
 __all__ = ["compute_basis", "BasisError", "BasisMethod", "default_cache_dir", "sign_fix"]
@@ -63,7 +63,7 @@ def _cache_key(mesh: Mesh, k: int, mass: str, triangulation: str, method: str, s
     h = hashlib.sha256()
     h.update(f"jfmaps-basis-v{_CACHE_VERSION}|k={k}|mass={mass}|triangulation={triangulation}|".encode())
     if method != "exact":  # exact keys are unchanged, so existing cache entries stay valid
-        h.update(f"method={method}|samples={samples}|".encode())
+        h.update(f"method={method}|samples={samples}|refined=1|".encode())
     h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
     h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
     return h.hexdigest()[:32]
@@ -149,10 +149,11 @@ def compute_basis(
     with the sign rule of `sign_fix`.
 
     ``method="reduced"`` solves the same problem in the span of ``samples`` locally
-    supported functions (`jfmaps.reduced`; Nasikun et al. 2018, Magnet & Ovsjanikov 2023)
-    and prolongs the eigenvectors to all vertices: mass-orthonormal under the full lumped
-    mass, eigenvalues upper bounds of the exact ones (accuracy and cost in
-    bench/RESULTS.md, "Dense meshes").
+    supported functions (`jfmaps.reduced`; Nasikun et al. 2018, Magnet & Ovsjanikov 2023),
+    prolongs the eigenvectors to all vertices and refines them by one step of inverse
+    iteration on the full mesh (`jfmaps.reduced.refine_eigenpairs`): mass-orthonormal
+    under the full lumped mass, eigenvalues upper bounds of the exact ones (accuracy and
+    cost in bench/RESULTS.md, "Dense meshes").
 
     Args:
         mesh: the mesh (validated beforehand, e.g. by `load_mesh`).
@@ -220,7 +221,8 @@ def compute_basis(
         U, _ = partition_of_unity(mesh.vertices, area, samples)
 
         def solve(shift):
-            return reduced_eigsh(W, A_unit, U, k, shift)
+            evals, evecs = reduced_eigsh(W, A_unit, U, min(k + REFINE_EXTRA, samples), shift)
+            return refine_eigenpairs(W, A_unit, evals, evecs, k, shift)
     else:
         def solve(shift):
             return _eigsh(W, A_unit, k, shift)

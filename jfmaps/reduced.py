@@ -13,12 +13,19 @@ Ovsjanikov, "Scalable and efficient functional map computations on dense meshes"
    t = 1): a partition of unity, each row summing to 1, so constants are in the span;
 3. the reduced pencil ``(U^T W U, U^T A U)``, m x m sparse, and its first k eigenpairs
    ``(lambda, x)`` (shift-invert Lanczos);
-4. the prolonged eigenvectors ``phi = U x``.
+4. the prolonged eigenvectors ``phi = U x``;
+5. one step of inverse iteration on the full mesh with a Rayleigh-Ritz projection
+   (`refine_eigenpairs`): ``Y = (W - sigma A)^-1 A Phi`` by a sparse Cholesky
+   factorisation (CHOLMOD through cholespy), then the k lowest Ritz pairs of the pencil
+   in the span of ``[Phi, Y]``. The partition of unity alone leaves eigenvalue errors of
+   1.5% (median over the first 100 on the 28k TOSCA cat, 7% at most) and mixes
+   neighbouring eigenvectors; the step removes most of it (0.02% median) for the price
+   of one factorisation and k + `REFINE_EXTRA` solves (bench/RESULTS.md, "Dense meshes").
 
-Because ``U^T A U`` is the mass of the prolonged functions under the full lumped mass,
-``Phi^T A Phi = I`` holds exactly for the prolonged basis (up to round-off), and each
-reduced eigenvalue is the Rayleigh quotient of its prolonged vector: by Courant-Fischer
-it is an upper bound of the exact eigenvalue of the same index.
+Every basis above is in the span of functions on the full mesh, so ``Phi^T A Phi = I``
+holds under the full lumped mass (up to round-off), and each eigenvalue is the Rayleigh
+quotient of its vector: by Courant-Fischer an upper bound of the exact eigenvalue of the
+same index.
 
 The radius is ``rho = RADIUS_RATIO * sqrt(area / (pi m))`` (the radius of a disk of the
 area per sample, times 3, as in Magnet & Ovsjanikov), raised where needed so that every
@@ -32,6 +39,8 @@ KD-tree's leaves) for the coarse-to-fine point-map search.
 """
 
 from __future__ import annotations
+
+import threading
 
 import numpy as np
 import scipy.linalg
@@ -49,13 +58,22 @@ __all__ = [
     "farthest_samples",
     "partition_of_unity",
     "reduced_eigsh",
+    "refine_eigenpairs",
+    "REFINE_EXTRA",
     "vertex_cells",
 ]
 
-DEFAULT_SAMPLES = 3_000  # samples of the reduced basis by default (bench/RESULTS.md, "Dense meshes")
+DEFAULT_SAMPLES = 2_000  # samples of the reduced basis by default (bench/RESULTS.md, "Dense meshes")
 RADIUS_RATIO = 3.0  # support radius in units of sqrt(area per sample / pi)
 _COVER_MARGIN = 1.5  # rho >= this times the largest vertex-to-nearest-sample distance
 _DENSE_MAX_M = 600  # reduced pencils up to this size are solved densely
+REFINE_EXTRA = 20  # reduced eigenpairs beyond k that enter the refinement (its top ones converge slower)
+_ROW_BLOCK = 65_536  # rows per block of the refinement's projections (bounded temporaries)
+_SOLVE_COLUMNS = 40  # right-hand sides per Cholesky solve (CHOLMOD copies them: bounded temporaries)
+# one refinement at a time: cholespy holds the GIL while it factorises and solves, so two
+# threads (`jfmaps.match` prepares both shapes at once) gain nothing by overlapping them,
+# and one factorisation and its temporaries at a time bound the memory (446k vertices)
+_REFINE_LOCK = threading.Lock()
 THIN_POINTS = 50_000  # candidates of the farthest-point sampling of dense meshes (about)
 CELL_SIZE = 128  # vertices per cell of the coarse-to-fine search (at most)
 CELL_NEIGHBOURS = 4  # source cells searched around each image of a target cell's representative
@@ -67,16 +85,34 @@ def _chi(t: np.ndarray) -> np.ndarray:
     return 1.0 - t * t * (3.0 - 2.0 * t)
 
 
+def _farthest_points(points: np.ndarray, m: int) -> np.ndarray:
+    """Farthest-point sampling of points (c, 3) from the first, float64 squared distances,
+    ties to the lowest index. Each new sample j can only lower the distances of the
+    points within the largest current distance ``sqrt(d_j)`` of it: those are found in a
+    KD-tree, so that late samples touch a few points each (3,000 samples of 50,000
+    candidates: 0.17 s, against 1.7 s for the dense update of
+    `jfmaps.sampling.farthest_point_sampling` on this machine's CPU)."""
+    tree = cKDTree(points)
+    picked = np.zeros(m, dtype=np.int64)
+    d = np.sum((points - points[0]) ** 2, axis=1)
+    for i in range(1, m):
+        j = int(np.argmax(d))
+        picked[i] = j
+        near = np.asarray(tree.query_ball_point(points[j], np.sqrt(d[j]), return_sorted=False), dtype=np.intp)
+        d[near] = np.minimum(d[near], np.sum((points[near] - points[j]) ** 2, axis=1))
+    return picked
+
+
 def farthest_samples(vertices: np.ndarray, area: float, n_samples: int) -> np.ndarray:
-    """Farthest-point samples of a dense mesh's vertices, in O(n + THIN_POINTS m) time.
+    """Farthest-point samples of a dense mesh's vertices, in O(n + THIN_POINTS m) time at most.
 
     Farthest-point sampling over all n vertices costs O(n m) (19 s of CPU for 3,000
     samples of a 446k-vertex mesh); here it runs over at most about `THIN_POINTS`
     candidates: the first vertex of each occupied cube of a grid of side
     ``sqrt(area / THIN_POINTS)`` (all vertices when n <= THIN_POINTS). The candidate grid
-    does not depend on m, so the first m' samples of m are the m' samples. Euclidean,
-    float32 distances (`jfmaps.sampling.farthest_point_sampling`), from the first
-    candidate; deterministic.
+    does not depend on m, so the first m' samples of m are the m' samples. Euclidean
+    distances, from the first candidate, with local updates (`_farthest_points`);
+    deterministic.
 
     Args:
         vertices: (n, 3) positions.
@@ -89,10 +125,6 @@ def farthest_samples(vertices: np.ndarray, area: float, n_samples: int) -> np.nd
     Raises:
         ValueError: n_samples out of range, or more samples than grid candidates.
     """
-    import jax.numpy as jnp
-
-    from .sampling import farthest_point_sampling
-
     v = np.asarray(vertices, dtype=np.float64)
     n = v.shape[0]
     if not isinstance(n_samples, (int, np.integer)) or isinstance(n_samples, bool) or not 1 <= n_samples <= n:
@@ -105,8 +137,7 @@ def farthest_samples(vertices: np.ndarray, area: float, n_samples: int) -> np.nd
     if n_samples > candidates.size:
         raise ValueError(f"samples={n_samples} exceeds the {candidates.size} grid candidates of this mesh; "
                          f"use at most {candidates.size}")
-    picked = farthest_point_sampling(jnp.asarray(v[candidates], jnp.float32), int(n_samples))
-    return candidates[np.asarray(picked)]
+    return candidates[_farthest_points(v[candidates], int(n_samples))]
 
 
 def partition_of_unity(vertices: np.ndarray, area: float, n_samples: int) -> tuple[sp.csr_matrix, np.ndarray]:
@@ -264,3 +295,98 @@ def vertex_cells(vertices: np.ndarray, cell_size: int = CELL_SIZE, n_neighbours:
     i32 = np.int32
     return Cells(members=members.astype(i32), centre=centre.astype(i32),
                  reps=reps.astype(i32), neighbours=nbrs.astype(i32), cell_of=cell_of.astype(i32))
+
+
+def refine_eigenpairs(W: sp.spmatrix, A: np.ndarray, evals: np.ndarray, evecs: np.ndarray, k: int,
+                      sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """One inverse-iteration step with Rayleigh-Ritz for ``W phi = lambda A phi``.
+
+    ``Y = (W - sigma A)^-1 A Phi`` (a sparse Cholesky factorisation of the full n x n
+    matrix by CHOLMOD, through cholespy, and p right-hand sides), then the k lowest Ritz
+    pairs of the pencil ``(W, A)`` in the span of ``[Phi, Y]`` (dimension up to 2p).
+    Components of an approximate eigenvector along eigenvectors of higher eigenvalues
+    ``lambda_j`` shrink by ``(lambda_i - sigma) / (lambda_j - sigma)``: the partition of
+    unity's errors live at the sample spacing's frequencies, far above the first k.
+
+    The projections use ``Phi^T A Phi = I`` and ``Phi^T W Phi = diag(evals)`` (Ritz
+    pairs of a subspace, as `reduced_eigsh` returns) and ``W Y = A Phi + sigma A Y``
+    (`_ritz_pairs`): two (p, p) Gram products over blocks of rows, no (n, 2p) array
+    and no product with W; Y is made A-orthogonal to Phi in the small projected problem
+    (``Y' = Y - Phi C``), where directions of Y within 1e-10 of Phi's span are dropped.
+
+    Args:
+        W: (n, n) sparse stiffness (PSD).
+        A: (n,) lumped mass.
+        evals: (p,) Ritz values of evecs, ascending or not.
+        evecs: (n, p) A-orthonormal Ritz vectors, p >= k.
+        k: number of refined pairs.
+        sigma: shift (< 0, so that ``W - sigma A`` is positive definite).
+
+    Returns:
+        ``(evals, evecs)``: (k,) ascending Ritz values and (n, k) A-orthonormal vectors.
+
+    Raises:
+        ValueError: the factorisation failed (``W - sigma A`` not positive definite).
+    """
+    from threadpoolctl import threadpool_limits
+
+    # one BLAS thread: OpenBLAS's two threads make the tall (n, p) x (p, k) products 4x
+    # slower on this machine (0.54 s vs 0.14 s at n = 111,500, p = 120, k = 100)
+    with _REFINE_LOCK, threadpool_limits(limits=1, user_api="blas"):
+        Y = _inverse_iterate(W, A, evecs, sigma)
+        return _ritz_pairs(A, np.asarray(evals, dtype=np.float64), evecs, Y, sigma, k)
+
+
+def _inverse_iterate(W: sp.spmatrix, A: np.ndarray, X: np.ndarray, sigma: float) -> np.ndarray:
+    """``(W - sigma A)^-1 A X`` (n, p) by CHOLMOD's supernodal Cholesky (cholespy)."""
+    from cholespy import CholeskySolverD, MatrixType
+
+    n = X.shape[0]
+    K = sp.tril(W - sigma * sp.diags(A)).tocsr()  # CHOLMOD reads the lower triangle
+    K.sort_indices()
+    try:
+        chol = CholeskySolverD(n, K.indptr.astype(np.int32), K.indices.astype(np.int32), K.data, MatrixType.CSR)
+    except Exception as exc:  # CHOLMOD's own message (not positive definite, out of memory)
+        raise ValueError(f"sparse Cholesky factorisation failed: {exc}") from exc
+    del K
+    Y = np.empty(X.shape)
+    for c in range(0, X.shape[1], _SOLVE_COLUMNS):
+        rhs = np.ascontiguousarray(A[:, None] * X[:, c:c + _SOLVE_COLUMNS])
+        part = np.empty_like(rhs)
+        chol.solve(rhs, part)
+        Y[:, c:c + _SOLVE_COLUMNS] = part
+    return Y
+
+
+def _ritz_pairs(A, lam, Phi, Y, sigma, k):
+    """The k lowest Ritz pairs of ``(W, A)`` in span[Phi, Y] (`refine_eigenpairs`).
+
+    W is not needed: ``(W - sigma A) Y = A Phi`` gives ``W Y = A Phi + sigma A Y``, so
+    ``Phi^T W Y = I + sigma C`` and ``Y^T W Y = C^T + sigma Y^T A Y`` with
+    ``C = Phi^T A Y``: two Gram products, accumulated over blocks of rows."""
+    n, p = Phi.shape
+    C, Gyy = np.zeros((p, p)), np.zeros((p, p))
+    for s in range(0, n, _ROW_BLOCK):
+        AY = A[s:s + _ROW_BLOCK, None] * Y[s:s + _ROW_BLOCK]
+        C += Phi[s:s + _ROW_BLOCK].T @ AY
+        Gyy += Y[s:s + _ROW_BLOCK].T @ AY
+    Hpy, Hyy = np.eye(p) + sigma * C, C.T + sigma * Gyy
+    scale = 1.0 / np.sqrt(np.diag(Gyy))  # unit-mass columns of Y
+    C, Hpy = C * scale, Hpy * scale
+    Gyy, Hyy = Gyy * np.outer(scale, scale), Hyy * np.outer(scale, scale)
+    # Y' = Y - Phi C is A-orthogonal to Phi: its Gram matrix and stiffness blocks
+    G2 = Gyy - C.T @ C
+    H12 = Hpy - lam[:, None] * C
+    H22 = Hyy - C.T @ Hpy - Hpy.T @ C + C.T @ (lam[:, None] * C)
+    w, V = np.linalg.eigh((G2 + G2.T) / 2)
+    keep = w > 1e-10
+    T = V[:, keep] / np.sqrt(w[keep])  # Y' T is A-orthonormal
+    H = np.block([[np.diag(lam), H12 @ T], [T.T @ H12.T, T.T @ H22 @ T]])
+    theta, Z = scipy.linalg.eigh((H + H.T) / 2, subset_by_index=(0, k - 1))
+    X2 = T @ Z[p:]  # coefficients of the unit-mass Y
+    X1 = Z[:p] - C @ X2  # and of Phi
+    X2 *= scale[:, None]
+    out = Phi @ X1
+    for s in range(0, n, _ROW_BLOCK):
+        out[s:s + _ROW_BLOCK] += Y[s:s + _ROW_BLOCK] @ X2
+    return theta, out

@@ -34,17 +34,56 @@ def test_reduced_basis_is_mass_orthonormal_and_bounds_the_spectrum(sphere4):
     np.testing.assert_allclose(gram, np.eye(25), atol=1e-10)
     np.testing.assert_array_equal(red.mass, exact.mass)
     assert np.all(np.diff(red.evals) >= 0) and red.evals[0] == pytest.approx(0, abs=1e-8)
-    # Rayleigh-Ritz: upper bounds of the exact eigenvalues, here within 3%
+    # Rayleigh-Ritz: upper bounds of the exact eigenvalues, with the refinement within
+    # 1e-4 (measured 5e-6; the partition of unity alone: 1.5%, see the next test)
     assert np.all(red.evals[1:] >= exact.evals[1:] * (1 - 1e-9))
-    np.testing.assert_allclose(red.evals[1:], exact.evals[1:], rtol=0.03)
-    # the span: each exact eigenspace of the sphere (degree l = 1..3) is kept
+    np.testing.assert_allclose(red.evals[1:], exact.evals[1:], rtol=1e-4)
+    # the span: each exact eigenspace of the sphere (degree l = 1..4) is kept
     M = exact.evecs.T @ (exact.mass[:, None] * red.evecs)
-    for lo, hi in ((1, 4), (4, 9), (9, 16)):
+    for lo, hi in ((1, 4), (4, 9), (9, 16), (16, 25)):
         s = np.linalg.svd(M[lo:hi, lo:hi], compute_uv=False)
-        assert s.min() > 0.99
+        assert s.min() > 0.9999
     # deterministic signs, as the exact basis
     idx = np.argmax(np.abs(red.evecs), axis=0)
     assert np.all(red.evecs[idx, np.arange(25)] > 0)
+
+
+def test_refinement_step_against_the_dense_solve(sphere4):
+    """One inverse-iteration step with Rayleigh-Ritz takes the partition of unity's
+    eigenvalue errors from ~1.5% to ~3e-5 (dense float64 reference), keeps A-orthonormality
+    and the Courant-Fischer upper bounds."""
+    import scipy.linalg
+
+    from jfmaps.laplacian import laplacian
+    from jfmaps.reduced import reduced_eigsh, refine_eigenpairs
+
+    W, A = laplacian(sphere4, "barycentric", "mesh")
+    exact = scipy.linalg.eigh(W.toarray(), np.diag(A), eigvals_only=True, subset_by_index=(0, 24))
+    U, _ = partition_of_unity(sphere4.vertices, sphere4.area, 200)
+    evals, evecs = reduced_eigsh(W, A, U, 30, -1e-2 / sphere4.area)
+    order = np.argsort(evals)
+    evals, evecs = evals[order], evecs[:, order]
+    theta, phi = refine_eigenpairs(W, A, evals, evecs, 25, -1e-2 / sphere4.area)
+    before = np.abs(evals[1:25] / exact[1:] - 1).max()
+    after = np.abs(theta[1:] / exact[1:] - 1).max()
+    assert before > 5e-3 and after < 2e-4 and after < before / 50
+    assert np.all(theta[1:] >= exact[1:] * (1 - 1e-9)) and np.all(np.diff(theta) >= 0)
+    np.testing.assert_allclose(phi.T @ (A[:, None] * phi), np.eye(25), atol=1e-10)
+    # each column is an approximate eigenvector: small residual relative to its eigenvalue
+    resid = W @ phi - (A[:, None] * phi) * theta
+    scale = np.linalg.norm((A[:, None] * phi) * theta, axis=0)
+    assert np.all(np.linalg.norm(resid, axis=0)[1:] < 0.05 * scale[1:])
+
+
+def test_refinement_rejects_an_indefinite_matrix(sphere4):
+    from jfmaps.laplacian import laplacian
+    from jfmaps.reduced import reduced_eigsh, refine_eigenpairs
+
+    W, A = laplacian(sphere4, "barycentric", "mesh")
+    U, _ = partition_of_unity(sphere4.vertices, sphere4.area, 100)
+    evals, evecs = reduced_eigsh(W, A, U, 12, -1e-2 / sphere4.area)
+    with pytest.raises(ValueError, match="sparse Cholesky factorisation failed"):
+        refine_eigenpairs(-W, A, evals, evecs, 10, -1e-2 / sphere4.area)
 
 
 def test_reduced_basis_is_cached_under_its_own_key(tmp_path, sphere4):
