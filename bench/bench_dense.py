@@ -7,6 +7,7 @@ Usage:
     python bench/bench_dense.py --part basis [--levels 0 1]
     python bench/bench_dense.py --part search [--levels 0 1]
     python bench/bench_dense.py --part stages [--levels 0 1 2]
+    python bench/bench_dense.py --part faust [--levels 0 2] [--paths exact reduced]
 
 ``scale``: `bench_scale.run_level` with ``--basis exact`` / ``--basis reduced``: a fresh
 process per run with empty caches (compilation included), stage times from ``--json``,
@@ -25,6 +26,12 @@ they differ, and the mean error of both.
 loading both meshes, `prepare_shape` of both, the compilation of `match_pair` and the
 size of its device buffers (XLA's memory analysis: arguments and temporaries), one run
 of the compiled program, and the process's peak RSS so far (levels in ascending order).
+``faust``: the first ``--pairs`` (default 3) bench pairs of faust_a (anisotropic FAUST remeshes, ~5k vertices,
+ground truth on the 6,890 template vertices) at their own resolution and subdivided
+``level`` times (trimesh's midpoint subdivision keeps the original vertices' indices,
+so the ground truth still applies): `jfmaps.match` in this process with each basis,
+mean geodesic error / sqrt(area) on the source mesh at that resolution, and the wall
+time of the match (compilation included).
 """
 
 from __future__ import annotations
@@ -39,12 +46,12 @@ from pathlib import Path
 
 import numpy as np
 from _common import machine, shared_root
-from bench_scale import STAGES, level_files, run_level, slope
+from bench_scale import STAGES, level_files, run_level, slope, subdivided
 
 import jax
 import jax.numpy as jnp
 
-from jfmaps import Correspondence, compute_basis, geodesic_errors, load_mesh, match, normalize_mesh
+from jfmaps import Correspondence, Mesh, compute_basis, geodesic_errors, load_mesh, match, normalize_mesh
 from jfmaps.convert import fmap_to_p2p, fmap_to_p2p_cells
 from jfmaps.pair import DEFAULT_WEIGHTS, match_pair, prepare_shape
 from jfmaps.recipe import MatchConfig
@@ -153,11 +160,34 @@ def part_stages(root, levels, tmp):
               f"{os.getloadavg()[0]:.1f} |", flush=True)
 
 
+def part_faust(root, levels, paths, n_pairs):
+    from jfmaps.datasets import load_shared_pair, shared_pairs
+
+    print("| pair | vertices | path | error | match s | load avg |")
+    print("|---|---|---|---|---|---|")
+    means = {}
+    for a, b in shared_pairs("bench", "faust_a", root=root)[:n_pairs]:
+        pair = load_shared_pair("bench", "faust_a", a, b, root=root)
+        for level in levels:
+            m1, m2 = (Mesh(*subdivided(m, level)) if level else m for m in (pair.mesh1, pair.mesh2))  # (vertices, faces)
+            for path in paths:
+                t0 = time.perf_counter()
+                res = match(m1, m2, basis=path)
+                wall = time.perf_counter() - t0
+                err = geodesic_errors(m1, np.asarray(res.p2p_21), pair.gt).mean
+                means.setdefault((level, path), []).append(err)
+                print(f"| {a} -> {b} | {m1.n_vertices:,} | {path} | {err:.4f} | {wall:.1f} | "
+                      f"{os.getloadavg()[0]:.1f} |", flush=True)
+    for (level, path), errs in sorted(means.items()):
+        print(f"level {level} {path}: mean error {np.mean(errs):.4f} over {len(errs)} pairs")
+
+
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--part", choices=("scale", "basis", "search", "stages"), required=True)
+    ap.add_argument("--part", choices=("scale", "basis", "search", "stages", "faust"), required=True)
     ap.add_argument("--levels", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--paths", nargs="+", choices=("exact", "reduced"), default=["exact", "reduced"])
+    ap.add_argument("--pairs", type=int, default=3, help="faust: the first N bench pairs of faust_a (default 3)")
     ap.add_argument("--tmp", help="folder for the subdivided meshes (kept between runs); default: a temporary one")
     args = ap.parse_args()
     root = shared_root()
@@ -171,6 +201,8 @@ def main():
             part_basis(root, args.levels, tmp)
         elif args.part == "search":
             part_search(root, args.levels, tmp)
+        elif args.part == "faust":
+            part_faust(root, args.levels, args.paths, args.pairs)
         else:
             part_stages(root, args.levels, tmp)
 

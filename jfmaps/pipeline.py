@@ -170,7 +170,8 @@ def match(
     if config.basis.method == "reduced":
         # the dense path's stages (farthest points, partitions of unity, one-BLAS-thread
         # eigensolves) leave a core idle: both shapes at once, 111k vertices 14.9 -> 8.4 s
-        # (bench/RESULTS.md, "Dense meshes"); the exact path's threaded ARPACK gains nothing.
+        # (bench/RESULTS.md, "Dense meshes"; the refinements' factorisations hold the GIL
+        # and run one after the other); the exact path's threaded ARPACK gains nothing.
         # One BLAS thread for both throughout (the eigensolves' own limit would otherwise be
         # lifted by one thread while the other is in its solve: round-off would then differ)
         from threadpoolctl import threadpool_limits
