@@ -29,7 +29,8 @@ of the compiled program, and the process's peak RSS so far (levels in ascending 
 ``faust``: the first ``--pairs`` (default 3) bench pairs of faust_a (anisotropic FAUST remeshes, ~5k vertices,
 ground truth on the 6,890 template vertices) at their own resolution and subdivided
 ``level`` times (trimesh's midpoint subdivision keeps the original vertices' indices,
-so the ground truth still applies): `jfmaps.match` in this process with each basis,
+so the ground truth still applies): `jfmaps.match` in this process with each basis
+(and ``--zoomout-subsample`` if given),
 mean geodesic error / sqrt(area) on the source mesh at that resolution, and the wall
 time of the match (compilation included).
 """
@@ -160,7 +161,7 @@ def part_stages(root, levels, tmp):
               f"{os.getloadavg()[0]:.1f} |", flush=True)
 
 
-def part_faust(root, levels, paths, n_pairs):
+def part_faust(root, levels, paths, n_pairs, zoomout_subsample=None):
     from jfmaps.datasets import load_shared_pair, shared_pairs
 
     print("| pair | vertices | path | error | match s | load avg |")
@@ -172,7 +173,8 @@ def part_faust(root, levels, paths, n_pairs):
             m1, m2 = (Mesh(*subdivided(m, level)) if level else m for m in (pair.mesh1, pair.mesh2))  # (vertices, faces)
             for path in paths:
                 t0 = time.perf_counter()
-                res = match(m1, m2, basis=path)
+                extra = {} if zoomout_subsample is None else {"zoomout_subsample": zoomout_subsample}
+                res = match(m1, m2, basis=path, **extra)
                 wall = time.perf_counter() - t0
                 err = geodesic_errors(m1, np.asarray(res.p2p_21), pair.gt).mean
                 means.setdefault((level, path), []).append(err)
@@ -188,6 +190,7 @@ def main():
     ap.add_argument("--levels", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--paths", nargs="+", choices=("exact", "reduced"), default=["exact", "reduced"])
     ap.add_argument("--pairs", type=int, default=3, help="faust: the first N bench pairs of faust_a (default 3)")
+    ap.add_argument("--zoomout-subsample", type=int, help="faust: ZoomOut's samples per shape (default: by size)")
     ap.add_argument("--tmp", help="folder for the subdivided meshes (kept between runs); default: a temporary one")
     args = ap.parse_args()
     root = shared_root()
@@ -202,7 +205,7 @@ def main():
         elif args.part == "search":
             part_search(root, args.levels, tmp)
         elif args.part == "faust":
-            part_faust(root, args.levels, args.paths, args.pairs)
+            part_faust(root, args.levels, args.paths, args.pairs, args.zoomout_subsample)
         else:
             part_stages(root, args.levels, tmp)
 
