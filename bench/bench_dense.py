@@ -8,6 +8,7 @@ Usage:
     python bench/bench_dense.py --part search [--levels 0 1]
     python bench/bench_dense.py --part stages [--levels 0 1 2]
     python bench/bench_dense.py --part faust [--levels 0 2] [--paths exact reduced]
+    python bench/bench_dense.py --part resolution [--levels 2] [--paths reduced] [--pairs 3]
 
 ``scale``: `bench_scale.run_level` with ``--basis exact`` / ``--basis reduced``: a fresh
 process per run with empty caches (compilation included), stage times from ``--json``,
@@ -33,6 +34,15 @@ so the ground truth still applies): `jfmaps.match` in this process with each bas
 (and ``--zoomout-subsample`` if given),
 mean geodesic error / sqrt(area) on the source mesh at that resolution, and the wall
 time of the match (compilation included).
+``resolution``: one map measured at two resolutions, for the cat pair and the faust_a
+pairs, original vs subdivided ``level`` times (the original vertices come first in the
+subdivided mesh): the original-resolution map (exact path) at its own resolution and
+carried to the subdivided bases (``T_i^T``-conjugated, ``T_i = Phi_i,orig^T A_i,orig
+Phi_i,fine[:n_orig]``, then the coarse-to-fine search); the subdivided map (``--paths``)
+at its own resolution and with its point map searched among the original vertices only
+(its C and bases, rows restricted), measured on the original mesh. The cat's truth is the
+identity at 1,000 random vertices of the mesh it is measured on (as ``scale``); faust_a's
+is on the original vertices at both resolutions.
 """
 
 from __future__ import annotations
@@ -57,6 +67,7 @@ from jfmaps.convert import fmap_to_p2p, fmap_to_p2p_cells
 from jfmaps.pair import DEFAULT_WEIGHTS, match_pair, prepare_shape
 from jfmaps.recipe import MatchConfig
 from jfmaps.reduced import vertex_cells
+from jfmaps.spectral import Basis
 
 
 def part_scale(root, levels, paths, tmp):
@@ -184,9 +195,61 @@ def part_faust(root, levels, paths, n_pairs, zoomout_subsample=None):
         print(f"level {level} {path}: mean error {np.mean(errs):.4f} over {len(errs)} pairs")
 
 
+def _rows(basis, n):
+    """The basis restricted to its first n vertices (a subdivided mesh's original ones)."""
+    return Basis(evecs=basis.evecs[:n], evals=basis.evals, mass=basis.mass[:n])
+
+
+def _identity_truth(n, points=1000):
+    pts = np.random.default_rng(0).choice(n, min(points, n), replace=False)
+    return Correspondence(idx1=pts, idx2=pts)
+
+
+def _resolution_row(name, coarse, fine, gt_coarse, gt_fine, path):
+    """Errors of the original-resolution map and the subdivided one, each at both resolutions."""
+    res0 = match(*coarse, basis="exact")
+    res2 = match(*fine, basis=path)
+    n0 = [m.n_vertices for m in coarse]
+    b0 = [jax.device_put(b) for b in (res0.basis1, res0.basis2)]
+    b2 = [jax.device_put(b) for b in (res2.basis1, res2.basis2)]
+    cells = [jax.device_put(vertex_cells(normalize_mesh(m, center=False).vertices)) for m in fine]
+    T1, T2 = (np.asarray(c.evecs).T @ (np.asarray(c.mass)[:, None] * np.asarray(f.evecs)[:n])
+              for c, f, n in zip(b0, b2, n0))
+    C0 = jnp.asarray(T2.T @ np.asarray(res0.C_12) @ T1)
+    p_up = fmap_to_p2p_cells(C0, *b2, *cells, nn_dtype=jnp.float32)
+    p_down = fmap_to_p2p(jnp.asarray(res2.C_12), *(_rows(b, n) for b, n in zip(b2, n0)), nn_dtype=jnp.float32)
+    errs = (geodesic_errors(coarse[0], res0.p2p_21, gt_coarse).mean,
+            geodesic_errors(fine[0], np.asarray(p_up), gt_fine).mean,
+            geodesic_errors(fine[0], res2.p2p_21, gt_fine).mean,
+            geodesic_errors(coarse[0], np.asarray(p_down), gt_coarse).mean)
+    print(f"| {name} | {n0[0]:,} -> {fine[0].n_vertices:,} | " + " | ".join(f"{e:.4f}" for e in errs) + " |",
+          flush=True)
+    return errs
+
+
+def part_resolution(root, level, path, n_pairs, tmp):
+    from jfmaps.datasets import load_shared_pair, shared_pairs
+
+    print(f"| pair | vertices | original map: original res. | original map: subdivided res. "
+          f"| subdivided map ({path}): subdivided res. | subdivided map: original vertices |")
+    print("|---|---|---|---|---|---|")
+    rows = []
+    coarse = [load_mesh(p) for p in level_files(root, 0, tmp)]
+    fine = [load_mesh(p) for p in level_files(root, level, tmp)]
+    rows.append(_resolution_row("cat0 -> cat1", coarse, fine, _identity_truth(coarse[0].n_vertices),
+                                _identity_truth(fine[0].n_vertices), path))
+    for a, b in shared_pairs("bench", "faust_a", root=root)[:n_pairs]:
+        pair = load_shared_pair("bench", "faust_a", a, b, root=root)
+        coarse = [pair.mesh1, pair.mesh2]
+        fine = [Mesh(*subdivided(m, level)) for m in coarse]
+        rows.append(_resolution_row(f"{a} -> {b}", coarse, fine, pair.gt, pair.gt, path))
+    means = np.mean(rows[1:], axis=0)
+    print("| faust_a mean | | " + " | ".join(f"{e:.4f}" for e in means) + " |")
+
+
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--part", choices=("scale", "basis", "search", "stages", "faust"), required=True)
+    ap.add_argument("--part", choices=("scale", "basis", "search", "stages", "faust", "resolution"), required=True)
     ap.add_argument("--levels", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--paths", nargs="+", choices=("exact", "reduced"), default=["exact", "reduced"])
     ap.add_argument("--pairs", type=int, default=3, help="faust: the first N bench pairs of faust_a (default 3)")
@@ -204,6 +267,8 @@ def main():
             part_basis(root, args.levels, tmp)
         elif args.part == "search":
             part_search(root, args.levels, tmp)
+        elif args.part == "resolution":
+            part_resolution(root, max(args.levels), args.paths[-1], args.pairs, tmp)
         elif args.part == "faust":
             part_faust(root, args.levels, args.paths, args.pairs, args.zoomout_subsample)
         else:

@@ -239,9 +239,10 @@ def compute_basis(
             ) from exc
     evals = evals / area
     order = np.argsort(evals)
-    # one new (n, k) array (the reordering), the rest in place: the values of scaling,
+    # at most one new (n, k) array (the reordering), the rest in place: the values of scaling,
     # reordering, `sign_fix` and normalising as separate steps, without their temporaries
-    evecs = np.ascontiguousarray(evecs[:, order])
+    if not (np.array_equal(order, np.arange(k)) and evecs.flags.c_contiguous):
+        evecs = np.ascontiguousarray(evecs[:, order])  # (the refined pairs come sorted: no copy)
     evecs /= np.sqrt(area)
     if not (np.all(np.isfinite(evals)) and np.all(np.isfinite(evecs))):
         raise BasisError("eigensolver returned non-finite values; repair the mesh")

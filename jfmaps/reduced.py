@@ -68,9 +68,12 @@ RADIUS_RATIO = 3.0  # support radius in units of sqrt(area per sample / pi)
 _COVER_MARGIN = 1.5  # rho >= this times the largest vertex-to-nearest-sample distance
 _DENSE_MAX_M = 600  # reduced pencils up to this size are solved densely
 REFINE_EXTRA = 20  # reduced eigenpairs beyond k that enter the refinement (its top ones converge slower)
-_ROW_BLOCK = 65_536  # rows per block of the refinement's projections (bounded temporaries)
-_SOLVE_COLUMNS = 40  # right-hand sides per Cholesky solve (CHOLMOD copies them: bounded temporaries)
-# one refinement at a time: cholespy holds the GIL while it factorises and solves, so two
+_ROW_BLOCK = 16_384  # rows per block of the refinement's projections (one reused buffer)
+# bytes of each of the solve's right-hand-side blocks (CHOLMOD copies them in and out): few
+# columns at a time, in buffers reused from block to block (fresh memory is the cost here:
+# a first touch of 100 MB took about a second on the bench machine; RESULTS, "Dense meshes")
+_SOLVE_BYTES = 8 * 2**20
+# one factorisation at a time: cholespy holds the GIL while it factorises and solves, so two
 # threads (`jfmaps.match` prepares both shapes at once) gain nothing by overlapping them,
 # and one factorisation and its temporaries at a time bound the memory (446k vertices)
 _REFINE_LOCK = threading.Lock()
@@ -332,8 +335,11 @@ def refine_eigenpairs(W: sp.spmatrix, A: np.ndarray, evals: np.ndarray, evecs: n
 
     # one BLAS thread: OpenBLAS's two threads make the tall (n, p) x (p, k) products 4x
     # slower on this machine (0.54 s vs 0.14 s at n = 111,500, p = 120, k = 100)
-    with _REFINE_LOCK, threadpool_limits(limits=1, user_api="blas"):
-        Y = _inverse_iterate(W, A, evecs, sigma)
+    with threadpool_limits(limits=1, user_api="blas"):
+        with _REFINE_LOCK:
+            Y = _inverse_iterate(W, A, evecs, sigma)
+        # (outside the lock: the projections' BLAS calls release the GIL, so one shape's
+        # projections run while the other shape factorises)
         return _ritz_pairs(A, np.asarray(evals, dtype=np.float64), evecs, Y, sigma, k)
 
 
@@ -350,11 +356,16 @@ def _inverse_iterate(W: sp.spmatrix, A: np.ndarray, X: np.ndarray, sigma: float)
         raise ValueError(f"sparse Cholesky factorisation failed: {exc}") from exc
     del K
     Y = np.empty(X.shape)
-    for c in range(0, X.shape[1], _SOLVE_COLUMNS):
-        rhs = np.ascontiguousarray(A[:, None] * X[:, c:c + _SOLVE_COLUMNS])
-        part = np.empty_like(rhs)
+    cols = max(1, min(X.shape[1], _SOLVE_BYTES // (8 * n)))
+    rhs, part = np.empty((n, cols)), np.empty((n, cols))
+    for c in range(0, X.shape[1], cols):
+        w = min(cols, X.shape[1] - c)
+        rhs, part = rhs[:, :w], part[:, :w]
+        if not rhs.flags.c_contiguous:  # the last, narrower block
+            rhs, part = np.empty((n, w)), np.empty((n, w))
+        np.multiply(A[:, None], X[:, c:c + w], out=rhs)
         chol.solve(rhs, part)
-        Y[:, c:c + _SOLVE_COLUMNS] = part
+        Y[:, c:c + w] = part
     return Y
 
 
@@ -366,10 +377,12 @@ def _ritz_pairs(A, lam, Phi, Y, sigma, k):
     ``C = Phi^T A Y``: two Gram products, accumulated over blocks of rows."""
     n, p = Phi.shape
     C, Gyy = np.zeros((p, p)), np.zeros((p, p))
+    buf = np.empty((min(n, _ROW_BLOCK), p))
     for s in range(0, n, _ROW_BLOCK):
-        AY = A[s:s + _ROW_BLOCK, None] * Y[s:s + _ROW_BLOCK]
-        C += Phi[s:s + _ROW_BLOCK].T @ AY
-        Gyy += Y[s:s + _ROW_BLOCK].T @ AY
+        rows = slice(s, s + _ROW_BLOCK)
+        AY = np.multiply(A[rows, None], Y[rows], out=buf[: Y[rows].shape[0]])
+        C += Phi[rows].T @ AY
+        Gyy += Y[rows].T @ AY
     Hpy, Hyy = np.eye(p) + sigma * C, C.T + sigma * Gyy
     scale = 1.0 / np.sqrt(np.diag(Gyy))  # unit-mass columns of Y
     C, Hpy = C * scale, Hpy * scale
@@ -388,5 +401,7 @@ def _ritz_pairs(A, lam, Phi, Y, sigma, k):
     X2 *= scale[:, None]
     out = Phi @ X1
     for s in range(0, n, _ROW_BLOCK):
-        out[s:s + _ROW_BLOCK] += Y[s:s + _ROW_BLOCK] @ X2
+        rows = slice(s, s + _ROW_BLOCK)
+        m = out[rows].shape[0]
+        out[rows] += np.matmul(Y[rows], X2, out=buf.reshape(-1)[: m * k].reshape(m, k))
     return theta, out
