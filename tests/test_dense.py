@@ -75,6 +75,26 @@ def test_refinement_step_against_the_dense_solve(sphere4):
     assert np.all(np.linalg.norm(resid, axis=0)[1:] < 0.05 * scale[1:])
 
 
+def test_refinement_blocks_do_not_change_the_result(sphere4, monkeypatch):
+    """The solves in several right-hand-side blocks (the last one narrower) and the
+    projections in several row blocks (the last one shorter) give the one-block result."""
+    import jfmaps.reduced as reduced
+    from jfmaps.laplacian import laplacian
+
+    W, A = laplacian(sphere4, "barycentric", "mesh")
+    U, _ = partition_of_unity(sphere4.vertices, sphere4.area, 200)
+    sigma = -1e-2 / sphere4.area
+    evals, evecs = reduced.reduced_eigsh(W, A, U, 30, sigma)
+    n = sphere4.n_vertices
+    assert 30 * 8 * n <= reduced._SOLVE_BYTES and n <= reduced._ROW_BLOCK  # one block each
+    theta, phi = reduced.refine_eigenpairs(W, A, evals, evecs, 25, sigma)
+    monkeypatch.setattr(reduced, "_SOLVE_BYTES", 8 * n * 7)  # 7 + 7 + 7 + 7 + 2 columns
+    monkeypatch.setattr(reduced, "_ROW_BLOCK", n // 3 + 1)  # 3 row blocks
+    theta_b, phi_b = reduced.refine_eigenpairs(W, A, evals, evecs, 25, sigma)
+    np.testing.assert_allclose(theta_b, theta, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(np.abs(phi.T @ (A[:, None] * phi_b)).diagonal(), 1.0, atol=1e-8)
+
+
 def test_refinement_rejects_an_indefinite_matrix(sphere4):
     from jfmaps.laplacian import laplacian
     from jfmaps.reduced import reduced_eigsh, refine_eigenpairs
