@@ -32,6 +32,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from .fmap import laplacian_mask, laplacian_term
+
 __all__ = ["SWAP_THRESHOLD", "ORIENT_SLACK", "orientation_score", "spectral_defect", "select_candidate"]
 
 SWAP_THRESHOLD = 0.5  # orientation scores above it are left-right swaps
@@ -77,7 +79,8 @@ def spectral_defect(C_12: jax.Array, evals1: jax.Array, evals2: jax.Array) -> ja
     """
     k = C_12.shape[1]
     ortho = jnp.sum((C_12.T @ C_12 - jnp.eye(k, dtype=C_12.dtype)) ** 2)
-    comm = jnp.sum(C_12**2 * (jnp.log1p(evals2)[:, None] - jnp.log1p(evals1)[None, :]) ** 2)
+    # Laplacian commutativity with the standard mask of the log eigenvalues
+    comm = laplacian_term(C_12, laplacian_mask(jnp.log1p(evals1), jnp.log1p(evals2)))
     return (ortho + comm) / k
 
 
