@@ -169,28 +169,40 @@ def _read_triangle_off(p: Path) -> tuple[np.ndarray, np.ndarray] | None:
     text = p.read_text(errors="replace")
     if "#" in text:
         text = re.sub(r"#[^\n]*", "", text)
-    lines = [ln for ln in text.splitlines() if ln.strip()]
-    if not lines or lines[0].split()[0] != "OFF":
+    header, pos = [], 0
+    while len(header) < 2 and pos < len(text):  # the first non-empty lines: 'OFF' and the counts
+        end = text.find("\n", pos)
+        end = len(text) if end < 0 else end
+        tokens, pos = text[pos:end].split(), end + 1
+        if tokens:
+            header.append(tokens)
+            if len(header) == 1 and len(tokens) > 1:
+                header.append(tokens[1:])
+    if not header or header[0][0] != "OFF" or len(header) < 2:
         return None
-    counts, start = lines[0].split()[1:], 1
-    if not counts and len(lines) > 1:
-        counts, start = lines[1].split(), 2
     try:
-        n, m = int(counts[0]), int(counts[1])
+        n, m = int(header[1][0]), int(header[1][1])
     except (IndexError, ValueError):
         return None
-    if len(lines) - start != n + m:
-        return None
-    body = "\n".join(lines[start:])
+    body = text[pos:]
+    # one record per line, every line non-empty (else the line-by-line check below)
+    one_per_line = body.count("\n") == n + m - (not body.endswith("\n"))
+    lines = None
+    if not one_per_line:
+        lines = [ln for ln in body.splitlines() if ln.strip()]
+        if len(lines) != n + m:
+            return None
+        body = "\n".join(lines)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # fromstring warns on non-numbers; the count check refuses them
         numbers = np.fromstring(body, dtype=np.float64, sep=" ")
     if numbers.size == 3 * n + 4 * m:
         vertices, raw = numbers[: 3 * n].reshape(n, 3), numbers[3 * n :].reshape(m, 4)
     else:  # vertex colours (ragged rows), or not a plain triangle OFF
+        lines = [ln for ln in body.splitlines() if ln.strip()] if lines is None else lines
         try:
-            vertices = np.array([ln.split()[:3] for ln in lines[start : start + n]], dtype=np.float64)
-            raw = np.array([ln.split() for ln in lines[start + n :]], dtype=np.float64)
+            vertices = np.array([ln.split()[:3] for ln in lines[:n]], dtype=np.float64)
+            raw = np.array([ln.split() for ln in lines[n:]], dtype=np.float64)
         except ValueError:
             return None
     if vertices.shape != (n, 3) or raw.shape != (m, 4):
@@ -339,34 +351,32 @@ def _row_ids(rows: np.ndarray, base: int) -> np.ndarray:
 def _nonmanifold_vertices(f: np.ndarray, n: int) -> np.ndarray:
     """Vertices whose incident faces split into more than one edge-connected fan.
 
-    Nodes are face corners (node ``c * m + face``); two corners are joined when their faces
-    share an edge through the corners' common vertex. A vertex is manifold when all its
-    corners fall into one connected component.
+    Nodes are face corners (node ``h = c * m + face``, also the half-edge from that corner
+    to the next one); two corners are joined when their faces share an edge through the
+    corners' common vertex. A vertex is manifold when all its corners fall into one
+    connected component (each corner's label equals the smallest at its vertex). At 446k
+    vertices 0.5 s, where joining corners through sorted (edge, corner) tables took 1.7-5 s.
     """
     m = f.shape[0]
     if m == 0:
         return np.zeros(0, dtype=np.int64)
-    faces = np.repeat(np.arange(m), 3)
-    c0, c1 = np.tile([0, 1, 2], m), np.tile([1, 2, 0], m)  # the corners of each half-edge
-    key = np.sort(np.stack([f[faces, c0], f[faces, c1]], 1), axis=1)
-    ids = _row_ids(key, n)
+    M = 3 * m
+    a = np.ascontiguousarray(f.T).ravel()  # the vertex of each corner node
+    nxt = np.arange(M) + m
+    nxt[2 * m :] -= M  # the next corner of the same face
+    b = a[nxt]  # half-edge h runs from a[h] to b[h]
+    ids = np.minimum(a, b) * n + np.maximum(a, b)
     order = np.argsort(ids, kind="stable")
-    key, ids, faces, c0, c1 = key[order], ids[order], faces[order], c0[order], c1[order]
-    u = np.flatnonzero(ids[1:] == ids[:-1])  # half-edges u, u+1: same edge
-    w = u + 1
-    rows, cols = [], []
-    for end in (0, 1):  # join the corners at each endpoint of the shared edge
-        v = key[u, end]
-        rows.append(np.where(f[faces[u], c0[u]] == v, c0[u], c1[u]) * m + faces[u])
-        cols.append(np.where(f[faces[w], c0[w]] == v, c0[w], c1[w]) * m + faces[w])
-    rows, cols = np.concatenate(rows), np.concatenate(cols)
-    g = sp.coo_matrix((np.ones(rows.size), (rows, cols)), shape=(3 * m, 3 * m))
+    same = ids[order[1:]] == ids[order[:-1]]
+    u, w = order[:-1][same], order[1:][same]  # two half-edges of one edge
+    flip = a[w] != a[u]  # w runs the other way
+    rows = np.concatenate([u, nxt[u]])  # u's corners at a[u] and at b[u]
+    cols = np.concatenate([np.where(flip, nxt[w], w), np.where(flip, w, nxt[w])])  # w's there
+    g = sp.coo_matrix((np.ones(rows.size, dtype=np.int8), (rows, cols)), shape=(M, M))
     _, labels = csgraph.connected_components(g, directed=False)
-    fans = np.sort(_row_ids(np.stack([f.T.ravel(), labels], 1), 3 * m))
-    distinct = np.ones(fans.size, dtype=bool)
-    distinct[1:] = fans[1:] != fans[:-1]
-    fans = fans[distinct] // (3 * m)  # the vertex of each distinct fan
-    return np.flatnonzero(np.bincount(fans, minlength=n) > 1)
+    smallest = np.full(n, M, dtype=labels.dtype)
+    np.minimum.at(smallest, a, labels)
+    return np.unique(a[labels != smallest[a]])
 
 
 def _count(idx: np.ndarray) -> tuple[int, tuple[int, ...]]:

@@ -145,6 +145,44 @@ def test_nonmanifold_vertex_bow_tie():
     assert validate_mesh(grid()).nonmanifold_vertices[0] == 0  # boundary vertices are fine
 
 
+def _fans_by_search(f, n):
+    """Vertices with several edge-connected fans, by a search around each vertex."""
+    out = []
+    for v in range(n):
+        faces = [i for i in range(len(f)) if v in f[i]]
+        seen, fans = set(), 0
+        for start in faces:
+            if start in seen:
+                continue
+            fans, stack = fans + 1, [start]
+            seen.add(start)
+            while stack:
+                i = stack.pop()
+                for j in faces:
+                    if j not in seen and len(set(f[i]) & set(f[j]) - {v}) > 0:
+                        seen.add(j)
+                        stack.append(j)
+        if fans > 1:
+            out.append(v)
+    return np.array(out, dtype=np.int64)
+
+
+@pytest.mark.parametrize("keep", [0.5, 0.8, 0.95])
+def test_nonmanifold_vertices_match_a_search_around_each_vertex(keep):
+    """Random face subsets of a sphere (fans split where faces are missing) with some
+    faces repeated reversed (edges of 3-4 faces): the same vertices as a plain search."""
+    from jfmaps.mesh import _nonmanifold_vertices
+
+    sphere = icosphere(2)
+    rng = np.random.default_rng(int(keep * 100))
+    f = np.asarray(sphere.faces)
+    f = f[rng.random(len(f)) < keep]
+    f = np.concatenate([f, f[rng.choice(len(f), 5)][:, ::-1]])[rng.permutation(len(f) + 5)]
+    expected = _fans_by_search(f.tolist(), sphere.n_vertices)
+    assert len(expected) > 0
+    np.testing.assert_array_equal(_nonmanifold_vertices(f, sphere.n_vertices), expected)
+
+
 def test_scape_nonmanifold_vertex_detected():
     with pytest.warns(MeshWarning, match="non-manifold vertices"):
         rep = validate_mesh(load_mesh(shared_path("tests/scape_orig/mesh002.off"), validate=False))
@@ -164,6 +202,7 @@ def test_polygon_faces_warned(tmp_path):
     [
         ("OFF\n4 2 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 1 2\n3 0 2 3\n", True),
         ("OFF 4 2 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 1 2\n3 0 2 3\n", True),  # counts on line 1
+        ("OFF\n\n4 2 0\n0 0 0\n1 0 0\n\n0 1 0\n0 0 1\n3 0 1 2\n3 0 2 3", True),  # blank lines, no last newline
         ("OFF\n# comment\n4 2 0\n0 0 0 255 0 0\n1 0 0 0 255 0\n0 1 0 0 0 255\n0 0 1 9 9 9\n"
          "3 0 1 2\n3 0 2 3  # tail\n", True),  # vertex colours, comments
         ("OFF\n4 2 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 1 2 255 0 0\n3 0 2 3 0 255 0\n", False),  # face colours
