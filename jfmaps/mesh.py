@@ -155,6 +155,9 @@ def load_mesh(path: str | os.PathLike, *, validate: bool = True) -> Mesh:
     return mesh
 
 
+_BLANK_LINE = re.compile(r"(?m)^[ \t\f\v\r]*\n")  # a whitespace-only line, newline included
+
+
 def _read_triangle_off(p: Path) -> tuple[np.ndarray, np.ndarray] | None:
     """Vertices and faces of a plain triangle OFF file, parsed with NumPy; None for
     anything else (other suffixes, polygons, per-face colours, odd headers), which trimesh
@@ -185,8 +188,10 @@ def _read_triangle_off(p: Path) -> tuple[np.ndarray, np.ndarray] | None:
     except (IndexError, ValueError):
         return None
     body = text[pos:]
-    # one record per line, every line non-empty (else the line-by-line check below)
-    one_per_line = body.count("\n") == n + m - (not body.endswith("\n"))
+    # one record per line and no blank line (else the line-by-line check below)
+    last = body[body.rfind("\n") + 1 :]  # after the last newline ('' when the file ends with one)
+    one_per_line = (body.count("\n") + (last != "") == n + m and _BLANK_LINE.search(body) is None
+                    and (last == "" or last.strip() != ""))
     lines = None
     if not one_per_line:
         lines = [ln for ln in body.splitlines() if ln.strip()]
@@ -361,7 +366,7 @@ def _nonmanifold_vertices(f: np.ndarray, n: int) -> np.ndarray:
     if m == 0:
         return np.zeros(0, dtype=np.int64)
     M = 3 * m
-    a = np.ascontiguousarray(f.T).ravel()  # the vertex of each corner node
+    a = np.ascontiguousarray(f.T, dtype=np.int64).ravel()  # the vertex of each corner node (int64: ids below)
     nxt = np.arange(M) + m
     nxt[2 * m :] -= M  # the next corner of the same face
     b = a[nxt]  # half-edge h runs from a[h] to b[h]

@@ -77,6 +77,7 @@ _SOLVE_BYTES = 8 * 2**20
 # threads (`jfmaps.match` prepares both shapes at once) gain nothing by overlapping them,
 # and one factorisation and its temporaries at a time bound the memory (446k vertices)
 _REFINE_LOCK = threading.Lock()
+_PROJECT_LOCK = threading.Lock()  # the refinement's projections under their BLAS limit (`refine_eigenpairs`)
 THIN_POINTS = 50_000  # candidates of the farthest-point sampling of dense meshes (about)
 CELL_SIZE = 128  # vertices per cell of the coarse-to-fine search (at most)
 CELL_NEIGHBOURS = 4  # source cells searched around each image of a target cell's representative
@@ -333,13 +334,15 @@ def refine_eigenpairs(W: sp.spmatrix, A: np.ndarray, evals: np.ndarray, evecs: n
     """
     from threadpoolctl import threadpool_limits
 
-    # one BLAS thread: OpenBLAS's two threads make the tall (n, p) x (p, k) products 4x
-    # slower on this machine (0.54 s vs 0.14 s at n = 111,500, p = 120, k = 100)
-    with threadpool_limits(limits=1, user_api="blas"):
-        with _REFINE_LOCK:
-            Y = _inverse_iterate(W, A, evecs, sigma)
-        # (outside the lock: the projections' BLAS calls release the GIL, so one shape's
-        # projections run while the other shape factorises)
+    with _REFINE_LOCK:  # (no BLAS limit needed: CHOLMOD runs on cholespy's own BLAS)
+        Y = _inverse_iterate(W, A, evecs, sigma)
+    # the projections outside the factorisation lock: their BLAS calls release the GIL, so
+    # one shape's projections run while the other shape factorises. One BLAS thread:
+    # OpenBLAS's two threads make the tall (n, p) x (p, k) products 4x slower on this machine
+    # (0.54 s vs 0.14 s at n = 111,500, p = 120, k = 100); a lock of their own, since
+    # threadpoolctl's limits are process-wide and two threads' save-and-restore would
+    # otherwise interleave and leave the limit set
+    with _PROJECT_LOCK, threadpool_limits(limits=1, user_api="blas"):
         return _ritz_pairs(A, np.asarray(evals, dtype=np.float64), evecs, Y, sigma, k)
 
 

@@ -136,6 +136,22 @@ def test_normalize(sphere):
     assert np.abs(m.vertices.mean(0)).max() < 1e-3
 
 
+@pytest.mark.parametrize("text", [
+    "OFF\n4 2 0\n0 0 0 1 0 0\n0 1 0\n0 0 1\n\n3 0 1 2\n3 0 2 3\n",  # two records on a line, a blank one
+    "OFF\n4 2 0\n0 0 0 1 0 0\n0 1 0\n0 0 1\n3 0 1 2\n3 0 2 3\n  ",  # the same, blank last line
+])
+def test_plain_off_reader_refuses_records_off_their_lines(tmp_path, text):
+    """A line count made up by blank lines does not let the fast parser read a file with
+    two records on one line: it is refused as a truncated file."""
+    from jfmaps.mesh import _read_triangle_off
+
+    p = tmp_path / "m.off"
+    p.write_text(text)
+    assert _read_triangle_off(p) is None
+    with pytest.raises(MeshError, match="truncated"):
+        load_mesh(p)
+
+
 def test_nonmanifold_vertex_bow_tie():
     v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0.0]])
     with pytest.warns(MeshWarning, match="1 non-manifold vertices"):
@@ -181,6 +197,16 @@ def test_nonmanifold_vertices_match_a_search_around_each_vertex(keep):
     expected = _fans_by_search(f.tolist(), sphere.n_vertices)
     assert len(expected) > 0
     np.testing.assert_array_equal(_nonmanifold_vertices(f, sphere.n_vertices), expected)
+
+
+def test_nonmanifold_vertices_int32_faces_of_a_large_mesh():
+    """Edge ids of int32 faces beyond 46,341 vertices do not wrap (two unrelated edges
+    would pair up and split fans that are whole)."""
+    from jfmaps.mesh import _nonmanifold_vertices
+
+    f = np.array([[50000, 60000, 1], [7050, 92704, 3], [60000, 50000, 2]])
+    for dtype in (np.int64, np.int32):
+        assert _nonmanifold_vertices(f.astype(dtype), 100_000).size == 0
 
 
 def test_scape_nonmanifold_vertex_detected():
