@@ -57,12 +57,12 @@ from pathlib import Path
 
 import numpy as np
 from _common import machine, shared_root
-from bench_scale import STAGES, level_files, run_level, slope, subdivided
+from bench_scale import STAGES, identity_truth, level_files, run_level, slope, subdivided
 
 import jax
 import jax.numpy as jnp
 
-from jfmaps import Correspondence, Mesh, compute_basis, geodesic_errors, load_mesh, match, normalize_mesh
+from jfmaps import Mesh, compute_basis, geodesic_errors, load_mesh, match, normalize_mesh
 from jfmaps.convert import fmap_to_p2p, fmap_to_p2p_cells
 from jfmaps.pair import DEFAULT_WEIGHTS, match_pair, prepare_shape
 from jfmaps.recipe import MatchConfig
@@ -129,8 +129,7 @@ def part_search(root, levels, tmp):
             t0 = time.perf_counter()
             maps[name] = np.asarray(jax.block_until_ready(fn()))
             times[name] = time.perf_counter() - t0
-        pts = np.random.default_rng(0).choice(m1.n_vertices, min(1000, m1.n_vertices), replace=False)
-        gt = Correspondence(idx1=pts, idx2=pts)
+        gt = identity_truth(m1.n_vertices)
         errs = [geodesic_errors(m1, maps[n], gt).mean for n in ("exact", "cells")]
         print(f"| {m1.n_vertices:,} | {times['exact']:.2f} | {times['cells']:.2f} | "
               f"{np.mean(maps['exact'] != maps['cells']):.4f} | {errs[0]:.4f} / {errs[1]:.4f} | "
@@ -200,11 +199,6 @@ def _rows(basis, n):
     return Basis(evecs=basis.evecs[:n], evals=basis.evals, mass=basis.mass[:n])
 
 
-def _identity_truth(n, points=1000):
-    pts = np.random.default_rng(0).choice(n, min(points, n), replace=False)
-    return Correspondence(idx1=pts, idx2=pts)
-
-
 def _resolution_row(name, coarse, fine, gt_coarse, gt_fine, path):
     """Errors of the original-resolution map and the subdivided one, each at both resolutions."""
     res0 = match(*coarse, basis="exact")
@@ -236,8 +230,8 @@ def part_resolution(root, level, path, n_pairs, tmp):
     rows = []
     coarse = [load_mesh(p) for p in level_files(root, 0, tmp)]
     fine = [load_mesh(p) for p in level_files(root, level, tmp)]
-    rows.append(_resolution_row("cat0 -> cat1", coarse, fine, _identity_truth(coarse[0].n_vertices),
-                                _identity_truth(fine[0].n_vertices), path))
+    rows.append(_resolution_row("cat0 -> cat1", coarse, fine, identity_truth(coarse[0].n_vertices),
+                                identity_truth(fine[0].n_vertices), path))
     for a, b in shared_pairs("bench", "faust_a", root=root)[:n_pairs]:
         pair = load_shared_pair("bench", "faust_a", a, b, root=root)
         coarse = [pair.mesh1, pair.mesh2]

@@ -53,6 +53,13 @@ def level_files(root: Path, level: int, tmp: Path) -> list[Path]:
     return paths
 
 
+def identity_truth(n: int, points: int = 1000) -> Correspondence:
+    """The identity ground truth of the subdivided cat pair at ``points`` random vertices
+    (seed 0) of an n-vertex mesh."""
+    pts = np.random.default_rng(0).choice(n, min(points, n), replace=False)
+    return Correspondence(idx1=pts, idx2=pts)
+
+
 def run_level(root: Path, level: int, eval_points: int, tmp: Path, flags: tuple[str, ...] = ()) -> dict:
     """One fresh-process ``jfmaps match ... --json`` (plus ``flags``) with empty caches at one level."""
     import shutil
@@ -77,8 +84,7 @@ def run_level(root: Path, level: int, eval_points: int, tmp: Path, flags: tuple[
               for kind in ("User", "System"))
     mesh1 = load_mesh(paths[0])
     p2p_21 = read_p2p(out, n2=mesh1.n_vertices, n1=mesh1.n_vertices)
-    pts = np.random.default_rng(0).choice(mesh1.n_vertices, min(eval_points, mesh1.n_vertices), replace=False)
-    err = geodesic_errors(mesh1, p2p_21, Correspondence(idx1=pts, idx2=pts))
+    err = geodesic_errors(mesh1, p2p_21, identity_truth(mesh1.n_vertices, eval_points))
     return dict(n=mesh1.n_vertices, wall=wall, cpu=cpu, rss_gb=rss_kb / 2**20, err=err.mean,
                 load=os.getloadavg()[0], basis=report["settings"]["basis"], **{s: report[s] for s in STAGES})
 

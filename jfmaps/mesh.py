@@ -192,9 +192,8 @@ def _read_triangle_off(p: Path) -> tuple[np.ndarray, np.ndarray] | None:
     last = body[body.rfind("\n") + 1 :]  # after the last newline ('' when the file ends with one)
     one_per_line = (body.count("\n") + (last != "") == n + m and _BLANK_LINE.search(body) is None
                     and (last == "" or last.strip() != ""))
-    lines = None
-    if not one_per_line:
-        lines = [ln for ln in body.splitlines() if ln.strip()]
+    lines = None if one_per_line else [ln for ln in body.splitlines() if ln.strip()]
+    if lines is not None:
         if len(lines) != n + m:
             return None
         body = "\n".join(lines)
@@ -204,7 +203,7 @@ def _read_triangle_off(p: Path) -> tuple[np.ndarray, np.ndarray] | None:
     if numbers.size == 3 * n + 4 * m:
         vertices, raw = numbers[: 3 * n].reshape(n, 3), numbers[3 * n :].reshape(m, 4)
     else:  # vertex colours (ragged rows), or not a plain triangle OFF
-        lines = [ln for ln in body.splitlines() if ln.strip()] if lines is None else lines
+        lines = body.splitlines() if lines is None else lines  # (one per line: none blank)
         try:
             vertices = np.array([ln.split()[:3] for ln in lines[:n]], dtype=np.float64)
             raw = np.array([ln.split() for ln in lines[n:]], dtype=np.float64)

@@ -363,8 +363,7 @@ def _inverse_iterate(W: sp.spmatrix, A: np.ndarray, X: np.ndarray, sigma: float)
     rhs, part = np.empty((n, cols)), np.empty((n, cols))
     for c in range(0, X.shape[1], cols):
         w = min(cols, X.shape[1] - c)
-        rhs, part = rhs[:, :w], part[:, :w]
-        if not rhs.flags.c_contiguous:  # the last, narrower block
+        if w < cols:  # the last, narrower block
             rhs, part = np.empty((n, w)), np.empty((n, w))
         np.multiply(A[:, None], X[:, c:c + w], out=rhs)
         chol.solve(rhs, part)
