@@ -1,6 +1,7 @@
 import hashlib
 import importlib.util
 import json
+import os
 import subprocess
 import sys
 
@@ -205,3 +206,20 @@ def test_console_script_no_traceback(tmp_path):
                        capture_output=True, text=True)
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert r.stderr.count("\n") == 1 and "truncated" in r.stderr
+
+
+@pytest.mark.parametrize("env, expected", [(None, "False 0"), ("1", "True 1")])
+def test_cli_turns_numpys_huge_pages_off_unless_told(env, expected):
+    # a fresh process: the setting is process-wide; an explicit NUMPY_MADVISE_HUGEPAGE wins
+    code = ("import os, numpy\n"
+            "from jfmaps.cli import _setup_numpy\n"
+            "try:\n    from numpy._core.multiarray import _get_madvise_hugepage\n"
+            "except ImportError:\n    from numpy.core.multiarray import _get_madvise_hugepage\n"
+            "_setup_numpy()\n"
+            "print(_get_madvise_hugepage(), os.environ['NUMPY_MADVISE_HUGEPAGE'])\n")
+    environ = {k: v for k, v in os.environ.items() if k != "NUMPY_MADVISE_HUGEPAGE"}
+    if env is not None:
+        environ["NUMPY_MADVISE_HUGEPAGE"] = env
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=environ)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == expected.split()
