@@ -42,28 +42,6 @@ def _setup_jax() -> None:
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
-def _setup_numpy() -> None:
-    """No transparent huge pages for NumPy's arrays in this process and the workers it
-    spawns, unless ``NUMPY_MADVISE_HUGEPAGE`` is set (then NumPy follows it).
-
-    NumPy asks the kernel for huge pages (``madvise(MADV_HUGEPAGE)``) for every large
-    array; where the kernel then compacts memory on the fault (THP ``defrag=madvise``, the
-    common default) or a VM hands freed memory back to its host, the first touch of new
-    memory stalls: 1 GiB took 6-11 s on the bench machine against 0.3 s in 4 KiB pages, and
-    111k-vertex `jfmaps match` runs 17.9-23.1 s against 17.7-19.4 s (bench/RESULTS.md,
-    "Dense meshes")."""
-    import os
-
-    if "NUMPY_MADVISE_HUGEPAGE" in os.environ:
-        return
-    os.environ["NUMPY_MADVISE_HUGEPAGE"] = "0"  # read by NumPy at import: spawned workers
-    try:
-        from numpy._core.multiarray import _set_madvise_hugepage
-    except ImportError:  # NumPy 1.x
-        from numpy.core.multiarray import _set_madvise_hugepage
-    _set_madvise_hugepage(False)
-
-
 def _add_match_flags(p: argparse.ArgumentParser) -> None:
     from .recipe import add_recipe_flags
 
@@ -673,7 +651,9 @@ def main(argv: list[str] | None = None) -> int:
     from .mesh import MeshError, MeshWarning
     from .viz import VizDependencyError
 
-    _setup_numpy()
+    from .hostmem import disable_numpy_huge_pages
+
+    disable_numpy_huge_pages()  # (jfmaps.hostmem: the first touch of huge pages stalls)
     _setup_jax()
     try:
         with warnings.catch_warnings():

@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .fmap import FmapWeights, SolveInfo
+from .hostmem import no_numpy_huge_pages
 from .mesh import Mesh
 from .pair import match_pair, prepare_shape
 from .recipe import DEFAULT_WEIGHTS, WEIGHT_FLAGS, MatchConfig, check_weights
@@ -102,6 +103,7 @@ def _check_finite(what: str, *arrays) -> None:
             raise RuntimeError(f"{what} have non-finite entries; check the meshes and settings")
 
 
+@no_numpy_huge_pages()  # (their first touch stalls on many machines: `jfmaps.hostmem`)
 def match(
     mesh1: Mesh,
     mesh2: Mesh,

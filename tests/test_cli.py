@@ -211,12 +211,11 @@ def test_console_script_no_traceback(tmp_path):
 @pytest.mark.parametrize("env, expected", [(None, "False 0"), ("1", "True 1")])
 def test_cli_turns_numpys_huge_pages_off_unless_told(env, expected):
     # a fresh process: the setting is process-wide; an explicit NUMPY_MADVISE_HUGEPAGE wins
-    code = ("import os, numpy\n"
-            "from jfmaps.cli import _setup_numpy\n"
-            "try:\n    from numpy._core.multiarray import _get_madvise_hugepage\n"
-            "except ImportError:\n    from numpy.core.multiarray import _get_madvise_hugepage\n"
-            "_setup_numpy()\n"
-            "print(_get_madvise_hugepage(), os.environ['NUMPY_MADVISE_HUGEPAGE'])\n")
+    code = ("import os\n"
+            "from jfmaps.cli import main\n"
+            "from jfmaps.hostmem import _switches\n"
+            "main(['eval', 'missing.off', 'missing.off', 'missing.txt', '--gt', 'identity'])\n"
+            "print(_switches()[0](), os.environ['NUMPY_MADVISE_HUGEPAGE'])\n")
     environ = {k: v for k, v in os.environ.items() if k != "NUMPY_MADVISE_HUGEPAGE"}
     if env is not None:
         environ["NUMPY_MADVISE_HUGEPAGE"] = env

@@ -1,0 +1,73 @@
+import threading
+
+import numpy as np
+import pytest
+
+from jfmaps import hostmem, load_sample_pair
+
+
+@pytest.fixture
+def numpy_switch(monkeypatch):
+    monkeypatch.delenv(hostmem.HUGEPAGE_ENV, raising=False)
+    get, set_ = hostmem._switches()
+    before = get()
+    yield get, set_
+    set_(before)
+
+
+def test_no_huge_pages_inside_and_restored_after(numpy_switch):
+    get, set_ = numpy_switch
+    for outside in (True, False):
+        set_(outside)
+        with hostmem.no_numpy_huge_pages():
+            assert get() is False
+            np.ones(2**20)
+        assert get() is outside
+
+
+def test_restored_when_the_last_of_two_threads_leaves(numpy_switch):
+    get, set_ = numpy_switch
+    set_(True)
+    entered, release = threading.Barrier(2), threading.Event()
+
+    def inner():
+        with hostmem.no_numpy_huge_pages():
+            entered.wait()
+            release.wait()
+
+    t = threading.Thread(target=inner)
+    t.start()
+    with hostmem.no_numpy_huge_pages():
+        entered.wait()
+    assert get() is False  # the other thread is still inside
+    release.set()
+    t.join()
+    assert get() is True
+
+
+def test_explicit_environment_wins(numpy_switch, monkeypatch):
+    get, set_ = numpy_switch
+    set_(True)
+    monkeypatch.setenv(hostmem.HUGEPAGE_ENV, "1")
+    with hostmem.no_numpy_huge_pages():
+        assert get() is True
+    hostmem.disable_numpy_huge_pages()
+    assert get() is True
+
+
+def test_match_runs_without_huge_pages(numpy_switch, monkeypatch):
+    import jfmaps.pipeline as pipeline
+
+    get, set_ = numpy_switch
+    set_(True)
+    seen = []
+
+    def prepare_shape(*args, **kwargs):
+        seen.append(get())
+        raise RuntimeError("stop here")
+
+    monkeypatch.setattr(pipeline, "prepare_shape", prepare_shape)
+    pair = load_sample_pair()
+    with pytest.raises(RuntimeError, match="stop here"):
+        pipeline.match(pair.mesh1, pair.mesh2)
+    assert seen == [False] and get() is True
