@@ -9,6 +9,7 @@ Usage:
     python bench/bench_dense.py --part stages [--levels 0 1 2]
     python bench/bench_dense.py --part faust [--levels 0 2] [--paths exact reduced]
     python bench/bench_dense.py --part resolution [--levels 2] [--paths reduced] [--pairs 3]
+    python bench/bench_dense.py --part anchor [--levels 0 1] --anchor-python PY --anchor-dir Scalable_FM
 
 ``scale``: `bench_scale.run_level` with ``--basis exact`` / ``--basis reduced``: a fresh
 process per run with empty caches (compilation included), stage times from ``--json``,
@@ -43,26 +44,33 @@ at its own resolution and with its point map searched among the original vertice
 (its C and bases, rows restricted), measured on the original mesh. The cat's truth is the
 identity at 1,000 random vertices of the mesh it is measured on (as ``scale``); faust_a's
 is on the original vertices at both resolutions.
+``anchor``: Magnet & Ovsjanikov's code (RobinMagnet/Scalable_FM, their Demo's pipeline,
+`anchor_scalable_fm.py`, in a fresh process of ``--anchor-python``, a Python with its
+dependencies) beside the dense path on the cat pair, from the dense path's own fitted map
+(``jfmaps match --refine none``) and, below level 2, from the Demo's start: wall, peak
+RSS, stage times, mean error as ``scale``.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import os
 import resource
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 from _common import machine, shared_root
-from bench_scale import STAGES, identity_truth, level_files, run_level, slope, subdivided
+from bench_scale import STAGES, identity_truth, level_files, run_level, slope, subdivided, timed_run
 
 import jax
 import jax.numpy as jnp
 
-from jfmaps import Mesh, compute_basis, geodesic_errors, load_mesh, match, normalize_mesh
+from jfmaps import Mesh, compute_basis, geodesic_errors, load_mesh, match, normalize_mesh, read_p2p
 from jfmaps.convert import fmap_to_p2p, fmap_to_p2p_cells
 from jfmaps.pair import DEFAULT_WEIGHTS, match_pair, prepare_shape
 from jfmaps.recipe import MatchConfig
@@ -241,13 +249,59 @@ def part_resolution(root, level, path, n_pairs, tmp):
     print("| faust_a mean | | " + " | ".join(f"{e:.4f}" for e in means) + " |")
 
 
+def part_anchor(root, levels, tmp, anchor_python, anchor_dir):
+    """The anchor (`anchor_scalable_fm.py`, run by ``anchor_python``) beside the dense
+    path, on the cat pair: the dense path as ``scale`` runs it; the dense path without
+    refinement (``--refine none``: its fitted map, the start of its ZoomOut); the anchor
+    from that start and from its Demo's start (3D nearest samples). Mean error as ``scale``."""
+    runner = Path(__file__).with_name("anchor_scalable_fm.py")
+    jfmaps_exe = Path(sys.executable).parent / "jfmaps"
+    print("| vertices | method | start | wall s | peak RSS GB | stage times s | mean err |")
+    print("|---|---|---|---|---|---|---|")
+    for level in levels:
+        src, tgt = (str(p) for p in level_files(root, level, tmp))
+        mesh1 = load_mesh(src)
+        truth = identity_truth(mesh1.n_vertices)
+
+        def error(path):
+            return geodesic_errors(mesh1, read_p2p(path, n2=mesh1.n_vertices, n1=mesh1.n_vertices), truth).mean
+
+        r = run_level(root, level, 1000, tmp, ("--basis", "reduced"))
+        print(f"| {r['n']:,} | jfmaps dense path | its own | {r['wall']:.1f} | {r['rss_gb']:.2f} | "
+              + ", ".join(f"{s[:-2]} {r[s]:.1f}" for s in STAGES) + f" | {r['err']:.4f} |", flush=True)
+        start = tmp / f"start{level}.txt"
+        proc, usage = timed_run([str(jfmaps_exe), "match", src, tgt, "--basis", "reduced", "--refine", "none",
+                                 "--no-cache", "--json", "--out", str(start)])
+        rep = json.loads(proc.stdout)
+        print(f"| {r['n']:,} | jfmaps dense path, --refine none | its own | {usage['wall']:.1f} | "
+              f"{usage['rss_gb']:.2f} | " + ", ".join(f"{s[:-2]} {rep[s]:.1f}" for s in STAGES)
+              + f" | {error(start):.4f} |", flush=True)
+        inits = [("--init", "map", "--init-map", str(start))]
+        if level < 2:  # the Demo's start (measured 0.60 at 28k and 111k) only where a run takes a minute
+            inits.append(("--init", "knn"))
+        for init in inits:
+            out = tmp / f"anchor{level}.txt"
+            proc, usage = timed_run([anchor_python, str(runner), src, tgt, "--anchor-dir", anchor_dir,
+                                     "--out", str(out), *init])
+            rep = json.loads(proc.stdout.strip().splitlines()[-1])
+            label = "jfmaps --refine none" if init[1] == "map" else "Demo: nearest samples in 3D"
+            stages = ", ".join(f"{k[:-2]} {rep[k]:.1f}" for k in ("load_s", "basis_src_s", "basis_tgt_s",
+                                                                     "refine_s", "p2p_s"))
+            print(f"| {r['n']:,} | anchor ({rep['samples_src']:,} / {rep['samples_tgt']:,} samples) | {label} | "
+                  f"{usage['wall']:.1f} | {usage['rss_gb']:.2f} | {stages} | {error(out):.4f} |", flush=True)
+
+
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--part", choices=("scale", "basis", "search", "stages", "faust", "resolution"), required=True)
+    ap.add_argument("--part", choices=("scale", "basis", "search", "stages", "faust", "resolution", "anchor"),
+                    required=True)
     ap.add_argument("--levels", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--paths", nargs="+", choices=("exact", "reduced"), default=["exact", "reduced"])
     ap.add_argument("--pairs", type=int, default=3, help="faust: the first N bench pairs of faust_a (default 3)")
     ap.add_argument("--zoomout-subsample", type=int, help="faust: ZoomOut's samples per shape (default: by size)")
+    ap.add_argument("--anchor-python", help="anchor: a Python with the anchor's dependencies "
+                                            "(pyfmaps 1.3.1, pymeshlab, multiprocess, scikit-learn)")
+    ap.add_argument("--anchor-dir", help="anchor: a checkout of RobinMagnet/Scalable_FM")
     ap.add_argument("--tmp", help="folder for the subdivided meshes (kept between runs); default: a temporary one")
     args = ap.parse_args()
     root = shared_root()
@@ -263,6 +317,10 @@ def main():
             part_search(root, args.levels, tmp)
         elif args.part == "resolution":
             part_resolution(root, max(args.levels), args.paths[-1], args.pairs, tmp)
+        elif args.part == "anchor":
+            if not (args.anchor_python and args.anchor_dir):
+                ap.error("--part anchor needs --anchor-python and --anchor-dir")
+            part_anchor(root, args.levels, tmp, args.anchor_python, args.anchor_dir)
         elif args.part == "faust":
             part_faust(root, args.levels, args.paths, args.pairs, args.zoomout_subsample)
         else:

@@ -60,6 +60,20 @@ def identity_truth(n: int, points: int = 1000) -> Correspondence:
     return Correspondence(idx1=pts, idx2=pts)
 
 
+def timed_run(cmd: list[str], env: dict | None = None) -> tuple[subprocess.CompletedProcess, dict]:
+    """Run ``cmd`` under ``/usr/bin/time -v``: the process and its wall time (s), peak RSS
+    (GB) and user + system CPU time (s; on a shared machine far steadier than the wall time)."""
+    t0 = time.perf_counter()
+    proc = subprocess.run(["/usr/bin/time", "-v", *cmd], env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd[:2])} ... failed:\n{proc.stderr[-2000:]}")
+    rss_kb = int(re.search(r"Maximum resident set size \(kbytes\): (\d+)", proc.stderr).group(1))
+    cpu = sum(float(re.search(rf"{kind} time \(seconds\): ([\d.]+)", proc.stderr).group(1))
+              for kind in ("User", "System"))
+    return proc, dict(wall=wall, cpu=cpu, rss_gb=rss_kb / 2**20)
+
+
 def run_level(root: Path, level: int, eval_points: int, tmp: Path, flags: tuple[str, ...] = ()) -> dict:
     """One fresh-process ``jfmaps match ... --json`` (plus ``flags``) with empty caches at one level."""
     import shutil
@@ -70,23 +84,14 @@ def run_level(root: Path, level: int, eval_points: int, tmp: Path, flags: tuple[
     env = dict(os.environ, JFMAPS_CACHE_DIR=str(cache))
     jfmaps_exe = Path(sys.executable).parent / "jfmaps"
     out = tmp / f"map{level}.txt"
-    cmd = ["/usr/bin/time", "-v", str(jfmaps_exe), "match", str(paths[0]), str(paths[1]),
-           "--json", "--out", str(out), *flags]
-    t0 = time.perf_counter()
-    proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
-    wall = time.perf_counter() - t0
-    if proc.returncode != 0:
-        raise SystemExit(f"level {level} failed:\n{proc.stderr[-2000:]}")
+    proc, usage = timed_run([str(jfmaps_exe), "match", str(paths[0]), str(paths[1]), "--json", "--out", str(out),
+                             *flags], env)
     report = json.loads(proc.stdout)
-    rss_kb = int(re.search(r"Maximum resident set size \(kbytes\): (\d+)", proc.stderr).group(1))
-    # user + system CPU time: on a shared machine far steadier than the wall time
-    cpu = sum(float(re.search(rf"{kind} time \(seconds\): ([\d.]+)", proc.stderr).group(1))
-              for kind in ("User", "System"))
     mesh1 = load_mesh(paths[0])
     p2p_21 = read_p2p(out, n2=mesh1.n_vertices, n1=mesh1.n_vertices)
     err = geodesic_errors(mesh1, p2p_21, identity_truth(mesh1.n_vertices, eval_points))
-    return dict(n=mesh1.n_vertices, wall=wall, cpu=cpu, rss_gb=rss_kb / 2**20, err=err.mean,
-                load=os.getloadavg()[0], basis=report["settings"]["basis"], **{s: report[s] for s in STAGES})
+    return dict(n=mesh1.n_vertices, err=err.mean, load=os.getloadavg()[0], basis=report["settings"]["basis"],
+                **usage, **{s: report[s] for s in STAGES})
 
 
 def slope(ns, ys) -> float:
