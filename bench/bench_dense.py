@@ -46,8 +46,8 @@ identity at 1,000 random vertices of the mesh it is measured on (as ``scale``); 
 is on the original vertices at both resolutions.
 ``anchor``: Magnet & Ovsjanikov's code (RobinMagnet/Scalable_FM, their Demo's pipeline,
 `anchor_scalable_fm.py`, in a fresh process of ``--anchor-python``, a Python with its
-dependencies) beside the dense path on the cat pair, from the dense path's own fitted map
-(``jfmaps match --refine none``) and, below level 2, from the Demo's start: wall, peak
+dependencies, without NumPy's huge-page advice as jfmaps runs) beside the dense path on the
+cat pair, from the dense path's own fitted map (``jfmaps match --refine none``, empty caches) and, below level 2, from the Demo's start: wall, peak
 RSS, stage times, mean error as ``scale``.
 """
 
@@ -58,6 +58,7 @@ import dataclasses
 import json
 import os
 import resource
+import shutil
 import sys
 import tempfile
 import time
@@ -270,8 +271,10 @@ def part_anchor(root, levels, tmp, anchor_python, anchor_dir):
         print(f"| {r['n']:,} | jfmaps dense path | its own | {r['wall']:.1f} | {r['rss_gb']:.2f} | "
               + ", ".join(f"{s[:-2]} {r[s]:.1f}" for s in STAGES) + f" | {r['err']:.4f} |", flush=True)
         start = tmp / f"start{level}.txt"
+        cache = tmp / f"cache_start{level}"
+        shutil.rmtree(cache, ignore_errors=True)
         proc, usage = timed_run([str(jfmaps_exe), "match", src, tgt, "--basis", "reduced", "--refine", "none",
-                                 "--no-cache", "--json", "--out", str(start)])
+                                 "--json", "--out", str(start)], dict(os.environ, JFMAPS_CACHE_DIR=str(cache)))
         rep = json.loads(proc.stdout)
         print(f"| {r['n']:,} | jfmaps dense path, --refine none | its own | {usage['wall']:.1f} | "
               f"{usage['rss_gb']:.2f} | " + ", ".join(f"{s[:-2]} {rep[s]:.1f}" for s in STAGES)
@@ -281,8 +284,9 @@ def part_anchor(root, levels, tmp, anchor_python, anchor_dir):
             inits.append(("--init", "knn"))
         for init in inits:
             out = tmp / f"anchor{level}.txt"
+            # without NumPy's huge-page advice, as jfmaps runs (`jfmaps.hostmem`)
             proc, usage = timed_run([anchor_python, str(runner), src, tgt, "--anchor-dir", anchor_dir,
-                                     "--out", str(out), *init])
+                                     "--out", str(out), *init], dict(os.environ, NUMPY_MADVISE_HUGEPAGE="0"))
             rep = json.loads(proc.stdout.strip().splitlines()[-1])
             label = "jfmaps --refine none" if init[1] == "map" else "Demo: nearest samples in 3D"
             stages = ", ".join(f"{k[:-2]} {rep[k]:.1f}" for k in ("load_s", "basis_src_s", "basis_tgt_s",

@@ -4,11 +4,14 @@ NumPy asks the kernel for transparent huge pages (``madvise(MADV_HUGEPAGE)``) fo
 large array. Where the kernel compacts memory to find them on the page fault (THP
 ``defrag=madvise``, the common default) or a virtual machine hands freed memory back to
 its host (free page reporting), the first touch of such memory stalls: on the bench
-machine 1 GiB took 6-11 s against 0.3 s in 4 KiB pages, and a 446k-vertex
-`jfmaps match` 63-70 s against 55-58 s (bench/RESULTS.md, "Dense meshes"). `jfmaps match`
-(the function and the command line) therefore allocates without them; an explicit
-``NUMPY_MADVISE_HUGEPAGE`` in the environment (NumPy's own switch, read at its import)
-always wins, and then nothing here changes NumPy's setting.
+machine (both of those) 1 GiB took 6-11 s with the advice against 0.3 s without, and a
+446k-vertex `jfmaps match` 63-70 s against 52-58 s (bench/RESULTS.md, "Dense meshes").
+`jfmaps match` (the function and the command line) therefore runs without NumPy's advice
+(with THP ``enabled=always`` the kernel may still use huge pages, without compacting for
+them); an explicit ``NUMPY_MADVISE_HUGEPAGE`` in the environment (NumPy's own switch, read
+at its import) always wins, and then nothing here changes NumPy's setting. The setting is
+process-wide: while one thread is inside `no_numpy_huge_pages`, every thread's new arrays
+go without the advice (memory reused from the allocator's heap keeps what it had).
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ _saved = True  # NumPy's setting when the first of them entered
 
 
 def _switches():
-    """NumPy's (private, stable since 1.16) getter and setter of its huge-page advice."""
+    """NumPy's (private) getter and setter of its huge-page advice (both since NumPy 1.23)."""
     try:
         from numpy._core import multiarray
     except ImportError:  # NumPy 1.x
@@ -47,13 +50,14 @@ def disable_numpy_huge_pages() -> None:
 
 @contextlib.contextmanager
 def no_numpy_huge_pages() -> Iterator[None]:
-    """No huge pages for the NumPy arrays allocated inside the block (any thread), then
-    NumPy's previous setting again once the last thread inside has left; nothing changes
-    when ``NUMPY_MADVISE_HUGEPAGE`` is set.
+    """No huge-page advice for NumPy's new arrays while a thread is inside the block (in
+    every thread: the setting is process-wide), then NumPy's previous setting again once
+    the last thread inside has left, unless ``NUMPY_MADVISE_HUGEPAGE`` has been set
+    meanwhile (`disable_numpy_huge_pages`); nothing changes when it is set on entry.
 
     Example:
         >>> with no_numpy_huge_pages():
-        ...     x = np.ones(2**24)  # 128 MiB in 4 KiB pages
+        ...     x = np.ones(2**24)  # 128 MiB without NumPy's huge-page advice
     """
     global _depth, _saved
     if HUGEPAGE_ENV in os.environ:
@@ -70,5 +74,5 @@ def no_numpy_huge_pages() -> Iterator[None]:
     finally:
         with _LOCK:
             _depth -= 1
-            if _depth == 0:
+            if _depth == 0 and HUGEPAGE_ENV not in os.environ:
                 set_(_saved)

@@ -103,7 +103,7 @@ def _check_finite(what: str, *arrays) -> None:
             raise RuntimeError(f"{what} have non-finite entries; check the meshes and settings")
 
 
-@no_numpy_huge_pages()  # (their first touch stalls on many machines: `jfmaps.hostmem`)
+@no_numpy_huge_pages()  # (their first touch can stall: `jfmaps.hostmem`)
 def match(
     mesh1: Mesh,
     mesh2: Mesh,

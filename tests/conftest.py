@@ -1,6 +1,7 @@
 """Shared fixtures: x64 on, synthetic meshes, the embedded pair, the shared data (skipped
 cleanly when absent)."""
 
+import os
 from pathlib import Path
 
 import jax
@@ -57,6 +58,22 @@ def sample_bases(sample_pair):
     return tuple(
         compute_basis(normalize_mesh(m, center=False), 60) for m in (sample_pair.mesh1, sample_pair.mesh2)
     )
+
+
+@pytest.fixture(autouse=True)
+def numpy_huge_pages_restored():
+    """An in-process `jfmaps.cli.main` turns NumPy's huge-page advice off for its process
+    and sets ``NUMPY_MADVISE_HUGEPAGE`` (`jfmaps.hostmem`): both as before after each test."""
+    from jfmaps.hostmem import HUGEPAGE_ENV, _switches
+
+    get, set_ = _switches()
+    before, env = get(), os.environ.get(HUGEPAGE_ENV)
+    yield
+    set_(before)
+    if env is None:
+        os.environ.pop(HUGEPAGE_ENV, None)
+    else:
+        os.environ[HUGEPAGE_ENV] = env
 
 
 @pytest.fixture

@@ -28,21 +28,32 @@ def test_no_huge_pages_inside_and_restored_after(numpy_switch):
 def test_restored_when_the_last_of_two_threads_leaves(numpy_switch):
     get, set_ = numpy_switch
     set_(True)
-    entered, release = threading.Barrier(2), threading.Event()
+    inside, release = threading.Event(), threading.Event()
 
     def inner():
         with hostmem.no_numpy_huge_pages():
-            entered.wait()
-            release.wait()
+            inside.set()
+            release.wait(30)
 
-    t = threading.Thread(target=inner)
-    t.start()
-    with hostmem.no_numpy_huge_pages():
-        entered.wait()
-    assert get() is False  # the other thread is still inside
-    release.set()
-    t.join()
+    t = threading.Thread(target=inner, daemon=True)
+    try:
+        with hostmem.no_numpy_huge_pages():  # the first to enter leaves first
+            t.start()
+            assert inside.wait(30)
+        assert get() is False  # the other thread is still inside
+    finally:
+        release.set()
+        t.join(30)
     assert get() is True
+
+
+def test_cli_setting_survives_a_match_in_flight(numpy_switch, monkeypatch):
+    get, set_ = numpy_switch
+    set_(True)
+    with hostmem.no_numpy_huge_pages():
+        hostmem.disable_numpy_huge_pages()  # (sets the variable: undone by monkeypatch below)
+    monkeypatch.setenv(hostmem.HUGEPAGE_ENV, "0")
+    assert get() is False
 
 
 def test_explicit_environment_wins(numpy_switch, monkeypatch):
