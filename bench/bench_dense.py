@@ -47,7 +47,7 @@ is on the original vertices at both resolutions.
 ``anchor``: Magnet & Ovsjanikov's code (RobinMagnet/Scalable_FM, their Demo's pipeline,
 `anchor_scalable_fm.py`, in a fresh process of ``--anchor-python``, a Python with its
 dependencies, without NumPy's huge-page advice as jfmaps runs) beside the dense path on the
-cat pair, from the dense path's own fitted map (``jfmaps match --refine none``, empty caches) and, below level 2, from the Demo's start: wall, peak
+cat pair, from the dense path's own fitted map (``jfmaps match --refine none``, run as ``scale``) and, below level 2, from the Demo's start: wall, peak
 RSS, stage times, mean error as ``scale``.
 """
 
@@ -59,19 +59,19 @@ import json
 import os
 import resource
 import shutil
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 from _common import machine, shared_root
-from bench_scale import STAGES, identity_truth, level_files, run_level, slope, subdivided, timed_run
+from bench_scale import (STAGES, identity_error, identity_truth, level_files, run_level, slope, subdivided,
+                         timed_run)
 
 import jax
 import jax.numpy as jnp
 
-from jfmaps import Mesh, compute_basis, geodesic_errors, load_mesh, match, normalize_mesh, read_p2p
+from jfmaps import Mesh, compute_basis, geodesic_errors, load_mesh, match, normalize_mesh
 from jfmaps.convert import fmap_to_p2p, fmap_to_p2p_cells
 from jfmaps.pair import DEFAULT_WEIGHTS, match_pair, prepare_shape
 from jfmaps.recipe import MatchConfig
@@ -256,32 +256,20 @@ def part_anchor(root, levels, tmp, anchor_python, anchor_dir):
     refinement (``--refine none``: its fitted map, the start of its ZoomOut); the anchor
     from that start and from its Demo's start (3D nearest samples). Mean error as ``scale``."""
     runner = Path(__file__).with_name("anchor_scalable_fm.py")
-    jfmaps_exe = Path(sys.executable).parent / "jfmaps"
     print("| vertices | method | start | wall s | peak RSS GB | stage times s | mean err |")
     print("|---|---|---|---|---|---|---|")
     for level in levels:
         src, tgt = (str(p) for p in level_files(root, level, tmp))
-        mesh1 = load_mesh(src)
-        truth = identity_truth(mesh1.n_vertices)
-
-        def error(path):
-            return geodesic_errors(mesh1, read_p2p(path, n2=mesh1.n_vertices, n1=mesh1.n_vertices), truth).mean
-
-        r = run_level(root, level, 1000, tmp, ("--basis", "reduced"))
-        print(f"| {r['n']:,} | jfmaps dense path | its own | {r['wall']:.1f} | {r['rss_gb']:.2f} | "
-              + ", ".join(f"{s[:-2]} {r[s]:.1f}" for s in STAGES) + f" | {r['err']:.4f} |", flush=True)
+        for label, flags in (("jfmaps dense path", ()), ("jfmaps dense path, --refine none", ("--refine", "none"))):
+            r = run_level(root, level, 1000, tmp, ("--basis", "reduced", *flags))
+            print(f"| {r['n']:,} | {label} | its own | {r['wall']:.1f} | {r['rss_gb']:.2f} | "
+                  + ", ".join(f"{s[:-2]} {r[s]:.1f}" for s in STAGES) + f" | {r['err']:.4f} |", flush=True)
         start = tmp / f"start{level}.txt"
-        cache = tmp / f"cache_start{level}"
-        shutil.rmtree(cache, ignore_errors=True)
-        proc, usage = timed_run([str(jfmaps_exe), "match", src, tgt, "--basis", "reduced", "--refine", "none",
-                                 "--json", "--out", str(start)], dict(os.environ, JFMAPS_CACHE_DIR=str(cache)))
-        rep = json.loads(proc.stdout)
-        print(f"| {r['n']:,} | jfmaps dense path, --refine none | its own | {usage['wall']:.1f} | "
-              f"{usage['rss_gb']:.2f} | " + ", ".join(f"{s[:-2]} {rep[s]:.1f}" for s in STAGES)
-              + f" | {error(start):.4f} |", flush=True)
+        shutil.copyfile(r["out"], start)  # the last run's map: the fitted one
         inits = [("--init", "map", "--init-map", str(start))]
         if level < 2:  # the Demo's start (measured 0.60 at 28k and 111k) only where a run takes a minute
             inits.append(("--init", "knn"))
+        mesh1 = load_mesh(src)
         for init in inits:
             out = tmp / f"anchor{level}.txt"
             # without NumPy's huge-page advice, as jfmaps runs (`jfmaps.hostmem`)
@@ -292,7 +280,8 @@ def part_anchor(root, levels, tmp, anchor_python, anchor_dir):
             stages = ", ".join(f"{k[:-2]} {rep[k]:.1f}" for k in ("load_s", "basis_src_s", "basis_tgt_s",
                                                                      "refine_s", "p2p_s"))
             print(f"| {r['n']:,} | anchor ({rep['samples_src']:,} / {rep['samples_tgt']:,} samples) | {label} | "
-                  f"{usage['wall']:.1f} | {usage['rss_gb']:.2f} | {stages} | {error(out):.4f} |", flush=True)
+                  f"{usage['wall']:.1f} | {usage['rss_gb']:.2f} | {stages} | "
+                  f"{identity_error(mesh1, out):.4f} |", flush=True)
 
 
 def main():

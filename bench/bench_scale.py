@@ -60,6 +60,13 @@ def identity_truth(n: int, points: int = 1000) -> Correspondence:
     return Correspondence(idx1=pts, idx2=pts)
 
 
+def identity_error(mesh1: Mesh, p2p_file: Path, points: int = 1000) -> float:
+    """Mean geodesic error (/ sqrt(area)) of the point-map file of a cat pair (mesh1 -> its
+    twin, the same vertex order) against `identity_truth` at ``points`` vertices."""
+    p2p_21 = read_p2p(p2p_file, n2=mesh1.n_vertices, n1=mesh1.n_vertices)
+    return geodesic_errors(mesh1, p2p_21, identity_truth(mesh1.n_vertices, points)).mean
+
+
 def timed_run(cmd: list[str], env: dict | None = None) -> tuple[subprocess.CompletedProcess, dict]:
     """Run ``cmd`` under ``/usr/bin/time -v``: the process and its wall time (s), peak RSS
     (GB) and user + system CPU time (s; on a shared machine far steadier than the wall time)."""
@@ -88,10 +95,8 @@ def run_level(root: Path, level: int, eval_points: int, tmp: Path, flags: tuple[
                              *flags], env)
     report = json.loads(proc.stdout)
     mesh1 = load_mesh(paths[0])
-    p2p_21 = read_p2p(out, n2=mesh1.n_vertices, n1=mesh1.n_vertices)
-    err = geodesic_errors(mesh1, p2p_21, identity_truth(mesh1.n_vertices, eval_points))
-    return dict(n=mesh1.n_vertices, err=err.mean, load=os.getloadavg()[0], basis=report["settings"]["basis"],
-                **usage, **{s: report[s] for s in STAGES})
+    return dict(n=mesh1.n_vertices, err=identity_error(mesh1, out, eval_points), load=os.getloadavg()[0],
+                basis=report["settings"]["basis"], out=out, **usage, **{s: report[s] for s in STAGES})
 
 
 def slope(ns, ys) -> float:

@@ -648,10 +648,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     from .basis import BasisError
+    from .hostmem import disable_numpy_huge_pages
     from .mesh import MeshError, MeshWarning
     from .viz import VizDependencyError
-
-    from .hostmem import disable_numpy_huge_pages
 
     disable_numpy_huge_pages()  # (jfmaps.hostmem: the first touch of huge pages stalls)
     _setup_jax()

@@ -8,11 +8,9 @@ from jfmaps import hostmem, load_sample_pair
 
 @pytest.fixture
 def numpy_switch(monkeypatch):
+    """NumPy's getter and setter, no NUMPY_MADVISE_HUGEPAGE (conftest restores both after)."""
     monkeypatch.delenv(hostmem.HUGEPAGE_ENV, raising=False)
-    get, set_ = hostmem._switches()
-    before = get()
-    yield get, set_
-    set_(before)
+    return hostmem._switches()
 
 
 def test_no_huge_pages_inside_and_restored_after(numpy_switch):
