@@ -42,7 +42,8 @@ def part_time(root: Path, before: Path, repeats: int) -> None:
 
 
 def dump(path: Path, root: Path) -> None:
-    """The default recipe's point map of every bench pair, with the checkout on sys.path."""
+    """The default recipe's point map and functional map of every bench pair (keys
+    ``SET/A/B/p2p_21`` and ``SET/A/B/C_12``), with the checkout on sys.path."""
     code = f"""
 import sys, warnings, numpy as np, jax
 jax.config.update('jax_enable_x64', True)
@@ -52,7 +53,9 @@ out = {{}}
 for s in {SETS!r}:
     for a, b in shared_pairs('bench', s):
         pair = load_shared_pair('bench', s, a, b)
-        out[f'{{s}}/{{a}}/{{b}}'] = match(pair.mesh1, pair.mesh2, cache_dir={str(path.parent / 'cache')!r}).p2p_21
+        r = match(pair.mesh1, pair.mesh2, cache_dir={str(path.parent / 'cache')!r})
+        out[f'{{s}}/{{a}}/{{b}}/p2p_21'] = r.p2p_21
+        out[f'{{s}}/{{a}}/{{b}}/C_12'] = r.C_12
 np.savez({str(path)!r}, **out)
 """
     subprocess.run([sys.executable, "-c", code], check=True)
@@ -60,12 +63,14 @@ np.savez({str(path)!r}, **out)
 
 def part_maps(before: Path, after: Path) -> None:
     a, b = np.load(before), np.load(after)
-    keys = sorted(a.files)
-    same = [k for k in keys if np.array_equal(a[k], b[k])]
-    print(f"\n{len(same)} of {len(keys)} bench pairs give identical point maps")
-    for k in keys:
-        if k not in same:
-            print(f"  {k}: {np.mean(a[k] != b[k]):.4%} of target vertices differ")
+    for kind, what in (("p2p_21", "point maps"), ("C_12", "functional maps (bit for bit)")):
+        keys = sorted(k for k in a.files if k.endswith("/" + kind))
+        same = [k for k in keys if k in b.files and np.array_equal(a[k], b[k])]
+        print(f"\n{len(same)} of {len(keys)} bench pairs give identical {what}")
+        for k in keys:
+            if k not in same:
+                diff = np.mean(a[k] != b[k]) if k in b.files else 1.0
+                print(f"  {k}: {diff:.4%} of entries differ")
 
 
 def main() -> None:
