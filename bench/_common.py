@@ -39,8 +39,9 @@ def median_time(fn, repeats: int) -> tuple[float, object]:
 
 
 @partial(jax.jit, static_argnames=("fit",))
-def fit_pair(basis1, basis2, descr1, descr2, fit: jfmaps.FitConfig, weights: jfmaps.FmapWeights,
-             geom1=None, geom2=None):
+def fit_pair(
+    basis1, basis2, descr1, descr2, fit: jfmaps.FitConfig, weights: jfmaps.FmapWeights, geom1=None, geom2=None
+):
     """One compiled fit: `jfmaps.build_problem` then `jfmaps.fit_fmap` (the bases are
     truncated to ``fit.k``); returns C_12 (k, k) and its `jfmaps.SolveInfo`. The weights
     are traced (changing them does not recompile)."""
@@ -131,11 +132,20 @@ def cli_match_times(pairs, variants: dict, repeats: int = 3) -> dict:
     for p, (src, tgt) in enumerate(pairs):
         times = {(v, c): [] for v in names for c in ("cold", "warm")}
         for i in range(repeats):
-            for variant in (names if i % 2 == 0 else names[::-1]):
+            for variant in names if i % 2 == 0 else names[::-1]:
                 flags, env_extra = variants[variant]
                 with tempfile.TemporaryDirectory() as tmp:
-                    cmd = [sys.executable, "-m", "jfmaps.cli", "match", str(src), str(tgt), "--out",
-                           tmp + "/m.txt", *flags]
+                    cmd = [
+                        sys.executable,
+                        "-m",
+                        "jfmaps.cli",
+                        "match",
+                        str(src),
+                        str(tgt),
+                        "--out",
+                        tmp + "/m.txt",
+                        *flags,
+                    ]
                     env = dict(os.environ, JFMAPS_CACHE_DIR=tmp + "/cache", **env_extra)
                     for cache in ("cold", "warm"):
                         t0 = time.perf_counter()

@@ -48,8 +48,17 @@ from pathlib import Path
 import numpy as np
 
 # the Demo's process_params of section 2 (n_jobs is ignored by process_mesh)
-PROCESS_PARAMS = dict(dist_ratio=3, self_weight_limit=0.25, correct_dist=False, interpolation="poly",
-                      return_dist=True, adapt_radius=True, update_sample=True, n_jobs=1, force_n_samples=False)
+PROCESS_PARAMS = dict(
+    dist_ratio=3,
+    self_weight_limit=0.25,
+    correct_dist=False,
+    interpolation="poly",
+    return_dist=True,
+    adapt_radius=True,
+    update_sample=True,
+    n_jobs=1,
+    force_n_samples=False,
+)
 K_INIT, STEP, N_EIG = 20, 5, 150  # the Demo's initial size, ZoomOut step and reduced eigenpairs
 
 

@@ -27,15 +27,15 @@ from __future__ import annotations
 
 import argparse
 import statistics
-from functools import partial
 import time
 import warnings
-
-import numpy as np
-from _common import fit_pair, machine, median_time, pyfmaps_model, shared_root
+from functools import partial
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+from _common import fit_pair, machine, median_time, pyfmaps_model, shared_root
+
 from jfmaps import (
     Basis,
     Correspondence,
@@ -59,7 +59,7 @@ from jfmaps import (
 )
 from jfmaps.fmap import fmap_energy
 from jfmaps.fmap.problem import DENSE_MAX_UNKNOWNS
-from jfmaps.refine import icp_refine
+from jfmaps.matching.refine import icp_refine
 
 SETS = ("faust_5k", "tosca_5k")
 
@@ -73,12 +73,14 @@ def load_pairs(root, n_points=1000):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 pair = load_shared_pair("bench", set_name, a, b, root=root)
-            bases = [jax.device_put(compute_basis(normalize_mesh(m, center=False), 100))
-                     for m in (pair.mesh1, pair.mesh2)]
+            bases = [
+                jax.device_put(compute_basis(normalize_mesh(m, center=False), 100)) for m in (pair.mesh1, pair.mesh2)
+            ]
             gt = pair.gt
             sel = rng.choice(gt.idx1.size, size=min(n_points, gt.idx1.size), replace=False)
             sub = Correspondence(
-                idx1=gt.idx1[sel], idx2=gt.idx2[sel],
+                idx1=gt.idx1[sel],
+                idx2=gt.idx2[sel],
                 idx1_sym=None if gt.idx1_sym is None else gt.idx1_sym[sel],
                 idx2_sym=None if gt.idx2_sym is None else gt.idx2_sym[sel],
             )
@@ -138,8 +140,11 @@ def part_fig24(pairs):
             for solver in ("std", "comm"):
                 arr = np.array(res[set_name][solver])[:, :, sym]  # (pairs, ks)
                 rows.append([set_name, solver] + [f"{v:.3f}" for v in arr.mean(0)])
-        table(f"Fig. 2.4: 2 descriptors, mean {label} error vs k (mean over pairs)",
-              ["set", "energy"] + [f"k={k}" for k in ks], rows)
+        table(
+            f"Fig. 2.4: 2 descriptors, mean {label} error vs k (mean over pairs)",
+            ["set", "energy"] + [f"k={k}" for k in ks],
+            rows,
+        )
 
 
 def part_fig21(pairs):
@@ -164,9 +169,11 @@ def part_fig21(pairs):
                 arr = np.array(res[(set_name, p, method)])
                 cells.append(f"{arr[:, 0].mean():.3f} / {arr[:, 1].mean():.3f}")
             rows.append(cells)
-    table("Figs. 2.1-2.3: k = 100, mean error direct / symmetry-aware (mean over pairs)",
-          ["set", "descriptors", "standard", "commutativity", "standard + ICP", "commutativity + ICP"],
-          rows)
+    table(
+        "Figs. 2.1-2.3: k = 100, mean error direct / symmetry-aware (mean over pairs)",
+        ["set", "descriptors", "standard", "commutativity", "standard + ICP", "commutativity + ICP"],
+        rows,
+    )
 
 
 MATCHED_TOLS = (3e-1, 1e-1, 3e-2, 1e-2, 3e-3, 1e-3)  # tried loosest first
@@ -197,18 +204,33 @@ def part_speed(root):
             times_py = []
             for _ in range(5):
                 t0 = time.perf_counter()
-                model.fit(K=(k, k), w_descr=1.0, w_lap=1e-3 * S, w_dcomm=1.0, w_orient=0.0,
-                          use_resolvent_laplacian=False, normalize_weights=False)
+                model.fit(
+                    K=(k, k),
+                    w_descr=1.0,
+                    w_lap=1e-3 * S,
+                    w_dcomm=1.0,
+                    w_orient=0.0,
+                    use_resolvent_laplacian=False,
+                    normalize_weights=False,
+                )
                 times_py.append(time.perf_counter() - t0)
             t_py = statistics.median(times_py)
             E_py = float(fmap_energy(jnp.asarray(model.FM_12), P, W))
             t0 = time.perf_counter()
-            model.fit(K=(k, k), w_descr=1.0, w_lap=1e-3 * S, w_dcomm=1.0, w_orient=0.0,
-                      use_resolvent_laplacian=False, normalize_weights=False, factr=1e2, pgtol=1e-12)
+            model.fit(
+                K=(k, k),
+                w_descr=1.0,
+                w_lap=1e-3 * S,
+                w_dcomm=1.0,
+                w_orient=0.0,
+                use_resolvent_laplacian=False,
+                normalize_weights=False,
+                factr=1e2,
+                pgtol=1e-12,
+            )
             t_tight = time.perf_counter() - t0
             E_tight = float(fmap_energy(jnp.asarray(model.FM_12), P, W))
-            cells = [str(d1.shape[1]), str(k), f"{t_py:.3f}", f"{E_py:.5g}", f"{t_tight:.2f}",
-                     f"{E_tight:.5g}"]
+            cells = [str(d1.shape[1]), str(k), f"{t_py:.3f}", f"{E_py:.5g}", f"{t_tight:.2f}", f"{E_tight:.5g}"]
             f32 = lambda t: jax.tree_util.tree_map(lambda a: jnp.asarray(a, jnp.float32), t)
             args64, args32 = (b1, b2, d1, d2), f32((b1, b2, d1, d2))
 
@@ -222,8 +244,7 @@ def part_speed(root):
                 return t, compile_s, E, "dense" if dense else f"cg {int(info.iterations)} it"
 
             def cells_of(t, compile_s, E, method, label=""):
-                return [f"{t:.3f} (+{compile_s:.1f}){label}", method, f"{E:.5g}", f"{t_py / t:.1f}x",
-                        f"{E_py / E:.3f}"]
+                return [f"{t:.3f} (+{compile_s:.1f}){label}", method, f"{E:.5g}", f"{t_py / t:.1f}x", f"{E_py / E:.3f}"]
 
             for args_, tol in ((args64, 1e-10), (args64, 1e-3), (args32, 1e-3)):
                 cells += cells_of(*run(args_, tol))
@@ -239,22 +260,48 @@ def part_speed(root):
             cells += cells_of(*best)
             rows.append(cells)
             print("  speed", cells, flush=True)
-    table("Speed: FAUST 5k tr_reg_080 -> tr_reg_085, descriptor commutativity (same energy, "
-          "same basis and descriptors: pyfmaps')",
-          ["descriptors", "k", "pyfmaps fit s", "pyfmaps energy", "pyfmaps tight s",
-           "pyfmaps tight energy",
-           "ours exact s (+compile)", "method", "energy", "speed-up", "pyfmaps/ours energy",
-           "ours tol 1e-3 s (+compile)", "method", "energy", "speed-up", "pyfmaps/ours energy",
-           "ours float32 tol 1e-3 s (+compile)", "method", "energy", "speed-up", "pyfmaps/ours energy",
-           "ours float32 at pyfmaps' energy s (+compile)", "method", "energy", "speed-up",
-           "pyfmaps/ours energy"],
-          rows)
+    table(
+        "Speed: FAUST 5k tr_reg_080 -> tr_reg_085, descriptor commutativity (same energy, "
+        "same basis and descriptors: pyfmaps')",
+        [
+            "descriptors",
+            "k",
+            "pyfmaps fit s",
+            "pyfmaps energy",
+            "pyfmaps tight s",
+            "pyfmaps tight energy",
+            "ours exact s (+compile)",
+            "method",
+            "energy",
+            "speed-up",
+            "pyfmaps/ours energy",
+            "ours tol 1e-3 s (+compile)",
+            "method",
+            "energy",
+            "speed-up",
+            "pyfmaps/ours energy",
+            "ours float32 tol 1e-3 s (+compile)",
+            "method",
+            "energy",
+            "speed-up",
+            "pyfmaps/ours energy",
+            "ours float32 at pyfmaps' energy s (+compile)",
+            "method",
+            "energy",
+            "speed-up",
+            "pyfmaps/ours energy",
+        ],
+        rows,
+    )
 
 
 def pyfm_basis(m):
     """pyfmaps' own basis as a jfmaps Basis, so both libraries solve the very same problem."""
-    return Basis(evecs=np.asarray(m.eigenvectors[:, :100]), evals=np.asarray(m.eigenvalues[:100]),
-                 mass=np.asarray(m.vertex_areas))
+    return Basis(
+        evecs=np.asarray(m.eigenvectors[:, :100]),
+        evals=np.asarray(m.eigenvalues[:100]),
+        mass=np.asarray(m.vertex_areas),
+    )
 
 
 def part_batch(pairs):
@@ -280,11 +327,23 @@ def part_batch(pairs):
         diff = max(float(jnp.abs(Cb[i] - outs[i][0]).max()) for i in range(16))
         iters = [int(o[1].iterations) for o in outs]
         it_cell = "-" if method == "dense" else f"{min(iters)} / {int(np.median(iters))} / {max(iters)}"
-        rows.append([str(k), method, f"{t_b:.3f}", f"{c_b:.1f}", f"{t_s:.3f}", f"{t_s / t_b:.2f}",
-                     f"{diff:.1e}", it_cell])
-    table("Batch: 16 pairs, 20 WKS, descriptor commutativity",
-          ["k", "method", "vmapped call s", "compile s", "16 sequential calls s", "speed-up of vmap",
-           "max |C_vmap - C_loop|", "cg iterations per pair (min / median / max)"], rows)
+        rows.append(
+            [str(k), method, f"{t_b:.3f}", f"{c_b:.1f}", f"{t_s:.3f}", f"{t_s / t_b:.2f}", f"{diff:.1e}", it_cell]
+        )
+    table(
+        "Batch: 16 pairs, 20 WKS, descriptor commutativity",
+        [
+            "k",
+            "method",
+            "vmapped call s",
+            "compile s",
+            "16 sequential calls s",
+            "speed-up of vmap",
+            "max |C_vmap - C_loop|",
+            "cg iterations per pair (min / median / max)",
+        ],
+        rows,
+    )
 
 
 def main():

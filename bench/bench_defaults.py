@@ -9,7 +9,7 @@ accuracy: every pair of faust_5k, tosca_5k, faust_a, scape_a and smal_r, no land
     fit, w_comm = 1, w_orient = 1e-3, ZoomOut from it); "init" is its error before
     refinement (the k = 30 map).
   new: `MatchConfig()` (the default: the fit at every weight candidate and ZoomOut's sign
-    seeds, each screened by the fast ZoomOut, the best kept by `jfmaps.select` and refined
+    seeds, each screened by the fast ZoomOut, the best kept by `jfmaps.matching.select` and refined
     in full); "picked better": the start it kept has the smallest ground-truth error of
     the starts (each start's screened map, from `MatchResult.selection`, converted to a
     point map).
@@ -17,7 +17,7 @@ accuracy: every pair of faust_5k, tosca_5k, faust_a, scape_a and smal_r, no land
     and orientation, ZoomOut 30 -> 100).
   swap detector: the old default's map against the map fitted with the orientation-
     reversing term (usually the left-right swap), both refined; a hit when
-    `jfmaps.select.select_candidate` keeps the one with the smaller ground-truth error.
+    `jfmaps.matching.select.select_candidate` keeps the one with the smaller ground-truth error.
   All scored by the same evaluator (mean geodesic error / sqrt(area), Dijkstra on the edge
   graph: `geodesic_errors`' numbers, from one Dijkstra run per pair); "flipped" = closer
   to the mirrored ground truth (faust_5k, tosca_5k only).
@@ -43,17 +43,27 @@ import tempfile
 import time
 import warnings
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 from _common import machine, pyfmaps_recipe, shared_root
 
-import jax
-import jax.numpy as jnp
-from jfmaps import (GeodesicErrors, MatchConfig, compute_descriptors, fmap_to_p2p, geodesic_errors, load_shared_pair,
-                    match, normalize_mesh, shared_pairs, truncate)
+from jfmaps import (
+    GeodesicErrors,
+    MatchConfig,
+    compute_descriptors,
+    fmap_to_p2p,
+    geodesic_errors,
+    load_shared_pair,
+    match,
+    normalize_mesh,
+    shared_pairs,
+    truncate,
+)
+from jfmaps.evaluate.geodesic import geodesics_from
 from jfmaps.fmap import orientation_operators
-from jfmaps.geodesic import geodesics_from
-from jfmaps.geometry import compute_face_geometry
-from jfmaps.select import SWAP_THRESHOLD, orientation_score, select_candidate, spectral_defect
+from jfmaps.fmap.geometry import compute_face_geometry
+from jfmaps.matching.select import SWAP_THRESHOLD, orientation_score, select_candidate, spectral_defect
 
 SETS = ("faust_5k", "tosca_5k", "faust_a", "scape_a", "smal_r")
 OLD = MatchConfig.from_flat(candidates=(), seeds=0)
@@ -82,12 +92,14 @@ def evaluator(pair):
     sym2 = gt.idx2 if gt.idx2_sym is None else gt.idx2_sym
     sources, inverse = np.unique(np.r_[gt.idx1, sym1] if gt.has_sym else gt.idx1, return_inverse=True)
     dist = geodesics_from(mesh1, sources).astype(np.float32) / np.float32(np.sqrt(mesh1.area))
-    rows, rows_sym = inverse[: gt.idx1.size], inverse[gt.idx1.size:]
+    rows, rows_sym = inverse[: gt.idx1.size], inverse[gt.idx1.size :]
 
     def err(p2p_21):
         p2p_21 = np.asarray(p2p_21)
-        return GeodesicErrors(direct=dist[rows, p2p_21[gt.idx2]].astype(np.float64),
-                              mirrored=dist[rows_sym, p2p_21[sym2]].astype(np.float64) if gt.has_sym else None)
+        return GeodesicErrors(
+            direct=dist[rows, p2p_21[gt.idx2]].astype(np.float64),
+            mirrored=dist[rows_sym, p2p_21[sym2]].astype(np.float64) if gt.has_sym else None,
+        )
 
     return err
 
@@ -103,14 +115,26 @@ def run_pair(set_name, a, b, root, cache, light=False):
     e_old, e_new = err(old.p2p_21), err(new.p2p_21)
     # each candidate's refined map (the first has the old default's weights)
     sel = new.selection or {"C_12": new.C_12[None], "chosen": 0}
-    cand_err = [err(np.asarray(fmap_to_p2p(jnp.asarray(C), new.basis1, new.basis2, nn_dtype=jnp.float32))).mean
-                for C in sel["C_12"]]
+    cand_err = [
+        err(np.asarray(fmap_to_p2p(jnp.asarray(C), new.basis1, new.basis2, nn_dtype=jnp.float32))).mean
+        for C in sel["C_12"]
+    ]
     chosen = sel["chosen"]
-    row = dict(set=set_name, pair=f"{a}-{b}", old=e_old.mean, new=e_new.mean, flipped_old=e_old.flipped,
-               flipped_new=e_new.flipped, has_mirror=e_old.mirrored is not None, cand_err=cand_err,
-               chosen=chosen, picked_better=bool(cand_err[chosen] <= min(cand_err) + 1e-12),
-               selection={k: v for k, v in sel.items() if k != "C_12"},
-               t_old=old.timings["total_s"], t_new=new.timings["total_s"])
+    row = dict(
+        set=set_name,
+        pair=f"{a}-{b}",
+        old=e_old.mean,
+        new=e_new.mean,
+        flipped_old=e_old.flipped,
+        flipped_new=e_new.flipped,
+        has_mirror=e_old.mirrored is not None,
+        cand_err=cand_err,
+        chosen=chosen,
+        picked_better=bool(cand_err[chosen] <= min(cand_err) + 1e-12),
+        selection={k: v for k, v in sel.items() if k != "C_12"},
+        t_old=old.timings["total_s"],
+        t_new=new.timings["total_s"],
+    )
     if light:
         return row
     init = err(match(pair.mesh1, pair.mesh2, OLD, refine="none", cache_dir=cache).p2p_21)
@@ -120,9 +144,17 @@ def run_pair(set_name, a, b, root, cache, light=False):
     pick = int(select_candidate(jnp.asarray(orient), jnp.asarray(defect)))
     p2p_py, t_py = pyfmaps_recipe(pair.mesh1, pair.mesh2)
     e_py = err(p2p_py)
-    row.update(init=init.mean, py=e_py.mean, flipped_py=e_py.flipped, swap_orient=orient, swap_defect=defect,
-               swap_err=[e_old.mean, e_rev.mean], swap_flipped=[e_old.flipped, e_rev.flipped],
-               swap_hit=bool([e_old.mean, e_rev.mean][pick] <= min(e_old.mean, e_rev.mean)), t_py=t_py)
+    row.update(
+        init=init.mean,
+        py=e_py.mean,
+        flipped_py=e_py.flipped,
+        swap_orient=orient,
+        swap_defect=defect,
+        swap_err=[e_old.mean, e_rev.mean],
+        swap_flipped=[e_old.flipped, e_rev.flipped],
+        swap_hit=bool([e_old.mean, e_rev.mean][pick] <= min(e_old.mean, e_rev.mean)),
+        t_py=t_py,
+    )
     return row
 
 
@@ -134,15 +166,22 @@ def part_accuracy(root, sets, out_path, light=False, reverse=False):
     with open(out_path, "a") as out:
         for set_name in sets:
             pairs = shared_pairs("bench", set_name, root=root)
-            for a, b in (pairs[::-1] if reverse else pairs):
+            for a, b in pairs[::-1] if reverse else pairs:
                 r = run_pair(set_name, a, b, root, cache, light)
                 rows.append(r)
                 out.write(json.dumps(r) + "\n")
                 out.flush()
-                print(f"  {set_name} {r['pair']}: old {r['old']:.3f} new {r['new']:.3f} "
-                      f"(cands {' / '.join(f'{e:.3f}' for e in r['cand_err'])}, kept {r['chosen']})"
-                      + ("" if light else f" init {r['init']:.3f} py {r['py']:.3f} | swap: orient "
-                         f"{r['swap_orient'][0]:.2f} / {r['swap_orient'][1]:.2f}, hit {r['swap_hit']}"), flush=True)
+                print(
+                    f"  {set_name} {r['pair']}: old {r['old']:.3f} new {r['new']:.3f} "
+                    f"(cands {' / '.join(f'{e:.3f}' for e in r['cand_err'])}, kept {r['chosen']})"
+                    + (
+                        ""
+                        if light
+                        else f" init {r['init']:.3f} py {r['py']:.3f} | swap: orient "
+                        f"{r['swap_orient'][0]:.2f} / {r['swap_orient'][1]:.2f}, hit {r['swap_hit']}"
+                    ),
+                    flush=True,
+                )
     print_tables(rows)
 
 
@@ -161,9 +200,12 @@ def picked(rows):
 
 
 def print_tables(rows):
-    print("\n| set | pair | init (old, k = 30) | old default | new default | candidates' errors (kept) | "
-          "pyfmaps | flipped (old / new / py) |")
+    print(
+        "\n| set | pair | init (old, k = 30) | old default | new default | candidates' errors (kept) | "
+        "pyfmaps | flipped (old / new / py) |"
+    )
     print("|---|---|---|---|---|---|---|---|")
+
     def cell(r, key):
         return f"{r[key]:.3f}" if key in r else "-"
 
@@ -173,40 +215,52 @@ def print_tables(rows):
     for r in rows:
         fl = " / ".join(flag(r, k) for k in ("flipped_old", "flipped_new", "flipped_py")) if r["has_mirror"] else "n/a"
         cands = " / ".join(f"{e:.3f}" for e in r["cand_err"])
-        print(f"| {r['set']} | {r['pair']} | {cell(r, 'init')} | {r['old']:.3f} | {r['new']:.3f} | {cands} "
-              f"({r['chosen']}) | {cell(r, 'py')} | {fl} |")
-    print("\n| set | pairs | old default | new default | new / old | pyfmaps | worst pair (old / new / py) | "
-          "flips (old / new / py) | selection kept the better candidate (of pairs whose candidates differ by > 5%) | "
-          "swap detector hits | "
-          "orientation score agrees with the mirror GT (maps) |")
+        print(
+            f"| {r['set']} | {r['pair']} | {cell(r, 'init')} | {r['old']:.3f} | {r['new']:.3f} | {cands} "
+            f"({r['chosen']}) | {cell(r, 'py')} | {fl} |"
+        )
+    print(
+        "\n| set | pairs | old default | new default | new / old | pyfmaps | worst pair (old / new / py) | "
+        "flips (old / new / py) | selection kept the better candidate (of pairs whose candidates differ by > 5%) | "
+        "swap detector hits | "
+        "orientation score agrees with the mirror GT (maps) |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for set_name in dict.fromkeys(r["set"] for r in rows):
         rs = [r for r in rows if r["set"] == set_name]
         full = [r for r in rs if "py" in r]  # pyfmaps and the swap test (not in light rows)
         m = {k: float(np.mean([r[k] for r in rs])) for k in ("old", "new")}
-        py = f"{np.mean([r['py'] for r in full]):.4f} ({len(full)} pairs; ours there: " \
-             f"{np.mean([r['new'] for r in full]):.4f})" if full else "-"
+        py = (
+            f"{np.mean([r['py'] for r in full]):.4f} ({len(full)} pairs; ours there: "
+            f"{np.mean([r['new'] for r in full]):.4f})"
+            if full
+            else "-"
+        )
         worst = " / ".join(f"{max(r[k] for r in rs):.3f}" for k in ("old", "new"))
         worst += f" / {max(r['py'] for r in full):.3f}" if full else " / -"
         flips = " / ".join(str(sum(r[k] for r in rs)) for k in ("flipped_old", "flipped_new"))
         flips += f" / {sum(r['flipped_py'] for r in full)} of {len(full)}"
-        print(f"| {set_name} | {len(rs)} | {m['old']:.4f} | {m['new']:.4f} | {m['new'] / m['old']:.2f} | {py} | "
-              f"{worst} | {flips if rs[0]['has_mirror'] else 'n/a'} | "
-              f"{picked(rs)} | "
-              f"{sum(r['swap_hit'] for r in full)}/{len(full)} | {agree(full) if rs[0]['has_mirror'] else 'n/a'} |")
+        print(
+            f"| {set_name} | {len(rs)} | {m['old']:.4f} | {m['new']:.4f} | {m['new'] / m['old']:.2f} | {py} | "
+            f"{worst} | {flips if rs[0]['has_mirror'] else 'n/a'} | "
+            f"{picked(rs)} | "
+            f"{sum(r['swap_hit'] for r in full)}/{len(full)} | {agree(full) if rs[0]['has_mirror'] else 'n/a'} |"
+        )
 
 
 def part_time(root, repeats=3):
     """Whole `jfmaps match` (CLI, fresh processes), old vs new default: cold (empty basis
     and compilation caches) then warm (second call), the variants alternating."""
-    print(f"\n| pair | old cold s | new cold s | new / old cold | old warm s | new warm s | "
-          f"new / old warm | (medians of {repeats}, alternating) |")
+    print(
+        f"\n| pair | old cold s | new cold s | new / old cold | old warm s | new warm s | "
+        f"new / old warm | (medians of {repeats}, alternating) |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for set_name, a, b in (("faust_5k", "tr_reg_080", "tr_reg_085"), ("scape_a", "mesh055", "mesh056")):
         src, tgt = (root / "bench" / set_name / f"{x}.off" for x in (a, b))
         times = {(v, c): [] for v in ("old", "new") for c in ("cold", "warm")}
         for i in range(repeats):
-            for variant in (("old", "new") if i % 2 == 0 else ("new", "old")):
+            for variant in ("old", "new") if i % 2 == 0 else ("new", "old"):
                 with tempfile.TemporaryDirectory() as tmp:
                     cmd = [sys.executable, "-m", "jfmaps.cli", "match", str(src), str(tgt), "--out", tmp + "/m.txt"]
                     if variant == "old":
@@ -217,18 +271,36 @@ def part_time(root, repeats=3):
                         subprocess.run(cmd, check=True, env=env, capture_output=True, cwd=tmp)
                         times[variant, cache].append(time.perf_counter() - t0)
         med = {key: statistics.median(v) for key, v in times.items()}
-        print(f"| {set_name} {a}-{b} | {med['old', 'cold']:.2f} | {med['new', 'cold']:.2f} | "
-              f"{med['new', 'cold'] / med['old', 'cold']:.2f} | {med['old', 'warm']:.2f} | "
-              f"{med['new', 'warm']:.2f} | {med['new', 'warm'] / med['old', 'warm']:.2f} | |", flush=True)
+        print(
+            f"| {set_name} {a}-{b} | {med['old', 'cold']:.2f} | {med['new', 'cold']:.2f} | "
+            f"{med['new', 'cold'] / med['old', 'cold']:.2f} | {med['old', 'warm']:.2f} | "
+            f"{med['new', 'warm']:.2f} | {med['new', 'warm'] / med['old', 'warm']:.2f} | |",
+            flush=True,
+        )
 
 
 # the diagnosis of the scape_a failures: the previous default with one setting changed
 DIAGNOSE_PAIRS = (("mesh055", "mesh056"), ("mesh054", "mesh057"))
-DIAGNOSE = (dict(), dict(w_orient=1e-2), dict(w_orient=1e-1), dict(w_orient=1.0), dict(orient="none"),
-            dict(mass="voronoi"), dict(triangulation="tufted"), dict(mask="resolvent"), dict(k=20), dict(k=50),
-            dict(k_descr=200), dict(subsample=1), dict(n_descr=50), dict(descriptor="hks"),
-            dict(descriptor="hks", w_orient=1e-2), dict(w_comm=0.1), dict(w_comm=0.01),
-            dict(w_comm=0.1, w_orient=1e-2))
+DIAGNOSE = (
+    dict(),
+    dict(w_orient=1e-2),
+    dict(w_orient=1e-1),
+    dict(w_orient=1.0),
+    dict(orient="none"),
+    dict(mass="voronoi"),
+    dict(triangulation="tufted"),
+    dict(mask="resolvent"),
+    dict(k=20),
+    dict(k=50),
+    dict(k_descr=200),
+    dict(subsample=1),
+    dict(n_descr=50),
+    dict(descriptor="hks"),
+    dict(descriptor="hks", w_orient=1e-2),
+    dict(w_comm=0.1),
+    dict(w_comm=0.01),
+    dict(w_comm=0.1, w_orient=1e-2),
+)
 
 
 def part_diagnose(root):
@@ -260,14 +332,19 @@ def part_tufted(root, sets=("scape_a", "faust_a")):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 pair = load_shared_pair("bench", set_name, a, b, root=root)
-            errs = [geodesic_errors(pair.mesh1, match(pair.mesh1, pair.mesh2, NEW, triangulation=t).p2p_21,
-                                    pair.gt).mean for t in ("mesh", "tufted")]
+            errs = [
+                geodesic_errors(pair.mesh1, match(pair.mesh1, pair.mesh2, NEW, triangulation=t).p2p_21, pair.gt).mean
+                for t in ("mesh", "tufted")
+            ]
             t0 = time.perf_counter()
             cotangent_stiffness(pair.mesh1, "tufted")
             t_lap = time.perf_counter() - t0
             means.setdefault(set_name, []).append(errs)
-            print(f"| {set_name} | {a}-{b} | {errs[0]:.3f} | {errs[1]:.3f} | {tufted_delaunay(pair.mesh1).n_flips} | "
-                  f"{t_lap:.2f} |", flush=True)
+            print(
+                f"| {set_name} | {a}-{b} | {errs[0]:.3f} | {errs[1]:.3f} | {tufted_delaunay(pair.mesh1).n_flips} | "
+                f"{t_lap:.2f} |",
+                flush=True,
+            )
     for set_name, e in means.items():
         e = np.array(e)
         print(f"| {set_name} | mean | {e[:, 0].mean():.4f} | {e[:, 1].mean():.4f} | | |")

@@ -21,7 +21,7 @@ eigenvalue relative errors, the eigenspace alignment (mean squared cosine of the
 principal angles between the first j exact and reduced eigenvectors, and the smallest
 |diagonal| of Phi_exact^T A Phi_reduced over the first 30), and both times.
 ``search``: on the map of the exact-path match (exact bases), the exact chunked search
-`jfmaps.convert.nn_search` (via `fmap_to_p2p`) against the coarse-to-fine
+`jfmaps.matching.convert.nn_search` (via `fmap_to_p2p`) against the coarse-to-fine
 `fmap_to_p2p_cells`: time (second call, compiled), the fraction of target vertices where
 they differ, and the mean error of both.
 ``stages``: the dense path in this process, stage by stage (wall and process CPU time):
@@ -47,7 +47,8 @@ is on the original vertices at both resolutions.
 ``anchor``: Magnet & Ovsjanikov's code (RobinMagnet/Scalable_FM, their Demo's pipeline,
 `anchor_scalable_fm.py`, in a fresh process of ``--anchor-python``, a Python with its
 dependencies, without NumPy's huge-page advice as jfmaps runs) beside the dense path on the
-cat pair, from the dense path's own fitted map (``jfmaps match --refine none``, run as ``scale``) and, below level 2, from the Demo's start: wall, peak
+cat pair, from the dense path's own fitted map (``jfmaps match --refine none``, run as ``scale``)
+and, below level 2, from the Demo's start: wall, peak
 RSS, stage times, mean error as ``scale``.
 """
 
@@ -63,20 +64,19 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-from _common import machine, shared_root
-from bench_scale import (STAGES, identity_error, identity_truth, level_files, run_level, slope, subdivided,
-                         timed_run)
-
 import jax
 import jax.numpy as jnp
+import numpy as np
+from _common import machine, shared_root
+from bench_scale import STAGES, identity_error, identity_truth, level_files, run_level, slope, subdivided, timed_run
 
 from jfmaps import Mesh, compute_basis, geodesic_errors, load_mesh, match, normalize_mesh
-from jfmaps.convert import fmap_to_p2p, fmap_to_p2p_cells
-from jfmaps.pair import DEFAULT_WEIGHTS, match_pair, prepare_shape
-from jfmaps.recipe import MatchConfig
-from jfmaps.reduced import vertex_cells
-from jfmaps.spectral import Basis
+from jfmaps.matching.cells import vertex_cells
+from jfmaps.matching.config import MatchConfig
+from jfmaps.matching.convert import fmap_to_p2p, fmap_to_p2p_cells
+from jfmaps.matching.program import DEFAULT_WEIGHTS, match_pair
+from jfmaps.matching.shape import prepare_shape
+from jfmaps.spectral.basis import Basis
 
 
 def part_scale(root, levels, paths, tmp):
@@ -85,27 +85,40 @@ def part_scale(root, levels, paths, tmp):
         for path in paths:
             r = run_level(root, level, 1000, tmp, ("--basis", path))
             rows.append(r)
-            print(f"level {level} {path}: n={r['n']} wall {r['wall']:.1f} s, cpu {r['cpu']:.1f} s, "
-                  f"peak {r['rss_gb']:.2f} GB, "
-                  f"error {r['err']:.4f}, load {r['load']:.1f}", flush=True)
-    print("\n| vertices | path | " + " | ".join(s[:-2] + " s" for s in STAGES)
-          + " | wall s | CPU s | peak RSS GB | mean err | load avg |")
+            print(
+                f"level {level} {path}: n={r['n']} wall {r['wall']:.1f} s, cpu {r['cpu']:.1f} s, "
+                f"peak {r['rss_gb']:.2f} GB, "
+                f"error {r['err']:.4f}, load {r['load']:.1f}",
+                flush=True,
+            )
+    print(
+        "\n| vertices | path | "
+        + " | ".join(s[:-2] + " s" for s in STAGES)
+        + " | wall s | CPU s | peak RSS GB | mean err | load avg |"
+    )
     print("|---" * (len(STAGES) + 7) + "|")
     for r in rows:
-        print(f"| {r['n']:,} | {r['basis']} | " + " | ".join(f"{r[s]:.2f}" for s in STAGES)
-              + f" | {r['wall']:.1f} | {r['cpu']:.1f} | {r['rss_gb']:.2f} | {r['err']:.4f} | {r['load']:.1f} |")
+        print(
+            f"| {r['n']:,} | {r['basis']} | "
+            + " | ".join(f"{r[s]:.2f}" for s in STAGES)
+            + f" | {r['wall']:.1f} | {r['cpu']:.1f} | {r['rss_gb']:.2f} | {r['err']:.4f} | {r['load']:.1f} |"
+        )
     for path in paths:
         sel = [r for r in rows if r["basis"] == path]
         if len(sel) > 1:
             ns = [r["n"] for r in sel]
-            print(f"{path}: growth wall n^{slope(ns, [r['wall'] for r in sel]):.2f}, "
-                  f"CPU n^{slope(ns, [r['cpu'] for r in sel]):.2f}, "
-                  f"peak memory n^{slope(ns, [r['rss_gb'] for r in sel]):.2f}")
+            print(
+                f"{path}: growth wall n^{slope(ns, [r['wall'] for r in sel]):.2f}, "
+                f"CPU n^{slope(ns, [r['cpu'] for r in sel]):.2f}, "
+                f"peak memory n^{slope(ns, [r['rss_gb'] for r in sel]):.2f}"
+            )
 
 
 def part_basis(root, levels, tmp, k=100):
-    print("| vertices | exact s | reduced s | eval rel. err median / max (2..k) | cos^2 j=10 / 30 / 100 "
-          "| min |diag| first 30 | load avg |")
+    print(
+        "| vertices | exact s | reduced s | eval rel. err median / max (2..k) | cos^2 j=10 / 30 / 100 "
+        "| min |diag| first 30 | load avg |"
+    )
     print("|---|---|---|---|---|---|---|")
     for level in levels:
         mesh = normalize_mesh(load_mesh(level_files(root, level, tmp)[0]), center=False)
@@ -117,9 +130,12 @@ def part_basis(root, levels, tmp, k=100):
         rel = np.abs(red.evals[1:] - ex.evals[1:]) / ex.evals[1:]
         M = ex.evecs.T @ (ex.mass[:, None] * red.evecs)
         cos2 = [np.mean(np.linalg.svd(M[:j, :j], compute_uv=False) ** 2) for j in (10, 30, 100)]
-        print(f"| {mesh.n_vertices:,} | {t1 - t0:.1f} | {t2 - t1:.1f} | {np.median(rel):.4f} / {rel.max():.4f} | "
-              + " / ".join(f"{c:.4f}" for c in cos2)
-              + f" | {np.abs(np.diag(M))[:30].min():.3f} | {os.getloadavg()[0]:.1f} |", flush=True)
+        print(
+            f"| {mesh.n_vertices:,} | {t1 - t0:.1f} | {t2 - t1:.1f} | {np.median(rel):.4f} / {rel.max():.4f} | "
+            + " / ".join(f"{c:.4f}" for c in cos2)
+            + f" | {np.abs(np.diag(M))[:30].min():.3f} | {os.getloadavg()[0]:.1f} |",
+            flush=True,
+        )
 
 
 def part_search(root, levels, tmp):
@@ -132,17 +148,22 @@ def part_search(root, levels, tmp):
         C = jnp.asarray(res.C_12)
         c1, c2 = (jax.device_put(vertex_cells(normalize_mesh(m, center=False).vertices)) for m in (m1, m2))
         maps, times = {}, {}
-        for name, fn in (("exact", lambda: fmap_to_p2p(C, b1, b2, nn_dtype=jnp.float32)),
-                         ("cells", lambda: fmap_to_p2p_cells(C, b1, b2, c1, c2, nn_dtype=jnp.float32))):
+        for name, fn in (
+            ("exact", lambda: fmap_to_p2p(C, b1, b2, nn_dtype=jnp.float32)),
+            ("cells", lambda: fmap_to_p2p_cells(C, b1, b2, c1, c2, nn_dtype=jnp.float32)),
+        ):
             jax.block_until_ready(fn())
             t0 = time.perf_counter()
             maps[name] = np.asarray(jax.block_until_ready(fn()))
             times[name] = time.perf_counter() - t0
         gt = identity_truth(m1.n_vertices)
         errs = [geodesic_errors(m1, maps[n], gt).mean for n in ("exact", "cells")]
-        print(f"| {m1.n_vertices:,} | {times['exact']:.2f} | {times['cells']:.2f} | "
-              f"{np.mean(maps['exact'] != maps['cells']):.4f} | {errs[0]:.4f} / {errs[1]:.4f} | "
-              f"{os.getloadavg()[0]:.1f} |", flush=True)
+        print(
+            f"| {m1.n_vertices:,} | {times['exact']:.2f} | {times['cells']:.2f} | "
+            f"{np.mean(maps['exact'] != maps['cells']):.4f} | {errs[0]:.4f} / {errs[1]:.4f} | "
+            f"{os.getloadavg()[0]:.1f} |",
+            flush=True,
+        )
 
 
 def part_stages(root, levels, tmp):
@@ -153,8 +174,10 @@ def part_stages(root, levels, tmp):
         (w0, c0), (w1, c1) = start, clock()
         return f"{w1 - w0:.1f} / {c1 - c0:.1f}"
 
-    print("| vertices | load s | prepare s | compile s | device program s | device buffers GB (args + temp) "
-          "| peak RSS GB | load avg |")
+    print(
+        "| vertices | load s | prepare s | compile s | device program s | device buffers GB (args + temp) "
+        "| peak RSS GB | load avg |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     print("(times: wall / CPU)")
     for level in levels:
@@ -175,13 +198,16 @@ def part_stages(root, levels, tmp):
         jax.block_until_ready(compiled(s1, s2, DEFAULT_WEIGHTS))
         run = since(start)
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
-        print(f"| {m1.n_vertices:,} | {load} | {prepare} | {comp} | {run} | "
-              f"{mem.argument_size_in_bytes / 2**30:.2f} + {mem.temp_size_in_bytes / 2**30:.2f} | {peak:.2f} | "
-              f"{os.getloadavg()[0]:.1f} |", flush=True)
+        print(
+            f"| {m1.n_vertices:,} | {load} | {prepare} | {comp} | {run} | "
+            f"{mem.argument_size_in_bytes / 2**30:.2f} + {mem.temp_size_in_bytes / 2**30:.2f} | {peak:.2f} | "
+            f"{os.getloadavg()[0]:.1f} |",
+            flush=True,
+        )
 
 
 def part_faust(root, levels, paths, n_pairs, zoomout_subsample=None):
-    from jfmaps.datasets import load_shared_pair, shared_pairs
+    from jfmaps.data.shared import load_shared_pair, shared_pairs
 
     print("| pair | vertices | path | error | match s | load avg |")
     print("|---|---|---|---|---|---|")
@@ -189,7 +215,9 @@ def part_faust(root, levels, paths, n_pairs, zoomout_subsample=None):
     for a, b in shared_pairs("bench", "faust_a", root=root)[:n_pairs]:
         pair = load_shared_pair("bench", "faust_a", a, b, root=root)
         for level in levels:
-            m1, m2 = (Mesh(*subdivided(m, level)) if level else m for m in (pair.mesh1, pair.mesh2))  # (vertices, faces)
+            m1, m2 = (
+                Mesh(*subdivided(m, level)) if level else m for m in (pair.mesh1, pair.mesh2)
+            )  # (vertices, faces)
             for path in paths:
                 t0 = time.perf_counter()
                 extra = {} if zoomout_subsample is None else {"zoomout_subsample": zoomout_subsample}
@@ -197,8 +225,10 @@ def part_faust(root, levels, paths, n_pairs, zoomout_subsample=None):
                 wall = time.perf_counter() - t0
                 err = geodesic_errors(m1, np.asarray(res.p2p_21), pair.gt).mean
                 means.setdefault((level, path), []).append(err)
-                print(f"| {a} -> {b} | {m1.n_vertices:,} | {path} | {err:.4f} | {wall:.1f} | "
-                      f"{os.getloadavg()[0]:.1f} |", flush=True)
+                print(
+                    f"| {a} -> {b} | {m1.n_vertices:,} | {path} | {err:.4f} | {wall:.1f} | {os.getloadavg()[0]:.1f} |",
+                    flush=True,
+                )
     for (level, path), errs in sorted(means.items()):
         print(f"level {level} {path}: mean error {np.mean(errs):.4f} over {len(errs)} pairs")
 
@@ -216,31 +246,40 @@ def _resolution_row(name, coarse, fine, gt_coarse, gt_fine, path):
     b0 = [jax.device_put(b) for b in (res0.basis1, res0.basis2)]
     b2 = [jax.device_put(b) for b in (res2.basis1, res2.basis2)]
     cells = [jax.device_put(vertex_cells(normalize_mesh(m, center=False).vertices)) for m in fine]
-    T1, T2 = (np.asarray(c.evecs).T @ (np.asarray(c.mass)[:, None] * np.asarray(f.evecs)[:n])
-              for c, f, n in zip(b0, b2, n0))
+    T1, T2 = (
+        np.asarray(c.evecs).T @ (np.asarray(c.mass)[:, None] * np.asarray(f.evecs)[:n]) for c, f, n in zip(b0, b2, n0)
+    )
     C0 = jnp.asarray(T2.T @ np.asarray(res0.C_12) @ T1)
     p_up = fmap_to_p2p_cells(C0, *b2, *cells, nn_dtype=jnp.float32)
     p_down = fmap_to_p2p(jnp.asarray(res2.C_12), *(_rows(b, n) for b, n in zip(b2, n0)), nn_dtype=jnp.float32)
-    errs = (geodesic_errors(coarse[0], res0.p2p_21, gt_coarse).mean,
-            geodesic_errors(fine[0], np.asarray(p_up), gt_fine).mean,
-            geodesic_errors(fine[0], res2.p2p_21, gt_fine).mean,
-            geodesic_errors(coarse[0], np.asarray(p_down), gt_coarse).mean)
-    print(f"| {name} | {n0[0]:,} -> {fine[0].n_vertices:,} | " + " | ".join(f"{e:.4f}" for e in errs) + " |",
-          flush=True)
+    errs = (
+        geodesic_errors(coarse[0], res0.p2p_21, gt_coarse).mean,
+        geodesic_errors(fine[0], np.asarray(p_up), gt_fine).mean,
+        geodesic_errors(fine[0], res2.p2p_21, gt_fine).mean,
+        geodesic_errors(coarse[0], np.asarray(p_down), gt_coarse).mean,
+    )
+    print(
+        f"| {name} | {n0[0]:,} -> {fine[0].n_vertices:,} | " + " | ".join(f"{e:.4f}" for e in errs) + " |", flush=True
+    )
     return errs
 
 
 def part_resolution(root, level, path, n_pairs, tmp):
-    from jfmaps.datasets import load_shared_pair, shared_pairs
+    from jfmaps.data.shared import load_shared_pair, shared_pairs
 
-    print(f"| pair | vertices | original map: original res. | original map: subdivided res. "
-          f"| subdivided map ({path}): subdivided res. | subdivided map: original vertices |")
+    print(
+        f"| pair | vertices | original map: original res. | original map: subdivided res. "
+        f"| subdivided map ({path}): subdivided res. | subdivided map: original vertices |"
+    )
     print("|---|---|---|---|---|---|")
     rows = []
     coarse = [load_mesh(p) for p in level_files(root, 0, tmp)]
     fine = [load_mesh(p) for p in level_files(root, level, tmp)]
-    rows.append(_resolution_row("cat0 -> cat1", coarse, fine, identity_truth(coarse[0].n_vertices),
-                                identity_truth(fine[0].n_vertices), path))
+    rows.append(
+        _resolution_row(
+            "cat0 -> cat1", coarse, fine, identity_truth(coarse[0].n_vertices), identity_truth(fine[0].n_vertices), path
+        )
+    )
     for a, b in shared_pairs("bench", "faust_a", root=root)[:n_pairs]:
         pair = load_shared_pair("bench", "faust_a", a, b, root=root)
         coarse = [pair.mesh1, pair.mesh2]
@@ -262,8 +301,12 @@ def part_anchor(root, levels, tmp, anchor_python, anchor_dir):
         src, tgt = (str(p) for p in level_files(root, level, tmp))
         for label, flags in (("jfmaps dense path", ()), ("jfmaps dense path, --refine none", ("--refine", "none"))):
             r = run_level(root, level, 1000, tmp, ("--basis", "reduced", *flags))
-            print(f"| {r['n']:,} | {label} | its own | {r['wall']:.1f} | {r['rss_gb']:.2f} | "
-                  + ", ".join(f"{s[:-2]} {r[s]:.1f}" for s in STAGES) + f" | {r['err']:.4f} |", flush=True)
+            print(
+                f"| {r['n']:,} | {label} | its own | {r['wall']:.1f} | {r['rss_gb']:.2f} | "
+                + ", ".join(f"{s[:-2]} {r[s]:.1f}" for s in STAGES)
+                + f" | {r['err']:.4f} |",
+                flush=True,
+            )
         start = tmp / f"start{level}.txt"
         shutil.copyfile(r["out"], start)  # the last run's map: the fitted one
         inits = [("--init", "map", "--init-map", str(start))]
@@ -273,27 +316,36 @@ def part_anchor(root, levels, tmp, anchor_python, anchor_dir):
         for init in inits:
             out = tmp / f"anchor{level}.txt"
             # without NumPy's huge-page advice, as jfmaps runs (`jfmaps.hostmem`)
-            proc, usage = timed_run([anchor_python, str(runner), src, tgt, "--anchor-dir", anchor_dir,
-                                     "--out", str(out), *init], dict(os.environ, NUMPY_MADVISE_HUGEPAGE="0"))
+            proc, usage = timed_run(
+                [anchor_python, str(runner), src, tgt, "--anchor-dir", anchor_dir, "--out", str(out), *init],
+                dict(os.environ, NUMPY_MADVISE_HUGEPAGE="0"),
+            )
             rep = json.loads(proc.stdout.strip().splitlines()[-1])
             label = "jfmaps --refine none" if init[1] == "map" else "Demo: nearest samples in 3D"
-            stages = ", ".join(f"{k[:-2]} {rep[k]:.1f}" for k in ("load_s", "basis_src_s", "basis_tgt_s",
-                                                                     "refine_s", "p2p_s"))
-            print(f"| {r['n']:,} | anchor ({rep['samples_src']:,} / {rep['samples_tgt']:,} samples) | {label} | "
-                  f"{usage['wall']:.1f} | {usage['rss_gb']:.2f} | {stages} | "
-                  f"{identity_error(mesh1, out):.4f} |", flush=True)
+            stages = ", ".join(
+                f"{k[:-2]} {rep[k]:.1f}" for k in ("load_s", "basis_src_s", "basis_tgt_s", "refine_s", "p2p_s")
+            )
+            print(
+                f"| {r['n']:,} | anchor ({rep['samples_src']:,} / {rep['samples_tgt']:,} samples) | {label} | "
+                f"{usage['wall']:.1f} | {usage['rss_gb']:.2f} | {stages} | "
+                f"{identity_error(mesh1, out):.4f} |",
+                flush=True,
+            )
 
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--part", choices=("scale", "basis", "search", "stages", "faust", "resolution", "anchor"),
-                    required=True)
+    ap.add_argument(
+        "--part", choices=("scale", "basis", "search", "stages", "faust", "resolution", "anchor"), required=True
+    )
     ap.add_argument("--levels", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--paths", nargs="+", choices=("exact", "reduced"), default=["exact", "reduced"])
     ap.add_argument("--pairs", type=int, default=3, help="faust: the first N bench pairs of faust_a (default 3)")
     ap.add_argument("--zoomout-subsample", type=int, help="faust: ZoomOut's samples per shape (default: by size)")
-    ap.add_argument("--anchor-python", help="anchor: a Python with the anchor's dependencies "
-                                            "(pyfmaps 1.3.1, pymeshlab, multiprocess, scikit-learn)")
+    ap.add_argument(
+        "--anchor-python",
+        help="anchor: a Python with the anchor's dependencies (pyfmaps 1.3.1, pymeshlab, multiprocess, scikit-learn)",
+    )
     ap.add_argument("--anchor-dir", help="anchor: a checkout of RobinMagnet/Scalable_FM")
     ap.add_argument("--tmp", help="folder for the subdivided meshes (kept between runs); default: a temporary one")
     args = ap.parse_args()

@@ -52,8 +52,8 @@ def run(cmd: list[str], env: dict) -> str:
 
 def manifest_subset(root: Path, n_pairs: int | None, folder: Path) -> tuple[Path, list]:
     """The manifest to evaluate (the shared one, or a copy limited to the first pairs) and
-    its pairs as `jfmaps.datasets.PairSpec` s."""
-    from jfmaps.datasets import read_manifest
+    its pairs as `jfmaps.data.datasets.PairSpec` s."""
+    from jfmaps.data.datasets import read_manifest
 
     manifest = root / "manifest.json"
     if n_pairs is not None:
@@ -74,10 +74,28 @@ def manifest_subset(root: Path, n_pairs: int | None, folder: Path) -> tuple[Path
 
 def way_evaluate(manifest: Path, sets: list[str], env: dict, out: Path) -> dict:
     t0 = time.perf_counter()
-    rep = json.loads(run([JFMAPS, "evaluate", str(manifest), "--split", "bench", "--sets", ",".join(sets),
-                          "--json", "--out", str(out)], env))
-    return {"s": time.perf_counter() - t0, "means": {r["pair"]: r["mean"] for r in rep["pairs"]},
-            "maps": {r["pair"]: r["map"] for r in rep["pairs"]}}
+    rep = json.loads(
+        run(
+            [
+                JFMAPS,
+                "evaluate",
+                str(manifest),
+                "--split",
+                "bench",
+                "--sets",
+                ",".join(sets),
+                "--json",
+                "--out",
+                str(out),
+            ],
+            env,
+        )
+    )
+    return {
+        "s": time.perf_counter() - t0,
+        "means": {r["pair"]: r["mean"] for r in rep["pairs"]},
+        "maps": {r["pair"]: r["map"] for r in rep["pairs"]},
+    }
 
 
 def way_cli(specs, env: dict, out: Path) -> dict:
@@ -88,16 +106,33 @@ def way_cli(specs, env: dict, out: Path) -> dict:
         m.parent.mkdir(parents=True, exist_ok=True)
         run([JFMAPS, "match", str(s.path1), str(s.path2), "--out", str(m)], env)
         sym = ["--sym-src", str(s.sym1)] if s.sym1 is not None else []
-        rep = json.loads(run([JFMAPS, "eval", str(s.path1), str(s.path2), str(m), "--gt-src", str(s.vts1),
-                              "--gt-tgt", str(s.vts2), *sym, "--json"], env))
+        rep = json.loads(
+            run(
+                [
+                    JFMAPS,
+                    "eval",
+                    str(s.path1),
+                    str(s.path2),
+                    str(m),
+                    "--gt-src",
+                    str(s.vts1),
+                    "--gt-tgt",
+                    str(s.vts2),
+                    *sym,
+                    "--json",
+                ],
+                env,
+            )
+        )
         means[s.name], maps[s.name] = rep["mean"], str(m)
     return {"s": time.perf_counter() - t0, "means": means, "maps": maps}
 
 
 def way_loop(manifest: Path, sets: list[str], env: dict, out: Path) -> dict:
     t0 = time.perf_counter()
-    rep = json.loads(run([sys.executable, str(Path(__file__)), "--loop-child", str(manifest), ",".join(sets),
-                          str(out)], env))
+    rep = json.loads(
+        run([sys.executable, str(Path(__file__)), "--loop-child", str(manifest), ",".join(sets), str(out)], env)
+    )
     return {"s": time.perf_counter() - t0, **rep}
 
 
@@ -107,7 +142,7 @@ def loop_child(manifest: str, sets: str, out: str) -> None:
 
     jax.config.update("jax_enable_x64", True)
     import jfmaps
-    from jfmaps.datasets import load_pair, read_manifest
+    from jfmaps.data import load_pair, read_manifest
 
     cache = jfmaps.default_cache_dir()
     jax.config.update("jax_compilation_cache_dir", str(cache / "xla"))
@@ -126,7 +161,7 @@ def loop_child(manifest: str, sets: str, out: str) -> None:
 
 def strategies(n_pairs: int, repeats: int, order: str = "loop,map,vmap") -> None:
     """The device part of one bucket (the first ``n_pairs`` tosca_5k pairs, default recipe)
-    with each strategy of `jfmaps.batch`: first call (compilation included) and the median
+    with each strategy of `jfmaps.matching.batch`: first call (compilation included) and the median
     of ``repeats`` further calls; the maps compared with the loop's."""
     import jax
 
@@ -134,8 +169,8 @@ def strategies(n_pairs: int, repeats: int, order: str = "loop,map,vmap") -> None
     import numpy as np
 
     import jfmaps
-    from jfmaps.batch import match_pairs
-    from jfmaps.datasets import load_pair, read_manifest
+    from jfmaps.data import load_pair, read_manifest
+    from jfmaps.matching.batch import match_pairs
 
     sys.path.insert(0, str(HERE))
     from _common import machine, shared_root
@@ -153,8 +188,10 @@ def strategies(n_pairs: int, repeats: int, order: str = "loop,map,vmap") -> None
         pairs.append((shapes[spec.path1], shapes[spec.path2]))
     print(machine())
     print(f"{len(pairs)} tosca_5k pairs, one bucket, default recipe\n")
-    print("| strategy | first call s (compile incl.) | median of next calls s | per pair s | maps = first's | "
-          "load avg | solver iterations per pair |")
+    print(
+        "| strategy | first call s (compile incl.) | median of next calls s | per pair s | maps = first's | "
+        "load avg | solver iterations per pair |"
+    )
     print("|---|---|---|---|---|---|---|")
     ref = None
     for strategy in order.split(","):
@@ -171,8 +208,11 @@ def strategies(n_pairs: int, repeats: int, order: str = "loop,map,vmap") -> None
         same = sum(np.array_equal(r.p2p_21, q) for r, q in zip(res, ref))  # vs the first strategy run
         med = statistics.median(times)
         iters = [r.iterations for r in res]
-        print(f"| {strategy} | {first:.1f} | {med:.2f} | {med / len(pairs):.2f} | {same}/{len(pairs)} | "
-              f"{l0:.1f}-{load():.1f} | {iters} |", flush=True)
+        print(
+            f"| {strategy} | {first:.1f} | {med:.2f} | {med / len(pairs):.2f} | {same}/{len(pairs)} | "
+            f"{l0:.1f}-{load():.1f} | {iters} |",
+            flush=True,
+        )
     shutil.rmtree(cache, ignore_errors=True)
 
 
@@ -183,8 +223,13 @@ def main() -> None:
     ap.add_argument("--ways", default="evaluate,loop,cli")
     ap.add_argument("--phases", default="cold,warm", help="cold, warm or both (cold: a fresh cache folder)")
     ap.add_argument("--json", default=str(HERE / "out" / "evaluate.json"))
-    ap.add_argument("--strategies", type=int, default=None, metavar="N",
-                    help="instead: the strategies of jfmaps.batch on one bucket of N pairs")
+    ap.add_argument(
+        "--strategies",
+        type=int,
+        default=None,
+        metavar="N",
+        help="instead: the strategies of jfmaps.matching.batch on one bucket of N pairs",
+    )
     ap.add_argument("--order", default="loop,map,vmap", help="with --strategies: the order of the runs")
     ap.add_argument("--loop-child", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -194,9 +239,8 @@ def main() -> None:
         return strategies(args.strategies, max(args.repeats, 1), args.order)
 
     sys.path.insert(0, str(HERE))
-    from _common import machine, shared_root
-
     import numpy as np
+    from _common import machine, shared_root
 
     work = Path(tempfile.mkdtemp(prefix="jfmaps-bench15-"))
     manifest, specs = manifest_subset(shared_root(), args.pairs, work)
@@ -223,19 +267,25 @@ def main() -> None:
                         res = way_loop(manifest, sets, env, out)
                     rows[w][phase].append({"s": res["s"], "load": [l0, load()]})
                     means[(w, phase, r)], maps[(w, phase, r)] = res["means"], res["maps"]
-                    print(f"{w:8s} {phase} round {r}: {res['s']:7.1f} s (load {l0:.1f} -> {load():.1f})",
-                          file=sys.stderr, flush=True)
+                    print(
+                        f"{w:8s} {phase} round {r}: {res['s']:7.1f} s (load {l0:.1f} -> {load():.1f})",
+                        file=sys.stderr,
+                        flush=True,
+                    )
                 shutil.rmtree(cache, ignore_errors=True)
         # same maps, same errors
         ref = next(iter(means))
         names = list(means[ref])
-        same_maps = {k: sum(np.array_equal(np.loadtxt(maps[k][n]), np.loadtxt(maps[ref][n])) for n in names)
-                     for k in maps}
+        same_maps = {
+            k: sum(np.array_equal(np.loadtxt(maps[k][n]), np.loadtxt(maps[ref][n])) for n in names) for k in maps
+        }
         diff = {k: max(abs(means[k][n] - means[ref][n]) for n in names) for k in means}
     finally:
         shutil.rmtree(work, ignore_errors=True)
     summary = {
-        "machine": machine(), "pairs": len(specs), "repeats": args.repeats,
+        "machine": machine(),
+        "pairs": len(specs),
+        "repeats": args.repeats,
         "times": rows,
         "median_s": {w: {ph: statistics.median(x["s"] for x in rows[w][ph]) for ph in rows[w]} for w in ways},
         "mean_error": {w: float(np.mean(list(means[(w, phases[0], 0)].values()))) for w in ways},

@@ -14,10 +14,10 @@ from __future__ import annotations
 import argparse
 import warnings
 
+import jax
 import numpy as np
 from _common import machine, median_time, pyfmaps_mesh, shared_root
 
-import jax
 from jfmaps import compute_basis, compute_descriptors, load_mesh
 
 
@@ -74,8 +74,7 @@ def main():
             tp, theirs = median_time(pyfm_descr, 10 * args.repeats)
             diff = float(np.max(np.abs(np.asarray(ours) - theirs)) / np.max(np.abs(theirs)))
             print(
-                f"| {name} | {kind.upper()} x100 | {compile_s:.3f} | {tj:.4f} | {tp:.4f} | "
-                f"{tp / tj:.1f} | {diff:.1e} |"
+                f"| {name} | {kind.upper()} x100 | {compile_s:.3f} | {tj:.4f} | {tp:.4f} | {tp / tj:.1f} | {diff:.1e} |"
             )
 
 

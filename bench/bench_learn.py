@@ -41,7 +41,7 @@ import numpy as np
 
 import jfmaps
 from jfmaps import learn as L
-from jfmaps.datasets import manifest_pairs
+from jfmaps.data.shared import manifest_pairs
 
 SETS = ("faust_5k", "tosca_5k", "faust_a", "scape_a", "smal_r")
 FIGURES = Path(__file__).parent / "figures"
@@ -83,8 +83,14 @@ def evaluate(test: dict, config, learned, cache) -> dict:
         for pair in pairs:
             # padded to buckets (zero mass, zero-area faces: the same maps) so that pairs of
             # nearby sizes share one compiled program per variant
-            shapes = [jfmaps.pad_shape(jfmaps.prepare_shape(m, config, cache_dir=cache), bucket(m.n_vertices, 1024),
-                                       bucket(m.faces.shape[0], 2048)) for m in (pair.mesh1, pair.mesh2)]
+            shapes = [
+                jfmaps.pad_shape(
+                    jfmaps.prepare_shape(m, config, cache_dir=cache),
+                    bucket(m.n_vertices, 1024),
+                    bucket(m.faces.shape[0], 2048),
+                )
+                for m in (pair.mesh1, pair.mesh2)
+            ]
             for v, (cfg, w) in variants.items():
                 p2p = np.asarray(jfmaps.match_pair(*shapes, cfg, w).p2p_21)[: pair.mesh2.n_vertices]
                 e = jfmaps.geodesic_errors(pair.mesh1, p2p, pair.gt)
@@ -117,8 +123,10 @@ def plot_weights(res, config, shape: jfmaps.Shape, path: Path, split_name: str) 
     ax.set_ylabel("learned weight (uniform = 1)")
     scale = np.exp(res.params.terms)
     sigma = "" if res.weights.wks is None else f"\nWKS bandwidth x{float(np.exp(res.weights.wks.log_sigma)):.2f}"
-    ax.set_title(f"split {split_name}; term scales lap {scale[0]:.2f}, comm {scale[1]:.2f}, orient {scale[2]:.2f}"
-                 + sigma, fontsize=8)
+    ax.set_title(
+        f"split {split_name}; term scales lap {scale[0]:.2f}, comm {scale[1]:.2f}, orient {scale[2]:.2f}" + sigma,
+        fontsize=8,
+    )
     ax.legend(fontsize=8)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -130,14 +138,21 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--split", choices=("faust", "mixed"), default="faust")
     ap.add_argument("--steps", type=int, default=L.STEPS)
-    ap.add_argument("--learn-terms", default=",".join(L.LEARN_TERMS) or "none",
-                    help="term scales learned too: none, all, or names from lap,comm,orient")
+    ap.add_argument(
+        "--learn-terms",
+        default=",".join(L.LEARN_TERMS) or "none",
+        help="term scales learned too: none, all, or names from lap,comm,orient",
+    )
     ap.add_argument("--loss", choices=("map", "geodesic"), default=L.LOSS)
     ap.add_argument("--tau", type=float, default=L.TAU)
     ap.add_argument("--learn-descriptors", action="store_true", help="also learn the WKS energies and bandwidth")
     ap.add_argument("--out", help="also write the learned weights here (.npz)")
-    ap.add_argument("--eval", action=argparse.BooleanOptionalAction, default=True,
-                    help="evaluate on the test pairs (--no-eval: training and its times only)")
+    ap.add_argument(
+        "--eval",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="evaluate on the test pairs (--no-eval: training and its times only)",
+    )
     args = ap.parse_args()
     root = _common.shared_root()
     cache = jfmaps.default_cache_dir() / "bases"
@@ -146,48 +161,85 @@ def main() -> None:
     train, val, test = split(pairs_by_set, args.split)
     config = L.training_config(jfmaps.MatchConfig())
     t0 = time.perf_counter()
-    prepared = L.prepare_training_pairs(train + val, config, cache_dir=cache,
-                                        soft_samples=L.SOFT_SAMPLES if args.loss == "geodesic" else 0,
-                                        shapes=args.learn_descriptors)
+    prepared = L.prepare_training_pairs(
+        train + val,
+        config,
+        cache_dir=cache,
+        soft_samples=L.SOFT_SAMPLES if args.loss == "geodesic" else 0,
+        shapes=args.learn_descriptors,
+    )
     prep_s = time.perf_counter() - t0
     terms = L.parse_terms(args.learn_terms)
-    res = L.learn_weights(prepared[: len(train)], prepared[len(train):], base=jfmaps.DEFAULT_WEIGHTS,
-                          steps=args.steps, learn_terms=terms, loss=args.loss, tau=args.tau, progress=False,
-                          learn_descriptors=args.learn_descriptors, config=config)
+    res = L.learn_weights(
+        prepared[: len(train)],
+        prepared[len(train) :],
+        base=jfmaps.DEFAULT_WEIGHTS,
+        steps=args.steps,
+        learn_terms=terms,
+        loss=args.loss,
+        tau=args.tau,
+        progress=False,
+        learn_descriptors=args.learn_descriptors,
+        config=config,
+    )
     load1 = os.getloadavg()
     if args.out:
-        from jfmaps.io import save_weights
+        from jfmaps.learn.weights import save_weights
 
-        save_weights(args.out, config, res.weights, {
-            "bench": "bench_learn.py", "split": args.split, **res.summary(),
-            "train_pairs": [p.name for p in train], "val_pairs": [p.name for p in val]})
+        save_weights(
+            args.out,
+            config,
+            res.weights,
+            {
+                "bench": "bench_learn.py",
+                "split": args.split,
+                **res.summary(),
+                "train_pairs": [p.name for p in train],
+                "val_pairs": [p.name for p in val],
+            },
+        )
     to_best = res.compile_s + res.best_step * res.step_s
-    print(f"learned: best step {res.best_step} of {res.steps_run} (stopped early: {res.stopped_early}); "
-          f"prepare {prep_s:.1f} s, compile {res.compile_s:.1f} s, step {res.step_s:.3f} s (median), "
-          f"to the best step {to_best:.1f} s, total {res.total_s:.1f} s; load {load0[0]:.1f} -> {load1[0]:.1f}")
+    print(
+        f"learned: best step {res.best_step} of {res.steps_run} (stopped early: {res.stopped_early}); "
+        f"prepare {prep_s:.1f} s, compile {res.compile_s:.1f} s, step {res.step_s:.3f} s (median), "
+        f"to the best step {to_best:.1f} s, total {res.total_s:.1f} s; load {load0[0]:.1f} -> {load1[0]:.1f}"
+    )
     print("desc", np.round(res.weights.desc, 3).tolist())
     print("comm", np.round(res.weights.comm, 3).tolist())
     print("terms", np.round(np.exp(res.params.terms), 3).tolist(), flush=True)
     if res.weights.wks is not None:
-        print("wks positions", np.round(res.weights.wks.positions, 4).tolist(), "bandwidth x",
-              round(float(np.exp(res.weights.wks.log_sigma)), 4), flush=True)
+        print(
+            "wks positions",
+            np.round(res.weights.wks.positions, 4).tolist(),
+            "bandwidth x",
+            round(float(np.exp(res.weights.wks.log_sigma)), 4),
+            flush=True,
+        )
     ref = jfmaps.prepare_shape(pairs_by_set["faust_5k"][2].mesh1, config, cache_dir=cache)  # tr_reg_080
-    tag = (f"{args.split}_{args.loss}" + (f"_{'-'.join(terms)}" if terms else "")
-           + ("_wks" if args.learn_descriptors else ""))
+    tag = (
+        f"{args.split}_{args.loss}"
+        + (f"_{'-'.join(terms)}" if terms else "")
+        + ("_wks" if args.learn_descriptors else "")
+    )
     plot_weights(res, config, ref, FIGURES / f"learned_weights_{tag}.png", tag)
     if not args.eval:
         return
     learned = jax.tree_util.tree_map(np.asarray, res.weights)
     table = evaluate(test, config, learned, cache)
     load2 = os.getloadavg()
-    rows = ["| set | pairs | unrefined uniform | unrefined learned | ratio | ZoomOut uniform | ZoomOut learned | ratio "
-            "| flips (unrefined u/l, ZoomOut u/l) |", "|---|---|---|---|---|---|---|---|---|"]
+    rows = [
+        "| set | pairs | unrefined uniform | unrefined learned | ratio | ZoomOut uniform | ZoomOut learned | ratio "
+        "| flips (unrefined u/l, ZoomOut u/l) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     allp = {k: [] for k in VARIANTS}
 
     def row(name, n, r, flips):
-        return (f"| {name} | {n} | {r['none/uniform']:.4f} | {r['none/learned']:.4f} | "
-                f"{r['none/learned'] / r['none/uniform']:.3f} | {r['zoomout/uniform']:.4f} | "
-                f"{r['zoomout/learned']:.4f} | {r['zoomout/learned'] / r['zoomout/uniform']:.3f} | {flips} |")
+        return (
+            f"| {name} | {n} | {r['none/uniform']:.4f} | {r['none/learned']:.4f} | "
+            f"{r['none/learned'] / r['none/uniform']:.3f} | {r['zoomout/uniform']:.4f} | "
+            f"{r['zoomout/learned']:.4f} | {r['zoomout/learned'] / r['zoomout/uniform']:.3f} | {flips} |"
+        )
 
     for s, r in table.items():
         flips = "/".join(str(r[f"flips {v}"]) for v in VARIANTS) if f"flips {VARIANTS[0]}" in r else "-"
@@ -196,16 +248,35 @@ def main() -> None:
             allp[k] += [r[k]] * r["n"]
     rows.append(row("all test pairs", len(allp[VARIANTS[0]]), {k: statistics.fmean(v) for k, v in allp.items()}, "-"))
     print("\n".join(rows))
-    print(f"load average (1 min): {load0[0]:.1f} at start, {load1[0]:.1f} after training, {load2[0]:.1f} at the end; "
-          f"{_common.machine()}")
-    wks = None if learned.wks is None else {"positions": learned.wks.positions.tolist(),
-                                            "sigma_scale": float(np.exp(learned.wks.log_sigma))}
-    print(json.dumps({"split": args.split, "loss": args.loss, "tau": args.tau, "learn_terms": terms,
-                      "learn_descriptors": args.learn_descriptors, "wks": wks, "table": table,
-                      "best_step": res.best_step, "steps_run": res.steps_run,
-                      "step_s": res.step_s, "compile_s": res.compile_s, "total_s": res.total_s,
-                      "weights": {"desc": learned.desc.tolist(), "comm": learned.comm.tolist()},
-                      "terms": np.exp(res.params.terms).tolist()}))
+    print(
+        f"load average (1 min): {load0[0]:.1f} at start, {load1[0]:.1f} after training, {load2[0]:.1f} at the end; "
+        f"{_common.machine()}"
+    )
+    wks = (
+        None
+        if learned.wks is None
+        else {"positions": learned.wks.positions.tolist(), "sigma_scale": float(np.exp(learned.wks.log_sigma))}
+    )
+    print(
+        json.dumps(
+            {
+                "split": args.split,
+                "loss": args.loss,
+                "tau": args.tau,
+                "learn_terms": terms,
+                "learn_descriptors": args.learn_descriptors,
+                "wks": wks,
+                "table": table,
+                "best_step": res.best_step,
+                "steps_run": res.steps_run,
+                "step_s": res.step_s,
+                "compile_s": res.compile_s,
+                "total_s": res.total_s,
+                "weights": {"desc": learned.desc.tolist(), "comm": learned.comm.tolist()},
+                "terms": np.exp(res.params.terms).tolist(),
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

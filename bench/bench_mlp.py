@@ -39,11 +39,11 @@ import json
 import time
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 from _common import machine, median_time, shared_root
 
-import jax
-import jax.numpy as jnp
 import jfmaps
 from jfmaps import (
     compute_basis,
@@ -56,7 +56,7 @@ from jfmaps import (
     shared_pairs,
     transfer_error,
 )
-from jfmaps.geodesic import geodesics_from
+from jfmaps.evaluate.geodesic import geodesics_from
 from jfmaps.transfer import (
     apply_mlp,
     extended_basis,
@@ -85,8 +85,10 @@ def functions(mesh1) -> np.ndarray:
 
 
 def bases(pair, k):
-    return [jax.device_put(compute_basis(normalize_mesh(m, center=False), k, cache_dir=CACHE))
-            for m in (pair.mesh1, pair.mesh2)]
+    return [
+        jax.device_put(compute_basis(normalize_mesh(m, center=False), k, cache_dir=CACHE))
+        for m in (pair.mesh1, pair.mesh2)
+    ]
 
 
 def product_on_target(C, b2, a):
@@ -135,8 +137,11 @@ def fig42(n_pairs: int) -> dict:
                 np.testing.assert_allclose(g["product"], want, atol=1e-8 * float(jnp.max(jnp.abs(want))))
             for m in METHODS:
                 rows[m][k2].append(split_means(transfer_error(g[m], ref, b2.mass)))
-        print(f"  {pair.name}: mlp fit {t_mlp[-1]:.1f} s, steps {np.asarray(fit.steps).min()}-"
-              f"{np.asarray(fit.steps).max()}", flush=True)
+        print(
+            f"  {pair.name}: mlp fit {t_mlp[-1]:.1f} s, steps {np.asarray(fit.steps).min()}-"
+            f"{np.asarray(fit.steps).max()}",
+            flush=True,
+        )
     mean = lambda xs: [float(np.mean([x[i] for x in xs])) for i in range(2)]  # noqa: E731
     out = {
         "pairs": [f"{a}-{b}" for a, b in pairs],
@@ -150,8 +155,11 @@ def fig42(n_pairs: int) -> dict:
     for k2 in K2S:
         cells = [f"{v:.4f}" for m in METHODS for v in out["transfer"][m][k2]]
         print(f"| {k2} | " + " | ".join(cells) + " |")
-    print("| approx. on shape 1 | " + " | ".join(
-        "0 | 0" if m == "p2p" else " | ".join(f"{v:.4f}" for v in out["approx"][m]) for m in METHODS) + " |")
+    print(
+        "| approx. on shape 1 | "
+        + " | ".join("0 | 0" if m == "p2p" else " | ".join(f"{v:.4f}" for v in out["approx"][m]) for m in METHODS)
+        + " |"
+    )
     plot42(out)
     return out
 
@@ -166,8 +174,7 @@ def plot42(out: dict) -> None:
     colors = dict(zip(METHODS, ("C0", "C2", "C1", "C3")))
     for i, (ax, title) in enumerate(zip(axes, ("coordinates (3)", "segment indicators (10)"))):
         for m in METHODS:
-            ax.plot(out["k2"], [out["transfer"][m][k][i] for k in out["k2"]], "o-", ms=3,
-                    color=colors[m], label=m)
+            ax.plot(out["k2"], [out["transfer"][m][k][i] for k in out["k2"]], "o-", ms=3, color=colors[m], label=m)
             if m in out["approx"]:
                 ax.axhline(out["approx"][m][i], color=colors[m], ls=":", lw=1)
         ax.set(title=title, xlabel="k2 (k1 = 10)", ylabel="mean relative L2 error", yscale="log")
@@ -188,8 +195,11 @@ K2_COMPUTED = 50
 
 def computed(n_pairs: int) -> dict:
     out = {}
-    print(f"\n| set | pair | geo. err. | standard | p2p | product | "
-          + " | ".join(f"mlp r={r:g}" for r in ROBUST) + " | standard, true map | mlp r=0, true map |  (xyz / seg)")
+    print(
+        "\n| set | pair | geo. err. | standard | p2p | product | "
+        + " | ".join(f"mlp r={r:g}" for r in ROBUST)
+        + " | standard, true map | mlp r=0, true map |  (xyz / seg)"
+    )
     print("|---|---|---:|" + "---:|" * (5 + len(ROBUST)))
     for set_name in COMPUTED_SETS:
         for a, b in shared_pairs("bench", set_name)[:n_pairs]:
@@ -216,8 +226,12 @@ def computed(n_pairs: int) -> dict:
             g["mlp r=0, true map"] = apply_mlp(fit.params, b2.evecs[:, :K2_COMPUTED] @ C_gt)
             errs = {m: split_means(transfer_error(v, ref, b2.mass)) for m, v in g.items()}
             out[pair.name] = {"geodesic_error": geo, **errs}
-            print(f"| {set_name} | {a}-{b} | {geo:.4f} | " + " | ".join(
-                f"{e[0]:.3f} / {e[1]:.3f}" for e in errs.values()) + " |", flush=True)
+            print(
+                f"| {set_name} | {a}-{b} | {geo:.4f} | "
+                + " | ".join(f"{e[0]:.3f} / {e[1]:.3f}" for e in errs.values())
+                + " |",
+                flush=True,
+            )
     names = list(next(iter(out.values())).keys())[1:]
     means = {m: [float(np.mean([v[m][i] for v in out.values()])) for i in range(2)] for m in names}
     print("| all | mean | | " + " | ".join(f"{e[0]:.3f} / {e[1]:.3f}" for e in means.values()) + " |")
@@ -238,8 +252,7 @@ def speed() -> dict:
             return fit_mlp(X, F, b1.mass, steps=steps, tol=0, progress=False).loss
 
         def loop():
-            return [fit_mlp(X, F[:, j], b1.mass, steps=steps, tol=0, progress=False).loss
-                    for j in range(F.shape[1])]
+            return [fit_mlp(X, F[:, j], b1.mass, steps=steps, tol=0, progress=False).loss for j in range(F.shape[1])]
 
         t0 = time.perf_counter()
         jax.block_until_ready(vmapped())
@@ -249,10 +262,12 @@ def speed() -> dict:
         first_l = time.perf_counter() - t0
         t_v, _ = median_time(vmapped, 3)
         t_l, _ = median_time(loop, 3)
-        out[k1] = {"vmap_s": t_v, "loop_s": t_l, "vmap_compile_s": first_v - t_v,
-                   "loop_compile_s": first_l - t_l}
-        print(f"k1 = {k1}: 13 functions x {steps} steps: vmapped {t_v:.2f} s, loop {t_l:.2f} s "
-              f"({t_l / t_v:.1f}x); compile ~{first_v - t_v:.1f} s / ~{first_l - t_l:.1f} s", flush=True)
+        out[k1] = {"vmap_s": t_v, "loop_s": t_l, "vmap_compile_s": first_v - t_v, "loop_compile_s": first_l - t_l}
+        print(
+            f"k1 = {k1}: 13 functions x {steps} steps: vmapped {t_v:.2f} s, loop {t_l:.2f} s "
+            f"({t_l / t_v:.1f}x); compile ~{first_v - t_v:.1f} s / ~{first_l - t_l:.1f} s",
+            flush=True,
+        )
     return out
 
 

@@ -21,12 +21,23 @@ import statistics
 import time
 import warnings
 
+import jax
 import numpy as np
 from _common import machine, pyfmaps_model, shared_root
 
-import jax
-from jfmaps import (FmapWeights, MatchConfig, compute_descriptors, geodesic_errors, laplacian_mask, load_shared_pair,
-                    match, project, shared_pairs, standard_energy, truncate)
+from jfmaps import (
+    FmapWeights,
+    MatchConfig,
+    compute_descriptors,
+    geodesic_errors,
+    laplacian_mask,
+    load_shared_pair,
+    match,
+    project,
+    shared_pairs,
+    standard_energy,
+    truncate,
+)
 
 
 def run_pyfmaps(mesh1, mesh2, k: int, w_lap_ours: float, evals1, evals2):
@@ -42,8 +53,17 @@ def run_pyfmaps(mesh1, mesh2, k: int, w_lap_ours: float, evals1, evals2):
     out = {}
     for tol, (factr, pgtol) in {"default": (1e7, 1e-5), "tight": (1e2, 1e-12)}.items():
         t0 = time.perf_counter()
-        model.fit(K=(k, k), w_descr=1.0, w_lap=w_lap_ours * S, w_dcomm=0.0, w_orient=0.0,
-                  use_resolvent_laplacian=False, normalize_weights=False, factr=factr, pgtol=pgtol)
+        model.fit(
+            K=(k, k),
+            w_descr=1.0,
+            w_lap=w_lap_ours * S,
+            w_dcomm=0.0,
+            w_orient=0.0,
+            use_resolvent_laplacian=False,
+            normalize_weights=False,
+            factr=factr,
+            pgtol=pgtol,
+        )
         p2p = model.get_p2p()
         out[tol] = (p2p, model.FM_12.copy(), time.perf_counter() - t0)
     return out, t_pre, (model.mesh1, model.mesh2)
@@ -62,19 +82,24 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--sets", nargs="+", default=["faust_5k", "tosca_5k"])
     ap.add_argument("--k", type=int, default=30)
-    ap.add_argument("--cli", action="store_true",
-                    help="also run `jfmaps match` and `jfmaps eval` from files on each pair")
+    ap.add_argument(
+        "--cli", action="store_true", help="also run `jfmaps match` and `jfmaps eval` from files on each pair"
+    )
     args = ap.parse_args()
     root = shared_root()
     config = MatchConfig.from_flat(k=args.k, solver="std", orient="none", refine="none")
     weights = FmapWeights(desc=1.0, lap=1e-3)  # the standard energy uses only these two
     print(f"machine: {machine()}")
     print(f"recipe: {config}, weights: {weights}\n")
-    print("Errors are direct / symmetry-aware means; energy ratio = pyfmaps' energy / ours "
-          "(our energy, pyfmaps' C in our eigenvector signs); times in seconds from meshes in "
-          "memory to point map.\n")
-    print("| pair | jfmaps err | jfmaps s | pyfmaps (default tol) err | energy ratio | s | "
-          "pyfmaps (tight tol) err | energy ratio | s |")
+    print(
+        "Errors are direct / symmetry-aware means; energy ratio = pyfmaps' energy / ours "
+        "(our energy, pyfmaps' C in our eigenvector signs); times in seconds from meshes in "
+        "memory to point map.\n"
+    )
+    print(
+        "| pair | jfmaps err | jfmaps s | pyfmaps (default tol) err | energy ratio | s | "
+        "pyfmaps (tight tol) err | energy ratio | s |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     summary = {}
     cli_rows = []
@@ -91,8 +116,9 @@ def main():
             res = match(pair.mesh1, pair.mesh2, config, weights)
             e_ours = geodesic_errors(pair.mesh1, res.p2p_21, pair.gt)
             b1, b2 = truncate(res.basis1, args.k), truncate(res.basis2, args.k)
-            fits, t_pre, meshes_py = run_pyfmaps(pair.mesh1, pair.mesh2, args.k, weights.lap,
-                                                 np.asarray(res.basis1.evals), np.asarray(res.basis2.evals))
+            fits, t_pre, meshes_py = run_pyfmaps(
+                pair.mesh1, pair.mesh2, args.k, weights.lap, np.asarray(res.basis1.evals), np.asarray(res.basis2.evals)
+            )
             # energies of both maps under our energy, with our descriptors
             f1 = compute_descriptors(res.basis1, "wks", 100, subsample=5)
             f2 = compute_descriptors(res.basis2, "wks", 100, subsample=5)
@@ -110,26 +136,36 @@ def main():
                 flips.append(e_py.flipped)
                 cells.append(f"{e_py.mean:.4f} / {e_py.mean_sym:.4f} | {ratio:.4f} | {t_pre + t_fit:.2f}")
             rows.append(row + flips)
-            print(f"| {a}-{b} | {e_ours.mean:.4f} / {e_ours.mean_sym:.4f} | {res.timings['total_s']:.2f} | "
-                  + " | ".join(cells) + " |", flush=True)
+            print(
+                f"| {a}-{b} | {e_ours.mean:.4f} / {e_ours.mean_sym:.4f} | {res.timings['total_s']:.2f} | "
+                + " | ".join(cells)
+                + " |",
+                flush=True,
+            )
             if args.cli:
                 cli_rows.append(run_cli(root, set_name, a, b, args.k, e_ours.mean))
         summary[set_name] = rows
-    print("\n| set | pairs | jfmaps err | pyfmaps default err | pyfmaps tight err | "
-          "median energy ratio default / tight | median s jfmaps / default / tight | "
-          "flipped (ours / default / tight) |")
+    print(
+        "\n| set | pairs | jfmaps err | pyfmaps default err | pyfmaps tight err | "
+        "median energy ratio default / tight | median s jfmaps / default / tight | "
+        "flipped (ours / default / tight) |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for set_name, rows in summary.items():
         r = np.array([x[:11] for x in rows], dtype=float)
         fl = [sum(x[11 + i] for x in rows) for i in range(3)]
         med = lambda c: statistics.median(r[:, c])
-        print(f"| {set_name} | {len(rows)} | {r[:, 0].mean():.4f} / {r[:, 1].mean():.4f} | "
-              f"{r[:, 3].mean():.4f} / {r[:, 4].mean():.4f} | {r[:, 7].mean():.4f} / {r[:, 8].mean():.4f} | "
-              f"{med(5):.3g} / {med(9):.6f} | {med(2):.2f} / {med(6):.2f} / {med(10):.2f} | "
-              f"{fl[0]} / {fl[1]} / {fl[2]} |")
+        print(
+            f"| {set_name} | {len(rows)} | {r[:, 0].mean():.4f} / {r[:, 1].mean():.4f} | "
+            f"{r[:, 3].mean():.4f} / {r[:, 4].mean():.4f} | {r[:, 7].mean():.4f} / {r[:, 8].mean():.4f} | "
+            f"{med(5):.3g} / {med(9):.6f} | {med(2):.2f} / {med(6):.2f} / {med(10):.2f} | "
+            f"{fl[0]} / {fl[1]} / {fl[2]} |"
+        )
     if cli_rows:
-        print("\n`jfmaps match` + `jfmaps eval` from the OFF files (one process each, JAX start-up "
-              "included, warm caches):\n")
+        print(
+            "\n`jfmaps match` + `jfmaps eval` from the OFF files (one process each, JAX start-up "
+            "included, warm caches):\n"
+        )
         print("| pair | CLI err (eval) | API err | match total_s (in-process) | match wall s | eval wall s |")
         print("|---|---|---|---|---|---|")
         for row in cli_rows:
@@ -151,20 +187,43 @@ def run_cli(root, set_name, a, b, k, api_err):
         exe = [sys.executable, "-m", "jfmaps.cli"]
         t0 = time.perf_counter()
         classical = ["--solver", "std", "--orient", "none", "--refine", "none"]
-        m = subprocess.run(exe + ["match", str(src), str(tgt), "--out", str(out), "--k", str(k), "--json"]
-                           + classical,
-                           capture_output=True, text=True, check=True)
+        m = subprocess.run(
+            exe + ["match", str(src), str(tgt), "--out", str(out), "--k", str(k), "--json"] + classical,
+            capture_output=True,
+            text=True,
+            check=True,
+        )
         t_match = time.perf_counter() - t0
         t0 = time.perf_counter()
-        e = subprocess.run(exe + ["eval", str(src), str(tgt), str(out),
-                                  "--gt-src", str(base / "corres" / f"{a}.vts"),
-                                  "--gt-tgt", str(base / "corres" / f"{b}.vts"),
-                                  "--sym-src", str(base / "corres" / f"{a}.sym.vts"), "--json"],
-                           capture_output=True, text=True, check=True)
+        e = subprocess.run(
+            exe
+            + [
+                "eval",
+                str(src),
+                str(tgt),
+                str(out),
+                "--gt-src",
+                str(base / "corres" / f"{a}.vts"),
+                "--gt-tgt",
+                str(base / "corres" / f"{b}.vts"),
+                "--sym-src",
+                str(base / "corres" / f"{a}.sym.vts"),
+                "--json",
+            ],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
         t_eval = time.perf_counter() - t0
     rm, re_ = json.loads(m.stdout), json.loads(e.stdout)
-    return [f"{a}-{b}", f"{re_['mean']:.4f} / {re_['mean_sym']:.4f}", f"{api_err:.4f}",
-            f"{rm['total_s']:.2f}", f"{t_match:.2f}", f"{t_eval:.2f}"]
+    return [
+        f"{a}-{b}",
+        f"{re_['mean']:.4f} / {re_['mean_sym']:.4f}",
+        f"{api_err:.4f}",
+        f"{rm['total_s']:.2f}",
+        f"{t_match:.2f}",
+        f"{t_eval:.2f}",
+    ]
 
 
 if __name__ == "__main__":

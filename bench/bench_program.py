@@ -21,7 +21,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-
 from _common import cli_match_times, shared_root
 
 SETS = ("faust_5k", "tosca_5k", "faust_a", "scape_a", "smal_r")
@@ -31,10 +30,13 @@ TIME_PAIRS = (("faust_5k", "tr_reg_080", "tr_reg_085"), ("scape_a", "mesh055", "
 def part_time(root: Path, before: Path, repeats: int) -> None:
     pairs = [tuple(root / "bench" / s / f"{x}.off" for x in (a, b)) for s, a, b in TIME_PAIRS]
     here = Path(__file__).resolve().parents[1]
-    med = cli_match_times(pairs, {"before": ([], {"PYTHONPATH": str(before)}),
-                                  "after": ([], {"PYTHONPATH": str(here)})}, repeats)
-    print(f"\n| pair | before cold s | after cold s | after / before | before warm s | after warm s | "
-          f"after / before | (medians of {repeats}, alternating; load {os.getloadavg()[0]:.1f}) |")
+    med = cli_match_times(
+        pairs, {"before": ([], {"PYTHONPATH": str(before)}), "after": ([], {"PYTHONPATH": str(here)})}, repeats
+    )
+    print(
+        f"\n| pair | before cold s | after cold s | after / before | before warm s | after warm s | "
+        f"after / before | (medians of {repeats}, alternating; load {os.getloadavg()[0]:.1f}) |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for p, (s, a, b) in enumerate(TIME_PAIRS):
         bc, ac, bw, aw = (med[p, v, c] for c in ("cold", "warm") for v in ("before", "after"))
@@ -53,7 +55,7 @@ out = {{}}
 for s in {SETS!r}:
     for a, b in shared_pairs('bench', s):
         pair = load_shared_pair('bench', s, a, b)
-        r = match(pair.mesh1, pair.mesh2, cache_dir={str(path.parent / 'cache')!r})
+        r = match(pair.mesh1, pair.mesh2, cache_dir={str(path.parent / "cache")!r})
         out[f'{{s}}/{{a}}/{{b}}/p2p_21'] = r.p2p_21
         out[f'{{s}}/{{a}}/{{b}}/C_12'] = r.C_12
 np.savez({str(path)!r}, **out)

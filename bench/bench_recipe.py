@@ -31,27 +31,27 @@ import statistics
 import time
 import warnings
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 from _common import machine, median_time, pyfmaps_mesh, pyfmaps_recipe, shared_root
 
-import jax
-import jax.numpy as jnp
 from jfmaps import (
     compute_basis,
+    farthest_point_sampling,
     fmap_to_p2p,
     geodesic_errors,
-    farthest_point_sampling,
     load_shared_pair,
     match,
     normalize_mesh,
     shared_pairs,
 )
-from jfmaps.refine import zoomout_refine
-
+from jfmaps.matching.refine import zoomout_refine
 
 # the recipe of issue 5's table: pyfmaps' default weights, no orientation term
-PYFMAPS_ISSUE5 = dict(preprocess=dict(n_descr=100, descr_type="WKS", subsample_step=5, k_process=200),
-                      fit=dict(K=(30, 30)))
+PYFMAPS_ISSUE5 = dict(
+    preprocess=dict(n_descr=100, descr_type="WKS", subsample_step=5, k_process=200), fit=dict(K=(30, 30))
+)
 
 
 def part_accuracy(root):
@@ -72,26 +72,34 @@ def part_accuracy(root):
             p2p_py, t_py = pyfmaps_recipe(pair.mesh1, pair.mesh2, **PYFMAPS_ISSUE5)
             e_py = geodesic_errors(pair.mesh1, p2p_py, pair.gt)
             summary.setdefault(set_name, []).append(
-                (e_ours.mean, e_ours.mean_sym, e_py.mean, e_py.mean_sym, e_ours.flipped, e_py.flipped,
-                 t_ours, t_py))
-            rows.append([f"{a}-{b}", f"{e_ours.mean:.4f} / {e_ours.mean_sym:.4f}",
-                         "yes" if e_ours.flipped else "no", f"{t_ours:.2f}",
-                         f"{e_py.mean:.4f} / {e_py.mean_sym:.4f}", "yes" if e_py.flipped else "no",
-                         f"{t_py:.2f}"])
+                (e_ours.mean, e_ours.mean_sym, e_py.mean, e_py.mean_sym, e_ours.flipped, e_py.flipped, t_ours, t_py)
+            )
+            rows.append(
+                [
+                    f"{a}-{b}",
+                    f"{e_ours.mean:.4f} / {e_ours.mean_sym:.4f}",
+                    "yes" if e_ours.flipped else "no",
+                    f"{t_ours:.2f}",
+                    f"{e_py.mean:.4f} / {e_py.mean_sym:.4f}",
+                    "yes" if e_py.flipped else "no",
+                    f"{t_py:.2f}",
+                ]
+            )
             print("  ", rows[-1], flush=True)
     print("\n| pair | jfmaps err (direct / sym) | flipped | s | pyfmaps err | flipped | s |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:
         print("| " + " | ".join(r) + " |")
-    print("\n| set | pairs | jfmaps mean err | pyfmaps mean err | flipped (ours / py) | "
-          "median s (ours / py) |")
+    print("\n| set | pairs | jfmaps mean err | pyfmaps mean err | flipped (ours / py) | median s (ours / py) |")
     print("|---|---|---|---|---|---|")
     for set_name, r in summary.items():
         arr = np.array([x[:4] for x in r])
         fl = (sum(x[4] for x in r), sum(x[5] for x in r))
-        print(f"| {set_name} | {len(r)} | {arr[:, 0].mean():.4f} / {arr[:, 1].mean():.4f} | "
-              f"{arr[:, 2].mean():.4f} / {arr[:, 3].mean():.4f} | {fl[0]} / {fl[1]} | "
-              f"{statistics.median(x[6] for x in r):.2f} / {statistics.median(x[7] for x in r):.2f} |")
+        print(
+            f"| {set_name} | {len(r)} | {arr[:, 0].mean():.4f} / {arr[:, 1].mean():.4f} | "
+            f"{arr[:, 2].mean():.4f} / {arr[:, 3].mean():.4f} | {fl[0]} / {fl[1]} | "
+            f"{statistics.median(x[6] for x in r):.2f} / {statistics.median(x[7] for x in r):.2f} |"
+        )
 
 
 def part_speed(root):
@@ -102,9 +110,11 @@ def part_speed(root):
         "FAUST 5k tr_reg_080 -> tr_reg_085": ("faust_5k", "tr_reg_080", "tr_reg_085"),
         "TOSCA hires cat0 -> cat1": ("tosca_hires", "cat0", "cat1"),
     }
-    print("\n| pair | n | jfmaps s (compile s) | pyfmaps s | speed-up | same point map | "
-          "jfmaps fast (FPS 2000) s | pyfmaps fast (FPS 2000) s | speed-up incl. FPS | "
-          "errors: full ours / full py / fast ours / fast py |")
+    print(
+        "\n| pair | n | jfmaps s (compile s) | pyfmaps s | speed-up | same point map | "
+        "jfmaps fast (FPS 2000) s | pyfmaps fast (FPS 2000) s | speed-up incl. FPS | "
+        "errors: full ours / full py / fast ours / fast py |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|")
     for name, (set_name, a, b) in cases.items():
         with warnings.catch_warnings():
@@ -146,12 +156,16 @@ def part_speed(root):
         t_py_fast = time.perf_counter() - t0
         err = ""
         if gt is not None:
-            err = " / ".join(f"{geodesic_errors(m1, p, gt).mean:.4f}" for p in
-                             (p2p_ours, p2p_py, p2p_fast, pyFM.spectral.mesh_FM_to_p2p(C_py_fast, tm1, tm2)))
-        print(f"| {name} | {m1.n_vertices} | {t_ours:.3f} ({compile_s:.1f}) | {t_py:.3f} | "
-              f"{t_py / t_ours:.1f}x | {100 * same:.1f}% | {t_fast:.3f} (+FPS {t_fps:.3f}) | "
-              f"{t_py_fast:.3f} (+FPS {t_fps_py:.3f}) | {(t_py_fast + t_fps_py) / (t_fast + t_fps):.1f}x | {err} |",
-              flush=True)
+            err = " / ".join(
+                f"{geodesic_errors(m1, p, gt).mean:.4f}"
+                for p in (p2p_ours, p2p_py, p2p_fast, pyFM.spectral.mesh_FM_to_p2p(C_py_fast, tm1, tm2))
+            )
+        print(
+            f"| {name} | {m1.n_vertices} | {t_ours:.3f} ({compile_s:.1f}) | {t_py:.3f} | "
+            f"{t_py / t_ours:.1f}x | {100 * same:.1f}% | {t_fast:.3f} (+FPS {t_fps:.3f}) | "
+            f"{t_py_fast:.3f} (+FPS {t_fps_py:.3f}) | {(t_py_fast + t_fps_py) / (t_fast + t_fps):.1f}x | {err} |",
+            flush=True,
+        )
 
 
 PYFMAPS_WHOLE = """
@@ -175,8 +189,10 @@ def part_whole(root):
     import tempfile
 
     repeats = 5
-    print(f"\n| pair | jfmaps match cold s (empty caches) | jfmaps match warm s | pyfmaps script s | "
-          f"cold speed-up | (medians of {repeats}, alternating) |")
+    print(
+        f"\n| pair | jfmaps match cold s (empty caches) | jfmaps match warm s | pyfmaps script s | "
+        f"cold speed-up | (medians of {repeats}, alternating) |"
+    )
     print("|---|---|---|---|---|---|")
     for set_name, a, b in (("faust_5k", "tr_reg_080", "tr_reg_085"), ("tosca_5k", "cat0", "cat1")):
         src, tgt = (root / "bench" / set_name / f"{x}.off" for x in (a, b))
@@ -190,8 +206,12 @@ def part_whole(root):
                     subprocess.run(cmd, check=True, env=env, capture_output=True, cwd=tmp)
                     times.append(time.perf_counter() - t0)
                 t0 = time.perf_counter()
-                subprocess.run([sys.executable, "-c", PYFMAPS_WHOLE, str(src), str(tgt), tmp + "/p.txt"],
-                               check=True, capture_output=True, cwd=tmp)
+                subprocess.run(
+                    [sys.executable, "-c", PYFMAPS_WHOLE, str(src), str(tgt), tmp + "/p.txt"],
+                    check=True,
+                    capture_output=True,
+                    cwd=tmp,
+                )
                 py.append(time.perf_counter() - t0)
         c, w, p = (statistics.median(x) for x in (cold, warm, py))
         print(f"| {a}-{b} | {c:.2f} | {w:.2f} | {p:.2f} | {p / c:.2f}x | |", flush=True)
@@ -206,8 +226,10 @@ def part_triangulation(root):
 
     cases = [("tests", "tosca_wolf"), ("tests", "faust_orig"), ("tests", "faust_cross"), ("tests", "scape_orig")]
     cases += [("bench", "faust_5k"), ("bench", "tosca_5k")]
-    print("\n| pair | n (src) | negative weights (mesh / intrinsic) | flips | flip s | "
-          "err mesh (direct / sym) | err intrinsic (direct / sym) | flipped (mesh / intrinsic) |")
+    print(
+        "\n| pair | n (src) | negative weights (mesh / intrinsic) | flips | flip s | "
+        "err mesh (direct / sym) | err intrinsic (direct / sym) | flipped (mesh / intrinsic) |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for split, set_name in cases:
         pairs = shared_pairs(split, set_name, root=root)
@@ -219,16 +241,20 @@ def part_triangulation(root):
             t0 = time.perf_counter()
             tri = intrinsic_delaunay(m)
             t_flip = time.perf_counter() - t0
-            neg = [int((sp.triu(cotangent_stiffness(m, t), 1).data > 1e-12).sum())
-                   for t in ("mesh", "intrinsic_delaunay")]
+            neg = [
+                int((sp.triu(cotangent_stiffness(m, t), 1).data > 1e-12).sum()) for t in ("mesh", "intrinsic_delaunay")
+            ]
             errs = []
             for t in ("mesh", "intrinsic_delaunay"):
                 res = match(pair.mesh1, pair.mesh2, triangulation=t)
                 errs.append(geodesic_errors(pair.mesh1, res.p2p_21, pair.gt))
-            print(f"| {set_name} {a}-{b} | {m.n_vertices} | {neg[0]} / {neg[1]} | {tri.n_flips} | "
-                  f"{t_flip:.2f} | {errs[0].mean:.4f} / {errs[0].mean_sym:.4f} | "
-                  f"{errs[1].mean:.4f} / {errs[1].mean_sym:.4f} | "
-                  f"{'yes' if errs[0].flipped else 'no'} / {'yes' if errs[1].flipped else 'no'} |", flush=True)
+            print(
+                f"| {set_name} {a}-{b} | {m.n_vertices} | {neg[0]} / {neg[1]} | {tri.n_flips} | "
+                f"{t_flip:.2f} | {errs[0].mean:.4f} / {errs[0].mean_sym:.4f} | "
+                f"{errs[1].mean:.4f} / {errs[1].mean_sym:.4f} | "
+                f"{'yes' if errs[0].flipped else 'no'} / {'yes' if errs[1].flipped else 'no'} |",
+                flush=True,
+            )
 
 
 def main():

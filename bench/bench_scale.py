@@ -76,8 +76,9 @@ def timed_run(cmd: list[str], env: dict | None = None) -> tuple[subprocess.Compl
     if proc.returncode != 0:
         raise SystemExit(f"{' '.join(cmd[:2])} ... failed:\n{proc.stderr[-2000:]}")
     rss_kb = int(re.search(r"Maximum resident set size \(kbytes\): (\d+)", proc.stderr).group(1))
-    cpu = sum(float(re.search(rf"{kind} time \(seconds\): ([\d.]+)", proc.stderr).group(1))
-              for kind in ("User", "System"))
+    cpu = sum(
+        float(re.search(rf"{kind} time \(seconds\): ([\d.]+)", proc.stderr).group(1)) for kind in ("User", "System")
+    )
     return proc, dict(wall=wall, cpu=cpu, rss_gb=rss_kb / 2**20)
 
 
@@ -91,12 +92,20 @@ def run_level(root: Path, level: int, eval_points: int, tmp: Path, flags: tuple[
     env = dict(os.environ, JFMAPS_CACHE_DIR=str(cache))
     jfmaps_exe = Path(sys.executable).parent / "jfmaps"
     out = tmp / f"map{level}.txt"
-    proc, usage = timed_run([str(jfmaps_exe), "match", str(paths[0]), str(paths[1]), "--json", "--out", str(out),
-                             *flags], env)
+    proc, usage = timed_run(
+        [str(jfmaps_exe), "match", str(paths[0]), str(paths[1]), "--json", "--out", str(out), *flags], env
+    )
     report = json.loads(proc.stdout)
     mesh1 = load_mesh(paths[0])
-    return dict(n=mesh1.n_vertices, err=identity_error(mesh1, out, eval_points), load=os.getloadavg()[0],
-                basis=report["settings"]["basis"], out=out, **usage, **{s: report[s] for s in STAGES})
+    return dict(
+        n=mesh1.n_vertices,
+        err=identity_error(mesh1, out, eval_points),
+        load=os.getloadavg()[0],
+        basis=report["settings"]["basis"],
+        out=out,
+        **usage,
+        **{s: report[s] for s in STAGES},
+    )
 
 
 def slope(ns, ys) -> float:
@@ -115,18 +124,25 @@ def main():
         for level in args.levels:
             rows.append(run_level(root, level, args.eval_points, Path(tmp)))
             r = rows[-1]
-            print(f"level {level}: n={r['n']} wall {r['wall']:.1f} s, peak {r['rss_gb']:.2f} GB, "
-                  f"error {r['err']:.4f}", flush=True)
+            print(
+                f"level {level}: n={r['n']} wall {r['wall']:.1f} s, peak {r['rss_gb']:.2f} GB, error {r['err']:.4f}",
+                flush=True,
+            )
     print("\n| vertices | " + " | ".join(s[:-2] + " s" for s in STAGES) + " | wall s | peak RSS GB | mean err |")
     print("|---" * (len(STAGES) + 4) + "|")
     for r in rows:
-        print(f"| {r['n']:,} | " + " | ".join(f"{r[s]:.2f}" for s in STAGES)
-              + f" | {r['wall']:.1f} | {r['rss_gb']:.2f} | {r['err']:.4f} |")
+        print(
+            f"| {r['n']:,} | "
+            + " | ".join(f"{r[s]:.2f}" for s in STAGES)
+            + f" | {r['wall']:.1f} | {r['rss_gb']:.2f} | {r['err']:.4f} |"
+        )
     if len(rows) > 1:
         ns = [r["n"] for r in rows]
         parts = [f"{s[:-2]} n^{slope(ns, [r[s] for r in rows]):.2f}" for s in STAGES]
-        parts += [f"wall n^{slope(ns, [r['wall'] for r in rows]):.2f}",
-                  f"peak memory n^{slope(ns, [r['rss_gb'] for r in rows]):.2f}"]
+        parts += [
+            f"wall n^{slope(ns, [r['wall'] for r in rows]):.2f}",
+            f"peak memory n^{slope(ns, [r['rss_gb'] for r in rows]):.2f}",
+        ]
         print("\ngrowth exponents: " + ", ".join(parts))
 
 

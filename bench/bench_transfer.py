@@ -5,7 +5,8 @@ Usage: python bench/bench_transfer.py [--part {tables,defaults,sweep,recovery,sp
 tables: thesis tables 3.1-3.3 on the FAUST 5k bench pairs: transfer error (relative
   area-weighted L2 on the target, against the function pulled back by the dense
   ground-truth map) of standard vs product transfer (the thesis' approach B, 0.1% cut, and
-  jfmaps' default, the uncertainty-weighted fit), per function family; (a) ground-truth map k1 = k2 = 10, (b) the map of the default `jfmaps match`
+  jfmaps' default, the uncertainty-weighted fit), per function family;
+(a) ground-truth map k1 = k2 = 10, (b) the map of the default `jfmaps match`
   (commutativity + ZoomOut) at k1 = 30, k2 = 40, (c) ground truth k1 = 7, k2 = 8 and
   k1 = 28, k2 = 36. Our k counts the constant: the thesis' k1 = 9 is our 10.
 defaults: the same families on FAUST 5k, FAUST_a, TOSCA 5k, SCAPE_a and SMAL_r pairs (3
@@ -41,16 +42,14 @@ import sys
 import time
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 from _common import machine, shared_root
 
-import jax
-import jax.numpy as jnp
-
 import jfmaps
-from jfmaps.geodesic import geodesics_from
-from jfmaps.transfer import (DEFAULT_FLOOR, DEFAULT_GAMMA, extended_basis, heat_p2p, product_transfer,
-                             standard_transfer)
+from jfmaps.evaluate.geodesic import geodesics_from
+from jfmaps.transfer import DEFAULT_FLOOR, DEFAULT_GAMMA, extended_basis, heat_p2p, product_transfer, standard_transfer
 
 K_MAX = 200
 FAMILIES = ("HK k1", "HK 200", "HKS", "WKS", "random", "XYZ", "indicator")
@@ -114,6 +113,7 @@ def std_method(C, b1, b2, exts, f):
 def product_method(approach="uncertainty", cut=1e-3, eps=1e-3, gamma=DEFAULT_GAMMA, floor=DEFAULT_FLOOR):
     def run(C, b1, b2, exts, f):
         return product_transfer(C, exts[0], exts[1], f, approach, cut, eps, gamma, floor)
+
     return run
 
 
@@ -129,8 +129,12 @@ def table(rows: dict, title: str) -> str:
 
 def part_tables(n_pairs: int) -> str:
     pairs = jfmaps.shared_pairs("bench", "faust_5k")[:n_pairs]
-    settings = {"(a) gt 10x10": ("gt", 10, 10), "(b) computed 40x30": ("computed", 30, 40),
-                "(c) gt 8x7": ("gt", 7, 8), "(c) gt 36x28": ("gt", 28, 36)}
+    settings = {
+        "(a) gt 10x10": ("gt", 10, 10),
+        "(b) computed 40x30": ("computed", 30, 40),
+        "(c) gt 8x7": ("gt", 7, 8),
+        "(c) gt 36x28": ("gt", 28, 36),
+    }
     methods = {"standard": std_method, "svd": product_method("svd"), "default": product_method()}
     acc = {s: [] for s in settings}
     for i, (a, b) in enumerate(pairs):
@@ -141,8 +145,11 @@ def part_tables(n_pairs: int) -> str:
             acc[s].append(transfer_errors(funcs, maps[which], C, b1, b2, methods))
         print(f"tables: {a}-{b} done", file=sys.stderr)
     rows = {s: {m: {f: statistics.mean(r[m][f] for r in acc[s]) for f in FAMILIES} for m in methods} for s in settings}
-    return table(rows, f"Transfer error, standard -> product (thesis: approach B, cut 0.1%) / **product "
-                       f"(jfmaps default: uncertainty weights)**, mean over {len(pairs)} FAUST 5k pairs")
+    return table(
+        rows,
+        f"Transfer error, standard -> product (thesis: approach B, cut 0.1%) / **product "
+        f"(jfmaps default: uncertainty weights)**, mean over {len(pairs)} FAUST 5k pairs",
+    )
 
 
 DEFAULT_SETS = (("faust_5k", 3), ("faust_a", 3), ("tosca_5k", 3), ("scape_a", 3), ("smal_r", 3))
@@ -173,11 +180,14 @@ def part_defaults(shapes=((10, 10), (30, 40), (10, 40))) -> str:
                     for cand in CANDIDATES:
                         for fam in FAMILIES:
                             ratios.setdefault((k1, k2, cand), []).append(
-                                (set_name, which, fam, errs[cand][fam] / errs["standard"][fam]))
+                                (set_name, which, fam, errs[cand][fam] / errs["standard"][fam])
+                            )
             print(f"defaults: {set_name} {a}-{b} done", file=sys.stderr)
     (OUT / "transfer_defaults.json").write_text(json.dumps({f"{k}": v for k, v in ratios.items()}))
-    lines = ["| map k2 x k1 | coefficients | worst ratio | worst at | mean ratio | better in |",
-             "|---|---|---|---|---|---|"]
+    lines = [
+        "| map k2 x k1 | coefficients | worst ratio | worst at | mean ratio | better in |",
+        "|---|---|---|---|---|---|",
+    ]
     for (k1, k2, cand), rs in ratios.items():
         # per (set, map, family): mean ratio over the pairs
         groups = {}
@@ -186,8 +196,10 @@ def part_defaults(shapes=((10, 10), (30, 40), (10, 40))) -> str:
         g = {key: statistics.mean(v) for key, v in groups.items()}
         worst = max(g, key=g.get)
         better = sum(v < 1 for v in g.values())
-        lines.append(f"| {k2} x {k1} | {cand} | {g[worst]:.3f} | {'/'.join(worst)} | "
-                     f"{statistics.mean(g.values()):.3f} | {better}/{len(g)} |")
+        lines.append(
+            f"| {k2} x {k1} | {cand} | {g[worst]:.3f} | {'/'.join(worst)} | "
+            f"{statistics.mean(g.values()):.3f} | {better}/{len(g)} |"
+        )
     return "\n".join(lines)
 
 
@@ -218,6 +230,7 @@ def part_sweep(n_pairs: int = 3, k1: int = 10, k2s=(10, 12, 15, 20, 30, 40, 60))
 def _plot_sweep(acc, fams, methods):
     try:
         import matplotlib
+
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError:
@@ -250,8 +263,9 @@ def part_recovery(n_pairs: int, k1=30, k2=40) -> str:
                     key = (which, f"{c:g}", kind)
                     means.setdefault(key, []).append(errs.mean)
                     curves.setdefault(key, []).append(jfmaps.error_curve(errs.direct)[1])
-    (OUT / "transfer_recovery.json").write_text(json.dumps(
-        {" ".join(k): np.mean(v, 0).tolist() for k, v in curves.items()}))
+    (OUT / "transfer_recovery.json").write_text(
+        json.dumps({" ".join(k): np.mean(v, 0).tolist() for k, v in curves.items()})
+    )
     lines = ["| map | heat time t x lambda_k1 | standard | extended |", "|---|---|---|---|"]
     for which in ("gt", "computed"):
         for t in sorted({k[1] for k in means}):
@@ -264,6 +278,7 @@ def part_recovery(n_pairs: int, k1=30, k2=40) -> str:
 def _plot_recovery(curves):
     try:
         import matplotlib
+
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError:
@@ -317,23 +332,42 @@ def _speed_child(set_name, a, b, split):
         jax.block_until_ready(standard_transfer(C, b1, b2, f))
         t_std.append(time.perf_counter() - t0)
     rss2 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    print(json.dumps({"n1": b1.n, "n2": b2.n, "cold_s": cold, "compiled_s": statistics.median(times),
-                      "transfer_only_s": statistics.median(t_tr), "standard_s": statistics.median(t_std),
-                      "peak_rss_growth_mb": (rss2 - rss1) / 1024, "peak_rss_mb": rss2 / 1024,
-                      "rss_before_mb": rss0 / 1024}))
+    print(
+        json.dumps(
+            {
+                "n1": b1.n,
+                "n2": b2.n,
+                "cold_s": cold,
+                "compiled_s": statistics.median(times),
+                "transfer_only_s": statistics.median(t_tr),
+                "standard_s": statistics.median(t_std),
+                "peak_rss_growth_mb": (rss2 - rss1) / 1024,
+                "peak_rss_mb": rss2 / 1024,
+                "rss_before_mb": rss0 / 1024,
+            }
+        )
+    )
 
 
 def part_speed() -> str:
-    lines = ["| pair | n1 / n2 | cold s | compiled s (bases + C~ + transfer) | transfer only s | standard s | peak RSS MB (growth) |",
-             "|---|---|---|---|---|---|---|"]
-    for label, args in (("FAUST 5k 080-085", ("faust_5k", "tr_reg_080", "tr_reg_085", "bench")),
-                        ("TOSCA cat0-cat1", ("tosca_hires", "cat0", "cat1", "bench"))):
-        out = subprocess.run([sys.executable, __file__, "--speed-child", *args], capture_output=True,
-                             text=True, check=True).stdout
+    lines = [
+        "| pair | n1 / n2 | cold s | compiled s (bases + C~ + transfer) | transfer only s | standard s "
+        "| peak RSS MB (growth) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for label, args in (
+        ("FAUST 5k 080-085", ("faust_5k", "tr_reg_080", "tr_reg_085", "bench")),
+        ("TOSCA cat0-cat1", ("tosca_hires", "cat0", "cat1", "bench")),
+    ):
+        out = subprocess.run(
+            [sys.executable, __file__, "--speed-child", *args], capture_output=True, text=True, check=True
+        ).stdout
         r = json.loads(out.strip().splitlines()[-1])
-        lines.append(f"| {label} | {r['n1']} / {r['n2']} | {r['cold_s']:.2f} | {r['compiled_s']:.3f} | "
-                     f"{r['transfer_only_s']:.4f} | {r['standard_s']:.4f} | {r['peak_rss_mb']:.0f} "
-                     f"({r['peak_rss_growth_mb']:.0f}) |")
+        lines.append(
+            f"| {label} | {r['n1']} / {r['n2']} | {r['cold_s']:.2f} | {r['compiled_s']:.3f} | "
+            f"{r['transfer_only_s']:.4f} | {r['standard_s']:.4f} | {r['peak_rss_mb']:.0f} "
+            f"({r['peak_rss_growth_mb']:.0f}) |"
+        )
     return "\n".join(lines)
 
 

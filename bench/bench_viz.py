@@ -25,8 +25,7 @@ from pathlib import Path
 import numpy as np
 from _common import machine, median_time
 
-from jfmaps import geodesic_errors, load_shared_pair, match
-from jfmaps import viz
+from jfmaps import geodesic_errors, load_shared_pair, match, viz
 
 PAIRS = (("bench", "faust_5k", "tr_reg_080", "tr_reg_084"), ("bench", "tosca_hires", "cat0", "cat1"))
 
@@ -60,8 +59,10 @@ def main() -> None:
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     print(f"machine: {machine()}")
-    print("| pair | n (src/tgt) | faces | plot_correspondence s | mplot3d baseline s | "
-          "plot_error_map s | write_viewer s | HTML MB | geodesic_errors s |")
+    print(
+        "| pair | n (src/tgt) | faces | plot_correspondence s | mplot3d baseline s | "
+        "plot_error_map s | write_viewer s | HTML MB | geodesic_errors s |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     for split, set_name, a, b in PAIRS:
         pair = load_shared_pair(split, set_name, a, b)
@@ -76,8 +77,10 @@ def main() -> None:
         t0 = time.perf_counter()
         viz.write_viewer(m1, m2, p2p, html, gt=pair.gt, errors=errs.direct)
         t_html = time.perf_counter() - t0
-        print(f"| {set_name} {a}-{b} | {m1.n_vertices}/{m2.n_vertices} | {m1.n_faces} | {t_corr:.2f} | "
-              f"{t_base:.2f} | {t_err:.2f} | {t_html:.2f} | {html.stat().st_size / 1e6:.1f} | {t_geo:.2f} |")
+        print(
+            f"| {set_name} {a}-{b} | {m1.n_vertices}/{m2.n_vertices} | {m1.n_faces} | {t_corr:.2f} | "
+            f"{t_base:.2f} | {t_err:.2f} | {t_html:.2f} | {html.stat().st_size / 1e6:.1f} | {t_geo:.2f} |"
+        )
 
 
 if __name__ == "__main__":

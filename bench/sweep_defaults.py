@@ -17,8 +17,13 @@ from _common import shared_root
 
 from jfmaps import geodesic_errors, load_shared_pair, match
 
-PAIRS = [("faust_5k", "tr_reg_086", "tr_reg_089"), ("faust_5k", "tr_reg_080", "tr_reg_084"),
-         ("tosca_5k", "cat0", "cat1"), ("tosca_5k", "dog0", "dog1"), ("tosca_5k", "horse0", "horse5")]
+PAIRS = [
+    ("faust_5k", "tr_reg_086", "tr_reg_089"),
+    ("faust_5k", "tr_reg_080", "tr_reg_084"),
+    ("tosca_5k", "cat0", "cat1"),
+    ("tosca_5k", "dog0", "dog1"),
+    ("tosca_5k", "horse0", "horse5"),
+]
 
 
 def configs():

@@ -9,61 +9,44 @@ Conventions: ``C_12`` (k2, k1) maps coefficients of shape 1 to shape 2; ``p2p_21
 gives for each vertex of shape 2 its vertex on shape 1; bases are mass-orthonormal.
 """
 
-from .basis import BasisError, compute_basis, default_cache_dir
-from .convert import fmap_to_p2p, nn_search, p2p_to_fmap
-from .datasets import (
-    Dataset,
-    PairSpec,
-    ShapePair,
-    find_shared_data,
-    load_pair,
-    load_sample_pair,
-    load_shared_pair,
-    open_dataset,
-    read_folder,
-    read_manifest,
-    shared_pairs,
-)
-from .descriptors import (
+from jfmaps.data.datasets import Dataset, PairSpec, ShapePair, open_dataset, read_folder, read_manifest
+from jfmaps.data.formats import read_landmarks, read_p2p, read_vts, write_p2p
+from jfmaps.data.shared import find_shared_data, load_sample_pair, load_shared_pair, shared_pairs
+from jfmaps.data.truth import load_pair
+from jfmaps.descriptors import (
+    WksParams,
     compute_descriptors,
     heat_kernel_landmarks,
     hks,
     hks_times,
     normalize_descriptors,
     wave_kernel_landmarks,
-    WksParams,
     wks,
     wks_default_params,
     wks_energies,
     wks_scales,
 )
-from .evaluate import Correspondence, GeodesicErrors, dense_p2p, error_curve, geodesic_errors, transfer_error
-from .fmap import descriptor_term, laplacian_mask, laplacian_term, solve_standard, standard_energy
-from .io import read_landmarks, read_p2p, read_vts, write_p2p
-from .laplacian import (
-    IntrinsicTriangulation,
-    cotangent_stiffness,
-    intrinsic_delaunay,
-    laplacian,
-    lumped_mass,
-    tufted_delaunay,
+from jfmaps.evaluate.errors import (
+    Correspondence,
+    GeodesicErrors,
+    dense_p2p,
+    error_curve,
+    geodesic_errors,
+    transfer_error,
 )
-from .mesh import Mesh, MeshError, MeshReport, MeshWarning, load_mesh, normalize_mesh, save_mesh, validate_mesh
-from .fmap import FmapProblem, FmapWeights, SolveInfo, solve_fmap
-from .pair import (
-    CandidateScores,
-    PairMatch,
-    Shape,
-    build_problem,
-    constant_column,
-    fit_fmap,
-    match_pair,
-    pad_shape,
-    pair_problem,
-    prepare_shape,
+from jfmaps.fmap import (
+    FmapProblem,
+    FmapWeights,
+    SolveInfo,
+    descriptor_term,
+    laplacian_mask,
+    laplacian_term,
+    solve_fmap,
+    solve_standard,
+    standard_energy,
 )
-from .pipeline import MatchResult, match
-from .recipe import (
+from jfmaps.matching.api import MatchResult, match
+from jfmaps.matching.config import (
     DEFAULT_WEIGHTS,
     ICP,
     BasisConfig,
@@ -73,23 +56,46 @@ from .recipe import (
     NoRefine,
     ZoomOut,
 )
-from .refine import icp_refine, orthonormal_projection, zoomout_refine
-from .sampling import farthest_point_sampling
-from .spectral import Basis, pad_basis, project, reconstruct, truncate
-from .transfer import ExtendedBasis, extended_basis, heat_p2p, p2p_transfer, product_transfer, standard_transfer
-from .transfer_pipeline import TransferResult, transfer_meshes
+from jfmaps.matching.convert import fmap_to_p2p, nn_search, p2p_to_fmap
+from jfmaps.matching.program import (
+    CandidateScores,
+    PairMatch,
+    build_problem,
+    constant_column,
+    fit_fmap,
+    match_pair,
+    pair_problem,
+)
+from jfmaps.matching.refine import icp_refine, orthonormal_projection, zoomout_refine
+from jfmaps.matching.shape import Shape, pad_shape, prepare_shape
+from jfmaps.mesh.io import load_mesh, save_mesh
+from jfmaps.mesh.record import Mesh, MeshError, MeshWarning, normalize_mesh
+from jfmaps.mesh.sampling import farthest_point_sampling
+from jfmaps.mesh.validate import MeshReport, validate_mesh
+from jfmaps.spectral.basis import Basis, pad_basis, project, reconstruct, truncate
+from jfmaps.spectral.eigensolve import BasisError, compute_basis, default_cache_dir
+from jfmaps.spectral.laplacian import (
+    IntrinsicTriangulation,
+    cotangent_stiffness,
+    intrinsic_delaunay,
+    laplacian,
+    lumped_mass,
+    tufted_delaunay,
+)
+from jfmaps.transfer import ExtendedBasis, extended_basis, heat_p2p, p2p_transfer, product_transfer, standard_transfer
+from jfmaps.transfer.meshes import TransferResult, transfer_meshes
 
 __version__ = "0.1.0"
 
 # optional modules (their dependencies load on first use, not at `import jfmaps`)
-_LAZY = {"viz": ".viz", "learn": ".learn", "batch": ".batch", "dataset_eval": ".dataset_eval"}
+_LAZY = {"viz": "jfmaps.viz", "learn": "jfmaps.learn"}
 
 
 def __getattr__(name: str):
     if name in _LAZY:
         import importlib
 
-        return importlib.import_module(_LAZY[name], __name__)
+        return importlib.import_module(_LAZY[name])
     raise AttributeError(f"module 'jfmaps' has no attribute {name!r}")
 
 

@@ -22,26 +22,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .spectral import Basis
-
-__all__ = [
-    "DescriptorKind",
-    "hks_times",
-    "wks_energies",
-    "WksParams",
-    "wks_default_params",
-    "wks_scales",
-    "hks",
-    "wks",
-    "heat_kernel_landmarks",
-    "wave_kernel_landmarks",
-    "normalize_descriptors",
-    "compute_descriptors",
-]
+from jfmaps.spectral.basis import Basis
 
 DescriptorKind = Literal["wks", "hks"]
+
+
 ZERO_EVAL_RTOL = 1e-8
+
+
 WKS_SIGMA_FACTOR = 7.0  # sigma = 7 (e_max - e_min) / n, as the field uses it
+
+
 WKS_MARGIN = 2.0  # the energies' ends are pulled in by 2 sigma
 
 
@@ -101,8 +92,9 @@ def wks_default_params(n_energies: int, subsample: int = 1) -> WksParams:
     ``subsample``-th kept): positions ``linspace(2 s, 1 - 2 s, n)[::subsample]`` with
     ``s = 7 / n``, log_sigma 0 (float64 host arrays)."""
     s = WKS_SIGMA_FACTOR / n_energies
-    return WksParams(positions=np.linspace(WKS_MARGIN * s, 1 - WKS_MARGIN * s, n_energies)[::subsample],
-                     log_sigma=np.zeros(()))
+    return WksParams(
+        positions=np.linspace(WKS_MARGIN * s, 1 - WKS_MARGIN * s, n_energies)[::subsample], log_sigma=np.zeros(())
+    )
 
 
 def wks_scales(evals: jax.Array, n_energies: int, params: WksParams) -> tuple[jax.Array, jax.Array]:
@@ -111,8 +103,10 @@ def wks_scales(evals: jax.Array, n_energies: int, params: WksParams) -> tuple[ja
     `wks_default_params` they are `wks_energies`' (subsampled), up to rounding."""
     e_min, e_max = _log_range(evals)
     width = e_max - e_min
-    return (e_min + jnp.asarray(params.positions) * width,
-            WKS_SIGMA_FACTOR * width / n_energies * jnp.exp(params.log_sigma))
+    return (
+        e_min + jnp.asarray(params.positions) * width,
+        WKS_SIGMA_FACTOR * width / n_energies * jnp.exp(params.log_sigma),
+    )
 
 
 def hks(basis: Basis, times: jax.Array, *, scaled: bool = False) -> jax.Array:
@@ -177,9 +171,7 @@ def heat_kernel_landmarks(basis: Basis, landmarks: jax.Array, times: jax.Array) 
     return out.reshape(basis.evecs.shape[0], -1)
 
 
-def wave_kernel_landmarks(
-    basis: Basis, landmarks: jax.Array, energies: jax.Array, sigma: jax.Array
-) -> jax.Array:
+def wave_kernel_landmarks(basis: Basis, landmarks: jax.Array, energies: jax.Array, sigma: jax.Array) -> jax.Array:
     """Wave kernel maps ``sum_i c_e(lambda_i) phi_i(x) phi_i(l)``; (n, L * E), landmark-major."""
     coefs = _wks_coefs(basis.evals, energies, sigma)
     at_l = basis.evecs[landmarks]
@@ -193,9 +185,7 @@ def normalize_descriptors(f: jax.Array, mass: jax.Array) -> jax.Array:
     return f / jnp.where(norms > 0, norms, 1.0)
 
 
-@partial(
-    jax.jit, static_argnames=("kind", "n_descr", "subsample", "n_landmark_scales", "normalize")
-)
+@partial(jax.jit, static_argnames=("kind", "n_descr", "subsample", "n_landmark_scales", "normalize"))
 def compute_descriptors(
     basis: Basis,
     kind: DescriptorKind = "wks",
@@ -237,8 +227,10 @@ def compute_descriptors(
     if wks_params is not None:
         p = len(range(0, n_descr, subsample))
         if kind != "wks" or jnp.shape(wks_params.positions) != (p,):
-            raise ValueError(f"WKS parameters of shape {jnp.shape(wks_params.positions)} do not fit {kind!r} "
-                             f"descriptors with {p} scales; use descriptor 'wks' and {p} positions")
+            raise ValueError(
+                f"WKS parameters of shape {jnp.shape(wks_params.positions)} do not fit {kind!r} "
+                f"descriptors with {p} scales; use descriptor 'wks' and {p} positions"
+            )
     if kind == "wks":
         if wks_params is None:
             energies, sigma = wks_energies(basis.evals, n_descr)

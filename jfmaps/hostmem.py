@@ -21,11 +21,15 @@ import os
 import threading
 from collections.abc import Iterator
 
-__all__ = ["HUGEPAGE_ENV", "disable_numpy_huge_pages", "no_numpy_huge_pages"]
-
 HUGEPAGE_ENV = "NUMPY_MADVISE_HUGEPAGE"
+
+
 _LOCK = threading.Lock()
+
+
 _depth = 0  # threads inside `no_numpy_huge_pages`
+
+
 _saved = True  # NumPy's setting when the first of them entered
 
 

@@ -11,8 +11,8 @@ import pytest
 jax.config.update("jax_enable_x64", True)
 
 from jfmaps import Mesh, load_sample_pair  # noqa: E402
-from jfmaps.datasets import find_shared_data  # noqa: E402
-from jfmaps.mesh import make_mesh  # noqa: E402
+from jfmaps.data.shared import find_shared_data  # noqa: E402
+from jfmaps.mesh.record import make_mesh  # noqa: E402
 
 SHARED = find_shared_data() or find_shared_data(Path(__file__).parent)
 
@@ -55,9 +55,7 @@ def sphere():
 def sample_bases(sample_pair):
     from jfmaps import compute_basis, normalize_mesh
 
-    return tuple(
-        compute_basis(normalize_mesh(m, center=False), 60) for m in (sample_pair.mesh1, sample_pair.mesh2)
-    )
+    return tuple(compute_basis(normalize_mesh(m, center=False), 60) for m in (sample_pair.mesh1, sample_pair.mesh2))
 
 
 @pytest.fixture(autouse=True)

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
-
 from conftest import grid, icosphere, shared_path
+
 from jfmaps import BasisError, compute_basis, load_mesh, project, reconstruct, truncate
-from jfmaps.basis import sign_fix
+from jfmaps.spectral.eigensolve import sign_fix
 
 
 def test_orthonormal_ascending_constant_first(sphere):
@@ -30,7 +30,7 @@ def test_matches_matlab_reference_spectrum():
 
 
 def test_sparse_equals_dense_solver(sphere):
-    import jfmaps.basis as basis_mod
+    import jfmaps.spectral.eigensolve as basis_mod
 
     sparse = compute_basis(sphere, 12)
     old = basis_mod._DENSE_MAX_N
@@ -68,7 +68,7 @@ def test_bad_k(sphere):
 @pytest.mark.parametrize("scale", [1e-8, 1e8])
 def test_basis_scales_with_the_coordinates(sphere, scale):
     """Eigenvalues scale as 1/s^2 and mass-orthonormal eigenvectors as 1/s (tiny and huge units)."""
-    from jfmaps.mesh import make_mesh
+    from jfmaps.mesh.record import make_mesh
 
     b0 = compute_basis(sphere, 9)  # l <= 2: complete eigenspaces (1 + 3 + 5)
     b = compute_basis(make_mesh(sphere.vertices * scale, sphere.faces), 9)
@@ -82,7 +82,7 @@ def test_basis_scales_with_the_coordinates(sphere, scale):
 
 def test_column_orders_agree(sphere, monkeypatch):
     """The large-mesh COLAMD order gives the eigenpairs of the minimum-degree one."""
-    import jfmaps.basis as jb
+    import jfmaps.spectral.eigensolve as jb
 
     ref = compute_basis(sphere, 9)
     monkeypatch.setattr(jb, "_MMD_MAX_N", 0)
@@ -94,7 +94,7 @@ def test_column_orders_agree(sphere, monkeypatch):
 
 
 def test_single_triangle_basis():
-    from jfmaps.mesh import make_mesh
+    from jfmaps.mesh.record import make_mesh
 
     b = compute_basis(make_mesh(np.eye(3), np.array([[0, 1, 2]])), 3)
     assert b.evals[0] == pytest.approx(0.0, abs=1e-12) and np.all(b.evals[1:] > 0)
@@ -125,7 +125,7 @@ def test_cache_round_trip_and_corruption(tmp_path, sphere):
 def test_solver_failure_is_reported(sphere, monkeypatch):
     import scipy.sparse.linalg as sla
 
-    import jfmaps.basis as basis_mod
+    import jfmaps.spectral.eigensolve as basis_mod
 
     def fail(*a, **k):
         raise sla.ArpackNoConvergence("no convergence", np.zeros(0), np.zeros((0, 0)))

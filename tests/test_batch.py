@@ -1,4 +1,4 @@
-"""Batched device stages (`jfmaps.batch`): buckets, padded batch == per-pair results for
+"""Batched device stages (`jfmaps.matching.batch`): buckets, padded batch == per-pair results for
 every strategy, sharded == unsharded (two CPU devices in a subprocess)."""
 
 import json
@@ -8,15 +8,15 @@ import sys
 import textwrap
 from pathlib import Path
 
-import jax
 import numpy as np
 import pytest
-
 from conftest import grid
+
 from jfmaps import MatchConfig
-from jfmaps.batch import bucket_pairs, match_pairs
-from jfmaps.mesh import make_mesh
-from jfmaps.pair import match_pair, prepare_shape
+from jfmaps.matching.batch import bucket_pairs, match_pairs
+from jfmaps.matching.program import match_pair
+from jfmaps.matching.shape import prepare_shape
+from jfmaps.mesh.record import make_mesh
 
 # small and fast: 20 eigenpairs for the descriptors, a map of 10, ZoomOut to 20, two candidates
 CONFIG = MatchConfig.from_flat(k=10, k_descr=20, n_descr=20, subsample=2, k_final=20, zoomout_step=5)
@@ -70,8 +70,8 @@ SHARDED = textwrap.dedent("""
     jax.config.update("jax_enable_x64", True)
     sys.path.insert(0, {tests!r})
     from test_batch import CONFIG, bumpy
-    from jfmaps.batch import match_pairs
-    from jfmaps.pair import prepare_shape
+    from jfmaps.matching.batch import match_pairs
+    from jfmaps.matching.shape import prepare_shape
     assert len(jax.local_devices()) == 2, jax.local_devices()
     a, b, c = bumpy(20, 15, 0.20), bumpy(20, 15, 0.25), bumpy(20, 15, 0.30)
     s = [prepare_shape(m, CONFIG) for m in (a, b, c)]
@@ -98,9 +98,10 @@ def test_sharded_equals_unsharded(tmp_path):
 def test_evaluate_settles_the_path_per_pair(tmp_path, monkeypatch):
     """A dataset with meshes on both sides of the dense switch: each pair takes its larger
     mesh's path, as `jfmaps.match` does (the smaller mesh is prepared on both paths)."""
-    from jfmaps import match, recipe, save_mesh
-    from jfmaps.dataset_eval import evaluate_dataset
-    from jfmaps.datasets import read_folder
+    from jfmaps import match, save_mesh
+    from jfmaps.data.datasets import read_folder
+    from jfmaps.evaluate.dataset import evaluate_dataset
+    from jfmaps.matching import config as recipe
 
     meshes = {"a": bumpy(20, 15, 0.20), "b": bumpy(20, 15, 0.25), "c": bumpy(22, 16, 0.30)}  # 300, 300, 352
     (tmp_path / "corres").mkdir()

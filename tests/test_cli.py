@@ -7,11 +7,11 @@ import sys
 
 import numpy as np
 import pytest
-
 from conftest import assert_picture
+
 from jfmaps import read_p2p
-from jfmaps.cli import main
-from jfmaps.viz import PANEL_PX
+from jfmaps.cli.main import main
+from jfmaps.viz.core import PANEL_PX
 
 HAVE_MATPLOTLIB = importlib.util.find_spec("matplotlib") is not None
 
@@ -39,8 +39,22 @@ def test_match_then_eval_round_trip(pair_files, tmp_path, capsys):
     p2p = read_p2p(out, n2=4344)
     assert p2p.min() >= 0 and p2p.max() < 4344
     assert (digest(src), digest(tgt)) == before
-    assert main(["eval", str(src), str(tgt), str(out), "--gt", "identity", "--sym-src",
-                 str(pair_files / "wolf.sym.txt"), "--json"]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                str(src),
+                str(tgt),
+                str(out),
+                "--gt",
+                "identity",
+                "--sym-src",
+                str(pair_files / "wolf.sym.txt"),
+                "--json",
+            ]
+        )
+        == 0
+    )
     ev = json.loads(capsys.readouterr().out)
     assert 0 <= ev["mean"] < 0.05 and ev["mean_sym"] <= ev["mean"]
     assert len(ev["curve"]["thresholds"]) == len(ev["curve"]["fraction"]) == 101
@@ -52,36 +66,83 @@ def test_match_with_landmarks(pair_files, tmp_path, capsys):
     lm = tmp_path / "lm.txt"
     lm.write_text("0 0\n1000 1000\n3000 3000\n")
     out = tmp_path / "map.txt"
-    assert main(["match", str(pair_files / "wolf0.off"), str(pair_files / "wolf1.off"), "--out", str(out),
-                 "--landmarks", str(lm), "--refine", "none", "--json"]) == 0
+    assert (
+        main(
+            [
+                "match",
+                str(pair_files / "wolf0.off"),
+                str(pair_files / "wolf1.off"),
+                "--out",
+                str(out),
+                "--landmarks",
+                str(lm),
+                "--refine",
+                "none",
+                "--json",
+            ]
+        )
+        == 0
+    )
     assert json.loads(capsys.readouterr().out)["n_landmarks"] == 3
 
 
 def test_match_flags_reach_the_settings(pair_files, tmp_path, capsys):
     out = tmp_path / "map.txt"
-    argv = ["match", str(pair_files / "wolf0.off"), str(pair_files / "wolf1.off"), "--out", str(out),
-            "--triangulation", "intrinsic_delaunay", "--search", "float64", "--zoomout-subsample", "1000",
-            "--candidates", "none", "--json"]
+    argv = [
+        "match",
+        str(pair_files / "wolf0.off"),
+        str(pair_files / "wolf1.off"),
+        "--out",
+        str(out),
+        "--triangulation",
+        "intrinsic_delaunay",
+        "--search",
+        "float64",
+        "--zoomout-subsample",
+        "1000",
+        "--candidates",
+        "none",
+        "--json",
+    ]
     assert main(argv) == 0
     settings = json.loads(capsys.readouterr().out)["settings"]
     assert (settings["triangulation"], settings["search"], settings["zoomout_subsample"], settings["candidates"]) == (
-        "intrinsic_delaunay", "float64", 1000, [])
-    assert main(["eval", str(pair_files / "wolf0.off"), str(pair_files / "wolf1.off"), str(out),
-                 "--gt", "identity", "--json"]) == 0
+        "intrinsic_delaunay",
+        "float64",
+        1000,
+        [],
+    )
+    assert (
+        main(
+            [
+                "eval",
+                str(pair_files / "wolf0.off"),
+                str(pair_files / "wolf1.off"),
+                str(out),
+                "--gt",
+                "identity",
+                "--json",
+            ]
+        )
+        == 0
+    )
     assert json.loads(capsys.readouterr().out)["mean"] < 0.01
 
 
-@pytest.mark.parametrize("flags, message", [
-    (["--icp-iters", "3"], "--icp-iters needs --refine icp"),
-    (["--refine", "icp", "--k-final", "60"], "--k-final needs --refine zoomout"),
-    (["--solver", "std", "--orient", "preserve"], "--orient preserve needs --solver comm"),
-    (["--solver", "std", "--candidates", "0.1:1e-3"], "--candidates needs --solver comm"),
-    (["--w-comm", "-1"], "comm weight must be finite and non-negative"),
-    (["--refine", "none", "--seeds", "3"], "--seeds needs --refine zoomout"),
-    (["--seeds", "1"], "--seeds must be 0 (none) or at least 2"),
-    (["--screen-k", "200"], "--screen-k (200) must be at most --k-final (100)"),
-    (["--screen-k", "20"], "need seeds < screen_k and k < --screen-k"),
-])
+@pytest.mark.parametrize(
+    "flags, message",
+    [
+        (["--icp-iters", "3"], "--icp-iters needs --refine icp"),
+        (["--refine", "icp", "--k-final", "60"], "--k-final needs --refine zoomout"),
+        (["--solver", "std", "--orient", "preserve"], "--orient preserve needs --solver comm"),
+        (["--solver", "std", "--candidates", "0.1:1e-3"], "--candidates needs --solver comm"),
+        (["--w-comm", "-1"], "comm weight must be finite and non-negative"),
+        (["--refine", "none", "--seeds", "3"], "--seeds needs --refine zoomout"),
+        (["--seeds", "1"], "--seeds must be 0 (none) or at least 2"),
+        (["--screen-k", "200"], "--screen-k (200) must be at most --k-final (100)"),
+        (["--screen-k", "20"], "need seeds < screen_k and k < --screen-k"),
+    ],
+)
 def test_recipe_flags_that_need_another_flag(pair_files, tmp_path, capsys, flags, message):
     out = tmp_path / "map.txt"
     argv = ["match", str(pair_files / "wolf0.off"), str(pair_files / "wolf1.off"), "--out", str(out), *flags]
@@ -93,8 +154,20 @@ def test_recipe_flags_that_need_another_flag(pair_files, tmp_path, capsys, flags
 
 def test_standard_solver_alone_turns_the_orientation_off(pair_files, tmp_path, capsys):
     out = tmp_path / "map.txt"
-    argv = ["match", str(pair_files / "wolf0.off"), str(pair_files / "wolf1.off"), "--out", str(out),
-            "--solver", "std", "--refine", "none", "--k", "20", "--json"]
+    argv = [
+        "match",
+        str(pair_files / "wolf0.off"),
+        str(pair_files / "wolf1.off"),
+        "--out",
+        str(out),
+        "--solver",
+        "std",
+        "--refine",
+        "none",
+        "--k",
+        "20",
+        "--json",
+    ]
     assert main(argv) == 0
     rep = json.loads(capsys.readouterr().out)
     assert (rep["settings"]["solver"], rep["settings"]["orient"], rep["solver"]["iterations"]) == ("std", "none", 0)
@@ -105,8 +178,21 @@ def test_eval_with_vts(pair_files, tmp_path, capsys):
     idx = np.arange(1, 4345)
     np.savetxt(tmp_path / "a.vts", idx, fmt="%d")
     np.savetxt(tmp_path / "map.txt", np.arange(4344), fmt="%d")
-    assert main(["eval", str(src), str(tgt), str(tmp_path / "map.txt"), "--gt-src",
-                 str(tmp_path / "a.vts"), "--gt-tgt", str(tmp_path / "a.vts")]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                str(src),
+                str(tgt),
+                str(tmp_path / "map.txt"),
+                "--gt-src",
+                str(tmp_path / "a.vts"),
+                "--gt-tgt",
+                str(tmp_path / "a.vts"),
+            ]
+        )
+        == 0
+    )
     assert "0.0000" in capsys.readouterr().out
 
 
@@ -129,7 +215,7 @@ def test_demo_without_matplotlib_warns_and_succeeds(tmp_path, monkeypatch, capsy
     assert main(["demo", "--k", "10", "--k-descr", "20", "--refine", "none"]) == 0
     out, err = capsys.readouterr()
     assert "mean geodesic error" in out and (tmp_path / "demo_map.txt").is_file()
-    assert err.count("\n") == 1 and err.startswith("jfmaps: warning: no picture") and 'jfmaps[viz]' in err
+    assert err.count("\n") == 1 and err.startswith("jfmaps: warning: no picture") and "jfmaps[viz]" in err
     assert not (tmp_path / "demo_match.png").exists()
     assert main(["demo", "--no-plot", "--k", "10", "--k-descr", "20", "--refine", "none"]) == 0
     assert capsys.readouterr().err == ""
@@ -151,12 +237,28 @@ def test_view(pair_files, tmp_path, capsys):
     src, tgt = pair_files / "wolf0.off", pair_files / "wolf1.off"
     np.savetxt(tmp_path / "map.txt", np.arange(4344), fmt="%d")
     np.savetxt(tmp_path / "a.vts", np.arange(1, 4345, 3), fmt="%d")
-    assert main(["view", str(src), str(tgt), str(tmp_path / "map.txt"), "--gt-src", str(tmp_path / "a.vts"),
-                 "--gt-tgt", str(tmp_path / "a.vts"), "--out", str(tmp_path / "m.html")]) == 0
+    assert (
+        main(
+            [
+                "view",
+                str(src),
+                str(tgt),
+                str(tmp_path / "map.txt"),
+                "--gt-src",
+                str(tmp_path / "a.vts"),
+                "--gt-tgt",
+                str(tmp_path / "a.vts"),
+                "--out",
+                str(tmp_path / "m.html"),
+            ]
+        )
+        == 0
+    )
     assert "error map" in capsys.readouterr().out
     assert "geodesic error (mean 0.0000)" in (tmp_path / "m.html").read_text()
-    assert main(["view", str(src), str(tgt), str(tmp_path / "map.txt"), "--out", str(tmp_path / "p.html"),
-                 "--up=-y"]) == 0
+    assert (
+        main(["view", str(src), str(tgt), str(tmp_path / "map.txt"), "--out", str(tmp_path / "p.html"), "--up=-y"]) == 0
+    )
     html = (tmp_path / "p.html").read_text()
     assert "geodesic error" not in html and '"up":{"x":0.0,"y":-1.0,"z":0.0}' in html
 
@@ -190,8 +292,14 @@ def test_bad_input_one_line_exit_2(pair_files, tmp_path, capsys, argv, match):
     (tmp_path / "tri.off").write_text("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")
     np.savetxt(tmp_path / "map.txt", np.arange(4344), fmt="%d")
     np.savetxt(tmp_path / "far_map.txt", np.arange(4344) * 2, fmt="%d")
-    paths = {"src": pair_files / "wolf0.off", "tgt": pair_files / "wolf1.off", "bad_map": tmp_path / "bad_map.txt",
-             "map": tmp_path / "map.txt", "far_map": tmp_path / "far_map.txt", "tri": tmp_path / "tri.off"}
+    paths = {
+        "src": pair_files / "wolf0.off",
+        "tgt": pair_files / "wolf1.off",
+        "bad_map": tmp_path / "bad_map.txt",
+        "map": tmp_path / "map.txt",
+        "far_map": tmp_path / "far_map.txt",
+        "tri": tmp_path / "tri.off",
+    }
     before = {k: digest(p) for k, p in paths.items()}
     assert main([a.format(**paths) for a in argv]) == 2
     err = capsys.readouterr().err.strip()
@@ -202,8 +310,9 @@ def test_bad_input_one_line_exit_2(pair_files, tmp_path, capsys, argv, match):
 def test_console_script_no_traceback(tmp_path):
     bad = tmp_path / "bad.off"
     bad.write_text("OFF\n100 10 0\n")
-    r = subprocess.run([sys.executable, "-m", "jfmaps.cli", "match", str(bad), str(bad)],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "jfmaps.cli", "match", str(bad), str(bad)], capture_output=True, text=True
+    )
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert r.stderr.count("\n") == 1 and "truncated" in r.stderr
 
@@ -211,11 +320,13 @@ def test_console_script_no_traceback(tmp_path):
 @pytest.mark.parametrize("env, expected", [(None, "False 0"), ("1", "True 1")])
 def test_cli_turns_numpys_huge_pages_off_unless_told(env, expected):
     # a fresh process: the setting is process-wide; an explicit NUMPY_MADVISE_HUGEPAGE wins
-    code = ("import os\n"
-            "from jfmaps.cli import main\n"
-            "from jfmaps.hostmem import _switches\n"
-            "main(['eval', 'missing.off', 'missing.off', 'missing.txt', '--gt', 'identity'])\n"
-            "print(_switches()[0](), os.environ['NUMPY_MADVISE_HUGEPAGE'])\n")
+    code = (
+        "import os\n"
+        "from jfmaps.cli import main\n"
+        "from jfmaps.hostmem import _switches\n"
+        "main(['eval', 'missing.off', 'missing.off', 'missing.txt', '--gt', 'identity'])\n"
+        "print(_switches()[0](), os.environ['NUMPY_MADVISE_HUGEPAGE'])\n"
+    )
     environ = {k: v for k, v in os.environ.items() if k != "NUMPY_MADVISE_HUGEPAGE"}
     if env is not None:
         environ["NUMPY_MADVISE_HUGEPAGE"] = env

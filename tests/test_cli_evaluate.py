@@ -12,10 +12,10 @@ import sys
 
 import numpy as np
 import pytest
-
 from conftest import read_png
+
 from jfmaps import read_p2p
-from jfmaps.cli import main
+from jfmaps.cli.main import main
 
 HAVE_MATPLOTLIB = importlib.util.find_spec("matplotlib") is not None
 FAST = ["--k", "20", "--refine", "none"]  # small and quick: the device program is what is tested
@@ -32,10 +32,20 @@ def manifest(pair_files, tmp_path):
     """A manifest of the embedded pair both ways (identity ground truth, mirror map)."""
     path = tmp_path / "data" / "manifest.json"
     path.parent.mkdir()
-    path.write_text(json.dumps({"tests": {"wolf": {
-        "files": {"wolf0": str(pair_files / "wolf0.off"), "wolf1": str(pair_files / "wolf1.off")},
-        "gt": "identity", "sym": f"{pair_files / 'wolf.sym.txt'}: line i holds the mirror of vertex i",
-        "pairs": [["wolf0", "wolf1"], ["wolf1", "wolf0"]]}}}))
+    path.write_text(
+        json.dumps(
+            {
+                "tests": {
+                    "wolf": {
+                        "files": {"wolf0": str(pair_files / "wolf0.off"), "wolf1": str(pair_files / "wolf1.off")},
+                        "gt": "identity",
+                        "sym": f"{pair_files / 'wolf.sym.txt'}: line i holds the mirror of vertex i",
+                        "pairs": [["wolf0", "wolf1"], ["wolf1", "wolf0"]],
+                    }
+                }
+            }
+        )
+    )
     return path
 
 
@@ -58,8 +68,22 @@ def test_evaluate_equals_match_and_eval(manifest, pair_files, tmp_path, capsys):
     assert main(["match", str(src), str(tgt), "--out", str(single), *FAST]) == 0
     np.testing.assert_array_equal(read_p2p(out / "wolf" / "wolf0-wolf1.txt"), read_p2p(single))
     capsys.readouterr()
-    assert main(["eval", str(src), str(tgt), str(single), "--gt", "identity", "--sym-src",
-                 str(pair_files / "wolf.sym.txt"), "--json"]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                str(src),
+                str(tgt),
+                str(single),
+                "--gt",
+                "identity",
+                "--sym-src",
+                str(pair_files / "wolf.sym.txt"),
+                "--json",
+            ]
+        )
+        == 0
+    )
     ev = json.loads(capsys.readouterr().out)
     assert (ev["mean"], ev["mean_sym"]) == (rep["pairs"][0]["mean"], rep["pairs"][0]["mean_sym"])
     assert {p.name: digest(p) for p in pair_files.iterdir()} == before
@@ -112,30 +136,58 @@ def free_port() -> int:
 def test_two_processes_equal_one(manifest, tmp_path):
     """Two local `jax.distributed` processes (each its share of the pairs, results gathered
     on process 0) report what one process reports."""
+
     def cmd(*extra):
-        return [sys.executable, "-m", "jfmaps.cli", "evaluate", str(manifest), "--json", "--workers", "0",
-                *FAST, *extra]
+        return [
+            sys.executable,
+            "-m",
+            "jfmaps.cli",
+            "evaluate",
+            str(manifest),
+            "--json",
+            "--workers",
+            "0",
+            *FAST,
+            *extra,
+        ]
 
     env = dict(os.environ, JAX_PLATFORMS="cpu")
     one = subprocess.run(cmd("--out", str(tmp_path / "one")), env=env, capture_output=True, text=True, timeout=600)
     assert one.returncode == 0, one.stderr[-2000:]
     port = free_port()
-    procs = [subprocess.Popen(cmd("--out", str(tmp_path / f"two{i}"), "--coordinator", f"localhost:{port}",
-                                  "--num-processes", "2", "--process-id", str(i)),
-                              env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-             for i in range(2)]
+    procs = [
+        subprocess.Popen(
+            cmd(
+                "--out",
+                str(tmp_path / f"two{i}"),
+                "--coordinator",
+                f"localhost:{port}",
+                "--num-processes",
+                "2",
+                "--process-id",
+                str(i),
+            ),
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for i in range(2)
+    ]
     outs = [p.communicate(timeout=600) for p in procs]
     assert [p.returncode for p in procs] == [0, 0], [o[1][-2000:] for o in outs]
     rep1, rep2 = json.loads(one.stdout), json.loads(outs[0][0])
     assert outs[1][0].strip() == ""  # process 1 reports nothing
     assert rep2["n_processes"] == 2 and rep1["n_processes"] == 1
     strip = ("map",)
-    assert [{k: v for k, v in r.items() if k not in strip} for r in rep2["pairs"]] == \
-        [{k: v for k, v in r.items() if k not in strip} for r in rep1["pairs"]]
+    assert [{k: v for k, v in r.items() if k not in strip} for r in rep2["pairs"]] == [
+        {k: v for k, v in r.items() if k not in strip} for r in rep1["pairs"]
+    ]
     assert (rep2["mean"], rep2["mean_sym"]) == (rep1["mean"], rep1["mean_sym"])
     for name in ("wolf0-wolf1.txt", "wolf1-wolf0.txt"):
-        np.testing.assert_array_equal(read_p2p(tmp_path / "two0" / "wolf" / name),
-                                      read_p2p(tmp_path / "one" / "wolf" / name))
+        np.testing.assert_array_equal(
+            read_p2p(tmp_path / "two0" / "wolf" / name), read_p2p(tmp_path / "one" / "wolf" / name)
+        )
     assert not (tmp_path / "two1").exists() or not any((tmp_path / "two1").rglob("*.txt"))
 
 
@@ -144,7 +196,7 @@ def test_workers_run_blas_on_one_thread():
     # (30 s instead of 7 s for the 17 bench pairs' 19 meshes on 2 cores)
     from threadpoolctl import threadpool_info
 
-    from jfmaps.dataset_eval import _executor
+    from jfmaps.evaluate.dataset import _executor
 
     pool = _executor(1)
     try:

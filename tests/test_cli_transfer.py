@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 from jfmaps import transfer_error
-from jfmaps.cli import main
-
+from jfmaps.cli.main import main
 
 pytestmark = pytest.mark.usefixtures("cache_in_tmp")
 
@@ -20,14 +19,29 @@ def _digests(d):
 def test_transfer_with_given_map(pair_files, tmp_path, method, capsys):
     before = _digests(pair_files)
     out = tmp_path / "g.npy"
-    argv = ["transfer", str(pair_files / "wolf0.off"), str(pair_files / "wolf1.off"), "--function",
-            str(pair_files / "xyz.npy"), "--p2p", str(pair_files / "id.txt"), "--out", str(out), "--method", method,
-            "--k1", "10", "--k2", "20"] + (["--steps", "200"] if method == "mlp" else [])
+    argv = [
+        "transfer",
+        str(pair_files / "wolf0.off"),
+        str(pair_files / "wolf1.off"),
+        "--function",
+        str(pair_files / "xyz.npy"),
+        "--p2p",
+        str(pair_files / "id.txt"),
+        "--out",
+        str(out),
+        "--method",
+        method,
+        "--k1",
+        "10",
+        "--k2",
+        "20",
+    ] + (["--steps", "200"] if method == "mlp" else [])
     assert main(argv) == 0
     g, f = np.load(out), np.load(pair_files / "xyz.npy")
     assert g.shape == f.shape
     # the identity map: the transferred coordinates are close to the source's own
-    from jfmaps import load_sample_pair, normalize_mesh, compute_basis
+    from jfmaps import compute_basis, load_sample_pair, normalize_mesh
+
     mass = compute_basis(normalize_mesh(load_sample_pair().mesh2, center=False), 2).mass
     err = np.asarray(transfer_error(g - f.mean(0), f - f.mean(0), mass))
     assert err.max() < 0.35
@@ -64,11 +78,27 @@ def test_bad_input_exit_2(pair_files, tmp_path, capsys, make, extra, match):
     make(tmp_path)
     (tmp_path / "bad_map.txt").write_text("1\n2\n3\n")
     np.savetxt(tmp_path / "far_map.txt", np.full(4344, 99999), fmt="%d")
-    paths = {"bad_map": tmp_path / "bad_map.txt", "far_map": tmp_path / "far_map.txt",
-             "f": tmp_path / "f.npy", "txt": tmp_path / "g.txt"}
-    argv = ["transfer", str(pair_files / "wolf0.off"), str(pair_files / "wolf1.off"), "--function",
-            str(tmp_path / "f.npy"), "--out", str(tmp_path / "g.npy"), "--k1", "8", "--k2", "10",
-            "--p2p", str(pair_files / "id.txt")]
+    paths = {
+        "bad_map": tmp_path / "bad_map.txt",
+        "far_map": tmp_path / "far_map.txt",
+        "f": tmp_path / "f.npy",
+        "txt": tmp_path / "g.txt",
+    }
+    argv = [
+        "transfer",
+        str(pair_files / "wolf0.off"),
+        str(pair_files / "wolf1.off"),
+        "--function",
+        str(tmp_path / "f.npy"),
+        "--out",
+        str(tmp_path / "g.npy"),
+        "--k1",
+        "8",
+        "--k2",
+        "10",
+        "--p2p",
+        str(pair_files / "id.txt"),
+    ]
     argv += [a.format(**paths) for a in extra]
     before = _digests(tmp_path)
     assert main(argv) == 2

@@ -3,7 +3,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import jfmaps.convert as convert
+import jfmaps.matching.convert as convert
 from jfmaps import (
     Correspondence,
     fmap_to_p2p,
@@ -13,7 +13,7 @@ from jfmaps import (
     pad_basis,
     truncate,
 )
-from jfmaps.spectral import Basis
+from jfmaps.spectral.basis import Basis
 
 
 def test_chunked_nn_equals_brute_force(monkeypatch):

@@ -1,14 +1,15 @@
-"""Dataset readers (`jfmaps.datasets`): manifests and plain folders, and their bad input
+"""Dataset readers (`jfmaps.data.datasets`): manifests and plain folders, and their bad input
 (each refused with a message naming the file, the line where there is one, and the remedy)."""
 
 import json
 
 import numpy as np
 import pytest
-
 from conftest import SHARED, grid
+
 from jfmaps import save_mesh
-from jfmaps.datasets import load_ground_truth, load_pair, open_dataset, read_folder, read_manifest
+from jfmaps.data import load_pair, open_dataset, read_folder, read_manifest
+from jfmaps.data.truth import load_ground_truth
 
 N = 30  # vertices of the 6 x 5 grid
 
@@ -90,12 +91,23 @@ def test_malformed_vts(folder, content, message):
 
 
 def test_manifest(folder, tmp_path):
-    man = write_manifest(tmp_path / "manifest.json", {
-        "grid": {"files": {n: f"set/{n}.off" for n in "abc"}, "gt": "vts_common (template)", "sym": "vts_sym",
-                 "pairs": [["a", "b"], ["b", "a"]]},
-        "same": {"files": {n: f"set/{n}.off" for n in "ab"}, "gt": "identity",
-                 "sym": "set/corres/a.sym.vts: line i holds the mirror of vertex i", "pairs": [["a", "b"]]},
-    })
+    man = write_manifest(
+        tmp_path / "manifest.json",
+        {
+            "grid": {
+                "files": {n: f"set/{n}.off" for n in "abc"},
+                "gt": "vts_common (template)",
+                "sym": "vts_sym",
+                "pairs": [["a", "b"], ["b", "a"]],
+            },
+            "same": {
+                "files": {n: f"set/{n}.off" for n in "ab"},
+                "gt": "identity",
+                "sym": "set/corres/a.sym.vts: line i holds the mirror of vertex i",
+                "pairs": [["a", "b"]],
+            },
+        },
+    )
     ds = read_manifest(man)  # one split: no need to name it
     assert [p.name for p in ds.pairs] == ["grid:a-b", "grid:b-a", "same:a-b"]
     assert ds.pairs[0].sym1 is not None and ds.pairs[1].sym1 is None and ds.pairs[1].sym2 is not None
@@ -125,8 +137,16 @@ def test_manifest_bad_input(folder, tmp_path):
     man.write_text(json.dumps({"bench": dict(sets, grid=dict(sets["grid"], files={"a": "set/a.off", "b": "x.off"}))}))
     with pytest.raises(FileNotFoundError, match=r"mesh 'b': no such file .*x.off"):
         read_manifest(man)
-    man.write_text(json.dumps({"bench": dict(sets, grid=dict(sets["grid"], sym="vts_sym", pairs=[["b", "c"]],
-                                                              files={n: f"set/{n}.off" for n in "bc"}))}))
+    man.write_text(
+        json.dumps(
+            {
+                "bench": dict(
+                    sets,
+                    grid=dict(sets["grid"], sym="vts_sym", pairs=[["b", "c"]], files={n: f"set/{n}.off" for n in "bc"}),
+                )
+            }
+        )
+    )
     with pytest.raises(FileNotFoundError, match=r"'sym' is given but neither b.sym.vts nor c.sym.vts exists"):
         read_manifest(man)
     man.write_text('{"bench": {\n  "grid": [}')

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
-
 from conftest import SHARED
+
 from jfmaps import geodesic_errors, load_sample_pair, load_shared_pair, shared_pairs
 
 needs_shared = pytest.mark.skipif(SHARED is None, reason="shared data not available")

@@ -5,12 +5,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
 from conftest import icosphere
+
 from jfmaps import compute_basis, normalize_mesh
-from jfmaps.convert import fmap_to_p2p, fmap_to_p2p_cells, p2p_to_fmap
-from jfmaps.recipe import DENSE_MIN_VERTICES, BasisConfig, MatchConfig
-from jfmaps.reduced import farthest_samples, partition_of_unity, vertex_cells
+from jfmaps.matching.cells import vertex_cells
+from jfmaps.matching.config import DENSE_MIN_VERTICES, BasisConfig, MatchConfig
+from jfmaps.matching.convert import fmap_to_p2p, fmap_to_p2p_cells, p2p_to_fmap
+from jfmaps.mesh.sampling import farthest_samples
+from jfmaps.spectral.reduced import partition_of_unity
 
 
 @pytest.fixture(scope="module")
@@ -54,8 +56,8 @@ def test_refinement_step_against_the_dense_solve(sphere4):
     and the Courant-Fischer upper bounds."""
     import scipy.linalg
 
-    from jfmaps.laplacian import laplacian
-    from jfmaps.reduced import reduced_eigsh, refine_eigenpairs
+    from jfmaps.spectral.laplacian import laplacian
+    from jfmaps.spectral.reduced import reduced_eigsh, refine_eigenpairs
 
     W, A = laplacian(sphere4, "barycentric", "mesh")
     exact = scipy.linalg.eigh(W.toarray(), np.diag(A), eigvals_only=True, subset_by_index=(0, 24))
@@ -78,8 +80,8 @@ def test_refinement_step_against_the_dense_solve(sphere4):
 def test_refinement_blocks_do_not_change_the_result(sphere4, monkeypatch):
     """The solves in several right-hand-side blocks (the last one narrower) and the
     projections in several row blocks (the last one shorter) give the one-block result."""
-    import jfmaps.reduced as reduced
-    from jfmaps.laplacian import laplacian
+    import jfmaps.spectral.reduced as reduced
+    from jfmaps.spectral.laplacian import laplacian
 
     W, A = laplacian(sphere4, "barycentric", "mesh")
     U, _ = partition_of_unity(sphere4.vertices, sphere4.area, 200)
@@ -96,8 +98,8 @@ def test_refinement_blocks_do_not_change_the_result(sphere4, monkeypatch):
 
 
 def test_refinement_rejects_an_indefinite_matrix(sphere4):
-    from jfmaps.laplacian import laplacian
-    from jfmaps.reduced import reduced_eigsh, refine_eigenpairs
+    from jfmaps.spectral.laplacian import laplacian
+    from jfmaps.spectral.reduced import reduced_eigsh, refine_eigenpairs
 
     W, A = laplacian(sphere4, "barycentric", "mesh")
     U, _ = partition_of_unity(sphere4.vertices, sphere4.area, 100)
@@ -131,10 +133,10 @@ def test_bad_reduced_settings(sphere4, kwargs, message):
 
 
 def test_farthest_samples_thinned_grid(sphere4, monkeypatch):
-    import jfmaps.reduced as reduced
+    import jfmaps.mesh.sampling as sampling
 
     full = farthest_samples(sphere4.vertices, sphere4.area, 50)
-    monkeypatch.setattr(reduced, "THIN_POINTS", 1000)  # thin the 2562 vertices to a grid
+    monkeypatch.setattr(sampling, "THIN_POINTS", 1000)  # thin the 2562 vertices to a grid
     thin = farthest_samples(sphere4.vertices, sphere4.area, 50)
     assert len(set(full.tolist())) == len(set(thin.tolist())) == 50
     # the first samples of a longer run are the shorter run's
@@ -188,7 +190,7 @@ def test_cells_search_equals_exact_when_the_candidates_cover_the_shape(sample_pa
 
 
 def test_first_unique_keeps_the_order_of_first_occurrence():
-    from jfmaps.convert import _first_unique
+    from jfmaps.matching.convert import _first_unique
 
     ids = jnp.array([[3, 1, 3, 2, 1], [0, 0, 0, 0, 0], [4, 3, 2, 1, 0]])
     np.testing.assert_array_equal(_first_unique(ids, 3), [[3, 1, 2], [0, -1, -1], [4, 3, 2]])
@@ -215,14 +217,14 @@ def test_basis_method_switch():
 
 def test_match_on_the_dense_path(sample_pair):
     import jfmaps
-    from jfmaps.pair import prepare_shape
+    from jfmaps.matching.shape import prepare_shape
 
     res = jfmaps.match(sample_pair.mesh1, sample_pair.mesh2, basis="reduced", candidates=())
     assert res.config.basis.method == "reduced" and res.p2p_21.shape == (sample_pair.mesh2.n_vertices,)
     err = jfmaps.geodesic_errors(sample_pair.mesh1, res.p2p_21, sample_pair.gt)
     assert err.mean < 0.01
     # match prepares the two shapes of the dense path in two threads: same as one by one
-    from jfmaps.pair import DEFAULT_WEIGHTS, match_pair
+    from jfmaps.matching.program import DEFAULT_WEIGHTS, match_pair
 
     samples = res.config.zoomout_samples(sample_pair.mesh1.n_vertices, sample_pair.mesh2.n_vertices)
     s1, s2 = (prepare_shape(m, res.config, samples=samples) for m in (sample_pair.mesh1, sample_pair.mesh2))
@@ -243,16 +245,15 @@ def test_row_blocked_operators_equal_the_descriptor_chunked_ones(sample_pair, sa
     import jfmaps.fmap.operators as ops
     from jfmaps import compute_descriptors
     from jfmaps.fmap import compress_descriptor_pairs, multiplication_operators, orientation_operators
-    from jfmaps.geometry import compute_face_geometry
-    from jfmaps.spectral import truncate
+    from jfmaps.fmap.geometry import compute_face_geometry
+    from jfmaps.spectral.basis import truncate
 
     b1, b2 = (truncate(jax.device_put(b), 20) for b in sample_bases)
     geom = jax.device_put(compute_face_geometry(normalize_mesh(sample_pair.mesh1, center=False)))
     f = compute_descriptors(b1, "wks", 10)
     n_active = None
     if compressed:
-        f, _, n_active = compress_descriptor_pairs(f, b1.mass, compute_descriptors(b2, "wks", 10), b2.mass,
-                                                   rtol=1e-3)
+        f, _, n_active = compress_descriptor_pairs(f, b1.mass, compute_descriptors(b2, "wks", 10), b2.mass, rtol=1e-3)
         assert 0 < int(n_active) < 9  # some chunks of OP_CHUNK slots are zero
     X, O = multiplication_operators(b1, f, n_active), orientation_operators(geom, b1, f, n_active=n_active)
     monkeypatch.setattr(ops, "BLOCKED_MIN_VERTICES", 0)

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from jfmaps import (
+    WksParams,
     compute_basis,
     compute_descriptors,
     heat_kernel_landmarks,
@@ -11,7 +12,6 @@ from jfmaps import (
     hks_times,
     normalize_descriptors,
     wave_kernel_landmarks,
-    WksParams,
     wks,
     wks_default_params,
     wks_energies,
@@ -21,8 +21,9 @@ from jfmaps import (
 
 @pytest.fixture(scope="module")
 def basis(sphere):
-    from jfmaps import normalize_mesh
     from conftest import icosphere
+
+    from jfmaps import normalize_mesh
 
     return jax.device_put(compute_basis(normalize_mesh(icosphere(3)), 40))
 
@@ -123,8 +124,12 @@ def test_default_wks_params_are_the_automatic_scales(basis):
     e2, s2 = wks_scales(basis.evals, 20, params)
     np.testing.assert_allclose(e2, e[::3], rtol=1e-14, atol=1e-14)
     np.testing.assert_allclose(s2, s, rtol=1e-14)
-    np.testing.assert_allclose(compute_descriptors(basis, "wks", 20, subsample=3, wks_params=params),
-                               compute_descriptors(basis, "wks", 20, subsample=3), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(
+        compute_descriptors(basis, "wks", 20, subsample=3, wks_params=params),
+        compute_descriptors(basis, "wks", 20, subsample=3),
+        rtol=1e-12,
+        atol=1e-12,
+    )
     lo, hi = np.log(np.asarray(basis.evals)[1]), np.log(np.asarray(basis.evals)[-1])
     ends = wks_scales(basis.evals, 20, WksParams(positions=jnp.array([0.0, 1.0]), log_sigma=jnp.log(2.0)))
     np.testing.assert_allclose(ends[0], [lo, hi], rtol=1e-12)

@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
+from conftest import grid, icosphere
 from scipy.sparse import csgraph
 
-from conftest import grid, icosphere
 from jfmaps import Correspondence, error_curve, geodesic_errors, transfer_error
-from jfmaps.geodesic import edge_graph, geodesics_from, pair_geodesics
+from jfmaps.evaluate.geodesic import edge_graph, geodesics_from, pair_geodesics
 
 
 def test_dijkstra_matches_floyd_warshall():
@@ -21,8 +21,8 @@ def test_dijkstra_matches_floyd_warshall():
 def test_pair_geodesics_radius_doubling_is_exact(radius, monkeypatch):
     # a tiny first radius needs many doublings; blocks of a few sources force several
     # Dijkstra calls per pass; a second connected component is never reached (inf)
-    import jfmaps.geodesic as geo
-    from jfmaps.mesh import Mesh
+    import jfmaps.evaluate.geodesic as geo
+    from jfmaps.mesh.record import Mesh
 
     monkeypatch.setattr(geo, "_BLOCK_ELEMS", 7 * 200)
     one = grid(20, 10, h=0.3)

@@ -1,7 +1,7 @@
 import numpy as np
-
 from conftest import grid, icosphere
-from jfmaps.geometry import compute_face_geometry
+
+from jfmaps.fmap.geometry import compute_face_geometry
 
 
 def test_gradient_of_linear_function_is_exact():

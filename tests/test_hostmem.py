@@ -65,7 +65,7 @@ def test_explicit_environment_wins(numpy_switch, monkeypatch):
 
 
 def test_match_runs_without_huge_pages(numpy_switch, monkeypatch):
-    import jfmaps.pipeline as pipeline
+    import jfmaps.matching.api as pipeline
 
     get, set_ = numpy_switch
     set_(True)

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 import scipy.sparse as sp
-
 from conftest import grid, shared_path
+
 from jfmaps import cotangent_stiffness, load_mesh, lumped_mass
 
 
@@ -56,7 +56,7 @@ def _planar_delaunay_and_flipped(n_points=150, seed=1):
     its interior edges flipped (face-disjoint, convex quads): no longer Delaunay."""
     from scipy.spatial import Delaunay
 
-    from jfmaps.mesh import make_mesh
+    from jfmaps.mesh.record import make_mesh
 
     rng = np.random.default_rng(seed)
     P = rng.random((n_points, 2))
@@ -101,8 +101,9 @@ def test_intrinsic_delaunay_recovers_the_planar_delaunay_laplacian():
     assert abs(W_flipped - W_dt).max() > 1.0  # the flips changed the plain Laplacian
     assert abs(W_idt - W_dt).max() < 1e-8 * abs(W_dt).max()
     for kind in ("barycentric", "voronoi"):
-        np.testing.assert_allclose(lumped_mass(flipped, kind, "intrinsic_delaunay"), lumped_mass(dt, kind),
-                                   rtol=1e-10, atol=1e-15)
+        np.testing.assert_allclose(
+            lumped_mass(flipped, kind, "intrinsic_delaunay"), lumped_mass(dt, kind), rtol=1e-10, atol=1e-15
+        )
     # already Delaunay: no flips, the same operator
     assert intrinsic_delaunay(dt).n_flips == 0
     assert abs(cotangent_stiffness(dt, "intrinsic_delaunay") - W_dt).max() < 1e-12
@@ -127,7 +128,7 @@ def test_intrinsic_delaunay_weights_are_non_negative_on_obtuse_meshes(sample_pai
 
 def test_intrinsic_delaunay_refuses_non_manifold_and_misoriented_meshes():
     from jfmaps import MeshError, intrinsic_delaunay
-    from jfmaps.mesh import make_mesh
+    from jfmaps.mesh.record import make_mesh
 
     v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1]], float)
     fin = make_mesh(v, np.array([[0, 1, 2], [1, 0, 3], [0, 1, 4]]))  # edge 0-1 in three faces
@@ -146,7 +147,7 @@ def test_intrinsic_delaunay_refuses_non_manifold_and_misoriented_meshes():
 def _sphere_with_fins(sphere, n_fins=3):
     """The sphere with ``n_fins`` extra triangles, each on an edge of the sphere (which
     then lies in three faces), and one duplicated face."""
-    from jfmaps.mesh import make_mesh
+    from jfmaps.mesh.record import make_mesh
 
     v, f = np.asarray(sphere.vertices), np.asarray(sphere.faces)
     new_v, new_f = [v], [f, f[:1]]
@@ -169,15 +170,16 @@ def test_tufted_equals_intrinsic_delaunay_on_a_manifold_mesh(sample_pair):
     assert abs(cotangent_stiffness(mesh) - Wi).max() > 1e-3 * abs(Wi).max()  # flips happened
     assert abs(Wt - Wi).max() < 1e-10 * abs(Wi).max()
     for kind in ("barycentric", "voronoi"):
-        np.testing.assert_allclose(lumped_mass(mesh, kind, "tufted"), lumped_mass(mesh, kind, "intrinsic_delaunay"),
-                                   rtol=1e-10)
+        np.testing.assert_allclose(
+            lumped_mass(mesh, kind, "tufted"), lumped_mass(mesh, kind, "intrinsic_delaunay"), rtol=1e-10
+        )
     tri = tufted_delaunay(mesh)
     assert tri.sheets == 2 and tri.faces.shape[0] == 2 * mesh.n_faces
 
 
 def test_tufted_laplacian_on_non_manifold_edges(sphere):
     from jfmaps import MeshError, compute_basis, intrinsic_delaunay
-    from jfmaps.mesh import face_areas
+    from jfmaps.mesh.record import face_areas
 
     mesh = _sphere_with_fins(sphere)
     with pytest.raises(MeshError, match="more than two faces"):

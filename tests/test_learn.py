@@ -8,12 +8,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import shared_path
 
 import jfmaps
-from conftest import shared_path
 from jfmaps import learn as L
-from jfmaps.cli import main
-from jfmaps.io import load_weights, save_weights
+from jfmaps.cli.main import main
+from jfmaps.learn.weights import load_weights, save_weights
 
 # a small recipe: 5 WKS from 30 eigenpairs, a 10 x 10 map with orientation, no refinement
 FLAT = dict(k=10, k_descr=30, n_descr=20, subsample=4, refine="none")
@@ -48,8 +48,11 @@ def wks_base(config):
 
 def random_params(p, seed=0):
     rng = np.random.default_rng(seed)
-    return L.WeightParams(desc=jnp.asarray(rng.normal(0, 0.5, p)), comm=jnp.asarray(rng.normal(0, 0.5, p)),
-                          terms=jnp.asarray(rng.normal(0, 0.5, 3)))
+    return L.WeightParams(
+        desc=jnp.asarray(rng.normal(0, 0.5, p)),
+        comm=jnp.asarray(rng.normal(0, 0.5, p)),
+        terms=jnp.asarray(rng.normal(0, 0.5, 3)),
+    )
 
 
 def test_training_config_is_learnable():
@@ -154,33 +157,51 @@ def test_gradient_in_the_wks_scales_matches_central_differences(shape_pairs, con
     batch = L.stack_pairs(shape_pairs)
     base = wks_base(config)
     rng = np.random.default_rng(1)
-    params = dataclasses.replace(random_params(5), wks_gaps=jnp.asarray(rng.normal(0, 0.3, 6)),
-                                 wks_sigma=jnp.asarray(0.2))
+    params = dataclasses.replace(
+        random_params(5), wks_gaps=jnp.asarray(rng.normal(0, 0.3, 6)), wks_sigma=jnp.asarray(0.2)
+    )
 
     def objective(p):
         return L.training_loss(p, batch, base, 0.1, "geodesic", 0.1, config)
 
     start = dataclasses.replace(random_params(5), wks_gaps=jnp.zeros(6), wks_sigma=jnp.asarray(0.0))
-    np.testing.assert_allclose(float(objective(start)),
-                               float(L.training_loss(random_params(5), L.stack_pairs(shape_pairs),
-                                                     jfmaps.DEFAULT_WEIGHTS, 0.1, "geodesic", 0.1)), rtol=1e-9)
+    np.testing.assert_allclose(
+        float(objective(start)),
+        float(
+            L.training_loss(random_params(5), L.stack_pairs(shape_pairs), jfmaps.DEFAULT_WEIGHTS, 0.1, "geodesic", 0.1)
+        ),
+        rtol=1e-9,
+    )
     grads = jax.grad(objective)(params)
     zero = jax.tree_util.tree_map(jnp.zeros_like, params)
-    directions = [jax.tree_util.tree_map(lambda x: jnp.asarray(rng.normal(size=np.shape(x))), params),
-                  dataclasses.replace(zero, wks_gaps=zero.wks_gaps.at[2].set(1.0)),
-                  dataclasses.replace(zero, wks_sigma=jnp.asarray(1.0))]
+    directions = [
+        jax.tree_util.tree_map(lambda x: jnp.asarray(rng.normal(size=np.shape(x))), params),
+        dataclasses.replace(zero, wks_gaps=zero.wks_gaps.at[2].set(1.0)),
+        dataclasses.replace(zero, wks_sigma=jnp.asarray(1.0)),
+    ]
     check_directional_derivatives(objective, params, grads, directions)
 
 
 def test_a_step_on_the_wks_scales_lowers_the_loss_on_its_batch(shape_pairs, config):
     base = wks_base(config)
     batch = L.stack_pairs(shape_pairs)
-    res = L.learn_weights(shape_pairs, base=base, steps=1, batch_size=2, lr=0.01, loss="geodesic",
-                          learn_descriptors=True, config=config, progress=False)
-    before = float(L.training_loss(L.uniform_params(5, descriptors=True), batch, base, L.REG, "geodesic",
-                                   config=config))
-    after = float(L.training_loss(jax.tree_util.tree_map(jnp.asarray, res.params), batch, base, L.REG, "geodesic",
-                                  config=config))
+    res = L.learn_weights(
+        shape_pairs,
+        base=base,
+        steps=1,
+        batch_size=2,
+        lr=0.01,
+        loss="geodesic",
+        learn_descriptors=True,
+        config=config,
+        progress=False,
+    )
+    before = float(
+        L.training_loss(L.uniform_params(5, descriptors=True), batch, base, L.REG, "geodesic", config=config)
+    )
+    after = float(
+        L.training_loss(jax.tree_util.tree_map(jnp.asarray, res.params), batch, base, L.REG, "geodesic", config=config)
+    )
     assert after < before
     assert res.weights.wks.positions.shape == (5,) and float(res.weights.wks.log_sigma) != 0.0
     with pytest.raises(ValueError, match="shapes=True"):
@@ -191,8 +212,9 @@ def test_a_step_on_the_wks_scales_lowers_the_loss_on_its_batch(shape_pairs, conf
 def test_a_step_lowers_the_loss_on_its_batch_and_runs_are_deterministic(pairs, loss):
     base = jfmaps.DEFAULT_WEIGHTS
     batch = L.stack_pairs(pairs)
-    runs = [L.learn_weights(pairs, base=base, steps=1, batch_size=2, lr=0.01, loss=loss, progress=False)
-            for _ in range(2)]
+    runs = [
+        L.learn_weights(pairs, base=base, steps=1, batch_size=2, lr=0.01, loss=loss, progress=False) for _ in range(2)
+    ]
     res = runs[0]
     before = float(L.training_loss(L.uniform_params(5), batch, base, L.REG, loss))
     after = float(L.training_loss(jax.tree_util.tree_map(jnp.asarray, res.params), batch, base, L.REG, loss))
@@ -203,12 +225,17 @@ def test_a_step_lowers_the_loss_on_its_batch_and_runs_are_deterministic(pairs, l
 
 
 def test_only_the_named_term_scales_are_learned(pairs):
-    res = L.learn_weights(pairs, base=jfmaps.DEFAULT_WEIGHTS, steps=2, batch_size=2, learn_terms=("lap", "comm"),
-                          progress=False)
+    res = L.learn_weights(
+        pairs, base=jfmaps.DEFAULT_WEIGHTS, steps=2, batch_size=2, learn_terms=("lap", "comm"), progress=False
+    )
     terms = np.asarray(res.params.terms)
     assert terms[2] == 0.0 and np.all(terms[:2] != 0.0)
     assert float(res.weights.orient) == jfmaps.DEFAULT_WEIGHTS.orient
-    assert L.parse_terms("none") == () and L.parse_terms("all") == L.TERMS and L.parse_terms("lap, comm") == ("lap", "comm")
+    assert (
+        L.parse_terms("none") == ()
+        and L.parse_terms("all") == L.TERMS
+        and L.parse_terms("lap, comm") == ("lap", "comm")
+    )
     with pytest.raises(ValueError, match="orientation"):
         L.parse_terms("orientation")
 
@@ -217,8 +244,17 @@ def test_early_stopping_keeps_the_best_validation_parameters(pairs):
     """With the training pair also used for validation, the kept parameters are those of
     the lowest validation loss in the history, and training stops after `patience`
     evaluations without improvement (a large rate overshoots)."""
-    res = L.learn_weights(pairs[:1], pairs[1:], base=jfmaps.DEFAULT_WEIGHTS, steps=60, lr=2.0, reg=0.0,
-                          eval_every=2, patience=2, progress=False)
+    res = L.learn_weights(
+        pairs[:1],
+        pairs[1:],
+        base=jfmaps.DEFAULT_WEIGHTS,
+        steps=60,
+        lr=2.0,
+        reg=0.0,
+        eval_every=2,
+        patience=2,
+        progress=False,
+    )
     vals = [h["val"] for h in res.history]
     best = min(range(len(vals)), key=vals.__getitem__)
     assert res.history[best]["step"] == res.best_step
@@ -233,8 +269,9 @@ def test_weights_file_round_trip_gives_bit_identical_maps(sample_pair, config, t
     if with_wks:
         default = jfmaps.wks_default_params(config.descriptors.n, config.descriptors.subsample)
         wks = jfmaps.WksParams(positions=default.positions + rng.uniform(-0.02, 0.02, 5), log_sigma=np.asarray(0.2))
-    weights = jfmaps.FmapWeights(desc=rng.uniform(0.5, 2, 5), comm=rng.uniform(0.5, 2, 5), lap=2e-3, orient=1e-3,
-                                 wks=wks)
+    weights = jfmaps.FmapWeights(
+        desc=rng.uniform(0.5, 2, 5), comm=rng.uniform(0.5, 2, 5), lap=2e-3, orient=1e-3, wks=wks
+    )
     path = tmp_path / "w.npz"
     save_weights(path, config, weights, {"note": "test"})
     stored = load_weights(path)
@@ -286,8 +323,12 @@ def test_weights_files_are_checked(config, tmp_path):
     np.savez(foreign, a=np.zeros(3))
     pickled = tmp_path / "pickled.npz"
     np.savez(pickled, format=np.asarray("jfmaps-weights"), version=np.asarray(1), recipe=np.array([{}], dtype=object))
-    for path, what in ((corrupt, "not a readable"), (foreign, "not a jfmaps weights file"),
-                       (pickled, "not a readable"), (tmp_path / "missing.npz", "no such")):
+    for path, what in (
+        (corrupt, "not a readable"),
+        (foreign, "not a jfmaps weights file"),
+        (pickled, "not a readable"),
+        (tmp_path / "missing.npz", "no such"),
+    ):
         with pytest.raises(ValueError, match=what) as exc:
             load_weights(path)
         assert str(path) in str(exc.value)
@@ -296,8 +337,15 @@ def test_weights_files_are_checked(config, tmp_path):
 @pytest.fixture
 def toy_manifest(pair_files):
     """A manifest in the shared data's format over the embedded pair (both directions)."""
-    info = {"toy": {"wolf": {"gt": "identity", "files": {"wolf0": "wolf0.off", "wolf1": "wolf1.off"},
-                             "pairs": [["wolf0", "wolf1"], ["wolf1", "wolf0"]]}}}
+    info = {
+        "toy": {
+            "wolf": {
+                "gt": "identity",
+                "files": {"wolf0": "wolf0.off", "wolf1": "wolf1.off"},
+                "pairs": [["wolf0", "wolf1"], ["wolf1", "wolf0"]],
+            }
+        }
+    }
     (pair_files / "manifest.json").write_text(json.dumps(info))
     return pair_files / "manifest.json"
 
@@ -306,8 +354,20 @@ def toy_manifest(pair_files):
 @pytest.mark.parametrize("descriptors", [False, True])
 def test_cli_learn_then_match_with_the_weights(toy_manifest, pair_files, tmp_path, capsys, descriptors):
     out = tmp_path / "w.npz"
-    argv = ["learn", str(toy_manifest), "--split", "toy", "--out", str(out), "--steps", "3", "--val", "1",
-            "--json", *FLAGS] + (["--learn-descriptors"] if descriptors else [])
+    argv = [
+        "learn",
+        str(toy_manifest),
+        "--split",
+        "toy",
+        "--out",
+        str(out),
+        "--steps",
+        "3",
+        "--val",
+        "1",
+        "--json",
+        *FLAGS,
+    ] + (["--learn-descriptors"] if descriptors else [])
     assert main(argv) == 0
     rep = json.loads(capsys.readouterr().out)
     assert rep["steps_run"] == 3 and len(rep["train_pairs"]) == 1 and len(rep["val_pairs"]) == 1
@@ -329,9 +389,12 @@ def test_cli_weights_refuses_contradicting_flags_and_bad_files(pair_files, confi
     path = tmp_path / "w.npz"
     save_weights(path, config, jfmaps.FmapWeights(desc=np.ones(5), comm=np.ones(5), lap=1e-3, orient=1e-3))
     src, tgt, out = str(pair_files / "wolf0.off"), str(pair_files / "wolf1.off"), str(tmp_path / "m.txt")
-    for extra, names in ((["--k", "12"], ("--k 12", "k=10")), (["--refine", "zoomout"], ("--refine zoomout", "refine=none")),
-                         (["--w-comm", "0.5"], ("--w-comm 0.5", "per descriptor")),
-                         (["--w-lap", "0.1"], ("--w-lap 0.1", "0.001"))):
+    for extra, names in (
+        (["--k", "12"], ("--k 12", "k=10")),
+        (["--refine", "zoomout"], ("--refine zoomout", "refine=none")),
+        (["--w-comm", "0.5"], ("--w-comm 0.5", "per descriptor")),
+        (["--w-lap", "0.1"], ("--w-lap 0.1", "0.001")),
+    ):
         assert main(["match", src, tgt, "--weights", str(path), "--out", out, *extra]) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and all(n in err for n in names) and str(path) in err, err

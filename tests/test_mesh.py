@@ -3,10 +3,10 @@ import warnings
 
 import numpy as np
 import pytest
-
 from conftest import grid, icosphere, shared_path
+
 from jfmaps import Mesh, MeshError, MeshWarning, load_mesh, normalize_mesh, save_mesh, validate_mesh
-from jfmaps.mesh import make_mesh
+from jfmaps.mesh.record import make_mesh
 
 
 def plain_off(path):
@@ -136,14 +136,17 @@ def test_normalize(sphere):
     assert np.abs(m.vertices.mean(0)).max() < 1e-3
 
 
-@pytest.mark.parametrize("text", [
-    "OFF\n4 2 0\n0 0 0 1 0 0\n0 1 0\n0 0 1\n\n3 0 1 2\n3 0 2 3\n",  # two records on a line, a blank one
-    "OFF\n4 2 0\n0 0 0 1 0 0\n0 1 0\n0 0 1\n3 0 1 2\n3 0 2 3\n  ",  # the same, blank last line
-])
+@pytest.mark.parametrize(
+    "text",
+    [
+        "OFF\n4 2 0\n0 0 0 1 0 0\n0 1 0\n0 0 1\n\n3 0 1 2\n3 0 2 3\n",  # two records on a line, a blank one
+        "OFF\n4 2 0\n0 0 0 1 0 0\n0 1 0\n0 0 1\n3 0 1 2\n3 0 2 3\n  ",  # the same, blank last line
+    ],
+)
 def test_plain_off_reader_refuses_records_off_their_lines(tmp_path, text):
     """A line count made up by blank lines does not let the fast parser read a file with
     two records on one line: it is refused as a truncated file."""
-    from jfmaps.mesh import _read_triangle_off
+    from jfmaps.mesh.io import _read_triangle_off
 
     p = tmp_path / "m.off"
     p.write_text(text)
@@ -187,7 +190,7 @@ def _fans_by_search(f, n):
 def test_nonmanifold_vertices_match_a_search_around_each_vertex(keep):
     """Random face subsets of a sphere (fans split where faces are missing) with some
     faces repeated reversed (edges of 3-4 faces): the same vertices as a plain search."""
-    from jfmaps.mesh import _nonmanifold_vertices
+    from jfmaps.mesh.validate import _nonmanifold_vertices
 
     sphere = icosphere(2)
     rng = np.random.default_rng(int(keep * 100))
@@ -202,7 +205,7 @@ def test_nonmanifold_vertices_match_a_search_around_each_vertex(keep):
 def test_nonmanifold_vertices_int32_faces_of_a_large_mesh():
     """Edge ids of int32 faces beyond 46,341 vertices do not wrap (two unrelated edges
     would pair up and split fans that are whole)."""
-    from jfmaps.mesh import _nonmanifold_vertices
+    from jfmaps.mesh.validate import _nonmanifold_vertices
 
     f = np.array([[50000, 60000, 1], [7050, 92704, 3], [60000, 50000, 2]])
     for dtype in (np.int64, np.int32):
@@ -229,8 +232,11 @@ def test_polygon_faces_warned(tmp_path):
         ("OFF\n4 2 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 1 2\n3 0 2 3\n", True),
         ("OFF 4 2 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 1 2\n3 0 2 3\n", True),  # counts on line 1
         ("OFF\n\n4 2 0\n0 0 0\n1 0 0\n\n0 1 0\n0 0 1\n3 0 1 2\n3 0 2 3", True),  # blank lines, no last newline
-        ("OFF\n# comment\n4 2 0\n0 0 0 255 0 0\n1 0 0 0 255 0\n0 1 0 0 0 255\n0 0 1 9 9 9\n"
-         "3 0 1 2\n3 0 2 3  # tail\n", True),  # vertex colours, comments
+        (
+            "OFF\n# comment\n4 2 0\n0 0 0 255 0 0\n1 0 0 0 255 0\n0 1 0 0 0 255\n0 0 1 9 9 9\n"
+            "3 0 1 2\n3 0 2 3  # tail\n",
+            True,
+        ),  # vertex colours, comments
         ("OFF\n4 2 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 1 2 255 0 0\n3 0 2 3 0 255 0\n", False),  # face colours
         ("OFF\n4 1 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n4 0 1 2 3\n", False),  # a quad
     ],
@@ -240,7 +246,7 @@ def test_plain_off_reader_matches_trimesh(tmp_path, text, fast):
     exactly trimesh's result; anything else goes to trimesh."""
     import trimesh
 
-    from jfmaps.mesh import _read_triangle_off
+    from jfmaps.mesh.io import _read_triangle_off
 
     p = tmp_path / "m.off"
     p.write_text(text)

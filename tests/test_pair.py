@@ -8,29 +8,29 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
 from conftest import icosphere
+
 from jfmaps import (
     DEFAULT_WEIGHTS,
     FmapWeights,
     MatchConfig,
     Shape,
+    WksParams,
     match,
     match_pair,
-    WksParams,
     pad_shape,
     prepare_shape,
     wks_default_params,
 )
-from jfmaps.mesh import make_mesh
-from jfmaps.recipe import FLAT_NAMES, ZoomOut
-from jfmaps.spectral import Basis
+from jfmaps.matching.config import FLAT_NAMES, ZoomOut
+from jfmaps.mesh.record import make_mesh
+from jfmaps.spectral.basis import Basis
 
 # small recipes: 4 WKS (no compression), exact dense solves (k^2 <= 1024)
-GRAD_CFG = MatchConfig.from_flat(k=12, k_descr=30, n_descr=20, subsample=5, refine="none", orient="preserve",
-                                 compress=False, candidates=())
-PAD_CFG = MatchConfig.from_flat(k=16, k_descr=30, n_descr=20, subsample=5, refine="zoomout", k_final=30,
-                                zoomout_step=7)
+GRAD_CFG = MatchConfig.from_flat(
+    k=12, k_descr=30, n_descr=20, subsample=5, refine="none", orient="preserve", compress=False, candidates=()
+)
+PAD_CFG = MatchConfig.from_flat(k=16, k_descr=30, n_descr=20, subsample=5, refine="zoomout", k_final=30, zoomout_step=7)
 
 
 @pytest.fixture(scope="module")
@@ -62,8 +62,12 @@ def test_grad_through_match_pair_matches_finite_differences(grad_shapes):
     def loss(w):
         return jnp.sum((match_pair(s1, s2, GRAD_CFG, w).C_fit - target) ** 2)
 
-    w0 = FmapWeights(desc=jnp.array([1.0, 0.5, 2.0, 1.0]), lap=jnp.asarray(1e-3),
-                     comm=jnp.array([1.0, 0.3, 0.7, 1.5]), orient=jnp.asarray(1e-3))
+    w0 = FmapWeights(
+        desc=jnp.array([1.0, 0.5, 2.0, 1.0]),
+        lap=jnp.asarray(1e-3),
+        comm=jnp.array([1.0, 0.3, 0.7, 1.5]),
+        orient=jnp.asarray(1e-3),
+    )
     g = jax.grad(loss)(w0)
     for name, index, h in (("desc", 1, 1e-5), ("comm", 2, 1e-5), ("lap", None, 1e-7), ("orient", None, 1e-5)):
         base = getattr(w0, name)
@@ -97,10 +101,10 @@ def test_wks_scales_in_the_weights_reach_the_descriptors(grad_shapes):
     h = 1e-6
     for i in (0, 2):
         dt = jnp.zeros(4).at[i].set(h)
-        np.testing.assert_allclose(float(g_t[i]), float((loss(t + dt, ls) - loss(t - dt, ls)) / (2 * h)),
-                                   rtol=2e-4, atol=1e-8)
-    np.testing.assert_allclose(float(g_s), float((loss(t, ls + h) - loss(t, ls - h)) / (2 * h)), rtol=2e-4,
-                               atol=1e-8)
+        np.testing.assert_allclose(
+            float(g_t[i]), float((loss(t + dt, ls) - loss(t - dt, ls)) / (2 * h)), rtol=2e-4, atol=1e-8
+        )
+    np.testing.assert_allclose(float(g_s), float((loss(t, ls + h) - loss(t, ls - h)) / (2 * h)), rtol=2e-4, atol=1e-8)
     assert float(jnp.abs(g_s)) > 1e-6
 
 
@@ -140,8 +144,12 @@ def test_vmap_over_padded_pairs_equals_single_calls(sample_pair, pad_shapes):
     m = max(s.geom.faces.shape[0] for p in pairs for s in p)
     padded = [[pad_shape(s, n, m) for s in p] for p in pairs]
     stack = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *padded)  # [shape1s, shape2s] stacked per pair
-    weights = FmapWeights(desc=jnp.array([1.0, 1.0]), lap=jnp.array([1e-3, 1e-3]),
-                          comm=jnp.array([1.0, 0.5]), orient=jnp.array([1e-3, 1e-3]))
+    weights = FmapWeights(
+        desc=jnp.array([1.0, 1.0]),
+        lap=jnp.array([1e-3, 1e-3]),
+        comm=jnp.array([1.0, 0.5]),
+        orient=jnp.array([1e-3, 1e-3]),
+    )
     batched = jax.vmap(lambda a, b, w: match_pair(a, b, PAD_CFG, w))(stack[0], stack[1], weights)
     for i, (a, b) in enumerate(pairs):
         w = jax.tree_util.tree_map(lambda x: x[i], weights)
@@ -153,8 +161,12 @@ def test_vmap_over_padded_pairs_equals_single_calls(sample_pair, pad_shapes):
 def test_float32_bases_are_refused_with_the_remedy(grad_shapes):
     s1, s2 = grad_shapes
     b = s1.basis
-    f32 = Shape(basis=Basis(evecs=b.evecs.astype(jnp.float32), evals=b.evals.astype(jnp.float32),
-                            mass=b.mass.astype(jnp.float32)), geom=s1.geom)
+    f32 = Shape(
+        basis=Basis(
+            evecs=b.evecs.astype(jnp.float32), evals=b.evals.astype(jnp.float32), mass=b.mass.astype(jnp.float32)
+        ),
+        geom=s1.geom,
+    )
     with pytest.raises(TypeError, match="jax_enable_x64"):
         match_pair(f32, s2, GRAD_CFG)
 
@@ -177,7 +189,7 @@ def test_x64_off_is_a_clear_error_and_import_is_light():
 
 
 def test_flat_names_round_trip_and_generate_the_cli_flags():
-    from jfmaps.cli import build_parser
+    from jfmaps.cli.main import build_parser
 
     cfg = MatchConfig.from_flat(k=40, refine="icp", icp_iters=4, solver="std", mass="voronoi", compress=False)
     assert cfg.fit.orient == "none" and cfg.refine.n_iter == 4
@@ -192,30 +204,36 @@ def test_screening_keeps_the_best_start_and_refines_it_in_full(sample_pair):
     """ZoomOut from many starts: the screened maps are the fast ZoomOut of each start (the
     fits, then the sign seeds), the selection is `select_candidate` on their scores, and
     the returned map is the full ZoomOut from the chosen screened map's (k, k) block."""
-    from jfmaps.pair import constant_column, fit_fmap, pair_problem, refine_fmap, screen_starts
-    from jfmaps.refine import zoomout_refine
-    from jfmaps.select import orientation_score, select_candidate, spectral_defect
-    from jfmaps.spectral import truncate
+    from jfmaps.matching.program import constant_column, fit_fmap, pair_problem, refine_fmap, screen_starts
+    from jfmaps.matching.refine import zoomout_refine
+    from jfmaps.matching.select import orientation_score, select_candidate, spectral_defect
+    from jfmaps.spectral.basis import truncate
 
     cfg = PAD_CFG.replace(seeds=3, screen_samples=150, screen_k=24, candidates=((0.1, 1e-3),))
     s1, s2 = (prepare_shape(m, cfg, samples=400) for m in (sample_pair.mesh1, sample_pair.mesh2))
     assert s1.screen.shape == (150,) and cfg.screens and cfg.n_seeds == 4
     out = match_pair(s1, s2, cfg)
     problem = pair_problem(s1, s2, cfg)
-    fits = jnp.stack([fit_fmap(problem, FmapWeights(comm=wc, orient=wo), cfg.fit)[0] for wc, wo in ((1.0, 1e-3), (0.1, 1e-3))])
+    fits = jnp.stack(
+        [fit_fmap(problem, FmapWeights(comm=wc, orient=wo), cfg.fit)[0] for wc, wo in ((1.0, 1e-3), (0.1, 1e-3))]
+    )
     screened = screen_starts(fits, s1.basis, s2.basis, cfg, s1.screen, s2.screen)
     assert screened.shape == (2 + 4, 24, 24)
     np.testing.assert_allclose(out.scores.C_12, screened, atol=1e-9)
     b1, b2 = truncate(s1.basis, 24), truncate(s2.basis, 24)
     seed = jnp.diag(jnp.asarray([constant_column(s1.basis, s2.basis)[0], 1.0, -1.0]))  # pattern 1: "+-"
-    np.testing.assert_allclose(screened[3], zoomout_refine(seed, b1, b2, k_final=24, step=1, nn_dtype=jnp.float32,
-                                                           sub1=s1.screen, sub2=s2.screen), atol=1e-9)
+    np.testing.assert_allclose(
+        screened[3],
+        zoomout_refine(seed, b1, b2, k_final=24, step=1, nn_dtype=jnp.float32, sub1=s1.screen, sub2=s2.screen),
+        atol=1e-9,
+    )
     orient = [float(orientation_score(C, problem.O1, problem.O2)) for C in screened]
     defect = [float(spectral_defect(C, b1.evals, b2.evals)) for C in screened]
     chosen = int(select_candidate(jnp.asarray(orient), jnp.asarray(defect)))
     assert int(out.scores.chosen) == chosen
-    np.testing.assert_allclose(out.C_12, refine_fmap(screened[chosen][:16, :16], s1.basis, s2.basis, cfg, s1.samples,
-                                                     s2.samples), atol=1e-9)
+    np.testing.assert_allclose(
+        out.C_12, refine_fmap(screened[chosen][:16, :16], s1.basis, s2.basis, cfg, s1.samples, s2.samples), atol=1e-9
+    )
     np.testing.assert_allclose(out.C_fit, fits[chosen if chosen < 2 else 0], atol=1e-9)
 
 
@@ -224,8 +242,7 @@ def test_zoomout_and_screen_samples_are_their_own_farthest_point_draws(sample_pa
     # prepare_shape draws the larger count once and slices both from it (the farthest-point
     # sequence from one start is its own prefix): each must equal its own draw
     from jfmaps import normalize_mesh
-    from jfmaps.reduced import farthest_samples
-    from jfmaps.sampling import farthest_point_sampling
+    from jfmaps.mesh.sampling import farthest_point_sampling, farthest_samples
 
     mesh = sample_pair.mesh1
     cfg = PAD_CFG.replace(basis=method, screen_samples=60, seeds=3)

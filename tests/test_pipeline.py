@@ -2,9 +2,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jfmaps import geodesic_errors
-from jfmaps import MatchConfig, ZoomOut
-from jfmaps.pipeline import match
+from jfmaps import MatchConfig, ZoomOut, geodesic_errors
+from jfmaps.matching.api import match
 
 
 def test_match_sample_pair(sample_pair):
@@ -24,21 +23,30 @@ def test_default_recipe_sample_pair(sample_pair):
 
 @pytest.mark.parametrize(
     "kw, match_",
-    [({"k": 0}, "k must be an integer >= 1"), ({"descriptor": "shot"}, "descriptor"),
-     ({"mask": "x"}, "mask"), ({"solver": "x"}, "solver"),
-     ({"orient": "x"}, "orient"), ({"solver": "std", "orient": "preserve"}, "needs solver"),
-     ({"refine": "x"}, "refine"), ({"refine": "zoomout", "k": 50, "k_final": 40}, "k_final"),
-     ({"search": "float16"}, "search"), ({"zoomout_subsample": -1}, "zoomout_subsample"),
-     ({"zoomout_subsample": True}, "zoomout_subsample"), ({"refine": "icp", "k_final": 60}, "belongs to refine"),
-     ({"kk": 3}, "unknown recipe settings")],
+    [
+        ({"k": 0}, "k must be an integer >= 1"),
+        ({"descriptor": "shot"}, "descriptor"),
+        ({"mask": "x"}, "mask"),
+        ({"solver": "x"}, "solver"),
+        ({"orient": "x"}, "orient"),
+        ({"solver": "std", "orient": "preserve"}, "needs solver"),
+        ({"refine": "x"}, "refine"),
+        ({"refine": "zoomout", "k": 50, "k_final": 40}, "k_final"),
+        ({"search": "float16"}, "search"),
+        ({"zoomout_subsample": -1}, "zoomout_subsample"),
+        ({"zoomout_subsample": True}, "zoomout_subsample"),
+        ({"refine": "icp", "k_final": 60}, "belongs to refine"),
+        ({"kk": 3}, "unknown recipe settings"),
+    ],
 )
 def test_bad_settings(kw, match_):
     with pytest.raises(ValueError, match=match_):
         MatchConfig.from_flat(**kw)
 
 
-@pytest.mark.parametrize("kw", [{"w_desc": -1.0}, {"w_comm": float("nan")},
-                                {"w_desc": 0.0, "w_lap": 0.0, "w_comm": 0.0}])
+@pytest.mark.parametrize(
+    "kw", [{"w_desc": -1.0}, {"w_comm": float("nan")}, {"w_desc": 0.0, "w_lap": 0.0, "w_comm": 0.0}]
+)
 def test_bad_weights(sample_pair, kw):
     with pytest.raises(ValueError, match="weight"):
         match(sample_pair.mesh1, sample_pair.mesh2, **kw)
@@ -55,7 +63,8 @@ def test_zoomout_in_pipeline(sample_pair):
     assert res.C_12.shape == (60, 60) and res.basis1.k >= 60
     err = geodesic_errors(sample_pair.mesh1, res.p2p_21, sample_pair.gt)
     base = geodesic_errors(
-        sample_pair.mesh1, match(sample_pair.mesh1, sample_pair.mesh2, k=20, refine="none").p2p_21,
+        sample_pair.mesh1,
+        match(sample_pair.mesh1, sample_pair.mesh2, k=20, refine="none").p2p_21,
         sample_pair.gt,
     )
     assert err.mean < base.mean
@@ -74,7 +83,7 @@ def test_intrinsic_delaunay_recipe(sample_pair):
 
 
 def test_zoomout_samples_by_size():
-    from jfmaps.recipe import FAST_ZOOMOUT_SAMPLES, FULL_ZOOMOUT_MAX_VERTICES
+    from jfmaps.matching.config import FAST_ZOOMOUT_SAMPLES, FULL_ZOOMOUT_MAX_VERTICES
 
     big = FULL_ZOOMOUT_MAX_VERTICES + 1
     assert ZoomOut().samples_for(5000, FULL_ZOOMOUT_MAX_VERTICES) == 0
@@ -100,7 +109,7 @@ def test_k_too_large(sample_pair):
 
 
 def test_single_triangle_is_refused_with_the_remedy():
-    from jfmaps.mesh import make_mesh
+    from jfmaps.mesh.record import make_mesh
 
     tri = make_mesh(np.eye(3), np.array([[0, 1, 2]]))
     with pytest.raises(ValueError, match="only 3 vertices; lower them to at most 3"):
@@ -110,7 +119,7 @@ def test_single_triangle_is_refused_with_the_remedy():
 @pytest.mark.parametrize("scale", [1e-8, 1e8])
 def test_tiny_and_huge_coordinates_give_the_same_map(sample_pair, scale):
     """Meshes are scaled to unit area first: the map does not depend on the units."""
-    from jfmaps.mesh import make_mesh
+    from jfmaps.mesh.record import make_mesh
 
     kw = dict(k=20, refine="none", orient="none")
     ref = match(sample_pair.mesh1, sample_pair.mesh2, **kw).p2p_21
@@ -129,8 +138,12 @@ def test_landmarks_feed_descriptors(sample_pair):
 
 @pytest.mark.parametrize(
     "lm, msg",
-    [(np.array([[0, 5000]]), "target vertex 5000"), (np.array([0, 1, 2]), "(L, 2)"),
-     (np.array([[-1, 0]]), "source vertex -1"), (np.zeros((0, 2), int), "(L, 2)")],
+    [
+        (np.array([[0, 5000]]), "target vertex 5000"),
+        (np.array([0, 1, 2]), "(L, 2)"),
+        (np.array([[-1, 0]]), "source vertex -1"),
+        (np.zeros((0, 2), int), "(L, 2)"),
+    ],
 )
 def test_bad_landmarks(sample_pair, lm, msg):
     with pytest.raises(ValueError, match=msg.replace("(", r"\(").replace(")", r"\)")):
@@ -138,7 +151,7 @@ def test_bad_landmarks(sample_pair, lm, msg):
 
 
 def test_non_finite_stage_output_is_refused(sample_pair, monkeypatch):
-    import jfmaps.pair as pair
+    import jfmaps.matching.program as pair
 
     # a recipe no other test compiles, so that the patched descriptors are traced
     monkeypatch.setattr(pair, "compute_descriptors", lambda b, *a, **kw: jnp.full((b.n, 3), jnp.nan))
@@ -169,8 +182,9 @@ def test_per_descriptor_weights_with_sign_seeds(sample_pair):
 
     from jfmaps import DEFAULT_WEIGHTS
 
-    cfg = MatchConfig.from_flat(k=20, k_descr=30, n_descr=20, subsample=5, compress=False, candidates=(),
-                                k_final=30, zoomout_step=5, seeds=3)
+    cfg = MatchConfig.from_flat(
+        k=20, k_descr=30, n_descr=20, subsample=5, compress=False, candidates=(), k_final=30, zoomout_step=5, seeds=3
+    )
     p = cfg.descriptors.count
     w = dataclasses.replace(DEFAULT_WEIGHTS, desc=np.linspace(0.5, 1.5, p), comm=np.linspace(1.5, 0.5, p))
     res = match(sample_pair.mesh1, sample_pair.mesh2, config=cfg, weights=w)

@@ -16,8 +16,8 @@ from jfmaps.fmap import (
     multiplication_operators,
     solve_fmap,
 )
+from jfmaps.fmap.geometry import compute_face_geometry
 from jfmaps.fmap.operators import OP_CHUNK
-from jfmaps.geometry import compute_face_geometry
 
 
 @pytest.fixture(scope="module")
@@ -25,8 +25,10 @@ def pair_data(sample_pair, sample_bases):
     b1, b2 = (jax.device_put(b) for b in sample_bases)
     d1 = compute_descriptors(b1, "wks", 30, subsample=6)
     d2 = compute_descriptors(b2, "wks", 30, subsample=6)
-    geoms = [jax.device_put(compute_face_geometry(normalize_mesh(m, center=False)))
-             for m in (sample_pair.mesh1, sample_pair.mesh2)]
+    geoms = [
+        jax.device_put(compute_face_geometry(normalize_mesh(m, center=False)))
+        for m in (sample_pair.mesh1, sample_pair.mesh2)
+    ]
     return b1, b2, d1, d2, geoms
 
 
@@ -64,8 +66,9 @@ def kron_reference(P, W):
 
 
 @pytest.mark.parametrize("method", ["cg", "dense"])
-@pytest.mark.parametrize("k, orient, fix, compress", [(12, "preserve", True, False), (16, "none", False, True),
-                                                      (20, "reverse", True, True)])
+@pytest.mark.parametrize(
+    "k, orient, fix, compress", [(12, "preserve", True, False), (16, "none", False, True), (20, "reverse", True, True)]
+)
 def test_equals_dense_kronecker_solve(pair_data, method, k, orient, fix, compress):
     P = problem_at(pair_data, k, orient, fix, compress)
     W = FmapWeights(desc=1.0, lap=1e-3, comm=0.5, orient=0.05)
@@ -168,8 +171,9 @@ def test_compressed_pairs_have_the_same_commutativity_energy(pair_data, many_des
     rng = np.random.default_rng(3)
     for _ in range(3):
         C = jnp.asarray(rng.normal(size=(15, 15)))
-        np.testing.assert_allclose(commutator_term(C, ops[2], ops[3], w), commutator_term(C, ops[0], ops[1], w),
-                                   rtol=1e-10)
+        np.testing.assert_allclose(
+            commutator_term(C, ops[2], ops[3], w), commutator_term(C, ops[0], ops[1], w), rtol=1e-10
+        )
 
 
 def test_compression_skips_chunks_and_keeps_the_minimiser(pair_data, many_descriptors):
@@ -196,8 +200,7 @@ def test_compression_skips_chunks_and_keeps_the_minimiser(pair_data, many_descri
         with pytest.raises(ValueError, match="compress=False"):  # weights per descriptor
             solve_fmap(Pc, FmapWeights(comm=jnp.ones(d1.shape[1])), method=method)
         # the solver skips the zero chunks: same map as the problem cut to its live slots
-        cut = dataclasses.replace(Pc, X=Pc.X[:live], Y=Pc.Y[:live], O1=Pc.O1[:live], O2=Pc.O2[:live],
-                                  n_active=None)
+        cut = dataclasses.replace(Pc, X=Pc.X[:live], Y=Pc.Y[:live], O1=Pc.O1[:live], O2=Pc.O2[:live], n_active=None)
         np.testing.assert_allclose(Cc, solve_fmap(cut, W, method=method)[0], atol=1e-12)
 
 

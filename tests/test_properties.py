@@ -13,8 +13,9 @@ from jfmaps import Mesh, MeshError, MeshWarning, load_mesh, save_mesh, validate_
 def meshes(draw, valid=True):
     n = draw(st.integers(3, 30))
     m = draw(st.integers(1, 40))
-    coords = draw(st.lists(st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False, width=32),
-                           min_size=3 * n, max_size=3 * n))
+    coords = draw(
+        st.lists(st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False, width=32), min_size=3 * n, max_size=3 * n)
+    )
     faces = draw(st.lists(st.integers(0, n - 1), min_size=3 * m, max_size=3 * m))
     return Mesh(vertices=np.asarray(coords, float).reshape(n, 3), faces=np.asarray(faces).reshape(m, 3))
 

@@ -3,7 +3,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jfmaps import Correspondence, fmap_to_p2p, geodesic_errors, p2p_to_fmap, truncate
-from jfmaps.refine import icp_refine, orthonormal_projection
+from jfmaps.matching.refine import icp_refine, orthonormal_projection
 
 
 def test_orthonormal_projection():
@@ -46,11 +46,10 @@ def zoomout_reference(C, b1, b2, k_final, step):
 
 
 def test_masked_zoomout_equals_growing_reference(sample_bases):
-    from jfmaps.refine import zoomout_refine
+    from jfmaps.matching.refine import zoomout_refine
 
     b1, b2 = (jax.device_put(truncate(b, 40)) for b in sample_bases)
-    C0 = p2p_to_fmap(jnp.asarray(np.random.default_rng(2).integers(0, b1.n, b2.n)), truncate(b1, 10),
-                     truncate(b2, 10))
+    C0 = p2p_to_fmap(jnp.asarray(np.random.default_rng(2).integers(0, b1.n, b2.n)), truncate(b1, 10), truncate(b2, 10))
     C0 = 0.5 * C0 + 0.5 * p2p_to_fmap(jnp.arange(b2.n), truncate(b1, 10), truncate(b2, 10))
     for step in (1, 4, 7):
         ref = zoomout_reference(C0, b1, b2, 40, step)
@@ -61,7 +60,7 @@ def test_masked_zoomout_equals_growing_reference(sample_bases):
 
 
 def test_search_widths_cover_every_size():
-    from jfmaps.refine import _search_widths
+    from jfmaps.matching.refine import _search_widths
 
     sizes = list(range(30, 100, 5))  # the iterations of 30 -> 100 by 5
     for buckets in (1, 2, 4, 6):
@@ -70,15 +69,18 @@ def test_search_widths_cover_every_size():
         # minimal total width: no split into as many runs is cheaper (brute force)
         import itertools
 
-        best = min(sum(min(w for w in cuts if w >= k) for k in sizes)
-                   for r in range(1, buckets + 1)
-                   for cuts in itertools.combinations(sizes, r) if cuts[-1] == 95)
+        best = min(
+            sum(min(w for w in cuts if w >= k) for k in sizes)
+            for r in range(1, buckets + 1)
+            for cuts in itertools.combinations(sizes, r)
+            if cuts[-1] == 95
+        )
         assert sum(min(w for w in widths if w >= k) for k in sizes) == best
     assert _search_widths(10, 7, 40, 9) == (10, 17, 24, 31, 38)  # at most one per size
 
 
 def test_zoomout_keeps_ground_truth(sample_pair, sample_bases):
-    from jfmaps.refine import zoomout_refine
+    from jfmaps.matching.refine import zoomout_refine
 
     b1, b2 = (jax.device_put(b) for b in sample_bases)
     gt = Correspondence.identity(b1.n)
@@ -90,7 +92,7 @@ def test_zoomout_keeps_ground_truth(sample_pair, sample_bases):
 
 
 def test_zoomout_no_recompilation(sample_bases):
-    from jfmaps.refine import zoomout_refine
+    from jfmaps.matching.refine import zoomout_refine
 
     b1, b2 = (jax.device_put(truncate(b, 30)) for b in sample_bases)
     C0 = p2p_to_fmap(jnp.arange(b2.n), truncate(b1, 10), truncate(b2, 10))
@@ -101,7 +103,7 @@ def test_zoomout_no_recompilation(sample_bases):
 
 
 def test_farthest_point_sampling_properties():
-    from jfmaps.sampling import farthest_point_sampling
+    from jfmaps.mesh.sampling import farthest_point_sampling
 
     rng = np.random.default_rng(4)
     pts = rng.normal(size=(400, 3))
@@ -113,8 +115,8 @@ def test_farthest_point_sampling_properties():
 
 
 def test_subsampled_zoomout_close_to_full(sample_pair, sample_bases):
-    from jfmaps.refine import zoomout_refine
-    from jfmaps.sampling import farthest_point_sampling
+    from jfmaps.matching.refine import zoomout_refine
+    from jfmaps.mesh.sampling import farthest_point_sampling
 
     b1, b2 = (jax.device_put(b) for b in sample_bases)
     gt = Correspondence.identity(b1.n)
@@ -133,7 +135,7 @@ def test_subsampled_zoomout_close_to_full(sample_pair, sample_bases):
 def test_sign_seeds_enumerate_the_sign_patterns():
     import itertools
 
-    from jfmaps.refine import sign_seeds
+    from jfmaps.matching.refine import sign_seeds
 
     seeds = np.asarray(sign_seeds(jnp.asarray(-1.0), 4))
     expected = [np.diag((-1.0,) + s) for s in itertools.product([1.0, -1.0], repeat=3)]

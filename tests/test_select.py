@@ -1,17 +1,17 @@
-"""The ground-truth-free scores of jfmaps.select: the orientation score tells a map from
+"""The ground-truth-free scores of jfmaps.matching.select: the orientation score tells a map from
 its left-right mirror, and the selection keeps the unflipped one."""
 
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
 from conftest import icosphere
+
 from jfmaps import compute_basis, compute_descriptors, normalize_mesh, p2p_to_fmap
 from jfmaps.fmap import orientation_operators
-from jfmaps.geometry import compute_face_geometry
-from jfmaps.mesh import make_mesh
-from jfmaps.select import SWAP_THRESHOLD, orientation_score, select_candidate, spectral_defect
-from jfmaps.spectral import truncate
+from jfmaps.fmap.geometry import compute_face_geometry
+from jfmaps.matching.select import SWAP_THRESHOLD, orientation_score, select_candidate, spectral_defect
+from jfmaps.mesh.record import make_mesh
+from jfmaps.spectral.basis import truncate
 
 
 def _scores(mesh1, mesh2, maps, k=30):
@@ -26,8 +26,9 @@ def _scores(mesh1, mesh2, maps, k=30):
     out = []
     for p2p_21 in maps:
         C = p2p_to_fmap(jnp.asarray(p2p_21), bases[0], bases[1], k1=k, k2=k)
-        out.append((float(orientation_score(C, *ops)),
-                    float(spectral_defect(C, bases[0].evals[:k], bases[1].evals[:k]))))
+        out.append(
+            (float(orientation_score(C, *ops)), float(spectral_defect(C, bases[0].evals[:k], bases[1].evals[:k])))
+        )
     return np.array(out)
 
 
@@ -56,7 +57,7 @@ def test_swap_detector_on_a_synthetic_mirrored_pair():
     v = np.asarray(s.vertices) * [1.0, 1.6, 0.8]
     x, y, z = v.T
     v1 = v + np.c_[0 * x, 0 * y, 0.4 * np.exp(-((y - 0.8) ** 2 + x**2) / 0.2)]  # a bump on the mirror plane
-    v1[:, 1] += 0.3 * np.exp(-(z - 0.5) ** 2 / 0.1)  # an asymmetry front / back
+    v1[:, 1] += 0.3 * np.exp(-((z - 0.5) ** 2) / 0.1)  # an asymmetry front / back
     v2 = v1.copy()
     v2[:, 2] += 0.25 * v1[:, 1] ** 2  # bend, keeps the mirror symmetry
     m1, m2 = make_mesh(v1, s.faces), make_mesh(v2, s.faces)
@@ -96,7 +97,7 @@ def test_select_candidate_drops_partly_reversed_maps():
     """A lower defect does not win when the map preserves orientation clearly worse than
     the best candidate (the scape_orig case: the right fits 0.11, a wrong seed 0.36 with a
     lower defect)."""
-    from jfmaps.select import ORIENT_SLACK
+    from jfmaps.matching.select import ORIENT_SLACK
 
     orient = jnp.array([0.113, 0.364, 0.113 + 0.9 * ORIENT_SLACK])
     assert int(select_candidate(orient, jnp.array([0.165, 0.141, 0.170]))) == 0

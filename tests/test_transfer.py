@@ -110,8 +110,12 @@ def test_ridge_closed_form_and_lasso_optimality(setup):
     B, A = np.asarray(e1.functions), np.asarray(b1.mass)
     G, rhs = B.T @ (A[:, None] * B), B.T @ (A * np.asarray(f))
     lam = 1e-3 * np.linalg.eigvalsh(G)[-1]
-    np.testing.assert_allclose(product_coefficients(e1, f, "ridge", eps=1e-3),
-                               np.linalg.solve(G + lam * np.eye(len(G)), rhs), rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(
+        product_coefficients(e1, f, "ridge", eps=1e-3),
+        np.linalg.solve(G + lam * np.eye(len(G)), rhs),
+        rtol=1e-7,
+        atol=1e-9,
+    )
     a = np.asarray(product_coefficients(e1, f, "lasso", eps=0.05))
     lam1 = 0.05 * 2 * np.abs(rhs).max()
     grad = 2 * (G @ a - rhs)  # KKT: grad = -lam sign(a) on the support, |grad| <= lam off it
@@ -135,10 +139,12 @@ def test_symmetric_form_equals_both_orders(setup):
     b1, b2, C, e1, e2 = setup
     f = jnp.asarray(b1.evecs[:, :K1] ** 2 @ np.linspace(1, 2, K1) + b1.evecs[:, 2] * b1.evecs[:, 3])
     got = product_transfer(C, e1, e2, f, "svd", cut=1e-9)
+
     # the full extended basis: all ordered products phi_l phi_m, 1 <= l, m < k
     def full(b, k):
         phi = b.evecs[:, :k]
         return jnp.concatenate([phi, (phi[:, 1:, None] * phi[:, None, 1:]).reshape(b.n, -1)], 1)
+
     B1, B2 = full(b1, K1), full(b2, K2)
     c2 = e2.const
     Cp = C[1:, 1:]
@@ -241,8 +247,9 @@ def test_uncertainty_closed_form_and_square_map(setup):
     B, A = np.asarray(e1s.functions), np.asarray(b1.mass)
     G = B.T @ (A[:, None] * B)
     w = np.asarray(product_uncertainty(C, 1.0, 0.02)) + 1e-6 * np.diag(G).max()
-    np.testing.assert_allclose(a, np.linalg.solve(G + np.diag(w), B.T @ (A[:, None] * np.asarray(f))),
-                               rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(
+        a, np.linalg.solve(G + np.diag(w), B.T @ (A[:, None] * np.asarray(f))), rtol=1e-6, atol=1e-8
+    )
     err = lambda g: float(jnp.mean(jfmaps.transfer_error(g - f.mean(0), f - f.mean(0), b2.mass)))
     std = err(standard_transfer(C, b1, b2, f))
     assert err(product_transfer(C, e1s, e2s, f, "uncertainty")) <= 1.05 * std

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import jfmaps
-from jfmaps.spectral import project, truncate
+from jfmaps.spectral.basis import project, truncate
 from jfmaps.transfer import (
     apply_mlp,
     fit_mlp,
@@ -40,8 +40,9 @@ def test_projection_start_is_standard_transfer(setup):
     np.testing.assert_allclose(g, want, rtol=0, atol=1e-10 * float(jnp.max(jnp.abs(want))))
     # one network alone, and one step of training (the update is never evaluated, so the
     # best parameters are the projection's)
-    np.testing.assert_allclose(apply_mlp(init_mlp(jax.random.key(3), a[:, 1], 11), b1.evecs[:, :K1]),
-                               b1.evecs[:, :K1] @ a[:, 1], atol=1e-12)
+    np.testing.assert_allclose(
+        apply_mlp(init_mlp(jax.random.key(3), a[:, 1], 11), b1.evecs[:, :K1]), b1.evecs[:, :K1] @ a[:, 1], atol=1e-12
+    )
     g1, fit = mlp_transfer(C, b1, b2, f, steps=1)
     np.testing.assert_allclose(g1, want, rtol=0, atol=1e-10 * float(jnp.max(jnp.abs(want))))
     np.testing.assert_array_equal(fit.loss, fit.projection_loss)
@@ -103,8 +104,7 @@ def test_stopping_rule(setup):
     b1, b2, C, f = setup
     # a function in the span of the inputs: the projection is exact, nothing to improve
     exact = b1.evecs[:, 2] + 0.5 * b1.evecs[:, 5]
-    fit = fit_mlp(b1.evecs[:, :K1], jnp.stack([exact, f[:, 3]], 1), b1.mass,
-                  steps=10 * CHUNK, chunk=CHUNK, tol=1e-3)
+    fit = fit_mlp(b1.evecs[:, :K1], jnp.stack([exact, f[:, 3]], 1), b1.mass, steps=10 * CHUNK, chunk=CHUNK, tol=1e-3)
     assert int(fit.steps[0]) == CHUNK < int(fit.steps[1])
     assert fit.history.shape[0] == int(fit.steps[1])
     np.testing.assert_allclose(fit.loss[0], 0.0, atol=1e-20)

@@ -8,10 +8,10 @@ import sys
 
 import numpy as np
 import pytest
-
 from conftest import assert_picture, read_png
+
 from jfmaps import Correspondence, geodesic_errors
-from jfmaps.mesh import make_mesh
+from jfmaps.mesh.record import make_mesh
 
 pytest.importorskip("matplotlib")
 from jfmaps import viz  # noqa: E402
@@ -49,8 +49,9 @@ def test_spread_errors(sphere):
     errs = np.linspace(0.0, 1.0, n)
     np.testing.assert_array_equal(viz.spread_errors(sphere, errs, np.arange(n)), errs)
     # a vertex listed twice gets the mean of its errors
-    np.testing.assert_allclose(viz.spread_errors(sphere, [1.0, 3.0] + [0.0] * (n - 1),
-                                                 np.r_[0, 0, np.arange(1, n)])[0], 2.0)
+    np.testing.assert_allclose(
+        viz.spread_errors(sphere, [1.0, 3.0] + [0.0] * (n - 1), np.r_[0, 0, np.arange(1, n)])[0], 2.0
+    )
     idx = np.arange(0, n, 7)
     spread = viz.spread_errors(sphere, errs[idx], idx)
     np.testing.assert_array_equal(spread[idx], errs[idx])
@@ -99,8 +100,9 @@ def test_back_faces_are_culled_only_on_closed_oriented_meshes(tmp_path, sphere, 
 
 def test_plot_functions_png(tmp_path, sample_pair):
     m1, m2 = sample_pair.mesh1, sample_pair.mesh2
-    path = viz.plot_functions([m1, m2], [m1.vertices[:, 2], m2.vertices[:, 2]], tmp_path / "f.png",
-                              titles=["height", "height"], label="z")
+    path = viz.plot_functions(
+        [m1, m2], [m1.vertices[:, 2], m2.vertices[:, 2]], tmp_path / "f.png", titles=["height", "height"], label="z"
+    )
     assert_picture(path, (2 * 2 * P + 90, P + 30))
     one_view = viz.plot_functions([m1], [m1.vertices[:, 0]], tmp_path / "g.png", views=[(0.0, 0.0)])
     assert_picture(one_view, (P + 90, P + 30))
@@ -113,19 +115,21 @@ def test_plot_functions_png(tmp_path, sample_pair):
 
 def test_identity_correspondence_draws_both_shapes_alike(tmp_path, sample_pair):
     m = sample_pair.mesh1
-    img = assert_picture(viz.plot_correspondence(m, m, np.arange(m.n_vertices), tmp_path / "c.png",
-                                                 titles=("same", "same")), (4 * P, P + 30))
+    img = assert_picture(
+        viz.plot_correspondence(m, m, np.arange(m.n_vertices), tmp_path / "c.png", titles=("same", "same")),
+        (4 * P, P + 30),
+    )
     np.testing.assert_array_equal(img[:, : 2 * P], img[:, 2 * P :])
-    img = read_png(viz.plot_correspondence(m, m, shuffled(m.n_vertices), tmp_path / "d.png",
-                                           titles=("same", "same")))
+    img = read_png(viz.plot_correspondence(m, m, shuffled(m.n_vertices), tmp_path / "d.png", titles=("same", "same")))
     assert np.abs(img[:, : 2 * P] - img[:, 2 * P :]).max() > 0.2
 
 
 def test_error_pictures(tmp_path, sample_pair):
     p2p = shuffled(4344, frac=0.05)
     errs = geodesic_errors(sample_pair.mesh1, p2p, sample_pair.gt)
-    assert_picture(viz.plot_error_map(sample_pair.mesh1, errs, sample_pair.gt, tmp_path / "e.png"),
-                   (2 * P + 90 + 460, P + 30))
+    assert_picture(
+        viz.plot_error_map(sample_pair.mesh1, errs, sample_pair.gt, tmp_path / "e.png"), (2 * P + 90 + 460, P + 30)
+    )
     sparse = Correspondence(idx1=np.arange(0, 4344, 10), idx2=np.arange(0, 4344, 10))
     sparse_errs = geodesic_errors(sample_pair.mesh1, p2p, sparse).direct
     assert_picture(viz.plot_error_map(sample_pair.mesh1, sparse_errs, sparse, tmp_path / "s.png"))
@@ -136,8 +140,10 @@ def test_error_pictures(tmp_path, sample_pair):
 
 
 def test_import_pays_for_no_plotting_or_training_library():
-    code = ("import sys, jfmaps, jfmaps.cli, jfmaps.viz; "
-            "assert not {'matplotlib', 'plotly', 'optax', 'jaxopt', 'tqdm'} & set(sys.modules), 'imported'")
+    code = (
+        "import sys, jfmaps, jfmaps.cli, jfmaps.viz; "
+        "assert not {'matplotlib', 'plotly', 'optax', 'jaxopt', 'tqdm'} & set(sys.modules), 'imported'"
+    )
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
@@ -180,10 +186,22 @@ def test_viewer_draws_in_a_headless_browser(viewer_page, tmp_path):
     rendering, SwiftShader): each half of the screenshot holds many coloured pixels."""
     shot = tmp_path / "shot.png"
     r = subprocess.run(
-        [_chromium(), "--headless", "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-         "--window-size=1200,700", "--virtual-time-budget=15000", "--enable-logging=stderr", "--v=0",
-         f"--screenshot={shot}", viewer_page.as_uri()],
-        capture_output=True, text=True, timeout=120,
+        [
+            _chromium(),
+            "--headless",
+            "--no-sandbox",
+            "--use-angle=swiftshader",
+            "--enable-unsafe-swiftshader",
+            "--window-size=1200,700",
+            "--virtual-time-budget=15000",
+            "--enable-logging=stderr",
+            "--v=0",
+            f"--screenshot={shot}",
+            viewer_page.as_uri(),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     console = [ln for ln in r.stderr.splitlines() if ":CONSOLE" in ln]
     assert not [ln for ln in console if "Uncaught" in ln or "Error" in ln], console

@@ -5,7 +5,7 @@ Convention: ``C_12`` has shape (k2, k1) and maps coefficients on shape 1 to shap
 ``G = Phi2^+ g`` (k2, p).
 """
 
-from .energies import (
+from jfmaps.fmap.energies import (
     MaskKind,
     commutator_term,
     descriptor_term,
@@ -14,14 +14,14 @@ from .energies import (
     laplacian_term,
     standard_energy,
 )
-from .operators import (
+from jfmaps.fmap.operators import (
     FaceGeometry,
     compress_descriptor_pairs,
     multiplication_operators,
     orientation_operators,
 )
-from .problem import FmapProblem, FmapWeights, SolveInfo, SolverMethod, fmap_energy, solve_fmap
-from .solve import solve_standard
+from jfmaps.fmap.problem import FmapProblem, FmapWeights, SolveInfo, SolverMethod, fmap_energy, solve_fmap
+from jfmaps.fmap.solve import solve_standard
 
 __all__ = [
     "FaceGeometry",

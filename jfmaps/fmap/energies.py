@@ -35,9 +35,7 @@ def descriptor_term_weighted(C_12: jax.Array, F: jax.Array, G: jax.Array, weight
     return jnp.sum(weights * jnp.sum((C_12 @ F - G) ** 2, axis=0))
 
 
-def laplacian_mask(
-    evals1: jax.Array, evals2: jax.Array, kind: MaskKind = "standard", gamma: float = 0.5
-) -> jax.Array:
+def laplacian_mask(evals1: jax.Array, evals2: jax.Array, kind: MaskKind = "standard", gamma: float = 0.5) -> jax.Array:
     """Mask M (k2, k1) with ``||Lambda2 C - C Lambda1||^2 = sum_ij M_ij C_ij^2``.
 
     Args:

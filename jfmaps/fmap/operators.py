@@ -29,7 +29,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
-from ..spectral import Basis
+from jfmaps.spectral.basis import Basis
 
 __all__ = [
     "COMPRESS_RTOL",
@@ -57,7 +57,7 @@ COMPRESS_RTOL = {"float64": 1e-12, "float32": 1e-6}
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class FaceGeometry:
-    """Per-face geometry for gradients (built on the host by `jfmaps.geometry`).
+    """Per-face geometry for gradients (built on the host by `jfmaps.fmap.geometry`).
 
     Attributes:
         faces: (m, 3) int vertex indices.
@@ -148,8 +148,10 @@ def _row_blocked(block_ops, rows: tuple, p: int, k: int, n_active: jax.Array | N
     n = rows[0].shape[0]
     per = max(1, _BLOCK_ELEMENTS // (p * k))
     n_blocks = -(-n // per)
-    blocks = tuple(jnp.pad(x, [(0, n_blocks * per - n)] + [(0, 0)] * (x.ndim - 1)).reshape(n_blocks, per, *x.shape[1:])
-                   for x in rows)
+    blocks = tuple(
+        jnp.pad(x, [(0, n_blocks * per - n)] + [(0, 0)] * (x.ndim - 1)).reshape(n_blocks, per, *x.shape[1:])
+        for x in rows
+    )
     ops = jax.lax.map(lambda b: block_ops(*b), blocks).sum(axis=0)
     if n_active is None:
         return ops
@@ -202,8 +204,13 @@ def orientation_operators(
     """
     n, k = basis.evecs.shape
     if n > BLOCKED_MIN_VERTICES:
-        ops = _row_blocked(partial(_orientation_block, basis.evecs, f), (geom.faces, geom.areas, geom.normals,
-                           geom.grad_bary), f.shape[1], k, n_active)
+        ops = _row_blocked(
+            partial(_orientation_block, basis.evecs, f),
+            (geom.faces, geom.areas, geom.normals, geom.grad_bary),
+            f.shape[1],
+            k,
+            n_active,
+        )
         return -ops if reversing else ops
     corners = basis.evecs[geom.faces]  # (m, 3, k)
     grad_phi = jnp.einsum("mcd,mck->mdk", geom.grad_bary, corners)  # (m, 3, k)

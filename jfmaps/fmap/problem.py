@@ -29,9 +29,9 @@ from typing import Literal
 import jax
 import jax.numpy as jnp
 
-from ..descriptors import WksParams
-from .energies import commutator_term, descriptor_term_weighted, laplacian_term
-from .operators import OP_CHUNK
+from jfmaps.descriptors import WksParams
+from jfmaps.fmap.energies import commutator_term, descriptor_term_weighted, laplacian_term
+from jfmaps.fmap.operators import OP_CHUNK
 
 __all__ = ["FmapProblem", "FmapWeights", "SolveInfo", "SolverMethod", "fmap_energy", "solve_fmap"]
 
@@ -190,10 +190,19 @@ def _parts(problem: FmapProblem, weights: FmapWeights) -> _Parts:
         lambda t, own: jnp.einsum("r,rba,rbc->ac", t(wo) * own, t(O2), t(O2)), r, n_active
     )
     return _Parts(
-        A=A, S=S, M=weights.lap * problem.mask, B=(problem.G * wd) @ problem.F.T, X=X, Y=Y, wc=wc,
+        A=A,
+        S=S,
+        M=weights.lap * problem.mask,
+        B=(problem.G * wd) @ problem.F.T,
+        X=X,
+        Y=Y,
+        wc=wc,
         Xw=jnp.transpose(X, (1, 0, 2)).reshape(k1, p * k1),
         Yw=jnp.transpose(2.0 * wc[:, None, None] * Y, (1, 0, 2)).reshape(k2, p * k2),
-        O1=O1, O2=O2, wo=wo, n_active=n_active,
+        O1=O1,
+        O2=O2,
+        wo=wo,
+        n_active=n_active,
     )
 
 
@@ -313,7 +322,7 @@ def solve_fmap(
     """Exact minimiser C_12 (k2, k1) of the full map energy (module docstring).
 
     Args:
-        problem: the `FmapProblem` (`jfmaps.pair.build_problem` builds the recipe's).
+        problem: the `FmapProblem` (`jfmaps.matching.program.build_problem` builds the recipe's).
         weights: the `FmapWeights`.
         method: ``"dense"`` (Kronecker form, O((k1 k2)^3), small maps), ``"cg"``
             (block-Jacobi preconditioned conjugate gradients), or ``"auto"``: dense when

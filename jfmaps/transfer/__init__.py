@@ -14,8 +14,8 @@ from typing import Literal
 
 import jax
 
-from ..spectral import Basis
-from .mlp import (
+from jfmaps.spectral.basis import Basis
+from jfmaps.transfer.mlp import (
     MLP_STEPS,
     MLPParams,
     MLPTransfer,
@@ -25,7 +25,7 @@ from .mlp import (
     map_uncertainty,
     mlp_transfer,
 )
-from .product import (
+from jfmaps.transfer.product import (
     DEFAULT_CUT,
     DEFAULT_FLOOR,
     DEFAULT_GAMMA,
@@ -42,8 +42,8 @@ from .product import (
     product_transfer,
     product_uncertainty,
 )
-from .recovery import RecoveryKind, heat_p2p
-from .standard import p2p_transfer, standard_transfer
+from jfmaps.transfer.recovery import RecoveryKind, heat_p2p
+from jfmaps.transfer.standard import p2p_transfer, standard_transfer
 
 __all__ = [
     "DEFAULT_CUT",
@@ -78,10 +78,21 @@ TransferMethod = Literal["standard", "product", "mlp"]
 
 
 def transfer(
-    C_12: jax.Array, basis1: Basis, basis2: Basis, f: jax.Array, method: TransferMethod = "product",
-    *, approach: ProductApproach = "uncertainty", cut: float = DEFAULT_CUT, eps: float = 1e-3,
-    gamma: float = DEFAULT_GAMMA, floor: float = DEFAULT_FLOOR, steps: int = MLP_STEPS, seed: int = 0,
-    robust: float = 0.0, progress: bool | None = None,
+    C_12: jax.Array,
+    basis1: Basis,
+    basis2: Basis,
+    f: jax.Array,
+    method: TransferMethod = "product",
+    *,
+    approach: ProductApproach = "uncertainty",
+    cut: float = DEFAULT_CUT,
+    eps: float = 1e-3,
+    gamma: float = DEFAULT_GAMMA,
+    floor: float = DEFAULT_FLOOR,
+    steps: int = MLP_STEPS,
+    seed: int = 0,
+    robust: float = 0.0,
+    progress: bool | None = None,
 ) -> jax.Array:
     """Transfer functions f (n1,) or (n1, q) of shape 1 to shape 2 through C_12 (k2, k1).
 
@@ -112,6 +123,5 @@ def transfer(
         ext1, ext2 = extended_basis(basis1, k1, decompose), extended_basis(basis2, k2)
         return product_transfer(C_12, ext1, ext2, f, approach, cut, eps, gamma, floor)
     if method == "mlp":
-        return mlp_transfer(C_12, basis1, basis2, f, steps=steps, seed=seed, robust=robust,
-                            progress=progress)[0]
+        return mlp_transfer(C_12, basis1, basis2, f, steps=steps, seed=seed, robust=robust, progress=progress)[0]
     raise ValueError(f"method must be 'standard', 'product' or 'mlp', got {method!r}")

@@ -41,14 +41,17 @@ from __future__ import annotations
 import dataclasses
 import time
 from functools import partial
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..convert import nn_search
-from ..spectral import Basis
+from jfmaps.matching.convert import nn_search
+from jfmaps.spectral.basis import Basis
+
+if TYPE_CHECKING:
+    import optax
 
 __all__ = [
     "MLP_CHUNK",
@@ -338,8 +341,13 @@ def fit_mlp(
     q = F.shape[1]
     import optax
 
-    state = _State(params, jax.vmap(optax.adam(lr).init)(params), params,
-                   jnp.full(q, jnp.inf, X.dtype), jnp.full(q, jnp.inf, X.dtype))
+    state = _State(
+        params,
+        jax.vmap(optax.adam(lr).init)(params),
+        params,
+        jnp.full(q, jnp.inf, X.dtype),
+        jnp.full(q, jnp.inf, X.dtype),
+    )
     n_chunk = min(chunk, steps)
     active = np.ones(q, bool)
     applied = np.zeros(q, np.int64)
@@ -356,8 +364,11 @@ def fit_mlp(
         before = hist[:, 0] if prev is None else prev  # the best objective at the window's start
         active &= before - after >= tol * before
         prev = after
-        if bar is None and done < steps and active.any() and (
-            progress or (progress is None and (time.perf_counter() - t0) * steps / done > PROGRESS_AFTER_S)
+        if (
+            bar is None
+            and done < steps
+            and active.any()
+            and (progress or (progress is None and (time.perf_counter() - t0) * steps / done > PROGRESS_AFTER_S))
         ):
             from tqdm.auto import tqdm
 
@@ -371,8 +382,9 @@ def fit_mlp(
 
     best, history = state.best, np.concatenate(history, axis=0)
     return MLPTransfer(
-        params=MLPParams(W=best.W / x_scale, b=best.b, v=best.v * f_scale[:, None],
-                         a=best.a * (f_scale[:, None] / x_scale)),
+        params=MLPParams(
+            W=best.W / x_scale, b=best.b, v=best.v * f_scale[:, None], a=best.a * (f_scale[:, None] / x_scale)
+        ),
         loss=state.best_loss,
         projection_loss=jnp.asarray(history[0]),  # step 0 evaluates the initial network
         history=jnp.asarray(history),
@@ -443,7 +455,18 @@ def mlp_transfer(
     noise = None
     if robust > 0:
         noise = robust * map_uncertainty(C_12, basis1, basis2)
-    fitted = fit_mlp(basis1.evecs[:, :k1], f, basis1.mass, steps=steps, lr=lr, seed=seed,
-                     width=width, tol=tol, chunk=chunk, noise=noise, progress=progress)
+    fitted = fit_mlp(
+        basis1.evecs[:, :k1],
+        f,
+        basis1.mass,
+        steps=steps,
+        lr=lr,
+        seed=seed,
+        width=width,
+        tol=tol,
+        chunk=chunk,
+        noise=noise,
+        progress=progress,
+    )
     g = apply_mlp(fitted.params, basis2.evecs[:, :k2] @ C_12)
     return (g[:, 0] if jnp.ndim(f) == 1 else g), fitted

@@ -41,7 +41,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..spectral import Basis
+from jfmaps.spectral.basis import Basis
 
 __all__ = [
     "ExtendedBasis",
@@ -131,8 +131,9 @@ class ExtendedBasis:
     def require_svd(self, what: str) -> None:
         """Raise ValueError naming ``what`` when the SVD was not computed."""
         if self.V is None or self.s is None:
-            raise ValueError(f"{what} needs the SVD of the extended basis: build it with "
-                             "extended_basis(basis, k, decompose=True)")
+            raise ValueError(
+                f"{what} needs the SVD of the extended basis: build it with extended_basis(basis, k, decompose=True)"
+            )
 
 
 def product_expand(u: jax.Array, v: jax.Array, const: jax.Array) -> jax.Array:
@@ -190,8 +191,7 @@ def extended_basis(basis: Basis, k: int, decompose: bool = False) -> ExtendedBas
         return ExtendedBasis(functions=B, mass=basis.mass, gram=gram, const=const)
     w, V = jnp.linalg.eigh(gram)
     w, V = w[::-1], V[:, ::-1]
-    return ExtendedBasis(functions=B, mass=basis.mass, gram=gram, const=const, V=V,
-                         s=jnp.sqrt(jnp.clip(w, 0.0)))
+    return ExtendedBasis(functions=B, mass=basis.mass, gram=gram, const=const, V=V, s=jnp.sqrt(jnp.clip(w, 0.0)))
 
 
 @jax.jit
@@ -231,8 +231,9 @@ def _lasso(ext: ExtendedBasis, b: jax.Array, eps: float) -> jax.Array:
         return 0.5 * jnp.sum(a * (G @ a)) - jnp.sum(a * b)
 
     l1 = jnp.broadcast_to(eps * jnp.max(jnp.abs(b), axis=0, keepdims=True), b.shape)
-    solver = ProximalGradient(fun=fun, prox=prox_lasso, stepsize=1.0, maxiter=LASSO_MAXITER,
-                              tol=LASSO_TOL, acceleration=True, jit=True)
+    solver = ProximalGradient(
+        fun=fun, prox=prox_lasso, stepsize=1.0, maxiter=LASSO_MAXITER, tol=LASSO_TOL, acceleration=True, jit=True
+    )
     return solver.run(jnp.zeros_like(b), hyperparams_prox=l1, _=None).params
 
 
@@ -266,8 +267,13 @@ def product_uncertainty(C_12: jax.Array, gamma: float = DEFAULT_GAMMA, floor: fl
 
 @partial(jax.jit, static_argnames=("approach",))
 def product_coefficients(
-    ext: ExtendedBasis, f: jax.Array, approach: ProductApproach = "svd", cut: float = DEFAULT_CUT,
-    eps: float = 1e-3, C_12: jax.Array | None = None, gamma: float = DEFAULT_GAMMA,
+    ext: ExtendedBasis,
+    f: jax.Array,
+    approach: ProductApproach = "svd",
+    cut: float = DEFAULT_CUT,
+    eps: float = 1e-3,
+    C_12: jax.Array | None = None,
+    gamma: float = DEFAULT_GAMMA,
     floor: float = DEFAULT_FLOOR,
 ) -> jax.Array:
     """Coefficients ``a`` with ``f ~ B a`` in the extended basis (B is not full rank).
@@ -276,9 +282,9 @@ def product_coefficients(
         ``"uncertainty"`` (jfmaps' default, beyond the thesis; needs ``C_12``): the fit
         that minimises the source approximation error plus the estimated transfer error,
         ``||sqrt(A)(B a - f)||^2 + sum_j w_j a_j^2`` with ``w = product_uncertainty(C_12,
-        gamma, floor)`` (+ a ridge of 1e-6 times the Gram's largest diagonal entry): products whose images the map cannot
-        carry are not used, so a square or computed map degrades to standard transfer
-        instead of amplifying its errors (measured in bench/RESULTS.md);
+        gamma, floor)`` (+ a ridge of 1e-6 times the Gram's largest diagonal entry):
+        products whose images the map cannot carry are not used, so a square or computed
+        map degrades to standard transfer instead of amplifying its errors (measured in bench/RESULTS.md);
     thesis section 3.5:
         ``"svd"`` (approach B, default): ``a = V S^+ U^T sqrt(A) f`` with the singular values
         below ``cut`` times the largest set to zero (the thesis: 0.1%);
@@ -324,9 +330,15 @@ def product_coefficients(
 
 @partial(jax.jit, static_argnames=("approach",))
 def product_transfer(
-    C_12: jax.Array, ext1: ExtendedBasis, ext2: ExtendedBasis, f: jax.Array,
-    approach: ProductApproach = "uncertainty", cut: float = DEFAULT_CUT, eps: float = 1e-3,
-    gamma: float = DEFAULT_GAMMA, floor: float = DEFAULT_FLOOR,
+    C_12: jax.Array,
+    ext1: ExtendedBasis,
+    ext2: ExtendedBasis,
+    f: jax.Array,
+    approach: ProductApproach = "uncertainty",
+    cut: float = DEFAULT_CUT,
+    eps: float = 1e-3,
+    gamma: float = DEFAULT_GAMMA,
+    floor: float = DEFAULT_FLOOR,
 ) -> jax.Array:
     """Product-preserving transfer ``f2 = B2 C~ a`` of functions on shape 1 (thesis ch. 3).
 

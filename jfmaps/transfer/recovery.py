@@ -17,11 +17,10 @@ from functools import partial
 from typing import Literal
 
 import jax
-import jax.numpy as jnp
 
-from ..convert import nn_search
-from ..spectral import Basis
-from .product import ExtendedBasis, canonical_coefficients, heat_embedding, product_expand
+from jfmaps.matching.convert import nn_search
+from jfmaps.spectral.basis import Basis
+from jfmaps.transfer.product import ExtendedBasis, canonical_coefficients, heat_embedding, product_expand
 
 __all__ = ["heat_p2p", "RecoveryKind"]
 
@@ -30,8 +29,13 @@ RecoveryKind = Literal["standard", "extended"]
 
 @partial(jax.jit, static_argnames=("kind", "nn_dtype"))
 def heat_p2p(
-    C_12: jax.Array, basis1: Basis, basis2: Basis, t: float, ext2: ExtendedBasis | None = None,
-    kind: RecoveryKind = "extended", nn_dtype=None,
+    C_12: jax.Array,
+    basis1: Basis,
+    basis2: Basis,
+    t: float,
+    ext2: ExtendedBasis | None = None,
+    kind: RecoveryKind = "extended",
+    nn_dtype=None,
 ) -> jax.Array:
     """Point map p2p_21 (n2,) from C_12 (k2, k1) by heat-kernel embeddings.
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ..spectral import Basis, project, truncate
+from jfmaps.spectral.basis import Basis, project, truncate
 
 __all__ = ["standard_transfer", "p2p_transfer"]
 

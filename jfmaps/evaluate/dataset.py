@@ -1,0 +1,486 @@
+"""Whole-dataset evaluation: every pair of a `Dataset` matched and scored in one process
+(host orchestration; the device stages are `jfmaps.matching.batch`).
+
+Steps (`evaluate_dataset`):
+
+1. each distinct mesh is loaded and prepared once (`jfmaps.matching.shape.prepare_shape`: unit area,
+   basis from the cache or the eigensolver, face geometry, samples), however many pairs
+   use it, in parallel worker processes;
+2. the ground truth of every pair is read and checked against the meshes
+   (`jfmaps.data.truth.load_ground_truth`) before any device work;
+3. the device stages of all pairs run in few compiled calls (`jfmaps.matching.batch.iter_match_pairs`:
+   pairs bucketed by size, padded, stacked, sharded over the local devices);
+4. geodesic errors (`jfmaps.evaluate.geodesic_errors`, on the meshes as loaded, as
+   ``jfmaps eval`` does) in the worker processes, each bucket's as soon as its maps are
+   ready.
+
+Worker processes are started with the ``spawn`` method (JAX is not fork-safe). Under
+JAX's multi-process runtime (`jax.distributed.initialize`, one process per machine) each
+process takes every ``process_count``-th pair and the results are gathered on every
+process (`jax.experimental.multihost_utils.process_allgather`); process 0 reports.
+
+Host-only.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import functools
+import multiprocessing
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from jfmaps.data.datasets import Dataset, PairSpec
+from jfmaps.data.truth import load_ground_truth
+from jfmaps.evaluate.errors import Correspondence, GeodesicErrors, geodesic_errors
+from jfmaps.evaluate.geodesic import GEODESIC_METHOD
+from jfmaps.mesh.io import load_mesh
+
+ERROR_UNITS = "geodesic distance / sqrt(source area)"
+
+
+@dataclasses.dataclass(frozen=True)
+class PairEvaluation:
+    """One evaluated pair.
+
+    Attributes:
+        name: ``"SET:A-B"``; ``set_name`` its set.
+        n1, n2: vertex counts of shape 1 (source) and shape 2 (target).
+        p2p_21: (n2,) int64 point map, target vertex -> source vertex.
+        errors: `GeodesicErrors` at the ground-truth points, in units of
+            sqrt(area(shape 1)) (``errors.direct`` (m,), ``errors.mirrored`` (m,) or None).
+        has_sym: whether a mirrored ground truth exists (``mean_sym`` is then meaningful).
+        converged, iterations: the map solver's `SolveInfo`.
+    """
+
+    name: str
+    set_name: str
+    n1: int
+    n2: int
+    p2p_21: np.ndarray
+    errors: GeodesicErrors
+    has_sym: bool
+    converged: bool
+    iterations: int
+
+    @property
+    def mean(self) -> float:
+        """Mean direct geodesic error."""
+        return self.errors.mean
+
+    @property
+    def mean_sym(self) -> float | None:
+        """Symmetry-aware mean error (`GeodesicErrors.mean_sym`), None without mirrored truth."""
+        return self.errors.mean_sym if self.has_sym else None
+
+    def row(self) -> dict:
+        """The pair as a JSON-ready dict (no per-point arrays)."""
+        return {
+            "pair": self.name,
+            "set": self.set_name,
+            "n1": self.n1,
+            "n2": self.n2,
+            "mean": self.mean,
+            "mean_sym": self.mean_sym,
+            "flipped": self.errors.flipped,
+            "n_points": int(self.errors.direct.size),
+            "converged": self.converged,
+            "iterations": self.iterations,
+        }
+
+
+@dataclasses.dataclass(frozen=True)
+class DatasetEvaluation:
+    """The evaluation of a dataset.
+
+    Attributes:
+        pairs: per-pair results, in the dataset's order.
+        timings: wall seconds: ``prepare_s`` (meshes and bases), ``match_s`` (device
+            stages, compilation included), ``errors_s`` (geodesic errors not hidden behind
+            the device stages), ``total_s``.
+        config: the `MatchConfig` used; weights: the `FmapWeights`.
+        n_processes: JAX processes that shared the pairs.
+    """
+
+    pairs: tuple[PairEvaluation, ...]
+    timings: dict
+    config: object
+    weights: object
+    n_processes: int = 1
+
+    @property
+    def mean(self) -> float:
+        """Mean over pairs of the per-pair mean direct error."""
+        return float(np.mean([p.mean for p in self.pairs]))
+
+    @property
+    def mean_sym(self) -> float:
+        """Mean over pairs of the symmetry-aware mean error (the direct one for a pair
+        without mirrored truth, as `GeodesicErrors.mean_sym` defines it)."""
+        return float(np.mean([p.errors.mean_sym for p in self.pairs]))
+
+    def set_means(self) -> dict[str, dict]:
+        """Per set: ``{"n_pairs", "mean", "mean_sym"}``."""
+        out = {}
+        for s in dict.fromkeys(p.set_name for p in self.pairs):
+            sel = [p for p in self.pairs if p.set_name == s]
+            out[s] = {
+                "n_pairs": len(sel),
+                "mean": float(np.mean([p.mean for p in sel])),
+                "mean_sym": float(np.mean([p.errors.mean_sym for p in sel])),
+            }
+        return out
+
+    def report(self) -> dict:
+        """One JSON-ready object: per-pair rows, ``mean``, ``mean_sym``, per-set means,
+        units, geodesic method and timings."""
+        return {
+            "pairs": [p.row() for p in self.pairs],
+            "mean": self.mean,
+            "mean_sym": self.mean_sym,
+            "sets": self.set_means(),
+            "n_pairs": len(self.pairs),
+            "units": ERROR_UNITS,
+            "method": GEODESIC_METHOD,
+            "n_processes": self.n_processes,
+            **self.timings,
+        }
+
+
+def default_workers() -> int:
+    """Worker processes for the host work: the CPUs this process may use, at most 8."""
+    try:
+        n = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        n = os.cpu_count() or 1
+    return max(1, min(n, 8))
+
+
+def pair_map_path(out_dir: str | os.PathLike, spec: PairSpec) -> Path:
+    """Where ``--out DIR`` keeps a pair's point map: ``DIR/SET/A-B.txt``."""
+    return Path(out_dir) / spec.set_name / f"{spec.path1.stem}-{spec.path2.stem}.txt"
+
+
+_BLAS_LIMITS = []  # the workers' one-thread BLAS limit, kept for the process's life
+
+
+def _init_worker(jax_options: dict) -> None:
+    """Worker start: x64, the parent's compilation cache settings, and one BLAS thread.
+
+    The workers share the machine's cores (one each): with OpenBLAS's own threads besides,
+    they spin against each other, and the eigensolves (ARPACK's level-2 BLAS calls) of 19
+    meshes on 2 workers took 30 s instead of 7 s on this 2-core machine (bench/RESULTS.md,
+    issue 15).
+    """
+    import jax
+    import scipy.linalg  # noqa: F401  (loads SciPy's BLAS, so that the limit reaches it)
+    from threadpoolctl import threadpool_limits
+
+    _BLAS_LIMITS.append(threadpool_limits(limits=1, user_api="blas"))
+    jax.config.update("jax_enable_x64", True)
+    for k, v in jax_options.items():
+        jax.config.update(k, v)
+
+
+def _jax_options() -> dict:
+    import jax
+
+    names = (
+        "jax_compilation_cache_dir",
+        "jax_persistent_cache_min_compile_time_secs",
+        "jax_persistent_cache_min_entry_size_bytes",
+    )
+    return {n: getattr(jax.config, n) for n in names if getattr(jax.config, n, None) is not None}
+
+
+@functools.lru_cache(maxsize=8)
+def _mesh(path: str):
+    return load_mesh(path)
+
+
+def _prepare(path: str, config, cache_dir: str, plan) -> tuple[int, object, list[str]]:
+    """Load and prepare one mesh for a `jfmaps.matching.PairPlan` (None: the plan of the
+    mesh alone) by `jfmaps.matching.prepare_shape`; its vertex count, the `Shape` as NumPy
+    arrays (sent back to the parent by pickling) and the mesh warnings as lines."""
+    import warnings
+
+    import jax
+
+    from jfmaps.matching.shape import prepare_shape
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        mesh = _mesh(path)
+        shape = prepare_shape(mesh, config, cache_dir=cache_dir, plan=plan)
+    notes = sorted({f"{path}: {w.message}" for w in caught})
+    return mesh.n_vertices, jax.tree_util.tree_map(np.asarray, shape), notes
+
+
+def _errors(path1: str, p2p_21: np.ndarray, gt: Correspondence) -> GeodesicErrors:
+    """Geodesic errors of one pair on shape 1 as loaded (what ``jfmaps eval`` measures)."""
+    return geodesic_errors(_mesh(path1), p2p_21, gt)
+
+
+class _InProcess:
+    """The executor interface, run in this process (``workers=0``)."""
+
+    def submit(self, fn, *args) -> Future:
+        fut: Future = Future()
+        try:
+            fut.set_result(fn(*args))
+        except Exception as exc:  # handed to the caller by fut.result()
+            fut.set_exception(exc)
+        return fut
+
+    def shutdown(self, wait: bool = True, cancel_futures: bool = False) -> None:
+        pass
+
+
+def _executor(workers: int):
+    if workers <= 0:
+        return _InProcess()
+    ctx = multiprocessing.get_context("spawn")
+    return ProcessPoolExecutor(
+        max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(_jax_options(),)
+    )
+
+
+def _progress(total: int, enabled: bool | None):
+    from tqdm import tqdm  # (tqdm.auto warns in notebooks without ipywidgets)
+
+    if enabled is None:
+        enabled = sys.stderr.isatty()
+    return tqdm(total=total, disable=not enabled, file=sys.stderr, unit="step", dynamic_ncols=True, leave=False)
+
+
+def evaluate_dataset(
+    dataset: Dataset,
+    config=None,
+    weights=None,
+    *,
+    cache_dir: str | os.PathLike | None = None,
+    workers: int | None = None,
+    progress: bool | None = None,
+    strategy: str = "auto",
+    warn: Callable[[str], None] | None = None,
+) -> DatasetEvaluation:
+    """Match and evaluate every pair of ``dataset`` with one recipe.
+
+    Args:
+        dataset: the pairs (`jfmaps.data.datasets.open_dataset`).
+        config: `MatchConfig` (default: the default recipe); weights: `FmapWeights`
+            (default `DEFAULT_WEIGHTS`).
+        cache_dir: basis cache folder (None: a temporary one for this run).
+        workers: worker processes for the host work (bases, geodesic errors); default
+            `default_workers`; 0 runs it in this process.
+        progress: a progress bar on stderr; None (default): when stderr is a terminal.
+        strategy: how a bucket's pairs run on a device (`jfmaps.matching.batch.iter_match_pairs`).
+        warn: called with each mesh warning (one line each); default: `warnings.warn`.
+
+    Returns:
+        `DatasetEvaluation` (per-pair maps, errors and the means), the same on every
+        process of a multi-process run.
+
+    Raises:
+        ValueError, MeshError, BasisError: bad meshes or ground truth (named), from the
+            preparation or `load_ground_truth`, before any device work.
+        RuntimeError: a pair's solver did not converge or produced non-finite values.
+    """
+    import jax
+
+    from jfmaps.matching import batch
+    from jfmaps.matching.checks import check_match
+    from jfmaps.matching.config import DEFAULT_WEIGHTS, MatchConfig
+    from jfmaps.matching.shape import plan_pair
+
+    config = MatchConfig() if config is None else config
+    weights = DEFAULT_WEIGHTS if weights is None else weights
+    if not dataset.pairs:
+        raise ValueError(f"{dataset.source}: no pairs to evaluate; list them under 'pairs' (or in pairs.txt)")
+    if warn is None:
+        import warnings
+
+        from jfmaps.mesh.record import MeshWarning
+
+        def warn(msg):
+            warnings.warn(msg, MeshWarning, stacklevel=3)
+
+    t_start = time.perf_counter()
+    n_proc, rank = jax.process_count(), jax.process_index()
+    mine = list(range(rank, len(dataset.pairs), n_proc))
+    specs = [dataset.pairs[i] for i in mine]
+    _check_gt_files(specs)
+    paths = list(dict.fromkeys(str(p.resolve()) for s in specs for p in (s.path1, s.path2)))
+    workers = default_workers() if workers is None else workers
+    # without a cache folder, one for this run: the samples' second preparation reads it
+    scratch = tempfile.TemporaryDirectory(prefix="jfmaps-bases-") if cache_dir is None else None
+    cache = str(cache_dir) if cache_dir is not None else scratch.name
+    pool = _executor(min(workers, len(paths)))
+    bar = _progress(len(paths) + 2 * len(specs), progress)
+    timings = {}
+    try:
+        # 1. meshes and bases, each once for the plan of its own size; then each pair's
+        # plan (`jfmaps.matching.plan_pair`: the larger mesh's path, the pair's ZoomOut
+        # samples), as `jfmaps.match` settles it
+        bar.set_description("bases")
+        futures = {p: pool.submit(_prepare, p, config, cache, None) for p in paths}
+        shapes, sizes = {}, {}
+        for p, fut in futures.items():
+            sizes[p], shape, notes = fut.result()
+            shapes[(p, shape.plan)] = shape
+            for note in notes:
+                warn(note)
+            bar.update()
+        key = [(str(s.path1.resolve()), str(s.path2.resolve())) for s in specs]
+        pair_keys, needed = [], {}
+        for a, b in key:
+            cfg, plan = plan_pair(config, sizes[a], sizes[b])
+            pair_keys.append(((a, plan), (b, plan)))
+            needed.update({pk: cfg for pk in pair_keys[-1] if pk not in shapes})
+        futures = {pk: pool.submit(_prepare, pk[0], cfg, cache, pk[1]) for pk, cfg in needed.items()}
+        for pk, fut in futures.items():  # (a basis computed before comes from the cache)
+            shapes[pk] = fut.result()[1]
+        timings["prepare_s"] = time.perf_counter() - t_start
+
+        # 2. ground truth, checked before any device work
+        gts = [load_ground_truth(s, sizes[a], sizes[b]) for s, (a, b) in zip(specs, key)]
+
+        # 3. device stages, bucket by bucket; 4. each bucket's errors in the workers
+        t0 = time.perf_counter()
+        bar.set_description("matching")
+        pair_shapes = [(shapes[ka], shapes[kb]) for ka, kb in pair_keys]
+        results, err_futs = [None] * len(specs), [None] * len(specs)
+        for idx, res in batch.iter_match_pairs(pair_shapes, config, weights, strategy=strategy):
+            for i, r in zip(idx, res):
+                check_match(r.converged, r.residual, r.iterations, r.C_12, pair=specs[i].name)
+                results[i] = r
+                err_futs[i] = pool.submit(_errors, key[i][0], r.p2p_21, gts[i])
+            bar.update(len(idx))
+        timings["match_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        bar.set_description("errors")
+        errors = []
+        for fut in err_futs:
+            errors.append(fut.result())
+            bar.update()
+        timings["errors_s"] = time.perf_counter() - t0
+    finally:
+        bar.close()
+        pool.shutdown(wait=True, cancel_futures=True)
+        if scratch is not None:
+            scratch.cleanup()
+
+    local = [
+        PairEvaluation(
+            name=s.name,
+            set_name=s.set_name,
+            n1=sizes[a],
+            n2=sizes[b],
+            p2p_21=r.p2p_21,
+            errors=e,
+            has_sym=gt.has_sym,
+            converged=r.converged,
+            iterations=r.iterations,
+        )
+        for s, (a, b), r, e, gt in zip(specs, key, results, errors, gts)
+    ]
+    if n_proc > 1:
+        with _stdout_to_stderr():  # gloo announces its connections on stdout
+            local = _gather(local, dataset, n_proc)
+    timings["total_s"] = time.perf_counter() - t_start
+    return DatasetEvaluation(pairs=tuple(local), timings=timings, config=config, weights=weights, n_processes=n_proc)
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr():
+    """File descriptor 1 points at stderr inside the block (C and C++ writes included), so
+    that stdout keeps only the report (``--json``)."""
+    import ctypes
+
+    sys.stdout.flush()
+    saved = os.dup(1)
+    os.dup2(2, 1)
+    try:
+        yield
+    finally:
+        try:
+            ctypes.CDLL(None).fflush(None)
+        except (OSError, AttributeError):  # no C library to flush: nothing buffered there
+            pass
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+def _check_gt_files(specs: Sequence[PairSpec]) -> None:
+    """Read every ground-truth file once before any work (malformed lines are named now;
+    the ranges are checked against the meshes by `load_ground_truth` later)."""
+    from jfmaps.data.formats import read_indices
+
+    files = {p: ".vts" for s in specs for p in (s.vts1, s.vts2, s.sym1, s.sym2) if p is not None}
+    files.update({s.mirror: "mirror map" for s in specs if s.mirror is not None})
+    for p, what in files.items():
+        read_indices(p, one_based=True, what=what)
+
+
+def _gather(local: Sequence[PairEvaluation], dataset: Dataset, n_proc: int) -> list[PairEvaluation]:
+    """All processes' pairs on every process, in the dataset's order (process r holds
+    pairs r, r + n_proc, ...): fixed-size padded arrays through
+    `jax.experimental.multihost_utils.process_allgather`."""
+    from jax.experimental import multihost_utils
+
+    n_pairs = len(dataset.pairs)
+    per = -(-n_pairs // n_proc)
+    dims = np.array([max([p.n2 for p in local], default=1), max([p.errors.direct.size for p in local], default=1)])
+    n2_max, m_max = (int(x) for x in np.max(multihost_utils.process_allgather(dims), axis=0))
+
+    def padded(values, width, fill, dtype):
+        out = np.full((per, width), fill, dtype)
+        for i, v in enumerate(values):
+            out[i, : len(v)] = v
+        return out
+
+    mirrored = [p.errors.mirrored if p.errors.mirrored is not None else np.zeros(0) for p in local]
+    block = {
+        "p2p": padded([p.p2p_21 for p in local], n2_max, -1, np.int64),
+        "direct": padded([p.errors.direct for p in local], m_max, np.nan, np.float64),
+        "mirrored": padded(mirrored, m_max, np.nan, np.float64),
+        "ints": padded(
+            [
+                [p.n1, p.n2, p.errors.direct.size, len(m), p.has_sym, p.converged, p.iterations]
+                for p, m in zip(local, mirrored)
+            ],
+            7,
+            0,
+            np.int64,
+        ),
+    }
+    full = multihost_utils.process_allgather(block)  # leaves (n_proc, per, ...)
+    out = [None] * n_pairs
+    for r in range(n_proc):
+        for j, i in enumerate(range(r, n_pairs, n_proc)):
+            n1, n2, m, m_sym, has_sym, conv, iters = (int(x) for x in full["ints"][r, j])
+            spec = dataset.pairs[i]
+            errs = GeodesicErrors(
+                direct=np.asarray(full["direct"][r, j, :m]),
+                mirrored=np.asarray(full["mirrored"][r, j, :m_sym]) if m_sym else None,
+            )
+            out[i] = PairEvaluation(
+                name=spec.name,
+                set_name=spec.set_name,
+                n1=n1,
+                n2=n2,
+                p2p_21=np.asarray(full["p2p"][r, j, :n2]),
+                errors=errs,
+                has_sym=bool(has_sym),
+                converged=bool(conv),
+                iterations=iters,
+            )
+    return out

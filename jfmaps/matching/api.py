@@ -1,0 +1,187 @@
+"""The host wrapper of a match: `match(mesh1, mesh2, config, weights)`.
+
+`match` is `jfmaps.matching.shape.prepare_shape` on each mesh, one call of the pure device program
+`jfmaps.matching.program.match_pair`, and the host checks (convergence, finiteness). It is what the
+CLI and notebooks call; batches call the two halves themselves. Shape 1 is the source,
+shape 2 the target; ``p2p_21`` gives for each target vertex its source vertex.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jfmaps.fmap import FmapWeights, SolveInfo
+from jfmaps.hostmem import no_numpy_huge_pages
+from jfmaps.matching.checks import check_match
+from jfmaps.matching.config import DEFAULT_WEIGHTS, WEIGHT_FLAGS, MatchConfig, check_weights
+from jfmaps.matching.program import match_pair
+from jfmaps.matching.refine import sign_seeds
+from jfmaps.matching.shape import prepare_pair
+from jfmaps.mesh.record import Mesh
+from jfmaps.spectral.basis import Basis
+
+
+@dataclasses.dataclass(frozen=True)
+class MatchResult:
+    """Output of `match`.
+
+    Attributes:
+        p2p_21: (n2,) int point map, target vertex -> source vertex.
+        C_12: (k_out, k_out) functional map (k_out = k_final after ZoomOut, else k).
+        info: `SolveInfo` of the chosen candidate's solve.
+        basis1, basis2: the bases used (of the unit-area meshes), size ``config.k_basis``.
+        timings: wall times in seconds: basis_s (host preparation of both shapes),
+            match_s (the device program, compilation included on a first call), total_s.
+        config: the `MatchConfig` used.
+        weights: the `FmapWeights` used.
+        selection: with several starts, ``{"starts": [...], "orientation": [...],
+            "defect": [...], "chosen": i, "C_12": (c, k', k')}``: each start's label (its
+            fit's weights ``"w_comm=.. w_orient=.."``, or ``"seed +-+-"``: the sign pattern
+            of eigenfunctions 2..K), the scores of `jfmaps.matching.select`, the chosen index and
+            each start's refined (or screened) map (`jfmaps.matching.program.CandidateScores`); None
+            with one.
+    """
+
+    p2p_21: np.ndarray
+    C_12: np.ndarray
+    info: SolveInfo
+    basis1: Basis
+    basis2: Basis
+    timings: dict
+    config: MatchConfig
+    weights: FmapWeights
+    selection: dict | None = None
+
+
+def start_labels(config: MatchConfig, weights: FmapWeights) -> list[str]:
+    """A label per start of a match, in `jfmaps.matching.program.CandidateScores` order: the fits
+    (``"w_comm=1 w_orient=0.001"``), then the sign seeds (``"seed +-+-"``: the signs of
+    eigenfunctions 2..K, `jfmaps.matching.refine.sign_seeds` order); per-descriptor weights (learned
+    ones) are labelled ``per-descriptor``."""
+
+    def value(w):
+        return f"{float(np.asarray(w)):g}" if np.ndim(w) == 0 else "per-descriptor"
+
+    fits = [(weights.comm, weights.orient)] + list(config.extra_candidates)
+    labels = [f"w_comm={value(c)} w_orient={value(o)}" for c, o in fits]
+    if config.n_seeds:
+        signs = np.diagonal(np.asarray(sign_seeds(jnp.ones(()), config.seed_count)), axis1=1, axis2=2)
+        labels += ["seed " + "".join("+" if x > 0 else "-" for x in row[1:]) for row in signs]
+    return labels
+
+
+def check_landmarks(landmarks, n1: int, n2: int) -> np.ndarray | None:
+    """Validated (L, 2) landmark array, or None."""
+    if landmarks is None:
+        return None
+    lm = np.asarray(landmarks)
+    if lm.ndim != 2 or lm.shape[1] != 2 or lm.shape[0] == 0 or not np.issubdtype(lm.dtype, np.integer):
+        raise ValueError(
+            f"landmarks must be an (L, 2) integer array of (source, target) vertices, got "
+            f"shape {lm.shape} and dtype {lm.dtype}"
+        )
+    for col, n, side in ((0, n1, "source"), (1, n2, "target")):
+        bad = (lm[:, col] < 0) | (lm[:, col] >= n)
+        if bad.any():
+            raise ValueError(
+                f"landmark {int(np.flatnonzero(bad)[0])}: {side} vertex {int(lm[bad, col][0])} is outside [0, {n})"
+            )
+    return lm.astype(np.int64)
+
+
+@no_numpy_huge_pages()  # (their first touch can stall: `jfmaps.hostmem`)
+def match(
+    mesh1: Mesh,
+    mesh2: Mesh,
+    config: MatchConfig | None = None,
+    weights: FmapWeights | None = None,
+    *,
+    landmarks: np.ndarray | None = None,
+    cache_dir: str | os.PathLike | None = None,
+    **flat,
+) -> MatchResult:
+    """Match two meshes with the functional map pipeline.
+
+    Steps (`jfmaps.matching.program.match_pair`): scale both meshes to unit area; eigenbases of size
+    ``config.k_basis``; descriptors (WKS/HKS, normalised, plus landmark kernels if given);
+    exact solve of the map energy at size k (by default the full energy with descriptor
+    commutativity and orientation, thesis ch. 2) at the weights and at each further
+    ``(w_comm, w_orient)`` candidate; refinement (by default ZoomOut to k_final) of each;
+    with several candidates, the one with the best ground-truth-free scores
+    (`jfmaps.matching.select`); conversion to a point map by nearest neighbours in the spectral
+    embedding.
+
+    Args:
+        mesh1: source shape (shape 1).
+        mesh2: target shape (shape 2).
+        config: a `MatchConfig` (default: the default recipe).
+        weights: `FmapWeights` of the energy terms (default `DEFAULT_WEIGHTS`).
+        landmarks: optional (L, 2) int array of corresponding vertices (source index,
+            target index), 0-based; they add landmark kernel descriptors of the recipe's
+            kind (16 scales per landmark, subsampled like the others).
+        cache_dir: basis cache folder (None: no cache).
+        **flat: flat recipe names replacing fields of ``config`` (`MatchConfig.replace`:
+            ``k``, ``refine``, ``k_final``, ...) and the weights ``w_desc``, ``w_lap``,
+            ``w_comm``, ``w_orient``.
+
+    Returns:
+        `MatchResult` with ``p2p_21`` of length ``mesh2.n_vertices``.
+
+    Raises:
+        ValueError: bad settings or weights, or k larger than a mesh allows.
+        MeshError, BasisError: from the basis stage.
+        RuntimeError: JAX's 64-bit mode is off, the solver did not converge, or the map
+            has non-finite values.
+
+    Example:
+        >>> pair = load_sample_pair()  # doctest: +SKIP
+        >>> res = match(pair.mesh1, pair.mesh2, k=30, refine="icp")  # doctest: +SKIP
+        >>> res.p2p_21.shape
+        (4344,)
+
+    Reference: Ovsjanikov et al., "Functional maps", SIGGRAPH 2012.
+    """
+    weights = weights or DEFAULT_WEIGHTS
+    w_given = {WEIGHT_FLAGS[n][0]: flat.pop(n) for n in list(flat) if n in WEIGHT_FLAGS}
+    weights = dataclasses.replace(weights, **w_given)
+    config = (config or MatchConfig()).replace(**flat)
+    check_weights(weights)
+    lm = check_landmarks(landmarks, mesh1.n_vertices, mesh2.n_vertices)
+    t_start = time.perf_counter()
+    # (compiling the device program in a thread during the eigensolve is slower: XLA's
+    # compiler and the eigensolver's BLAS then compete for the cores)
+    shape1, shape2, config = prepare_pair(mesh1, mesh2, config, cache_dir=cache_dir)
+    timings = {"basis_s": time.perf_counter() - t_start}
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(match_pair(shape1, shape2, config, weights, None if lm is None else jax.device_put(lm)))
+    timings["match_s"] = time.perf_counter() - t0
+    info = out.info
+    check_match(info.converged, info.residual, info.iterations, out.C_fit, out.C_12)
+    selection = None
+    if config.extra_candidates or config.screens:
+        sc = out.scores
+        selection = {
+            "starts": start_labels(config, weights),
+            "orientation": np.asarray(sc.orientation).tolist(),
+            "defect": np.asarray(sc.defect).tolist(),
+            "chosen": int(sc.chosen),
+            "C_12": np.asarray(sc.C_12),
+        }
+    timings["total_s"] = time.perf_counter() - t_start
+    return MatchResult(
+        p2p_21=np.asarray(out.p2p_21),
+        C_12=np.asarray(out.C_12),
+        info=info,
+        basis1=shape1.basis,
+        basis2=shape2.basis,
+        timings=timings,
+        config=config,
+        weights=weights,
+        selection=selection,
+    )

@@ -1,0 +1,546 @@
+"""The matching recipe as small frozen records, one per stage (host; static under jit).
+
+A recipe is a `MatchConfig`: how to build the bases (`BasisConfig`), the descriptors
+(`DescriptorConfig`), the fit (`FitConfig`) and the refinement (one of `ZoomOut`, `ICP`,
+`NoRefine`), plus the point-map search. Every field fixes shapes or branches of the
+compiled program; the energy weights are not here: they are traced arguments
+(`jfmaps.fmap.FmapWeights`), so that changing them does not recompile and gradients flow
+into them.
+
+Each record validates itself, so an invalid combination cannot be built (ICP fields on a
+ZoomOut recipe, orientation with the standard solver). The flat names that users type
+(``k``, ``k_descr``, ``refine``, ``zoomout_step``, ...) live in each field's metadata: one
+list, from which `MatchConfig.from_flat` / `MatchConfig.replace`, the CLI flags
+(`add_recipe_flags`, `recipe_from_args`) and `MatchConfig.to_flat` are all generated.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Literal, get_args, get_type_hints
+
+from jfmaps.descriptors import DescriptorKind
+from jfmaps.fmap import FmapWeights
+from jfmaps.fmap.energies import MaskKind
+from jfmaps.spectral.laplacian import MassType, TriangulationKind
+
+SolverKind = Literal["std", "comm"]
+
+
+OrientKind = Literal["none", "preserve", "reverse"]
+
+
+PrecisionKind = Literal["float32", "float64"]
+
+
+RefineKind = Literal["none", "icp", "zoomout"]
+
+
+BasisMethodKind = Literal["auto", "exact", "reduced"]
+
+
+FULL_ZOOMOUT_MAX_VERTICES = 15_000  # above this, the default ZoomOut runs on samples
+
+
+FAST_ZOOMOUT_SAMPLES = 2_000
+
+
+DENSE_MIN_VERTICES = 50_000  # above this, "auto" takes the dense path (README, "Dense meshes")
+
+
+COMPRESS_MIN_DESCRIPTORS = 32  # the default compression of descriptor pairs starts here
+
+
+# further (w_comm, w_orient) of the default recipe (solver "comm"); chosen on all bench
+# sets (README, "Defaults of jfmaps match and why")
+DEFAULT_CANDIDATES = ((0.1, 1e-3),)
+
+
+DEFAULT_SEEDS = 5  # ZoomOut's sign seeds (README, "Defaults of jfmaps match and why")
+
+
+SCREEN_K = 50  # default size up to which ZoomOut's starts are screened
+
+
+# the energy weights of the default recipe (meshes are scaled to unit area first)
+DEFAULT_WEIGHTS = FmapWeights(desc=1.0, lap=1e-3, comm=1.0, orient=1e-3)
+
+
+def _field(default, flat: str, help: str):
+    """A record field with its flat (CLI) name and help text."""
+    return dataclasses.field(default=default, metadata={"flat": flat, "help": help})
+
+
+def _check_int(record, *names, minimum: int = 1) -> None:
+    for name in names:
+        value = getattr(record, name)
+        if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
+            flat = _flat_of(type(record), name)
+            raise ValueError(f"{flat} must be an integer >= {minimum}, got {value!r}")
+
+
+def _check_choices(record) -> None:
+    hints = get_type_hints(type(record))
+    for f in dataclasses.fields(record):
+        choices = get_args(hints[f.name]) if getattr(hints[f.name], "__origin__", None) is Literal else None
+        if choices and getattr(record, f.name) not in choices:
+            raise ValueError(f"{f.metadata['flat']} must be one of {choices}, got {getattr(record, f.name)!r}")
+
+
+def _flat_of(cls, name: str) -> str:
+    return next(f.metadata["flat"] for f in dataclasses.fields(cls) if f.name == name)
+
+
+@dataclasses.dataclass(frozen=True)
+class BasisConfig:
+    """How each shape's eigenbasis is built (`jfmaps.spectral.eigensolve.compute_basis`).
+
+    Attributes:
+        mass: lumped mass, ``"barycentric"`` or ``"voronoi"``.
+        triangulation: Laplacian on the mesh's triangles (``"mesh"``), on its intrinsic
+            Delaunay triangulation (``"intrinsic_delaunay"``) or on that of its tufted
+            cover (``"tufted"``, Sharp & Crane 2020; non-manifold edges accepted).
+        method: ``"exact"`` eigenbasis and exact point-map search, ``"reduced"``: the dense
+            path (the reduced basis of `jfmaps.spectral.reduced` and the coarse-to-fine search
+            `jfmaps.matching.convert.fmap_to_p2p_cells`), or ``"auto"``: reduced when a mesh of
+            the pair has more than `DENSE_MIN_VERTICES` vertices.
+    """
+
+    mass: MassType = _field("barycentric", "mass", "lumped mass matrix")
+    triangulation: TriangulationKind = _field(
+        "mesh", "triangulation", "Laplacian on the mesh, its intrinsic Delaunay triangulation, or its tufted cover"
+    )
+    method: BasisMethodKind = _field(
+        "auto",
+        "basis",
+        f"exact basis and search, or the dense path (reduced basis, coarse-to-fine search); "
+        f"auto: reduced above {DENSE_MIN_VERTICES:,} vertices",
+    )
+
+    def __post_init__(self):
+        _check_choices(self)
+
+    def method_for(self, n: int) -> Literal["exact", "reduced"]:
+        """The method for a pair whose larger mesh has n vertices."""
+        if self.method != "auto":
+            return self.method
+        return "reduced" if n > DENSE_MIN_VERTICES else "exact"
+
+
+@dataclasses.dataclass(frozen=True)
+class DescriptorConfig:
+    """Descriptors (`jfmaps.descriptors.compute_descriptors`).
+
+    Attributes:
+        kind: ``"wks"`` or ``"hks"``.
+        n: automatic scales before subsampling.
+        subsample: keep every ``subsample``-th scale: ``p = ceil(n / subsample)``
+            descriptors (plus landmark kernels).
+        k: eigenpairs the descriptors are computed from (at least the fit's k).
+    """
+
+    kind: DescriptorKind = _field("wks", "descriptor", "descriptor kind")
+    n: int = _field(100, "n_descr", "descriptor scales before subsampling")
+    subsample: int = _field(5, "subsample", "keep every n-th scale")
+    k: int = _field(100, "k_descr", "eigenpairs for the descriptors")
+
+    def __post_init__(self):
+        _check_choices(self)
+        _check_int(self, "n", "subsample", "k")
+
+    @property
+    def count(self) -> int:
+        """Number of descriptor columns p (without landmark kernels)."""
+        return math.ceil(self.n / self.subsample)
+
+
+@dataclasses.dataclass(frozen=True)
+class FitConfig:
+    """The map energy and its exact solve (`jfmaps.fmap.solve_fmap`, thesis ch. 2).
+
+    Attributes:
+        k: basis size of the map (k1 = k2 = k).
+        solver: ``"comm"`` (descriptor preservation, Laplacian and descriptor
+            commutativity, optional orientation; Nogneng & Ovsjanikov 2017) or ``"std"``
+            (descriptor preservation and Laplacian commutativity only; Ovsjanikov 2012).
+        orient: orientation term of Ren et al. 2018: ``"none"``, ``"preserve"`` or
+            ``"reverse"`` (mirrored shapes); needs ``solver="comm"``.
+        mask: Laplacian mask, ``"standard"`` or ``"resolvent"``.
+        fix_constant: fix ``C e_1`` to the value every point map gives (thesis thm 2.4.2).
+        compress: build the commutativity and orientation operators from the
+            descriptor pairs' numerically nonzero combinations
+            (`jfmaps.fmap.compress_descriptor_pairs`; same energy, fewer operators):
+            True, False (needed for per-descriptor commutativity weights) or None: on
+            from `COMPRESS_MIN_DESCRIPTORS` descriptors.
+    """
+
+    k: int = _field(30, "k", "basis size of the map")
+    solver: SolverKind = _field("comm", "solver", "comm: full energy of thesis ch. 2; std: classical energy")
+    orient: OrientKind = _field("preserve", "orient", "orientation term (needs --solver comm)")
+    mask: MaskKind = _field("standard", "mask", "Laplacian commutativity mask")
+    fix_constant: bool = _field(True, "fix_constant", "fix C e_1 (constants to constants)")
+    compress: bool | None = _field(
+        None, "compress", "compress the descriptor pairs' operators (auto: from 32 descriptors)"
+    )
+
+    def __post_init__(self):
+        _check_choices(self)
+        _check_int(self, "k")
+        if self.orient != "none" and self.solver != "comm":
+            raise ValueError(f"orient={self.orient!r} needs solver='comm'; with solver='std' use orient='none'")
+        if self.compress not in (None, True, False) or not isinstance(self.fix_constant, bool):
+            raise ValueError("compress must be None, True or False and fix_constant a bool")
+
+    def compressed(self, p: int) -> bool:
+        """Whether the operators of ``p`` descriptor pairs are compressed."""
+        return p >= COMPRESS_MIN_DESCRIPTORS if self.compress is None else self.compress
+
+
+@dataclasses.dataclass(frozen=True)
+class ZoomOut:
+    """ZoomOut refinement (Melzi et al. 2019; `jfmaps.matching.refine.zoomout_refine`).
+
+    Attributes:
+        k_final: final map size (> the fit's k).
+        step: size increase per iteration.
+        samples: 0 (exact, all vertices), the number of farthest-point samples per shape
+            (the fast variant; the final point map is still on all vertices), or None:
+            all vertices when both meshes have at most `FULL_ZOOMOUT_MAX_VERTICES`, else
+            `FAST_ZOOMOUT_SAMPLES` samples.
+        seeds: K: ZoomOut also starts from the ``2^(K-1)`` sign patterns of the first K
+            eigenfunctions (`jfmaps.matching.refine.sign_seeds`), besides the fitted maps; 0: from
+            the fitted maps only; None: `DEFAULT_SEEDS` when the fit has an orientation
+            term, else 0 (half the seeds are left-right mirrors, which only the
+            orientation score tells apart).
+        screen_samples, screen_k, screen_step: with several starts (seeds, or several
+            weight candidates), each start is first refined by the fast ZoomOut on
+            ``screen_samples`` farthest-point samples up to ``screen_k`` in steps of
+            ``screen_step``, scored (`jfmaps.matching.select`), and only the chosen one is refined
+            in full, from the leading (k, k) block of its screened map.
+    """
+
+    k_final: int = _field(100, "k_final", "ZoomOut's final basis size")
+    step: int = _field(5, "zoomout_step", "ZoomOut's step")
+    samples: int | None = _field(None, "zoomout_subsample", "ZoomOut samples per shape (0: all vertices; auto by size)")
+    seeds: int | None = _field(
+        None,
+        "seeds",
+        f"also start ZoomOut from the 2^(K-1) sign patterns of the first K "
+        f"eigenfunctions (0: from the fitted maps only); auto: {DEFAULT_SEEDS} with an "
+        f"orientation term, else 0",
+    )
+    screen_samples: int = _field(300, "screen_samples", "samples on which every start is refined and scored")
+    screen_k: int | None = _field(
+        None,
+        "screen_k",
+        f"size up to which every start is refined before one is chosen; "
+        f"auto: {SCREEN_K}, within k < screen_k <= k_final",
+    )
+    screen_step: int = _field(1, "screen_step", "step of the screening ZoomOut")
+
+    def __post_init__(self):
+        _check_int(self, "k_final", "step", "screen_samples", "screen_step")
+        for name, minimum in (("samples", 0), ("screen_k", 1), ("seeds", 0)):
+            if getattr(self, name) is not None:
+                _check_int(self, name, minimum=minimum)
+        if self.seeds == 1:
+            raise ValueError("seeds must be 0 (none) or at least 2 (eigenfunctions whose signs are tried)")
+        if self.screen_k is not None and self.screen_k > self.k_final:
+            raise ValueError(f"screen_k ({self.screen_k}) must be at most k_final ({self.k_final})")
+
+    def samples_for(self, n1: int, n2: int) -> int:
+        """Samples per shape for meshes of n1, n2 vertices (0: all vertices)."""
+        if self.samples is not None:
+            return self.samples
+        return 0 if max(n1, n2) <= FULL_ZOOMOUT_MAX_VERTICES else FAST_ZOOMOUT_SAMPLES
+
+
+@dataclasses.dataclass(frozen=True)
+class ICP:
+    """ICP refinement at the fit's size (Ovsjanikov et al. 2012; `jfmaps.matching.refine.icp_refine`).
+
+    Attributes:
+        n_iter: iterations.
+    """
+
+    n_iter: int = _field(10, "icp_iters", "ICP iterations")
+
+    def __post_init__(self):
+        _check_int(self, "n_iter")
+
+
+@dataclasses.dataclass(frozen=True)
+class NoRefine:
+    """No refinement: the point map of the fitted map."""
+
+
+Refinement = ZoomOut | ICP | NoRefine
+
+
+_REFINE_KINDS = {"zoomout": ZoomOut, "icp": ICP, "none": NoRefine}
+
+
+@dataclasses.dataclass(frozen=True)
+class MatchConfig:
+    """The whole static recipe of a match (module docstring).
+
+    Attributes:
+        basis, descriptors, fit: the stages' records.
+        refine: `ZoomOut`, `ICP` or `NoRefine`.
+        search: precision of the nearest-neighbour searches that make point maps:
+            ``"float32"`` (twice the speed on a CPU, same errors on the bench, near-ties
+            may resolve differently) or ``"float64"``.
+        adjoint: adjoint conversion to a point map.
+        candidates: further ``(w_comm, w_orient)`` pairs: the map is also fitted with
+            each (one vmapped solve), every fit is refined (with ZoomOut: screened, with
+            the sign seeds, see `ZoomOut`), and the start with the best ground-truth-free
+            scores is kept (`jfmaps.matching.select`). ``()``: none; None: `DEFAULT_CANDIDATES`
+            for ``solver="comm"``, ``()`` for ``"std"``.
+
+    Example:
+        >>> cfg = MatchConfig.from_flat(k=40, refine="icp", icp_iters=5)
+        >>> cfg.fit.k, cfg.refine
+        (40, ICP(n_iter=5))
+    """
+
+    basis: BasisConfig = BasisConfig()
+    descriptors: DescriptorConfig = DescriptorConfig()
+    fit: FitConfig = FitConfig()
+    refine: Refinement = ZoomOut()
+    search: PrecisionKind = _field("float32", "search", "precision of the nearest-neighbour searches")
+    adjoint: bool = _field(False, "adjoint", "adjoint point-map conversion")
+    candidates: tuple[tuple[float, float], ...] | None = _field(
+        None,
+        "candidates",
+        "further w_comm:w_orient weight pairs to fit and score, comma-separated "
+        "(e.g. 0.1:1e-3); 'none' for only the given weights; default: the recipe's",
+    )
+
+    def __post_init__(self):
+        if self.search not in get_args(PrecisionKind):
+            raise ValueError(f"search must be one of {get_args(PrecisionKind)}, got {self.search!r}")
+        if not isinstance(self.refine, tuple(_REFINE_KINDS.values())):
+            raise ValueError(f"refine must be ZoomOut, ICP or NoRefine, got {self.refine!r}")
+        if isinstance(self.refine, ZoomOut) and self.refine.k_final <= self.fit.k:
+            raise ValueError(f"k_final ({self.refine.k_final}) must exceed k ({self.fit.k}) for ZoomOut")
+        if self.screens and not (self.seed_count < self.screen_size and self.fit.k < self.screen_size):
+            raise ValueError(
+                f"need seeds < screen_k and k < screen_k (every start is refined past its size), got "
+                f"seeds={self.seed_count}, k={self.fit.k}, screen_k={self.screen_size}"
+            )
+        cands = self.candidates
+        if cands is not None:
+            ok = isinstance(cands, tuple) and all(
+                isinstance(c, tuple)
+                and len(c) == 2
+                and all(isinstance(w, (int, float)) and not isinstance(w, bool) and w >= 0 for w in c)
+                for c in cands
+            )
+            if not ok:
+                raise ValueError(
+                    f"candidates must be a tuple of (w_comm, w_orient) pairs of non-negative numbers, got {cands!r}"
+                )
+            if cands and self.fit.solver != "comm":
+                raise ValueError("candidate weights need solver='comm'; use candidates=() with solver='std'")
+
+    @property
+    def refine_kind(self) -> RefineKind:
+        return next(name for name, cls in _REFINE_KINDS.items() if isinstance(self.refine, cls))
+
+    @property
+    def k_out(self) -> int:
+        """Size of the returned map: k_final after ZoomOut, else the fit's k."""
+        return self.refine.k_final if isinstance(self.refine, ZoomOut) else self.fit.k
+
+    @property
+    def k_descr(self) -> int:
+        """Eigenpairs the descriptors use: ``max(descriptors.k, fit.k)``."""
+        return max(self.descriptors.k, self.fit.k)
+
+    @property
+    def k_basis(self) -> int:
+        """Eigenpairs each shape needs."""
+        return max(self.k_descr, self.k_out)
+
+    def for_pair(self, n1: int, n2: int) -> MatchConfig:
+        """This recipe with the basis method settled for a pair of n1, n2 vertices: a pair
+        takes one path, so "auto" is settled by the larger mesh (`BasisConfig.method_for`)."""
+        method = self.basis.method_for(max(n1, n2))
+        return dataclasses.replace(self, basis=dataclasses.replace(self.basis, method=method))
+
+    def zoomout_samples(self, n1: int, n2: int) -> int:
+        """ZoomOut samples per shape for a pair of n1, n2 vertices (0: all vertices, or no
+        ZoomOut in the recipe); `ZoomOut.samples_for`."""
+        return self.refine.samples_for(n1, n2) if isinstance(self.refine, ZoomOut) else 0
+
+    @property
+    def seed_count(self) -> int:
+        """K of ZoomOut's sign seeds: ``refine.seeds``, by default `DEFAULT_SEEDS` when the
+        fit has an orientation term (else 0); 0 without ZoomOut."""
+        if not isinstance(self.refine, ZoomOut):
+            return 0
+        if self.refine.seeds is not None:
+            return self.refine.seeds
+        return DEFAULT_SEEDS if self.fit.orient != "none" else 0
+
+    @property
+    def n_seeds(self) -> int:
+        """ZoomOut's sign seeds (`jfmaps.matching.refine.sign_seeds`): ``2^(K-1)``, or 0."""
+        return 2 ** (self.seed_count - 1) if self.seed_count else 0
+
+    @property
+    def screen_size(self) -> int:
+        """Size up to which ZoomOut's starts are screened: ``refine.screen_k``, by default
+        `SCREEN_K` within ``k < screen_k <= k_final``."""
+        z = self.refine
+        if z.screen_k is not None:
+            return z.screen_k
+        return min(z.k_final, max(SCREEN_K, self.fit.k + 1))
+
+    @property
+    def screens(self) -> bool:
+        """True when ZoomOut starts from several maps (weight candidates or sign seeds),
+        which are screened on samples before one is refined in full."""
+        return isinstance(self.refine, ZoomOut) and 1 + len(self.extra_candidates) + self.n_seeds > 1
+
+    @property
+    def extra_candidates(self) -> tuple[tuple[float, float], ...]:
+        """The further ``(w_comm, w_orient)`` pairs fitted besides the given weights."""
+        if self.candidates is None:
+            return DEFAULT_CANDIDATES if self.fit.solver == "comm" else ()
+        return self.candidates
+
+    # --- the flat names -------------------------------------------------------------
+    def to_flat(self) -> dict:
+        """The recipe as flat names (those of `from_flat` and the CLI flags)."""
+        flat = {"refine": self.refine_kind}
+        for record in (self.basis, self.descriptors, self.fit, self.refine, self):
+            for f in dataclasses.fields(record):
+                if "flat" in f.metadata:
+                    flat[f.metadata["flat"]] = getattr(record, f.name)
+        return flat
+
+    @classmethod
+    def from_flat(cls, **flat) -> MatchConfig:
+        """A recipe from flat names (defaults for the others); see `replace`."""
+        return cls().replace(**flat)
+
+    def replace(self, **flat) -> MatchConfig:
+        """This recipe with some flat names replaced.
+
+        ``refine`` picks the refinement record; a field of another refinement (say
+        ``icp_iters`` with ``refine="zoomout"``) is refused. Switching to
+        ``solver="std"`` turns the orientation term off unless ``orient`` is given.
+
+        Raises:
+            ValueError: an unknown name, a field of another refinement, or an invalid
+                value (the message names the flat name).
+        """
+        unknown = set(flat) - set(FLAT_NAMES)
+        if unknown:
+            raise ValueError(f"unknown recipe settings {sorted(unknown)}; known: {sorted(FLAT_NAMES)}")
+        kind = flat.get("refine", self.refine_kind)
+        if kind not in _REFINE_KINDS:
+            raise ValueError(f"refine must be one of {tuple(_REFINE_KINDS)}, got {kind!r}")
+        refine_cls = _REFINE_KINDS[kind]
+        conflict = _other_refinement_field(flat, kind)
+        if conflict:
+            name, need = conflict
+            raise ValueError(f"{name} belongs to refine={need!r}, but the recipe has refine={kind!r}")
+        if flat.get("solver") == "std" and "orient" not in flat:
+            flat = {**flat, "orient": "none"}
+        current = self.to_flat()
+        if refine_cls is not type(self.refine):
+            current = {n: v for n, v in current.items() if FLAT_NAMES.get(n, (None,))[0] is not type(self.refine)}
+        values = {**current, **flat}
+
+        def build(record_cls):
+            kwargs = {
+                f.name: values[f.metadata["flat"]]
+                for f in dataclasses.fields(record_cls)
+                if f.metadata.get("flat") in values
+            }
+            return record_cls(**kwargs)
+
+        top = {f.name: values[f.metadata["flat"]] for f in dataclasses.fields(MatchConfig) if "flat" in f.metadata}
+        return MatchConfig(
+            basis=build(BasisConfig),
+            descriptors=build(DescriptorConfig),
+            fit=build(FitConfig),
+            refine=build(refine_cls),
+            **top,
+        )
+
+
+def _flat_names() -> dict:
+    names = {}
+    for cls in (BasisConfig, DescriptorConfig, FitConfig, ZoomOut, ICP, MatchConfig):
+        for f in dataclasses.fields(cls):
+            if "flat" in f.metadata:
+                names[f.metadata["flat"]] = (cls, f)
+    names["refine"] = (MatchConfig, None)
+    return names
+
+
+FLAT_NAMES = _flat_names()  # flat name -> (record class, field)
+
+
+def _other_refinement_field(flat: dict, kind: str) -> tuple[str, str] | None:
+    """The first flat name in ``flat`` that belongs to a refinement other than ``kind``,
+    with that refinement's name; None when there is none."""
+    for name in flat:
+        owner = FLAT_NAMES[name][0]
+        if owner in _REFINE_KINDS.values() and owner is not _REFINE_KINDS[kind]:
+            return name, next(k for k, c in _REFINE_KINDS.items() if c is owner)
+    return None
+
+
+WEIGHT_FLAGS = {  # flat name -> (FmapWeights field, help)
+    "w_desc": ("desc", "descriptor preservation weight"),
+    "w_lap": ("lap", "Laplacian commutativity weight"),
+    "w_comm": ("comm", "descriptor commutativity weight"),
+    "w_orient": ("orient", "orientation weight"),
+}
+
+
+def check_weights(weights: FmapWeights) -> None:
+    """Host-side check of energy weights: finite, non-negative, not all zero; WKS scales
+    (``weights.wks``), when given, finite with positions in [0, 1].
+
+    Raises:
+        ValueError: naming the offending term.
+    """
+    import numpy as np
+
+    if weights.wks is not None:
+        t, ls = np.asarray(weights.wks.positions, dtype=float), np.asarray(weights.wks.log_sigma, dtype=float)
+        if not (np.all(np.isfinite(t)) and np.all((t >= 0) & (t <= 1)) and np.all(np.isfinite(ls))):
+            raise ValueError(f"the WKS positions must lie in [0, 1] and log_sigma be finite, got {t}, {ls}")
+
+    total = 0.0
+    for name in ("desc", "lap", "comm", "orient"):
+        w = np.asarray(getattr(weights, name), dtype=float)
+        if not np.all(np.isfinite(w)) or np.any(w < 0):
+            raise ValueError(f"the {name} weight must be finite and non-negative, got {w}")
+        if name != "orient":
+            total += float(np.sum(w))
+    if total <= 0:
+        raise ValueError("the desc, lap and comm weights are all zero: nothing to fit")
+
+
+# --- CLI ------------------------------------------------------------------------------
+def parse_candidates(text: str) -> tuple[tuple[float, float], ...]:
+    """``--candidates``: ``'none'`` or comma-separated ``W_COMM:W_ORIENT`` pairs."""
+    if text.strip().lower() == "none":
+        return ()
+    try:
+        pairs = tuple(tuple(float(w) for w in item.split(":")) for item in text.split(","))
+    except ValueError:
+        pairs = ((),)
+    if not pairs or any(len(p) != 2 for p in pairs):
+        raise ValueError(
+            f"--candidates {text!r} is not 'none' or a comma-separated list of W_COMM:W_ORIENT; "
+            "write e.g. --candidates 0.1:1e-3"
+        )
+    return pairs

@@ -1,0 +1,388 @@
+"""One pure program per pair: prepared shapes in, maps out.
+
+The host prepares each shape once (`prepare_shape`: unit area, eigenbasis, face geometry,
+samples); the device part of a match is one jitted, vmappable, differentiable function
+`match_pair(shape1, shape2, config, weights)`: descriptors -> the map energy's exact
+minimiser (thesis ch. 2) at every weight candidate -> refinement -> ground-truth-free
+scores and choice (`jfmaps.matching.select`) -> point map. ``config`` (a `MatchConfig`) is static;
+``weights`` (`FmapWeights`) are traced: changing them does not recompile, gradients flow
+into them through ``C_fit`` (the solver's map, differentiated implicitly), and a batch can
+vmap over them. Batches pad ragged shapes with `pad_shape` (zero mass, zero basis rows,
+zero-area faces; padded vertices are never sampled nor returned by nearest neighbours).
+
+Shape 1 is the source, shape 2 the target: ``p2p_21`` gives for each target vertex its
+source vertex, ``C_12`` maps coefficients of shape 1 to shape 2.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+
+from jfmaps.descriptors import WksParams, compute_descriptors
+from jfmaps.fmap import (
+    FaceGeometry,
+    FmapProblem,
+    FmapWeights,
+    SolveInfo,
+    compress_descriptor_pairs,
+    laplacian_mask,
+    multiplication_operators,
+    orientation_operators,
+    solve_fmap,
+    solve_standard,
+)
+from jfmaps.matching.config import DEFAULT_WEIGHTS, ICP, FitConfig, MatchConfig, ZoomOut
+from jfmaps.matching.convert import fmap_to_p2p, fmap_to_p2p_cells
+from jfmaps.matching.refine import icp_refine, sign_seeds, zoomout_refine
+from jfmaps.matching.select import orientation_score, select_candidate, spectral_defect
+from jfmaps.matching.shape import X64_REMEDY, Shape
+from jfmaps.spectral.basis import Basis, project, truncate
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class CandidateScores:
+    """The weight candidates of a match and their scores (`jfmaps.matching.select`).
+
+    Attributes:
+        orientation: (c,) orientation scores of the refined maps (> 0.5: swapped).
+        defect: (c,) spectral defects of the refined maps.
+        chosen: int scalar, the kept candidate.
+        C_12: (c, k', k') refined map of each candidate: the screened maps (k' =
+            ``screen_k``) when ZoomOut starts from several maps (the weight candidates'
+            fits first, then the sign seeds), else the refined maps (k' = k_out).
+    """
+
+    orientation: jax.Array
+    defect: jax.Array
+    chosen: jax.Array
+    C_12: jax.Array
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class PairMatch:
+    """Output of `match_pair` (device arrays).
+
+    Attributes:
+        C_12: (k_out, k_out) refined map of the chosen candidate.
+        p2p_21: (n2,) int point map, target vertex -> source vertex.
+        C_fit: (k, k) the solver's map of the chosen candidate, before refinement
+            (differentiable in the weights); the given weights' map when a sign seed
+            was chosen.
+        info: `SolveInfo` of that solve.
+        scores: `CandidateScores` of all candidates.
+    """
+
+    C_12: jax.Array
+    p2p_21: jax.Array
+    C_fit: jax.Array
+    info: SolveInfo
+    scores: CandidateScores
+
+
+def constant_column(basis1: Basis, basis2: Basis) -> jax.Array:
+    """``C_12 e_1`` of any map that comes from a point map, (k2,): constants go to
+    constants, ``sqrt(area_2 / area_1) e_1`` (signs of the constant eigenvectors included;
+    padding is appended, so vertex 0 is real)."""
+    sign = jnp.sign(basis1.evecs[0, 0] * basis2.evecs[0, 0])
+    ratio = jnp.sqrt(jnp.sum(basis2.mass) / jnp.sum(basis1.mass))
+    return jnp.zeros(basis2.evecs.shape[1], basis2.evecs.dtype).at[0].set(sign * ratio)
+
+
+def build_problem(
+    basis1: Basis,
+    basis2: Basis,
+    descr1: jax.Array,
+    descr2: jax.Array,
+    fit: FitConfig,
+    geom1: FaceGeometry | None = None,
+    geom2: FaceGeometry | None = None,
+) -> FmapProblem:
+    """The `FmapProblem` of a pair at size ``fit.k``: projected descriptors (n, p) ->
+    (k, p), Laplacian mask, multiplication operators, orientation operators (when
+    ``fit.orient`` is not "none"; needs the face geometries) and the fixed constant
+    column. The operators are compressed (`compress_descriptor_pairs`) when
+    ``fit.compressed(p)``.
+
+    Example:
+        >>> P = build_problem(b1, b2, d1, d2, FitConfig(k=30, orient="none"))  # doctest: +SKIP
+    """
+    b1, b2 = truncate(basis1, fit.k), truncate(basis2, fit.k)
+    dtype = b1.evecs.dtype
+    if fit.compressed(descr1.shape[1]):
+        f1, f2, n_active = compress_descriptor_pairs(descr1, b1.mass, descr2, b2.mass)
+    else:
+        f1, f2, n_active = descr1, descr2, None
+    if fit.orient != "none":
+        if geom1 is None or geom2 is None:
+            raise ValueError("the orientation term needs the face geometry of both shapes")
+        O1 = orientation_operators(geom1, b1, f1, n_active=n_active)
+        O2 = orientation_operators(geom2, b2, f2, reversing=fit.orient == "reverse", n_active=n_active)
+    else:
+        O1 = O2 = jnp.zeros((0, fit.k, fit.k), dtype)
+    return FmapProblem(
+        F=project(b1, descr1),
+        G=project(b2, descr2),
+        mask=laplacian_mask(b1.evals, b2.evals, fit.mask),
+        X=multiplication_operators(b1, f1, n_active),
+        Y=multiplication_operators(b2, f2, n_active),
+        O1=O1,
+        O2=O2,
+        c0=constant_column(b1, b2) if fit.fix_constant else None,
+        n_active=n_active,
+    )
+
+
+def pair_problem(
+    shape1: Shape, shape2: Shape, config: MatchConfig, landmarks: jax.Array | None = None, wks: WksParams | None = None
+) -> FmapProblem:
+    """The `FmapProblem` of two prepared shapes under a recipe: the descriptors of
+    ``config.descriptors`` (plus landmark kernels) from the first ``config.k_descr``
+    eigenpairs, then `build_problem` at ``config.fit``. The first stage of `match_pair`;
+    also what `jfmaps.learn` trains on. Traceable under jit and vmap, differentiable in
+    ``wks``.
+
+    Args:
+        shape1, shape2: `prepare_shape` outputs.
+        config: the `MatchConfig`.
+        landmarks: optional (L, 2) int (source vertex, target vertex).
+        wks: optional `WksParams` of the WKS descriptors (e.g. learned; ``FmapWeights.wks``);
+            None: the automatic scales.
+    """
+    descr = config.descriptors
+    lms = (None, None) if landmarks is None else (landmarks[:, 0], landmarks[:, 1])
+    d1, d2 = (
+        compute_descriptors(
+            truncate(s.basis, config.k_descr),
+            descr.kind,
+            descr.n,
+            subsample=descr.subsample,
+            landmarks=lm,
+            wks_params=wks,
+        )
+        for s, lm in zip((shape1, shape2), lms)
+    )
+    return build_problem(shape1.basis, shape2.basis, d1, d2, config.fit, shape1.geom, shape2.geom)
+
+
+def fit_fmap(problem: FmapProblem, weights: FmapWeights, fit: FitConfig) -> tuple[jax.Array, SolveInfo]:
+    """The one fit entry point: C_12 (k, k) minimising the energy of ``fit.solver`` and
+    its `SolveInfo`.
+
+    ``"comm"``: the full energy (`jfmaps.fmap.solve_fmap`). ``"std"``: descriptor
+    preservation and Laplacian commutativity only (the commutativity and orientation
+    weights are ignored), by exact row solves (`jfmaps.fmap.solve_standard`); its info has
+    ``iterations = 0`` and the relative residual of the normal equations.
+    Differentiable in the problem and the weights; traceable under jit and vmap.
+    """
+    if fit.solver == "comm":
+        return solve_fmap(problem, weights)
+    C = solve_standard(problem.F, problem.G, problem.mask, weights.desc, weights.lap, problem.c0)
+    wd = jnp.broadcast_to(jnp.asarray(weights.desc, C.dtype), (problem.F.shape[1],))
+    residual = C @ (problem.F * wd) @ problem.F.T + weights.lap * problem.mask * C - (problem.G * wd) @ problem.F.T
+    rhs = (problem.G * wd) @ problem.F.T
+    if problem.c0 is not None:
+        residual, rhs = residual[:, 1:], rhs[:, 1:]
+    rel = jnp.linalg.norm(residual) / jnp.maximum(jnp.linalg.norm(rhs), jnp.finfo(C.dtype).tiny)
+    tol = 1e-8 if C.dtype == jnp.float64 else 1e-4
+    return C, SolveInfo(residual=rel, iterations=jnp.zeros((), jnp.int32), converged=rel <= tol)
+
+
+def refine_fmap(
+    C_12: jax.Array,
+    basis1: Basis,
+    basis2: Basis,
+    config: MatchConfig,
+    sub1: jax.Array | None = None,
+    sub2: jax.Array | None = None,
+) -> jax.Array:
+    """The recipe's refinement of C_12 (k, k): none, ICP at k, or ZoomOut to k_final
+    (fast variant on the samples ``sub1``, ``sub2`` when given)."""
+    nn_dtype = jnp.dtype(config.search)
+    k = config.fit.k
+    if isinstance(config.refine, ICP):
+        return icp_refine(
+            C_12,
+            truncate(basis1, k),
+            truncate(basis2, k),
+            n_iter=config.refine.n_iter,
+            adjoint=config.adjoint,
+            nn_dtype=nn_dtype,
+        )
+    if isinstance(config.refine, ZoomOut):
+        kf = config.refine.k_final
+        return zoomout_refine(
+            C_12,
+            truncate(basis1, kf),
+            truncate(basis2, kf),
+            k_final=kf,
+            step=config.refine.step,
+            adjoint=config.adjoint,
+            nn_dtype=nn_dtype,
+            sub1=sub1,
+            sub2=sub2,
+        )
+    return C_12
+
+
+def _candidate_weights(weights: FmapWeights, config: MatchConfig) -> tuple[jax.Array, jax.Array] | None:
+    """The (c,) comm and orient weights of every candidate (the given ones first), or
+    None with one candidate."""
+    extra = config.extra_candidates
+    if not extra:
+        return None
+    if jnp.ndim(weights.comm) or jnp.ndim(weights.orient):
+        raise ValueError(
+            "weight candidates need scalar comm and orient weights; use candidates=() with per-descriptor weights"
+        )
+    dtype = jnp.result_type(float)
+    comm = jnp.stack([jnp.asarray(weights.comm, dtype)] + [jnp.asarray(c, dtype) for c, _ in extra])
+    orient = jnp.stack([jnp.asarray(weights.orient, dtype)] + [jnp.asarray(o, dtype) for _, o in extra])
+    return comm, orient
+
+
+def screen_starts(
+    C_fit: jax.Array, basis1: Basis, basis2: Basis, config: MatchConfig, screen1: jax.Array, screen2: jax.Array
+) -> jax.Array:
+    """ZoomOut's starts, each refined by the fast ZoomOut on the screening samples up to
+    ``config.screen_size``: the fitted maps (c, k, k), then the sign seeds
+    (`jfmaps.matching.refine.sign_seeds`, when ``config.seed_count``); (c + 2^(K-1), ks, ks)."""
+    z, ks = config.refine, config.screen_size
+    b1, b2 = truncate(basis1, ks), truncate(basis2, ks)
+
+    def zoom(C):
+        return zoomout_refine(
+            C,
+            b1,
+            b2,
+            k_final=ks,
+            step=z.screen_step,
+            adjoint=config.adjoint,
+            nn_dtype=jnp.dtype(config.search),
+            sub1=screen1,
+            sub2=screen2,
+        )
+
+    starts = [jax.vmap(zoom)(C_fit)]
+    if config.seed_count:
+        c0 = constant_column(basis1, basis2)[0]
+        starts.append(jax.vmap(zoom)(sign_seeds(c0, config.seed_count)))
+    return jnp.concatenate(starts)
+
+
+@partial(jax.jit, static_argnames=("config",))
+def match_pair(
+    shape1: Shape,
+    shape2: Shape,
+    config: MatchConfig,
+    weights: FmapWeights = DEFAULT_WEIGHTS,
+    landmarks: jax.Array | None = None,
+) -> PairMatch:
+    """The device part of a match (module docstring): a pure function of two prepared
+    shapes, the static recipe and the traced weights.
+
+    Steps: descriptors of ``config.descriptors`` (plus landmark kernels) from the first
+    ``config.k_descr`` eigenpairs; the problem at size k; the exact solve at the weights
+    and at each further ``(w_comm, w_orient)`` of ``config.extra_candidates`` (vmapped);
+    refinement of each, or, when ZoomOut starts from several maps (``config.screens``:
+    the fits and the sign seeds), the screening of each (`screen_starts`); orientation
+    score and spectral defect of each and the choice (`jfmaps.matching.select.select_candidate`);
+    after screening, the full ZoomOut of the chosen start from the (k, k) block of its
+    screened map; the point map (exact search, or the coarse-to-fine search when both
+    shapes carry cells).
+
+    Args:
+        shape1, shape2: `prepare_shape` outputs (padded or not; the fast ZoomOut runs when
+            both carry samples).
+        config: the `MatchConfig` (static).
+        weights: `FmapWeights` (traced); per-descriptor desc (p,), comm (p,), orient (p,)
+            arrays need ``candidates=()`` and, for comm and orient, uncompressed operators
+            (``FitConfig(compress=False)``); ``weights.wks`` (e.g. learned WKS scales)
+            replaces the automatic WKS scales.
+        landmarks: optional (L, 2) int (source vertex, target vertex).
+
+    Returns:
+        `PairMatch`. Host checks (convergence, finiteness) are the caller's: see
+        `jfmaps.match`.
+
+    Example:
+        >>> s1, s2 = prepare_shape(mesh1, cfg), prepare_shape(mesh2, cfg)  # doctest: +SKIP
+        >>> out = match_pair(s1, s2, cfg, FmapWeights(comm=0.5))  # doctest: +SKIP
+        >>> loss = lambda w: jnp.sum((match_pair(s1, s2, cfg, w).C_fit - C_gt) ** 2)  # doctest: +SKIP
+        >>> grads = jax.grad(loss)(FmapWeights())  # doctest: +SKIP
+    """
+    for shape in (shape1, shape2):
+        if shape.basis.evecs.dtype != jnp.float64:
+            raise TypeError(
+                f"the shapes' bases are {shape.basis.evecs.dtype}, jfmaps needs float64; {X64_REMEDY} "
+                "before prepare_shape"
+            )
+    if shape1.plan != shape2.plan:
+        raise ValueError(
+            f"the shapes were prepared for different plans ({shape1.plan} and {shape2.plan}); "
+            "prepare both with jfmaps.matching.prepare_pair"
+        )
+    if (shape1.samples is None) != (shape2.samples is None):
+        raise ValueError("one shape carries ZoomOut samples and the other not; prepare both with the same samples")
+    if (shape1.cells is None) != (shape2.cells is None):
+        raise ValueError(
+            "one shape carries the dense path's cells and the other not; prepare both with the same basis method"
+        )
+    b1, b2 = shape1.basis, shape2.basis
+    problem = pair_problem(shape1, shape2, config, landmarks, weights.wks)
+    stacked = _candidate_weights(weights, config)
+    if stacked is None:
+        C_fit, info = fit_fmap(problem, weights, config.fit)
+        C_fit, info = jax.tree_util.tree_map(lambda x: x[None], (C_fit, info))
+    else:
+        C_fit, info = jax.vmap(
+            lambda wc, wo: fit_fmap(
+                problem, FmapWeights(desc=weights.desc, lap=weights.lap, comm=wc, orient=wo), config.fit
+            )
+        )(*stacked)
+    sub1 = sub2 = None
+    if shape1.samples is not None and isinstance(config.refine, ZoomOut):
+        sub1, sub2 = shape1.samples, shape2.samples
+
+    def refine(C):
+        return refine_fmap(C, b1, b2, config, sub1, sub2)
+
+    def scores(maps):
+        k = maps.shape[-1]
+        orient = jax.vmap(lambda C: orientation_score(C, problem.O1, problem.O2))(maps)
+        defect = jax.vmap(lambda C: spectral_defect(C, b1.evals[:k], b2.evals[:k]))(maps)
+        return orient, defect, select_candidate(orient, defect)
+
+    if config.screens:
+        # ZoomOut from many starts: screen each on samples, refine the chosen one in full
+        if shape1.screen is None or shape2.screen is None:
+            raise ValueError(
+                "the recipe screens ZoomOut's starts but a shape carries no screening samples; "
+                "prepare both shapes with this recipe"
+            )
+        refined = screen_starts(C_fit, b1, b2, config, shape1.screen, shape2.screen)
+        orient, defect, chosen = scores(refined)
+        C_12 = refine(refined[chosen][: config.fit.k, : config.fit.k])
+        fit_index = jnp.where(chosen < C_fit.shape[0], chosen, 0)
+    else:
+        refined = jax.vmap(refine)(C_fit) if stacked is not None else refine(C_fit[0])[None]
+        orient, defect, chosen = scores(refined)
+        C_12, fit_index = refined[chosen], chosen
+    if shape1.cells is None:
+        p2p_21 = fmap_to_p2p(C_12, b1, b2, adjoint=config.adjoint, nn_dtype=jnp.dtype(config.search))
+    else:
+        p2p_21 = fmap_to_p2p_cells(
+            C_12, b1, b2, shape1.cells, shape2.cells, adjoint=config.adjoint, nn_dtype=jnp.dtype(config.search)
+        )
+    return PairMatch(
+        C_12=C_12,
+        p2p_21=p2p_21,
+        C_fit=C_fit[fit_index],
+        info=jax.tree_util.tree_map(lambda x: x[fit_index], info),
+        scores=CandidateScores(orientation=orient, defect=defect, chosen=chosen, C_12=refined),
+    )

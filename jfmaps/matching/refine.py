@@ -1,0 +1,235 @@
+"""Refinement of functional maps (device: pure jax.numpy, jitted).
+
+ICP (Ovsjanikov et al., "Functional maps", SIGGRAPH 2012, section 6.1): alternate the
+point map of the current C_12 and the closest orthonormal map to the functional map of
+that point map (orthogonal Procrustes by SVD), until C stops moving or a fixed number of
+iterations. One compiled program per shape signature.
+
+ZoomOut (Melzi, Ren, Rodola, Sharma, Wonka & Ovsjanikov, "ZoomOut: spectral upsampling
+for efficient shape correspondence", SIGGRAPH Asia 2019): from a small map, alternate the
+point map at the current size k and the functional map of that point map at size
+k + step, up to k_final. All arrays keep the final size, with an active-size mask, inside
+one `lax.fori_loop`: the whole refinement is one compiled program, which a second pair of
+the same sizes reuses.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+from jax.scipy.linalg import solve_triangular
+
+from jfmaps.matching.convert import fmap_to_p2p, p2p_to_fmap
+from jfmaps.spectral.basis import Basis
+
+# Default number of widths of ZoomOut's searches by n1 * n2 (first row that applies):
+# each width compiles its own search (~0.1-0.15 s), which pays off from about 4k x 4k
+# vertices (measured on FAUST 5k: 2 widths cost 0.14 s more compilation and save 0.15 s
+# per run; the 28k cat took 14.2-16.5 s with 4 widths, 17.1 s before, in separate runs)
+WIDTH_BUCKETS_BY_PAIRS = ((10_000 * 10_000, 4), (4_000 * 4_000, 2), (0, 1))
+
+
+def sign_seeds(c0: jax.Array, k0: int) -> jax.Array:
+    """Starting maps for ZoomOut that need no descriptor: the ``2^(k0-1)`` diagonal maps
+    ``diag(c0, +-1, ..., +-1)`` (k0, k0), one per sign pattern of eigenfunctions 2..k0.
+
+    A near-isometry maps each of the first, well separated eigenfunctions to plus or
+    minus its counterpart, so one of the patterns starts ZoomOut (Melzi et al. 2019, which
+    starts from such small maps) in the basin of the right map; `jfmaps.matching.select` then
+    tells them apart. ``c0`` is ``C_12[0, 0]`` of any point map (`jfmaps.matching.program.constant_column`:
+    the sign of the constant eigenvectors).
+
+    Returns:
+        (2^(k0-1), k0, k0) maps, pattern b's sign of eigenfunction j + 1 being ``-1`` when
+        bit ``k0 - 2 - j`` of b is set (``itertools.product`` order, ``+1`` first).
+    """
+    bits = (jnp.arange(2 ** (k0 - 1))[:, None] >> jnp.arange(k0 - 2, -1, -1)[None, :]) & 1
+    signs = jnp.concatenate([jnp.full((bits.shape[0], 1), c0), 1.0 - 2.0 * bits.astype(c0.dtype)], axis=1)
+    return jax.vmap(jnp.diag)(signs)
+
+
+def orthonormal_projection(C: jax.Array) -> jax.Array:
+    """Closest matrix to C (k2, k1) with orthonormal columns or rows: ``U I V^T`` from the
+    SVD ``C = U S V^T`` (Procrustes)."""
+    U, _, Vt = jnp.linalg.svd(C, full_matrices=False)
+    return U @ Vt
+
+
+@partial(jax.jit, static_argnames=("n_iter", "adjoint", "nn_dtype"))
+def icp_refine(
+    C_12: jax.Array,
+    basis1: Basis,
+    basis2: Basis,
+    n_iter: int = 10,
+    tol: float = 1e-10,
+    adjoint: bool = False,
+    nn_dtype=None,
+) -> jax.Array:
+    """ICP refinement of C_12 (k2, k1) (module docstring).
+
+    Args:
+        C_12: (k2, k1) initial map; the first k1 / k2 basis functions are used.
+        basis1, basis2: the bases.
+        n_iter: maximum number of iterations (static).
+        tol: stop when ``||C_new - C||_F <= tol``.
+        adjoint: use the adjoint point-map conversion.
+        nn_dtype: dtype of the nearest-neighbour searches (see `jfmaps.matching.convert.nn_search`).
+
+    Returns:
+        The refined C_12, (k2, k1), with orthonormal columns (k2 >= k1) or rows.
+
+    Example:
+        >>> C_icp = icp_refine(C_12, basis1, basis2, n_iter=10)  # doctest: +SKIP
+    """
+    k2, k1 = C_12.shape
+
+    def step(C):
+        p2p_21 = fmap_to_p2p(C, basis1, basis2, adjoint=adjoint, nn_dtype=nn_dtype)
+        return orthonormal_projection(p2p_to_fmap(p2p_21, basis1, basis2, k1=k1, k2=k2))
+
+    def cond(state):
+        _, delta, it = state
+        return (delta > tol) & (it < n_iter)
+
+    def body(state):
+        C, _, it = state
+        C_new = step(C)
+        return C_new, jnp.linalg.norm(C_new - C), it + 1
+
+    C, _, _ = jax.lax.while_loop(cond, body, (C_12, jnp.array(jnp.inf, C_12.dtype), 0))
+    return C
+
+
+def _masked(basis: Basis, k: jax.Array, k_max: int) -> Basis:
+    """The first k_max basis functions with those past the active size k zeroed."""
+    active = (jnp.arange(k_max) < k).astype(basis.evecs.dtype)
+    return Basis(evecs=basis.evecs[:, :k_max] * active, evals=basis.evals[:k_max], mass=basis.mass)
+
+
+def _search_widths(k0: int, step: int, k_final: int, n_buckets: int) -> tuple[int, ...]:
+    """Widths of ZoomOut's point-map searches: the iterations' sizes k0, k0 + step, ...
+    (all below k_final) split in at most ``n_buckets`` runs of consecutive sizes, each
+    searched at the largest size of its run (exact: the map and the masked bases are zero
+    past the current size); the split minimises the total width searched."""
+    sizes = list(range(k0, k_final, step))
+    L, B = len(sizes), max(1, min(n_buckets, len(sizes)))
+    # cost[b][j]: least total width for the first j sizes in b runs; cut[b][j]: last run start
+    inf = float("inf")
+    cost = [[inf] * (L + 1) for _ in range(B + 1)]
+    cut = [[0] * (L + 1) for _ in range(B + 1)]
+    cost[0][0] = 0
+    for b in range(1, B + 1):
+        for j in range(1, L + 1):
+            for i in range(j):
+                c = cost[b - 1][i] + (j - i) * sizes[j - 1]
+                if c < cost[b][j]:
+                    cost[b][j], cut[b][j] = c, i
+    widths, j = [], L
+    for b in range(B, 0, -1):
+        if j == 0:
+            break
+        widths.append(sizes[j - 1])
+        j = cut[b][j]
+    return tuple(sorted(set(widths)))
+
+
+@partial(jax.jit, static_argnames=("k_final", "step", "adjoint", "nn_dtype", "width_buckets"))
+def zoomout_refine(
+    C_12: jax.Array,
+    basis1: Basis,
+    basis2: Basis,
+    k_final: int,
+    step: int = 1,
+    adjoint: bool = False,
+    nn_dtype=None,
+    sub1: jax.Array | None = None,
+    sub2: jax.Array | None = None,
+    width_buckets: int | None = None,
+) -> jax.Array:
+    """ZoomOut from a square map C_12 (k0, k0) to size (k_final, k_final) (module doc).
+
+    Iterations: sizes k0 + step, k0 + 2 step, ..., up to k_final (the last step is cut
+    to land exactly on k_final). Each computes the point map at the current size and the
+    functional map of that point map at the next size.
+
+    Args:
+        C_12: (k0, k0) initial map.
+        basis1, basis2: bases with at least k_final functions.
+        k_final: final size (static).
+        step: size increase per iteration (static).
+        adjoint: use the adjoint point-map conversion.
+        nn_dtype: dtype of the nearest-neighbour searches (e.g. ``jnp.float32``, about
+            twice as fast on a CPU); default: the inputs' dtype (exact).
+        sub1, sub2: optional vertex subsamples (e.g. `farthest_point_sampling`) of each
+            shape, both or neither: the fast variant, which iterates between the
+            subsamples only (maps by least squares on the sampled rows, as the paper's
+            fast variant); convert the returned map on the full bases for a
+            full-resolution point map.
+        width_buckets: the searches of the iterations run at this many widths (static;
+            each compiles its own search, the iterations pick theirs with a
+            ``lax.switch``): the iterations' sizes are split in runs searched at their
+            largest size (the same result, fewer flops: 1 searches all at the largest
+            size below k_final, 4 cut 30 -> 100 by 5 to 0.69x of the flops of searching
+            at k_final). Default by ``n1 * n2``: `WIDTH_BUCKETS_BY_PAIRS`.
+
+    Returns:
+        C_12 (k_final, k_final). Convert with `fmap_to_p2p` for the final point map.
+
+    Example:
+        >>> C = zoomout_refine(C_30, basis1, basis2, k_final=100, step=5)  # doctest: +SKIP
+    """
+    k0 = C_12.shape[0]
+    if C_12.shape[0] != C_12.shape[1]:
+        raise ValueError(f"ZoomOut starts from a square map, got {C_12.shape}")
+    if not k0 < k_final <= min(basis1.k, basis2.k):
+        raise ValueError(
+            f"k_final={k_final} must exceed the initial size {k0} and fit both bases ({basis1.k}, {basis2.k})"
+        )
+    if step < 1:
+        raise ValueError(f"step must be >= 1, got {step}")
+    n_iter = -(-(k_final - k0) // step)
+    C = jnp.zeros((k_final, k_final), C_12.dtype).at[:k0, :k0].set(C_12)
+    if sub1 is not None:
+        # the fast variant: the subsampled rows with unit weights (zero on padded
+        # vertices, which keep zero mass), maps by least squares through one QR of the
+        # target's sampled rows: their leading k columns are Q[:, :k] R[:k, :k], so the fit
+        # at size k is inv(R)[:k, :k] Q[:, :k]^T (pulled rows), matrix products only
+        basis1, basis2 = (
+            Basis(evecs=b.evecs[sub], evals=b.evals, mass=(b.mass[sub] > 0).astype(b.evecs.dtype))
+            for b, sub in ((basis1, sub1), (basis2, sub2))
+        )
+        Q, R = jnp.linalg.qr(basis2.evecs[:, :k_final])
+        R_inv = solve_triangular(R, jnp.eye(k_final, dtype=R.dtype), lower=False)
+
+    if width_buckets is None:
+        pairs = basis1.evecs.shape[0] * basis2.evecs.shape[0]
+        width_buckets = next(b for least, b in WIDTH_BUCKETS_BY_PAIRS if pairs >= least)
+    if width_buckets < 1:
+        raise ValueError(f"width_buckets must be >= 1, got {width_buckets}")
+    widths = _search_widths(k0, step, k_final, width_buckets)
+
+    def search(C, k_cur):
+        def at(w):
+            return lambda C: fmap_to_p2p(
+                C[:w, :w], _masked(basis1, k_cur, w), _masked(basis2, k_cur, w), adjoint=adjoint, nn_dtype=nn_dtype
+            )
+
+        if len(widths) == 1:
+            return at(widths[0])(C)
+        return jax.lax.switch(jnp.searchsorted(jnp.asarray(widths), k_cur), [at(w) for w in widths], C)
+
+    def body(i, C):
+        k_cur = jnp.minimum(k0 + i * step, k_final)
+        k_next = jnp.minimum(k_cur + step, k_final)
+        p2p_21 = search(C, k_cur)
+        b1, b2 = _masked(basis1, k_next, k_final), _masked(basis2, k_next, k_final)
+        if sub1 is None:
+            return p2p_to_fmap(p2p_21, b1, b2, k1=k_final, k2=k_final)
+        # least squares on the samples: C = argmin ||Phi2_sub C - Phi1_sub[p2p]|| on the
+        # active (k_next, k_next) block, zero elsewhere (inv(R) is upper triangular)
+        active = (jnp.arange(k_final) < k_next).astype(Q.dtype)
+        return R_inv @ (active[:, None] * (Q.T @ b1.evecs[p2p_21]))
+
+    return jax.lax.fori_loop(0, n_iter, body, C)

@@ -1,0 +1,102 @@
+"""Ground-truth-free scores of a functional map, to pick the best of several candidate
+maps and to detect left-right swaps (device: pure jax.numpy, jitted).
+
+Two scores, both measured on a refined map:
+
+- `orientation_score`: the orientation operators of Ren et al. 2018 (`jfmaps.fmap`)
+  commute with an orientation-preserving map, ``C O1 = O2 C``, and anti-commute with a
+  reversing one, ``C O1 = -O2 C``. The score ``e+ / (e+ + e-)`` with
+  ``e+- = sum_p ||C O1_p -+ O2_p C||^2`` is near 0 for a preserving map and near 1 for a
+  left-right swap: an intrinsic symmetry of the shape reverses orientation, which no
+  isometry-based energy (Laplacian commutativity, bijectivity) can see.
+- `spectral_defect`: how far a refined map (ZoomOut's output is the functional map of
+  its last point map) is from a functional map of an isometry: ``||C^T C - I||^2`` (area
+  preservation, the bijectivity term of ZoomOut's energy) plus the commutativity with
+  ``log(1 + Laplacian)``, ``sum_ij C_ij^2 (log(1 + mu_i) - log(1 + lambda_j))^2``, both per
+  basis function. A map stuck in a wrong basin (a limb sent to another, a twisted torso)
+  folds and stretches, and scores high. The logarithm weighs every band alike: with the
+  raw eigenvalues the highest frequencies outweigh the rest, and wrong basins that are
+  smooth there won on anisotropic and non-isometric pairs (bench/RESULTS.md, issue 13).
+
+`select_candidate` keeps the candidate with the smallest defect among those the
+orientation score calls preserving and that preserve about as well as the best one
+(all candidates when none preserves).
+
+References: Ren, Poulenard, Wonka & Ovsjanikov, "Continuous and orientation-preserving
+correspondences via functional maps", SIGGRAPH Asia 2018; Melzi, Ren, Rodola, Sharma,
+Wonka & Ovsjanikov, "ZoomOut", SIGGRAPH Asia 2019 (the energy ZoomOut decreases).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from jfmaps.fmap import laplacian_mask, laplacian_term
+
+SWAP_THRESHOLD = 0.5  # orientation scores above it are left-right swaps
+
+
+# candidates whose orientation score exceeds the best one's by more than this are not
+# kept, even below SWAP_THRESHOLD: partly reversed maps (a wrong basin can be more
+# isometric than the right one; bench/RESULTS.md, issue 13)
+ORIENT_SLACK = 0.15
+
+
+@jax.jit
+def orientation_score(C_12: jax.Array, O1: jax.Array, O2: jax.Array) -> jax.Array:
+    """Orientation score ``e+ / (e+ + e-)`` in [0, 1] (module docstring).
+
+    Args:
+        C_12: (k2, k1) map; its leading (r2, r1) block is scored, the operators' size.
+        O1: (p, r1, r1) orientation operators of shape 1 (`orientation_operators`).
+        O2: (p, r2, r2) orientation operators of shape 2, built for preserving maps.
+
+    Returns:
+        Scalar: below `SWAP_THRESHOLD` the map preserves orientation, above it the map
+        swaps left and right; 0 without operators (p = 0).
+    """
+    C = C_12[: O2.shape[1], : O1.shape[1]]
+    a = jnp.einsum("ab,pbc->pac", C, O1)
+    b = jnp.einsum("pab,bc->pac", O2, C)
+    e_plus, e_minus = jnp.sum((a - b) ** 2), jnp.sum((a + b) ** 2)
+    total = e_plus + e_minus
+    return jnp.where(total > 0, e_plus / jnp.where(total > 0, total, 1.0), 0.0)
+
+
+@jax.jit
+def spectral_defect(C_12: jax.Array, evals1: jax.Array, evals2: jax.Array) -> jax.Array:
+    """Distance of a refined map from the functional map of an isometry (module doc).
+
+    Args:
+        C_12: (k, k) map, e.g. the output of ZoomOut (the functional map of its last
+            point map).
+        evals1, evals2: (k,) eigenvalues of the unit-area shapes.
+
+    Returns:
+        Scalar ``(||C^T C - I||^2 + sum_ij C_ij^2 (log(1 + mu_i) - log(1 + lambda_j))^2) / k``
+        (mu: evals2, lambda: evals1).
+    """
+    k = C_12.shape[1]
+    ortho = jnp.sum((C_12.T @ C_12 - jnp.eye(k, dtype=C_12.dtype)) ** 2)
+    # Laplacian commutativity with the standard mask of the log eigenvalues
+    comm = laplacian_term(C_12, laplacian_mask(jnp.log1p(evals1), jnp.log1p(evals2)))
+    return (ortho + comm) / k
+
+
+@jax.jit
+def select_candidate(orient: jax.Array, defect: jax.Array) -> jax.Array:
+    """Index of the chosen candidate: the smallest ``defect`` among the candidates whose
+    ``orient`` score is below `SWAP_THRESHOLD` and within `ORIENT_SLACK` of the smallest
+    score (among all when none is below the threshold).
+
+    Args:
+        orient: (c,) orientation scores.
+        defect: (c,) spectral defects.
+
+    Returns:
+        int scalar in [0, c).
+    """
+    preserving = (orient < SWAP_THRESHOLD) & (orient <= jnp.min(orient) + ORIENT_SLACK)
+    allowed = jnp.where(jnp.any(preserving), preserving, True)
+    return jnp.argmin(jnp.where(allowed, defect, jnp.inf))

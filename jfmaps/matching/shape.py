@@ -1,0 +1,244 @@
+"""Shapes prepared for matching: the one host path from two meshes to the inputs of the
+device program.
+
+`plan_pair` settles what a pair is prepared for, once, by its larger mesh (`PairPlan`: the
+basis path and the ZoomOut samples); `prepare_pair` prepares both shapes under it (the
+dense path's two shapes at once); `prepare_shape` prepares one mesh (unit area, eigenbasis
+by `shape_basis`, face geometry, samples, cells) and records its plan in the `Shape`
+(a pytree); `pad_shape` pads a shape for batches of ragged meshes (zero mass, zero basis
+rows, zero-area faces). `jfmaps.match`, `jfmaps.evaluate.dataset`, `jfmaps.learn` and
+`jfmaps.transfer.meshes` all prepare through these functions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from concurrent.futures import ThreadPoolExecutor
+from typing import Literal
+
+import jax
+import jax.numpy as jnp
+
+from jfmaps.fmap import FaceGeometry
+from jfmaps.fmap.geometry import compute_face_geometry
+from jfmaps.matching.cells import Cells, vertex_cells
+from jfmaps.matching.config import MatchConfig, ZoomOut
+from jfmaps.mesh.record import Mesh, normalize_mesh
+from jfmaps.mesh.sampling import farthest_point_sampling, farthest_samples
+from jfmaps.spectral.basis import Basis, pad_basis
+from jfmaps.spectral.eigensolve import compute_basis
+
+X64_REMEDY = "call jax.config.update('jax_enable_x64', True) before using jfmaps (the CLI does it)"
+
+
+def require_x64() -> None:
+    """Raise a clear error when JAX runs in 32-bit mode (the bases would silently become
+    float32 and the maps change)."""
+    if not jax.config.jax_enable_x64:
+        raise RuntimeError(f"jfmaps computes in float64 but JAX's 64-bit mode is off; {X64_REMEDY}")
+
+
+@dataclasses.dataclass(frozen=True)
+class PairPlan:
+    """What the shapes of a pair are prepared for (`plan_pair`); static, hashable.
+
+    Attributes:
+        method: the basis path of both shapes, ``"exact"`` or ``"reduced"`` (the dense
+            path: reduced basis and vertex cells), settled by the pair's larger mesh.
+        samples: ZoomOut samples per shape (0: all vertices, or no ZoomOut).
+    """
+
+    method: Literal["exact", "reduced"]
+    samples: int
+
+
+def plan_pair(config: MatchConfig, n1: int, n2: int) -> tuple[MatchConfig, PairPlan]:
+    """Settle a pair of n1, n2 vertices once: the recipe with its basis method fixed by the
+    larger mesh (`MatchConfig.for_pair`) and the `PairPlan` both shapes are prepared for.
+
+    Example:
+        >>> cfg, plan = plan_pair(MatchConfig(), 5000, 60000)
+        >>> plan
+        PairPlan(method='reduced', samples=2000)
+    """
+    config = config.for_pair(n1, n2)
+    return config, PairPlan(method=config.basis.method, samples=config.zoomout_samples(n1, n2))
+
+
+def shape_basis(
+    unit: Mesh,
+    k: int,
+    config: MatchConfig,
+    method: Literal["exact", "reduced"],
+    cache_dir: str | os.PathLike | None = None,
+) -> Basis:
+    """The eigenbasis (k pairs, device arrays) of a unit-area mesh under the recipe's basis
+    settings (mass, triangulation) on the given path: the one place a shape's basis is
+    computed (`jfmaps.spectral.compute_basis`, cached in ``cache_dir``)."""
+    return jax.device_put(
+        compute_basis(
+            unit,
+            k,
+            mass=config.basis.mass,
+            method=method,
+            triangulation=config.basis.triangulation,
+            cache_dir=cache_dir,
+        )
+    )
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Shape:
+    """A shape prepared for matching (device arrays; a pytree, stackable for vmap).
+
+    Attributes:
+        basis: `Basis` of the unit-area mesh: evecs (n, K), evals (K,), mass (n,);
+            K = ``config.k_basis``.
+        geom: `FaceGeometry` (faces (m, 3), areas (m,), normals (m, 3), grad_bary
+            (m, 3, 3)) of the unit-area mesh, for the orientation term; None without it.
+        samples: (s,) int32 farthest-point samples for fast ZoomOut, or None.
+        cells: `Cells` of the dense path's coarse-to-fine point map, or None (exact search).
+        screen: (s',) int32 farthest-point samples on which ZoomOut's starts are screened
+            (``config.screens``), or None.
+        plan: the `PairPlan` the shape was prepared for (static: part of the tree's
+            structure, so shapes of different plans never stack); None for a shape built
+            by hand.
+    """
+
+    basis: Basis
+    geom: FaceGeometry | None = None
+    samples: jax.Array | None = None
+    cells: Cells | None = None
+    screen: jax.Array | None = None
+    plan: PairPlan | None = dataclasses.field(default=None, metadata=dict(static=True))
+
+    @property
+    def n(self) -> int:
+        return self.basis.n
+
+
+def prepare_shape(
+    mesh: Mesh,
+    config: MatchConfig | None = None,
+    *,
+    cache_dir: str | os.PathLike | None = None,
+    plan: PairPlan | None = None,
+) -> Shape:
+    """Host preparation of one shape for a plan: scale to unit area, eigenbasis of size
+    ``config.k_basis`` on the plan's path (`shape_basis`), face geometry when the fit has
+    an orientation term, farthest-point samples for fast ZoomOut and, when ZoomOut starts
+    from several maps (``config.screens``), for its screening; on the dense path (plan
+    method "reduced") the reduced basis, the vertex cells of the coarse-to-fine point map,
+    and samples drawn by `jfmaps.mesh.sampling.farthest_samples`.
+
+    Args:
+        mesh: the shape.
+        config: the recipe (default `MatchConfig()`).
+        cache_dir: basis cache folder (None: no cache).
+        plan: the pair's `PairPlan` (`plan_pair`; `prepare_pair` passes it, so that both
+            shapes of a pair agree); None: the plan of this mesh alone,
+            ``plan_pair(config, n, n)``.
+
+    Returns:
+        `Shape` (float64 device arrays) recording ``plan``.
+
+    Raises:
+        RuntimeError: JAX's 64-bit mode is off.
+        ValueError: the recipe needs more eigenpairs than the mesh has vertices.
+        MeshError, BasisError: from the basis stage.
+
+    Example:
+        >>> shape = prepare_shape(mesh, MatchConfig())  # doctest: +SKIP
+        >>> shape.basis.evecs.shape
+        (5000, 100)
+    """
+    require_x64()
+    config = config or MatchConfig()
+    if config.k_basis > mesh.n_vertices:
+        raise ValueError(
+            f"the recipe needs {config.k_basis} eigenpairs (k={config.fit.k}, k_descr={config.descriptors.k}"
+            + (f", k_final={config.refine.k_final}" if isinstance(config.refine, ZoomOut) else "")
+            + f") but a mesh has only {mesh.n_vertices} vertices; lower them to at most {mesh.n_vertices}"
+        )
+    if plan is None:
+        plan = plan_pair(config, mesh.n_vertices, mesh.n_vertices)[1]
+    unit = normalize_mesh(mesh, center=False)
+    basis = shape_basis(unit, config.k_basis, config, plan.method, cache_dir)
+    geom = jax.device_put(compute_face_geometry(unit)) if config.fit.orient != "none" else None
+
+    # ZoomOut's samples and the screening's are prefixes of one farthest-point sequence
+    # (same start, same candidates): one draw of the larger count serves both
+    counts = [
+        plan.samples if plan.samples and isinstance(config.refine, ZoomOut) else 0,
+        config.refine.screen_samples if config.screens else 0,
+    ]
+    count = min(max(counts), mesh.n_vertices)
+    order = None
+    if count and plan.method == "reduced":
+        order = jax.device_put(farthest_samples(unit.vertices, unit.area, count).astype("int32"))
+    elif count:
+        order = farthest_point_sampling(jax.device_put(unit.vertices), count)
+    sub, screen = (order[:c] if c else None for c in counts)
+    cells = jax.device_put(vertex_cells(unit.vertices)) if plan.method == "reduced" else None
+    return Shape(basis=basis, geom=geom, samples=sub, cells=cells, screen=screen, plan=plan)
+
+
+def prepare_pair(
+    mesh1: Mesh,
+    mesh2: Mesh,
+    config: MatchConfig | None = None,
+    *,
+    cache_dir: str | os.PathLike | None = None,
+) -> tuple[Shape, Shape, MatchConfig]:
+    """Host preparation of a pair: its plan settled once (`plan_pair`), then both shapes
+    prepared for it (`prepare_shape`).
+
+    On the dense path both shapes are prepared at once in two threads, each stage with one
+    BLAS thread (its farthest points, partitions of unity and eigensolves leave a core
+    idle; a thread's own BLAS limit, lifted while the other is in its solve, would change
+    the round-off); the exact path's threaded eigensolver gains nothing from it.
+
+    Returns:
+        (shape1, shape2, the recipe settled for the pair), ready for
+        `jfmaps.matching.match_pair`.
+
+    Example:
+        >>> s1, s2, cfg = prepare_pair(pair.mesh1, pair.mesh2, MatchConfig())  # doctest: +SKIP
+        >>> out = match_pair(s1, s2, cfg)  # doctest: +SKIP
+    """
+    config, plan = plan_pair(config or MatchConfig(), mesh1.n_vertices, mesh2.n_vertices)
+
+    def prepare(mesh):
+        return prepare_shape(mesh, config, cache_dir=cache_dir, plan=plan)
+
+    if plan.method == "reduced":
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(limits=1, user_api="blas"), ThreadPoolExecutor(2) as pool:
+            shape1, shape2 = pool.map(prepare, (mesh1, mesh2))
+    else:
+        shape1, shape2 = prepare(mesh1), prepare(mesh2)
+    return shape1, shape2, config
+
+
+def pad_shape(shape: Shape, n_vertices: int, n_faces: int | None = None) -> Shape:
+    """Pad a shape to ``n_vertices`` vertices (zero mass, zero basis rows) and, with a
+    face geometry, to ``n_faces`` faces (zero area, zero normals and gradients, corner
+    0); the samples are unchanged (they index real vertices). Padded pairs give the same
+    maps as unpadded ones (on the real vertices)."""
+    geom = shape.geom
+    if geom is not None:
+        m = geom.faces.shape[0]
+        n_faces = m if n_faces is None else n_faces
+        if n_faces < m:
+            raise ValueError(f"cannot pad {m} faces to n_faces={n_faces}")
+        pad = n_faces - m
+        geom = FaceGeometry(
+            faces=jnp.pad(geom.faces, ((0, pad), (0, 0))),
+            areas=jnp.pad(geom.areas, (0, pad)),
+            normals=jnp.pad(geom.normals, ((0, pad), (0, 0))),
+            grad_bary=jnp.pad(geom.grad_bary, ((0, pad), (0, 0), (0, 0))),
+        )
+    return dataclasses.replace(shape, basis=pad_basis(shape.basis, n_vertices), geom=geom)
