@@ -75,7 +75,7 @@ from jfmaps.matching.cells import vertex_cells
 from jfmaps.matching.config import MatchConfig
 from jfmaps.matching.convert import fmap_to_p2p, fmap_to_p2p_cells
 from jfmaps.matching.program import DEFAULT_WEIGHTS, match_pair
-from jfmaps.matching.shape import prepare_shape
+from jfmaps.matching.shape import plan_pair, prepare_shape
 from jfmaps.spectral.basis import Basis
 
 
@@ -186,9 +186,9 @@ def part_stages(root, levels, tmp):
         load = since(start)
         config = MatchConfig()
         config = dataclasses.replace(config, basis=dataclasses.replace(config.basis, method="reduced"))
-        samples = config.zoomout_samples(m1.n_vertices, m2.n_vertices)
+        plan = plan_pair(config, m1.n_vertices, m2.n_vertices)[1]
         start = clock()
-        s1, s2 = (prepare_shape(m, config, samples=samples) for m in (m1, m2))
+        s1, s2 = (prepare_shape(m, config, plan=plan) for m in (m1, m2))
         prepare = since(start)
         start = clock()
         compiled = match_pair.lower(s1, s2, config, DEFAULT_WEIGHTS).compile()

@@ -224,10 +224,10 @@ def test_match_on_the_dense_path(sample_pair):
     err = jfmaps.geodesic_errors(sample_pair.mesh1, res.p2p_21, sample_pair.gt)
     assert err.mean < 0.01
     # match prepares the two shapes of the dense path in two threads: same as one by one
-    from jfmaps.matching.program import DEFAULT_WEIGHTS, match_pair
+    from jfmaps.matching import DEFAULT_WEIGHTS, match_pair, plan_pair
 
-    samples = res.config.zoomout_samples(sample_pair.mesh1.n_vertices, sample_pair.mesh2.n_vertices)
-    s1, s2 = (prepare_shape(m, res.config, samples=samples) for m in (sample_pair.mesh1, sample_pair.mesh2))
+    plan = plan_pair(res.config, sample_pair.mesh1.n_vertices, sample_pair.mesh2.n_vertices)[1]
+    s1, s2 = (prepare_shape(m, res.config, plan=plan) for m in (sample_pair.mesh1, sample_pair.mesh2))
     one_by_one = match_pair(s1, s2, res.config, DEFAULT_WEIGHTS)
     np.testing.assert_array_equal(np.asarray(one_by_one.p2p_21), res.p2p_21)
     np.testing.assert_array_equal(np.asarray(one_by_one.C_12), res.C_12)

@@ -22,6 +22,7 @@ from jfmaps import (
     prepare_shape,
     wks_default_params,
 )
+from jfmaps.matching import PairPlan
 from jfmaps.matching.config import FLAT_NAMES, ZoomOut
 from jfmaps.mesh.record import make_mesh
 from jfmaps.spectral.basis import Basis
@@ -40,7 +41,10 @@ def grad_shapes(sample_pair):
 
 @pytest.fixture(scope="module")
 def pad_shapes(sample_pair):
-    return tuple(prepare_shape(m, PAD_CFG, samples=400) for m in (sample_pair.mesh1, sample_pair.mesh2))
+    return tuple(
+        prepare_shape(m, PAD_CFG, plan=PairPlan(method="exact", samples=400))
+        for m in (sample_pair.mesh1, sample_pair.mesh2)
+    )
 
 
 def test_match_is_prepare_plus_match_pair(sample_pair, pad_shapes):
@@ -138,7 +142,7 @@ def test_vmap_over_padded_pairs_equals_single_calls(sample_pair, pad_shapes):
     sphere = icosphere(3)
     rng = np.random.default_rng(0)
     bumpy = make_mesh(sphere.vertices * (1 + 0.05 * rng.standard_normal((sphere.n_vertices, 1))), sphere.faces)
-    small = tuple(prepare_shape(m, PAD_CFG, samples=400) for m in (sphere, bumpy))
+    small = tuple(prepare_shape(m, PAD_CFG, plan=PairPlan(method="exact", samples=400)) for m in (sphere, bumpy))
     pairs = [pad_shapes, small]
     n = max(s.n for p in pairs for s in p)
     m = max(s.geom.faces.shape[0] for p in pairs for s in p)
@@ -210,7 +214,10 @@ def test_screening_keeps_the_best_start_and_refines_it_in_full(sample_pair):
     from jfmaps.spectral.basis import truncate
 
     cfg = PAD_CFG.replace(seeds=3, screen_samples=150, screen_k=24, candidates=((0.1, 1e-3),))
-    s1, s2 = (prepare_shape(m, cfg, samples=400) for m in (sample_pair.mesh1, sample_pair.mesh2))
+    s1, s2 = (
+        prepare_shape(m, cfg, plan=PairPlan(method="exact", samples=400))
+        for m in (sample_pair.mesh1, sample_pair.mesh2)
+    )
     assert s1.screen.shape == (150,) and cfg.screens and cfg.n_seeds == 4
     out = match_pair(s1, s2, cfg)
     problem = pair_problem(s1, s2, cfg)
@@ -246,7 +253,7 @@ def test_zoomout_and_screen_samples_are_their_own_farthest_point_draws(sample_pa
 
     mesh = sample_pair.mesh1
     cfg = PAD_CFG.replace(basis=method, screen_samples=60, seeds=3)
-    shape = prepare_shape(mesh, cfg, samples=150)
+    shape = prepare_shape(mesh, cfg, plan=PairPlan(method=cfg.basis.method_for(mesh.n_vertices), samples=150))
     unit = normalize_mesh(mesh, center=False)
     for got, count in ((shape.samples, 150), (shape.screen, 60)):
         if method == "reduced":
