@@ -11,7 +11,7 @@ from conftest import assert_picture
 
 from jfmaps import read_p2p
 from jfmaps.cli.main import main
-from jfmaps.viz.core import PANEL_PX
+from jfmaps.viz import PANEL_PX
 
 HAVE_MATPLOTLIB = importlib.util.find_spec("matplotlib") is not None
 

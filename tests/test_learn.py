@@ -13,6 +13,7 @@ from conftest import shared_path
 import jfmaps
 from jfmaps import learn as L
 from jfmaps.cli.main import main
+from jfmaps.learn.data import _pad_soft
 from jfmaps.learn.weights import load_weights, save_weights
 
 # a small recipe: 5 WKS from 30 eigenpairs, a 10 x 10 map with orientation, no refinement
@@ -99,6 +100,17 @@ def test_ground_truth_map_has_zero_loss(pairs):
     np.testing.assert_allclose(np.abs(np.diag(C_gt))[:4], 1.0, atol=0.1)
 
 
+def test_prepared_pairs_carry_their_shapes_only_when_asked(pairs, shape_pairs, sample_pair):
+    """``shapes=False`` gives pairs without shapes (nothing to pad when stacking), and
+    ``shapes=True`` gives each pair its (source, target) shapes, each mesh prepared once."""
+    assert all(tp.shapes is None for tp in pairs)
+    assert L.stack_pairs(pairs).shapes is None
+    assert all(tp.shapes is not None and len(tp.shapes) == 2 for tp in shape_pairs)
+    (a1, a2), (b1, b2) = (tp.shapes for tp in shape_pairs)
+    assert a1.n == sample_pair.mesh1.n_vertices and a2.n == sample_pair.mesh2.n_vertices
+    assert b1 is a2 and b2 is a1
+
+
 def test_soft_target_and_geodesic_loss(pairs, sample_pair):
     """The soft target holds the geodesic distances from each sample's true image (zero
     there); the ground-truth map scores close to 0 and far below a wrong map; as tau ->
@@ -112,7 +124,7 @@ def test_soft_target_and_geodesic_loss(pairs, sample_pair):
     wrong = float(L.geodesic_loss(-C_gt, soft, 0.1))
     assert good < 0.05 and hard < 0.05 and wrong > 5 * good
     np.testing.assert_allclose(float(L.geodesic_loss(C_gt, soft, 1e-10)), hard, atol=1e-9)
-    padded = L._pad_soft(soft, soft.phi1.shape[0] + 7)
+    padded = _pad_soft(soft, soft.phi1.shape[0] + 7)
     np.testing.assert_allclose(float(L.geodesic_loss(C_gt, padded, 0.1)), good, rtol=1e-12)
     assert float(L.sample_geodesic_error(C_gt, padded)) == hard
 

@@ -15,6 +15,7 @@ from jfmaps.mesh.record import make_mesh
 
 pytest.importorskip("matplotlib")
 from jfmaps import viz  # noqa: E402
+from jfmaps.viz import orient, render  # noqa: E402
 
 P = viz.PANEL_PX
 
@@ -88,12 +89,12 @@ def test_back_faces_are_culled_only_on_closed_oriented_meshes(tmp_path, sphere, 
     # culling changes nothing visible: the faces it drops are hidden
     m = sample_pair.mesh1
     rgb = viz.coordinate_colors(m)
-    rot = viz._rotation(viz._frame(m, "+z"), viz.DEFAULT_VIEWS[0])
+    rot = orient._rotation(orient._frame(m, "+z"), viz.DEFAULT_VIEWS[0])
     images = []
     for cull in (0.0, viz.outward_sign(m)):
-        fig = viz._figure(P, P)
-        viz._draw(viz._px_axes(fig, 0, 0, P, P), viz._centered(m), rgb, rot, cull, viz._bounds([m], [rot]))
-        images.append(read_png(viz._save(fig, tmp_path / f"cull{cull}.png")))
+        fig = render._figure(P, P)
+        render._draw(render._px_axes(fig, 0, 0, P, P), render._centered(m), rgb, rot, cull, render._bounds([m], [rot]))
+        images.append(read_png(render._save(fig, tmp_path / f"cull{cull}.png")))
     assert viz.outward_sign(m) == 1.0
     assert (np.abs(images[0] - images[1]).max(axis=-1) > 0.1).mean() < 0.002
 

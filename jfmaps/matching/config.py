@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Literal, get_args, get_type_hints
+from typing import ClassVar, Literal, get_args, get_type_hints
 
 from jfmaps.descriptors import DescriptorKind
 from jfmaps.fmap import FmapWeights
@@ -249,11 +249,48 @@ class ZoomOut:
         if self.screen_k is not None and self.screen_k > self.k_final:
             raise ValueError(f"screen_k ({self.screen_k}) must be at most k_final ({self.k_final})")
 
+    screens: ClassVar[bool] = True  # several starts are screened on samples (`MatchConfig.screens`)
+
     def samples_for(self, n1: int, n2: int) -> int:
         """Samples per shape for meshes of n1, n2 vertices (0: all vertices)."""
         if self.samples is not None:
             return self.samples
         return 0 if max(n1, n2) <= FULL_ZOOMOUT_MAX_VERTICES else FAST_ZOOMOUT_SAMPLES
+
+    def k_out(self, k: int) -> int:
+        """Size of the refined map of a (k, k) fit: ``k_final``."""
+        return self.k_final
+
+    def check_fit(self, k: int) -> None:
+        """Raise `ValueError` when the fit's size k leaves nothing to grow."""
+        if self.k_final <= k:
+            raise ValueError(f"k_final ({self.k_final}) must exceed k ({k}) for ZoomOut")
+
+    def seeds_for(self, orient: str) -> int:
+        """K of the sign seeds for a fit with orientation term ``orient``: ``seeds``, by
+        default `DEFAULT_SEEDS` with an orientation term (else 0)."""
+        if self.seeds is not None:
+            return self.seeds
+        return DEFAULT_SEEDS if orient != "none" else 0
+
+    def refine(self, C_12, basis1, basis2, k: int, *, adjoint: bool, nn_dtype, sub1=None, sub2=None):
+        """ZoomOut of C_12 (k, k) to (k_final, k_final) (`zoomout_refine`; the fast variant
+        on the samples ``sub1``, ``sub2`` when given). Device, traceable."""
+        from jfmaps.matching.refine import zoomout_refine
+        from jfmaps.spectral.basis import truncate
+
+        kf = self.k_final
+        return zoomout_refine(
+            C_12,
+            truncate(basis1, kf),
+            truncate(basis2, kf),
+            k_final=kf,
+            step=self.step,
+            adjoint=adjoint,
+            nn_dtype=nn_dtype,
+            sub1=sub1,
+            sub2=sub2,
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -265,14 +302,61 @@ class ICP:
     """
 
     n_iter: int = _field(10, "icp_iters", "ICP iterations")
+    screens: ClassVar[bool] = False
 
     def __post_init__(self):
         _check_int(self, "n_iter")
+
+    def samples_for(self, n1: int, n2: int) -> int:
+        """ICP runs on all vertices: 0."""
+        return 0
+
+    def k_out(self, k: int) -> int:
+        """Size of the refined map of a (k, k) fit: k."""
+        return k
+
+    def check_fit(self, k: int) -> None:
+        """Any fit size can be refined."""
+
+    def seeds_for(self, orient: str) -> int:
+        """ICP starts from the fitted maps only: 0."""
+        return 0
+
+    def refine(self, C_12, basis1, basis2, k: int, *, adjoint: bool, nn_dtype, sub1=None, sub2=None):
+        """ICP of C_12 (k, k) at size k (`icp_refine`; the samples are not used). Device,
+        traceable."""
+        from jfmaps.matching.refine import icp_refine
+        from jfmaps.spectral.basis import truncate
+
+        return icp_refine(
+            C_12, truncate(basis1, k), truncate(basis2, k), n_iter=self.n_iter, adjoint=adjoint, nn_dtype=nn_dtype
+        )
 
 
 @dataclasses.dataclass(frozen=True)
 class NoRefine:
     """No refinement: the point map of the fitted map."""
+
+    screens: ClassVar[bool] = False
+
+    def samples_for(self, n1: int, n2: int) -> int:
+        """No refinement, no samples: 0."""
+        return 0
+
+    def k_out(self, k: int) -> int:
+        """The fitted map's size: k."""
+        return k
+
+    def check_fit(self, k: int) -> None:
+        """Any fit size is kept as it is."""
+
+    def seeds_for(self, orient: str) -> int:
+        """No refinement, no seeds: 0."""
+        return 0
+
+    def refine(self, C_12, basis1, basis2, k: int, *, adjoint: bool, nn_dtype, sub1=None, sub2=None):
+        """The fitted map itself."""
+        return C_12
 
 
 Refinement = ZoomOut | ICP | NoRefine
@@ -322,8 +406,7 @@ class MatchConfig:
             raise ValueError(f"search must be one of {get_args(PrecisionKind)}, got {self.search!r}")
         if not isinstance(self.refine, tuple(_REFINE_KINDS.values())):
             raise ValueError(f"refine must be ZoomOut, ICP or NoRefine, got {self.refine!r}")
-        if isinstance(self.refine, ZoomOut) and self.refine.k_final <= self.fit.k:
-            raise ValueError(f"k_final ({self.refine.k_final}) must exceed k ({self.fit.k}) for ZoomOut")
+        self.refine.check_fit(self.fit.k)
         if self.screens and not (self.seed_count < self.screen_size and self.fit.k < self.screen_size):
             raise ValueError(
                 f"need seeds < screen_k and k < screen_k (every start is refined past its size), got "
@@ -351,7 +434,7 @@ class MatchConfig:
     @property
     def k_out(self) -> int:
         """Size of the returned map: k_final after ZoomOut, else the fit's k."""
-        return self.refine.k_final if isinstance(self.refine, ZoomOut) else self.fit.k
+        return self.refine.k_out(self.fit.k)
 
     @property
     def k_descr(self) -> int:
@@ -372,17 +455,13 @@ class MatchConfig:
     def zoomout_samples(self, n1: int, n2: int) -> int:
         """ZoomOut samples per shape for a pair of n1, n2 vertices (0: all vertices, or no
         ZoomOut in the recipe); `ZoomOut.samples_for`."""
-        return self.refine.samples_for(n1, n2) if isinstance(self.refine, ZoomOut) else 0
+        return self.refine.samples_for(n1, n2)
 
     @property
     def seed_count(self) -> int:
         """K of ZoomOut's sign seeds: ``refine.seeds``, by default `DEFAULT_SEEDS` when the
         fit has an orientation term (else 0); 0 without ZoomOut."""
-        if not isinstance(self.refine, ZoomOut):
-            return 0
-        if self.refine.seeds is not None:
-            return self.refine.seeds
-        return DEFAULT_SEEDS if self.fit.orient != "none" else 0
+        return self.refine.seeds_for(self.fit.orient)
 
     @property
     def n_seeds(self) -> int:
@@ -402,7 +481,7 @@ class MatchConfig:
     def screens(self) -> bool:
         """True when ZoomOut starts from several maps (weight candidates or sign seeds),
         which are screened on samples before one is refined in full."""
-        return isinstance(self.refine, ZoomOut) and 1 + len(self.extra_candidates) + self.n_seeds > 1
+        return self.refine.screens and 1 + len(self.extra_candidates) + self.n_seeds > 1
 
     @property
     def extra_candidates(self) -> tuple[tuple[float, float], ...]:

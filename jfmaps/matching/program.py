@@ -35,9 +35,9 @@ from jfmaps.fmap import (
     solve_fmap,
     solve_standard,
 )
-from jfmaps.matching.config import DEFAULT_WEIGHTS, ICP, FitConfig, MatchConfig, ZoomOut
+from jfmaps.matching.config import DEFAULT_WEIGHTS, FitConfig, MatchConfig
 from jfmaps.matching.convert import fmap_to_p2p, fmap_to_p2p_cells
-from jfmaps.matching.refine import icp_refine, sign_seeds, zoomout_refine
+from jfmaps.matching.refine import sign_seeds, zoomout_refine
 from jfmaps.matching.select import orientation_score, select_candidate, spectral_defect
 from jfmaps.matching.shape import X64_REMEDY, Shape
 from jfmaps.spectral.basis import Basis, project, truncate
@@ -201,33 +201,19 @@ def refine_fmap(
     sub1: jax.Array | None = None,
     sub2: jax.Array | None = None,
 ) -> jax.Array:
-    """The recipe's refinement of C_12 (k, k): none, ICP at k, or ZoomOut to k_final
-    (fast variant on the samples ``sub1``, ``sub2`` when given)."""
-    nn_dtype = jnp.dtype(config.search)
-    k = config.fit.k
-    if isinstance(config.refine, ICP):
-        return icp_refine(
-            C_12,
-            truncate(basis1, k),
-            truncate(basis2, k),
-            n_iter=config.refine.n_iter,
-            adjoint=config.adjoint,
-            nn_dtype=nn_dtype,
-        )
-    if isinstance(config.refine, ZoomOut):
-        kf = config.refine.k_final
-        return zoomout_refine(
-            C_12,
-            truncate(basis1, kf),
-            truncate(basis2, kf),
-            k_final=kf,
-            step=config.refine.step,
-            adjoint=config.adjoint,
-            nn_dtype=nn_dtype,
-            sub1=sub1,
-            sub2=sub2,
-        )
-    return C_12
+    """The recipe's refinement of C_12 (k, k) by its refinement record's own step
+    (`ZoomOut.refine`, `ICP.refine`, `NoRefine.refine`; ZoomOut's fast variant on the
+    samples ``sub1``, ``sub2`` when given)."""
+    return config.refine.refine(
+        C_12,
+        basis1,
+        basis2,
+        config.fit.k,
+        adjoint=config.adjoint,
+        nn_dtype=jnp.dtype(config.search),
+        sub1=sub1,
+        sub2=sub2,
+    )
 
 
 def _candidate_weights(weights: FmapWeights, config: MatchConfig) -> tuple[jax.Array, jax.Array] | None:
@@ -345,9 +331,7 @@ def match_pair(
                 problem, FmapWeights(desc=weights.desc, lap=weights.lap, comm=wc, orient=wo), config.fit
             )
         )(*stacked)
-    sub1 = sub2 = None
-    if shape1.samples is not None and isinstance(config.refine, ZoomOut):
-        sub1, sub2 = shape1.samples, shape2.samples
+    sub1, sub2 = shape1.samples, shape2.samples  # (None, or ZoomOut's samples)
 
     def refine(C):
         return refine_fmap(C, b1, b2, config, sub1, sub2)

@@ -23,7 +23,7 @@ import jax.numpy as jnp
 from jfmaps.fmap import FaceGeometry
 from jfmaps.fmap.geometry import compute_face_geometry
 from jfmaps.matching.cells import Cells, vertex_cells
-from jfmaps.matching.config import MatchConfig, ZoomOut
+from jfmaps.matching.config import MatchConfig
 from jfmaps.mesh.record import Mesh, normalize_mesh
 from jfmaps.mesh.sampling import farthest_point_sampling, farthest_samples
 from jfmaps.spectral.basis import Basis, pad_basis
@@ -159,7 +159,7 @@ def prepare_shape(
     if config.k_basis > mesh.n_vertices:
         raise ValueError(
             f"the recipe needs {config.k_basis} eigenpairs (k={config.fit.k}, k_descr={config.descriptors.k}"
-            + (f", k_final={config.refine.k_final}" if isinstance(config.refine, ZoomOut) else "")
+            + (f", k_final={config.k_out}" if config.k_out != config.fit.k else "")
             + f") but a mesh has only {mesh.n_vertices} vertices; lower them to at most {mesh.n_vertices}"
         )
     if plan is None:
@@ -171,7 +171,7 @@ def prepare_shape(
     # ZoomOut's samples and the screening's are prefixes of one farthest-point sequence
     # (same start, same candidates): one draw of the larger count serves both
     counts = [
-        plan.samples if plan.samples and isinstance(config.refine, ZoomOut) else 0,
+        plan.samples,
         config.refine.screen_samples if config.screens else 0,
     ]
     count = min(max(counts), mesh.n_vertices)

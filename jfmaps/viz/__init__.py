@@ -2,22 +2,12 @@
 curves, and the HTML viewer.
 """
 
-from jfmaps.viz.core import (
-    DEFAULT_VIEWS,
-    PANEL_PX,
-    VizDependencyError,
-    coordinate_colors,
-    correspondence_colors,
-    find_up_axis,
-    outward_sign,
-    plot_correspondence,
-    plot_error_curves,
-    plot_error_map,
-    plot_functions,
-    require,
-    spread_errors,
-    write_viewer,
-)
+from jfmaps.viz.colors import coordinate_colors, correspondence_colors, spread_errors
+from jfmaps.viz.deps import VizDependencyError, require
+from jfmaps.viz.figures import plot_correspondence, plot_error_curves, plot_error_map, plot_functions
+from jfmaps.viz.orient import DEFAULT_VIEWS, find_up_axis, outward_sign
+from jfmaps.viz.render import PANEL_PX
+from jfmaps.viz.viewer import write_viewer
 
 __all__ = [
     "DEFAULT_VIEWS",

@@ -1,0 +1,254 @@
+"""What several ``jfmaps`` commands share (host-only): JAX set-up, the basis cache, output
+checks, the shared flags (``--json``, ``--no-cache``, ``--up``, ground truth, the match
+flags), the recipe of parsed flags, ground truth read from flags, and the match and
+evaluation reports. Heavy libraries are imported inside the functions that use them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+JSON_HELP = "print one JSON object on stdout"
+
+
+def setup_jax() -> None:
+    """64-bit JAX with the persistent compilation cache under the jfmaps cache folder."""
+    import jax
+
+    from jfmaps.spectral.eigensolve import default_cache_dir
+
+    jax.config.update("jax_enable_x64", True)
+    # Persistent compilation cache: a second CLI call reuses the compiled programs.
+    jax.config.update("jax_compilation_cache_dir", str(default_cache_dir() / "xla"))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
+def warn(message: str) -> None:
+    """One warning line on stderr."""
+    print(f"jfmaps: warning: {message}", file=sys.stderr)
+
+
+# ---------------------------------------------------------------------------- flags
+
+
+def add_json_flag(p: argparse.ArgumentParser, help_text: str = JSON_HELP) -> None:
+    p.add_argument("--json", action="store_true", help=help_text)
+
+
+def add_no_cache_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--no-cache", action="store_true", help="do not read or write the basis cache")
+
+
+def add_sets_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--sets", help="comma-separated sets of the split (default: all)")
+
+
+def add_up_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--up",
+        choices=("auto", "+x", "-x", "+y", "-y", "+z", "-z"),
+        default="auto",
+        help="the shapes' up axis in pictures, e.g. --up +y or --up=-z (default: "
+        "found from the floor the shape stands on)",
+    )
+
+
+def add_gt_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--gt", choices=("identity",), help="shapes share vertex order")
+    p.add_argument("--gt-src", help=".vts file on SRC (1-based)")
+    p.add_argument("--gt-tgt", help=".vts file on TGT (1-based)")
+
+
+def add_match_flags(p: argparse.ArgumentParser) -> None:
+    """The recipe flags, ``--weights``, ``--landmarks``, ``--no-cache`` and ``--json`` of
+    the commands that match a pair (`run_match`)."""
+    from jfmaps.cli.recipe_flags import add_recipe_flags
+
+    add_recipe_flags(p)
+    p.add_argument(
+        "--weights",
+        help="learned weights (.npz from `jfmaps learn`): their recipe applies, and a "
+        "recipe flag that contradicts it is refused",
+    )
+    p.add_argument("--landmarks", help="file of landmark pairs: 'src_index tgt_index' per line, 0-based")
+    add_no_cache_flag(p)
+    add_json_flag(p)
+
+
+def parse_sets(args) -> list[str] | None:
+    """The ``--sets`` names, or None when the flag is not given."""
+    return None if args.sets is None else [s.strip() for s in args.sets.split(",") if s.strip()]
+
+
+def paths(*names: str | None) -> list[Path]:
+    """The given (non-empty) file names as paths."""
+    return [Path(a) for a in names if a]
+
+
+def cache_dir(args):
+    """The basis cache folder, or None under ``--no-cache``."""
+    from jfmaps.spectral.eigensolve import default_cache_dir
+
+    return None if args.no_cache else default_cache_dir() / "bases"
+
+
+# ---------------------------------------------------------------------------- output checks
+
+
+def check_out(out: Path, inputs: list[Path], flag: str = "--out") -> None:
+    """Refuse an output path that is one of the inputs."""
+    for p in inputs:
+        if p.exists() and out.exists() and out.resolve() == p.resolve():
+            raise ValueError(f"{flag} {out} is one of the inputs; choose another output path")
+
+
+def check_plot(plot: str | None, inputs: list[Path]) -> Path | None:
+    """The ``--plot`` path, checked before any work: not an input, matplotlib present."""
+    if plot is None:
+        return None
+    from jfmaps.viz import require
+
+    check_out(Path(plot), inputs, "--plot")
+    require("matplotlib")
+    return Path(plot)
+
+
+# ---------------------------------------------------------------------------- recipe
+
+
+def recipe(args):
+    """(MatchConfig, FmapWeights) of the recipe flags, or of the ``--weights`` file (then a
+    given flag must agree with the file)."""
+    from jfmaps.cli.recipe_flags import recipe_from_args
+
+    if getattr(args, "weights", None) is None:
+        return recipe_from_args(args)
+    import numpy as np
+
+    from jfmaps.cli.recipe_flags import given_recipe_flags
+    from jfmaps.learn.weights import load_weights
+    from jfmaps.matching.config import WEIGHT_FLAGS
+
+    stored = load_weights(args.weights)
+    if getattr(args, "landmarks", None):
+        raise ValueError(
+            f"--landmarks adds descriptors that the learned weights of {args.weights} do not cover; "
+            "match without --weights to use landmarks"
+        )
+    flat = stored.config.to_flat()
+    for name, value in given_recipe_flags(args).items():
+        if name in WEIGHT_FLAGS:
+            have = np.asarray(getattr(stored.weights, WEIGHT_FLAGS[name][0]))
+            if have.ndim or float(have) != value:
+                shown = "learned per descriptor" if have.ndim else f"{float(have):g}"
+                raise ValueError(f"--{name.replace('_', '-')} {value:g} contradicts {args.weights} ({name}: {shown})")
+        elif flat[name] != value:
+            raise ValueError(f"--{name.replace('_', '-')} {value} contradicts {args.weights} ({name}={flat[name]})")
+    return stored.config, stored.weights
+
+
+def settings_report(config, weights) -> dict:
+    """The recipe and weights as one flat JSON-able dict (the CLI's flag names)."""
+    import numpy as np
+
+    from jfmaps.matching.config import WEIGHT_FLAGS
+
+    flat = config.to_flat()
+    for name, (attr, _) in WEIGHT_FLAGS.items():
+        flat[name] = np.asarray(getattr(weights, attr)).tolist()
+    if weights.wks is not None:
+        flat["wks_positions"] = np.asarray(weights.wks.positions).tolist()
+        flat["wks_sigma_scale"] = float(np.exp(weights.wks.log_sigma))
+    return flat
+
+
+# ---------------------------------------------------------------------------- ground truth
+
+
+def read_gt(args, mesh1, mesh2, *, required: bool, sym_src: str | None = None):
+    """The `Correspondence` given by ``--gt`` / ``--gt-src --gt-tgt`` (and a mirror map on
+    SRC); None when none is given and ``required`` is false."""
+    from jfmaps.data.truth import identity_ground_truth, vts_ground_truth
+
+    if args.gt == "identity":
+        if mesh1.n_vertices != mesh2.n_vertices:
+            raise ValueError(
+                f"--gt identity needs meshes of equal size, got {mesh1.n_vertices} and "
+                f"{mesh2.n_vertices} vertices; give --gt-src/--gt-tgt instead"
+            )
+        return identity_ground_truth(mesh1.n_vertices, sym_src or None)
+    if args.gt_src and args.gt_tgt:
+        return vts_ground_truth(args.gt_src, args.gt_tgt, mesh1.n_vertices, mesh2.n_vertices, sym1=sym_src or None)
+    if required or args.gt_src or args.gt_tgt:
+        raise ValueError("give the ground truth: --gt identity, or both --gt-src and --gt-tgt")
+    return None
+
+
+# ---------------------------------------------------------------------------- reports
+
+
+def run_match(mesh1, mesh2, args, load_s: float, out: Path, report: dict):
+    """Match, write the point map to ``out``, add settings and stage times to ``report``;
+    returns the `MatchResult`."""
+    from jfmaps.data.formats import read_landmarks, write_p2p
+    from jfmaps.matching.api import match
+
+    landmarks = None
+    if args.landmarks:
+        landmarks = read_landmarks(args.landmarks, mesh1.n_vertices, mesh2.n_vertices)
+    config, weights = recipe(args)
+    res = match(mesh1, mesh2, config, weights, landmarks=landmarks, cache_dir=cache_dir(args))
+    write_p2p(out, res.p2p_21)
+    times = {"load_s": load_s, **res.timings}
+    times["total_s"] = load_s + res.timings["total_s"]
+    report.update(
+        {
+            "out": str(out),
+            "n_src": mesh1.n_vertices,
+            "n_tgt": mesh2.n_vertices,
+            "settings": settings_report(res.config, res.weights),
+            **times,
+        }
+    )
+    if landmarks is not None:
+        report["n_landmarks"] = int(landmarks.shape[0])
+    report["solver"] = {
+        "residual": float(res.info.residual),
+        "iterations": int(res.info.iterations),
+        "converged": bool(res.info.converged),
+    }
+    return res
+
+
+def eval_report(mesh1, p2p_21, gt, with_curve: bool, plot: Path | None = None, up: str = "auto") -> dict:
+    """The geodesic errors of a point map as a JSON-able dict (and their picture at ``plot``)."""
+    from jfmaps.evaluate.errors import error_curve, geodesic_errors
+
+    errs = geodesic_errors(mesh1, p2p_21, gt)
+    if plot is not None:
+        from jfmaps.viz import plot_error_map
+
+        plot_error_map(mesh1, errs, gt, plot, up=up)
+    rep = {
+        "mean": errs.mean,
+        "mean_sym": errs.mean_sym,
+        "flipped": errs.flipped,
+        "n_points": int(errs.direct.size),
+        "units": "geodesic distance / sqrt(source area)",
+        "method": errs.method,
+    }
+    if with_curve:
+        t, frac = error_curve(errs.direct)
+        rep["curve"] = {"thresholds": t.tolist(), "fraction": frac.tolist()}
+    return rep
+
+
+def print_eval(rep: dict) -> None:
+    """The one line of an `eval_report`."""
+    line = f"mean geodesic error: {rep['mean']:.4f}"
+    if rep["mean_sym"] != rep["mean"] or rep["flipped"]:
+        line += f" (symmetry-aware: {rep['mean_sym']:.4f}{', map is flipped' if rep['flipped'] else ''})"
+    print(line + f"  [x sqrt(area), {rep['method']}, {rep['n_points']} points]")

@@ -1,0 +1,142 @@
+"""``jfmaps transfer SRC TGT --function F.npy --out G.npy [--p2p MAP] [--method product]``:
+functions on SRC transferred to TGT through a functional map (standard, product or MLP
+transfer), the point map given or computed with the match flags; host-only.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from jfmaps.cli.common import add_match_flags, add_up_flag, cache_dir, check_out, check_plot, paths, recipe
+
+
+def add_parser(subparsers) -> None:
+    from typing import get_args
+
+    from jfmaps.transfer import MLP_STEPS, ProductApproach
+    from jfmaps.transfer.meshes import DEFAULT_K1, DEFAULT_K2
+    from jfmaps.transfer.product import DEFAULT_CUT, DEFAULT_GAMMA
+
+    p = subparsers.add_parser("transfer", help="transfer functions from SRC to TGT (thesis ch. 3, 4)")
+    p.add_argument("src", help="source mesh (shape 1), where the functions live")
+    p.add_argument("tgt", help="target mesh (shape 2)")
+    p.add_argument("--function", required=True, help=".npy file: (n_src,) or (n_src, q) values")
+    p.add_argument("--out", required=True, help=".npy output: (n_tgt,) or (n_tgt, q)")
+    p.add_argument("--method", choices=("standard", "product", "mlp"), default="product")
+    p.add_argument("--k1", type=int, default=DEFAULT_K1, help=f"source basis size (default {DEFAULT_K1})")
+    p.add_argument("--k2", type=int, default=DEFAULT_K2, help=f"target basis size (default {DEFAULT_K2})")
+    p.add_argument(
+        "--p2p",
+        help="point map file (as `jfmaps match --out` writes); default: "
+        "computed with the default recipe (the match flags below)",
+    )
+    p.add_argument(
+        "--approach",
+        choices=get_args(ProductApproach),
+        default="uncertainty",
+        help="product coefficients: uncertainty (default: source fit + estimated "
+        "transfer error), svd (thesis approach B), ridge or lasso (approach A)",
+    )
+    p.add_argument("--cut", type=float, default=DEFAULT_CUT, help="svd: relative singular value cut")
+    p.add_argument("--eps", type=float, default=1e-3, help="ridge / lasso: relative weight")
+    p.add_argument(
+        "--steps", type=int, default=MLP_STEPS, help=f"mlp: most training steps per function (default {MLP_STEPS})"
+    )
+    p.add_argument("--seed", type=int, default=0, help="mlp: random seed of the initialisation")
+    p.add_argument(
+        "--robust",
+        type=float,
+        default=0.0,
+        help="mlp: weight of the map-uncertainty penalty (0: the thesis' fit; 10 helped "
+        "on poor computed maps and cost 5-8%% of the gain on good ones)",
+    )
+    p.add_argument(
+        "--plot", help="also write a PNG of the (first) function on SRC and its transfer on TGT; needs jfmaps[viz]"
+    )
+    add_up_flag(p)
+    p.add_argument(
+        "--gamma",
+        type=float,
+        default=DEFAULT_GAMMA,
+        help=f"uncertainty: weight of the estimated transfer error (default {DEFAULT_GAMMA})",
+    )
+    add_match_flags(p)
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import numpy as np
+
+    from jfmaps.data.formats import read_functions, read_p2p, save_functions
+    from jfmaps.mesh.io import load_mesh
+    from jfmaps.transfer.meshes import transfer_meshes
+
+    src, tgt, fpath, out = Path(args.src), Path(args.tgt), Path(args.function), Path(args.out)
+    inputs = [src, tgt, fpath] + paths(args.p2p, args.weights)
+    check_out(out, inputs)
+    plot = check_plot(args.plot, inputs + [out])
+    if out.suffix != ".npy":
+        raise ValueError(f"--out {out}: the transferred functions are written as .npy; name it *.npy")
+    t0 = time.perf_counter()
+    mesh1, mesh2 = load_mesh(src), load_mesh(tgt)
+    f = read_functions(fpath)
+    p2p = read_p2p(args.p2p, n2=mesh2.n_vertices, n1=mesh1.n_vertices) if args.p2p else None
+    load_s = time.perf_counter() - t0
+    res = transfer_meshes(
+        mesh1,
+        mesh2,
+        f,
+        method=args.method,
+        k1=args.k1,
+        k2=args.k2,
+        p2p_21=p2p,
+        **(dict(zip(("config", "weights"), recipe(args))) if p2p is None else {}),
+        approach=args.approach,
+        cut=args.cut,
+        eps=args.eps,
+        gamma=args.gamma,
+        steps=args.steps,
+        seed=args.seed,
+        robust=args.robust,
+        cache_dir=cache_dir(args),
+    )
+    save_functions(out, res.g)
+    report = {
+        "src": str(src),
+        "tgt": str(tgt),
+        "function": str(fpath),
+        "out": str(out),
+        "method": args.method,
+        "k1": args.k1,
+        "k2": args.k2,
+        "shape": list(res.g.shape),
+        "map": "given" if p2p is not None else "computed",
+        "load_s": load_s,
+        **res.timings,
+    }
+    if plot is not None:
+        from jfmaps.viz import plot_functions
+
+        first = lambda a: a if a.ndim == 1 else a[:, 0]
+        report["plot"] = str(
+            plot_functions(
+                [mesh1, mesh2],
+                [first(np.asarray(f)), first(res.g)],
+                plot,
+                up=args.up,
+                titles=["source", f"target ({args.method} transfer)"],
+                label="function (first column)",
+            )
+        )
+    if args.json:
+        print(json.dumps(report))
+    else:
+        q = 1 if res.g.ndim == 1 else res.g.shape[1]
+        print(
+            f"wrote {out}: {q} function(s) transferred to {mesh2.n_vertices} target vertices "
+            f"({args.method}, {args.k2} x {args.k1} map, {report['map']}) in "
+            f"{load_s + res.timings['total_s']:.2f} s" + (f"; picture {plot}" if plot else "")
+        )
+    return 0
