@@ -1,4 +1,4 @@
-"""The anchor of issue 18, run as its public code does it: Magnet & Ovsjanikov, "Scalable
+"""The dense path's anchor, run as its public code does it: Magnet & Ovsjanikov, "Scalable
 and efficient functional map computations on dense meshes" (EG 2023), code
 RobinMagnet/Scalable_FM (MIT), section 2 of its Demo.ipynb ("Shape Matching using
 approximate spectrum"). Their code is not part of jfmaps: this script imports it from a

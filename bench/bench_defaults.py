@@ -5,7 +5,7 @@ pyfmaps 1.3.1's documented recipe; per-stage errors; the swap detector's hit rat
 Usage: python bench/bench_defaults.py [--part {accuracy,time,tufted,diagnose,all}] [--sets ...]
 
 accuracy: every pair of faust_5k, tosca_5k, faust_a, scape_a and smal_r, no landmarks.
-  old: the default before issue 13, `MatchConfig.from_flat(candidates=(), seeds=0)` (one
+  old: the single-start recipe, `MatchConfig.from_flat(candidates=(), seeds=0)` (one
     fit, w_comm = 1, w_orient = 1e-3, ZoomOut from it); "init" is its error before
     refinement (the k = 30 map).
   new: `MatchConfig()` (the default: the fit at every weight candidate and ZoomOut's sign

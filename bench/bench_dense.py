@@ -1,4 +1,4 @@
-"""Dense meshes (issue 18): the exact path against the dense path (reduced basis and
+"""Dense meshes: the exact path against the dense path (reduced basis and
 coarse-to-fine point map) on the TOSCA high-resolution cat pair, subdivided 0-3 times
 (27,894 / 111,500 / 445,848 / 1,783,088 vertices).
 

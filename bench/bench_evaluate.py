@@ -1,4 +1,4 @@
-"""Issue 15: whole-dataset evaluation, `jfmaps evaluate` against what a user would
+"""Whole-dataset evaluation: `jfmaps evaluate` against what a user would
 otherwise script.
 
 All bench pairs of faust_5k + tosca_5k (17) with the default recipe, three ways, each cold

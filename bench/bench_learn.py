@@ -1,4 +1,4 @@
-"""Issue 16: descriptor weights learned through the solver vs uniform weights, on pairs
+"""Descriptor weights learned through the solver vs uniform weights, on pairs
 not trained on.
 
 Split (stated in bench/RESULTS.md): the faust_5k pairs of the manifest, in its order,

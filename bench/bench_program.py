@@ -1,4 +1,4 @@
-"""Issue 14 (one pure program per pair): the redesign must not slow `jfmaps match` down.
+"""A change must keep `jfmaps match`'s speed and maps: two checkouts side by side.
 
 `jfmaps match` (CLI, fresh processes) of the code before the redesign (a checkout given
 by ``--before``, imported through PYTHONPATH) and of this checkout, alternating, cold

@@ -48,7 +48,7 @@ from jfmaps import (
 )
 from jfmaps.matching.refine import zoomout_refine
 
-# the recipe of issue 5's table: pyfmaps' default weights, no orientation term
+# the ZoomOut table's recipe: pyfmaps' default weights, no orientation term
 PYFMAPS_ISSUE5 = dict(
     preprocess=dict(n_descr=100, descr_type="WKS", subsample_step=5, k_process=200), fit=dict(K=(30, 30))
 )

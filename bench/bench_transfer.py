@@ -26,9 +26,7 @@ speed: 100 functions at k1 = 30, k2 = 40 on a FAUST 5k pair and the 28k TOSCA ca
 
 Dense ground truth (`jfmaps.dense_p2p`, first listed occurrence; "vts_common": A.vts[k] <-> B.vts[k]): a listed
 target vertex takes the source vertex of its first listing, any other target vertex that of
-its nearest (Euclidean) listed target vertex. (Until issue 14 this script broke the ties of
-duplicated listings by k-d tree order instead; the RESULTS tables up to then were computed
-that way.)
+its nearest (Euclidean) listed target vertex.
 """
 
 from __future__ import annotations

@@ -83,8 +83,8 @@ class WksParams:
             recipe's count of energies before subsampling); 0: the field's bandwidth.
     """
 
-    positions: jax.Array
-    log_sigma: jax.Array
+    positions: jax.Array | np.ndarray
+    log_sigma: jax.Array | np.ndarray
 
 
 def wks_default_params(n_energies: int, subsample: int = 1) -> WksParams:

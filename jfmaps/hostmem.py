@@ -3,9 +3,8 @@
 NumPy asks the kernel for transparent huge pages (``madvise(MADV_HUGEPAGE)``) for every
 large array. Where the kernel compacts memory to find them on the page fault (THP
 ``defrag=madvise``, the common default) or a virtual machine hands freed memory back to
-its host (free page reporting), the first touch of such memory stalls: on the bench
-machine (both of those) 1 GiB took 6-11 s with the advice against 0.3 s without, and a
-446k-vertex `jfmaps match` 63-70 s against 52-58 s (bench/RESULTS.md, "Dense meshes").
+its host (free page reporting), the first touch of such memory stalls, and a dense
+`jfmaps match` with it (measured: bench/RESULTS.md, Dense meshes).
 `jfmaps match` (the function and the command line) therefore runs without NumPy's advice
 (with THP ``enabled=always`` the kernel may still use huge pages, without compacting for
 them); an explicit ``NUMPY_MADVISE_HUGEPAGE`` in the environment (NumPy's own switch, read

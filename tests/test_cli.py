@@ -307,6 +307,7 @@ def test_bad_input_one_line_exit_2(pair_files, tmp_path, capsys, argv, match):
     assert {k: digest(p) for k, p in paths.items()} == before
 
 
+@pytest.mark.slow
 def test_console_script_no_traceback(tmp_path):
     bad = tmp_path / "bad.off"
     bad.write_text("OFF\n100 10 0\n")
@@ -317,6 +318,7 @@ def test_console_script_no_traceback(tmp_path):
     assert r.stderr.count("\n") == 1 and "truncated" in r.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("env, expected", [(None, "False 0"), ("1", "True 1")])
 def test_cli_turns_numpys_huge_pages_off_unless_told(env, expected):
     # a fresh process: the setting is process-wide; an explicit NUMPY_MADVISE_HUGEPAGE wins

@@ -133,6 +133,7 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_two_processes_equal_one(manifest, tmp_path):
     """Two local `jax.distributed` processes (each its share of the pairs, results gathered
     on process 0) report what one process reports."""

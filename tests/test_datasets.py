@@ -37,6 +37,7 @@ def test_shared_pairs_load_and_gt_scores_zero(split, set_name):
         assert not err.flipped and np.mean(err.mirrored) > 0.1
 
 
+@pytest.mark.slow
 @needs_shared
 @pytest.mark.filterwarnings("ignore::jfmaps.MeshWarning")
 @pytest.mark.parametrize("set_name, bound", [("faust_cross", 0.02), ("scape_orig", 0.05)])

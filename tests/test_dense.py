@@ -1,4 +1,4 @@
-"""The dense path (issue 18): reduced basis, vertex cells, coarse-to-fine point map, the
+"""The dense path: reduced basis, vertex cells, coarse-to-fine point map, the
 --basis switch."""
 
 import jax
@@ -215,6 +215,7 @@ def test_basis_method_switch():
         BasisConfig(method="fast")
 
 
+@pytest.mark.slow
 def test_match_on_the_dense_path(sample_pair):
     import jfmaps
     from jfmaps.matching.shape import prepare_shape

@@ -65,7 +65,8 @@ def test_explicit_environment_wins(numpy_switch, monkeypatch):
 
 
 def test_match_runs_without_huge_pages(numpy_switch, monkeypatch):
-    import jfmaps.matching.api as pipeline
+    import jfmaps.matching.api as api
+    import jfmaps.matching.shape as shape
 
     get, set_ = numpy_switch
     set_(True)
@@ -75,8 +76,8 @@ def test_match_runs_without_huge_pages(numpy_switch, monkeypatch):
         seen.append(get())
         raise RuntimeError("stop here")
 
-    monkeypatch.setattr(pipeline, "prepare_shape", prepare_shape)
+    monkeypatch.setattr(shape, "prepare_shape", prepare_shape)
     pair = load_sample_pair()
     with pytest.raises(RuntimeError, match="stop here"):
-        pipeline.match(pair.mesh1, pair.mesh2)
+        api.match(pair.mesh1, pair.mesh2)
     assert seen == [False] and get() is True

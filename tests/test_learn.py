@@ -161,6 +161,7 @@ def test_gradient_matches_central_differences(pairs, loss):
     check_directional_derivatives(objective, params, grads, directions)
 
 
+@pytest.mark.slow
 def test_gradient_in_the_wks_scales_matches_central_differences(shape_pairs, config):
     """Learned WKS scales: the gradient of the training objective (problems rebuilt from
     the shapes: descriptors, operators, the implicitly differentiated solve, the soft
@@ -397,13 +398,36 @@ def test_cli_learn_then_match_with_the_weights(toy_manifest, pair_files, tmp_pat
 
 
 @pytest.mark.usefixtures("cache_in_tmp")
+def test_cli_weights_take_a_refinement_on_top(pair_files, config, tmp_path, capsys):
+    """A weights file pins its descriptors and energy, not the refinement: its learned fit
+    can be looked at unrefined, refined by ICP or by ZoomOut, as the API does with the
+    file's recipe and that refinement."""
+    path = tmp_path / "w.npz"
+    weights = jfmaps.FmapWeights(desc=np.linspace(0.5, 1.5, 5), comm=np.ones(5), lap=1e-3, orient=1e-3)
+    save_weights(path, config, weights)
+    src, tgt = pair_files / "wolf0.off", pair_files / "wolf1.off"
+    m1, m2 = jfmaps.load_mesh(src), jfmaps.load_mesh(tgt)
+    for extra, flat in (
+        (["--refine", "icp", "--icp-iters", "3"], dict(refine="icp", icp_iters=3)),
+        (["--refine", "zoomout", "--k-final", "20", "--seeds", "0"], dict(refine="zoomout", k_final=20, seeds=0)),
+        (["--search", "float64"], dict(search="float64")),
+    ):
+        out = tmp_path / "m.txt"
+        assert main(["match", str(src), str(tgt), "--weights", str(path), "--out", str(out), *extra]) == 0
+        ref = jfmaps.match(m1, m2, config.replace(**flat), load_weights(path).weights)
+        np.testing.assert_array_equal(jfmaps.read_p2p(out), ref.p2p_21)
+    capsys.readouterr()
+
+
+@pytest.mark.usefixtures("cache_in_tmp")
 def test_cli_weights_refuses_contradicting_flags_and_bad_files(pair_files, config, tmp_path, capsys):
     path = tmp_path / "w.npz"
     save_weights(path, config, jfmaps.FmapWeights(desc=np.ones(5), comm=np.ones(5), lap=1e-3, orient=1e-3))
     src, tgt, out = str(pair_files / "wolf0.off"), str(pair_files / "wolf1.off"), str(tmp_path / "m.txt")
     for extra, names in (
         (["--k", "12"], ("--k 12", "k=10")),
-        (["--refine", "zoomout"], ("--refine zoomout", "refine=none")),
+        (["--n-descr", "40"], ("--n-descr 40", "n_descr=20")),
+        (["--candidates", "0.1:1e-3"], ("--candidates 0.1:1e-3", "candidates=()")),
         (["--w-comm", "0.5"], ("--w-comm 0.5", "per descriptor")),
         (["--w-lap", "0.1"], ("--w-lap 0.1", "0.001")),
     ):

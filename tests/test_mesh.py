@@ -257,3 +257,17 @@ def test_plain_off_reader_matches_trimesh(tmp_path, text, fast):
         tm = trimesh.load(str(p), process=False, force="mesh", maintain_order=True)
     np.testing.assert_array_equal(mesh.vertices, np.asarray(tm.vertices))
     np.testing.assert_array_equal(mesh.faces, np.asarray(tm.faces))
+
+
+def test_written_files_get_the_usual_permissions(tmp_path):
+    """Files written atomically (maps, meshes, caches) get 0o666 less the umask, not the
+    0o600 of the temporary file they are written to."""
+    import os
+
+    from jfmaps import write_p2p
+    from jfmaps.files import _UMASK
+
+    out = tmp_path / "map.txt"
+    write_p2p(out, np.arange(5))
+    assert os.stat(out).st_mode & 0o777 == 0o666 & ~_UMASK
+    assert 0o666 & ~_UMASK != 0o600  # (the test can fail: umask 022 or 002 here)

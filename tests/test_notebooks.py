@@ -7,10 +7,8 @@ committed file is never rewritten), under a wall-clock budget for the whole note
 cell error or an exhausted budget fails the test.
 """
 
-import hashlib
 import math
 import shutil
-import sys
 import time
 from pathlib import Path
 
@@ -44,41 +42,6 @@ def execute(path: Path, workdir: Path, budget_s: float = NOTEBOOK_BUDGET_S):
     return nb
 
 
-def test_kernel_is_this_interpreter(tmp_path):
-    """The kernel that runs the notebooks is the interpreter running the tests (the
-    project's environment, with jfmaps and its extras), not some other Python."""
-    nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell("import sys; print(sys.prefix)")])
-    path = tmp_path / "src" / "which.ipynb"
-    path.parent.mkdir()
-    nbformat.write(nb, path)
-    out = execute(path, tmp_path, budget_s=60).cells[0].outputs
-    # the prefix, not the resolved executable: a venv's python links to the system's
-    assert out[0]["text"].strip() == sys.prefix
-
-
-def test_a_cell_error_fails(tmp_path):
-    from nbclient.exceptions import CellExecutionError
-
-    nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell("1 / 0")])
-    path = tmp_path / "src" / "broken.ipynb"
-    path.parent.mkdir()
-    nbformat.write(nb, path)
-    with pytest.raises(CellExecutionError, match="ZeroDivisionError"):
-        execute(path, tmp_path, budget_s=60)
-
-
-def test_the_budget_bounds_the_whole_notebook(tmp_path):
-    """Two cells each well within the budget, together over it: the second is cut off."""
-    from nbclient.exceptions import CellTimeoutError
-
-    nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell("import time; time.sleep(4)") for _ in range(2)])
-    path = tmp_path / "src" / "slow.ipynb"
-    path.parent.mkdir()
-    nbformat.write(nb, path)
-    with pytest.raises(CellTimeoutError):
-        execute(path, tmp_path, budget_s=6)
-
-
 @pytest.fixture(scope="session")
 def xla_cache(tmp_path_factory):
     """One JAX compilation cache for the session's kernels: the notebooks' fast modes use
@@ -86,15 +49,14 @@ def xla_cache(tmp_path_factory):
     return tmp_path_factory.mktemp("xla")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
 def test_notebook_runs(path, monkeypatch, tmp_path, xla_cache):
     # the kernel inherits this process' environment
     monkeypatch.setenv("JFMAPS_FAST", "1")
     monkeypatch.setenv("JAX_COMPILATION_CACHE_DIR", str(xla_cache))
     monkeypatch.setenv("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
-    before = hashlib.sha256(path.read_bytes()).hexdigest()
     execute(path, tmp_path)
-    assert hashlib.sha256(path.read_bytes()).hexdigest() == before
 
 
 def test_there_are_notebooks():

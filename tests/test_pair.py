@@ -1,4 +1,4 @@
-"""The pure per-pair program (issue 14): prepare_shape / match_pair, traced weights,
+"""The pure per-pair program: prepare_shape / match_pair, traced weights,
 padding, vmap, the recipe records and their flat names."""
 
 import subprocess
@@ -136,6 +136,7 @@ def test_padded_equals_unpadded(pad_shapes):
     np.testing.assert_allclose(np.asarray(out.C_fit), np.asarray(ref.C_fit), atol=1e-9)
 
 
+@pytest.mark.slow
 def test_vmap_over_padded_pairs_equals_single_calls(sample_pair, pad_shapes):
     """Two pairs of different sizes, padded to one size and stacked: vmap(match_pair)
     gives each pair's own map."""
@@ -175,6 +176,7 @@ def test_float32_bases_are_refused_with_the_remedy(grad_shapes):
         match_pair(f32, s2, GRAD_CFG)
 
 
+@pytest.mark.slow
 def test_x64_off_is_a_clear_error_and_import_is_light():
     """Without 64-bit JAX, prepare_shape names the remedy; `import jfmaps` loads none of
     the optional dependencies (matplotlib, plotly, optax)."""
@@ -204,6 +206,7 @@ def test_flat_names_round_trip_and_generate_the_cli_flags():
         assert "--" + name.replace("_", "-") in help_text
 
 
+@pytest.mark.slow
 def test_screening_keeps_the_best_start_and_refines_it_in_full(sample_pair):
     """ZoomOut from many starts: the screened maps are the fast ZoomOut of each start (the
     fits, then the sign seeds), the selection is `select_candidate` on their scores, and

@@ -58,6 +58,7 @@ def test_icp_refine_in_pipeline(sample_pair):
     assert bool(res.info.converged)
 
 
+@pytest.mark.slow
 def test_zoomout_in_pipeline(sample_pair):
     res = match(sample_pair.mesh1, sample_pair.mesh2, k=20, refine="zoomout", k_final=60, zoomout_step=10)
     assert res.C_12.shape == (60, 60) and res.basis1.k >= 60
@@ -70,12 +71,14 @@ def test_zoomout_in_pipeline(sample_pair):
     assert err.mean < base.mean
 
 
+@pytest.mark.slow
 def test_fast_zoomout_in_pipeline(sample_pair):
     res = match(sample_pair.mesh1, sample_pair.mesh2, zoomout_subsample=1500)
     err = geodesic_errors(sample_pair.mesh1, res.p2p_21, sample_pair.gt)
     assert res.p2p_21.shape == (4344,) and err.mean < 0.01 and not err.flipped
 
 
+@pytest.mark.slow
 def test_intrinsic_delaunay_recipe(sample_pair):
     res = match(sample_pair.mesh1, sample_pair.mesh2, triangulation="intrinsic_delaunay")
     err = geodesic_errors(sample_pair.mesh1, res.p2p_21, sample_pair.gt)
@@ -91,6 +94,7 @@ def test_zoomout_samples_by_size():
     assert ZoomOut(samples=0).samples_for(big, big) == 0 and ZoomOut(samples=300).samples_for(10, 10) == 300
 
 
+@pytest.mark.slow
 def test_float32_search_matches_float64(sample_pair):
     kw = dict(k=20, refine="icp", icp_iters=3, orient="none")
     r32 = match(sample_pair.mesh1, sample_pair.mesh2, **kw)

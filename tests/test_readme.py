@@ -3,7 +3,10 @@
 import re
 from pathlib import Path
 
+import pytest
 
+
+@pytest.mark.slow
 def test_readme_python_example(tmp_path, monkeypatch):
     text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
@@ -18,3 +21,27 @@ def test_readme_setup_commands_match_ci():
     lines = [ln for ln in (root / "README.md").read_text().splitlines() if ln.startswith("python3 -m venv")]
     assert len(lines) == 2 and "jfmaps demo" in lines[0] and "pytest" in lines[1]
     assert "README.md" in (root / ".ci" / "run").read_text()
+
+
+def test_readme_layout_matches_the_tree():
+    """Every module of the package is named in the README's layout table, in its folder's
+    row, and every folder row names a folder that exists."""
+    root = Path(__file__).resolve().parents[1]
+    text = (root / "README.md").read_text()
+    table = text[text.index("## Layout") :].split("\n## ")[0]
+    rows = {}
+    for line in table.splitlines():
+        m = re.match(r"\| `jfmaps/(\w+)/` \| (.*?) \|", line)
+        if m:
+            rows[m.group(1)] = m.group(2)
+    assert rows
+    for folder in rows:
+        assert (root / "jfmaps" / folder / "__init__.py").exists(), folder
+    for path in (root / "jfmaps").glob("*/*.py"):
+        if path.stem.startswith("__"):
+            continue
+        assert path.parent.name in rows, f"{path.parent.name}/ has no row in the README's layout table"
+        assert f"`{path.stem}`" in rows[path.parent.name], f"{path.parent.name}/{path.name} is not in its row"
+    for path in (root / "jfmaps").glob("*.py"):
+        if path.stem != "__init__":
+            assert f"`jfmaps/{path.name}`" in table, f"jfmaps/{path.name} is not in the layout table"

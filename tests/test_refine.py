@@ -1,6 +1,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from jfmaps import Correspondence, fmap_to_p2p, geodesic_errors, p2p_to_fmap, truncate
 from jfmaps.matching.refine import icp_refine, orthonormal_projection
@@ -45,6 +46,7 @@ def zoomout_reference(C, b1, b2, k_final, step):
     return C
 
 
+@pytest.mark.slow
 def test_masked_zoomout_equals_growing_reference(sample_bases):
     from jfmaps.matching.refine import zoomout_refine
 

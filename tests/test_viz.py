@@ -1,6 +1,7 @@
 """Pictures and the HTML viewer (jfmaps.viz): colour transfer, error spreading, the up
 axis, PNG files of the documented size, the viewer in a real headless browser."""
 
+import os
 import re
 import shutil
 import subprocess
@@ -140,6 +141,7 @@ def test_error_pictures(tmp_path, sample_pair):
         viz.plot_error_curves({}, tmp_path / "k.png")
 
 
+@pytest.mark.slow
 def test_import_pays_for_no_plotting_or_training_library():
     code = (
         "import sys, jfmaps, jfmaps.cli, jfmaps.viz; "
@@ -179,9 +181,12 @@ def _chromium():
     for name in ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable"):
         if shutil.which(name):
             return shutil.which(name)
+    if os.environ.get("CI"):  # .ci/run installs it: a missing browser is a failure there
+        pytest.fail("no Chromium to open the viewer in (CI installs Debian's chromium)")
     pytest.skip("no Chromium to open the viewer in")
 
 
+@pytest.mark.slow
 def test_viewer_draws_in_a_headless_browser(viewer_page, tmp_path):
     """The page loads without a JavaScript error and WebGL draws both shapes (software
     rendering, SwiftShader): each half of the screenshot holds many coloured pixels."""

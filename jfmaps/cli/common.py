@@ -70,8 +70,8 @@ def add_match_flags(p: argparse.ArgumentParser) -> None:
     add_recipe_flags(p)
     p.add_argument(
         "--weights",
-        help="learned weights (.npz from `jfmaps learn`): their recipe applies, and a "
-        "recipe flag that contradicts it is refused",
+        help="learned weights (.npz from `jfmaps learn`): their descriptors and energy apply (a flag "
+        "that contradicts them is refused); basis, refinement and search flags apply on top",
     )
     p.add_argument("--landmarks", help="file of landmark pairs: 'src_index tgt_index' per line, 0-based")
     add_no_cache_flag(p)
@@ -120,17 +120,21 @@ def check_plot(plot: str | None, inputs: list[Path]) -> Path | None:
 
 
 def recipe(args):
-    """(MatchConfig, FmapWeights) of the recipe flags, or of the ``--weights`` file (then a
-    given flag must agree with the file)."""
+    """(MatchConfig, FmapWeights) of the recipe flags, or of the ``--weights`` file with
+    the flags it does not pin on top (`jfmaps.learn.weights.pinned_settings`: a given
+    descriptor, fit or weight flag must agree with the file; the basis, the refinement and
+    the search may change)."""
     from jfmaps.cli.recipe_flags import recipe_from_args
 
     if getattr(args, "weights", None) is None:
         return recipe_from_args(args)
+    import argparse
+
     import numpy as np
 
     from jfmaps.cli.recipe_flags import given_recipe_flags
-    from jfmaps.learn.weights import load_weights
-    from jfmaps.matching.config import WEIGHT_FLAGS
+    from jfmaps.learn.weights import load_weights, pinned_settings
+    from jfmaps.matching.config import WEIGHT_FLAGS, parse_candidates
 
     stored = load_weights(args.weights)
     if getattr(args, "landmarks", None):
@@ -138,16 +142,24 @@ def recipe(args):
             f"--landmarks adds descriptors that the learned weights of {args.weights} do not cover; "
             "match without --weights to use landmarks"
         )
-    flat = stored.config.to_flat()
+    pinned = pinned_settings(stored.config)
+    free = argparse.Namespace(**vars(args))
     for name, value in given_recipe_flags(args).items():
         if name in WEIGHT_FLAGS:
             have = np.asarray(getattr(stored.weights, WEIGHT_FLAGS[name][0]))
             if have.ndim or float(have) != value:
                 shown = "learned per descriptor" if have.ndim else f"{float(have):g}"
                 raise ValueError(f"--{name.replace('_', '-')} {value:g} contradicts {args.weights} ({name}: {shown})")
-        elif flat[name] != value:
-            raise ValueError(f"--{name.replace('_', '-')} {value} contradicts {args.weights} ({name}={flat[name]})")
-    return stored.config, stored.weights
+            setattr(free, name, None)
+        elif name in pinned:
+            given = parse_candidates(value) if name == "candidates" else value
+            if pinned[name] != given:
+                raise ValueError(
+                    f"--{name.replace('_', '-')} {value} contradicts {args.weights} ({name}={pinned[name]}): "
+                    "the weights were learned with it"
+                )
+            setattr(free, name, None)
+    return recipe_from_args(free, base=stored.config, weights=stored.weights)
 
 
 def settings_report(config, weights) -> dict:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
+from typing import Any
 
 from jfmaps.cli.common import add_match_flags, eval_report, print_eval, run_match, warn
 
@@ -26,7 +27,7 @@ def run(args) -> int:
     pair = load_sample_pair()
     load_s = time.perf_counter() - t0
     out = Path(args.out)
-    report = {"pair": pair.name}
+    report: dict[str, Any] = {"pair": pair.name}
     res = run_match(pair.mesh1, pair.mesh2, args, load_s, out, report)
     t0 = time.perf_counter()
     report["eval"] = eval_report(pair.mesh1, res.p2p_21, pair.gt, False)

@@ -86,6 +86,8 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
+    import numpy as np
+
     from jfmaps.data.shared import manifest_pairs
     from jfmaps.learn.train import learn, parse_terms
     from jfmaps.learn.weights import save_weights
@@ -121,7 +123,7 @@ def run(args) -> int:
         print(json.dumps({"out": str(out), "settings": settings_report(res.config, res.weights), **training}))
     else:
         line = (
-            f"wrote {out}: {res.weights.desc.size} descriptor weights"
+            f"wrote {out}: {np.size(res.weights.desc)} descriptor weights"
             + (" and their WKS scales" if res.weights.wks is not None else "")
             + f" learned on {len(res.train_pairs)} pairs "
             f"in {res.steps_run} steps ({res.total_s:.1f} s, {res.step_s:.2f} s per step)"

@@ -19,7 +19,7 @@ import os
 import re
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Literal, get_args
+from typing import Literal, cast, get_args
 
 from jfmaps.evaluate.errors import Correspondence
 from jfmaps.mesh.record import Mesh
@@ -106,13 +106,14 @@ class Dataset:
 def _gt_kind(text, where: str) -> GtKind:
     """The ground-truth kind of a manifest ``gt`` entry: its first word (the shared
     manifest adds explanations, e.g. ``"vts_common (k = FAUST template vertex)"``)."""
-    word = re.match(r"\s*([A-Za-z_]+)", text).group(1) if isinstance(text, str) and text.strip() else ""
+    first = re.match(r"\s*([A-Za-z_]+)", text) if isinstance(text, str) else None
+    word = first.group(1) if first is not None else ""
     if word not in get_args(GtKind):
         raise ValueError(
             f"{where}: gt {text!r} is not one of {get_args(GtKind)}; write gt as "
             "'identity' (shared vertex order) or 'vts_common' (corres/X.vts lists)"
         )
-    return word  # type: ignore[return-value]
+    return cast(GtKind, word)  # one of GtKind (checked above)
 
 
 def _vts_of(mesh: Path, set_dir: Path, suffix: str = ".vts") -> Path | None:
@@ -256,12 +257,14 @@ def _manifest_set(info: dict, set_name: str, root: Path, split: str, manifest: P
         if kind == "identity":
             out.append(PairSpec(name, set_name, pa, pb, kind, mirror=mirror))
             continue
-        vts = [_vts_of(p, set_dir) for p in (pa, pb)]
-        for p, v in zip((pa, pb), vts):
+        vts: list[Path] = []
+        for p in (pa, pb):
+            v = _vts_of(p, set_dir)
             if v is None:
                 raise FileNotFoundError(
                     f"{where}: no ground truth for {p}: expected {p.parent / 'corres' / (p.stem + '.vts')}"
                 )
+            vts.append(v)
         sym = [_vts_of(p, set_dir, ".sym.vts") for p in (pa, pb)]
         if "sym" in info and sym == [None, None]:
             raise FileNotFoundError(
@@ -300,7 +303,7 @@ def read_folder(path: str | os.PathLike, pairs_file: str | os.PathLike | None = 
     d = Path(path)
     if not d.is_dir():
         raise FileNotFoundError(f"{d}: no such folder or manifest")
-    meshes = {}
+    meshes: dict[str, Path] = {}
     for pattern in MESH_GLOBS:
         for p in sorted(d.glob(pattern)):
             if p.stem in meshes:

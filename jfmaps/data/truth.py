@@ -20,7 +20,8 @@ def load_ground_truth(spec: PairSpec, n1: int, n2: int) -> Correspondence:
 
     Raises:
         ValueError: a malformed ``.vts`` or mirror file (non-integer, out of range: file
-            and line named) or lists of different lengths (both files named).
+            and line named), lists of different lengths (both files named), or a
+            ``vts_common`` spec without its ``.vts`` files.
     """
     if spec.gt == "identity":
         if n1 != n2:
@@ -29,6 +30,8 @@ def load_ground_truth(spec: PairSpec, n1: int, n2: int) -> Correspondence:
                 f"vertices ({spec.path1}, {spec.path2}); use 'vts_common' ground truth"
             )
         return identity_ground_truth(n1, spec.mirror)
+    if spec.vts1 is None or spec.vts2 is None:
+        raise ValueError(f"{spec.name}: gt {spec.gt!r} needs the .vts files of both meshes (vts1, vts2)")
     return vts_ground_truth(spec.vts1, spec.vts2, n1, n2, sym1=spec.sym1, sym2=spec.sym2)
 
 

@@ -35,6 +35,7 @@ import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
@@ -43,6 +44,11 @@ from jfmaps.data.truth import load_ground_truth
 from jfmaps.evaluate.errors import Correspondence, GeodesicErrors, geodesic_errors
 from jfmaps.evaluate.geodesic import GEODESIC_METHOD
 from jfmaps.mesh.io import load_mesh
+
+if TYPE_CHECKING:
+    from jfmaps.matching.batch import PairResult, Strategy
+    from jfmaps.matching.config import MatchConfig
+    from jfmaps.matching.shape import PairPlan, Shape
 
 ERROR_UNITS = "geodesic distance / sqrt(source area)"
 
@@ -169,16 +175,15 @@ def pair_map_path(out_dir: str | os.PathLike, spec: PairSpec) -> Path:
     return Path(out_dir) / spec.set_name / f"{spec.path1.stem}-{spec.path2.stem}.txt"
 
 
-_BLAS_LIMITS = []  # the workers' one-thread BLAS limit, kept for the process's life
+_BLAS_LIMITS: list[object] = []  # the workers' one-thread BLAS limit, kept for the process's life
 
 
 def _init_worker(jax_options: dict) -> None:
     """Worker start: x64, the parent's compilation cache settings, and one BLAS thread.
 
     The workers share the machine's cores (one each): with OpenBLAS's own threads besides,
-    they spin against each other, and the eigensolves (ARPACK's level-2 BLAS calls) of 19
-    meshes on 2 workers took 30 s instead of 7 s on this 2-core machine (bench/RESULTS.md,
-    issue 15).
+    they spin against each other, and the eigensolves (ARPACK's level-2 BLAS calls) take
+    several times as long (measured: bench/RESULTS.md, Whole datasets: `jfmaps evaluate`).
     """
     import jax
     import scipy.linalg  # noqa: F401  (loads SciPy's BLAS, so that the limit reaches it)
@@ -269,7 +274,7 @@ def evaluate_dataset(
     cache_dir: str | os.PathLike | None = None,
     workers: int | None = None,
     progress: bool | None = None,
-    strategy: str = "auto",
+    strategy: Strategy = "auto",
     warn: Callable[[str], None] | None = None,
 ) -> DatasetEvaluation:
     """Match and evaluate every pair of ``dataset`` with one recipe.
@@ -322,7 +327,7 @@ def evaluate_dataset(
     workers = default_workers() if workers is None else workers
     # without a cache folder, one for this run: the samples' second preparation reads it
     scratch = tempfile.TemporaryDirectory(prefix="jfmaps-bases-") if cache_dir is None else None
-    cache = str(cache_dir) if cache_dir is not None else scratch.name
+    cache = str(cache_dir) if scratch is None else scratch.name
     pool = _executor(min(workers, len(paths)))
     bar = _progress(len(paths) + 2 * len(specs), progress)
     timings = {}
@@ -332,7 +337,8 @@ def evaluate_dataset(
         # samples), as `jfmaps.match` settles it
         bar.set_description("bases")
         futures = {p: pool.submit(_prepare, p, config, cache, None) for p in paths}
-        shapes, sizes = {}, {}
+        shapes: dict[tuple[str, PairPlan | None], Shape] = {}
+        sizes: dict[str, int] = {}
         for p, fut in futures.items():
             sizes[p], shape, notes = fut.result()
             shapes[(p, shape.plan)] = shape
@@ -340,13 +346,14 @@ def evaluate_dataset(
                 warn(note)
             bar.update()
         key = [(str(s.path1.resolve()), str(s.path2.resolve())) for s in specs]
-        pair_keys, needed = [], {}
+        pair_keys: list[tuple[tuple[str, PairPlan], tuple[str, PairPlan]]] = []
+        needed: dict[tuple[str, PairPlan], MatchConfig] = {}
         for a, b in key:
             cfg, plan = plan_pair(config, sizes[a], sizes[b])
             pair_keys.append(((a, plan), (b, plan)))
             needed.update({pk: cfg for pk in pair_keys[-1] if pk not in shapes})
-        futures = {pk: pool.submit(_prepare, pk[0], cfg, cache, pk[1]) for pk, cfg in needed.items()}
-        for pk, fut in futures.items():  # (a basis computed before comes from the cache)
+        planned = {pk: pool.submit(_prepare, pk[0], cfg, cache, pk[1]) for pk, cfg in needed.items()}
+        for pk, fut in planned.items():  # (a basis computed before comes from the cache)
             shapes[pk] = fut.result()[1]
         timings["prepare_s"] = time.perf_counter() - t_start
 
@@ -357,13 +364,17 @@ def evaluate_dataset(
         t0 = time.perf_counter()
         bar.set_description("matching")
         pair_shapes = [(shapes[ka], shapes[kb]) for ka, kb in pair_keys]
-        results, err_futs = [None] * len(specs), [None] * len(specs)
+        slots: list[PairResult | None] = [None] * len(specs)
+        err_slots: list[Future[GeodesicErrors] | None] = [None] * len(specs)
         for idx, res in batch.iter_match_pairs(pair_shapes, config, weights, strategy=strategy):
             for i, r in zip(idx, res):
                 check_match(r.converged, r.residual, r.iterations, r.C_12, pair=specs[i].name)
-                results[i] = r
-                err_futs[i] = pool.submit(_errors, key[i][0], r.p2p_21, gts[i])
+                slots[i] = r
+                err_slots[i] = pool.submit(_errors, key[i][0], r.p2p_21, gts[i])
             bar.update(len(idx))
+        # iter_match_pairs yields every pair once: no slot is left None
+        results = cast("list[PairResult]", slots)
+        err_futs = cast("list[Future[GeodesicErrors]]", err_slots)
         timings["match_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         bar.set_description("errors")
@@ -463,7 +474,7 @@ def _gather(local: Sequence[PairEvaluation], dataset: Dataset, n_proc: int) -> l
         ),
     }
     full = multihost_utils.process_allgather(block)  # leaves (n_proc, per, ...)
-    out = [None] * n_pairs
+    out: list[PairEvaluation | None] = [None] * n_pairs
     for r in range(n_proc):
         for j, i in enumerate(range(r, n_pairs, n_proc)):
             n1, n2, m, m_sym, has_sym, conv, iters = (int(x) for x in full["ints"][r, j])
@@ -483,4 +494,4 @@ def _gather(local: Sequence[PairEvaluation], dataset: Dataset, n_proc: int) -> l
                 converged=bool(conv),
                 iterations=iters,
             )
-    return out
+    return cast(list[PairEvaluation], out)  # process r filled pairs r, r + n_proc, ...: every slot

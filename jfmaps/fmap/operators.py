@@ -25,11 +25,15 @@ from __future__ import annotations
 
 import dataclasses
 from functools import partial
+from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
 
 from jfmaps.spectral.basis import Basis
+
+if TYPE_CHECKING:
+    import numpy as np
 
 __all__ = [
     "COMPRESS_RTOL",
@@ -42,7 +46,7 @@ __all__ = [
 ]
 
 OP_CHUNK = 4  # operators built and applied together; chunks past the numerical rank are skipped
-# (4 rather than 8: 15-23% faster fits with 20 WKS at k = 50 / 100 in float32, measured A/B)
+# (4 rather than 8: faster fits with 20 WKS at k = 50 and 100 in float32, measured A/B)
 _CHUNK_ELEMENTS = 1 << 22  # cap on the (n, chunk, k) intermediate of one chunk (32 MiB in float64)
 # meshes with more vertices build their operators in blocks of rows (`_row_blocked`): the
 # default recipe's maps on smaller meshes are those of the chunk-of-descriptors build
@@ -67,10 +71,10 @@ class FaceGeometry:
             ``grad_bary[f, c]`` in R^3, units 1 / length.
     """
 
-    faces: jax.Array
-    areas: jax.Array
-    normals: jax.Array
-    grad_bary: jax.Array
+    faces: jax.Array | np.ndarray
+    areas: jax.Array | np.ndarray
+    normals: jax.Array | np.ndarray
+    grad_bary: jax.Array | np.ndarray
 
 
 def compress_descriptor_pairs(
@@ -143,8 +147,8 @@ def _row_blocked(block_ops, rows: tuple, p: int, k: int, n_active: jax.Array | N
     are zeroed, as `_chunked_operators` leaves them.
 
     The dense meshes' build: all descriptors at once, one large GEMM per block, instead of
-    a pass over all rows per descriptor (at 446k vertices that pass re-read the (faces, 3,
-    k) gradients 20 times; 15 s of the orientation operators of one shape)."""
+    a pass over all rows per descriptor (which re-reads the (faces, 3, k) gradients once
+    per descriptor)."""
     n = rows[0].shape[0]
     per = max(1, _BLOCK_ELEMENTS // (p * k))
     n_blocks = -(-n // per)

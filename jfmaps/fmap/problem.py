@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 from functools import partial
-from typing import Literal
+from typing import TYPE_CHECKING, Literal, cast
 
 import jax
 import jax.numpy as jnp
@@ -32,6 +32,9 @@ import jax.numpy as jnp
 from jfmaps.descriptors import WksParams
 from jfmaps.fmap.energies import commutator_term, descriptor_term_weighted, laplacian_term
 from jfmaps.fmap.operators import OP_CHUNK
+
+if TYPE_CHECKING:
+    import numpy as np
 
 __all__ = ["FmapProblem", "FmapWeights", "SolveInfo", "SolverMethod", "fmap_energy", "solve_fmap"]
 
@@ -80,10 +83,10 @@ class FmapWeights:
     `jfmaps.pair_problem`; None: the recipe's automatic scales). All are traced values
     (differentiable); the solver reads the four weights only."""
 
-    desc: jax.Array | float = 1.0
-    lap: jax.Array | float = 1e-3
-    comm: jax.Array | float = 1.0
-    orient: jax.Array | float = 0.0
+    desc: jax.Array | np.ndarray | float = 1.0
+    lap: jax.Array | np.ndarray | float = 1e-3
+    comm: jax.Array | np.ndarray | float = 1.0
+    orient: jax.Array | np.ndarray | float = 0.0
     wks: WksParams | None = None
 
 
@@ -192,7 +195,7 @@ def _parts(problem: FmapProblem, weights: FmapWeights) -> _Parts:
     return _Parts(
         A=A,
         S=S,
-        M=weights.lap * problem.mask,
+        M=cast(jax.Array, weights.lap * problem.mask),  # a host weight times a device mask is a device array
         B=(problem.G * wd) @ problem.F.T,
         X=X,
         Y=Y,

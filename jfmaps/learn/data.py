@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from functools import partial
+from typing import TypeVar
 
 import jax
 import jax.numpy as jnp
@@ -22,6 +23,8 @@ from jfmaps.matching.config import MatchConfig
 from jfmaps.matching.convert import p2p_to_fmap
 from jfmaps.matching.program import pair_problem
 from jfmaps.matching.shape import PairPlan, Shape, pad_shape, plan_pair, prepare_shape
+
+T = TypeVar("T")
 
 SOFT_SAMPLES = 300  # target samples per pair of the soft point map
 
@@ -67,14 +70,31 @@ def stack_pairs(pairs: Sequence[TrainingPair]) -> TrainingPair:
     if not pairs:
         raise ValueError("no training pairs given")
     if pairs[0].soft is not None:
-        n1 = max(pair.soft.phi1.shape[0] for pair in pairs)
-        pairs = [dataclasses.replace(pair, soft=_pad_soft(pair.soft, n1)) for pair in pairs]
+        softs = _every([pair.soft for pair in pairs], "soft target")
+        n1 = max(soft.phi1.shape[0] for soft in softs)
+        pairs = [dataclasses.replace(pair, soft=_pad_soft(soft, n1)) for pair, soft in zip(pairs, softs)]
     if pairs[0].shapes is not None:
-        shapes = [s for pair in pairs for s in pair.shapes]
+        pair_shapes = _every([pair.shapes for pair in pairs], "shapes")
+        shapes = [s for two in pair_shapes for s in two]
         n = max(s.n for s in shapes)
-        m = None if shapes[0].geom is None else max(s.geom.faces.shape[0] for s in shapes)
-        pairs = [dataclasses.replace(pair, shapes=tuple(pad_shape(s, n, m) for s in pair.shapes)) for pair in pairs]
+        geoms = None if shapes[0].geom is None else _every([s.geom for s in shapes], "face geometry")
+        m = None if geoms is None else max(g.faces.shape[0] for g in geoms)
+        pairs = [
+            dataclasses.replace(pair, shapes=(pad_shape(s1, n, m), pad_shape(s2, n, m)))
+            for pair, (s1, s2) in zip(pairs, pair_shapes)
+        ]
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *pairs)
+
+
+def _every(values: Sequence[T | None], what: str) -> list[T]:
+    """``values``, all given (as the first is: records stack only when prepared alike);
+    ValueError naming ``what`` when some are None."""
+    given = [v for v in values if v is not None]
+    if len(given) != len(values):
+        raise ValueError(
+            f"{len(values) - len(given)} of {len(values)} have no {what}: pairs stack only when prepared alike"
+        )
+    return given
 
 
 @partial(jax.jit, static_argnames=("config",))

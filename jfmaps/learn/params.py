@@ -71,6 +71,15 @@ def _wks_positions(start: jax.Array, gaps: jax.Array) -> jax.Array:
     return jnp.zeros_like(start).at[order].set(jnp.cumsum(jax.nn.softmax(jnp.log(g0) + gaps))[:-1])
 
 
+def _wks_sigma(params: WeightParams) -> jax.Array:
+    """``params.wks_sigma``, which learned WKS scales (``wks_gaps``) come with."""
+    if params.wks_sigma is None:
+        raise ValueError(
+            "WeightParams with wks_gaps needs wks_sigma too (uniform_params(p, descriptors=True) has both)"
+        )
+    return params.wks_sigma
+
+
 def params_to_weights(params: WeightParams, base: FmapWeights) -> FmapWeights:
     """The `FmapWeights` of ``params`` on top of the recipe's scalar weights ``base``:
     desc (p,) = ``base.desc`` times relative weights of mean 1, comm (p,) likewise times
@@ -79,7 +88,8 @@ def params_to_weights(params: WeightParams, base: FmapWeights) -> FmapWeights:
     ``base.wks``. Jittable and differentiable.
 
     Raises:
-        ValueError: WKS scales are learned but ``base.wks`` is None.
+        ValueError: WKS scales are learned but ``base.wks`` is None, or ``params`` has
+            ``wks_gaps`` without ``wks_sigma``.
     """
     scale = jnp.exp(params.terms)
     wks = base.wks
@@ -91,7 +101,7 @@ def params_to_weights(params: WeightParams, base: FmapWeights) -> FmapWeights:
             )
         wks = WksParams(
             positions=_wks_positions(jnp.asarray(base.wks.positions), params.wks_gaps),
-            log_sigma=base.wks.log_sigma + params.wks_sigma,
+            log_sigma=base.wks.log_sigma + _wks_sigma(params),
         )
     return FmapWeights(
         desc=base.desc * _relative(params.desc),
@@ -115,7 +125,7 @@ def weight_penalty(params: WeightParams, base: FmapWeights | None = None) -> jax
     t0 = jnp.asarray(base.wks.positions)
     spacing = (jnp.max(t0) - jnp.min(t0)) / (t0.shape[0] - 1) if t0.shape[0] > 1 else 1.0
     moved = (_wks_positions(t0, params.wks_gaps) - t0) / spacing
-    return value + jnp.mean(moved**2) + params.wks_sigma**2
+    return value + jnp.mean(moved**2) + _wks_sigma(params) ** 2
 
 
 def training_config(config: MatchConfig | None = None) -> MatchConfig:

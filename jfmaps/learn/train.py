@@ -45,7 +45,7 @@ REG = 0.01
 LEARN_TERMS = ("lap", "comm")
 
 
-LOSS = "geodesic"
+LOSS: LossKind = "geodesic"
 
 
 EVAL_EVERY = 5
@@ -206,14 +206,14 @@ def learn_weights(
     import optax
     from tqdm import tqdm
 
-    for name, value, low in (
+    for name, setting, low in (
         ("steps", steps, 1),
         ("batch_size", batch_size, 1),
         ("eval_every", eval_every, 1),
         ("patience", patience, 1),
     ):
-        if not isinstance(value, int) or isinstance(value, bool) or value < low:
-            raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+        if not isinstance(setting, int) or isinstance(setting, bool) or setting < low:
+            raise ValueError(f"{name} must be an integer >= {low}, got {setting!r}")
     if not (lr > 0 and reg >= 0 and tau > 0):
         raise ValueError(f"lr and tau must be > 0 and reg >= 0, got lr={lr!r}, tau={tau!r}, reg={reg!r}")
     terms = TERMS if learn_terms is True else () if learn_terms is False else tuple(learn_terms)
@@ -222,14 +222,16 @@ def learn_weights(
             f"learn_terms must be a bool or names from {TERMS}, loss 'map' or 'geodesic'; "
             f"got learn_terms={learn_terms!r}, loss={loss!r}"
         )
-    if learn_descriptors and (config is None or config.descriptors.kind != "wks" or train[0].shapes is None):
-        raise ValueError(
-            "learn_descriptors needs WKS descriptors, the recipe (config) and pairs prepared with shapes=True"
-        )
-    if learn_descriptors and base.wks is None:
-        base = dataclasses.replace(base, wks=wks_default_params(config.descriptors.n, config.descriptors.subsample))
     if learn_descriptors:
-        start = np.sort(np.asarray(base.wks.positions))
+        if config is None or config.descriptors.kind != "wks" or train[0].shapes is None:
+            raise ValueError(
+                "learn_descriptors needs WKS descriptors, the recipe (config) and pairs prepared with shapes=True"
+            )
+        wks = base.wks
+        if wks is None:
+            wks = wks_default_params(config.descriptors.n, config.descriptors.subsample)
+            base = dataclasses.replace(base, wks=wks)
+        start = np.sort(np.asarray(wks.positions))
         if not (start[0] > 0 and start[-1] < 1 and np.all(np.diff(start) > 0)):
             raise ValueError(
                 f"learned WKS scales start from distinct positions inside (0, 1), got {start}; with the "

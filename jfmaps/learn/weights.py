@@ -41,6 +41,26 @@ class WeightsFile:
     training: dict
 
 
+def pinned_settings(config) -> dict:
+    """The flat recipe settings a weights file pins: what its numbers mean, and nothing
+    else. The descriptors (kind, scales, subsampling, eigenpairs) and the fit's energy
+    (k, solver, orientation, mask, constant column, compression) are pinned, and so are
+    the weight candidates (per-descriptor weights fit one start); the basis settings, the
+    refinement (none, ICP or ZoomOut and its fields, the seeds and the screening) and the
+    point-map search may be changed on top of a file.
+
+    Example:
+        >>> from jfmaps.matching.config import MatchConfig
+        >>> sorted(pinned_settings(MatchConfig()))[:4]
+        ['candidates', 'compress', 'descriptor', 'fix_constant']
+    """
+    from jfmaps.matching.config import FLAT_NAMES, DescriptorConfig, FitConfig
+
+    flat = config.to_flat()
+    names = [n for n, (cls, _) in FLAT_NAMES.items() if cls in (DescriptorConfig, FitConfig)] + ["candidates"]
+    return {n: flat[n] for n in names}
+
+
 def _check_weights_recipe(config, weights, where: str) -> None:
     p = config.descriptors.count
     for name in ("desc", "comm"):
@@ -140,8 +160,9 @@ def load_weights(path: str | os.PathLike) -> WeightsFile:
             flat = json.loads(str(z["recipe"]))
             training = json.loads(str(z["training"]))
             arrays = {name: np.asarray(z[name], dtype=np.float64) for name in ("desc", "comm", "lap", "orient")}
+            wks = None
             if "wks_positions" in z.files:
-                arrays["wks"] = WksParams(
+                wks = WksParams(
                     positions=np.asarray(z["wks_positions"], dtype=np.float64),
                     log_sigma=np.asarray(z["wks_log_sigma"], dtype=np.float64),
                 )
@@ -159,7 +180,7 @@ def load_weights(path: str | os.PathLike) -> WeightsFile:
         config = MatchConfig.from_flat(**flat)
     except (ValueError, TypeError) as exc:
         raise ValueError(f"{p}: the stored recipe is invalid ({exc})") from None
-    weights = FmapWeights(**arrays)
+    weights = FmapWeights(**arrays, wks=wks)
     _check_weights_recipe(config, weights, str(p))
     try:
         check_weights(weights)

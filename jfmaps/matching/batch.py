@@ -15,7 +15,8 @@ device kind, sharding over devices (device side).
    (`jax.lax.map`: one compiled loop over the pairs) or ``"loop"`` (a Python loop over one
    compiled single-pair program, asynchronous dispatch; the bucket is then not capped at
    ``max_bucket`` pairs, since each compiled call holds one pair). ``"auto"`` picks what measured
-   fastest on the device kind (`AUTO_STRATEGY`; `bench/RESULTS.md`, issue 15);
+   fastest on the device kind (`AUTO_STRATEGY`; measured: bench/RESULTS.md, Whole datasets:
+   `jfmaps evaluate`);
 4. with several local devices, the stacked pairs are sharded along the pair axis
    (`jax.sharding.NamedSharding` over a 1-D `jax.sharding.Mesh` named ``"pairs"``) and
    each device runs its block with the strategy's one-device program, all devices at
@@ -31,18 +32,24 @@ from __future__ import annotations
 import dataclasses
 import functools
 from collections.abc import Iterator, Sequence
-from typing import Literal
+from typing import TYPE_CHECKING, Any, Literal, cast
 
 import jax
 import numpy as np
 from jax.sharding import Mesh as DeviceMesh
 from jax.sharding import NamedSharding, PartitionSpec
 
+if TYPE_CHECKING:
+    from jfmaps.matching.shape import Shape
+
 Strategy = Literal["auto", "vmap", "map", "loop"]
 
+ResolvedStrategy = Literal["vmap", "map", "loop"]  # a `Strategy` with "auto" settled
 
-# measured on a 2-core CPU (bench/RESULTS.md, issue 15); vmap is the usual choice on GPUs
-AUTO_STRATEGY = {"cpu": "loop", "gpu": "vmap", "tpu": "vmap"}
+
+# the fastest strategy per device kind (on CPUs measured: bench/RESULTS.md, Whole datasets:
+# `jfmaps evaluate`); vmap is the usual choice on GPUs
+AUTO_STRATEGY: dict[str, ResolvedStrategy] = {"cpu": "loop", "gpu": "vmap", "tpu": "vmap"}
 
 
 MAX_WASTE = 0.05  # padding may add at most 5% of a bucket's vertices
@@ -113,7 +120,7 @@ def stack_shapes(shapes: Sequence) -> object:
     return jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *shapes)
 
 
-def resolve_strategy(strategy: Strategy, devices: Sequence | None = None) -> str:
+def resolve_strategy(strategy: Strategy, devices: Sequence | None = None) -> ResolvedStrategy:
     """``"auto"`` -> the measured best of the devices' kind (`AUTO_STRATEGY`)."""
     if strategy != "auto":
         if strategy not in ("vmap", "map", "loop"):
@@ -153,9 +160,9 @@ def _run_sharded(S1, S2, weights, config, strategy: str, devices) -> object:
     ``"pairs"``) and run each device's block with the one-device program; the blocks run
     concurrently (asynchronous dispatch) and are gathered in order on the host.
 
-    (One SPMD program over the mesh, by `jax.shard_map` or by jit's partitioner, never
-    finished on two XLA CPU devices of a 2-core machine once a ZoomOut or a second weight
-    candidate was in it (jax 0.10.2); the blocks' own programs do.)"""
+    (Not one SPMD program over the mesh, by `jax.shard_map` or by jit's partitioner: on two
+    XLA CPU devices such a program does not finish once a ZoomOut or a second weight
+    candidate is in it (jax 0.10.2); the blocks' own programs do.)"""
     mesh = DeviceMesh(np.array(devices), ("pairs",))
     shard = NamedSharding(mesh, PartitionSpec("pairs"))
     S1, S2 = jax.device_put(S1, shard), jax.device_put(S2, shard)
@@ -184,7 +191,7 @@ def _index(tree, i: int):
 
 
 def iter_match_pairs(
-    pairs: Sequence[tuple[object, object]],
+    pairs: Sequence[tuple[Shape, Shape]],
     config,
     weights=None,
     *,
@@ -239,13 +246,14 @@ def iter_match_pairs(
             # one compiled program per padded size; each pair is dispatched before the one
             # before it is fetched (asynchronous dispatch) and yielded as soon as it is on
             # the host, so that its host work (geodesic errors) starts meanwhile
-            pending = None
+            pending: tuple[int, Any] | None = None
             for i, (a, b) in zip(bucket, padded):
                 out = match_pair(a, b, config, weights)
                 if pending is not None:
                     yield [pending[0]], [_to_result(pending[1], sizes[pending[0]][1])]
                 pending = (i, out)
-            yield [pending[0]], [_to_result(pending[1], sizes[pending[0]][1])]
+            if pending is not None:  # (a bucket is never empty)
+                yield [pending[0]], [_to_result(pending[1], sizes[pending[0]][1])]
             continue
         fill = (-len(padded)) % n_dev
         padded = padded + [padded[-1]] * fill
@@ -257,10 +265,10 @@ def iter_match_pairs(
         yield bucket, [_to_result(_index(out, j), sizes[i][1]) for j, i in enumerate(bucket)]
 
 
-def match_pairs(pairs: Sequence[tuple[object, object]], config, weights=None, **kwargs) -> list[PairResult]:
+def match_pairs(pairs: Sequence[tuple[Shape, Shape]], config, weights=None, **kwargs) -> list[PairResult]:
     """`iter_match_pairs` collected in the order of ``pairs``."""
     out: list[PairResult | None] = [None] * len(pairs)
     for idx, res in iter_match_pairs(pairs, config, weights, **kwargs):
         for i, r in zip(idx, res):
             out[i] = r
-    return out  # type: ignore[return-value]
+    return cast(list[PairResult], out)  # iter_match_pairs yields every pair once: no slot is left None

@@ -31,11 +31,11 @@ class Cells:
         cell_of: (n,) int32 the cell of each vertex.
     """
 
-    members: jax.Array
-    centre: jax.Array
-    reps: jax.Array
-    neighbours: jax.Array
-    cell_of: jax.Array
+    members: jax.Array | np.ndarray
+    centre: jax.Array | np.ndarray
+    reps: jax.Array | np.ndarray
+    neighbours: jax.Array | np.ndarray
+    cell_of: jax.Array | np.ndarray
 
 
 CELL_SIZE = 128  # vertices per cell of the coarse-to-fine search (at most)

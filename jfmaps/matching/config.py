@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import ClassVar, Literal, get_args, get_type_hints
+from typing import ClassVar, Literal, cast, get_args, get_type_hints
 
 from jfmaps.descriptors import DescriptorKind
 from jfmaps.fmap import FmapWeights
@@ -362,7 +362,7 @@ class NoRefine:
 Refinement = ZoomOut | ICP | NoRefine
 
 
-_REFINE_KINDS = {"zoomout": ZoomOut, "icp": ICP, "none": NoRefine}
+_REFINE_KINDS: dict[RefineKind, type[Refinement]] = {"zoomout": ZoomOut, "icp": ICP, "none": NoRefine}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -473,6 +473,8 @@ class MatchConfig:
         """Size up to which ZoomOut's starts are screened: ``refine.screen_k``, by default
         `SCREEN_K` within ``k < screen_k <= k_final``."""
         z = self.refine
+        if not isinstance(z, ZoomOut):
+            raise ValueError(f"only ZoomOut screens its starts; the recipe has refine={self.refine_kind!r}")
         if z.screen_k is not None:
             return z.screen_k
         return min(z.k_final, max(SCREEN_K, self.fit.k + 1))
@@ -552,8 +554,8 @@ class MatchConfig:
         )
 
 
-def _flat_names() -> dict:
-    names = {}
+def _flat_names() -> dict[str, tuple[type, dataclasses.Field | None]]:
+    names: dict[str, tuple[type, dataclasses.Field | None]] = {}
     for cls in (BasisConfig, DescriptorConfig, FitConfig, ZoomOut, ICP, MatchConfig):
         for f in dataclasses.fields(cls):
             if "flat" in f.metadata:
@@ -565,7 +567,7 @@ def _flat_names() -> dict:
 FLAT_NAMES = _flat_names()  # flat name -> (record class, field)
 
 
-def _other_refinement_field(flat: dict, kind: str) -> tuple[str, str] | None:
+def _other_refinement_field(flat: dict, kind: RefineKind) -> tuple[str, str] | None:
     """The first flat name in ``flat`` that belongs to a refinement other than ``kind``,
     with that refinement's name; None when there is none."""
     for name in flat:
@@ -622,4 +624,4 @@ def parse_candidates(text: str) -> tuple[tuple[float, float], ...]:
             f"--candidates {text!r} is not 'none' or a comma-separated list of W_COMM:W_ORIENT; "
             "write e.g. --candidates 0.1:1e-3"
         )
-    return pairs
+    return cast(tuple[tuple[float, float], ...], pairs)  # every pair has two entries (checked above)

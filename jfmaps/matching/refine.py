@@ -26,8 +26,7 @@ from jfmaps.spectral.basis import Basis
 
 # Default number of widths of ZoomOut's searches by n1 * n2 (first row that applies):
 # each width compiles its own search (~0.1-0.15 s), which pays off from about 4k x 4k
-# vertices (measured on FAUST 5k: 2 widths cost 0.14 s more compilation and save 0.15 s
-# per run; the 28k cat took 14.2-16.5 s with 4 widths, 17.1 s before, in separate runs)
+# vertices (measured: on FAUST 5k pairs a second width saves about what it costs to compile)
 WIDTH_BUCKETS_BY_PAIRS = ((10_000 * 10_000, 4), (4_000 * 4_000, 2), (0, 1))
 
 

@@ -16,7 +16,8 @@ Two scores, both measured on a refined map:
   basis function. A map stuck in a wrong basin (a limb sent to another, a twisted torso)
   folds and stretches, and scores high. The logarithm weighs every band alike: with the
   raw eigenvalues the highest frequencies outweigh the rest, and wrong basins that are
-  smooth there won on anisotropic and non-isometric pairs (bench/RESULTS.md, issue 13).
+  smooth there win on anisotropic and non-isometric pairs (measured: bench/RESULTS.md, A
+  default recipe across datasets).
 
 `select_candidate` keeps the candidate with the smallest defect among those the
 orientation score calls preserving and that preserve about as well as the best one
@@ -39,7 +40,7 @@ SWAP_THRESHOLD = 0.5  # orientation scores above it are left-right swaps
 
 # candidates whose orientation score exceeds the best one's by more than this are not
 # kept, even below SWAP_THRESHOLD: partly reversed maps (a wrong basin can be more
-# isometric than the right one; bench/RESULTS.md, issue 13)
+# isometric than the right one; measured: bench/RESULTS.md, A default recipe across datasets)
 ORIENT_SLACK = 0.15
 
 

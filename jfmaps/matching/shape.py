@@ -23,7 +23,7 @@ import jax.numpy as jnp
 from jfmaps.fmap import FaceGeometry
 from jfmaps.fmap.geometry import compute_face_geometry
 from jfmaps.matching.cells import Cells, vertex_cells
-from jfmaps.matching.config import MatchConfig
+from jfmaps.matching.config import MatchConfig, ZoomOut
 from jfmaps.mesh.record import Mesh, normalize_mesh
 from jfmaps.mesh.sampling import farthest_point_sampling, farthest_samples
 from jfmaps.spectral.basis import Basis, pad_basis
@@ -35,7 +35,7 @@ X64_REMEDY = "call jax.config.update('jax_enable_x64', True) before using jfmaps
 def require_x64() -> None:
     """Raise a clear error when JAX runs in 32-bit mode (the bases would silently become
     float32 and the maps change)."""
-    if not jax.config.jax_enable_x64:
+    if not jax.config.read("jax_enable_x64"):
         raise RuntimeError(f"jfmaps computes in float64 but JAX's 64-bit mode is off; {X64_REMEDY}")
 
 
@@ -63,7 +63,8 @@ def plan_pair(config: MatchConfig, n1: int, n2: int) -> tuple[MatchConfig, PairP
         PairPlan(method='reduced', samples=2000)
     """
     config = config.for_pair(n1, n2)
-    return config, PairPlan(method=config.basis.method, samples=config.zoomout_samples(n1, n2))
+    method = config.basis.method_for(max(n1, n2))  # the settled method itself ("exact" or "reduced")
+    return config, PairPlan(method=method, samples=config.zoomout_samples(n1, n2))
 
 
 def shape_basis(
@@ -172,7 +173,7 @@ def prepare_shape(
     # (same start, same candidates): one draw of the larger count serves both
     counts = [
         plan.samples,
-        config.refine.screen_samples if config.screens else 0,
+        config.refine.screen_samples if isinstance(config.refine, ZoomOut) and config.screens else 0,
     ]
     count = min(max(counts), mesh.n_vertices)
     order = None
@@ -180,7 +181,7 @@ def prepare_shape(
         order = jax.device_put(farthest_samples(unit.vertices, unit.area, count).astype("int32"))
     elif count:
         order = farthest_point_sampling(jax.device_put(unit.vertices), count)
-    sub, screen = (order[:c] if c else None for c in counts)
+    sub, screen = (order[:c] if c and order is not None else None for c in counts)  # c > 0: order drawn
     cells = jax.device_put(vertex_cells(unit.vertices)) if plan.method == "reduced" else None
     return Shape(basis=basis, geom=geom, samples=sub, cells=cells, screen=screen, plan=plan)
 

@@ -88,14 +88,15 @@ def _read_triangle_off(p: Path) -> tuple[np.ndarray, np.ndarray] | None:
 
     The body is first parsed by one C call (`numpy.fromstring`), taken when it holds
     exactly ``3 n + 4 m`` numbers in ``n + m`` lines with every face starting with 3
-    (a 446k-vertex file: about 1 s, where splitting every line in Python took 20 s); files
-    with vertex colours go line by line."""
+    (splitting every line in Python is the slow part of reading a dense mesh; measured:
+    bench/RESULTS.md, Dense meshes); files with vertex colours go line by line."""
     if p.suffix.lower() != ".off":
         return None
     text = p.read_text(errors="replace")
     if "#" in text:
         text = re.sub(r"#[^\n]*", "", text)
-    header, pos = [], 0
+    header: list[list[str]] = []
+    pos = 0
     while len(header) < 2 and pos < len(text):  # the first non-empty lines: 'OFF' and the counts
         end = text.find("\n", pos)
         end = len(text) if end < 0 else end

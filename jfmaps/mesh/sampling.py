@@ -56,8 +56,8 @@ def _farthest_points(points: np.ndarray, m: int) -> np.ndarray:
     ties to the lowest index. Each new sample j can only lower the distances of the
     points within the largest current distance ``sqrt(d_j)`` of it: those are found in a
     KD-tree, so that late samples touch a few points each (3,000 samples of 50,000
-    candidates: 0.17 s, against 1.7 s for the dense update of
-    `jfmaps.mesh.sampling.farthest_point_sampling` on this machine's CPU)."""
+    candidates: about a tenth of the time of the dense update of
+    `jfmaps.mesh.sampling.farthest_point_sampling`)."""
     tree = cKDTree(points)
     picked = np.zeros(m, dtype=np.int64)
     d = np.sum((points - points[0]) ** 2, axis=1)

@@ -50,7 +50,7 @@ class MeshReport:
 def _row_ids(rows: np.ndarray, base: int) -> np.ndarray:
     """One int64 per row of non-negative integers below ``base``, ordered and equal as the
     rows are (mixed-radix digits; 1D sorts instead of ``np.unique(axis=0)``, which sorts
-    rows as byte strings and took most of the 29 s of validating a 446k-vertex mesh).
+    rows as byte strings, slowly on dense meshes; measured: bench/RESULTS.md, Dense meshes).
     Rows too wide for 63 bits get their rank among the distinct rows instead."""
     rows = np.asarray(rows, dtype=np.int64)
     if float(base) ** rows.shape[1] < 2.0**63:
@@ -67,8 +67,9 @@ def _nonmanifold_vertices(f: np.ndarray, n: int) -> np.ndarray:
     Nodes are face corners (node ``h = c * m + face``, also the half-edge from that corner
     to the next one); two corners are joined when their faces share an edge through the
     corners' common vertex. A vertex is manifold when all its corners fall into one
-    connected component (each corner's label equals the smallest at its vertex). At 446k
-    vertices 0.5 s, where joining corners through sorted (edge, corner) tables took 1.7-5 s.
+    connected component (each corner's label equals the smallest at its vertex), faster
+    than joining corners through sorted (edge, corner) tables (measured: bench/RESULTS.md,
+    Dense meshes).
     """
     m = f.shape[0]
     if m == 0:

@@ -6,7 +6,7 @@ import hashlib
 import os
 import warnings
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal, cast
 
 import numpy as np
 import scipy.linalg
@@ -18,6 +18,10 @@ from jfmaps.mesh.record import Mesh
 from jfmaps.spectral.basis import Basis
 from jfmaps.spectral.laplacian import MassType, TriangulationKind, laplacian
 from jfmaps.spectral.reduced import DEFAULT_SAMPLES, REFINE_EXTRA, partition_of_unity, reduced_eigsh, refine_eigenpairs
+
+if TYPE_CHECKING:
+    import jax
+    import numpy.typing as npt
 
 BasisMethod = Literal["exact", "reduced"]
 
@@ -52,8 +56,8 @@ def sign_fix(evecs: np.ndarray) -> np.ndarray:
 
 def _signs(evecs: np.ndarray) -> np.ndarray:
     """(k,) +-1 of `sign_fix` for an (n, k) array, from each column's largest and smallest
-    entries (reductions down the columns, no (n, k) temporary: at n = 111,500 each fresh
-    (n, 100) array costs up to a second of page faults on this machine); only a column
+    entries (reductions down the columns, no (n, k) temporary: a fresh (n, k) array of a
+    dense mesh costs its page faults; measured: bench/RESULTS.md, Dense meshes); only a column
     whose largest positive and negative magnitudes tie is searched for its first one."""
     hi, lo = evecs.max(axis=0), evecs.min(axis=0)
     signs = np.where(hi >= -lo, 1.0, -1.0)
@@ -73,7 +77,7 @@ def _cache_key(mesh: Mesh, k: int, mass: str, triangulation: str, method: str, s
     return h.hexdigest()[:32]
 
 
-def _checksum(*arrays: np.ndarray) -> str:
+def _checksum(*arrays: npt.ArrayLike) -> str:
     h = hashlib.sha256()
     for a in arrays:
         h.update(np.ascontiguousarray(a).tobytes())
@@ -115,10 +119,9 @@ def _eigsh(W: sp.csr_matrix, A: np.ndarray, k: int, sigma: float):
     products, and ``A^-1/2 W A^-1/2 - sigma I`` (positive definite for sigma < 0) is
     factorised once by SuperLU in symmetric mode (no pivoting) with a fill-reducing
     column order: minimum degree on A^T + A up to `_MMD_MAX_N` vertices (less fill than the
-    default; measured 15-25% faster than ``eigsh(W, M=A, sigma=sigma)`` on 5k meshes,
-    2.8 s vs 3.5 s for COLAMD on the 28k cat), COLAMD above (on the cat subdivided once,
-    111k vertices: 18.8 s vs 25.0 s for minimum degree; subdivided twice, 446k: 7 s to
-    factorise where minimum degree had not finished after 400 s).
+    default; faster than ``eigsh(W, M=A, sigma=sigma)`` on 5k meshes and than COLAMD on the
+    28k cat), COLAMD above (faster at 111k vertices; at 446k only COLAMD finishes in
+    reasonable time; measured: bench/RESULTS.md, Scale).
     """
     n = W.shape[0]
     if n <= _DENSE_MAX_N or k >= n - 1:
@@ -223,7 +226,7 @@ def compute_basis(
     # (eps^(2/3) on the Ritz values), which stopped it early at tiny coordinate scales
     A_unit, sigma_unit = A / area, sigma * area
     if method == "reduced":
-        U, _ = partition_of_unity(mesh.vertices, area, samples)
+        U, _ = partition_of_unity(mesh.vertices, area, cast(int, samples))  # an int on this path (checked above)
 
         def solve(shift):
             evals, evecs = reduced_eigsh(W, A_unit, U, min(k + REFINE_EXTRA, samples), shift)
@@ -257,7 +260,8 @@ def compute_basis(
     evecs *= _signs(evecs)
     # ARPACK returns M-orthonormal vectors; normalise once more to remove round-off.
     evecs /= np.sqrt(np.einsum("nk,n,nk->k", evecs, A, evecs))
-    basis = Basis(evecs=evecs, evals=evals, mass=A)
+    # host NumPy arrays (`Basis` is annotated with what the device functions see)
+    basis = Basis(evecs=evecs, evals=evals, mass=cast("jax.Array", A))
     if path is not None:
         _save_cached(path, basis)
     return basis

@@ -70,7 +70,7 @@ _ROW_BLOCK = 16_384  # rows per block of the refinement's projections (one reuse
 
 # bytes of each of the solve's right-hand-side blocks (CHOLMOD copies them in and out): few
 # columns at a time, in buffers reused from block to block (fresh memory is the cost here:
-# a first touch of 100 MB took about a second on the bench machine; RESULTS, "Dense meshes")
+# its first touch is slow; measured: bench/RESULTS.md, Dense meshes)
 _SOLVE_BYTES = 8 * 2**20
 
 
@@ -149,8 +149,8 @@ def reduced_eigsh(W: sp.spmatrix, A: np.ndarray, U: sp.spmatrix, k: int, sigma: 
         op_inv = sla.LinearOperator((m, m), matvec=lu.solve, dtype=np.float64)
         v0 = np.full(m, 1.0 / np.sqrt(m))  # deterministic start vector
         # one BLAS thread: ARPACK's level-2 BLAS calls on m-vectors are too small to share;
-        # threaded, they cost 3.7-4.9 s of CPU per 111k-vertex shape instead of 1.1 s
-        # (bench/RESULTS.md, "Dense meshes")
+        # threaded, they cost several times the CPU time (measured: bench/RESULTS.md, Dense
+        # meshes)
         with threadpool_limits(limits=1, user_api="blas"):
             evals, x = sla.eigsh(Wr, k=k, M=Ar, sigma=sigma, which="LM", OPinv=op_inv, v0=v0)
     return evals, np.asarray(U @ x)
@@ -194,8 +194,8 @@ def refine_eigenpairs(
         Y = _inverse_iterate(W, A, evecs, sigma)
     # the projections outside the factorisation lock: their BLAS calls release the GIL, so
     # one shape's projections run while the other shape factorises. One BLAS thread:
-    # OpenBLAS's two threads make the tall (n, p) x (p, k) products 4x slower on this machine
-    # (0.54 s vs 0.14 s at n = 111,500, p = 120, k = 100); a lock of their own, since
+    # OpenBLAS's threads make the tall (n, p) x (p, k) products several times slower (measured
+    # at n = 111,500, p = 120, k = 100); a lock of their own, since
     # threadpoolctl's limits are process-wide and two threads' save-and-restore would
     # otherwise interleave and leave the limit set
     with _PROJECT_LOCK, threadpool_limits(limits=1, user_api="blas"):

@@ -140,7 +140,7 @@ def transfer_meshes(
             raise ValueError(f"the point map refers to source vertex {int(p2p_21.max())} outside [0, {n1})")
     timings = {}
     t0 = time.perf_counter()
-    bases = [None, None]
+    bases: list[Basis | None] = [None, None]
     if p2p_21 is None:
         res = match(mesh1, mesh2, config, weights, cache_dir=cache_dir)
         p2p_21 = res.p2p_21

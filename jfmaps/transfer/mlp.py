@@ -380,14 +380,14 @@ def fit_mlp(
     if bar is not None:
         bar.close()
 
-    best, history = state.best, np.concatenate(history, axis=0)
+    best, losses = state.best, np.concatenate(history, axis=0)
     return MLPTransfer(
         params=MLPParams(
             W=best.W / x_scale, b=best.b, v=best.v * f_scale[:, None], a=best.a * (f_scale[:, None] / x_scale)
         ),
         loss=state.best_loss,
-        projection_loss=jnp.asarray(history[0]),  # step 0 evaluates the initial network
-        history=jnp.asarray(history),
+        projection_loss=jnp.asarray(losses[0]),  # step 0 evaluates the initial network
+        history=jnp.asarray(losses),
         steps=jnp.asarray(applied),
     )
 

@@ -128,12 +128,13 @@ class ExtendedBasis:
     def K(self) -> int:
         return int(self.functions.shape[-1])
 
-    def require_svd(self, what: str) -> None:
-        """Raise ValueError naming ``what`` when the SVD was not computed."""
+    def require_svd(self, what: str) -> tuple[jax.Array, jax.Array]:
+        """The SVD ``(V, s)``; raise ValueError naming ``what`` when it was not computed."""
         if self.V is None or self.s is None:
             raise ValueError(
                 f"{what} needs the SVD of the extended basis: build it with extended_basis(basis, k, decompose=True)"
             )
+        return self.V, self.s
 
 
 def product_expand(u: jax.Array, v: jax.Array, const: jax.Array) -> jax.Array:
@@ -158,8 +159,8 @@ def extended_basis(basis: Basis, k: int, decompose: bool = False) -> ExtendedBas
     (n K^2 flops) and, with ``decompose``, the SVD of ``sqrt(A) B``.
 
     The SVD is taken from the Gram matrix, ``B^T A B = V S^2 V^T`` (one symmetric
-    eigensolve of K x K; 3 s at K = 465 and 7 s at K = 820 on a 2-core CPU, the bulk of the
-    cost, which is why it is optional: the default ``"uncertainty"`` coefficients need only
+    eigensolve of K x K, the bulk of the cost (measured: bench/RESULTS.md, Speed and memory),
+    which is why it is optional: the default ``"uncertainty"`` coefficients need only
     the Gram matrix; approach B, ridge, lasso, canonical coefficients and `heat_p2p` need the
     SVD). Singular values below ``sqrt(eps) s_1`` of the basis' dtype are not resolved:
     1.5e-8 in float64 (the bases of `compute_basis`), 3.5e-4 in float32, where the 0.1% cut
@@ -223,9 +224,10 @@ def _lasso(ext: ExtendedBasis, b: jax.Array, eps: float) -> jax.Array:
     from jaxopt import ProximalGradient
     from jaxopt.prox import prox_lasso
 
+    _, s = ext.require_svd("the lasso")
     # scaled by the Lipschitz constant s_1^2 of the gradient, so that the step is 1
-    G = ext.gram / ext.s[0] ** 2
-    b = b / ext.s[0] ** 2
+    G = ext.gram / s[0] ** 2
+    b = b / s[0] ** 2
 
     def fun(a, _):  # half the data term, constant dropped; its gradient is G a - b
         return 0.5 * jnp.sum(a * (G @ a)) - jnp.sum(a * b)
@@ -316,13 +318,13 @@ def product_coefficients(
         return a[:, 0] if vec else a
     if approach not in ("svd", "ridge", "lasso"):
         raise ValueError(f"approach must be 'uncertainty', 'svd', 'ridge' or 'lasso', got {approach!r}")
-    ext.require_svd(f"approach={approach!r}")
-    s2 = ext.s**2
+    V, s = ext.require_svd(f"approach={approach!r}")
+    s2 = s**2
     if approach == "svd":
-        inv = jnp.where(ext.s > cut * ext.s[0], 1.0 / jnp.where(s2 > 0, s2, 1.0), 0.0)
-        a = ext.V @ (inv[:, None] * (ext.V.T @ b))
+        inv = jnp.where(s > cut * s[0], 1.0 / jnp.where(s2 > 0, s2, 1.0), 0.0)
+        a = V @ (inv[:, None] * (V.T @ b))
     elif approach == "ridge":
-        a = ext.V @ ((ext.V.T @ b) / (s2 + eps * s2[0])[:, None])
+        a = V @ ((V.T @ b) / (s2 + eps * s2[0])[:, None])
     else:
         a = _lasso(ext, b, eps)
     return a[:, 0] if vec else a
@@ -370,8 +372,8 @@ def canonical_coefficients(ext: ExtendedBasis, a: jax.Array) -> jax.Array:
     """Canonical coefficients ``S V^T a`` (K,) or (K, q): their Euclidean distance is the
     area-weighted L2 distance of the functions ``B a`` (``||B a||_A^2 = a^T V S^2 V^T a``).
     Needs the SVD (``extended_basis(..., decompose=True)``)."""
-    ext.require_svd("canonical coefficients")
-    return ext.s.reshape((-1,) + (1,) * (a.ndim - 1)) * (ext.V.T @ a)
+    V, s = ext.require_svd("canonical coefficients")
+    return s.reshape((-1,) + (1,) * (a.ndim - 1)) * (V.T @ a)
 
 
 def heat_embedding(basis: Basis, k: int, t: float, C_12: jax.Array | None = None) -> jax.Array:
