@@ -9,63 +9,25 @@ Conventions: ``C_12`` (k2, k1) maps coefficients of shape 1 to shape 2; ``p2p_21
 gives for each vertex of shape 2 its vertex on shape 1; bases are mass-orthonormal.
 """
 
+# (one short import line per group of names: the public API reads as a list)
+from jfmaps.lazy import lazy_submodules
 from jfmaps.data.datasets import Dataset, PairSpec, ShapePair, open_dataset, read_folder, read_manifest
 from jfmaps.data.formats import read_landmarks, read_p2p, read_vts, write_p2p
 from jfmaps.data.shared import find_shared_data, load_sample_pair, load_shared_pair, shared_pairs
 from jfmaps.data.truth import load_pair
-from jfmaps.descriptors import (
-    WksParams,
-    compute_descriptors,
-    heat_kernel_landmarks,
-    hks,
-    hks_times,
-    normalize_descriptors,
-    wave_kernel_landmarks,
-    wks,
-    wks_default_params,
-    wks_energies,
-    wks_scales,
-)
-from jfmaps.evaluate.errors import (
-    Correspondence,
-    GeodesicErrors,
-    dense_p2p,
-    error_curve,
-    geodesic_errors,
-    transfer_error,
-)
-from jfmaps.fmap import (
-    FmapProblem,
-    FmapWeights,
-    SolveInfo,
-    descriptor_term,
-    laplacian_mask,
-    laplacian_term,
-    solve_fmap,
-    solve_standard,
-    standard_energy,
-)
+from jfmaps.descriptors import WksParams, compute_descriptors, heat_kernel_landmarks, hks, hks_times
+from jfmaps.descriptors import normalize_descriptors, wave_kernel_landmarks, wks, wks_default_params
+from jfmaps.descriptors import wks_energies, wks_scales
+from jfmaps.evaluate.errors import Correspondence, GeodesicErrors, dense_p2p, error_curve, geodesic_errors
+from jfmaps.evaluate.errors import transfer_error
+from jfmaps.fmap import FmapProblem, FmapWeights, SolveInfo, descriptor_term, laplacian_mask, laplacian_term
+from jfmaps.fmap import solve_fmap, solve_standard, standard_energy
 from jfmaps.matching.api import MatchResult, match
-from jfmaps.matching.config import (
-    DEFAULT_WEIGHTS,
-    ICP,
-    BasisConfig,
-    DescriptorConfig,
-    FitConfig,
-    MatchConfig,
-    NoRefine,
-    ZoomOut,
-)
+from jfmaps.matching.config import DEFAULT_WEIGHTS, ICP, BasisConfig, DescriptorConfig, FitConfig, MatchConfig
+from jfmaps.matching.config import NoRefine, ZoomOut
 from jfmaps.matching.convert import fmap_to_p2p, nn_search, p2p_to_fmap
-from jfmaps.matching.program import (
-    CandidateScores,
-    PairMatch,
-    build_problem,
-    constant_column,
-    fit_fmap,
-    match_pair,
-    pair_problem,
-)
+from jfmaps.matching.program import CandidateScores, PairMatch, build_problem, constant_column, fit_fmap
+from jfmaps.matching.program import match_pair, pair_problem
 from jfmaps.matching.refine import icp_refine, orthonormal_projection, zoomout_refine
 from jfmaps.matching.shape import Shape, pad_shape, prepare_shape
 from jfmaps.mesh.io import load_mesh, save_mesh
@@ -74,29 +36,17 @@ from jfmaps.mesh.sampling import farthest_point_sampling
 from jfmaps.mesh.validate import MeshReport, validate_mesh
 from jfmaps.spectral.basis import Basis, pad_basis, project, reconstruct, truncate
 from jfmaps.spectral.eigensolve import BasisError, compute_basis, default_cache_dir
-from jfmaps.spectral.laplacian import (
-    IntrinsicTriangulation,
-    cotangent_stiffness,
-    intrinsic_delaunay,
-    laplacian,
-    lumped_mass,
-    tufted_delaunay,
-)
+from jfmaps.spectral.laplacian import IntrinsicTriangulation, cotangent_stiffness, intrinsic_delaunay
+from jfmaps.spectral.laplacian import laplacian, lumped_mass, tufted_delaunay
 from jfmaps.transfer import ExtendedBasis, extended_basis, heat_p2p, p2p_transfer, product_transfer, standard_transfer
+from jfmaps.transfer.config import TransferConfig
 from jfmaps.transfer.meshes import TransferResult, transfer_meshes
 
 __version__ = "0.1.0"
 
 # optional modules (their dependencies load on first use, not at `import jfmaps`)
-_LAZY = {"viz": "jfmaps.viz", "learn": "jfmaps.learn"}
-
-
-def __getattr__(name: str):
-    if name in _LAZY:
-        import importlib
-
-        return importlib.import_module(_LAZY[name])
-    raise AttributeError(f"module 'jfmaps' has no attribute {name!r}")
+# submodules loaded on first use (their dependencies load only then)
+__getattr__ = lazy_submodules(__name__, {"viz": "jfmaps.viz", "learn": "jfmaps.learn"})
 
 
 __all__ = [
@@ -132,6 +82,7 @@ __all__ = [
     "p2p_transfer",
     "heat_p2p",
     "extended_basis",
+    "TransferConfig",
     "TransferResult",
     "ExtendedBasis",
     "Basis",

@@ -262,3 +262,22 @@ def test_uncertainty_closed_form_and_square_map(setup):
     np.testing.assert_allclose(product_coefficients(e1n, f, "uncertainty", C_12=C, gamma=1.0, floor=0.02), a)
     with pytest.raises(ValueError, match="decompose=True"):
         product_coefficients(e1n, f, "svd")
+
+
+def test_transfer_config_one_name_per_setting(sample_pair):
+    """The record, the keyword of `transfer_meshes` and the error share one name."""
+    from jfmaps import TransferConfig, transfer_meshes
+
+    with pytest.raises(ValueError, match="k1 must be an integer >= 2"):
+        TransferConfig(k1=1)
+    with pytest.raises(ValueError, match=r"unknown settings \['k3'\]"):
+        TransferConfig().replace(k3=4)
+    with pytest.raises(ValueError, match="approach must be one of"):
+        TransferConfig().replace(approach="magic")
+    m1, m2 = sample_pair.mesh1, sample_pair.mesh2
+    p2p = np.arange(m2.n_vertices) % m1.n_vertices
+    settings = TransferConfig(method="standard", k1=8, k2=10)
+    a = transfer_meshes(m1, m2, m1.vertices, settings, p2p_21=p2p)
+    b = transfer_meshes(m1, m2, m1.vertices, method="standard", k1=8, k2=10, p2p_21=p2p)
+    np.testing.assert_array_equal(a.g, b.g)
+    assert a.C_12.shape == (10, 8)

@@ -1,5 +1,3 @@
 """The ``jfmaps`` command line (host)."""
 
 from jfmaps.cli.main import build_parser, main
-
-__all__ = ["build_parser", "main"]

@@ -6,8 +6,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-from typing import Literal, get_args, get_type_hints
 
+from jfmaps.cli.flags import flag_kwargs
 from jfmaps.fmap import FmapWeights
 from jfmaps.matching.config import (
     _REFINE_KINDS,
@@ -21,29 +21,6 @@ from jfmaps.matching.config import (
 )
 
 
-def _flag_kwargs(cls, f) -> dict:
-    """argparse keywords of one record field (type from the annotation)."""
-    hint = get_type_hints(cls)[f.name]
-    default = f.default
-    help_text = f.metadata["help"]
-    if f.metadata["flat"] == "candidates":
-        return {"metavar": "W_COMM:W_ORIENT,...", "help": help_text}
-    if getattr(hint, "__origin__", None) is Literal:
-        return {"choices": get_args(hint), "help": f"{help_text} (default {default})"}
-    args = set(get_args(hint)) or {hint}
-    if bool in args:
-        if type(None) in args:  # bool | None
-            return {
-                "type": {"auto": None, "on": True, "off": False}.__getitem__,
-                "metavar": "{auto,on,off}",
-                "help": f"{help_text}: auto, on or off (default auto)",
-            }
-        return {"action": argparse.BooleanOptionalAction, "help": f"{help_text} (default {default})"}
-    scalar = int if int in args else float
-    shown = "auto" if default is None else default
-    return {"type": scalar, "help": f"{help_text} (default {shown})"}
-
-
 def add_recipe_flags(parser: argparse.ArgumentParser) -> None:
     """Add one flag per recipe field (``--k``, ``--k-descr``, ``--refine``, ...) and per
     energy weight (``--w-desc``, ...), generated from the records. Flags default to
@@ -52,7 +29,7 @@ def add_recipe_flags(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--refine", choices=tuple(_REFINE_KINDS), default=None, help="refinement (default zoomout)")
     for name, (cls, f) in FLAT_NAMES.items():
         if f is not None:
-            group.add_argument("--" + name.replace("_", "-"), dest=name, default=None, **_flag_kwargs(cls, f))
+            group.add_argument("--" + name.replace("_", "-"), dest=name, default=None, **flag_kwargs(cls, f))
     d = DEFAULT_WEIGHTS
     for name, (attr, help_text) in WEIGHT_FLAGS.items():
         group.add_argument(

@@ -13,55 +13,24 @@ from jfmaps.cli.common import add_match_flags, add_up_flag, cache_dir, check_out
 
 
 def add_parser(subparsers) -> None:
-    from typing import get_args
-
-    from jfmaps.transfer import MLP_STEPS, ProductApproach
-    from jfmaps.transfer.meshes import DEFAULT_K1, DEFAULT_K2
-    from jfmaps.transfer.product import DEFAULT_CUT, DEFAULT_GAMMA
+    from jfmaps.cli.flags import add_record_flags
+    from jfmaps.transfer.config import TransferConfig
 
     p = subparsers.add_parser("transfer", help="transfer functions from SRC to TGT (thesis ch. 3, 4)")
     p.add_argument("src", help="source mesh (shape 1), where the functions live")
     p.add_argument("tgt", help="target mesh (shape 2)")
     p.add_argument("--function", required=True, help=".npy file: (n_src,) or (n_src, q) values")
     p.add_argument("--out", required=True, help=".npy output: (n_tgt,) or (n_tgt, q)")
-    p.add_argument("--method", choices=("standard", "product", "mlp"), default="product")
-    p.add_argument("--k1", type=int, default=DEFAULT_K1, help=f"source basis size (default {DEFAULT_K1})")
-    p.add_argument("--k2", type=int, default=DEFAULT_K2, help=f"target basis size (default {DEFAULT_K2})")
     p.add_argument(
         "--p2p",
         help="point map file (as `jfmaps match --out` writes); default: "
         "computed with the default recipe (the match flags below)",
     )
     p.add_argument(
-        "--approach",
-        choices=get_args(ProductApproach),
-        default="uncertainty",
-        help="product coefficients: uncertainty (default: source fit + estimated "
-        "transfer error), svd (thesis approach B), ridge or lasso (approach A)",
-    )
-    p.add_argument("--cut", type=float, default=DEFAULT_CUT, help="svd: relative singular value cut")
-    p.add_argument("--eps", type=float, default=1e-3, help="ridge / lasso: relative weight")
-    p.add_argument(
-        "--steps", type=int, default=MLP_STEPS, help=f"mlp: most training steps per function (default {MLP_STEPS})"
-    )
-    p.add_argument("--seed", type=int, default=0, help="mlp: random seed of the initialisation")
-    p.add_argument(
-        "--robust",
-        type=float,
-        default=0.0,
-        help="mlp: weight of the map-uncertainty penalty (0: the thesis' fit; 10 helped "
-        "on poor computed maps and cost 5-8%% of the gain on good ones)",
-    )
-    p.add_argument(
         "--plot", help="also write a PNG of the (first) function on SRC and its transfer on TGT; needs jfmaps[viz]"
     )
     add_up_flag(p)
-    p.add_argument(
-        "--gamma",
-        type=float,
-        default=DEFAULT_GAMMA,
-        help=f"uncertainty: weight of the estimated transfer error (default {DEFAULT_GAMMA})",
-    )
+    add_record_flags(p.add_argument_group("transfer"), TransferConfig)
     add_match_flags(p)
     p.set_defaults(func=run)
 
@@ -69,38 +38,27 @@ def add_parser(subparsers) -> None:
 def run(args) -> int:
     import numpy as np
 
+    from jfmaps.cli.flags import given_flags
     from jfmaps.data.formats import read_functions, read_p2p, save_functions
     from jfmaps.mesh.io import load_mesh
+    from jfmaps.transfer.config import TransferConfig
     from jfmaps.transfer.meshes import transfer_meshes
 
+    settings = TransferConfig().replace(**given_flags(args, TransferConfig))
     src, tgt, fpath, out = Path(args.src), Path(args.tgt), Path(args.function), Path(args.out)
     inputs = [src, tgt, fpath] + paths(args.p2p, args.weights)
     check_out(out, inputs)
     plot = check_plot(args.plot, inputs + [out])
     if out.suffix != ".npy":
         raise ValueError(f"--out {out}: the transferred functions are written as .npy; name it *.npy")
+    config, weights = recipe(args)
     t0 = time.perf_counter()
     mesh1, mesh2 = load_mesh(src), load_mesh(tgt)
     f = read_functions(fpath)
     p2p = read_p2p(args.p2p, n2=mesh2.n_vertices, n1=mesh1.n_vertices) if args.p2p else None
     load_s = time.perf_counter() - t0
     res = transfer_meshes(
-        mesh1,
-        mesh2,
-        f,
-        method=args.method,
-        k1=args.k1,
-        k2=args.k2,
-        p2p_21=p2p,
-        **(dict(zip(("config", "weights"), recipe(args))) if p2p is None else {}),
-        approach=args.approach,
-        cut=args.cut,
-        eps=args.eps,
-        gamma=args.gamma,
-        steps=args.steps,
-        seed=args.seed,
-        robust=args.robust,
-        cache_dir=cache_dir(args),
+        mesh1, mesh2, f, settings, p2p_21=p2p, config=config, weights=weights, cache_dir=cache_dir(args)
     )
     save_functions(out, res.g)
     report = {
@@ -108,9 +66,7 @@ def run(args) -> int:
         "tgt": str(tgt),
         "function": str(fpath),
         "out": str(out),
-        "method": args.method,
-        "k1": args.k1,
-        "k2": args.k2,
+        **settings.to_flat(),
         "shape": list(res.g.shape),
         "map": "given" if p2p is not None else "computed",
         "load_s": load_s,
@@ -126,7 +82,7 @@ def run(args) -> int:
                 [first(np.asarray(f)), first(res.g)],
                 plot,
                 up=args.up,
-                titles=["source", f"target ({args.method} transfer)"],
+                titles=["source", f"target ({settings.method} transfer)"],
                 label="function (first column)",
             )
         )
@@ -136,7 +92,7 @@ def run(args) -> int:
         q = 1 if res.g.ndim == 1 else res.g.shape[1]
         print(
             f"wrote {out}: {q} function(s) transferred to {mesh2.n_vertices} target vertices "
-            f"({args.method}, {args.k2} x {args.k1} map, {report['map']}) in "
+            f"({settings.method}, {settings.k2} x {settings.k1} map, {report['map']}) in "
             f"{load_s + res.timings['total_s']:.2f} s" + (f"; picture {plot}" if plot else "")
         )
     return 0

@@ -14,27 +14,3 @@ from jfmaps.data.formats import (
 )
 from jfmaps.data.shared import find_shared_data, load_sample_pair, load_shared_pair, manifest_pairs, shared_pairs
 from jfmaps.data.truth import load_ground_truth, load_pair
-
-__all__ = [
-    "Dataset",
-    "manifest_splits",
-    "open_dataset",
-    "PairSpec",
-    "read_folder",
-    "read_manifest",
-    "ShapePair",
-    "load_ground_truth",
-    "load_pair",
-    "find_shared_data",
-    "load_sample_pair",
-    "load_shared_pair",
-    "manifest_pairs",
-    "shared_pairs",
-    "read_functions",
-    "read_indices",
-    "read_landmarks",
-    "read_p2p",
-    "read_vts",
-    "save_functions",
-    "write_p2p",
-]

@@ -11,27 +11,7 @@ from jfmaps.evaluate.errors import (
     transfer_error,
 )
 from jfmaps.evaluate.geodesic import GEODESIC_METHOD, edge_graph, geodesics_from, pair_geodesics
+from jfmaps.lazy import lazy_submodules
 
-_LAZY = {"dataset": "jfmaps.evaluate.dataset"}  # loaded on first use
-
-
-def __getattr__(name: str):
-    if name in _LAZY:
-        import importlib
-
-        return importlib.import_module(_LAZY[name])
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-__all__ = [
-    "Correspondence",
-    "dense_p2p",
-    "error_curve",
-    "geodesic_errors",
-    "GeodesicErrors",
-    "transfer_error",
-    "GEODESIC_METHOD",
-    "edge_graph",
-    "geodesics_from",
-    "pair_geodesics",
-]
+# submodules loaded on first use (their dependencies load only then)
+__getattr__ = lazy_submodules(__name__, {"dataset": "jfmaps.evaluate.dataset"})

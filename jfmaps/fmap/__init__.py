@@ -22,24 +22,3 @@ from jfmaps.fmap.operators import (
 )
 from jfmaps.fmap.problem import FmapProblem, FmapWeights, SolveInfo, SolverMethod, fmap_energy, solve_fmap
 from jfmaps.fmap.solve import solve_standard
-
-__all__ = [
-    "FaceGeometry",
-    "FmapProblem",
-    "FmapWeights",
-    "MaskKind",
-    "SolveInfo",
-    "SolverMethod",
-    "commutator_term",
-    "compress_descriptor_pairs",
-    "descriptor_term_weighted",
-    "fmap_energy",
-    "multiplication_operators",
-    "orientation_operators",
-    "solve_fmap",
-    "descriptor_term",
-    "laplacian_mask",
-    "laplacian_term",
-    "standard_energy",
-    "solve_standard",
-]

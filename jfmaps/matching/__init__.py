@@ -5,6 +5,7 @@ Shape 1 is the source, shape 2 the target: ``p2p_21`` gives for each target vert
 vertex, ``C_12`` maps coefficients of shape 1 to shape 2.
 """
 
+from jfmaps.lazy import lazy_submodules
 from jfmaps.matching.api import MatchResult, check_landmarks, match
 from jfmaps.matching.cells import CELL_NEIGHBOURS, CELL_REPS_LOG2, CELL_SIZE, Cells, vertex_cells
 from jfmaps.matching.checks import check_match
@@ -59,76 +60,5 @@ from jfmaps.matching.shape import (
     shape_basis,
 )
 
-_LAZY = {"batch": "jfmaps.matching.batch"}  # loaded on first use
-
-
-def __getattr__(name: str):
-    if name in _LAZY:
-        import importlib
-
-        return importlib.import_module(_LAZY[name])
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-__all__ = [
-    "DEFAULT_CANDIDATES",
-    "DEFAULT_WEIGHTS",
-    "DENSE_MIN_VERTICES",
-    "ICP",
-    "BasisConfig",
-    "BasisMethodKind",
-    "check_weights",
-    "DescriptorConfig",
-    "FitConfig",
-    "MatchConfig",
-    "NoRefine",
-    "OrientKind",
-    "parse_candidates",
-    "PrecisionKind",
-    "RefineKind",
-    "Refinement",
-    "SolverKind",
-    "ZoomOut",
-    "pad_shape",
-    "PairPlan",
-    "plan_pair",
-    "prepare_pair",
-    "prepare_shape",
-    "require_x64",
-    "Shape",
-    "shape_basis",
-    "build_problem",
-    "CandidateScores",
-    "constant_column",
-    "fit_fmap",
-    "match_pair",
-    "pair_problem",
-    "PairMatch",
-    "refine_fmap",
-    "screen_starts",
-    "WIDTH_BUCKETS_BY_PAIRS",
-    "icp_refine",
-    "orthonormal_projection",
-    "sign_seeds",
-    "zoomout_refine",
-    "ORIENT_SLACK",
-    "SWAP_THRESHOLD",
-    "orientation_score",
-    "select_candidate",
-    "spectral_defect",
-    "NN_BLOCK_ELEMS",
-    "SEARCH_CELLS",
-    "fmap_to_p2p",
-    "fmap_to_p2p_cells",
-    "nn_search",
-    "p2p_to_fmap",
-    "CELL_NEIGHBOURS",
-    "CELL_REPS_LOG2",
-    "CELL_SIZE",
-    "Cells",
-    "vertex_cells",
-    "check_match",
-    "check_landmarks",
-    "match",
-    "MatchResult",
-]
+# submodules loaded on first use (their dependencies load only then)
+__getattr__ = lazy_submodules(__name__, {"batch": "jfmaps.matching.batch"})

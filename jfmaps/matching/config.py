@@ -18,11 +18,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import ClassVar, Literal, cast, get_args, get_type_hints
+from typing import ClassVar, Literal, cast, get_args
 
 from jfmaps.descriptors import DescriptorKind
 from jfmaps.fmap import FmapWeights
 from jfmaps.fmap.energies import MaskKind
+from jfmaps.records import check_choices, check_int, setting
 from jfmaps.spectral.laplacian import MassType, TriangulationKind
 
 SolverKind = Literal["std", "comm"]
@@ -67,31 +68,6 @@ SCREEN_K = 50  # default size up to which ZoomOut's starts are screened
 DEFAULT_WEIGHTS = FmapWeights(desc=1.0, lap=1e-3, comm=1.0, orient=1e-3)
 
 
-def _field(default, flat: str, help: str):
-    """A record field with its flat (CLI) name and help text."""
-    return dataclasses.field(default=default, metadata={"flat": flat, "help": help})
-
-
-def _check_int(record, *names, minimum: int = 1) -> None:
-    for name in names:
-        value = getattr(record, name)
-        if not isinstance(value, int) or isinstance(value, bool) or value < minimum:
-            flat = _flat_of(type(record), name)
-            raise ValueError(f"{flat} must be an integer >= {minimum}, got {value!r}")
-
-
-def _check_choices(record) -> None:
-    hints = get_type_hints(type(record))
-    for f in dataclasses.fields(record):
-        choices = get_args(hints[f.name]) if getattr(hints[f.name], "__origin__", None) is Literal else None
-        if choices and getattr(record, f.name) not in choices:
-            raise ValueError(f"{f.metadata['flat']} must be one of {choices}, got {getattr(record, f.name)!r}")
-
-
-def _flat_of(cls, name: str) -> str:
-    return next(f.metadata["flat"] for f in dataclasses.fields(cls) if f.name == name)
-
-
 @dataclasses.dataclass(frozen=True)
 class BasisConfig:
     """How each shape's eigenbasis is built (`jfmaps.spectral.eigensolve.compute_basis`).
@@ -107,11 +83,11 @@ class BasisConfig:
             the pair has more than `DENSE_MIN_VERTICES` vertices.
     """
 
-    mass: MassType = _field("barycentric", "mass", "lumped mass matrix")
-    triangulation: TriangulationKind = _field(
+    mass: MassType = setting("barycentric", "mass", "lumped mass matrix")
+    triangulation: TriangulationKind = setting(
         "mesh", "triangulation", "Laplacian on the mesh, its intrinsic Delaunay triangulation, or its tufted cover"
     )
-    method: BasisMethodKind = _field(
+    method: BasisMethodKind = setting(
         "auto",
         "basis",
         f"exact basis and search, or the dense path (reduced basis, coarse-to-fine search); "
@@ -119,7 +95,7 @@ class BasisConfig:
     )
 
     def __post_init__(self):
-        _check_choices(self)
+        check_choices(self)
 
     def method_for(self, n: int) -> Literal["exact", "reduced"]:
         """The method for a pair whose larger mesh has n vertices."""
@@ -140,14 +116,14 @@ class DescriptorConfig:
         k: eigenpairs the descriptors are computed from (at least the fit's k).
     """
 
-    kind: DescriptorKind = _field("wks", "descriptor", "descriptor kind")
-    n: int = _field(100, "n_descr", "descriptor scales before subsampling")
-    subsample: int = _field(5, "subsample", "keep every n-th scale")
-    k: int = _field(100, "k_descr", "eigenpairs for the descriptors")
+    kind: DescriptorKind = setting("wks", "descriptor", "descriptor kind")
+    n: int = setting(100, "n_descr", "descriptor scales before subsampling")
+    subsample: int = setting(5, "subsample", "keep every n-th scale")
+    k: int = setting(100, "k_descr", "eigenpairs for the descriptors")
 
     def __post_init__(self):
-        _check_choices(self)
-        _check_int(self, "n", "subsample", "k")
+        check_choices(self)
+        check_int(self, "n", "subsample", "k")
 
     @property
     def count(self) -> int:
@@ -175,18 +151,18 @@ class FitConfig:
             from `COMPRESS_MIN_DESCRIPTORS` descriptors.
     """
 
-    k: int = _field(30, "k", "basis size of the map")
-    solver: SolverKind = _field("comm", "solver", "comm: full energy of thesis ch. 2; std: classical energy")
-    orient: OrientKind = _field("preserve", "orient", "orientation term (needs --solver comm)")
-    mask: MaskKind = _field("standard", "mask", "Laplacian commutativity mask")
-    fix_constant: bool = _field(True, "fix_constant", "fix C e_1 (constants to constants)")
-    compress: bool | None = _field(
+    k: int = setting(30, "k", "basis size of the map")
+    solver: SolverKind = setting("comm", "solver", "comm: full energy of thesis ch. 2; std: classical energy")
+    orient: OrientKind = setting("preserve", "orient", "orientation term (needs --solver comm)")
+    mask: MaskKind = setting("standard", "mask", "Laplacian commutativity mask")
+    fix_constant: bool = setting(True, "fix_constant", "fix C e_1 (constants to constants)")
+    compress: bool | None = setting(
         None, "compress", "compress the descriptor pairs' operators (auto: from 32 descriptors)"
     )
 
     def __post_init__(self):
-        _check_choices(self)
-        _check_int(self, "k")
+        check_choices(self)
+        check_int(self, "k")
         if self.orient != "none" and self.solver != "comm":
             raise ValueError(f"orient={self.orient!r} needs solver='comm'; with solver='std' use orient='none'")
         if self.compress not in (None, True, False) or not isinstance(self.fix_constant, bool):
@@ -197,8 +173,30 @@ class FitConfig:
         return p >= COMPRESS_MIN_DESCRIPTORS if self.compress is None else self.compress
 
 
+class _AtFitSize:
+    """What a refinement record answers (`ZoomOut` overrides all of it): by default it
+    refines at the fit's size k, on all vertices, from the fitted maps only."""
+
+    screens: ClassVar[bool] = False  # several starts are screened on samples (`MatchConfig.screens`)
+
+    def samples_for(self, n1: int, n2: int) -> int:
+        """Samples per shape for meshes of n1, n2 vertices: 0 (all vertices)."""
+        return 0
+
+    def k_out(self, k: int) -> int:
+        """Size of the refined map of a (k, k) fit."""
+        return k
+
+    def check_fit(self, k: int) -> None:
+        """Raise `ValueError` when the fit's size k cannot be refined (any k can here)."""
+
+    def seeds_for(self, orient: str) -> int:
+        """K of the sign seeds for a fit with orientation term ``orient`` (none here)."""
+        return 0
+
+
 @dataclasses.dataclass(frozen=True)
-class ZoomOut:
+class ZoomOut(_AtFitSize):
     """ZoomOut refinement (Melzi et al. 2019; `jfmaps.matching.refine.zoomout_refine`).
 
     Attributes:
@@ -220,36 +218,38 @@ class ZoomOut:
             in full, from the leading (k, k) block of its screened map.
     """
 
-    k_final: int = _field(100, "k_final", "ZoomOut's final basis size")
-    step: int = _field(5, "zoomout_step", "ZoomOut's step")
-    samples: int | None = _field(None, "zoomout_subsample", "ZoomOut samples per shape (0: all vertices; auto by size)")
-    seeds: int | None = _field(
+    k_final: int = setting(100, "k_final", "ZoomOut's final basis size")
+    step: int = setting(5, "zoomout_step", "ZoomOut's step")
+    samples: int | None = setting(
+        None, "zoomout_subsample", "ZoomOut samples per shape (0: all vertices; auto by size)"
+    )
+    seeds: int | None = setting(
         None,
         "seeds",
         f"also start ZoomOut from the 2^(K-1) sign patterns of the first K "
         f"eigenfunctions (0: from the fitted maps only); auto: {DEFAULT_SEEDS} with an "
         f"orientation term, else 0",
     )
-    screen_samples: int = _field(300, "screen_samples", "samples on which every start is refined and scored")
-    screen_k: int | None = _field(
+    screen_samples: int = setting(300, "screen_samples", "samples on which every start is refined and scored")
+    screen_k: int | None = setting(
         None,
         "screen_k",
         f"size up to which every start is refined before one is chosen; "
         f"auto: {SCREEN_K}, within k < screen_k <= k_final",
     )
-    screen_step: int = _field(1, "screen_step", "step of the screening ZoomOut")
+    screen_step: int = setting(1, "screen_step", "step of the screening ZoomOut")
 
     def __post_init__(self):
-        _check_int(self, "k_final", "step", "screen_samples", "screen_step")
+        check_int(self, "k_final", "step", "screen_samples", "screen_step")
         for name, minimum in (("samples", 0), ("screen_k", 1), ("seeds", 0)):
             if getattr(self, name) is not None:
-                _check_int(self, name, minimum=minimum)
+                check_int(self, name, minimum=minimum)
         if self.seeds == 1:
             raise ValueError("seeds must be 0 (none) or at least 2 (eigenfunctions whose signs are tried)")
         if self.screen_k is not None and self.screen_k > self.k_final:
             raise ValueError(f"screen_k ({self.screen_k}) must be at most k_final ({self.k_final})")
 
-    screens: ClassVar[bool] = True  # several starts are screened on samples (`MatchConfig.screens`)
+    screens: ClassVar[bool] = True
 
     def samples_for(self, n1: int, n2: int) -> int:
         """Samples per shape for meshes of n1, n2 vertices (0: all vertices)."""
@@ -294,33 +294,17 @@ class ZoomOut:
 
 
 @dataclasses.dataclass(frozen=True)
-class ICP:
+class ICP(_AtFitSize):
     """ICP refinement at the fit's size (Ovsjanikov et al. 2012; `jfmaps.matching.refine.icp_refine`).
 
     Attributes:
         n_iter: iterations.
     """
 
-    n_iter: int = _field(10, "icp_iters", "ICP iterations")
-    screens: ClassVar[bool] = False
+    n_iter: int = setting(10, "icp_iters", "ICP iterations")
 
     def __post_init__(self):
-        _check_int(self, "n_iter")
-
-    def samples_for(self, n1: int, n2: int) -> int:
-        """ICP runs on all vertices: 0."""
-        return 0
-
-    def k_out(self, k: int) -> int:
-        """Size of the refined map of a (k, k) fit: k."""
-        return k
-
-    def check_fit(self, k: int) -> None:
-        """Any fit size can be refined."""
-
-    def seeds_for(self, orient: str) -> int:
-        """ICP starts from the fitted maps only: 0."""
-        return 0
+        check_int(self, "n_iter")
 
     def refine(self, C_12, basis1, basis2, k: int, *, adjoint: bool, nn_dtype, sub1=None, sub2=None):
         """ICP of C_12 (k, k) at size k (`icp_refine`; the samples are not used). Device,
@@ -334,25 +318,8 @@ class ICP:
 
 
 @dataclasses.dataclass(frozen=True)
-class NoRefine:
+class NoRefine(_AtFitSize):
     """No refinement: the point map of the fitted map."""
-
-    screens: ClassVar[bool] = False
-
-    def samples_for(self, n1: int, n2: int) -> int:
-        """No refinement, no samples: 0."""
-        return 0
-
-    def k_out(self, k: int) -> int:
-        """The fitted map's size: k."""
-        return k
-
-    def check_fit(self, k: int) -> None:
-        """Any fit size is kept as it is."""
-
-    def seeds_for(self, orient: str) -> int:
-        """No refinement, no seeds: 0."""
-        return 0
 
     def refine(self, C_12, basis1, basis2, k: int, *, adjoint: bool, nn_dtype, sub1=None, sub2=None):
         """The fitted map itself."""
@@ -392,9 +359,9 @@ class MatchConfig:
     descriptors: DescriptorConfig = DescriptorConfig()
     fit: FitConfig = FitConfig()
     refine: Refinement = ZoomOut()
-    search: PrecisionKind = _field("float32", "search", "precision of the nearest-neighbour searches")
-    adjoint: bool = _field(False, "adjoint", "adjoint point-map conversion")
-    candidates: tuple[tuple[float, float], ...] | None = _field(
+    search: PrecisionKind = setting("float32", "search", "precision of the nearest-neighbour searches")
+    adjoint: bool = setting(False, "adjoint", "adjoint point-map conversion")
+    candidates: tuple[tuple[float, float], ...] | None = setting(
         None,
         "candidates",
         "further w_comm:w_orient weight pairs to fit and score, comma-separated "

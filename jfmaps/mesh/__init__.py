@@ -6,18 +6,3 @@ from jfmaps.mesh.io import load_mesh, save_mesh
 from jfmaps.mesh.record import Mesh, MeshError, MeshWarning, face_areas, normalize_mesh
 from jfmaps.mesh.sampling import THIN_POINTS, farthest_point_sampling, farthest_samples
 from jfmaps.mesh.validate import MeshReport, validate_mesh
-
-__all__ = [
-    "face_areas",
-    "Mesh",
-    "MeshError",
-    "MeshWarning",
-    "normalize_mesh",
-    "load_mesh",
-    "save_mesh",
-    "MeshReport",
-    "validate_mesh",
-    "THIN_POINTS",
-    "farthest_point_sampling",
-    "farthest_samples",
-]

@@ -15,6 +15,7 @@ from typing import Literal
 import jax
 
 from jfmaps.spectral.basis import Basis
+from jfmaps.transfer.config import TransferConfig, TransferMethod
 from jfmaps.transfer.mlp import (
     MLP_STEPS,
     MLPParams,
@@ -44,37 +45,6 @@ from jfmaps.transfer.product import (
 )
 from jfmaps.transfer.recovery import RecoveryKind, heat_p2p
 from jfmaps.transfer.standard import p2p_transfer, standard_transfer
-
-__all__ = [
-    "DEFAULT_CUT",
-    "ExtendedBasis",
-    "MLPParams",
-    "MLPTransfer",
-    "ProductApproach",
-    "RecoveryKind",
-    "TransferMethod",
-    "apply_mlp",
-    "canonical_coefficients",
-    "extended_basis",
-    "extended_fmap",
-    "extended_size",
-    "fit_mlp",
-    "heat_embedding",
-    "heat_p2p",
-    "init_mlp",
-    "map_uncertainty",
-    "mlp_transfer",
-    "p2p_transfer",
-    "product_coefficients",
-    "product_expand",
-    "product_pairs",
-    "product_transfer",
-    "product_uncertainty",
-    "standard_transfer",
-    "transfer",
-]
-
-TransferMethod = Literal["standard", "product", "mlp"]
 
 
 def transfer(

@@ -20,12 +20,8 @@ from jfmaps.matching.convert import p2p_to_fmap
 from jfmaps.matching.shape import plan_pair, shape_basis
 from jfmaps.mesh.record import Mesh, normalize_mesh
 from jfmaps.spectral.basis import Basis, truncate
-from jfmaps.transfer import DEFAULT_CUT, DEFAULT_GAMMA, MLP_STEPS, ProductApproach, TransferMethod, transfer
-
-DEFAULT_K1 = 30  # source basis functions (constant included)
-
-
-DEFAULT_K2 = 40  # target basis functions: rectangular, k2 > k1 (thesis ch. 3, 4)
+from jfmaps.transfer import transfer
+from jfmaps.transfer.config import TransferConfig
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,21 +67,13 @@ def transfer_meshes(
     mesh1: Mesh,
     mesh2: Mesh,
     f,
+    settings: TransferConfig | None = None,
     *,
-    method: TransferMethod = "product",
-    k1: int = DEFAULT_K1,
-    k2: int = DEFAULT_K2,
     p2p_21=None,
     config: MatchConfig | None = None,
     weights: FmapWeights | None = None,
-    approach: ProductApproach = "uncertainty",
-    cut: float = DEFAULT_CUT,
-    eps: float = 1e-3,
-    gamma: float = DEFAULT_GAMMA,
-    steps: int = MLP_STEPS,
-    seed: int = 0,
-    robust: float = 0.0,
     cache_dir: str | os.PathLike | None = None,
+    **flat,
 ) -> TransferResult:
     """Transfer functions from mesh1 to mesh2.
 
@@ -97,33 +85,30 @@ def transfer_meshes(
     Args:
         mesh1, mesh2: source and target meshes.
         f: (n1,) or (n1, q) functions on mesh1.
-        method: ``"standard"``, ``"product"`` (thesis ch. 3) or ``"mlp"`` (ch. 4).
-        k1, k2: basis sizes of the map on the source / target (constant included).
+        settings: a `TransferConfig` (default: the defaults).
         p2p_21: optional (n2,) int point map, target vertex -> source vertex.
         config, weights: the matching recipe: its basis settings (mass, triangulation,
             path) make both bases; with ``p2p_21`` None it also computes the point map.
-        approach, cut, eps, gamma: the product method's coefficients
-            (`jfmaps.transfer.product_coefficients`).
-        steps, seed, robust: the mlp method's training (`jfmaps.transfer.mlp_transfer`).
         cache_dir: basis cache folder (None: no cache).
+        **flat: `TransferConfig` settings replaced by name (``method``, ``k1``, ``k2``,
+            ``approach``, ``cut``, ``eps``, ``gamma``, ``steps``, ``seed``, ``robust``).
 
     Returns:
         `TransferResult`.
 
     Raises:
-        ValueError: bad functions, point map or sizes.
+        ValueError: bad functions, point map, settings or sizes.
 
     Example:
-        >>> res = transfer_meshes(pair.mesh1, pair.mesh2, pair.mesh1.vertices)  # doctest: +SKIP
+        >>> res = transfer_meshes(pair.mesh1, pair.mesh2, pair.mesh1.vertices, method="mlp")  # doctest: +SKIP
         >>> res.g.shape
         (4344, 3)
     """
+    settings = (settings or TransferConfig()).replace(**flat)
+    k1, k2 = settings.k1, settings.k2
     t_start = time.perf_counter()
     n1, n2 = mesh1.n_vertices, mesh2.n_vertices
     f = check_functions(f, n1)
-    for name, k in (("k1", k1), ("k2", k2)):
-        if not isinstance(k, int) or isinstance(k, bool) or k < 2:
-            raise ValueError(f"{name} must be an integer >= 2, got {k!r}")
     if max(k1, k2) > min(n1, n2):
         raise ValueError(
             f"k1={k1} and k2={k2} need that many eigenpairs but a mesh has only {min(n1, n2)} "
@@ -157,22 +142,8 @@ def transfer_meshes(
     timings["basis_s"] = time.perf_counter() - t0 - timings.get("match_s", 0.0)
     t0 = time.perf_counter()
     C_12 = p2p_to_fmap(jax.device_put(p2p_21), basis1, basis2, k1, k2)
-    g = np.asarray(
-        transfer(
-            C_12,
-            basis1,
-            basis2,
-            jax.device_put(f),
-            method,
-            approach=approach,
-            cut=cut,
-            eps=eps,
-            gamma=gamma,
-            steps=steps,
-            seed=seed,
-            robust=robust,
-        )
-    )
+    opts = {n: v for n, v in settings.to_flat().items() if n not in ("method", "k1", "k2")}
+    g = np.asarray(transfer(C_12, basis1, basis2, jax.device_put(f), settings.method, **opts))
     timings["transfer_s"] = time.perf_counter() - t0
     if not np.isfinite(g).all():
         raise RuntimeError("the transferred functions have non-finite values; check the meshes")

@@ -8,20 +8,3 @@ from jfmaps.viz.figures import plot_correspondence, plot_error_curves, plot_erro
 from jfmaps.viz.orient import DEFAULT_VIEWS, find_up_axis, outward_sign
 from jfmaps.viz.render import PANEL_PX
 from jfmaps.viz.viewer import write_viewer
-
-__all__ = [
-    "DEFAULT_VIEWS",
-    "PANEL_PX",
-    "coordinate_colors",
-    "correspondence_colors",
-    "find_up_axis",
-    "outward_sign",
-    "plot_correspondence",
-    "plot_error_curves",
-    "plot_error_map",
-    "plot_functions",
-    "require",
-    "spread_errors",
-    "VizDependencyError",
-    "write_viewer",
-]

@@ -1,0 +1,48 @@
+"""Command-line flags generated from settings records (`jfmaps.records`): one flag per
+field, named by the field's flat name (``k_final`` -> ``--k-final``), with its type,
+choices and help from the record, defaulting to "not given" so that the record's own
+default applies; host-only."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from typing import Any, Literal, get_args, get_type_hints
+
+
+def flag_kwargs(cls: type, f: dataclasses.Field) -> dict[str, Any]:
+    """argparse keywords of one record field: the type from its annotation, its help and
+    default from the record."""
+    hint = get_type_hints(cls)[f.name]
+    default = f.default
+    help_text = f.metadata["help"]
+    if f.metadata["flat"] == "candidates":
+        return {"metavar": "W_COMM:W_ORIENT,...", "help": help_text}
+    if getattr(hint, "__origin__", None) is Literal:
+        return {"choices": get_args(hint), "help": f"{help_text} (default {default})"}
+    args = set(get_args(hint)) or {hint}
+    if bool in args:
+        if type(None) in args:  # bool | None
+            return {
+                "type": {"auto": None, "on": True, "off": False}.__getitem__,
+                "metavar": "{auto,on,off}",
+                "help": f"{help_text}: auto, on or off (default auto)",
+            }
+        return {"action": argparse.BooleanOptionalAction, "help": f"{help_text} (default {default})"}
+    scalar = int if int in args else float
+    shown = "auto" if default is None else default
+    return {"type": scalar, "help": f"{help_text} (default {shown})"}
+
+
+def add_record_flags(group, cls: type, skip: tuple[str, ...] = ()) -> None:
+    """One flag per field of record class ``cls`` (fields with a flat name, less ``skip``)."""
+    for f in dataclasses.fields(cls):
+        name = f.metadata.get("flat")
+        if name and name not in skip:
+            group.add_argument("--" + name.replace("_", "-"), dest=name, default=None, **flag_kwargs(cls, f))
+
+
+def given_flags(args: argparse.Namespace, cls: type) -> dict[str, Any]:
+    """The flags of record class ``cls`` given on the command line, by flat name."""
+    names = [f.metadata["flat"] for f in dataclasses.fields(cls) if "flat" in f.metadata]
+    return {n: getattr(args, n) for n in names if getattr(args, n, None) is not None}
