@@ -119,3 +119,10 @@ def assert_picture(path: Path, size: tuple[int, int] | None = None) -> np.ndarra
     colourful = (rgb.max(axis=-1) - rgb.min(axis=-1)) > 0.1
     assert colourful.mean() > 0.02, f"{path} looks blank"
     return img
+
+
+def run_cli(*args) -> int:
+    """``jfmaps.cli.main`` on the given arguments (paths and numbers as strings)."""
+    from jfmaps.cli import main
+
+    return main([str(a) for a in args])

@@ -7,7 +7,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import assert_picture
+from conftest import assert_picture, run_cli
 
 from jfmaps import read_p2p
 from jfmaps.cli.main import main
@@ -39,22 +39,7 @@ def test_match_then_eval_round_trip(pair_files, tmp_path, capsys):
     p2p = read_p2p(out, n2=4344)
     assert p2p.min() >= 0 and p2p.max() < 4344
     assert (digest(src), digest(tgt)) == before
-    assert (
-        main(
-            [
-                "eval",
-                str(src),
-                str(tgt),
-                str(out),
-                "--gt",
-                "identity",
-                "--sym-src",
-                str(pair_files / "wolf.sym.txt"),
-                "--json",
-            ]
-        )
-        == 0
-    )
+    assert run_cli("eval", src, tgt, out, "--gt", "identity", "--sym-src", pair_files / "wolf.sym.txt", "--json") == 0
     ev = json.loads(capsys.readouterr().out)
     assert 0 <= ev["mean"] < 0.05 and ev["mean_sym"] <= ev["mean"]
     assert len(ev["curve"]["thresholds"]) == len(ev["curve"]["fraction"]) == 101
@@ -88,23 +73,8 @@ def test_match_with_landmarks(pair_files, tmp_path, capsys):
 
 def test_match_flags_reach_the_settings(pair_files, tmp_path, capsys):
     out = tmp_path / "map.txt"
-    argv = [
-        "match",
-        str(pair_files / "wolf0.off"),
-        str(pair_files / "wolf1.off"),
-        "--out",
-        str(out),
-        "--triangulation",
-        "intrinsic_delaunay",
-        "--search",
-        "float64",
-        "--zoomout-subsample",
-        "1000",
-        "--candidates",
-        "none",
-        "--json",
-    ]
-    assert main(argv) == 0
+    flags = "--triangulation intrinsic_delaunay --search float64 --zoomout-subsample 1000 --candidates none --json"
+    assert run_cli("match", pair_files / "wolf0.off", pair_files / "wolf1.off", "--out", out, *flags.split()) == 0
     settings = json.loads(capsys.readouterr().out)["settings"]
     assert (settings["triangulation"], settings["search"], settings["zoomout_subsample"], settings["candidates"]) == (
         "intrinsic_delaunay",
@@ -112,20 +82,7 @@ def test_match_flags_reach_the_settings(pair_files, tmp_path, capsys):
         1000,
         [],
     )
-    assert (
-        main(
-            [
-                "eval",
-                str(pair_files / "wolf0.off"),
-                str(pair_files / "wolf1.off"),
-                str(out),
-                "--gt",
-                "identity",
-                "--json",
-            ]
-        )
-        == 0
-    )
+    assert run_cli("eval", pair_files / "wolf0.off", pair_files / "wolf1.off", out, "--gt", "identity", "--json") == 0
     assert json.loads(capsys.readouterr().out)["mean"] < 0.01
 
 
@@ -154,21 +111,8 @@ def test_recipe_flags_that_need_another_flag(pair_files, tmp_path, capsys, flags
 
 def test_standard_solver_alone_turns_the_orientation_off(pair_files, tmp_path, capsys):
     out = tmp_path / "map.txt"
-    argv = [
-        "match",
-        str(pair_files / "wolf0.off"),
-        str(pair_files / "wolf1.off"),
-        "--out",
-        str(out),
-        "--solver",
-        "std",
-        "--refine",
-        "none",
-        "--k",
-        "20",
-        "--json",
-    ]
-    assert main(argv) == 0
+    flags = "--solver std --refine none --k 20 --json"
+    assert run_cli("match", pair_files / "wolf0.off", pair_files / "wolf1.off", "--out", out, *flags.split()) == 0
     rep = json.loads(capsys.readouterr().out)
     assert (rep["settings"]["solver"], rep["settings"]["orient"], rep["solver"]["iterations"]) == ("std", "none", 0)
 
@@ -179,18 +123,7 @@ def test_eval_with_vts(pair_files, tmp_path, capsys):
     np.savetxt(tmp_path / "a.vts", idx, fmt="%d")
     np.savetxt(tmp_path / "map.txt", np.arange(4344), fmt="%d")
     assert (
-        main(
-            [
-                "eval",
-                str(src),
-                str(tgt),
-                str(tmp_path / "map.txt"),
-                "--gt-src",
-                str(tmp_path / "a.vts"),
-                "--gt-tgt",
-                str(tmp_path / "a.vts"),
-            ]
-        )
+        run_cli("eval", src, tgt, tmp_path / "map.txt", "--gt-src", tmp_path / "a.vts", "--gt-tgt", tmp_path / "a.vts")
         == 0
     )
     assert "0.0000" in capsys.readouterr().out

@@ -12,7 +12,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import read_png
+from conftest import read_png, run_cli
 
 from jfmaps import read_p2p
 from jfmaps.cli.main import main
@@ -69,20 +69,7 @@ def test_evaluate_equals_match_and_eval(manifest, pair_files, tmp_path, capsys):
     np.testing.assert_array_equal(read_p2p(out / "wolf" / "wolf0-wolf1.txt"), read_p2p(single))
     capsys.readouterr()
     assert (
-        main(
-            [
-                "eval",
-                str(src),
-                str(tgt),
-                str(single),
-                "--gt",
-                "identity",
-                "--sym-src",
-                str(pair_files / "wolf.sym.txt"),
-                "--json",
-            ]
-        )
-        == 0
+        run_cli("eval", src, tgt, single, "--gt", "identity", "--sym-src", pair_files / "wolf.sym.txt", "--json") == 0
     )
     ev = json.loads(capsys.readouterr().out)
     assert (ev["mean"], ev["mean_sym"]) == (rep["pairs"][0]["mean"], rep["pairs"][0]["mean_sym"])

@@ -14,10 +14,12 @@ def flag_kwargs(cls: type, f: dataclasses.Field) -> dict[str, Any]:
     """argparse keywords of one record field: the type from its annotation, its help and
     default from the record."""
     hint = get_type_hints(cls)[f.name]
-    default = f.default
+    default: Any = f.default
     help_text = f.metadata["help"]
     if f.metadata["flat"] == "candidates":
         return {"metavar": "W_COMM:W_ORIENT,...", "help": help_text}
+    if getattr(hint, "__origin__", None) is tuple:  # names, comma-separated (the command parses them)
+        return {"metavar": "A,B,...", "help": f"{help_text} (default {','.join(default) or 'none'})"}
     if getattr(hint, "__origin__", None) is Literal:
         return {"choices": get_args(hint), "help": f"{help_text} (default {default})"}
     args = set(get_args(hint)) or {hint}

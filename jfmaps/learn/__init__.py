@@ -4,6 +4,17 @@ learned-weights file: the parameters (`jfmaps.learn.params`), the losses
 loop (`jfmaps.learn.train`) and the weights file (`jfmaps.learn.weights`).
 """
 
+from jfmaps.learn.config import (
+    BATCH_SIZE,
+    EVAL_EVERY,
+    LEARN_TERMS,
+    LOSS,
+    LR,
+    PATIENCE,
+    REG,
+    STEPS,
+    LearnConfig,
+)
 from jfmaps.learn.data import (
     SOFT_SAMPLES,
     TrainingPair,
@@ -32,14 +43,6 @@ from jfmaps.learn.params import (
     weight_penalty,
 )
 from jfmaps.learn.train import (
-    BATCH_SIZE,
-    EVAL_EVERY,
-    LEARN_TERMS,
-    LOSS,
-    LR,
-    PATIENCE,
-    REG,
-    STEPS,
     LearnResult,
     learn,
     learn_weights,

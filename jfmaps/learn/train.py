@@ -22,36 +22,11 @@ import numpy as np
 
 from jfmaps.descriptors import wks_default_params
 from jfmaps.fmap import FmapWeights
+from jfmaps.learn.config import BATCH_SIZE, EVAL_EVERY, LEARN_TERMS, LOSS, LR, PATIENCE, REG, STEPS, LearnConfig
 from jfmaps.learn.data import SOFT_SAMPLES, TrainingPair, prepare_training_pairs, split_pairs, stack_pairs
 from jfmaps.learn.losses import TAU, LossKind, training_loss
 from jfmaps.learn.params import TERMS, WeightParams, params_to_weights, training_config, uniform_params
 from jfmaps.matching.config import DEFAULT_WEIGHTS, MatchConfig
-
-# training defaults of `learn_weights` and `jfmaps learn` (bench/RESULTS.md, "descriptor weights learned
-# through the solver")
-STEPS = 200
-
-
-LR = 0.1
-
-
-BATCH_SIZE = 4
-
-
-REG = 0.01
-
-
-# the orientation scale is kept: the map loss drives it down 12-22x and breaks TOSCA (bench/RESULTS.md)
-LEARN_TERMS = ("lap", "comm")
-
-
-LOSS: LossKind = "geodesic"
-
-
-EVAL_EVERY = 5
-
-
-PATIENCE = 6
 
 
 @dataclasses.dataclass(frozen=True)
@@ -206,22 +181,20 @@ def learn_weights(
     import optax
     from tqdm import tqdm
 
-    for name, setting, low in (
-        ("steps", steps, 1),
-        ("batch_size", batch_size, 1),
-        ("eval_every", eval_every, 1),
-        ("patience", patience, 1),
-    ):
-        if not isinstance(setting, int) or isinstance(setting, bool) or setting < low:
-            raise ValueError(f"{name} must be an integer >= {low}, got {setting!r}")
-    if not (lr > 0 and reg >= 0 and tau > 0):
-        raise ValueError(f"lr and tau must be > 0 and reg >= 0, got lr={lr!r}, tau={tau!r}, reg={reg!r}")
     terms = TERMS if learn_terms is True else () if learn_terms is False else tuple(learn_terms)
-    if not set(terms) <= set(TERMS) or loss not in ("map", "geodesic"):
-        raise ValueError(
-            f"learn_terms must be a bool or names from {TERMS}, loss 'map' or 'geodesic'; "
-            f"got learn_terms={learn_terms!r}, loss={loss!r}"
-        )
+    # the settings' checks, in one place (`LearnConfig`)
+    LearnConfig(
+        steps=steps,
+        lr=lr,
+        batch_size=batch_size,
+        reg=reg,
+        learn_terms=terms,
+        loss=loss,
+        tau=tau,
+        eval_every=eval_every,
+        patience=patience,
+        seed=seed,
+    )
     if learn_descriptors:
         if config is None or config.descriptors.kind != "wks" or train[0].shapes is None:
             raise ValueError(
@@ -325,11 +298,11 @@ def learn(
     pairs: Sequence,
     config: MatchConfig | None = None,
     base: FmapWeights | None = None,
+    settings: LearnConfig | None = None,
     *,
-    n_val: int | None = None,
-    seed: int = 0,
     cache_dir=None,
-    **options,
+    progress: bool | None = None,
+    **flat,
 ) -> LearnResult:
     """Learn descriptor weights from `jfmaps.data.datasets.ShapePair` s in one call: the
     recipe made learnable (`training_config`), a seeded train/validation split
@@ -340,24 +313,36 @@ def learn(
         pairs: pairs with ground truth.
         config: the recipe (default `MatchConfig()`).
         base: the scalar weights to start from (default `jfmaps.DEFAULT_WEIGHTS`).
-        n_val: validation pairs (`split_pairs`).
-        seed: seed of the split and of the minibatch order.
+        settings: the `LearnConfig` (default: the defaults).
         cache_dir: basis cache folder.
-        **options: the keywords of `learn_weights` (steps, lr, batch_size, reg, ...).
+        progress: a progress bar on stderr; None: when stderr is a terminal.
+        **flat: `LearnConfig` settings replaced by name (``steps``, ``lr``, ``val``, ...).
 
     Returns:
         `LearnResult` with ``config`` (the recipe the weights belong to) and the names of
         the training and validation pairs filled in.
+
+    Example:
+        >>> res = learn(pairs, MatchConfig.from_flat(k=30), steps=50)  # doctest: +SKIP
     """
+    settings = (settings or LearnConfig()).replace(**flat)
+    options = {n: v for n, v in settings.to_flat().items() if n not in ("seed", "val")}
+    seed, n_val = settings.seed, settings.val
     config = training_config(config)
     base = DEFAULT_WEIGHTS if base is None else base
     train_idx, val_idx = split_pairs(len(pairs), n_val, seed)
-    soft = SOFT_SAMPLES if options.get("loss", LOSS) == "geodesic" else 0
+    soft = SOFT_SAMPLES if settings.loss == "geodesic" else 0
     prepared = prepare_training_pairs(
-        pairs, config, cache_dir=cache_dir, soft_samples=soft, shapes=options.get("learn_descriptors", False)
+        pairs, config, cache_dir=cache_dir, soft_samples=soft, shapes=settings.learn_descriptors
     )
     res = learn_weights(
-        [prepared[i] for i in train_idx], [prepared[i] for i in val_idx], base=base, seed=seed, config=config, **options
+        [prepared[i] for i in train_idx],
+        [prepared[i] for i in val_idx],
+        base=base,
+        seed=seed,
+        config=config,
+        progress=progress,
+        **options,
     )
     return dataclasses.replace(
         res,
