@@ -1,6 +1,7 @@
-"""Helpers shared by the benchmark scripts: timing, the shared data, machine facts, one
-jitted fit, and pyfmaps 1.3.1 (the peer library): its meshes, its model of a pair and its
-documented recipe. (The dense ground truth is `jfmaps.dense_p2p`.)"""
+"""Helpers shared by the benchmark scripts: timing, the shared data and its pairs, machine
+facts, the ``--part`` dispatch, markdown tables, one jitted fit, and pyfmaps 1.3.1 (the
+peer library): its meshes, its model of a pair, its fit on our energy and its documented
+recipe. (The dense ground truth is `jfmaps.dense_p2p`.)"""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import os
 import platform
 import statistics
 import time
+import warnings
 from functools import partial
 from pathlib import Path
 
@@ -18,7 +20,7 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
 import jfmaps  # noqa: E402
-from jfmaps import find_shared_data  # noqa: E402
+from jfmaps import find_shared_data, load_shared_pair, shared_pairs  # noqa: E402
 
 
 def shared_root() -> Path:
@@ -26,6 +28,22 @@ def shared_root() -> Path:
     if root is None:
         raise SystemExit("shared data not found: set JFMAPS_DATA to the shared/data folder")
     return root
+
+
+def load_pair(split: str, set_name: str, a: str, b: str, root: Path):
+    """`jfmaps.load_shared_pair` with its warnings silenced (the mesh checks' warnings on
+    known defects of the shared meshes would only clutter the tables)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return load_shared_pair(split, set_name, a, b, root=root)
+
+
+def bench_pairs(sets, root: Path):
+    """Every bench pair of each of ``sets``, in the manifest's order, loaded one at a time
+    by `load_pair`: yields (set name, a, b, `ShapePair`)."""
+    for set_name in sets:
+        for a, b in shared_pairs("bench", set_name, root=root):
+            yield set_name, a, b, load_pair("bench", set_name, a, b, root)
 
 
 def median_time(fn, repeats: int) -> tuple[float, object]:
@@ -76,6 +94,24 @@ PYFMAPS_PREPROCESS = dict(descr_type="WKS", subsample_step=2)
 PYFMAPS_FIT = dict(K=(30, 30), w_descr=1.0, w_lap=1e-1, w_dcomm=1.0, w_orient=1.0)
 
 
+def pyfmaps_fit_ours(model, k: int, w_lap: float, w_dcomm: float, **lbfgs) -> None:
+    """pyfmaps' ``model.fit`` on our energy at k x k: w_descr = 1, no orientation term, the
+    standard mask (``use_resolvent_laplacian=False``) and its legacy weights
+    (``normalize_weights=False``), so that with ``w_lap`` = our w_lap * sum(mask) its
+    energy is ours up to a constant factor; ``lbfgs``: its ``factr``, ``pgtol`` (default:
+    its own)."""
+    model.fit(
+        K=(k, k),
+        w_descr=1.0,
+        w_lap=w_lap,
+        w_dcomm=w_dcomm,
+        w_orient=0.0,
+        use_resolvent_laplacian=False,
+        normalize_weights=False,
+        **lbfgs,
+    )
+
+
 def pyfmaps_recipe(mesh1, mesh2, preprocess=None, fit=None):
     """A pyfmaps recipe: ``preprocess(**preprocess)``, ``fit(**fit)``, ZoomOut 30 -> 100
     (nit=14, step=5) and the point map; default: its documented recipe
@@ -107,6 +143,24 @@ def machine() -> str:
         f"{os.cpu_count()} cores ({cpu}), Python {platform.python_version()}, jax {jax.__version__}, "
         f"numpy {numpy.__version__}, scipy {scipy.__version__}, pyfmaps {pyfm}"
     )
+
+
+def run_parts(part: str, parts: dict) -> None:
+    """A script's ``--part``: the machine line, then each of ``parts`` (name -> function of
+    the shared data's root, run in this order) that ``part`` names, all of them for "all"."""
+    root = shared_root()
+    print(f"machine: {machine()}")
+    for name, run in parts.items():
+        if part in (name, "all"):
+            run(root)
+
+
+def print_table(header, rows) -> None:
+    """A markdown table: the header's cells, the rule, then each row's cells (strings)."""
+    print("| " + " | ".join(header) + " |")
+    print("|---" * len(header) + "|")
+    for r in rows:
+        print("| " + " | ".join(r) + " |")
 
 
 def cli_match_times(pairs, variants: dict, repeats: int = 3) -> dict:

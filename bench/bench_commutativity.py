@@ -28,13 +28,21 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
-import warnings
-from functools import partial
+from functools import cache, partial
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from _common import fit_pair, machine, median_time, pyfmaps_model, shared_root
+from _common import (
+    bench_pairs,
+    fit_pair,
+    load_pair,
+    median_time,
+    print_table,
+    pyfmaps_fit_ours,
+    pyfmaps_model,
+    run_parts,
+)
 
 from jfmaps import (
     Basis,
@@ -48,10 +56,8 @@ from jfmaps import (
     geodesic_errors,
     hks,
     hks_times,
-    load_shared_pair,
     normalize_descriptors,
     normalize_mesh,
-    shared_pairs,
     solve_fmap,
     truncate,
     wks,
@@ -68,23 +74,17 @@ def load_pairs(root, n_points=1000):
     """All bench pairs with unit-area bases (100) and a fixed subsample of the ground truth."""
     out = []
     rng = np.random.default_rng(0)
-    for set_name in SETS:
-        for a, b in shared_pairs("bench", set_name, root=root):
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                pair = load_shared_pair("bench", set_name, a, b, root=root)
-            bases = [
-                jax.device_put(compute_basis(normalize_mesh(m, center=False), 100)) for m in (pair.mesh1, pair.mesh2)
-            ]
-            gt = pair.gt
-            sel = rng.choice(gt.idx1.size, size=min(n_points, gt.idx1.size), replace=False)
-            sub = Correspondence(
-                idx1=gt.idx1[sel],
-                idx2=gt.idx2[sel],
-                idx1_sym=None if gt.idx1_sym is None else gt.idx1_sym[sel],
-                idx2_sym=None if gt.idx2_sym is None else gt.idx2_sym[sel],
-            )
-            out.append((set_name, f"{a}-{b}", pair.mesh1, bases, sub))
+    for set_name, a, b, pair in bench_pairs(SETS, root):
+        bases = [jax.device_put(compute_basis(normalize_mesh(m, center=False), 100)) for m in (pair.mesh1, pair.mesh2)]
+        gt = pair.gt
+        sel = rng.choice(gt.idx1.size, size=min(n_points, gt.idx1.size), replace=False)
+        sub = Correspondence(
+            idx1=gt.idx1[sel],
+            idx2=gt.idx2[sel],
+            idx1_sym=None if gt.idx1_sym is None else gt.idx1_sym[sel],
+            idx2_sym=None if gt.idx2_sym is None else gt.idx2_sym[sel],
+        )
+        out.append((set_name, f"{a}-{b}", pair.mesh1, bases, sub))
     return out
 
 
@@ -116,10 +116,7 @@ def fit_for(solver, k):
 
 def table(title, header, rows):
     print(f"\n{title}\n")
-    print("| " + " | ".join(header) + " |")
-    print("|" + "---|" * len(header))
-    for r in rows:
-        print("| " + " | ".join(r) + " |")
+    print_table(header, rows)
 
 
 def part_fig24(pairs):
@@ -186,9 +183,7 @@ def _fit(b1, b2, d1, d2, fit, method, tol):
 
 
 def part_speed(root):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        pair = load_shared_pair("bench", "faust_5k", "tr_reg_080", "tr_reg_085", root=root)
+    pair = load_pair("bench", "faust_5k", "tr_reg_080", "tr_reg_085", root)
     W = WEIGHTS
     rows = []
     for sub in (5, 1):
@@ -204,30 +199,12 @@ def part_speed(root):
             times_py = []
             for _ in range(5):
                 t0 = time.perf_counter()
-                model.fit(
-                    K=(k, k),
-                    w_descr=1.0,
-                    w_lap=1e-3 * S,
-                    w_dcomm=1.0,
-                    w_orient=0.0,
-                    use_resolvent_laplacian=False,
-                    normalize_weights=False,
-                )
+                pyfmaps_fit_ours(model, k, 1e-3 * S, 1.0)
                 times_py.append(time.perf_counter() - t0)
             t_py = statistics.median(times_py)
             E_py = float(fmap_energy(jnp.asarray(model.FM_12), P, W))
             t0 = time.perf_counter()
-            model.fit(
-                K=(k, k),
-                w_descr=1.0,
-                w_lap=1e-3 * S,
-                w_dcomm=1.0,
-                w_orient=0.0,
-                use_resolvent_laplacian=False,
-                normalize_weights=False,
-                factr=1e2,
-                pgtol=1e-12,
-            )
+            pyfmaps_fit_ours(model, k, 1e-3 * S, 1.0, factr=1e2, pgtol=1e-12)
             t_tight = time.perf_counter() - t0
             E_tight = float(fmap_energy(jnp.asarray(model.FM_12), P, W))
             cells = [str(d1.shape[1]), str(k), f"{t_py:.3f}", f"{E_py:.5g}", f"{t_tight:.2f}", f"{E_tight:.5g}"]
@@ -350,18 +327,16 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--part", choices=("fig24", "fig21", "speed", "batch", "all"), default="all")
     args = ap.parse_args()
-    root = shared_root()
-    print(f"machine: {machine()}")
-    if args.part == "speed":
-        part_speed(root)
-        return
-    pairs = load_pairs(root)
-    parts = ("fig24", "fig21", "speed", "batch") if args.part == "all" else (args.part,)
-    for part in parts:
-        if part == "speed":
-            part_speed(root)
-        else:
-            globals()[f"part_{part}"](pairs)
+    pairs = cache(load_pairs)  # loaded once, by the first part that needs them
+    run_parts(
+        args.part,
+        {
+            "fig24": lambda root: part_fig24(pairs(root)),
+            "fig21": lambda root: part_fig21(pairs(root)),
+            "speed": part_speed,
+            "batch": lambda root: part_batch(pairs(root)),
+        },
+    )
 
 
 if __name__ == "__main__":

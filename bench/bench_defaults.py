@@ -35,18 +35,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import statistics
-import subprocess
-import sys
 import tempfile
 import time
-import warnings
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from _common import machine, pyfmaps_recipe, shared_root
+from _common import bench_pairs, cli_match_times, load_pair, pyfmaps_recipe, run_parts
 
 from jfmaps import (
     GeodesicErrors,
@@ -54,7 +49,6 @@ from jfmaps import (
     compute_descriptors,
     fmap_to_p2p,
     geodesic_errors,
-    load_shared_pair,
     match,
     normalize_mesh,
     shared_pairs,
@@ -105,9 +99,7 @@ def evaluator(pair):
 
 
 def run_pair(set_name, a, b, root, cache, light=False):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        pair = load_shared_pair("bench", set_name, a, b, root=root)
+    pair = load_pair("bench", set_name, a, b, root)
     err = evaluator(pair)
 
     old = match(pair.mesh1, pair.mesh2, OLD, cache_dir=cache)
@@ -258,19 +250,8 @@ def part_time(root, repeats=3):
     print("|---|---|---|---|---|---|---|---|")
     for set_name, a, b in (("faust_5k", "tr_reg_080", "tr_reg_085"), ("scape_a", "mesh055", "mesh056")):
         src, tgt = (root / "bench" / set_name / f"{x}.off" for x in (a, b))
-        times = {(v, c): [] for v in ("old", "new") for c in ("cold", "warm")}
-        for i in range(repeats):
-            for variant in ("old", "new") if i % 2 == 0 else ("new", "old"):
-                with tempfile.TemporaryDirectory() as tmp:
-                    cmd = [sys.executable, "-m", "jfmaps.cli", "match", str(src), str(tgt), "--out", tmp + "/m.txt"]
-                    if variant == "old":
-                        cmd += ["--candidates", "none", "--seeds", "0"]
-                    env = dict(os.environ, JFMAPS_CACHE_DIR=tmp + "/cache")
-                    for cache in ("cold", "warm"):
-                        t0 = time.perf_counter()
-                        subprocess.run(cmd, check=True, env=env, capture_output=True, cwd=tmp)
-                        times[variant, cache].append(time.perf_counter() - t0)
-        med = {key: statistics.median(v) for key, v in times.items()}
+        variants = {"old": (["--candidates", "none", "--seeds", "0"], {}), "new": ([], {})}
+        med = {key[1:]: t for key, t in cli_match_times([(src, tgt)], variants, repeats).items()}
         print(
             f"| {set_name} {a}-{b} | {med['old', 'cold']:.2f} | {med['new', 'cold']:.2f} | "
             f"{med['new', 'cold'] / med['old', 'cold']:.2f} | {med['old', 'warm']:.2f} | "
@@ -309,9 +290,7 @@ def part_diagnose(root):
     print("\n| pair | variant of the previous default | init (k = 30) | after ZoomOut |")
     print("|---|---|---|---|")
     for a, b in DIAGNOSE_PAIRS:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            pair = load_shared_pair("bench", "scape_a", a, b, root=root)
+        pair = load_pair("bench", "scape_a", a, b, root)
         err = evaluator(pair)
         for cfg in DIAGNOSE:
             e0 = err(match(pair.mesh1, pair.mesh2, OLD, refine="none", **cfg).p2p_21).mean
@@ -327,24 +306,20 @@ def part_tufted(root, sets=("scape_a", "faust_a")):
     print("\n| set | pair | err mesh | err tufted | flips (src) | tufted Laplacian s (src) |")
     print("|---|---|---|---|---|---|")
     means = {}
-    for set_name in sets:
-        for a, b in shared_pairs("bench", set_name, root=root):
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                pair = load_shared_pair("bench", set_name, a, b, root=root)
-            errs = [
-                geodesic_errors(pair.mesh1, match(pair.mesh1, pair.mesh2, NEW, triangulation=t).p2p_21, pair.gt).mean
-                for t in ("mesh", "tufted")
-            ]
-            t0 = time.perf_counter()
-            cotangent_stiffness(pair.mesh1, "tufted")
-            t_lap = time.perf_counter() - t0
-            means.setdefault(set_name, []).append(errs)
-            print(
-                f"| {set_name} | {a}-{b} | {errs[0]:.3f} | {errs[1]:.3f} | {tufted_delaunay(pair.mesh1).n_flips} | "
-                f"{t_lap:.2f} |",
-                flush=True,
-            )
+    for set_name, a, b, pair in bench_pairs(sets, root):
+        errs = [
+            geodesic_errors(pair.mesh1, match(pair.mesh1, pair.mesh2, NEW, triangulation=t).p2p_21, pair.gt).mean
+            for t in ("mesh", "tufted")
+        ]
+        t0 = time.perf_counter()
+        cotangent_stiffness(pair.mesh1, "tufted")
+        t_lap = time.perf_counter() - t0
+        means.setdefault(set_name, []).append(errs)
+        print(
+            f"| {set_name} | {a}-{b} | {errs[0]:.3f} | {errs[1]:.3f} | {tufted_delaunay(pair.mesh1).n_flips} | "
+            f"{t_lap:.2f} |",
+            flush=True,
+        )
     for set_name, e in means.items():
         e = np.array(e)
         print(f"| {set_name} | mean | {e[:, 0].mean():.4f} | {e[:, 1].mean():.4f} | | |")
@@ -368,16 +343,15 @@ def main():
                     rows[r["set"], r["pair"]] = r
         print_tables(sorted(rows.values(), key=lambda r: (SETS.index(r["set"]), r["pair"])))
         return
-    root = shared_root()
-    print(f"machine: {machine()}")
-    if args.part in ("accuracy", "all"):
-        part_accuracy(root, args.sets.split(","), args.out, args.light, args.reverse)
-    if args.part in ("time", "all"):
-        part_time(root)
-    if args.part in ("tufted", "all"):
-        part_tufted(root)
-    if args.part in ("diagnose", "all"):
-        part_diagnose(root)
+    run_parts(
+        args.part,
+        {
+            "accuracy": lambda root: part_accuracy(root, args.sets.split(","), args.out, args.light, args.reverse),
+            "time": part_time,
+            "tufted": part_tufted,
+            "diagnose": part_diagnose,
+        },
+    )
 
 
 if __name__ == "__main__":

@@ -67,7 +67,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-from _common import machine, shared_root
+from _common import machine, print_table, shared_root
 from bench_scale import STAGES, identity_error, identity_truth, level_files, run_level, slope, subdivided, timed_run
 
 from jfmaps import Mesh, compute_basis, geodesic_errors, load_mesh, match, normalize_mesh
@@ -91,18 +91,16 @@ def part_scale(root, levels, paths, tmp):
                 f"error {r['err']:.4f}, load {r['load']:.1f}",
                 flush=True,
             )
-    print(
-        "\n| vertices | path | "
-        + " | ".join(s[:-2] + " s" for s in STAGES)
-        + " | wall s | CPU s | peak RSS GB | mean err | load avg |"
+    print()
+    print_table(
+        ["vertices", "path", *(s[:-2] + " s" for s in STAGES)]
+        + ["wall s", "CPU s", "peak RSS GB", "mean err", "load avg"],
+        [
+            [f"{r['n']:,}", r["basis"], *(f"{r[s]:.2f}" for s in STAGES), f"{r['wall']:.1f}", f"{r['cpu']:.1f}"]
+            + [f"{r['rss_gb']:.2f}", f"{r['err']:.4f}", f"{r['load']:.1f}"]
+            for r in rows
+        ],
     )
-    print("|---" * (len(STAGES) + 7) + "|")
-    for r in rows:
-        print(
-            f"| {r['n']:,} | {r['basis']} | "
-            + " | ".join(f"{r[s]:.2f}" for s in STAGES)
-            + f" | {r['wall']:.1f} | {r['cpu']:.1f} | {r['rss_gb']:.2f} | {r['err']:.4f} | {r['load']:.1f} |"
-        )
     for path in paths:
         sel = [r for r in rows if r["basis"] == path]
         if len(sel) > 1:

@@ -19,11 +19,10 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
-import warnings
 
 import jax
 import numpy as np
-from _common import machine, pyfmaps_model, shared_root
+from _common import load_pair, machine, pyfmaps_fit_ours, pyfmaps_model, shared_root
 
 from jfmaps import (
     FmapWeights,
@@ -31,7 +30,6 @@ from jfmaps import (
     compute_descriptors,
     geodesic_errors,
     laplacian_mask,
-    load_shared_pair,
     match,
     project,
     shared_pairs,
@@ -53,17 +51,7 @@ def run_pyfmaps(mesh1, mesh2, k: int, w_lap_ours: float, evals1, evals2):
     out = {}
     for tol, (factr, pgtol) in {"default": (1e7, 1e-5), "tight": (1e2, 1e-12)}.items():
         t0 = time.perf_counter()
-        model.fit(
-            K=(k, k),
-            w_descr=1.0,
-            w_lap=w_lap_ours * S,
-            w_dcomm=0.0,
-            w_orient=0.0,
-            use_resolvent_laplacian=False,
-            normalize_weights=False,
-            factr=factr,
-            pgtol=pgtol,
-        )
+        pyfmaps_fit_ours(model, k, w_lap_ours * S, 0.0, factr=factr, pgtol=pgtol)
         p2p = model.get_p2p()
         out[tol] = (p2p, model.FM_12.copy(), time.perf_counter() - t0)
     return out, t_pre, (model.mesh1, model.mesh2)
@@ -107,9 +95,7 @@ def main():
     for set_name in args.sets:
         rows = []
         for a, b in shared_pairs("bench", set_name, root=root):
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                pair = load_shared_pair("bench", set_name, a, b, root=root)
+            pair = load_pair("bench", set_name, a, b, root)
             if first:  # compile once outside the timings, as a warm CLI call would
                 match(pair.mesh1, pair.mesh2, config, weights)
                 first = False

@@ -29,19 +29,17 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
-import warnings
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from _common import machine, median_time, pyfmaps_mesh, pyfmaps_recipe, shared_root
+from _common import bench_pairs, load_pair, median_time, pyfmaps_mesh, pyfmaps_recipe, run_parts
 
 from jfmaps import (
     compute_basis,
     farthest_point_sampling,
     fmap_to_p2p,
     geodesic_errors,
-    load_shared_pair,
     match,
     normalize_mesh,
     shared_pairs,
@@ -57,35 +55,31 @@ PYFMAPS_ISSUE5 = dict(
 def part_accuracy(root):
     rows, summary = [], {}
     first = True
-    for set_name in ("faust_5k", "tosca_5k"):
-        for a, b in shared_pairs("bench", set_name, root=root):
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                pair = load_shared_pair("bench", set_name, a, b, root=root)
-            if first:
-                match(pair.mesh1, pair.mesh2, refine="zoomout")  # compile once
-                first = False
-            t0 = time.perf_counter()
-            res = match(pair.mesh1, pair.mesh2, refine="zoomout")
-            t_ours = time.perf_counter() - t0
-            e_ours = geodesic_errors(pair.mesh1, res.p2p_21, pair.gt)
-            p2p_py, t_py = pyfmaps_recipe(pair.mesh1, pair.mesh2, **PYFMAPS_ISSUE5)
-            e_py = geodesic_errors(pair.mesh1, p2p_py, pair.gt)
-            summary.setdefault(set_name, []).append(
-                (e_ours.mean, e_ours.mean_sym, e_py.mean, e_py.mean_sym, e_ours.flipped, e_py.flipped, t_ours, t_py)
-            )
-            rows.append(
-                [
-                    f"{a}-{b}",
-                    f"{e_ours.mean:.4f} / {e_ours.mean_sym:.4f}",
-                    "yes" if e_ours.flipped else "no",
-                    f"{t_ours:.2f}",
-                    f"{e_py.mean:.4f} / {e_py.mean_sym:.4f}",
-                    "yes" if e_py.flipped else "no",
-                    f"{t_py:.2f}",
-                ]
-            )
-            print("  ", rows[-1], flush=True)
+    for set_name, a, b, pair in bench_pairs(("faust_5k", "tosca_5k"), root):
+        if first:
+            match(pair.mesh1, pair.mesh2, refine="zoomout")  # compile once
+            first = False
+        t0 = time.perf_counter()
+        res = match(pair.mesh1, pair.mesh2, refine="zoomout")
+        t_ours = time.perf_counter() - t0
+        e_ours = geodesic_errors(pair.mesh1, res.p2p_21, pair.gt)
+        p2p_py, t_py = pyfmaps_recipe(pair.mesh1, pair.mesh2, **PYFMAPS_ISSUE5)
+        e_py = geodesic_errors(pair.mesh1, p2p_py, pair.gt)
+        summary.setdefault(set_name, []).append(
+            (e_ours.mean, e_ours.mean_sym, e_py.mean, e_py.mean_sym, e_ours.flipped, e_py.flipped, t_ours, t_py)
+        )
+        rows.append(
+            [
+                f"{a}-{b}",
+                f"{e_ours.mean:.4f} / {e_ours.mean_sym:.4f}",
+                "yes" if e_ours.flipped else "no",
+                f"{t_ours:.2f}",
+                f"{e_py.mean:.4f} / {e_py.mean_sym:.4f}",
+                "yes" if e_py.flipped else "no",
+                f"{t_py:.2f}",
+            ]
+        )
+        print("  ", rows[-1], flush=True)
     print("\n| pair | jfmaps err (direct / sym) | flipped | s | pyfmaps err | flipped | s |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:
@@ -117,9 +111,7 @@ def part_speed(root):
     )
     print("|---|---|---|---|---|---|---|---|---|---|")
     for name, (set_name, a, b) in cases.items():
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            pair = load_shared_pair("bench", set_name, a, b, root=root)
+        pair = load_pair("bench", set_name, a, b, root)
         m1, m2 = (normalize_mesh(m, center=False) for m in (pair.mesh1, pair.mesh2))
         gt = pair.gt
         b1, b2 = (compute_basis(m, 100) for m in (m1, m2))
@@ -234,9 +226,7 @@ def part_triangulation(root):
     for split, set_name in cases:
         pairs = shared_pairs(split, set_name, root=root)
         for a, b in pairs[: 3 if split == "bench" else 1]:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                pair = load_shared_pair(split, set_name, a, b, root=root)
+            pair = load_pair(split, set_name, a, b, root)
             m = pair.mesh1
             t0 = time.perf_counter()
             tri = intrinsic_delaunay(m)
@@ -261,16 +251,10 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--part", choices=("accuracy", "speed", "whole", "triangulation", "all"), default="all")
     args = ap.parse_args()
-    root = shared_root()
-    print(f"machine: {machine()}")
-    if args.part in ("speed", "all"):
-        part_speed(root)
-    if args.part in ("whole", "all"):
-        part_whole(root)
-    if args.part in ("accuracy", "all"):
-        part_accuracy(root)
-    if args.part in ("triangulation", "all"):
-        part_triangulation(root)
+    run_parts(
+        args.part,
+        {"speed": part_speed, "whole": part_whole, "accuracy": part_accuracy, "triangulation": part_triangulation},
+    )
 
 
 if __name__ == "__main__":

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
-from _common import machine, shared_root
+from _common import machine, print_table, shared_root
 
 from jfmaps import Correspondence, Mesh, geodesic_errors, load_mesh, read_p2p, save_mesh
 
@@ -128,14 +128,15 @@ def main():
                 f"level {level}: n={r['n']} wall {r['wall']:.1f} s, peak {r['rss_gb']:.2f} GB, error {r['err']:.4f}",
                 flush=True,
             )
-    print("\n| vertices | " + " | ".join(s[:-2] + " s" for s in STAGES) + " | wall s | peak RSS GB | mean err |")
-    print("|---" * (len(STAGES) + 4) + "|")
-    for r in rows:
-        print(
-            f"| {r['n']:,} | "
-            + " | ".join(f"{r[s]:.2f}" for s in STAGES)
-            + f" | {r['wall']:.1f} | {r['rss_gb']:.2f} | {r['err']:.4f} |"
-        )
+    print()
+    print_table(
+        ["vertices", *(s[:-2] + " s" for s in STAGES), "wall s", "peak RSS GB", "mean err"],
+        [
+            [f"{r['n']:,}", *(f"{r[s]:.2f}" for s in STAGES)]
+            + [f"{r['wall']:.1f}", f"{r['rss_gb']:.2f}", f"{r['err']:.4f}"]
+            for r in rows
+        ],
+    )
     if len(rows) > 1:
         ns = [r["n"] for r in rows]
         parts = [f"{s[:-2]} n^{slope(ns, [r[s] for r in rows]):.2f}" for s in STAGES]
