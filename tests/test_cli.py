@@ -268,3 +268,38 @@ def test_cli_turns_numpys_huge_pages_off_unless_told(env, expected):
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=environ)
     assert r.returncode == 0, r.stderr
     assert r.stdout.split() == expected.split()
+
+
+def test_settings_file_round_trip_and_bad_files(pair_files, tmp_path, capsys):
+    """``--print-config`` writes the settings a call would use; ``--config`` reads them
+    back (flags given on the command line win); a bad file is one line and exit 2, and the
+    file is never written to."""
+    src, tgt = pair_files / "wolf0.off", pair_files / "wolf1.off"
+    assert run_cli("match", src, tgt, "--k", 24, "--refine", "icp", "--w-comm", 0.5, "--print-config") == 0
+    text = capsys.readouterr().out
+    assert 'refine = "icp"' in text and "k = 24" in text and "w_comm = 0.5" in text
+    recipe = tmp_path / "recipe.toml"
+    recipe.write_text(text)
+    assert run_cli("match", src, tgt, "--config", recipe, "--print-config") == 0
+    assert capsys.readouterr().out == text
+    assert run_cli("match", src, tgt, "--config", recipe, "--k", 20, "--print-config") == 0
+    assert "k = 20" in capsys.readouterr().out
+    # the file's settings reach the match
+    out = tmp_path / "map.txt"
+    assert run_cli("match", src, tgt, "--config", recipe, "--out", out, "--json") == 0
+    settings = json.loads(capsys.readouterr().out)["settings"]
+    assert (settings["k"], settings["refine"], settings["w_comm"]) == (24, "icp", 0.5)
+    assert recipe.read_text() == text
+    for body, word in (("kk = 3\n", "'kk' is not a setting"), ("k = [\n", "not a TOML file"), ('k = "x"\n', "--k")):
+        bad = tmp_path / "bad.toml"
+        bad.write_text(body)
+        assert run_cli("match", src, tgt, "--config", bad, "--out", out) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and word in err, err
+        assert bad.read_text() == body
+    # transfer and learn settings are settings too
+    assert (
+        run_cli("transfer", src, tgt, "--function", src, "--out", tmp_path / "g.npy", "--steps", 7, "--print-config")
+        == 0
+    )
+    assert "steps = 7" in capsys.readouterr().out

@@ -12,6 +12,7 @@ import warnings
 from jfmaps.cli import demo, evaluate, learn, match, transfer, view
 from jfmaps.cli import eval as eval_  # the module of `jfmaps eval`; `eval` is a builtin
 from jfmaps.cli.common import setup_jax, warn
+from jfmaps.cli.settings_file import apply_settings_file, settings_toml
 
 COMMANDS = (match, eval_, view, transfer, evaluate, learn, demo)  # in the order `jfmaps --help` lists them
 
@@ -42,6 +43,11 @@ def main(argv: list[str] | None = None) -> int:
         with warnings.catch_warnings():
             warnings.simplefilter("always", MeshWarning)
             warnings.showwarning = _warning_line
+            if getattr(args, "config", None):
+                apply_settings_file(args)
+            if getattr(args, "print_config", False):
+                print(settings_toml(args), end="")
+                return 0
             return args.func(args)
     except (MeshError, BasisError, ValueError, OSError, RuntimeError, VizDependencyError) as exc:
         print(f"jfmaps: error: {exc}", file=sys.stderr)

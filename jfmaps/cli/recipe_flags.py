@@ -25,6 +25,9 @@ def add_recipe_flags(parser: argparse.ArgumentParser) -> None:
     """Add one flag per recipe field (``--k``, ``--k-descr``, ``--refine``, ...) and per
     energy weight (``--w-desc``, ...), generated from the records. Flags default to
     "not given" (the record's default applies); see `recipe_from_args`."""
+    from jfmaps.cli.settings_file import add_settings_file_flags
+
+    add_settings_file_flags(parser)
     group = parser.add_argument_group("recipe")
     group.add_argument("--refine", choices=tuple(_REFINE_KINDS), default=None, help="refinement (default zoomout)")
     for name, (cls, f) in FLAT_NAMES.items():
