@@ -21,6 +21,7 @@ def test_sphere_spectrum_multiplicities():
     np.testing.assert_allclose(b.evals[1:], expected[1:], rtol=0.03)
 
 
+@pytest.mark.slow
 def test_matches_matlab_reference_spectrum():
     mesh = load_mesh(shared_path("tests/faust_orig/tr_reg_000.off"))
     ref = np.load(shared_path("tests/faust_orig/tr_reg_000_matlab_ref.npz"))

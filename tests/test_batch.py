@@ -52,6 +52,7 @@ def test_buckets_cover_every_pair_and_bound_the_padding():
     assert bucket_pairs([(5000, 5001), (27894, 27894), (4999, 5000)]) == [[2, 0], [1]]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("strategy", ["loop", "map", "vmap"])
 def test_padded_batch_equals_per_pair(pairs, strategy):
     # one bucket for the three pairs: the 300-vertex ones padded to 352 vertices
@@ -96,6 +97,7 @@ def test_sharded_equals_unsharded(tmp_path):
     assert out["map2"] == out["map1"] and out["vmap2"] == out["vmap1"] == out["map1"]
 
 
+@pytest.mark.slow
 def test_evaluate_settles_the_path_per_pair(tmp_path, monkeypatch):
     """A dataset with meshes on both sides of the dense switch: each pair takes its larger
     mesh's path, as `jfmaps.match` does (the smaller mesh is prepared on both paths)."""

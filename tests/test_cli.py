@@ -23,6 +23,7 @@ def digest(p):
     return hashlib.sha256(p.read_bytes()).hexdigest()
 
 
+@pytest.mark.slow
 def test_match_then_eval_round_trip(pair_files, tmp_path, capsys):
     src, tgt = pair_files / "wolf0.off", pair_files / "wolf1.off"
     before = digest(src), digest(tgt)
@@ -47,6 +48,7 @@ def test_match_then_eval_round_trip(pair_files, tmp_path, capsys):
     assert "mean geodesic error" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_match_with_landmarks(pair_files, tmp_path, capsys):
     lm = tmp_path / "lm.txt"
     lm.write_text("0 0\n1000 1000\n3000 3000\n")
@@ -71,6 +73,7 @@ def test_match_with_landmarks(pair_files, tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["n_landmarks"] == 3
 
 
+@pytest.mark.slow
 def test_match_flags_reach_the_settings(pair_files, tmp_path, capsys):
     out = tmp_path / "map.txt"
     flags = "--triangulation intrinsic_delaunay --search float64 --zoomout-subsample 1000 --candidates none --json"
@@ -109,6 +112,7 @@ def test_recipe_flags_that_need_another_flag(pair_files, tmp_path, capsys, flags
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_standard_solver_alone_turns_the_orientation_off(pair_files, tmp_path, capsys):
     out = tmp_path / "map.txt"
     flags = "--solver std --refine none --k 20 --json"
@@ -129,6 +133,7 @@ def test_eval_with_vts(pair_files, tmp_path, capsys):
     assert "0.0000" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_demo(tmp_path, monkeypatch, capsys):
     pytest.importorskip("matplotlib")
     monkeypatch.chdir(tmp_path)
@@ -139,6 +144,7 @@ def test_demo(tmp_path, monkeypatch, capsys):
     assert_picture(tmp_path / "demo_match.png", (4 * PANEL_PX, PANEL_PX + 30))
 
 
+@pytest.mark.slow
 def test_demo_without_matplotlib_warns_and_succeeds(tmp_path, monkeypatch, capsys):
     import importlib.util
 

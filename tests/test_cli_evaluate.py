@@ -49,6 +49,7 @@ def manifest(pair_files, tmp_path):
     return path
 
 
+@pytest.mark.slow
 def test_evaluate_equals_match_and_eval(manifest, pair_files, tmp_path, capsys):
     out, plot = tmp_path / "maps", tmp_path / "curves.png"
     plot_args = ["--plot", str(plot)] if HAVE_MATPLOTLIB else []
@@ -76,6 +77,7 @@ def test_evaluate_equals_match_and_eval(manifest, pair_files, tmp_path, capsys):
     assert {p.name: digest(p) for p in pair_files.iterdir()} == before
 
 
+@pytest.mark.slow
 def test_evaluate_table_and_workers(manifest, capsys):
     assert main(["evaluate", str(manifest), "--sets", "wolf", "--split", "tests", "--workers", "2", *FAST]) == 0
     text = capsys.readouterr().out
@@ -179,6 +181,7 @@ def test_two_processes_equal_one(manifest, tmp_path):
     assert not (tmp_path / "two1").exists() or not any((tmp_path / "two1").rglob("*.txt"))
 
 
+@pytest.mark.slow
 def test_workers_run_blas_on_one_thread():
     # two workers with OpenBLAS's own threads spin against each other on the eigensolves
     # (30 s instead of 7 s for the 17 bench pairs' 19 meshes on 2 cores)

@@ -15,6 +15,7 @@ def _digests(d):
     return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(d.iterdir()) if p.is_file()}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["standard", "product", "mlp"])
 def test_transfer_with_given_map(pair_files, tmp_path, method, capsys):
     before = _digests(pair_files)

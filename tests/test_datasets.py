@@ -21,6 +21,7 @@ def test_sample_pair():
     "split, set_name",
     [("tests", "tosca_wolf"), ("tests", "faust_cross"), ("tests", "scape_orig"), ("bench", "tosca_5k")],
 )
+@pytest.mark.slow
 def test_shared_pairs_load_and_gt_scores_zero(split, set_name):
     a, b = shared_pairs(split, set_name, root=SHARED)[0]
     pair = load_shared_pair(split, set_name, a, b, root=SHARED)

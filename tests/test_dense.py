@@ -175,6 +175,7 @@ def pair_maps(sample_pair, sample_bases):
     return b1, b2, C
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("adjoint", [False, True])
 def test_cells_search_equals_exact_when_the_candidates_cover_the_shape(sample_pair, pair_maps, adjoint):
     """With K = L and no cap on the cells searched every source vertex is a candidate: the
@@ -189,6 +190,7 @@ def test_cells_search_equals_exact_when_the_candidates_cover_the_shape(sample_pa
     assert np.mean(capped != exact) > 0.01  # one cell: the first representative's image cell only
 
 
+@pytest.mark.slow
 def test_first_unique_keeps_the_order_of_first_occurrence():
     from jfmaps.matching.convert import _first_unique
 
@@ -197,6 +199,7 @@ def test_first_unique_keeps_the_order_of_first_occurrence():
     np.testing.assert_array_equal(_first_unique(ids, 5)[0], [3, 1, 2, -1, -1])
 
 
+@pytest.mark.slow
 def test_cells_search_with_the_default_cells_is_close_to_exact(sample_pair, pair_maps):
     b1, b2, C = pair_maps
     c1, c2 = (jax.device_put(vertex_cells(m.vertices)) for m in (sample_pair.mesh1, sample_pair.mesh2))
@@ -238,6 +241,7 @@ def test_match_on_the_dense_path(sample_pair):
     assert shape.cells is not None and shape.samples is None  # the wolf is below the fast-ZoomOut size
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("compressed", [False, True])
 def test_row_blocked_operators_equal_the_descriptor_chunked_ones(sample_pair, sample_bases, monkeypatch, compressed):
     """Dense meshes build the operators in blocks of rows, all descriptors at once; the

@@ -60,6 +60,7 @@ def test_wks_filters_sum_to_one_and_skip_zero(basis):
     assert np.all(c[:, 0] == 0)
 
 
+@pytest.mark.slow
 def test_jit_equals_nojit(basis):
     for kind in ("wks", "hks"):
         with jax.disable_jit():
@@ -69,6 +70,7 @@ def test_jit_equals_nojit(basis):
         assert out.shape == (basis.n, 10)
 
 
+@pytest.mark.slow
 def test_grad_wrt_scale_matches_finite_differences(basis):
     w = jnp.linspace(0.5, 1.5, basis.n)
 
@@ -93,6 +95,7 @@ def test_grad_wrt_scale_matches_finite_differences(basis):
         assert float(jax.grad(f)(x)) == pytest.approx(float(fd), rel=1e-6)
 
 
+@pytest.mark.slow
 def test_landmark_kernels(basis):
     lm = jnp.array([0, 7, 11])
     t = hks_times(basis.evals, 4)
@@ -136,6 +139,7 @@ def test_default_wks_params_are_the_automatic_scales(basis):
     np.testing.assert_allclose(ends[1], 2 * s, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_grad_wrt_wks_params_matches_finite_differences(basis):
     def f(positions, log_sigma):
         d = compute_descriptors(basis, "wks", 12, subsample=4, wks_params=WksParams(positions, log_sigma))

@@ -92,6 +92,7 @@ def test_starting_wks_scales_are_the_recipe_s_and_stay_sorted(config):
         L.params_to_weights(moved, jfmaps.DEFAULT_WEIGHTS)
 
 
+@pytest.mark.slow
 def test_ground_truth_map_has_zero_loss(pairs):
     """The loss of C_gt itself is 0, and the identity ground truth of the near-isometric
     wolf pair gives a C_gt close to diagonal with entries +-1 in the low frequencies."""
@@ -111,6 +112,7 @@ def test_prepared_pairs_carry_their_shapes_only_when_asked(pairs, shape_pairs, s
     assert b1 is a2 and b2 is a1
 
 
+@pytest.mark.slow
 def test_soft_target_and_geodesic_loss(pairs, sample_pair):
     """The soft target holds the geodesic distances from each sample's true image (zero
     there); the ground-truth map scores close to 0 and far below a wrong map; as tau ->
@@ -141,6 +143,7 @@ def check_directional_derivatives(objective, params, grads, directions, h=1e-5):
         assert abs(ad) > 1e-8
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("loss", ["map", "geodesic"])
 def test_gradient_matches_central_differences(pairs, loss):
     """d/dt objective(params + t v) at t = 0 by jax.grad (through the implicitly
@@ -195,6 +198,7 @@ def test_gradient_in_the_wks_scales_matches_central_differences(shape_pairs, con
     check_directional_derivatives(objective, params, grads, directions)
 
 
+@pytest.mark.slow
 def test_a_step_on_the_wks_scales_lowers_the_loss_on_its_batch(shape_pairs, config):
     base = wks_base(config)
     batch = L.stack_pairs(shape_pairs)
@@ -221,6 +225,7 @@ def test_a_step_on_the_wks_scales_lowers_the_loss_on_its_batch(shape_pairs, conf
         L.learn_weights(shape_pairs, base=base, steps=1, learn_descriptors=True, progress=False)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("loss", ["map", "geodesic"])
 def test_a_step_lowers_the_loss_on_its_batch_and_runs_are_deterministic(pairs, loss):
     base = jfmaps.DEFAULT_WEIGHTS
@@ -253,6 +258,7 @@ def test_only_the_named_term_scales_are_learned(pairs):
         L.parse_terms("orientation")
 
 
+@pytest.mark.slow
 def test_early_stopping_keeps_the_best_validation_parameters(pairs):
     """With the training pair also used for validation, the kept parameters are those of
     the lowest validation loss in the history, and training stops after `patience`
@@ -275,6 +281,7 @@ def test_early_stopping_keeps_the_best_validation_parameters(pairs):
         assert res.steps_run < 60 and len(vals) - 1 - best == 2
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("with_wks", [False, True])
 def test_weights_file_round_trip_gives_bit_identical_maps(sample_pair, config, tmp_path, with_wks):
     rng = np.random.default_rng(0)
@@ -363,6 +370,7 @@ def toy_manifest(pair_files):
     return pair_files / "manifest.json"
 
 
+@pytest.mark.slow
 @pytest.mark.usefixtures("cache_in_tmp")
 @pytest.mark.parametrize("descriptors", [False, True])
 def test_cli_learn_then_match_with_the_weights(toy_manifest, pair_files, tmp_path, capsys, descriptors):
@@ -397,6 +405,7 @@ def test_cli_learn_then_match_with_the_weights(toy_manifest, pair_files, tmp_pat
     np.testing.assert_array_equal(jfmaps.read_p2p(m2), ref.p2p_21)
 
 
+@pytest.mark.slow
 @pytest.mark.usefixtures("cache_in_tmp")
 def test_cli_weights_take_a_refinement_on_top(pair_files, config, tmp_path, capsys):
     """A weights file pins its descriptors and energy, not the refinement: its learned fit

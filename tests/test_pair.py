@@ -47,6 +47,7 @@ def pad_shapes(sample_pair):
     )
 
 
+@pytest.mark.slow
 def test_match_is_prepare_plus_match_pair(sample_pair, pad_shapes):
     """`match` is the two halves: the same map from the same shapes."""
     res = match(sample_pair.mesh1, sample_pair.mesh2, PAD_CFG, zoomout_subsample=400)
@@ -57,6 +58,7 @@ def test_match_is_prepare_plus_match_pair(sample_pair, pad_shapes):
     assert out.scores.C_12.shape == (2 + 16, 30, 30)  # two fits and 16 sign seeds, screened up to k_final
 
 
+@pytest.mark.slow
 def test_grad_through_match_pair_matches_finite_differences(grad_shapes):
     """d loss / d weights through descriptors, operators and the exact solve (implicit
     differentiation) equals central differences, per-descriptor weights included."""
@@ -85,6 +87,7 @@ def test_grad_through_match_pair_matches_finite_differences(grad_shapes):
         np.testing.assert_allclose(float(an), float(fd), rtol=2e-4, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_wks_scales_in_the_weights_reach_the_descriptors(grad_shapes):
     """``FmapWeights.wks`` at the automatic scales gives the map of no scales; its
     gradient through descriptors, operators and the solve equals central differences."""
@@ -121,6 +124,7 @@ def test_changing_a_weight_does_not_recompile(grad_shapes):
     assert not np.allclose(maps[0], maps[1])  # the weights do reach the solve
 
 
+@pytest.mark.slow
 def test_padded_equals_unpadded(pad_shapes):
     """Zero mass, zero rows and zero-area faces change nothing: the same map on the real
     vertices (fast ZoomOut on samples included), never a padded source vertex."""

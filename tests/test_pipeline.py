@@ -6,6 +6,7 @@ from jfmaps import MatchConfig, ZoomOut, geodesic_errors
 from jfmaps.matching.api import match
 
 
+@pytest.mark.slow
 def test_match_sample_pair(sample_pair):
     res = match(sample_pair.mesh1, sample_pair.mesh2, k=30, refine="none")
     assert res.p2p_21.shape == (4344,) and res.C_12.shape == (30, 30)
@@ -13,6 +14,7 @@ def test_match_sample_pair(sample_pair):
     assert err.mean < 0.05 and not err.flipped  # measured 0.038 with these settings
 
 
+@pytest.mark.slow
 def test_default_recipe_sample_pair(sample_pair):
     res = match(sample_pair.mesh1, sample_pair.mesh2)  # comm + orientation, ZoomOut 30 -> 100
     assert res.C_12.shape == (100, 100)
@@ -52,6 +54,7 @@ def test_bad_weights(sample_pair, kw):
         match(sample_pair.mesh1, sample_pair.mesh2, **kw)
 
 
+@pytest.mark.slow
 def test_icp_refine_in_pipeline(sample_pair):
     res = match(sample_pair.mesh1, sample_pair.mesh2, k=30, refine="icp", icp_iters=5)
     np.testing.assert_allclose(res.C_12.T @ res.C_12, np.eye(30), atol=1e-8)
@@ -120,6 +123,7 @@ def test_single_triangle_is_refused_with_the_remedy():
         match(tri, tri)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scale", [1e-8, 1e8])
 def test_tiny_and_huge_coordinates_give_the_same_map(sample_pair, scale):
     """Meshes are scaled to unit area first: the map does not depend on the units."""
@@ -131,6 +135,7 @@ def test_tiny_and_huge_coordinates_give_the_same_map(sample_pair, scale):
     assert np.mean(match(*scaled, **kw).p2p_21 == ref) > 0.999
 
 
+@pytest.mark.slow
 def test_landmarks_feed_descriptors(sample_pair):
     lm = np.array([[0, 0], [1000, 1000], [2000, 2000], [3000, 3000]])
     res = match(sample_pair.mesh1, sample_pair.mesh2, k=20, refine="none", orient="none", landmarks=lm)
@@ -163,6 +168,7 @@ def test_non_finite_stage_output_is_refused(sample_pair, monkeypatch):
         match(sample_pair.mesh1, sample_pair.mesh2, k=19, refine="none", orient="none", candidates=())
 
 
+@pytest.mark.slow
 def test_weight_candidates_equal_their_single_runs(sample_pair):
     """The vmapped fit and refinement of two weight candidates give each candidate's own
     map (vmap == loop); the selection keeps one and reports both scores."""
@@ -179,6 +185,7 @@ def test_weight_candidates_equal_their_single_runs(sample_pair):
     assert match(m1, m2, refine="none", candidates=()).selection is None
 
 
+@pytest.mark.slow
 def test_per_descriptor_weights_with_sign_seeds(sample_pair):
     # learned (per-descriptor) weights with ZoomOut's sign seeds: the screening runs and
     # labels the fit (a float() of the weight arrays used to raise here)

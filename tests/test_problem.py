@@ -69,6 +69,7 @@ def kron_reference(P, W):
 @pytest.mark.parametrize(
     "k, orient, fix, compress", [(12, "preserve", True, False), (16, "none", False, True), (20, "reverse", True, True)]
 )
+@pytest.mark.slow
 def test_equals_dense_kronecker_solve(pair_data, method, k, orient, fix, compress):
     P = problem_at(pair_data, k, orient, fix, compress)
     W = FmapWeights(desc=1.0, lap=1e-3, comm=0.5, orient=0.05)
@@ -78,6 +79,7 @@ def test_equals_dense_kronecker_solve(pair_data, method, k, orient, fix, compres
     np.testing.assert_allclose(C, ref, rtol=1e-6, atol=1e-6 * np.abs(ref).max())
 
 
+@pytest.mark.slow
 def test_solution_beats_random_perturbations(pair_data):
     P = problem_at(pair_data, 15)
     W = FmapWeights(comm=1.0, orient=1e-2)
@@ -104,6 +106,7 @@ def test_theorem_2_4_2_commutativity_implies_preservation(pair_data):
     assert float(jnp.sum(desc**2)) < 0.05 * float(jnp.sum((P.G - P.G[:, :1] * 0) ** 2))
 
 
+@pytest.mark.slow
 def test_vmap_over_pairs_equals_loop(pair_data):
     b1, b2, d1, d2, geoms = pair_data
     s = FitConfig(k=18, orient="preserve")
@@ -117,6 +120,7 @@ def test_vmap_over_pairs_equals_loop(pair_data):
         assert bool(jnp.all(info.converged))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["cg", "dense"])
 def test_grad_wrt_weights_matches_finite_differences(pair_data, method):
     P = problem_at(pair_data, 14)
@@ -146,6 +150,7 @@ def many_descriptors(pair_data):
     return compute_descriptors(b1, "wks", 40, subsample=1), compute_descriptors(b2, "wks", 40, subsample=1)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("compress", [False, True])
 def test_grad_wrt_descriptors_flows(pair_data, many_descriptors, compress):
     b1, b2, _, _, geoms = pair_data
@@ -176,6 +181,7 @@ def test_compressed_pairs_have_the_same_commutativity_energy(pair_data, many_des
         )
 
 
+@pytest.mark.slow
 def test_compression_skips_chunks_and_keeps_the_minimiser(pair_data, many_descriptors):
     b1, b2, _, _, geoms = pair_data
     d1, d2 = many_descriptors
@@ -204,6 +210,7 @@ def test_compression_skips_chunks_and_keeps_the_minimiser(pair_data, many_descri
         np.testing.assert_allclose(Cc, solve_fmap(cut, W, method=method)[0], atol=1e-12)
 
 
+@pytest.mark.slow
 def test_no_recompilation_on_second_call(pair_data):
     P = problem_at(pair_data, 22)
     W = FmapWeights(comm=1.0, orient=1e-2)

@@ -13,6 +13,7 @@ def test_orthonormal_projection():
     np.testing.assert_allclose(Q.T @ Q, np.eye(8), atol=1e-12)
 
 
+@pytest.mark.slow
 def test_icp_output_orthonormal_and_improves_a_noisy_map(sample_pair, sample_bases):
     b1, b2 = (jax.device_put(truncate(b, 30)) for b in sample_bases)
     C_gt = p2p_to_fmap(jnp.arange(b2.n), b1, b2)
@@ -116,6 +117,7 @@ def test_farthest_point_sampling_properties():
         assert d[idx[i]] == d.max()
 
 
+@pytest.mark.slow
 def test_subsampled_zoomout_close_to_full(sample_pair, sample_bases):
     from jfmaps.matching.refine import zoomout_refine
     from jfmaps.mesh.sampling import farthest_point_sampling

@@ -134,6 +134,7 @@ def test_canonical_distance_is_l2(setup):
     np.testing.assert_allclose(d_can, jnp.sqrt(jnp.sum(b1.mass * diff**2)), rtol=1e-10)
 
 
+@pytest.mark.slow
 def test_symmetric_form_equals_both_orders(setup):
     """The thesis' basis with both orders (l, m), (m, l) gives the same transfer."""
     b1, b2, C, e1, e2 = setup
@@ -159,6 +160,7 @@ def test_symmetric_form_equals_both_orders(setup):
     np.testing.assert_allclose(got, want, atol=1e-7 * float(jnp.max(jnp.abs(want))))
 
 
+@pytest.mark.slow
 def test_product_transfer_many_columns_and_jit(setup):
     b1, b2, C, e1, e2 = setup
     f = jnp.asarray(jfmaps.normalize_mesh(jfmaps.load_sample_pair().mesh1, center=True).vertices)
@@ -176,6 +178,7 @@ def test_product_transfer_many_columns_and_jit(setup):
     np.testing.assert_array_equal(p2p_transfer(jnp.arange(b2.n), f), f)
 
 
+@pytest.mark.slow
 def test_gradient_in_C_and_f(setup):
     b1, b2, C, e1, e2 = setup
     f = b1.evecs[:, 2] * b1.evecs[:, 3] + b1.evecs[:, 1]

@@ -31,6 +31,7 @@ def setup(sample_bases, sample_pair):
     return b1, b2, C, jnp.concatenate([xyz, part[:, None]], axis=1)
 
 
+@pytest.mark.slow
 def test_projection_start_is_standard_transfer(setup):
     b1, b2, C, f = setup
     a = project(truncate(b1, K1), f)
@@ -72,6 +73,7 @@ def test_reported_loss_is_the_networks(setup):
     np.testing.assert_array_equal(fit.history[0], fit.projection_loss)
 
 
+@pytest.mark.slow
 def test_vmap_equals_separate_trainings(setup):
     b1, b2, C, f = setup
     # a tolerance at which the functions stop after different numbers of steps (50, 100)
@@ -100,6 +102,7 @@ def test_seeded_runs_repeat_bit_for_bit(setup):
     assert not np.array_equal(g, k)  # the seed matters
 
 
+@pytest.mark.slow
 def test_stopping_rule(setup):
     b1, b2, C, f = setup
     # a function in the span of the inputs: the projection is exact, nothing to improve
@@ -119,6 +122,7 @@ def test_mlp_beats_standard_with_the_true_map(setup):
     assert np.all(err_mlp < err_std)
 
 
+@pytest.mark.slow
 def test_robust_penalty(setup):
     b1, b2, C, f = setup
     u = map_uncertainty(C, b1, b2)
