@@ -71,7 +71,7 @@ def _scores(results, pair):
     ops = []
     for m, b in zip(unit, (r0.basis1, r0.basis2)):
         d = NEW.descriptors
-        f = compute_descriptors(b, d.kind, d.n, subsample=d.subsample)
+        f = compute_descriptors(b, d.descriptor, d.n_descr, subsample=d.subsample)
         ops.append(orientation_operators(jax.device_put(compute_face_geometry(m)), truncate(b, NEW.fit.k), f))
     orient = [float(orientation_score(jnp.asarray(r.C_12), *ops)) for r in results]
     defect = [float(spectral_defect(jnp.asarray(r.C_12), r0.basis1.evals, r0.basis2.evals)) for r in results]

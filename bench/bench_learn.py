@@ -110,12 +110,12 @@ def plot_weights(res, config, shape: jfmaps.Shape, path: Path, split_name: str) 
     import matplotlib.pyplot as plt
 
     d = config.descriptors
-    energies, _ = jfmaps.wks_energies(shape.basis.evals[: config.k_descr], d.n)
+    energies, _ = jfmaps.wks_energies(shape.basis.evals[: config.k_descr], d.n_descr)
     e = np.asarray(energies)[:: d.subsample]
     fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=120)
     if res.weights.wks is not None:  # learned energies: the weights at them, the start's marked below
         ax.plot(e, np.full_like(e, 0.5), "|", color="grey", label="starting energies")
-        e = np.asarray(jfmaps.wks_scales(shape.basis.evals[: config.k_descr], d.n, res.weights.wks)[0])
+        e = np.asarray(jfmaps.wks_scales(shape.basis.evals[: config.k_descr], d.n_descr, res.weights.wks)[0])
     ax.semilogy(e, res.weights.desc, "o-", label="descriptor preservation (w_desc,p)")
     ax.semilogy(e, res.weights.comm, "s-", label="descriptor commutativity (w_comm,p)")
     ax.axhline(1.0, color="grey", lw=0.8, ls="--")

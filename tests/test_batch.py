@@ -117,5 +117,5 @@ def test_evaluate_settles_the_path_per_pair(tmp_path, monkeypatch):
     ev = evaluate_dataset(read_folder(tmp_path), cfg, workers=0, progress=False)
     for pair, (x, y) in zip(ev.pairs, ("ab", "ac")):
         single = match(meshes[x], meshes[y], cfg)
-        assert single.config.basis.method == ("reduced" if y == "c" else "exact")
+        assert single.config.basis.basis == ("reduced" if y == "c" else "exact")
         np.testing.assert_array_equal(pair.p2p_21, single.p2p_21)

@@ -210,12 +210,12 @@ def test_cells_search_with_the_default_cells_is_close_to_exact(sample_pair, pair
 
 def test_basis_method_switch():
     cfg = BasisConfig()
-    assert cfg.method == "auto"
+    assert cfg.basis == "auto"
     assert cfg.method_for(DENSE_MIN_VERTICES) == "exact" and cfg.method_for(DENSE_MIN_VERTICES + 1) == "reduced"
-    assert BasisConfig(method="exact").method_for(10**7) == "exact"
-    assert MatchConfig.from_flat(basis="reduced").basis.method == "reduced"
+    assert BasisConfig(basis="exact").method_for(10**7) == "exact"
+    assert MatchConfig.from_flat(basis="reduced").basis.basis == "reduced"
     with pytest.raises(ValueError, match="basis must be one of"):
-        BasisConfig(method="fast")
+        BasisConfig(basis="fast")
 
 
 @pytest.mark.slow
@@ -224,7 +224,7 @@ def test_match_on_the_dense_path(sample_pair):
     from jfmaps.matching.shape import prepare_shape
 
     res = jfmaps.match(sample_pair.mesh1, sample_pair.mesh2, basis="reduced", candidates=())
-    assert res.config.basis.method == "reduced" and res.p2p_21.shape == (sample_pair.mesh2.n_vertices,)
+    assert res.config.basis.basis == "reduced" and res.p2p_21.shape == (sample_pair.mesh2.n_vertices,)
     err = jfmaps.geodesic_errors(sample_pair.mesh1, res.p2p_21, sample_pair.gt)
     assert err.mean < 0.01
     # match prepares the two shapes of the dense path in two threads: same as one by one
@@ -236,7 +236,7 @@ def test_match_on_the_dense_path(sample_pair):
     np.testing.assert_array_equal(np.asarray(one_by_one.p2p_21), res.p2p_21)
     np.testing.assert_array_equal(np.asarray(one_by_one.C_12), res.C_12)
     auto = jfmaps.match(sample_pair.mesh1, sample_pair.mesh2, candidates=(), refine="none")
-    assert auto.config.basis.method == "exact"  # 4344 vertices: below the switch
+    assert auto.config.basis.basis == "exact"  # 4344 vertices: below the switch
     shape = prepare_shape(normalize_mesh(sample_pair.mesh1), MatchConfig.from_flat(basis="reduced"))
     assert shape.cells is not None and shape.samples is None  # the wolf is below the fast-ZoomOut size
 

@@ -44,7 +44,7 @@ def shape_pairs(sample_pair, config):
 
 def wks_base(config):
     d = config.descriptors
-    return dataclasses.replace(jfmaps.DEFAULT_WEIGHTS, wks=jfmaps.wks_default_params(d.n, d.subsample))
+    return dataclasses.replace(jfmaps.DEFAULT_WEIGHTS, wks=jfmaps.wks_default_params(d.n_descr, d.subsample))
 
 
 def random_params(p, seed=0):
@@ -287,7 +287,7 @@ def test_weights_file_round_trip_gives_bit_identical_maps(sample_pair, config, t
     rng = np.random.default_rng(0)
     wks = None
     if with_wks:
-        default = jfmaps.wks_default_params(config.descriptors.n, config.descriptors.subsample)
+        default = jfmaps.wks_default_params(config.descriptors.n_descr, config.descriptors.subsample)
         wks = jfmaps.WksParams(positions=default.positions + rng.uniform(-0.02, 0.02, 5), log_sigma=np.asarray(0.2))
     weights = jfmaps.FmapWeights(
         desc=rng.uniform(0.5, 2, 5), comm=rng.uniform(0.5, 2, 5), lap=2e-3, orient=1e-3, wks=wks

@@ -202,7 +202,7 @@ def test_flat_names_round_trip_and_generate_the_cli_flags():
     from jfmaps.cli.main import build_parser
 
     cfg = MatchConfig.from_flat(k=40, refine="icp", icp_iters=4, solver="std", mass="voronoi", compress=False)
-    assert cfg.fit.orient == "none" and cfg.refine.n_iter == 4
+    assert cfg.fit.orient == "none" and cfg.refine.icp_iters == 4
     assert MatchConfig.from_flat(**cfg.to_flat()) == cfg
     assert cfg.replace(refine="zoomout").refine == ZoomOut()
     help_text = build_parser()._subparsers._group_actions[0].choices["match"].format_help()

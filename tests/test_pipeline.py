@@ -94,7 +94,10 @@ def test_zoomout_samples_by_size():
     big = FULL_ZOOMOUT_MAX_VERTICES + 1
     assert ZoomOut().samples_for(5000, FULL_ZOOMOUT_MAX_VERTICES) == 0
     assert ZoomOut().samples_for(5000, big) == FAST_ZOOMOUT_SAMPLES
-    assert ZoomOut(samples=0).samples_for(big, big) == 0 and ZoomOut(samples=300).samples_for(10, 10) == 300
+    assert (
+        ZoomOut(zoomout_subsample=0).samples_for(big, big) == 0
+        and ZoomOut(zoomout_subsample=300).samples_for(10, 10) == 300
+    )
 
 
 @pytest.mark.slow

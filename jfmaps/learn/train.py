@@ -196,13 +196,13 @@ def learn_weights(
         seed=seed,
     )
     if learn_descriptors:
-        if config is None or config.descriptors.kind != "wks" or train[0].shapes is None:
+        if config is None or config.descriptors.descriptor != "wks" or train[0].shapes is None:
             raise ValueError(
                 "learn_descriptors needs WKS descriptors, the recipe (config) and pairs prepared with shapes=True"
             )
         wks = base.wks
         if wks is None:
-            wks = wks_default_params(config.descriptors.n, config.descriptors.subsample)
+            wks = wks_default_params(config.descriptors.n_descr, config.descriptors.subsample)
             base = dataclasses.replace(base, wks=wks)
         start = np.sort(np.asarray(wks.positions))
         if not (start[0] > 0 and start[-1] < 1 and np.all(np.diff(start) > 0)):

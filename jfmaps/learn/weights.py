@@ -73,9 +73,9 @@ def _check_weights_recipe(config, weights, where: str) -> None:
     if config.fit.compressed(p) or config.extra_candidates:
         raise ValueError(f"{where}: per-descriptor weights need compress=False and candidates=() in the recipe")
     if weights.wks is not None:
-        if config.descriptors.kind != "wks":
+        if config.descriptors.descriptor != "wks":
             raise ValueError(
-                f"{where}: learned WKS scales need descriptor 'wks', the recipe has {config.descriptors.kind!r}"
+                f"{where}: learned WKS scales need descriptor 'wks', the recipe has {config.descriptors.descriptor!r}"
             )
         for name, shape in (("positions", (p,)), ("log_sigma", ())):
             if np.shape(getattr(weights.wks, name)) != shape:

@@ -87,7 +87,7 @@ class BasisConfig:
     triangulation: TriangulationKind = setting(
         "mesh", "triangulation", "Laplacian on the mesh, its intrinsic Delaunay triangulation, or its tufted cover"
     )
-    method: BasisMethodKind = setting(
+    basis: BasisMethodKind = setting(
         "auto",
         "basis",
         f"exact basis and search, or the dense path (reduced basis, coarse-to-fine search); "
@@ -99,8 +99,8 @@ class BasisConfig:
 
     def method_for(self, n: int) -> Literal["exact", "reduced"]:
         """The method for a pair whose larger mesh has n vertices."""
-        if self.method != "auto":
-            return self.method
+        if self.basis != "auto":
+            return self.basis
         return "reduced" if n > DENSE_MIN_VERTICES else "exact"
 
 
@@ -116,19 +116,19 @@ class DescriptorConfig:
         k: eigenpairs the descriptors are computed from (at least the fit's k).
     """
 
-    kind: DescriptorKind = setting("wks", "descriptor", "descriptor kind")
-    n: int = setting(100, "n_descr", "descriptor scales before subsampling")
+    descriptor: DescriptorKind = setting("wks", "descriptor", "descriptor kind")
+    n_descr: int = setting(100, "n_descr", "descriptor scales before subsampling")
     subsample: int = setting(5, "subsample", "keep every n-th scale")
-    k: int = setting(100, "k_descr", "eigenpairs for the descriptors")
+    k_descr: int = setting(100, "k_descr", "eigenpairs for the descriptors")
 
     def __post_init__(self):
         check_choices(self)
-        check_int(self, "n", "subsample", "k")
+        check_int(self, "n_descr", "subsample", "k_descr")
 
     @property
     def count(self) -> int:
         """Number of descriptor columns p (without landmark kernels)."""
-        return math.ceil(self.n / self.subsample)
+        return math.ceil(self.n_descr / self.subsample)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -219,8 +219,8 @@ class ZoomOut(_AtFitSize):
     """
 
     k_final: int = setting(100, "k_final", "ZoomOut's final basis size")
-    step: int = setting(5, "zoomout_step", "ZoomOut's step")
-    samples: int | None = setting(
+    zoomout_step: int = setting(5, "zoomout_step", "ZoomOut's step")
+    zoomout_subsample: int | None = setting(
         None, "zoomout_subsample", "ZoomOut samples per shape (0: all vertices; auto by size)"
     )
     seeds: int | None = setting(
@@ -240,8 +240,8 @@ class ZoomOut(_AtFitSize):
     screen_step: int = setting(1, "screen_step", "step of the screening ZoomOut")
 
     def __post_init__(self):
-        check_int(self, "k_final", "step", "screen_samples", "screen_step")
-        for name, minimum in (("samples", 0), ("screen_k", 1), ("seeds", 0)):
+        check_int(self, "k_final", "zoomout_step", "screen_samples", "screen_step")
+        for name, minimum in (("zoomout_subsample", 0), ("screen_k", 1), ("seeds", 0)):
             if getattr(self, name) is not None:
                 check_int(self, name, minimum=minimum)
         if self.seeds == 1:
@@ -253,8 +253,8 @@ class ZoomOut(_AtFitSize):
 
     def samples_for(self, n1: int, n2: int) -> int:
         """Samples per shape for meshes of n1, n2 vertices (0: all vertices)."""
-        if self.samples is not None:
-            return self.samples
+        if self.zoomout_subsample is not None:
+            return self.zoomout_subsample
         return 0 if max(n1, n2) <= FULL_ZOOMOUT_MAX_VERTICES else FAST_ZOOMOUT_SAMPLES
 
     def k_out(self, k: int) -> int:
@@ -285,7 +285,7 @@ class ZoomOut(_AtFitSize):
             truncate(basis1, kf),
             truncate(basis2, kf),
             k_final=kf,
-            step=self.step,
+            step=self.zoomout_step,
             adjoint=adjoint,
             nn_dtype=nn_dtype,
             sub1=sub1,
@@ -301,10 +301,10 @@ class ICP(_AtFitSize):
         n_iter: iterations.
     """
 
-    n_iter: int = setting(10, "icp_iters", "ICP iterations")
+    icp_iters: int = setting(10, "icp_iters", "ICP iterations")
 
     def __post_init__(self):
-        check_int(self, "n_iter")
+        check_int(self, "icp_iters")
 
     def refine(self, C_12, basis1, basis2, k: int, *, adjoint: bool, nn_dtype, sub1=None, sub2=None):
         """ICP of C_12 (k, k) at size k (`icp_refine`; the samples are not used). Device,
@@ -313,7 +313,7 @@ class ICP(_AtFitSize):
         from jfmaps.spectral.basis import truncate
 
         return icp_refine(
-            C_12, truncate(basis1, k), truncate(basis2, k), n_iter=self.n_iter, adjoint=adjoint, nn_dtype=nn_dtype
+            C_12, truncate(basis1, k), truncate(basis2, k), n_iter=self.icp_iters, adjoint=adjoint, nn_dtype=nn_dtype
         )
 
 
@@ -352,7 +352,7 @@ class MatchConfig:
     Example:
         >>> cfg = MatchConfig.from_flat(k=40, refine="icp", icp_iters=5)
         >>> cfg.fit.k, cfg.refine
-        (40, ICP(n_iter=5))
+        (40, ICP(icp_iters=5))
     """
 
     basis: BasisConfig = BasisConfig()
@@ -405,8 +405,8 @@ class MatchConfig:
 
     @property
     def k_descr(self) -> int:
-        """Eigenpairs the descriptors use: ``max(descriptors.k, fit.k)``."""
-        return max(self.descriptors.k, self.fit.k)
+        """Eigenpairs the descriptors use: ``max(descriptors.k_descr, fit.k)``."""
+        return max(self.descriptors.k_descr, self.fit.k)
 
     @property
     def k_basis(self) -> int:
@@ -417,7 +417,7 @@ class MatchConfig:
         """This recipe with the basis method settled for a pair of n1, n2 vertices: a pair
         takes one path, so "auto" is settled by the larger mesh (`BasisConfig.method_for`)."""
         method = self.basis.method_for(max(n1, n2))
-        return dataclasses.replace(self, basis=dataclasses.replace(self.basis, method=method))
+        return dataclasses.replace(self, basis=dataclasses.replace(self.basis, basis=method))
 
     def zoomout_samples(self, n1: int, n2: int) -> int:
         """ZoomOut samples per shape for a pair of n1, n2 vertices (0: all vertices, or no

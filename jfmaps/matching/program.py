@@ -159,8 +159,8 @@ def pair_problem(
     d1, d2 = (
         compute_descriptors(
             truncate(s.basis, config.k_descr),
-            descr.kind,
-            descr.n,
+            descr.descriptor,
+            descr.n_descr,
             subsample=descr.subsample,
             landmarks=lm,
             wks_params=wks,

@@ -159,7 +159,7 @@ def prepare_shape(
     config = config or MatchConfig()
     if config.k_basis > mesh.n_vertices:
         raise ValueError(
-            f"the recipe needs {config.k_basis} eigenpairs (k={config.fit.k}, k_descr={config.descriptors.k}"
+            f"the recipe needs {config.k_basis} eigenpairs (k={config.fit.k}, k_descr={config.descriptors.k_descr}"
             + (f", k_final={config.k_out}" if config.k_out != config.fit.k else "")
             + f") but a mesh has only {mesh.n_vertices} vertices; lower them to at most {mesh.n_vertices}"
         )
