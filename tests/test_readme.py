@@ -45,3 +45,25 @@ def test_readme_layout_matches_the_tree():
     for path in (root / "jfmaps").glob("*.py"):
         if path.stem != "__init__":
             assert f"`jfmaps/{path.name}`" in table, f"jfmaps/{path.name} is not in the layout table"
+
+
+def test_readme_commands_parse():
+    """Every ``jfmaps`` command line of the README parses: its flags exist (a renamed flag
+    fails here)."""
+    import shlex
+
+    from jfmaps.cli import build_parser
+
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    blocks = re.findall(r"```(?:sh|bash)\n(.*?)```", text, flags=re.S)
+    lines = [ln for b in blocks for ln in b.splitlines() if ln.startswith("jfmaps ") or ln.startswith("srun jfmaps ")]
+    assert len(lines) > 20
+    parser = build_parser()
+    for line in lines:
+        words = shlex.split(line, comments=True)
+        words = words[words.index("jfmaps") + 1 :]
+        if ">" in words:
+            words = words[: words.index(">")]
+        if "&" in words:
+            words = words[: words.index("&")]
+        parser.parse_args(words)  # exits (SystemExit) on an unknown flag or a bad choice
