@@ -24,7 +24,10 @@ from jfmaps.cli.common import (
 
 
 def add_parser(subparsers) -> None:
+    from typing import get_args
+
     from jfmaps.cli.recipe_flags import add_recipe_flags
+    from jfmaps.matching.batch import Strategy
 
     p = subparsers.add_parser("evaluate", help="match and evaluate every pair of a dataset in one process")
     p.add_argument(
@@ -46,7 +49,7 @@ def add_parser(subparsers) -> None:
     )
     p.add_argument(
         "--strategy",
-        choices=("auto", "vmap", "map", "loop"),
+        choices=get_args(Strategy),
         default="auto",
         help="how a bucket of pairs runs on a device (default: measured best per device kind)",
     )
