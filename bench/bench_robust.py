@@ -1,0 +1,139 @@
+"""Failure rates on shapes nobody tuned on: recipes on a seeded sample of the train split's
+pairs (FAUST_r, SCAPE_r, SMAL_r; none of them a bench shape) and on the bench sets.
+
+For each set and recipe: pairs, mean, median, pairs with a mean geodesic error above 0.1
+and above 0.2 (units: geodesic distance / sqrt(source area), Dijkstra on the edge graph,
+as `jfmaps evaluate`), and the wall time. Recipes: ``default`` (`jfmaps match`'s),
+``one-fit`` (``candidates=(), seeds=0``: one fit, ZoomOut from it) and ``pyfmaps`` (pyfmaps
+1.3.1's documented recipe, `_common.pyfmaps_recipe`). The jfmaps recipes run through
+`jfmaps.evaluate.dataset.evaluate_dataset` (batched, one process); pyfmaps pair by pair.
+
+    python bench/bench_robust.py [--split train] [--sets faust_r,scape_r,smal_r]
+        [--pairs 40] [--seed 0] [--recipes default,one-fit,pyfmaps] [--json bench/results/robust.json]
+
+Writes the per-pair errors and the table to the JSON file (with the command, commit, date,
+machine and load) and prints the table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from _common import load_pair, machine, print_table, pyfmaps_recipe, shared_root
+
+import jfmaps
+from jfmaps.data import read_manifest
+from jfmaps.evaluate.dataset import evaluate_dataset
+
+RECIPES = {
+    "default": {},
+    "one-fit": {"candidates": (), "seeds": 0},
+}
+THRESHOLDS = (0.1, 0.2)
+
+
+def sample(dataset, n: int, seed: int):
+    """A seeded sample of n pairs per set (all of a set's pairs when it has fewer)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for s in dict.fromkeys(p.set_name for p in dataset.pairs):
+        pairs = [p for p in dataset.pairs if p.set_name == s]
+        idx = sorted(rng.choice(len(pairs), size=min(n, len(pairs)), replace=False))
+        out += [pairs[i] for i in idx]
+    return dataclasses.replace(dataset, pairs=tuple(out))
+
+
+def run_jfmaps(dataset, flat: dict) -> tuple[dict, float]:
+    """{pair name: mean error} of a jfmaps recipe, and the wall seconds."""
+    t0 = time.perf_counter()
+    ev = evaluate_dataset(dataset, jfmaps.MatchConfig.from_flat(**flat), progress=False)
+    return {p.name: p.mean for p in ev.pairs}, time.perf_counter() - t0
+
+
+def run_pyfmaps(dataset, root: Path, split: str) -> tuple[dict, float]:
+    """{pair name: mean error} of pyfmaps' documented recipe, and the wall seconds."""
+    out, t0 = {}, time.perf_counter()
+    for spec in dataset.pairs:
+        pair = load_pair(split, spec.set_name, spec.path1.stem, spec.path2.stem, root)
+        p2p, _ = pyfmaps_recipe(pair.mesh1, pair.mesh2)
+        out[spec.name] = jfmaps.geodesic_errors(pair.mesh1, np.asarray(p2p), pair.gt).mean
+    return out, time.perf_counter() - t0
+
+
+def summary(errors: dict, names: list[str]) -> dict:
+    e = np.array([errors[n] for n in names])
+    return {
+        "pairs": len(e),
+        "mean": float(e.mean()),
+        "median": float(np.median(e)),
+        **{f"above_{t}": int(np.sum(e > t)) for t in THRESHOLDS},
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--split", default="train")
+    ap.add_argument("--sets", default="faust_r,scape_r,smal_r")
+    ap.add_argument("--pairs", type=int, default=40, help="pairs per set (a seeded sample of the manifest's)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--recipes", default="default,one-fit,pyfmaps")
+    ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "robust.json")
+    args = ap.parse_args()
+    root = shared_root()
+    recipes = [r.strip() for r in args.recipes.split(",") if r.strip()]
+    unknown = set(recipes) - set(RECIPES) - {"pyfmaps"}
+    if unknown:
+        raise SystemExit(f"unknown recipes {sorted(unknown)}; known: {sorted(RECIPES) + ['pyfmaps']}")
+    dataset = sample(read_manifest(root / "manifest.json", args.split, args.sets.split(",")), args.pairs, args.seed)
+    print(f"machine: {machine()}; {len(dataset.pairs)} pairs of {args.split} ({args.sets}), seed {args.seed}")
+    errors, seconds = {}, {}
+    for r in recipes:
+        errors[r], seconds[r] = (
+            run_pyfmaps(dataset, root, args.split) if r == "pyfmaps" else run_jfmaps(dataset, RECIPES[r])
+        )
+    sets = list(dict.fromkeys(p.set_name for p in dataset.pairs))
+    table = {
+        s: {r: summary(errors[r], [p.name for p in dataset.pairs if p.set_name == s]) for r in recipes} for s in sets
+    }
+    rows = []
+    for s in sets:
+        for r in recipes:
+            t = table[s][r]
+            counts = [
+                str(t["pairs"]),
+                f"{t['mean']:.4f}",
+                f"{t['median']:.4f}",
+                str(t["above_0.1"]),
+                str(t["above_0.2"]),
+            ]
+            rows.append([s, r, *counts])
+    print_table(["set", "recipe", "pairs", "mean", "median", "> 0.1", "> 0.2"], rows)
+    print("wall s: " + ", ".join(f"{r} {seconds[r]:.0f}" for r in recipes))
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    report = {
+        "command": " ".join([Path(sys.argv[0]).as_posix(), *sys.argv[1:]]),
+        "commit": commit,
+        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "machine": machine(),
+        "load": os.getloadavg()[0],
+        "units": "mean geodesic error / sqrt(source area), Dijkstra on the edge graph",
+        "table": table,
+        "seconds": seconds,
+        "pairs": {r: errors[r] for r in recipes},
+    }
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(report, indent=1) + "\n")
+    print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()
