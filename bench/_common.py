@@ -38,6 +38,20 @@ def load_pair(split: str, set_name: str, a: str, b: str, root: Path):
         return load_shared_pair(split, set_name, a, b, root=root)
 
 
+def sample_pairs(dataset, n: int, seed: int):
+    """A seeded sample of n pairs per set of a `jfmaps.data.Dataset` (all of a set's pairs
+    when it has fewer), in the manifest's order."""
+    import dataclasses
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for s in dict.fromkeys(p.set_name for p in dataset.pairs):
+        pairs = [p for p in dataset.pairs if p.set_name == s]
+        idx = sorted(rng.choice(len(pairs), size=min(n, len(pairs)), replace=False))
+        out += [pairs[i] for i in idx]
+    return dataclasses.replace(dataset, pairs=tuple(out))
+
+
 def bench_pairs(sets, root: Path):
     """Every bench pair of each of ``sets``, in the manifest's order, loaded one at a time
     by `load_pair`: yields (set name, a, b, `ShapePair`)."""

@@ -18,7 +18,6 @@ machine and load) and prints the table.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import datetime
 import json
 import os
@@ -28,7 +27,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _common import load_pair, machine, print_table, pyfmaps_recipe, shared_root
+from _common import load_pair, machine, print_table, pyfmaps_recipe, sample_pairs, shared_root
 
 import jfmaps
 from jfmaps.data import read_manifest
@@ -39,17 +38,6 @@ RECIPES = {
     "one-fit": {"candidates": (), "seeds": 0},
 }
 THRESHOLDS = (0.1, 0.2)
-
-
-def sample(dataset, n: int, seed: int):
-    """A seeded sample of n pairs per set (all of a set's pairs when it has fewer)."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for s in dict.fromkeys(p.set_name for p in dataset.pairs):
-        pairs = [p for p in dataset.pairs if p.set_name == s]
-        idx = sorted(rng.choice(len(pairs), size=min(n, len(pairs)), replace=False))
-        out += [pairs[i] for i in idx]
-    return dataclasses.replace(dataset, pairs=tuple(out))
 
 
 def run_jfmaps(dataset, flat: dict) -> tuple[dict, float]:
@@ -93,7 +81,9 @@ def main() -> None:
     unknown = set(recipes) - set(RECIPES) - {"pyfmaps"}
     if unknown:
         raise SystemExit(f"unknown recipes {sorted(unknown)}; known: {sorted(RECIPES) + ['pyfmaps']}")
-    dataset = sample(read_manifest(root / "manifest.json", args.split, args.sets.split(",")), args.pairs, args.seed)
+    dataset = sample_pairs(
+        read_manifest(root / "manifest.json", args.split, args.sets.split(",")), args.pairs, args.seed
+    )
     print(f"machine: {machine()}; {len(dataset.pairs)} pairs of {args.split} ({args.sets}), seed {args.seed}")
     errors, seconds = {}, {}
     for r in recipes:
