@@ -52,6 +52,50 @@ def sample_pairs(dataset, n: int, seed: int):
     return dataclasses.replace(dataset, pairs=tuple(out))
 
 
+def add_sample_flags(ap, pairs: int) -> None:
+    """The flags of a seeded sample of a split's pairs (`sampled_dataset`): ``--split``,
+    ``--sets``, ``--pairs`` (per set, default ``pairs``) and ``--seed``."""
+    ap.add_argument("--split", default="train")
+    ap.add_argument("--sets", default="faust_r,scape_r,smal_r")
+    ap.add_argument("--pairs", type=int, default=pairs, help="pairs per set (a seeded sample of the manifest's)")
+    ap.add_argument("--seed", type=int, default=0)
+
+
+def sampled_dataset(args, root: Path):
+    """The `add_sample_flags` sample of the shared manifest (`sample_pairs`), announced
+    with the machine line."""
+    from jfmaps.data import read_manifest
+
+    dataset = sample_pairs(
+        read_manifest(root / "manifest.json", args.split, args.sets.split(",")), args.pairs, args.seed
+    )
+    print(f"machine: {machine()}; {len(dataset.pairs)} pairs of {args.split} ({args.sets}), seed {args.seed}")
+    return dataset
+
+
+def write_results(path: Path, **fields) -> None:
+    """A benchmark's numbers as JSON at ``path`` (written atomically), after the command,
+    commit, date, machine and load that produced them."""
+    import datetime
+    import json
+    import subprocess
+    import sys
+
+    from jfmaps.files import atomic_write
+
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    report = {
+        "command": " ".join([Path(sys.argv[0]).as_posix(), *sys.argv[1:]]),
+        "commit": commit,
+        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "machine": machine(),
+        "load": os.getloadavg()[0],
+        **fields,
+    }
+    atomic_write(path, lambda tmp: Path(tmp).write_text(json.dumps(report, indent=1) + "\n"))
+    print(f"wrote {path}")
+
+
 def bench_pairs(sets, root: Path):
     """Every bench pair of each of ``sets``, in the manifest's order, loaded one at a time
     by `load_pair`: yields (set name, a, b, `ShapePair`)."""

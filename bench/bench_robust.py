@@ -18,19 +18,21 @@ machine and load) and prints the table.
 from __future__ import annotations
 
 import argparse
-import datetime
-import json
-import os
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
-from _common import load_pair, machine, print_table, pyfmaps_recipe, sample_pairs, shared_root
+from _common import (
+    add_sample_flags,
+    load_pair,
+    print_table,
+    pyfmaps_recipe,
+    sampled_dataset,
+    shared_root,
+    write_results,
+)
 
 import jfmaps
-from jfmaps.data import read_manifest
 from jfmaps.evaluate.dataset import evaluate_dataset
 
 RECIPES = {
@@ -69,10 +71,7 @@ def summary(errors: dict, names: list[str]) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--split", default="train")
-    ap.add_argument("--sets", default="faust_r,scape_r,smal_r")
-    ap.add_argument("--pairs", type=int, default=40, help="pairs per set (a seeded sample of the manifest's)")
-    ap.add_argument("--seed", type=int, default=0)
+    add_sample_flags(ap, pairs=40)
     ap.add_argument("--recipes", default="default,one-fit,pyfmaps")
     ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "robust.json")
     args = ap.parse_args()
@@ -81,10 +80,7 @@ def main() -> None:
     unknown = set(recipes) - set(RECIPES) - {"pyfmaps"}
     if unknown:
         raise SystemExit(f"unknown recipes {sorted(unknown)}; known: {sorted(RECIPES) + ['pyfmaps']}")
-    dataset = sample_pairs(
-        read_manifest(root / "manifest.json", args.split, args.sets.split(",")), args.pairs, args.seed
-    )
-    print(f"machine: {machine()}; {len(dataset.pairs)} pairs of {args.split} ({args.sets}), seed {args.seed}")
+    dataset = sampled_dataset(args, root)
     errors, seconds = {}, {}
     for r in recipes:
         errors[r], seconds[r] = (
@@ -108,21 +104,13 @@ def main() -> None:
             rows.append([s, r, *counts])
     print_table(["set", "recipe", "pairs", "mean", "median", "> 0.1", "> 0.2"], rows)
     print("wall s: " + ", ".join(f"{r} {seconds[r]:.0f}" for r in recipes))
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-    report = {
-        "command": " ".join([Path(sys.argv[0]).as_posix(), *sys.argv[1:]]),
-        "commit": commit,
-        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "machine": machine(),
-        "load": os.getloadavg()[0],
-        "units": "mean geodesic error / sqrt(source area), Dijkstra on the edge graph",
-        "table": table,
-        "seconds": seconds,
-        "pairs": {r: errors[r] for r in recipes},
-    }
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(report, indent=1) + "\n")
-    print(f"wrote {args.json}")
+    write_results(
+        args.json,
+        units="mean geodesic error / sqrt(source area), Dijkstra on the edge graph",
+        table=table,
+        seconds=seconds,
+        pairs={r: errors[r] for r in recipes},
+    )
 
 
 if __name__ == "__main__":

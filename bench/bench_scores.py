@@ -16,20 +16,14 @@ on the edge graph), not of the final refinement.
 from __future__ import annotations
 
 import argparse
-import datetime
-import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
-from _common import load_pair, machine, print_table, sample_pairs, shared_root
+from _common import add_sample_flags, load_pair, print_table, sampled_dataset, shared_root, write_results
 from scipy.stats import spearmanr
 
 import jfmaps
-from jfmaps.data import read_manifest
 
 
 def score_pair(pair) -> dict:
@@ -76,17 +70,11 @@ def set_summary(rows: list[dict]) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--split", default="train")
-    ap.add_argument("--sets", default="faust_r,scape_r,smal_r")
-    ap.add_argument("--pairs", type=int, default=20, help="pairs per set (a seeded sample of the manifest's)")
-    ap.add_argument("--seed", type=int, default=0)
+    add_sample_flags(ap, pairs=20)
     ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "scores.json")
     args = ap.parse_args()
     root = shared_root()
-    dataset = sample_pairs(
-        read_manifest(root / "manifest.json", args.split, args.sets.split(",")), args.pairs, args.seed
-    )
-    print(f"machine: {machine()}; {len(dataset.pairs)} pairs of {args.split} ({args.sets}), seed {args.seed}")
+    dataset = sampled_dataset(args, root)
     per_pair = {}
     for spec in dataset.pairs:
         pair = load_pair(args.split, spec.set_name, spec.path1.stem, spec.path2.stem, root)
@@ -108,20 +96,12 @@ def main() -> None:
     ]
     header = ["set", "pairs", "rho orientation", "rho defect", "kept within 10%", "kept", "best start", "final"]
     print_table(header, rows)
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-    report = {
-        "command": " ".join([Path(sys.argv[0]).as_posix(), *sys.argv[1:]]),
-        "commit": commit,
-        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-        "machine": machine(),
-        "load": os.getloadavg()[0],
-        "units": "mean geodesic error / sqrt(source area) of each start's screened map (k = 50)",
-        "table": table,
-        "pairs": per_pair,
-    }
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(report, indent=1) + "\n")
-    print(f"wrote {args.json}")
+    write_results(
+        args.json,
+        units="mean geodesic error / sqrt(source area) of each start's screened map (k = 50)",
+        table=table,
+        pairs=per_pair,
+    )
 
 
 if __name__ == "__main__":
