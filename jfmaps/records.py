@@ -11,9 +11,12 @@ import dataclasses
 from typing import Any, Literal, get_args, get_type_hints
 
 
-def setting(default: Any, flat: str, help: str) -> Any:
-    """A record field with its flat name (API keyword and CLI flag) and help text."""
-    return dataclasses.field(default=default, metadata={"flat": flat, "help": help})
+def setting(default: Any, flat: str, help: str, parse: Any = None) -> Any:
+    """A record field with its flat name (API keyword and CLI flag) and help text;
+    ``parse``: how the field's value is read from a flag's text, for values that are not a
+    scalar (e.g. names, comma-separated)."""
+    metadata = {"flat": flat, "help": help} | ({"parse": parse} if parse is not None else {})
+    return dataclasses.field(default=default, metadata=metadata)
 
 
 def flat_of(cls: type, name: str) -> str:

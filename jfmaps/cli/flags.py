@@ -48,3 +48,14 @@ def given_flags(args: argparse.Namespace, cls: type) -> dict[str, Any]:
     """The flags of record class ``cls`` given on the command line, by flat name."""
     names = [f.metadata["flat"] for f in dataclasses.fields(cls) if "flat" in f.metadata]
     return {n: getattr(args, n) for n in names if getattr(args, n, None) is not None}
+
+
+def record_from_args(args: argparse.Namespace, cls: type) -> Any:
+    """The record of class ``cls`` with the flags given on the command line (a field's
+    ``parse`` reads its text) and its defaults for the others."""
+    parsers = {f.metadata["flat"]: f.metadata["parse"] for f in dataclasses.fields(cls) if "parse" in f.metadata}
+    given = given_flags(args, cls)
+    for name, parse in parsers.items():
+        if isinstance(given.get(name), str):
+            given[name] = parse(given[name])
+    return cls().replace(**given)

@@ -42,20 +42,17 @@ def add_parser(subparsers) -> None:
 def run(args) -> int:
     import numpy as np
 
-    from jfmaps.cli.flags import given_flags
+    from jfmaps.cli.flags import record_from_args
     from jfmaps.data.shared import manifest_pairs
     from jfmaps.learn.config import LearnConfig
-    from jfmaps.learn.train import learn, parse_terms
+    from jfmaps.learn.train import learn
     from jfmaps.learn.weights import save_weights
 
     manifest, out = Path(args.manifest), Path(args.out)
     check_out(out, [manifest, manifest / "manifest.json"])
     if out.suffix != ".npz":
         raise ValueError(f"--out {out}: learned weights are written as .npz; name it *.npz")
-    given = given_flags(args, LearnConfig)
-    if "learn_terms" in given:
-        given["learn_terms"] = parse_terms(given["learn_terms"])
-    settings = LearnConfig().replace(**given)
+    settings = record_from_args(args, LearnConfig)
     config, base = recipe(args)
     sets = parse_sets(args)
     pairs = manifest_pairs(manifest, args.split, sets)

@@ -29,7 +29,7 @@ def _records(args: argparse.Namespace) -> list[type]:
     from jfmaps.learn.config import LearnConfig
     from jfmaps.transfer.config import TransferConfig
 
-    return [cls for cls, probe in ((TransferConfig, "approach"), (LearnConfig, "batch_size")) if hasattr(args, probe)]
+    return [cls for cls in (TransferConfig, LearnConfig) if all(hasattr(args, n) for n in cls().to_flat())]
 
 
 def _names(args: argparse.Namespace) -> list[str]:
@@ -109,7 +109,7 @@ def settings_toml(args: argparse.Namespace) -> str:
     import numpy as np
 
     from jfmaps.cli.common import recipe
-    from jfmaps.cli.flags import given_flags
+    from jfmaps.cli.flags import record_from_args
     from jfmaps.matching.config import WEIGHT_FLAGS
 
     config, weights = recipe(args)
@@ -121,12 +121,7 @@ def settings_toml(args: argparse.Namespace) -> str:
         w = np.asarray(getattr(weights, attr))
         lines.append(f"{name} = {_toml(float(w))}" if w.ndim == 0 else f"# {name}: learned per descriptor (--weights)")
     for cls in _records(args):
-        given = given_flags(args, cls)
-        if isinstance(given.get("learn_terms"), str):
-            from jfmaps.learn.train import parse_terms
-
-            given["learn_terms"] = parse_terms(given["learn_terms"])
         lines += ["", f"# {cls.__name__}"]
-        for name, value in cls().replace(**given).to_flat().items():
+        for name, value in record_from_args(args, cls).to_flat().items():
             lines.append(f"# {name} = auto" if value is None else f"{name} = {_toml(value)}")
     return "\n".join(lines) + "\n"

@@ -38,13 +38,13 @@ def add_parser(subparsers) -> None:
 def run(args) -> int:
     import numpy as np
 
-    from jfmaps.cli.flags import given_flags
+    from jfmaps.cli.flags import record_from_args
     from jfmaps.data.formats import read_functions, read_p2p, save_functions
     from jfmaps.mesh.io import load_mesh
     from jfmaps.transfer.config import TransferConfig
     from jfmaps.transfer.meshes import transfer_meshes
 
-    settings = TransferConfig().replace(**given_flags(args, TransferConfig))
+    settings = record_from_args(args, TransferConfig)
     src, tgt, fpath, out = Path(args.src), Path(args.tgt), Path(args.function), Path(args.out)
     inputs = [src, tgt, fpath] + paths(args.p2p, args.weights)
     check_out(out, inputs)

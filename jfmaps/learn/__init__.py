@@ -14,6 +14,7 @@ from jfmaps.learn.config import (
     REG,
     STEPS,
     LearnConfig,
+    parse_terms,
 )
 from jfmaps.learn.data import (
     SOFT_SAMPLES,
@@ -46,6 +47,5 @@ from jfmaps.learn.train import (
     LearnResult,
     learn,
     learn_weights,
-    parse_terms,
 )
 from jfmaps.learn.weights import WeightsFile, load_weights, save_weights

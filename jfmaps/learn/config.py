@@ -24,6 +24,19 @@ EVAL_EVERY = 5
 PATIENCE = 6
 
 
+def parse_terms(text: str) -> tuple[str, ...]:
+    """Term scales named on a command line: "none", "all" or comma-separated `TERMS`.
+
+    Raises:
+        ValueError: a name that is not one of `TERMS`.
+    """
+    text = text.strip()
+    names = () if text == "none" else TERMS if text == "all" else tuple(t.strip() for t in text.split(",") if t.strip())
+    if not set(names) <= set(TERMS):
+        raise ValueError(f"--learn-terms {text}: term scales are none, all, or names from {','.join(TERMS)}")
+    return names
+
+
 @dataclasses.dataclass(frozen=True)
 class LearnConfig:
     """How descriptor weights are learned (`jfmaps.learn.learn_weights` has the details).
@@ -52,7 +65,10 @@ class LearnConfig:
     batch_size: int = setting(BATCH_SIZE, "batch_size", "pairs per step")
     reg: float = setting(REG, "reg", "penalty on the log-weights' spread")
     learn_terms: tuple[str, ...] = setting(
-        LEARN_TERMS, "learn_terms", f"term scales learned too: none, all, or names from {','.join(TERMS)}"
+        LEARN_TERMS,
+        "learn_terms",
+        f"term scales learned too: none, all, or names from {','.join(TERMS)}",
+        parse=parse_terms,
     )
     loss: LossKind = setting(
         LOSS,

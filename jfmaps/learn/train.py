@@ -4,7 +4,7 @@ loss through the exact solve into the weights, nothing unrolled (Corman, Ovsjani
 2014 learn descriptors through the map solve likewise), evaluates a validation set every
 ``eval_every`` steps with early stopping (the best parameters are kept), and is deterministic
 given the seed; `learn` does it in one call from pairs with ground truth. Also the training
-defaults the ``jfmaps learn`` command line reads, and `parse_terms`.
+defaults the ``jfmaps learn`` command line reads.
 """
 
 from __future__ import annotations
@@ -80,19 +80,6 @@ class LearnResult:
             "step_s": self.step_s,
             "total_s": self.total_s,
         }
-
-
-def parse_terms(text: str) -> tuple[str, ...]:
-    """Term scales named on a command line: "none", "all" or comma-separated `TERMS`.
-
-    Raises:
-        ValueError: a name that is not one of `TERMS`.
-    """
-    text = text.strip()
-    names = () if text == "none" else TERMS if text == "all" else tuple(t.strip() for t in text.split(",") if t.strip())
-    if not set(names) <= set(TERMS):
-        raise ValueError(f"--learn-terms {text}: term scales are none, all, or names from {','.join(TERMS)}")
-    return names
 
 
 @partial(jax.jit, static_argnames=("learn_terms", "optimizer", "loss", "config"))
