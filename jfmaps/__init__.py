@@ -39,7 +39,6 @@ from jfmaps.spectral.eigensolve import BasisError, compute_basis, default_cache_
 from jfmaps.spectral.laplacian import IntrinsicTriangulation, cotangent_stiffness, intrinsic_delaunay
 from jfmaps.spectral.laplacian import laplacian, lumped_mass, tufted_delaunay
 from jfmaps.transfer import ExtendedBasis, extended_basis, heat_p2p, p2p_transfer, product_transfer, standard_transfer
-from jfmaps.learn.config import LearnConfig
 from jfmaps.transfer.config import TransferConfig
 from jfmaps.transfer.meshes import TransferResult, transfer_meshes
 
@@ -83,7 +82,6 @@ __all__ = [
     "p2p_transfer",
     "heat_p2p",
     "extended_basis",
-    "LearnConfig",
     "TransferConfig",
     "TransferResult",
     "ExtendedBasis",

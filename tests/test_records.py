@@ -10,13 +10,13 @@ from jfmaps import (
     BasisConfig,
     DescriptorConfig,
     FitConfig,
-    LearnConfig,
     MatchConfig,
     NoRefine,
     TransferConfig,
     ZoomOut,
 )
 from jfmaps.cli import build_parser
+from jfmaps.learn import LearnConfig
 
 RECORDS = (BasisConfig, DescriptorConfig, FitConfig, ZoomOut, ICP, NoRefine, MatchConfig, TransferConfig, LearnConfig)
 
