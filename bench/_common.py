@@ -59,18 +59,44 @@ def add_sample_flags(ap, pairs: int) -> None:
     ap.add_argument("--sets", default="faust_r,scape_r,smal_r")
     ap.add_argument("--pairs", type=int, default=pairs, help="pairs per set (a seeded sample of the manifest's)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--exclude",
+        type=Path,
+        action="append",
+        default=[],
+        help="a results file whose pairs are left out before sampling (choose on one sample, test on another)",
+    )
 
 
 def sampled_dataset(args, root: Path):
     """The `add_sample_flags` sample of the shared manifest (`sample_pairs`), announced
     with the machine line."""
+    import dataclasses
+    import json
+
     from jfmaps.data import read_manifest
 
-    dataset = sample_pairs(
-        read_manifest(root / "manifest.json", args.split, args.sets.split(",")), args.pairs, args.seed
-    )
-    print(f"machine: {machine()}; {len(dataset.pairs)} pairs of {args.split} ({args.sets}), seed {args.seed}")
+    full = read_manifest(root / "manifest.json", args.split, args.sets.split(","))
+    excluded = set()
+    for path in args.exclude:
+        excluded |= {name for errors in json.loads(path.read_text())["recipes"].values() for name in errors["errors"]}
+    full = dataclasses.replace(full, pairs=tuple(p for p in full.pairs if p.name not in excluded))
+    dataset = sample_pairs(full, args.pairs, args.seed)
+    note = f", {len(excluded)} pairs of {', '.join(map(str, args.exclude))} left out" if excluded else ""
+    print(f"machine: {machine()}; {len(dataset.pairs)} pairs of {args.split} ({args.sets}), seed {args.seed}{note}")
     return dataset
+
+
+def commit() -> str:
+    """The short hash of the checkout's HEAD, with ``+dirty`` when the package has
+    uncommitted changes (empty outside a git checkout)."""
+    import subprocess
+
+    def git(*a):
+        return subprocess.run(["git", *a], capture_output=True, text=True).stdout.strip()
+
+    head = git("rev-parse", "--short", "HEAD")
+    return head + ("+dirty" if head and git("status", "--porcelain", "--", "jfmaps") else "")
 
 
 def write_results(path: Path, **fields) -> None:
@@ -78,15 +104,13 @@ def write_results(path: Path, **fields) -> None:
     commit, date, machine and load that produced them."""
     import datetime
     import json
-    import subprocess
     import sys
 
     from jfmaps.files import atomic_write
 
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
     report = {
         "command": " ".join([Path(sys.argv[0]).as_posix(), *sys.argv[1:]]),
-        "commit": commit,
+        "commit": commit(),
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "machine": machine(),
         "load": os.getloadavg()[0],

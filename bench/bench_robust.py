@@ -4,26 +4,33 @@ pairs (FAUST_r, SCAPE_r, SMAL_r; none of them a bench shape) and on the bench se
 For each set and recipe: pairs, mean, median, pairs with a mean geodesic error above 0.1
 and above 0.2 (units: geodesic distance / sqrt(source area), Dijkstra on the edge graph,
 as `jfmaps evaluate`), and the wall time. Recipes: ``default`` (`jfmaps match`'s),
-``one-fit`` (``candidates=(), seeds=0``: one fit, ZoomOut from it) and ``pyfmaps`` (pyfmaps
-1.3.1's documented recipe, `_common.pyfmaps_recipe`). The jfmaps recipes run through
+``smallest-defect`` (the default choosing its start by the smallest spectral defect alone,
+``shortlist=1``: the default before the coverage score), ``one-fit`` (``candidates=(),
+seeds=0``: one fit, ZoomOut from it) and ``pyfmaps`` (pyfmaps 1.3.1's documented recipe,
+`_common.pyfmaps_recipe`). The jfmaps recipes run through
 `jfmaps.evaluate.dataset.evaluate_dataset` (batched, one process); pyfmaps pair by pair.
 
     python bench/bench_robust.py [--split train] [--sets faust_r,scape_r,smal_r]
-        [--pairs 40] [--seed 0] [--recipes default,one-fit,pyfmaps] [--json bench/results/robust.json]
+        [--pairs 40] [--seed 0] [--recipes default,smallest-defect,one-fit,pyfmaps]
+        [--keep] [--json bench/results/robust.json]
 
 Writes the per-pair errors and the table to the JSON file (with the command, commit, date,
-machine and load) and prints the table.
+machine and load; each recipe's errors with the commit and date that measured them) and
+prints the table. ``--keep`` keeps the recipes of an existing file of the same sample that
+this run does not measure (one recipe can be measured again without the others).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from pathlib import Path
 
 import numpy as np
 from _common import (
     add_sample_flags,
+    commit,
     load_pair,
     print_table,
     pyfmaps_recipe,
@@ -37,6 +44,7 @@ from jfmaps.evaluate.dataset import evaluate_dataset
 
 RECIPES = {
     "default": {},
+    "smallest-defect": {"shortlist": 1},
     "one-fit": {"candidates": (), "seeds": 0},
 }
 THRESHOLDS = (0.1, 0.2)
@@ -72,7 +80,8 @@ def summary(errors: dict, names: list[str]) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_sample_flags(ap, pairs=40)
-    ap.add_argument("--recipes", default="default,one-fit,pyfmaps")
+    ap.add_argument("--recipes", default="default,smallest-defect,one-fit,pyfmaps")
+    ap.add_argument("--keep", action="store_true", help="keep the other recipes of an existing file of this sample")
     ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "robust.json")
     args = ap.parse_args()
     root = shared_root()
@@ -80,12 +89,25 @@ def main() -> None:
     unknown = set(recipes) - set(RECIPES) - {"pyfmaps"}
     if unknown:
         raise SystemExit(f"unknown recipes {sorted(unknown)}; known: {sorted(RECIPES) + ['pyfmaps']}")
+    sample = {
+        "split": args.split,
+        "sets": args.sets,
+        "pairs": args.pairs,
+        "seed": args.seed,
+        "exclude": [p.as_posix() for p in args.exclude],
+    }
+    measured = {}
+    if args.keep and args.json.exists():
+        old = json.loads(args.json.read_text())
+        if {"exclude": [], **old.get("sample", {})} != sample:
+            raise SystemExit(f"--keep: {args.json} holds another sample ({old.get('sample')}); drop --keep or --json")
+        measured = {r: v for r, v in old["recipes"].items() if r not in recipes}
     dataset = sampled_dataset(args, root)
-    errors, seconds = {}, {}
     for r in recipes:
-        errors[r], seconds[r] = (
-            run_pyfmaps(dataset, root, args.split) if r == "pyfmaps" else run_jfmaps(dataset, RECIPES[r])
-        )
+        errs, wall = run_pyfmaps(dataset, root, args.split) if r == "pyfmaps" else run_jfmaps(dataset, RECIPES[r])
+        measured[r] = {"flat": RECIPES.get(r), "commit": commit(), "seconds": wall, "errors": errs}
+    recipes = [r for r in (*RECIPES, "pyfmaps") if r in measured]
+    errors = {r: measured[r]["errors"] for r in recipes}
     sets = list(dict.fromkeys(p.set_name for p in dataset.pairs))
     table = {
         s: {r: summary(errors[r], [p.name for p in dataset.pairs if p.set_name == s]) for r in recipes} for s in sets
@@ -103,13 +125,13 @@ def main() -> None:
             ]
             rows.append([s, r, *counts])
     print_table(["set", "recipe", "pairs", "mean", "median", "> 0.1", "> 0.2"], rows)
-    print("wall s: " + ", ".join(f"{r} {seconds[r]:.0f}" for r in recipes))
+    print("wall s: " + ", ".join(f"{r} {measured[r]['seconds']:.0f} ({measured[r]['commit']})" for r in recipes))
     write_results(
         args.json,
         units="mean geodesic error / sqrt(source area), Dijkstra on the edge graph",
+        sample=sample,
         table=table,
-        seconds=seconds,
-        pairs={r: errors[r] for r in recipes},
+        recipes=measured,
     )
 
 

@@ -213,12 +213,20 @@ def test_flat_names_round_trip_and_generate_the_cli_flags():
 @pytest.mark.slow
 def test_screening_keeps_the_best_start_and_refines_it_in_full(sample_pair):
     """ZoomOut from many starts: the screened maps are the fast ZoomOut of each start (the
-    fits, then the sign seeds), the selection is `select_candidate` on their scores, and
-    the returned map is the full ZoomOut from the chosen screened map's (k, k) block."""
+    fits, then the sign seeds), the selection is `select_candidate` on their scores (the
+    coverage of the shortlist's point maps on the ZoomOut samples), and the returned map
+    is the full ZoomOut from the chosen screened map's (k, k) block."""
+    from jfmaps.matching.convert import fmap_to_p2p
     from jfmaps.matching.program import constant_column, fit_fmap, pair_problem, refine_fmap, screen_starts
     from jfmaps.matching.refine import zoomout_refine
-    from jfmaps.matching.select import orientation_score, select_candidate, spectral_defect
-    from jfmaps.spectral.basis import truncate
+    from jfmaps.matching.select import (
+        orientation_score,
+        point_map_coverage,
+        select_candidate,
+        shortlist,
+        spectral_defect,
+    )
+    from jfmaps.spectral.basis import subsample, truncate
 
     cfg = PAD_CFG.replace(seeds=3, screen_samples=150, screen_k=24, candidates=((0.1, 1e-3),))
     s1, s2 = (
@@ -243,7 +251,14 @@ def test_screening_keeps_the_best_start_and_refines_it_in_full(sample_pair):
     )
     orient = [float(orientation_score(C, problem.O1, problem.O2)) for C in screened]
     defect = [float(spectral_defect(C, b1.evals, b2.evals)) for C in screened]
-    chosen = int(select_candidate(jnp.asarray(orient), jnp.asarray(defect)))
+    short = np.asarray(shortlist(jnp.asarray(orient), jnp.asarray(defect), cfg.shortlist)[0])
+    coverage = np.full(len(orient), np.nan)
+    c1, c2 = subsample(s1.basis, s1.samples), subsample(s2.basis, s2.samples)
+    for i in short:
+        coverage[i] = float(point_map_coverage(fmap_to_p2p(screened[i], c1, c2, nn_dtype=jnp.float32), c1.mass))
+    np.testing.assert_allclose(out.scores.coverage, coverage, atol=1e-12)
+    assert np.isnan(coverage).sum() == len(orient) - cfg.shortlist
+    chosen = int(select_candidate(jnp.asarray(orient), jnp.asarray(defect), jnp.asarray(coverage)))
     assert int(out.scores.chosen) == chosen
     np.testing.assert_allclose(
         out.C_12, refine_fmap(screened[chosen][:16, :16], s1.basis, s2.basis, cfg, s1.samples, s2.samples), atol=1e-9
@@ -268,3 +283,49 @@ def test_zoomout_and_screen_samples_are_their_own_farthest_point_draws(sample_pa
         else:
             want = farthest_point_sampling(jax.device_put(unit.vertices), count)
         np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+
+
+@pytest.mark.slow
+def test_reversed_starts_are_repaired_and_join_the_starts(sample_pair):
+    """ZoomOut's repairs: the reversed screened starts of smallest defect are fitted again
+    toward themselves with the stronger orientation weight (`repair_starts`), screened, and
+    appended to the starts with their scores; the selection runs over all of them."""
+    from jfmaps.matching.api import start_labels
+    from jfmaps.matching.program import pair_problem, repair_starts, screen_starts
+    from jfmaps.matching.select import orientation_allowed, orientation_score, spectral_defect
+    from jfmaps.spectral.basis import truncate
+
+    cfg = PAD_CFG.replace(seeds=3, screen_samples=150, screen_k=24, candidates=((0.1, 1e-3),), repairs=2)
+    assert cfg.n_repairs == 2 and cfg.replace(repairs=0).n_repairs == 0
+    assert cfg.replace(orient="none", seeds=3).n_repairs == 0  # nothing to repair toward
+    s1, s2 = (
+        prepare_shape(m, cfg, plan=PairPlan(method="exact", samples=400))
+        for m in (sample_pair.mesh1, sample_pair.mesh2)
+    )
+    out = match_pair(s1, s2, cfg)
+    plain = match_pair(s1, s2, cfg.replace(repairs=0))
+    c = plain.scores.C_12.shape[0]
+    assert out.scores.C_12.shape[0] == c + 2
+    np.testing.assert_allclose(out.scores.C_12[:c], plain.scores.C_12, atol=1e-12)
+    np.testing.assert_allclose(out.scores.defect[:c], plain.scores.defect, atol=1e-12)
+    dropped = ~np.asarray(orientation_allowed(plain.scores.orientation))
+    source = np.asarray(out.scores.repaired)
+    expected = np.argsort(np.where(dropped, np.asarray(plain.scores.defect), np.inf), kind="stable")[:2]
+    np.testing.assert_array_equal(source, np.where(dropped[expected], expected, -1))
+    problem = pair_problem(s1, s2, cfg)
+    valid = source >= 0
+    assert valid.any()
+    refits = repair_starts(problem, DEFAULT_WEIGHTS, plain.scores.C_12[np.maximum(source, 0)], cfg)
+    fixed = screen_starts(refits, s1.basis, s2.basis, cfg, s1.screen, s2.screen, seeds=False)
+    np.testing.assert_allclose(out.scores.C_12[c:][valid], fixed[valid], atol=1e-9)
+    b1, b2 = truncate(s1.basis, 24), truncate(s2.basis, 24)
+    for j in np.flatnonzero(valid):
+        assert float(out.scores.orientation[c + j]) == pytest.approx(
+            float(orientation_score(fixed[j], problem.O1, problem.O2)), abs=1e-9
+        )
+        assert float(out.scores.defect[c + j]) == pytest.approx(
+            float(spectral_defect(fixed[j], b1.evals, b2.evals)), abs=1e-9
+        )
+    assert np.isinf(np.asarray(out.scores.defect[c:])[~valid]).all()
+    labels = start_labels(cfg, DEFAULT_WEIGHTS, source)
+    assert len(labels) == c + 2 and all(x.startswith("repair") for x in labels[c:])

@@ -252,3 +252,30 @@ def test_orientation_distinguishes_mirror(sample_pair, sample_bases):
         rev = jnp.sum((jnp.einsum("ab,qbc->qac", C, O1) + jnp.einsum("qab,bc->qac", O2, C)) ** 2)
         ratios[name] = float(pres / rev)
     assert ratios["same"] < 0.2 and ratios["mirror"] > 5.0
+
+
+@pytest.mark.parametrize("compress", [False, True])
+def test_map_prior_adds_its_term_and_pulls_the_minimiser(pair_data, compress):
+    """with_map_prior: E'(C) = E(C) + s ||C - C_prior||^2 for any C; its minimiser is the
+    dense Kronecker solve of the augmented energy, and tends to C_prior as s grows."""
+    from jfmaps.fmap import with_map_prior
+
+    P = problem_at(pair_data, 12, compress=compress)
+    W = FmapWeights(desc=1.0, lap=1e-3, comm=0.5, orient=1e-2)
+    rng = np.random.default_rng(0)
+    C_prior = jnp.asarray(rng.normal(size=(12, 12)))
+    C_prior = C_prior.at[:, 0].set(P.c0)  # the fixed constant column agrees with the prior
+    C = jnp.asarray(rng.normal(size=(12, 12)))
+    for s in (0.0, 0.3, 2.0):
+        Pp, Wp = with_map_prior(P, W, C_prior, s)
+        np.testing.assert_allclose(
+            fmap_energy(C, Pp, Wp), fmap_energy(C, P, W) + s * jnp.sum((C - C_prior) ** 2), rtol=1e-12
+        )
+    Pp, Wp = with_map_prior(P, W, C_prior, 0.3)
+    C_star, info = solve_fmap(Pp, Wp)
+    assert bool(info.converged)
+    np.testing.assert_allclose(C_star, kron_reference(Pp, Wp), atol=1e-7)
+    gaps = [
+        float(jnp.linalg.norm(solve_fmap(*with_map_prior(P, W, C_prior, s))[0] - C_prior)) for s in (0.01, 1.0, 100.0)
+    ]
+    assert gaps[0] > gaps[1] > gaps[2] and gaps[2] < 0.05 * gaps[0]

@@ -9,7 +9,14 @@ from conftest import icosphere
 from jfmaps import compute_basis, compute_descriptors, normalize_mesh, p2p_to_fmap
 from jfmaps.fmap import orientation_operators
 from jfmaps.fmap.geometry import compute_face_geometry
-from jfmaps.matching.select import SWAP_THRESHOLD, orientation_score, select_candidate, spectral_defect
+from jfmaps.matching.select import (
+    SWAP_THRESHOLD,
+    orientation_score,
+    point_map_coverage,
+    select_candidate,
+    shortlist,
+    spectral_defect,
+)
 from jfmaps.mesh.record import make_mesh
 from jfmaps.spectral.basis import truncate
 
@@ -102,3 +109,55 @@ def test_select_candidate_drops_partly_reversed_maps():
     orient = jnp.array([0.113, 0.364, 0.113 + 0.9 * ORIENT_SLACK])
     assert int(select_candidate(orient, jnp.array([0.165, 0.141, 0.170]))) == 0
     assert int(select_candidate(orient, jnp.array([0.165, 0.141, 0.150]))) == 2
+
+
+def test_point_map_coverage_is_the_area_fraction_hit():
+    mass = jnp.array([1.0, 2.0, 3.0, 4.0, 0.0])  # the last vertex is padding
+    assert float(point_map_coverage(jnp.array([0, 1, 2, 3, 3]), mass)) == pytest.approx(1.0)
+    assert float(point_map_coverage(jnp.array([3, 3, 3]), mass)) == pytest.approx(0.4)
+    assert float(point_map_coverage(jnp.array([0, 2, 0, 2]), mass)) == pytest.approx(0.4)
+
+
+def test_coverage_of_a_bijection_beats_a_folded_map(sample_pair):
+    """On the wolf pair the ground-truth map covers more of the source than the same map
+    with one half of the body folded onto the other (every vertex sent to its mirror's
+    image where x > 0)."""
+    mesh1 = normalize_mesh(sample_pair.mesh1, center=False)
+    b1 = compute_basis(mesh1, 10)
+    identity = np.arange(sample_pair.mesh2.n_vertices)
+    x = np.asarray(sample_pair.mesh2.vertices)[:, 0]
+    folded = np.where(x > np.median(x), sample_pair.gt.idx1_sym[identity], identity)
+    full, half = (float(point_map_coverage(jnp.asarray(p), b1.mass)) for p in (identity, folded))
+    assert full == pytest.approx(1.0) and half < 0.75
+
+
+def test_shortlist_orders_the_allowed_by_defect():
+    orient = jnp.array([0.1, 0.9, 0.2, 0.15, 0.12])
+    defect = jnp.array([0.5, 0.0, 0.3, 0.4, 0.3])
+    order, allowed = shortlist(orient, defect, 3)
+    assert order.tolist() == [2, 4, 3] and allowed.tolist() == [True, True, True]
+    order, allowed = shortlist(orient, defect, 9)  # longer than the candidates: all of them
+    assert order.tolist() == [2, 4, 3, 0, 1] and allowed.tolist() == [True] * 4 + [False]
+
+
+def test_select_candidate_keeps_the_largest_coverage_of_the_shortlist():
+    orient = jnp.array([0.1, 0.9, 0.2, 0.15])
+    defect = jnp.array([0.1, 0.0, 0.3, 0.2])
+    nan = jnp.nan
+    # the swapped candidate 1 covers most but is not allowed; 3 beats the smaller defect 0
+    assert int(select_candidate(orient, defect, jnp.array([0.6, 0.99, nan, 0.7]))) == 3
+    # ties go to the smaller defect; unmeasured candidates are never chosen
+    assert int(select_candidate(orient, defect, jnp.array([0.7, nan, 0.9, 0.7]))) == 2
+    assert int(select_candidate(orient, defect, jnp.array([0.7, nan, nan, 0.7]))) == 0
+    # nothing measured: the smallest defect, as without coverage
+    assert int(select_candidate(orient, defect, jnp.full(4, nan))) == int(select_candidate(orient, defect)) == 0
+
+
+def test_a_shortlist_of_one_is_the_smallest_defect(sample_pair):
+    """shortlist=1 measures no coverage and keeps the smallest defect (the previous rule)."""
+    import jfmaps
+
+    res = jfmaps.match(sample_pair.mesh1, sample_pair.mesh2, k=20, k_final=40, shortlist=1, seeds=3, screen_k=30)
+    sel = res.selection
+    assert all(np.isnan(sel["coverage"]))
+    assert sel["chosen"] == int(select_candidate(jnp.asarray(sel["orientation"]), jnp.asarray(sel["defect"])))

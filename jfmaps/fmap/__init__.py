@@ -20,5 +20,13 @@ from jfmaps.fmap.operators import (
     multiplication_operators,
     orientation_operators,
 )
-from jfmaps.fmap.problem import FmapProblem, FmapWeights, SolveInfo, SolverMethod, fmap_energy, solve_fmap
+from jfmaps.fmap.problem import (
+    FmapProblem,
+    FmapWeights,
+    SolveInfo,
+    SolverMethod,
+    fmap_energy,
+    solve_fmap,
+    with_map_prior,
+)
 from jfmaps.fmap.solve import solve_standard

@@ -36,7 +36,7 @@ from jfmaps.fmap.operators import OP_CHUNK
 if TYPE_CHECKING:
     import numpy as np
 
-__all__ = ["FmapProblem", "FmapWeights", "SolveInfo", "SolverMethod", "fmap_energy", "solve_fmap"]
+__all__ = ["FmapProblem", "FmapWeights", "SolveInfo", "SolverMethod", "fmap_energy", "solve_fmap", "with_map_prior"]
 
 SolverMethod = Literal["auto", "cg", "dense"]
 DENSE_MAX_UNKNOWNS = 1024  # k1 * k2 up to which "auto" uses the dense solve (k = 32; measured)
@@ -119,6 +119,35 @@ def fmap_energy(C_12: jax.Array, problem: FmapProblem, weights: FmapWeights) -> 
         + commutator_term(C_12, problem.X, problem.Y, wc)
         + commutator_term(C_12, problem.O1, problem.O2, wo)
     )
+
+
+def with_map_prior(
+    problem: FmapProblem, weights: FmapWeights, C_prior: jax.Array, strength
+) -> tuple[FmapProblem, FmapWeights]:
+    """The problem and weights of ``E(C) + strength ||C - C_prior||^2``: the prior as k1
+    further descriptor pairs ``(e_i, C_prior e_i)`` of weight ``strength`` (the map must
+    send each basis function of shape 1 where ``C_prior`` does), so that `solve_fmap`
+    minimises it unchanged.
+
+    Args:
+        problem: `FmapProblem` at (k2, k1).
+        weights: its `FmapWeights` (``desc`` scalar or (p,)).
+        C_prior: (k2, k1) map the solution is pulled toward.
+        strength: non-negative scalar (traced).
+
+    Returns:
+        (problem with F (k1, p + k1) and G (k2, p + k1), weights with desc (p + k1,)).
+    """
+    k1 = problem.F.shape[0]
+    dtype = problem.F.dtype
+    wd = jnp.broadcast_to(jnp.asarray(weights.desc, dtype), (problem.F.shape[1],))
+    prior = dataclasses.replace(
+        problem,
+        F=jnp.concatenate([problem.F, jnp.eye(k1, dtype=dtype)], axis=1),
+        G=jnp.concatenate([problem.G, C_prior.astype(dtype)], axis=1),
+    )
+    desc = jnp.concatenate([wd, jnp.full((k1,), strength, dtype)])
+    return prior, dataclasses.replace(weights, desc=desc)
 
 
 def _chunk_sum(fn, q: int, n_active):

@@ -41,7 +41,7 @@ class MatchResult:
         config: the `MatchConfig` used.
         weights: the `FmapWeights` used.
         selection: with several starts, ``{"starts": [...], "orientation": [...],
-            "defect": [...], "chosen": i, "C_12": (c, k', k')}``: each start's label (its
+            "defect": [...], "coverage": [...], "chosen": i, "C_12": (c, k', k')}``: each start's label (its
             fit's weights ``"w_comm=.. w_orient=.."``, or ``"seed +-+-"``: the sign pattern
             of eigenfunctions 2..K), the scores of `jfmaps.matching.select`, the chosen index and
             each start's refined (or screened) map (`jfmaps.matching.program.CandidateScores`); None
@@ -59,11 +59,13 @@ class MatchResult:
     selection: dict | None = None
 
 
-def start_labels(config: MatchConfig, weights: FmapWeights) -> list[str]:
+def start_labels(config: MatchConfig, weights: FmapWeights, repaired=()) -> list[str]:
     """A label per start of a match, in `jfmaps.matching.program.CandidateScores` order: the fits
     (``"w_comm=1 w_orient=0.001"``), then the sign seeds (``"seed +-+-"``: the signs of
-    eigenfunctions 2..K, `jfmaps.matching.refine.sign_seeds` order); per-descriptor weights (learned
-    ones) are labelled ``per-descriptor``."""
+    eigenfunctions 2..K, `jfmaps.matching.refine.sign_seeds` order), then the repaired
+    starts (``"repair of seed +-+-"``; ``"repair (none)"`` for an empty slot), given
+    ``repaired``, `CandidateScores.repaired`; per-descriptor weights (learned ones) are
+    labelled ``per-descriptor``."""
 
     def value(w):
         return f"{float(np.asarray(w)):g}" if np.ndim(w) == 0 else "per-descriptor"
@@ -73,7 +75,7 @@ def start_labels(config: MatchConfig, weights: FmapWeights) -> list[str]:
     if config.n_seeds:
         signs = np.diagonal(np.asarray(sign_seeds(jnp.ones(()), config.seed_count)), axis1=1, axis2=2)
         labels += ["seed " + "".join("+" if x > 0 else "-" for x in row[1:]) for row in signs]
-    return labels
+    return labels + [f"repair of {labels[i]}" if i >= 0 else "repair (none)" for i in np.asarray(repaired).tolist()]
 
 
 def check_landmarks(landmarks, n1: int, n2: int) -> np.ndarray | None:
@@ -167,9 +169,10 @@ def match(
     if config.extra_candidates or config.screens:
         sc = out.scores
         selection = {
-            "starts": start_labels(config, weights),
+            "starts": start_labels(config, weights, sc.repaired),
             "orientation": np.asarray(sc.orientation).tolist(),
             "defect": np.asarray(sc.defect).tolist(),
+            "coverage": np.asarray(sc.coverage).tolist(),
             "chosen": int(sc.chosen),
             "C_12": np.asarray(sc.C_12),
         }

@@ -63,6 +63,14 @@ DEFAULT_SEEDS = 5  # ZoomOut's sign seeds (README, "Defaults of jfmaps match and
 
 SCREEN_K = 50  # default size up to which ZoomOut's starts are screened
 
+# starts of smallest spectral defect whose point maps are compared by their coverage
+# (bench/RESULTS.md, the score study)
+DEFAULT_SHORTLIST = 4
+
+# reversed starts of smallest defect that are refitted toward themselves with a stronger
+# orientation term (`jfmaps.matching.program.repair_starts`; bench/RESULTS.md)
+DEFAULT_REPAIRS = 2
+
 
 # the energy weights of the default recipe (meshes are scaled to unit area first)
 DEFAULT_WEIGHTS = FmapWeights(desc=1.0, lap=1e-3, comm=1.0, orient=1e-3)
@@ -216,6 +224,12 @@ class ZoomOut(_AtFitSize):
             ``screen_samples`` farthest-point samples up to ``screen_k`` in steps of
             ``screen_step``, scored (`jfmaps.matching.select`), and only the chosen one is refined
             in full, from the leading (k, k) block of its screened map.
+        repairs: with several starts and an orientation term, the screened starts the
+            orientation score calls reversed, this many of smallest defect, are each
+            fitted again with a prior toward their own map and a stronger orientation
+            term, screened, and join the starts (`jfmaps.matching.program.repair_starts`):
+            on humans a start can be right left to right but turned front to back, which
+            reverses the orientation, and no start is right in both; 0: none.
     """
 
     k_final: int = setting(100, "k_final", "ZoomOut's final basis size")
@@ -238,9 +252,15 @@ class ZoomOut(_AtFitSize):
         f"auto: {SCREEN_K}, within k < screen_k <= k_final",
     )
     screen_step: int = setting(1, "screen_step", "step of the screening ZoomOut")
+    repairs: int = setting(
+        DEFAULT_REPAIRS,
+        "repairs",
+        "reversed starts of smallest defect refitted toward themselves with a stronger orientation term (0: none)",
+    )
 
     def __post_init__(self):
         check_int(self, "k_final", "zoomout_step", "screen_samples", "screen_step")
+        check_int(self, "repairs", minimum=0)
         for name, minimum in (("zoomout_subsample", 0), ("screen_k", 1), ("seeds", 0)):
             if getattr(self, name) is not None:
                 check_int(self, name, minimum=minimum)
@@ -348,6 +368,10 @@ class MatchConfig:
             the sign seeds, see `ZoomOut`), and the start with the best ground-truth-free
             scores is kept (`jfmaps.matching.select`). ``()``: none; None: `DEFAULT_CANDIDATES`
             for ``solver="comm"``, ``()`` for ``"std"``.
+        shortlist: with several candidates or starts, how many of smallest spectral
+            defect (among the orientation-preserving) have their point maps compared by
+            coverage (`jfmaps.matching.select.select_candidate`); 1: the smallest defect
+            alone. Default `DEFAULT_SHORTLIST`.
 
     Example:
         >>> cfg = MatchConfig.from_flat(k=40, refine="icp", icp_iters=5)
@@ -367,8 +391,14 @@ class MatchConfig:
         "further w_comm:w_orient weight pairs to fit and score, comma-separated "
         "(e.g. 0.1:1e-3); 'none' for only the given weights; default: the recipe's",
     )
+    shortlist: int = setting(
+        DEFAULT_SHORTLIST,
+        "shortlist",
+        "starts of smallest spectral defect whose point maps are compared by coverage (1: the smallest defect)",
+    )
 
     def __post_init__(self):
+        check_int(self, "shortlist")
         if self.search not in get_args(PrecisionKind):
             raise ValueError(f"search must be one of {get_args(PrecisionKind)}, got {self.search!r}")
         if not isinstance(self.refine, tuple(_REFINE_KINDS.values())):
@@ -451,6 +481,14 @@ class MatchConfig:
         """True when ZoomOut starts from several maps (weight candidates or sign seeds),
         which are screened on samples before one is refined in full."""
         return self.refine.screens and 1 + len(self.extra_candidates) + self.n_seeds > 1
+
+    @property
+    def n_repairs(self) -> int:
+        """Reversed starts repaired (`ZoomOut.repairs`) when ZoomOut screens its starts and
+        the fit has an orientation term; else 0."""
+        if not self.screens or self.fit.orient == "none" or not isinstance(self.refine, ZoomOut):
+            return 0
+        return self.refine.repairs
 
     @property
     def extra_candidates(self) -> tuple[tuple[float, float], ...]:

@@ -34,13 +34,21 @@ from jfmaps.fmap import (
     orientation_operators,
     solve_fmap,
     solve_standard,
+    with_map_prior,
 )
 from jfmaps.matching.config import DEFAULT_WEIGHTS, FitConfig, MatchConfig
 from jfmaps.matching.convert import fmap_to_p2p, fmap_to_p2p_cells
 from jfmaps.matching.refine import sign_seeds, zoomout_refine
-from jfmaps.matching.select import orientation_score, select_candidate, spectral_defect
+from jfmaps.matching.select import (
+    orientation_score,
+    point_map_coverage,
+    reversed_candidates,
+    select_candidate,
+    shortlist,
+    spectral_defect,
+)
 from jfmaps.matching.shape import X64_REMEDY, Shape
-from jfmaps.spectral.basis import Basis, project, truncate
+from jfmaps.spectral.basis import Basis, project, subsample, truncate
 
 
 @jax.tree_util.register_dataclass
@@ -51,16 +59,24 @@ class CandidateScores:
     Attributes:
         orientation: (c,) orientation scores of the refined maps (> 0.5: swapped).
         defect: (c,) spectral defects of the refined maps.
+        coverage: (c,) coverage of each refined map's point map (`point_map_coverage`,
+            on the ZoomOut samples when the shapes carry them); NaN off the shortlist.
         chosen: int scalar, the kept candidate.
         C_12: (c, k', k') refined map of each candidate: the screened maps (k' =
             ``screen_k``) when ZoomOut starts from several maps (the weight candidates'
-            fits first, then the sign seeds), else the refined maps (k' = k_out).
+            fits first, then the sign seeds, then the repaired starts), else the refined
+            maps (k' = k_out).
+        repaired: (r,) int, the start each of the last r candidates repairs
+            (`repair_starts`; -1: no reversed start was left to repair, the slot has
+            infinite defect); (0,) without repairs.
     """
 
     orientation: jax.Array
     defect: jax.Array
+    coverage: jax.Array
     chosen: jax.Array
     C_12: jax.Array
+    repaired: jax.Array
 
 
 @jax.tree_util.register_dataclass
@@ -233,10 +249,17 @@ def _candidate_weights(weights: FmapWeights, config: MatchConfig) -> tuple[jax.A
 
 
 def screen_starts(
-    C_fit: jax.Array, basis1: Basis, basis2: Basis, config: MatchConfig, screen1: jax.Array, screen2: jax.Array
+    C_fit: jax.Array,
+    basis1: Basis,
+    basis2: Basis,
+    config: MatchConfig,
+    screen1: jax.Array,
+    screen2: jax.Array,
+    *,
+    seeds: bool = True,
 ) -> jax.Array:
     """ZoomOut's starts, each refined by the fast ZoomOut on the screening samples up to
-    ``config.screen_size``: the fitted maps (c, k, k), then the sign seeds
+    ``config.screen_size``: the fitted maps (c, k, k), then (with ``seeds``) the sign seeds
     (`jfmaps.matching.refine.sign_seeds`, when ``config.seed_count``); (c + 2^(K-1), ks, ks)."""
     z, ks = config.refine, config.screen_size
     b1, b2 = truncate(basis1, ks), truncate(basis2, ks)
@@ -255,10 +278,36 @@ def screen_starts(
         )
 
     starts = [jax.vmap(zoom)(C_fit)]
-    if config.seed_count:
+    if seeds and config.seed_count:
         c0 = constant_column(basis1, basis2)[0]
         starts.append(jax.vmap(zoom)(sign_seeds(c0, config.seed_count)))
     return jnp.concatenate(starts)
+
+
+# the repair's fit: a prior toward the start's own map of this strength, relative to the
+# descriptor term's scale ||F||^2 / k, and this orientation weight (ten times the
+# default's; bench/RESULTS.md, the repair of reversed starts)
+REPAIR_PRIOR = 1.0
+REPAIR_ORIENT = 1e-2
+
+
+def repair_starts(problem: FmapProblem, weights: FmapWeights, C_starts: jax.Array, config: MatchConfig) -> jax.Array:
+    """Reversed starts fitted again (`ZoomOut.repairs`): each (ks, ks) start's leading
+    (k, k) block becomes the prior of the map energy (`jfmaps.fmap.with_map_prior`, of
+    strength ``REPAIR_PRIOR ||F||^2 / k``) fitted with the orientation weight
+    `REPAIR_ORIENT`. A start that is right in one direction (left to right) and wrong in
+    the other (front to back) reverses the orientation; the fit keeps what the prior and
+    the descriptors agree on and the orientation term turns the rest back. Traceable,
+    vmapped over the starts; returns (r, k, k), to be screened like the others."""
+    k = config.fit.k
+    strength = REPAIR_PRIOR * jnp.sum(problem.F**2) / k
+    w = FmapWeights(desc=weights.desc, lap=weights.lap, comm=weights.comm, orient=REPAIR_ORIENT)
+
+    def refit(C):
+        prior, w_prior = with_map_prior(problem, w, C[:k, :k], strength)
+        return fit_fmap(prior, w_prior, config.fit)[0]
+
+    return jax.vmap(refit)(C_starts)
 
 
 @partial(jax.jit, static_argnames=("config",))
@@ -336,12 +385,26 @@ def match_pair(
     def refine(C):
         return refine_fmap(C, b1, b2, config, sub1, sub2)
 
+    # coverage is measured on the ZoomOut samples when the shapes carry them
+    cov1, cov2 = (b1, b2) if sub1 is None or sub2 is None else (subsample(b1, sub1), subsample(b2, sub2))
+
     def scores(maps):
         k = maps.shape[-1]
         orient = jax.vmap(lambda C: orientation_score(C, problem.O1, problem.O2))(maps)
         defect = jax.vmap(lambda C: spectral_defect(C, b1.evals[:k], b2.evals[:k]))(maps)
-        return orient, defect, select_candidate(orient, defect)
+        return orient, defect
 
+    def choose(maps, orient, defect):
+        coverage = jnp.full(orient.shape, jnp.nan, orient.dtype)
+        if config.shortlist > 1 and maps.shape[0] > 1:
+            short, _ = shortlist(orient, defect, config.shortlist)
+            p2p = jax.vmap(
+                lambda C: fmap_to_p2p(C, cov1, cov2, adjoint=config.adjoint, nn_dtype=jnp.dtype(config.search))
+            )(maps[short])
+            coverage = coverage.at[short].set(jax.vmap(lambda p: point_map_coverage(p, cov1.mass))(p2p))
+        return coverage, select_candidate(orient, defect, coverage)
+
+    repaired = jnp.zeros((0,), jnp.int32)
     if config.screens:
         # ZoomOut from many starts: screen each on samples, refine the chosen one in full
         if shape1.screen is None or shape2.screen is None:
@@ -350,12 +413,32 @@ def match_pair(
                 "prepare both shapes with this recipe"
             )
         refined = screen_starts(C_fit, b1, b2, config, shape1.screen, shape2.screen)
-        orient, defect, chosen = scores(refined)
+        orient, defect = scores(refined)
+        if config.n_repairs:
+            # the reversed starts of smallest defect, fitted again and screened; a slot
+            # with no reversed start to repair is never chosen (infinite defect)
+            source, is_reversed = reversed_candidates(orient, defect, config.n_repairs)
+            fixed = screen_starts(
+                repair_starts(problem, weights, refined[source], config),
+                b1,
+                b2,
+                config,
+                shape1.screen,
+                shape2.screen,
+                seeds=False,
+            )
+            o_fix, d_fix = scores(fixed)
+            refined = jnp.concatenate([refined, fixed])
+            orient = jnp.concatenate([orient, jnp.where(is_reversed, o_fix, 1.0)])
+            defect = jnp.concatenate([defect, jnp.where(is_reversed, d_fix, jnp.inf)])
+            repaired = jnp.where(is_reversed, source, -1).astype(jnp.int32)
+        coverage, chosen = choose(refined, orient, defect)
         C_12 = refine(refined[chosen][: config.fit.k, : config.fit.k])
         fit_index = jnp.where(chosen < C_fit.shape[0], chosen, 0)
     else:
         refined = jax.vmap(refine)(C_fit) if stacked is not None else refine(C_fit[0])[None]
-        orient, defect, chosen = scores(refined)
+        orient, defect = scores(refined)
+        coverage, chosen = choose(refined, orient, defect)
         C_12, fit_index = refined[chosen], chosen
     if shape1.cells is None:
         p2p_21 = fmap_to_p2p(C_12, b1, b2, adjoint=config.adjoint, nn_dtype=jnp.dtype(config.search))
@@ -368,5 +451,7 @@ def match_pair(
         p2p_21=p2p_21,
         C_fit=C_fit[fit_index],
         info=jax.tree_util.tree_map(lambda x: x[fit_index], info),
-        scores=CandidateScores(orientation=orient, defect=defect, chosen=chosen, C_12=refined),
+        scores=CandidateScores(
+            orientation=orient, defect=defect, coverage=coverage, chosen=chosen, C_12=refined, repaired=repaired
+        ),
     )

@@ -1,7 +1,7 @@
 """Ground-truth-free scores of a functional map, to pick the best of several candidate
 maps and to detect left-right swaps (device: pure jax.numpy, jitted).
 
-Two scores, both measured on a refined map:
+Three scores, all measured on a refined map:
 
 - `orientation_score`: the orientation operators of Ren et al. 2018 (`jfmaps.fmap`)
   commute with an orientation-preserving map, ``C O1 = O2 C``, and anti-commute with a
@@ -19,9 +19,18 @@ Two scores, both measured on a refined map:
   smooth there win on anisotropic and non-isometric pairs (measured: bench/RESULTS.md, A
   default recipe across datasets).
 
-`select_candidate` keeps the candidate with the smallest defect among those the
-orientation score calls preserving and that preserve about as well as the best one
-(all candidates when none preserves).
+- `point_map_coverage`: the fraction of the source's area that the map's point map hits
+  (a bijective map covers it all). A map of the right basin and one of a near-isometric
+  wrong basin (on humans: the body turned front to back and left to right, which keeps
+  the orientation) have about the same defect, but the wrong one folds the point map
+  onto part of the body: on 90 train pairs the coverage ranks ZoomOut's starts better
+  than the defect (Spearman +0.83 / +0.81 / +0.47 against +0.78 / +0.77 / +0.47 on
+  FAUST_r / SCAPE_r / SMAL_r; bench/RESULTS.md, the score study).
+
+`shortlist` keeps the ``m`` candidates of smallest defect among those the orientation
+score calls preserving and that preserve about as well as the best one (all candidates
+when none preserves); `select_candidate` keeps, among them, the one whose point map
+covers the most (with ``m = 1``: the smallest defect alone).
 
 References: Ren, Poulenard, Wonka & Ovsjanikov, "Continuous and orientation-preserving
 correspondences via functional maps", SIGGRAPH Asia 2018; Melzi, Ren, Rodola, Sharma,
@@ -29,6 +38,8 @@ Wonka & Ovsjanikov, "ZoomOut", SIGGRAPH Asia 2019 (the energy ZoomOut decreases)
 """
 
 from __future__ import annotations
+
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -86,18 +97,78 @@ def spectral_defect(C_12: jax.Array, evals1: jax.Array, evals2: jax.Array) -> ja
 
 
 @jax.jit
-def select_candidate(orient: jax.Array, defect: jax.Array) -> jax.Array:
-    """Index of the chosen candidate: the smallest ``defect`` among the candidates whose
-    ``orient`` score is below `SWAP_THRESHOLD` and within `ORIENT_SLACK` of the smallest
-    score (among all when none is below the threshold).
+def point_map_coverage(p2p_21: jax.Array, mass1: jax.Array) -> jax.Array:
+    """Fraction of shape 1's area hit by a point map: ``sum(mass1[unique(p2p_21)]) /
+    sum(mass1)``, in (0, 1] (1: every source vertex is some target vertex's image).
+
+    Args:
+        p2p_21: (n2,) int point map (of all target vertices, or of samples of them).
+        mass1: (n1,) lumped vertex areas of shape 1 (0 on padded vertices).
+    """
+    hit = jnp.zeros(mass1.shape[0], mass1.dtype).at[p2p_21].set(1.0)
+    return jnp.sum(hit * mass1) / jnp.sum(mass1)
+
+
+def orientation_allowed(orient: jax.Array) -> jax.Array:
+    """(c,) bool: the candidates whose ``orient`` score is below `SWAP_THRESHOLD` and within
+    `ORIENT_SLACK` of the smallest score; all of them when none is below the threshold."""
+    preserving = (orient < SWAP_THRESHOLD) & (orient <= jnp.min(orient) + ORIENT_SLACK)
+    return jnp.where(jnp.any(preserving), preserving, True)
+
+
+@partial(jax.jit, static_argnames=("r",))
+def reversed_candidates(orient: jax.Array, defect: jax.Array, r: int) -> tuple[jax.Array, jax.Array]:
+    """The ``r`` candidates of smallest ``defect`` among those `orientation_allowed` drops
+    (the reversed and partly reversed ones), smallest defect first.
+
+    Returns:
+        (indices (r',) int, reversed (r',) bool), r' = min(r, c): positions whose flag is
+        False fill the list when fewer than r' candidates are reversed.
+    """
+    dropped = ~orientation_allowed(orient)
+    order = jnp.argsort(jnp.where(dropped, defect, jnp.inf), stable=True)[: min(r, orient.shape[0])]
+    return order, dropped[order]
+
+
+@partial(jax.jit, static_argnames=("m",))
+def shortlist(orient: jax.Array, defect: jax.Array, m: int) -> tuple[jax.Array, jax.Array]:
+    """The ``m`` candidates of smallest ``defect`` among those whose ``orient`` score is
+    below `SWAP_THRESHOLD` and within `ORIENT_SLACK` of the smallest score (among all when
+    none is below the threshold), smallest defect first (ties: lowest index).
 
     Args:
         orient: (c,) orientation scores.
         defect: (c,) spectral defects.
+        m: shortlist length, 1 <= m (static; more than c gives c).
 
     Returns:
-        int scalar in [0, c).
+        (indices (m',) int, allowed (m',) bool), m' = min(m, c): positions whose flag is
+        False fill the list when fewer than m' candidates are allowed.
     """
-    preserving = (orient < SWAP_THRESHOLD) & (orient <= jnp.min(orient) + ORIENT_SLACK)
-    allowed = jnp.where(jnp.any(preserving), preserving, True)
-    return jnp.argmin(jnp.where(allowed, defect, jnp.inf))
+    allowed = orientation_allowed(orient)
+    order = jnp.argsort(jnp.where(allowed, defect, jnp.inf), stable=True)[: min(m, orient.shape[0])]
+    return order, allowed[order]
+
+
+@jax.jit
+def select_candidate(orient: jax.Array, defect: jax.Array, coverage: jax.Array | None = None) -> jax.Array:
+    """Index of the chosen candidate (module docstring).
+
+    Args:
+        orient: (c,) orientation scores.
+        defect: (c,) spectral defects.
+        coverage: optional (c,) point-map coverages (`point_map_coverage`); NaN where not
+            measured. None: the smallest defect of the `shortlist`.
+
+    Returns:
+        int scalar in [0, c): among the `shortlist` (all c candidates), the largest
+        measured coverage (ties: the smaller defect; a candidate of infinite defect is
+        never chosen by coverage); without coverage, or none measured on the shortlist,
+        its smallest defect.
+    """
+    order, allowed = shortlist(orient, defect, orient.shape[0])
+    if coverage is None:
+        return order[0]
+    measured = allowed & ~jnp.isnan(coverage[order]) & jnp.isfinite(defect[order])
+    cov = jnp.where(measured, coverage[order], -jnp.inf)
+    return order[jnp.argmax(cov)]

@@ -68,6 +68,12 @@ def truncate(basis: Basis, k: int) -> Basis:
     return Basis(evecs=basis.evecs[:, :k], evals=basis.evals[:k], mass=basis.mass)
 
 
+def subsample(basis: Basis, idx: jax.Array) -> Basis:
+    """The basis restricted to the vertices ``idx`` (s,) int: evecs (s, k), the same
+    evals, mass (s,) (the vertices' own lumped areas; no longer orthonormal)."""
+    return Basis(evecs=basis.evecs[idx], evals=basis.evals, mass=basis.mass[idx])
+
+
 def pad_basis(basis: Basis, n: int) -> Basis:
     """Pad a basis to ``n`` vertices with zero rows and zero mass (see the module doc)."""
     extra = n - basis.n

@@ -1,0 +1,131 @@
+"""Topological noise and holes: the recipes on train pairs whose target is glued where its
+parts touch, or cut by holes, against the same pairs clean.
+
+Each pair of a seeded sample of the train split (FAUST_r, SCAPE_r, SMAL_r) is matched three
+ways, the source always clean:
+
+- ``clean``: the pair as it is;
+- ``weld``: the target's touching parts glued (`jfmaps.mesh.perturb.weld_touching`: vertices
+  within 0.01 sqrt(area) in space but more than 0.1 sqrt(area) apart along the surface
+  merged pairwise; the topological noise of SHREC'16 TOPKIDS);
+- ``holes``: three holes of geodesic radius 0.05 sqrt(area) cut in the target around seeded
+  random vertices (`cut_holes`).
+
+The ground truth follows the target's vertices (`remap_truth`); errors are measured on the
+clean source (mean geodesic error / sqrt(source area), Dijkstra on the edge graph), so the
+shortcuts never shorten an error. Recipes as `bench_robust.py`. Pairs whose target has no
+contact are left out of the ``weld`` rows (the count says how many remain).
+
+    python bench/bench_topology.py [--pairs 10] [--seed 0] [--sets faust_r,scape_r,smal_r]
+        [--recipes default,smallest-defect,one-fit,pyfmaps] [--json bench/results/topology.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+from _common import (
+    add_sample_flags,
+    load_pair,
+    print_table,
+    pyfmaps_recipe,
+    sampled_dataset,
+    shared_root,
+    write_results,
+)
+from bench_robust import RECIPES, THRESHOLDS
+
+import jfmaps
+from jfmaps.mesh.perturb import cut_holes, remap_truth, weld_touching
+
+WELD_RADIUS = 0.01  # x sqrt(area)
+HOLES, HOLE_RADIUS = 3, 0.05  # holes per target, radius x sqrt(area)
+
+
+def variants(pair, seed: int) -> dict:
+    """{variant: (target mesh, ground truth) or None (no contact to weld)}."""
+    mesh2, scale = pair.mesh2, np.sqrt(pair.mesh2.area)
+    welded = weld_touching(mesh2, WELD_RADIUS * scale)
+    centers = np.random.default_rng(seed).choice(mesh2.n_vertices, HOLES, replace=False)
+    holed = cut_holes(mesh2, centers, HOLE_RADIUS * scale)
+    return {
+        "clean": (mesh2, pair.gt),
+        "weld": (welded.mesh, remap_truth(pair.gt, map2=welded.vertex_map)) if welded.changed else None,
+        "holes": (holed.mesh, remap_truth(pair.gt, map2=holed.vertex_map)),
+        "merged": welded.changed,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_sample_flags(ap, pairs=10)
+    ap.add_argument("--recipes", default="default,smallest-defect,one-fit,pyfmaps")
+    ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "topology.json")
+    args = ap.parse_args()
+    root = shared_root()
+    recipes = [r.strip() for r in args.recipes.split(",") if r.strip()]
+    unknown = set(recipes) - set(RECIPES) - {"pyfmaps"}
+    if unknown:
+        raise SystemExit(f"unknown recipes {sorted(unknown)}; known: {sorted(RECIPES) + ['pyfmaps']}")
+    dataset = sampled_dataset(args, root)
+    names = ("clean", "weld", "holes")
+    errors: dict = {r: {v: {} for v in names} for r in recipes}
+    merged, seconds = {}, {r: 0.0 for r in recipes}
+    for i, spec in enumerate(dataset.pairs):
+        pair = load_pair(args.split, spec.set_name, spec.path1.stem, spec.path2.stem, root)
+        var = variants(pair, args.seed + i)
+        merged[spec.name] = var.pop("merged")
+        for v, target in var.items():
+            if target is None:
+                continue
+            mesh2, gt = target
+            for r in recipes:
+                t0 = time.perf_counter()
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")  # the glued targets' non-manifold warnings
+                    if r == "pyfmaps":
+                        p2p = np.asarray(pyfmaps_recipe(pair.mesh1, mesh2)[0])
+                    else:
+                        p2p = jfmaps.match(pair.mesh1, mesh2, **RECIPES[r]).p2p_21
+                seconds[r] += time.perf_counter() - t0
+                errors[r][v][spec.name] = jfmaps.geodesic_errors(pair.mesh1, p2p, gt).mean
+        got = {r: {v: round(e.get(spec.name, np.nan), 3) for v, e in errors[r].items()} for r in recipes}
+        print(spec.name, f"merged {merged[spec.name]}", got, flush=True)
+
+    sets = list(dict.fromkeys(p.set_name for p in dataset.pairs))
+    table: dict = {}
+    rows = []
+    for s in sets:
+        for v in names:
+            for r in recipes:
+                e = np.array([x for n, x in errors[r][v].items() if n.startswith(s + ":")])
+                if not e.size:
+                    continue
+                t = {
+                    "pairs": int(e.size),
+                    "mean": float(e.mean()),
+                    "median": float(np.median(e)),
+                    **{f"above_{x}": int(np.sum(e > x)) for x in THRESHOLDS},
+                }
+                table.setdefault(s, {}).setdefault(v, {})[r] = t
+                cells = [f"{t['mean']:.4f}", f"{t['median']:.4f}", str(t["above_0.1"]), str(t["above_0.2"])]
+                rows.append([s, v, r, str(t["pairs"]), *cells])
+    print_table(["set", "target", "recipe", "pairs", "mean", "median", "> 0.1", "> 0.2"], rows)
+    print("wall s: " + ", ".join(f"{r} {seconds[r]:.0f}" for r in recipes))
+    write_results(
+        args.json,
+        units="mean geodesic error / sqrt(source area) on the clean source, Dijkstra on the edge graph",
+        perturbation={"weld_radius": WELD_RADIUS, "holes": HOLES, "hole_radius": HOLE_RADIUS},
+        table=table,
+        seconds=seconds,
+        merged=merged,
+        pairs=errors,
+    )
+
+
+if __name__ == "__main__":
+    main()
