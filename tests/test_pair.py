@@ -55,7 +55,8 @@ def test_match_is_prepare_plus_match_pair(sample_pair, pad_shapes):
     np.testing.assert_array_equal(res.p2p_21, np.asarray(out.p2p_21))
     np.testing.assert_allclose(res.C_12, np.asarray(out.C_12), atol=1e-12)
     assert res.C_12.shape == (30, 30) and out.C_fit.shape == (16, 16)
-    assert out.scores.C_12.shape == (2 + 16, 30, 30)  # two fits and 16 sign seeds, screened up to k_final
+    # two fits, 16 sign seeds and 2 repaired starts, screened up to k_final
+    assert out.scores.C_12.shape == (2 + 16 + 2, 30, 30)
 
 
 @pytest.mark.slow
@@ -228,7 +229,8 @@ def test_screening_keeps_the_best_start_and_refines_it_in_full(sample_pair):
     )
     from jfmaps.spectral.basis import subsample, truncate
 
-    cfg = PAD_CFG.replace(seeds=3, screen_samples=150, screen_k=24, candidates=((0.1, 1e-3),))
+    # (no repairs: test_reversed_starts_are_repaired_and_join_the_starts covers them)
+    cfg = PAD_CFG.replace(seeds=3, screen_samples=150, screen_k=24, candidates=((0.1, 1e-3),), repairs=0)
     s1, s2 = (
         prepare_shape(m, cfg, plan=PairPlan(method="exact", samples=400))
         for m in (sample_pair.mesh1, sample_pair.mesh2)

@@ -102,11 +102,22 @@ def test_zoomout_samples_by_size():
 
 @pytest.mark.slow
 def test_float32_search_matches_float64(sample_pair):
-    kw = dict(k=20, refine="icp", icp_iters=3, orient="none")
+    # the same candidate (shortlist=1: by the defect; the coverages of the two weight
+    # candidates here tie to 1e-4, and the search's precision decides between them)
+    kw = dict(k=20, refine="icp", icp_iters=3, orient="none", shortlist=1)
     r32 = match(sample_pair.mesh1, sample_pair.mesh2, **kw)
     r64 = match(sample_pair.mesh1, sample_pair.mesh2, search="float64", **kw)
     e32, e64 = (geodesic_errors(sample_pair.mesh1, r.p2p_21, sample_pair.gt).mean for r in (r32, r64))
-    assert np.mean(r32.p2p_21 == r64.p2p_21) > 0.95  # measured 0.986 (ICP compounds near-ties)
+    assert np.mean(r32.p2p_21 == r64.p2p_21) > 0.95  # measured 0.990 (ICP compounds near-ties)
+    assert abs(e32 - e64) < 0.05 * e64
+    # with the coverage's choice the maps may differ, their errors not
+    kw.pop("shortlist")
+    e32, e64 = (
+        geodesic_errors(
+            sample_pair.mesh1, match(sample_pair.mesh1, sample_pair.mesh2, search=s, **kw).p2p_21, sample_pair.gt
+        ).mean
+        for s in ("float32", "float64")
+    )
     assert abs(e32 - e64) < 0.05 * e64
 
 
@@ -203,5 +214,5 @@ def test_per_descriptor_weights_with_sign_seeds(sample_pair):
     w = dataclasses.replace(DEFAULT_WEIGHTS, desc=np.linspace(0.5, 1.5, p), comm=np.linspace(1.5, 0.5, p))
     res = match(sample_pair.mesh1, sample_pair.mesh2, config=cfg, weights=w)
     starts = res.selection["starts"]
-    assert starts[0] == "w_comm=per-descriptor w_orient=0.001" and len(starts) == 1 + 4
+    assert starts[0] == "w_comm=per-descriptor w_orient=0.001" and len(starts) == 1 + 4 + 2  # fit, seeds, repairs
     assert starts[1].startswith("seed ")
