@@ -1,5 +1,6 @@
 """The point-cloud Laplacian (`jfmaps.spectral.pointcloud`): its spectrum against the mesh
-Laplacian's on the bench shapes' vertices, and its time and memory by size.
+Laplacian's on the bench shapes' vertices (coincident vertices merged), and its time and
+memory by size.
 
 ``--part spectrum``: every distinct source mesh of the five bench sets, its vertices taken
 as a cloud (faces dropped), unit area: the relative error of eigenvalues 1..49 of the cloud
@@ -52,13 +53,15 @@ def part_spectrum(root: Path) -> dict:
             continue
         seen.add((set_name, a))
         mesh = normalize_mesh(pair.mesh1)
+        cloud = np.unique(np.asarray(mesh.vertices), axis=0)  # coincident vertices merged
         t0 = time.perf_counter()
-        Wc, Ac = point_cloud_laplacian(np.asarray(mesh.vertices))
+        Wc, Ac = point_cloud_laplacian(cloud)
         seconds = time.perf_counter() - t0
         em, ec = spectrum(*laplacian(mesh)), spectrum(Wc, Ac)
         rel = np.abs(ec[1:] / em[1:] - 1)
         out[f"{set_name}:{a}"] = {
             "vertices": mesh.n_vertices,
+            "points": int(cloud.shape[0]),
             "area": float(Ac.sum()),
             "median_rel": float(np.median(rel)),
             "max_rel": float(rel.max()),
