@@ -162,13 +162,17 @@ def _run_sharded(S1, S2, weights, config, strategy: str, devices) -> object:
 
     (Not one SPMD program over the mesh, by `jax.shard_map` or by jit's partitioner: on two
     XLA CPU devices such a program does not finish once a ZoomOut or a second weight
-    candidate is in it (jax 0.10.2); the blocks' own programs do.)"""
+    candidate is in it (jax 0.10.2); the blocks' own programs do. On CPU devices the
+    blocks run one after the other: two of them at once do not finish either once the
+    recipe repairs reversed starts (jax 0.10.2; `tests/test_batch.py`), and host devices
+    share the same cores anyway.)"""
     mesh = DeviceMesh(np.array(devices), ("pairs",))
     shard = NamedSharding(mesh, PartitionSpec("pairs"))
     S1, S2 = jax.device_put(S1, shard), jax.device_put(S2, shard)
     prog = _program(config, strategy)
+    wait = jax.block_until_ready if devices[0].platform == "cpu" else (lambda out: out)
     outs = [
-        prog(a, b, jax.device_put(weights, d))
+        wait(prog(a, b, jax.device_put(weights, d)))
         for a, b, d in zip(_per_device(S1, devices), _per_device(S2, devices), devices)
     ]
     outs = jax.device_get(outs)
