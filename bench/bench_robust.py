@@ -67,7 +67,19 @@ def run_pyfmaps(dataset, root: Path, split: str) -> tuple[dict, float]:
     return out, time.perf_counter() - t0
 
 
+def parse_recipes(text: str) -> list[str]:
+    """The comma-separated recipe names of ``--recipes``, checked against `RECIPES` and
+    ``pyfmaps``."""
+    recipes = [r.strip() for r in text.split(",") if r.strip()]
+    unknown = set(recipes) - set(RECIPES) - {"pyfmaps"}
+    if unknown:
+        raise SystemExit(f"unknown recipes {sorted(unknown)}; known: {sorted(RECIPES) + ['pyfmaps']}")
+    return recipes
+
+
 def summary(errors: dict, names: list[str]) -> dict:
+    """Pairs, mean, median and the counts above each of `THRESHOLDS` of the pairs
+    ``names`` in ``errors`` ({pair name: mean error})."""
     e = np.array([errors[n] for n in names])
     return {
         "pairs": len(e),
@@ -75,6 +87,14 @@ def summary(errors: dict, names: list[str]) -> dict:
         "median": float(np.median(e)),
         **{f"above_{t}": int(np.sum(e > t)) for t in THRESHOLDS},
     }
+
+
+SUMMARY_HEADER = ["pairs", "mean", "median", *(f"> {t}" for t in THRESHOLDS)]
+
+
+def summary_cells(t: dict) -> list[str]:
+    """A `summary` as table cells, in the order of `SUMMARY_HEADER`."""
+    return [str(t["pairs"]), f"{t['mean']:.4f}", f"{t['median']:.4f}", *(str(t[f"above_{x}"]) for x in THRESHOLDS)]
 
 
 def main() -> None:
@@ -85,10 +105,7 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "robust.json")
     args = ap.parse_args()
     root = shared_root()
-    recipes = [r.strip() for r in args.recipes.split(",") if r.strip()]
-    unknown = set(recipes) - set(RECIPES) - {"pyfmaps"}
-    if unknown:
-        raise SystemExit(f"unknown recipes {sorted(unknown)}; known: {sorted(RECIPES) + ['pyfmaps']}")
+    recipes = parse_recipes(args.recipes)
     sample = {
         "split": args.split,
         "sets": args.sets,
@@ -116,15 +133,8 @@ def main() -> None:
     for s in sets:
         for r in recipes:
             t = table[s][r]
-            counts = [
-                str(t["pairs"]),
-                f"{t['mean']:.4f}",
-                f"{t['median']:.4f}",
-                str(t["above_0.1"]),
-                str(t["above_0.2"]),
-            ]
-            rows.append([s, r, *counts])
-    print_table(["set", "recipe", "pairs", "mean", "median", "> 0.1", "> 0.2"], rows)
+            rows.append([s, r, *summary_cells(t)])
+    print_table(["set", "recipe", *SUMMARY_HEADER], rows)
     print("wall s: " + ", ".join(f"{r} {measured[r]['seconds']:.0f} ({measured[r]['commit']})" for r in recipes))
     write_results(
         args.json,

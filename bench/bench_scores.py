@@ -32,22 +32,23 @@ import jfmaps
 from jfmaps.evaluate.geodesic import edge_graph
 from jfmaps.matching.select import point_map_coverage
 from jfmaps.mesh.record import normalize_mesh
-from jfmaps.spectral.laplacian import cotangent_stiffness
+from jfmaps.spectral.laplacian import laplacian
 
 SCORES = ("orientation", "defect", "coverage", "wks", "curvature")
 
 
 def _mean_curvature(mesh) -> np.ndarray:
     """Signed mean curvature (n,) of a unit-area mesh: ``<W X / m, N>`` with the cotangent
-    stiffness W, the barycentric vertex areas m and the area-weighted vertex normals N."""
+    stiffness W, the barycentric vertex areas m (`jfmaps.spectral.laplacian.laplacian`)
+    and the area-weighted vertex normals N."""
     v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
     n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    normals, area = np.zeros_like(v), np.zeros(len(v))
+    normals = np.zeros_like(v)
     for i in range(3):
         np.add.at(normals, f[:, i], n)
-        np.add.at(area, f[:, i], np.linalg.norm(n, axis=1) / 6)
     normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-30)
-    return np.sum((cotangent_stiffness(mesh) @ v) / area[:, None] * normals, axis=1)
+    W, area = laplacian(mesh)
+    return np.sum((W @ v) / area[:, None] * normals, axis=1)
 
 
 def score_pair(pair) -> dict:

@@ -37,7 +37,7 @@ from _common import (
     shared_root,
     write_results,
 )
-from bench_robust import RECIPES, THRESHOLDS
+from bench_robust import RECIPES, SUMMARY_HEADER, parse_recipes, summary, summary_cells
 
 import jfmaps
 from jfmaps.mesh.perturb import cut_holes, remap_truth, weld_touching
@@ -67,10 +67,7 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "topology.json")
     args = ap.parse_args()
     root = shared_root()
-    recipes = [r.strip() for r in args.recipes.split(",") if r.strip()]
-    unknown = set(recipes) - set(RECIPES) - {"pyfmaps"}
-    if unknown:
-        raise SystemExit(f"unknown recipes {sorted(unknown)}; known: {sorted(RECIPES) + ['pyfmaps']}")
+    recipes = parse_recipes(args.recipes)
     dataset = sampled_dataset(args, root)
     names = ("clean", "weld", "holes")
     errors: dict = {r: {v: {} for v in names} for r in recipes}
@@ -102,19 +99,13 @@ def main() -> None:
     for s in sets:
         for v in names:
             for r in recipes:
-                e = np.array([x for n, x in errors[r][v].items() if n.startswith(s + ":")])
-                if not e.size:
+                names_sv = [n for n in errors[r][v] if n.startswith(s + ":")]
+                if not names_sv:
                     continue
-                t = {
-                    "pairs": int(e.size),
-                    "mean": float(e.mean()),
-                    "median": float(np.median(e)),
-                    **{f"above_{x}": int(np.sum(e > x)) for x in THRESHOLDS},
-                }
+                t = summary(errors[r][v], names_sv)
                 table.setdefault(s, {}).setdefault(v, {})[r] = t
-                cells = [f"{t['mean']:.4f}", f"{t['median']:.4f}", str(t["above_0.1"]), str(t["above_0.2"])]
-                rows.append([s, v, r, str(t["pairs"]), *cells])
-    print_table(["set", "target", "recipe", "pairs", "mean", "median", "> 0.1", "> 0.2"], rows)
+                rows.append([s, v, r, *summary_cells(t)])
+    print_table(["set", "target", "recipe", *SUMMARY_HEADER], rows)
     print("wall s: " + ", ".join(f"{r} {seconds[r]:.0f}" for r in recipes))
     write_results(
         args.json,

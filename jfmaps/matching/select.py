@@ -24,7 +24,7 @@ Three scores, all measured on a refined map:
   wrong basin (on humans: the body turned front to back and left to right, which keeps
   the orientation) have about the same defect, but the wrong one folds the point map
   onto part of the body: on 90 train pairs the coverage ranks ZoomOut's starts better
-  than the defect (Spearman +0.83 / +0.81 / +0.47 against +0.78 / +0.77 / +0.47 on
+  than the defect (Spearman +0.83 / +0.80 / +0.52 against +0.78 / +0.76 / +0.51 on
   FAUST_r / SCAPE_r / SMAL_r; bench/RESULTS.md, the score study).
 
 `shortlist` keeps the ``m`` candidates of smallest defect among those the orientation
@@ -116,6 +116,13 @@ def orientation_allowed(orient: jax.Array) -> jax.Array:
     return jnp.where(jnp.any(preserving), preserving, True)
 
 
+def _smallest_defect(defect: jax.Array, among: jax.Array, m: int) -> tuple[jax.Array, jax.Array]:
+    """The ``min(m, c)`` indices of smallest ``defect`` among the candidates flagged in
+    ``among`` (then the others), smallest first (ties: lowest index), and their flags."""
+    order = jnp.argsort(jnp.where(among, defect, jnp.inf), stable=True)[: min(m, defect.shape[0])]
+    return order, among[order]
+
+
 @partial(jax.jit, static_argnames=("r",))
 def reversed_candidates(orient: jax.Array, defect: jax.Array, r: int) -> tuple[jax.Array, jax.Array]:
     """The ``r`` candidates of smallest ``defect`` among those `orientation_allowed` drops
@@ -125,9 +132,7 @@ def reversed_candidates(orient: jax.Array, defect: jax.Array, r: int) -> tuple[j
         (indices (r',) int, reversed (r',) bool), r' = min(r, c): positions whose flag is
         False fill the list when fewer than r' candidates are reversed.
     """
-    dropped = ~orientation_allowed(orient)
-    order = jnp.argsort(jnp.where(dropped, defect, jnp.inf), stable=True)[: min(r, orient.shape[0])]
-    return order, dropped[order]
+    return _smallest_defect(defect, ~orientation_allowed(orient), r)
 
 
 @partial(jax.jit, static_argnames=("m",))
@@ -145,9 +150,7 @@ def shortlist(orient: jax.Array, defect: jax.Array, m: int) -> tuple[jax.Array, 
         (indices (m',) int, allowed (m',) bool), m' = min(m, c): positions whose flag is
         False fill the list when fewer than m' candidates are allowed.
     """
-    allowed = orientation_allowed(orient)
-    order = jnp.argsort(jnp.where(allowed, defect, jnp.inf), stable=True)[: min(m, orient.shape[0])]
-    return order, allowed[order]
+    return _smallest_defect(defect, orientation_allowed(orient), m)
 
 
 @jax.jit
