@@ -160,12 +160,10 @@ def _run_sharded(S1, S2, weights, config, strategy: str, devices) -> object:
     ``"pairs"``) and run each device's block with the one-device program; the blocks run
     concurrently (asynchronous dispatch) and are gathered in order on the host.
 
-    (Not one SPMD program over the mesh, by `jax.shard_map` or by jit's partitioner: on two
-    XLA CPU devices such a program does not finish once a ZoomOut or a second weight
-    candidate is in it (jax 0.10.2); the blocks' own programs do. On CPU devices the
-    blocks run one after the other: two of them at once do not finish either once the
-    recipe repairs reversed starts (jax 0.10.2; `tests/test_batch.py`), and host devices
-    share the same cores anyway.)"""
+    (Not one SPMD program over the mesh, by `jax.shard_map` or by jit's partitioner, and on
+    CPU devices the blocks run one after the other: on jaxlib 0.10 both hung on two XLA
+    CPU devices, as do any two batched LAPACK calls at once there (`tests/test_runtime.py`;
+    `pyproject.toml` keeps jax below 0.10); host devices share the same cores anyway.)"""
     mesh = DeviceMesh(np.array(devices), ("pairs",))
     shard = NamedSharding(mesh, PartitionSpec("pairs"))
     S1, S2 = jax.device_put(S1, shard), jax.device_put(S2, shard)

@@ -227,9 +227,15 @@ def _train_chunk(state: _State, X, F, w, noise, active, remaining, lr, n_steps: 
             (obj, loss), g = jax.value_and_grad(_objective, has_aux=True)(st.params, X, f, w, noise)
             go = active & (i < remaining)
             better = go & (obj < st.best_obj)  # frozen networks keep their record as it was
-            pick = lambda new, old: jnp.where(better, new, old)  # noqa: E731
+
+            def pick(new: jax.Array, old: jax.Array) -> jax.Array:
+                return jnp.where(better, new, old)
+
             upd, opt_state = opt.update(g, st.opt, st.params)
-            keep = lambda new, old: jnp.where(go, new, old)  # noqa: E731
+
+            def keep(new: jax.Array, old: jax.Array) -> jax.Array:
+                return jnp.where(go, new, old)
+
             params = jax.tree_util.tree_map(keep, optax.apply_updates(st.params, upd), st.params)
             return _State(
                 params=params,
