@@ -46,6 +46,7 @@ RECIPES = {
     "default": {},
     "smallest-defect": {"shortlist": 1},
     "one-fit": {"candidates": (), "seeds": 0},
+    "bijective": {"bijective": 1.0},
 }
 THRESHOLDS = (0.1, 0.2)
 

@@ -144,3 +144,50 @@ def test_sign_seeds_enumerate_the_sign_patterns():
     seeds = np.asarray(sign_seeds(jnp.asarray(-1.0), 4))
     expected = [np.diag((-1.0,) + s) for s in itertools.product([1.0, -1.0], repeat=3)]
     np.testing.assert_array_equal(seeds, np.array(expected))
+
+
+def _noisy_start(b1, b2, k: int, noise: float, seed: int = 5):
+    C0 = p2p_to_fmap(jnp.arange(b2.n), truncate(b1, k), truncate(b2, k))
+    return C0 + noise * jnp.asarray(np.random.default_rng(seed).normal(size=C0.shape))
+
+
+@pytest.mark.slow
+def test_bijective_zoomout_without_its_term_is_zoomout(sample_pair, sample_bases):
+    from jfmaps.matching.refine import bijective_zoomout_refine, zoomout_refine
+    from jfmaps.mesh.sampling import farthest_point_sampling
+
+    b1, b2 = (jax.device_put(truncate(b, 40)) for b in sample_bases)
+    C0 = _noisy_start(b1, b2, 10, 0.1)
+    for step in (1, 7):
+        np.testing.assert_allclose(
+            bijective_zoomout_refine(C0, b1, b2, k_final=40, step=step, weight=0.0),
+            zoomout_refine(C0, b1, b2, k_final=40, step=step, width_buckets=1),
+            atol=1e-10,
+        )
+    # the fast variant: normal equations on the samples == ZoomOut's QR least squares
+    s1 = farthest_point_sampling(jnp.asarray(sample_pair.mesh1.vertices), 500)
+    s2 = farthest_point_sampling(jnp.asarray(sample_pair.mesh2.vertices), 500)
+    np.testing.assert_allclose(
+        bijective_zoomout_refine(C0, b1, b2, k_final=40, step=5, weight=0.0, sub1=s1, sub2=s2),
+        zoomout_refine(C0, b1, b2, k_final=40, step=5, sub1=s1, sub2=s2, width_buckets=1),
+        atol=1e-8,
+    )
+
+
+@pytest.mark.slow
+def test_bijective_zoomout_rescues_a_start_zoomout_loses(sample_pair, sample_bases):
+    """From a start too noisy for ZoomOut (its map folds, error ~0.09), the maps both
+    ways recover the ground truth's accuracy (~0.01), and keep it from a good start."""
+    from jfmaps.matching.refine import bijective_zoomout_refine, zoomout_refine
+
+    b1, b2 = (jax.device_put(b) for b in sample_bases)
+    gt = Correspondence.identity(b1.n)
+
+    def error(C):
+        return geodesic_errors(sample_pair.mesh1, fmap_to_p2p(C, b1, b2), gt).mean
+
+    truth = error(p2p_to_fmap(jnp.arange(b2.n), b1, b2))
+    bad, good = _noisy_start(b1, b2, 15, 0.3), _noisy_start(b1, b2, 15, 0.05)
+    assert error(zoomout_refine(bad, b1, b2, k_final=60, step=5)) > 5 * truth
+    assert error(bijective_zoomout_refine(bad, b1, b2, k_final=60, step=5, weight=1.0)) < 1.5 * truth
+    assert error(bijective_zoomout_refine(good, b1, b2, k_final=60, step=5, weight=1.0)) < 1.5 * truth

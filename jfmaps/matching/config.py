@@ -23,7 +23,7 @@ from typing import ClassVar, Literal, cast, get_args
 from jfmaps.descriptors import DescriptorKind
 from jfmaps.fmap import FmapWeights
 from jfmaps.fmap.energies import MaskKind
-from jfmaps.records import check_choices, check_int, setting
+from jfmaps.records import check_choices, check_int, check_number, setting
 from jfmaps.spectral.laplacian import MassType, TriangulationKind
 
 SolverKind = Literal["std", "comm"]
@@ -230,6 +230,10 @@ class ZoomOut(_AtFitSize):
             term, screened, and join the starts (`jfmaps.matching.program.repair_starts`):
             on humans a start can be right left to right but turned front to back, which
             reverses the orientation, and no start is right in both; 0: none.
+        bijective: weight of the bijectivity term of the final refinement: > 0 refines
+            the kept start by bijective ZoomOut (maps both ways, Ren et al. 2021;
+            `jfmaps.matching.refine.bijective_zoomout_refine`); 0: ZoomOut. The screening
+            is plain ZoomOut either way (and ``adjoint`` applies to it only).
     """
 
     k_final: int = setting(100, "k_final", "ZoomOut's final basis size")
@@ -257,10 +261,14 @@ class ZoomOut(_AtFitSize):
         "repairs",
         "reversed starts of smallest defect refitted toward themselves with a stronger orientation term (0: none)",
     )
+    bijective: float = setting(
+        0.0, "bijective", "weight of the bijectivity term of the final ZoomOut (maps both ways; 0: plain ZoomOut)"
+    )
 
     def __post_init__(self):
         check_int(self, "k_final", "zoomout_step", "screen_samples", "screen_step")
         check_int(self, "repairs", minimum=0)
+        check_number(self, "bijective")
         for name, minimum in (("zoomout_subsample", 0), ("screen_k", 1), ("seeds", 0)):
             if getattr(self, name) is not None:
                 check_int(self, name, minimum=minimum)
@@ -296,10 +304,22 @@ class ZoomOut(_AtFitSize):
     def refine(self, C_12, basis1, basis2, k: int, *, adjoint: bool, nn_dtype, sub1=None, sub2=None):
         """ZoomOut of C_12 (k, k) to (k_final, k_final) (`zoomout_refine`; the fast variant
         on the samples ``sub1``, ``sub2`` when given). Device, traceable."""
-        from jfmaps.matching.refine import zoomout_refine
+        from jfmaps.matching.refine import bijective_zoomout_refine, zoomout_refine
         from jfmaps.spectral.basis import truncate
 
         kf = self.k_final
+        if self.bijective > 0:
+            return bijective_zoomout_refine(
+                C_12,
+                truncate(basis1, kf),
+                truncate(basis2, kf),
+                k_final=kf,
+                step=self.zoomout_step,
+                weight=self.bijective,
+                nn_dtype=nn_dtype,
+                sub1=sub1,
+                sub2=sub2,
+            )
         return zoomout_refine(
             C_12,
             truncate(basis1, kf),

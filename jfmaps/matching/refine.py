@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 from jax.scipy.linalg import solve_triangular
 
-from jfmaps.matching.convert import fmap_to_p2p, p2p_to_fmap
+from jfmaps.matching.convert import fmap_to_p2p, nn_search, p2p_to_fmap
 from jfmaps.spectral.basis import Basis
 
 # Default number of widths of ZoomOut's searches by n1 * n2 (first row that applies):
@@ -232,3 +232,110 @@ def zoomout_refine(
         return R_inv @ (active[:, None] * (Q.T @ b1.evecs[p2p_21]))
 
     return jax.lax.fori_loop(0, n_iter, body, C)
+
+
+def _fit_both_ways(p2p_21, p2p_12, basis1: Basis, basis2: Basis, active: jax.Array, weight: float) -> jax.Array:
+    """C_12 (K, K) that best explains both point maps on the active block: the least
+    squares ``||Phi2 C - Pi_21 Phi1||^2_A2 + weight ||Pi_12 Phi2 C - Phi1||^2_A1`` (Ren et
+    al. 2021, the bijective functional-map energy), by its normal equations; identity past
+    the active size (the masked bases are zero there)."""
+    phi1, phi2 = basis1.evecs, basis2.evecs
+    pushed = phi2[p2p_12]  # (n1, K): Pi_12 Phi2
+    gram = phi2.T @ (basis2.mass[:, None] * phi2) + weight * pushed.T @ (basis1.mass[:, None] * pushed)
+    rhs = phi2.T @ (basis2.mass[:, None] * phi1[p2p_21]) + weight * pushed.T @ (basis1.mass[:, None] * phi1)
+    return jnp.linalg.solve(gram + jnp.diag(1.0 - active), rhs)
+
+
+def _nearest_of_two(query, a, b, weight, valid, nn_dtype):
+    """For each row q of ``query`` (m, d), the row j of the (n, d) embeddings minimising
+    ``||q - a_j||^2 + weight ||q - b_j||^2``, by one search of width d + 1: that sum is
+    ``(1 + weight) (||q - c_j||^2 + r_j^2)`` plus a constant of q, with the weighted mean
+    ``c_j = (a_j + weight b_j) / (1 + weight)`` and ``r_j^2 = weight ||a_j - b_j||^2 /
+    (1 + weight)^2`` (so the search of ``[q, 0]`` among ``[c_j, r_j]`` finds it)."""
+    w = jnp.asarray(weight, a.dtype)
+    centre = (a + w * b) / (1 + w)
+    spread = jnp.sqrt(w) / (1 + w) * jnp.linalg.norm(a - b, axis=1, keepdims=True)
+    padded = jnp.concatenate([query, jnp.zeros_like(query[:, :1])], axis=1)
+    return nn_search(padded, jnp.concatenate([centre, spread], axis=1), valid, dtype=nn_dtype)
+
+
+@partial(jax.jit, static_argnames=("k_final", "step", "nn_dtype"))
+def bijective_zoomout_refine(
+    C_12: jax.Array,
+    basis1: Basis,
+    basis2: Basis,
+    k_final: int,
+    step: int = 1,
+    weight: float = 1.0,
+    nn_dtype=None,
+    sub1: jax.Array | None = None,
+    sub2: jax.Array | None = None,
+) -> jax.Array:
+    """Bijective ZoomOut: the discrete optimization of Ren, Melzi, Wonka & Ovsjanikov
+    ("Discrete optimization for shape matching", SGP 2021) with its coupling and
+    bijectivity terms, grown by ZoomOut's spectral upsampling.
+
+    ZoomOut (`zoomout_refine`) follows one point map, p2p_21, which can fold: many vertices
+    of shape 2 onto one part of shape 1, a limb left without preimage. Here maps run both
+    ways. At size k the point maps minimise, vertex by vertex (one nearest-neighbour
+    search each way, of width k + 1: `_nearest_of_two`),
+
+        p2p_21: ||Pi_21 Phi1 C_12^T - Phi2||^2 + weight ||Pi_21 Phi1 C_21 - Phi2||^2
+        p2p_12: ||Pi_12 Phi2 C_21^T - Phi1||^2 + weight ||Pi_12 Phi2 C_12 - Phi1||^2
+
+    (the first term is ZoomOut's; the second asks p2p_21 to undo the map the other way),
+    and the maps at the next size solve the bijective least squares of both point maps
+    (`_fit_both_ways`). ``weight=0`` is ZoomOut both ways independently.
+
+    Args:
+        C_12: (k0, k0) initial map; C_21 starts as its transpose (the inverse of an
+            orthonormal map).
+        basis1, basis2: bases with at least k_final functions.
+        k_final: final size (static); step: size increase per iteration (static).
+        weight: the bijectivity term's weight (the reference's default is 1).
+        nn_dtype: dtype of the searches (see `jfmaps.matching.convert.nn_search`).
+        sub1, sub2: optional vertex subsamples of each shape, both or neither: iterate on
+            the samples only, with unit weights (as `zoomout_refine`'s fast variant).
+
+    Returns:
+        C_12 (k_final, k_final). Convert with `fmap_to_p2p` for the final point map.
+
+    Example:
+        >>> C = bijective_zoomout_refine(C_30, basis1, basis2, k_final=100, step=5)  # doctest: +SKIP
+    """
+    k0 = C_12.shape[0]
+    if C_12.shape[0] != C_12.shape[1]:
+        raise ValueError(f"ZoomOut starts from a square map, got {C_12.shape}")
+    if not k0 < k_final <= min(basis1.k, basis2.k):
+        raise ValueError(
+            f"k_final={k_final} must exceed the initial size {k0} and fit both bases ({basis1.k}, {basis2.k})"
+        )
+    if step < 1:
+        raise ValueError(f"step must be >= 1, got {step}")
+    n_iter = -(-(k_final - k0) // step)
+    zero = jnp.zeros((k_final, k_final), C_12.dtype)
+    C12, C21 = zero.at[:k0, :k0].set(C_12), zero.at[:k0, :k0].set(C_12.T)
+    if sub1 is not None:
+        basis1, basis2 = (
+            Basis(evecs=b.evecs[sub], evals=b.evals, mass=(b.mass[sub] > 0).astype(b.evecs.dtype))
+            for b, sub in ((basis1, sub1), (basis2, sub2))
+        )
+    valid1, valid2 = basis1.mass > 0, basis2.mass > 0
+
+    def body(i, maps):
+        C12, C21 = maps
+        k_cur = jnp.minimum(k0 + i * step, k_final)
+        k_next = jnp.minimum(k_cur + step, k_final)
+        b1, b2 = _masked(basis1, k_cur, k_final), _masked(basis2, k_cur, k_final)
+        phi1, phi2 = b1.evecs, b2.evecs
+        p2p_21 = _nearest_of_two(phi2, phi1 @ C12.T, phi1 @ C21, weight, valid1, nn_dtype)
+        p2p_12 = _nearest_of_two(phi1, phi2 @ C21.T, phi2 @ C12, weight, valid2, nn_dtype)
+        b1, b2 = _masked(basis1, k_next, k_final), _masked(basis2, k_next, k_final)
+        active = (jnp.arange(k_final) < k_next).astype(C12.dtype)
+        return (
+            _fit_both_ways(p2p_21, p2p_12, b1, b2, active, weight),
+            _fit_both_ways(p2p_12, p2p_21, b2, b1, active, weight),
+        )
+
+    C12, _ = jax.lax.fori_loop(0, n_iter, body, (C12, C21))
+    return C12
