@@ -47,6 +47,7 @@ RECIPES = {
     "smallest-defect": {"shortlist": 1},
     "one-fit": {"candidates": (), "seeds": 0},
     "bijective": {"bijective": 1.0},
+    "pointcloud": {"triangulation": "pointcloud"},
 }
 THRESHOLDS = (0.1, 0.2)
 

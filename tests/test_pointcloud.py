@@ -86,3 +86,34 @@ def test_duplicate_points_are_named():
     x = _random_sphere(200, seed=3)
     with pytest.raises(ValueError, match="duplicates"):
         point_cloud_laplacian(np.r_[x, x[:5]], k=10)
+
+
+def test_the_pointcloud_triangulation_is_the_point_cloud_laplacian(sample_pair):
+    """``triangulation="pointcloud"`` (the recipe's ``--triangulation pointcloud``) builds
+    the Laplacian of the vertices alone: the mesh's faces do not enter."""
+    mesh = sample_pair.mesh1
+    W, A = laplacian(mesh, triangulation="pointcloud")
+    Wc, Ac = point_cloud_laplacian(mesh.vertices)
+    np.testing.assert_allclose(A, Ac, rtol=1e-12)
+    assert abs(W - Wc).max() <= 1e-12 * abs(Wc).max()
+    scrambled = make_mesh(mesh.vertices, mesh.faces[::-1][:100])  # other faces, same points
+    np.testing.assert_allclose(laplacian(scrambled, triangulation="pointcloud")[1], Ac, rtol=1e-12)
+
+
+def test_coincident_vertices_are_merged_and_tied():
+    """A mesh's seam (vertices duplicated in place): the merged Laplacian has the spectrum
+    of the distinct points, and its eigenfunctions agree on the copies."""
+    import scipy.linalg
+
+    v = np.asarray(icosphere(3).vertices)  # 642 distinct points
+    seam = np.r_[v, v[[3, 50, 51, 400]], v[[50]]]  # five copies, one point three times
+    with pytest.raises(ValueError, match="duplicate points"):
+        point_cloud_laplacian(seam)
+    W, A = laplacian(make_mesh(seam, icosphere(3).faces), triangulation="pointcloud")
+    Wu, Au = point_cloud_laplacian(v)
+    np.testing.assert_allclose(A.sum(), Au.sum(), rtol=1e-12)
+    lam, phi = scipy.linalg.eigh(W.toarray(), np.diag(A), subset_by_index=(0, 15))
+    lam_u = scipy.linalg.eigh(Wu.toarray(), np.diag(Au), eigvals_only=True, subset_by_index=(0, 15))
+    np.testing.assert_allclose(lam, lam_u, rtol=1e-6, atol=1e-9)
+    for copy, original in ((642, 3), (643, 50), (644, 51), (645, 400), (646, 50)):
+        np.testing.assert_allclose(phi[copy], phi[original], atol=1e-5 * np.abs(phi).max())

@@ -83,8 +83,11 @@ class BasisConfig:
     Attributes:
         mass: lumped mass, ``"barycentric"`` or ``"voronoi"``.
         triangulation: Laplacian on the mesh's triangles (``"mesh"``), on its intrinsic
-            Delaunay triangulation (``"intrinsic_delaunay"``) or on that of its tufted
-            cover (``"tufted"``, Sharp & Crane 2020; non-manifold edges accepted).
+            Delaunay triangulation (``"intrinsic_delaunay"``), on that of its tufted
+            cover (``"tufted"``, Sharp & Crane 2020; non-manifold edges accepted), or on
+            the vertices alone as a point cloud (``"pointcloud"``, Sharp & Crane's local
+            triangulations, `jfmaps.spectral.pointcloud`; the faces still give the
+            orientation operators, the geodesics and the pictures).
         method: ``"exact"`` eigenbasis and exact point-map search, ``"reduced"``: the dense
             path (the reduced basis of `jfmaps.spectral.reduced` and the coarse-to-fine search
             `jfmaps.matching.convert.fmap_to_p2p_cells`), or ``"auto"``: reduced when a mesh of
@@ -93,7 +96,9 @@ class BasisConfig:
 
     mass: MassType = setting("barycentric", "mass", "lumped mass matrix")
     triangulation: TriangulationKind = setting(
-        "mesh", "triangulation", "Laplacian on the mesh, its intrinsic Delaunay triangulation, or its tufted cover"
+        "mesh",
+        "triangulation",
+        "Laplacian on the mesh, its intrinsic Delaunay triangulation, its tufted cover, or the vertices alone",
     )
     basis: BasisMethodKind = setting(
         "auto",

@@ -170,7 +170,8 @@ def compute_basis(
             Laplacian of the intrinsic Delaunay triangulation, non-negative weights on
             meshes with obtuse or sliver triangles, or ``"tufted"``: the same on Sharp &
             Crane's tufted cover, which also accepts non-manifold edges
-            (`jfmaps.spectral.laplacian`).
+            (`jfmaps.spectral.laplacian`), or ``"pointcloud"``: the Laplacian of the
+            vertices alone (`jfmaps.spectral.pointcloud`; the faces are not used).
         sigma: shift; default ``-1e-2 / area`` (scale-invariant). On failure the solver is
             retried once with a shift ten times larger.
         cache_dir: where to keep computed bases, keyed by a hash of the vertices, faces

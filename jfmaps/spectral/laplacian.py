@@ -41,7 +41,7 @@ from jfmaps.mesh.record import Mesh, MeshError, face_areas
 MassType = Literal["barycentric", "voronoi"]
 
 
-TriangulationKind = Literal["mesh", "intrinsic_delaunay", "tufted"]
+TriangulationKind = Literal["mesh", "intrinsic_delaunay", "tufted", "pointcloud"]
 
 
 _DELAUNAY_TOL = 1e-12  # an edge is Delaunay when cot a + cot b >= -tol (cocircular ties)
@@ -321,8 +321,12 @@ def _face_geometry(mesh: Mesh, triangulation: TriangulationKind = "mesh"):
         tri = intrinsic_delaunay(mesh)
     elif triangulation == "tufted":
         tri = tufted_delaunay(mesh)
+    elif triangulation == "pointcloud":
+        raise ValueError("the point-cloud Laplacian has no faces of its own; use laplacian(mesh, triangulation=...)")
     else:
-        raise ValueError(f"unknown triangulation {triangulation!r}; use 'mesh', 'intrinsic_delaunay' or 'tufted'")
+        raise ValueError(
+            f"unknown triangulation {triangulation!r}; use 'mesh', 'intrinsic_delaunay', 'tufted' or 'pointcloud'"
+        )
     areas, cot = _areas_cots(tri.sq_lengths)
     keep = areas > 0
     return tri.faces[keep], areas[keep] / tri.sheets, cot[keep] / tri.sheets, tri.sq_lengths[keep]
@@ -415,12 +419,18 @@ def laplacian(
 ) -> tuple[sp.csr_matrix, np.ndarray]:
     """Stiffness W and lumped mass diagonal of a mesh: ``(cotangent_stiffness, lumped_mass)``
     on the same triangulation (``"mesh"``, ``"intrinsic_delaunay"`` or ``"tufted"``,
-    computed once).
+    computed once), or the Laplacian of its vertices alone (``"pointcloud"``:
+    `jfmaps.spectral.pointcloud.point_cloud_laplacian`, coincident vertices merged).
 
     Raises:
         MeshError: if a vertex gets zero mass (it lies in no triangle of positive area),
             or the intrinsic triangulation cannot be built (see `intrinsic_delaunay`).
     """
+    if triangulation == "pointcloud":
+        from jfmaps.spectral.pointcloud import point_cloud_laplacian
+
+        W, A = point_cloud_laplacian(mesh.vertices, mass=mass, merge=True)
+        return W, A
     geometry = _face_geometry(mesh, triangulation)
     W = _stiffness(mesh.n_vertices, *geometry)
     A = _mass(mesh.n_vertices, mass, *geometry)

@@ -28,6 +28,8 @@ from jfmaps.spectral.laplacian import MassType, laplacian
 DEFAULT_NEIGHBOURS = 30
 # a triangle is kept by each of its corners whose local triangulation has it
 COVER = 3
+# springs tying merged coincident points, relative to the largest stiffness entry
+TIE = 1e3
 
 
 def local_triangles(points, k: int = DEFAULT_NEIGHBOURS) -> np.ndarray:
@@ -85,7 +87,7 @@ def point_cloud_mesh(points, k: int = DEFAULT_NEIGHBOURS) -> Mesh:
 
 
 def point_cloud_laplacian(
-    points, k: int = DEFAULT_NEIGHBOURS, mass: MassType = "barycentric"
+    points, k: int = DEFAULT_NEIGHBOURS, mass: MassType = "barycentric", merge: bool = False
 ) -> tuple[sp.csr_matrix, np.ndarray]:
     """Stiffness W (n, n) CSR and lumped mass A (n,) of a point cloud (module docstring):
     the tufted intrinsic Delaunay Laplacian of the union of local triangulations, divided
@@ -96,11 +98,32 @@ def point_cloud_laplacian(
         points: (n, 3) coordinates.
         k: neighbours per local triangulation.
         mass: lumped mass kind (`jfmaps.spectral.laplacian.lumped_mass`).
+        merge: coincident points (a mesh's vertices along a seam) are refused (False) or
+            merged (True): the Laplacian is built on the distinct points, each group's
+            mass is shared equally and its stiffness spread evenly among the group's
+            copies (a function equal on the copies keeps its energy and norm), and the
+            copies are tied by springs of `TIE` times the largest stiffness, so that
+            their differences sit far above the spectrum (eigenvalues ~ TIE / mass).
 
     Raises:
         ValueError: from `local_triangles`; a point in no local triangle (zero mass).
     """
-    soup = point_cloud_mesh(points, k)
+    x = np.asarray(points, dtype=np.float64)
+    if merge and x.ndim == 2:
+        unique, first, inverse, count = np.unique(x, axis=0, return_index=True, return_inverse=True, return_counts=True)
+        if len(unique) < len(x):
+            W, A = point_cloud_laplacian(unique, k, mass)
+            inverse = inverse.ravel()
+            share = sp.csr_matrix((1.0 / count[inverse], (np.arange(len(x)), inverse)), shape=(len(x), len(unique)))
+            copies = np.flatnonzero(first[inverse] != np.arange(len(x)))
+            rep = first[inverse[copies]]
+            tie = TIE * abs(W).max()
+            rows = np.r_[copies, rep, copies, rep]
+            cols = np.r_[copies, rep, rep, copies]
+            vals = np.r_[np.full(2 * len(copies), tie), np.full(2 * len(copies), -tie)]
+            springs = sp.csr_matrix((vals, (rows, cols)), shape=(len(x), len(x)))
+            return (share @ W @ share.T + springs).tocsr(), A[inverse] / count[inverse]
+    soup = point_cloud_mesh(x, k)
     W, A = laplacian(soup, mass=mass, triangulation="tufted")
     if not (A > 0).all():
         bad = np.flatnonzero(A <= 0)
