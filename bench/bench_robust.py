@@ -6,8 +6,10 @@ and above 0.2 (units: geodesic distance / sqrt(source area), Dijkstra on the edg
 as `jfmaps evaluate`), and the wall time. Recipes: ``default`` (`jfmaps match`'s),
 ``smallest-defect`` (the default choosing its start by the smallest spectral defect alone,
 ``shortlist=1``: the default before the coverage score), ``one-fit`` (``candidates=(),
-seeds=0``: one fit, ZoomOut from it) and ``pyfmaps`` (pyfmaps 1.3.1's documented recipe,
-`_common.pyfmaps_recipe`). The jfmaps recipes run through
+seeds=0``: one fit, ZoomOut from it), ``bijective`` (the default refining its kept start
+by bijective ZoomOut, ``bijective=1``), ``pointcloud`` (the default on each shape's
+vertices as a point cloud, ``triangulation="pointcloud"``: the basis from the points alone)
+and ``pyfmaps`` (pyfmaps 1.3.1's documented recipe, `_common.pyfmaps_recipe`). The jfmaps recipes run through
 `jfmaps.evaluate.dataset.evaluate_dataset` (batched, one process); pyfmaps pair by pair.
 
     python bench/bench_robust.py [--split train] [--sets faust_r,scape_r,smal_r]
