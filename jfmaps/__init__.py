@@ -9,8 +9,15 @@ Conventions: ``C_12`` (k2, k1) maps coefficients of shape 1 to shape 2; ``p2p_21
 gives for each vertex of shape 2 its vertex on shape 1; bases are mass-orthonormal.
 """
 
+import os
+
+# XLA's C++ log below errors, unless the user chose a level: jaxlib 0.9 (jax is kept below
+# 0.10, README "Dependencies") warns once per compiled program loaded from JAX's persistent
+# compilation cache, about twenty lines on every warm `jfmaps match`
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+
 # (one short import line per group of names: the public API reads as a list)
-from jfmaps.lazy import lazy_submodules
+from jfmaps.lazy import lazy_submodules  # noqa: E402
 from jfmaps.data.datasets import Dataset, PairSpec, ShapePair, open_dataset, read_folder, read_manifest
 from jfmaps.data.formats import read_landmarks, read_p2p, read_vts, write_p2p
 from jfmaps.data.shared import find_shared_data, load_sample_pair, load_shared_pair, shared_pairs

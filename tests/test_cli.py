@@ -309,3 +309,51 @@ def test_settings_file_round_trip_and_bad_files(pair_files, tmp_path, capsys):
         == 0
     )
     assert "steps = 7" in capsys.readouterr().out
+
+
+FAST_RECIPE = ["--k", "10", "--k-descr", "20", "--refine", "none"]
+
+
+@pytest.mark.slow
+def test_match_list_gives_each_pairs_map(pair_files, tmp_path, capsys):
+    """``jfmaps match --pairs LIST``: every line's map, the same as one call per pair;
+    paths relative to the list's folder; inputs untouched."""
+    src, tgt = pair_files / "wolf0.off", pair_files / "wolf1.off"
+    before = digest(src), digest(tgt)
+    (tmp_path / "maps").mkdir()
+    listing = tmp_path / "pairs.txt"
+    listing.write_text(f"# two pairs\n{src} {tgt} maps/a.txt\n\n{tgt} {src} maps/b.txt  # the other way\n")
+    assert main(["match", "--pairs", str(listing), "--json", *FAST_RECIPE]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert [p["out"] for p in rep["pairs"]] == [str(tmp_path / "maps" / n) for n in ("a.txt", "b.txt")]
+    assert rep["settings"]["k"] == 10 and rep["total_s"] >= rep["match_s"] >= 0
+    for (s, t), name in (((src, tgt), "a.txt"), ((tgt, src), "b.txt")):
+        one = tmp_path / f"one-{name}"
+        assert main(["match", str(s), str(t), "--out", str(one), *FAST_RECIPE]) == 0
+        assert (tmp_path / "maps" / name).read_text() == one.read_text()
+    assert (digest(src), digest(tgt)) == before
+
+
+@pytest.mark.parametrize(
+    "lines, extra, match",
+    [
+        ("{src} {tgt}\n", [], "expected 'SRC TGT OUT'"),
+        ("{src} missing.off out.txt\n", [], "is not a file"),
+        ("{src} {tgt} nowhere/out.txt\n", [], "does not exist; create it first"),
+        ("{src} {tgt} {tgt}\n", [], "is one of the input meshes"),
+        ("{src} {tgt} out.txt\n{tgt} {src} out.txt\n", [], "appears twice"),
+        ("# nothing\n", [], "no pairs"),
+        ("{src} {tgt} out.txt\n", ["--out", "x.txt"], "drop --out"),
+        ("{src} {tgt} out.txt\n", ["{src}"], "drop SRC/TGT"),
+    ],
+)
+def test_bad_pair_list_one_line_exit_2(pair_files, tmp_path, capsys, lines, extra, match):
+    paths = {"src": pair_files / "wolf0.off", "tgt": pair_files / "wolf1.off"}
+    listing = tmp_path / "pairs.txt"
+    listing.write_text(lines.format(**paths))
+    before = {k: digest(p) for k, p in paths.items()}
+    assert main(["match", *[a.format(**paths) for a in extra], "--pairs", str(listing)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("jfmaps: error:") and match in err and "\n" not in err
+    assert {k: digest(p) for k, p in paths.items()} == before
+    assert not (tmp_path / "out.txt").exists()

@@ -1,6 +1,8 @@
 """``jfmaps match SRC TGT [--out map.txt] [--plot P.png] ...``: the point map from SRC
 (shape 1) to TGT (shape 2), one line per TGT vertex, with the recipe flags or a learned
-``--weights`` file; host-only.
+``--weights`` file; ``jfmaps match --pairs LIST``: every ``SRC TGT OUT`` line of LIST in
+one process (`jfmaps.evaluate.dataset.match_files`: start-up and compilation paid once,
+the same maps as one call per pair); host-only.
 """
 
 from __future__ import annotations
@@ -13,10 +15,15 @@ from jfmaps.cli.common import add_match_flags, add_up_flag, check_out, check_plo
 
 
 def add_parser(subparsers) -> None:
-    p = subparsers.add_parser("match", help="point map between two meshes")
-    p.add_argument("src", help="source mesh (shape 1): .off, .ply or .obj")
-    p.add_argument("tgt", help="target mesh (shape 2)")
-    p.add_argument("--out", default="map.txt", help="output: line i = SRC vertex of TGT vertex i")
+    p = subparsers.add_parser("match", help="point map between two meshes (or every pair of a list)")
+    p.add_argument("src", nargs="?", help="source mesh (shape 1): .off, .ply or .obj")
+    p.add_argument("tgt", nargs="?", help="target mesh (shape 2)")
+    p.add_argument("--out", help="output: line i = SRC vertex of TGT vertex i (default map.txt)")
+    p.add_argument(
+        "--pairs",
+        help="match every 'SRC TGT OUT' line of this file instead (paths relative to the file's folder) in one "
+        "process; the recipe flags apply to all pairs",
+    )
     p.add_argument("--plot", help="also write a PNG of the map (colour transfer); needs jfmaps[viz]")
     add_up_flag(p)
     add_match_flags(p)
@@ -24,11 +31,15 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
+    if args.pairs:
+        return run_list(args)
+    if args.src is None or args.tgt is None:
+        raise ValueError("give SRC and TGT (two meshes), or --pairs LIST")
     from jfmaps.mesh.io import load_mesh
 
-    src, tgt, out = Path(args.src), Path(args.tgt), Path(args.out)
+    src, tgt, out = Path(args.src), Path(args.tgt), Path(args.out or "map.txt")
     check_out(out, paths(args.src, args.tgt, args.weights))
-    plot = check_plot(args.plot, paths(args.src, args.tgt, args.out, args.weights))
+    plot = check_plot(args.plot, paths(args.src, args.tgt, str(out), args.weights))
     t0 = time.perf_counter()
     mesh1, mesh2 = load_mesh(src), load_mesh(tgt)
     load_s = time.perf_counter() - t0
@@ -45,4 +56,36 @@ def run(args) -> int:
             f"wrote {out}: {report['n_tgt']} target vertices matched to {report['n_src']} source "
             f"vertices in {report['total_s']:.2f} s" + (f"; picture {plot}" if plot else "")
         )
+    return 0
+
+
+def run_list(args) -> int:
+    """``--pairs LIST``: validate the list, match all pairs in one run, write each map."""
+    from jfmaps.cli.common import cache_dir, recipe, settings_report, warn
+    from jfmaps.data.formats import read_pair_list, write_p2p
+    from jfmaps.evaluate.dataset import match_files
+
+    given = [flag for flag, value in (("SRC/TGT", args.src), ("--out", args.out), ("--plot", args.plot)) if value]
+    given += ["--landmarks"] if args.landmarks else []
+    if given:
+        raise ValueError(f"--pairs takes each pair's paths from its list; drop {', '.join(given)}")
+    pairs = read_pair_list(args.pairs)
+    config, weights = recipe(args)
+    results, timings = match_files([(s, t) for s, t, _ in pairs], config, weights, cache_dir=cache_dir(args), warn=warn)
+    for (_, _, out), res in zip(pairs, results):
+        write_p2p(out, res.p2p_21)
+    if args.json:
+        report = {
+            "pairs": [
+                {"src": str(s), "tgt": str(t), "out": str(o), "n_tgt": int(r.p2p_21.shape[0]), "converged": r.converged}
+                for (s, t, o), r in zip(pairs, results)
+            ],
+            "settings": settings_report(config, weights),
+            **timings,
+        }
+        print(json.dumps(report))
+    else:
+        for (_, _, out), res in zip(pairs, results):
+            print(f"wrote {out}: {res.p2p_21.shape[0]} target vertices")
+        print(f"{len(pairs)} pairs in {timings['total_s']:.2f} s")
     return 0

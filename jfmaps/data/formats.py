@@ -115,6 +115,50 @@ def write_p2p(path: str | os.PathLike, p2p_21) -> None:
     atomic_write(path, lambda tmp: np.savetxt(tmp, arr, fmt="%d"))
 
 
+def read_pair_list(path: str | os.PathLike) -> list[tuple[Path, Path, Path]]:
+    """Read a list of pairs to match (``jfmaps match --pairs``): one ``SRC TGT OUT`` line
+    per pair (whitespace-separated paths; relative ones are relative to the list's own
+    folder; blank lines and ``#`` comments skipped), checked before any work: every SRC
+    and TGT exists, no OUT is an input or another pair's OUT, every OUT's folder exists.
+
+    Raises:
+        ValueError: naming the file, the line and the remedy.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read the pair list ({exc.strerror or exc})") from None
+    base = path.parent
+    pairs = []
+    for no, raw in enumerate(text.splitlines(), 1):
+        line = raw.split("#", 1)[0].strip()
+        if not line:
+            continue
+        fields = line.split()
+        if len(fields) != 3:
+            raise ValueError(f"{path}:{no}: expected 'SRC TGT OUT' (three paths), got {len(fields)} fields")
+        src, tgt, out = (base / f for f in fields)
+        for p in (src, tgt):
+            if not p.is_file():
+                raise ValueError(f"{path}:{no}: {p} is not a file; fix the path (relative to {base})")
+        if not out.parent.is_dir():
+            raise ValueError(f"{path}:{no}: the folder of {out} does not exist; create it first")
+        pairs.append((src, tgt, out))
+    if not pairs:
+        raise ValueError(f"{path}: no pairs; write one 'SRC TGT OUT' line per pair")
+    inputs = {p.resolve() for src, tgt, _ in pairs for p in (src, tgt)}
+    seen: set[Path] = set()
+    for _, _, out in pairs:
+        r = out.resolve()
+        if r in inputs:
+            raise ValueError(f"{path}: the output {out} is one of the input meshes; choose another output path")
+        if r in seen:
+            raise ValueError(f"{path}: the output {out} appears twice; give each pair its own output")
+        seen.add(r)
+    return pairs
+
+
 def read_landmarks(path: str | os.PathLike, n1: int | None = None, n2: int | None = None) -> np.ndarray:
     """Read landmark pairs ``src tgt`` (0-based), (L, 2) int64, checked against n1, n2."""
     lm = _read_int_table(path, "landmark", 2)

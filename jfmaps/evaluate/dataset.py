@@ -266,6 +266,119 @@ def _progress(total: int, enabled: bool | None):
     return tqdm(total=total, disable=not enabled, file=sys.stderr, unit="step", dynamic_ncols=True, leave=False)
 
 
+def _default_warn(msg: str) -> None:
+    import warnings
+
+    from jfmaps.mesh.record import MeshWarning
+
+    warnings.warn(msg, MeshWarning, stacklevel=4)
+
+
+@contextlib.contextmanager
+def _host(n_paths: int, workers: int | None, cache_dir, steps: int, progress: bool | None):
+    """The host side of a many-pair run: the worker pool (at most one per mesh), the basis
+    cache folder (without one, a temporary folder for this run: the samples' second
+    preparation reads it) and the progress bar of ``steps`` steps; all closed on exit."""
+    workers = default_workers() if workers is None else workers
+    scratch = tempfile.TemporaryDirectory(prefix="jfmaps-bases-") if cache_dir is None else None
+    cache = str(cache_dir) if scratch is None else scratch.name
+    pool = _executor(min(workers, n_paths))
+    bar = _progress(steps, progress)
+    try:
+        yield pool, cache, bar
+    finally:
+        bar.close()
+        pool.shutdown(wait=True, cancel_futures=True)
+        if scratch is not None:
+            scratch.cleanup()
+
+
+def _prepare_pairs(pool, key: list[tuple[str, str]], config, cache: str, bar, warn) -> tuple[list, dict[str, int]]:
+    """Step 1: each distinct mesh of the (resolved path 1, path 2) pairs ``key`` loaded and
+    prepared once for the plan of its own size, then for each pair's plan
+    (`jfmaps.matching.plan_pair`: the larger mesh's path, the pair's ZoomOut samples), as
+    `jfmaps.match` settles it. Returns the (Shape, Shape) of every pair and the vertex
+    count of every path."""
+    from jfmaps.matching.shape import plan_pair
+
+    paths = list(dict.fromkeys(p for pair in key for p in pair))
+    bar.set_description("bases")
+    futures = {p: pool.submit(_prepare, p, config, cache, None) for p in paths}
+    shapes: dict[tuple[str, PairPlan | None], Shape] = {}
+    sizes: dict[str, int] = {}
+    for p, fut in futures.items():
+        sizes[p], shape, notes = fut.result()
+        shapes[(p, shape.plan)] = shape
+        for note in notes:
+            warn(note)
+        bar.update()
+    pair_keys: list[tuple[tuple[str, PairPlan], tuple[str, PairPlan]]] = []
+    needed: dict[tuple[str, PairPlan], MatchConfig] = {}
+    for a, b in key:
+        cfg, plan = plan_pair(config, sizes[a], sizes[b])
+        pair_keys.append(((a, plan), (b, plan)))
+        needed.update({pk: cfg for pk in pair_keys[-1] if pk not in shapes})
+    planned = {pk: pool.submit(_prepare, pk[0], cfg, cache, pk[1]) for pk, cfg in needed.items()}
+    for pk, fut in planned.items():  # (a basis computed before comes from the cache)
+        shapes[pk] = fut.result()[1]
+    return [(shapes[ka], shapes[kb]) for ka, kb in pair_keys], sizes
+
+
+def match_files(
+    pairs: Sequence[tuple[str | os.PathLike, str | os.PathLike]],
+    config=None,
+    weights=None,
+    *,
+    cache_dir: str | os.PathLike | None = None,
+    workers: int | None = None,
+    progress: bool | None = None,
+    strategy: Strategy = "auto",
+    warn: Callable[[str], None] | None = None,
+) -> tuple[list[PairResult], dict]:
+    """Match many pairs of mesh files with one recipe, without ground truth: the steps 1
+    and 3 of `evaluate_dataset` (each mesh prepared once in the workers; the device stages
+    in few compiled calls), so that start-up and compilation are paid once. Each map is
+    the one ``jfmaps.match`` gives the pair (`jfmaps.matching.batch`: padded batches equal
+    the pair alone). ``jfmaps match --pairs LIST`` runs it.
+
+    Args:
+        pairs: (source path, target path) of each pair.
+        config, weights, cache_dir, workers, progress, strategy, warn: as `evaluate_dataset`.
+
+    Returns:
+        (the `jfmaps.matching.batch.PairResult` of each pair in order, timings in seconds:
+        ``prepare_s``, ``match_s``, ``total_s``).
+
+    Example:
+        >>> results, timings = match_files([("a.off", "b.off"), ("a.off", "c.off")])  # doctest: +SKIP
+        >>> results[0].p2p_21  # (n_b,) vertex of a.off of each vertex of b.off
+    """
+    from jfmaps.matching import batch
+    from jfmaps.matching.checks import check_match
+    from jfmaps.matching.config import DEFAULT_WEIGHTS, MatchConfig
+
+    config = MatchConfig() if config is None else config
+    weights = DEFAULT_WEIGHTS if weights is None else weights
+    warn = _default_warn if warn is None else warn
+    t_start = time.perf_counter()
+    key = [(str(Path(a).resolve()), str(Path(b).resolve())) for a, b in pairs]
+    n_paths = len({p for pair in key for p in pair})
+    slots: list[PairResult | None] = [None] * len(key)
+    with _host(n_paths, workers, cache_dir, n_paths + 2 * len(key), progress) as (pool, cache, bar):
+        pair_shapes, _ = _prepare_pairs(pool, key, config, cache, bar, warn)
+        t0 = time.perf_counter()
+        timings = {"prepare_s": t0 - t_start}
+        bar.set_description("matching")
+        for idx, res in batch.iter_match_pairs(pair_shapes, config, weights, strategy=strategy):
+            for i, r in zip(idx, res):
+                check_match(r.converged, r.residual, r.iterations, r.C_12, pair=f"{pairs[i][0]} -> {pairs[i][1]}")
+                slots[i] = r
+            bar.update(len(idx))
+    timings["match_s"] = time.perf_counter() - t0
+    timings["total_s"] = time.perf_counter() - t_start
+    return cast("list[PairResult]", slots), timings  # iter_match_pairs yields every pair once
+
+
 def evaluate_dataset(
     dataset: Dataset,
     config=None,
@@ -304,57 +417,23 @@ def evaluate_dataset(
     from jfmaps.matching import batch
     from jfmaps.matching.checks import check_match
     from jfmaps.matching.config import DEFAULT_WEIGHTS, MatchConfig
-    from jfmaps.matching.shape import plan_pair
 
     config = MatchConfig() if config is None else config
     weights = DEFAULT_WEIGHTS if weights is None else weights
     if not dataset.pairs:
         raise ValueError(f"{dataset.source}: no pairs to evaluate; list them under 'pairs' (or in pairs.txt)")
-    if warn is None:
-        import warnings
-
-        from jfmaps.mesh.record import MeshWarning
-
-        def warn(msg):
-            warnings.warn(msg, MeshWarning, stacklevel=3)
-
+    warn = _default_warn if warn is None else warn
     t_start = time.perf_counter()
     n_proc, rank = jax.process_count(), jax.process_index()
     mine = list(range(rank, len(dataset.pairs), n_proc))
     specs = [dataset.pairs[i] for i in mine]
     _check_gt_files(specs)
-    paths = list(dict.fromkeys(str(p.resolve()) for s in specs for p in (s.path1, s.path2)))
-    workers = default_workers() if workers is None else workers
-    # without a cache folder, one for this run: the samples' second preparation reads it
-    scratch = tempfile.TemporaryDirectory(prefix="jfmaps-bases-") if cache_dir is None else None
-    cache = str(cache_dir) if scratch is None else scratch.name
-    pool = _executor(min(workers, len(paths)))
-    bar = _progress(len(paths) + 2 * len(specs), progress)
+    key = [(str(s.path1.resolve()), str(s.path2.resolve())) for s in specs]
+    n_paths = len({p for pair in key for p in pair})
     timings = {}
-    try:
-        # 1. meshes and bases, each once for the plan of its own size; then each pair's
-        # plan (`jfmaps.matching.plan_pair`: the larger mesh's path, the pair's ZoomOut
-        # samples), as `jfmaps.match` settles it
-        bar.set_description("bases")
-        futures = {p: pool.submit(_prepare, p, config, cache, None) for p in paths}
-        shapes: dict[tuple[str, PairPlan | None], Shape] = {}
-        sizes: dict[str, int] = {}
-        for p, fut in futures.items():
-            sizes[p], shape, notes = fut.result()
-            shapes[(p, shape.plan)] = shape
-            for note in notes:
-                warn(note)
-            bar.update()
-        key = [(str(s.path1.resolve()), str(s.path2.resolve())) for s in specs]
-        pair_keys: list[tuple[tuple[str, PairPlan], tuple[str, PairPlan]]] = []
-        needed: dict[tuple[str, PairPlan], MatchConfig] = {}
-        for a, b in key:
-            cfg, plan = plan_pair(config, sizes[a], sizes[b])
-            pair_keys.append(((a, plan), (b, plan)))
-            needed.update({pk: cfg for pk in pair_keys[-1] if pk not in shapes})
-        planned = {pk: pool.submit(_prepare, pk[0], cfg, cache, pk[1]) for pk, cfg in needed.items()}
-        for pk, fut in planned.items():  # (a basis computed before comes from the cache)
-            shapes[pk] = fut.result()[1]
+    with _host(n_paths, workers, cache_dir, n_paths + 2 * len(specs), progress) as (pool, cache, bar):
+        # 1. meshes and bases
+        pair_shapes, sizes = _prepare_pairs(pool, key, config, cache, bar, warn)
         timings["prepare_s"] = time.perf_counter() - t_start
 
         # 2. ground truth, checked before any device work
@@ -363,7 +442,6 @@ def evaluate_dataset(
         # 3. device stages, bucket by bucket; 4. each bucket's errors in the workers
         t0 = time.perf_counter()
         bar.set_description("matching")
-        pair_shapes = [(shapes[ka], shapes[kb]) for ka, kb in pair_keys]
         slots: list[PairResult | None] = [None] * len(specs)
         err_slots: list[Future[GeodesicErrors] | None] = [None] * len(specs)
         for idx, res in batch.iter_match_pairs(pair_shapes, config, weights, strategy=strategy):
@@ -383,11 +461,6 @@ def evaluate_dataset(
             errors.append(fut.result())
             bar.update()
         timings["errors_s"] = time.perf_counter() - t0
-    finally:
-        bar.close()
-        pool.shutdown(wait=True, cancel_futures=True)
-        if scratch is not None:
-            scratch.cleanup()
 
     local = [
         PairEvaluation(
