@@ -224,6 +224,8 @@ def test_view(pair_files, tmp_path, capsys):
         (["view", "{src}", "{tri}", "{map}"], "4344 lines but the target mesh has 3"),
         (["match", "{src}", "{tgt}", "--candidates", "0.1"], "W_COMM:W_ORIENT"),
         (["match", "{src}", "{tgt}", "--candidates", "0.1:-1"], "non-negative"),
+        (["match", "{src}", "{tgt}", "--workers", "1"], "--workers applies to --pairs"),
+        (["match", "{src}"], "give SRC and TGT"),
     ],
 )
 def test_bad_input_one_line_exit_2(pair_files, tmp_path, capsys, argv, match):
@@ -323,7 +325,7 @@ def test_match_list_gives_each_pairs_map(pair_files, tmp_path, capsys):
     (tmp_path / "maps").mkdir()
     listing = tmp_path / "pairs.txt"
     listing.write_text(f"# two pairs\n{src} {tgt} maps/a.txt\n\n{tgt} {src} maps/b.txt  # the other way\n")
-    assert main(["match", "--pairs", str(listing), "--json", *FAST_RECIPE]) == 0
+    assert main(["match", "--pairs", str(listing), "--workers", "1", "--json", *FAST_RECIPE]) == 0
     rep = json.loads(capsys.readouterr().out)
     assert [p["out"] for p in rep["pairs"]] == [str(tmp_path / "maps" / n) for n in ("a.txt", "b.txt")]
     assert rep["settings"]["k"] == 10 and rep["total_s"] >= rep["match_s"] >= 0

@@ -62,6 +62,15 @@ def add_gt_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gt-tgt", help=".vts file on TGT (1-based)")
 
 
+def add_workers_flag(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help=f"worker processes for {what} (default: the CPUs, at most 8; 0: none)",
+    )
+
+
 def add_match_flags(p: argparse.ArgumentParser) -> None:
     """The recipe flags, ``--weights``, ``--landmarks``, ``--no-cache`` and ``--json`` of
     the commands that match a pair (`run_match`)."""

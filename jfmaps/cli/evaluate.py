@@ -13,6 +13,7 @@ from jfmaps.cli.common import (
     add_json_flag,
     add_no_cache_flag,
     add_sets_flag,
+    add_workers_flag,
     cache_dir,
     check_out,
     check_plot,
@@ -41,12 +42,7 @@ def add_parser(subparsers) -> None:
     add_json_flag(p, "print one JSON object: per-pair rows, mean, mean_sym")
     p.add_argument("--plot", help="write the cumulative error curves (one per set) as a PNG; needs jfmaps[viz]")
     p.add_argument("--out", help="folder for the point maps (OUT/SET/A-B.txt) and evaluation.json")
-    p.add_argument(
-        "--workers",
-        type=int,
-        default=None,
-        help="worker processes for bases and geodesic errors (default: the CPUs, at most 8; 0: none)",
-    )
+    add_workers_flag(p, "bases and geodesic errors")
     p.add_argument(
         "--strategy",
         choices=get_args(Strategy),

@@ -11,7 +11,7 @@ import json
 import time
 from pathlib import Path
 
-from jfmaps.cli.common import add_match_flags, add_up_flag, check_out, check_plot, paths, run_match
+from jfmaps.cli.common import add_match_flags, add_up_flag, add_workers_flag, check_out, check_plot, paths, run_match
 
 
 def add_parser(subparsers) -> None:
@@ -24,6 +24,7 @@ def add_parser(subparsers) -> None:
         help="match every 'SRC TGT OUT' line of this file instead (paths relative to the file's folder) in one "
         "process; the recipe flags apply to all pairs",
     )
+    add_workers_flag(p, "the meshes' bases with --pairs")
     p.add_argument("--plot", help="also write a PNG of the map (colour transfer); needs jfmaps[viz]")
     add_up_flag(p)
     add_match_flags(p)
@@ -35,6 +36,8 @@ def run(args) -> int:
         return run_list(args)
     if args.src is None or args.tgt is None:
         raise ValueError("give SRC and TGT (two meshes), or --pairs LIST")
+    if args.workers is not None:
+        raise ValueError("--workers applies to --pairs LIST; drop it for one pair")
     from jfmaps.mesh.io import load_mesh
 
     src, tgt, out = Path(args.src), Path(args.tgt), Path(args.out or "map.txt")
