@@ -17,7 +17,7 @@ import os
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
 
 # (one short import line per group of names: the public API reads as a list)
-from jfmaps.lazy import lazy_submodules  # noqa: E402
+from jfmaps.lazy import lazy_submodules
 from jfmaps.data.datasets import Dataset, PairSpec, ShapePair, open_dataset, read_folder, read_manifest
 from jfmaps.data.formats import read_landmarks, read_p2p, read_vts, write_p2p
 from jfmaps.data.shared import find_shared_data, load_sample_pair, load_shared_pair, shared_pairs

@@ -68,8 +68,8 @@ def run_list(args) -> int:
     from jfmaps.data.formats import read_pair_list, write_p2p
     from jfmaps.evaluate.dataset import match_files
 
-    given = [flag for flag, value in (("SRC/TGT", args.src), ("--out", args.out), ("--plot", args.plot)) if value]
-    given += ["--landmarks"] if args.landmarks else []
+    alone = (("SRC/TGT", args.src), ("--out", args.out), ("--plot", args.plot), ("--landmarks", args.landmarks))
+    given = [flag for flag, value in alone if value]
     if given:
         raise ValueError(f"--pairs takes each pair's paths from its list; drop {', '.join(given)}")
     pairs = read_pair_list(args.pairs)

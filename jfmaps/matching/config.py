@@ -313,29 +313,11 @@ class ZoomOut(_AtFitSize):
         from jfmaps.spectral.basis import truncate
 
         kf = self.k_final
+        maps = (C_12, truncate(basis1, kf), truncate(basis2, kf))
+        common = dict(k_final=kf, step=self.zoomout_step, nn_dtype=nn_dtype, sub1=sub1, sub2=sub2)
         if self.bijective > 0:
-            return bijective_zoomout_refine(
-                C_12,
-                truncate(basis1, kf),
-                truncate(basis2, kf),
-                k_final=kf,
-                step=self.zoomout_step,
-                weight=self.bijective,
-                nn_dtype=nn_dtype,
-                sub1=sub1,
-                sub2=sub2,
-            )
-        return zoomout_refine(
-            C_12,
-            truncate(basis1, kf),
-            truncate(basis2, kf),
-            k_final=kf,
-            step=self.zoomout_step,
-            adjoint=adjoint,
-            nn_dtype=nn_dtype,
-            sub1=sub1,
-            sub2=sub2,
-        )
+            return bijective_zoomout_refine(*maps, weight=self.bijective, **common)
+        return zoomout_refine(*maps, adjoint=adjoint, **common)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -134,6 +134,35 @@ def _search_widths(k0: int, step: int, k_final: int, n_buckets: int) -> tuple[in
     return tuple(sorted(set(widths)))
 
 
+def _zoomout_iterations(C_12: jax.Array, basis1: Basis, basis2: Basis, k_final: int, step: int) -> int:
+    """Iterations of a ZoomOut from the square C_12 (k0, k0) to k_final in steps of
+    ``step`` (the last one cut to land on k_final), after checking the sizes.
+
+    Raises:
+        ValueError: a non-square start, k_final not in (k0, min(k1, k2)], step < 1.
+    """
+    k0 = C_12.shape[0]
+    if C_12.shape[0] != C_12.shape[1]:
+        raise ValueError(f"ZoomOut starts from a square map, got {C_12.shape}")
+    if not k0 < k_final <= min(basis1.k, basis2.k):
+        raise ValueError(
+            f"k_final={k_final} must exceed the initial size {k0} and fit both bases ({basis1.k}, {basis2.k})"
+        )
+    if step < 1:
+        raise ValueError(f"step must be >= 1, got {step}")
+    return -(-(k_final - k0) // step)
+
+
+def _on_samples(basis1: Basis, basis2: Basis, sub1: jax.Array, sub2: jax.Array | None) -> tuple[Basis, Basis]:
+    """Both bases on their sampled vertices ``sub1``, ``sub2`` with unit weights (zero on
+    padded vertices, which keep zero mass): ZoomOut's fast variant."""
+
+    def sampled(b: Basis, sub) -> Basis:
+        return Basis(evecs=b.evecs[sub], evals=b.evals, mass=(b.mass[sub] > 0).astype(b.evecs.dtype))
+
+    return sampled(basis1, sub1), sampled(basis2, sub2)
+
+
 @partial(jax.jit, static_argnames=("k_final", "step", "adjoint", "nn_dtype", "width_buckets"))
 def zoomout_refine(
     C_12: jax.Array,
@@ -180,25 +209,13 @@ def zoomout_refine(
         >>> C = zoomout_refine(C_30, basis1, basis2, k_final=100, step=5)  # doctest: +SKIP
     """
     k0 = C_12.shape[0]
-    if C_12.shape[0] != C_12.shape[1]:
-        raise ValueError(f"ZoomOut starts from a square map, got {C_12.shape}")
-    if not k0 < k_final <= min(basis1.k, basis2.k):
-        raise ValueError(
-            f"k_final={k_final} must exceed the initial size {k0} and fit both bases ({basis1.k}, {basis2.k})"
-        )
-    if step < 1:
-        raise ValueError(f"step must be >= 1, got {step}")
-    n_iter = -(-(k_final - k0) // step)
+    n_iter = _zoomout_iterations(C_12, basis1, basis2, k_final, step)
     C = jnp.zeros((k_final, k_final), C_12.dtype).at[:k0, :k0].set(C_12)
     if sub1 is not None:
-        # the fast variant: the subsampled rows with unit weights (zero on padded
-        # vertices, which keep zero mass), maps by least squares through one QR of the
+        # the fast variant (`_on_samples`), maps by least squares through one QR of the
         # target's sampled rows: their leading k columns are Q[:, :k] R[:k, :k], so the fit
         # at size k is inv(R)[:k, :k] Q[:, :k]^T (pulled rows), matrix products only
-        basis1, basis2 = (
-            Basis(evecs=b.evecs[sub], evals=b.evals, mass=(b.mass[sub] > 0).astype(b.evecs.dtype))
-            for b, sub in ((basis1, sub1), (basis2, sub2))
-        )
+        basis1, basis2 = _on_samples(basis1, basis2, sub1, sub2)
         Q, R = jnp.linalg.qr(basis2.evecs[:, :k_final])
         R_inv = solve_triangular(R, jnp.eye(k_final, dtype=R.dtype), lower=False)
 
@@ -304,22 +321,11 @@ def bijective_zoomout_refine(
         >>> C = bijective_zoomout_refine(C_30, basis1, basis2, k_final=100, step=5)  # doctest: +SKIP
     """
     k0 = C_12.shape[0]
-    if C_12.shape[0] != C_12.shape[1]:
-        raise ValueError(f"ZoomOut starts from a square map, got {C_12.shape}")
-    if not k0 < k_final <= min(basis1.k, basis2.k):
-        raise ValueError(
-            f"k_final={k_final} must exceed the initial size {k0} and fit both bases ({basis1.k}, {basis2.k})"
-        )
-    if step < 1:
-        raise ValueError(f"step must be >= 1, got {step}")
-    n_iter = -(-(k_final - k0) // step)
+    n_iter = _zoomout_iterations(C_12, basis1, basis2, k_final, step)
     zero = jnp.zeros((k_final, k_final), C_12.dtype)
     C12, C21 = zero.at[:k0, :k0].set(C_12), zero.at[:k0, :k0].set(C_12.T)
     if sub1 is not None:
-        basis1, basis2 = (
-            Basis(evecs=b.evecs[sub], evals=b.evals, mass=(b.mass[sub] > 0).astype(b.evecs.dtype))
-            for b, sub in ((basis1, sub1), (basis2, sub2))
-        )
+        basis1, basis2 = _on_samples(basis1, basis2, sub1, sub2)
     valid1, valid2 = basis1.mass > 0, basis2.mass > 0
 
     def body(i, maps):

@@ -322,7 +322,9 @@ def _face_geometry(mesh: Mesh, triangulation: TriangulationKind = "mesh"):
     elif triangulation == "tufted":
         tri = tufted_delaunay(mesh)
     elif triangulation == "pointcloud":
-        raise ValueError("the point-cloud Laplacian has no faces of its own; use laplacian(mesh, triangulation=...)")
+        raise ValueError(
+            "the point-cloud Laplacian has no faces of its own; use laplacian(mesh, triangulation='pointcloud')"
+        )
     else:
         raise ValueError(
             f"unknown triangulation {triangulation!r}; use 'mesh', 'intrinsic_delaunay', 'tufted' or 'pointcloud'"
@@ -429,8 +431,7 @@ def laplacian(
     if triangulation == "pointcloud":
         from jfmaps.spectral.pointcloud import point_cloud_laplacian
 
-        W, A = point_cloud_laplacian(mesh.vertices, mass=mass, merge=True)
-        return W, A
+        return point_cloud_laplacian(mesh.vertices, mass=mass, merge=True)
     geometry = _face_geometry(mesh, triangulation)
     W = _stiffness(mesh.n_vertices, *geometry)
     A = _mass(mesh.n_vertices, mass, *geometry)
