@@ -1,6 +1,7 @@
 """Shared fixtures: x64 on, synthetic meshes, the embedded pair, the shared data (skipped
 cleanly when absent)."""
 
+import hashlib
 import os
 from pathlib import Path
 
@@ -119,6 +120,11 @@ def assert_picture(path: Path, size: tuple[int, int] | None = None) -> np.ndarra
     colourful = (rgb.max(axis=-1) - rgb.min(axis=-1)) > 0.1
     assert colourful.mean() > 0.02, f"{path} looks blank"
     return img
+
+
+def digest(p: Path) -> str:
+    """The SHA-256 of a file's bytes (to show that a command left it as it was)."""
+    return hashlib.sha256(p.read_bytes()).hexdigest()
 
 
 def run_cli(*args) -> int:

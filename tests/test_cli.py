@@ -1,4 +1,3 @@
-import hashlib
 import importlib.util
 import json
 import os
@@ -7,7 +6,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import assert_picture, run_cli
+from conftest import assert_picture, digest, run_cli
 
 from jfmaps import read_p2p
 from jfmaps.cli.main import main
@@ -17,10 +16,6 @@ HAVE_MATPLOTLIB = importlib.util.find_spec("matplotlib") is not None
 
 
 pytestmark = pytest.mark.usefixtures("cache_in_tmp")
-
-
-def digest(p):
-    return hashlib.sha256(p.read_bytes()).hexdigest()
 
 
 @pytest.mark.slow

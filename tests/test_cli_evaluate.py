@@ -2,7 +2,6 @@
 ``jfmaps eval`` give; bad input gives one line and exit status 2 and writes nothing;
 two ``jax.distributed`` processes give what one gives."""
 
-import hashlib
 import importlib.util
 import json
 import os
@@ -12,7 +11,7 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import read_png, run_cli
+from conftest import digest, read_png, run_cli
 
 from jfmaps import read_p2p
 from jfmaps.cli.main import main
@@ -21,10 +20,6 @@ HAVE_MATPLOTLIB = importlib.util.find_spec("matplotlib") is not None
 FAST = ["--k", "20", "--refine", "none"]  # small and quick: the device program is what is tested
 
 pytestmark = pytest.mark.usefixtures("cache_in_tmp")
-
-
-def digest(p):
-    return hashlib.sha256(p.read_bytes()).hexdigest()
 
 
 @pytest.fixture

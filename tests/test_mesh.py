@@ -113,6 +113,7 @@ def test_make_mesh_rejects_non_triangles():
         (b"OFF\n", "malformed OFF header"),  # found by the property test: no counts line
         (b"OFF\n# just a comment\n", "malformed OFF header"),
         (b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n4 0 1 2 9\n", "outside"),
+        (b"OFF\n3 1 0\n0 0 x\n1 0 0\n0 1 0\n3 0 1 2\n", "cannot be read"),  # NumPy 2.3+ raised here
     ],
 )
 def test_bad_files(tmp_path, content, match):

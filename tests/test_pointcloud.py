@@ -73,7 +73,7 @@ def test_each_point_keeps_its_fan():
     [
         (np.zeros((10, 2)), 5, r"\(n, 3\)"),
         (np.r_[_random_sphere(50), [[np.nan, 0, 0]]], 10, "non-finite"),
-        (_random_sphere(8), 10, "more than k points"),
+        (_random_sphere(8), 10, "more than k=10 points"),
         (_random_sphere(50), 2, "k >= 3"),
     ],
 )

@@ -71,6 +71,21 @@ def add_workers_flag(p: argparse.ArgumentParser, what: str) -> None:
     )
 
 
+def add_points_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--points",
+        action="store_true",
+        help="take the meshes' vertices as point clouds (faces dropped; files without faces are clouds anyway)",
+    )
+
+
+def load_shapes(args, *files) -> list:
+    """The shape files (`jfmaps.mesh.io.load_mesh`), as point clouds with ``--points``."""
+    from jfmaps.mesh.io import load_mesh
+
+    return [load_mesh(f, points=getattr(args, "points", False)) for f in files]
+
+
 def add_match_flags(p: argparse.ArgumentParser) -> None:
     """The recipe flags, ``--weights``, ``--landmarks``, ``--no-cache`` and ``--json`` of
     the commands that match a pair (`run_match`)."""

@@ -10,9 +10,11 @@ import json
 from jfmaps.cli.common import (
     add_gt_flags,
     add_json_flag,
+    add_points_flag,
     add_up_flag,
     check_plot,
     eval_report,
+    load_shapes,
     paths,
     print_eval,
     read_gt,
@@ -29,15 +31,15 @@ def add_parser(subparsers) -> None:
     add_json_flag(p, "print JSON with the error curve")
     p.add_argument("--plot", help="also write a PNG of the error map and curve; needs jfmaps[viz]")
     add_up_flag(p)
+    add_points_flag(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     from jfmaps.data.formats import read_p2p
-    from jfmaps.mesh.io import load_mesh
 
     plot = check_plot(args.plot, paths(args.src, args.tgt, args.map, args.gt_src, args.gt_tgt, args.sym_src))
-    mesh1, mesh2 = load_mesh(args.src), load_mesh(args.tgt)
+    mesh1, mesh2 = load_shapes(args, args.src, args.tgt)
     p2p = read_p2p(args.map, n2=mesh2.n_vertices, n1=mesh1.n_vertices)
     gt = read_gt(args, mesh1, mesh2, required=True, sym_src=args.sym_src)
     rep = eval_report(mesh1, p2p, gt, args.json, plot, args.up)

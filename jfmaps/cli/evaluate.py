@@ -12,6 +12,7 @@ from pathlib import Path
 from jfmaps.cli.common import (
     add_json_flag,
     add_no_cache_flag,
+    add_points_flag,
     add_sets_flag,
     add_workers_flag,
     cache_dir,
@@ -59,6 +60,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--num-processes", type=int, help="with --coordinator: the number of processes")
     p.add_argument("--process-id", type=int, help="with --coordinator: this process' rank, 0 .. N-1")
     p.add_argument("--weights", help="learned weights (.npz from `jfmaps learn`): their recipe applies")
+    add_points_flag(p)
     add_recipe_flags(p)
     p.set_defaults(func=run)
 
@@ -90,6 +92,7 @@ def run(args) -> int:
         workers=args.workers,
         strategy=args.strategy,
         warn=warn,
+        points=args.points,
     )
     if jax.process_index() != 0:  # process 0 reports for all
         return 0

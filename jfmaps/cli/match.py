@@ -11,13 +11,28 @@ import json
 import time
 from pathlib import Path
 
-from jfmaps.cli.common import add_match_flags, add_up_flag, add_workers_flag, check_out, check_plot, paths, run_match
+from jfmaps.cli.common import (
+    add_match_flags,
+    add_points_flag,
+    add_up_flag,
+    add_workers_flag,
+    check_out,
+    check_plot,
+    load_shapes,
+    paths,
+    run_match,
+)
 
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("match", help="point map between two meshes (or every pair of a list)")
-    p.add_argument("src", nargs="?", help="source mesh (shape 1): .off, .ply or .obj")
-    p.add_argument("tgt", nargs="?", help="target mesh (shape 2)")
+    p.add_argument(
+        "src",
+        nargs="?",
+        help="source shape (shape 1): a mesh (.off, .ply, .obj) or a point cloud (.xyz, .pts, .npy; .off, .ply "
+        "without faces)",
+    )
+    p.add_argument("tgt", nargs="?", help="target shape (shape 2), a mesh or a point cloud")
     p.add_argument("--out", help="output: line i = SRC vertex of TGT vertex i (default map.txt)")
     p.add_argument(
         "--pairs",
@@ -27,6 +42,7 @@ def add_parser(subparsers) -> None:
     add_workers_flag(p, "the meshes' bases with --pairs")
     p.add_argument("--plot", help="also write a PNG of the map (colour transfer); needs jfmaps[viz]")
     add_up_flag(p)
+    add_points_flag(p)
     add_match_flags(p)
     p.set_defaults(func=run)
 
@@ -38,13 +54,11 @@ def run(args) -> int:
         raise ValueError("give SRC and TGT (two meshes), or --pairs LIST")
     if args.workers is not None:
         raise ValueError("--workers applies to --pairs LIST; drop it for one pair")
-    from jfmaps.mesh.io import load_mesh
-
     src, tgt, out = Path(args.src), Path(args.tgt), Path(args.out or "map.txt")
     check_out(out, paths(args.src, args.tgt, args.weights))
     plot = check_plot(args.plot, paths(args.src, args.tgt, str(out), args.weights))
     t0 = time.perf_counter()
-    mesh1, mesh2 = load_mesh(src), load_mesh(tgt)
+    mesh1, mesh2 = load_shapes(args, src, tgt)
     load_s = time.perf_counter() - t0
     report = {"src": str(src), "tgt": str(tgt)}
     res = run_match(mesh1, mesh2, args, load_s, out, report)
@@ -74,7 +88,9 @@ def run_list(args) -> int:
         raise ValueError(f"--pairs takes each pair's paths from its list; drop {', '.join(given)}")
     pairs = read_pair_list(args.pairs)
     config, weights = recipe(args)
-    results, timings = match_files([(s, t) for s, t, _ in pairs], config, weights, cache_dir=cache_dir(args), warn=warn)
+    results, timings = match_files(
+        [(s, t) for s, t, _ in pairs], config, weights, cache_dir=cache_dir(args), warn=warn, points=args.points
+    )
     for (_, _, out), res in zip(pairs, results):
         write_p2p(out, res.p2p_21)
     if args.json:

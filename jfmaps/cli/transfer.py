@@ -9,7 +9,17 @@ import json
 import time
 from pathlib import Path
 
-from jfmaps.cli.common import add_match_flags, add_up_flag, cache_dir, check_out, check_plot, paths, recipe
+from jfmaps.cli.common import (
+    add_match_flags,
+    add_points_flag,
+    add_up_flag,
+    cache_dir,
+    check_out,
+    check_plot,
+    load_shapes,
+    paths,
+    recipe,
+)
 
 
 def add_parser(subparsers) -> None:
@@ -31,6 +41,7 @@ def add_parser(subparsers) -> None:
     )
     add_up_flag(p)
     add_record_flags(p.add_argument_group("transfer"), TransferConfig)
+    add_points_flag(p)
     add_match_flags(p)
     p.set_defaults(func=run)
 
@@ -40,7 +51,6 @@ def run(args) -> int:
 
     from jfmaps.cli.flags import record_from_args
     from jfmaps.data.formats import read_functions, read_p2p, save_functions
-    from jfmaps.mesh.io import load_mesh
     from jfmaps.transfer.config import TransferConfig
     from jfmaps.transfer.meshes import transfer_meshes
 
@@ -53,7 +63,7 @@ def run(args) -> int:
         raise ValueError(f"--out {out}: the transferred functions are written as .npy; name it *.npy")
     config, weights = recipe(args)
     t0 = time.perf_counter()
-    mesh1, mesh2 = load_mesh(src), load_mesh(tgt)
+    mesh1, mesh2 = load_shapes(args, src, tgt)
     f = read_functions(fpath)
     p2p = read_p2p(args.p2p, n2=mesh2.n_vertices, n1=mesh1.n_vertices) if args.p2p else None
     load_s = time.perf_counter() - t0

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from jfmaps.cli.common import add_gt_flags, add_up_flag, check_out, paths, read_gt
+from jfmaps.cli.common import add_gt_flags, add_points_flag, add_up_flag, check_out, load_shapes, paths, read_gt
 
 
 def add_parser(subparsers) -> None:
@@ -18,17 +18,17 @@ def add_parser(subparsers) -> None:
     p.add_argument("--out", default="match.html", help="output HTML file (self-contained)")
     add_gt_flags(p)
     add_up_flag(p)
+    add_points_flag(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     from jfmaps.data.formats import read_p2p
-    from jfmaps.mesh.io import load_mesh
     from jfmaps.viz import require, write_viewer
 
     out = Path(args.out)
     check_out(out, paths(args.src, args.tgt, args.map, args.gt_src, args.gt_tgt))
-    mesh1, mesh2 = load_mesh(args.src), load_mesh(args.tgt)
+    mesh1, mesh2 = load_shapes(args, args.src, args.tgt)
     p2p = read_p2p(args.map, n2=mesh2.n_vertices, n1=mesh1.n_vertices)
     gt = read_gt(args, mesh1, mesh2, required=False)
     require("plotly")

@@ -155,7 +155,7 @@ class DatasetEvaluation:
             "sets": self.set_means(),
             "n_pairs": len(self.pairs),
             "units": ERROR_UNITS,
-            "method": GEODESIC_METHOD,
+            "method": ", ".join(sorted({p.errors.method for p in self.pairs})) or GEODESIC_METHOD,
             "n_processes": self.n_processes,
             **self.timings,
         }
@@ -207,14 +207,15 @@ def _jax_options() -> dict:
 
 
 @functools.lru_cache(maxsize=8)
-def _mesh(path: str):
-    return load_mesh(path)
+def _mesh(path: str, points: bool = False):
+    return load_mesh(path, points=points)
 
 
-def _prepare(path: str, config, cache_dir: str, plan) -> tuple[int, object, list[str]]:
-    """Load and prepare one mesh for a `jfmaps.matching.PairPlan` (None: the plan of the
-    mesh alone) by `jfmaps.matching.prepare_shape`; its vertex count, the `Shape` as NumPy
-    arrays (sent back to the parent by pickling) and the mesh warnings as lines."""
+def _prepare(path: str, config, cache_dir: str, plan, points: bool = False) -> tuple[int, object, list[str]]:
+    """Load (``points``: as a point cloud) and prepare one mesh for a
+    `jfmaps.matching.PairPlan` (None: the plan of the mesh alone) by
+    `jfmaps.matching.prepare_shape`; its vertex count, the `Shape` as NumPy arrays (sent
+    back to the parent by pickling) and the mesh warnings as lines."""
     import warnings
 
     import jax
@@ -223,15 +224,15 @@ def _prepare(path: str, config, cache_dir: str, plan) -> tuple[int, object, list
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        mesh = _mesh(path)
+        mesh = _mesh(path, points)
         shape = prepare_shape(mesh, config, cache_dir=cache_dir, plan=plan)
     notes = sorted({f"{path}: {w.message}" for w in caught})
     return mesh.n_vertices, jax.tree_util.tree_map(np.asarray, shape), notes
 
 
-def _errors(path1: str, p2p_21: np.ndarray, gt: Correspondence) -> GeodesicErrors:
+def _errors(path1: str, p2p_21: np.ndarray, gt: Correspondence, points: bool = False) -> GeodesicErrors:
     """Geodesic errors of one pair on shape 1 as loaded (what ``jfmaps eval`` measures)."""
-    return geodesic_errors(_mesh(path1), p2p_21, gt)
+    return geodesic_errors(_mesh(path1, points), p2p_21, gt)
 
 
 class _InProcess:
@@ -293,9 +294,11 @@ def _host(n_paths: int, workers: int | None, cache_dir, steps: int, progress: bo
             scratch.cleanup()
 
 
-def _prepare_pairs(pool, key: list[tuple[str, str]], config, cache: str, bar, warn) -> tuple[list, dict[str, int]]:
-    """Step 1: each distinct mesh of the (resolved path 1, path 2) pairs ``key`` loaded and
-    prepared once for the plan of its own size, then for each pair's plan
+def _prepare_pairs(
+    pool, key: list[tuple[str, str]], config, cache: str, bar, warn, points: bool = False
+) -> tuple[list, dict[str, int]]:
+    """Step 1: each distinct mesh of the (resolved path 1, path 2) pairs ``key`` loaded
+    (``points``: as point clouds) and prepared once for the plan of its own size, then for each pair's plan
     (`jfmaps.matching.plan_pair`: the larger mesh's path, the pair's ZoomOut samples), as
     `jfmaps.match` settles it. Returns the (Shape, Shape) of every pair and the vertex
     count of every path."""
@@ -303,7 +306,7 @@ def _prepare_pairs(pool, key: list[tuple[str, str]], config, cache: str, bar, wa
 
     paths = list(dict.fromkeys(p for pair in key for p in pair))
     bar.set_description("bases")
-    futures = {p: pool.submit(_prepare, p, config, cache, None) for p in paths}
+    futures = {p: pool.submit(_prepare, p, config, cache, None, points) for p in paths}
     shapes: dict[tuple[str, PairPlan | None], Shape] = {}
     sizes: dict[str, int] = {}
     for p, fut in futures.items():
@@ -318,7 +321,7 @@ def _prepare_pairs(pool, key: list[tuple[str, str]], config, cache: str, bar, wa
         cfg, plan = plan_pair(config, sizes[a], sizes[b])
         pair_keys.append(((a, plan), (b, plan)))
         needed.update({pk: cfg for pk in pair_keys[-1] if pk not in shapes})
-    planned = {pk: pool.submit(_prepare, pk[0], cfg, cache, pk[1]) for pk, cfg in needed.items()}
+    planned = {pk: pool.submit(_prepare, pk[0], cfg, cache, pk[1], points) for pk, cfg in needed.items()}
     for pk, fut in planned.items():  # (a basis computed before comes from the cache)
         shapes[pk] = fut.result()[1]
     return [(shapes[ka], shapes[kb]) for ka, kb in pair_keys], sizes
@@ -334,6 +337,7 @@ def match_files(
     progress: bool | None = None,
     strategy: Strategy = "auto",
     warn: Callable[[str], None] | None = None,
+    points: bool = False,
 ) -> tuple[list[PairResult], dict]:
     """Match many pairs of mesh files with one recipe, without ground truth: the steps 1
     and 3 of `evaluate_dataset` (each mesh prepared once in the workers; the device stages
@@ -343,7 +347,8 @@ def match_files(
 
     Args:
         pairs: (source path, target path) of each pair.
-        config, weights, cache_dir, workers, progress, strategy, warn: as `evaluate_dataset`.
+        config, weights, cache_dir, workers, progress, strategy, warn, points: as
+            `evaluate_dataset`.
 
     Returns:
         (the `jfmaps.matching.batch.PairResult` of each pair in order, timings in seconds:
@@ -365,7 +370,7 @@ def match_files(
     n_paths = len({p for pair in key for p in pair})
     slots: list[PairResult | None] = [None] * len(key)
     with _host(n_paths, workers, cache_dir, n_paths + 2 * len(key), progress) as (pool, cache, bar):
-        pair_shapes, _ = _prepare_pairs(pool, key, config, cache, bar, warn)
+        pair_shapes, _ = _prepare_pairs(pool, key, config, cache, bar, warn, points)
         t0 = time.perf_counter()
         timings = {"prepare_s": t0 - t_start}
         bar.set_description("matching")
@@ -389,6 +394,7 @@ def evaluate_dataset(
     progress: bool | None = None,
     strategy: Strategy = "auto",
     warn: Callable[[str], None] | None = None,
+    points: bool = False,
 ) -> DatasetEvaluation:
     """Match and evaluate every pair of ``dataset`` with one recipe.
 
@@ -402,6 +408,8 @@ def evaluate_dataset(
         progress: a progress bar on stderr; None (default): when stderr is a terminal.
         strategy: how a bucket's pairs run on a device (`jfmaps.matching.batch.iter_match_pairs`).
         warn: called with each mesh warning (one line each); default: `warnings.warn`.
+        points: take every mesh's vertices as a point cloud (`jfmaps.mesh.cloud`; the
+            errors are then measured on the clouds' neighbour graphs, and say so).
 
     Returns:
         `DatasetEvaluation` (per-pair maps, errors and the means), the same on every
@@ -433,7 +441,7 @@ def evaluate_dataset(
     timings = {}
     with _host(n_paths, workers, cache_dir, n_paths + 2 * len(specs), progress) as (pool, cache, bar):
         # 1. meshes and bases
-        pair_shapes, sizes = _prepare_pairs(pool, key, config, cache, bar, warn)
+        pair_shapes, sizes = _prepare_pairs(pool, key, config, cache, bar, warn, points)
         timings["prepare_s"] = time.perf_counter() - t_start
 
         # 2. ground truth, checked before any device work
@@ -448,7 +456,7 @@ def evaluate_dataset(
             for i, r in zip(idx, res):
                 check_match(r.converged, r.residual, r.iterations, r.C_12, pair=specs[i].name)
                 slots[i] = r
-                err_slots[i] = pool.submit(_errors, key[i][0], r.p2p_21, gts[i])
+                err_slots[i] = pool.submit(_errors, key[i][0], r.p2p_21, gts[i], points)
             bar.update(len(idx))
         # iter_match_pairs yields every pair once: no slot is left None
         results = cast("list[PairResult]", slots)

@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jfmaps.evaluate.geodesic import GEODESIC_METHOD, edge_graph, pair_geodesics
+from jfmaps.evaluate.geodesic import GEODESIC_METHOD, edge_graph, geodesic_method, pair_geodesics
 from jfmaps.mesh.record import Mesh
 
 
@@ -162,7 +162,7 @@ def geodesic_errors(mesh1: Mesh, p2p_21, gt: Correspondence) -> GeodesicErrors:
         sym1 = gt.idx1 if gt.idx1_sym is None else gt.idx1_sym
         sym2 = gt.idx2 if gt.idx2_sym is None else gt.idx2_sym
         mirrored = errors(sym1, sym2)
-    return GeodesicErrors(direct=direct, mirrored=mirrored)
+    return GeodesicErrors(direct=direct, mirrored=mirrored, method=geodesic_method(mesh1))
 
 
 def error_curve(errors, thresholds=None) -> tuple[np.ndarray, np.ndarray]:

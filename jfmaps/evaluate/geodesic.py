@@ -2,7 +2,10 @@
 
 Edge-graph distances over-estimate true geodesics by a few percent on irregular meshes
 (paths follow edges); every number computed here is reported with
-``GEODESIC_METHOD = "dijkstra-edge-graph"``.
+``GEODESIC_METHOD = "dijkstra-edge-graph"``. On a point cloud (`jfmaps.mesh.cloud`) the
+graph is that of its local triangles: each point joined to its Delaunay neighbours among
+its k nearest (a subgraph of the k-nearest-neighbour graph), coincident points joined, and
+its numbers are reported with ``CLOUD_GEODESIC_METHOD``.
 """
 
 from __future__ import annotations
@@ -14,6 +17,12 @@ from scipy.sparse import csgraph
 from jfmaps.mesh.record import Mesh
 
 GEODESIC_METHOD = "dijkstra-edge-graph"
+CLOUD_GEODESIC_METHOD = "dijkstra-local-delaunay-graph"
+
+
+def geodesic_method(mesh: Mesh) -> str:
+    """How `geodesics_from` and `pair_geodesics` measure on this shape."""
+    return CLOUD_GEODESIC_METHOD if mesh.is_cloud else GEODESIC_METHOD
 
 
 _BLOCK_ELEMS = (
@@ -28,6 +37,13 @@ def edge_graph(mesh: Mesh) -> sp.csr_matrix:
     e = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0)
     e = e[e[:, 0] != e[:, 1]]
     length = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1)
+    if mesh.is_cloud:  # a merged copy lies in no triangle: join it to its first occurrence
+        from jfmaps.mesh.cloud import copies_of
+
+        copies, rep = copies_of(mesh)
+        tiny = 1e-12 * max(float(np.ptp(v, axis=0).max()), np.finfo(float).tiny)  # an edge (0 is none)
+        e = np.concatenate([e, np.column_stack([copies, rep])])
+        length = np.concatenate([length, np.full(copies.size, tiny)])
     n = mesh.n_vertices
     g = sp.coo_matrix((length, (e[:, 0], e[:, 1])), shape=(n, n))
     return (g + g.T).tocsr()

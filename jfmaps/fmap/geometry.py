@@ -16,7 +16,8 @@ def compute_face_geometry(mesh: Mesh) -> FaceGeometry:
     For a face (v0, v1, v2) with unit normal n and area a, the hat function of corner c
     has gradient ``n x (v_{c+2} - v_{c+1}) / (2 a)`` (it is 1 at v_c, 0 on the opposite
     edge). Faces of zero area get zero gradients and zero area, so they contribute
-    nothing.
+    nothing. A point cloud's areas are divided by its cover (`jfmaps.mesh.record.Mesh`),
+    so that face integrals are those of the sampled surface.
 
     Returns:
         `FaceGeometry` with numpy arrays: faces (m, 3), areas (m,), normals (m, 3),
@@ -33,4 +34,4 @@ def compute_face_geometry(mesh: Mesh) -> FaceGeometry:
     opposite = np.roll(p, -2, axis=1) - np.roll(p, -1, axis=1)  # v_{c+2} - v_{c+1}
     grad = np.cross(normals[:, None, :], opposite) / safe[:, None, None]
     grad = np.where(ok[:, None, None], grad, 0.0)
-    return FaceGeometry(faces=f, areas=0.5 * twice_area, normals=normals, grad_bary=grad)
+    return FaceGeometry(faces=f, areas=0.5 * twice_area / mesh.cover, normals=normals, grad_bary=grad)

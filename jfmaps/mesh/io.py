@@ -1,8 +1,13 @@
-"""Mesh files (host-only): OFF, PLY and OBJ in and out.
+"""Shape files (host-only): OFF, PLY and OBJ meshes in and out, and point clouds in.
 
 Meshes are read through trimesh with ``process=False`` so that the vertex order is exactly
 the file's: trimesh's default processing merges and reorders vertices, which silently
 breaks ground-truth indices. Plain triangle OFF files are parsed directly (fast path).
+A file without faces is a point cloud (`jfmaps.mesh.cloud.point_cloud`): PLY and OFF
+without faces (a PLY's ``nx ny nz`` vertex properties are its normals), XYZ (``x y z`` or
+``x y z nx ny nz`` per line), PTS (an optional first line with the point count, then
+``x y z`` and any further columns, ignored, per line) and NumPy ``.npy`` arrays of shape
+(n, 3) or (n, 6) (normals in the last three columns).
 """
 
 from __future__ import annotations
@@ -19,45 +24,69 @@ from jfmaps.mesh.record import Mesh, MeshError, MeshWarning, make_mesh
 from jfmaps.mesh.validate import validate_mesh
 
 MESH_SUFFIXES = (".off", ".ply", ".obj")
+CLOUD_SUFFIXES = (".xyz", ".pts", ".npy")  # point clouds only (OFF and PLY may be either)
+SHAPE_SUFFIXES = MESH_SUFFIXES + CLOUD_SUFFIXES
 
 
-def load_mesh(path: str | os.PathLike, *, validate: bool = True) -> Mesh:
-    """Read an OFF, PLY or OBJ triangle mesh without merging or reordering vertices.
+def load_mesh(path: str | os.PathLike, *, validate: bool = True, points: bool = False) -> Mesh:
+    """Read a shape file without merging or reordering vertices: an OFF, PLY or OBJ
+    triangle mesh, or a point cloud (a file without faces, module docstring), returned as
+    a cloud record (`jfmaps.mesh.cloud.point_cloud`: its local triangles, oriented by the
+    file's normals or estimated ones, coincident points merged and kept).
 
-    Polygonal faces are fan-triangulated by trimesh. With ``validate=True`` the mesh is
+    Polygonal faces are fan-triangulated by trimesh. With ``validate=True`` the shape is
     passed through `validate_mesh`, which raises on fatal defects and warns on the others.
 
     Args:
-        path: file path with suffix .off, .ply or .obj.
+        path: file path with suffix .off, .ply, .obj, .xyz, .pts or .npy.
         validate: run `validate_mesh` on the result.
+        points: take a mesh's vertices as a point cloud (its faces dropped,
+            `jfmaps.mesh.cloud.as_point_cloud`).
 
     Returns:
-        The `Mesh`, vertex i being the i-th vertex of the file.
+        The `Mesh` (``is_cloud`` for a point cloud), vertex i being the i-th vertex (point)
+        of the file.
 
     Raises:
         MeshError: missing, empty or unreadable file, unsupported suffix, or (with
-            ``validate``) a mesh the pipeline cannot use.
+            ``validate``) a shape the pipeline cannot use (for a cloud: non-finite
+            coordinates, too few points, a point in no local triangle).
 
     Example:
         >>> mesh = load_mesh("wolf0.off")  # doctest: +SKIP
         >>> mesh.vertices.shape
         (4344, 3)
+        >>> load_mesh("scan.xyz").is_cloud  # doctest: +SKIP
+        True
     """
-    p = Path(path)
+    from jfmaps.mesh.cloud import as_point_cloud
+
+    mesh = _read_shape(Path(path))
+    if points:
+        mesh = as_point_cloud(mesh)
+    if validate:
+        validate_mesh(mesh, name=str(path))
+    return mesh
+
+
+def _read_shape(p: Path) -> Mesh:
+    """`load_mesh`'s reading: the mesh, or the cloud of a file without faces."""
     if not p.exists():
         raise MeshError(f"{p}: no such file; check the path")
     if not p.is_file():
         raise MeshError(f"{p}: not a regular file")
-    if p.suffix.lower() not in MESH_SUFFIXES:
-        raise MeshError(f"{p}: unsupported mesh format {p.suffix!r}; use one of {MESH_SUFFIXES}")
+    if p.suffix.lower() not in SHAPE_SUFFIXES:
+        raise MeshError(f"{p}: unsupported shape format {p.suffix!r}; use one of {SHAPE_SUFFIXES}")
     if p.stat().st_size == 0:
         raise MeshError(f"{p}: the file is empty")
+    if p.suffix.lower() in CLOUD_SUFFIXES:
+        vertices, normals = _read_points(p)
+        return _cloud(p, vertices, normals)
     fast = _read_triangle_off(p)
     if fast is not None:
-        mesh = make_mesh(*fast)
-        if validate:
-            validate_mesh(mesh, name=str(p))
-        return mesh
+        if fast[1].size == 0:
+            return _cloud(p, fast[0], None)
+        return make_mesh(*fast)
     _check_off_header(p)
     import trimesh  # host-only; its import alone takes ~0.6 s, so plain triangle OFF skips it
 
@@ -65,17 +94,75 @@ def load_mesh(path: str | os.PathLike, *, validate: bool = True) -> Mesh:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             # maintain_order: trimesh's OBJ reader otherwise drops unreferenced vertices
-            tm = trimesh.load(str(p), process=False, force="mesh", maintain_order=True)
+            tm = trimesh.load(str(p), process=False, maintain_order=True)
+            if isinstance(tm, trimesh.Scene):  # several geometries (OBJ groups): one mesh
+                tm = trimesh.load(str(p), process=False, force="mesh", maintain_order=True)
     except Exception as exc:  # trimesh raises many unrelated types on malformed files
         raise MeshError(f"{p}: cannot be read as a mesh ({type(exc).__name__}: {exc})") from exc
     vertices = np.asarray(getattr(tm, "vertices", np.zeros((0, 3))), dtype=np.float64)
     faces = np.asarray(getattr(tm, "faces", np.zeros((0, 3))), dtype=np.int64)
-    if vertices.size == 0 or faces.size == 0:
-        raise MeshError(f"{p}: no triangles could be read (a point cloud, or a truncated file?)")
-    mesh = make_mesh(vertices, faces.reshape(-1, 3))
-    if validate:
-        validate_mesh(mesh, name=str(p))
-    return mesh
+    if vertices.size == 0:
+        raise MeshError(f"{p}: no vertices could be read (a truncated file?)")
+    if faces.size == 0:
+        return _cloud(p, vertices, _ply_normals(tm, vertices.shape[0]))
+    return make_mesh(vertices, faces.reshape(-1, 3))
+
+
+def _cloud(p: Path, vertices: np.ndarray, normals: np.ndarray | None) -> Mesh:
+    """The cloud record of a file's points, its refusals naming the file."""
+    from jfmaps.mesh.cloud import point_cloud
+
+    try:
+        return point_cloud(vertices, normals)
+    except MeshError as exc:
+        raise MeshError(f"{p}: {exc}") from None
+
+
+def _ply_normals(tm, n: int) -> np.ndarray | None:
+    """A PLY's ``nx ny nz`` vertex properties as trimesh read them (its raw PLY elements,
+    kept in ``metadata['_ply_raw']``), or None (another format, or no normals)."""
+    raw = getattr(tm, "metadata", {}).get("_ply_raw", {})
+    data = raw.get("vertex", {}).get("data", {}) if isinstance(raw, dict) else {}
+    try:
+        normals = np.column_stack([np.asarray(data[c], dtype=np.float64).ravel() for c in ("nx", "ny", "nz")])
+    except (KeyError, TypeError, ValueError):
+        return None
+    return normals if normals.shape == (n, 3) else None
+
+
+def _read_points(p: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """Coordinates (n, 3) and normals (n, 3) or None of an XYZ, PTS or NPY file (module
+    docstring)."""
+    suffix = p.suffix.lower()
+    if suffix == ".npy":
+        try:
+            a = np.load(p, allow_pickle=False)
+        except Exception as exc:  # numpy raises several types on a malformed file
+            raise MeshError(f"{p}: cannot be read as a NumPy array ({type(exc).__name__}: {exc})") from exc
+        if a.ndim != 2 or a.shape[1] not in (3, 6) or not np.issubdtype(a.dtype, np.number):
+            raise MeshError(f"{p}: expected a numeric (n, 3) or (n, 6) array of points, got {a.dtype} {a.shape}")
+        a = a.astype(np.float64)
+        return a[:, :3], (a[:, 3:] if a.shape[1] == 6 else None)
+    lines = [ln.split("#", 1)[0].split() for ln in p.read_text(errors="replace").splitlines()]
+    rows = [(i + 1, tokens) for i, tokens in enumerate(lines) if tokens]
+    if suffix == ".pts" and rows and len(rows[0][1]) == 1:  # the point count
+        rows = rows[1:]
+    if not rows:
+        raise MeshError(f"{p}: the file holds no points")
+    width = len(rows[0][1])
+    for number, tokens in rows:
+        if suffix == ".xyz" and (len(tokens) not in (3, 6) or len(tokens) != width):
+            raise MeshError(
+                f"{p}: line {number} has {len(tokens)} values; expected 3 (x y z) or 6 (x y z nx ny nz), "
+                "the same on every line"
+            )
+        if len(tokens) < 3:
+            raise MeshError(f"{p}: line {number} has {len(tokens)} values; expected at least 3 (x y z)")
+    try:
+        a = np.array([tokens if suffix == ".xyz" else tokens[:3] for _, tokens in rows], dtype=np.float64)
+    except ValueError as exc:
+        raise MeshError(f"{p}: a value is not a number ({exc})") from None
+    return a[:, :3], (a[:, 3:] if a.shape[1] == 6 else None)
 
 
 _BLANK_LINE = re.compile(r"(?m)^[ \t\f\v\r]*\n")  # a whitespace-only line, newline included
@@ -126,7 +213,10 @@ def _read_triangle_off(p: Path) -> tuple[np.ndarray, np.ndarray] | None:
         body = "\n".join(lines)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # fromstring warns on non-numbers; the count check refuses them
-        numbers = np.fromstring(body, dtype=np.float64, sep=" ")
+        try:
+            numbers = np.fromstring(body, dtype=np.float64, sep=" ")
+        except ValueError:  # (NumPy >= 2.3 raises where it warned) not plain numbers: trimesh reads it
+            return None
     if numbers.size == 3 * n + 4 * m:
         vertices, raw = numbers[: 3 * n].reshape(n, 3), numbers[3 * n :].reshape(m, 4)
     else:  # vertex colours (ragged rows), or not a plain triangle OFF
@@ -174,14 +264,16 @@ def _check_off_header(p: Path) -> None:
         warnings.warn(
             f"{p}: {polygons} faces are not triangles; they are fan-triangulated on loading",
             MeshWarning,
-            stacklevel=3,
+            stacklevel=4,  # the caller of load_mesh
         )
 
 
 def save_mesh(mesh: Mesh, path: str | os.PathLike, *, overwrite: bool = False) -> None:
     """Write a mesh (format from the suffix: .off, .ply, .obj), atomically, keeping every
     vertex in order (unreferenced ones included). OFF and OBJ are written as text with
-    17 significant digits (exact round trip of float64); PLY through trimesh.
+    17 significant digits (exact round trip of float64); PLY through trimesh. A point
+    cloud is written as its points alone (OFF or PLY without faces; it reads back as the
+    same cloud).
 
     Raises:
         FileExistsError: if ``path`` exists and ``overwrite`` is False.
@@ -195,6 +287,10 @@ def save_mesh(mesh: Mesh, path: str | os.PathLike, *, overwrite: bool = False) -
         raise FileExistsError(f"{p} exists; pass overwrite=True to replace it")
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces, dtype=np.int64)
+    if mesh.is_cloud:
+        if suffix == ".obj":
+            raise MeshError(f"{p}: a point cloud is written as .off or .ply (points alone), not .obj")
+        f = np.zeros((0, 3), dtype=np.int64)
 
     def write(tmp):
         if suffix == ".ply":

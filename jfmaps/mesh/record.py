@@ -24,15 +24,24 @@ class MeshWarning(UserWarning):
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class Mesh:
-    """A triangle mesh.
+    """A triangle mesh, or a point cloud held as one (`jfmaps.mesh.cloud`).
 
     Attributes:
         vertices: (n, 3) float64 coordinates.
         faces: (m, 3) integer vertex indices, 0-based.
+        cover: how many times the faces cover the surface (static): 1 for a mesh; a
+            point cloud's local triangulations cover it `jfmaps.mesh.cloud.COVER` times,
+            and every area (`face_areas`) is divided by it.
     """
 
     vertices: np.ndarray
     faces: np.ndarray
+    cover: int = dataclasses.field(default=1, metadata=dict(static=True))
+
+    @property
+    def is_cloud(self) -> bool:
+        """Whether this is a point cloud (its faces are local triangulations)."""
+        return self.cover > 1
 
     @property
     def n_vertices(self) -> int:
@@ -49,14 +58,16 @@ class Mesh:
 
 
 def face_areas(mesh: Mesh) -> np.ndarray:
-    """Areas of the faces, (m,) float64."""
+    """Areas of the faces divided by the record's cover (a point cloud's triangles share
+    the surface), (m,) float64."""
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces)
-    return 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+    return 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1) / mesh.cover
 
 
-def make_mesh(vertices, faces) -> Mesh:
-    """Build a `Mesh` with canonical dtypes, checking only the array shapes.
+def make_mesh(vertices, faces, cover: int = 1) -> Mesh:
+    """Build a `Mesh` with canonical dtypes, checking only the array shapes (``cover``:
+    `Mesh`).
 
     Raises:
         MeshError: if vertices are not (n, 3) or faces not (m, 3).
@@ -72,14 +83,14 @@ def make_mesh(vertices, faces) -> Mesh:
     if f.size and not np.issubdtype(f.dtype, np.integer):
         if not np.all(np.equal(np.mod(f, 1), 0)):
             raise MeshError("face indices must be integers")
-    return Mesh(vertices=v, faces=np.ascontiguousarray(f, dtype=np.int64))
+    return Mesh(vertices=v, faces=np.ascontiguousarray(f, dtype=np.int64), cover=int(cover))
 
 
 def normalize_mesh(mesh: Mesh, *, unit_area: bool = True, center: bool = True) -> Mesh:
     """Centre a mesh at its area-weighted centroid and/or scale it to unit total area.
 
     Returns:
-        A new `Mesh`; the input is unchanged. Vertex order and faces are kept.
+        A new `Mesh`; the input is unchanged. Vertex order, faces and cover are kept.
     """
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces)
@@ -92,4 +103,4 @@ def normalize_mesh(mesh: Mesh, *, unit_area: bool = True, center: bool = True) -
         v = v - (areas[:, None] * centroids).sum(axis=0) / total
     if unit_area:
         v = v / np.sqrt(total)
-    return Mesh(vertices=v, faces=f)
+    return dataclasses.replace(mesh, vertices=v)

@@ -105,6 +105,10 @@ def validate_mesh(mesh: Mesh, *, name: str = "mesh", warn: bool = True) -> MeshR
     vertices in no face of positive area (they get zero mass, which makes the generalised
     eigenproblem singular). Warned (`MeshWarning`): degenerate and duplicate faces,
     non-manifold edges, several connected components. Boundary loops are only reported.
+    A point cloud (``mesh.is_cloud``): non-finite coordinates and points in no local
+    triangle (copies of another point aside) are fatal; coincident points (merged) and
+    several connected parts of its neighbour graph are warned; its local triangles are
+    non-manifold by construction and not reported.
 
     Args:
         mesh: the mesh.
@@ -117,6 +121,8 @@ def validate_mesh(mesh: Mesh, *, name: str = "mesh", warn: bool = True) -> MeshR
     Raises:
         MeshError: for the fatal defects above, naming counts, examples and a remedy.
     """
+    if mesh.is_cloud:
+        return _validate_cloud(mesh, name, warn)
     v = np.asarray(mesh.vertices)
     f = np.asarray(mesh.faces)
     n, m = v.shape[0], f.shape[0]
@@ -201,4 +207,56 @@ def validate_mesh(mesh: Mesh, *, name: str = "mesh", warn: bool = True) -> MeshR
             )
         if notes:
             warnings.warn(f"{name}: " + "; ".join(notes), MeshWarning, stacklevel=2)
+    return report
+
+
+def _validate_cloud(mesh: Mesh, name: str, warn: bool) -> MeshReport:
+    """`validate_mesh` of a point cloud record (`jfmaps.mesh.cloud`)."""
+    from jfmaps.mesh.cloud import copies_of
+
+    v = np.asarray(mesh.vertices)
+    f = np.asarray(mesh.faces)
+    n, m = v.shape[0], f.shape[0]
+    nonfinite = np.flatnonzero(~np.all(np.isfinite(v), axis=1))
+    if nonfinite.size:
+        c, ex = _count(nonfinite)
+        raise MeshError(f"{name}: {c} points have non-finite coordinates (e.g. {list(ex)}); repair or remove them")
+    copies, _ = copies_of(mesh)
+    referenced = np.zeros(n, dtype=bool)
+    referenced[f.ravel()] = True
+    alone = np.flatnonzero(~referenced)
+    alone = alone[~np.isin(alone, copies)]
+    if m == 0 or alone.size:
+        c, ex = _count(alone)
+        raise MeshError(f"{name}: {c} points lie in no local triangle (e.g. {list(ex)}); remove outliers")
+    edges = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    adj = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
+    _, labels = csgraph.connected_components(adj, directed=False)
+    components = int(np.unique(labels[referenced]).size)
+    none = (0, ())
+    report = MeshReport(
+        n_vertices=n,
+        n_faces=m,
+        nonfinite_vertices=none,
+        out_of_range_faces=none,
+        degenerate_faces=none,
+        duplicate_faces=none,
+        unreferenced_vertices=none,
+        nonmanifold_edges=none,
+        nonmanifold_vertices=none,
+        boundary_loops=0,
+        components=components,
+    )
+    if warn:
+        notes = []
+        if copies.size:
+            c, ex = _count(copies)
+            notes.append(f"{c} points coincide with earlier ones (e.g. {list(ex)}); merged, their indices kept")
+        if components > 1:
+            notes.append(
+                f"{components} connected parts of the neighbour graph (each adds a zero eigenvalue; "
+                "descriptors cannot tell the parts apart)"
+            )
+        if notes:
+            warnings.warn(f"{name}: " + "; ".join(notes), MeshWarning, stacklevel=3)
     return report

@@ -72,6 +72,8 @@ def _cache_key(mesh: Mesh, k: int, mass: str, triangulation: str, method: str, s
     h.update(f"jfmaps-basis-v{_CACHE_VERSION}|k={k}|mass={mass}|triangulation={triangulation}|".encode())
     if method != "exact":  # exact keys are unchanged, so existing cache entries stay valid
         h.update(f"method={method}|samples={samples}|refined=1|".encode())
+    if mesh.is_cloud:  # a cloud's Laplacian is its own whatever the triangulation
+        h.update(f"cover={mesh.cover}|".encode())
     h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
     h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
     return h.hexdigest()[:32]

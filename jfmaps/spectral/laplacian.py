@@ -422,12 +422,18 @@ def laplacian(
     """Stiffness W and lumped mass diagonal of a mesh: ``(cotangent_stiffness, lumped_mass)``
     on the same triangulation (``"mesh"``, ``"intrinsic_delaunay"`` or ``"tufted"``,
     computed once), or the Laplacian of its vertices alone (``"pointcloud"``:
-    `jfmaps.spectral.pointcloud.point_cloud_laplacian`, coincident vertices merged).
+    `jfmaps.spectral.pointcloud.point_cloud_laplacian`, coincident vertices merged). A
+    point cloud record (``mesh.is_cloud``) always gets its point-cloud Laplacian
+    (`jfmaps.spectral.pointcloud.cloud_laplacian`), whatever the triangulation.
 
     Raises:
         MeshError: if a vertex gets zero mass (it lies in no triangle of positive area),
             or the intrinsic triangulation cannot be built (see `intrinsic_delaunay`).
     """
+    if mesh.is_cloud:
+        from jfmaps.spectral.pointcloud import cloud_laplacian
+
+        return cloud_laplacian(mesh, mass=mass)
     if triangulation == "pointcloud":
         from jfmaps.spectral.pointcloud import point_cloud_laplacian
 

@@ -1,12 +1,14 @@
 """The PNG renderer (host-only; matplotlib's Agg canvas, imported when drawing): a
 painter's algorithm that projects the triangles orthographically, sorts them back to front
 and draws them as one shaded 2D ``PolyCollection``, culling back faces on closed,
-consistently oriented meshes; the layout of a row of square view panels under their
+consistently oriented meshes; point clouds (`jfmaps.mesh.cloud`) drawn the same way as
+shaded round markers, back to front; the layout of a row of square view panels under their
 titles; and the PNG save.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -50,6 +52,38 @@ def _face_colors(mesh: Mesh, vertex_rgb: np.ndarray, rot: np.ndarray, cull: floa
     return tri[order, :, :2], np.clip(rgb[order], 0.0, 1.0)
 
 
+def _point_colors(mesh: Mesh, vertex_rgb: np.ndarray, rot: np.ndarray):
+    """A cloud's projected points sorted back to front, with colours shaded by the normals
+    of its oriented local triangles (summed at each point; two-sided).
+
+    Returns:
+        xy (n', 2) screen coordinates, rgb (n', 3) in [0, 1]; points in no triangle (a
+        merged copy) are left out.
+    """
+    p = np.asarray(mesh.vertices, dtype=np.float64) @ rot.T
+    f = np.asarray(mesh.faces)
+    tri = p[f]
+    face_normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # length: twice the area
+    normal = np.zeros_like(p)
+    for c in range(3):
+        np.add.at(normal, f[:, c], face_normal)
+    length = np.linalg.norm(normal, axis=1)
+    keep = np.flatnonzero(length > 0)
+    normal = normal[keep] / length[keep, None]
+    light = np.array([-0.35, 0.45, 0.82])
+    light /= np.linalg.norm(light)
+    shade = _AMBIENT + _DIFFUSE * np.abs(normal @ light)
+    rgb = vertex_rgb[keep] * shade[:, None]
+    order = np.argsort(p[keep, 2])
+    return p[keep][order, :2], np.clip(rgb[order], 0.0, 1.0)
+
+
+def marker_size(n_points: int) -> float:
+    """Marker area (points squared) of a cloud of n points in one panel: about the area
+    each point covers on screen when half of them face the viewer."""
+    return float(np.clip(4.5e4 / max(n_points, 1), 0.5, 30.0))
+
+
 def _figure(width_px: int, height_px: int):
     require("matplotlib")
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -69,10 +103,14 @@ def _px_axes(fig, x: int, y: int, w: int, h: int):
 def _draw(ax, mesh: Mesh, vertex_rgb: np.ndarray, rot: np.ndarray, cull: float, bounds) -> None:
     from matplotlib.collections import PolyCollection
 
-    tri, rgb = _face_colors(mesh, vertex_rgb, rot, cull)
-    # not antialiased: antialiasing leaves hairline seams between the triangles, and
-    # hiding them with edges in the face colour slows the drawing down markedly
-    ax.add_collection(PolyCollection(tri, facecolors=rgb, linewidths=0, antialiaseds=False))
+    if mesh.is_cloud:
+        xy, rgb = _point_colors(mesh, vertex_rgb, rot)
+        ax.scatter(xy[:, 0], xy[:, 1], s=marker_size(mesh.n_vertices), c=rgb, marker="o", linewidths=0)
+    else:
+        tri, rgb = _face_colors(mesh, vertex_rgb, rot, cull)
+        # not antialiased: antialiasing leaves hairline seams between the triangles, and
+        # hiding them with edges in the face colour slows the drawing down markedly
+        ax.add_collection(PolyCollection(tri, facecolors=rgb, linewidths=0, antialiaseds=False))
     (x0, y0), (x1, y1) = bounds
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1)
@@ -96,7 +134,7 @@ def _center(mesh: Mesh) -> np.ndarray:
 
 
 def _centered(mesh: Mesh) -> Mesh:
-    return Mesh(vertices=np.asarray(mesh.vertices, dtype=np.float64) - _center(mesh), faces=mesh.faces)
+    return dataclasses.replace(mesh, vertices=np.asarray(mesh.vertices, dtype=np.float64) - _center(mesh))
 
 
 def _draw_row(fig, meshes, rgbs, titles, views, up) -> None:

@@ -1,6 +1,7 @@
 """The interactive HTML viewer of a point map (host-only; plotly, imported when writing):
 both shapes side by side in transferred colours, rotated together, with an optional
-error map; plotly.js is embedded, so the page opens without a network.
+error map; point clouds (`jfmaps.mesh.cloud`) are drawn as markers; plotly.js is
+embedded, so the page opens without a network.
 """
 
 from __future__ import annotations
@@ -140,9 +141,17 @@ def write_viewer(
     return path
 
 
-def _mesh_trace(go, mesh: Mesh, **kwargs):
+def _mesh_trace(go, mesh: Mesh, *, vertexcolor=None, intensity=None, coloraxis=None, visible=True):
     v = np.asarray(mesh.vertices, dtype=np.float32)
+    if mesh.is_cloud:
+        marker = {"size": 2.5, "color": vertexcolor if intensity is None else intensity}
+        if coloraxis is not None:
+            marker["coloraxis"] = coloraxis
+        return go.Scatter3d(
+            x=v[:, 0], y=v[:, 1], z=v[:, 2], mode="markers", marker=marker, hoverinfo="skip", visible=visible
+        )
     f = np.asarray(mesh.faces, dtype=np.int32)
+    extra = {"vertexcolor": vertexcolor, "intensity": intensity, "coloraxis": coloraxis}
     return go.Mesh3d(
         x=v[:, 0],
         y=v[:, 1],
@@ -154,7 +163,8 @@ def _mesh_trace(go, mesh: Mesh, **kwargs):
         hoverinfo="skip",
         showscale=False,
         lighting={"ambient": 0.45, "diffuse": 0.7, "specular": 0.05},
-        **kwargs,
+        visible=visible,
+        **{key: value for key, value in extra.items() if value is not None},
     )
 
 

@@ -1,0 +1,211 @@
+"""Point clouds (host, NumPy / SciPy): a cloud is held as a `Mesh` whose faces are the
+union of its points' local triangulations (Sharp & Crane, "A Laplacian for nonmanifold
+triangle meshes", SGP 2020, sec. 5.7), consistently oriented, with ``cover = COVER``.
+
+Each point's k nearest neighbours are projected on its tangent plane (the plane of least
+variance of the neighbourhood: PCA), triangulated there by 2D Delaunay, and the triangles
+that contain the point (its fan) are kept. The union is a triangle soup covering the
+surface about `COVER` times (a triangle is usually kept by each of its three corners);
+the record's areas (`jfmaps.mesh.record.face_areas`) divide by its cover, so its area, its
+unit-area normalisation, the orientation term's face integrals and the farthest-point
+samples are those of the sampled surface. Each fan is turned to agree with its centre
+point's normal: the file's normals when it has them, else the PCA normals made consistent
+by propagation along a minimum spanning tree of the neighbour graph (Hoppe et al.,
+"Surface reconstruction from unorganized points", SIGGRAPH 1992), each connected part's
+farthest point from its centroid facing outwards. Everything downstream is the mesh
+pipeline's: the Laplacian (`jfmaps.spectral.pointcloud`), the descriptors, the fit, the
+point maps, the geodesics (the soup's edge graph: the local Delaunay neighbours) and the
+pictures (drawn as points).
+
+Example:
+    >>> cloud = point_cloud(points)  # doctest: +SKIP
+    >>> cloud.cover, cloud.area  # about the sampled surface's area
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse import csgraph
+from scipy.spatial import Delaunay, QhullError, cKDTree
+
+from jfmaps.mesh.record import Mesh, MeshError, make_mesh
+
+# neighbours per local triangulation (Sharp & Crane use 30)
+DEFAULT_NEIGHBOURS = 30
+# a triangle is kept by each of its corners whose local triangulation has it
+COVER = 3
+
+
+def _check_points(x: np.ndarray, k: int) -> None:
+    if x.ndim != 2 or x.shape[1] != 3:
+        raise ValueError(f"points must be an (n, 3) array, got shape {x.shape}")
+    if not np.isfinite(x).all():
+        bad = np.flatnonzero(~np.isfinite(x).all(axis=1))
+        raise ValueError(
+            f"the point cloud has {bad.size} points with non-finite coordinates (e.g. {bad[:5].tolist()}); "
+            "remove or repair them"
+        )
+    if k < 3:
+        raise ValueError(f"need k >= 3 neighbours per local triangulation, got k={k}")
+    if x.shape[0] <= k:
+        raise ValueError(f"a point cloud needs more than k={k} points (one neighbourhood), got {x.shape[0]}")
+
+
+def local_fans(points, k: int = DEFAULT_NEIGHBOURS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each point's fan of its local Delaunay triangulation (module docstring).
+
+    Args:
+        points: (n, 3) coordinates, n > k, distinct.
+        k: neighbours of each point, itself excluded (>= 3).
+
+    Returns:
+        triangles (m, 3) int64 point indices (about 6 n: each point's fan, unoriented),
+        centre (m,) int64 the point whose fan each triangle is, normals (n, 3) the unit
+        PCA normals (unoriented) of the neighbourhoods.
+
+    Raises:
+        ValueError: too few points, k < 3, non-finite coordinates, duplicate points.
+    """
+    x = np.asarray(points, dtype=np.float64)
+    _check_points(x, k)
+    tree = cKDTree(x)
+    twins = tree.query_pairs(0.0, output_type="ndarray")
+    if twins.size:
+        a, b = twins[0]
+        raise ValueError(
+            f"the point cloud has {len(twins)} duplicate points (e.g. {a} and {b} coincide); merge duplicates first"
+        )
+    _, nbr = tree.query(x, k + 1)  # (n, k + 1), the point itself first
+    local = x[nbr] - x[:, None, :]  # (n, k + 1, 3) about the centre point
+    # the tangent plane: the two directions of largest variance of each neighbourhood
+    centred = local - local.mean(axis=1, keepdims=True)
+    _, _, vt = np.linalg.svd(centred, full_matrices=False)  # (n, 3, 3), rows by variance
+    flat = np.einsum("nkd,npd->nkp", local, vt[:, :2, :])  # (n, k + 1, 2)
+    tris, centres = [], []
+    for i in range(x.shape[0]):
+        try:
+            simplices = Delaunay(flat[i]).simplices
+        except QhullError:  # a degenerate (collinear) neighbourhood contributes nothing
+            continue
+        fan = simplices[(simplices == 0).any(axis=1)]
+        tris.append(nbr[i][fan])
+        centres.append(np.full(len(fan), i))
+    if not tris:
+        return np.zeros((0, 3), dtype=np.int64), np.zeros(0, dtype=np.int64), vt[:, 2]
+    return np.concatenate(tris).astype(np.int64), np.concatenate(centres).astype(np.int64), vt[:, 2]
+
+
+def local_triangles(points, k: int = DEFAULT_NEIGHBOURS) -> np.ndarray:
+    """The union of the points' local Delaunay triangles (`local_fans`), duplicates kept
+    (they weigh as the cover does): (m, 3) int64, unoriented."""
+    return local_fans(points, k)[0]
+
+
+def orient_normals(points, normals, k: int = DEFAULT_NEIGHBOURS) -> np.ndarray:
+    """Unoriented unit normals made consistent (module docstring: Hoppe et al. 1992).
+
+    The k-nearest-neighbour graph is weighted by ``1 - |n_i . n_j|`` (small between nearly
+    parallel normals), its minimum spanning tree walked breadth first from each connected
+    part's point farthest from the part's centroid (whose normal is turned away from it),
+    and each normal turned to agree with its parent's.
+
+    Args:
+        points: (n, 3) coordinates; normals: (n, 3) unit normals, either sign.
+
+    Returns:
+        (n, 3) float64 normals, each equal to the input's or its negative.
+    """
+    x = np.asarray(points, dtype=np.float64)
+    nrm = np.array(normals, dtype=np.float64)
+    n = x.shape[0]
+    _, nbr = cKDTree(x).query(x, min(k, n - 1) + 1)
+    rows = np.repeat(np.arange(n), nbr.shape[1] - 1)
+    cols = nbr[:, 1:].ravel()
+    weight = 1.0 - np.abs(np.einsum("id,id->i", nrm[rows], nrm[cols])) + 1e-9  # > 0: an edge, not a gap
+    graph = sp.coo_matrix((weight, (rows, cols)), shape=(n, n)).tocsr()
+    tree = csgraph.minimum_spanning_tree(graph.maximum(graph.T))
+    n_parts, labels = csgraph.connected_components(tree, directed=False)
+    for part in range(n_parts):
+        members = np.flatnonzero(labels == part)
+        seed = members[np.argmax(np.linalg.norm(x[members] - x[members].mean(axis=0), axis=1))]
+        if nrm[seed] @ (x[seed] - x[members].mean(axis=0)) < 0:
+            nrm[seed] = -nrm[seed]
+        order, parent = csgraph.breadth_first_order(tree, seed, directed=False)
+        flip = np.einsum("id,id->i", nrm[order[1:]], nrm[parent[order[1:]]]) < 0  # against its parent as given
+        # turned iff an odd number of turns lie on its path: in breadth-first order a
+        # parent's sign is settled before its children's
+        sign = np.ones(n)
+        flip_of = np.zeros(n, dtype=bool)
+        flip_of[order[1:]] = flip
+        for i, p in zip(order[1:].tolist(), parent[order[1:]].tolist()):
+            sign[i] = -sign[p] if flip_of[i] else sign[p]
+        nrm[members] *= sign[members, None]
+    return nrm
+
+
+def point_cloud(points, normals=None, k: int = DEFAULT_NEIGHBOURS) -> Mesh:
+    """A point cloud as a `Mesh` record: its points, its oriented local triangles and
+    ``cover = COVER`` (module docstring).
+
+    Coincident points (a mesh's vertices along a seam) are merged: the triangles are built
+    on the distinct points, and each copy stays a vertex in no triangle, which the
+    Laplacian ties to its first occurrence (`jfmaps.spectral.pointcloud`), so every index
+    of the input (its ground truth, its point map) is kept.
+
+    Args:
+        points: (n, 3) coordinates.
+        normals: (n, 3) oriented normals (a file's), or None: estimated (`orient_normals`).
+        k: neighbours per local triangulation.
+
+    Raises:
+        MeshError: non-finite coordinates, too few points, normals of the wrong shape or
+            not finite, a distinct point in no local triangle.
+
+    Example:
+        >>> cloud = point_cloud(np.random.default_rng(0).normal(size=(500, 3)))  # doctest: +SKIP
+    """
+    x = np.asarray(points, dtype=np.float64)
+    try:
+        _check_points(x, k)
+    except ValueError as exc:
+        raise MeshError(str(exc)) from None
+    _, first, inverse = np.unique(x, axis=0, return_index=True, return_inverse=True)
+    inverse = inverse.ravel()
+    tri, centre, pca = local_fans(x[first], k)
+    tri, centre = first[tri], first[centre]  # indices of the input's points
+    if normals is None:
+        nrm = np.zeros_like(x)
+        nrm[first] = orient_normals(x[first], pca, k)
+    else:
+        nrm = np.asarray(normals, dtype=np.float64)
+        if nrm.shape != x.shape or not np.isfinite(nrm).all():
+            raise MeshError(f"normals must be finite and of the points' shape {x.shape}, got {nrm.shape}")
+    p = x[tri]
+    facing = np.einsum("md,md->m", np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), nrm[centre])
+    tri = np.where((facing < 0)[:, None], tri[:, [0, 2, 1]], tri)
+    covered = np.zeros(len(x), dtype=bool)
+    covered[tri.ravel()] = True
+    alone = np.flatnonzero(~covered & (first[inverse] == np.arange(len(x))))
+    if alone.size:
+        raise MeshError(
+            f"{alone.size} points lie in no local triangle (e.g. {alone[:5].tolist()}); "
+            f"raise k (now {k}) or remove outliers"
+        )
+    return make_mesh(x, tri, cover=COVER)
+
+
+def as_point_cloud(mesh: Mesh, k: int = DEFAULT_NEIGHBOURS) -> Mesh:
+    """A mesh's vertices as a point cloud (`point_cloud`): its faces dropped, nothing of
+    them kept (normals included); a cloud is returned unchanged."""
+    return mesh if mesh.cover > 1 else point_cloud(mesh.vertices, k=k)
+
+
+def copies_of(mesh: Mesh) -> tuple[np.ndarray, np.ndarray]:
+    """The coincident vertices of a cloud: (copies, representatives), each copy a later
+    occurrence of its representative's coordinates (int64 arrays, possibly empty)."""
+    x = np.asarray(mesh.vertices)
+    _, first, inverse = np.unique(x, axis=0, return_index=True, return_inverse=True)
+    rep = first[inverse.ravel()]
+    copies = np.flatnonzero(rep != np.arange(len(x)))
+    return copies, rep[copies]
