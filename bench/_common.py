@@ -202,11 +202,41 @@ def pyfmaps_recipe(mesh1, mesh2, preprocess=None, fit=None):
     Returns:
         p2p_21 (n2,) and the seconds taken (meshes in memory to point map)."""
     t0 = time.perf_counter()
-    model = pyfmaps_model(mesh1, mesh2)
+    p2p = _pyfmaps_run(pyfmaps_model(mesh1, mesh2), preprocess, fit)
+    return p2p, time.perf_counter() - t0
+
+
+def _pyfmaps_run(model, preprocess, fit):
     model.preprocess(**(PYFMAPS_PREPROCESS if preprocess is None else preprocess))
     model.fit(**(PYFMAPS_FIT if fit is None else fit))
     C = model.zoomout_refine(nit=14, step=5)
-    p2p = model.get_p2p(FM=C)
+    return model.get_p2p(FM=C)
+
+
+# pyfmaps' point clouds have no gradients ("this mesh has no faces"): no orientation term
+PYFMAPS_CLOUD_FIT = {**PYFMAPS_FIT, "w_orient": 0.0}
+
+
+def pyfmaps_cloud_recipe(points1, points2):
+    """pyfmaps' point-cloud path: ``TriMesh(points)`` without faces (its Laplacian
+    `robust_laplacian.point_cloud_laplacian`, Sharp & Crane's own code), the points first
+    scaled to unit area by that Laplacian's mass (pyfmaps has no area before processing
+    a cloud), then its documented recipe without the orientation term
+    (`PYFMAPS_CLOUD_FIT`) and ZoomOut 30 -> 100 as `pyfmaps_recipe`.
+
+    Returns:
+        p2p_21 (n2,) and the seconds taken (points in memory to point map)."""
+    import pyFM.functional
+    import pyFM.mesh
+    import robust_laplacian
+
+    t0 = time.perf_counter()
+    clouds = []
+    for x in (points1, points2):
+        x = np.array(x, dtype=np.float64)
+        _, M = robust_laplacian.point_cloud_laplacian(x)
+        clouds.append(pyFM.mesh.TriMesh(x / np.sqrt(M.sum())))
+    p2p = _pyfmaps_run(pyFM.functional.FunctionalMapping(*clouds), None, PYFMAPS_CLOUD_FIT)
     return p2p, time.perf_counter() - t0
 
 

@@ -6,11 +6,22 @@ memory by size.
 as a cloud (faces dropped), unit area: the relative error of eigenvalues 1..49 of the cloud
 against the mesh's (cotangent Laplacian, barycentric mass), median and worst per shape,
 and the cloud's area; plus 5,000 random points on the unit sphere against l (l + 1).
-``--part time``: ``point_cloud_laplacian`` of n random points on the unit sphere (k = 30),
-each size in a fresh process: wall seconds and the process's peak RSS.
+``--part time``: n random points on the unit sphere (k = 30), each size in a fresh process:
+the cloud record (`jfmaps.mesh.cloud.point_cloud`: local triangles and their orientation)
+and its Laplacian (`jfmaps.spectral.laplacian.laplacian`), wall seconds of each and the
+process's peak RSS.
+``--part match``: the 39 bench pairs matched by the default recipe (`match_files`, one
+call per variant) as meshes, as clouds of their vertices (``points=True``: faces dropped,
+the orientation term on the clouds' own oriented triangles) and as clouds of 5,000 random
+area-weighted surface samples per shape (seeded; written as .npy and read back), and
+pyfmaps 1.3.1's point-cloud path on the same clouds (`_common.pyfmaps_cloud_recipe`). All
+errors on the meshes (geodesic / sqrt(area), Dijkstra on the edge graph); a sampled
+cloud's ground truth is by nearest vertex: the sample nearest each ground-truth vertex of
+shape 2, its match's nearest vertex of shape 1 against the truth (``floor``: the error of
+the sampled truth itself, each sample sent to the sample nearest its true partner).
 
-    python bench/bench_pointcloud.py [--part spectrum|time|all] [--sizes 5000,50000,500000]
-        [--json bench/results/pointcloud.json]
+    python bench/bench_pointcloud.py [--part spectrum|time|match|all] [--sizes 5000,50000,500000]
+        [--samples 5000] [--json bench/results/pointcloud.json] [--keep]
 """
 
 from __future__ import annotations
@@ -25,14 +36,22 @@ from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
-from _common import bench_pairs, machine, print_table, shared_root, write_results
+from _common import bench_pairs, load_pair, machine, print_table, pyfmaps_cloud_recipe, shared_root, write_results
 from scipy.sparse.linalg import eigsh
+from scipy.spatial import cKDTree
 
+import jfmaps
 from jfmaps import normalize_mesh
+from jfmaps.data.datasets import open_dataset
+from jfmaps.evaluate.dataset import match_files
+from jfmaps.evaluate.geodesic import pair_geodesics
+from jfmaps.mesh.cloud import point_cloud
+from jfmaps.mesh.record import face_areas
 from jfmaps.spectral.laplacian import laplacian
 from jfmaps.spectral.pointcloud import point_cloud_laplacian
 
 SETS = ("faust_5k", "tosca_5k", "faust_a", "scape_a", "smal_r")
+PARTS = ("spectrum", "time", "match")
 K_EIG = 50
 
 
@@ -84,13 +103,17 @@ def part_spectrum(root: Path) -> dict:
 
 
 def child(n: int) -> None:
-    """One size, in this process: prints {"n", "seconds", "rss_gb"} as JSON."""
+    """One size, in this process: prints {"n", "cloud_s", "laplacian_s", "seconds",
+    "rss_gb", "nnz"} as JSON."""
     x = sphere(n)
     t0 = time.perf_counter()
-    W, A = point_cloud_laplacian(x)
-    seconds = time.perf_counter() - t0
+    cloud = point_cloud(x)
+    t1 = time.perf_counter()
+    W, A = laplacian(cloud)
+    t2 = time.perf_counter()
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
-    print(json.dumps({"n": n, "seconds": seconds, "rss_gb": rss, "nnz": int(W.nnz)}))
+    out = {"n": n, "cloud_s": t1 - t0, "laplacian_s": t2 - t1, "seconds": t2 - t0, "rss_gb": rss, "nnz": int(W.nnz)}
+    print(json.dumps(out))
 
 
 def part_time(sizes) -> dict:
@@ -101,15 +124,110 @@ def part_time(sizes) -> dict:
         ).stdout
         r = json.loads(res.strip().splitlines()[-1])
         out[str(n)] = r
-        rows.append([f"{n:,}", f"{r['seconds']:.1f}", f"{r['rss_gb']:.2f}", f"{r['nnz']:,}"])
-    print_table(["points", "seconds", "peak RSS GB", "nnz(W)"], rows)
+        rows.append([f"{n:,}", f"{r['cloud_s']:.1f}", f"{r['laplacian_s']:.1f}", f"{r['rss_gb']:.2f}", f"{r['nnz']:,}"])
+    print_table(["points", "cloud record s", "Laplacian s", "peak RSS GB", "nnz(W)"], rows)
+    return out
+
+
+def surface_samples(mesh, n: int, rng) -> np.ndarray:
+    """n points uniformly on the surface (faces by area, uniform barycentric), (n, 3)."""
+    areas = face_areas(mesh)
+    f = np.asarray(mesh.faces)[rng.choice(len(areas), size=n, p=areas / areas.sum())]
+    r1, r2 = np.sqrt(rng.random((n, 1))), rng.random((n, 1))
+    v = np.asarray(mesh.vertices)
+    return (1 - r1) * v[f[:, 0]] + r1 * (1 - r2) * v[f[:, 1]] + r1 * r2 * v[f[:, 2]]
+
+
+def _sampled_errors(pair, x1, x2, p2p_21) -> np.ndarray:
+    """Errors of a map between sampled clouds x1, x2 (module docstring), (m,)."""
+    gt = pair.gt
+    q = cKDTree(x2).query(pair.mesh2.vertices[gt.idx2])[1]  # the sample nearest each truth vertex
+    u = cKDTree(pair.mesh1.vertices).query(x1[np.asarray(p2p_21)[q]])[1]  # its match's nearest vertex
+    return pair_geodesics(pair.mesh1, u, gt.idx1) / np.sqrt(pair.mesh1.area)
+
+
+def _floor(pair, x1, x2) -> float:
+    """The sampled truth's own error: each sample of x2 sent to the sample of x1 nearest
+    its true partner."""
+    q = cKDTree(x2).query(pair.mesh2.vertices[pair.gt.idx2])[1]
+    to = cKDTree(x1).query(pair.mesh1.vertices[pair.gt.idx1])[1]
+    p2p = np.zeros(len(x2), dtype=np.int64)
+    p2p[q] = to
+    return float(_sampled_errors(pair, x1, x2, p2p).mean())
+
+
+def part_match(root: Path, samples: int, tmp: Path) -> dict:
+    pairs, files = [], []
+    rng = np.random.default_rng(0)
+    clouds: dict[str, np.ndarray] = {}
+    for spec in open_dataset(root / "manifest.json", "bench", list(SETS)).pairs:
+        set_name, a, b = spec.set_name, spec.path1.stem, spec.path2.stem
+        pair = load_pair("bench", set_name, a, b, root)
+        for name, mesh in ((a, pair.mesh1), (b, pair.mesh2)):
+            key = f"{set_name}:{name}"
+            if key not in clouds:
+                clouds[key] = surface_samples(mesh, samples, rng)
+                np.save(tmp / f"{set_name}-{name}.npy", clouds[key])
+        pairs.append((set_name, a, b, pair))
+        files.append((spec.path1, spec.path2))
+    sampled_files = [(tmp / f"{s}-{a}.npy", tmp / f"{s}-{b}.npy") for s, a, b, _ in pairs]
+    errors: dict[str, dict[str, float]] = {}
+    seconds: dict[str, float] = {}
+    runs = {"mesh": (files, False), "vertices": (files, True), "sampled": (sampled_files, False)}
+    for variant, (paths, points) in runs.items():
+        t0 = time.perf_counter()
+        results, _ = match_files(paths, progress=False, points=points, workers=0)
+        seconds[variant] = time.perf_counter() - t0
+        errors[variant] = {}
+        for (s, a, b, pair), r in zip(pairs, results):
+            key = f"{s}:{a}-{b}"
+            if variant == "sampled":
+                x1, x2 = clouds[f"{s}:{a}"], clouds[f"{s}:{b}"]
+                errors[variant][key] = float(_sampled_errors(pair, x1, x2, r.p2p_21).mean())
+            else:
+                errors[variant][key] = jfmaps.geodesic_errors(pair.mesh1, r.p2p_21, pair.gt).mean
+        print(f"{variant}: {seconds[variant]:.0f} s", flush=True)
+    for variant in ("pyfmaps-vertices", "pyfmaps-sampled"):
+        errors[variant], t0 = {}, time.perf_counter()
+        for s, a, b, pair in pairs:
+            key = f"{s}:{a}-{b}"
+            if variant == "pyfmaps-vertices":
+                p2p, _ = pyfmaps_cloud_recipe(pair.mesh1.vertices, pair.mesh2.vertices)
+                errors[variant][key] = jfmaps.geodesic_errors(pair.mesh1, np.asarray(p2p), pair.gt).mean
+            else:
+                x1, x2 = clouds[f"{s}:{a}"], clouds[f"{s}:{b}"]
+                p2p, _ = pyfmaps_cloud_recipe(x1, x2)
+                errors[variant][key] = float(_sampled_errors(pair, x1, x2, p2p).mean())
+        seconds[variant] = time.perf_counter() - t0
+        print(f"{variant}: {seconds[variant]:.0f} s", flush=True)
+    errors["floor"] = {f"{s}:{a}-{b}": _floor(pair, clouds[f"{s}:{a}"], clouds[f"{s}:{b}"]) for s, a, b, pair in pairs}
+    return {"samples": samples, "seconds": seconds, "errors": errors, "table": match_table(errors)}
+
+
+def match_table(errors: dict) -> list[dict]:
+    """Per set: each variant's mean, median and pairs above 0.1, printed as markdown."""
+    variants = list(errors)
+    rows, out = [], []
+    for set_name in SETS:
+        names = [k for k in errors["mesh"] if k.startswith(set_name + ":")]
+        row = {"set": set_name, "pairs": len(names)}
+        cells = [set_name, str(len(names))]
+        for v in variants:
+            e = np.array([errors[v][k] for k in names])
+            row[v] = {"mean": float(e.mean()), "median": float(np.median(e)), "above_0.1": int(np.sum(e > 0.1))}
+            cells.append(f"{e.mean():.4f} / {np.median(e):.4f} ({int(np.sum(e > 0.1))})")
+        rows.append(cells)
+        out.append(row)
+    print_table(["set", "pairs", *variants], rows)
     return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--part", default="all", choices=["spectrum", "time", "all"])
+    ap.add_argument("--part", default="all", choices=["spectrum", "time", "match", "all"])
     ap.add_argument("--sizes", default="5000,50000,500000")
+    ap.add_argument("--samples", type=int, default=5000, help="points per sampled cloud (--part match)")
+    ap.add_argument("--keep", action="store_true", help="keep the parts of an existing file not measured now")
     ap.add_argument("--child", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "pointcloud.json")
     args = ap.parse_args()
@@ -118,11 +236,20 @@ def main() -> None:
         return
     print(f"machine: {machine()}")
     fields = {}
+    if args.keep and args.json.exists():
+        old = json.loads(args.json.read_text())
+        stamp = {key: old[key] for key in ("commit", "date", "machine", "load", "command")}
+        fields = {part: {**old[part], "measured": old[part].get("measured", stamp)} for part in PARTS if part in old}
     if args.part in ("spectrum", "all"):
         fields["spectrum"] = part_spectrum(shared_root())
     if args.part in ("time", "all"):
         fields["time"] = part_time([int(s) for s in args.sizes.split(",")])
-    write_results(args.json, units="relative eigenvalue error; seconds; GB", **fields)
+    if args.part in ("match", "all"):
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as tmp:
+            fields["match"] = part_match(shared_root(), args.samples, Path(tmp))
+    write_results(args.json, units="relative eigenvalue error; seconds; GB; geodesic error / sqrt(area)", **fields)
 
 
 if __name__ == "__main__":

@@ -11,8 +11,8 @@ unit-area normalisation, the orientation term's face integrals and the farthest-
 samples are those of the sampled surface. Each fan is turned to agree with its centre
 point's normal: the file's normals when it has them, else the PCA normals made consistent
 by propagation along a minimum spanning tree of the neighbour graph (Hoppe et al.,
-"Surface reconstruction from unorganized points", SIGGRAPH 1992), each connected part's
-farthest point from its centroid facing outwards. Everything downstream is the mesh
+"Surface reconstruction from unorganized points", SIGGRAPH 1992; `orient_normals`), each
+connected part facing outwards. Everything downstream is the mesh
 pipeline's: the Laplacian (`jfmaps.spectral.pointcloud`), the descriptors, the fit, the
 point maps, the geodesics (the soup's edge graph: the local Delaunay neighbours) and the
 pictures (drawn as points).
@@ -102,16 +102,29 @@ def local_triangles(points, k: int = DEFAULT_NEIGHBOURS) -> np.ndarray:
     return local_fans(points, k)[0]
 
 
-def orient_normals(points, normals, k: int = DEFAULT_NEIGHBOURS) -> np.ndarray:
+# neighbours of the orientation's propagation graph (fewer than the triangulations': the
+# graph must not reach across the gap between two parts)
+ORIENT_NEIGHBOURS = 10
+
+
+def orient_normals(points, normals, k: int = ORIENT_NEIGHBOURS) -> np.ndarray:
     """Unoriented unit normals made consistent (module docstring: Hoppe et al. 1992).
 
     The k-nearest-neighbour graph is weighted by ``1 - |n_i . n_j|`` (small between nearly
-    parallel normals), its minimum spanning tree walked breadth first from each connected
-    part's point farthest from the part's centroid (whose normal is turned away from it),
-    and each normal turned to agree with its parent's.
+    parallel normals; Hoppe's weight) plus ``|n_i . e| + |n_j . e|`` for the unit edge
+    direction e (large for an edge along the normals: between two parts facing each other
+    across a gap, a leg by a leg, whose normals are parallel too but opposite), its minimum
+    spanning tree walked breadth first and each normal turned to agree with its parent's;
+    then each connected part is turned as a whole to face outwards
+    (``sum_i n_i . (x_i - centroid) > 0``). On the 43 distinct bench shapes' vertices
+    (PCA normals of 30 neighbours) 93% of the normals agree in sign with the meshes'
+    (Hoppe's weight alone, 30 neighbours: 88%); the others are mostly on thin parts
+    (fingers, tails, ears) whose neighbourhoods span the part and whose PCA normal is ill
+    defined anyway (`bench/RESULTS.md`, Point clouds).
 
     Args:
         points: (n, 3) coordinates; normals: (n, 3) unit normals, either sign.
+        k: neighbours in the propagation graph.
 
     Returns:
         (n, 3) float64 normals, each equal to the input's or its negative.
@@ -122,26 +135,31 @@ def orient_normals(points, normals, k: int = DEFAULT_NEIGHBOURS) -> np.ndarray:
     _, nbr = cKDTree(x).query(x, min(k, n - 1) + 1)
     rows = np.repeat(np.arange(n), nbr.shape[1] - 1)
     cols = nbr[:, 1:].ravel()
-    weight = 1.0 - np.abs(np.einsum("id,id->i", nrm[rows], nrm[cols])) + 1e-9  # > 0: an edge, not a gap
+    e = x[cols] - x[rows]
+    e /= np.maximum(np.linalg.norm(e, axis=1, keepdims=True), np.finfo(float).tiny)
+    weight = (
+        1.0
+        - np.abs(np.einsum("id,id->i", nrm[rows], nrm[cols]))
+        + np.abs(np.einsum("id,id->i", nrm[rows], e))
+        + np.abs(np.einsum("id,id->i", nrm[cols], e))
+        + 1e-9  # > 0: an edge, not a gap
+    )
     graph = sp.coo_matrix((weight, (rows, cols)), shape=(n, n)).tocsr()
     tree = csgraph.minimum_spanning_tree(graph.maximum(graph.T))
     n_parts, labels = csgraph.connected_components(tree, directed=False)
+    sign = np.ones(n)
     for part in range(n_parts):
         members = np.flatnonzero(labels == part)
-        seed = members[np.argmax(np.linalg.norm(x[members] - x[members].mean(axis=0), axis=1))]
-        if nrm[seed] @ (x[seed] - x[members].mean(axis=0)) < 0:
-            nrm[seed] = -nrm[seed]
-        order, parent = csgraph.breadth_first_order(tree, seed, directed=False)
-        flip = np.einsum("id,id->i", nrm[order[1:]], nrm[parent[order[1:]]]) < 0  # against its parent as given
-        # turned iff an odd number of turns lie on its path: in breadth-first order a
-        # parent's sign is settled before its children's
-        sign = np.ones(n)
-        flip_of = np.zeros(n, dtype=bool)
-        flip_of[order[1:]] = flip
-        for i, p in zip(order[1:].tolist(), parent[order[1:]].tolist()):
-            sign[i] = -sign[p] if flip_of[i] else sign[p]
-        nrm[members] *= sign[members, None]
-    return nrm
+        order, parent = csgraph.breadth_first_order(tree, members[0], directed=False)
+        # turned iff it disagrees with its parent as given, in breadth-first order (a
+        # parent's sign is settled before its children's)
+        against = np.einsum("id,id->i", nrm[order[1:]], nrm[parent[order[1:]]]) < 0
+        for i, p, turn in zip(order[1:].tolist(), parent[order[1:]].tolist(), against.tolist()):
+            sign[i] = -sign[p] if turn else sign[p]
+        outward = np.einsum("id,id->", sign[members, None] * nrm[members], x[members] - x[members].mean(axis=0))
+        if outward < 0:
+            sign[members] *= -1.0
+    return nrm * sign[:, None]
 
 
 def point_cloud(points, normals=None, k: int = DEFAULT_NEIGHBOURS) -> Mesh:
@@ -176,7 +194,7 @@ def point_cloud(points, normals=None, k: int = DEFAULT_NEIGHBOURS) -> Mesh:
     tri, centre = first[tri], first[centre]  # indices of the input's points
     if normals is None:
         nrm = np.zeros_like(x)
-        nrm[first] = orient_normals(x[first], pca, k)
+        nrm[first] = orient_normals(x[first], pca)
     else:
         nrm = np.asarray(normals, dtype=np.float64)
         if nrm.shape != x.shape or not np.isfinite(nrm).all():
