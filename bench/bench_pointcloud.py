@@ -46,7 +46,7 @@ from jfmaps.data.datasets import open_dataset
 from jfmaps.evaluate.dataset import match_files
 from jfmaps.evaluate.geodesic import pair_geodesics
 from jfmaps.mesh.cloud import point_cloud
-from jfmaps.mesh.record import face_areas
+from jfmaps.mesh.sampling import surface_samples
 from jfmaps.spectral.laplacian import laplacian
 from jfmaps.spectral.pointcloud import point_cloud_laplacian
 
@@ -127,15 +127,6 @@ def part_time(sizes) -> dict:
         rows.append([f"{n:,}", f"{r['cloud_s']:.1f}", f"{r['laplacian_s']:.1f}", f"{r['rss_gb']:.2f}", f"{r['nnz']:,}"])
     print_table(["points", "cloud record s", "Laplacian s", "peak RSS GB", "nnz(W)"], rows)
     return out
-
-
-def surface_samples(mesh, n: int, rng) -> np.ndarray:
-    """n points uniformly on the surface (faces by area, uniform barycentric), (n, 3)."""
-    areas = face_areas(mesh)
-    f = np.asarray(mesh.faces)[rng.choice(len(areas), size=n, p=areas / areas.sum())]
-    r1, r2 = np.sqrt(rng.random((n, 1))), rng.random((n, 1))
-    v = np.asarray(mesh.vertices)
-    return (1 - r1) * v[f[:, 0]] + r1 * (1 - r2) * v[f[:, 1]] + r1 * r2 * v[f[:, 2]]
 
 
 def _sampled_errors(pair, x1, x2, p2p_21) -> np.ndarray:

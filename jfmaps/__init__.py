@@ -37,9 +37,10 @@ from jfmaps.matching.program import CandidateScores, PairMatch, build_problem, c
 from jfmaps.matching.program import match_pair, pair_problem
 from jfmaps.matching.refine import icp_refine, orthonormal_projection, zoomout_refine
 from jfmaps.matching.shape import Shape, pad_shape, prepare_shape
+from jfmaps.mesh.cloud import as_point_cloud, point_cloud
 from jfmaps.mesh.io import load_mesh, save_mesh
 from jfmaps.mesh.record import Mesh, MeshError, MeshWarning, normalize_mesh
-from jfmaps.mesh.sampling import farthest_point_sampling
+from jfmaps.mesh.sampling import farthest_point_sampling, surface_samples
 from jfmaps.mesh.validate import MeshReport, validate_mesh
 from jfmaps.spectral.basis import Basis, pad_basis, project, reconstruct, truncate
 from jfmaps.spectral.eigensolve import BasisError, compute_basis, default_cache_dir
@@ -127,6 +128,9 @@ __all__ = [
     "laplacian_mask",
     "laplacian_term",
     "load_mesh",
+    "point_cloud",
+    "as_point_cloud",
+    "surface_samples",
     "load_sample_pair",
     "load_shared_pair",
     "lumped_mass",

@@ -1,9 +1,10 @@
-"""Farthest-point samples of a mesh's vertices.
+"""Samples of a mesh: farthest-point samples of its vertices, and random surface samples.
 
 `farthest_point_sampling` (device, jitted): each new sample is the vertex farthest (in 3D)
 from those already chosen; O(n s) time, O(n) memory, one compiled loop; no geodesic
 distances. `farthest_samples` (host, NumPy and SciPy's KD-tree): the same rule over a
 grid-thinned candidate set with local distance updates, for dense meshes.
+`surface_samples` (host): points drawn uniformly on the surface, a scan-like point cloud.
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from scipy.spatial import cKDTree
+
+from jfmaps.mesh.record import Mesh, face_areas
 
 
 @partial(jax.jit, static_argnames=("n_samples",))
@@ -106,3 +109,27 @@ def farthest_samples(vertices: np.ndarray, area: float, n_samples: int) -> np.nd
             f"use at most {candidates.size}"
         )
     return candidates[_farthest_points(v[candidates], int(n_samples))]
+
+
+def surface_samples(mesh: Mesh, n: int, rng: np.random.Generator | int | None = None) -> np.ndarray:
+    """n points drawn uniformly on a mesh's surface: each in a face chosen with probability
+    proportional to its area, at uniform barycentric coordinates (``sqrt`` of the first
+    uniform draw); a scan-like point cloud (`jfmaps.mesh.cloud.point_cloud`) of the shape.
+
+    Args:
+        mesh: the shape.
+        n: number of points.
+        rng: a NumPy ``Generator`` (consumed), or a seed for one.
+
+    Returns:
+        (n, 3) float64 points.
+
+    Example:
+        >>> x = surface_samples(mesh, 5000, rng=0)  # doctest: +SKIP
+    """
+    rng = np.random.default_rng(rng)
+    areas = face_areas(mesh)
+    f = np.asarray(mesh.faces)[rng.choice(len(areas), size=n, p=areas / areas.sum())]
+    r1, r2 = np.sqrt(rng.random((n, 1))), rng.random((n, 1))
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    return (1 - r1) * v[f[:, 0]] + r1 * (1 - r2) * v[f[:, 1]] + r1 * r2 * v[f[:, 2]]
