@@ -9,7 +9,8 @@ and the cloud's area; plus 5,000 random points on the unit sphere against l (l +
 ``--part time``: n random points on the unit sphere (k = 30), each size in a fresh process:
 the cloud record (`jfmaps.mesh.cloud.point_cloud`: local triangles and their orientation)
 and its Laplacian (`jfmaps.spectral.laplacian.laplacian`), wall seconds of each and the
-process's peak RSS.
+process's peak RSS; then, in the same process, pyfmaps' point-cloud Laplacian (Sharp's
+``robust_laplacian``, C++) of the same points.
 ``--part match``: the 39 bench pairs matched by the default recipe (`match_files`, one
 call per variant) as meshes, as clouds of their vertices (``points=True``: faces dropped,
 the orientation term on the clouds' own oriented triangles) and as clouds of 5,000 random
@@ -113,6 +114,14 @@ def child(n: int) -> None:
     t2 = time.perf_counter()
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
     out = {"n": n, "cloud_s": t1 - t0, "laplacian_s": t2 - t1, "seconds": t2 - t0, "rss_gb": rss, "nnz": int(W.nnz)}
+    try:  # pyfmaps' point-cloud Laplacian (Sharp's robust_laplacian, C++), after ours in the same process
+        import robust_laplacian
+    except ImportError:
+        pass
+    else:
+        t0 = time.perf_counter()
+        robust_laplacian.point_cloud_laplacian(x)
+        out["robust_laplacian_s"] = time.perf_counter() - t0
     print(json.dumps(out))
 
 
@@ -124,8 +133,10 @@ def part_time(sizes) -> dict:
         ).stdout
         r = json.loads(res.strip().splitlines()[-1])
         out[str(n)] = r
-        rows.append([f"{n:,}", f"{r['cloud_s']:.1f}", f"{r['laplacian_s']:.1f}", f"{r['rss_gb']:.2f}", f"{r['nnz']:,}"])
-    print_table(["points", "cloud record s", "Laplacian s", "peak RSS GB", "nnz(W)"], rows)
+        theirs = f"{r['robust_laplacian_s']:.1f}" if "robust_laplacian_s" in r else "-"
+        cells = [f"{r['cloud_s']:.1f}", f"{r['laplacian_s']:.1f}", f"{r['rss_gb']:.2f}", f"{r['nnz']:,}", theirs]
+        rows.append([f"{n:,}", *cells])
+    print_table(["points", "cloud record s", "Laplacian s", "peak RSS GB", "nnz(W)", "robust_laplacian s"], rows)
     return out
 
 
