@@ -1,0 +1,238 @@
+"""DiffusionNet in JAX (jfmaps.features): the gradient operator against closed forms, every
+block against a NumPy / SciPy reference, padding, gradients against central differences,
+and the invariances of intrinsic inputs."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from conftest import grid, icosphere
+
+from jfmaps import compute_basis, normalize_mesh
+from jfmaps.features import (
+    DiffusionNetConfig,
+    apply_gradient,
+    diffusion_ops,
+    diffusionnet,
+    gradient_entries,
+    init_diffusionnet,
+    pad_ops,
+    project_params,
+    random_rotation,
+    spectral_diffusion,
+    tangent_frames,
+)
+from jfmaps.mesh.record import make_mesh
+
+SMALL = dict(width=8, blocks=2)
+
+
+@pytest.fixture(scope="module")
+def bumpy():
+    """A bumpy ellipsoid (642 vertices) at unit area, its 30-pair basis and operators."""
+    s = icosphere(3)
+    v = np.asarray(s.vertices) * [1.0, 1.4, 0.8]
+    v[:, 2] += 0.1 * np.sin(3 * v[:, 0])
+    unit = normalize_mesh(make_mesh(v, s.faces))
+    basis = compute_basis(unit, 30)
+    return unit, basis, diffusion_ops(unit, basis)
+
+
+def test_gradient_of_a_linear_function_on_a_plane_is_exact():
+    """On a flat grid, every vertex's tangent gradient of f = a . x is a's components in
+    its frame, to the fit's regularisation (1e-5)."""
+    mesh = grid(7, 6, h=0.3)
+    a = np.array([0.7, -1.3, 0.0])
+    rows, cols, values = gradient_entries(mesh)
+    G = [sp.csr_matrix((values[:, c], (rows, cols)), shape=(mesh.n_vertices,) * 2) for c in range(2)]
+    _, X, Y = tangent_frames(mesh)
+    f = mesh.vertices @ a
+    np.testing.assert_allclose(G[0] @ f, X @ a, atol=1e-4)
+    np.testing.assert_allclose(G[1] @ f, Y @ a, atol=1e-4)
+    assert np.abs(G[0] @ np.ones(mesh.n_vertices)).max() < 1e-12  # constants have no gradient
+
+
+def test_frames_are_orthonormal_and_tangent(bumpy):
+    unit, _, _ = bumpy
+    n, X, Y = tangent_frames(unit)
+    for a, b in ((n, X), (n, Y), (X, Y)):
+        assert np.abs(np.einsum("nd,nd->n", a, b)).max() < 1e-12
+    for a in (n, X, Y):
+        np.testing.assert_allclose(np.linalg.norm(a, axis=1), 1.0, atol=1e-12)
+
+
+def test_spectral_diffusion_is_the_heat_kernel(bumpy):
+    """Against the dense NumPy product Phi diag(exp(-lambda t)) Phi^T A h per channel; time
+    0 projects on the basis, and negative times count as 0."""
+    unit, basis, ops = bumpy
+    h = np.random.default_rng(0).normal(size=(unit.n_vertices, 3))
+    t = np.array([0.0, 1e-3, 5e-2])
+    Phi, lam, A = (np.asarray(a) for a in (basis.evecs, basis.evals, basis.mass))
+    expect = np.stack([Phi @ (np.exp(-lam * t[c]) * (Phi.T @ (A * h[:, c]))) for c in range(3)], axis=1)
+    got = np.asarray(spectral_diffusion(ops, jnp.asarray(h), jnp.asarray(t)))
+    np.testing.assert_allclose(got, expect, atol=1e-12)
+    clamped = np.asarray(spectral_diffusion(ops, jnp.asarray(h), jnp.asarray(-t)))
+    np.testing.assert_allclose(clamped, Phi @ (Phi.T @ (A[:, None] * h)), atol=1e-12)
+
+
+def _numpy_diffusionnet(params, unit, basis, x):
+    """The network of `jfmaps.features.diffusionnet` written again in NumPy / SciPy."""
+    p = jax.tree_util.tree_map(np.asarray, params)
+    Phi, lam, A = (np.asarray(a) for a in (basis.evecs, basis.evals, basis.mass))
+    rows, cols, values = gradient_entries(unit)
+    n = unit.n_vertices
+    Gx, Gy = (sp.csr_matrix((values[:, c], (rows, cols)), shape=(n, n)) for c in range(2))
+    h = x @ p["lift"]["w"] + p["lift"]["b"]
+    for blk in p["blocks"]:
+        t = np.maximum(blk["time"], 0.0)
+        d = Phi @ (np.exp(-np.outer(lam, t)) * (Phi.T @ (A[:, None] * h)))
+        gx, gy = Gx @ d, Gy @ d
+        bre = gx @ blk["a_re"] - gy @ blk["a_im"]
+        bim = gy @ blk["a_re"] + gx @ blk["a_im"]
+        z = np.concatenate([h, d, np.tanh(gx * bre + gy * bim)], axis=1)
+        for i, layer in enumerate(blk["mlp"]):
+            z = z @ layer["w"] + layer["b"]
+            z = np.maximum(z, 0.0) if i < len(blk["mlp"]) - 1 else z
+        h = h + z
+    return h @ p["out"]["w"] + p["out"]["b"]
+
+
+def _with_times(params, times):
+    blocks = [{**b, "time": jnp.full_like(b["time"], t)} for b, t in zip(params["blocks"], times)]
+    return {**params, "blocks": blocks}
+
+
+def test_the_network_matches_a_numpy_reference(bumpy):
+    unit, basis, ops = bumpy
+    params = _with_times(init_diffusionnet(jax.random.key(1), c_in=3, c_out=5, **SMALL), (2e-3, 1e-2))
+    x = np.asarray(unit.vertices)
+    got = np.asarray(jax.jit(diffusionnet)(params, ops, jnp.asarray(x)))
+    assert got.shape == (unit.n_vertices, 5)
+    np.testing.assert_allclose(got, _numpy_diffusionnet(params, unit, basis, x), atol=1e-10)
+
+
+def test_padded_shapes_give_the_same_features(bumpy, sample_bases, sample_pair):
+    """Padding (zero mass, zero basis rows, empty gradient entries, garbage inputs on the
+    padded vertices) leaves the real vertices' features unchanged, and vmap over two
+    shapes of different sizes padded to one equals each shape alone."""
+    unit, basis, ops = bumpy
+    params = _with_times(init_diffusionnet(jax.random.key(2), c_in=3, c_out=4, **SMALL), (1e-3, 3e-2))
+    wolf = normalize_mesh(sample_pair.mesh1, center=False)
+    wolf_basis = sample_bases[0]
+    truncated = type(wolf_basis)(evecs=wolf_basis.evecs[:, :30], evals=wolf_basis.evals[:30], mass=wolf_basis.mass)
+    shapes = [(unit, ops), (wolf, diffusion_ops(wolf, truncated))]
+    n = max(s.n_vertices for s, _ in shapes) + 7
+    e = max(o.rows.shape[0] for _, o in shapes) + 11
+    rng = np.random.default_rng(3)
+    xs, padded, alone = [], [], []
+    for mesh, o in shapes:
+        x = np.asarray(mesh.vertices)
+        alone.append(np.asarray(diffusionnet(params, o, jnp.asarray(x))))
+        xs.append(np.r_[x, rng.normal(size=(n - len(x), 3)) * 50])
+        padded.append(pad_ops(o, n, e))
+    stacked = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *padded)
+    batch = np.asarray(jax.vmap(diffusionnet, in_axes=(None, 0, 0))(params, stacked, jnp.asarray(np.stack(xs))))
+    for i, (mesh, _) in enumerate(shapes):
+        np.testing.assert_allclose(batch[i, : mesh.n_vertices], alone[i], atol=1e-10)
+    with pytest.raises(ValueError, match="cannot pad"):
+        pad_ops(ops, n, 3)
+
+
+def test_gradients_match_central_differences(bumpy):
+    """d loss / d (a diffusion time, an A_re entry, an MLP weight, an input) by jax.grad
+    against central differences of the float64 loss."""
+    unit, _, ops = bumpy
+    params = _with_times(init_diffusionnet(jax.random.key(4), c_in=3, c_out=3, **SMALL), (4e-3, 2e-2))
+    x = jnp.asarray(unit.vertices)
+
+    def loss(p, x):
+        return jnp.sum(jnp.sin(diffusionnet(p, ops, x)) ** 2) / unit.n_vertices
+
+    grads = jax.grad(loss, argnums=(0, 1))(params, x)
+    probes = [
+        (("blocks", 0, "time"), (3,)),
+        (("blocks", 1, "a_re"), (2, 5)),
+        (("blocks", 0, "mlp", 1, "w"), (4, 1)),
+        (("lift", "w"), (0, 2)),
+    ]
+    eps = 1e-6
+    for path, idx in probes:
+
+        def bump(p, delta, path=path, idx=idx):
+            node = p
+            for key in path[:-1]:
+                node = node[key]
+            node[path[-1]] = node[path[-1]].at[idx].add(delta)
+            return p
+
+        plus = loss(bump(jax.tree_util.tree_map(lambda a: a, params), eps), x)
+        minus = loss(bump(jax.tree_util.tree_map(lambda a: a, params), -eps), x)
+        g = grads[0]
+        for key in path:
+            g = g[key]
+        assert float(g[idx]) == pytest.approx(float(plus - minus) / (2 * eps), rel=1e-5, abs=1e-9), path
+    d = jnp.zeros_like(x).at[10, 1].set(eps)
+    fd = (loss(params, x + d) - loss(params, x - d)) / (2 * eps)
+    assert float(grads[1][10, 1]) == pytest.approx(float(fd), rel=1e-5, abs=1e-9)
+
+
+def test_intrinsic_inputs_are_invariant_to_rigid_motions(bumpy):
+    """Inputs that do not depend on the coordinates (here random per-vertex values, as WKS
+    would be) give the same features on the shape turned and moved: the gradient features
+    do not depend on the tangent frames, which the turn changes."""
+    unit, basis, ops = bumpy
+    R = np.asarray(random_rotation(jax.random.key(5)))
+    moved = make_mesh(np.asarray(unit.vertices) @ R.T + [0.3, -2.0, 1.0], unit.faces)
+    _, X0, _ = tangent_frames(unit)
+    _, X1, _ = tangent_frames(moved)
+    assert np.abs(np.einsum("nd,nd->n", X1, X0 @ R.T)).min() < 0.5  # some frames really turned
+    params = _with_times(init_diffusionnet(jax.random.key(6), c_in=6, c_out=4, **SMALL), (1e-3, 1e-2))
+    x = jnp.asarray(np.random.default_rng(7).normal(size=(unit.n_vertices, 6)))
+    np.testing.assert_allclose(
+        np.asarray(diffusionnet(params, diffusion_ops(moved, basis), x)),
+        np.asarray(diffusionnet(params, ops, x)),
+        atol=1e-9,
+    )
+
+
+def test_xyz_inputs_follow_a_rotation_and_the_augmentation_is_one(bumpy):
+    """XYZ inputs are not invariant: the turned shape's features differ, which is why
+    training turns each shape by a random rotation (orthogonal, det +1, a new one per
+    key)."""
+    unit, basis, ops = bumpy
+    rotations = [np.asarray(random_rotation(jax.random.key(s))) for s in range(20)]
+    for R in rotations:
+        np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+        assert np.linalg.det(R) == pytest.approx(1.0)
+    assert np.std([R[0, 0] for R in rotations]) > 0.3  # spread, not one rotation
+    params = init_diffusionnet(jax.random.key(8), c_in=3, c_out=4, **SMALL)
+    x = np.asarray(unit.vertices)
+    turned = x @ rotations[0].T
+    moved_ops = diffusion_ops(make_mesh(turned, unit.faces), basis)
+    a = np.asarray(diffusionnet(params, ops, jnp.asarray(x)))
+    b = np.asarray(diffusionnet(params, moved_ops, jnp.asarray(turned)))
+    assert np.abs(a - b).max() > 1e-2 * np.abs(a).max()
+
+
+def test_times_are_projected_and_the_config_checked():
+    params = _with_times(init_diffusionnet(jax.random.key(9), c_in=2, c_out=2, **SMALL), (-1.0, 0.5))
+    projected = project_params(params)
+    assert float(projected["blocks"][0]["time"].min()) == 0.0
+    assert float(projected["blocks"][1]["time"].min()) == 0.5
+    for bad in (dict(width=0), dict(blocks=1.5), dict(c_out=True)):
+        with pytest.raises(ValueError, match="integer >= 1"):
+            DiffusionNetConfig(**bad)
+    with pytest.raises(ValueError, match="k must be"):
+        diffusion_ops(grid(), compute_basis(grid(), 5), k=9)
+
+
+def test_gradient_reads_only_its_edges(bumpy):
+    """apply_gradient of an impulse at one vertex is nonzero only at it and its neighbours."""
+    unit, _, ops = bumpy
+    x = jnp.zeros((unit.n_vertices, 1)).at[17, 0].set(1.0)
+    g = np.asarray(apply_gradient(ops, x))[:, 0, :]
+    touched = set(np.flatnonzero(np.abs(g).sum(axis=1) > 0).tolist())
+    f = np.asarray(unit.faces)
+    neighbours = set(f[(f == 17).any(axis=1)].ravel().tolist())
+    assert touched == neighbours
