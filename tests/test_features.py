@@ -2,6 +2,8 @@
 block against a NumPy / SciPy reference, padding, gradients against central differences,
 and the invariances of intrinsic inputs."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -236,3 +238,128 @@ def test_gradient_reads_only_its_edges(bumpy):
     f = np.asarray(unit.faces)
     neighbours = set(f[(f == 17).any(axis=1)].ravel().tolist())
     assert touched == neighbours
+
+
+# ---------------------------------------------------------------- training and model files
+
+TINY = dict(k_diffusion=24, k=12, c_out=8, width=8, blocks=2, samples=60)
+
+
+@pytest.fixture(scope="module")
+def tiny_shapes():
+    """Three small shapes (an ellipsoid turned and bent two ways) prepared for a tiny model."""
+    from jfmaps.features import FeatureSettings, prepare_feature_shape
+
+    s = icosphere(3)
+    meshes = []
+    for bend in (0.0, 0.15, -0.1):
+        v = np.asarray(s.vertices) * [1.0, 1.5, 0.7]
+        v[:, 2] += bend * v[:, 1] ** 2
+        meshes.append(make_mesh(v, s.faces))
+    settings = FeatureSettings(**TINY)
+    return settings, [prepare_feature_shape(m, settings) for m in meshes]
+
+
+def test_identical_shapes_have_no_bijectivity_or_orthogonality_loss(tiny_shapes):
+    """A shape against itself: the layer's map is the identity (zero residual, zero mask on
+    the diagonal), so the bijectivity, orthogonality and supervised (against I) terms vanish."""
+    from jfmaps.features import LossWeights, pair_terms
+
+    settings, shapes = tiny_shapes
+    params = init_diffusionnet(jax.random.key(0), c_in=3, c_out=8, width=8, blocks=2)
+    eye = jnp.eye(settings.k)
+    terms = pair_terms(params, shapes[0], shapes[0], settings.k, LossWeights(supervised=1.0), None, (eye, eye))
+    for name in ("bij", "orth", "supervised"):
+        assert float(terms[name]) < 1e-8, name
+    assert float(terms["couple"]) > 0
+
+
+def test_padded_pairs_give_the_same_loss(tiny_shapes):
+    from jfmaps.features import LossWeights, pair_terms, stack_feature_shapes
+
+    settings, shapes = tiny_shapes
+    params = init_diffusionnet(jax.random.key(1), c_in=3, c_out=8, width=8, blocks=2)
+    w = LossWeights()
+    alone = pair_terms(params, shapes[0], shapes[1], settings.k, w)
+    big = make_mesh(np.asarray(icosphere(4).vertices), icosphere(4).faces)
+    from jfmaps.features import prepare_feature_shape
+
+    stacked = stack_feature_shapes([shapes[0], shapes[1], prepare_feature_shape(big, settings)])
+    s0, s1 = (jax.tree_util.tree_map(lambda a, i=i: a[i], stacked) for i in (0, 1))
+    padded = pair_terms(params, s0, s1, settings.k, w)
+    for name in alone:
+        assert float(padded[name]) == pytest.approx(float(alone[name]), rel=1e-9), name
+
+
+def test_training_lowers_the_loss_and_resumes_exactly(tiny_shapes, tmp_path):
+    """Twelve steps lower the training loss; a run stopped at step 6 and resumed from its
+    checkpoint ends with the parameters of the run that went straight through."""
+    from jfmaps.features import TrainSettings, train_features
+
+    settings, shapes = tiny_shapes
+    pairs, val = [(0, 1), (1, 0), (0, 2), (2, 0)], [(1, 2)]
+    straight = train_features(
+        shapes, pairs, val, settings, TrainSettings(steps=12, lr=3e-3, batch_size=2, eval_every=3, patience=0)
+    )
+    history = straight.history
+    assert [h["step"] for h in history] == [3, 6, 9, 12]
+    assert history[-1]["train"] < history[0]["train"]
+    assert all(h["val"]["total"] > 0 for h in history)
+    ckpt = tmp_path / "ck.npz"
+    first = TrainSettings(steps=6, lr=3e-3, batch_size=2, eval_every=3, patience=0)
+    train_features(shapes, pairs, val, settings, first, checkpoint=ckpt)
+    resumed = train_features(shapes, pairs, val, settings, dataclasses.replace(first, steps=12), checkpoint=ckpt)
+    assert resumed.resumed_from == 6 and resumed.steps_run == 12
+    final = [h["val"]["total"] for h in resumed.history]
+    np.testing.assert_allclose(final, [h["val"]["total"] for h in history], rtol=1e-10)
+    for a, b in zip(jax.tree_util.tree_leaves(resumed.model.params), jax.tree_util.tree_leaves(straight.model.params)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-10, atol=1e-13)
+
+
+def test_training_refuses_bad_requests(tiny_shapes):
+    from jfmaps.features import LossWeights, TrainSettings, train_features
+
+    settings, shapes = tiny_shapes
+    with pytest.raises(ValueError, match="no training pairs"):
+        train_features(shapes, [], [], settings)
+    with pytest.raises(ValueError, match="indexes outside"):
+        train_features(shapes, [(0, 7)], [], settings)
+    with pytest.raises(ValueError, match="ground-truth maps"):
+        train_features(shapes, [(0, 1)], [], settings, weights=LossWeights(supervised=1.0))
+    with pytest.raises(ValueError, match="batch_size"):
+        TrainSettings(batch_size=0)
+
+
+def test_model_files_round_trip_and_bad_files_are_named(tiny_shapes, tmp_path):
+    from jfmaps.features import FeatureModel, learned_descriptors, load_model, save_model
+
+    settings, shapes = tiny_shapes
+    params = init_diffusionnet(jax.random.key(2), c_in=3, c_out=8, width=8, blocks=2)
+    model = FeatureModel(params=params, settings=settings, training={"command": "test"})
+    path = save_model(tmp_path / "m.npz", model)
+    back = load_model(path)
+    assert back.settings == settings and back.training == {"command": "test"}
+    for a, b in zip(jax.tree_util.tree_leaves(back.params), jax.tree_util.tree_leaves(params)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    with pytest.raises(FileExistsError):
+        save_model(path, model)
+    mesh = make_mesh(np.asarray(icosphere(3).vertices) * [1.0, 1.5, 0.7], icosphere(3).faces)
+    d = np.asarray(learned_descriptors(back, mesh))
+    np.testing.assert_allclose(d, np.asarray(diffusionnet(params, shapes[0].ops, shapes[0].x)), atol=1e-10)
+    np.savez(tmp_path / "foreign.npz", a=np.zeros(3))
+    (tmp_path / "junk.npz").write_bytes(b"junk")
+    with np.load(path) as z:
+        damaged = {key: z[key] for key in z.files}
+    damaged["param_003"] = np.zeros((2, 2))
+    np.savez(tmp_path / "damaged.npz", **damaged)
+    damaged["version"] = np.array(99)
+    np.savez(tmp_path / "future.npz", **damaged)
+    for name, match in [
+        ("missing.npz", "no such model file"),
+        ("foreign.npz", "not a jfmaps learned-descriptor model"),
+        ("junk.npz", "not a readable"),
+        ("damaged.npz", "wrong shape"),
+        ("future.npz", "version 99"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            load_model(tmp_path / name)

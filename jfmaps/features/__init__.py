@@ -1,8 +1,13 @@
-"""Learned per-vertex descriptors: DiffusionNet in JAX (Sharp et al., ToG 2022).
+"""Learned per-vertex descriptors: DiffusionNet in JAX (Sharp et al., ToG 2022), trained
+through the functional-map layer.
 
 `jfmaps.features.operators` (host) builds a shape's `DiffusionOps` (eigenbasis and tangent
 gradient operator, paddable); `jfmaps.features.diffusionnet` (device) is the network: pure
-functions of a parameter pytree, jittable, vmappable over padded shapes, differentiable.
+functions of a parameter pytree, jittable, vmappable over padded shapes, differentiable;
+`jfmaps.features.shapes` prepares shapes (inputs, samples) for it; `jfmaps.features.losses`
+holds the functional-map layer and the unsupervised (ULRSSM) and supervised losses;
+`jfmaps.features.train` trains; `jfmaps.features.model` reads and writes model files and
+gives a shape's learned descriptors.
 """
 
 from jfmaps.features.diffusionnet import (
@@ -14,6 +19,8 @@ from jfmaps.features.diffusionnet import (
     spatial_gradient_features,
     spectral_diffusion,
 )
+from jfmaps.features.losses import LossWeights, fmap_layer, pair_terms, soft_map_coupling
+from jfmaps.features.model import FeatureModel, learned_descriptors, load_model, save_model
 from jfmaps.features.operators import (
     DiffusionOps,
     apply_gradient,
@@ -22,19 +29,36 @@ from jfmaps.features.operators import (
     pad_ops,
     tangent_frames,
 )
+from jfmaps.features.shapes import FeatureSettings, FeatureShape, prepare_feature_shape, stack_feature_shapes
+from jfmaps.features.train import TrainResult, TrainSettings, train_features
 
 __all__ = [
     "DiffusionNetConfig",
     "DiffusionOps",
+    "FeatureModel",
+    "FeatureSettings",
+    "FeatureShape",
+    "LossWeights",
+    "TrainResult",
+    "TrainSettings",
     "apply_gradient",
     "diffusion_ops",
     "diffusionnet",
+    "fmap_layer",
     "gradient_entries",
     "init_diffusionnet",
+    "learned_descriptors",
+    "load_model",
     "pad_ops",
+    "pair_terms",
+    "prepare_feature_shape",
     "project_params",
     "random_rotation",
+    "save_model",
+    "soft_map_coupling",
     "spatial_gradient_features",
     "spectral_diffusion",
+    "stack_feature_shapes",
     "tangent_frames",
+    "train_features",
 ]
