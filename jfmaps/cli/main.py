@@ -9,12 +9,12 @@ import argparse
 import sys
 import warnings
 
-from jfmaps.cli import demo, evaluate, learn, match, transfer, view
+from jfmaps.cli import demo, evaluate, learn, match, train, transfer, view
 from jfmaps.cli import eval as eval_  # the module of `jfmaps eval`; `eval` is a builtin
 from jfmaps.cli.common import setup_jax, warn
 from jfmaps.cli.settings_file import apply_settings_file, settings_toml
 
-COMMANDS = (match, eval_, view, transfer, evaluate, learn, demo)  # in the order `jfmaps --help` lists them
+COMMANDS = (match, eval_, view, transfer, evaluate, learn, train, demo)  # in the order `jfmaps --help` lists them
 
 
 def build_parser() -> argparse.ArgumentParser:

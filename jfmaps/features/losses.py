@@ -32,6 +32,7 @@ import jax.numpy as jnp
 from jfmaps.features.diffusionnet import diffusionnet
 from jfmaps.features.shapes import FeatureShape
 from jfmaps.fmap import laplacian_mask, solve_standard
+from jfmaps.records import setting
 from jfmaps.spectral.basis import Basis, project, truncate
 
 __all__ = ["LossWeights", "fmap_layer", "pair_terms", "soft_map_coupling"]
@@ -49,12 +50,12 @@ class LossWeights:
         tau: softmax temperature of the soft point maps (ULRSSM: 0.07).
     """
 
-    bij: float | jax.Array = 1.0
-    orth: float | jax.Array = 1.0
-    couple: float | jax.Array = 1.0
-    supervised: float | jax.Array = 0.0
-    w_lap: float | jax.Array = 100.0
-    tau: float | jax.Array = 0.07
+    bij: float | jax.Array = setting(1.0, "w_bij", "weight of the bijectivity term")
+    orth: float | jax.Array = setting(1.0, "w_orth", "weight of the orthogonality term")
+    couple: float | jax.Array = setting(1.0, "w_couple", "weight of the coupling of functional and soft point maps")
+    supervised: float | jax.Array = setting(0.0, "w_supervised", "weight of the map loss against the ground truth")
+    w_lap: float | jax.Array = setting(100.0, "layer_lap", "Laplacian weight of the functional-map layer")
+    tau: float | jax.Array = setting(0.07, "tau", "temperature of the soft point maps")
 
 
 def fmap_layer(basis1: Basis, basis2: Basis, d1: jax.Array, d2: jax.Array, w_lap) -> jax.Array:

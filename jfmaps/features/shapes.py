@@ -22,6 +22,7 @@ import numpy as np
 from jfmaps.features.operators import DiffusionOps, diffusion_ops, pad_ops
 from jfmaps.mesh.record import Mesh, normalize_mesh
 from jfmaps.mesh.sampling import farthest_point_sampling
+from jfmaps.records import check_choices, check_int, setting
 
 __all__ = ["FeatureSettings", "FeatureShape", "feature_inputs", "prepare_feature_shape", "stack_feature_shapes"]
 
@@ -43,22 +44,18 @@ class FeatureSettings:
         samples: farthest-point samples per shape, the rows of the soft point maps.
     """
 
-    input: InputKind = "xyz"
-    n_input: int = 128
-    k_diffusion: int = 128
-    k: int = 50
-    c_out: int = 128
-    width: int = 128
-    blocks: int = 4
-    samples: int = 1000
+    input: InputKind = setting("xyz", "input", "network inputs: XYZ coordinates (turned at random in training) or WKS")
+    n_input: int = setting(128, "n_input", "WKS descriptors of the inputs (--input wks)")
+    k_diffusion: int = setting(128, "k_diffusion", "eigenpairs of the learned diffusion")
+    k: int = setting(50, "k", "size of the functional maps of the loss")
+    c_out: int = setting(128, "c_out", "descriptor channels")
+    width: int = setting(128, "width", "channels inside the DiffusionNet blocks")
+    blocks: int = setting(4, "blocks", "DiffusionNet blocks")
+    samples: int = setting(1000, "samples", "farthest-point samples per shape (rows of the soft point maps)")
 
     def __post_init__(self):
-        if self.input not in ("xyz", "wks"):
-            raise ValueError(f"input must be 'xyz' or 'wks', got {self.input!r}")
-        for name in ("n_input", "k_diffusion", "k", "c_out", "width", "blocks", "samples"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        check_choices(self)
+        check_int(self, "n_input", "k_diffusion", "k", "c_out", "width", "blocks", "samples")
         if self.k > self.k_diffusion:
             raise ValueError(f"k ({self.k}) must not exceed k_diffusion ({self.k_diffusion})")
 

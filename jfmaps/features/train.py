@@ -33,6 +33,7 @@ from jfmaps.features.losses import LossWeights, pair_terms
 from jfmaps.features.model import FeatureModel, network_config
 from jfmaps.features.shapes import FeatureSettings, FeatureShape, stack_feature_shapes
 from jfmaps.files import atomic_write
+from jfmaps.records import check_int, check_number, setting
 
 __all__ = ["TrainSettings", "TrainResult", "batch_terms", "train_features"]
 
@@ -51,23 +52,18 @@ class TrainSettings:
         seed: seeds the parameters, the minibatches and the rotations.
     """
 
-    steps: int = 1000
-    lr: float = 1e-3
-    batch_size: int = 4
-    eval_every: int = 50
-    patience: int = 10
-    augment: bool = True
-    seed: int = 0
+    steps: int = setting(1000, "steps", "most Adam steps")
+    lr: float = setting(1e-3, "lr", "Adam's learning rate")
+    batch_size: int = setting(4, "batch_size", "pairs per step")
+    eval_every: int = setting(50, "eval_every", "steps between validations and checkpoints")
+    patience: int = setting(10, "patience", "validations without improvement before stopping (0: never)")
+    augment: bool = setting(True, "augment", "random rotations of XYZ inputs at each step")
+    seed: int = setting(0, "seed", "seed of the parameters, the minibatches and the rotations")
 
     def __post_init__(self):
-        for name in ("steps", "batch_size", "eval_every"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-        if not isinstance(self.patience, int) or self.patience < 0:
-            raise ValueError(f"patience must be an integer >= 0, got {self.patience!r}")
-        if not self.lr > 0:
-            raise ValueError(f"lr must be positive, got {self.lr!r}")
+        check_int(self, "steps", "batch_size", "eval_every")
+        check_int(self, "patience", "seed", minimum=0)
+        check_number(self, "lr", positive=True)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,0 +1,165 @@
+"""Learned descriptors (`jfmaps.features`: DiffusionNet trained through the functional-map
+layer) on the bench sets, which no training shape belongs to.
+
+Trains a model on the train split's sets (``--train-sets``; unsupervised unless
+``--w-supervised`` > 0), or reads one (``--model``), then matches every bench pair of
+``--sets`` with its descriptors: the layer's map (`jfmaps.features.fmap_layer`, size k)
+and its point map (``layer``), and ZoomOut from it to ``--k-final`` on the model's basis
+(``zoomout``, exact, step 1); against the axiomatic default on the same pairs (the ``mesh``
+column of ``bench/results/pointcloud.json``). Errors: geodesic / sqrt(area), Dijkstra on
+the edge graph, as ``jfmaps eval``. Also the cost: preparation, the compiled step, the
+median step, the training's wall time and the process's peak RSS.
+
+    python bench/bench_features.py --train-sets smal_r --sets smal_r [--steps 300]
+        [--model M.npz] [--save M.npz] [--input wks] [--width 64] ... [--json bench/results/features.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import resource
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+from _common import load_pair, print_table, shared_root, write_results
+
+import jfmaps
+from jfmaps.data.datasets import open_dataset
+from jfmaps.features import (
+    FeatureSettings,
+    LossWeights,
+    TrainSettings,
+    diffusionnet,
+    fmap_layer,
+    load_model,
+    prepare_feature_shape,
+    save_model,
+    train_features,
+)
+from jfmaps.features.data import prepare_feature_data
+from jfmaps.matching.convert import fmap_to_p2p
+from jfmaps.matching.refine import zoomout_refine
+from jfmaps.spectral.basis import truncate
+
+SETS = ("faust_5k", "tosca_5k", "faust_a", "scape_a", "smal_r")
+
+
+def _records_from(args, cls):
+    flat = {f.metadata["flat"]: f.name for f in dataclasses.fields(cls) if "flat" in f.metadata}
+    return cls(**{name: getattr(args, key) for key, name in flat.items() if getattr(args, key, None) is not None})
+
+
+def train(args, root: Path) -> tuple:
+    settings, training, weights = (_records_from(args, c) for c in (FeatureSettings, TrainSettings, LossWeights))
+    dataset = open_dataset(root / "manifest.json", "train", args.train_sets.split(","))
+    if args.train_pairs:
+        dataset = dataclasses.replace(dataset, pairs=dataset.pairs[: args.train_pairs])
+    t0 = time.perf_counter()
+    data = prepare_feature_data(dataset, settings, seed=training.seed, supervised=float(weights.supervised) > 0)
+    prepare_s = time.perf_counter() - t0
+    print(
+        f"{len(data.shapes)} shapes, {len(data.train_pairs)} + {len(data.val_pairs)} pairs, {prepare_s:.0f} s",
+        flush=True,
+    )
+    result = train_features(
+        data.shapes, data.train_pairs, data.val_pairs, settings, training, weights, C_gt=data.C_gt, progress=True,
+        record={"command": "bench/bench_features.py", "train_sets": args.train_sets},
+    )  # fmt: skip
+    cost = {
+        "prepare_s": prepare_s,
+        "compile_s": result.compile_s,
+        "step_s": result.step_s,
+        "train_s": result.total_s,
+        "steps_run": result.steps_run,
+        "best_step": result.best_step,
+        "stopped_early": result.stopped_early,
+        "shapes": len(data.shapes),
+        "train_pairs": len(data.train_pairs),
+        "val_pairs": len(data.val_pairs),
+        "history": result.history,
+    }
+    return result.model, cost
+
+
+def evaluate(model, root: Path, sets, k_final: int) -> dict:
+    k = model.settings.k
+    errors: dict[str, dict[str, float]] = {"layer": {}, "zoomout": {}}
+    shapes: dict[tuple[str, str], tuple] = {}
+    times = []
+    net = jax.jit(diffusionnet)
+    for spec in open_dataset(root / "manifest.json", "bench", list(sets)).pairs:
+        s, a, b = spec.set_name, spec.path1.stem, spec.path2.stem
+        pair = load_pair("bench", s, a, b, root)
+        t0 = time.perf_counter()
+        for name, mesh in ((a, pair.mesh1), (b, pair.mesh2)):
+            if (s, name) not in shapes:
+                shape = prepare_feature_shape(mesh, model.settings)
+                shapes[s, name] = (shape, net(model.params, shape.ops, shape.x))
+        (s1, d1), (s2, d2) = shapes[s, a], shapes[s, b]
+        b1, b2 = truncate(s1.ops.basis, k), truncate(s2.ops.basis, k)
+        C = fmap_layer(b1, b2, d1, d2, LossWeights().w_lap)
+        p2p = fmap_to_p2p(C, b1, b2)
+        C_zo = zoomout_refine(C, s1.ops.basis, s2.ops.basis, k_final)
+        p2p_zo = fmap_to_p2p(C_zo, s1.ops.basis, s2.ops.basis)
+        times.append(time.perf_counter() - t0)
+        for variant, m in (("layer", p2p), ("zoomout", p2p_zo)):
+            errors[variant][spec.name] = jfmaps.geodesic_errors(pair.mesh1, np.asarray(m), pair.gt).mean
+        print(f"{spec.name}: {errors['layer'][spec.name]:.4f} {errors['zoomout'][spec.name]:.4f}", flush=True)
+    reference = json.loads((Path(__file__).parent / "results" / "pointcloud.json").read_text())["match"]["errors"][
+        "mesh"
+    ]
+    errors["default"] = {name: reference[name] for name in errors["layer"]}
+    rows, table = [], []
+    for s in sets:
+        names = [n for n in errors["layer"] if n.startswith(s + ":")]
+        row = {"set": s, "pairs": len(names)}
+        cells = [s, str(len(names))]
+        for v in ("default", "layer", "zoomout"):
+            e = np.array([errors[v][n] for n in names])
+            row[v] = {"mean": float(e.mean()), "median": float(np.median(e)), "above_0.1": int(np.sum(e > 0.1))}
+            cells.append(f"{e.mean():.4f} / {np.median(e):.4f} ({int(np.sum(e > 0.1))})")
+        rows.append(cells)
+        table.append(row)
+    print_table(["set", "pairs", "axiomatic default", "learned, layer", f"learned + ZoomOut {k}->{k_final}"], rows)
+    return {"errors": errors, "table": table, "pair_s_median": float(np.median(times)), "k_final": k_final}
+
+
+def main() -> None:
+    from jfmaps.cli.flags import add_record_flags
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--train-sets", default="smal_r")
+    ap.add_argument("--train-pairs", type=int, help="only the first N pairs of the manifest's sample")
+    ap.add_argument("--sets", default=",".join(SETS))
+    ap.add_argument("--model", type=Path, help="read this model instead of training one")
+    ap.add_argument("--save", type=Path, help="write the trained model here")
+    ap.add_argument("--k-final", type=int, default=100)
+    ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "features.json")
+    for cls in (FeatureSettings, TrainSettings, LossWeights):
+        add_record_flags(ap.add_argument_group(cls.__name__), cls)
+    args = ap.parse_args()
+    root = shared_root()
+    if args.model:
+        model, cost = load_model(args.model), {"model": str(args.model)}
+    else:
+        model, cost = train(args, root)
+        if args.save:
+            save_model(args.save, model, overwrite=True)
+    cost["peak_rss_gb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+    result = evaluate(model, root, args.sets.split(","), args.k_final)
+    write_results(
+        args.json,
+        units="geodesic error / sqrt(area); seconds; GB",
+        settings=dataclasses.asdict(model.settings),
+        training=model.training,
+        cost=cost,
+        **result,
+    )
+
+
+if __name__ == "__main__":
+    main()
