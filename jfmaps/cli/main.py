@@ -32,6 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``jfmaps`` console script; returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # the command as given (training records keep it)
     from jfmaps.hostmem import disable_numpy_huge_pages
     from jfmaps.mesh.record import MeshError, MeshWarning
     from jfmaps.spectral.eigensolve import BasisError

@@ -7,7 +7,6 @@ against it), written as a model file (`jfmaps.features.model`); host-only.
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 from jfmaps.cli.common import add_json_flag, add_no_cache_flag, add_sets_flag, cache_dir, check_out, parse_sets
@@ -62,8 +61,12 @@ def run(args) -> int:
         supervised=float(weights.supervised) > 0,
         cache_dir=cache_dir(args),
     )
-    record = {"command": " ".join(["jfmaps", *sys.argv[1:]]), "manifest": str(args.manifest), "split": args.split}
-    record["sets"] = sorted({spec.set_name for spec in dataset.pairs})
+    record = {
+        "command": " ".join(["jfmaps", *map(str, args.argv)]),
+        "manifest": str(args.manifest),
+        "split": args.split,
+        "sets": sorted({spec.set_name for spec in dataset.pairs}),
+    }
     result = train_features(
         data.shapes,
         data.train_pairs,

@@ -25,6 +25,7 @@ Padded vertices (zero mass and basis rows) are left out of every sum and softmax
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -32,7 +33,7 @@ import jax.numpy as jnp
 from jfmaps.features.diffusionnet import diffusionnet
 from jfmaps.features.shapes import FeatureShape
 from jfmaps.fmap import laplacian_mask, solve_standard
-from jfmaps.records import setting
+from jfmaps.records import replace_flat, setting
 from jfmaps.spectral.basis import Basis, project, truncate
 
 __all__ = ["LossWeights", "fmap_layer", "pair_terms", "soft_map_coupling"]
@@ -56,6 +57,11 @@ class LossWeights:
     supervised: float | jax.Array = setting(0.0, "w_supervised", "weight of the map loss against the ground truth")
     w_lap: float | jax.Array = setting(100.0, "layer_lap", "Laplacian weight of the functional-map layer")
     tau: float | jax.Array = setting(0.07, "tau", "temperature of the soft point maps")
+
+    def replace(self, **flat: Any) -> LossWeights:
+        """These settings with some replaced by flat name (ValueError for an unknown name or
+        an invalid value)."""
+        return replace_flat(self, **flat)
 
 
 def fmap_layer(basis1: Basis, basis2: Basis, d1: jax.Array, d2: jax.Array, w_lap) -> jax.Array:

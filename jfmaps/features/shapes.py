@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Sequence
-from typing import Literal
+from typing import Any, Literal
 
 import jax
 import jax.numpy as jnp
@@ -22,7 +22,7 @@ import numpy as np
 from jfmaps.features.operators import DiffusionOps, diffusion_ops, pad_ops
 from jfmaps.mesh.record import Mesh, normalize_mesh
 from jfmaps.mesh.sampling import farthest_point_sampling
-from jfmaps.records import check_choices, check_int, setting
+from jfmaps.records import check_choices, check_int, replace_flat, setting
 
 __all__ = ["FeatureSettings", "FeatureShape", "feature_inputs", "prepare_feature_shape", "stack_feature_shapes"]
 
@@ -58,6 +58,11 @@ class FeatureSettings:
         check_int(self, "n_input", "k_diffusion", "k", "c_out", "width", "blocks", "samples")
         if self.k > self.k_diffusion:
             raise ValueError(f"k ({self.k}) must not exceed k_diffusion ({self.k_diffusion})")
+
+    def replace(self, **flat: Any) -> FeatureSettings:
+        """These settings with some replaced by flat name (ValueError for an unknown name or
+        an invalid value)."""
+        return replace_flat(self, **flat)
 
     @property
     def c_in(self) -> int:

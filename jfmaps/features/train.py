@@ -23,6 +23,7 @@ import time
 from collections.abc import Sequence
 from functools import partial
 from pathlib import Path
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -33,7 +34,7 @@ from jfmaps.features.losses import LossWeights, pair_terms
 from jfmaps.features.model import FeatureModel, network_config
 from jfmaps.features.shapes import FeatureSettings, FeatureShape, stack_feature_shapes
 from jfmaps.files import atomic_write
-from jfmaps.records import check_int, check_number, setting
+from jfmaps.records import check_int, check_number, replace_flat, setting
 
 __all__ = ["TrainSettings", "TrainResult", "batch_terms", "train_features"]
 
@@ -64,6 +65,11 @@ class TrainSettings:
         check_int(self, "steps", "batch_size", "eval_every")
         check_int(self, "patience", "seed", minimum=0)
         check_number(self, "lr", positive=True)
+
+    def replace(self, **flat: Any) -> TrainSettings:
+        """These settings with some replaced by flat name (ValueError for an unknown name or
+        an invalid value)."""
+        return replace_flat(self, **flat)
 
 
 @dataclasses.dataclass(frozen=True)

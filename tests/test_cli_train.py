@@ -1,0 +1,64 @@
+"""``jfmaps train``: a tiny model from a manifest of three small shapes, its file read
+back, and bad requests refused with one line and exit status 2, the inputs untouched."""
+
+import json
+
+import numpy as np
+import pytest
+from conftest import digest, icosphere, run_cli
+
+from jfmaps.features import load_model
+from jfmaps.mesh.io import save_mesh
+from jfmaps.mesh.record import make_mesh
+
+TINY = ["--k-diffusion", "24", "--k", "12", "--c-out", "8", "--width", "8", "--blocks", "2", "--samples", "60"]
+SHORT = ["--steps", "2", "--eval-every", "1", "--batch-size", "1"]
+
+
+@pytest.fixture(scope="module")
+def manifest(tmp_path_factory):
+    d = tmp_path_factory.mktemp("train")
+    s = icosphere(3)
+    files = {}
+    for i, bend in enumerate((0.0, 0.15, -0.1)):
+        v = np.asarray(s.vertices) * [1.0, 1.5, 0.7]
+        v[:, 2] += bend * v[:, 1] ** 2
+        save_mesh(make_mesh(v, s.faces), d / f"e{i}.off")
+        files[f"e{i}"] = f"e{i}.off"
+    pairs = [["e0", "e1"], ["e1", "e2"], ["e2", "e0"], ["e1", "e0"]]
+    (d / "manifest.json").write_text(json.dumps({"s": {"ell": {"files": files, "gt": "identity", "pairs": pairs}}}))
+    return d / "manifest.json"
+
+
+def test_a_tiny_model_is_trained_and_written(manifest, tmp_path, capsys):
+    out = tmp_path / "m.npz"
+    assert run_cli("train", manifest, "--split", "s", "--out", out, *TINY, *SHORT, "--val", "1", "--json") == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["train_pairs"] == 3 and rep["val_pairs"] == 1 and rep["steps_run"] == 2 and rep["shapes"] == 3
+    model = load_model(out)
+    assert model.settings.k == 12 and model.training["split"] == "s" and "jfmaps train" in model.training["command"]
+
+
+@pytest.mark.parametrize(
+    "extra, match",
+    [
+        (["--k", "30"], "must not exceed k_diffusion"),
+        (["--val", "4"], "val must leave training pairs"),
+        (["--width", "0"], "width must be an integer >= 1"),
+        (["--out", "{manifest}"], "is one of the inputs"),
+        (["--out", "{existing}"], "exists"),
+        (["--lr", "-1"], "lr must be a positive number"),
+    ],
+)
+def test_bad_requests_are_one_line_exit_2(manifest, tmp_path, capsys, extra, match):
+    existing = tmp_path / "old.npz"
+    existing.write_bytes(b"keep me")
+    before = digest(manifest), digest(existing)
+    extra = [e.format(manifest=manifest, existing=existing) for e in extra]
+    args = ["train", manifest, "--split", "s", *TINY, *SHORT]
+    if "--out" not in extra:
+        args += ["--out", tmp_path / "m.npz"]
+    assert run_cli(*args, *extra) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("jfmaps: error:") and match in err and "\n" not in err
+    assert (digest(manifest), digest(existing)) == before
