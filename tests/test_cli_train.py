@@ -62,3 +62,45 @@ def test_bad_requests_are_one_line_exit_2(manifest, tmp_path, capsys, extra, mat
     err = capsys.readouterr().err.strip()
     assert err.startswith("jfmaps: error:") and match in err and "\n" not in err
     assert (digest(manifest), digest(existing)) == before
+
+
+@pytest.fixture(scope="module")
+def model_file(manifest, tmp_path_factory):
+    out = tmp_path_factory.mktemp("model") / "m.npz"
+    assert run_cli("train", manifest, "--split", "s", "--out", out, *TINY, *SHORT, "--val", "1") == 0
+    return out
+
+
+@pytest.mark.parametrize("learned", ["replace", "join"])
+def test_match_with_learned_descriptors(manifest, model_file, tmp_path, learned):
+    """``--features`` gives the map of ``jfmaps.match(..., features=model)``; ``--pairs``
+    (padded batches, the model read once per worker) gives the same maps."""
+    import jfmaps
+    from jfmaps.mesh.io import load_mesh
+
+    d = manifest.parent
+    flags = ["--features", model_file, "--learned", learned, "--k", "20", "--k-final", "30", "--k-descr", "40"]
+    assert run_cli("match", d / "e0.off", d / "e1.off", "--out", tmp_path / "a.txt", *flags) == 0
+    p2p = np.loadtxt(tmp_path / "a.txt", dtype=int)
+    res = jfmaps.match(
+        load_mesh(d / "e0.off"), load_mesh(d / "e1.off"), features=load_model(model_file), learned=learned,
+        k=20, k_final=30, k_descr=40,
+    )  # fmt: skip
+    np.testing.assert_array_equal(p2p, res.p2p_21)
+    (tmp_path / "list.txt").write_text(f"{d / 'e0.off'} {d / 'e1.off'} b.txt\n{d / 'e2.off'} {d / 'e1.off'} c.txt\n")
+    assert run_cli("match", "--pairs", tmp_path / "list.txt", *flags, "--workers", "0") == 0
+    np.testing.assert_array_equal(np.loadtxt(tmp_path / "b.txt", dtype=int), p2p)
+
+
+def test_a_bad_model_file_is_one_line_exit_2(manifest, tmp_path, capsys):
+    d = manifest.parent
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, a=np.zeros(2))
+    for args in (
+        ["match", d / "e0.off", d / "e1.off", "--out", tmp_path / "x.txt", "--features", bad],
+        ["match", d / "e0.off", d / "e1.off", "--out", tmp_path / "x.txt", "--features", tmp_path / "none.npz"],
+    ):
+        assert run_cli(*args) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("jfmaps: error:") and "model" in err and "\n" not in err
+    assert not (tmp_path / "x.txt").exists()

@@ -86,6 +86,23 @@ def load_shapes(args, *files) -> list:
     return [load_mesh(f, points=getattr(args, "points", False)) for f in files]
 
 
+def add_features_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--features",
+        help="learned-descriptor model (.npz from `jfmaps train`): its descriptors replace the WKS (or join them: "
+        "--learned join)",
+    )
+
+
+def load_features(args):
+    """The ``--features`` model (`jfmaps.features.load_model`), or None."""
+    if not getattr(args, "features", None):
+        return None
+    from jfmaps.features.model import load_model
+
+    return load_model(args.features)
+
+
 def add_match_flags(p: argparse.ArgumentParser) -> None:
     """The recipe flags, ``--weights``, ``--landmarks``, ``--no-cache`` and ``--json`` of
     the commands that match a pair (`run_match`)."""
@@ -98,6 +115,7 @@ def add_match_flags(p: argparse.ArgumentParser) -> None:
         "that contradicts them is refused); basis, refinement and search flags apply on top",
     )
     p.add_argument("--landmarks", help="file of landmark pairs: 'src_index tgt_index' per line, 0-based")
+    add_features_flag(p)
     add_no_cache_flag(p)
     add_json_flag(p)
 
@@ -236,7 +254,9 @@ def run_match(mesh1, mesh2, args, load_s: float, out: Path, report: dict):
     if args.landmarks:
         landmarks = read_landmarks(args.landmarks, mesh1.n_vertices, mesh2.n_vertices)
     config, weights = recipe(args)
-    res = match(mesh1, mesh2, config, weights, landmarks=landmarks, cache_dir=cache_dir(args))
+    res = match(
+        mesh1, mesh2, config, weights, landmarks=landmarks, cache_dir=cache_dir(args), features=load_features(args)
+    )
     write_p2p(out, res.p2p_21)
     times = {"load_s": load_s, **res.timings}
     times["total_s"] = load_s + res.timings["total_s"]

@@ -10,6 +10,7 @@ import json
 from pathlib import Path
 
 from jfmaps.cli.common import (
+    add_features_flag,
     add_json_flag,
     add_no_cache_flag,
     add_points_flag,
@@ -61,6 +62,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--process-id", type=int, help="with --coordinator: this process' rank, 0 .. N-1")
     p.add_argument("--weights", help="learned weights (.npz from `jfmaps learn`): their recipe applies")
     add_points_flag(p)
+    add_features_flag(p)
     add_recipe_flags(p)
     p.set_defaults(func=run)
 
@@ -93,6 +95,7 @@ def run(args) -> int:
         strategy=args.strategy,
         warn=warn,
         points=args.points,
+        features=args.features,
     )
     if jax.process_index() != 0:  # process 0 reports for all
         return 0

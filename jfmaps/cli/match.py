@@ -89,7 +89,13 @@ def run_list(args) -> int:
     pairs = read_pair_list(args.pairs)
     config, weights = recipe(args)
     results, timings = match_files(
-        [(s, t) for s, t, _ in pairs], config, weights, cache_dir=cache_dir(args), warn=warn, points=args.points
+        [(s, t) for s, t, _ in pairs],
+        config,
+        weights,
+        cache_dir=cache_dir(args),
+        warn=warn,
+        points=args.points,
+        features=args.features,
     )
     for (_, _, out), res in zip(pairs, results):
         write_p2p(out, res.p2p_21)

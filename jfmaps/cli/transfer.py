@@ -16,6 +16,7 @@ from jfmaps.cli.common import (
     cache_dir,
     check_out,
     check_plot,
+    load_features,
     load_shapes,
     paths,
     recipe,
@@ -68,7 +69,15 @@ def run(args) -> int:
     p2p = read_p2p(args.p2p, n2=mesh2.n_vertices, n1=mesh1.n_vertices) if args.p2p else None
     load_s = time.perf_counter() - t0
     res = transfer_meshes(
-        mesh1, mesh2, f, settings, p2p_21=p2p, config=config, weights=weights, cache_dir=cache_dir(args)
+        mesh1,
+        mesh2,
+        f,
+        settings,
+        p2p_21=p2p,
+        config=config,
+        weights=weights,
+        cache_dir=cache_dir(args),
+        features=load_features(args),
     )
     save_functions(out, res.g)
     report = {

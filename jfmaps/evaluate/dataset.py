@@ -211,10 +211,23 @@ def _mesh(path: str, points: bool = False):
     return load_mesh(path, points=points)
 
 
-def _prepare(path: str, config, cache_dir: str, plan, points: bool = False) -> tuple[int, object, list[str]]:
+@functools.lru_cache(maxsize=2)
+def _model(path: str | None):
+    """A learned-descriptor model read once per process (None: none)."""
+    if path is None:
+        return None
+    from jfmaps.features.model import load_model
+
+    return load_model(path)
+
+
+def _prepare(
+    path: str, config, cache_dir: str, plan, points: bool = False, features: str | None = None
+) -> tuple[int, object, list[str]]:
     """Load (``points``: as a point cloud) and prepare one mesh for a
     `jfmaps.matching.PairPlan` (None: the plan of the mesh alone) by
-    `jfmaps.matching.prepare_shape`; its vertex count, the `Shape` as NumPy arrays (sent
+    `jfmaps.matching.prepare_shape` (``features``: a model file's learned descriptors too);
+    its vertex count, the `Shape` as NumPy arrays (sent
     back to the parent by pickling) and the mesh warnings as lines."""
     import warnings
 
@@ -225,9 +238,17 @@ def _prepare(path: str, config, cache_dir: str, plan, points: bool = False) -> t
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         mesh = _mesh(path, points)
-        shape = prepare_shape(mesh, config, cache_dir=cache_dir, plan=plan)
+        shape = prepare_shape(mesh, config, cache_dir=cache_dir, plan=plan, features=_model(features))
     notes = sorted({f"{path}: {w.message}" for w in caught})
     return mesh.n_vertices, jax.tree_util.tree_map(np.asarray, shape), notes
+
+
+def _path(path: str | os.PathLike | None) -> str | None:
+    """A model file's resolved path (checked here, before the workers read it), or None."""
+    if path is None:
+        return None
+    _model(str(Path(path).resolve()))  # one line and exit 2 for a bad file, before any work
+    return str(Path(path).resolve())
 
 
 def _errors(path1: str, p2p_21: np.ndarray, gt: Correspondence, points: bool = False) -> GeodesicErrors:
@@ -295,10 +316,11 @@ def _host(n_paths: int, workers: int | None, cache_dir, steps: int, progress: bo
 
 
 def _prepare_pairs(
-    pool, key: list[tuple[str, str]], config, cache: str, bar, warn, points: bool = False
+    pool, key: list[tuple[str, str]], config, cache: str, bar, warn, points: bool = False, features: str | None = None
 ) -> tuple[list, dict[str, int]]:
     """Step 1: each distinct mesh of the (resolved path 1, path 2) pairs ``key`` loaded
-    (``points``: as point clouds) and prepared once for the plan of its own size, then for each pair's plan
+    (``points``: as point clouds; ``features``: with a model file's learned descriptors)
+    and prepared once for the plan of its own size, then for each pair's plan
     (`jfmaps.matching.plan_pair`: the larger mesh's path, the pair's ZoomOut samples), as
     `jfmaps.match` settles it. Returns the (Shape, Shape) of every pair and the vertex
     count of every path."""
@@ -306,7 +328,7 @@ def _prepare_pairs(
 
     paths = list(dict.fromkeys(p for pair in key for p in pair))
     bar.set_description("bases")
-    futures = {p: pool.submit(_prepare, p, config, cache, None, points) for p in paths}
+    futures = {p: pool.submit(_prepare, p, config, cache, None, points, features) for p in paths}
     shapes: dict[tuple[str, PairPlan | None], Shape] = {}
     sizes: dict[str, int] = {}
     for p, fut in futures.items():
@@ -321,7 +343,7 @@ def _prepare_pairs(
         cfg, plan = plan_pair(config, sizes[a], sizes[b])
         pair_keys.append(((a, plan), (b, plan)))
         needed.update({pk: cfg for pk in pair_keys[-1] if pk not in shapes})
-    planned = {pk: pool.submit(_prepare, pk[0], cfg, cache, pk[1], points) for pk, cfg in needed.items()}
+    planned = {pk: pool.submit(_prepare, pk[0], cfg, cache, pk[1], points, features) for pk, cfg in needed.items()}
     for pk, fut in planned.items():  # (a basis computed before comes from the cache)
         shapes[pk] = fut.result()[1]
     return [(shapes[ka], shapes[kb]) for ka, kb in pair_keys], sizes
@@ -338,6 +360,7 @@ def match_files(
     strategy: Strategy = "auto",
     warn: Callable[[str], None] | None = None,
     points: bool = False,
+    features: str | os.PathLike | None = None,
 ) -> tuple[list[PairResult], dict]:
     """Match many pairs of mesh files with one recipe, without ground truth: the steps 1
     and 3 of `evaluate_dataset` (each mesh prepared once in the workers; the device stages
@@ -347,8 +370,8 @@ def match_files(
 
     Args:
         pairs: (source path, target path) of each pair.
-        config, weights, cache_dir, workers, progress, strategy, warn, points: as
-            `evaluate_dataset`.
+        config, weights, cache_dir, workers, progress, strategy, warn, points, features:
+            as `evaluate_dataset`.
 
     Returns:
         (the `jfmaps.matching.batch.PairResult` of each pair in order, timings in seconds:
@@ -370,7 +393,7 @@ def match_files(
     n_paths = len({p for pair in key for p in pair})
     slots: list[PairResult | None] = [None] * len(key)
     with _host(n_paths, workers, cache_dir, n_paths + 2 * len(key), progress) as (pool, cache, bar):
-        pair_shapes, _ = _prepare_pairs(pool, key, config, cache, bar, warn, points)
+        pair_shapes, _ = _prepare_pairs(pool, key, config, cache, bar, warn, points, _path(features))
         t0 = time.perf_counter()
         timings = {"prepare_s": t0 - t_start}
         bar.set_description("matching")
@@ -395,6 +418,7 @@ def evaluate_dataset(
     strategy: Strategy = "auto",
     warn: Callable[[str], None] | None = None,
     points: bool = False,
+    features: str | os.PathLike | None = None,
 ) -> DatasetEvaluation:
     """Match and evaluate every pair of ``dataset`` with one recipe.
 
@@ -410,6 +434,8 @@ def evaluate_dataset(
         warn: called with each mesh warning (one line each); default: `warnings.warn`.
         points: take every mesh's vertices as a point cloud (`jfmaps.mesh.cloud`; the
             errors are then measured on the clouds' neighbour graphs, and say so).
+        features: a learned-descriptor model file (`jfmaps.features`), read once per
+            worker: its descriptors replace or join the WKS (``config.descriptors.learned``).
 
     Returns:
         `DatasetEvaluation` (per-pair maps, errors and the means), the same on every
@@ -441,7 +467,7 @@ def evaluate_dataset(
     timings = {}
     with _host(n_paths, workers, cache_dir, n_paths + 2 * len(specs), progress) as (pool, cache, bar):
         # 1. meshes and bases
-        pair_shapes, sizes = _prepare_pairs(pool, key, config, cache, bar, warn, points)
+        pair_shapes, sizes = _prepare_pairs(pool, key, config, cache, bar, warn, points, _path(features))
         timings["prepare_s"] = time.perf_counter() - t_start
 
         # 2. ground truth, checked before any device work

@@ -106,6 +106,7 @@ def match(
     *,
     landmarks: np.ndarray | None = None,
     cache_dir: str | os.PathLike | None = None,
+    features=None,
     **flat,
 ) -> MatchResult:
     """Match two meshes with the functional map pipeline.
@@ -128,6 +129,8 @@ def match(
             target index), 0-based; they add landmark kernel descriptors of the recipe's
             kind (16 scales per landmark, subsampled like the others).
         cache_dir: basis cache folder (None: no cache).
+        features: a learned-descriptor model (`jfmaps.features.load_model`): its
+            descriptors replace or join the WKS / HKS (``config.descriptors.learned``).
         **flat: flat recipe names replacing fields of ``config`` (`MatchConfig.replace`:
             ``k``, ``refine``, ``k_final``, ...) and the weights ``w_desc``, ``w_lap``,
             ``w_comm``, ``w_orient``.
@@ -158,7 +161,7 @@ def match(
     t_start = time.perf_counter()
     # (compiling the device program in a thread during the eigensolve is slower: XLA's
     # compiler and the eigensolver's BLAS then compete for the cores)
-    shape1, shape2, config = prepare_pair(mesh1, mesh2, config, cache_dir=cache_dir)
+    shape1, shape2, config = prepare_pair(mesh1, mesh2, config, cache_dir=cache_dir, features=features)
     timings = {"basis_s": time.perf_counter() - t_start}
     t0 = time.perf_counter()
     out = jax.block_until_ready(match_pair(shape1, shape2, config, weights, None if lm is None else jax.device_put(lm)))

@@ -127,12 +127,18 @@ class DescriptorConfig:
         subsample: keep every ``subsample``-th scale: ``p = ceil(n / subsample)``
             descriptors (plus landmark kernels).
         k: eigenpairs the descriptors are computed from (at least the fit's k).
+        learned: how the shapes' learned descriptors (a model's, `jfmaps.features`;
+            ``--features``) enter when they carry them: ``"replace"`` the WKS / HKS, or
+            ``"join"`` them (both sets, each column normalised).
     """
 
     descriptor: DescriptorKind = setting("wks", "descriptor", "descriptor kind")
     n_descr: int = setting(100, "n_descr", "descriptor scales before subsampling")
     subsample: int = setting(5, "subsample", "keep every n-th scale")
     k_descr: int = setting(100, "k_descr", "eigenpairs for the descriptors")
+    learned: Literal["replace", "join"] = setting(
+        "replace", "learned", "with --features: the learned descriptors replace the WKS/HKS, or join them"
+    )
 
     def __post_init__(self):
         check_choices(self)

@@ -22,7 +22,7 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
-from jfmaps.descriptors import WksParams, compute_descriptors
+from jfmaps.descriptors import WksParams, compute_descriptors, normalize_descriptors
 from jfmaps.fmap import (
     FaceGeometry,
     FmapProblem,
@@ -159,7 +159,9 @@ def pair_problem(
 ) -> FmapProblem:
     """The `FmapProblem` of two prepared shapes under a recipe: the descriptors of
     ``config.descriptors`` (plus landmark kernels) from the first ``config.k_descr``
-    eigenpairs, then `build_problem` at ``config.fit``. The first stage of `match_pair`;
+    eigenpairs (or the shapes' learned descriptors instead or besides, as
+    ``config.descriptors.learned`` says; normalised alike), then `build_problem` at
+    ``config.fit``. The first stage of `match_pair`;
     also what `jfmaps.learn` trains on. Traceable under jit and vmap, differentiable in
     ``wks``.
 
@@ -183,6 +185,15 @@ def pair_problem(
         )
         for s, lm in zip((shape1, shape2), lms)
     )
+    if (shape1.features is None) != (shape2.features is None):
+        raise ValueError("one shape carries learned descriptors and the other not; prepare both with the same model")
+    if shape1.features is not None and shape2.features is not None:
+        l1 = normalize_descriptors(shape1.features, shape1.basis.mass)
+        l2 = normalize_descriptors(shape2.features, shape2.basis.mass)
+        if descr.learned == "replace":
+            d1, d2 = l1, l2
+        else:
+            d1, d2 = jnp.concatenate([d1, l1], axis=1), jnp.concatenate([d2, l2], axis=1)
     return build_problem(shape1.basis, shape2.basis, d1, d2, config.fit, shape1.geom, shape2.geom)
 
 

@@ -106,6 +106,8 @@ class Shape:
         plan: the `PairPlan` the shape was prepared for (static: part of the tree's
             structure, so shapes of different plans never stack); None for a shape built
             by hand.
+        features: (n, p') learned descriptors (`jfmaps.features.learned_descriptors` of
+            a model), or None.
     """
 
     basis: Basis
@@ -114,6 +116,7 @@ class Shape:
     cells: Cells | None = None
     screen: jax.Array | None = None
     plan: PairPlan | None = dataclasses.field(default=None, metadata=dict(static=True))
+    features: jax.Array | None = None
 
     @property
     def n(self) -> int:
@@ -126,6 +129,7 @@ def prepare_shape(
     *,
     cache_dir: str | os.PathLike | None = None,
     plan: PairPlan | None = None,
+    features=None,
 ) -> Shape:
     """Host preparation of one shape for a plan: scale to unit area, eigenbasis of size
     ``config.k_basis`` on the plan's path (`shape_basis`), face geometry when the fit has
@@ -141,6 +145,9 @@ def prepare_shape(
         plan: the pair's `PairPlan` (`plan_pair`; `prepare_pair` passes it, so that both
             shapes of a pair agree); None: the plan of this mesh alone,
             ``plan_pair(config, n, n)``.
+        features: a learned-descriptor model (`jfmaps.features.FeatureModel`): its
+            descriptors of the mesh are carried (``Shape.features``) and enter the fit
+            as ``config.descriptors.learned`` says; None: none.
 
     Returns:
         `Shape` (float64 device arrays) recording ``plan``.
@@ -183,7 +190,12 @@ def prepare_shape(
         order = farthest_point_sampling(jax.device_put(unit.vertices), count)
     sub, screen = (order[:c] if c and order is not None else None for c in counts)  # c > 0: order drawn
     cells = jax.device_put(vertex_cells(unit.vertices)) if plan.method == "reduced" else None
-    return Shape(basis=basis, geom=geom, samples=sub, cells=cells, screen=screen, plan=plan)
+    learned = None
+    if features is not None:
+        from jfmaps.features.model import learned_descriptors
+
+        learned = learned_descriptors(features, mesh, cache_dir=cache_dir)
+    return Shape(basis=basis, geom=geom, samples=sub, cells=cells, screen=screen, plan=plan, features=learned)
 
 
 def prepare_pair(
@@ -192,6 +204,7 @@ def prepare_pair(
     config: MatchConfig | None = None,
     *,
     cache_dir: str | os.PathLike | None = None,
+    features=None,
 ) -> tuple[Shape, Shape, MatchConfig]:
     """Host preparation of a pair: its plan settled once (`plan_pair`), then both shapes
     prepared for it (`prepare_shape`).
@@ -212,7 +225,7 @@ def prepare_pair(
     config, plan = plan_pair(config or MatchConfig(), mesh1.n_vertices, mesh2.n_vertices)
 
     def prepare(mesh):
-        return prepare_shape(mesh, config, cache_dir=cache_dir, plan=plan)
+        return prepare_shape(mesh, config, cache_dir=cache_dir, plan=plan, features=features)
 
     if plan.method == "reduced":
         from threadpoolctl import threadpool_limits
@@ -242,4 +255,7 @@ def pad_shape(shape: Shape, n_vertices: int, n_faces: int | None = None) -> Shap
             normals=jnp.pad(geom.normals, ((0, pad), (0, 0))),
             grad_bary=jnp.pad(geom.grad_bary, ((0, pad), (0, 0), (0, 0))),
         )
-    return dataclasses.replace(shape, basis=pad_basis(shape.basis, n_vertices), geom=geom)
+    features = shape.features
+    if features is not None:
+        features = jnp.pad(features, ((0, n_vertices - features.shape[0]), (0, 0)))
+    return dataclasses.replace(shape, basis=pad_basis(shape.basis, n_vertices), geom=geom, features=features)

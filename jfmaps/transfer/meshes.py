@@ -73,6 +73,7 @@ def transfer_meshes(
     config: MatchConfig | None = None,
     weights: FmapWeights | None = None,
     cache_dir: str | os.PathLike | None = None,
+    features=None,
     **flat,
 ) -> TransferResult:
     """Transfer functions from mesh1 to mesh2.
@@ -90,6 +91,7 @@ def transfer_meshes(
         config, weights: the matching recipe: its basis settings (mass, triangulation,
             path) make both bases; with ``p2p_21`` None it also computes the point map.
         cache_dir: basis cache folder (None: no cache).
+        features: a learned-descriptor model for the point map (`jfmaps.match`).
         **flat: `TransferConfig` settings replaced by name (``method``, ``k1``, ``k2``,
             ``approach``, ``cut``, ``eps``, ``gamma``, ``steps``, ``seed``, ``robust``).
 
@@ -127,7 +129,7 @@ def transfer_meshes(
     t0 = time.perf_counter()
     bases: list[Basis | None] = [None, None]
     if p2p_21 is None:
-        res = match(mesh1, mesh2, config, weights, cache_dir=cache_dir)
+        res = match(mesh1, mesh2, config, weights, cache_dir=cache_dir, features=features)
         p2p_21 = res.p2p_21
         timings["match_s"] = res.timings["total_s"]
         bases = [res.basis1, res.basis2]  # of the same unit-area meshes
