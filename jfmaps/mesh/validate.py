@@ -201,13 +201,14 @@ def validate_mesh(mesh: Mesh, *, name: str = "mesh", warn: bool = True) -> MeshR
             c, ex = report.nonmanifold_vertices
             notes.append(f"{c} non-manifold vertices (bow-ties), e.g. {list(ex)}")
         if components > 1:
-            notes.append(
-                f"{components} connected components (each adds a zero eigenvalue; "
-                "descriptors cannot tell the components apart)"
-            )
+            notes.append(_parts_note(components, "connected components"))
         if notes:
             warnings.warn(f"{name}: " + "; ".join(notes), MeshWarning, stacklevel=2)
     return report
+
+
+def _parts_note(count: int, what: str) -> str:
+    return f"{count} {what} (each adds a zero eigenvalue; descriptors cannot tell them apart)"
 
 
 def _validate_cloud(mesh: Mesh, name: str, warn: bool) -> MeshReport:
@@ -253,10 +254,7 @@ def _validate_cloud(mesh: Mesh, name: str, warn: bool) -> MeshReport:
             c, ex = _count(copies)
             notes.append(f"{c} points coincide with earlier ones (e.g. {list(ex)}); merged, their indices kept")
         if components > 1:
-            notes.append(
-                f"{components} connected parts of the neighbour graph (each adds a zero eigenvalue; "
-                "descriptors cannot tell the parts apart)"
-            )
+            notes.append(_parts_note(components, "connected parts of the neighbour graph"))
         if notes:
             warnings.warn(f"{name}: " + "; ".join(notes), MeshWarning, stacklevel=3)
     return report
