@@ -8,10 +8,13 @@ and its point map (``layer``), and ZoomOut from it to ``--k-final`` on the model
 (``zoomout``, exact, step 1); against the axiomatic default on the same pairs (the ``mesh``
 column of ``bench/results/pointcloud.json``). Errors: geodesic / sqrt(area), Dijkstra on
 the edge graph, as ``jfmaps eval``. Also the cost: preparation, the compiled step, the
-median step, the training's wall time and the process's peak RSS.
+median step, the training's wall time and the process's peak RSS. ``--recipe``: the
+default recipe of ``jfmaps match`` (its fits, starts, selection and ZoomOut) with the
+model's descriptors in place of the WKS (``--features``, `evaluate_dataset`) instead.
 
     python bench/bench_features.py --train-sets smal_r --sets smal_r [--steps 300]
         [--model M.npz] [--save M.npz] [--input wks] [--width 64] ... [--json bench/results/features.json]
+    python bench/bench_features.py --model M.npz --recipe --json bench/results/features_recipe.json
 """
 
 from __future__ import annotations
@@ -128,6 +131,33 @@ def evaluate(model, root: Path, sets, k_final: int) -> dict:
     return {"errors": errors, "table": table, "pair_s_median": float(np.median(times)), "k_final": k_final}
 
 
+def evaluate_recipe(model_path: Path, root: Path, sets) -> dict:
+    """The default recipe with the model's descriptors (replacing the WKS) on the bench
+    sets, against the axiomatic default (module docstring)."""
+    from jfmaps.evaluate.dataset import evaluate_dataset
+
+    stored = json.loads((Path(__file__).parent / "results" / "pointcloud.json").read_text())
+    default = stored["match"]["errors"]["mesh"]
+    dataset = open_dataset(root / "manifest.json", "bench", list(sets))
+    t0 = time.perf_counter()
+    ev = evaluate_dataset(dataset, features=model_path, progress=False, workers=0)
+    errors = {"recipe": {p.name: p.mean for p in ev.pairs}}
+    errors["default"] = {name: default[name] for name in errors["recipe"]}
+    rows, table = [], []
+    for s in sets:
+        names = [n for n in errors["recipe"] if n.startswith(s + ":")]
+        row = {"set": s, "pairs": len(names)}
+        cells = [s, str(len(names))]
+        for v in ("default", "recipe"):
+            e = np.array([errors[v][n] for n in names])
+            row[v] = {"mean": float(e.mean()), "median": float(np.median(e)), "above_0.1": int(np.sum(e > 0.1))}
+            cells.append(f"{e.mean():.4f} / {np.median(e):.4f} ({int(np.sum(e > 0.1))})")
+        rows.append(cells)
+        table.append(row)
+    print_table(["set", "pairs", "axiomatic default", "default recipe, learned descriptors"], rows)
+    return {"errors": errors, "table": table, "seconds": time.perf_counter() - t0}
+
+
 def main() -> None:
     from jfmaps.cli.flags import add_record_flags
 
@@ -138,6 +168,7 @@ def main() -> None:
     ap.add_argument("--model", type=Path, help="read this model instead of training one")
     ap.add_argument("--save", type=Path, help="write the trained model here")
     ap.add_argument("--k-final", type=int, default=100)
+    ap.add_argument("--recipe", action="store_true", help="the default recipe with the model's descriptors (--model)")
     ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "features.json")
     for cls in (FeatureSettings, TrainSettings, LossWeights):
         add_record_flags(ap.add_argument_group(cls.__name__), cls)
@@ -150,7 +181,12 @@ def main() -> None:
         if args.save:
             save_model(args.save, model, overwrite=True)
     cost["peak_rss_gb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
-    result = evaluate(model, root, args.sets.split(","), args.k_final)
+    if args.recipe:
+        if not args.model:
+            raise SystemExit("--recipe evaluates a stored model: give --model")
+        result = evaluate_recipe(args.model, root, args.sets.split(","))
+    else:
+        result = evaluate(model, root, args.sets.split(","), args.k_final)
     write_results(
         args.json,
         units="geodesic error / sqrt(area); seconds; GB",
