@@ -111,4 +111,7 @@ def learned_descriptors(model: FeatureModel, mesh: Mesh, *, cache_dir=None) -> j
         >>> d = learned_descriptors(load_model("model.npz"), load_mesh("a.off"))  # doctest: +SKIP
     """
     shape = prepare_feature_shape(mesh, model.settings, cache_dir=cache_dir)
-    return jax.jit(diffusionnet)(model.params, shape.ops, shape.x)
+    return _network(model.params, shape.ops, shape.x)
+
+
+_network = jax.jit(diffusionnet)  # one compiled program per input size, shared by every call
