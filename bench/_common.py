@@ -275,6 +275,27 @@ def print_table(header, rows) -> None:
         print("| " + " | ".join(r) + " |")
 
 
+def set_table(errors: dict, sets, titles: dict | None = None) -> list[dict]:
+    """Per set and variant of ``errors`` ({variant: {"set:pair": error}}): the mean, median
+    and pairs above 0.1, printed as a markdown table (columns titled by ``titles``, default
+    the variant names) and returned as rows."""
+    variants = list(errors)
+    first = errors[variants[0]]
+    rows, table = [], []
+    for s in sets:
+        names = [n for n in first if n.startswith(s + ":")]
+        row = {"set": s, "pairs": len(names)}
+        cells = [s, str(len(names))]
+        for v in variants:
+            e = np.array([errors[v][n] for n in names])
+            row[v] = {"mean": float(e.mean()), "median": float(np.median(e)), "above_0.1": int(np.sum(e > 0.1))}
+            cells.append(f"{e.mean():.4f} / {np.median(e):.4f} ({int(np.sum(e > 0.1))})")
+        rows.append(cells)
+        table.append(row)
+    print_table(["set", "pairs", *((titles or {}).get(v, v) for v in variants)], rows)
+    return table
+
+
 def cli_match_times(pairs, variants: dict, repeats: int = 3) -> dict:
     """Wall times of `jfmaps match` from files in fresh processes, cold (empty basis and
     compilation caches) then warm (the same call again), the variants alternating.

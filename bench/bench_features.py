@@ -28,7 +28,7 @@ from pathlib import Path
 
 import jax
 import numpy as np
-from _common import load_pair, print_table, shared_root, write_results
+from _common import load_pair, set_table, shared_root, write_results
 
 import jfmaps
 from jfmaps.data.datasets import open_dataset
@@ -88,6 +88,13 @@ def train(args, root: Path) -> tuple:
     return result.model, cost
 
 
+def default_errors(names) -> dict:
+    """The axiomatic default's errors of these bench pairs (the ``mesh`` column of
+    ``bench/results/pointcloud.json``: the same pairs, the default recipe)."""
+    stored = json.loads((Path(__file__).parent / "results" / "pointcloud.json").read_text())
+    return {name: stored["match"]["errors"]["mesh"][name] for name in names}
+
+
 def evaluate(model, root: Path, sets, k_final: int) -> dict:
     k = model.settings.k
     errors: dict[str, dict[str, float]] = {"layer": {}, "zoomout": {}}
@@ -112,22 +119,9 @@ def evaluate(model, root: Path, sets, k_final: int) -> dict:
         for variant, m in (("layer", p2p), ("zoomout", p2p_zo)):
             errors[variant][spec.name] = jfmaps.geodesic_errors(pair.mesh1, np.asarray(m), pair.gt).mean
         print(f"{spec.name}: {errors['layer'][spec.name]:.4f} {errors['zoomout'][spec.name]:.4f}", flush=True)
-    reference = json.loads((Path(__file__).parent / "results" / "pointcloud.json").read_text())["match"]["errors"][
-        "mesh"
-    ]
-    errors["default"] = {name: reference[name] for name in errors["layer"]}
-    rows, table = [], []
-    for s in sets:
-        names = [n for n in errors["layer"] if n.startswith(s + ":")]
-        row = {"set": s, "pairs": len(names)}
-        cells = [s, str(len(names))]
-        for v in ("default", "layer", "zoomout"):
-            e = np.array([errors[v][n] for n in names])
-            row[v] = {"mean": float(e.mean()), "median": float(np.median(e)), "above_0.1": int(np.sum(e > 0.1))}
-            cells.append(f"{e.mean():.4f} / {np.median(e):.4f} ({int(np.sum(e > 0.1))})")
-        rows.append(cells)
-        table.append(row)
-    print_table(["set", "pairs", "axiomatic default", "learned, layer", f"learned + ZoomOut {k}->{k_final}"], rows)
+    errors = {"default": default_errors(errors["layer"]), **errors}
+    titles = {"default": "axiomatic default", "layer": "learned, layer", "zoomout": f"learned + ZoomOut {k}->{k_final}"}
+    table = set_table(errors, sets, titles)
     return {"errors": errors, "table": table, "pair_s_median": float(np.median(times)), "k_final": k_final}
 
 
@@ -136,25 +130,12 @@ def evaluate_recipe(model_path: Path, root: Path, sets) -> dict:
     sets, against the axiomatic default (module docstring)."""
     from jfmaps.evaluate.dataset import evaluate_dataset
 
-    stored = json.loads((Path(__file__).parent / "results" / "pointcloud.json").read_text())
-    default = stored["match"]["errors"]["mesh"]
     dataset = open_dataset(root / "manifest.json", "bench", list(sets))
     t0 = time.perf_counter()
     ev = evaluate_dataset(dataset, features=model_path, progress=False, workers=0)
-    errors = {"recipe": {p.name: p.mean for p in ev.pairs}}
-    errors["default"] = {name: default[name] for name in errors["recipe"]}
-    rows, table = [], []
-    for s in sets:
-        names = [n for n in errors["recipe"] if n.startswith(s + ":")]
-        row = {"set": s, "pairs": len(names)}
-        cells = [s, str(len(names))]
-        for v in ("default", "recipe"):
-            e = np.array([errors[v][n] for n in names])
-            row[v] = {"mean": float(e.mean()), "median": float(np.median(e)), "above_0.1": int(np.sum(e > 0.1))}
-            cells.append(f"{e.mean():.4f} / {np.median(e):.4f} ({int(np.sum(e > 0.1))})")
-        rows.append(cells)
-        table.append(row)
-    print_table(["set", "pairs", "axiomatic default", "default recipe, learned descriptors"], rows)
+    recipe = {p.name: p.mean for p in ev.pairs}
+    errors = {"default": default_errors(recipe), "recipe": recipe}
+    table = set_table(errors, sets, {"default": "axiomatic default", "recipe": "default recipe, learned descriptors"})
     return {"errors": errors, "table": table, "seconds": time.perf_counter() - t0}
 
 

@@ -37,7 +37,16 @@ from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
-from _common import bench_pairs, load_pair, machine, print_table, pyfmaps_cloud_recipe, shared_root, write_results
+from _common import (
+    bench_pairs,
+    load_pair,
+    machine,
+    print_table,
+    pyfmaps_cloud_recipe,
+    set_table,
+    shared_root,
+    write_results,
+)
 from scipy.sparse.linalg import eigsh
 from scipy.spatial import cKDTree
 
@@ -208,20 +217,7 @@ def part_match(root: Path, samples: int, tmp: Path) -> dict:
 
 def match_table(errors: dict) -> list[dict]:
     """Per set: each variant's mean, median and pairs above 0.1, printed as markdown."""
-    variants = list(errors)
-    rows, out = [], []
-    for set_name in SETS:
-        names = [k for k in errors["mesh"] if k.startswith(set_name + ":")]
-        row = {"set": set_name, "pairs": len(names)}
-        cells = [set_name, str(len(names))]
-        for v in variants:
-            e = np.array([errors[v][k] for k in names])
-            row[v] = {"mean": float(e.mean()), "median": float(np.median(e)), "above_0.1": int(np.sum(e > 0.1))}
-            cells.append(f"{e.mean():.4f} / {np.median(e):.4f} ({int(np.sum(e > 0.1))})")
-        rows.append(cells)
-        out.append(row)
-    print_table(["set", "pairs", *variants], rows)
-    return out
+    return set_table(errors, SETS)
 
 
 def main() -> None:
