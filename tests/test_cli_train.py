@@ -104,3 +104,26 @@ def test_a_bad_model_file_is_one_line_exit_2(manifest, tmp_path, capsys):
         err = capsys.readouterr().err.strip()
         assert err.startswith("jfmaps: error:") and "model" in err and "\n" not in err
     assert not (tmp_path / "x.txt").exists()
+
+
+def test_adapting_to_the_pair(manifest, model_file, tmp_path, capsys):
+    """``adapt_model`` moves the parameters and lowers the pair's own loss; ``--adapt N``
+    runs from the CLI and is refused without a model or with --pairs."""
+    from jfmaps.features import LossWeights, adapt_model, pair_terms, prepare_feature_shape
+    from jfmaps.mesh.io import load_mesh
+
+    d = manifest.parent
+    m1, m2 = load_mesh(d / "e0.off"), load_mesh(d / "e2.off")
+    model = load_model(model_file)
+    adapted = adapt_model(model, m1, m2, 8, lr=3e-3)
+    assert adapted.training["adapted"] == {"steps": 8, "lr": 3e-3}
+    s1, s2 = (prepare_feature_shape(m, model.settings) for m in (m1, m2))
+
+    def loss(params):
+        return float(pair_terms(params, s1, s2, model.settings.k, LossWeights())["total"])
+
+    assert loss(adapted.params) < loss(model.params)
+    flags = ["--features", model_file, "--k", "20", "--k-final", "30", "--k-descr", "40"]
+    assert run_cli("match", d / "e0.off", d / "e2.off", "--out", tmp_path / "a.txt", *flags, "--adapt", "2") == 0
+    assert run_cli("match", d / "e0.off", d / "e2.off", "--out", tmp_path / "b.txt", "--adapt", "2") == 2
+    assert "needs N >= 1 and a model" in capsys.readouterr().err

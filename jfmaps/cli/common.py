@@ -92,15 +92,27 @@ def add_features_flag(p: argparse.ArgumentParser) -> None:
         help="learned-descriptor model (.npz from `jfmaps train`): its descriptors replace the WKS (or join them: "
         "--learned join)",
     )
+    p.add_argument(
+        "--adapt", type=int, help="with --features: adapt the model to the pair by N unsupervised steps first"
+    )
 
 
-def load_features(args):
-    """The ``--features`` model (`jfmaps.features.load_model`), or None."""
+def load_features(args, mesh1=None, mesh2=None):
+    """The ``--features`` model (`jfmaps.features.load_model`), adapted to the pair
+    (mesh1, mesh2) by ``--adapt N`` steps; None without ``--features``."""
+    adapt = getattr(args, "adapt", None)
+    if adapt is not None and (adapt < 1 or not getattr(args, "features", None)):
+        raise ValueError("--adapt N needs N >= 1 and a model (--features)")
     if not getattr(args, "features", None):
         return None
     from jfmaps.features.model import load_model
 
-    return load_model(args.features)
+    model = load_model(args.features)
+    if adapt:
+        from jfmaps.features.train import adapt_model
+
+        model = adapt_model(model, mesh1, mesh2, adapt, cache_dir=cache_dir(args))
+    return model
 
 
 def add_match_flags(p: argparse.ArgumentParser) -> None:
@@ -255,7 +267,13 @@ def run_match(mesh1, mesh2, args, load_s: float, out: Path, report: dict):
         landmarks = read_landmarks(args.landmarks, mesh1.n_vertices, mesh2.n_vertices)
     config, weights = recipe(args)
     res = match(
-        mesh1, mesh2, config, weights, landmarks=landmarks, cache_dir=cache_dir(args), features=load_features(args)
+        mesh1,
+        mesh2,
+        config,
+        weights,
+        landmarks=landmarks,
+        cache_dir=cache_dir(args),
+        features=load_features(args, mesh1, mesh2),
     )
     write_p2p(out, res.p2p_21)
     times = {"load_s": load_s, **res.timings}

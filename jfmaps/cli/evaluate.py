@@ -73,6 +73,8 @@ def run(args) -> int:
     from jfmaps.evaluate.dataset import evaluate_dataset, pair_map_path
     from jfmaps.files import atomic_write
 
+    if args.adapt is not None:
+        raise ValueError("--adapt adapts a model to one pair; use it with jfmaps match SRC TGT")
     config, weights = recipe(args)
     sets = parse_sets(args)
     dataset = open_dataset(args.dataset, args.split, sets)

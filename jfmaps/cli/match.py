@@ -82,7 +82,13 @@ def run_list(args) -> int:
     from jfmaps.data.formats import read_pair_list, write_p2p
     from jfmaps.evaluate.dataset import match_files
 
-    alone = (("SRC/TGT", args.src), ("--out", args.out), ("--plot", args.plot), ("--landmarks", args.landmarks))
+    alone = (
+        ("SRC/TGT", args.src),
+        ("--out", args.out),
+        ("--plot", args.plot),
+        ("--landmarks", args.landmarks),
+        ("--adapt", args.adapt),
+    )
     given = [flag for flag, value in alone if value]
     if given:
         raise ValueError(f"--pairs takes each pair's paths from its list; drop {', '.join(given)}")

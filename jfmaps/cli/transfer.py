@@ -77,7 +77,7 @@ def run(args) -> int:
         config=config,
         weights=weights,
         cache_dir=cache_dir(args),
-        features=load_features(args),
+        features=load_features(args, mesh1, mesh2),
     )
     save_functions(out, res.g)
     report = {

@@ -30,7 +30,7 @@ from jfmaps.features.operators import (
     tangent_frames,
 )
 from jfmaps.features.shapes import FeatureSettings, FeatureShape, prepare_feature_shape, stack_feature_shapes
-from jfmaps.features.train import TrainResult, TrainSettings, train_features
+from jfmaps.features.train import TrainResult, TrainSettings, adapt_model, train_features
 
 __all__ = [
     "DiffusionNetConfig",
@@ -41,6 +41,7 @@ __all__ = [
     "LossWeights",
     "TrainResult",
     "TrainSettings",
+    "adapt_model",
     "apply_gradient",
     "diffusion_ops",
     "diffusionnet",

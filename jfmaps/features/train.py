@@ -36,7 +36,7 @@ from jfmaps.features.shapes import FeatureSettings, FeatureShape, stack_feature_
 from jfmaps.files import atomic_write
 from jfmaps.records import check_int, check_number, replace_flat, setting
 
-__all__ = ["TrainSettings", "TrainResult", "batch_terms", "train_features"]
+__all__ = ["TrainSettings", "TrainResult", "adapt_model", "batch_terms", "train_features"]
 
 TERMS = ("bij", "orth", "couple", "supervised", "total")
 
@@ -185,6 +185,7 @@ def train_features(
     checkpoint: str | os.PathLike | None = None,
     progress: bool | None = None,
     record: dict | None = None,
+    params: dict | None = None,
 ) -> TrainResult:
     """Train a DiffusionNet (module docstring).
 
@@ -198,6 +199,8 @@ def train_features(
         checkpoint: file written at each evaluation and resumed from when it exists.
         progress: a tqdm bar on stderr; None: when stderr is a terminal.
         record: extra facts for the model's training record (command, data).
+        params: start from these parameters (a model's, e.g. to adapt it); None: the
+            seeded initialisation.
 
     Returns:
         `TrainResult`.
@@ -226,7 +229,8 @@ def train_features(
     val_idx = [(i, j, len(train_pairs) + n) for n, (i, j) in enumerate(val_pairs)]
     gt_all = None if C_gt is None else jnp.asarray(C_gt)
     optimizer = optax.adam(training.lr)
-    params = init_diffusionnet(jax.random.key(training.seed), network_config(settings))
+    if params is None:
+        params = init_diffusionnet(jax.random.key(training.seed), network_config(settings))
     state = {
         "params": params,
         "opt": optimizer.init(params),
@@ -317,3 +321,19 @@ def train_features(
         step_s=statistics.median(times[1:]) if len(times) > 1 else 0.0,
         total_s=time.perf_counter() - t_start,
     )
+
+
+def adapt_model(model: FeatureModel, mesh1, mesh2, steps: int, *, lr: float = 1e-3, cache_dir=None) -> FeatureModel:
+    """Test-time adaptation (as ULRSSM and Deep Shells do): ``steps`` Adam steps of the
+    unsupervised loss on the pair itself, both directions in each step, from the model's
+    parameters, no augmentation; returns the adapted model (its training record says so).
+
+    Example:
+        >>> adapted = adapt_model(load_model("m.npz"), mesh1, mesh2, 20)  # doctest: +SKIP
+    """
+    from jfmaps.features.shapes import prepare_feature_shape
+
+    shapes = [prepare_feature_shape(m, model.settings, cache_dir=cache_dir) for m in (mesh1, mesh2)]
+    training = TrainSettings(steps=steps, lr=lr, batch_size=2, eval_every=steps, patience=0, augment=False)
+    result = train_features(shapes, [(0, 1), (1, 0)], [], model.settings, training, params=model.params)
+    return dataclasses.replace(result.model, training={**model.training, "adapted": {"steps": steps, "lr": lr}})
