@@ -11,6 +11,8 @@ the edge graph, as ``jfmaps eval``. Also the cost: preparation, the compiled ste
 median step, the training's wall time and the process's peak RSS. ``--recipe``: the
 default recipe of ``jfmaps match`` (its fits, starts, selection and ZoomOut) with the
 model's descriptors in place of the WKS (``--features``, `evaluate_dataset`) instead.
+``--adapt N``: the model adapted to each pair by N unsupervised steps first
+(`jfmaps.features.adapt_model`, test-time adaptation).
 
     python bench/bench_features.py --train-sets smal_r --sets smal_r [--steps 300]
         [--model M.npz] [--save M.npz] [--input wks] [--width 64] ... [--json bench/results/features.json]
@@ -36,6 +38,7 @@ from jfmaps.features import (
     FeatureSettings,
     LossWeights,
     TrainSettings,
+    adapt_model,
     diffusionnet,
     fmap_layer,
     load_model,
@@ -95,10 +98,10 @@ def default_errors(names) -> dict:
     return {name: stored["match"]["errors"]["mesh"][name] for name in names}
 
 
-def evaluate(model, root: Path, sets, k_final: int) -> dict:
+def evaluate(model, root: Path, sets, k_final: int, adapt: int = 0) -> dict:
     k = model.settings.k
     errors: dict[str, dict[str, float]] = {"layer": {}, "zoomout": {}}
-    shapes: dict[tuple[str, str], tuple] = {}
+    shapes: dict[tuple[str, str], object] = {}
     times = []
     net = jax.jit(diffusionnet)
     for spec in open_dataset(root / "manifest.json", "bench", list(sets)).pairs:
@@ -107,9 +110,10 @@ def evaluate(model, root: Path, sets, k_final: int) -> dict:
         t0 = time.perf_counter()
         for name, mesh in ((a, pair.mesh1), (b, pair.mesh2)):
             if (s, name) not in shapes:
-                shape = prepare_feature_shape(mesh, model.settings)
-                shapes[s, name] = (shape, net(model.params, shape.ops, shape.x))
-        (s1, d1), (s2, d2) = shapes[s, a], shapes[s, b]
+                shapes[s, name] = prepare_feature_shape(mesh, model.settings)
+        params = model.params if not adapt else adapt_model(model, pair.mesh1, pair.mesh2, adapt).params
+        s1, s2 = shapes[s, a], shapes[s, b]
+        d1, d2 = net(params, s1.ops, s1.x), net(params, s2.ops, s2.x)
         b1, b2 = truncate(s1.ops.basis, k), truncate(s2.ops.basis, k)
         C = fmap_layer(b1, b2, d1, d2, LossWeights().w_lap)
         p2p = fmap_to_p2p(C, b1, b2)
@@ -122,7 +126,13 @@ def evaluate(model, root: Path, sets, k_final: int) -> dict:
     errors = {"default": default_errors(errors["layer"]), **errors}
     titles = {"default": "axiomatic default", "layer": "learned, layer", "zoomout": f"learned + ZoomOut {k}->{k_final}"}
     table = set_table(errors, sets, titles)
-    return {"errors": errors, "table": table, "pair_s_median": float(np.median(times)), "k_final": k_final}
+    return {
+        "errors": errors,
+        "table": table,
+        "pair_s_median": float(np.median(times)),
+        "k_final": k_final,
+        "adapt": adapt,
+    }
 
 
 def evaluate_recipe(model_path: Path, root: Path, sets) -> dict:
@@ -150,6 +160,7 @@ def main() -> None:
     ap.add_argument("--save", type=Path, help="write the trained model here")
     ap.add_argument("--k-final", type=int, default=100)
     ap.add_argument("--recipe", action="store_true", help="the default recipe with the model's descriptors (--model)")
+    ap.add_argument("--adapt", type=int, default=0, help="adapt the model to each pair by N unsupervised steps first")
     ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "features.json")
     for cls in (FeatureSettings, TrainSettings, LossWeights):
         add_record_flags(ap.add_argument_group(cls.__name__), cls)
@@ -167,7 +178,7 @@ def main() -> None:
             raise SystemExit("--recipe evaluates a stored model: give --model")
         result = evaluate_recipe(args.model, root, args.sets.split(","))
     else:
-        result = evaluate(model, root, args.sets.split(","), args.k_final)
+        result = evaluate(model, root, args.sets.split(","), args.k_final, args.adapt)
     write_results(
         args.json,
         units="geodesic error / sqrt(area); seconds; GB",
