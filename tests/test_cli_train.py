@@ -127,3 +127,14 @@ def test_adapting_to_the_pair(manifest, model_file, tmp_path, capsys):
     assert run_cli("match", d / "e0.off", d / "e2.off", "--out", tmp_path / "a.txt", *flags, "--adapt", "2") == 0
     assert run_cli("match", d / "e0.off", d / "e2.off", "--out", tmp_path / "b.txt", "--adapt", "2") == 2
     assert "needs N >= 1 and a model" in capsys.readouterr().err
+
+
+def test_per_descriptor_weights_do_not_weigh_learned_descriptors(manifest, model_file):
+    import jfmaps
+    from jfmaps.mesh.io import load_mesh
+
+    d = manifest.parent
+    m1, m2 = load_mesh(d / "e0.off"), load_mesh(d / "e1.off")
+    weights = jfmaps.FmapWeights(desc=np.ones(20))
+    with pytest.raises(ValueError, match="drop --weights or --features"):
+        jfmaps.match(m1, m2, weights=weights, features=load_model(model_file), candidates=())

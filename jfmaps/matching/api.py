@@ -157,6 +157,11 @@ def match(
     weights = dataclasses.replace(weights, **w_given)
     config = (config or MatchConfig()).replace(**flat)
     check_weights(weights)
+    if features is not None and any(np.ndim(getattr(weights, name)) > 0 for name in ("desc", "comm", "orient")):
+        raise ValueError(
+            "per-descriptor weights (learned with `jfmaps learn`) weigh the WKS/HKS columns, not learned "
+            "descriptors; drop --weights or --features"
+        )
     lm = check_landmarks(landmarks, mesh1.n_vertices, mesh2.n_vertices)
     t_start = time.perf_counter()
     # (compiling the device program in a thread during the eigensolve is slower: XLA's
