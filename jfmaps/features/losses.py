@@ -101,14 +101,16 @@ def pair_terms(
         k: the functional maps' size (static).
         weights: `LossWeights`.
         rotations: (2, 3, 3) rotations of the XYZ inputs of shape 1 and 2 (augmentation),
-            or None (inputs as prepared; intrinsic inputs ignore them).
+            or None (inputs as prepared, as intrinsic inputs always are).
         C_gt: ground-truth (C_12, C_21), each (k, k), for the supervised term.
 
     Returns:
         {"bij", "orth", "couple", "supervised", "total"}: scalars.
     """
     x1, x2 = shape1.x, shape2.x
-    if rotations is not None and x1.shape[1] == 3:
+    if rotations is not None:
+        if x1.shape[1] != 3:
+            raise ValueError(f"rotations turn XYZ inputs; these shapes have {x1.shape[1]} input channels")
         x1, x2 = x1 @ rotations[0].T, x2 @ rotations[1].T
     d1, d2 = diffusionnet(params, shape1.ops, x1), diffusionnet(params, shape2.ops, x2)
     b1, b2 = truncate(shape1.ops.basis, k), truncate(shape2.ops.basis, k)

@@ -99,7 +99,7 @@ class TrainResult:
 
 def batch_terms(params, stacked: FeatureShape, pairs, rotations, k: int, weights: LossWeights, C_gt=None) -> dict:
     """Loss terms (`pair_terms`) of each pair ``pairs`` (B, 2) int of ``stacked``, vmapped:
-    {name: (B,)}; ``rotations`` (B, 2, 3, 3); ``C_gt`` (B, 2, k, k) or None."""
+    {name: (B,)}; ``rotations`` (B, 2, 3, 3) or None; ``C_gt`` (B, 2, k, k) or None."""
 
     def one(ij, rot, gt):
         s1 = jax.tree_util.tree_map(lambda a: a[ij[0]], stacked)
@@ -125,9 +125,8 @@ def _step(params, opt_state, stacked, pairs, rotations, C_gt, weights, *, k, opt
 _eval_terms = jax.jit(batch_terms, static_argnames=("k",))
 
 
-def _rotations(key, b: int, augment: bool) -> jax.Array:
-    if not augment:
-        return jnp.broadcast_to(jnp.eye(3), (b, 2, 3, 3))
+def _rotations(key, b: int) -> jax.Array:
+    """Random rotations of the XYZ inputs of a minibatch of b pairs, (b, 2, 3, 3)."""
     return jax.vmap(random_rotation)(jax.random.split(key, 2 * b)).reshape(b, 2, 3, 3)
 
 
@@ -140,7 +139,7 @@ def _validate(params, stacked, val, k, weights, C_gt, batch_size) -> dict:
         idx = chunk + [chunk[0]] * (batch_size - len(chunk))
         gt = None if C_gt is None else C_gt[np.asarray([v[2] for v in idx])]
         pairs = jnp.asarray([v[:2] for v in idx], dtype=jnp.int32)
-        terms = _eval_terms(params, stacked, pairs, _rotations(None, batch_size, False), k, weights, gt)
+        terms = _eval_terms(params, stacked, pairs, None, k, weights, gt)
         for name in TERMS:
             per_pair[name] += np.asarray(terms[name])[: len(chunk)].tolist()
     return {name: float(np.mean(values)) for name, values in per_pair.items()}
@@ -272,7 +271,7 @@ def train_features(
                 opt_state,
                 stacked,
                 jnp.asarray([b[:2] for b in batch], dtype=jnp.int32),
-                _rotations(sub, training.batch_size, training.augment and settings.input == "xyz"),
+                _rotations(sub, training.batch_size) if training.augment and settings.input == "xyz" else None,
                 None if gt_all is None else gt_all[np.asarray([b[2] for b in batch])],
                 weights,
                 k=k,
