@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jfmaps.mesh.record import Mesh
+from jfmaps.mesh.record import Mesh, area_weighted_normals
 from jfmaps.spectral.basis import Basis, pad_basis
 
 __all__ = ["DiffusionOps", "apply_gradient", "diffusion_ops", "gradient_entries", "pad_ops", "tangent_frames"]
@@ -60,12 +60,7 @@ def tangent_frames(mesh: Mesh) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         normals, X, Y: (n, 3) float64 each, orthonormal at every vertex; a vertex in no
         face (a merged copy of a cloud) gets the world z axis as its normal.
     """
-    v = np.asarray(mesh.vertices, dtype=np.float64)
-    f = np.asarray(mesh.faces)
-    cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])  # twice the area, along the normal
-    normals = np.zeros_like(v)
-    for c in range(3):
-        np.add.at(normals, f[:, c], cross)
+    normals = area_weighted_normals(mesh)
     length = np.linalg.norm(normals, axis=1)
     normals = np.where((length > 0)[:, None], normals / np.where(length > 0, length, 1.0)[:, None], [0.0, 0.0, 1.0])
     axis = np.eye(3)[np.argmin(np.abs(normals), axis=1)]  # the world axis least aligned with n

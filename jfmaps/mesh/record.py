@@ -65,6 +65,19 @@ def face_areas(mesh: Mesh) -> np.ndarray:
     return 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1) / mesh.cover
 
 
+def area_weighted_normals(mesh: Mesh) -> np.ndarray:
+    """Per-vertex sums of the normals of the vertex's faces, each of length twice the
+    face's area (unnormalised; zero at a vertex in no face), (n, 3) float64. Oriented as the
+    faces are (a point cloud's local triangles: `jfmaps.mesh.cloud`)."""
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    f = np.asarray(mesh.faces)
+    cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    normals = np.zeros_like(v)
+    for c in range(3):
+        np.add.at(normals, f[:, c], cross)
+    return normals
+
+
 def make_mesh(vertices, faces, cover: int = 1) -> Mesh:
     """Build a `Mesh` with canonical dtypes, checking only the array shapes (``cover``:
     `Mesh`).

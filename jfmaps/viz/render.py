@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jfmaps.mesh.record import Mesh
+from jfmaps.mesh.record import Mesh, area_weighted_normals
 from jfmaps.viz.deps import require
 from jfmaps.viz.orient import _frame, _rotation, outward_sign
 
@@ -61,12 +61,7 @@ def _point_colors(mesh: Mesh, vertex_rgb: np.ndarray, rot: np.ndarray):
         merged copy) are left out.
     """
     p = np.asarray(mesh.vertices, dtype=np.float64) @ rot.T
-    f = np.asarray(mesh.faces)
-    tri = p[f]
-    face_normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # length: twice the area
-    normal = np.zeros_like(p)
-    for c in range(3):
-        np.add.at(normal, f[:, c], face_normal)
+    normal = area_weighted_normals(mesh) @ rot.T
     length = np.linalg.norm(normal, axis=1)
     keep = np.flatnonzero(length > 0)
     normal = normal[keep] / length[keep, None]
