@@ -18,6 +18,7 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
+from pyfmaps_recipe import PYFMAPS_CLOUD_FIT, run_recipe  # noqa: E402
 
 import jfmaps  # noqa: E402
 from jfmaps import find_shared_data, load_shared_pair, shared_pairs  # noqa: E402
@@ -170,12 +171,6 @@ def pyfmaps_model(mesh1, mesh2):
     return pyFM.functional.FunctionalMapping(m1, m2)
 
 
-# pyfmaps 1.3.1's documented recipe (its README's quickstart: WKS, descriptor
-# commutativity and orientation), with ZoomOut 30 -> 100 as ours
-PYFMAPS_PREPROCESS = dict(descr_type="WKS", subsample_step=2)
-PYFMAPS_FIT = dict(K=(30, 30), w_descr=1.0, w_lap=1e-1, w_dcomm=1.0, w_orient=1.0)
-
-
 def pyfmaps_fit_ours(model, k: int, w_lap: float, w_dcomm: float, **lbfgs) -> None:
     """pyfmaps' ``model.fit`` on our energy at k x k: w_descr = 1, no orientation term, the
     standard mask (``use_resolvent_laplacian=False``) and its legacy weights
@@ -197,24 +192,13 @@ def pyfmaps_fit_ours(model, k: int, w_lap: float, w_dcomm: float, **lbfgs) -> No
 def pyfmaps_recipe(mesh1, mesh2, preprocess=None, fit=None):
     """A pyfmaps recipe: ``preprocess(**preprocess)``, ``fit(**fit)``, ZoomOut 30 -> 100
     (nit=14, step=5) and the point map; default: its documented recipe
-    (`PYFMAPS_PREPROCESS`, `PYFMAPS_FIT`).
+    (`pyfmaps_recipe.PYFMAPS_PREPROCESS`, `pyfmaps_recipe.PYFMAPS_FIT`).
 
     Returns:
         p2p_21 (n2,) and the seconds taken (meshes in memory to point map)."""
     t0 = time.perf_counter()
-    p2p = _pyfmaps_run(pyfmaps_model(mesh1, mesh2), preprocess, fit)
+    p2p = run_recipe(pyfmaps_model(mesh1, mesh2), preprocess, fit)
     return p2p, time.perf_counter() - t0
-
-
-def _pyfmaps_run(model, preprocess, fit):
-    model.preprocess(**(PYFMAPS_PREPROCESS if preprocess is None else preprocess))
-    model.fit(**(PYFMAPS_FIT if fit is None else fit))
-    C = model.zoomout_refine(nit=14, step=5)
-    return model.get_p2p(FM=C)
-
-
-# pyfmaps' point clouds have no gradients ("this mesh has no faces"): no orientation term
-PYFMAPS_CLOUD_FIT = {**PYFMAPS_FIT, "w_orient": 0.0}
 
 
 def pyfmaps_cloud_recipe(points1, points2):
@@ -236,7 +220,7 @@ def pyfmaps_cloud_recipe(points1, points2):
         x = np.array(x, dtype=np.float64)
         _, M = robust_laplacian.point_cloud_laplacian(x)
         clouds.append(pyFM.mesh.TriMesh(x / np.sqrt(M.sum())))
-    p2p = _pyfmaps_run(pyFM.functional.FunctionalMapping(*clouds), None, PYFMAPS_CLOUD_FIT)
+    p2p = run_recipe(pyFM.functional.FunctionalMapping(*clouds), None, PYFMAPS_CLOUD_FIT)
     return p2p, time.perf_counter() - t0
 
 

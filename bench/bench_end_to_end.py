@@ -1,0 +1,179 @@
+"""A whole `jfmaps match` from the shell against pyfmaps' script, in fresh processes: wall
+and CPU seconds, peak memory, and where jfmaps' seconds and megabytes go.
+
+Parts:
+
+- ``whole``: per pair, ``repeats`` rounds, the order of the three runs alternating:
+  `jfmaps match SRC TGT --out m.txt --json` with an empty cache folder (``cold``: no
+  basis, no compiled program), the same call again (``warm``: JAX's persistent
+  compilation cache and the basis cache filled), and pyfmaps 1.3.1's documented recipe
+  in a process of its own (`pyfmaps_recipe.py`: it reads the meshes itself, no cache).
+  Wall seconds around each process, its CPU seconds and peak RSS from ``os.wait4``; the
+  stage table of the warm calls from their ``--json`` report (load, basis, device program)
+  and the rest of the wall time (interpreter start-up and imports, before the mesh read).
+- ``imports``: the wall seconds of ``python -c "import X"`` for jax, scipy.sparse and
+  `jfmaps.cli.main` (fresh processes, median), and the self time of the slowest modules
+  under ``python -X importtime -c "import jfmaps.cli.main"``.
+- ``memory``: the default match of the first pair in this process, then its resident
+  pages by mapping (``/proc/self/smaps``: jaxlib's shared library, other libraries,
+  anonymous memory and the heap) and the peak (``VmHWM``).
+
+    python bench/bench_end_to_end.py [--part whole,imports,memory] [--repeats 5]
+        [--json bench/results/end_to_end.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from _common import shared_root, write_results
+
+HERE = Path(__file__).resolve().parent
+# (set, source, target): a held-out FAUST_a pair (anisotropic remeshing, 5.7k vertices) and a FAUST 5k pair
+PAIRS = (("faust_a", "tr_reg_086", "tr_reg_089"), ("faust_5k", "tr_reg_080", "tr_reg_085"))
+
+
+def measured(cmd: list[str], env: dict | None = None, cwd: str | None = None) -> dict:
+    """Run ``cmd`` to completion under a tiny parent (``python -c``) that reports the wall
+    seconds from its start to its exit and ``os.wait4``'s rusage of it: CPU seconds and
+    peak RSS (MiB); and the command's stdout."""
+    probe = (
+        "import json, os, subprocess, sys, time\n"
+        "t0 = time.perf_counter()\n"
+        "p = subprocess.Popen(sys.argv[1:])\n"
+        "_, status, ru = os.wait4(p.pid, 0)\n"
+        "wall = time.perf_counter() - t0\n"
+        "print(json.dumps({'wall_s': wall, 'cpu_s': ru.ru_utime + ru.ru_stime, 'peak_mib': ru.ru_maxrss / 1024,"
+        " 'status': status}), file=sys.stderr)\n"
+    )
+    import json
+
+    r = subprocess.run([sys.executable, "-c", probe, *cmd], capture_output=True, env=env, cwd=cwd, text=True)
+    stats = json.loads(r.stderr.strip().splitlines()[-1])
+    if stats["status"] != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed:\n{r.stderr}")
+    return {**stats, "stdout": r.stdout}
+
+
+def part_whole(root: Path, repeats: int) -> dict:
+    import json
+
+    rows = []
+    for set_name, a, b in PAIRS:
+        src, tgt = (root / "bench" / set_name / f"{x}.off" for x in (a, b))
+        runs: dict[str, list[dict]] = {"cold": [], "warm": [], "pyfmaps": []}
+        stages = []
+        for i in range(repeats):
+            with tempfile.TemporaryDirectory() as tmp:
+                env = dict(os.environ, JFMAPS_CACHE_DIR=tmp + "/cache")
+                jf = [sys.executable, "-m", "jfmaps.cli", "match", str(src), str(tgt), "--out", "m.txt", "--json"]
+                py = [sys.executable, str(HERE / "pyfmaps_recipe.py"), str(src), str(tgt), "p.txt"]
+
+                def jfmaps_pair():
+                    runs["cold"].append(measured(jf, env, tmp))
+                    warm = measured(jf, env, tmp)
+                    runs["warm"].append(warm)
+                    stages.append({**json.loads(warm["stdout"]), "wall_s": warm["wall_s"]})
+
+                order = [jfmaps_pair, lambda: runs["pyfmaps"].append(measured(py, None, tmp))]
+                for step in order if i % 2 == 0 else order[::-1]:
+                    step()
+        med = {
+            k: {m: statistics.median(r[m] for r in v) for m in ("wall_s", "cpu_s", "peak_mib")} for k, v in runs.items()
+        }
+        stage = {
+            k: statistics.median(s[k] for s in stages) for k in ("load_s", "basis_s", "match_s", "total_s", "wall_s")
+        }
+        stage["startup_s"] = statistics.median(s["wall_s"] - s["total_s"] for s in stages)
+        rows.append(
+            {"set": set_name, "pair": f"{a}-{b}", "n": stages[0]["n_src"], **{k: med[k] for k in med}, "stages": stage}
+        )
+        print(
+            f"{set_name} {a}-{b}: wall cold {med['cold']['wall_s']:.2f} / warm {med['warm']['wall_s']:.2f} / "
+            f"pyfmaps {med['pyfmaps']['wall_s']:.2f} s; peak {med['warm']['peak_mib']:.0f} / "
+            f"{med['pyfmaps']['peak_mib']:.0f} MiB; stages {stage}",
+            flush=True,
+        )
+    return {"repeats": repeats, "pairs": rows}
+
+
+def part_imports(repeats: int) -> dict:
+    out = {}
+    for module in ("numpy", "scipy.sparse", "jax", "jfmaps.cli.main"):
+        walls = [measured([sys.executable, "-c", f"import {module}"])["wall_s"] for _ in range(repeats)]
+        out[module] = statistics.median(walls)
+        print(f"import {module}: {out[module]:.3f} s", flush=True)
+    r = subprocess.run(
+        [sys.executable, "-X", "importtime", "-c", "import jfmaps.cli.main"], capture_output=True, text=True, check=True
+    )
+    self_us = []
+    for line in r.stderr.splitlines():
+        if line.startswith("import time:") and "|" in line:
+            own, _, name = line[len("import time:") :].split("|")
+            if own.strip().isdigit():
+                self_us.append((int(own), name.strip()))
+    slowest = [{"module": n, "self_s": us / 1e6} for us, n in sorted(self_us, reverse=True)[:10]]
+    for s in slowest:
+        print(f"  {s['module']}: {s['self_s']:.3f} s self", flush=True)
+    return {"import_s": out, "slowest_self": slowest}
+
+
+def part_memory(root: Path) -> dict:
+    from _common import load_pair
+
+    import jfmaps
+
+    set_name, a, b = PAIRS[0]
+    pair = load_pair("bench", set_name, a, b, root)
+    jfmaps.match(pair.mesh1, pair.mesh2)
+    groups: dict[str, int] = {}
+    current = "anonymous"
+    with open("/proc/self/smaps") as f:
+        for line in f:
+            head = line.split()
+            if head and "-" in head[0] and len(head) >= 5 and ":" not in head[0]:
+                path = head[5] if len(head) > 5 else ""
+                current = (
+                    "jaxlib (libjax_common.so)"
+                    if "libjax_common" in path
+                    else "heap"
+                    if path == "[heap]"
+                    else "anonymous"
+                    if not path or path.startswith("[")
+                    else "other libraries and files"
+                )
+            elif head and head[0] == "Rss:":
+                groups[current] = groups.get(current, 0) + int(head[1])
+    status = Path("/proc/self/status").read_text()
+    hwm = next(int(line.split()[1]) for line in status.splitlines() if line.startswith("VmHWM:"))
+    mib = {k: v / 1024 for k, v in sorted(groups.items(), key=lambda kv: -kv[1])}
+    print(f"resident after the match: {mib}; peak {hwm / 1024:.0f} MiB", flush=True)
+    return {"pair": f"{set_name}:{a}-{b}", "resident_mib": mib, "peak_mib": hwm / 1024}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--part", default="whole,imports,memory")
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--json", type=Path, default=HERE / "results" / "end_to_end.json")
+    args = ap.parse_args()
+    root = shared_root()
+    parts = args.part.split(",")
+    results = {}
+    if "imports" in parts:
+        results["imports"] = part_imports(args.repeats)
+    if "whole" in parts:
+        results["whole"] = part_whole(root, args.repeats)
+    if "memory" in parts:
+        results["memory"] = part_memory(root)
+    write_results(args.json, units="seconds (wall, CPU), MiB (peak resident set)", **results)
+
+
+if __name__ == "__main__":
+    main()
