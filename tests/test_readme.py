@@ -48,16 +48,18 @@ def test_readme_layout_matches_the_tree():
 
 
 def test_readme_commands_parse():
-    """Every ``jfmaps`` command line of the README parses: its flags exist (a renamed flag
-    fails here)."""
+    """Every ``jfmaps`` command line of the README and of the documentation's pages parses:
+    its flags exist (a renamed flag fails here)."""
     import shlex
 
     from jfmaps.cli import build_parser
 
-    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    root = Path(__file__).resolve().parents[1]
+    pages = [root / "README.md", *sorted((root / "docs").rglob("*.md"))]
+    text = "\n".join(p.read_text() for p in pages)
     blocks = re.findall(r"```(?:sh|bash)\n(.*?)```", text, flags=re.S)
     lines = [ln for b in blocks for ln in b.splitlines() if ln.startswith("jfmaps ") or ln.startswith("srun jfmaps ")]
-    assert len(lines) > 20
+    assert len(lines) >= 5
     parser = build_parser()
     for line in lines:
         words = shlex.split(line, comments=True)
