@@ -4,6 +4,8 @@ pairs (FAUST_r, SCAPE_r, SMAL_r; none of them a bench shape) and on the bench se
 For each set and recipe: pairs, mean, median, pairs with a mean geodesic error above 0.1
 and above 0.2 (units: geodesic distance / sqrt(source area), Dijkstra on the edge graph,
 as `jfmaps evaluate`), and the wall time. Recipes: ``default`` (`jfmaps match`'s),
+``screened-coverage`` (the default choosing among the shortlist by the screened coverage
+alone, ``finalists=1``: the default before the finalists),
 ``smallest-defect`` (the default choosing its start by the smallest spectral defect alone,
 ``shortlist=1``: the default before the coverage score), ``one-fit`` (``candidates=(),
 seeds=0``: one fit, ZoomOut from it), ``bijective`` (the default refining its kept start
@@ -15,6 +17,7 @@ and ``pyfmaps`` (pyfmaps 1.3.1's documented recipe, `_common.pyfmaps_recipe`). T
     python bench/bench_robust.py [--split train] [--sets faust_r,scape_r,smal_r]
         [--pairs 40] [--seed 0] [--recipes default,smallest-defect,one-fit,pyfmaps]
         [--keep] [--json bench/results/robust.json]
+    python bench/bench_robust.py --cost 7     # warm match seconds of the recipes (robust_cost.json)
 
 Writes the per-pair errors and the table to the JSON file (with the command, commit, date,
 machine and load; each recipe's errors with the commit and date that measured them) and
@@ -46,6 +49,7 @@ from jfmaps.evaluate.dataset import evaluate_dataset
 
 RECIPES = {
     "default": {},
+    "screened-coverage": {"finalists": 1},
     "smallest-defect": {"shortlist": 1},
     "one-fit": {"candidates": (), "seeds": 0},
     "bijective": {"bijective": 1.0},
@@ -101,14 +105,56 @@ def summary_cells(t: dict) -> list[str]:
     return [str(t["pairs"]), f"{t['mean']:.4f}", f"{t['median']:.4f}", *(str(t[f"above_{x}"]) for x in THRESHOLDS)]
 
 
+# the cost of the recipes: a warm match of this bench pair (5k FAUST), in one process
+COST_PAIR = ("faust_5k", "tr_reg_080", "tr_reg_085")
+COST_RECIPES = {"default": {}, "screened-coverage": {"finalists": 1}, "smallest-defect": {"shortlist": 1, "repairs": 0}}
+
+
+def part_cost(root: Path, repeats: int, path: Path) -> None:
+    """Warm `jfmaps.match` seconds of `COST_RECIPES` on `COST_PAIR` (basis cached, programs
+    compiled by a first call), the recipes alternating, median of ``repeats``; the ratio of
+    the default to ``smallest-defect`` (the default before the selection's study: the
+    start of smallest defect, no repairs)."""
+    import statistics
+    import tempfile
+
+    pair = load_pair("bench", *COST_PAIR, root)
+    names = list(COST_RECIPES)
+    times: dict[str, list[float]] = {n: [] for n in names}
+    with tempfile.TemporaryDirectory() as cache:
+        for n in names:  # compile and cache the bases
+            jfmaps.match(pair.mesh1, pair.mesh2, cache_dir=cache, **COST_RECIPES[n])
+        for i in range(repeats):
+            for n in names if i % 2 == 0 else names[::-1]:
+                t0 = time.perf_counter()
+                jfmaps.match(pair.mesh1, pair.mesh2, cache_dir=cache, **COST_RECIPES[n])
+                times[n].append(time.perf_counter() - t0)
+    med = {n: statistics.median(t) for n, t in times.items()}
+    ratio = med["default"] / med["smallest-defect"]
+    print(", ".join(f"{n} {t:.2f} s" for n, t in med.items()) + f"; default / smallest-defect {ratio:.2f}x")
+    write_results(
+        path,
+        units="seconds (warm jfmaps.match, basis cached)",
+        pair=":".join(COST_PAIR),
+        repeats=repeats,
+        recipes={n: COST_RECIPES[n] for n in names},
+        warm_match_s=med,
+        ratio=ratio,
+        target_ratio=1.3,
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_sample_flags(ap, pairs=40)
     ap.add_argument("--recipes", default="default,smallest-defect,one-fit,pyfmaps")
     ap.add_argument("--keep", action="store_true", help="keep the other recipes of an existing file of this sample")
     ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "robust.json")
+    ap.add_argument("--cost", type=int, metavar="REPEATS", help="time the recipes' warm match instead (COST_PAIR)")
     args = ap.parse_args()
     root = shared_root()
+    if args.cost:
+        return part_cost(root, args.cost, Path(__file__).parent / "results" / "robust_cost.json")
     recipes = parse_recipes(args.recipes)
     sample = {
         "split": args.split,

@@ -137,6 +137,8 @@ def stamp(d: dict, part: dict | None = None) -> str:
     else:
         when = f"measured {date} at commit {s['commit']}"
     cond = f"; {s['conditions']}" if s.get("conditions") else ""
+    if s.get("load") is not None and not s.get("conditions"):
+        cond = f"; load {s['load']:.1f}"
     cmd = s["command"] if s["command"].startswith("(") else f"`{command(s['command'])}`"
     return f"*Reproduce:* {cmd}; {when}; machine: {s['machine']}{cond}."
 
@@ -616,7 +618,7 @@ def sample_words(d: dict) -> str:
     return f"{s['pairs']} pairs per train set (seed {s['seed']}{left})"
 
 
-ROBUST_RECIPES = ("default", "smallest-defect", "one-fit", "pyfmaps")
+ROBUST_RECIPES = ("default", "screened-coverage", "smallest-defect", "one-fit", "pyfmaps")
 
 
 def sec_default(results: Path) -> str | None:
@@ -631,19 +633,23 @@ def sec_default(results: Path) -> str | None:
             eigenfunctions), each screened by a fast ZoomOut on 300 samples up to k = 50; starts
             turned front to back are fitted again with a prior toward their own map and a ten times
             stronger orientation term (two repairs, `jfmaps.matching.program.repair_starts`); of the
-            four starts of smallest spectral defect that pass the orientation filter, the one whose
-            point map covers the most source area is kept (`select.point_map_coverage`) and refined
-            by ZoomOut 30 -> 100."""),
+            four starts of smallest spectral defect that pass the orientation filter, the two whose
+            point maps cover the most source area (`select.point_map_coverage`) are the finalists:
+            each is refined from its screened map to k = 100 by the fast ZoomOut on 2,000 samples,
+            the one that covers more there is kept and refined by ZoomOut 30 -> 100 (at the
+            screening's size the right start and one turned front to back and left to right cover
+            alike; refined, the turned one folds more)."""),
         para("""
             Errors: mean geodesic error / sqrt(source area) per pair, direct, Dijkstra on the edge
             graph, all ground-truth points; a pair fails above 0.1. Cells: mean / median (pairs above
-            0.1, above 0.2). Recipes: `smallest-defect` (no
+            0.1, above 0.2). Recipes: `screened-coverage` (the default before the finalists: the
+            screened coverage decides, `--finalists 1`), `smallest-defect` (no
             shortlist, no repairs: `--shortlist 1 --repairs 0`), `one-fit` (`--candidates none
             --seeds 0`), `pyfmaps` (pyfmaps 1.3.1's documented recipe, ZoomOut 30 -> 100). Per-pair
             errors and wall times are in the JSON files."""),
     ]
     for d, words, tail, recipes in (
-        (choice, "**Chosen on**", "", ("default", "smallest-defect")),
+        (choice, "**Chosen on**", "", ("default", "screened-coverage", "smallest-defect")),
         (test, "**Tested on**", ", none of them a bench shape", ROBUST_RECIPES),
         (bench, "**And on the five bench sets**", "", ROBUST_RECIPES),
     ):
@@ -658,16 +664,28 @@ def sec_default(results: Path) -> str | None:
     if cost:
         w = cost["warm_match_s"]
         line = (
-            f"**Cost**: a warm `jfmaps.match` on a 5k FAUST pair (basis cached, median of 7 runs, "
-            f"the recipes alternating): {w['smallest-defect']:.2f} s with the smallest-defect start, "
-            f"{w['shortlist']:.2f} s with the shortlist, {w['default']:.2f} s with the shortlist and the "
-            f"repairs: **{cost['ratio']:.2f}x** (target at most {cost['target_ratio']:.1f}x)"
+            f"**Cost**: a warm `jfmaps.match` on the 5k FAUST pair {cost['pair']} (basis cached, median of "
+            f"{cost['repeats']} runs, the recipes alternating): {w['smallest-defect']:.2f} s with the "
+            f"smallest-defect start, {w['screened-coverage']:.2f} s with the shortlist and the repairs, "
+            f"{w['default']:.2f} s with the finalists too: **{cost['ratio']:.2f}x** the smallest-defect "
+            f"recipe (target at most {cost['target_ratio']:.1f}x)"
         )
-        if test and {"default", "smallest-defect"} <= set(test["recipes"]):
-            a, b = (test["recipes"][r]["seconds"] for r in ("default", "smallest-defect"))
-            n = len(test["recipes"]["default"]["errors"])
-            line += f"; the batched evaluation of the {n} test pairs {a:.0f} s against {b:.0f} s ({a / b:.2f}x)"
         parts += [line + ".", stamp(cost)]
+    flips = []
+    for d in (choice, test, bench):
+        if d and {"default", "screened-coverage"} <= set(d["recipes"]):
+            new, old = (d["recipes"][r]["errors"] for r in ("default", "screened-coverage"))
+            for name in new:
+                if (new[name] > 0.1) != (old[name] > 0.1):
+                    flips.append((name, old[name], new[name]))
+    if flips:
+        fixed = [f"{n} {a:.3f} -> {b:.3f}" for n, a, b in flips if b <= 0.1]
+        broken = [f"{n} {a:.3f} -> {b:.3f}" for n, a, b in flips if b > 0.1]
+        parts.append(
+            f"**What the finalists changed** (pairs crossing 0.1 against `screened-coverage`, all three "
+            f"samples): fixed {len(fixed)}: {'; '.join(fixed) or 'none'}. Broken {len(broken)}: "
+            f"{'; '.join(broken) or 'none'}."
+        )
     if test:
         smal = test["table"]["smal_r"]["default"]
         humans = {s: test["table"][s]["default"]["above_0.1"] for s in ("faust_r", "scape_r")}
@@ -924,12 +942,76 @@ def sec_zoomout(results: Path) -> str | None:
     )
 
 
-def sec_whole(results: Path) -> str | None:
-    vs, many, demo, lst = (load(results, n) for n in ("zoomout", "defaults", "demo", "list"))
-    if not (vs or many or demo or lst):
-        return None
+def end_to_end_parts(e2e: dict) -> list[str]:
+    """The `bench_end_to_end.py` tables: whole calls against pyfmaps, the stage table, the
+    imports and where the memory goes."""
     parts = []
-    if vs:
+    whole = e2e.get("whole")
+    if whole:
+        rows, stage_rows = [], []
+        for r in whole["pairs"]:
+            c, w, p = r["cold"], r["warm"], r["pyfmaps"]
+            rows.append(
+                [
+                    f"{r['set']} {r['pair']} ({r['n']:,} vertices)",
+                    f"{c['wall_s']:.2f} / {w['wall_s']:.2f} / {p['wall_s']:.2f}",
+                    f"**{c['wall_s'] / p['wall_s']:.2f}x** / **{w['wall_s'] / p['wall_s']:.2f}x**",
+                    f"{c['cpu_s']:.1f} / {w['cpu_s']:.1f} / {p['cpu_s']:.1f}",
+                    f"{c['peak_mib']:.0f} / {w['peak_mib']:.0f} / {p['peak_mib']:.0f}",
+                ]
+            )
+            st = r["stages"]
+            stage_rows.append(
+                [
+                    f"{r['set']} {r['pair']}",
+                    *(f"{st[k]:.2f}" for k in ("startup_s", "load_s", "basis_s", "match_s", "wall_s")),
+                ]
+            )
+        parts += [
+            para(f"""
+                **Against pyfmaps, from the shell**: the default `jfmaps match SRC TGT --out m.txt`
+                in a fresh process with an empty cache folder (cold: every compilation, every basis),
+                the same call again (warm: JAX's persistent compilation cache and the basis cache
+                filled), and pyfmaps 1.3.1's documented recipe as a script of its own
+                (`bench/pyfmaps_recipe.py`, reading the meshes itself); medians of {whole["repeats"]}
+                alternating rounds; wall seconds around each process, its CPU seconds and peak
+                resident memory from `os.wait4`:"""),
+            table(
+                [
+                    "pair",
+                    "wall s: jfmaps cold / warm / pyfmaps",
+                    "jfmaps / pyfmaps: cold / warm",
+                    "CPU s",
+                    "peak MiB",
+                ],
+                rows,
+            ),
+            "Where a warm call's seconds go (its `--json` report; start-up = interpreter, imports "
+            "and JAX's initialisation before the mesh read):",
+            table(["pair", "start-up", "load", "basis", "device program", "whole wall"], stage_rows),
+        ]
+    imports = e2e.get("imports")
+    if imports:
+        times = ", ".join(f"`import {m}` {t:.2f} s" for m, t in imports["import_s"].items())
+        slow = ", ".join(f"`{x['module']}` {x['self_s']:.2f} s" for x in imports["slowest_self"][:4])
+        parts.append(f"Imports, fresh processes, medians: {times}; the slowest modules' own time: {slow}.")
+    memory = e2e.get("memory")
+    if memory:
+        mib = ", ".join(f"{k} {v:.0f}" for k, v in memory["resident_mib"].items())
+        parts.append(
+            f"Resident memory after a default match in one process ({memory['pair']}), MiB by mapping: "
+            f"{mib}; peak {memory['peak_mib']:.0f} MiB. jaxlib's shared library is file-backed code "
+            "(shared between processes, re-read on demand), not data jfmaps can release."
+        )
+    return parts + [stamp(e2e)]
+
+
+def sec_whole(results: Path) -> str | None:
+    vs, many, demo, lst, e2e = (load(results, n) for n in ("zoomout", "defaults", "demo", "list", "end_to_end"))
+    if not (vs or many or demo or lst or e2e):
+        return None
+    parts = end_to_end_parts(e2e) if e2e else []
+    if vs and not e2e:
         parts += [
             para("""
                 **Against pyfmaps, from files**: `jfmaps match` (the single-fit default of the

@@ -268,6 +268,46 @@ def test_screening_keeps_the_best_start_and_refines_it_in_full(sample_pair):
     np.testing.assert_allclose(out.C_fit, fits[chosen if chosen < 2 else 0], atol=1e-9)
 
 
+@pytest.mark.slow
+def test_finalists_are_refined_on_the_final_samples_and_compared_by_coverage(sample_pair):
+    """With finalists: the two shortlisted starts of largest screened coverage are each
+    ZoomOut-ed from their screened maps to k_final on the final samples, the one whose
+    point map there covers more is kept, and it is refined as without finalists."""
+    from jfmaps.matching.convert import fmap_to_p2p
+    from jfmaps.matching.program import refine_fmap
+    from jfmaps.matching.select import point_map_coverage, ranked_by_coverage
+    from jfmaps.spectral.basis import subsample
+
+    cfg = PAD_CFG.replace(seeds=3, screen_samples=150, screen_k=24, repairs=0, finalists=2)
+    s1, s2 = (
+        prepare_shape(m, cfg, plan=PairPlan(method="exact", samples=400, finals=300))
+        for m in (sample_pair.mesh1, sample_pair.mesh2)
+    )
+    assert cfg.compares_finalists and s1.finals.shape == (300,)
+    np.testing.assert_array_equal(s1.finals[:150], s1.screen)  # prefixes of one farthest-point sequence
+    out = match_pair(s1, s2, cfg)
+    sc = out.scores
+    idx, _ = ranked_by_coverage(sc.orientation, sc.defect, sc.coverage, 2)
+    f1, f2 = subsample(s1.basis, s1.finals), subsample(s2.basis, s2.finals)
+    final = {}
+    for i in np.asarray(idx):
+        C = refine_fmap(sc.C_12[i], s1.basis, s2.basis, cfg, s1.finals, s2.finals)
+        assert C.shape == (cfg.k_out, cfg.k_out)
+        final[int(i)] = float(point_map_coverage(fmap_to_p2p(C, f1, f2, nn_dtype=jnp.float32), f1.mass))
+    fc = np.asarray(sc.final_coverage)
+    assert sorted(np.flatnonzero(~np.isnan(fc)).tolist()) == sorted(final)
+    for i, c in final.items():
+        assert fc[i] == pytest.approx(c, abs=1e-12)
+    chosen = max(final, key=lambda i: (final[i], -list(final).index(i)))
+    assert int(sc.chosen) == chosen
+    np.testing.assert_allclose(
+        out.C_12, refine_fmap(sc.C_12[chosen][:16, :16], s1.basis, s2.basis, cfg, s1.samples, s2.samples), atol=1e-9
+    )
+    # one finalist: the screened coverage decides, no final coverage
+    single = match_pair(s1, s2, cfg.replace(finalists=1))
+    assert int(single.scores.chosen) == int(idx[0]) and bool(np.all(np.isnan(single.scores.final_coverage)))
+
+
 @pytest.mark.parametrize("method", ["exact", "reduced"])
 def test_zoomout_and_screen_samples_are_their_own_farthest_point_draws(sample_pair, method):
     # prepare_shape draws the larger count once and slices both from it (the farthest-point

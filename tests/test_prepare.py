@@ -25,9 +25,9 @@ SMALL = dict(k=10, k_descr=20, n_descr=20, subsample=2, refine="none", candidate
 
 def test_plan_is_settled_by_the_larger_mesh():
     cfg, plan = plan_pair(MatchConfig(), 5_000, 60_000)
-    assert plan == PairPlan(method="reduced", samples=2_000) and cfg.basis.basis == "reduced"
+    assert plan == PairPlan(method="reduced", samples=2_000, finals=2_000) and cfg.basis.basis == "reduced"
     cfg, plan = plan_pair(MatchConfig(), 5_000, 4_000)
-    assert plan == PairPlan(method="exact", samples=0) and cfg.basis.basis == "exact"
+    assert plan == PairPlan(method="exact", samples=0, finals=2_000) and cfg.basis.basis == "exact"
 
 
 def test_shapes_record_their_plan_and_mismatched_plans_are_refused():

@@ -153,6 +153,22 @@ def test_select_candidate_keeps_the_largest_coverage_of_the_shortlist():
     assert int(select_candidate(orient, defect, jnp.full(4, nan))) == int(select_candidate(orient, defect)) == 0
 
 
+def test_finalists_are_the_largest_coverages_of_the_shortlist():
+    from jfmaps.matching.select import ranked_by_coverage
+
+    orient = jnp.array([0.1, 0.9, 0.2, 0.15, 0.12])
+    defect = jnp.array([0.1, 0.0, 0.3, 0.2, jnp.inf])
+    nan = jnp.nan
+    coverage = jnp.array([0.6, 0.99, 0.65, 0.7, 0.95])
+    idx, measured = ranked_by_coverage(orient, defect, coverage, 3)
+    # the swapped 1 is not allowed and 4 (infinite defect) is never measured: 3, 2, 0
+    assert np.asarray(idx).tolist() == [3, 2, 0] and bool(np.all(measured))
+    assert int(idx[0]) == int(select_candidate(orient, defect, coverage))
+    # fewer measured than asked: the rest are flagged
+    idx, measured = ranked_by_coverage(orient, defect, jnp.array([nan, nan, 0.5, nan, nan]), 2)
+    assert int(idx[0]) == 2 and np.asarray(measured).tolist() == [True, False]
+
+
 def test_a_shortlist_of_one_is_the_smallest_defect(sample_pair):
     """shortlist=1 measures no coverage and keeps the smallest defect (the previous rule)."""
     import jfmaps

@@ -181,6 +181,7 @@ def match(
             "orientation": np.asarray(sc.orientation).tolist(),
             "defect": np.asarray(sc.defect).tolist(),
             "coverage": np.asarray(sc.coverage).tolist(),
+            "final_coverage": np.asarray(sc.final_coverage).tolist(),
             "chosen": int(sc.chosen),
             "C_12": np.asarray(sc.C_12),
         }

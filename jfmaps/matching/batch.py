@@ -233,8 +233,14 @@ def iter_match_pairs(
     looping = strategy == "loop" and n_dev == 1
     if looping:
         max_bucket = max(len(rest), 1)  # a loop's compiled call is one pair: no memory bound
+    # pairs of different plans (ZoomOut's and the finalists' sample counts) never stack
+    by_plan: dict = {}
+    for i in rest:
+        by_plan.setdefault(pairs[i][0].plan, []).append(i)
     buckets = [
-        [rest[j] for j in b] for b in bucket_pairs([sizes[i] for i in rest], max_waste=max_waste, max_bucket=max_bucket)
+        [group[j] for j in b]
+        for group in by_plan.values()
+        for b in bucket_pairs([sizes[i] for i in group], max_waste=max_waste, max_bucket=max_bucket)
     ]
     for bucket in buckets + [[i] for i in dense]:
         if pairs[bucket[0]][0].cells is not None:

@@ -66,6 +66,10 @@ SCREEN_K = 50  # default size up to which ZoomOut's starts are screened
 # starts of smallest spectral defect whose point maps are compared by their coverage
 # (bench/RESULTS.md, the score study)
 DEFAULT_SHORTLIST = 4
+# of the shortlist, the starts of largest coverage refined to the final size on the final
+# ZoomOut's samples and compared by coverage there (bench/RESULTS.md, the default on shapes
+# nobody tuned on)
+DEFAULT_FINALISTS = 2
 
 # reversed starts of smallest defect that are refitted toward themselves with a stronger
 # orientation term (`jfmaps.matching.program.repair_starts`; bench/RESULTS.md)
@@ -385,6 +389,12 @@ class MatchConfig:
             defect (among the orientation-preserving) have their point maps compared by
             coverage (`jfmaps.matching.select.select_candidate`); 1: the smallest defect
             alone. Default `DEFAULT_SHORTLIST`.
+        finalists: when ZoomOut screens its starts, how many of the shortlist, of largest
+            coverage, are refined to ``k_final`` by the fast ZoomOut on the final samples
+            (`FAST_ZOOMOUT_SAMPLES` farthest points, those of the final ZoomOut above
+            `FULL_ZOOMOUT_MAX_VERTICES`) from their screened maps and compared by
+            coverage there; the one kept is then refined as without finalists. 1: the
+            screened coverage decides. Default `DEFAULT_FINALISTS`.
 
     Example:
         >>> cfg = MatchConfig.from_flat(k=40, refine="icp", icp_iters=5)
@@ -409,9 +419,15 @@ class MatchConfig:
         "shortlist",
         "starts of smallest spectral defect whose point maps are compared by coverage (1: the smallest defect)",
     )
+    finalists: int = setting(
+        DEFAULT_FINALISTS,
+        "finalists",
+        "shortlisted starts of largest coverage refined to k_final on the final samples and compared by coverage "
+        "again (1: the screened coverage decides)",
+    )
 
     def __post_init__(self):
-        check_int(self, "shortlist")
+        check_int(self, "shortlist", "finalists")
         if self.search not in get_args(PrecisionKind):
             raise ValueError(f"search must be one of {get_args(PrecisionKind)}, got {self.search!r}")
         if not isinstance(self.refine, tuple(_REFINE_KINDS.values())):
@@ -494,6 +510,12 @@ class MatchConfig:
         """True when ZoomOut starts from several maps (weight candidates or sign seeds),
         which are screened on samples before one is refined in full."""
         return self.refine.screens and 1 + len(self.extra_candidates) + self.n_seeds > 1
+
+    @property
+    def compares_finalists(self) -> bool:
+        """True when ZoomOut screens its starts and refines ``finalists > 1`` of them to the
+        final size before the choice (on `FAST_ZOOMOUT_SAMPLES` samples per shape)."""
+        return self.screens and self.finalists > 1
 
     @property
     def n_repairs(self) -> int:

@@ -42,6 +42,7 @@ from jfmaps.matching.refine import sign_seeds, zoomout_refine
 from jfmaps.matching.select import (
     orientation_score,
     point_map_coverage,
+    ranked_by_coverage,
     reversed_candidates,
     select_candidate,
     shortlist,
@@ -61,6 +62,9 @@ class CandidateScores:
         defect: (c,) spectral defects of the refined maps.
         coverage: (c,) coverage of each refined map's point map (`point_map_coverage`,
             on the ZoomOut samples when the shapes carry them); NaN off the shortlist.
+        final_coverage: (c,) coverage of the finalists' point maps refined to the final
+            size on the final samples (`compare_finalists`); NaN elsewhere (all NaN
+            without finalists).
         chosen: int scalar, the kept candidate.
         C_12: (c, k', k') refined map of each candidate: the screened maps (k' =
             ``screen_k``) when ZoomOut starts from several maps (the weight candidates'
@@ -74,6 +78,7 @@ class CandidateScores:
     orientation: jax.Array
     defect: jax.Array
     coverage: jax.Array
+    final_coverage: jax.Array
     chosen: jax.Array
     C_12: jax.Array
     repaired: jax.Array
@@ -321,6 +326,48 @@ def repair_starts(problem: FmapProblem, weights: FmapWeights, C_starts: jax.Arra
     return jax.vmap(refit)(C_starts)
 
 
+def compare_finalists(
+    refined: jax.Array,
+    orient: jax.Array,
+    defect: jax.Array,
+    coverage: jax.Array,
+    basis1: Basis,
+    basis2: Basis,
+    config: MatchConfig,
+    finals1: jax.Array,
+    finals2: jax.Array,
+) -> tuple[jax.Array, jax.Array]:
+    """The finalists among the screened starts (``config.finalists`` of largest coverage on
+    the shortlist, `jfmaps.matching.select.ranked_by_coverage`), each refined from its
+    screened (ks, ks) map to ``k_final`` by the fast ZoomOut on the final samples
+    ``finals1``, ``finals2`` (s,), and compared by the coverage of their point maps there.
+    The kept start is then refined as without finalists (from its (k, k) block).
+
+    At the screening's size a start of the right basin and one turned front to back and
+    left to right (on humans: orientation kept, about the same defect and coverage) can
+    score alike; refined to the final size, the turned one folds more (measured:
+    bench/RESULTS.md, the default on shapes nobody tuned on).
+
+    Returns:
+        (chosen start index, (c,) final coverages: NaN off the finalists, -inf on a
+        finalist whose screened coverage was not measured).
+    """
+    idx, measured = ranked_by_coverage(orient, defect, coverage, config.finalists)
+    # ZoomOut on from the screened maps themselves (ks, ks), where the screening stopped
+    # (screened up to k_final already: they are compared as they are)
+    maps = refined[idx]
+    if maps.shape[-1] < config.k_out:
+        maps = jax.vmap(lambda C: refine_fmap(C, basis1, basis2, config, finals1, finals2))(maps)
+    sub1, sub2 = subsample(basis1, finals1), subsample(basis2, finals2)
+    p2p = jax.vmap(lambda C: fmap_to_p2p(C, sub1, sub2, adjoint=config.adjoint, nn_dtype=jnp.dtype(config.search)))(
+        maps
+    )
+    cov = jax.vmap(lambda p: point_map_coverage(p, sub1.mass))(p2p)
+    cov = jnp.where(measured, cov, -jnp.inf)
+    final_coverage = jnp.full(orient.shape, jnp.nan, orient.dtype).at[idx].set(cov)
+    return idx[jnp.argmax(cov)], final_coverage
+
+
 @partial(jax.jit, static_argnames=("config",))
 def match_pair(
     shape1: Shape,
@@ -444,12 +491,20 @@ def match_pair(
             defect = jnp.concatenate([defect, jnp.where(is_reversed, d_fix, jnp.inf)])
             repaired = jnp.where(is_reversed, source, -1).astype(jnp.int32)
         coverage, chosen = choose(refined, orient, defect)
+        final_coverage = jnp.full(orient.shape, jnp.nan, orient.dtype)
+        if (shape1.finals is None) != (shape2.finals is None):
+            raise ValueError("one shape carries final samples and the other not; prepare both with the same plan")
+        if config.compares_finalists and shape1.finals is not None and shape2.finals is not None:
+            chosen, final_coverage = compare_finalists(
+                refined, orient, defect, coverage, b1, b2, config, shape1.finals, shape2.finals
+            )
         C_12 = refine(refined[chosen][: config.fit.k, : config.fit.k])
         fit_index = jnp.where(chosen < C_fit.shape[0], chosen, 0)
     else:
         refined = jax.vmap(refine)(C_fit) if stacked is not None else refine(C_fit[0])[None]
         orient, defect = scores(refined)
         coverage, chosen = choose(refined, orient, defect)
+        final_coverage = jnp.full(orient.shape, jnp.nan, orient.dtype)
         C_12, fit_index = refined[chosen], chosen
     if shape1.cells is None:
         p2p_21 = fmap_to_p2p(C_12, b1, b2, adjoint=config.adjoint, nn_dtype=jnp.dtype(config.search))
@@ -463,6 +518,12 @@ def match_pair(
         C_fit=C_fit[fit_index],
         info=jax.tree_util.tree_map(lambda x: x[fit_index], info),
         scores=CandidateScores(
-            orientation=orient, defect=defect, coverage=coverage, chosen=chosen, C_12=refined, repaired=repaired
+            orientation=orient,
+            defect=defect,
+            coverage=coverage,
+            final_coverage=final_coverage,
+            chosen=chosen,
+            C_12=refined,
+            repaired=repaired,
         ),
     )

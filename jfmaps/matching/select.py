@@ -30,7 +30,11 @@ Three scores, all measured on a refined map:
 `shortlist` keeps the ``m`` candidates of smallest defect among those the orientation
 score calls preserving and that preserve about as well as the best one (all candidates
 when none preserves); `select_candidate` keeps, among them, the one whose point map
-covers the most (with ``m = 1``: the smallest defect alone).
+covers the most (with ``m = 1``: the smallest defect alone). `ranked_by_coverage` gives
+the few of largest coverage, the finalists that `jfmaps.matching.program.match_pair`
+refines further and compares by coverage again (``MatchConfig.finalists``): at the
+screening's size the right start and a turned one can cover alike, refined to the final
+size the right one covers more.
 
 References: Ren, Poulenard, Wonka & Ovsjanikov, "Continuous and orientation-preserving
 correspondences via functional maps", SIGGRAPH Asia 2018; Melzi, Ren, Rodola, Sharma,
@@ -153,6 +157,32 @@ def shortlist(orient: jax.Array, defect: jax.Array, m: int) -> tuple[jax.Array, 
     return _smallest_defect(defect, orientation_allowed(orient), m)
 
 
+@partial(jax.jit, static_argnames=("m",))
+def ranked_by_coverage(
+    orient: jax.Array, defect: jax.Array, coverage: jax.Array, m: int
+) -> tuple[jax.Array, jax.Array]:
+    """The ``m`` candidates of largest measured coverage among the `shortlist` (all c
+    candidates), largest first (ties: the smaller defect); the first is `select_candidate`'s
+    choice.
+
+    Args:
+        orient: (c,) orientation scores.
+        defect: (c,) spectral defects.
+        coverage: (c,) point-map coverages (`point_map_coverage`); NaN where not measured.
+        m: how many, 1 <= m (static; more than c gives c).
+
+    Returns:
+        (indices (m',) int, measured (m',) bool), m' = min(m, c): a position whose flag is
+        False holds a candidate whose coverage was not measured on the shortlist (or of
+        infinite defect); with none measured, the first is the smallest defect.
+    """
+    order, allowed = shortlist(orient, defect, orient.shape[0])
+    measured = allowed & ~jnp.isnan(coverage[order]) & jnp.isfinite(defect[order])
+    cov = jnp.where(measured, coverage[order], -jnp.inf)
+    rank = jnp.argsort(-cov, stable=True)[: min(m, orient.shape[0])]
+    return order[rank], measured[rank]
+
+
 @jax.jit
 def select_candidate(orient: jax.Array, defect: jax.Array, coverage: jax.Array | None = None) -> jax.Array:
     """Index of the chosen candidate (module docstring).
@@ -169,9 +199,6 @@ def select_candidate(orient: jax.Array, defect: jax.Array, coverage: jax.Array |
         never chosen by coverage); without coverage, or none measured on the shortlist,
         its smallest defect.
     """
-    order, allowed = shortlist(orient, defect, orient.shape[0])
     if coverage is None:
-        return order[0]
-    measured = allowed & ~jnp.isnan(coverage[order]) & jnp.isfinite(defect[order])
-    cov = jnp.where(measured, coverage[order], -jnp.inf)
-    return order[jnp.argmax(cov)]
+        return shortlist(orient, defect, orient.shape[0])[0][0]
+    return ranked_by_coverage(orient, defect, coverage, 1)[0][0]

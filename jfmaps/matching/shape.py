@@ -23,7 +23,7 @@ import jax.numpy as jnp
 from jfmaps.fmap import FaceGeometry
 from jfmaps.fmap.geometry import compute_face_geometry
 from jfmaps.matching.cells import Cells, vertex_cells
-from jfmaps.matching.config import MatchConfig, ZoomOut
+from jfmaps.matching.config import FAST_ZOOMOUT_SAMPLES, MatchConfig, ZoomOut
 from jfmaps.mesh.record import Mesh, normalize_mesh
 from jfmaps.mesh.sampling import farthest_point_sampling, farthest_samples
 from jfmaps.spectral.basis import Basis, pad_basis
@@ -47,10 +47,14 @@ class PairPlan:
         method: the basis path of both shapes, ``"exact"`` or ``"reduced"`` (the dense
             path: reduced basis and vertex cells), settled by the pair's larger mesh.
         samples: ZoomOut samples per shape (0: all vertices, or no ZoomOut).
+        finals: samples per shape on which the finalists among ZoomOut's screened starts
+            are compared (``MatchConfig.compares_finalists``: `FAST_ZOOMOUT_SAMPLES`, or
+            all vertices of a smaller mesh); 0: none, the screened coverage decides.
     """
 
     method: Literal["exact", "reduced"]
     samples: int
+    finals: int = 0
 
 
 def plan_pair(config: MatchConfig, n1: int, n2: int) -> tuple[MatchConfig, PairPlan]:
@@ -60,11 +64,12 @@ def plan_pair(config: MatchConfig, n1: int, n2: int) -> tuple[MatchConfig, PairP
     Example:
         >>> cfg, plan = plan_pair(MatchConfig(), 5000, 60000)
         >>> plan
-        PairPlan(method='reduced', samples=2000)
+        PairPlan(method='reduced', samples=2000, finals=2000)
     """
     config = config.for_pair(n1, n2)
     method = config.basis.method_for(max(n1, n2))  # the settled method itself ("exact" or "reduced")
-    return config, PairPlan(method=method, samples=config.zoomout_samples(n1, n2))
+    finals = min(FAST_ZOOMOUT_SAMPLES, n1, n2) if config.compares_finalists else 0
+    return config, PairPlan(method=method, samples=config.zoomout_samples(n1, n2), finals=finals)
 
 
 def shape_basis(
@@ -103,6 +108,10 @@ class Shape:
         cells: `Cells` of the dense path's coarse-to-fine point map, or None (exact search).
         screen: (s',) int32 farthest-point samples on which ZoomOut's starts are screened
             (``config.screens``), or None.
+        finals: (s'',) int32 farthest-point samples on which the finalists among the
+            screened starts are refined and compared (``config.compares_finalists``;
+            `FAST_ZOOMOUT_SAMPLES`, the same as ``samples`` when the final ZoomOut runs on
+            samples), or None.
         plan: the `PairPlan` the shape was prepared for (static: part of the tree's
             structure, so shapes of different plans never stack); None for a shape built
             by hand.
@@ -115,6 +124,7 @@ class Shape:
     samples: jax.Array | None = None
     cells: Cells | None = None
     screen: jax.Array | None = None
+    finals: jax.Array | None = None
     plan: PairPlan | None = dataclasses.field(default=None, metadata=dict(static=True))
     features: jax.Array | None = None
 
@@ -176,11 +186,12 @@ def prepare_shape(
     basis = shape_basis(unit, config.k_basis, config, plan.method, cache_dir)
     geom = jax.device_put(compute_face_geometry(unit)) if config.fit.orient != "none" else None
 
-    # ZoomOut's samples and the screening's are prefixes of one farthest-point sequence
-    # (same start, same candidates): one draw of the larger count serves both
+    # ZoomOut's samples, the screening's and the finalists' are prefixes of one
+    # farthest-point sequence (same start, same candidates): one draw of the largest count
     counts = [
         plan.samples,
         config.refine.screen_samples if isinstance(config.refine, ZoomOut) and config.screens else 0,
+        plan.finals if config.compares_finalists else 0,
     ]
     count = min(max(counts), mesh.n_vertices)
     order = None
@@ -188,14 +199,16 @@ def prepare_shape(
         order = jax.device_put(farthest_samples(unit.vertices, unit.area, count).astype("int32"))
     elif count:
         order = farthest_point_sampling(jax.device_put(unit.vertices), count)
-    sub, screen = (order[:c] if c and order is not None else None for c in counts)  # c > 0: order drawn
+    sub, screen, finals = (order[:c] if c and order is not None else None for c in counts)  # c > 0: order drawn
     cells = jax.device_put(vertex_cells(unit.vertices)) if plan.method == "reduced" else None
     learned = None
     if features is not None:
         from jfmaps.features.model import learned_descriptors
 
         learned = learned_descriptors(features, mesh, cache_dir=cache_dir)
-    return Shape(basis=basis, geom=geom, samples=sub, cells=cells, screen=screen, plan=plan, features=learned)
+    return Shape(
+        basis=basis, geom=geom, samples=sub, cells=cells, screen=screen, finals=finals, plan=plan, features=learned
+    )
 
 
 def prepare_pair(
