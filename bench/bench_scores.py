@@ -25,7 +25,8 @@ from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
-from _common import add_sample_flags, load_pair, print_table, sampled_dataset, shared_root, write_results
+from _common import add_sample_flags, load_pair, sampled_dataset, shared_root, write_results
+from report import scores_table
 from scipy.stats import spearmanr
 
 import jfmaps
@@ -124,20 +125,7 @@ def main() -> None:
         per_pair[spec.name] = {"set": spec.set_name, **score_pair(pair)}
     sets = list(dict.fromkeys(v["set"] for v in per_pair.values()))
     table = {s: set_summary([v for v in per_pair.values() if v["set"] == s]) for s in sets}
-    rows = [
-        [
-            s,
-            str(t["pairs"]),
-            *(f"{t['spearman_' + name]:+.2f}" for name in SCORES),
-            f"{t['kept_within_10pct']:.0%}",
-            f"{t['kept_error']:.4f}",
-            f"{t['best_error']:.4f}",
-            f"{t['final_error']:.4f}",
-        ]
-        for s, t in table.items()
-    ]
-    header = ["set", "pairs", *(f"rho {name}" for name in SCORES), "kept within 10%", "kept", "best start", "final"]
-    print_table(header, rows)
+    print(scores_table(table))
     write_results(
         args.json,
         units="mean geodesic error / sqrt(source area) of each start's screened map (k = 50)",

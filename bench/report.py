@@ -711,10 +711,9 @@ SCORE_NAMES = (
 )
 
 
-def sec_scores(results: Path) -> str | None:
-    d = load(results, "scores")
-    if d is None:
-        return None
+def scores_table(per_set: dict) -> str:
+    """The score study's table from its per-set summaries (``scores.json``'s ``table``; also
+    what `bench_scores.py` prints)."""
     rows = [
         [
             s,
@@ -725,9 +724,16 @@ def sec_scores(results: Path) -> str | None:
             f"{t['best_error']:.4f}",
             f"{t['final_error']:.4f}",
         ]
-        for s, t in d["table"].items()
+        for s, t in per_set.items()
     ]
     header = ["set", "pairs", *(h for _, h in SCORE_NAMES), "kept within 10%", "kept start", "best start", "final"]
+    return table(header, rows)
+
+
+def sec_scores(results: Path) -> str | None:
+    d = load(results, "scores")
+    if d is None:
+        return None
     return sub(
         "How the starts are scored",
         para("""
@@ -736,7 +742,7 @@ def sec_scores(results: Path) -> str | None:
             the starts' errors, mean over pairs (+1 predicts perfectly); how often the kept start is
             within 10% of the best start's error; the mean error of the kept start, the best start
             and the final map:"""),
-        table(header, rows),
+        scores_table(d["table"]),
         stamp(d),
         para("""
             The coverage ranks the starts best on the humans; on the animals the WKS and curvature

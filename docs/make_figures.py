@@ -90,22 +90,15 @@ def main() -> None:
     plt.close(fig)
 
     # the point maps by colour transfer
-    viz.plot_correspondence(
-        mesh1,
-        mesh2,
-        classical.p2p_21,
-        OUT / "p2p_classical.png",
-        titles=("wolf0 (source)", "wolf1, colours pulled through the classical map"),
-        views=VIEW,
-    )
-    viz.plot_correspondence(
-        mesh1,
-        mesh2,
-        default.p2p_21,
-        OUT / "p2p_default.png",
-        titles=("wolf0 (source)", "wolf1, colours pulled through the default map"),
-        views=VIEW,
-    )
+    for name, res in (("classical", classical), ("default", default)):
+        viz.plot_correspondence(
+            mesh1,
+            mesh2,
+            res.p2p_21,
+            OUT / f"p2p_{name}.png",
+            titles=("wolf0 (source)", f"wolf1, colours pulled through the {name} map"),
+            views=VIEW,
+        )
 
     # the errors against the ground truth
     viz.plot_error_map(mesh1, errors["classical"], pair.gt, OUT / "errors_classical.png", views=VIEW)
