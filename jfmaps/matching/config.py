@@ -514,8 +514,9 @@ class MatchConfig:
     @property
     def compares_finalists(self) -> bool:
         """True when ZoomOut screens its starts and refines ``finalists > 1`` of them to the
-        final size before the choice (on `FAST_ZOOMOUT_SAMPLES` samples per shape)."""
-        return self.screens and self.finalists > 1
+        final size before the choice (on `FAST_ZOOMOUT_SAMPLES` samples per shape); the
+        finalists are ranked by coverage, so a shortlist of one has none."""
+        return self.screens and self.finalists > 1 and self.shortlist > 1
 
     @property
     def n_repairs(self) -> int:
