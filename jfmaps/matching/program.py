@@ -422,6 +422,8 @@ def match_pair(
         )
     if (shape1.samples is None) != (shape2.samples is None):
         raise ValueError("one shape carries ZoomOut samples and the other not; prepare both with the same samples")
+    if (shape1.finals is None) != (shape2.finals is None):
+        raise ValueError("one shape carries final samples and the other not; prepare both with the same plan")
     if (shape1.cells is None) != (shape2.cells is None):
         raise ValueError(
             "one shape carries the dense path's cells and the other not; prepare both with the same basis method"
@@ -492,8 +494,6 @@ def match_pair(
             repaired = jnp.where(is_reversed, source, -1).astype(jnp.int32)
         coverage, chosen = choose(refined, orient, defect)
         final_coverage = jnp.full(orient.shape, jnp.nan, orient.dtype)
-        if (shape1.finals is None) != (shape2.finals is None):
-            raise ValueError("one shape carries final samples and the other not; prepare both with the same plan")
         if config.compares_finalists and shape1.finals is not None and shape2.finals is not None:
             chosen, final_coverage = compare_finalists(
                 refined, orient, defect, coverage, b1, b2, config, shape1.finals, shape2.finals

@@ -110,8 +110,8 @@ class Shape:
             (``config.screens``), or None.
         finals: (s'',) int32 farthest-point samples on which the finalists among the
             screened starts are refined and compared (``config.compares_finalists``;
-            `FAST_ZOOMOUT_SAMPLES`, the same as ``samples`` when the final ZoomOut runs on
-            samples), or None.
+            ``plan.finals`` of them, the same as ``samples`` when the final ZoomOut runs
+            on samples), or None (the screened coverage decides).
         plan: the `PairPlan` the shape was prepared for (static: part of the tree's
             structure, so shapes of different plans never stack); None for a shape built
             by hand.
