@@ -121,6 +121,41 @@ def write_results(path: Path, **fields) -> None:
     print(f"wrote {path}")
 
 
+def write_parts(path: Path, parts: dict, **fields) -> None:
+    """`write_results` of a file of ``parts`` (name -> {"rows": [...], ...}, as
+    bench/report.py reads them): the parts of an existing file at ``path`` that this run
+    did not measure are kept, each with its provenance in its ``measured`` (carried over
+    or not), so that one part can be measured again without the others."""
+    import json
+
+    kept = {}
+    if path.exists():
+        old = json.loads(path.read_text())
+        stamp = {k: old[k] for k in ("carried_over", "command", "commit", "date", "machine", "conditions") if k in old}
+        stamp["load"] = old.get("load")  # not the new run's
+        kept = {
+            name: {**part, "measured": {**stamp, **part.get("measured", {})}}
+            for name, part in old.get("parts", {}).items()
+            if name not in parts
+        }
+    write_results(path, **fields, parts={**kept, **parts})
+
+
+def write_part_files(folder: Path, parts: dict) -> None:
+    """`write_parts` of each results file in ``folder`` that ``parts`` ((file, part) ->
+    part) has parts of."""
+    for file in dict.fromkeys(f for f, _ in parts):
+        write_parts(folder / f"{file}.json", {p: v for (f, p), v in parts.items() if f == file})
+
+
+def print_part(file: str, part: str, rows: list[dict]) -> None:
+    """The rows of a part of ``file`` printed as bench/report.py renders them."""
+    from report import CARRIED, column_table
+
+    columns, align = CARRIED[(file, part)]
+    print(column_table(columns, rows, align), flush=True)
+
+
 def bench_pairs(sets, root: Path):
     """Every bench pair of each of ``sets``, in the manifest's order, loaded one at a time
     by `load_pair`: yields (set name, a, b, `ShapePair`)."""
@@ -241,14 +276,17 @@ def machine() -> str:
     )
 
 
-def run_parts(part: str, parts: dict) -> None:
+def run_parts(part: str, parts: dict) -> dict:
     """A script's ``--part``: the machine line, then each of ``parts`` (name -> function of
-    the shared data's root, run in this order) that ``part`` names, all of them for "all"."""
+    the shared data's root, run in this order) that ``part`` names, all of them for "all";
+    returns the union of the dicts they return (results parts, for `write_parts`)."""
     root = shared_root()
     print(f"machine: {machine()}")
+    out = {}
     for name, run in parts.items():
         if part in (name, "all"):
-            run(root)
+            out.update(run(root) or {})
+    return out
 
 
 def print_table(header, rows) -> None:

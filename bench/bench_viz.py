@@ -1,7 +1,7 @@
 """Pictures: render times of `jfmaps.viz` on a FAUST 5k pair and on the TOSCA
 high-resolution cat pair (27,894 vertices, 55,712 faces per shape).
 
-Usage: python bench/bench_viz.py [--repeats 3] [--out-dir /tmp/jfmaps_viz]
+Usage: python bench/bench_viz.py [--repeats 3] [--out-dir /tmp/jfmaps_viz] [--json bench/results/viz.json]
 
 For each pair, the median wall time (file written included) of:
 - `plot_correspondence` (2 shapes x 2 views, painter's algorithm on a 2D PolyCollection);
@@ -13,7 +13,8 @@ For each pair, the median wall time (file written included) of:
 - the geodesic errors themselves (`geodesic_errors`, which `jfmaps eval` and `jfmaps view`
   also pay), for comparison.
 The map pictured is `jfmaps.match`'s default recipe (the render times do not depend on the
-map). Prints a markdown table; the pictures stay in ``--out-dir``.
+map). Writes the table to ``--json`` (part ``pairs``) and prints it; the pictures stay in
+``--out-dir``.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _common import machine, median_time
+from _common import machine, median_time, print_part, write_parts
 
 from jfmaps import geodesic_errors, load_shared_pair, match, viz
 
@@ -55,15 +56,12 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out-dir", default="/tmp/jfmaps_viz")
+    ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "viz.json")
     args = ap.parse_args()
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     print(f"machine: {machine()}")
-    print(
-        "| pair | n (src/tgt) | faces | plot_correspondence s | mplot3d baseline s | "
-        "plot_error_map s | write_viewer s | HTML MB | geodesic_errors s |"
-    )
-    print("|---|---|---|---|---|---|---|---|---|")
+    rows = []
     for split, set_name, a, b in PAIRS:
         pair = load_shared_pair(split, set_name, a, b)
         m1, m2 = pair.mesh1, pair.mesh2
@@ -77,10 +75,23 @@ def main() -> None:
         t0 = time.perf_counter()
         viz.write_viewer(m1, m2, p2p, html, gt=pair.gt, errors=errs.direct)
         t_html = time.perf_counter() - t0
-        print(
-            f"| {set_name} {a}-{b} | {m1.n_vertices}/{m2.n_vertices} | {m1.n_faces} | {t_corr:.2f} | "
-            f"{t_base:.2f} | {t_err:.2f} | {t_html:.2f} | {html.stat().st_size / 1e6:.1f} | {t_geo:.2f} |"
+        rows.append(
+            {
+                "pair": f"{set_name} {a}-{b}",
+                "n1": m1.n_vertices,
+                "n2": m2.n_vertices,
+                "faces": m1.n_faces,
+                "plot_correspondence_s": t_corr,
+                "mplot3d_s": t_base,
+                "plot_error_map_s": t_err,
+                "write_viewer_s": t_html,
+                "html_mb": html.stat().st_size / 1e6,
+                "geodesic_errors_s": t_geo,
+            }
         )
+        print(f"  {set_name} {a}-{b} done", flush=True)
+    print_part("viz", "pairs", rows)
+    write_parts(args.json, {"pairs": {"rows": rows}}, units="seconds (median wall, file written), MB")
 
 
 if __name__ == "__main__":
