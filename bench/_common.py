@@ -131,8 +131,8 @@ def write_parts(path: Path, parts: dict, **fields) -> None:
     kept = {}
     if path.exists():
         old = json.loads(path.read_text())
-        stamp = {k: old[k] for k in ("carried_over", "command", "commit", "date", "machine", "conditions") if k in old}
-        stamp["load"] = old.get("load")  # not the new run's
+        stamp = {k: old[k] for k in ("carried_over", "command", "commit", "date", "machine") if k in old}
+        stamp |= {k: old.get(k) for k in ("load", "conditions")}  # not the new run's
         kept = {
             name: {**part, "measured": {**stamp, **part.get("measured", {})}}
             for name, part in old.get("parts", {}).items()

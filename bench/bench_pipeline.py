@@ -1,6 +1,7 @@
 """The classical pipeline end to end on the shared bench pairs, jfmaps vs pyfmaps 1.3.1.
 
-Usage: python bench/bench_pipeline.py [--sets faust_5k tosca_5k] [--k 30]
+Usage: python bench/bench_pipeline.py [--sets faust_5k tosca_5k] [--k 30] [--cli]
+       [--json bench/results/pipeline.json]
 
 Both libraries get the same work: unit-area meshes, cotangent W + barycentric mass,
 100 eigenpairs, 100 WKS (automatic scales, scaled, L2-normalised) subsampled to 20,
@@ -11,7 +12,8 @@ weights (canonical taus) and uses a resolvent mask; here it runs with
 w_l' = w_l / (w_d + w_l) / sum(mask)) and ``use_resolvent_laplacian=False``, and is given
 ``w_lap = 1e-3 * sum(mask)`` so that its energy is exactly ours with w_desc = 1,
 w_lap = 1e-3 (up to a constant factor). Both maps are scored by the same evaluator
-(Dijkstra on the edge graph, errors / sqrt(area) of the source shape).
+(Dijkstra on the edge graph, errors / sqrt(area) of the source shape). Writes the tables
+to ``--json`` (parts ``pairs``, ``sets`` and, with ``--cli``, ``cli``) and prints them.
 """
 
 from __future__ import annotations
@@ -19,10 +21,11 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from pathlib import Path
 
 import jax
 import numpy as np
-from _common import load_pair, machine, pyfmaps_fit_ours, pyfmaps_model, shared_root
+from _common import load_pair, machine, print_part, pyfmaps_fit_ours, pyfmaps_model, shared_root, write_parts
 
 from jfmaps import (
     FmapWeights,
@@ -73,6 +76,7 @@ def main():
     ap.add_argument(
         "--cli", action="store_true", help="also run `jfmaps match` and `jfmaps eval` from files on each pair"
     )
+    ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "pipeline.json")
     args = ap.parse_args()
     root = shared_root()
     config = MatchConfig.from_flat(k=args.k, solver="std", orient="none", refine="none")
@@ -84,13 +88,7 @@ def main():
         "(our energy, pyfmaps' C in our eigenvector signs); times in seconds from meshes in "
         "memory to point map.\n"
     )
-    print(
-        "| pair | jfmaps err | jfmaps s | pyfmaps (default tol) err | energy ratio | s | "
-        "pyfmaps (tight tol) err | energy ratio | s |"
-    )
-    print("|---|---|---|---|---|---|---|---|---|")
-    summary = {}
-    cli_rows = []
+    pair_rows, set_rows, cli_rows = [], [], []
     first = True
     for set_name in args.sets:
         rows = []
@@ -111,60 +109,65 @@ def main():
             F, G = project(b1, f1), project(b2, f2)
             mask = laplacian_mask(b1.evals, b2.evals)
             E = lambda C: float(standard_energy(jax.numpy.asarray(C), F, G, mask, weights.desc, weights.lap))
-            row = [e_ours.mean, e_ours.mean_sym, res.timings["total_s"]]
-            cells = []
-            flips = [e_ours.flipped]
-            for tol in ("default", "tight"):
+            row = {
+                "pair": f"{a}-{b}",
+                "jf_direct": e_ours.mean,
+                "jf_sym": e_ours.mean_sym,
+                "jf_s": res.timings["total_s"],
+                "jf_flipped": bool(e_ours.flipped),
+            }
+            for tol, key in (("default", "py"), ("tight", "tight")):
                 p2p_py, C_py, t_fit = fits[tol]
                 e_py = geodesic_errors(pair.mesh1, p2p_py, pair.gt)
-                ratio = E(sign_align(C_py, meshes_py, b1, b2)) / E(res.C_12)
-                row += [e_py.mean, e_py.mean_sym, ratio, t_pre + t_fit]
-                flips.append(e_py.flipped)
-                cells.append(f"{e_py.mean:.4f} / {e_py.mean_sym:.4f} | {ratio:.4f} | {t_pre + t_fit:.2f}")
-            rows.append(row + flips)
-            print(
-                f"| {a}-{b} | {e_ours.mean:.4f} / {e_ours.mean_sym:.4f} | {res.timings['total_s']:.2f} | "
-                + " | ".join(cells)
-                + " |",
-                flush=True,
-            )
+                row |= {
+                    f"{key}_direct": e_py.mean,
+                    f"{key}_sym": e_py.mean_sym,
+                    f"{key}_energy_ratio": E(sign_align(C_py, meshes_py, b1, b2)) / E(res.C_12),
+                    f"{key}_s": t_pre + t_fit,
+                    f"{key}_flipped": bool(e_py.flipped),
+                }
+            rows.append(row)
+            print(f"  {set_name} {a}-{b} done", flush=True)
             if args.cli:
                 cli_rows.append(run_cli(root, set_name, a, b, args.k, e_ours.mean))
-        summary[set_name] = rows
-    print(
-        "\n| set | pairs | jfmaps err | pyfmaps default err | pyfmaps tight err | "
-        "median energy ratio default / tight | median s jfmaps / default / tight | "
-        "flipped (ours / default / tight) |"
-    )
-    print("|---|---|---|---|---|---|---|---|")
-    for set_name, rows in summary.items():
-        r = np.array([x[:11] for x in rows], dtype=float)
-        fl = [sum(x[11 + i] for x in rows) for i in range(3)]
-        med = lambda c: statistics.median(r[:, c])
-        print(
-            f"| {set_name} | {len(rows)} | {r[:, 0].mean():.4f} / {r[:, 1].mean():.4f} | "
-            f"{r[:, 3].mean():.4f} / {r[:, 4].mean():.4f} | {r[:, 7].mean():.4f} / {r[:, 8].mean():.4f} | "
-            f"{med(5):.3g} / {med(9):.6f} | {med(2):.2f} / {med(6):.2f} / {med(10):.2f} | "
-            f"{fl[0]} / {fl[1]} / {fl[2]} |"
-        )
+        pair_rows += rows
+        set_rows.append(set_row(set_name, rows))
+    print_part("pipeline", "pairs", pair_rows)
+    print()
+    print_part("pipeline", "sets", set_rows)
+    parts = {"pairs": {"rows": pair_rows}, "sets": {"rows": set_rows}}
     if cli_rows:
         print(
             "\n`jfmaps match` + `jfmaps eval` from the OFF files (one process each, JAX start-up "
             "included, warm caches):\n"
         )
-        print("| pair | CLI err (eval) | API err | match total_s (in-process) | match wall s | eval wall s |")
-        print("|---|---|---|---|---|---|")
-        for row in cli_rows:
-            print("| " + " | ".join(row) + " |")
+        print_part("pipeline", "cli", cli_rows)
+        parts["cli"] = {"rows": cli_rows}
+    write_parts(args.json, parts, units="geodesic error / sqrt(area); seconds")
+
+
+def set_row(set_name: str, rows: list[dict]) -> dict:
+    """A set's summary of its pair rows: mean errors, median energy ratios and times,
+    flipped maps."""
+    mean = lambda key: float(np.mean([r[key] for r in rows]))  # noqa: E731
+    median = lambda key: statistics.median(r[key] for r in rows)  # noqa: E731
+    return {
+        "set": set_name,
+        "pairs": len(rows),
+        **{f"{w}_{e}": mean(f"{w}_{e}") for w in ("jf", "py", "tight") for e in ("direct", "sym")},
+        **{f"{w}_energy_ratio": median(f"{w}_energy_ratio") for w in ("py", "tight")},
+        **{f"{w}_s": median(f"{w}_s") for w in ("jf", "py", "tight")},
+        **{f"{w}_flipped": sum(r[f"{w}_flipped"] for r in rows) for w in ("jf", "py", "tight")},
+    }
 
 
 def run_cli(root, set_name, a, b, k, api_err):
-    """`jfmaps match` then `jfmaps eval` on one pair through the console script."""
+    """`jfmaps match` then `jfmaps eval` on one pair through the console script: its row of
+    the ``cli`` part."""
     import json
     import subprocess
     import sys
     import tempfile
-    from pathlib import Path
 
     base = root / "bench" / set_name
     src, tgt = base / f"{a}.off", base / f"{b}.off"
@@ -202,14 +205,15 @@ def run_cli(root, set_name, a, b, k, api_err):
         )
         t_eval = time.perf_counter() - t0
     rm, re_ = json.loads(m.stdout), json.loads(e.stdout)
-    return [
-        f"{a}-{b}",
-        f"{re_['mean']:.4f} / {re_['mean_sym']:.4f}",
-        f"{api_err:.4f}",
-        f"{rm['total_s']:.2f}",
-        f"{t_match:.2f}",
-        f"{t_eval:.2f}",
-    ]
+    return {
+        "pair": f"{a}-{b}",
+        "cli_direct": re_["mean"],
+        "cli_sym": re_["mean_sym"],
+        "api_err": api_err,
+        "total_s": rm["total_s"],
+        "match_wall_s": t_match,
+        "eval_wall_s": t_eval,
+    }
 
 
 if __name__ == "__main__":

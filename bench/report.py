@@ -176,8 +176,8 @@ def para(text: str, width: int = 92) -> str:
 
 
 # ---------------------------------------------------------------------------------------
-# column templates of the carried-over tables (the transcription parsed the old cells
-# with these same templates, so they print back to the same text)
+# column templates of the part tables (the transcription of the carried-over ones parsed
+# the old cells with these same templates, so they print back to the same text)
 
 FOUNDATION_BASIS: list[Column] = [
     ("shape", "{shape}"),
@@ -379,13 +379,17 @@ VIZ: list[Column] = [
 FAMILIES = ("HK k1", "HK 200", "HKS", "WKS", "random", "XYZ", "indicator")
 
 
-def _slug(name: str) -> str:
+def family_key(name: str) -> str:
+    """A function family's prefix in the transfer rows' keys ("HK k1" -> "hk_k1")."""
     return name.lower().replace(" ", "_")
 
 
 TRANSFER_TABLE: list[Column] = [
     ("map", "{map}"),
-    *((f, f"{{{_slug(f)}_standard:.3f}} -> {{{_slug(f)}_svd:.3f}} / **{{{_slug(f)}_default:.3f}}**") for f in FAMILIES),
+    *(
+        (f, f"{{{family_key(f)}_standard:.3f}} -> {{{family_key(f)}_svd:.3f}} / **{{{family_key(f)}_default:.3f}}**")
+        for f in FAMILIES
+    ),
 ]
 TRANSFER_DEFAULTS: list[Column] = [
     ("map k2 x k1", "{k2} x {k1}"),
@@ -399,7 +403,7 @@ TRANSFER_SWEEP: list[Column] = [
     ("k2 (k1 = 10)", "{k2}"),
     ("lost energy mean / max", "{lost_mean:.3f} / {lost_max:.3f}"),
     *(
-        (f, f"{{{_slug(f)}_standard:.3f}} / {{{_slug(f)}_svd:.3f}} / **{{{_slug(f)}_default:.3f}}**")
+        (f, f"{{{family_key(f)}_standard:.3f}} / {{{family_key(f)}_svd:.3f}} / **{{{family_key(f)}_default:.3f}}**")
         for f in ("HK 200", "HKS", "XYZ", "indicator")
     ),
 ]
@@ -431,7 +435,8 @@ MLP_FIG42: list[Column] = [
 MLP_METHODS = ("standard", "p2p", "product", "mlp r=0", "mlp r=10", "mlp r=100")
 
 
-def _mlp_key(m: str) -> str:
+def mlp_key(m: str) -> str:
+    """A transfer method's prefix in the MLP rows' keys ("mlp r=0, true map" -> "mlp_r0_true")."""
     return m.replace(" r=", "_r").replace(", true map", "_true")
 
 
@@ -439,15 +444,12 @@ MLP_COMPUTED: list[Column] = [
     ("set", "{set}"),
     ("pair", "{pair}"),
     ("geo. err.", "{geo_err:.4f}"),
-    *((m, f"{{{_mlp_key(m)}_xyz:.3f}} / {{{_mlp_key(m)}_seg:.3f}}") for m in MLP_METHODS),
-    *(
-        (m, f"{{{_mlp_key(m)}_xyz:.3f}} / {{{_mlp_key(m)}_seg:.3f}}")
-        for m in ("standard, true map", "mlp r=0, true map")
-    ),
+    *((m, f"{{{mlp_key(m)}_xyz:.3f}} / {{{mlp_key(m)}_seg:.3f}}") for m in MLP_METHODS),
+    *((m, f"{{{mlp_key(m)}_xyz:.3f}} / {{{mlp_key(m)}_seg:.3f}}") for m in ("standard, true map", "mlp r=0, true map")),
 ]
 MLP_SUMMARY: list[Column] = [
     ("maps", "{maps}"),
-    *((m, f"{{{_mlp_key(m)}_xyz:.3f}} / {{{_mlp_key(m)}_seg:.3f}}") for m in (*MLP_METHODS, "mlp r=0, true map")),
+    *((m, f"{{{mlp_key(m)}_xyz:.3f}} / {{{mlp_key(m)}_seg:.3f}}") for m in (*MLP_METHODS, "mlp r=0, true map")),
 ]
 MLP_SPEED: list[Column] = [
     ("k1 (= width)", "{k1}"),
@@ -509,8 +511,8 @@ EVAL_ROUND: list[Column] = [
     ("load avg (start-end)", "{load}"),
 ]
 
-# the carried-over tables: (file, part) -> (columns, alignment); the transcription and
-# the tests read this too
+# the part tables: (file, part) -> (columns, alignment); the transcription, the tests and
+# the scripts that write these parts (`_common.print_part`) read this too
 CARRIED: dict[tuple[str, str], tuple[list[Column], str | None]] = {
     ("foundation", "basis"): (FOUNDATION_BASIS, None),
     ("foundation", "descriptors"): (FOUNDATION_DESCR, None),
