@@ -1,7 +1,12 @@
 """Thesis chapter 2 on the shared bench pairs: descriptor commutativity vs the classical
 energy, and the solver's speed against pyfmaps 1.3.1.
 
-Usage: python bench/bench_commutativity.py --part {fig24,fig21,speed,batch,all}
+Usage: python bench/bench_commutativity.py --part {fig24,fig21,speed,batch,all} [--pairs N]
+       [--results bench/results]
+
+Writes fig24 and fig21 to ``commutativity.json`` (parts ``fig24_direct``, ``fig24_sym``,
+``fig21``) and speed and batch to ``solver.json`` (parts ``speed``, ``batch``) in
+``--results`` (the other parts of those files kept), and prints the tables.
 
 fig24  (thesis fig. 2.4): two descriptors (WKS at the middle of 100 automatic energies and
        HKS at the middle of 100 automatic times), mean point-map error vs k in 10..100,
@@ -29,6 +34,7 @@ import argparse
 import statistics
 import time
 from functools import cache, partial
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -38,10 +44,11 @@ from _common import (
     fit_pair,
     load_pair,
     median_time,
-    print_table,
+    print_part,
     pyfmaps_fit_ours,
     pyfmaps_model,
     run_parts,
+    write_part_files,
 )
 
 from jfmaps import (
@@ -70,11 +77,14 @@ from jfmaps.matching.refine import icp_refine
 SETS = ("faust_5k", "tosca_5k")
 
 
-def load_pairs(root, n_points=1000):
-    """All bench pairs with unit-area bases (100) and a fixed subsample of the ground truth."""
+def load_pairs(root, n_pairs=None, n_points=1000):
+    """The bench pairs (the first ``n_pairs`` of each set, default all) with unit-area bases
+    (100) and a fixed subsample of the ground truth."""
     out = []
     rng = np.random.default_rng(0)
     for set_name, a, b, pair in bench_pairs(SETS, root):
+        if n_pairs is not None and sum(p[0] == set_name for p in out) == n_pairs:
+            continue
         bases = [jax.device_put(compute_basis(normalize_mesh(m, center=False), 100)) for m in (pair.mesh1, pair.mesh2)]
         gt = pair.gt
         sel = rng.choice(gt.idx1.size, size=min(n_points, gt.idx1.size), replace=False)
@@ -114,9 +124,9 @@ def fit_for(solver, k):
     return FitConfig(k=k, solver=solver, orient="none", compress=True)
 
 
-def table(title, header, rows):
+def table(title, file, part, rows):
     print(f"\n{title}\n")
-    print_table(header, rows)
+    print_part(file, part, rows)
 
 
 def part_fig24(pairs):
@@ -131,17 +141,16 @@ def part_fig24(pairs):
                 row.append(errors(mesh1, C, truncate(b1, k), truncate(b2, k), gt))
             res[set_name][solver].append(row)
         print(f"  fig24 {name} done", flush=True)
-    for sym, label in ((0, "direct"), (1, "symmetry-aware")):
+    parts = {}
+    for sym, label, part in ((0, "direct", "fig24_direct"), (1, "symmetry-aware", "fig24_sym")):
         rows = []
         for set_name in SETS:
             for solver in ("std", "comm"):
                 arr = np.array(res[set_name][solver])[:, :, sym]  # (pairs, ks)
-                rows.append([set_name, solver] + [f"{v:.3f}" for v in arr.mean(0)])
-        table(
-            f"Fig. 2.4: 2 descriptors, mean {label} error vs k (mean over pairs)",
-            ["set", "energy"] + [f"k={k}" for k in ks],
-            rows,
-        )
+                rows.append({"set": set_name, "energy": solver, **{f"k{k}": float(v) for k, v in zip(ks, arr.mean(0))}})
+        table(f"Fig. 2.4: 2 descriptors, mean {label} error vs k (mean over pairs)", "commutativity", part, rows)
+        parts["commutativity", part] = {"rows": rows}
+    return parts
 
 
 def part_fig21(pairs):
@@ -161,16 +170,15 @@ def part_fig21(pairs):
     rows = []
     for set_name in SETS:
         for p in ps:
-            cells = [set_name, str(p)]
-            for method in ("std", "comm", "std+ICP", "comm+ICP"):
+            row = {"set": set_name, "descriptors": p}
+            for method, key in (("std", "std"), ("comm", "comm"), ("std+ICP", "std_icp"), ("comm+ICP", "comm_icp")):
                 arr = np.array(res[(set_name, p, method)])
-                cells.append(f"{arr[:, 0].mean():.3f} / {arr[:, 1].mean():.3f}")
-            rows.append(cells)
+                row |= {f"{key}_direct": float(arr[:, 0].mean()), f"{key}_sym": float(arr[:, 1].mean())}
+            rows.append(row)
     table(
-        "Figs. 2.1-2.3: k = 100, mean error direct / symmetry-aware (mean over pairs)",
-        ["set", "descriptors", "standard", "commutativity", "standard + ICP", "commutativity + ICP"],
-        rows,
+        "Figs. 2.1-2.3: k = 100, mean error direct / symmetry-aware (mean over pairs)", "commutativity", "fig21", rows
     )
+    return {("commutativity", "fig21"): {"rows": rows}}
 
 
 MATCHED_TOLS = (3e-1, 1e-1, 3e-2, 1e-2, 3e-3, 1e-3)  # tried loosest first
@@ -207,7 +215,14 @@ def part_speed(root):
             pyfmaps_fit_ours(model, k, 1e-3 * S, 1.0, factr=1e2, pgtol=1e-12)
             t_tight = time.perf_counter() - t0
             E_tight = float(fmap_energy(jnp.asarray(model.FM_12), P, W))
-            cells = [str(d1.shape[1]), str(k), f"{t_py:.3f}", f"{E_py:.5g}", f"{t_tight:.2f}", f"{E_tight:.5g}"]
+            row = {
+                "descriptors": int(d1.shape[1]),
+                "k": k,
+                "py_s": t_py,
+                "py_energy": E_py,
+                "tight_s": t_tight,
+                "tight_energy": E_tight,
+            }
             f32 = lambda t: jax.tree_util.tree_map(lambda a: jnp.asarray(a, jnp.float32), t)
             args64, args32 = (b1, b2, d1, d2), f32((b1, b2, d1, d2))
 
@@ -220,56 +235,39 @@ def part_speed(root):
                 dense = method == "dense" or (method == "auto" and k * k <= DENSE_MAX_UNKNOWNS)
                 return t, compile_s, E, "dense" if dense else f"cg {int(info.iterations)} it"
 
-            def cells_of(t, compile_s, E, method, label=""):
-                return [f"{t:.3f} (+{compile_s:.1f}){label}", method, f"{E:.5g}", f"{t_py / t:.1f}x", f"{E_py / E:.3f}"]
+            def solved(key, t, compile_s, E, method):
+                return {
+                    f"{key}_s": t,
+                    f"{key}_compile_s": compile_s,
+                    f"{key}_method": method,
+                    f"{key}_energy": E,
+                    f"{key}_speedup": t_py / t,
+                    f"{key}_energy_ratio": E_py / E,
+                }
 
-            for args_, tol in ((args64, 1e-10), (args64, 1e-3), (args32, 1e-3)):
-                cells += cells_of(*run(args_, tol))
+            for key, args_, tol in (("exact", args64, 1e-10), ("tol3", args64, 1e-3), ("f32", args32, 1e-3)):
+                row |= solved(key, *run(args_, tol))
             # float32 cg stopped at the loosest tolerance whose energy is still <= pyfmaps'
             # (or the dense solve, where it is faster)
             for tol in MATCHED_TOLS:
-                best = run(args32, tol, "cg") + (f" tol {tol:g}",)
+                best, best_tol = run(args32, tol, "cg"), tol
                 if best[2] <= E_py:
                     break
             if k * k <= DENSE_MAX_UNKNOWNS:
-                dense = run(args32, 1e-3, "dense") + ("",)
-                best = min(best, dense) if best[2] <= E_py else dense
-            cells += cells_of(*best)
-            rows.append(cells)
-            print("  speed", cells, flush=True)
+                dense = run(args32, 1e-3, "dense")
+                if best[2] > E_py or dense < best:
+                    best, best_tol = dense, 1e-3
+            row |= solved("f32_at", *best) | {"f32_at_tol": best_tol}
+            rows.append(row)
+            print(f"  speed: {row['descriptors']} descriptors, k = {k} done", flush=True)
     table(
         "Speed: FAUST 5k tr_reg_080 -> tr_reg_085, descriptor commutativity (same energy, "
         "same basis and descriptors: pyfmaps')",
-        [
-            "descriptors",
-            "k",
-            "pyfmaps fit s",
-            "pyfmaps energy",
-            "pyfmaps tight s",
-            "pyfmaps tight energy",
-            "ours exact s (+compile)",
-            "method",
-            "energy",
-            "speed-up",
-            "pyfmaps/ours energy",
-            "ours tol 1e-3 s (+compile)",
-            "method",
-            "energy",
-            "speed-up",
-            "pyfmaps/ours energy",
-            "ours float32 tol 1e-3 s (+compile)",
-            "method",
-            "energy",
-            "speed-up",
-            "pyfmaps/ours energy",
-            "ours float32 at pyfmaps' energy s (+compile)",
-            "method",
-            "energy",
-            "speed-up",
-            "pyfmaps/ours energy",
-        ],
+        "solver",
+        "speed",
         rows,
     )
+    return {("solver", "speed"): {"rows": rows}}
 
 
 def pyfm_basis(m):
@@ -301,34 +299,27 @@ def part_batch(pairs):
         jax.block_until_ready(solve_fmap(probs[0], W, method=method))
         t_b, (Cb, _) = median_time(lambda: batched(stacked), 3)
         t_s, outs = median_time(lambda: [solve_fmap(p, W, method=method) for p in probs], 3)
-        diff = max(float(jnp.abs(Cb[i] - outs[i][0]).max()) for i in range(16))
+        diff = max(float(jnp.abs(Cb[i] - outs[i][0]).max()) for i in range(len(probs)))
         iters = [int(o[1].iterations) for o in outs]
-        it_cell = "-" if method == "dense" else f"{min(iters)} / {int(np.median(iters))} / {max(iters)}"
-        rows.append(
-            [str(k), method, f"{t_b:.3f}", f"{c_b:.1f}", f"{t_s:.3f}", f"{t_s / t_b:.2f}", f"{diff:.1e}", it_cell]
-        )
-    table(
-        "Batch: 16 pairs, 20 WKS, descriptor commutativity",
-        [
-            "k",
-            "method",
-            "vmapped call s",
-            "compile s",
-            "16 sequential calls s",
-            "speed-up of vmap",
-            "max |C_vmap - C_loop|",
-            "cg iterations per pair (min / median / max)",
-        ],
-        rows,
-    )
+        row = {"k": k, "method": method, "vmap_s": t_b, "compile_s": c_b, "loop_s": t_s, "speedup": t_s / t_b}
+        row["max_diff"] = diff
+        if method == "dense":
+            row["cg_min"] = "-"
+        else:
+            row |= {"cg_min": min(iters), "cg_median": int(np.median(iters)), "cg_max": max(iters)}
+        rows.append(row)
+    table("Batch: 16 pairs, 20 WKS, descriptor commutativity", "solver", "batch", rows)
+    return {("solver", "batch"): {"rows": rows}}
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--part", choices=("fig24", "fig21", "speed", "batch", "all"), default="all")
+    ap.add_argument("--pairs", type=int, help="fig24, fig21, batch: the first N pairs of each set (default all)")
+    ap.add_argument("--results", type=Path, default=Path(__file__).parent / "results", help="the results folder")
     args = ap.parse_args()
-    pairs = cache(load_pairs)  # loaded once, by the first part that needs them
-    run_parts(
+    pairs = cache(lambda root: load_pairs(root, args.pairs))  # loaded once, by the first part that needs them
+    parts = run_parts(
         args.part,
         {
             "fig24": lambda root: part_fig24(pairs(root)),
@@ -337,6 +328,7 @@ def main():
             "batch": lambda root: part_batch(pairs(root)),
         },
     )
+    write_part_files(args.results, parts)
 
 
 if __name__ == "__main__":
