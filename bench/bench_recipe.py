@@ -1,7 +1,12 @@
 """Matching recipes with ZoomOut on the bench pairs, jfmaps vs pyfmaps 1.3.1, and ZoomOut's
 speed on FAUST 5k and the TOSCA high-resolution cat.
 
-Usage: python bench/bench_recipe.py [--part {accuracy,speed,whole,triangulation,all}]
+Usage: python bench/bench_recipe.py [--part {accuracy,speed,whole,triangulation,all}] [--repeats 5]
+       [--results bench/results]
+
+Writes speed and whole to ``zoomout.json`` (parts ``zoomout``, ``whole``) and triangulation
+to ``intrinsic.json`` (part ``pairs``) in ``--results`` (the other parts of those files
+kept), and prints the tables; accuracy only prints.
 
 accuracy: all 17 bench pairs (10 FAUST 5k, 7 TOSCA 5k), no landmarks.
   jfmaps: `match(..., refine="zoomout")`: the default recipe (k = 30, 20 WKS, descriptor
@@ -13,7 +18,8 @@ accuracy: all 17 bench pairs (10 FAUST 5k, 7 TOSCA 5k), no landmarks.
   Both scored by the same evaluator (mean geodesic error / sqrt(area), Dijkstra on the edge
   graph), direct and symmetry-aware; "flipped" = closer to the mirrored ground truth.
 whole: `jfmaps match` from files in a fresh process (cold: empty basis and compilation
-  caches; warm: second call) vs pyfmaps' recipe as a fresh Python script, same pairs.
+  caches; warm: second call) vs pyfmaps' recipe as a fresh Python script, same pairs;
+  medians of ``--repeats``.
 triangulation: the default recipe with the mesh's own triangles vs the intrinsic Delaunay
   triangulation, on the shared test pairs (different triangulations) and three pairs of
   each bench split: negative cotangent weights, flips and their time, errors.
@@ -29,11 +35,21 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from _common import bench_pairs, load_pair, median_time, pyfmaps_mesh, pyfmaps_recipe, run_parts
+from _common import (
+    bench_pairs,
+    load_pair,
+    median_time,
+    print_part,
+    pyfmaps_mesh,
+    pyfmaps_recipe,
+    run_parts,
+    write_part_files,
+)
 
 from jfmaps import (
     compute_basis,
@@ -104,12 +120,7 @@ def part_speed(root):
         "FAUST 5k tr_reg_080 -> tr_reg_085": ("faust_5k", "tr_reg_080", "tr_reg_085"),
         "TOSCA hires cat0 -> cat1": ("tosca_hires", "cat0", "cat1"),
     }
-    print(
-        "\n| pair | n | jfmaps s (compile s) | pyfmaps s | speed-up | same point map | "
-        "jfmaps fast (FPS 2000) s | pyfmaps fast (FPS 2000) s | speed-up incl. FPS | "
-        "errors: full ours / full py / fast ours / fast py |"
-    )
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    rows = []
     for name, (set_name, a, b) in cases.items():
         pair = load_pair("bench", set_name, a, b, root)
         m1, m2 = (normalize_mesh(m, center=False) for m in (pair.mesh1, pair.mesh2))
@@ -146,18 +157,30 @@ def part_speed(root):
         t0 = time.perf_counter()
         C_py_fast = pyFM.refine.mesh_zoomout_refine(np.asarray(C0), tm1, tm2, nit=14, step=5, subsample=sub_py)
         t_py_fast = time.perf_counter() - t0
-        err = ""
-        if gt is not None:
-            err = " / ".join(
-                f"{geodesic_errors(m1, p, gt).mean:.4f}"
-                for p in (p2p_ours, p2p_py, p2p_fast, pyFM.spectral.mesh_FM_to_p2p(C_py_fast, tm1, tm2))
-            )
-        print(
-            f"| {name} | {m1.n_vertices} | {t_ours:.3f} ({compile_s:.1f}) | {t_py:.3f} | "
-            f"{t_py / t_ours:.1f}x | {100 * same:.1f}% | {t_fast:.3f} (+FPS {t_fps:.3f}) | "
-            f"{t_py_fast:.3f} (+FPS {t_fps_py:.3f}) | {(t_py_fast + t_fps_py) / (t_fast + t_fps):.1f}x | {err} |",
-            flush=True,
+        rows.append(
+            {
+                "pair": name,
+                "n": m1.n_vertices,
+                "jf_s": t_ours,
+                "jf_compile_s": compile_s,
+                "py_s": t_py,
+                "speedup": t_py / t_ours,
+                "same_map_pct": 100 * same,
+                "jf_fast_s": t_fast,
+                "jf_fps_s": t_fps,
+                "py_fast_s": t_py_fast,
+                "py_fps_s": t_fps_py,
+                "fast_speedup": (t_py_fast + t_fps_py) / (t_fast + t_fps),
+            }
         )
+        if gt is not None:
+            p2p_py_fast = pyFM.spectral.mesh_FM_to_p2p(C_py_fast, tm1, tm2)
+            for key, p in (("full_jf", p2p_ours), ("full_py", p2p_py), ("fast_jf", p2p_fast), ("fast_py", p2p_py_fast)):
+                rows[-1][f"err_{key}"] = geodesic_errors(m1, p, gt).mean
+        print(f"  speed: {name} done", flush=True)
+    print()
+    print_part("zoomout", "zoomout", rows)
+    return {("zoomout", "zoomout"): {"rows": rows}}
 
 
 PYFMAPS_WHOLE = """
@@ -172,7 +195,7 @@ np.savetxt(sys.argv[3], model.get_p2p(FM=C), fmt="%d")
 """
 
 
-def part_whole(root):
+def part_whole(root, repeats=5):
     """Whole match from files in a fresh process: `jfmaps match` with empty caches (so
     JAX compiles everything) and warm, vs pyfmaps' recipe as a script."""
     import os
@@ -180,12 +203,7 @@ def part_whole(root):
     import sys
     import tempfile
 
-    repeats = 5
-    print(
-        f"\n| pair | jfmaps match cold s (empty caches) | jfmaps match warm s | pyfmaps script s | "
-        f"cold speed-up | (medians of {repeats}, alternating) |"
-    )
-    print("|---|---|---|---|---|---|")
+    rows = []
     for set_name, a, b in (("faust_5k", "tr_reg_080", "tr_reg_085"), ("tosca_5k", "cat0", "cat1")):
         src, tgt = (root / "bench" / set_name / f"{x}.off" for x in (a, b))
         cold, warm, py = [], [], []
@@ -206,7 +224,11 @@ def part_whole(root):
                 )
                 py.append(time.perf_counter() - t0)
         c, w, p = (statistics.median(x) for x in (cold, warm, py))
-        print(f"| {a}-{b} | {c:.2f} | {w:.2f} | {p:.2f} | {p / c:.2f}x | |", flush=True)
+        rows.append({"pair": f"{a}-{b}", "cold_s": c, "warm_s": w, "pyfmaps_s": p, "cold_speedup": p / c})
+        print(f"  whole: {a}-{b} done", flush=True)
+    print(f"\nmedians of {repeats}, alternating\n")
+    print_part("zoomout", "whole", rows)
+    return {("zoomout", "whole"): {"rows": rows, "repeats": repeats}}
 
 
 def part_triangulation(root):
@@ -218,11 +240,7 @@ def part_triangulation(root):
 
     cases = [("tests", "tosca_wolf"), ("tests", "faust_orig"), ("tests", "faust_cross"), ("tests", "scape_orig")]
     cases += [("bench", "faust_5k"), ("bench", "tosca_5k")]
-    print(
-        "\n| pair | n (src) | negative weights (mesh / intrinsic) | flips | flip s | "
-        "err mesh (direct / sym) | err intrinsic (direct / sym) | flipped (mesh / intrinsic) |"
-    )
-    print("|---|---|---|---|---|---|---|---|")
+    rows = []
     for split, set_name in cases:
         pairs = shared_pairs(split, set_name, root=root)
         for a, b in pairs[: 3 if split == "bench" else 1]:
@@ -238,23 +256,42 @@ def part_triangulation(root):
             for t in ("mesh", "intrinsic_delaunay"):
                 res = match(pair.mesh1, pair.mesh2, triangulation=t)
                 errs.append(geodesic_errors(pair.mesh1, res.p2p_21, pair.gt))
-            print(
-                f"| {set_name} {a}-{b} | {m.n_vertices} | {neg[0]} / {neg[1]} | {tri.n_flips} | "
-                f"{t_flip:.2f} | {errs[0].mean:.4f} / {errs[0].mean_sym:.4f} | "
-                f"{errs[1].mean:.4f} / {errs[1].mean_sym:.4f} | "
-                f"{'yes' if errs[0].flipped else 'no'} / {'yes' if errs[1].flipped else 'no'} |",
-                flush=True,
+            rows.append(
+                {
+                    "set": set_name,
+                    "pair": f"{Path(a).name}-{b}",  # faust_cross's sources are in faust_orig
+                    "n": m.n_vertices,
+                    "negative_mesh": neg[0],
+                    "negative_intrinsic": neg[1],
+                    "flips": int(tri.n_flips),
+                    "flip_s": t_flip,
+                    **{f"{t}_direct": e.mean for t, e in zip(("mesh", "intrinsic"), errs)},
+                    **{f"{t}_sym": e.mean_sym for t, e in zip(("mesh", "intrinsic"), errs)},
+                    **{f"flipped_{t}": "yes" if e.flipped else "no" for t, e in zip(("mesh", "intrinsic"), errs)},
+                }
             )
+            print(f"  triangulation: {set_name} {a}-{b} done", flush=True)
+    print()
+    print_part("intrinsic", "pairs", rows)
+    return {("intrinsic", "pairs"): {"rows": rows}}
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--part", choices=("accuracy", "speed", "whole", "triangulation", "all"), default="all")
+    ap.add_argument("--repeats", type=int, default=5, help="whole: rounds (medians)")
+    ap.add_argument("--results", type=Path, default=Path(__file__).parent / "results", help="the results folder")
     args = ap.parse_args()
-    run_parts(
+    parts = run_parts(
         args.part,
-        {"speed": part_speed, "whole": part_whole, "accuracy": part_accuracy, "triangulation": part_triangulation},
+        {
+            "speed": part_speed,
+            "whole": lambda root: part_whole(root, args.repeats),
+            "accuracy": part_accuracy,
+            "triangulation": part_triangulation,
+        },
     )
+    write_part_files(args.results, parts)
 
 
 if __name__ == "__main__":
