@@ -3,6 +3,7 @@ pyfmaps 1.3.1's documented recipe; per-stage errors; the swap detector's hit rat
 `jfmaps match` time, new vs previous default.
 
 Usage: python bench/bench_defaults.py [--part {accuracy,time,tufted,diagnose,all}] [--sets ...]
+       [--repeats 3] [--json bench/results/defaults.json]
 
 accuracy: every pair of faust_5k, tosca_5k, faust_a, scape_a and smal_r, no landmarks.
   old: the single-start recipe, `MatchConfig.from_flat(candidates=(), seeds=0)` (one
@@ -23,7 +24,8 @@ accuracy: every pair of faust_5k, tosca_5k, faust_a, scape_a and smal_r, no land
   to the mirrored ground truth (faust_5k, tosca_5k only).
 time: whole `jfmaps match` from files in fresh processes, previous default
   (`--candidates none --seeds 0`) and new default alternating, cold (empty basis and compilation
-  caches) and warm (the second call), medians.
+  caches) and warm (the second call), medians of ``--repeats``; written to ``--json`` (part
+  ``time``) and printed.
 tufted: the default recipe on the mesh's triangles vs on the tufted cover
   (`triangulation="tufted"`), on scape_a and faust_a (non-manifold edges), and the time of
   the tufted Laplacian.
@@ -37,11 +39,20 @@ import argparse
 import json
 import tempfile
 import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from _common import bench_pairs, cli_match_times, load_pair, pyfmaps_recipe, run_parts
+from _common import (
+    bench_pairs,
+    cli_match_times,
+    load_pair,
+    print_part,
+    pyfmaps_recipe,
+    run_parts,
+    write_parts,
+)
 
 from jfmaps import (
     GeodesicErrors,
@@ -243,21 +254,20 @@ def print_tables(rows):
 def part_time(root, repeats=3):
     """Whole `jfmaps match` (CLI, fresh processes), old vs new default: cold (empty basis
     and compilation caches) then warm (second call), the variants alternating."""
-    print(
-        f"\n| pair | old cold s | new cold s | new / old cold | old warm s | new warm s | "
-        f"new / old warm | (medians of {repeats}, alternating) |"
-    )
-    print("|---|---|---|---|---|---|---|---|")
+    rows = []
     for set_name, a, b in (("faust_5k", "tr_reg_080", "tr_reg_085"), ("scape_a", "mesh055", "mesh056")):
         src, tgt = (root / "bench" / set_name / f"{x}.off" for x in (a, b))
         variants = {"old": (["--candidates", "none", "--seeds", "0"], {}), "new": ([], {})}
         med = {key[1:]: t for key, t in cli_match_times([(src, tgt)], variants, repeats).items()}
-        print(
-            f"| {set_name} {a}-{b} | {med['old', 'cold']:.2f} | {med['new', 'cold']:.2f} | "
-            f"{med['new', 'cold'] / med['old', 'cold']:.2f} | {med['old', 'warm']:.2f} | "
-            f"{med['new', 'warm']:.2f} | {med['new', 'warm'] / med['old', 'warm']:.2f} | |",
-            flush=True,
-        )
+        row = {"pair": f"{set_name} {a}-{b}"}
+        for cache in ("cold", "warm"):
+            row |= {f"old_{cache}_s": med["old", cache], f"new_{cache}_s": med["new", cache]}
+            row[f"{cache}_ratio"] = med["new", cache] / med["old", cache]
+        rows.append(row)
+        print(f"  time: {set_name} {a}-{b} done", flush=True)
+    print(f"\nmedians of {repeats}, alternating\n")
+    print_part("defaults", "time", rows)
+    return {"time": {"rows": rows, "repeats": repeats}}
 
 
 # the diagnosis of the scape_a failures: the previous default with one setting changed
@@ -333,6 +343,8 @@ def main():
     ap.add_argument("--table", nargs="+", help="only print the tables of results files (a pair's last row wins)")
     ap.add_argument("--light", action="store_true", help="old and new default only")
     ap.add_argument("--reverse", action="store_true", help="the pairs of each set last first")
+    ap.add_argument("--repeats", type=int, default=3, help="time: rounds (medians)")
+    ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "defaults.json")
     args = ap.parse_args()
     if args.table:
         rows = {}
@@ -343,15 +355,17 @@ def main():
                     rows[r["set"], r["pair"]] = r
         print_tables(sorted(rows.values(), key=lambda r: (SETS.index(r["set"]), r["pair"])))
         return
-    run_parts(
+    parts = run_parts(
         args.part,
         {
             "accuracy": lambda root: part_accuracy(root, args.sets.split(","), args.out, args.light, args.reverse),
-            "time": part_time,
+            "time": lambda root: part_time(root, args.repeats),
             "tufted": part_tufted,
             "diagnose": part_diagnose,
         },
     )
+    if parts:
+        write_parts(args.json, parts, units="seconds (wall, fresh processes)")
 
 
 if __name__ == "__main__":
