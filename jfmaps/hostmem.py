@@ -1,4 +1,5 @@
-"""Host memory advice, process-wide: NumPy's transparent huge pages (host-only).
+"""Host memory, process-wide: NumPy's transparent huge pages, and the memory mappings
+of JAX's compiled programs (host-only; JAX is imported only to drop its caches).
 
 NumPy asks the kernel for transparent huge pages (``madvise(MADV_HUGEPAGE)``) for every
 large array. Where the kernel compacts memory to find them on the page fault (THP
@@ -11,6 +12,14 @@ them); an explicit ``NUMPY_MADVISE_HUGEPAGE`` in the environment (NumPy's own sw
 at its import) always wins, and then nothing here changes NumPy's setting. The setting is
 process-wide: while one thread is inside `no_numpy_huge_pages`, every thread's new arrays
 go without the advice (memory reused from the allocator's heap keeps what it had).
+
+JAX's caches keep every program compiled in the process, and on the CPU each one holds
+about nine memory mappings (jaxlib 0.9: code, data and unwind tables of XLA's JIT); a
+default `match` of a new pair of vertex counts adds about 1,200. At the kernel's limit
+(``vm.max_map_count``, 65,530 by default, about 55 such pairs) XLA's JIT fails to allocate
+("LLVM compilation error: Cannot allocate memory") and the process dies in a segmentation
+fault (README, "Dependencies"). `release_compiled_programs` drops JAX's caches before
+that: `match` and each bucket of `jfmaps.matching.batch.iter_match_pairs` call it.
 """
 
 from __future__ import annotations
@@ -21,6 +30,8 @@ import threading
 from collections.abc import Iterator
 
 HUGEPAGE_ENV = "NUMPY_MADVISE_HUGEPAGE"
+
+MAP_LIMIT_SHARE = 0.5  # of vm.max_map_count in use before the compiled programs are dropped
 
 
 _LOCK = threading.Lock()
@@ -79,3 +90,34 @@ def no_numpy_huge_pages() -> Iterator[None]:
             _depth -= 1
             if _depth == 0 and HUGEPAGE_ENV not in os.environ:
                 set_(_saved)
+
+
+def memory_mappings() -> tuple[int, int] | None:
+    """(memory mappings of this process, the kernel's limit ``vm.max_map_count``), or None
+    where /proc does not tell (not Linux)."""
+    try:
+        with open("/proc/self/maps", "rb") as maps:
+            count = sum(1 for _ in maps)
+        with open("/proc/sys/vm/max_map_count") as limit:
+            return count, int(limit.read())
+    except (OSError, ValueError):
+        return None
+
+
+def release_compiled_programs(share: float = MAP_LIMIT_SHARE) -> bool:
+    """Drop JAX's compiled programs (``jax.clear_caches()``) when this process holds more
+    than ``share`` of the kernel's limit of memory mappings; True when it did. Programs
+    compiled before then compile again when next called (or load from JAX's persistent
+    cache where it is on). Nothing happens where /proc does not tell.
+
+    Example:
+        >>> release_compiled_programs(share=1.0)  # never above the whole limit
+        False
+    """
+    used = memory_mappings()
+    if used is None or used[0] <= share * used[1]:
+        return False
+    import jax
+
+    jax.clear_caches()
+    return True

@@ -75,6 +75,42 @@ def numpy_huge_pages_restored():
         os.environ[HUGEPAGE_ENV] = env
 
 
+@pytest.fixture(scope="module", autouse=True)
+def compiled_programs_released():
+    """After each test module, JAX's compiled programs are dropped where the process holds
+    more than a quarter of the kernel's limit of memory mappings
+    (`jfmaps.hostmem.release_compiled_programs`): the whole suite in one process would
+    otherwise reach the limit, where XLA's JIT fails to allocate and the process dies."""
+    from jfmaps.hostmem import release_compiled_programs
+
+    yield
+    release_compiled_programs(share=0.25)
+
+
+_PERSISTENT_CACHE_OPTIONS = (
+    "jax_compilation_cache_dir",
+    "jax_persistent_cache_min_compile_time_secs",
+    "jax_persistent_cache_min_entry_size_bytes",
+)
+
+
+@pytest.fixture(autouse=True)
+def jax_persistent_cache_restored():
+    """An in-process `jfmaps.cli.main` turns JAX's persistent compilation cache on for its
+    process, in the test's own folder (`jfmaps.cli.common.setup_jax`): after each test the
+    options are as before and JAX's cache object is dropped, so that no later test
+    compiles into (or loads from) a folder that another test made."""
+    from jax._src import compilation_cache
+
+    before = {name: getattr(jax.config, name) for name in _PERSISTENT_CACHE_OPTIONS}
+    yield
+    after = {name: getattr(jax.config, name) for name in _PERSISTENT_CACHE_OPTIONS}
+    if after != before:
+        for name, value in before.items():
+            jax.config.update(name, value)
+        compilation_cache.reset_cache()
+
+
 @pytest.fixture
 def cache_in_tmp(tmp_path, monkeypatch):
     """The basis and compilation caches of a CLI call in the test's own folder."""

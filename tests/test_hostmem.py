@@ -81,3 +81,29 @@ def test_match_runs_without_huge_pages(numpy_switch, monkeypatch):
     with pytest.raises(RuntimeError, match="stop here"):
         api.match(pair.mesh1, pair.mesh2)
     assert seen == [False] and get() is True
+
+
+def test_compiled_programs_are_dropped_near_the_map_limit(monkeypatch):
+    """Above the share of vm.max_map_count, JAX's caches are dropped (a jitted function
+    compiles again); below it, nothing is dropped."""
+    import jax
+    import jax.numpy as jnp
+
+    f = jax.jit(lambda x: jnp.sin(x) + 1.0)
+    f(jnp.ones(3))
+    assert f._cache_size() == 1
+    monkeypatch.setattr(hostmem, "memory_mappings", lambda: (30_000, 65_530))
+    assert not hostmem.release_compiled_programs() and f._cache_size() == 1
+    monkeypatch.setattr(hostmem, "memory_mappings", lambda: (40_000, 65_530))
+    assert hostmem.release_compiled_programs() and f._cache_size() == 0
+    monkeypatch.setattr(hostmem, "memory_mappings", lambda: None)
+    f(jnp.ones(3))
+    assert not hostmem.release_compiled_programs() and f._cache_size() == 1
+
+
+def test_memory_mappings_are_counted_on_linux():
+    used = hostmem.memory_mappings()
+    if used is None:
+        pytest.skip("no /proc")
+    count, limit = used
+    assert 10 < count < limit

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jfmaps.fmap import FmapWeights, SolveInfo
-from jfmaps.hostmem import no_numpy_huge_pages
+from jfmaps.hostmem import no_numpy_huge_pages, release_compiled_programs
 from jfmaps.matching.checks import check_match
 from jfmaps.matching.config import DEFAULT_WEIGHTS, WEIGHT_FLAGS, MatchConfig, check_weights
 from jfmaps.matching.program import match_pair
@@ -163,6 +163,7 @@ def match(
             "descriptors; drop --weights or --features"
         )
     lm = check_landmarks(landmarks, mesh1.n_vertices, mesh2.n_vertices)
+    release_compiled_programs()  # (each new pair of vertex counts compiles its own programs)
     t_start = time.perf_counter()
     # (compiling the device program in a thread during the eigensolve is slower: XLA's
     # compiler and the eigensolver's BLAS then compete for the cores)

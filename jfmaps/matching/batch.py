@@ -39,6 +39,8 @@ import numpy as np
 from jax.sharding import Mesh as DeviceMesh
 from jax.sharding import NamedSharding, PartitionSpec
 
+from jfmaps.hostmem import release_compiled_programs
+
 if TYPE_CHECKING:
     from jfmaps.matching.shape import Shape
 
@@ -243,6 +245,7 @@ def iter_match_pairs(
         for b in bucket_pairs([sizes[i] for i in group], max_waste=max_waste, max_bucket=max_bucket)
     ]
     for bucket in buckets + [[i] for i in dense]:
+        release_compiled_programs()  # (each bucket's padded size compiles its own programs)
         if pairs[bucket[0]][0].cells is not None:
             padded = [pairs[bucket[0]]]
         else:
