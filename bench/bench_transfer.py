@@ -1,6 +1,10 @@
 """Product-preserving function transfer (thesis ch. 3) on the shared bench pairs.
 
 Usage: python bench/bench_transfer.py [--part {tables,defaults,sweep,recovery,speed,all}] [--pairs N]
+       [--json bench/results/transfer.json]
+
+Writes each part's table to ``--json`` (parts ``table``, ``defaults``, ``sweep``,
+``recovery``, ``speed``; the other parts of that file kept) and prints it.
 
 tables: thesis tables 3.1-3.3 on the FAUST 5k bench pairs: transfer error (relative
   area-weighted L2 on the target, against the function pulled back by the dense
@@ -43,7 +47,8 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-from _common import machine, shared_root
+from _common import machine, print_part, shared_root, write_parts
+from report import family_key
 
 import jfmaps
 from jfmaps.evaluate.geodesic import geodesics_from
@@ -115,17 +120,12 @@ def product_method(approach="uncertainty", cut=1e-3, eps=1e-3, gamma=DEFAULT_GAM
     return run
 
 
-def table(rows: dict, title: str) -> str:
-    """rows: {label: {method: {family: err}}} -> markdown, per family
-    "standard -> product (thesis, approach B) / product (jfmaps default)"."""
-    lines = [f"**{title}**", "", "| map | " + " | ".join(FAMILIES) + " |", "|---" * (len(FAMILIES) + 1) + "|"]
-    for label, r in rows.items():
-        cells = [f"{r['standard'][f]:.3f} -> {r['svd'][f]:.3f} / **{r['default'][f]:.3f}**" for f in FAMILIES]
-        lines.append(f"| {label} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+def method_cells(errors: dict, families) -> dict:
+    """{method: {family: err}} as row cells ``<family key>_<method>``."""
+    return {f"{family_key(f)}_{m}": errors[m][f] for f in families for m in errors}
 
 
-def part_tables(n_pairs: int) -> str:
+def part_tables(n_pairs: int) -> list[dict]:
     pairs = jfmaps.shared_pairs("bench", "faust_5k")[:n_pairs]
     settings = {
         "(a) gt 10x10": ("gt", 10, 10),
@@ -142,12 +142,12 @@ def part_tables(n_pairs: int) -> str:
             funcs = families(unit[0], b1, k1, seed=i)
             acc[s].append(transfer_errors(funcs, maps[which], C, b1, b2, methods))
         print(f"tables: {a}-{b} done", file=sys.stderr)
-    rows = {s: {m: {f: statistics.mean(r[m][f] for r in acc[s]) for f in FAMILIES} for m in methods} for s in settings}
-    return table(
-        rows,
+    print(
         f"Transfer error, standard -> product (thesis: approach B, cut 0.1%) / **product "
-        f"(jfmaps default: uncertainty weights)**, mean over {len(pairs)} FAUST 5k pairs",
+        f"(jfmaps default: uncertainty weights)**, mean over {len(pairs)} FAUST 5k pairs"
     )
+    means = {s: {m: {f: statistics.mean(r[m][f] for r in acc[s]) for f in FAMILIES} for m in methods} for s in settings}
+    return [{"map": s, **method_cells(means[s], FAMILIES)} for s in settings]
 
 
 DEFAULT_SETS = (("faust_5k", 3), ("faust_a", 3), ("tosca_5k", 3), ("scape_a", 3), ("smal_r", 3))
@@ -165,7 +165,7 @@ CANDIDATES = {
 }
 
 
-def part_defaults(shapes=((10, 10), (30, 40), (10, 40))) -> str:
+def part_defaults(shapes=((10, 10), (30, 40), (10, 40))) -> list[dict]:
     methods = {"standard": std_method, **CANDIDATES}
     ratios = {}  # (shape, cand) -> list of (set, map, family, ratio)
     for set_name, n in DEFAULT_SETS:
@@ -182,10 +182,7 @@ def part_defaults(shapes=((10, 10), (30, 40), (10, 40))) -> str:
                             )
             print(f"defaults: {set_name} {a}-{b} done", file=sys.stderr)
     (OUT / "transfer_defaults.json").write_text(json.dumps({f"{k}": v for k, v in ratios.items()}))
-    lines = [
-        "| map k2 x k1 | coefficients | worst ratio | worst at | mean ratio | better in |",
-        "|---|---|---|---|---|---|",
-    ]
+    rows = []
     for (k1, k2, cand), rs in ratios.items():
         # per (set, map, family): mean ratio over the pairs
         groups = {}
@@ -193,15 +190,22 @@ def part_defaults(shapes=((10, 10), (30, 40), (10, 40))) -> str:
             groups.setdefault((s, w, fam), []).append(r)
         g = {key: statistics.mean(v) for key, v in groups.items()}
         worst = max(g, key=g.get)
-        better = sum(v < 1 for v in g.values())
-        lines.append(
-            f"| {k2} x {k1} | {cand} | {g[worst]:.3f} | {'/'.join(worst)} | "
-            f"{statistics.mean(g.values()):.3f} | {better}/{len(g)} |"
+        rows.append(
+            {
+                "k2": k2,
+                "k1": k1,
+                "coefficients": cand,
+                "worst": g[worst],
+                "worst_at": "/".join(worst),
+                "mean": statistics.mean(g.values()),
+                "better": sum(v < 1 for v in g.values()),
+                "cells": len(g),
+            }
         )
-    return "\n".join(lines)
+    return rows
 
 
-def part_sweep(n_pairs: int = 3, k1: int = 10, k2s=(10, 12, 15, 20, 30, 40, 60)) -> str:
+def part_sweep(n_pairs: int = 3, k1: int = 10, k2s=(10, 12, 15, 20, 30, 40, 60)) -> list[dict]:
     methods = {"standard": std_method, "svd": product_method("svd"), "default": product_method()}
     fams = ("HK 200", "HKS", "XYZ", "indicator")
     acc = {}
@@ -213,16 +217,14 @@ def part_sweep(n_pairs: int = 3, k1: int = 10, k2s=(10, 12, 15, 20, 30, 40, 60))
             lost = np.asarray(1.0 - jnp.sum(C**2, axis=0))[1:]
             r = transfer_errors(funcs, maps["gt"], C, b1, b2, methods)
             acc.setdefault(k2, []).append((lost.mean(), lost.max(), r))
-    lines = ["| k2 (k1 = 10) | lost energy mean / max | " + " | ".join(fams) + " |", "|---" * (len(fams) + 2) + "|"]
+    out = []
     for k2, rows in acc.items():
         mean_lost, max_lost = (statistics.mean(x[j] for x in rows) for j in (0, 1))
-        cells = []
-        for f in fams:
-            v = {m: statistics.mean(x[2][m][f] for x in rows) for m in methods}
-            cells.append(f"{v['standard']:.3f} / {v['svd']:.3f} / **{v['default']:.3f}**")
-        lines.append(f"| {k2} | {mean_lost:.3f} / {max_lost:.3f} | " + " | ".join(cells) + " |")
+        errors = {m: {f: statistics.mean(x[2][m][f] for x in rows) for f in fams} for m in methods}
+        out.append({"k2": k2, "lost_mean": mean_lost, "lost_max": max_lost, **method_cells(errors, fams)})
     _plot_sweep(acc, fams, methods)
-    return "cells: standard / approach B (thesis) / **default**\n\n" + "\n".join(lines)
+    print("cells: standard / approach B (thesis) / **default**")
+    return out
 
 
 def _plot_sweep(acc, fams, methods):
@@ -246,7 +248,7 @@ def _plot_sweep(acc, fams, methods):
     fig.savefig(OUT / "transfer_sweep.png", dpi=110, bbox_inches="tight")
 
 
-def part_recovery(n_pairs: int, k1=30, k2=40) -> str:
+def part_recovery(n_pairs: int, k1=30, k2=40) -> list[dict]:
     curves, means = {}, {}
     for a, b in jfmaps.shared_pairs("bench", "faust_5k")[:n_pairs]:
         pair, unit, b1, b2, maps = prepare("bench", "faust_5k", a, b, computed=True)
@@ -264,13 +266,13 @@ def part_recovery(n_pairs: int, k1=30, k2=40) -> str:
     (OUT / "transfer_recovery.json").write_text(
         json.dumps({" ".join(k): np.mean(v, 0).tolist() for k, v in curves.items()})
     )
-    lines = ["| map | heat time t x lambda_k1 | standard | extended |", "|---|---|---|---|"]
+    rows = []
     for which in ("gt", "computed"):
         for t in sorted({k[1] for k in means}):
             s, e = (statistics.mean(means[(which, t, kind)]) for kind in ("standard", "extended"))
-            lines.append(f"| {which} ({k2} x {k1}) | {t} | {s:.4f} | {e:.4f} |")
+            rows.append({"map": f"{which} ({k2} x {k1})", "t": t, "standard": s, "extended": e})
     _plot_recovery(curves)
-    return "\n".join(lines)
+    return rows
 
 
 def _plot_recovery(curves):
@@ -347,12 +349,8 @@ def _speed_child(set_name, a, b, split):
     )
 
 
-def part_speed() -> str:
-    lines = [
-        "| pair | n1 / n2 | cold s | compiled s (bases + C~ + transfer) | transfer only s | standard s "
-        "| peak RSS MB (growth) |",
-        "|---|---|---|---|---|---|---|",
-    ]
+def part_speed() -> list[dict]:
+    rows = []
     for label, args in (
         ("FAUST 5k 080-085", ("faust_5k", "tr_reg_080", "tr_reg_085", "bench")),
         ("TOSCA cat0-cat1", ("tosca_hires", "cat0", "cat1", "bench")),
@@ -361,12 +359,20 @@ def part_speed() -> str:
             [sys.executable, __file__, "--speed-child", *args], capture_output=True, text=True, check=True
         ).stdout
         r = json.loads(out.strip().splitlines()[-1])
-        lines.append(
-            f"| {label} | {r['n1']} / {r['n2']} | {r['cold_s']:.2f} | {r['compiled_s']:.3f} | "
-            f"{r['transfer_only_s']:.4f} | {r['standard_s']:.4f} | {r['peak_rss_mb']:.0f} "
-            f"({r['peak_rss_growth_mb']:.0f}) |"
+        rows.append(
+            {
+                "pair": label,
+                "n1": r["n1"],
+                "n2": r["n2"],
+                "cold_s": r["cold_s"],
+                "compiled_s": r["compiled_s"],
+                "transfer_s": r["transfer_only_s"],
+                "standard_s": r["standard_s"],
+                "rss_mb": round(r["peak_rss_mb"]),
+                "rss_growth_mb": round(r["peak_rss_growth_mb"]),
+            }
         )
-    return "\n".join(lines)
+    return rows
 
 
 def main():
@@ -374,6 +380,7 @@ def main():
     ap.add_argument("--part", default="all", choices=("tables", "defaults", "sweep", "recovery", "speed", "all"))
     ap.add_argument("--pairs", type=int, default=10)
     ap.add_argument("--speed-child", nargs=4)
+    ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "transfer.json")
     args = ap.parse_args()
     if args.speed_child:
         _speed_child(*args.speed_child[:3], split=args.speed_child[3])
@@ -381,20 +388,22 @@ def main():
     OUT.mkdir(exist_ok=True)
     _ = shared_root()
     print(machine())
-    parts = ("tables", "defaults", "sweep", "recovery", "speed") if args.part == "all" else (args.part,)
-    for part in parts:
+    runs = {
+        "table": lambda: part_tables(args.pairs),
+        "defaults": part_defaults,
+        "sweep": part_sweep,
+        "recovery": lambda: part_recovery(min(args.pairs, 5)),
+        "speed": part_speed,
+    }
+    names = list(runs) if args.part == "all" else ["table" if args.part == "tables" else args.part]
+    parts = {}
+    for name in names:
         t0 = time.perf_counter()
-        if part == "tables":
-            text = part_tables(args.pairs)
-        elif part == "defaults":
-            text = part_defaults()
-        elif part == "sweep":
-            text = part_sweep()
-        elif part == "recovery":
-            text = part_recovery(min(args.pairs, 5))
-        else:
-            text = part_speed()
-        print(f"\n## {part} ({time.perf_counter() - t0:.0f} s)\n\n{text}\n", flush=True)
+        rows = runs[name]()
+        print(f"\n## {name} ({time.perf_counter() - t0:.0f} s)\n", flush=True)
+        print_part("transfer", name, rows)
+        parts[name] = {"rows": rows}
+    write_parts(args.json, parts, units="relative transfer error; geodesic error / sqrt(area); seconds; MB")
 
 
 if __name__ == "__main__":
