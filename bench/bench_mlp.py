@@ -2,7 +2,11 @@
 ground-truth maps, the same comparison with computed maps with and without the robust
 training, and the speed of vmapped training.
 
-Usage: python bench/bench_mlp.py --part {fig42,computed,speed,all} [--pairs N]
+Usage: python bench/bench_mlp.py --part {fig42,computed,speed,all} [--pairs N] [--steps 1000]
+       [--json bench/results/mlp.json]
+
+Writes the tables to ``--json`` (parts ``fig42``, ``computed``, ``summary``, ``speed``; the
+other parts of that file kept) and prints them.
 
 fig42     (thesis fig. 4.2): the 10 FAUST 5k pairs, k1 = 10, k2 in 10, 30, ..., 210, the
           rectangular map of the ground truth ``C_12 = p2p_to_fmap(p2p_gt_21, b1, b2, 10, k2)``;
@@ -21,10 +25,11 @@ computed  3 pairs of each of faust_5k, scape_a, smal_r: the default `jfmaps.matc
           (commutativity + orientation, ZoomOut 30 -> 100), ``C_12 = p2p_to_fmap(res.p2p_21,
           b1, b2, 10, 50)``; standard, p2p (``f[res.p2p_21]``), product, mlp with
           ``robust`` in 0 (the thesis), 10, 100; and, for reference, standard and the
-          same (robust = 0) networks through the true map at the same sizes.
+          same (robust = 0) networks through the true map at the same sizes; summary: the
+          means over the good maps (geodesic error <= 0.1) and over the poor ones.
 speed     13 functions, k1 = 10 and 30, FAUST 5k tr_reg_080 (5,000 vertices): one vmapped
-          training vs a loop of 13, 1,000 steps each (tol = 0), compiled (compile time apart),
-          median of 3.
+          training vs a loop of 13, ``--steps`` steps each (tol = 0), compiled (compile time
+          apart), median of 3.
 
 Errors: ``transfer_error(g, f1[p2p_gt_21], mass2)`` (relative L2 with the area element) on
 every vertex of shape 2. The ground truth lists corresponding vertices (idx1, idx2); the
@@ -35,14 +40,14 @@ partner, and any other vertex the partner of its nearest (Euclidean) listed vert
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from _common import machine, median_time, shared_root
+from _common import machine, median_time, print_part, shared_root, write_parts
+from report import mlp_key
 
 import jfmaps
 from jfmaps import (
@@ -104,7 +109,13 @@ def split_means(err) -> tuple[float, float]:
     return float(err[:3].mean()), float(err[3:].mean())
 
 
+def cells(errors: dict) -> dict:
+    """{method: (xyz, seg)} as row cells ``<method key>_xyz``, ``<method key>_seg``."""
+    return {f"{mlp_key(m)}_{f}": v for m, e in errors.items() for f, v in zip(("xyz", "seg"), e)}
+
+
 def fig42(n_pairs: int) -> dict:
+    """The ``fig42`` part."""
     pairs = shared_pairs("bench", "faust_5k")[:n_pairs]
     rows = {m: {k2: [] for k2 in K2S} for m in METHODS}
     approx = {m: [] for m in ("standard", "product", "mlp")}
@@ -150,18 +161,16 @@ def fig42(n_pairs: int) -> dict:
         "approx": {m: mean([split_means(e) for e in approx[m]]) for m in approx},
         "mlp_fit_s": float(np.median(t_mlp)),
     }
-    print("\n| k2 | " + " | ".join(f"{m} xyz | {m} seg" for m in METHODS) + " |")
-    print("|---:|" + "---:|" * (2 * len(METHODS)))
+    rows = []
     for k2 in K2S:
-        cells = [f"{v:.4f}" for m in METHODS for v in out["transfer"][m][k2]]
-        print(f"| {k2} | " + " | ".join(cells) + " |")
-    print(
-        "| approx. on shape 1 | "
-        + " | ".join("0 | 0" if m == "p2p" else " | ".join(f"{v:.4f}" for v in out["approx"][m]) for m in METHODS)
-        + " |"
-    )
+        row: dict = {"k2": k2, **cells({m: out["transfer"][m][k2] for m in METHODS})}
+        row["bold"] = [min((f"{m}_{f}" for m in METHODS), key=row.get) for f in ("xyz", "seg")]
+        rows.append(row)
+    rows.append({"k2": "approximation on shape 1", **cells({"p2p": (0, 0), **out["approx"]})})
+    print()
+    print_part("mlp", "fig42", rows)
     plot42(out)
-    return out
+    return {"fig42": {"rows": rows, "pairs": out["pairs"], "mlp_fit_s": out["mlp_fit_s"]}}
 
 
 def plot42(out: dict) -> None:
@@ -194,13 +203,8 @@ K2_COMPUTED = 50
 
 
 def computed(n_pairs: int) -> dict:
-    out = {}
-    print(
-        "\n| set | pair | geo. err. | standard | p2p | product | "
-        + " | ".join(f"mlp r={r:g}" for r in ROBUST)
-        + " | standard, true map | mlp r=0, true map |  (xyz / seg)"
-    )
-    print("|---|---|---:|" + "---:|" * (5 + len(ROBUST)))
+    """The ``computed`` and ``summary`` parts."""
+    rows = []
     for set_name in COMPUTED_SETS:
         for a, b in shared_pairs("bench", set_name)[:n_pairs]:
             pair = load_shared_pair("bench", set_name, a, b)
@@ -225,26 +229,29 @@ def computed(n_pairs: int) -> dict:
             g["standard, true map"] = standard_transfer(C_gt, b1, b2, F)
             g["mlp r=0, true map"] = apply_mlp(fit.params, b2.evecs[:, :K2_COMPUTED] @ C_gt)
             errs = {m: split_means(transfer_error(v, ref, b2.mass)) for m, v in g.items()}
-            out[pair.name] = {"geodesic_error": geo, **errs}
-            print(
-                f"| {set_name} | {a}-{b} | {geo:.4f} | "
-                + " | ".join(f"{e[0]:.3f} / {e[1]:.3f}" for e in errs.values())
-                + " |",
-                flush=True,
-            )
-    names = list(next(iter(out.values())).keys())[1:]
-    means = {m: [float(np.mean([v[m][i] for v in out.values()])) for i in range(2)] for m in names}
-    print("| all | mean | | " + " | ".join(f"{e[0]:.3f} / {e[1]:.3f}" for e in means.values()) + " |")
-    out["mean"] = means
-    return out
+            rows.append({"set": set_name, "pair": f"{a}-{b}", "geo_err": geo, **cells(errs)})
+            print(f"  computed: {set_name} {a}-{b} done", flush=True)
+
+    def mean(rows_):
+        return {key: float(np.mean([r[key] for r in rows_])) for key in rows[0] if key.endswith(("_xyz", "_seg"))}
+
+    good = [r for r in rows if r["geo_err"] <= 0.1]
+    poor = [r for r in rows if r["geo_err"] > 0.1]
+    summary = [{"maps": f"{name} ({len(rs)})", **mean(rs)} for name, rs in (("good", good), ("poor", poor)) if rs]
+    rows.append({"set": "all", "pair": "mean", "geo_err": "", **mean(rows)})
+    print("\n(xyz / seg)\n")
+    print_part("mlp", "computed", rows)
+    print()
+    print_part("mlp", "summary", summary)
+    return {"computed": {"rows": rows}, "summary": {"rows": summary}}
 
 
-def speed() -> dict:
+def speed(steps: int = 1000) -> dict:
+    """The ``speed`` part."""
     pair = load_shared_pair("bench", "faust_5k", "tr_reg_080", "tr_reg_085")
     b1, _ = bases(pair, 30)
     F = jnp.asarray(functions(pair.mesh1))
-    out = {}
-    steps = 1000
+    rows = []
     for k1 in (10, 30):
         X = b1.evecs[:, :k1]
 
@@ -262,33 +269,45 @@ def speed() -> dict:
         first_l = time.perf_counter() - t0
         t_v, _ = median_time(vmapped, 3)
         t_l, _ = median_time(loop, 3)
-        out[k1] = {"vmap_s": t_v, "loop_s": t_l, "vmap_compile_s": first_v - t_v, "loop_compile_s": first_l - t_l}
-        print(
-            f"k1 = {k1}: 13 functions x {steps} steps: vmapped {t_v:.2f} s, loop {t_l:.2f} s "
-            f"({t_l / t_v:.1f}x); compile ~{first_v - t_v:.1f} s / ~{first_l - t_l:.1f} s",
-            flush=True,
+        ratio = t_l / t_v
+        rows.append(
+            {
+                "k1": k1,
+                "vmap_s": t_v,
+                "vmap_ms_per_step": 1e3 * t_v / steps,
+                "loop_s": t_l,
+                "ratio": f"{ratio:.1f}x faster" if ratio >= 1 else f"{ratio:.1f}x (slower)",
+                "compile": f"{first_v - t_v:.1f} s / {first_l - t_l:.1f} s",
+                "vmap_compile_s": first_v - t_v,
+                "loop_compile_s": first_l - t_l,
+                "steps": steps,
+            }
         )
-    return out
+    print(f"\n13 functions x {steps} steps\n")
+    print_part("mlp", "speed", rows)
+    return {"speed": {"rows": rows}}
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--part", choices=("fig42", "computed", "speed", "all"), default="all")
     parser.add_argument("--pairs", type=int, default=None, help="pairs per set (default 10 / 3)")
+    parser.add_argument("--steps", type=int, default=1000, help="speed: Adam steps per training")
+    parser.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "mlp.json")
     args = parser.parse_args()
     shared_root()
-    print(machine(), "(2 cores shared with other jobs)")
+    print(machine())
     OUT.mkdir(exist_ok=True)
-    results = {}
+    parts = {}
     t0 = time.perf_counter()
     if args.part in ("fig42", "all"):
-        results["fig42"] = fig42(args.pairs or 10)
+        parts |= fig42(args.pairs or 10)
     if args.part in ("computed", "all"):
-        results["computed"] = computed(args.pairs or 3)
+        parts |= computed(args.pairs or 3)
     if args.part in ("speed", "all"):
-        results["speed"] = speed()
+        parts |= speed(args.steps)
     print(f"\ntotal {time.perf_counter() - t0:.0f} s")
-    (OUT / f"mlp_{args.part}.json").write_text(json.dumps(results, indent=1, default=str))
+    write_parts(args.json, parts, units="relative L2 transfer error; geodesic error / sqrt(area); seconds")
 
 
 if __name__ == "__main__":
