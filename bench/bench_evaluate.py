@@ -18,6 +18,10 @@ the machine is shared. The per-pair mean errors of the three must be equal (same
     python bench/bench_evaluate.py --pairs 3        # the first 3 pairs only (a quick check)
     python bench/bench_evaluate.py --repeats 3 --ways evaluate,cli --phases cold   # cold medians only
     python bench/bench_evaluate.py --strategies 4   # vmap vs lax.map vs loop on one bucket of 4 pairs
+
+Writes to ``--json`` (default bench/results/evaluate.json; the other parts of that file
+kept) part ``strategies`` (``--strategies``), ``cold`` (``--phases cold``: each round and the
+median) or ``round`` (cold and warm medians), and prints the table.
 """
 
 from __future__ import annotations
@@ -37,6 +41,15 @@ HERE = Path(__file__).resolve().parent
 # the jfmaps command of this interpreter's environment (activated or not)
 JFMAPS = str(Path(sys.executable).parent / "jfmaps") if (Path(sys.executable).parent / "jfmaps").exists() else "jfmaps"
 SETS = ("faust_5k", "tosca_5k")
+STRATEGIES = {"loop": "loop", "map": "map (`lax.map`)", "vmap": "vmap"}  # the table's names
+
+
+def way_names(n_pairs: int) -> dict:
+    return {
+        "evaluate": "`jfmaps evaluate`",
+        "loop": "Python loop over `jfmaps.match` + `geodesic_errors`",
+        "cli": f"{n_pairs} x (`jfmaps match` + `jfmaps eval`)",
+    }
 
 
 def load() -> float:
@@ -159,10 +172,11 @@ def loop_child(manifest: str, sets: str, out: str) -> None:
     print(json.dumps({"means": means, "maps": maps}))
 
 
-def strategies(n_pairs: int, repeats: int, order: str = "loop,map,vmap") -> None:
+def strategies(n_pairs: int, repeats: int, order: str = "loop,map,vmap") -> dict:
     """The device part of one bucket (the first ``n_pairs`` tosca_5k pairs, default recipe)
     with each strategy of `jfmaps.matching.batch`: first call (compilation included) and the median
-    of ``repeats`` further calls; the maps compared with the loop's."""
+    of ``repeats`` further calls; the maps compared with the first strategy's. The
+    ``strategies`` part."""
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -173,7 +187,7 @@ def strategies(n_pairs: int, repeats: int, order: str = "loop,map,vmap") -> None
     from jfmaps.matching.batch import match_pairs
 
     sys.path.insert(0, str(HERE))
-    from _common import machine, shared_root
+    from _common import machine, print_part, shared_root
 
     config = jfmaps.MatchConfig()
     cache = Path(tempfile.mkdtemp(prefix="jfmaps-bench15-bases-"))
@@ -188,12 +202,7 @@ def strategies(n_pairs: int, repeats: int, order: str = "loop,map,vmap") -> None
         pairs.append((shapes[spec.path1], shapes[spec.path2]))
     print(machine())
     print(f"{len(pairs)} tosca_5k pairs, one bucket, default recipe\n")
-    print(
-        "| strategy | first call s (compile incl.) | median of next calls s | per pair s | maps = first's | "
-        "load avg | solver iterations per pair |"
-    )
-    print("|---|---|---|---|---|---|---|")
-    ref = None
+    ref, rows = None, []
     for strategy in order.split(","):
         l0 = load()
         t0 = time.perf_counter()
@@ -207,13 +216,22 @@ def strategies(n_pairs: int, repeats: int, order: str = "loop,map,vmap") -> None
         ref = ref or [r.p2p_21 for r in res]
         same = sum(np.array_equal(r.p2p_21, q) for r, q in zip(res, ref))  # vs the first strategy run
         med = statistics.median(times)
-        iters = [r.iterations for r in res]
-        print(
-            f"| {strategy} | {first:.1f} | {med:.2f} | {med / len(pairs):.2f} | {same}/{len(pairs)} | "
-            f"{l0:.1f}-{load():.1f} | {iters} |",
-            flush=True,
+        rows.append(
+            {
+                "strategy": STRATEGIES.get(strategy, strategy),
+                "first_s": first,
+                "second_s": med,
+                "per_pair_s": med / len(pairs),
+                "same_maps": int(same),
+                "pairs": len(pairs),
+                "load": [l0, load()],
+                "iterations": [r.iterations for r in res],
+            }
         )
+        print(f"  {strategy} done", flush=True)
     shutil.rmtree(cache, ignore_errors=True)
+    print_part("evaluate", "strategies", rows)
+    return {"strategies": {"rows": rows, "repeats": repeats}}
 
 
 def main() -> None:
@@ -222,7 +240,7 @@ def main() -> None:
     ap.add_argument("--pairs", type=int, default=None, help="only the first N pairs")
     ap.add_argument("--ways", default="evaluate,loop,cli")
     ap.add_argument("--phases", default="cold,warm", help="cold, warm or both (cold: a fresh cache folder)")
-    ap.add_argument("--json", default=str(HERE / "out" / "evaluate.json"))
+    ap.add_argument("--json", type=Path, default=HERE / "results" / "evaluate.json")
     ap.add_argument(
         "--strategies",
         type=int,
@@ -235,12 +253,14 @@ def main() -> None:
     args = ap.parse_args()
     if args.loop_child:
         return loop_child(*args.loop_child)
-    if args.strategies:
-        return strategies(args.strategies, max(args.repeats, 1), args.order)
-
     sys.path.insert(0, str(HERE))
+    from _common import write_parts
+
+    if args.strategies:
+        write_parts(args.json, strategies(args.strategies, max(args.repeats, 1), args.order), units="seconds")
+        return
     import numpy as np
-    from _common import machine, shared_root
+    from _common import machine, print_part, shared_root
 
     work = Path(tempfile.mkdtemp(prefix="jfmaps-bench15-"))
     manifest, specs = manifest_subset(shared_root(), args.pairs, work)
@@ -283,7 +303,6 @@ def main() -> None:
     finally:
         shutil.rmtree(work, ignore_errors=True)
     summary = {
-        "machine": machine(),
         "pairs": len(specs),
         "repeats": args.repeats,
         "times": rows,
@@ -292,22 +311,28 @@ def main() -> None:
         "max_mean_diff_vs_first": {f"{k[0]}/{k[1]}/{k[2]}": v for k, v in diff.items()},
         "identical_maps_vs_first": {f"{k[0]}/{k[1]}/{k[2]}": f"{v}/{len(names)}" for k, v in same_maps.items()},
     }
-    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.json).write_text(json.dumps(summary, indent=1))
     med = summary["median_s"]
-    print(f"{summary['machine']}\n{len(specs)} pairs, {args.repeats} round(s)\n")
-    print("| way | cold s | warm s | cold / evaluate | warm / evaluate | load avg (start-end, per run) |")
-    print("|---|---|---|---|---|---|")
+    print(f"{machine()}\n{len(specs)} pairs, {args.repeats} round(s)\n")
+    table = []
     for w in ways:
-        loads = "; ".join(f"{x['load'][0]:.1f}-{x['load'][1]:.1f}" for ph in phases for x in rows[w][ph])
-        cells = {ph: ("-", "-") for ph in ("cold", "warm")}
+        row = {"way": way_names(len(specs))[w]}
+        row["load"] = "; ".join(f"{x['load'][0]:.1f}-{x['load'][1]:.1f}" for ph in phases for x in rows[w][ph])
         for ph in phases:
-            ratio = med[w][ph] / med["evaluate"][ph] if "evaluate" in med else float("nan")
-            cells[ph] = (f"{med[w][ph]:.1f}", f"{ratio:.2f}")
-        print(f"| {w} | {cells['cold'][0]} | {cells['warm'][0]} | {cells['cold'][1]} | {cells['warm'][1]} | {loads} |")
+            row[f"{ph}_s"] = med[w][ph]
+            if "evaluate" in med:
+                row[f"{ph}_ratio"] = med[w][ph] / med["evaluate"][ph]
+        if phases == ["cold"]:  # each round too
+            row |= {f"round{r}_s": x["s"] for r, x in enumerate(rows[w]["cold"])}
+            row["median_s"] = row.pop("cold_s")
+            if "cold_ratio" in row:
+                row["ratio"] = row.pop("cold_ratio")
+        table.append(row)
+    part = "cold" if phases == ["cold"] else "round"
+    print_part("evaluate", part, table)
     print(f"\nmean error per way: {summary['mean_error']}")
     print(f"identical maps vs {ref}: {summary['identical_maps_vs_first']}")
     print(f"largest per-pair mean difference: {max(diff.values()):.2e}")
+    write_parts(args.json, {part: {"rows": table, **summary}}, units="seconds")
 
 
 if __name__ == "__main__":
