@@ -15,7 +15,9 @@ and of the map after the default ZoomOut (30 -> 100), with uniform weights
 mirrored ground truth) are counted on the sets that have one (faust_5k, tosca_5k).
 
 Writes bench/figures/learned_weights_SPLIT.png (the learned weights against WKS energy) and
-prints a Markdown table and one JSON line.
+the table to ``--json`` (part ``weights``, or ``wks`` with ``--learn-descriptors``, with the
+learned weights and the training's times; the other parts of that file kept), and prints
+the table.
 
 Training: `jfmaps.learn` defaults (the soft geodesic loss, the Laplacian and
 commutativity scales learned, the orientation scale kept) unless flags say otherwise;
@@ -23,19 +25,18 @@ commutativity scales learned, the orientation scale kept) unless flags say other
 
 Usage: python bench/bench_learn.py [--split faust|mixed] [--loss geodesic|map] [--tau 0.3]
        [--learn-terms none|all|lap,comm] [--learn-descriptors] [--steps 200] [--out W.npz]
-       [--no-eval]
+       [--no-eval] [--json bench/results/learn.json]
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import time
 from pathlib import Path
 
-import _common  # noqa: F401  (x64 on)
+import _common  # x64 on
 import jax
 import numpy as np
 
@@ -147,6 +148,7 @@ def main() -> None:
     ap.add_argument("--tau", type=float, default=L.TAU)
     ap.add_argument("--learn-descriptors", action="store_true", help="also learn the WKS energies and bandwidth")
     ap.add_argument("--out", help="also write the learned weights here (.npz)")
+    ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "learn.json")
     ap.add_argument(
         "--eval",
         action=argparse.BooleanOptionalAction,
@@ -227,27 +229,23 @@ def main() -> None:
     learned = jax.tree_util.tree_map(np.asarray, res.weights)
     table = evaluate(test, config, learned, cache)
     load2 = os.getloadavg()
-    rows = [
-        "| set | pairs | unrefined uniform | unrefined learned | ratio | ZoomOut uniform | ZoomOut learned | ratio "
-        "| flips (unrefined u/l, ZoomOut u/l) |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    allp = {k: [] for k in VARIANTS}
 
     def row(name, n, r, flips):
-        return (
-            f"| {name} | {n} | {r['none/uniform']:.4f} | {r['none/learned']:.4f} | "
-            f"{r['none/learned'] / r['none/uniform']:.3f} | {r['zoomout/uniform']:.4f} | "
-            f"{r['zoomout/learned']:.4f} | {r['zoomout/learned'] / r['zoomout/uniform']:.3f} | {flips} |"
-        )
+        out = {"set": name, "pairs": n}
+        for refine, v in (("unrefined", "none"), ("zoomout", "zoomout")):
+            out |= {f"{refine}_{w}": r[f"{v}/{w}"] for w in ("uniform", "learned")}
+            out[f"{refine}_ratio"] = r[f"{v}/learned"] / r[f"{v}/uniform"]
+        return out | {"flips": flips}
 
+    rows, allp = [], {k: [] for k in VARIANTS}
     for s, r in table.items():
         flips = "/".join(str(r[f"flips {v}"]) for v in VARIANTS) if f"flips {VARIANTS[0]}" in r else "-"
         rows.append(row(s, r["n"], r, flips))
         for k in allp:
             allp[k] += [r[k]] * r["n"]
-    rows.append(row("all test pairs", len(allp[VARIANTS[0]]), {k: statistics.fmean(v) for k, v in allp.items()}, "-"))
-    print("\n".join(rows))
+    n = len(allp[VARIANTS[0]])
+    rows.append(row(f"all {n} test pairs", n, {k: statistics.fmean(v) for k, v in allp.items()}, "-"))
+    _common.print_part("learn", "wks" if args.learn_descriptors else "weights", rows)
     print(
         f"load average (1 min): {load0[0]:.1f} at start, {load1[0]:.1f} after training, {load2[0]:.1f} at the end; "
         f"{_common.machine()}"
@@ -257,26 +255,26 @@ def main() -> None:
         if learned.wks is None
         else {"positions": learned.wks.positions.tolist(), "sigma_scale": float(np.exp(learned.wks.log_sigma))}
     )
-    print(
-        json.dumps(
-            {
-                "split": args.split,
-                "loss": args.loss,
-                "tau": args.tau,
-                "learn_terms": terms,
-                "learn_descriptors": args.learn_descriptors,
-                "wks": wks,
-                "table": table,
-                "best_step": res.best_step,
-                "steps_run": res.steps_run,
-                "step_s": res.step_s,
-                "compile_s": res.compile_s,
-                "total_s": res.total_s,
-                "weights": {"desc": learned.desc.tolist(), "comm": learned.comm.tolist()},
-                "terms": np.exp(res.params.terms).tolist(),
-            }
-        )
-    )
+    part = {
+        "rows": rows,
+        "split": args.split,
+        "loss": args.loss,
+        "tau": args.tau,
+        "learn_terms": terms,
+        "learn_descriptors": args.learn_descriptors,
+        "wks": wks,
+        "table": table,
+        "best_step": res.best_step,
+        "steps_run": res.steps_run,
+        "step_s": res.step_s,
+        "compile_s": res.compile_s,
+        "prepare_s": prep_s,
+        "total_s": res.total_s,
+        "weights": {"desc": learned.desc.tolist(), "comm": learned.comm.tolist()},
+        "terms": np.exp(res.params.terms).tolist(),
+        "load": [load0[0], load1[0], load2[0]],
+    }
+    _common.write_parts(args.json, {"wks" if args.learn_descriptors else "weights": part})
 
 
 if __name__ == "__main__":
