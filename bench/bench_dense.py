@@ -3,19 +3,25 @@ coarse-to-fine point map) on the TOSCA high-resolution cat pair, subdivided 0-3 
 (27,894 / 111,500 / 445,848 / 1,783,088 vertices).
 
 Usage:
-    python bench/bench_dense.py --part scale [--levels 0 1 2] [--paths exact reduced]
+    python bench/bench_dense.py --part scale [--levels 0 1 2] [--paths exact reduced] [--repeats 1]
     python bench/bench_dense.py --part basis [--levels 0 1]
     python bench/bench_dense.py --part search [--levels 0 1]
     python bench/bench_dense.py --part stages [--levels 0 1 2]
-    python bench/bench_dense.py --part faust [--levels 0 2] [--paths exact reduced]
+    python bench/bench_dense.py --part faust --levels 0 2 [--paths exact reduced]
     python bench/bench_dense.py --part resolution [--levels 2] [--paths reduced] [--pairs 3]
     python bench/bench_dense.py --part anchor [--levels 0 1] --anchor-python PY --anchor-dir Scalable_FM
 
-``scale``: `bench_scale.run_level` with ``--basis exact`` / ``--basis reduced``: a fresh
-process per run with empty caches (compilation included), stage times from ``--json``,
-peak RSS and user + system CPU time from ``/usr/bin/time -v``, mean geodesic error / sqrt(area) at 1,000 random
-vertices against the identity ground truth; with the load average at the end of each run
-(the machine is shared: times are upper bounds).
+Writes scale, basis, faust, resolution and anchor to ``--json`` (default
+bench/results/dense.json, parts of those names; the other parts of that file kept) and
+prints every part's table.
+
+``scale``: `bench_scale.run_level` with ``--basis exact`` / ``--basis reduced``, ``--repeats``
+times: a fresh process per run with empty caches (compilation included), stage times from
+``jfmaps match --json``, peak RSS and user + system CPU time from ``/usr/bin/time -v``, mean
+geodesic error / sqrt(area) at 1,000 random vertices against the identity ground truth;
+with the load average at the end of each run (the machine is shared: times are upper
+bounds); medians, and NumPy's huge-page advice ("huge" where ``NUMPY_MADVISE_HUGEPAGE=1``
+is set, else jfmaps' "no advice").
 ``basis``: the reduced basis (default samples) against the exact one, k = 100, on cat0:
 eigenvalue relative errors, the eigenspace alignment (mean squared cosine of the
 principal angles between the first j exact and reduced eigenvectors, and the smallest
@@ -29,9 +35,9 @@ loading both meshes, `prepare_shape` of both, the compilation of `match_pair` an
 size of its device buffers (XLA's memory analysis: arguments and temporaries), one run
 of the compiled program, and the process's peak RSS so far (levels in ascending order).
 ``faust``: the first ``--pairs`` (default 3) bench pairs of faust_a (anisotropic FAUST remeshes, ~5k vertices,
-ground truth on the 6,890 template vertices) at their own resolution and subdivided
-``level`` times (trimesh's midpoint subdivision keeps the original vertices' indices,
-so the ground truth still applies): `jfmaps.match` in this process with each basis
+ground truth on the 6,890 template vertices) at their own resolution (level 0, exact basis)
+and subdivided ``level`` times (trimesh's midpoint subdivision keeps the original vertices' indices,
+so the ground truth still applies): `jfmaps.match` in this process with each basis of ``--paths``
 (and ``--zoomout-subsample`` if given),
 mean geodesic error / sqrt(area) on the source mesh at that resolution, and the wall
 time of the match (compilation included).
@@ -60,6 +66,7 @@ import json
 import os
 import resource
 import shutil
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -67,7 +74,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-from _common import machine, print_table, shared_root
+from _common import machine, print_part, shared_root, write_parts
 from bench_scale import STAGES, identity_error, identity_truth, level_files, run_level, slope, subdivided, timed_run
 
 from jfmaps import Mesh, compute_basis, geodesic_errors, load_mesh, match, normalize_mesh
@@ -79,45 +86,53 @@ from jfmaps.matching.shape import plan_pair, prepare_shape
 from jfmaps.spectral.basis import Basis
 
 
-def part_scale(root, levels, paths, tmp):
-    rows = []
+def part_scale(root, levels, paths, tmp, repeats=1):
+    advice = "huge" if os.environ.get("NUMPY_MADVISE_HUGEPAGE") == "1" else "no advice"
+    table = []
     for level in levels:
         for path in paths:
-            r = run_level(root, level, 1000, tmp, ("--basis", path))
-            rows.append(r)
-            print(
-                f"level {level} {path}: n={r['n']} wall {r['wall']:.1f} s, cpu {r['cpu']:.1f} s, "
-                f"peak {r['rss_gb']:.2f} GB, "
-                f"error {r['err']:.4f}, load {r['load']:.1f}",
-                flush=True,
+            runs = []
+            for _ in range(repeats):
+                r = run_level(root, level, 1000, tmp, ("--basis", path))
+                runs.append(r)
+                print(
+                    f"level {level} {path}: n={r['n']} wall {r['wall']:.1f} s, cpu {r['cpu']:.1f} s, "
+                    f"peak {r['rss_gb']:.2f} GB, "
+                    f"error {r['err']:.4f}, load {r['load']:.1f}",
+                    flush=True,
+                )
+            med = {key: statistics.median(r[key] for r in runs) for key in ("wall", "cpu", *STAGES)}
+            rss = sorted({min(r["rss_gb"] for r in runs), max(r["rss_gb"] for r in runs)})
+            table.append(
+                {
+                    "vertices": runs[0]["n"],
+                    "path": path,
+                    "advice": advice,
+                    "wall_runs": [r["wall"] for r in runs],
+                    "wall_s": med["wall"],
+                    **{s: med[s] for s in STAGES},
+                    "cpu_s": med["cpu"],
+                    "rss_gb": rss,
+                    "err": runs[-1]["err"],
+                    "load": [r["load"] for r in runs],
+                }
             )
     print()
-    print_table(
-        ["vertices", "path", *(s[:-2] + " s" for s in STAGES)]
-        + ["wall s", "CPU s", "peak RSS GB", "mean err", "load avg"],
-        [
-            [f"{r['n']:,}", r["basis"], *(f"{r[s]:.2f}" for s in STAGES), f"{r['wall']:.1f}", f"{r['cpu']:.1f}"]
-            + [f"{r['rss_gb']:.2f}", f"{r['err']:.4f}", f"{r['load']:.1f}"]
-            for r in rows
-        ],
-    )
+    print_part("dense", "scale", table)
     for path in paths:
-        sel = [r for r in rows if r["basis"] == path]
+        sel = [t for t in table if t["path"] == path]
         if len(sel) > 1:
-            ns = [r["n"] for r in sel]
+            ns = [t["vertices"] for t in sel]
             print(
-                f"{path}: growth wall n^{slope(ns, [r['wall'] for r in sel]):.2f}, "
-                f"CPU n^{slope(ns, [r['cpu'] for r in sel]):.2f}, "
-                f"peak memory n^{slope(ns, [r['rss_gb'] for r in sel]):.2f}"
+                f"{path}: growth wall n^{slope(ns, [t['wall_s'] for t in sel]):.2f}, "
+                f"CPU n^{slope(ns, [t['cpu_s'] for t in sel]):.2f}, "
+                f"peak memory n^{slope(ns, [max(t['rss_gb']) for t in sel]):.2f}"
             )
+    return {"scale": {"rows": table}}
 
 
 def part_basis(root, levels, tmp, k=100):
-    print(
-        "| vertices | exact s | reduced s | eval rel. err median / max (2..k) | cos^2 j=10 / 30 / 100 "
-        "| min |diag| first 30 | load avg |"
-    )
-    print("|---|---|---|---|---|---|---|")
+    rows = []
     for level in levels:
         mesh = normalize_mesh(load_mesh(level_files(root, level, tmp)[0]), center=False)
         t0 = time.perf_counter()
@@ -128,12 +143,22 @@ def part_basis(root, levels, tmp, k=100):
         rel = np.abs(red.evals[1:] - ex.evals[1:]) / ex.evals[1:]
         M = ex.evecs.T @ (ex.mass[:, None] * red.evecs)
         cos2 = [np.mean(np.linalg.svd(M[:j, :j], compute_uv=False) ** 2) for j in (10, 30, 100)]
-        print(
-            f"| {mesh.n_vertices:,} | {t1 - t0:.1f} | {t2 - t1:.1f} | {np.median(rel):.4f} / {rel.max():.4f} | "
-            + " / ".join(f"{c:.4f}" for c in cos2)
-            + f" | {np.abs(np.diag(M))[:30].min():.3f} | {os.getloadavg()[0]:.1f} |",
-            flush=True,
+        rows.append(
+            {
+                "vertices": mesh.n_vertices,
+                "basis": "refined",  # the default reduced basis
+                "exact_s": t1 - t0,
+                "reduced_s": t2 - t1,
+                "eval_median": float(np.median(rel)),
+                "eval_max": float(rel.max()),
+                **{f"cos2_{j}": float(c) for j, c in zip((10, 30, 100), cos2)},
+                "min_diag": float(np.abs(np.diag(M))[:30].min()),
+                "load": os.getloadavg()[0],
+            }
         )
+        print(f"  basis: {mesh.n_vertices:,} vertices done", flush=True)
+    print_part("dense", "basis", rows)
+    return {"basis": {"rows": rows}}
 
 
 def part_search(root, levels, tmp):
@@ -205,30 +230,34 @@ def part_stages(root, levels, tmp):
 
 
 def part_faust(root, levels, paths, n_pairs, zoomout_subsample=None):
+    """Level 0 with the exact basis ("original") and the subdivided level with each path
+    ("dense": reduced, "exact")."""
     from jfmaps.data.shared import load_shared_pair, shared_pairs
 
-    print("| pair | vertices | path | error | match s | load avg |")
-    print("|---|---|---|---|---|---|")
-    means = {}
+    rows, walls = [], {}
     for a, b in shared_pairs("bench", "faust_a", root=root)[:n_pairs]:
         pair = load_shared_pair("bench", "faust_a", a, b, root=root)
+        row = {"pair": f"{a} -> {b}"}
         for level in levels:
             m1, m2 = (
                 Mesh(*subdivided(m, level)) if level else m for m in (pair.mesh1, pair.mesh2)
             )  # (vertices, faces)
-            for path in paths:
+            for path in ("exact",) if level == 0 else paths:
+                column = "original" if level == 0 else {"reduced": "dense", "exact": "exact"}[path]
                 t0 = time.perf_counter()
                 extra = {} if zoomout_subsample is None else {"zoomout_subsample": zoomout_subsample}
                 res = match(m1, m2, basis=path, **extra)
-                wall = time.perf_counter() - t0
-                err = geodesic_errors(m1, np.asarray(res.p2p_21), pair.gt).mean
-                means.setdefault((level, path), []).append(err)
-                print(
-                    f"| {a} -> {b} | {m1.n_vertices:,} | {path} | {err:.4f} | {wall:.1f} | {os.getloadavg()[0]:.1f} |",
-                    flush=True,
-                )
-    for (level, path), errs in sorted(means.items()):
-        print(f"level {level} {path}: mean error {np.mean(errs):.4f} over {len(errs)} pairs")
+                walls.setdefault(column, []).append(time.perf_counter() - t0)
+                row[column] = geodesic_errors(m1, np.asarray(res.p2p_21), pair.gt).mean
+                row[f"{column}_vertices"] = m1.n_vertices
+                print(f"  faust: {a} -> {b}, {m1.n_vertices:,} vertices, {path} done", flush=True)
+        rows.append(row)
+    columns = list(walls)
+    rows.append({"pair": "mean", **{c: float(np.mean([r[c] for r in rows])) for c in columns}})
+    print_part("dense", "faust", rows)
+    wall = {c: [round(min(w)), round(max(w))] for c, w in walls.items()}
+    print("match wall s (min-max): " + ", ".join(f"{c} {w[0]}-{w[1]}" for c, w in wall.items()))
+    return {"faust": {"rows": rows, "match_wall_s": wall}}
 
 
 def _rows(basis, n):
@@ -237,7 +266,8 @@ def _rows(basis, n):
 
 
 def _resolution_row(name, coarse, fine, gt_coarse, gt_fine, path):
-    """Errors of the original-resolution map and the subdivided one, each at both resolutions."""
+    """Errors of the original-resolution map and the subdivided one, each at both resolutions
+    (a row of the ``resolution`` part)."""
     res0 = match(*coarse, basis="exact")
     res2 = match(*fine, basis=path)
     n0 = [m.n_vertices for m in coarse]
@@ -250,26 +280,21 @@ def _resolution_row(name, coarse, fine, gt_coarse, gt_fine, path):
     C0 = jnp.asarray(T2.T @ np.asarray(res0.C_12) @ T1)
     p_up = fmap_to_p2p_cells(C0, *b2, *cells, nn_dtype=jnp.float32)
     p_down = fmap_to_p2p(jnp.asarray(res2.C_12), *(_rows(b, n) for b, n in zip(b2, n0)), nn_dtype=jnp.float32)
-    errs = (
-        geodesic_errors(coarse[0], res0.p2p_21, gt_coarse).mean,
-        geodesic_errors(fine[0], np.asarray(p_up), gt_fine).mean,
-        geodesic_errors(fine[0], res2.p2p_21, gt_fine).mean,
-        geodesic_errors(coarse[0], np.asarray(p_down), gt_coarse).mean,
-    )
-    print(
-        f"| {name} | {n0[0]:,} -> {fine[0].n_vertices:,} | " + " | ".join(f"{e:.4f}" for e in errs) + " |", flush=True
-    )
-    return errs
+    print(f"  resolution: {name} done", flush=True)
+    return {
+        "pair": name,
+        "n_original": n0[0],
+        "n_subdivided": fine[0].n_vertices,
+        "orig_at_orig": geodesic_errors(coarse[0], res0.p2p_21, gt_coarse).mean,
+        "orig_at_sub": geodesic_errors(fine[0], np.asarray(p_up), gt_fine).mean,
+        "sub_at_sub": geodesic_errors(fine[0], res2.p2p_21, gt_fine).mean,
+        "sub_at_orig": geodesic_errors(coarse[0], np.asarray(p_down), gt_coarse).mean,
+    }
 
 
 def part_resolution(root, level, path, n_pairs, tmp):
     from jfmaps.data.shared import load_shared_pair, shared_pairs
 
-    print(
-        f"| pair | vertices | original map: original res. | original map: subdivided res. "
-        f"| subdivided map ({path}): subdivided res. | subdivided map: original vertices |"
-    )
-    print("|---|---|---|---|---|---|")
     rows = []
     coarse = [load_mesh(p) for p in level_files(root, 0, tmp)]
     fine = [load_mesh(p) for p in level_files(root, level, tmp)]
@@ -283,8 +308,13 @@ def part_resolution(root, level, path, n_pairs, tmp):
         coarse = [pair.mesh1, pair.mesh2]
         fine = [Mesh(*subdivided(m, level)) for m in coarse]
         rows.append(_resolution_row(f"{a} -> {b}", coarse, fine, pair.gt, pair.gt, path))
-    means = np.mean(rows[1:], axis=0)
-    print("| faust_a mean | | " + " | ".join(f"{e:.4f}" for e in means) + " |")
+    errors = ("orig_at_orig", "orig_at_sub", "sub_at_sub", "sub_at_orig")
+    rows.append(
+        {"pair": "faust_a mean", "n_original": "", **{e: float(np.mean([r[e] for r in rows[1:]])) for e in errors}}
+    )
+    print(f"(subdivided map: {path} path)")
+    print_part("dense", "resolution", rows)
+    return {"resolution": {"rows": rows}}
 
 
 def part_anchor(root, levels, tmp, anchor_python, anchor_dir):
@@ -293,18 +323,23 @@ def part_anchor(root, levels, tmp, anchor_python, anchor_dir):
     refinement (``--refine none``: its fitted map, the start of its ZoomOut); the anchor
     from that start and from its Demo's start (3D nearest samples). Mean error as ``scale``."""
     runner = Path(__file__).with_name("anchor_scalable_fm.py")
-    print("| vertices | method | start | wall s | peak RSS GB | stage times s | mean err |")
-    print("|---|---|---|---|---|---|---|")
+    rows = []
     for level in levels:
         src, tgt = (str(p) for p in level_files(root, level, tmp))
-        for label, flags in (("jfmaps dense path", ()), ("jfmaps dense path, --refine none", ("--refine", "none"))):
+        for label, flags in (("jfmaps dense path", ()), ("jfmaps dense path, `--refine none`", ("--refine", "none"))):
             r = run_level(root, level, 1000, tmp, ("--basis", "reduced", *flags))
-            print(
-                f"| {r['n']:,} | {label} | its own | {r['wall']:.1f} | {r['rss_gb']:.2f} | "
-                + ", ".join(f"{s[:-2]} {r[s]:.1f}" for s in STAGES)
-                + f" | {r['err']:.4f} |",
-                flush=True,
+            rows.append(
+                {
+                    "vertices": r["n"],
+                    "method": label,
+                    "start": "its own",
+                    "wall_s": r["wall"],
+                    "rss_gb": r["rss_gb"],
+                    "stages": [[s[:-2], [r[s]]] for s in ("load_s", "basis_s", "match_s")],
+                    "err": r["err"],
+                }
             )
+            print(f"  anchor: {r['n']:,} vertices, {label} done", flush=True)
         start = tmp / f"start{level}.txt"
         shutil.copyfile(r["out"], start)  # the last run's map: the fitted one
         inits = [("--init", "map", "--init-map", str(start))]
@@ -319,16 +354,25 @@ def part_anchor(root, levels, tmp, anchor_python, anchor_dir):
                 dict(os.environ, NUMPY_MADVISE_HUGEPAGE="0"),
             )
             rep = json.loads(proc.stdout.strip().splitlines()[-1])
-            label = "jfmaps --refine none" if init[1] == "map" else "Demo: nearest samples in 3D"
-            stages = ", ".join(
-                f"{k[:-2]} {rep[k]:.1f}" for k in ("load_s", "basis_src_s", "basis_tgt_s", "refine_s", "p2p_s")
+            rows.append(
+                {
+                    "vertices": r["n"],
+                    "method": f"anchor ({rep['samples_src']:,} / {rep['samples_tgt']:,} samples)",
+                    "start": "jfmaps `--refine none`" if init[1] == "map" else "Demo: nearest samples in 3D",
+                    "wall_s": usage["wall"],
+                    "rss_gb": usage["rss_gb"],
+                    "stages": [
+                        ["load", [rep["load_s"]]],
+                        ["bases", [rep["basis_src_s"], rep["basis_tgt_s"]]],
+                        ["ZoomOut", [rep["refine_s"]]],
+                        ["point map", [rep["p2p_s"]]],
+                    ],
+                    "err": identity_error(mesh1, out),
+                }
             )
-            print(
-                f"| {r['n']:,} | anchor ({rep['samples_src']:,} / {rep['samples_tgt']:,} samples) | {label} | "
-                f"{usage['wall']:.1f} | {usage['rss_gb']:.2f} | {stages} | "
-                f"{identity_error(mesh1, out):.4f} |",
-                flush=True,
-            )
+            print(f"  anchor: {r['n']:,} vertices, the anchor from {init[1]} done", flush=True)
+    print_part("dense", "anchor", rows)
+    return {"anchor": {"rows": rows}}
 
 
 def main():
@@ -339,6 +383,7 @@ def main():
     ap.add_argument("--levels", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--paths", nargs="+", choices=("exact", "reduced"), default=["exact", "reduced"])
     ap.add_argument("--pairs", type=int, default=3, help="faust: the first N bench pairs of faust_a (default 3)")
+    ap.add_argument("--repeats", type=int, default=1, help="scale: runs per level and path (medians)")
     ap.add_argument("--zoomout-subsample", type=int, help="faust: ZoomOut's samples per shape (default: by size)")
     ap.add_argument(
         "--anchor-python",
@@ -346,28 +391,34 @@ def main():
     )
     ap.add_argument("--anchor-dir", help="anchor: a checkout of RobinMagnet/Scalable_FM")
     ap.add_argument("--tmp", help="folder for the subdivided meshes (kept between runs); default: a temporary one")
+    ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "dense.json")
     args = ap.parse_args()
+    if args.part == "faust" and (len(args.levels) != 2 or min(args.levels) != 0):
+        ap.error("--part faust needs --levels 0 L: the original resolution and one subdivided one")
     root = shared_root()
     print(f"machine: {machine()}")
     with tempfile.TemporaryDirectory() as scratch:
         tmp = Path(args.tmp or scratch)
         tmp.mkdir(parents=True, exist_ok=True)
+        parts = {}
         if args.part == "scale":
-            part_scale(root, args.levels, args.paths, tmp)
+            parts = part_scale(root, args.levels, args.paths, tmp, args.repeats)
         elif args.part == "basis":
-            part_basis(root, args.levels, tmp)
+            parts = part_basis(root, args.levels, tmp)
         elif args.part == "search":
             part_search(root, args.levels, tmp)
         elif args.part == "resolution":
-            part_resolution(root, max(args.levels), args.paths[-1], args.pairs, tmp)
+            parts = part_resolution(root, max(args.levels), args.paths[-1], args.pairs, tmp)
         elif args.part == "anchor":
             if not (args.anchor_python and args.anchor_dir):
                 ap.error("--part anchor needs --anchor-python and --anchor-dir")
-            part_anchor(root, args.levels, tmp, args.anchor_python, args.anchor_dir)
+            parts = part_anchor(root, args.levels, tmp, args.anchor_python, args.anchor_dir)
         elif args.part == "faust":
-            part_faust(root, args.levels, args.paths, args.pairs, args.zoomout_subsample)
+            parts = part_faust(root, sorted(args.levels), args.paths, args.pairs, args.zoomout_subsample)
         else:
             part_stages(root, args.levels, tmp)
+    if parts:
+        write_parts(args.json, parts, units="seconds; GB; geodesic error / sqrt(area)")
 
 
 if __name__ == "__main__":
