@@ -70,6 +70,7 @@ def no_numpy_huge_pages() -> Iterator[None]:
     meanwhile (`disable_numpy_huge_pages`); nothing changes when it is set on entry.
 
     Example:
+        >>> import numpy as np
         >>> with no_numpy_huge_pages():
         ...     x = np.ones(2**24)  # 128 MiB without NumPy's huge-page advice
     """
