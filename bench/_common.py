@@ -19,6 +19,7 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 from pyfmaps_recipe import PYFMAPS_CLOUD_FIT, run_recipe  # noqa: E402
+from report import RESULTS_DIR  # noqa: E402
 
 import jfmaps  # noqa: E402
 from jfmaps import find_shared_data, load_shared_pair, shared_pairs  # noqa: E402
@@ -98,6 +99,17 @@ def commit() -> str:
 
     head = git("rev-parse", "--short", "HEAD")
     return head + ("+dirty" if head and git("status", "--porcelain", "--", "jfmaps") else "")
+
+
+def add_json_flag(ap, name: str) -> None:
+    """``--json FILE``: where a script writes its figures (default bench/results/NAME.json)."""
+    ap.add_argument("--json", type=Path, default=RESULTS_DIR / f"{name}.json")
+
+
+def add_results_flag(ap) -> None:
+    """``--results FOLDER``: where a script that writes several results files writes them
+    (default bench/results)."""
+    ap.add_argument("--results", type=Path, default=RESULTS_DIR, help="the results folder")
 
 
 def write_results(path: Path, **fields) -> None:

@@ -34,12 +34,12 @@ import argparse
 import statistics
 import time
 from functools import cache, partial
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from _common import (
+    add_results_flag,
     bench_pairs,
     fit_pair,
     load_pair,
@@ -316,7 +316,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--part", choices=("fig24", "fig21", "speed", "batch", "all"), default="all")
     ap.add_argument("--pairs", type=int, help="fig24, fig21, batch: the first N pairs of each set (default all)")
-    ap.add_argument("--results", type=Path, default=Path(__file__).parent / "results", help="the results folder")
+    add_results_flag(ap)
     args = ap.parse_args()
     pairs = cache(lambda root: load_pairs(root, args.pairs))  # loaded once, by the first part that needs them
     parts = run_parts(

@@ -39,12 +39,12 @@ import argparse
 import json
 import tempfile
 import time
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from _common import (
+    add_json_flag,
     bench_pairs,
     cli_match_times,
     load_pair,
@@ -344,7 +344,7 @@ def main():
     ap.add_argument("--light", action="store_true", help="old and new default only")
     ap.add_argument("--reverse", action="store_true", help="the pairs of each set last first")
     ap.add_argument("--repeats", type=int, default=3, help="time: rounds (medians)")
-    ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "defaults.json")
+    add_json_flag(ap, "defaults")
     args = ap.parse_args()
     if args.table:
         rows = {}

@@ -74,7 +74,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-from _common import machine, print_part, shared_root, write_parts
+from _common import add_json_flag, machine, print_part, shared_root, write_parts
 from bench_scale import STAGES, identity_error, identity_truth, level_files, run_level, slope, subdivided, timed_run
 
 from jfmaps import Mesh, compute_basis, geodesic_errors, load_mesh, match, normalize_mesh
@@ -391,7 +391,7 @@ def main():
     )
     ap.add_argument("--anchor-dir", help="anchor: a checkout of RobinMagnet/Scalable_FM")
     ap.add_argument("--tmp", help="folder for the subdivided meshes (kept between runs); default: a temporary one")
-    ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "dense.json")
+    add_json_flag(ap, "dense")
     args = ap.parse_args()
     if args.part == "faust" and (len(args.levels) != 2 or min(args.levels) != 0):
         ap.error("--part faust needs --levels 0 L: the original resolution and one subdivided one")

@@ -32,7 +32,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from _common import shared_root, write_results
+from _common import add_json_flag, shared_root, write_results
 
 HERE = Path(__file__).resolve().parent
 # (set, source, target): a held-out FAUST_a pair (anisotropic remeshing, 5.7k vertices) and a FAUST 5k pair
@@ -161,7 +161,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--part", default="whole,imports,memory")
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--json", type=Path, default=HERE / "results" / "end_to_end.json")
+    add_json_flag(ap, "end_to_end")
     args = ap.parse_args()
     root = shared_root()
     parts = args.part.split(",")

@@ -240,6 +240,7 @@ def main() -> None:
     ap.add_argument("--pairs", type=int, default=None, help="only the first N pairs")
     ap.add_argument("--ways", default="evaluate,loop,cli")
     ap.add_argument("--phases", default="cold,warm", help="cold, warm or both (cold: a fresh cache folder)")
+    # (not _common.add_json_flag: _common loads jax, imported here only where needed)
     ap.add_argument("--json", type=Path, default=HERE / "results" / "evaluate.json")
     ap.add_argument(
         "--strategies",

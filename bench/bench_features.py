@@ -30,7 +30,7 @@ from pathlib import Path
 
 import jax
 import numpy as np
-from _common import load_pair, set_table, shared_root, write_results
+from _common import RESULTS_DIR, add_json_flag, load_pair, set_table, shared_root, write_results
 
 import jfmaps
 from jfmaps.data.datasets import open_dataset
@@ -94,7 +94,7 @@ def train(args, root: Path) -> tuple:
 def default_errors(names) -> dict:
     """The axiomatic default's errors of these bench pairs (the ``mesh`` column of
     ``bench/results/pointcloud.json``: the same pairs, the default recipe)."""
-    stored = json.loads((Path(__file__).parent / "results" / "pointcloud.json").read_text())
+    stored = json.loads((RESULTS_DIR / "pointcloud.json").read_text())
     return {name: stored["match"]["errors"]["mesh"][name] for name in names}
 
 
@@ -161,7 +161,7 @@ def main() -> None:
     ap.add_argument("--k-final", type=int, default=100)
     ap.add_argument("--recipe", action="store_true", help="the default recipe with the model's descriptors (--model)")
     ap.add_argument("--adapt", type=int, default=0, help="adapt the model to each pair by N unsupervised steps first")
-    ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "features.json")
+    add_json_flag(ap, "features")
     for cls in (FeatureSettings, TrainSettings, LossWeights):
         add_record_flags(ap.add_argument_group(cls.__name__), cls)
     args = ap.parse_args()

@@ -16,11 +16,10 @@ from __future__ import annotations
 import argparse
 import time
 import warnings
-from pathlib import Path
 
 import jax
 import numpy as np
-from _common import machine, median_time, print_part, pyfmaps_mesh, shared_root, write_parts
+from _common import add_json_flag, machine, median_time, print_part, pyfmaps_mesh, shared_root, write_parts
 
 from jfmaps import compute_basis, compute_descriptors, load_mesh
 
@@ -28,7 +27,7 @@ from jfmaps import compute_basis, compute_descriptors, load_mesh
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "foundation.json")
+    add_json_flag(ap, "foundation")
     args = ap.parse_args()
     import pyFM.signatures as sg
 

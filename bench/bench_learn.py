@@ -148,7 +148,7 @@ def main() -> None:
     ap.add_argument("--tau", type=float, default=L.TAU)
     ap.add_argument("--learn-descriptors", action="store_true", help="also learn the WKS energies and bandwidth")
     ap.add_argument("--out", help="also write the learned weights here (.npz)")
-    ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "learn.json")
+    _common.add_json_flag(ap, "learn")
     ap.add_argument(
         "--eval",
         action=argparse.BooleanOptionalAction,

@@ -21,7 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from _common import shared_root, write_results
+from _common import add_json_flag, shared_root, write_results
 
 from jfmaps.data.datasets import read_manifest
 
@@ -32,7 +32,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--pairs", type=int, default=20)
     ap.add_argument("--repeats", type=int, default=2)
-    ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "list.json")
+    add_json_flag(ap, "list")
     args = ap.parse_args()
     specs = read_manifest(shared_root() / "manifest.json", "bench", SETS).pairs[: args.pairs]
     cli = [sys.executable, "-m", "jfmaps.cli", "match"]

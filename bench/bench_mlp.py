@@ -46,7 +46,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-from _common import machine, median_time, print_part, shared_root, write_parts
+from _common import add_json_flag, machine, median_time, print_part, shared_root, write_parts
 from report import mlp_key
 
 import jfmaps
@@ -293,7 +293,7 @@ def main():
     parser.add_argument("--part", choices=("fig42", "computed", "speed", "all"), default="all")
     parser.add_argument("--pairs", type=int, default=None, help="pairs per set (default 10 / 3)")
     parser.add_argument("--steps", type=int, default=1000, help="speed: Adam steps per training")
-    parser.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "mlp.json")
+    add_json_flag(parser, "mlp")
     args = parser.parse_args()
     shared_root()
     print(machine())

@@ -25,7 +25,16 @@ from pathlib import Path
 
 import jax
 import numpy as np
-from _common import load_pair, machine, print_part, pyfmaps_fit_ours, pyfmaps_model, shared_root, write_parts
+from _common import (
+    add_json_flag,
+    load_pair,
+    machine,
+    print_part,
+    pyfmaps_fit_ours,
+    pyfmaps_model,
+    shared_root,
+    write_parts,
+)
 
 from jfmaps import (
     FmapWeights,
@@ -76,7 +85,7 @@ def main():
     ap.add_argument(
         "--cli", action="store_true", help="also run `jfmaps match` and `jfmaps eval` from files on each pair"
     )
-    ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "pipeline.json")
+    add_json_flag(ap, "pipeline")
     args = ap.parse_args()
     root = shared_root()
     config = MatchConfig.from_flat(k=args.k, solver="std", orient="none", refine="none")

@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 from _common import (
+    add_json_flag,
     bench_pairs,
     load_pair,
     machine,
@@ -227,7 +228,7 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=5000, help="points per sampled cloud (--part match)")
     ap.add_argument("--keep", action="store_true", help="keep the parts of an existing file not measured now")
     ap.add_argument("--child", type=int, help=argparse.SUPPRESS)
-    ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "pointcloud.json")
+    add_json_flag(ap, "pointcloud")
     args = ap.parse_args()
     if args.child:
         child(args.child)

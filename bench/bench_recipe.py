@@ -41,6 +41,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from _common import (
+    add_results_flag,
     bench_pairs,
     load_pair,
     median_time,
@@ -280,7 +281,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--part", choices=("accuracy", "speed", "whole", "triangulation", "all"), default="all")
     ap.add_argument("--repeats", type=int, default=5, help="whole: rounds (medians)")
-    ap.add_argument("--results", type=Path, default=Path(__file__).parent / "results", help="the results folder")
+    add_results_flag(ap)
     args = ap.parse_args()
     parts = run_parts(
         args.part,

@@ -34,6 +34,8 @@ from pathlib import Path
 
 import numpy as np
 from _common import (
+    RESULTS_DIR,
+    add_json_flag,
     add_sample_flags,
     commit,
     load_pair,
@@ -149,12 +151,12 @@ def main() -> None:
     add_sample_flags(ap, pairs=40)
     ap.add_argument("--recipes", default="default,smallest-defect,one-fit,pyfmaps")
     ap.add_argument("--keep", action="store_true", help="keep the other recipes of an existing file of this sample")
-    ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "robust.json")
+    add_json_flag(ap, "robust")
     ap.add_argument("--cost", type=int, metavar="REPEATS", help="time the recipes' warm match instead (COST_PAIR)")
     args = ap.parse_args()
     root = shared_root()
     if args.cost:
-        return part_cost(root, args.cost, Path(__file__).parent / "results" / "robust_cost.json")
+        return part_cost(root, args.cost, RESULTS_DIR / "robust_cost.json")
     recipes = parse_recipes(args.recipes)
     sample = {
         "split": args.split,

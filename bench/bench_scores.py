@@ -21,11 +21,10 @@ edge graph), not of the final refinement; the starts include the repaired ones.
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
-from _common import add_sample_flags, load_pair, sampled_dataset, shared_root, write_results
+from _common import add_json_flag, add_sample_flags, load_pair, sampled_dataset, shared_root, write_results
 from report import scores_table
 from scipy.stats import spearmanr
 
@@ -115,7 +114,7 @@ def set_summary(rows: list[dict]) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_sample_flags(ap, pairs=20)
-    ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "scores.json")
+    add_json_flag(ap, "scores")
     args = ap.parse_args()
     root = shared_root()
     dataset = sampled_dataset(args, root)

@@ -25,10 +25,10 @@ from __future__ import annotations
 import argparse
 import time
 import warnings
-from pathlib import Path
 
 import numpy as np
 from _common import (
+    add_json_flag,
     add_sample_flags,
     load_pair,
     print_table,
@@ -64,7 +64,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_sample_flags(ap, pairs=10)
     ap.add_argument("--recipes", default="default,smallest-defect,one-fit,pyfmaps")
-    ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "topology.json")
+    add_json_flag(ap, "topology")
     args = ap.parse_args()
     root = shared_root()
     recipes = parse_recipes(args.recipes)

@@ -47,7 +47,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-from _common import machine, print_part, shared_root, write_parts
+from _common import add_json_flag, machine, print_part, shared_root, write_parts
 from report import family_key
 
 import jfmaps
@@ -380,7 +380,7 @@ def main():
     ap.add_argument("--part", default="all", choices=("tables", "defaults", "sweep", "recovery", "speed", "all"))
     ap.add_argument("--pairs", type=int, default=10)
     ap.add_argument("--speed-child", nargs=4)
-    ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "transfer.json")
+    add_json_flag(ap, "transfer")
     args = ap.parse_args()
     if args.speed_child:
         _speed_child(*args.speed_child[:3], split=args.speed_child[3])

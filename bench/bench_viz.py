@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _common import machine, median_time, print_part, write_parts
+from _common import add_json_flag, machine, median_time, print_part, write_parts
 
 from jfmaps import geodesic_errors, load_shared_pair, match, viz
 
@@ -56,7 +56,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out-dir", default="/tmp/jfmaps_viz")
-    ap.add_argument("--json", type=Path, default=Path(__file__).parent / "results" / "viz.json")
+    add_json_flag(ap, "viz")
     args = ap.parse_args()
     out = Path(args.out_dir)
     out.mkdir(parents=True, exist_ok=True)
