@@ -272,13 +272,15 @@ def test_screening_keeps_the_best_start_and_refines_it_in_full(sample_pair):
 def test_finalists_are_refined_on_the_final_samples_and_compared_by_coverage(sample_pair):
     """With finalists: the two shortlisted starts of largest screened coverage are each
     ZoomOut-ed from their screened maps to k_final on the final samples, the one whose
-    point map there covers more is kept, and it is refined as without finalists."""
+    point map there covers more is kept, and its map is finished by the last
+    ``finish_steps`` steps of the final ZoomOut (all of them: refined as without finalists;
+    none: the finalist's map as it is)."""
     from jfmaps.matching.convert import fmap_to_p2p
     from jfmaps.matching.program import refine_fmap
     from jfmaps.matching.select import point_map_coverage, ranked_by_coverage
     from jfmaps.spectral.basis import subsample
 
-    cfg = PAD_CFG.replace(seeds=3, screen_samples=150, screen_k=24, repairs=0, finalists=2)
+    cfg = PAD_CFG.replace(seeds=3, screen_samples=150, screen_k=24, repairs=0, finalists=2, finish_steps=1)
     s1, s2 = (
         prepare_shape(m, cfg, plan=PairPlan(method="exact", samples=400, finals=300))
         for m in (sample_pair.mesh1, sample_pair.mesh2)
@@ -289,9 +291,9 @@ def test_finalists_are_refined_on_the_final_samples_and_compared_by_coverage(sam
     sc = out.scores
     idx, _ = ranked_by_coverage(sc.orientation, sc.defect, sc.coverage, 2)
     f1, f2 = subsample(s1.basis, s1.finals), subsample(s2.basis, s2.finals)
-    final = {}
+    final, refined = {}, {}
     for i in np.asarray(idx):
-        C = refine_fmap(sc.C_12[i], s1.basis, s2.basis, cfg, s1.finals, s2.finals)
+        C = refined[int(i)] = refine_fmap(sc.C_12[i], s1.basis, s2.basis, cfg, s1.finals, s2.finals)
         assert C.shape == (cfg.k_out, cfg.k_out)
         final[int(i)] = float(point_map_coverage(fmap_to_p2p(C, f1, f2, nn_dtype=jnp.float32), f1.mass))
     fc = np.asarray(sc.final_coverage)
@@ -300,8 +302,18 @@ def test_finalists_are_refined_on_the_final_samples_and_compared_by_coverage(sam
         assert fc[i] == pytest.approx(c, abs=1e-12)
     chosen = max(final, key=lambda i: (final[i], -list(final).index(i)))
     assert int(sc.chosen) == chosen
+    # the last step (30 - 7 = 23 -> 30) on ZoomOut's own samples, from the finalist's map
+    assert cfg.finish_size == 23
+    C_kept = refined[chosen]
     np.testing.assert_allclose(
-        out.C_12, refine_fmap(sc.C_12[chosen][:16, :16], s1.basis, s2.basis, cfg, s1.samples, s2.samples), atol=1e-9
+        out.C_12, refine_fmap(C_kept[:23, :23], s1.basis, s2.basis, cfg, s1.samples, s2.samples), atol=1e-9
+    )
+    # no finishing steps: the finalist's map; all of them: the whole ZoomOut from the (k, k) block
+    np.testing.assert_allclose(match_pair(s1, s2, cfg.replace(finish_steps=0)).C_12, C_kept, atol=1e-9)
+    whole = match_pair(s1, s2, cfg.replace(finish_steps=2))
+    assert cfg.replace(finish_steps=2).finish_size == 16 and int(whole.scores.chosen) == chosen
+    np.testing.assert_allclose(
+        whole.C_12, refine_fmap(sc.C_12[chosen][:16, :16], s1.basis, s2.basis, cfg, s1.samples, s2.samples), atol=1e-9
     )
     # one finalist: the screened coverage decides, no final coverage
     single = match_pair(s1, s2, cfg.replace(finalists=1))

@@ -70,6 +70,10 @@ DEFAULT_SHORTLIST = 4
 # ZoomOut's samples and compared by coverage there (bench/RESULTS.md, the default on shapes
 # nobody tuned on)
 DEFAULT_FINALISTS = 2
+# the kept finalist's map, refined on the final samples, is finished by this many of the
+# final ZoomOut's last steps (on all vertices, or the final ZoomOut's samples) instead of a
+# whole ZoomOut from its (k, k) block (bench/RESULTS.md, the default on shapes nobody tuned on)
+DEFAULT_FINISH_STEPS = 3
 
 # reversed starts of smallest defect that are refitted toward themselves with a stronger
 # orientation term (`jfmaps.matching.program.repair_starts`; bench/RESULTS.md)
@@ -393,8 +397,12 @@ class MatchConfig:
             coverage, are refined to ``k_final`` by the fast ZoomOut on the final samples
             (`FAST_ZOOMOUT_SAMPLES` farthest points, those of the final ZoomOut above
             `FULL_ZOOMOUT_MAX_VERTICES`) from their screened maps and compared by
-            coverage there; the one kept is then refined as without finalists. 1: the
-            screened coverage decides. Default `DEFAULT_FINALISTS`.
+            coverage there. 1: the screened coverage decides. Default `DEFAULT_FINALISTS`.
+        finish_steps: with finalists, the kept one's refined map is finished by the last
+            ``finish_steps`` steps of the recipe's ZoomOut (on all vertices, or on its
+            samples), from its leading block of size `MatchConfig.finish_size`; 0: the
+            finalist's map as it is; as many as ZoomOut has (or more): the whole ZoomOut from
+            the (k, k) block, as without finalists. Default `DEFAULT_FINISH_STEPS`.
 
     Example:
         >>> cfg = MatchConfig.from_flat(k=40, refine="icp", icp_iters=5)
@@ -425,9 +433,16 @@ class MatchConfig:
         "shortlisted starts of largest coverage refined to k_final on the final samples and compared by coverage "
         "again (1: the screened coverage decides)",
     )
+    finish_steps: int = setting(
+        DEFAULT_FINISH_STEPS,
+        "finish_steps",
+        "with finalists: the last ZoomOut steps run in full from the kept finalist's map (0: none; "
+        "more than ZoomOut has: the whole ZoomOut from the fit's size)",
+    )
 
     def __post_init__(self):
         check_int(self, "shortlist", "finalists")
+        check_int(self, "finish_steps", minimum=0)
         if self.search not in get_args(PrecisionKind):
             raise ValueError(f"search must be one of {get_args(PrecisionKind)}, got {self.search!r}")
         if not isinstance(self.refine, tuple(_REFINE_KINDS.values())):
@@ -517,6 +532,16 @@ class MatchConfig:
         final size before the choice (on `FAST_ZOOMOUT_SAMPLES` samples per shape); the
         finalists are ranked by coverage, so a shortlist of one has none."""
         return self.screens and self.finalists > 1 and self.shortlist > 1
+
+    @property
+    def finish_size(self) -> int:
+        """Size of the kept finalist's leading block from which its map is finished by the
+        last ``finish_steps`` steps of ZoomOut: ``k_final - finish_steps * zoomout_step``, at
+        least the fit's k (``k_final``: the finalist's map is kept as it is)."""
+        z = self.refine
+        if not isinstance(z, ZoomOut):
+            raise ValueError(f"only ZoomOut has finalists; the recipe has refine={self.refine_kind!r}")
+        return max(self.fit.k, z.k_final - self.finish_steps * z.zoomout_step)
 
     @property
     def n_repairs(self) -> int:

@@ -336,12 +336,12 @@ def compare_finalists(
     config: MatchConfig,
     finals1: jax.Array,
     finals2: jax.Array,
-) -> tuple[jax.Array, jax.Array]:
+) -> tuple[jax.Array, jax.Array, jax.Array]:
     """The finalists among the screened starts (``config.finalists`` of largest coverage on
     the shortlist, `jfmaps.matching.select.ranked_by_coverage`), each refined from its
     screened (ks, ks) map to ``k_final`` by the fast ZoomOut on the final samples
     ``finals1``, ``finals2`` (s,), and compared by the coverage of their point maps there.
-    The kept start is then refined as without finalists (from its (k, k) block).
+    The kept one's refined map is then finished by `finish_finalist`.
 
     At the screening's size a start of the right basin and one turned front to back and
     left to right (on humans: orientation kept, about the same defect and coverage) can
@@ -350,7 +350,8 @@ def compare_finalists(
 
     Returns:
         (chosen start index, (c,) final coverages: NaN off the finalists, -inf on a
-        finalist whose screened coverage was not measured).
+        finalist whose screened coverage was not measured, the chosen finalist's refined
+        map (k_out, k_out)).
     """
     idx, measured = ranked_by_coverage(orient, defect, coverage, config.finalists)
     # ZoomOut on from the screened maps themselves (ks, ks), where the screening stopped
@@ -365,7 +366,34 @@ def compare_finalists(
     cov = jax.vmap(lambda p: point_map_coverage(p, sub1.mass))(p2p)
     cov = jnp.where(measured, cov, -jnp.inf)
     final_coverage = jnp.full(orient.shape, jnp.nan, orient.dtype).at[idx].set(cov)
-    return idx[jnp.argmax(cov)], final_coverage
+    best = jnp.argmax(cov)
+    return idx[best], final_coverage, maps[best]
+
+
+def finish_finalist(
+    C_kept: jax.Array,
+    screened: jax.Array,
+    basis1: Basis,
+    basis2: Basis,
+    config: MatchConfig,
+    sub1: jax.Array | None = None,
+    sub2: jax.Array | None = None,
+) -> jax.Array:
+    """The final map from the kept finalist: the last ``config.finish_steps`` steps of the
+    recipe's ZoomOut (on all vertices, or on its samples ``sub1``, ``sub2``) from the leading
+    block of size `MatchConfig.finish_size` of its refined map ``C_kept`` (k_out, k_out);
+    at the fit's size k, from the (k, k) block of its screened map ``screened`` (the whole
+    ZoomOut, as without finalists); at ``k_out``, ``C_kept`` as it is.
+
+    The finalists are refined on samples (`compare_finalists`); the last steps at full
+    resolution give what the whole ZoomOut from the (k, k) block gives, for a fraction of
+    its searches (measured: bench/RESULTS.md, the default on shapes nobody tuned on).
+    """
+    size = config.finish_size
+    if size >= config.k_out:
+        return C_kept
+    start = screened[:size, :size] if size == config.fit.k else C_kept[:size, :size]
+    return refine_fmap(start, basis1, basis2, config, sub1, sub2)
 
 
 @partial(jax.jit, static_argnames=("config",))
@@ -495,10 +523,12 @@ def match_pair(
         coverage, chosen = choose(refined, orient, defect)
         final_coverage = jnp.full(orient.shape, jnp.nan, orient.dtype)
         if config.compares_finalists and shape1.finals is not None and shape2.finals is not None:
-            chosen, final_coverage = compare_finalists(
+            chosen, final_coverage, C_kept = compare_finalists(
                 refined, orient, defect, coverage, b1, b2, config, shape1.finals, shape2.finals
             )
-        C_12 = refine(refined[chosen][: config.fit.k, : config.fit.k])
+            C_12 = finish_finalist(C_kept, refined[chosen], b1, b2, config, sub1, sub2)
+        else:
+            C_12 = refine(refined[chosen][: config.fit.k, : config.fit.k])
         fit_index = jnp.where(chosen < C_fit.shape[0], chosen, 0)
     else:
         refined = jax.vmap(refine)(C_fit) if stacked is not None else refine(C_fit[0])[None]
