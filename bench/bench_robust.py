@@ -4,6 +4,8 @@ pairs (FAUST_r, SCAPE_r, SMAL_r; none of them a bench shape) and on the bench se
 For each set and recipe: pairs, mean, median, pairs with a mean geodesic error above 0.1
 and above 0.2 (units: geodesic distance / sqrt(source area), Dijkstra on the edge graph,
 as `jfmaps evaluate`), and the wall time. Recipes: ``default`` (`jfmaps match`'s),
+``whole-zoomout`` (the default refining the kept finalist by the whole ZoomOut from its
+(k, k) block, ``finish_steps=14``: the default before 2026-12-24),
 ``screened-coverage`` (the default choosing among the shortlist by the screened coverage
 alone, ``finalists=1``: the default before the finalists),
 ``smallest-defect`` (the default choosing its start by the smallest spectral defect alone,
@@ -51,6 +53,7 @@ from jfmaps.evaluate.dataset import evaluate_dataset
 
 RECIPES = {
     "default": {},
+    "whole-zoomout": {"finish_steps": 14},
     "screened-coverage": {"finalists": 1},
     "smallest-defect": {"shortlist": 1},
     "one-fit": {"candidates": (), "seeds": 0},
@@ -109,7 +112,12 @@ def summary_cells(t: dict) -> list[str]:
 
 # the cost of the recipes: a warm match of this bench pair (5k FAUST), in one process
 COST_PAIR = ("faust_5k", "tr_reg_080", "tr_reg_085")
-COST_RECIPES = {"default": {}, "screened-coverage": {"finalists": 1}, "smallest-defect": {"shortlist": 1, "repairs": 0}}
+COST_RECIPES = {
+    "default": {},
+    "whole-zoomout": RECIPES["whole-zoomout"],
+    "screened-coverage": {"finalists": 1},
+    "smallest-defect": {"shortlist": 1, "repairs": 0},
+}
 
 
 def part_cost(root: Path, repeats: int, path: Path) -> None:

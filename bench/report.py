@@ -620,7 +620,27 @@ def sample_words(d: dict) -> str:
     return f"{s['pairs']} pairs per train set (seed {s['seed']}{left})"
 
 
-ROBUST_RECIPES = ("default", "screened-coverage", "smallest-defect", "one-fit", "pyfmaps")
+ROBUST_RECIPES = ("default", "whole-zoomout", "screened-coverage", "smallest-defect", "one-fit", "pyfmaps")
+
+
+def flips_line(samples, before: str, after: str) -> str | None:
+    """The pairs of ``samples`` (robust JSON files, None skipped) whose error crosses 0.1
+    between recipes ``before`` and ``after``, as the end of a sentence: ``3 samples): fixed
+    n: ...; broken m: ...``; None when no sample holds both recipes."""
+    flips, seen = [], 0
+    for d in samples:
+        if d and {before, after} <= set(d["recipes"]):
+            seen += 1
+            new, old = (d["recipes"][r]["errors"] for r in (after, before))
+            flips += [(n, old[n], new[n]) for n in new if (new[n] > 0.1) != (old[n] > 0.1)]
+    if not seen:
+        return None
+    fixed = [f"{n} {a:.3f} -> {b:.3f}" for n, a, b in flips if b <= 0.1]
+    broken = [f"{n} {a:.3f} -> {b:.3f}" for n, a, b in flips if b > 0.1]
+    return (
+        f"{seen} sample{'s' * (seen > 1)}): fixed {len(fixed)}: {'; '.join(fixed) or 'none'}. "
+        f"Broken {len(broken)}: {'; '.join(broken) or 'none'}."
+    )
 
 
 def sec_default(results: Path) -> str | None:
@@ -638,20 +658,24 @@ def sec_default(results: Path) -> str | None:
             four starts of smallest spectral defect that pass the orientation filter, the two whose
             point maps cover the most source area (`select.point_map_coverage`) are the finalists:
             each is refined from its screened map to k = 100 by the fast ZoomOut on 2,000 samples,
-            the one that covers more there is kept and refined by ZoomOut 30 -> 100 (at the
-            screening's size the right start and one turned front to back and left to right cover
-            alike; refined, the turned one folds more)."""),
+            the one that covers more there is kept (at the screening's size the right start and one
+            turned front to back and left to right cover alike; refined, the turned one folds more)
+            and its map is finished by the last three steps of ZoomOut, 85 -> 100 on all vertices
+            (`--finish-steps 3`; up to 2026-12-23 a whole ZoomOut 30 -> 100 from its (30, 30)
+            block, which costs 0.5 s more on a 5k pair for the same errors)."""),
         para("""
             Errors: mean geodesic error / sqrt(source area) per pair, direct, Dijkstra on the edge
             graph, all ground-truth points; a pair fails above 0.1. Cells: mean / median (pairs above
-            0.1, above 0.2). Recipes: `screened-coverage` (the default before the finalists: the
+            0.1, above 0.2). Recipes: `whole-zoomout` (the default before 2026-12-24: the kept
+            finalist refined by the whole ZoomOut from its (30, 30) block, `--finish-steps 14`),
+            `screened-coverage` (the default before the finalists: the
             screened coverage decides, `--finalists 1`), `smallest-defect` (no
             shortlist, no repairs: `--shortlist 1 --repairs 0`), `one-fit` (`--candidates none
             --seeds 0`), `pyfmaps` (pyfmaps 1.3.1's documented recipe, ZoomOut 30 -> 100). Per-pair
             errors and wall times are in the JSON files."""),
     ]
     for d, words, tail, recipes in (
-        (choice, "**Chosen on**", "", ("default", "screened-coverage", "smallest-defect")),
+        (choice, "**Chosen on**", "", ("default", "whole-zoomout", "screened-coverage", "smallest-defect")),
         (test, "**Tested on**", ", none of them a bench shape", ROBUST_RECIPES),
         (bench, "**And on the five bench sets**", "", ROBUST_RECIPES),
     ):
@@ -669,25 +693,22 @@ def sec_default(results: Path) -> str | None:
             f"**Cost**: a warm `jfmaps.match` on the 5k FAUST pair {cost['pair']} (basis cached, median of "
             f"{cost['repeats']} runs, the recipes alternating): {w['smallest-defect']:.2f} s with the "
             f"smallest-defect start, {w['screened-coverage']:.2f} s with the shortlist and the repairs, "
-            f"{w['default']:.2f} s with the finalists too: **{cost['ratio']:.2f}x** the smallest-defect "
-            f"recipe (target at most {cost['target_ratio']:.1f}x)"
+            + (
+                f"{w['whole-zoomout']:.2f} s with the finalists and the whole ZoomOut after them, "
+                if "whole-zoomout" in w
+                else ""
+            )
+            + f"{w['default']:.2f} s with the finalists finished by ZoomOut's last steps (the default): "
+            f"**{cost['ratio']:.2f}x** the smallest-defect recipe (target at most {cost['target_ratio']:.1f}x)"
         )
         parts += [line + ".", stamp(cost)]
-    flips = []
-    for d in (choice, test, bench):
-        if d and {"default", "screened-coverage"} <= set(d["recipes"]):
-            new, old = (d["recipes"][r]["errors"] for r in ("default", "screened-coverage"))
-            for name in new:
-                if (new[name] > 0.1) != (old[name] > 0.1):
-                    flips.append((name, old[name], new[name]))
-    if flips:
-        fixed = [f"{n} {a:.3f} -> {b:.3f}" for n, a, b in flips if b <= 0.1]
-        broken = [f"{n} {a:.3f} -> {b:.3f}" for n, a, b in flips if b > 0.1]
-        parts.append(
-            f"**What the finalists changed** (pairs crossing 0.1 against `screened-coverage`, all three "
-            f"samples): fixed {len(fixed)}: {'; '.join(fixed) or 'none'}. Broken {len(broken)}: "
-            f"{'; '.join(broken) or 'none'}."
-        )
+    for what, before, new_recipe in (
+        ("the finalists", "screened-coverage", "whole-zoomout"),
+        ("finishing by the last steps", "whole-zoomout", "default"),
+    ):
+        line = flips_line((choice, test, bench), before, new_recipe)
+        if line:
+            parts.append(f"**What {what} changed** (pairs crossing 0.1, `{new_recipe}` against `{before}`, {line}")
     if test:
         smal = test["table"]["smal_r"]["default"]
         humans = {s: test["table"][s]["default"]["above_0.1"] for s in ("faust_r", "scape_r")}
@@ -760,18 +781,24 @@ def sec_bijective(results: Path) -> str | None:
     if d is None or "bijective" not in d["recipes"]:
         return None
     rec = d["recipes"]
-    rows = [[s, mmn(t["default"]), mmn(t["bijective"])] for s, t in d["table"].items()]
-    n = len(rec["default"]["errors"])
-    a, b = rec["default"]["seconds"], rec["bijective"]["seconds"]
-    rows.append([f"wall, {n} pairs", f"{a:.0f} s", f"{b:.0f} s ({b / a:.2f}x)"])
+    # the bijective run refined the start that `screened-coverage` keeps (it was measured
+    # before the finalists, in the same run): that is its ZoomOut counterpart
+    base = "screened-coverage"
+    rows = [[s, mmn(t[base]), mmn(t["bijective"])] for s, t in d["table"].items()]
+    n = len(rec[base]["errors"])
+    a, b = rec[base]["seconds"], rec["bijective"]["seconds"]
+    if rec[base]["commit"] == rec["bijective"]["commit"]:  # (walls compare within one run only)
+        rows.append([f"wall, {n} pairs", f"{a:.0f} s", f"{b:.0f} s ({b / a:.2f}x)"])
     return sub(
         "Refinement beyond ZoomOut: bijective ZoomOut",
         para("""
             `--bijective W` (`jfmaps.matching.refine.bijective_zoomout_refine`, Ren et al. SGP
             2021: coupling and bijectivity terms, point maps both ways) as the final refinement of
-            the kept start, weight 1, choice sample; mean / median (pairs above 0.1):"""),
-        table(["set", "default", "bijective (weight 1)"], rows),
-        stamp(d) + " " + recipe_commits(d, ("default", "bijective")),
+            the kept start, weight 1, choice sample, against plain ZoomOut from the same start
+            (`screened-coverage`: measured before the finalists); mean / median (pairs above
+            0.1):"""),
+        table(["set", "ZoomOut", "bijective (weight 1)"], rows),
+        stamp(d) + " " + recipe_commits(d, (base, "bijective")),
         para("""
             It refines as well as ZoomOut and rescues starts ZoomOut loses (`tests/test_refine.py`),
             but the failing pairs start in the wrong basin, which a refinement does not leave: an
