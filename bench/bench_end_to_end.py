@@ -14,12 +14,18 @@ Parts:
 - ``imports``: the wall seconds of ``python -c "import X"`` for jax, scipy.sparse and
   `jfmaps.cli.main` (fresh processes, median), and the self time of the slowest modules
   under ``python -X importtime -c "import jfmaps.cli.main"``.
+- ``program``: where a warm call's device seconds go, in fresh processes (caches filled
+  by a first one): the imports, the host preparation, then `match_pair`'s stages one by
+  one as JAX's ahead-of-time API runs them: tracing (Python), lowering (to StableHLO), the
+  compilation (a load from the persistent cache) and the first and second runs of the
+  compiled program; medians (written to ``end_to_end_program.json``).
 - ``memory``: the default match of the first pair in this process, then its resident
   pages by mapping (``/proc/self/smaps``: jaxlib's shared library, other libraries,
   anonymous memory and the heap) and the peak (``VmHWM``).
 
     python bench/bench_end_to_end.py [--part whole,imports,memory] [--repeats 5]
         [--json bench/results/end_to_end.json]
+    python bench/bench_end_to_end.py --part program --repeats 5
 """
 
 from __future__ import annotations
@@ -124,6 +130,62 @@ def part_imports(repeats: int) -> dict:
     return {"import_s": out, "slowest_self": slowest}
 
 
+# `match_pair` stage by stage in a fresh process (argv: source, target; JFMAPS_CACHE_DIR
+# set): one JSON line of seconds
+PROGRAM_PROBE = """
+import json, sys, time
+t = [time.perf_counter()]
+import jax
+from jfmaps.cli.common import setup_jax
+from jfmaps import MatchConfig, load_mesh
+from jfmaps.matching.config import DEFAULT_WEIGHTS
+from jfmaps.matching.program import match_pair
+from jfmaps.matching.shape import prepare_pair
+from jfmaps.spectral.eigensolve import default_cache_dir
+setup_jax()
+t.append(time.perf_counter())
+m1, m2 = load_mesh(sys.argv[1]), load_mesh(sys.argv[2])
+s1, s2, cfg = prepare_pair(m1, m2, MatchConfig(), cache_dir=default_cache_dir() / "bases")
+t.append(time.perf_counter())
+traced = match_pair.trace(s1, s2, cfg, DEFAULT_WEIGHTS, None)
+t.append(time.perf_counter())
+lowered = traced.lower()
+t.append(time.perf_counter())
+compiled = lowered.compile()
+t.append(time.perf_counter())
+for _ in range(2):
+    jax.block_until_ready(compiled(s1, s2, DEFAULT_WEIGHTS, None))
+    t.append(time.perf_counter())
+names = ("imports_s", "load_and_prepare_s", "trace_s", "lower_s", "compile_s", "first_run_s", "second_run_s")
+print(json.dumps({n: b - a for n, a, b in zip(names, t, t[1:])}))
+"""
+PROGRAM_STAGES = ("imports_s", "load_and_prepare_s", "trace_s", "lower_s", "compile_s", "first_run_s", "second_run_s")
+
+
+def part_program(root: Path, repeats: int) -> dict:
+    import json
+
+    rows = []
+    for set_name, a, b in PAIRS:
+        src, tgt = (str(root / "bench" / set_name / f"{x}.off") for x in (a, b))
+        with tempfile.TemporaryDirectory() as tmp:
+            env = dict(os.environ, JFMAPS_CACHE_DIR=tmp)
+
+            def probe():
+                cmd = [sys.executable, "-c", PROGRAM_PROBE, src, tgt]
+                r = subprocess.run(cmd, env=env, capture_output=True, text=True)
+                if r.returncode != 0:
+                    raise SystemExit(f"the program probe failed:\n{r.stderr}")
+                return json.loads(r.stdout.strip().splitlines()[-1])
+
+            probe()  # fills the basis and compilation caches
+            runs = [probe() for _ in range(repeats)]
+        med = {n: statistics.median(r[n] for r in runs) for n in PROGRAM_STAGES}
+        rows.append({"set": set_name, "pair": f"{a}-{b}", **med})
+        print(f"{set_name} {a}-{b}: " + ", ".join(f"{n} {v:.2f}" for n, v in med.items()), flush=True)
+    return {"repeats": repeats, "pairs": rows}
+
+
 def part_memory(root: Path) -> dict:
     from _common import load_pair
 
@@ -172,7 +234,11 @@ def main() -> None:
         results["whole"] = part_whole(root, args.repeats)
     if "memory" in parts:
         results["memory"] = part_memory(root)
-    write_results(args.json, units="seconds (wall, CPU), MiB (peak resident set)", **results)
+    if "program" in parts:
+        program = part_program(root, args.repeats)
+        write_results(args.json.with_name("end_to_end_program.json"), units="seconds (wall)", **program)
+    if results:
+        write_results(args.json, units="seconds (wall, CPU), MiB (peak resident set)", **results)
 
 
 if __name__ == "__main__":

@@ -1041,11 +1041,34 @@ def end_to_end_parts(e2e: dict) -> list[str]:
     return parts + [stamp(e2e)]
 
 
+def program_parts(d: dict) -> list[str]:
+    """The device program of a warm call, stage by stage (`bench_end_to_end.py --part program`)."""
+    names = ("imports", "load + prepare", "trace", "lower", "compile (cache load)", "first run", "second run")
+    keys = ("imports_s", "load_and_prepare_s", "trace_s", "lower_s", "compile_s", "first_run_s", "second_run_s")
+    rows = [[f"{r['set']} {r['pair']}", *(f"{r[k]:.2f}" for k in keys)] for r in d["pairs"]]
+    return [
+        para(f"""
+            **The warm call's device program, stage by stage** (fresh processes with the caches
+            filled, `match_pair` through JAX's ahead-of-time API, medians of {d["repeats"]}; seconds):
+            in a new process JAX traces and lowers the program again before the persistent cache
+            can be looked up (its key is the lowered module), and then runs it."""),
+        table(["pair", *names], rows),
+        stamp(d),
+        "Tracing and lowering take "
+        + " and ".join(f"{r['trace_s'] + r['lower_s']:.2f} s" for r in d["pairs"])
+        + ", about what the run itself takes: they are the share of a warm call that a cache of the "
+        "lowered programs (`jax.export`) could remove.",
+    ]
+
+
 def sec_whole(results: Path) -> str | None:
     vs, many, demo, lst, e2e = (load(results, n) for n in ("zoomout", "defaults", "demo", "list", "end_to_end"))
     if not (vs or many or demo or lst or e2e):
         return None
     parts = end_to_end_parts(e2e) if e2e else []
+    program = load(results, "end_to_end_program")
+    if program:
+        parts += program_parts(program)
     if vs and not e2e:
         parts += [
             para("""
