@@ -184,7 +184,7 @@ def read_manifest(path: str | os.PathLike, split: str | None = None, sets: Seque
 
     Example:
         >>> ds = read_manifest("../shared/data/manifest.json", "bench", ["tosca_5k"])  # doctest: +SKIP
-        >>> len(ds.pairs)
+        >>> len(ds.pairs)  # doctest: +SKIP
         7
     """
     path = Path(path)

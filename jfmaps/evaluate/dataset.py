@@ -379,7 +379,7 @@ def match_files(
 
     Example:
         >>> results, timings = match_files([("a.off", "b.off"), ("a.off", "c.off")])  # doctest: +SKIP
-        >>> results[0].p2p_21  # (n_b,) vertex of a.off of each vertex of b.off
+        >>> results[0].p2p_21  # (n_b,) vertex of a.off of each vertex of b.off  # doctest: +SKIP
     """
     from jfmaps.matching import batch
     from jfmaps.matching.checks import check_match

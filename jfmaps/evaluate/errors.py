@@ -137,7 +137,7 @@ def geodesic_errors(mesh1: Mesh, p2p_21, gt: Correspondence) -> GeodesicErrors:
 
     Example:
         >>> errs = geodesic_errors(mesh1, p2p_21, Correspondence.identity(n))  # doctest: +SKIP
-        >>> errs.mean
+        >>> errs.mean  # doctest: +SKIP
         0.0
     """
     p2p_21 = np.asarray(p2p_21, dtype=np.int64)

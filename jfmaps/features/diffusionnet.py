@@ -29,7 +29,7 @@ Parameters are a plain pytree (nested dicts of arrays, as `jfmaps.transfer.mlp`'
 
 Example:
     >>> params = init_diffusionnet(jax.random.key(0), c_in=3, c_out=128)  # doctest: +SKIP
-    >>> desc = diffusionnet(params, ops, xyz)  # (n, 128)
+    >>> desc = diffusionnet(params, ops, xyz)  # (n, 128)  # doctest: +SKIP
 """
 
 from __future__ import annotations

@@ -369,7 +369,7 @@ def solve_fmap(
 
     Example:
         >>> C_12, info = solve_fmap(problem, FmapWeights(comm=1e-1))  # doctest: +SKIP
-        >>> bool(info.converged)
+        >>> bool(info.converged)  # doctest: +SKIP
         True
     """
     k2, k1 = problem.mask.shape

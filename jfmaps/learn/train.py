@@ -162,7 +162,7 @@ def learn_weights(
 
     Example:
         >>> res = learn_weights(train, val, base=jfmaps.DEFAULT_WEIGHTS, steps=100)  # doctest: +SKIP
-        >>> res.weights.comm.shape
+        >>> res.weights.comm.shape  # doctest: +SKIP
         (20,)
     """
     import optax

@@ -147,7 +147,7 @@ def match(
     Example:
         >>> pair = load_sample_pair()  # doctest: +SKIP
         >>> res = match(pair.mesh1, pair.mesh2, k=30, refine="icp")  # doctest: +SKIP
-        >>> res.p2p_21.shape
+        >>> res.p2p_21.shape  # doctest: +SKIP
         (4344,)
 
     Reference: Ovsjanikov et al., "Functional maps", SIGGRAPH 2012.

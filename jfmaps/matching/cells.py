@@ -105,7 +105,7 @@ def vertex_cells(vertices: np.ndarray, cell_size: int = CELL_SIZE, n_neighbours:
 
     Example:
         >>> cells = vertex_cells(mesh.vertices)  # doctest: +SKIP
-        >>> cells.members.shape
+        >>> cells.members.shape  # doctest: +SKIP
         (4096, 109)
     """
     for name, value in (("cell_size", cell_size), ("n_neighbours", n_neighbours)):

@@ -169,7 +169,7 @@ def prepare_shape(
 
     Example:
         >>> shape = prepare_shape(mesh, MatchConfig())  # doctest: +SKIP
-        >>> shape.basis.evecs.shape
+        >>> shape.basis.evecs.shape  # doctest: +SKIP
         (5000, 100)
     """
     require_x64()

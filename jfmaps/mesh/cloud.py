@@ -19,7 +19,7 @@ pictures (drawn as points).
 
 Example:
     >>> cloud = point_cloud(points)  # doctest: +SKIP
-    >>> cloud.cover, cloud.area  # about the sampled surface's area
+    >>> cloud.cover, cloud.area  # about the sampled surface's area  # doctest: +SKIP
 """
 
 from __future__ import annotations

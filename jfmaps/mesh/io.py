@@ -54,7 +54,7 @@ def load_mesh(path: str | os.PathLike, *, validate: bool = True, points: bool = 
 
     Example:
         >>> mesh = load_mesh("wolf0.off")  # doctest: +SKIP
-        >>> mesh.vertices.shape
+        >>> mesh.vertices.shape  # doctest: +SKIP
         (4344, 3)
         >>> load_mesh("scan.xyz").is_cloud  # doctest: +SKIP
         True

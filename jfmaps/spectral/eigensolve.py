@@ -194,7 +194,7 @@ def compute_basis(
 
     Example:
         >>> basis = compute_basis(mesh, 50)  # doctest: +SKIP
-        >>> basis.evecs.shape
+        >>> basis.evecs.shape  # doctest: +SKIP
         (4344, 50)
     """
     n = mesh.n_vertices

@@ -362,7 +362,7 @@ def cotangent_stiffness(mesh: Mesh, triangulation: TriangulationKind = "mesh") -
 
     Example:
         >>> W = cotangent_stiffness(mesh)  # doctest: +SKIP
-        >>> abs(W @ np.ones(mesh.n_vertices)).max() < 1e-10
+        >>> abs(W @ np.ones(mesh.n_vertices)).max() < 1e-10  # doctest: +SKIP
         True
     """
     return _stiffness(mesh.n_vertices, *_face_geometry(mesh, triangulation))

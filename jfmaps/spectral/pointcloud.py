@@ -11,7 +11,7 @@ takes bare coordinates.
 
 Example:
     >>> W, A = point_cloud_laplacian(points, k=30)  # doctest: +SKIP
-    >>> A.sum()  # about the sampled surface's area
+    >>> A.sum()  # about the sampled surface's area  # doctest: +SKIP
 """
 
 from __future__ import annotations

@@ -106,7 +106,7 @@ def partition_of_unity(vertices: np.ndarray, area: float, n_samples: int) -> tup
 
     Example:
         >>> U, samples = partition_of_unity(mesh.vertices, mesh.area, 3000)  # doctest: +SKIP
-        >>> U.shape
+        >>> U.shape  # doctest: +SKIP
         (445848, 3000)
     """
     v = np.asarray(vertices, dtype=np.float64)

@@ -103,7 +103,7 @@ def transfer_meshes(
 
     Example:
         >>> res = transfer_meshes(pair.mesh1, pair.mesh2, pair.mesh1.vertices, method="mlp")  # doctest: +SKIP
-        >>> res.g.shape
+        >>> res.g.shape  # doctest: +SKIP
         (4344, 3)
     """
     settings = (settings or TransferConfig()).replace(**flat)

@@ -308,7 +308,7 @@ def fit_mlp(
 
     Example:
         >>> fit = fit_mlp(basis1.evecs[:, :10], xyz1, basis1.mass, steps=2000)  # doctest: +SKIP
-        >>> bool(jnp.all(fit.loss <= fit.projection_loss))
+        >>> bool(jnp.all(fit.loss <= fit.projection_loss))  # doctest: +SKIP
         True
     """
     X, f, mass = jnp.asarray(X), jnp.asarray(f), jnp.asarray(mass)
@@ -446,7 +446,7 @@ def mlp_transfer(
     Example:
         >>> C_12 = jfmaps.p2p_to_fmap(p2p_21, basis1, basis2, 10, 50)  # doctest: +SKIP
         >>> g, fitted = mlp_transfer(C_12, basis1, basis2, xyz1)  # doctest: +SKIP
-        >>> g.shape, fitted.loss.shape
+        >>> g.shape, fitted.loss.shape  # doctest: +SKIP
         ((n2, 3), (3,))
     """
     C_12 = jnp.asarray(C_12)

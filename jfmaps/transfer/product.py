@@ -178,7 +178,7 @@ def extended_basis(basis: Basis, k: int, decompose: bool = False) -> ExtendedBas
 
     Example:
         >>> ext1 = extended_basis(basis1, 30)   # doctest: +SKIP
-        >>> ext1.K
+        >>> ext1.K  # doctest: +SKIP
         465
     """
     if not 1 < k <= basis.k:

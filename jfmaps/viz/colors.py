@@ -43,7 +43,7 @@ def correspondence_colors(mesh1: Mesh, p2p_21) -> tuple[np.ndarray, np.ndarray]:
 
     Example:
         >>> c1, c2 = correspondence_colors(mesh, np.arange(mesh.n_vertices))  # doctest: +SKIP
-        >>> bool((c1 == c2).all())
+        >>> bool((c1 == c2).all())  # doctest: +SKIP
         True
     """
     p2p = _check_p2p(p2p_21, mesh1.n_vertices)
