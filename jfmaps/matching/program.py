@@ -412,10 +412,12 @@ def match_pair(
     and at each further ``(w_comm, w_orient)`` of ``config.extra_candidates`` (vmapped);
     refinement of each, or, when ZoomOut starts from several maps (``config.screens``:
     the fits and the sign seeds), the screening of each (`screen_starts`); orientation
-    score and spectral defect of each and the choice (`jfmaps.matching.select.select_candidate`);
-    after screening, the full ZoomOut of the chosen start from the (k, k) block of its
-    screened map; the point map (exact search, or the coarse-to-fine search when both
-    shapes carry cells).
+    score and spectral defect of each, the repairs of reversed starts (`repair_starts`) and
+    the choice (`jfmaps.matching.select.select_candidate`); after screening, the finalists'
+    comparison (`compare_finalists`) and the kept one's last ZoomOut steps
+    (`finish_finalist`), or, without finalists, the full ZoomOut of the chosen start from
+    the (k, k) block of its screened map; the point map (exact search, or the
+    coarse-to-fine search when both shapes carry cells).
 
     Args:
         shape1, shape2: `prepare_shape` outputs (padded or not; the fast ZoomOut runs when
