@@ -8,6 +8,8 @@ from __future__ import annotations
 import os
 import platform
 import statistics
+import subprocess
+import sys
 import time
 import warnings
 from functools import partial
@@ -328,6 +330,28 @@ def set_table(errors: dict, sets, titles: dict | None = None) -> list[dict]:
         table.append(row)
     print_table(["set", "pairs", *((titles or {}).get(v, v) for v in variants)], rows)
     return table
+
+
+def measured(cmd: list[str], env: dict | None = None, cwd: str | None = None) -> dict:
+    """Run ``cmd`` to completion under a tiny parent (``python -c``) that reports the wall
+    seconds from its start to its exit and ``os.wait4``'s rusage of it: CPU seconds and
+    peak RSS (MiB); and the command's stdout."""
+    probe = (
+        "import json, os, subprocess, sys, time\n"
+        "t0 = time.perf_counter()\n"
+        "p = subprocess.Popen(sys.argv[1:])\n"
+        "_, status, ru = os.wait4(p.pid, 0)\n"
+        "wall = time.perf_counter() - t0\n"
+        "print(json.dumps({'wall_s': wall, 'cpu_s': ru.ru_utime + ru.ru_stime, 'peak_mib': ru.ru_maxrss / 1024,"
+        " 'status': status}), file=sys.stderr)\n"
+    )
+    import json
+
+    r = subprocess.run([sys.executable, "-c", probe, *cmd], capture_output=True, env=env, cwd=cwd, text=True)
+    stats = json.loads(r.stderr.strip().splitlines()[-1])
+    if stats["status"] != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed:\n{r.stderr}")
+    return {**stats, "stdout": r.stdout}
 
 
 def cli_match_times(pairs, variants: dict, repeats: int = 3) -> dict:

@@ -38,33 +38,11 @@ import sys
 import tempfile
 from pathlib import Path
 
-from _common import add_json_flag, shared_root, write_results
+from _common import add_json_flag, measured, shared_root, write_results
 
 HERE = Path(__file__).resolve().parent
 # (set, source, target): a held-out FAUST_a pair (anisotropic remeshing, 5.7k vertices) and a FAUST 5k pair
 PAIRS = (("faust_a", "tr_reg_086", "tr_reg_089"), ("faust_5k", "tr_reg_080", "tr_reg_085"))
-
-
-def measured(cmd: list[str], env: dict | None = None, cwd: str | None = None) -> dict:
-    """Run ``cmd`` to completion under a tiny parent (``python -c``) that reports the wall
-    seconds from its start to its exit and ``os.wait4``'s rusage of it: CPU seconds and
-    peak RSS (MiB); and the command's stdout."""
-    probe = (
-        "import json, os, subprocess, sys, time\n"
-        "t0 = time.perf_counter()\n"
-        "p = subprocess.Popen(sys.argv[1:])\n"
-        "_, status, ru = os.wait4(p.pid, 0)\n"
-        "wall = time.perf_counter() - t0\n"
-        "print(json.dumps({'wall_s': wall, 'cpu_s': ru.ru_utime + ru.ru_stime, 'peak_mib': ru.ru_maxrss / 1024,"
-        " 'status': status}), file=sys.stderr)\n"
-    )
-    import json
-
-    r = subprocess.run([sys.executable, "-c", probe, *cmd], capture_output=True, env=env, cwd=cwd, text=True)
-    stats = json.loads(r.stderr.strip().splitlines()[-1])
-    if stats["status"] != 0:
-        raise SystemExit(f"{' '.join(cmd)} failed:\n{r.stderr}")
-    return {**stats, "stdout": r.stdout}
 
 
 def part_whole(root: Path, repeats: int) -> dict:

@@ -1097,7 +1097,7 @@ def sec_whole(results: Path) -> str | None:
             rss = " / ".join(str(x) for x in r["peak_rss_mb"]) if "peak_rss_mb" in r else "-"
             name = r["recipe"] + (f" (`{r['flags']}`)" if r["flags"] else "")
             rows.append([name, f"{r['error']:.4f}", f"{first:.1f} / {second:.1f}", wall, rss])
-        header = ["recipe", "mean error", "match s, first / second call", "command wall s", "peak RSS MB"]
+        header = ["recipe", "mean error", "basis + match s, first / second call", "command wall s", "peak RSS MiB"]
         parts += [
             f"**`jfmaps demo`** ({demo['pair']}, {demo['vertices']:,} vertices, identity truth): "
             "the match on a first call with empty caches and on a second; the whole command with "
