@@ -1080,14 +1080,15 @@ def sec_whole(results: Path) -> str | None:
     if many:
         parts += [
             para("""
-                **ZoomOut from many starts**: one fit ("old", `--candidates none --seeds 0`) against
-                2 fits and 16 screened sign seeds ("new", before the shortlist and repairs, whose
-                warm cost is under the default recipe), fresh processes, medians of 3:"""),
+                **What the robust default costs from the shell**: one fit ("old", `--candidates none
+                --seeds 0`: one fit, ZoomOut from it) against the default ("new": 2 fits and 16 sign
+                seeds screened, repairs, shortlist, finalists), `jfmaps match` in fresh processes, cold
+                (empty caches) and warm, alternating, medians of 3:"""),
             carried(many, "defaults", "time"),
             para("""
-                Warm, many starts cost what one fit did; cold, the first call compiles two more
-                ZoomOut programs (about 2-3 s), which the persistent compilation cache removes from
-                every later process."""),
+                Cold, the default compiles its screening, repair and finalist programs (5-6 s
+                more), which the persistent compilation cache removes from every later process; warm,
+                its many starts cost 1.3-1.5x the single fit's whole call."""),
         ]
     if demo:
         rows = []
