@@ -927,6 +927,21 @@ def sec_foundation(results: Path) -> str | None:
     )
 
 
+def solver_summary(rows: list[dict]) -> str:
+    """The solver table in words: the energy pyfmaps' default stops at, how much slower its
+    tight fit is, and where the float32 fit at pyfmaps' energy is not 5x faster."""
+    stop = [r["py_energy"] / r["exact_energy"] for r in rows]
+    tight = [r["tight_s"] / r["exact_s"] for r in rows]
+    slow = [f"{r['descriptors']} descriptors at k = {r['k']} ({r['f32_at_speedup']:.1f}x)" for r in rows]
+    slow = [t for r, t in zip(rows, slow) if r["f32_at_speedup"] < 5]
+    met = "**met everywhere**" if not slow else "**met except with " + ", ".join(slow) + "**"
+    return para(f"""
+        Ours reaches the minimum; pyfmaps' default stops at {min(stop):.1f}-{max(stop):.1f}x it, and its
+        tight fit takes {min(tight):.0f}-{max(tight):.0f}x our exact fit's time. At least 5x faster than
+        pyfmaps' default fit at no higher energy (last group): {met}; with 20 descriptors the
+        operator build and the block set-up alone take most of pyfmaps' whole default fit.""")
+
+
 def sec_solver(results: Path) -> str | None:
     d = load(results, "solver")
     if d is None:
@@ -941,11 +956,7 @@ def sec_solver(results: Path) -> str | None:
             (dense Cholesky for k <= 32, block-Jacobi PCG above) exact, at tol 1e-3, in float32,
             and in float32 at the loosest tolerance whose energy is still at or below pyfmaps':"""),
         carried(d, "solver", "speed"),
-        para("""
-            Ours reaches the minimum; pyfmaps' default stops at 1.1-3.8x it, and its tight fit is
-            4-13x slower than ours. At least 5x faster than pyfmaps' default fit at no higher
-            energy (last group): **met except at k = 100 with 20 descriptors**, where the operator
-            build and the block set-up alone take most of pyfmaps' whole default fit."""),
+        solver_summary(d["parts"]["speed"]["rows"]),
         sub(
             "Batch of 16 pairs",
             "One `jax.vmap`-ed `solve_fmap` over 16 stacked problems (20 WKS) against 16 sequential calls:",
