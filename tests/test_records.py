@@ -43,6 +43,8 @@ def test_the_flags_are_the_names():
         (lambda: MatchConfig.from_flat(k_final=0), "k_final must be an integer >= 1"),
         (lambda: MatchConfig.from_flat(n_descr=-2), "n_descr must be an integer >= 1"),
         (lambda: MatchConfig.from_flat(icp_iters=0, refine="icp"), "icp_iters must be an integer >= 1"),
+        (lambda: MatchConfig.from_flat(finish_steps=-1), "finish_steps must be an integer >= 0"),
+        (lambda: MatchConfig.from_flat(refine="icp").finish_size, "only ZoomOut has finalists"),
         (lambda: TransferConfig(k2=1), "k2 must be an integer >= 2"),
         (lambda: TransferConfig(cut=0.0), "cut must be a positive number"),
         (lambda: LearnConfig(tau=0.0), "tau must be a positive number"),
@@ -53,3 +55,17 @@ def test_the_flags_are_the_names():
 def test_checks_name_the_setting(make, message):
     with pytest.raises(ValueError, match=message):
         make()
+
+
+@pytest.mark.parametrize(
+    "flat, size",
+    [
+        ({}, 85),  # the default: 3 steps of 5 below k_final = 100
+        ({"finish_steps": 0}, 100),  # the finalist's map as it is
+        ({"finish_steps": 14}, 30),  # every step: from the fit's size
+        ({"finish_steps": 99}, 30),  # more than ZoomOut has: the same
+        ({"finish_steps": 2, "zoomout_step": 7, "k_final": 60, "k": 20}, 46),
+    ],
+)
+def test_finish_size_is_the_start_of_the_last_zoomout_steps(flat, size):
+    assert MatchConfig.from_flat(**flat).finish_size == size
