@@ -898,17 +898,27 @@ def sec_intrinsic(results: Path) -> str | None:
     return section(
         "Intrinsic Delaunay Laplacian",
         para("""
-            The recipe of 2026-12-15 with the cotangent Laplacian of the mesh's triangles (the
-            default) and of its intrinsic Delaunay triangulation (`triangulation="intrinsic_delaunay"`,
+            The default recipe with the cotangent Laplacian of the mesh's triangles (the default)
+            and of its intrinsic Delaunay triangulation (`triangulation="intrinsic_delaunay"`,
             Bobenko & Springborn 2007); negative weights = off-diagonal entries of the wrong
             sign:"""),
         carried(d, "intrinsic", "pairs"),
-        para("""
-            Every negative weight goes in 0.01-0.09 s, and the errors move by at most +-0.002 on
-            these meshes, so the default stays the mesh's own triangles; the option is for slivers
-            and obtuse fans (and `"tufted"` for non-manifold meshes). tr_reg_000 -> tr_reg_044
-            fails with both: most likely a left-right swap."""),
+        intrinsic_summary(d["parts"]["pairs"]["rows"]),
     )
+
+
+def intrinsic_summary(rows: list[dict]) -> str:
+    """The triangulation table in words: the flips' time, how far the errors move on the
+    pairs that both triangulations match, and the pairs that fail with both."""
+    ok = [r for r in rows if max(r["mesh_direct"], r["intrinsic_direct"]) <= 0.1]
+    fail = [f"{r['pair']} ({r['mesh_direct']:.2f} / {r['intrinsic_direct']:.2f})" for r in rows if r not in ok]
+    move = max(abs(r["intrinsic_direct"] - r["mesh_direct"]) for r in ok)
+    flip_s = [r["flip_s"] for r in rows]
+    tail = f" {', '.join(fail)} fail{'s' * (len(fail) == 1)} with both." if fail else ""
+    return para(f"""
+        Every negative weight goes in {min(flip_s):.2f}-{max(flip_s):.2f} s, and the errors move by at most
+        +-{move:.3f} on the pairs both match, so the default stays the mesh's own triangles; the option is
+        for slivers and obtuse fans (and `"tufted"` for non-manifold meshes).{tail}""")
 
 
 def sec_foundation(results: Path) -> str | None:
