@@ -1562,10 +1562,11 @@ def sec_evaluate(results: Path) -> str | None:
             The same maps in every way (17/17). The gains: one BLAS thread per worker, Dijkstra
             radii grown until every partner is reached, and each pair's errors computed while the
             device works on the next. **The device part of a bucket** (4 tosca_5k pairs, one run of
-            each while the load fell):"""),
+            each, the strategies one after the other):"""),
         carried(d, "evaluate", "strategies"),
         para("""
-            The same maps; `"auto"` keeps a loop of compiled calls on CPUs and vmap on accelerators.
+            The same maps, and on this CPU the same time (quiet, 6.0-6.3 s a bucket); `"auto"` keeps
+            a loop of compiled calls on CPUs and vmap on accelerators.
             Sharded buckets run the one-device program per device block (equal to the unsharded
             maps); one SPMD program hung on jaxlib 0.10.0-0.10.2 (two batched LAPACK calls deadlock
             the 2-thread CPU pool, `tests/test_runtime.py`), hence jax below 0.10."""),
