@@ -1549,6 +1549,8 @@ def sec_evaluate(results: Path) -> str | None:
     d = load(results, "evaluate")
     if d is None:
         return None
+    rows = d["parts"]["strategies"]["rows"]
+    second = " / ".join(f"{r['second_s']:.1f}" for r in rows) + " s (" + " / ".join(r["strategy"] for r in rows) + ")"
     return section(
         "Whole datasets: `jfmaps evaluate`",
         para("""
@@ -1564,9 +1566,9 @@ def sec_evaluate(results: Path) -> str | None:
             device works on the next. **The device part of a bucket** (4 tosca_5k pairs, one run of
             each, the strategies one after the other):"""),
         carried(d, "evaluate", "strategies"),
-        para("""
-            The same maps, and on this CPU the same time (quiet, 6.0-6.3 s a bucket); `"auto"` keeps
-            a loop of compiled calls on CPUs and vmap on accelerators.
+        para(f"""
+            The same maps, second calls of {second}; `"auto"` keeps a loop of compiled calls on CPUs
+            and vmap on accelerators.
             Sharded buckets run the one-device program per device block (equal to the unsharded
             maps); one SPMD program hung on jaxlib 0.10.0-0.10.2 (two batched LAPACK calls deadlock
             the 2-thread CPU pool, `tests/test_runtime.py`), hence jax below 0.10."""),
