@@ -368,8 +368,6 @@ def cli_match_times(pairs, variants: dict, repeats: int = 3) -> dict:
     Returns:
         ``{(pair_index, variant, "cold" | "warm"): median seconds}``.
     """
-    import subprocess
-    import sys
     import tempfile
 
     names = list(variants)

@@ -109,7 +109,7 @@ def part_imports(repeats: int) -> dict:
 
 
 # `match_pair` stage by stage in a fresh process (argv: source, target; JFMAPS_CACHE_DIR
-# set): one JSON line of seconds
+# set): one JSON line, the seconds of the stages of `PROGRAM_STAGES` in order
 PROGRAM_PROBE = """
 import json, sys, time
 t = [time.perf_counter()]
@@ -134,8 +134,7 @@ t.append(time.perf_counter())
 for _ in range(2):
     jax.block_until_ready(compiled(s1, s2, DEFAULT_WEIGHTS, None))
     t.append(time.perf_counter())
-names = ("imports_s", "load_and_prepare_s", "trace_s", "lower_s", "compile_s", "first_run_s", "second_run_s")
-print(json.dumps({n: b - a for n, a, b in zip(names, t, t[1:])}))
+print(json.dumps([b - a for a, b in zip(t, t[1:])]))
 """
 PROGRAM_STAGES = ("imports_s", "load_and_prepare_s", "trace_s", "lower_s", "compile_s", "first_run_s", "second_run_s")
 
@@ -154,7 +153,7 @@ def part_program(root: Path, repeats: int) -> dict:
                 r = subprocess.run(cmd, env=env, capture_output=True, text=True)
                 if r.returncode != 0:
                     raise SystemExit(f"the program probe failed:\n{r.stderr}")
-                return json.loads(r.stdout.strip().splitlines()[-1])
+                return dict(zip(PROGRAM_STAGES, json.loads(r.stdout.strip().splitlines()[-1]), strict=True))
 
             probe()  # fills the basis and compilation caches
             runs = [probe() for _ in range(repeats)]
