@@ -149,6 +149,14 @@ def cache_dir(args):
     return None if args.no_cache else default_cache_dir() / "bases"
 
 
+def program_cache():
+    """The folder of exported match programs (`jfmaps.matching.exported`), beside JAX's
+    persistent compilation cache (both kept under ``--no-cache``, which is the basis's)."""
+    from jfmaps.spectral.eigensolve import default_cache_dir
+
+    return default_cache_dir() / "programs"
+
+
 # ---------------------------------------------------------------------------- output checks
 
 
@@ -273,6 +281,7 @@ def run_match(mesh1, mesh2, args, load_s: float, out: Path, report: dict):
         weights,
         landmarks=landmarks,
         cache_dir=cache_dir(args),
+        program_cache=program_cache(),
         features=load_features(args, mesh1, mesh2),
     )
     write_p2p(out, res.p2p_21)

@@ -20,6 +20,7 @@ from jfmaps.fmap import FmapWeights, SolveInfo
 from jfmaps.hostmem import no_numpy_huge_pages, release_compiled_programs
 from jfmaps.matching.checks import check_match
 from jfmaps.matching.config import DEFAULT_WEIGHTS, WEIGHT_FLAGS, MatchConfig, check_weights
+from jfmaps.matching.exported import exported_match_pair
 from jfmaps.matching.program import match_pair
 from jfmaps.matching.refine import sign_seeds
 from jfmaps.matching.shape import prepare_pair
@@ -106,6 +107,7 @@ def match(
     *,
     landmarks: np.ndarray | None = None,
     cache_dir: str | os.PathLike | None = None,
+    program_cache: str | os.PathLike | None = None,
     features=None,
     **flat,
 ) -> MatchResult:
@@ -129,6 +131,9 @@ def match(
             target index), 0-based; they add landmark kernel descriptors of the recipe's
             kind (16 scales per landmark, subsampled like the others).
         cache_dir: basis cache folder (None: no cache).
+        program_cache: folder of exported device programs
+            (`jfmaps.matching.exported`): a later process skips tracing and lowering the
+            match program (None: trace it, as ``jax.jit`` does).
         features: a learned-descriptor model (`jfmaps.features.load_model`): its
             descriptors replace or join the WKS / HKS (``config.descriptors.learned``).
         **flat: flat recipe names replacing fields of ``config`` (`MatchConfig.replace`:
@@ -170,7 +175,12 @@ def match(
     shape1, shape2, config = prepare_pair(mesh1, mesh2, config, cache_dir=cache_dir, features=features)
     timings = {"basis_s": time.perf_counter() - t_start}
     t0 = time.perf_counter()
-    out = jax.block_until_ready(match_pair(shape1, shape2, config, weights, None if lm is None else jax.device_put(lm)))
+    lm_device = None if lm is None else jax.device_put(lm)
+    if program_cache is None:
+        out = match_pair(shape1, shape2, config, weights, lm_device)
+    else:
+        out = exported_match_pair(shape1, shape2, config, weights, lm_device, program_cache)
+    out = jax.block_until_ready(out)
     timings["match_s"] = time.perf_counter() - t0
     info = out.info
     check_match(info.converged, info.residual, info.iterations, out.C_fit, out.C_12)

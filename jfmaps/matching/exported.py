@@ -1,0 +1,160 @@
+"""A folder of exported match programs, so that a warm `jfmaps match` neither traces nor
+lowers its device program (host side of `jfmaps.matching.program.match_pair`).
+
+In a new process JAX traces and lowers a jitted function before its persistent compilation
+cache can be looked up (the cache's key is the lowered module): for the default match of a
+5k pair that is 1.2 s of a 4.8 s warm call (bench/RESULTS.md, "the warm call's device
+program"). `exported_match_pair` keeps the lowered program itself, serialized by
+`jax.export` (StableHLO with a versioned calling convention; no pickles), in a folder, one
+file per key of everything the lowering depends on (this jfmaps' source, the JAX and jaxlib
+versions, the backend, the static recipe, the shapes and dtypes of the inputs). A later
+process reads it back (about 0.01 s), lowers the call to it (about 0.1 s) and then finds the
+compiled executable in JAX's persistent cache as before. The maps are `match_pair`'s bit for
+bit (tests/test_exported.py).
+
+A file starts with a line naming its key; it is written atomically, and a file that is
+unreadable or holds another key's program is rewritten, never run.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jfmaps.files import atomic_write
+from jfmaps.fmap import FmapWeights, SolveInfo
+from jfmaps.matching.config import MatchConfig
+from jfmaps.matching.program import CandidateScores, PairMatch, match_pair
+from jfmaps.matching.shape import Shape
+
+SUFFIX = ".jaxexport"
+
+# The records a match program returns, named for `jax.export`'s calling convention (their
+# pytree nodes carry no auxiliary data: `jax.tree_util.register_dataclass`).
+for _record in (PairMatch, CandidateScores, SolveInfo):
+    jax.export.register_pytree_node_serialization(
+        _record,
+        serialized_name=f"jfmaps.{_record.__name__}",
+        serialize_auxdata=lambda aux: b"",
+        deserialize_auxdata=lambda data: (),
+    )
+
+
+@functools.cache
+def source_digest() -> str:
+    """SHA-256 of this jfmaps' Python sources (every ``.py`` file of the package, by relative
+    path): a program exported by other code is never loaded."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        h.update(path.relative_to(root).as_posix().encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+@functools.cache
+def _initialize_lapack() -> None:
+    """Initialise jaxlib's LAPACK kernels, which the lowering rules of the linear-algebra
+    primitives do and a deserialized program skips: without it its first run crashes the
+    process on the CPU (jaxlib 0.9.2; jax-ml/jax#29610). Lowering one small ``eigh`` does it
+    (about 0.07 s, once per process)."""
+    if jax.default_backend() == "cpu":
+        jax.jit(jnp.linalg.eigh).lower(np.eye(2))
+
+
+def program_key(config: MatchConfig, leaves: list, in_tree) -> str:
+    """The file key of a match program: a hash of this jfmaps' sources, the JAX and jaxlib
+    versions, the backend and its device kind, the 64-bit flag, the static recipe, the
+    inputs' tree and their shapes and dtypes."""
+    parts = [
+        source_digest(),
+        jax.__version__,
+        jax.lib.__version__,
+        jax.default_backend(),
+        jax.devices()[0].device_kind,
+        str(jax.config.read("jax_enable_x64")),
+        repr(config),
+        str(in_tree),
+        repr([(tuple(np.shape(x)), str(jnp.result_type(x))) for x in leaves]),
+    ]
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:32]
+
+
+def _export(config: MatchConfig, in_tree, avals: list) -> jax.export.Exported:
+    def program(*leaves):
+        shape1, shape2, weights, landmarks = jax.tree_util.tree_unflatten(in_tree, leaves)
+        return match_pair(shape1, shape2, config, weights, landmarks)
+
+    return jax.export.export(jax.jit(program))(*avals)
+
+
+def _header(key: str) -> bytes:
+    """The first line of a program file: what it is and its key."""
+    return f"jfmaps exported match program {key}\n".encode()
+
+
+def _read(path: Path, key: str) -> jax.export.Exported | None:
+    """The exported program of ``key`` in ``path``, or None when it is absent, unreadable or
+    another key's."""
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return None
+    header = _header(key)
+    if not data.startswith(header):
+        return None
+    try:
+        return jax.export.deserialize(bytearray(data[len(header) :]))
+    except Exception:  # noqa: BLE001 (a corrupt file is rewritten, whatever broke in it)
+        return None
+
+
+# The programs this process has read or exported, by key (the last `MAX_CALLS`): their
+# jitted calls and serialized bytes, so that a second match of the same sizes in one
+# process runs at once, as with `match_pair` (and a new folder gets the file).
+_PROGRAMS: dict[str, tuple[Callable[..., PairMatch], bytes]] = {}
+MAX_CALLS = 8
+
+
+def exported_match_pair(
+    shape1: Shape,
+    shape2: Shape,
+    config: MatchConfig,
+    weights: FmapWeights,
+    landmarks: jax.Array | None,
+    folder: str | os.PathLike,
+) -> PairMatch:
+    """`match_pair` through the exported program kept in ``folder`` (module docstring):
+    exported and written there on a first call, read back on later ones (also by later
+    processes). Same arguments and result as `match_pair`, whose maps it gives bit for bit;
+    not differentiable (call `match_pair` itself for gradients).
+
+    Example:
+        >>> s1, s2, cfg = prepare_pair(mesh1, mesh2, MatchConfig())  # doctest: +SKIP
+        >>> out = exported_match_pair(s1, s2, cfg, DEFAULT_WEIGHTS, None, "programs")  # doctest: +SKIP
+    """
+    leaves, in_tree = jax.tree_util.tree_flatten((shape1, shape2, weights, landmarks))
+    leaves = [jnp.asarray(x) for x in leaves]
+    avals = [jax.ShapeDtypeStruct(x.shape, x.dtype) for x in leaves]
+    key = program_key(config, leaves, in_tree)
+    path = Path(folder) / f"match-{key}{SUFFIX}"
+    if key not in _PROGRAMS:
+        exported = _read(path, key)
+        if exported is None:
+            exported = _export(config, in_tree, avals)
+        else:
+            _initialize_lapack()
+        if len(_PROGRAMS) >= MAX_CALLS:
+            del _PROGRAMS[next(iter(_PROGRAMS))]
+        _PROGRAMS[key] = jax.jit(exported.call), _header(key) + exported.serialize()
+    call, data = _PROGRAMS[key]
+    if not path.exists():
+        atomic_write(path, lambda tmp: Path(tmp).write_bytes(data))
+    return call(*leaves)

@@ -1,0 +1,104 @@
+"""The folder of exported match programs (`jfmaps.matching.exported`): the same maps as
+`match_pair`, read back by a later process without tracing, corrupt files rewritten."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from jfmaps import DEFAULT_WEIGHTS, MatchConfig, match_pair
+from jfmaps.matching import PairPlan, exported
+from jfmaps.matching.shape import prepare_shape
+
+CFG = MatchConfig.from_flat(k=16, k_descr=30, n_descr=20, subsample=5, refine="zoomout", k_final=30, zoomout_step=7)
+
+
+@pytest.fixture(scope="module")
+def shapes(sample_pair):
+    return tuple(
+        prepare_shape(m, CFG, plan=PairPlan(method="exact", samples=400))
+        for m in (sample_pair.mesh1, sample_pair.mesh2)
+    )
+
+
+@pytest.fixture
+def fresh_process(monkeypatch):
+    """This process forgets the programs it exported or read, as a new one would."""
+    monkeypatch.setattr(exported, "_PROGRAMS", {})
+
+
+def program_files(folder):
+    return sorted(folder.glob(f"match-*{exported.SUFFIX}"))
+
+
+def assert_same(a, b):
+    np.testing.assert_array_equal(np.asarray(a.p2p_21), np.asarray(b.p2p_21))
+    np.testing.assert_array_equal(np.asarray(a.C_12), np.asarray(b.C_12))
+    np.testing.assert_array_equal(np.asarray(a.scores.chosen), np.asarray(b.scores.chosen))
+
+
+def test_exported_program_gives_match_pairs_maps_and_is_read_back_without_tracing(
+    shapes, tmp_path, fresh_process, monkeypatch
+):
+    ref = match_pair(*shapes, CFG, DEFAULT_WEIGHTS, None)
+    first = exported.exported_match_pair(*shapes, CFG, DEFAULT_WEIGHTS, None, tmp_path)
+    assert_same(first, ref)
+    (path,) = program_files(tmp_path)
+
+    # a later process: no program in memory, and tracing the match would fail
+    monkeypatch.setattr(exported, "_PROGRAMS", {})
+    monkeypatch.setattr(exported, "_export", lambda *a: pytest.fail("exported again instead of read back"))
+    again = exported.exported_match_pair(*shapes, CFG, DEFAULT_WEIGHTS, None, tmp_path)
+    assert_same(again, ref)
+    assert program_files(tmp_path) == [path]
+
+
+def test_other_recipes_and_inputs_get_their_own_programs(shapes, tmp_path, fresh_process):
+    exported.exported_match_pair(*shapes, CFG, DEFAULT_WEIGHTS, None, tmp_path)
+    other = CFG.replace(k_final=23)
+    out = exported.exported_match_pair(*shapes, other, DEFAULT_WEIGHTS, None, tmp_path)
+    assert out.C_12.shape == (23, 23)
+    landmarks = np.array([[0, 0], [5, 7]])
+    with_lm = exported.exported_match_pair(*shapes, CFG, DEFAULT_WEIGHTS, landmarks, tmp_path)
+    assert_same(with_lm, match_pair(*shapes, CFG, DEFAULT_WEIGHTS, landmarks))
+    assert len(program_files(tmp_path)) == 3
+
+
+@pytest.mark.parametrize("content", [b"", b"not a program", None])
+def test_a_corrupt_or_foreign_file_is_rewritten(shapes, tmp_path, fresh_process, monkeypatch, content):
+    ref = exported.exported_match_pair(*shapes, CFG, DEFAULT_WEIGHTS, None, tmp_path)
+    (path,) = program_files(tmp_path)
+    if content is None:  # a valid program of other inputs under this name
+        monkeypatch.setattr(exported, "_PROGRAMS", {})
+        exported.exported_match_pair(*shapes, CFG.replace(k_final=23), DEFAULT_WEIGHTS, None, tmp_path)
+        (other,) = set(program_files(tmp_path)) - {path}
+        content = other.read_bytes()
+    path.write_bytes(content)
+    monkeypatch.setattr(exported, "_PROGRAMS", {})
+    monkeypatch.setattr(exported, "_export", exported._export)
+    out = exported.exported_match_pair(*shapes, CFG, DEFAULT_WEIGHTS, None, tmp_path)
+    assert_same(out, ref)
+
+
+def test_a_read_program_runs_in_a_new_process(shapes, tmp_path, sample_pair):
+    """The first run of a deserialized program in a new process needs jaxlib's LAPACK
+    kernels initialised (`exported._initialize_lapack`): without it the process crashes."""
+    exported.exported_match_pair(*shapes, CFG, DEFAULT_WEIGHTS, None, tmp_path)
+    script = f"""
+import jax, numpy as np
+jax.config.update("jax_enable_x64", True)
+from jfmaps import DEFAULT_WEIGHTS, MatchConfig, load_sample_pair
+from jfmaps.matching import PairPlan, exported
+from jfmaps.matching.shape import prepare_shape
+cfg = MatchConfig.from_flat(k=16, k_descr=30, n_descr=20, subsample=5, refine="zoomout", k_final=30, zoomout_step=7)
+pair = load_sample_pair()
+s = [prepare_shape(m, cfg, plan=PairPlan(method="exact", samples=400)) for m in (pair.mesh1, pair.mesh2)]
+exported._export = None  # must be read back
+out = exported.exported_match_pair(*s, cfg, DEFAULT_WEIGHTS, None, {str(tmp_path)!r})
+np.save({str(tmp_path / "p2p.npy")!r}, np.asarray(out.p2p_21))
+"""
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    ref = match_pair(*shapes, CFG, DEFAULT_WEIGHTS, None)
+    np.testing.assert_array_equal(np.load(tmp_path / "p2p.npy"), np.asarray(ref.p2p_21))
