@@ -15,8 +15,10 @@ Parts:
   `jfmaps.cli.main` (fresh processes, median), and the self time of the slowest modules
   under ``python -X importtime -c "import jfmaps.cli.main"``.
 - ``program``: where a warm call's device seconds go, in fresh processes (caches filled
-  by a first one): the imports, the host preparation, then `match_pair`'s stages one by
-  one as JAX's ahead-of-time API runs them: tracing (Python), lowering (to StableHLO), the
+  by a first one), by two paths alternating: the imports, the host preparation, then
+  `match_pair`'s stages one by one as JAX's ahead-of-time API runs them: tracing (Python)
+  and lowering (to StableHLO) as `jax.jit` does, or reading the exported program back
+  (`jfmaps.matching.exported`, what `jfmaps match` does) and lowering the call to it; the
   compilation (a load from the persistent cache) and the first and second runs of the
   compiled program; medians (written to ``end_to_end_program.json``).
 - ``memory``: the default match of the first pair in this process, then its resident
@@ -108,14 +110,19 @@ def part_imports(repeats: int) -> dict:
     return {"import_s": out, "slowest_self": slowest}
 
 
-# `match_pair` stage by stage in a fresh process (argv: source, target; JFMAPS_CACHE_DIR
-# set): one JSON line, the seconds of the stages of `PROGRAM_STAGES` in order
+# `match_pair` stage by stage in a fresh process (argv: source, target, path; JFMAPS_CACHE_DIR
+# set): one JSON line, the seconds of the stages of `PROGRAM_STAGES` in order. Path ``jit``:
+# traced and lowered as `jax.jit` does; ``exported``: read back from the folder of exported
+# programs (`jfmaps.matching.exported`, as `jfmaps match` does), its call lowered; ``fill``
+# writes that folder's program first.
 PROGRAM_PROBE = """
 import json, sys, time
 t = [time.perf_counter()]
 import jax
-from jfmaps.cli.common import setup_jax
+import jax.numpy as jnp
+from jfmaps.cli.common import program_cache, setup_jax
 from jfmaps import MatchConfig, load_mesh
+from jfmaps.matching import exported
 from jfmaps.matching.config import DEFAULT_WEIGHTS
 from jfmaps.matching.program import match_pair
 from jfmaps.matching.shape import prepare_pair
@@ -124,19 +131,41 @@ setup_jax()
 t.append(time.perf_counter())
 m1, m2 = load_mesh(sys.argv[1]), load_mesh(sys.argv[2])
 s1, s2, cfg = prepare_pair(m1, m2, MatchConfig(), cache_dir=default_cache_dir() / "bases")
+args = (s1, s2, DEFAULT_WEIGHTS, None)
 t.append(time.perf_counter())
-traced = match_pair.trace(s1, s2, cfg, DEFAULT_WEIGHTS, None)
+if sys.argv[3] == "fill":
+    exported.exported_match_pair(*args, cfg, program_cache())
+    raise SystemExit
+if sys.argv[3] == "jit":
+    program = match_pair.trace(s1, s2, cfg, DEFAULT_WEIGHTS, None)
+    call = program.lower
+else:
+    leaves, in_tree = jax.tree_util.tree_flatten(args)
+    args = [jnp.asarray(x) for x in leaves]
+    key = exported.program_key(cfg, args, in_tree)
+    program = exported.read_program(exported.program_file(program_cache(), key), key)
+    exported.initialize_lapack()
+    call = lambda: jax.jit(program.call).lower(*args)
 t.append(time.perf_counter())
-lowered = traced.lower()
+lowered = call()
 t.append(time.perf_counter())
 compiled = lowered.compile()
 t.append(time.perf_counter())
 for _ in range(2):
-    jax.block_until_ready(compiled(s1, s2, DEFAULT_WEIGHTS, None))
+    jax.block_until_ready(compiled(*args))
     t.append(time.perf_counter())
 print(json.dumps([b - a for a, b in zip(t, t[1:])]))
 """
-PROGRAM_STAGES = ("imports_s", "load_and_prepare_s", "trace_s", "lower_s", "compile_s", "first_run_s", "second_run_s")
+PROGRAM_STAGES = (
+    "imports_s",
+    "load_and_prepare_s",
+    "trace_or_read_s",
+    "lower_s",
+    "compile_s",
+    "first_run_s",
+    "second_run_s",
+)
+PROGRAM_PATHS = ("jit", "exported")
 
 
 def part_program(root: Path, repeats: int) -> dict:
@@ -148,18 +177,26 @@ def part_program(root: Path, repeats: int) -> dict:
         with tempfile.TemporaryDirectory() as tmp:
             env = dict(os.environ, JFMAPS_CACHE_DIR=tmp)
 
-            def probe():
-                cmd = [sys.executable, "-c", PROGRAM_PROBE, src, tgt]
+            def probe(path):
+                cmd = [sys.executable, "-c", PROGRAM_PROBE, src, tgt, path]
                 r = subprocess.run(cmd, env=env, capture_output=True, text=True)
                 if r.returncode != 0:
                     raise SystemExit(f"the program probe failed:\n{r.stderr}")
+                if path == "fill":
+                    return None
                 return dict(zip(PROGRAM_STAGES, json.loads(r.stdout.strip().splitlines()[-1]), strict=True))
 
-            probe()  # fills the basis and compilation caches
-            runs = [probe() for _ in range(repeats)]
-        med = {n: statistics.median(r[n] for r in runs) for n in PROGRAM_STAGES}
-        rows.append({"set": set_name, "pair": f"{a}-{b}", **med})
-        print(f"{set_name} {a}-{b}: " + ", ".join(f"{n} {v:.2f}" for n, v in med.items()), flush=True)
+            probe("fill")  # fills the basis cache, the exported program and both compilation cache entries
+            for path in PROGRAM_PATHS:
+                probe(path)
+            runs = {path: [] for path in PROGRAM_PATHS}
+            for _ in range(repeats):  # alternating
+                for path in PROGRAM_PATHS:
+                    runs[path].append(probe(path))
+        for path in PROGRAM_PATHS:
+            med = {n: statistics.median(r[n] for r in runs[path]) for n in PROGRAM_STAGES}
+            rows.append({"set": set_name, "pair": f"{a}-{b}", "path": path, **med})
+            print(f"{set_name} {a}-{b} {path}: " + ", ".join(f"{n} {v:.2f}" for n, v in med.items()), flush=True)
     return {"repeats": repeats, "pairs": rows}
 
 

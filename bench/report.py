@@ -1064,21 +1064,26 @@ def end_to_end_parts(e2e: dict) -> list[str]:
 
 def program_parts(d: dict) -> list[str]:
     """The device program of a warm call, stage by stage (`bench_end_to_end.py --part program`)."""
-    names = ("imports", "load + prepare", "trace", "lower", "compile (cache load)", "first run", "second run")
-    keys = ("imports_s", "load_and_prepare_s", "trace_s", "lower_s", "compile_s", "first_run_s", "second_run_s")
-    rows = [[f"{r['set']} {r['pair']}", *(f"{r[k]:.2f}" for k in keys)] for r in d["pairs"]]
+    names = ("imports", "load + prepare", "trace / read", "lower", "compile (cache load)", "first run", "second run")
+    keys = ("imports_s", "load_and_prepare_s", "trace_or_read_s", "lower_s", "compile_s", "first_run_s", "second_run_s")
+    rows = [[f"{r['set']} {r['pair']}", r["path"], *(f"{r[k]:.2f}" for k in keys)] for r in d["pairs"]]
+    before = {(r["set"], r["pair"]): r["trace_or_read_s"] + r["lower_s"] for r in d["pairs"] if r["path"] == "jit"}
+    after = {(r["set"], r["pair"]): r["trace_or_read_s"] + r["lower_s"] for r in d["pairs"] if r["path"] == "exported"}
     return [
         para(f"""
             **The warm call's device program, stage by stage** (fresh processes with the caches
-            filled, `match_pair` through JAX's ahead-of-time API, medians of {d["repeats"]}; seconds):
-            in a new process JAX traces and lowers the program again before the persistent cache
-            can be looked up (its key is the lowered module), and then runs it."""),
-        table(["pair", *names], rows),
+            filled, `match_pair` through JAX's ahead-of-time API, medians of {d["repeats"]}, the two
+            paths alternating; seconds): in a new process `jax.jit` traces and lowers the program
+            again before the persistent cache can be looked up (its key is the lowered module);
+            `jfmaps match` instead reads the program it exported on its first call back from its
+            cache folder (`jfmaps.matching.exported`) and lowers only the call to it."""),
+        table(["pair", "path", *names], rows),
         stamp(d),
         "Tracing and lowering take "
-        + " and ".join(f"{r['trace_s'] + r['lower_s']:.2f} s" for r in d["pairs"])
-        + ", about what the run itself takes: they are the share of a warm call that a cache of the "
-        "lowered programs (`jax.export`) could remove.",
+        + " and ".join(f"{before[p]:.2f} s" for p in before)
+        + "; reading the exported program and lowering its call "
+        + " and ".join(f"{after[p]:.2f} s" for p in after)
+        + ", with the same compiled program and maps.",
     ]
 
 

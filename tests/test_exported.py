@@ -83,7 +83,7 @@ def test_a_corrupt_or_foreign_file_is_rewritten(shapes, tmp_path, fresh_process,
 
 def test_a_read_program_runs_in_a_new_process(shapes, tmp_path, sample_pair):
     """The first run of a deserialized program in a new process needs jaxlib's LAPACK
-    kernels initialised (`exported._initialize_lapack`): without it the process crashes."""
+    kernels initialised (`exported.initialize_lapack`): without it the process crashes."""
     exported.exported_match_pair(*shapes, CFG, DEFAULT_WEIGHTS, None, tmp_path)
     script = f"""
 import jax, numpy as np

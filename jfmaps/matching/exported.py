@@ -60,13 +60,18 @@ def source_digest() -> str:
 
 
 @functools.cache
-def _initialize_lapack() -> None:
+def initialize_lapack() -> None:
     """Initialise jaxlib's LAPACK kernels, which the lowering rules of the linear-algebra
     primitives do and a deserialized program skips: without it its first run crashes the
     process on the CPU (jaxlib 0.9.2; jax-ml/jax#29610). Lowering one small ``eigh`` does it
     (about 0.07 s, once per process)."""
     if jax.default_backend() == "cpu":
         jax.jit(jnp.linalg.eigh).lower(np.eye(2))
+
+
+def program_file(folder: str | os.PathLike, key: str) -> Path:
+    """The file of the program of ``key`` in ``folder``."""
+    return Path(folder) / f"match-{key}{SUFFIX}"
 
 
 def program_key(config: MatchConfig, leaves: list, in_tree) -> str:
@@ -100,7 +105,7 @@ def _header(key: str) -> bytes:
     return f"jfmaps exported match program {key}\n".encode()
 
 
-def _read(path: Path, key: str) -> jax.export.Exported | None:
+def read_program(path: Path, key: str) -> jax.export.Exported | None:
     """The exported program of ``key`` in ``path``, or None when it is absent, unreadable or
     another key's."""
     try:
@@ -144,13 +149,13 @@ def exported_match_pair(
     leaves = [jnp.asarray(x) for x in leaves]
     avals = [jax.ShapeDtypeStruct(x.shape, x.dtype) for x in leaves]
     key = program_key(config, leaves, in_tree)
-    path = Path(folder) / f"match-{key}{SUFFIX}"
+    path = program_file(folder, key)
     if key not in _PROGRAMS:
-        exported = _read(path, key)
+        exported = read_program(path, key)
         if exported is None:
             exported = _export(config, in_tree, avals)
         else:
-            _initialize_lapack()
+            initialize_lapack()
         if len(_PROGRAMS) >= MAX_CALLS:
             del _PROGRAMS[next(iter(_PROGRAMS))]
         _PROGRAMS[key] = jax.jit(exported.call), _header(key) + exported.serialize()
