@@ -134,7 +134,7 @@ s1, s2, cfg = prepare_pair(m1, m2, MatchConfig(), cache_dir=default_cache_dir() 
 args = (s1, s2, DEFAULT_WEIGHTS, None)
 t.append(time.perf_counter())
 if sys.argv[3] == "fill":
-    exported.exported_match_pair(*args, cfg, program_cache())
+    exported.exported_match_pair(s1, s2, cfg, DEFAULT_WEIGHTS, None, program_cache())
     raise SystemExit
 if sys.argv[3] == "jit":
     program = match_pair.trace(s1, s2, cfg, DEFAULT_WEIGHTS, None)

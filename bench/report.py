@@ -1027,8 +1027,8 @@ def end_to_end_parts(e2e: dict) -> list[str]:
             para(f"""
                 **Against pyfmaps, from the shell**: the default `jfmaps match SRC TGT --out m.txt`
                 in a fresh process with an empty cache folder (cold: every compilation, every basis),
-                the same call again (warm: JAX's persistent compilation cache and the basis cache
-                filled), and pyfmaps 1.3.1's documented recipe as a script of its own
+                the same call again (warm: JAX's persistent compilation cache, the exported match
+                programs and the basis cache filled), and pyfmaps 1.3.1's documented recipe as a script of its own
                 (`bench/pyfmaps_recipe.py`, reading the meshes itself); medians of {whole["repeats"]}
                 alternating rounds; wall seconds around each process, its CPU seconds and peak
                 resident memory from `os.wait4`:"""),
