@@ -21,13 +21,18 @@ Parts:
   (`jfmaps.matching.exported`, what `jfmaps match` does) and lowering the call to it; the
   compilation (a load from the persistent cache) and the first and second runs of the
   compiled program; medians (written to ``end_to_end_program.json``).
+- ``compile``: what a cold call's compilation costs and what XLA's CPU options trade
+  against it: in fresh processes (no persistent cache), the default program lowered, then
+  compiled with each option set of `COMPILE_OPTIONS` (``compiler_options``), the compile
+  seconds and the median of 3 runs, and whether its point map equals the default options'
+  bit for bit; the option sets alternate; medians (``end_to_end_compile.json``).
 - ``memory``: the default match of the first pair in this process, then its resident
   pages by mapping (``/proc/self/smaps``: jaxlib's shared library, other libraries,
   anonymous memory and the heap) and the peak (``VmHWM``).
 
     python bench/bench_end_to_end.py [--part whole,imports,memory] [--repeats 5]
         [--json bench/results/end_to_end.json]
-    python bench/bench_end_to_end.py --part program --repeats 5
+    python bench/bench_end_to_end.py --part program,compile --repeats 5
 """
 
 from __future__ import annotations
@@ -200,6 +205,69 @@ def part_program(root: Path, repeats: int) -> dict:
     return {"repeats": repeats, "pairs": rows}
 
 
+# argv: source, target, a JSON object of XLA compile options; one JSON line: the compile
+# seconds, the median run seconds and a digest of the point map (no persistent cache).
+COMPILE_PROBE = """
+import hashlib, json, statistics, sys, time
+import jax
+import numpy as np
+jax.config.update("jax_enable_x64", True)
+from jfmaps import MatchConfig, load_mesh
+from jfmaps.matching.config import DEFAULT_WEIGHTS
+from jfmaps.matching.program import match_pair
+from jfmaps.matching.shape import prepare_pair
+from jfmaps.spectral.eigensolve import default_cache_dir
+m1, m2 = load_mesh(sys.argv[1]), load_mesh(sys.argv[2])
+s1, s2, cfg = prepare_pair(m1, m2, MatchConfig(), cache_dir=default_cache_dir() / "bases")
+lowered = match_pair.trace(s1, s2, cfg, DEFAULT_WEIGHTS, None).lower()
+t = time.perf_counter()
+compiled = lowered.compile(compiler_options=json.loads(sys.argv[3]))
+compile_s = time.perf_counter() - t
+runs = []
+for _ in range(3):
+    t = time.perf_counter()
+    out = jax.block_until_ready(compiled(s1, s2, DEFAULT_WEIGHTS, None))
+    runs.append(time.perf_counter() - t)
+digest = hashlib.sha256(np.asarray(out.p2p_21).tobytes()).hexdigest()
+print(json.dumps({"compile_s": compile_s, "run_s": statistics.median(runs), "p2p": digest}))
+"""
+# XLA CPU options tried against the default (``{}``): the legacy LLVM emitters in place of
+# the fusion emitters (openxla/xla#41173 names their compile cost), and a lower LLVM level
+COMPILE_OPTIONS = ({}, {"xla_cpu_use_fusion_emitters": False}, {"xla_backend_optimization_level": 1})
+
+
+def part_compile(root: Path, repeats: int) -> dict:
+    import json
+
+    set_name, a, b = PAIRS[1]
+    src, tgt = (str(root / "bench" / set_name / f"{x}.off") for x in (a, b))
+    runs: list[list[dict]] = [[] for _ in COMPILE_OPTIONS]
+    with tempfile.TemporaryDirectory() as tmp:
+        env = dict(os.environ, JFMAPS_CACHE_DIR=tmp)
+        for i in range(repeats + 1):  # the first round fills the basis cache and is dropped
+            for j, opts in enumerate(COMPILE_OPTIONS):
+                cmd = [sys.executable, "-c", COMPILE_PROBE, src, tgt, json.dumps(opts)]
+                r = subprocess.run(cmd, env=env, capture_output=True, text=True)
+                if r.returncode != 0:
+                    raise SystemExit(f"the compile probe failed:\n{r.stderr}")
+                if i:
+                    runs[j].append(json.loads(r.stdout.strip().splitlines()[-1]))
+    rows = []
+    for opts, rs in zip(COMPILE_OPTIONS, runs, strict=True):
+        row = {
+            "options": opts,
+            "compile_s": statistics.median(r["compile_s"] for r in rs),
+            "run_s": statistics.median(r["run_s"] for r in rs),
+            "same_map": all(r["p2p"] == runs[0][0]["p2p"] for r in rs),
+        }
+        rows.append(row)
+        print(
+            f"{opts}: compile {row['compile_s']:.2f} s, run {row['run_s']:.3f} s, same map {row['same_map']}",
+            flush=True,
+        )
+    return {"repeats": repeats, "pair": f"{set_name}:{a}-{b}", "options": rows}
+
+
 def part_memory(root: Path) -> dict:
     from _common import load_pair
 
@@ -251,6 +319,9 @@ def main() -> None:
     if "program" in parts:
         program = part_program(root, args.repeats)
         write_results(args.json.with_name("end_to_end_program.json"), units="seconds (wall)", **program)
+    if "compile" in parts:
+        comp = part_compile(root, args.repeats)
+        write_results(args.json.with_name("end_to_end_compile.json"), units="seconds (wall)", **comp)
     if results:
         write_results(args.json, units="seconds (wall, CPU), MiB (peak resident set)", **results)
 

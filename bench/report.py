@@ -1087,6 +1087,30 @@ def program_parts(d: dict) -> list[str]:
     ]
 
 
+def compile_parts(d: dict) -> list[str]:
+    """A cold call's compilation against XLA's CPU options (`bench_end_to_end.py --part compile`)."""
+    base = d["options"][0]
+    rows = [
+        [
+            ", ".join(f"`{k}={v}`" for k, v in r["options"].items()) or "default",
+            f"{r['compile_s']:.2f}",
+            f"{r['run_s']:.3f}",
+            f"{r['compile_s'] / base['compile_s']:.2f}x / {r['run_s'] / base['run_s']:.2f}x",
+            "yes" if r["same_map"] else "**no**",
+        ]
+        for r in d["options"]
+    ]
+    return [
+        para(f"""
+            **What a cold call compiles** ({d["pair"]}, the default program, fresh processes
+            without the persistent cache, medians of {d["repeats"]} alternating rounds): the
+            compile seconds with XLA's CPU options (`compiler_options`), the median of three runs of
+            the compiled program, and whether its point map is the default's bit for bit:"""),
+        table(["XLA options", "compile s", "run s", "compile / run vs default", "same map"], rows),
+        stamp(d),
+    ]
+
+
 def sec_whole(results: Path) -> str | None:
     vs, many, demo, lst, e2e = (load(results, n) for n in ("zoomout", "defaults", "demo", "list", "end_to_end"))
     if not (vs or many or demo or lst or e2e):
@@ -1095,6 +1119,9 @@ def sec_whole(results: Path) -> str | None:
     program = load(results, "end_to_end_program")
     if program:
         parts += program_parts(program)
+    compiled = load(results, "end_to_end_compile")
+    if compiled:
+        parts += compile_parts(compiled)
     if vs and not e2e:
         parts += [
             para("""
@@ -1415,7 +1442,43 @@ def sec_features(results: Path) -> str | None:
             stamp(recipe),
             "The human sets are matched as well as with the WKS; not the default, since SMAL_r does not improve.",
         ]
-    return section("Learned descriptors", *parts)
+    return section("Learned descriptors", *parts, *pretrained_parts(results))
+
+
+def pretrained_parts(results: Path) -> list[str]:
+    """The model shipped as ``--features pretrained`` on the bench sets (`bench_features.py
+    --model jfmaps/data/features_pretrained.npz`, with and without ``--recipe``)."""
+    d, recipe = load(results, "features_pretrained"), load(results, "features_pretrained_recipe")
+    if not (d and recipe):
+        return []
+    tr = d["training"]
+    in_recipe = {t["set"]: t for t in recipe["table"]}
+    rows = [
+        [
+            t["set"],
+            str(t["pairs"]),
+            *(mmn(t[k]) for k in ("default", "layer", "zoomout")),
+            mmn(in_recipe[t["set"]]["recipe"]),
+        ]
+        for t in d["table"]
+    ]
+    within = [t["set"] for t in d["table"] if in_recipe[t["set"]]["recipe"]["mean"] <= 1.05 * t["default"]["mean"]]
+    return [
+        para(f"""
+            **The shipped model** (`--features pretrained`: `jfmaps/data/features_pretrained.npz`):
+            the network above, trained by `{tr["command"]}` on every train-split shape of
+            {", ".join(tr["sets"])} ({tr["train_pairs"]} pairs, {tr["val_pairs"]} for validation),
+            {tr["steps_run"]} steps, the parameters of step {tr["best_step"]} kept (validation loss
+            {tr["best_val"]:.0f}). Bench pairs, as above, and inside the default recipe:"""),
+        table(
+            ["set", "pairs", "axiomatic default", "learned, layer", "learned + ZoomOut", "default recipe, learned"],
+            rows,
+        ),
+        stamp(d),
+        stamp(recipe),
+        f"In the default recipe the shipped model is within 5% of the axiomatic default's mean on "
+        f"{len(within)} of {len(rows)} sets ({', '.join(within) or 'none'}).",
+    ]
 
 
 def sec_learn(results: Path) -> str | None:

@@ -92,6 +92,23 @@ def test_match_with_learned_descriptors(manifest, model_file, tmp_path, learned)
     np.testing.assert_array_equal(np.loadtxt(tmp_path / "b.txt", dtype=int), p2p)
 
 
+def test_the_pretrained_model_ships_with_its_record_and_matches(manifest, tmp_path):
+    """``--features pretrained`` is the packaged model: a few MB, trained by a recorded
+    command on the shared train split, and it gives ``jfmaps.match``'s map with it."""
+    import jfmaps
+    from jfmaps.features.model import PRETRAINED_FILE
+    from jfmaps.mesh.io import load_mesh
+
+    model = load_model("pretrained")
+    assert PRETRAINED_FILE.stat().st_size < 8e6
+    assert "train" in model.training["command"] and model.training["sets"]
+    d = manifest.parent
+    flags = ["--features", "pretrained", "--k", "20", "--k-final", "30", "--k-descr", "40"]
+    assert run_cli("match", d / "e0.off", d / "e1.off", "--out", tmp_path / "a.txt", *flags) == 0
+    res = jfmaps.match(load_mesh(d / "e0.off"), load_mesh(d / "e1.off"), features=model, k=20, k_final=30, k_descr=40)
+    np.testing.assert_array_equal(np.loadtxt(tmp_path / "a.txt", dtype=int), res.p2p_21)
+
+
 def test_a_bad_model_file_is_one_line_exit_2(manifest, tmp_path, capsys):
     d = manifest.parent
     bad = tmp_path / "bad.npz"

@@ -89,8 +89,8 @@ def load_shapes(args, *files) -> list:
 def add_features_flag(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--features",
-        help="learned-descriptor model (.npz from `jfmaps train`): its descriptors replace the WKS (or join them: "
-        "--learned join)",
+        help="learned-descriptor model (.npz from `jfmaps train`, or `pretrained`: the model shipped with jfmaps): "
+        "its descriptors replace the WKS (or join them: --learned join)",
     )
     p.add_argument(
         "--adapt", type=int, help="with --features: adapt the model to the pair by N unsupervised steps first"

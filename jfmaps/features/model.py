@@ -24,10 +24,13 @@ from jfmaps.features.shapes import FeatureSettings, prepare_feature_shape
 from jfmaps.files import atomic_write
 from jfmaps.mesh.record import Mesh
 
-__all__ = ["FORMAT", "VERSION", "FeatureModel", "learned_descriptors", "load_model", "save_model"]
+__all__ = ["FORMAT", "PRETRAINED", "VERSION", "FeatureModel", "learned_descriptors", "load_model", "save_model"]
 
 FORMAT = "jfmaps-features"
 VERSION = 1
+# the name of the model that ships in the package (`load_model`)
+PRETRAINED = "pretrained"
+PRETRAINED_FILE = Path(__file__).resolve().parents[1] / "data" / "features_pretrained.npz"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -72,11 +75,18 @@ def save_model(path: str | os.PathLike, model: FeatureModel, *, overwrite: bool 
 
 def load_model(path: str | os.PathLike) -> FeatureModel:
     """Read a model file, checking its format, version, settings and every array's shape.
+    ``"pretrained"`` (`PRETRAINED`) is the model that ships in the package
+    (``jfmaps/data/features_pretrained.npz``; its ``training`` record names the command and
+    the data that made it: bench/RESULTS.md, "Learned descriptors").
 
     Raises:
         ValueError: missing, foreign, corrupt or incompatible file (one line, naming it).
+
+    Example:
+        >>> load_model("pretrained").settings.input
+        'wks'
     """
-    p = Path(path)
+    p = PRETRAINED_FILE if str(path) == PRETRAINED else Path(path)
     if not p.is_file():
         raise ValueError(f"{p}: no such model file; train one with `jfmaps train` or check the path")
     try:
