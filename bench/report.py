@@ -1108,6 +1108,11 @@ def compile_parts(d: dict) -> list[str]:
             the compiled program, and whether its point map is the default's bit for bit:"""),
         table(["XLA options", "compile s", "run s", "compile / run vs default", "same map"], rows),
         stamp(d),
+        para("""
+            The program is some 265 fused kernels, each taken through XLA's MLIR fusion emitters
+            and LLVM; the older emitters compile it faster for the same map and a slower run (the
+            trade is the user's: `XLA_FLAGS=--xla_cpu_use_fusion_emitters=false`); a lower LLVM
+            level changes the map. jfmaps keeps XLA's defaults."""),
     ]
 
 
@@ -1462,7 +1467,25 @@ def pretrained_parts(results: Path) -> list[str]:
         ]
         for t in d["table"]
     ]
-    within = [t["set"] for t in d["table"] if in_recipe[t["set"]]["recipe"]["mean"] <= 1.05 * t["default"]["mean"]]
+
+    def close(col: str) -> str:  # the sets where a column's mean is within 5% of the default's
+        near = [t["set"] for t in d["table"] if cell(t, col)["mean"] <= 1.05 * t["default"]["mean"]]
+        return ", ".join(near) or "no set"
+
+    def cell(t: dict, col: str) -> dict:
+        return in_recipe[t["set"]]["recipe"] if col == "recipe" else t[col]
+
+    clean = [t["set"] for t in d["table"] if t["zoomout"]["above_0.1"] == 0]
+    better = [
+        t["set"]
+        for t in d["table"]
+        if min(cell(t, c)["mean"] for c in ("zoomout", "recipe")) < 0.95 * t["default"]["mean"]
+    ]
+    verdict = (
+        f"It improves the mean by more than 5% on {', '.join(better)}"
+        if better
+        else "It is not the default: it improves no set's mean by more than 5%"
+    )
     return [
         para(f"""
             **The shipped model** (`--features pretrained`: `jfmaps/data/features_pretrained.npz`):
@@ -1476,8 +1499,11 @@ def pretrained_parts(results: Path) -> list[str]:
         ),
         stamp(d),
         stamp(recipe),
-        f"In the default recipe the shipped model is within 5% of the axiomatic default's mean on "
-        f"{len(within)} of {len(rows)} sets ({', '.join(within) or 'none'}).",
+        para(f"""
+            Within 5% of the axiomatic default's mean: one layer fit and ZoomOut on {close("zoomout")};
+            the default recipe with the learned descriptors on {close("recipe")}. One fit and ZoomOut
+            from the learned descriptors leave no pair above 0.1 on {", ".join(clean) or "no set"}.
+            {verdict}."""),
     ]
 
 
