@@ -1570,8 +1570,8 @@ def sec_transfer(results: Path) -> str | None:
             the ground-truth map, mean over a family's functions and the 10 FAUST 5k bench pairs.
             Families: heat kernels from k1 (HK k1) or 200 eigenpairs, HKS and WKS at 10 scales,
             random combinations of the extended basis, the coordinates (XYZ), geodesic-ball
-            indicators. Maps: (a) ground truth 10 x 10; (b) `jfmaps match`'s point map (the default
-            of 2026-12-15) as a 40 x 30 map; (c) ground truth 8 x 7 and 36 x 28. Cells: standard ->
+            indicators. Maps: (a) ground truth 10 x 10; (b) `jfmaps match`'s point map (its default
+            recipe when measured) as a 40 x 30 map; (c) ground truth 8 x 7 and 36 x 28. Cells: standard ->
             the thesis' approach B (SVD, 0.1% cut) / **jfmaps' default** (the uncertainty-weighted
             fit):"""),
         carried(d, "transfer", "table"),
@@ -1628,11 +1628,12 @@ def sec_mlp(results: Path) -> str | None:
             below the standard transfer and below the product transfer. **Computed maps**
             (`jfmaps.match`, then k1 = 10, k2 = 50; three pairs per set, per pair in the JSON),
             with the `robust` penalty on the hidden branch along the map's uncertain directions,
-            means over the 5 good maps and the 4 poor ones, xyz / seg:"""),
+            means over the good maps (geodesic error at most 0.1) and the poor ones (their counts
+            in the first column), xyz / seg:"""),
         carried(d, "mlp", "summary"),
         para("""
-            On good maps the pull-back through the recipe's own point map is best and robust only
-            costs; on poor maps the plain network is worse than standard and robust = 10 is best.
+            On good maps the pull-back through the recipe's own point map is best on the
+            coordinates and robust only costs; on poor maps robust = 10 is the best network.
             The default stays robust = 0; use 10 when the map's quality is doubtful. Training 13
             networks at once by vmap pays only at k1 = 10 on this CPU:"""),
         carried(d, "mlp", "speed"),
