@@ -102,3 +102,17 @@ np.save({str(tmp_path / "p2p.npy")!r}, np.asarray(out.p2p_21))
     assert r.returncode == 0, r.stderr[-2000:]
     ref = match_pair(*shapes, CFG, DEFAULT_WEIGHTS, None)
     np.testing.assert_array_equal(np.load(tmp_path / "p2p.npy"), np.asarray(ref.p2p_21))
+
+
+def test_a_loop_over_pairs_reads_its_programs_from_the_folder(shapes, tmp_path, fresh_process):
+    """`iter_match_pairs` with ``program_cache`` (``jfmaps match --pairs``): the same results
+    as without, one program per padded size written to the folder."""
+    from jfmaps.matching.batch import match_pairs
+
+    pairs = [shapes, shapes[::-1]]
+    ref = match_pairs(pairs, CFG, strategy="loop")
+    out = match_pairs(pairs, CFG, strategy="loop", program_cache=tmp_path)
+    for a, b in zip(out, ref):
+        np.testing.assert_array_equal(a.p2p_21, b.p2p_21)
+        np.testing.assert_array_equal(a.C_12, b.C_12)
+    assert len(program_files(tmp_path)) == 1  # both pairs pad to one size

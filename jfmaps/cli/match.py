@@ -78,7 +78,7 @@ def run(args) -> int:
 
 def run_list(args) -> int:
     """``--pairs LIST``: validate the list, match all pairs in one run, write each map."""
-    from jfmaps.cli.common import cache_dir, recipe, settings_report, warn
+    from jfmaps.cli.common import cache_dir, program_cache, recipe, settings_report, warn
     from jfmaps.data.formats import read_pair_list, write_p2p
     from jfmaps.evaluate.dataset import match_files
 
@@ -102,6 +102,7 @@ def run_list(args) -> int:
         warn=warn,
         points=args.points,
         features=args.features,
+        program_cache=program_cache(),
     )
     for (_, _, out), res in zip(pairs, results):
         write_p2p(out, res.p2p_21)

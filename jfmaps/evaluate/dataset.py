@@ -361,6 +361,7 @@ def match_files(
     warn: Callable[[str], None] | None = None,
     points: bool = False,
     features: str | os.PathLike | None = None,
+    program_cache: str | os.PathLike | None = None,
 ) -> tuple[list[PairResult], dict]:
     """Match many pairs of mesh files with one recipe, without ground truth: the steps 1
     and 3 of `evaluate_dataset` (each mesh prepared once in the workers; the device stages
@@ -372,6 +373,7 @@ def match_files(
         pairs: (source path, target path) of each pair.
         config, weights, cache_dir, workers, progress, strategy, warn, points, features:
             as `evaluate_dataset`.
+        program_cache: a folder of exported match programs (`jfmaps.matching.batch.iter_match_pairs`).
 
     Returns:
         (the `jfmaps.matching.batch.PairResult` of each pair in order, timings in seconds:
@@ -397,7 +399,8 @@ def match_files(
         t0 = time.perf_counter()
         timings = {"prepare_s": t0 - t_start}
         bar.set_description("matching")
-        for idx, res in batch.iter_match_pairs(pair_shapes, config, weights, strategy=strategy):
+        matched = batch.iter_match_pairs(pair_shapes, config, weights, strategy=strategy, program_cache=program_cache)
+        for idx, res in matched:
             for i, r in zip(idx, res):
                 check_match(r.converged, r.residual, r.iterations, r.C_12, pair=f"{pairs[i][0]} -> {pairs[i][1]}")
                 slots[i] = r

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import os
 from collections.abc import Iterator, Sequence
 from typing import TYPE_CHECKING, Any, Literal, cast
 
@@ -203,6 +204,7 @@ def iter_match_pairs(
     devices: int | None = None,
     max_waste: float = MAX_WASTE,
     max_bucket: int = MAX_BUCKET,
+    program_cache: str | os.PathLike | None = None,
 ) -> Iterator[tuple[list[int], list[PairResult]]]:
     """Match prepared pairs bucket by bucket; yields results as soon as they are on the
     host: a bucket at a time (``"vmap"``, ``"map"``, sharded), a pair at a time (``"loop"``).
@@ -215,11 +217,16 @@ def iter_match_pairs(
         strategy: ``"auto"``, ``"vmap"``, ``"map"`` or ``"loop"`` (module docstring).
         devices: local devices to shard over (default: all local devices).
         max_waste, max_bucket: see `bucket_pairs`.
+        program_cache: a folder of exported match programs (`jfmaps.matching.exported`):
+            the ``"loop"`` strategy reads each padded size's program back from it (or
+            exports it there) instead of tracing and lowering it, as ``jfmaps match`` does;
+            the same maps.
 
     Yields:
         (indices into ``pairs``, their `PairResult` s).
     """
     from jfmaps.matching.config import DEFAULT_WEIGHTS
+    from jfmaps.matching.exported import exported_match_pair
     from jfmaps.matching.program import match_pair
     from jfmaps.matching.shape import pad_shape
 
@@ -259,7 +266,10 @@ def iter_match_pairs(
             # the host, so that its host work (geodesic errors) starts meanwhile
             pending: tuple[int, Any] | None = None
             for i, (a, b) in zip(bucket, padded):
-                out = match_pair(a, b, config, weights)
+                if program_cache is None:
+                    out = match_pair(a, b, config, weights)
+                else:
+                    out = exported_match_pair(a, b, config, weights, None, program_cache)
                 if pending is not None:
                     yield [pending[0]], [_to_result(pending[1], sizes[pending[0]][1])]
                 pending = (i, out)
