@@ -1183,8 +1183,10 @@ def sec_whole(results: Path) -> str | None:
             stamp(lst),
             para(f"""
                 The maps are {same} file by file: the list call pays start-up once, prepares the
-                meshes in worker processes and runs the device stages in padded buckets
-                (`jfmaps.evaluate.dataset.match_files`)."""),
+                meshes in worker processes and runs the device stages in padded buckets, each
+                padded size's program read back from the exported programs
+                (`jfmaps.evaluate.dataset.match_files`). What is left is the device program
+                itself, about 0.8 s a pair on this CPU."""),
         ]
     return section("Speed: the whole pipeline", *parts)
 
