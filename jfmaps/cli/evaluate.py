@@ -21,6 +21,7 @@ from jfmaps.cli.common import (
     check_plot,
     parse_sets,
     paths,
+    program_cache,
     recipe,
     warn,
 )
@@ -98,6 +99,7 @@ def run(args) -> int:
         warn=warn,
         points=args.points,
         features=args.features,
+        program_cache=program_cache(),
     )
     if jax.process_index() != 0:  # process 0 reports for all
         return 0

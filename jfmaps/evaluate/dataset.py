@@ -422,6 +422,7 @@ def evaluate_dataset(
     warn: Callable[[str], None] | None = None,
     points: bool = False,
     features: str | os.PathLike | None = None,
+    program_cache: str | os.PathLike | None = None,
 ) -> DatasetEvaluation:
     """Match and evaluate every pair of ``dataset`` with one recipe.
 
@@ -439,6 +440,8 @@ def evaluate_dataset(
             errors are then measured on the clouds' neighbour graphs, and say so).
         features: a learned-descriptor model file (`jfmaps.features`), read once per
             worker: its descriptors replace or join the WKS (``config.descriptors.learned``).
+        program_cache: a folder of exported match programs, read back instead of tracing
+            each padded size's program (`jfmaps.matching.batch.iter_match_pairs`).
 
     Returns:
         `DatasetEvaluation` (per-pair maps, errors and the means), the same on every
@@ -481,7 +484,8 @@ def evaluate_dataset(
         bar.set_description("matching")
         slots: list[PairResult | None] = [None] * len(specs)
         err_slots: list[Future[GeodesicErrors] | None] = [None] * len(specs)
-        for idx, res in batch.iter_match_pairs(pair_shapes, config, weights, strategy=strategy):
+        matched = batch.iter_match_pairs(pair_shapes, config, weights, strategy=strategy, program_cache=program_cache)
+        for idx, res in matched:
             for i, r in zip(idx, res):
                 check_match(r.converged, r.residual, r.iterations, r.C_12, pair=specs[i].name)
                 slots[i] = r
