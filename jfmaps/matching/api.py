@@ -20,8 +20,7 @@ from jfmaps.fmap import FmapWeights, SolveInfo
 from jfmaps.hostmem import no_numpy_huge_pages, release_compiled_programs
 from jfmaps.matching.checks import check_match
 from jfmaps.matching.config import DEFAULT_WEIGHTS, WEIGHT_FLAGS, MatchConfig, check_weights
-from jfmaps.matching.exported import exported_match_pair
-from jfmaps.matching.program import match_pair
+from jfmaps.matching.exported import match_pair_from
 from jfmaps.matching.refine import sign_seeds
 from jfmaps.matching.shape import prepare_pair
 from jfmaps.mesh.record import Mesh
@@ -176,11 +175,7 @@ def match(
     timings = {"basis_s": time.perf_counter() - t_start}
     t0 = time.perf_counter()
     lm_device = None if lm is None else jax.device_put(lm)
-    if program_cache is None:
-        out = match_pair(shape1, shape2, config, weights, lm_device)
-    else:
-        out = exported_match_pair(shape1, shape2, config, weights, lm_device, program_cache)
-    out = jax.block_until_ready(out)
+    out = jax.block_until_ready(match_pair_from(program_cache, shape1, shape2, config, weights, lm_device))
     timings["match_s"] = time.perf_counter() - t0
     info = out.info
     check_match(info.converged, info.residual, info.iterations, out.C_fit, out.C_12)

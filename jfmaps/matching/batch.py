@@ -226,8 +226,7 @@ def iter_match_pairs(
         (indices into ``pairs``, their `PairResult` s).
     """
     from jfmaps.matching.config import DEFAULT_WEIGHTS
-    from jfmaps.matching.exported import exported_match_pair
-    from jfmaps.matching.program import match_pair
+    from jfmaps.matching.exported import match_pair_from
     from jfmaps.matching.shape import pad_shape
 
     weights = DEFAULT_WEIGHTS if weights is None else weights
@@ -266,13 +265,10 @@ def iter_match_pairs(
             # the host, so that its host work (geodesic errors) starts meanwhile
             pending: tuple[int, Any] | None = None
             for i, (a, b) in zip(bucket, padded):
-                if program_cache is None:
-                    out = match_pair(a, b, config, weights)
-                else:
-                    out = exported_match_pair(a, b, config, weights, None, program_cache)
+                dispatched = match_pair_from(program_cache, a, b, config, weights)
                 if pending is not None:
                     yield [pending[0]], [_to_result(pending[1], sizes[pending[0]][1])]
-                pending = (i, out)
+                pending = (i, dispatched)
             if pending is not None:  # (a bucket is never empty)
                 yield [pending[0]], [_to_result(pending[1], sizes[pending[0]][1])]
             continue

@@ -163,3 +163,19 @@ def exported_match_pair(
     if not path.exists():
         atomic_write(path, lambda tmp: Path(tmp).write_bytes(data))
     return call(*leaves)
+
+
+def match_pair_from(
+    folder: str | os.PathLike | None,
+    shape1: Shape,
+    shape2: Shape,
+    config: MatchConfig,
+    weights: FmapWeights,
+    landmarks: jax.Array | None = None,
+) -> PairMatch:
+    """`match_pair`, through the exported programs of ``folder`` when one is given
+    (`exported_match_pair`; None: traced as ``jax.jit`` does): what `jfmaps.match` and the
+    loop of `jfmaps.matching.batch.iter_match_pairs` call."""
+    if folder is None:
+        return match_pair(shape1, shape2, config, weights, landmarks)
+    return exported_match_pair(shape1, shape2, config, weights, landmarks, folder)
