@@ -1459,30 +1459,16 @@ def pretrained_parts(results: Path) -> list[str]:
     if not (d and recipe):
         return []
     tr = d["training"]
-    in_recipe = {t["set"]: t for t in recipe["table"]}
-    rows = [
-        [
-            t["set"],
-            str(t["pairs"]),
-            *(mmn(t[k]) for k in ("default", "layer", "zoomout")),
-            mmn(in_recipe[t["set"]]["recipe"]),
-        ]
-        for t in d["table"]
-    ]
+    in_recipe = {t["set"]: t["recipe"] for t in recipe["table"]}
+    sets = [{**t, "recipe": in_recipe[t["set"]]} for t in d["table"]]  # both runs' columns, by set
+    rows = [[t["set"], str(t["pairs"]), *(mmn(t[k]) for k in ("default", "layer", "zoomout", "recipe"))] for t in sets]
 
     def close(col: str) -> str:  # the sets where a column's mean is within 5% of the default's
-        near = [t["set"] for t in d["table"] if cell(t, col)["mean"] <= 1.05 * t["default"]["mean"]]
+        near = [t["set"] for t in sets if t[col]["mean"] <= 1.05 * t["default"]["mean"]]
         return ", ".join(near) or "no set"
 
-    def cell(t: dict, col: str) -> dict:
-        return in_recipe[t["set"]]["recipe"] if col == "recipe" else t[col]
-
-    clean = [t["set"] for t in d["table"] if t["zoomout"]["above_0.1"] == 0]
-    better = [
-        t["set"]
-        for t in d["table"]
-        if min(cell(t, c)["mean"] for c in ("zoomout", "recipe")) < 0.95 * t["default"]["mean"]
-    ]
+    clean = [t["set"] for t in sets if t["zoomout"]["above_0.1"] == 0]
+    better = [t["set"] for t in sets if min(t["zoomout"]["mean"], t["recipe"]["mean"]) < 0.95 * t["default"]["mean"]]
     verdict = (
         f"It improves the mean by more than 5% on {', '.join(better)}"
         if better
