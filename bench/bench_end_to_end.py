@@ -28,7 +28,8 @@ Parts:
   bit for bit; the option sets alternate; medians (``end_to_end_compile.json``).
 - ``memory``: the default match of the first pair in this process, then its resident
   pages by mapping (``/proc/self/smaps``: jaxlib's shared library, other libraries,
-  anonymous memory and the heap) and the peak (``VmHWM``).
+  anonymous memory and the heap), the peak (``VmHWM``), and the default program's
+  buffers by XLA's memory analysis (temporaries, arguments, outputs).
 
     python bench/bench_end_to_end.py [--part whole,imports,memory] [--repeats 5]
         [--json bench/results/end_to_end.json]
@@ -272,10 +273,20 @@ def part_memory(root: Path) -> dict:
     from _common import load_pair
 
     import jfmaps
+    from jfmaps.matching.program import match_pair
+    from jfmaps.matching.shape import prepare_pair
 
     set_name, a, b = PAIRS[0]
     pair = load_pair("bench", set_name, a, b, root)
     jfmaps.match(pair.mesh1, pair.mesh2)
+    # XLA's own account of the default program's buffers (temporaries: one arena)
+    s1, s2, cfg = prepare_pair(pair.mesh1, pair.mesh2, jfmaps.MatchConfig())
+    analysis = match_pair.lower(s1, s2, cfg).compile().memory_analysis()
+    program_mib = {
+        "temporaries": analysis.temp_size_in_bytes / 2**20,
+        "arguments": analysis.argument_size_in_bytes / 2**20,
+        "outputs": analysis.output_size_in_bytes / 2**20,
+    }
     groups: dict[str, int] = {}
     current = "anonymous"
     with open("/proc/self/smaps") as f:
@@ -297,8 +308,8 @@ def part_memory(root: Path) -> dict:
     status = Path("/proc/self/status").read_text()
     hwm = next(int(line.split()[1]) for line in status.splitlines() if line.startswith("VmHWM:"))
     mib = {k: v / 1024 for k, v in sorted(groups.items(), key=lambda kv: -kv[1])}
-    print(f"resident after the match: {mib}; peak {hwm / 1024:.0f} MiB", flush=True)
-    return {"pair": f"{set_name}:{a}-{b}", "resident_mib": mib, "peak_mib": hwm / 1024}
+    print(f"resident after the match: {mib}; peak {hwm / 1024:.0f} MiB; program {program_mib}", flush=True)
+    return {"pair": f"{set_name}:{a}-{b}", "resident_mib": mib, "peak_mib": hwm / 1024, "program_mib": program_mib}
 
 
 def main() -> None:

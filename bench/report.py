@@ -1059,6 +1059,13 @@ def end_to_end_parts(e2e: dict) -> list[str]:
             f"{mib}; peak {memory['peak_mib']:.0f} MiB. jaxlib's shared library is file-backed code "
             "(shared between processes, re-read on demand), not data jfmaps can release."
         )
+        if "program_mib" in memory:
+            prog = memory["program_mib"]
+            parts.append(
+                f"The default program's buffers by XLA's memory analysis (`Compiled.memory_analysis`): "
+                f"temporaries {prog['temporaries']:.0f} MiB (one arena), arguments {prog['arguments']:.0f} MiB, "
+                f"outputs {prog['outputs']:.1f} MiB."
+            )
     return parts + [stamp(e2e)]
 
 

@@ -488,9 +488,13 @@ def match_pair(
         coverage = jnp.full(orient.shape, jnp.nan, orient.dtype)
         if config.shortlist > 1 and maps.shape[0] > 1:
             short, _ = shortlist(orient, defect, config.shortlist)
-            p2p = jax.vmap(
-                lambda C: fmap_to_p2p(C, cov1, cov2, adjoint=config.adjoint, nn_dtype=jnp.dtype(config.search))
-            )(maps[short])
+            # one search at a time (lax.map, not vmap): vmapped, the shortlist's searches
+            # held all their blocks of distances at once, 207 MB of the program's 293 MB
+            # of temporaries on a 5k pair (XLA's memory analysis), for the same maps
+            p2p = jax.lax.map(
+                lambda C: fmap_to_p2p(C, cov1, cov2, adjoint=config.adjoint, nn_dtype=jnp.dtype(config.search)),
+                maps[short],
+            )
             coverage = coverage.at[short].set(jax.vmap(lambda p: point_map_coverage(p, cov1.mass))(p2p))
         return coverage, select_candidate(orient, defect, coverage)
 
