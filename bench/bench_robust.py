@@ -4,8 +4,11 @@ pairs (FAUST_r, SCAPE_r, SMAL_r; none of them a bench shape) and on the bench se
 For each set and recipe: pairs, mean, median, pairs with a mean geodesic error above 0.1
 and above 0.2 (units: geodesic distance / sqrt(source area), Dijkstra on the edge graph,
 as `jfmaps evaluate`), and the wall time. Recipes: ``default`` (`jfmaps match`'s),
-``whole-zoomout`` (the default refining the kept finalist by the whole ZoomOut from its
-(k, k) block, ``finish_steps=14``: the default before 2026-12-24),
+``coverage-finalists`` (the two finalists of largest screened coverage compared by their
+coverage alone, no repaired finalist, ``repair_finalists=0, finalist_defect=0``: the
+default before 2026-12-24, second version), ``whole-zoomout`` (that recipe refining the
+kept finalist by the whole ZoomOut from its (k, k) block, ``finish_steps=14``: the
+default before 2026-12-24, first version),
 ``screened-coverage`` (the default choosing among the shortlist by the screened coverage
 alone, ``finalists=1``: the default before the finalists),
 ``smallest-defect`` (the default choosing its start by the smallest spectral defect alone,
@@ -53,7 +56,8 @@ from jfmaps.evaluate.dataset import evaluate_dataset
 
 RECIPES = {
     "default": {},
-    "whole-zoomout": {"finish_steps": 14},
+    "coverage-finalists": {"repair_finalists": 0, "finalist_defect": 0.0},
+    "whole-zoomout": {"finish_steps": 14, "repair_finalists": 0, "finalist_defect": 0.0},
     "screened-coverage": {"finalists": 1},
     "smallest-defect": {"shortlist": 1},
     "one-fit": {"candidates": (), "seeds": 0},
@@ -114,6 +118,7 @@ def summary_cells(t: dict) -> list[str]:
 COST_PAIR = ("faust_5k", "tr_reg_080", "tr_reg_085")
 COST_RECIPES = {
     "default": {},
+    "coverage-finalists": RECIPES["coverage-finalists"],
     "whole-zoomout": RECIPES["whole-zoomout"],
     "screened-coverage": {"finalists": 1},
     "smallest-defect": {"shortlist": 1, "repairs": 0},

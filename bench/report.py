@@ -620,7 +620,7 @@ def sample_words(d: dict) -> str:
     return f"{s['pairs']} pairs per train set (seed {s['seed']}{left})"
 
 
-ROBUST_RECIPES = ("default", "whole-zoomout", "screened-coverage", "smallest-defect", "one-fit", "pyfmaps")
+ROBUST_RECIPES = ("default", "coverage-finalists", "screened-coverage", "smallest-defect", "one-fit", "pyfmaps")
 
 
 def flips_line(samples, before: str, after: str) -> str | None:
@@ -656,18 +656,21 @@ def sec_default(results: Path) -> str | None:
             turned front to back are fitted again with a prior toward their own map and a ten times
             stronger orientation term (two repairs, `jfmaps.matching.program.repair_starts`); of the
             four starts of smallest spectral defect that pass the orientation filter, the two whose
-            point maps cover the most source area (`select.point_map_coverage`) are the finalists:
-            each is refined from its screened map to k = 100 by the fast ZoomOut on 2,000 samples,
-            the one that covers more there is kept (at the screening's size the right start and one
-            turned front to back and left to right cover alike; refined, the turned one folds more)
-            and its map is finished by the last three steps of ZoomOut, 85 -> 100 on all vertices
-            (`--finish-steps 3`; up to 2026-12-23 a whole ZoomOut 30 -> 100 from its (30, 30)
-            block, which costs 0.5 s more on a 5k pair for the same errors)."""),
+            point maps cover the most source area (`select.point_map_coverage`) are the finalists,
+            and the repaired start of smallest defect that passes the filter joins them
+            (`--repair-finalists 1`): each is refined from its screened map to k = 100 by the fast
+            ZoomOut on 2,000 samples, the one of largest coverage less 0.15 times its spectral
+            defect there is kept (`--finalist-defect 0.15`; at the screening's size the right start
+            and one turned front to back and left to right cover alike, refined, the turned one
+            folds more) and its map is finished by the last three steps of ZoomOut, 85 -> 100 on
+            all vertices (`--finish-steps 3`)."""),
         para("""
             Errors: mean geodesic error / sqrt(source area) per pair, direct, Dijkstra on the edge
             graph, all ground-truth points; a pair fails above 0.1. Cells: mean / median (pairs above
-            0.1, above 0.2). Recipes: `whole-zoomout` (the default before 2026-12-24: the kept
-            finalist refined by the whole ZoomOut from its (30, 30) block, `--finish-steps 14`),
+            0.1, above 0.2). Recipes: `coverage-finalists` (the default of 2026-12-24 before the
+            repaired finalist and the defect: `--repair-finalists 0 --finalist-defect 0`),
+            `whole-zoomout` (the default before 2026-12-24: that recipe with the kept finalist
+            refined by the whole ZoomOut from its (30, 30) block, `--finish-steps 14`),
             `screened-coverage` (the default before the finalists: the
             screened coverage decides, `--finalists 1`), `smallest-defect` (no
             shortlist, no repairs: `--shortlist 1 --repairs 0`), `one-fit` (`--candidates none
@@ -675,7 +678,12 @@ def sec_default(results: Path) -> str | None:
             errors and wall times are in the JSON files."""),
     ]
     for d, words, tail, recipes in (
-        (choice, "**Chosen on**", "", ("default", "whole-zoomout", "screened-coverage", "smallest-defect")),
+        (
+            choice,
+            "**Chosen on**",
+            "",
+            ("default", "coverage-finalists", "whole-zoomout", "screened-coverage", "smallest-defect"),
+        ),
         (test, "**Tested on**", ", none of them a bench shape", ROBUST_RECIPES),
         (bench, "**And on the five bench sets**", "", ROBUST_RECIPES),
     ):
@@ -698,13 +706,19 @@ def sec_default(results: Path) -> str | None:
                 if "whole-zoomout" in w
                 else ""
             )
-            + f"{w['default']:.2f} s with the finalists finished by ZoomOut's last steps (the default): "
+            + (
+                f"{w['coverage-finalists']:.2f} s with the two finalists finished by ZoomOut's last steps, "
+                if "coverage-finalists" in w
+                else ""
+            )
+            + f"{w['default']:.2f} s with the repaired finalist too (the default): "
             f"**{cost['ratio']:.2f}x** the smallest-defect recipe (target at most {cost['target_ratio']:.1f}x)"
         )
         parts += [line + ".", stamp(cost)]
     for what, before, new_recipe in (
         ("the finalists", "screened-coverage", "whole-zoomout"),
-        ("finishing by the last steps", "whole-zoomout", "default"),
+        ("finishing by the last steps", "whole-zoomout", "coverage-finalists"),
+        ("the repaired finalist and the defect", "coverage-finalists", "default"),
     ):
         line = flips_line((choice, test, bench), before, new_recipe)
         if line:
@@ -720,7 +734,10 @@ def sec_default(results: Path) -> str | None:
                 agree across species. **Two-way turns on humans** ({humans["faust_r"]} FAUST_r and
                 {humans["scape_r"]} SCAPE_r test pairs, nearly all at about 0.5): the right start and the
                 turned one differ by less than 0.01 in coverage and 0.005 in defect at the screening
-                size.""")
+                size, and on the failing test pairs the ground truth's own map (k = 100) has a larger
+                defect than the turned map and about its coverage, so no score of those two tells
+                them apart; the heat-smoothed signed mean curvature does on those pairs, but as the
+                finalists' last word it broke 4 FAUST_r choice pairs (docs: the recipe).""")
         )
     return section("The default recipe on shapes nobody tuned on", *parts)
 

@@ -277,7 +277,7 @@ def test_finalists_are_refined_on_the_final_samples_and_compared_by_coverage(sam
     none: the finalist's map as it is)."""
     from jfmaps.matching.convert import fmap_to_p2p
     from jfmaps.matching.program import refine_fmap
-    from jfmaps.matching.select import point_map_coverage, ranked_by_coverage
+    from jfmaps.matching.select import point_map_coverage, ranked_by_coverage, spectral_defect
     from jfmaps.spectral.basis import subsample
 
     cfg = PAD_CFG.replace(seeds=3, screen_samples=150, screen_k=24, repairs=0, finalists=2, finish_steps=1)
@@ -291,16 +291,20 @@ def test_finalists_are_refined_on_the_final_samples_and_compared_by_coverage(sam
     sc = out.scores
     idx, _ = ranked_by_coverage(sc.orientation, sc.defect, sc.coverage, 2)
     f1, f2 = subsample(s1.basis, s1.finals), subsample(s2.basis, s2.finals)
-    final, refined = {}, {}
+    final, defect, refined = {}, {}, {}
+    k = cfg.k_out
     for i in np.asarray(idx):
         C = refined[int(i)] = refine_fmap(sc.C_12[i], s1.basis, s2.basis, cfg, s1.finals, s2.finals)
-        assert C.shape == (cfg.k_out, cfg.k_out)
+        assert C.shape == (k, k)
         final[int(i)] = float(point_map_coverage(fmap_to_p2p(C, f1, f2, nn_dtype=jnp.float32), f1.mass))
-    fc = np.asarray(sc.final_coverage)
+        defect[int(i)] = float(spectral_defect(C, s1.basis.evals[:k], s2.basis.evals[:k]))
+    fc, fd = np.asarray(sc.final_coverage), np.asarray(sc.final_defect)
     assert sorted(np.flatnonzero(~np.isnan(fc)).tolist()) == sorted(final)
     for i, c in final.items():
-        assert fc[i] == pytest.approx(c, abs=1e-12)
-    chosen = max(final, key=lambda i: (final[i], -list(final).index(i)))
+        assert fc[i] == pytest.approx(c, abs=1e-12) and fd[i] == pytest.approx(defect[i], rel=1e-9)
+    # the coverage less finalist_defect times the defect decides
+    assert cfg.finalist_defect > 0
+    chosen = max(final, key=lambda i: (final[i] - cfg.finalist_defect * defect[i], -list(final).index(i)))
     assert int(sc.chosen) == chosen
     # the last step (30 - 7 = 23 -> 30) on ZoomOut's own samples, from the finalist's map
     assert cfg.finish_size == 23
@@ -318,6 +322,32 @@ def test_finalists_are_refined_on_the_final_samples_and_compared_by_coverage(sam
     # one finalist: the screened coverage decides, no final coverage
     single = match_pair(s1, s2, cfg.replace(finalists=1))
     assert int(single.scores.chosen) == int(idx[0]) and bool(np.all(np.isnan(single.scores.final_coverage)))
+
+
+def test_the_repaired_start_of_smallest_defect_joins_the_finalists(sample_pair):
+    """With repairs, `repair_finalists` repaired starts join the ranked finalists: they are
+    refined and compared with them, and the one that covers the most on the final samples
+    is kept; with none, the ranked finalists alone, as before."""
+    from jfmaps.matching.select import ranked_by_coverage, repaired_finalists
+
+    cfg = PAD_CFG.replace(seeds=3, screen_samples=150, screen_k=24, repairs=2, finalists=2, finish_steps=1)
+    s1, s2 = (
+        prepare_shape(m, cfg, plan=PairPlan(method="exact", samples=400, finals=300))
+        for m in (sample_pair.mesh1, sample_pair.mesh2)
+    )
+    sc = match_pair(s1, s2, cfg).scores
+    ranked, _ = ranked_by_coverage(sc.orientation, sc.defect, sc.coverage, 2)
+    rep, kept = repaired_finalists(sc.orientation, sc.defect, 2, 1)
+    assert bool(kept[0]), "the wolf pair has a repaired start the orientation filter keeps"
+    expected = set(np.asarray(ranked).tolist()) | ({int(rep[0])} if bool(kept[0]) else set())
+    fc = np.asarray(sc.final_coverage)
+    assert set(np.flatnonzero(np.isfinite(fc)).tolist()) == expected
+    score = fc - cfg.finalist_defect * np.asarray(sc.final_defect)
+    assert int(sc.chosen) in expected and score[int(sc.chosen)] == np.nanmax(score)
+    without = match_pair(s1, s2, cfg.replace(repair_finalists=0)).scores
+    assert set(np.flatnonzero(~np.isnan(np.asarray(without.final_coverage))).tolist()) == set(
+        np.asarray(ranked).tolist()
+    )
 
 
 @pytest.mark.parametrize("method", ["exact", "reduced"])

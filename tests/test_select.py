@@ -169,6 +169,21 @@ def test_finalists_are_the_largest_coverages_of_the_shortlist():
     assert int(idx[0]) == 2 and np.asarray(measured).tolist() == [True, False]
 
 
+def test_repaired_finalists_are_the_allowed_repairs_of_smallest_defect():
+    from jfmaps.matching.select import repaired_finalists
+
+    # 5 starts, the last 3 repaired: 2 allowed (defects 0.4, 0.25), 4 swapped
+    orient = jnp.array([0.1, 0.2, 0.12, 0.15, 0.9])
+    defect = jnp.array([0.1, 0.2, 0.4, 0.25, 0.05])
+    idx, kept = repaired_finalists(orient, defect, 3, 1)
+    assert np.asarray(idx).tolist() == [3] and bool(kept[0])
+    idx, kept = repaired_finalists(orient, defect, 3, 3)
+    assert np.asarray(idx).tolist() == [3, 2, 4] and np.asarray(kept).tolist() == [True, True, False]
+    # an empty repair slot (infinite defect) is never kept; more asked than repaired: r
+    idx, kept = repaired_finalists(orient, defect.at[3].set(jnp.inf), 2, 5)
+    assert np.asarray(idx).tolist() == [3, 4] and not bool(np.any(kept))
+
+
 def test_a_shortlist_of_one_is_the_smallest_defect(sample_pair):
     """shortlist=1 measures no coverage and keeps the smallest defect (the previous rule)."""
     import jfmaps

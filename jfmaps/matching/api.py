@@ -188,6 +188,7 @@ def match(
             "defect": np.asarray(sc.defect).tolist(),
             "coverage": np.asarray(sc.coverage).tolist(),
             "final_coverage": np.asarray(sc.final_coverage).tolist(),
+            "final_defect": np.asarray(sc.final_defect).tolist(),
             "chosen": int(sc.chosen),
             "C_12": np.asarray(sc.C_12),
         }

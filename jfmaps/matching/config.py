@@ -74,6 +74,14 @@ DEFAULT_FINALISTS = 2
 # final ZoomOut's last steps (on all vertices, or the final ZoomOut's samples) instead of a
 # whole ZoomOut from its (k, k) block (bench/RESULTS.md, the default on shapes nobody tuned on)
 DEFAULT_FINISH_STEPS = 3
+# repaired starts (of smallest defect, orientation kept) that join the finalists whatever
+# their screened coverage: on humans the repair of a turned start is often the right map
+# while a turned start covers more at the screening's size (bench/RESULTS.md, the default
+# on shapes nobody tuned on)
+DEFAULT_REPAIR_FINALISTS = 1
+# the finalists are compared by coverage less this weight times the spectral defect of
+# their refined maps (bench/RESULTS.md, the default on shapes nobody tuned on)
+DEFAULT_FINALIST_DEFECT = 0.15
 
 # reversed starts of smallest defect that are refitted toward themselves with a stronger
 # orientation term (`jfmaps.matching.program.repair_starts`; bench/RESULTS.md)
@@ -403,6 +411,14 @@ class MatchConfig:
             samples), from its leading block of size `MatchConfig.finish_size`; 0: the
             finalist's map as it is; as many as ZoomOut has (or more): the whole ZoomOut from
             the (k, k) block, as without finalists. Default `DEFAULT_FINISH_STEPS`.
+        repair_finalists: with finalists and repairs (`ZoomOut.repairs`), this many of the
+            repaired starts, of smallest defect among those the orientation filter keeps,
+            join the finalists whatever their screened coverage
+            (`jfmaps.matching.select.repaired_finalists`); 0: none. Default
+            `DEFAULT_REPAIR_FINALISTS`.
+        finalist_defect: the finalists are compared by the coverage of their point maps
+            less this weight times the spectral defect of their refined maps; 0: the
+            coverage alone. Default `DEFAULT_FINALIST_DEFECT`.
 
     Example:
         >>> cfg = MatchConfig.from_flat(k=40, refine="icp", icp_iters=5)
@@ -439,10 +455,21 @@ class MatchConfig:
         "with finalists: the last ZoomOut steps run in full from the kept finalist's map (0: none; "
         "more than ZoomOut has: the whole ZoomOut from the fit's size)",
     )
+    repair_finalists: int = setting(
+        DEFAULT_REPAIR_FINALISTS,
+        "repair_finalists",
+        "with finalists: repaired starts of smallest defect that join them whatever their coverage (0: none)",
+    )
+    finalist_defect: float = setting(
+        DEFAULT_FINALIST_DEFECT,
+        "finalist_defect",
+        "with finalists: weight of their refined maps' spectral defect against their coverage (0: coverage alone)",
+    )
 
     def __post_init__(self):
         check_int(self, "shortlist", "finalists")
-        check_int(self, "finish_steps", minimum=0)
+        check_int(self, "finish_steps", "repair_finalists", minimum=0)
+        check_number(self, "finalist_defect")
         if self.search not in get_args(PrecisionKind):
             raise ValueError(f"search must be one of {get_args(PrecisionKind)}, got {self.search!r}")
         if not isinstance(self.refine, tuple(_REFINE_KINDS.values())):

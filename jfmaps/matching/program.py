@@ -43,6 +43,7 @@ from jfmaps.matching.select import (
     orientation_score,
     point_map_coverage,
     ranked_by_coverage,
+    repaired_finalists,
     reversed_candidates,
     select_candidate,
     shortlist,
@@ -65,6 +66,7 @@ class CandidateScores:
         final_coverage: (c,) coverage of the finalists' point maps refined to the final
             size on the final samples (`compare_finalists`); NaN elsewhere (all NaN
             without finalists).
+        final_defect: (c,) spectral defect of those refined maps; NaN elsewhere.
         chosen: int scalar, the kept candidate.
         C_12: (c, k', k') refined map of each candidate: the screened maps (k' =
             ``screen_k``) when ZoomOut starts from several maps (the weight candidates'
@@ -79,6 +81,7 @@ class CandidateScores:
     defect: jax.Array
     coverage: jax.Array
     final_coverage: jax.Array
+    final_defect: jax.Array
     chosen: jax.Array
     C_12: jax.Array
     repaired: jax.Array
@@ -336,24 +339,32 @@ def compare_finalists(
     config: MatchConfig,
     finals1: jax.Array,
     finals2: jax.Array,
-) -> tuple[jax.Array, jax.Array, jax.Array]:
+) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
     """The finalists among the screened starts (``config.finalists`` of largest coverage on
-    the shortlist, `jfmaps.matching.select.ranked_by_coverage`), each refined from its
+    the shortlist, `jfmaps.matching.select.ranked_by_coverage`, and
+    ``config.repair_finalists`` repaired starts, `jfmaps.matching.select.repaired_finalists`;
+    the repaired slots are the last ``config.n_repairs`` starts), each refined from its
     screened (ks, ks) map to ``k_final`` by the fast ZoomOut on the final samples
-    ``finals1``, ``finals2`` (s,), and compared by the coverage of their point maps there.
-    The kept one's refined map is then finished by `finish_finalist`.
+    ``finals1``, ``finals2`` (s,), and compared there by the coverage of their point maps
+    less ``config.finalist_defect`` times the spectral defect of their refined maps. The
+    kept one's refined map is then finished by `finish_finalist`.
 
     At the screening's size a start of the right basin and one turned front to back and
     left to right (on humans: orientation kept, about the same defect and coverage) can
-    score alike; refined to the final size, the turned one folds more (measured:
+    score alike; refined to the final size, the turned one folds more; on the animals the
+    defect of the refined maps tells more than at the screening's size (measured:
     bench/RESULTS.md, the default on shapes nobody tuned on).
 
     Returns:
-        (chosen start index, (c,) final coverages: NaN off the finalists, -inf on a
-        finalist whose screened coverage was not measured, the chosen finalist's refined
-        map (k_out, k_out)).
+        (chosen start index, (c,) final coverages and (c,) final defects: NaN off the
+        finalists, -inf on a finalist whose screened coverage was not measured (or a
+        repaired one the orientation filter drops), the chosen finalist's refined map
+        (k_out, k_out)).
     """
     idx, measured = ranked_by_coverage(orient, defect, coverage, config.finalists)
+    if config.repair_finalists and config.n_repairs:
+        rep, kept = repaired_finalists(orient, defect, config.n_repairs, config.repair_finalists)
+        idx, measured = jnp.concatenate([idx, rep]), jnp.concatenate([measured, kept])
     # ZoomOut on from the screened maps themselves (ks, ks), where the screening stopped
     # (screened up to k_final already: they are compared as they are)
     maps = refined[idx]
@@ -365,9 +376,16 @@ def compare_finalists(
     )
     cov = jax.vmap(lambda p: point_map_coverage(p, sub1.mass))(p2p)
     cov = jnp.where(measured, cov, -jnp.inf)
-    final_coverage = jnp.full(orient.shape, jnp.nan, orient.dtype).at[idx].set(cov)
-    best = jnp.argmax(cov)
-    return idx[best], final_coverage, maps[best]
+    k = maps.shape[-1]
+    dfc = jax.vmap(lambda C: spectral_defect(C, basis1.evals[:k], basis2.evals[:k]))(maps)
+    # (a repaired finalist can also be a ranked one: the larger of its two entries)
+    touched = jnp.zeros(orient.shape, bool).at[idx].set(True)
+
+    def spread(x):
+        return jnp.where(touched, jnp.full(orient.shape, -jnp.inf, orient.dtype).at[idx].max(x), jnp.nan)
+
+    best = jnp.argmax(cov - config.finalist_defect * dfc)
+    return idx[best], spread(cov), spread(jnp.where(measured, dfc, -jnp.inf)), maps[best]
 
 
 def finish_finalist(
@@ -527,9 +545,9 @@ def match_pair(
             defect = jnp.concatenate([defect, jnp.where(is_reversed, d_fix, jnp.inf)])
             repaired = jnp.where(is_reversed, source, -1).astype(jnp.int32)
         coverage, chosen = choose(refined, orient, defect)
-        final_coverage = jnp.full(orient.shape, jnp.nan, orient.dtype)
+        final_coverage = final_defect = jnp.full(orient.shape, jnp.nan, orient.dtype)
         if config.compares_finalists and shape1.finals is not None and shape2.finals is not None:
-            chosen, final_coverage, C_kept = compare_finalists(
+            chosen, final_coverage, final_defect, C_kept = compare_finalists(
                 refined, orient, defect, coverage, b1, b2, config, shape1.finals, shape2.finals
             )
             C_12 = finish_finalist(C_kept, refined[chosen], b1, b2, config, sub1, sub2)
@@ -540,7 +558,7 @@ def match_pair(
         refined = jax.vmap(refine)(C_fit) if stacked is not None else refine(C_fit[0])[None]
         orient, defect = scores(refined)
         coverage, chosen = choose(refined, orient, defect)
-        final_coverage = jnp.full(orient.shape, jnp.nan, orient.dtype)
+        final_coverage = final_defect = jnp.full(orient.shape, jnp.nan, orient.dtype)
         C_12, fit_index = refined[chosen], chosen
     if shape1.cells is None:
         p2p_21 = fmap_to_p2p(C_12, b1, b2, adjoint=config.adjoint, nn_dtype=jnp.dtype(config.search))
@@ -558,6 +576,7 @@ def match_pair(
             defect=defect,
             coverage=coverage,
             final_coverage=final_coverage,
+            final_defect=final_defect,
             chosen=chosen,
             C_12=refined,
             repaired=repaired,

@@ -34,7 +34,9 @@ covers the most (with ``m = 1``: the smallest defect alone). `ranked_by_coverage
 the few of largest coverage, the finalists that `jfmaps.matching.program.match_pair`
 refines further and compares by coverage again (``MatchConfig.finalists``): at the
 screening's size the right start and a turned one can cover alike, refined to the final
-size the right one covers more.
+size the right one covers more. `repaired_finalists` adds the repaired starts of smallest
+defect to them (``MatchConfig.repair_finalists``): on humans the repair of a start turned
+front to back is often the right map, and refined it covers more than the turned one.
 
 References: Ren, Poulenard, Wonka & Ovsjanikov, "Continuous and orientation-preserving
 correspondences via functional maps", SIGGRAPH Asia 2018; Melzi, Ren, Rodola, Sharma,
@@ -181,6 +183,24 @@ def ranked_by_coverage(
     cov = jnp.where(measured, coverage[order], -jnp.inf)
     rank = jnp.argsort(-cov, stable=True)[: min(m, orient.shape[0])]
     return order[rank], measured[rank]
+
+
+@partial(jax.jit, static_argnames=("r", "m"))
+def repaired_finalists(orient: jax.Array, defect: jax.Array, r: int, m: int) -> tuple[jax.Array, jax.Array]:
+    """The ``m`` repaired starts (the last ``r`` of the c candidates) of smallest defect
+    among those `orientation_allowed` keeps, smallest first: finalists beside
+    `ranked_by_coverage`'s, whatever their coverage.
+
+    Returns:
+        (indices (m',) int into the c candidates, kept (m',) bool), m' = min(m, r): a
+        position whose flag is False holds a repaired start the filter drops, or an empty
+        repair slot (infinite defect).
+    """
+    c = orient.shape[0]
+    slots = jnp.arange(c - r, c)
+    among = orientation_allowed(orient)[slots] & jnp.isfinite(defect[slots])
+    order, kept = _smallest_defect(defect[slots], among, min(m, r))
+    return slots[order], kept
 
 
 @jax.jit
