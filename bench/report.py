@@ -793,6 +793,52 @@ def sec_scores(results: Path) -> str | None:
     )
 
 
+FINALIST_RULES = ("default", "coverage", "curvature", "wks", "two-finalists", "best-finalist", "best-start")
+
+
+def finalists_table(per_set: dict) -> str:
+    """The finalists study's table from its per-set summaries (``finalists.json``'s
+    ``table``; also what `bench_finalists.py` prints): per set, each rule's mean / median
+    (pairs above 0.1, above 0.2)."""
+    rows = [
+        [s, str(t["default"]["pairs"]), *(f"{mmn(t[r])[:-1]}, {t[r]['above_0.2']})" for r in FINALIST_RULES)]
+        for s, t in per_set.items()
+    ]
+    return table(["set", "pairs", *FINALIST_RULES], rows)
+
+
+def sec_finalists(results: Path) -> str | None:
+    samples = [d for d in (load(results, n) for n in ("finalists", "finalists_test")) if d]
+    if not samples:
+        return None
+    d = samples[0]
+    tables = []
+    for x in samples:
+        tables += [f"On {sample_words(x)}:", finalists_table(x["table"]), stamp(x)]
+    return sub(
+        "How the finalists are compared",
+        para(f"""
+            Every start of the default refined as a finalist is (k = 100 on the 2,000 final
+            samples, then finished by ZoomOut's last steps on all vertices), its true error the
+            recipe's if it kept that start. Rules: `default` (the two
+            shortlisted starts of largest screened coverage and the repaired start of smallest
+            defect; the largest coverage less {d["finalist_defect"]} times the defect of the refined
+            map), `coverage`, `curvature` and `wks` (the same finalists, that score alone: the
+            residual of the signed mean curvature projected on the basis, and of the highest
+            quarter of 100 WKS energies), `two-finalists` (no repaired finalist, coverage alone:
+            the default before), `best-finalist` and `best-start` (chosen with the truth). Mean /
+            median (pairs above 0.1, above 0.2)."""),
+        *tables,
+        para("""
+            The curvature residual tells the right map from the body turned front to back on the
+            failing human pairs, and the WKS residual sometimes, but as the last word both keep
+            wrong partial maps (arms or legs exchanged) that the coverage rejects. The defect of
+            the refined maps helps on the animals only, and with its weight much above 0.15 it
+            keeps turned maps again. What is left between `default` and `best-start` is the
+            head-room of a better comparison; between `best-start` and 0, of better starts."""),
+    )
+
+
 def sec_bijective(results: Path) -> str | None:
     d = load(results, "robust_choice")
     if d is None or "bijective" not in d["recipes"]:
@@ -1701,6 +1747,7 @@ def sec_viz(results: Path) -> str | None:
 SECTIONS: tuple[Callable[[Path], str | None], ...] = (
     sec_default,
     sec_scores,
+    sec_finalists,
     sec_bijective,
     sec_topology,
     sec_pipeline,

@@ -64,6 +64,28 @@ def test_fixture_renders_the_expected_table(report, tmp_path):
     assert "carried over" not in text
 
 
+def test_the_finalists_study_renders_each_rule(report, tmp_path):
+    cell = {"pairs": 2, "mean": 0.0395, "median": 0.0211, "above_0.1": 1, "above_0.2": 0}
+    rules = {r: dict(cell) for r in report.FINALIST_RULES}
+    rules["best-start"] = {"pairs": 2, "mean": 0.02, "median": 0.0199, "above_0.1": 0, "above_0.2": 0}
+    doc = {
+        "command": "bench/bench_finalists.py --pairs 2",
+        **STAMP,
+        "sample": {"split": "train", "sets": "faust_r", "pairs": 2, "seed": 1, "exclude": []},
+        "finalist_defect": 0.15,
+        "table": {"faust_r": rules},
+    }
+    write(tmp_path, "finalists", doc)
+    text = report.render(tmp_path)
+    assert "### How the finalists are compared" in text and "less 0.15 times the defect" in text
+    assert (
+        "On 2 pairs per train set (seed 1):\n\n"
+        "| set | pairs | default | coverage | curvature | wks | two-finalists | best-finalist | best-start |\n"
+        "|---|---|---|---|---|---|---|---|---|\n"
+        "| faust_r | 2 |" + " 0.0395 / 0.0211 (1, 0) |" * 6 + " 0.0200 / 0.0199 (0, 0) |"
+    ) in text
+
+
 def test_carried_over_figures_are_marked(report, tmp_path):
     row = {
         "pair": "FAUST 5k a-b (closed)",

@@ -1,0 +1,155 @@
+"""How the finalists are compared: every start of the default recipe refined as a finalist
+would be, scored, and each ground-truth-free score tried as the finalists' last word, on a
+seeded sample of a split's pairs.
+
+For each pair, every start of `jfmaps.matching.match_pair` (2 fits, 16 sign seeds, 2
+repairs; empty repair slots left out) is refined from its screened map to k = 100 by the
+fast ZoomOut on the final samples (`jfmaps.matching.program.refine_fmap`), finished as the
+kept finalist would be (`finish_finalist`), and converted to a point map on all vertices:
+its true error is what the recipe would give if it kept that start. Scores of the refined
+map on the final samples: the coverage of its point map, its spectral defect, the residual
+of the signed mean curvature projected on the basis (``||H1[p] - H2||^2 / ||H2||^2``, the
+curvature clipped at its 1st and 99th percentiles; `bench_scores._mean_curvature`) and the
+residual of the last quarter of 100 WKS descriptors (the highest energies).
+
+Rules (which start is kept): ``default`` (the recipe's finalists: the two shortlisted of
+largest screened coverage and the repaired start of smallest defect; coverage less
+`DEFAULT_FINALIST_DEFECT` times the defect), ``coverage`` (the same finalists, coverage
+alone), ``curvature`` and ``wks`` (the same finalists, that residual alone),
+``two-finalists`` (the two ranked finalists only, coverage alone: the recipe before the
+repaired finalist), ``best-finalist`` and ``best-start`` (chosen with the truth, among the
+finalists and among all starts). Per set: mean, median, pairs above 0.1 and above 0.2.
+
+    python bench/bench_finalists.py [--split train] [--sets faust_r,scape_r,smal_r]
+        [--pairs 30] [--seed 1] [--exclude bench/results/robust.json]
+        [--json bench/results/finalists.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from _common import add_json_flag, add_sample_flags, load_pair, sampled_dataset, shared_root, write_results
+from bench_robust import THRESHOLDS, summary
+from bench_scores import _mean_curvature
+from report import finalists_table
+from scipy.sparse.csgraph import dijkstra
+
+import jfmaps
+from jfmaps.evaluate.geodesic import edge_graph
+from jfmaps.matching.config import DEFAULT_FINALIST_DEFECT
+from jfmaps.matching.program import finish_finalist, match_pair, refine_fmap
+from jfmaps.matching.select import point_map_coverage, ranked_by_coverage, repaired_finalists, spectral_defect
+from jfmaps.matching.shape import prepare_pair
+from jfmaps.mesh.record import normalize_mesh
+from jfmaps.spectral.basis import subsample
+
+RULES = ("default", "coverage", "curvature", "wks", "two-finalists", "best-finalist", "best-start")
+
+
+def _curvature(basis, mesh) -> np.ndarray:
+    """(n,) signed mean curvature of the unit-area mesh, clipped at its 1st and 99th
+    percentiles, projected on the basis."""
+    h = _mean_curvature(normalize_mesh(mesh, center=False))
+    h = np.clip(h, *np.percentile(h, [1, 99]))
+    E, M = np.asarray(basis.evecs), np.asarray(basis.mass)
+    return E @ (E.T @ (M * h))
+
+
+def score_pair(pair) -> dict:
+    """Every start's true error if kept and its scores as a finalist, and the finalists."""
+    s1, s2, cfg = prepare_pair(pair.mesh1, pair.mesh2, jfmaps.MatchConfig())
+    out = match_pair(s1, s2, cfg)
+    sc = out.scores
+    b1, b2 = s1.basis, s2.basis
+    f1, f2 = np.asarray(s1.finals), np.asarray(s2.finals)
+    sub1, sub2 = subsample(b1, s1.finals), subsample(b2, s2.finals)
+    src, row = np.unique(pair.gt.idx1, return_inverse=True)
+    dist = dijkstra(edge_graph(pair.mesh1), indices=src) / np.sqrt(pair.mesh1.area)
+    H1, H2 = (_curvature(b, m)[f] for b, m, f in ((b1, pair.mesh1, f1), (b2, pair.mesh2, f2)))
+    W1, W2 = (np.asarray(jfmaps.compute_descriptors(b, "wks", 100))[f, 75:] for b, f in ((b1, f1), (b2, f2)))
+    k = cfg.k_out
+    starts = {}
+    for i in np.flatnonzero(np.isfinite(np.asarray(sc.defect))):
+        C = refine_fmap(sc.C_12[i], b1, b2, cfg, s1.finals, s2.finals)
+        final = finish_finalist(C, sc.C_12[i], b1, b2, cfg, s1.samples, s2.samples)
+        p = np.asarray(jfmaps.fmap_to_p2p(final, b1, b2, nn_dtype=jnp.float32))
+        q = np.asarray(jfmaps.fmap_to_p2p(C, sub1, sub2, nn_dtype=jnp.float32))
+        starts[int(i)] = {
+            "error": float(dist[row, p[pair.gt.idx2]].mean()),
+            "coverage": float(point_map_coverage(jnp.asarray(q), sub1.mass)),
+            "defect": float(spectral_defect(C, b1.evals[:k], b2.evals[:k])),
+            "curvature": float(np.mean((H1[q] - H2) ** 2) / np.mean(H2**2)),
+            "wks": float(np.mean(np.sum((W1[q] - W2) ** 2, 1)) / np.mean(np.sum(W2**2, 1))),
+        }
+    ranked, measured = ranked_by_coverage(sc.orientation, sc.defect, sc.coverage, cfg.finalists)
+    rep, kept = repaired_finalists(sc.orientation, sc.defect, cfg.n_repairs, cfg.repair_finalists)
+    two = [int(i) for i, m in zip(np.asarray(ranked), np.asarray(measured)) if m]
+    return {
+        "starts": starts,
+        "two_finalists": two,
+        "finalists": list(dict.fromkeys(two + [int(i) for i, m in zip(np.asarray(rep), np.asarray(kept)) if m])),
+        "kept": int(sc.chosen),
+        "final": jfmaps.geodesic_errors(pair.mesh1, np.asarray(out.p2p_21), pair.gt).mean,
+    }
+
+
+def kept_error(r: dict, rule: str) -> float:
+    """The error of the start a rule keeps (`RULES`) for one pair's `score_pair` record."""
+    st = {int(i): v for i, v in r["starts"].items()}
+    pool = r["two_finalists"] if rule == "two-finalists" else list(st) if rule == "best-start" else r["finalists"]
+    key = {
+        "default": lambda v: -(v["coverage"] - DEFAULT_FINALIST_DEFECT * v["defect"]),
+        "coverage": lambda v: -v["coverage"],
+        "two-finalists": lambda v: -v["coverage"],
+        "curvature": lambda v: v["curvature"],
+        "wks": lambda v: v["wks"],
+        "best-finalist": lambda v: v["error"],
+        "best-start": lambda v: v["error"],
+    }[rule]
+    # ties: the first finalist, as the program's argmax
+    return st[min(pool, key=lambda i: key(st[i]))]["error"]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_sample_flags(ap, pairs=30)
+    add_json_flag(ap, "finalists")
+    args = ap.parse_args()
+    root = shared_root()
+    dataset = sampled_dataset(args, root)
+    per_pair = {}
+    for spec in dataset.pairs:
+        jax.clear_caches()  # (every pair of sizes compiles its own programs)
+        pair = load_pair(args.split, spec.set_name, spec.path1.stem, spec.path2.stem, root)
+        per_pair[spec.name] = {"set": spec.set_name, **score_pair(pair)}
+        r = per_pair[spec.name]
+        print(f"{spec.name}: kept {kept_error(r, 'default'):.3f} (program {r['final']:.3f})", flush=True)
+    sets = list(dict.fromkeys(v["set"] for v in per_pair.values()))
+    table = {}
+    for s in sets:
+        names = [n for n, v in per_pair.items() if v["set"] == s]
+        table[s] = {rule: summary({n: kept_error(per_pair[n], rule) for n in names}, names) for rule in RULES}
+    print(finalists_table(table))
+    write_results(
+        args.json,
+        units="mean geodesic error / sqrt(source area) of the start each rule keeps, refined and finished",
+        sample={
+            "split": args.split,
+            "sets": args.sets,
+            "pairs": args.pairs,
+            "seed": args.seed,
+            "exclude": [p.as_posix() for p in args.exclude],
+        },
+        thresholds=list(THRESHOLDS),
+        finalist_defect=DEFAULT_FINALIST_DEFECT,
+        table=table,
+        pairs=per_pair,
+    )
+
+
+if __name__ == "__main__":
+    main()
