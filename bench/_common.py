@@ -91,6 +91,31 @@ def sampled_dataset(args, root: Path):
     return dataset
 
 
+def sample_record(args) -> dict:
+    """The `add_sample_flags` sample as results files record it (``sample``)."""
+    return {
+        "split": args.split,
+        "sets": args.sets,
+        "pairs": args.pairs,
+        "seed": args.seed,
+        "exclude": [p.as_posix() for p in args.exclude],
+    }
+
+
+def score_sample(args, root: Path, score, announce=None) -> dict:
+    """``{pair name: {"set": ..., **score(pair)}}`` over the `sampled_dataset` of ``args``,
+    each pair loaded by `load_pair` with JAX's caches dropped first (every pair of sizes
+    compiles its own programs); ``announce(name, record)`` after each pair."""
+    per_pair = {}
+    for spec in sampled_dataset(args, root).pairs:
+        jax.clear_caches()
+        pair = load_pair(args.split, spec.set_name, spec.path1.stem, spec.path2.stem, root)
+        per_pair[spec.name] = {"set": spec.set_name, **score(pair)}
+        if announce:
+            announce(spec.name, per_pair[spec.name])
+    return per_pair
+
+
 def commit() -> str:
     """The short hash of the checkout's HEAD, with ``+dirty`` when the package has
     uncommitted changes (empty outside a git checkout)."""

@@ -29,10 +29,9 @@ from __future__ import annotations
 
 import argparse
 
-import jax
 import jax.numpy as jnp
 import numpy as np
-from _common import add_json_flag, add_sample_flags, load_pair, sampled_dataset, shared_root, write_results
+from _common import add_json_flag, add_sample_flags, sample_record, score_sample, shared_root, write_results
 from bench_robust import THRESHOLDS, summary
 from bench_scores import _mean_curvature
 from report import finalists_table
@@ -119,15 +118,12 @@ def main() -> None:
     add_sample_flags(ap, pairs=30)
     add_json_flag(ap, "finalists")
     args = ap.parse_args()
-    root = shared_root()
-    dataset = sampled_dataset(args, root)
-    per_pair = {}
-    for spec in dataset.pairs:
-        jax.clear_caches()  # (every pair of sizes compiles its own programs)
-        pair = load_pair(args.split, spec.set_name, spec.path1.stem, spec.path2.stem, root)
-        per_pair[spec.name] = {"set": spec.set_name, **score_pair(pair)}
-        r = per_pair[spec.name]
-        print(f"{spec.name}: kept {kept_error(r, 'default'):.3f} (program {r['final']:.3f})", flush=True)
+    per_pair = score_sample(
+        args,
+        shared_root(),
+        score_pair,
+        lambda name, r: print(f"{name}: kept {kept_error(r, 'default'):.3f} (program {r['final']:.3f})", flush=True),
+    )
     sets = list(dict.fromkeys(v["set"] for v in per_pair.values()))
     table = {}
     for s in sets:
@@ -137,13 +133,7 @@ def main() -> None:
     write_results(
         args.json,
         units="mean geodesic error / sqrt(source area) of the start each rule keeps, refined and finished",
-        sample={
-            "split": args.split,
-            "sets": args.sets,
-            "pairs": args.pairs,
-            "seed": args.seed,
-            "exclude": [p.as_posix() for p in args.exclude],
-        },
+        sample=sample_record(args),
         thresholds=list(THRESHOLDS),
         finalist_defect=DEFAULT_FINALIST_DEFECT,
         table=table,

@@ -46,6 +46,7 @@ from _common import (
     load_pair,
     print_table,
     pyfmaps_recipe,
+    sample_record,
     sampled_dataset,
     shared_root,
     write_results,
@@ -171,13 +172,7 @@ def main() -> None:
     if args.cost:
         return part_cost(root, args.cost, RESULTS_DIR / "robust_cost.json")
     recipes = parse_recipes(args.recipes)
-    sample = {
-        "split": args.split,
-        "sets": args.sets,
-        "pairs": args.pairs,
-        "seed": args.seed,
-        "exclude": [p.as_posix() for p in args.exclude],
-    }
+    sample = sample_record(args)
     measured = {}
     if args.keep and args.json.exists():
         old = json.loads(args.json.read_text())

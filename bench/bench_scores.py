@@ -24,7 +24,7 @@ import argparse
 
 import jax.numpy as jnp
 import numpy as np
-from _common import add_json_flag, add_sample_flags, load_pair, sampled_dataset, shared_root, write_results
+from _common import add_json_flag, add_sample_flags, score_sample, shared_root, write_results
 from report import scores_table
 from scipy.stats import spearmanr
 
@@ -116,12 +116,7 @@ def main() -> None:
     add_sample_flags(ap, pairs=20)
     add_json_flag(ap, "scores")
     args = ap.parse_args()
-    root = shared_root()
-    dataset = sampled_dataset(args, root)
-    per_pair = {}
-    for spec in dataset.pairs:
-        pair = load_pair(args.split, spec.set_name, spec.path1.stem, spec.path2.stem, root)
-        per_pair[spec.name] = {"set": spec.set_name, **score_pair(pair)}
+    per_pair = score_sample(args, shared_root(), score_pair)
     sets = list(dict.fromkeys(v["set"] for v in per_pair.values()))
     table = {s: set_summary([v for v in per_pair.values() if v["set"] == s]) for s in sets}
     print(scores_table(table))
