@@ -736,8 +736,9 @@ def sec_default(results: Path) -> str | None:
                 turned one differ by less than 0.01 in coverage and 0.005 in defect at the screening
                 size, and on the failing test pairs the ground truth's own map (k = 100) has a larger
                 defect than the turned map and about its coverage, so no score of those two tells
-                them apart; the heat-smoothed signed mean curvature does on those pairs, but as the
-                finalists' last word it broke 4 FAUST_r choice pairs (docs: the recipe).""")
+                them apart; the residual of the signed mean curvature does on those pairs, but as the
+                finalists' last word it keeps wrong partial maps elsewhere (the finalists study
+                below).""")
         )
     return section("The default recipe on shapes nobody tuned on", *parts)
 
