@@ -893,10 +893,12 @@ def sec_topology(results: Path) -> str | None:
         table(["set", "target", "pairs", "default", "one fit", "pyfmaps 1.3.1"], rows),
         stamp(d),
         para("""
-            Two turned-body failures per human set (about 0.5) already when clean dominate the
-            means; the medians carry the noise's effect: on humans welding hurts where there are
-            many contacts and holes barely matter; on the animals both break maps that were right.
-            Nothing here treats glued regions or holes specially."""),
+            On the humans the default fails no FAUST_r pair clean or welded; two SCAPE_r pairs
+            turned front to back (about 0.5) fail already when clean and dominate its means (with
+            holes, the same two fail); holes turn two FAUST_r pairs that are right when clean.
+            The medians carry the noise's effect: on
+            humans welding moves them little, on the animals welding and holes break maps that
+            were right. Nothing here treats glued regions or holes specially."""),
     )
 
 
