@@ -830,13 +830,18 @@ def sec_finalists(results: Path) -> str | None:
             the default before), `best-finalist` and `best-start` (chosen with the truth). Mean /
             median (pairs above 0.1, above 0.2)."""),
         *tables,
+        *(
+            "Pairs above 0.1 over all sets, "
+            + sample_words(x)
+            + ": "
+            + ", ".join(f"`{r}` {sum(t[r]['above_0.1'] for t in x['table'].values())}" for r in FINALIST_RULES)
+            + "."
+            for x in samples
+        ),
         para("""
-            The curvature residual tells the right map from the body turned front to back on the
-            failing human pairs, and the WKS residual sometimes, but as the last word both keep
-            wrong partial maps (arms or legs exchanged) that the coverage rejects. The defect of
-            the refined maps helps on the animals only, and with its weight much above 0.15 it
-            keeps turned maps again. What is left between `default` and `best-start` is the
-            head-room of a better comparison; between `best-start` and 0, of better starts."""),
+            What is left between `default` and `best-finalist` is the head-room of a better
+            comparison of the same finalists; between `best-finalist` and `best-start`, of better
+            finalists; above `best-start`, of better starts."""),
     )
 
 
