@@ -104,11 +104,14 @@ def sample_record(args) -> dict:
 
 def score_sample(args, root: Path, score, announce=None) -> dict:
     """``{pair name: {"set": ..., **score(pair)}}`` over the `sampled_dataset` of ``args``,
-    each pair loaded by `load_pair` with JAX's caches dropped first (every pair of sizes
-    compiles its own programs); ``announce(name, record)`` after each pair."""
+    each pair loaded by `load_pair`, JAX's compiled programs dropped before it when they
+    near the kernel's limit of memory mappings (`jfmaps.hostmem.release_compiled_programs`:
+    every pair of sizes compiles its own); ``announce(name, record)`` after each pair."""
+    from jfmaps.hostmem import release_compiled_programs
+
     per_pair = {}
     for spec in sampled_dataset(args, root).pairs:
-        jax.clear_caches()
+        release_compiled_programs()
         pair = load_pair(args.split, spec.set_name, spec.path1.stem, spec.path2.stem, root)
         per_pair[spec.name] = {"set": spec.set_name, **score(pair)}
         if announce:
