@@ -339,7 +339,7 @@ def test_the_repaired_start_of_smallest_defect_joins_the_finalists(sample_pair):
     ranked, _ = ranked_by_coverage(sc.orientation, sc.defect, sc.coverage, 2)
     rep, kept = repaired_finalists(sc.orientation, sc.defect, 2, 1)
     assert bool(kept[0]), "the wolf pair has a repaired start the orientation filter keeps"
-    expected = set(np.asarray(ranked).tolist()) | ({int(rep[0])} if bool(kept[0]) else set())
+    expected = set(np.asarray(ranked).tolist()) | {int(rep[0])}
     fc = np.asarray(sc.final_coverage)
     assert set(np.flatnonzero(np.isfinite(fc)).tolist()) == expected
     score = fc - cfg.finalist_defect * np.asarray(sc.final_defect)
