@@ -11,10 +11,12 @@ gives for each vertex of shape 2 its vertex on shape 1; bases are mass-orthonorm
 
 import os
 
-# XLA's C++ log below errors, unless the user chose a level: jaxlib 0.9 (jax is kept below
-# 0.10, README "Dependencies") warns once per compiled program loaded from JAX's persistent
-# compilation cache, about twenty lines on every warm `jfmaps match`
-os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+# XLA's C++ log off, unless the user chose a level: every compiled program loaded from JAX's
+# persistent compilation cache logs two false ERROR lines (the tuning flags +prefer-no-gather
+# and +prefer-no-scatter taken for missing CPU features, "could lead to SIGILL": jax-ml/jax
+# #38445, openxla/xla #44565; the program loads and runs) and a warning, some forty lines on
+# every warm `jfmaps match`. XLA's real failures reach Python as exceptions.
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
 
 # (one short import line per group of names: the public API reads as a list)
 from jfmaps.lazy import lazy_submodules

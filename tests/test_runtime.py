@@ -1,5 +1,6 @@
 """The JAX runtime jfmaps runs on: one compiled program with two independent batched
-LAPACK calls finishes on the host's CPU devices.
+LAPACK calls finishes on the host's CPU devices; programs read back from the persistent
+compilation cache load without XLA's false error lines.
 
 jaxlib 0.10.0-0.10.2 split a batched Cholesky (LU, eigh) over the XLA CPU intra-op pool
 and wait for the pieces on a pool thread; two such calls running side by side (the thunk
@@ -8,6 +9,7 @@ forever. jfmaps' programs hold several (the descriptor-block preconditioner, the
 fits, vmapped pairs), so `pyproject.toml` keeps jax below 0.10. This test is what lets that
 pin be lifted: it fails (times out) on jaxlib 0.10.2 on the 2-core CI machine."""
 
+import os
 import subprocess
 import sys
 import textwrap
@@ -40,3 +42,33 @@ def test_two_batched_lapack_calls_finish():
         pytest.fail("two batched Cholesky factorisations in one program did not finish in 120 s (jaxlib deadlock)")
     assert res.returncode == 0, res.stderr[-2000:]
     assert res.stdout.strip() == "finished"
+
+
+CACHED_PROGRAM = textwrap.dedent("""
+    import sys
+    if sys.argv[2] == "jfmaps":
+        import jfmaps  # noqa: F401  (what sets XLA's log level)
+    import jax, jax.numpy as jnp
+    jax.config.update("jax_compilation_cache_dir", sys.argv[1])
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    print(jax.jit(lambda x: jnp.sin(x) @ x.T)(jnp.ones((8, 8))).sum())
+""")
+
+
+def test_programs_from_the_persistent_cache_load_without_log_lines(tmp_path):
+    """jaxlib 0.9 logs two false ERROR lines for every program it reads back from the
+    persistent compilation cache (jax-ml/jax#38445); after ``import jfmaps`` a warm
+    process writes nothing to stderr. Without jfmaps (level unset) the lines are there, so
+    the test sees the cache being read. (This process imported jax before jfmaps, so jax's
+    default level is in its environment: the children start without one.)"""
+    env = {k: v for k, v in os.environ.items() if k != "TF_CPP_MIN_LOG_LEVEL"}
+    env_runs = []
+    for who in ("jax", "jax", "jfmaps"):
+        cmd = [sys.executable, "-c", CACHED_PROGRAM, str(tmp_path), who]
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env=env)
+        assert res.returncode == 0, res.stderr[-2000:]
+        env_runs.append(res.stderr)
+    if "cpu_aot_loader" not in env_runs[1]:
+        pytest.skip("this jaxlib reads cached programs back without its false errors")
+    assert env_runs[2] == ""
