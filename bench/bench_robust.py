@@ -4,6 +4,8 @@ pairs (FAUST_r, SCAPE_r, SMAL_r; none of them a bench shape) and on the bench se
 For each set and recipe: pairs, mean, median, pairs with a mean geodesic error above 0.1
 and above 0.2 (units: geodesic distance / sqrt(source area), Dijkstra on the edge graph,
 as `jfmaps evaluate`), and the wall time. Recipes: ``default`` (`jfmaps match`'s),
+``repaired-finalists`` (the finalists' near ties not broken by the fine signals,
+``finalist_residual=0``: the default before 2026-12-24, third version),
 ``coverage-finalists`` (the two finalists of largest screened coverage compared by their
 coverage alone, no repaired finalist, ``repair_finalists=0, finalist_defect=0``: the
 default before 2026-12-24, second version), ``whole-zoomout`` (that recipe refining the
@@ -57,8 +59,9 @@ from jfmaps.evaluate.dataset import evaluate_dataset
 
 RECIPES = {
     "default": {},
-    "coverage-finalists": {"repair_finalists": 0, "finalist_defect": 0.0},
-    "whole-zoomout": {"finish_steps": 14, "repair_finalists": 0, "finalist_defect": 0.0},
+    "repaired-finalists": {"finalist_residual": 0.0},
+    "coverage-finalists": {"repair_finalists": 0, "finalist_defect": 0.0, "finalist_residual": 0.0},
+    "whole-zoomout": {"finish_steps": 14, "repair_finalists": 0, "finalist_defect": 0.0, "finalist_residual": 0.0},
     "screened-coverage": {"finalists": 1},
     "smallest-defect": {"shortlist": 1},
     "one-fit": {"candidates": (), "seeds": 0},

@@ -189,6 +189,7 @@ def match(
             "coverage": np.asarray(sc.coverage).tolist(),
             "final_coverage": np.asarray(sc.final_coverage).tolist(),
             "final_defect": np.asarray(sc.final_defect).tolist(),
+            "final_residual": np.asarray(sc.final_residual).tolist(),
             "chosen": int(sc.chosen),
             "C_12": np.asarray(sc.C_12),
         }

@@ -82,6 +82,11 @@ DEFAULT_REPAIR_FINALISTS = 1
 # the finalists are compared by coverage less this weight times the spectral defect of
 # their refined maps (bench/RESULTS.md, the default on shapes nobody tuned on)
 DEFAULT_FINALIST_DEFECT = 0.15
+# a finalist within this margin of the best score whose fine-signal residual is below this
+# fraction of the best-scored one's is kept instead (`jfmaps.matching.select.residual_tiebreak`;
+# bench/RESULTS.md, the default on shapes nobody tuned on)
+DEFAULT_FINALIST_MARGIN = 0.05
+DEFAULT_FINALIST_RESIDUAL = 0.64
 
 # reversed starts of smallest defect that are refitted toward themselves with a stronger
 # orientation term (`jfmaps.matching.program.repair_starts`; bench/RESULTS.md)
@@ -419,6 +424,12 @@ class MatchConfig:
         finalist_defect: the finalists are compared by the coverage of their point maps
             less this weight times the spectral defect of their refined maps; 0: the
             coverage alone. Default `DEFAULT_FINALIST_DEFECT`.
+        finalist_residual, finalist_margin: a finalist whose score is within
+            ``finalist_margin`` of the best one's and whose residual of the fine signals
+            (signed mean curvature, highest WKS energies) is below ``finalist_residual``
+            times the best one's is kept instead
+            (`jfmaps.matching.select.residual_tiebreak`); ``finalist_residual=0``: the
+            score decides. Defaults `DEFAULT_FINALIST_RESIDUAL`, `DEFAULT_FINALIST_MARGIN`.
 
     Example:
         >>> cfg = MatchConfig.from_flat(k=40, refine="icp", icp_iters=5)
@@ -465,11 +476,22 @@ class MatchConfig:
         "finalist_defect",
         "with finalists: weight of their refined maps' spectral defect against their coverage (0: coverage alone)",
     )
+    finalist_residual: float = setting(
+        DEFAULT_FINALIST_RESIDUAL,
+        "finalist_residual",
+        "with finalists: one that carries the curvature and the highest WKS energies with less than this fraction "
+        "of the best-scored one's residual, its score within finalist_margin, is kept instead (0: the score decides)",
+    )
+    finalist_margin: float = setting(
+        DEFAULT_FINALIST_MARGIN,
+        "finalist_margin",
+        "with finalists: how far below the best score a finalist with a smaller residual may be and be kept",
+    )
 
     def __post_init__(self):
         check_int(self, "shortlist", "finalists")
         check_int(self, "finish_steps", "repair_finalists", minimum=0)
-        check_number(self, "finalist_defect")
+        check_number(self, "finalist_defect", "finalist_residual", "finalist_margin")
         if self.search not in get_args(PrecisionKind):
             raise ValueError(f"search must be one of {get_args(PrecisionKind)}, got {self.search!r}")
         if not isinstance(self.refine, tuple(_REFINE_KINDS.values())):
@@ -552,6 +574,12 @@ class MatchConfig:
         """True when ZoomOut starts from several maps (weight candidates or sign seeds),
         which are screened on samples before one is refined in full."""
         return self.refine.screens and 1 + len(self.extra_candidates) + self.n_seeds > 1
+
+    @property
+    def breaks_ties(self) -> bool:
+        """True when the finalists' near ties are broken by their fine-signal residuals
+        (the shapes carry their curvature, ``Shape.curvature``)."""
+        return self.compares_finalists and self.finalist_residual > 0
 
     @property
     def compares_finalists(self) -> bool:

@@ -40,13 +40,16 @@ from jfmaps.matching.config import DEFAULT_WEIGHTS, FitConfig, MatchConfig
 from jfmaps.matching.convert import fmap_to_p2p, fmap_to_p2p_cells
 from jfmaps.matching.refine import sign_seeds, zoomout_refine
 from jfmaps.matching.select import (
+    fine_signals,
     orientation_score,
     point_map_coverage,
     ranked_by_coverage,
     repaired_finalists,
+    residual_tiebreak,
     reversed_candidates,
     select_candidate,
     shortlist,
+    signal_residual,
     spectral_defect,
 )
 from jfmaps.matching.shape import X64_REMEDY, Shape
@@ -67,6 +70,9 @@ class CandidateScores:
             size on the final samples (`compare_finalists`); NaN elsewhere (all NaN
             without finalists).
         final_defect: (c,) spectral defect of those refined maps; NaN elsewhere.
+        final_residual: (c,) the product of their residuals of the fine signals
+            (`jfmaps.matching.select.residual_tiebreak`); NaN elsewhere, and all NaN
+            when the ties are not broken (``finalist_residual=0``).
         chosen: int scalar, the kept candidate.
         C_12: (c, k', k') refined map of each candidate: the screened maps (k' =
             ``screen_k``) when ZoomOut starts from several maps (the weight candidates'
@@ -82,6 +88,7 @@ class CandidateScores:
     coverage: jax.Array
     final_coverage: jax.Array
     final_defect: jax.Array
+    final_residual: jax.Array
     chosen: jax.Array
     C_12: jax.Array
     repaired: jax.Array
@@ -339,15 +346,20 @@ def compare_finalists(
     config: MatchConfig,
     finals1: jax.Array,
     finals2: jax.Array,
-) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+    curvature1: jax.Array | None = None,
+    curvature2: jax.Array | None = None,
+) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array]:
     """The finalists among the screened starts (``config.finalists`` of largest coverage on
     the shortlist, `jfmaps.matching.select.ranked_by_coverage`, and
     ``config.repair_finalists`` repaired starts, `jfmaps.matching.select.repaired_finalists`;
     the repaired slots are the last ``config.n_repairs`` starts), each refined from its
     screened (ks, ks) map to ``k_final`` by the fast ZoomOut on the final samples
     ``finals1``, ``finals2`` (s,), and compared there by the coverage of their point maps
-    less ``config.finalist_defect`` times the spectral defect of their refined maps. The
-    kept one's refined map is then finished by `finish_finalist`.
+    less ``config.finalist_defect`` times the spectral defect of their refined maps, near
+    ties broken by the residuals of the fine signals when the shapes' ``curvature1``,
+    ``curvature2`` (n,) are given and ``config.finalist_residual > 0``
+    (`jfmaps.matching.select.residual_tiebreak`). The kept one's refined map is then
+    finished by `finish_finalist`.
 
     At the screening's size a start of the right basin and one turned front to back and
     left to right (on humans: orientation kept, about the same defect and coverage) can
@@ -356,10 +368,10 @@ def compare_finalists(
     bench/RESULTS.md, the default on shapes nobody tuned on).
 
     Returns:
-        (chosen start index, (c,) final coverages and (c,) final defects: NaN off the
-        finalists, -inf on a finalist whose screened coverage was not measured (or a
-        repaired one the orientation filter drops), the chosen finalist's refined map
-        (k_out, k_out)).
+        (chosen start index, (c,) final coverages, (c,) final defects and (c,) residuals:
+        NaN off the finalists (residuals: everywhere without the tie-break), -inf on a
+        finalist whose screened coverage was not measured (or a repaired one the
+        orientation filter drops), the chosen finalist's refined map (k_out, k_out)).
     """
     idx, measured = ranked_by_coverage(orient, defect, coverage, config.finalists)
     if config.repair_finalists and config.n_repairs:
@@ -384,8 +396,17 @@ def compare_finalists(
     def spread(x):
         return jnp.where(touched, jnp.full(orient.shape, -jnp.inf, orient.dtype).at[idx].max(x), jnp.nan)
 
-    best = jnp.argmax(cov - config.finalist_defect * dfc)
-    return idx[best], spread(cov), spread(jnp.where(measured, dfc, -jnp.inf)), maps[best]
+    score = cov - config.finalist_defect * dfc
+    if config.finalist_residual and curvature1 is not None and curvature2 is not None:
+        (h1, w1), (h2, w2) = fine_signals(basis1, curvature1), fine_signals(basis2, curvature2)
+        h1, w1, h2, w2 = h1[finals1], w1[finals1], h2[finals2], w2[finals2]
+        res = jax.vmap(lambda p: signal_residual(p, h1, h2) * signal_residual(p, w1, w2))(p2p)
+        best = residual_tiebreak(score, res, config.finalist_margin, config.finalist_residual)
+        residual = spread(jnp.where(measured, res, -jnp.inf))
+    else:
+        best = jnp.argmax(score)
+        residual = jnp.full(orient.shape, jnp.nan, orient.dtype)
+    return idx[best], spread(cov), spread(jnp.where(measured, dfc, -jnp.inf)), residual, maps[best]
 
 
 def finish_finalist(
@@ -472,6 +493,8 @@ def match_pair(
         raise ValueError("one shape carries ZoomOut samples and the other not; prepare both with the same samples")
     if (shape1.finals is None) != (shape2.finals is None):
         raise ValueError("one shape carries final samples and the other not; prepare both with the same plan")
+    if (shape1.curvature is None) != (shape2.curvature is None):
+        raise ValueError("one shape carries its curvature and the other not; prepare both with the same recipe")
     if (shape1.cells is None) != (shape2.cells is None):
         raise ValueError(
             "one shape carries the dense path's cells and the other not; prepare both with the same basis method"
@@ -545,10 +568,20 @@ def match_pair(
             defect = jnp.concatenate([defect, jnp.where(is_reversed, d_fix, jnp.inf)])
             repaired = jnp.where(is_reversed, source, -1).astype(jnp.int32)
         coverage, chosen = choose(refined, orient, defect)
-        final_coverage = final_defect = jnp.full(orient.shape, jnp.nan, orient.dtype)
+        final_coverage = final_defect = final_residual = jnp.full(orient.shape, jnp.nan, orient.dtype)
         if config.compares_finalists and shape1.finals is not None and shape2.finals is not None:
-            chosen, final_coverage, final_defect, C_kept = compare_finalists(
-                refined, orient, defect, coverage, b1, b2, config, shape1.finals, shape2.finals
+            chosen, final_coverage, final_defect, final_residual, C_kept = compare_finalists(
+                refined,
+                orient,
+                defect,
+                coverage,
+                b1,
+                b2,
+                config,
+                shape1.finals,
+                shape2.finals,
+                shape1.curvature,
+                shape2.curvature,
             )
             C_12 = finish_finalist(C_kept, refined[chosen], b1, b2, config, sub1, sub2)
         else:
@@ -558,7 +591,7 @@ def match_pair(
         refined = jax.vmap(refine)(C_fit) if stacked is not None else refine(C_fit[0])[None]
         orient, defect = scores(refined)
         coverage, chosen = choose(refined, orient, defect)
-        final_coverage = final_defect = jnp.full(orient.shape, jnp.nan, orient.dtype)
+        final_coverage = final_defect = final_residual = jnp.full(orient.shape, jnp.nan, orient.dtype)
         C_12, fit_index = refined[chosen], chosen
     if shape1.cells is None:
         p2p_21 = fmap_to_p2p(C_12, b1, b2, adjoint=config.adjoint, nn_dtype=jnp.dtype(config.search))
@@ -577,6 +610,7 @@ def match_pair(
             coverage=coverage,
             final_coverage=final_coverage,
             final_defect=final_defect,
+            final_residual=final_residual,
             chosen=chosen,
             C_12=refined,
             repaired=repaired,

@@ -37,6 +37,10 @@ screening's size the right start and a turned one can cover alike, refined to th
 size the right one covers more. `repaired_finalists` adds the repaired starts of smallest
 defect to them (``MatchConfig.repair_finalists``): on humans the repair of a start turned
 front to back is often the right map, and refined it covers more than the turned one.
+`residual_tiebreak` lets fine signals decide between finalists whose scores are close:
+the residual of the signed mean curvature and of the highest WKS energies carried by a
+point map (`fine_signals`, `signal_residual`); a turned map scores about as well as the
+right one on coverage and defect, but sends the chest to the back.
 
 References: Ren, Poulenard, Wonka & Ovsjanikov, "Continuous and orientation-preserving
 correspondences via functional maps", SIGGRAPH Asia 2018; Melzi, Ren, Rodola, Sharma,
@@ -50,7 +54,9 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
+from jfmaps.descriptors import compute_descriptors
 from jfmaps.fmap import laplacian_mask, laplacian_term
+from jfmaps.spectral.basis import Basis
 
 SWAP_THRESHOLD = 0.5  # orientation scores above it are left-right swaps
 
@@ -222,3 +228,67 @@ def select_candidate(orient: jax.Array, defect: jax.Array, coverage: jax.Array |
     if coverage is None:
         return shortlist(orient, defect, orient.shape[0])[0][0]
     return ranked_by_coverage(orient, defect, coverage, 1)[0][0]
+
+
+# WKS energies of the finalists' fine signals, of which the highest quarter is compared
+RESIDUAL_WKS = 100
+RESIDUAL_BAND = 25
+
+
+@jax.jit
+def fine_signals(basis: Basis, curvature: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The fine signals a finalist's point map must carry (`residual_tiebreak`).
+
+    Args:
+        basis: the shape's `Basis` (n, K), unit area.
+        curvature: (n,) signed mean curvature of the unit-area shape, clipped
+            (`jfmaps.spectral.curvature.mean_curvature`; 0 on padded vertices).
+
+    Returns:
+        ((n,) the curvature projected on the basis, ``E E^T M h``; (n, `RESIDUAL_BAND`) the
+        highest energies of `RESIDUAL_WKS` automatic WKS energies, each column normalised,
+        `jfmaps.descriptors.compute_descriptors`).
+    """
+    E, M = basis.evecs, basis.mass
+    projected = E @ (E.T @ (M * curvature))
+    wks = compute_descriptors(basis, "wks", RESIDUAL_WKS)[:, RESIDUAL_WKS - RESIDUAL_BAND :]
+    return projected, wks
+
+
+@jax.jit
+def signal_residual(p2p_21: jax.Array, f1: jax.Array, f2: jax.Array) -> jax.Array:
+    """How badly a point map carries a signal: ``mean_i ||f1[p2p_21[i]] - f2[i]||^2 /
+    mean_i ||f2[i]||^2`` (0: carried exactly; about 2 for unrelated signals).
+
+    Args:
+        p2p_21: (s,) int point map of s target points (into the rows of ``f1``).
+        f1: (s1,) or (s1, p) signal on the source points; f2: (s,) or (s, p) on the target's.
+    """
+    diff = (f1[p2p_21] - f2).reshape(f2.shape[0], -1)
+    return jnp.mean(jnp.sum(diff**2, axis=1)) / jnp.mean(jnp.sum(f2.reshape(f2.shape[0], -1) ** 2, axis=1))
+
+
+def residual_tiebreak(score: jax.Array, residual: jax.Array, margin: float, ratio: float) -> jax.Array:
+    """The finalist kept: the one of largest ``score``, unless finalists whose score is
+    within ``margin`` of it carry the fine signals markedly better (``residual`` below
+    ``ratio`` times its residual): then the one of those of smallest residual.
+
+    On humans a map turned front to back and left to right keeps the orientation, and its
+    coverage and defect are about the right map's (sometimes better), but it carries the
+    curvature and the highest WKS energies worse; as the last word alone those residuals
+    keep wrong maps elsewhere (bench/RESULTS.md, the finalists study), so they only break
+    near ties.
+
+    Args:
+        score: (f,) the finalists' scores (``-inf``: not a finalist).
+        residual: (f,) the product of their residuals (`signal_residual` of the two
+            `fine_signals`); NaN never wins.
+        margin: how far below the best score a finalist may be and still win.
+        ratio: how much smaller its residual must be (0: never).
+
+    Returns:
+        int scalar, the index into ``score`` of the kept finalist.
+    """
+    best = jnp.argmax(score)
+    close = (score >= score[best] - margin) & (residual < ratio * residual[best])
+    return jnp.where(jnp.any(close), jnp.argmin(jnp.where(close, residual, jnp.inf)), best)

@@ -27,6 +27,7 @@ from jfmaps.matching.config import FAST_ZOOMOUT_SAMPLES, MatchConfig, ZoomOut
 from jfmaps.mesh.record import Mesh, normalize_mesh
 from jfmaps.mesh.sampling import farthest_point_sampling, farthest_samples
 from jfmaps.spectral.basis import Basis, pad_basis
+from jfmaps.spectral.curvature import CLIP_PERCENTILES, mean_curvature
 from jfmaps.spectral.eigensolve import compute_basis
 
 X64_REMEDY = "call jax.config.update('jax_enable_x64', True) before using jfmaps (the CLI does it)"
@@ -117,6 +118,9 @@ class Shape:
             by hand.
         features: (n, p') learned descriptors (`jfmaps.features.learned_descriptors` of
             a model), or None.
+        curvature: (n,) signed mean curvature of the unit-area mesh, clipped at its
+            `jfmaps.spectral.curvature.CLIP_PERCENTILES` (``config.breaks_ties``: the
+            finalists' fine signals, `jfmaps.matching.select.fine_signals`), or None.
     """
 
     basis: Basis
@@ -127,6 +131,7 @@ class Shape:
     finals: jax.Array | None = None
     plan: PairPlan | None = dataclasses.field(default=None, metadata=dict(static=True))
     features: jax.Array | None = None
+    curvature: jax.Array | None = None
 
     @property
     def n(self) -> int:
@@ -144,7 +149,9 @@ def prepare_shape(
     """Host preparation of one shape for a plan: scale to unit area, eigenbasis of size
     ``config.k_basis`` on the plan's path (`shape_basis`), face geometry when the fit has
     an orientation term, farthest-point samples for fast ZoomOut and, when ZoomOut starts
-    from several maps (``config.screens``), for its screening; on the dense path (plan
+    from several maps (``config.screens``), for its screening and its finalists, and the
+    signed mean curvature when the finalists' ties are broken (``config.breaks_ties``); on
+    the dense path (plan
     method "reduced") the reduced basis, the vertex cells of the coarse-to-fine point map,
     and samples drawn by `jfmaps.mesh.sampling.farthest_samples`.
 
@@ -206,8 +213,17 @@ def prepare_shape(
         from jfmaps.features.model import learned_descriptors
 
         learned = learned_descriptors(features, mesh, cache_dir=cache_dir)
+    curvature = jax.device_put(mean_curvature(unit, CLIP_PERCENTILES)) if config.breaks_ties else None
     return Shape(
-        basis=basis, geom=geom, samples=sub, cells=cells, screen=screen, finals=finals, plan=plan, features=learned
+        basis=basis,
+        geom=geom,
+        samples=sub,
+        cells=cells,
+        screen=screen,
+        finals=finals,
+        plan=plan,
+        features=learned,
+        curvature=curvature,
     )
 
 
@@ -271,4 +287,9 @@ def pad_shape(shape: Shape, n_vertices: int, n_faces: int | None = None) -> Shap
     features = shape.features
     if features is not None:
         features = jnp.pad(features, ((0, n_vertices - features.shape[0]), (0, 0)))
-    return dataclasses.replace(shape, basis=pad_basis(shape.basis, n_vertices), geom=geom, features=features)
+    curvature = shape.curvature
+    if curvature is not None:
+        curvature = jnp.pad(curvature, (0, n_vertices - curvature.shape[0]))
+    return dataclasses.replace(
+        shape, basis=pad_basis(shape.basis, n_vertices), geom=geom, features=features, curvature=curvature
+    )
