@@ -9,12 +9,14 @@ kept finalist would be (`finish_finalist`), and converted to a point map on all 
 its true error is what the recipe would give if it kept that start. Scores of the refined
 map on the final samples: the coverage of its point map, its spectral defect, the residual
 of the signed mean curvature projected on the basis (``||H1[p] - H2||^2 / ||H2||^2``, the
-curvature clipped at its 1st and 99th percentiles; `bench_scores._mean_curvature`) and the
+curvature clipped at its 1st and 99th percentiles; `jfmaps.spectral.curvature`) and the
 residual of the last quarter of 100 WKS descriptors (the highest energies).
 
 Rules (which start is kept): ``default`` (the recipe's finalists: the two shortlisted of
 largest screened coverage and the repaired start of smallest defect; coverage less
-`DEFAULT_FINALIST_DEFECT` times the defect), ``coverage`` (the same finalists, coverage
+`DEFAULT_FINALIST_DEFECT` times the defect, near ties broken by the product of the two
+residuals as `jfmaps.matching.select.residual_tiebreak` does), ``no-tiebreak`` (the same
+without breaking ties: the recipe before), ``coverage`` (the same finalists, coverage
 alone), ``curvature`` and ``wks`` (the same finalists, that residual alone),
 ``two-finalists`` (the two ranked finalists only, coverage alone: the recipe before the
 repaired finalist), ``best-finalist`` and ``best-start`` (chosen with the truth, among the
@@ -23,37 +25,62 @@ finalists and among all starts). Per set: mean, median, pairs above 0.1 and abov
     python bench/bench_finalists.py [--split train] [--sets faust_r,scape_r,smal_r]
         [--pairs 30] [--seed 1] [--exclude bench/results/robust.json]
         [--json bench/results/finalists.json]
+    python bench/bench_finalists.py --rescore bench/results/finalists.json   # the rules again, no matching
+
+``--rescore`` computes the rules' table again from the per-start scores a file holds (its
+measurement's stamp kept), after a change of the rules.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
-from _common import add_json_flag, add_sample_flags, sample_record, score_sample, shared_root, write_results
+from _common import (
+    add_json_flag,
+    add_sample_flags,
+    load_pair,
+    sample_record,
+    score_sample,
+    shared_root,
+    write_results,
+)
 from bench_robust import THRESHOLDS, summary
-from bench_scores import _mean_curvature
 from report import finalists_table
 from scipy.sparse.csgraph import dijkstra
 
 import jfmaps
 from jfmaps.evaluate.geodesic import edge_graph
-from jfmaps.matching.config import DEFAULT_FINALIST_DEFECT
+from jfmaps.files import atomic_write
+from jfmaps.matching.config import (
+    DEFAULT_FINALIST_DEFECT,
+    DEFAULT_FINALIST_GAP,
+    DEFAULT_FINALIST_MARGIN,
+    DEFAULT_FINALIST_RESIDUAL,
+)
 from jfmaps.matching.program import finish_finalist, match_pair, refine_fmap
-from jfmaps.matching.select import point_map_coverage, ranked_by_coverage, repaired_finalists, spectral_defect
+from jfmaps.matching.select import (
+    point_map_coverage,
+    ranked_by_coverage,
+    repaired_finalists,
+    spectral_defect,
+    spectral_gap,
+)
 from jfmaps.matching.shape import prepare_pair
 from jfmaps.mesh.record import normalize_mesh
 from jfmaps.spectral.basis import subsample
+from jfmaps.spectral.curvature import CLIP_PERCENTILES, mean_curvature
 
-RULES = ("default", "coverage", "curvature", "wks", "two-finalists", "best-finalist", "best-start")
+RULES = ("default", "no-tiebreak", "coverage", "curvature", "wks", "two-finalists", "best-finalist", "best-start")
 
 
 def _curvature(basis, mesh) -> np.ndarray:
     """(n,) signed mean curvature of the unit-area mesh, clipped at its 1st and 99th
     percentiles, projected on the basis."""
-    h = _mean_curvature(normalize_mesh(mesh, center=False))
-    h = np.clip(h, *np.percentile(h, [1, 99]))
+    h = mean_curvature(normalize_mesh(mesh, center=False), CLIP_PERCENTILES)
     E, M = np.asarray(basis.evecs), np.asarray(basis.mass)
     return E @ (E.T @ (M * h))
 
@@ -93,6 +120,7 @@ def score_pair(pair) -> dict:
         "finalists": list(dict.fromkeys(two + [int(i) for i, m in zip(np.asarray(rep), np.asarray(kept)) if m])),
         "kept": int(sc.chosen),
         "final": jfmaps.geodesic_errors(pair.mesh1, np.asarray(out.p2p_21), pair.gt).mean,
+        "gap": float(spectral_gap(b1.evals, b2.evals)),
     }
 
 
@@ -100,8 +128,10 @@ def kept_error(r: dict, rule: str) -> float:
     """The error of the start a rule keeps (`RULES`) for one pair's `score_pair` record."""
     st = {int(i): v for i, v in r["starts"].items()}
     pool = r["two_finalists"] if rule == "two-finalists" else list(st) if rule == "best-start" else r["finalists"]
+    if rule == "default":
+        return st[tiebreak_kept({i: st[i] for i in pool}, r["gap"])]["error"]
     key = {
-        "default": lambda v: -(v["coverage"] - DEFAULT_FINALIST_DEFECT * v["defect"]),
+        "no-tiebreak": lambda v: -(v["coverage"] - DEFAULT_FINALIST_DEFECT * v["defect"]),
         "coverage": lambda v: -v["coverage"],
         "two-finalists": lambda v: -v["coverage"],
         "curvature": lambda v: v["curvature"],
@@ -113,22 +143,72 @@ def kept_error(r: dict, rule: str) -> float:
     return st[min(pool, key=lambda i: key(st[i]))]["error"]
 
 
+def tiebreak_kept(finalists: dict, gap: float) -> int:
+    """The finalist the default keeps ({start: its scores}, in the program's order; the
+    pair's spectral gap): the largest coverage less `DEFAULT_FINALIST_DEFECT` times the
+    defect, unless the gap is below `DEFAULT_FINALIST_GAP` and finalists within
+    `DEFAULT_FINALIST_MARGIN` of it have a product of residuals below
+    `DEFAULT_FINALIST_RESIDUAL` times its own (then the smallest of those), as
+    `jfmaps.matching.select.residual_tiebreak`."""
+    score = {i: v["coverage"] - DEFAULT_FINALIST_DEFECT * v["defect"] for i, v in finalists.items()}
+    residual = {i: v["curvature"] * v["wks"] for i, v in finalists.items()}
+    best = max(score, key=lambda i: (score[i], -list(score).index(i)))
+    close = [
+        i
+        for i in score
+        if gap < DEFAULT_FINALIST_GAP
+        and score[i] >= score[best] - DEFAULT_FINALIST_MARGIN
+        and residual[i] < DEFAULT_FINALIST_RESIDUAL * residual[best]
+    ]
+    return min(close, key=lambda i: residual[i]) if close else best
+
+
+def pair_gap(split: str, name: str) -> float:
+    """The spectral gap (`jfmaps.matching.select.spectral_gap`) of a pair of the shared
+    data named ``set:a-b`` as the manifest names it."""
+    from jfmaps.data.datasets import read_manifest
+    from jfmaps.matching.shape import prepare_shape
+
+    root = shared_root()
+    spec = next(p for p in read_manifest(root / "manifest.json", split).pairs if p.name == name)
+    pair = load_pair(split, spec.set_name, spec.path1.stem, spec.path2.stem, root)
+    cfg = jfmaps.MatchConfig(finalist_residual=0.0)  # (no curvature needed)
+    b1, b2 = (prepare_shape(m, cfg).basis for m in (pair.mesh1, pair.mesh2))
+    return float(spectral_gap(b1.evals, b2.evals))
+
+
+def rules_table(per_pair: dict) -> dict:
+    """{set: {rule: `summary` of the errors of the starts it keeps}} of `score_pair` records."""
+    sets = list(dict.fromkeys(v["set"] for v in per_pair.values()))
+    table = {}
+    for s in sets:
+        names = [n for n, v in per_pair.items() if v["set"] == s]
+        table[s] = {rule: summary({n: kept_error(per_pair[n], rule) for n in names}, names) for rule in RULES}
+    return table
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_sample_flags(ap, pairs=30)
     add_json_flag(ap, "finalists")
+    ap.add_argument("--rescore", type=Path, metavar="FILE", help="the rules' table again from a file's scores")
     args = ap.parse_args()
+    if args.rescore:
+        d = json.loads(args.rescore.read_text())
+        for name, r in d["pairs"].items():
+            if "gap" not in r:  # (files scored before the gap: their bases again)
+                r["gap"] = pair_gap(d["sample"]["split"], name)
+        d.update(table=rules_table(d["pairs"]), finalist_margin=DEFAULT_FINALIST_MARGIN)
+        d.update(finalist_residual=DEFAULT_FINALIST_RESIDUAL, finalist_gap=DEFAULT_FINALIST_GAP)
+        atomic_write(args.rescore, lambda tmp: Path(tmp).write_text(json.dumps(d, indent=1) + "\n"))
+        return print(finalists_table(d["table"]))
     per_pair = score_sample(
         args,
         shared_root(),
         score_pair,
         lambda name, r: print(f"{name}: kept {kept_error(r, 'default'):.3f} (program {r['final']:.3f})", flush=True),
     )
-    sets = list(dict.fromkeys(v["set"] for v in per_pair.values()))
-    table = {}
-    for s in sets:
-        names = [n for n, v in per_pair.items() if v["set"] == s]
-        table[s] = {rule: summary({n: kept_error(per_pair[n], rule) for n in names}, names) for rule in RULES}
+    table = rules_table(per_pair)
     print(finalists_table(table))
     write_results(
         args.json,
@@ -136,6 +216,9 @@ def main() -> None:
         sample=sample_record(args),
         thresholds=list(THRESHOLDS),
         finalist_defect=DEFAULT_FINALIST_DEFECT,
+        finalist_margin=DEFAULT_FINALIST_MARGIN,
+        finalist_residual=DEFAULT_FINALIST_RESIDUAL,
+        finalist_gap=DEFAULT_FINALIST_GAP,
         table=table,
         pairs=per_pair,
     )

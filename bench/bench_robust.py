@@ -122,6 +122,7 @@ def summary_cells(t: dict) -> list[str]:
 COST_PAIR = ("faust_5k", "tr_reg_080", "tr_reg_085")
 COST_RECIPES = {
     "default": {},
+    "repaired-finalists": RECIPES["repaired-finalists"],
     "coverage-finalists": RECIPES["coverage-finalists"],
     "whole-zoomout": RECIPES["whole-zoomout"],
     "screened-coverage": {"finalists": 1},

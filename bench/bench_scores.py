@@ -32,23 +32,9 @@ import jfmaps
 from jfmaps.evaluate.geodesic import edge_graph
 from jfmaps.matching.select import point_map_coverage
 from jfmaps.mesh.record import normalize_mesh
-from jfmaps.spectral.laplacian import laplacian
+from jfmaps.spectral.curvature import mean_curvature
 
 SCORES = ("orientation", "defect", "coverage", "wks", "curvature")
-
-
-def _mean_curvature(mesh) -> np.ndarray:
-    """Signed mean curvature (n,) of a unit-area mesh: ``<W X / m, N>`` with the cotangent
-    stiffness W, the barycentric vertex areas m (`jfmaps.spectral.laplacian.laplacian`)
-    and the area-weighted vertex normals N."""
-    v, f = np.asarray(mesh.vertices), np.asarray(mesh.faces)
-    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    normals = np.zeros_like(v)
-    for i in range(3):
-        np.add.at(normals, f[:, i], n)
-    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-30)
-    W, area = laplacian(mesh)
-    return np.sum((W @ v) / area[:, None] * normals, axis=1)
 
 
 def score_pair(pair) -> dict:
@@ -68,7 +54,7 @@ def score_pair(pair) -> dict:
     wks = [np.asarray(jfmaps.project(b, jfmaps.compute_descriptors(b, "wks", 100))) for b in (b1, b2)]
     t = 0.01
     curv = [
-        np.asarray(jfmaps.project(b, jnp.asarray(_mean_curvature(normalize_mesh(m, center=False)))))
+        np.asarray(jfmaps.project(b, jnp.asarray(mean_curvature(normalize_mesh(m, center=False)))))
         * np.exp(-t * np.asarray(b.evals))
         for b, m in ((b1, pair.mesh1), (b2, pair.mesh2))
     ]

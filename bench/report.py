@@ -620,7 +620,7 @@ def sample_words(d: dict) -> str:
     return f"{s['pairs']} pairs per train set (seed {s['seed']}{left})"
 
 
-ROBUST_RECIPES = ("default", "coverage-finalists", "screened-coverage", "smallest-defect", "one-fit", "pyfmaps")
+ROBUST_RECIPES = ("default", "repaired-finalists", "screened-coverage", "smallest-defect", "one-fit", "pyfmaps")
 
 
 def flips_line(samples, before: str, after: str) -> str | None:
@@ -662,13 +662,20 @@ def sec_default(results: Path) -> str | None:
             ZoomOut on 2,000 samples, the one of largest coverage less 0.15 times its spectral
             defect there is kept (`--finalist-defect 0.15`; at the screening's size the right start
             and one turned front to back and left to right cover alike, refined, the turned one
-            folds more) and its map is finished by the last three steps of ZoomOut, 85 -> 100 on
-            all vertices (`--finish-steps 3`)."""),
+            folds more), unless a finalist whose score is within 0.05 of it carries the fine
+            signals markedly better: the product of the residuals of the signed mean curvature and
+            of the highest quarter of 100 WKS energies under its point map below 0.64 times the
+            best-scored one's (`--finalist-residual 0.64 --finalist-margin 0.05`,
+            `select.residual_tiebreak`; a turned human can cover more and fold less than the right
+            map, but sends the chest to the back); its map is finished by the last three steps of
+            ZoomOut, 85 -> 100 on all vertices (`--finish-steps 3`)."""),
         para("""
             Errors: mean geodesic error / sqrt(source area) per pair, direct, Dijkstra on the edge
             graph, all ground-truth points; a pair fails above 0.1. Cells: mean / median (pairs above
-            0.1, above 0.2). Recipes: `coverage-finalists` (the default of 2026-12-24 before the
-            repaired finalist and the defect: `--repair-finalists 0 --finalist-defect 0`),
+            0.1, above 0.2). Recipes: `repaired-finalists` (the default of 2026-12-24 before the
+            tie-break by the fine signals: `--finalist-residual 0`), `coverage-finalists` (the
+            default before the repaired finalist and the defect: `--repair-finalists 0
+            --finalist-defect 0 --finalist-residual 0`),
             `whole-zoomout` (the default before 2026-12-24: that recipe with the kept finalist
             refined by the whole ZoomOut from its (30, 30) block, `--finish-steps 14`),
             `screened-coverage` (the default before the finalists: the
@@ -682,7 +689,14 @@ def sec_default(results: Path) -> str | None:
             choice,
             "**Chosen on**",
             "",
-            ("default", "coverage-finalists", "whole-zoomout", "screened-coverage", "smallest-defect"),
+            (
+                "default",
+                "repaired-finalists",
+                "coverage-finalists",
+                "whole-zoomout",
+                "screened-coverage",
+                "smallest-defect",
+            ),
         ),
         (test, "**Tested on**", ", none of them a bench shape", ROBUST_RECIPES),
         (bench, "**And on the five bench sets**", "", ROBUST_RECIPES),
@@ -711,14 +725,16 @@ def sec_default(results: Path) -> str | None:
                 if "coverage-finalists" in w
                 else ""
             )
-            + f"{w['default']:.2f} s with the repaired finalist too (the default): "
+            + (f"{w['repaired-finalists']:.2f} s with the repaired finalist too, " if "repaired-finalists" in w else "")
+            + f"{w['default']:.2f} s with the tie-break by the fine signals (the default): "
             f"**{cost['ratio']:.2f}x** the smallest-defect recipe (target at most {cost['target_ratio']:.1f}x)"
         )
         parts += [line + ".", stamp(cost)]
     for what, before, new_recipe in (
         ("the finalists", "screened-coverage", "whole-zoomout"),
         ("finishing by the last steps", "whole-zoomout", "coverage-finalists"),
-        ("the repaired finalist and the defect", "coverage-finalists", "default"),
+        ("the repaired finalist and the defect", "coverage-finalists", "repaired-finalists"),
+        ("the tie-break by the fine signals", "repaired-finalists", "default"),
     ):
         line = flips_line((choice, test, bench), before, new_recipe)
         if line:
@@ -730,15 +746,16 @@ def sec_default(results: Path) -> str | None:
             para(f"""
                 Where it still fails: **SMAL_r** (test sample mean {smal["mean"]:.3f}, {smal["above_0.1"]} of
                 {smal["pairs"]} pairs above 0.1; targets 0.10 and 10%): even the best start, chosen with the
-                truth, fails there (the score study below), so better starts need descriptors that
-                agree across species. **Two-way turns on humans** ({humans["faust_r"]} FAUST_r and
-                {humans["scape_r"]} SCAPE_r test pairs, nearly all at about 0.5): the right start and the
-                turned one differ by less than 0.01 in coverage and 0.005 in defect at the screening
-                size, and on the failing test pairs the ground truth's own map (k = 100) has a larger
-                defect than the turned map and about its coverage, so no score of those two tells
-                them apart; the residual of the signed mean curvature does on those pairs, but as the
-                finalists' last word it keeps wrong partial maps elsewhere (the finalists study
-                below).""")
+                truth, fails there (the finalists study below), so better starts need descriptors that
+                agree across species. **Humans** ({humans["faust_r"]} FAUST_r and {humans["scape_r"]} SCAPE_r
+                test pairs above 0.1): the map turned front to back and left to right keeps the
+                orientation, and on those pairs the right map is not among the finalists: the starts
+                near it are refused by the orientation filter (scores of 0.5-0.9, as a mirrored map's)
+                or there is none. Where the right map is a finalist, its coverage and defect can still
+                lose to the turned one (on the failing pairs the ground truth's own map at k = 100 has
+                a larger defect than the turned map), and the tie-break by the fine signals keeps it;
+                as the finalists' last word alone those residuals keep wrong partial maps elsewhere
+                (the finalists study below).""")
         )
     return section("The default recipe on shapes nobody tuned on", *parts)
 
@@ -794,7 +811,16 @@ def sec_scores(results: Path) -> str | None:
     )
 
 
-FINALIST_RULES = ("default", "coverage", "curvature", "wks", "two-finalists", "best-finalist", "best-start")
+FINALIST_RULES = (
+    "default",
+    "no-tiebreak",
+    "coverage",
+    "curvature",
+    "wks",
+    "two-finalists",
+    "best-finalist",
+    "best-start",
+)
 
 
 def finalists_table(per_set: dict) -> str:
@@ -824,9 +850,12 @@ def sec_finalists(results: Path) -> str | None:
             recipe's if it kept that start. Rules: `default` (the two
             shortlisted starts of largest screened coverage and the repaired start of smallest
             defect; the largest coverage less {d["finalist_defect"]} times the defect of the refined
-            map), `coverage`, `curvature` and `wks` (the same finalists, that score alone: the
-            residual of the signed mean curvature projected on the basis, and of the highest
-            quarter of 100 WKS energies), `two-finalists` (no repaired finalist, coverage alone:
+            map, near ties, within {d.get("finalist_margin", 0.05)}, broken by the product of the
+            two residuals below, {d.get("finalist_residual", 0.64)} times the best-scored one's),
+            `no-tiebreak` (the same, ties not broken: the default before), `coverage`, `curvature`
+            and `wks` (the same finalists, that score alone: the residual of the signed mean
+            curvature projected on the basis, and of the highest quarter of 100 WKS energies),
+            `two-finalists` (no repaired finalist, coverage alone:
             the default before), `best-finalist` and `best-start` (chosen with the truth). Mean /
             median (pairs above 0.1, above 0.2)."""),
         *tables,

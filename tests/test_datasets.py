@@ -49,3 +49,21 @@ def test_default_recipe_across_triangulations(set_name, bound):
     pair = load_shared_pair("tests", set_name, a, b, root=SHARED)
     err = geodesic_errors(pair.mesh1, match(pair.mesh1, pair.mesh2).p2p_21, pair.gt)
     assert err.mean < bound and not err.flipped  # measured 0.0085 and 0.0232
+
+
+@pytest.mark.slow
+@needs_shared
+@pytest.mark.filterwarnings("ignore::jfmaps.MeshWarning")
+def test_the_fine_signals_untie_a_turned_human():
+    """A train pair of SCAPE_r on which the refined map turned front to back and left to
+    right covers more and has a smaller defect than the right one: the residuals of the
+    curvature and of the highest WKS energies keep the right one (measured 0.037; without
+    the tie-break 0.505)."""
+    from jfmaps import MatchConfig, match
+
+    pair = load_shared_pair("train", "scape_r", "mesh001", "mesh008", root=SHARED)
+    errors = [
+        geodesic_errors(pair.mesh1, match(pair.mesh1, pair.mesh2, cfg).p2p_21, pair.gt).mean
+        for cfg in (MatchConfig(), MatchConfig(finalist_residual=0.0))
+    ]
+    assert errors[0] < 0.06 and errors[1] > 0.3

@@ -16,8 +16,10 @@ from jfmaps import (
     MatchConfig,
     Shape,
     WksParams,
+    compute_descriptors,
     match,
     match_pair,
+    normalize_mesh,
     pad_shape,
     prepare_shape,
     wks_default_params,
@@ -279,6 +281,7 @@ def test_finalists_are_refined_on_the_final_samples_and_compared_by_coverage(sam
     from jfmaps.matching.program import refine_fmap
     from jfmaps.matching.select import point_map_coverage, ranked_by_coverage, spectral_defect
     from jfmaps.spectral.basis import subsample
+    from jfmaps.spectral.curvature import CLIP_PERCENTILES, mean_curvature
 
     cfg = PAD_CFG.replace(seeds=3, screen_samples=150, screen_k=24, repairs=0, finalists=2, finish_steps=1)
     s1, s2 = (
@@ -302,10 +305,34 @@ def test_finalists_are_refined_on_the_final_samples_and_compared_by_coverage(sam
     assert sorted(np.flatnonzero(~np.isnan(fc)).tolist()) == sorted(final)
     for i, c in final.items():
         assert fc[i] == pytest.approx(c, abs=1e-12) and fd[i] == pytest.approx(defect[i], rel=1e-9)
-    # the coverage less finalist_defect times the defect decides
-    assert cfg.finalist_defect > 0
-    chosen = max(final, key=lambda i: (final[i] - cfg.finalist_defect * defect[i], -list(final).index(i)))
+    # the coverage less finalist_defect times the defect decides, near ties broken by the
+    # residuals of the fine signals (a NumPy reference of each step)
+    assert cfg.finalist_defect > 0 and cfg.breaks_ties
+    unit = [normalize_mesh(m, center=False) for m in (sample_pair.mesh1, sample_pair.mesh2)]
+    signals = []
+    for shape, m, fin in ((s1, unit[0], s1.finals), (s2, unit[1], s2.finals)):
+        h = mean_curvature(m, CLIP_PERCENTILES)
+        np.testing.assert_allclose(shape.curvature, h, rtol=1e-12)
+        E, M = np.asarray(shape.basis.evecs), np.asarray(shape.basis.mass)
+        wks = np.asarray(compute_descriptors(shape.basis, "wks", 100))[:, 75:]
+        signals.append(((E @ (E.T @ (M * h)))[fin], wks[fin]))
+    (h1, w1), (h2, w2) = signals
+    residual = {}
+    for i, C in refined.items():
+        p = np.asarray(fmap_to_p2p(C, f1, f2, nn_dtype=jnp.float32))
+        rh = np.mean((h1[p] - h2) ** 2) / np.mean(h2**2)
+        rw = np.mean(np.sum((w1[p] - w2) ** 2, 1)) / np.mean(np.sum(w2**2, 1))
+        residual[i] = rh * rw
+        assert float(sc.final_residual[i]) == pytest.approx(residual[i], rel=1e-6)
+    score = {i: final[i] - cfg.finalist_defect * defect[i] for i in final}
+    best = max(final, key=lambda i: (score[i], -list(final).index(i)))
+    ev1, ev2 = np.asarray(s1.basis.evals)[1:51], np.asarray(s2.basis.evals)[1:51]
+    near = np.mean(np.abs(np.log(ev2 / ev1))) < cfg.finalist_gap
+    close = [i for i in final if near and score[i] >= score[best] - cfg.finalist_margin]
+    better = [i for i in close if residual[i] < cfg.finalist_residual * residual[best]]
+    chosen = min(better, key=lambda i: residual[i]) if better else best
     assert int(sc.chosen) == chosen
+    assert int(match_pair(s1, s2, cfg.replace(finalist_residual=0.0)).scores.chosen) == best
     # the last step (30 - 7 = 23 -> 30) on ZoomOut's own samples, from the finalist's map
     assert cfg.finish_size == 23
     C_kept = refined[chosen]
@@ -342,8 +369,14 @@ def test_the_repaired_start_of_smallest_defect_joins_the_finalists(sample_pair):
     expected = set(np.asarray(ranked).tolist()) | {int(rep[0])}
     fc = np.asarray(sc.final_coverage)
     assert set(np.flatnonzero(np.isfinite(fc)).tolist()) == expected
+    assert int(sc.chosen) in expected
     score = fc - cfg.finalist_defect * np.asarray(sc.final_defect)
-    assert int(sc.chosen) in expected and score[int(sc.chosen)] == np.nanmax(score)
+    plain = match_pair(s1, s2, cfg.replace(finalist_residual=0.0)).scores
+    assert score[int(plain.chosen)] == np.nanmax(score)
+    # any margin and ratio: the finalist of smallest residual
+    loose = match_pair(s1, s2, cfg.replace(finalist_residual=1e6, finalist_margin=1e6)).scores
+    res = np.asarray(loose.final_residual)
+    assert int(loose.chosen) == int(np.nanargmin(np.where(np.isfinite(fc), res, np.nan)))
     without = match_pair(s1, s2, cfg.replace(repair_finalists=0)).scores
     assert set(np.flatnonzero(~np.isnan(np.asarray(without.final_coverage))).tolist()) == set(
         np.asarray(ranked).tolist()

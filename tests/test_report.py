@@ -80,9 +80,10 @@ def test_the_finalists_study_renders_each_rule(report, tmp_path):
     assert "### How the finalists are compared" in text and "less 0.15 times the defect" in text
     assert (
         "On 2 pairs per train set (seed 1):\n\n"
-        "| set | pairs | default | coverage | curvature | wks | two-finalists | best-finalist | best-start |\n"
-        "|---|---|---|---|---|---|---|---|---|\n"
-        "| faust_r | 2 |" + " 0.0395 / 0.0211 (1, 0) |" * 6 + " 0.0200 / 0.0199 (0, 0) |"
+        "| set | pairs | default | no-tiebreak | coverage | curvature | wks | two-finalists | best-finalist "
+        "| best-start |\n"
+        "|---|---|---|---|---|---|---|---|---|---|\n"
+        "| faust_r | 2 |" + " 0.0395 / 0.0211 (1, 0) |" * 7 + " 0.0200 / 0.0199 (0, 0) |"
     ) in text
 
 

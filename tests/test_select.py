@@ -13,9 +13,12 @@ from jfmaps.matching.select import (
     SWAP_THRESHOLD,
     orientation_score,
     point_map_coverage,
+    residual_tiebreak,
     select_candidate,
     shortlist,
+    signal_residual,
     spectral_defect,
+    spectral_gap,
 )
 from jfmaps.mesh.record import make_mesh
 from jfmaps.spectral.basis import truncate
@@ -192,3 +195,43 @@ def test_a_shortlist_of_one_is_the_smallest_defect(sample_pair):
     sel = res.selection
     assert all(np.isnan(sel["coverage"]))
     assert sel["chosen"] == int(select_candidate(jnp.asarray(sel["orientation"]), jnp.asarray(sel["defect"])))
+
+
+def test_signal_residual_is_zero_for_a_carried_signal_and_two_for_an_unrelated_one():
+    rng = np.random.default_rng(0)
+    f1 = rng.normal(size=(500, 3))
+    p2p = rng.permutation(500)[:300]
+    assert float(signal_residual(jnp.asarray(p2p), jnp.asarray(f1), jnp.asarray(f1[p2p]))) == 0.0
+    # scalar signals as (n,), the same as (n, 1); an independent signal of the same law: about 2
+    g = rng.normal(size=300)
+    r = float(signal_residual(jnp.asarray(p2p), jnp.asarray(f1[:, 0]), jnp.asarray(g)))
+    assert r == pytest.approx(float(signal_residual(jnp.asarray(p2p), jnp.asarray(f1[:, :1]), jnp.asarray(g[:, None]))))
+    assert r == pytest.approx(np.mean((f1[p2p, 0] - g) ** 2) / np.mean(g**2)) and 1.6 < r < 2.4
+
+
+@pytest.mark.parametrize(
+    "score, residual, expected",
+    [
+        ([0.80, 0.79, 0.70], [1.0, 0.5, 0.1], 1),  # a near tie carried better wins
+        ([0.80, 0.79, 0.70], [1.0, 0.7, 0.1], 0),  # not markedly better (0.7 > 0.64)
+        ([0.80, 0.70, 0.79], [1.0, 0.1, 0.3], 2),  # the far one (0.1 below) cannot win
+        ([0.80, 0.78, 0.77], [1.0, 0.5, 0.3], 2),  # of the close ones, the smallest residual
+        ([-np.inf, 0.80, 0.79], [0.01, 1.0, 0.9], 1),  # unmeasured finalists never win
+        ([0.80, 0.79, 0.78], [1.0, np.nan, 0.9], 0),  # nor a NaN residual
+    ],
+)
+def test_residual_tiebreak(score, residual, expected):
+    got = residual_tiebreak(jnp.asarray(score), jnp.asarray(residual), 0.05, 0.64)
+    assert int(got) == expected
+    # ratio 0: the score alone
+    assert int(residual_tiebreak(jnp.asarray(score), jnp.asarray(residual), 0.05, 0.0)) == int(np.argmax(score))
+
+
+def test_spectral_gap_is_the_mean_log_ratio_of_eigenvalues_1_to_50():
+    ev = jnp.concatenate([jnp.zeros(1), jnp.linspace(1.0, 60.0, 60)])
+    assert float(spectral_gap(ev, ev)) == 0.0
+    # every eigenvalue 1..50 10% larger; the 51st and beyond do not count
+    other = ev.at[1:51].multiply(1.1).at[51:].multiply(5.0)
+    assert float(spectral_gap(ev, other)) == pytest.approx(np.log(1.1))
+    assert float(spectral_gap(other, ev)) == pytest.approx(np.log(1.1))
+    assert float(spectral_gap(ev, other, m=55)) > np.log(1.1)

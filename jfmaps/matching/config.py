@@ -87,6 +87,10 @@ DEFAULT_FINALIST_DEFECT = 0.15
 # bench/RESULTS.md, the default on shapes nobody tuned on)
 DEFAULT_FINALIST_MARGIN = 0.05
 DEFAULT_FINALIST_RESIDUAL = 0.64
+# ... on near-isometric pairs only: the mean |log| ratio of their eigenvalues 1..50 below
+# this (`jfmaps.matching.select.spectral_gap`; on the choice sample: below it for 97% of the
+# SCAPE_r pairs, above it for every SMAL_r pair, whose fine signals mislead)
+DEFAULT_FINALIST_GAP = 0.04
 
 # reversed starts of smallest defect that are refitted toward themselves with a stronger
 # orientation term (`jfmaps.matching.program.repair_starts`; bench/RESULTS.md)
@@ -429,7 +433,10 @@ class MatchConfig:
             (signed mean curvature, highest WKS energies) is below ``finalist_residual``
             times the best one's is kept instead
             (`jfmaps.matching.select.residual_tiebreak`); ``finalist_residual=0``: the
-            score decides. Defaults `DEFAULT_FINALIST_RESIDUAL`, `DEFAULT_FINALIST_MARGIN`.
+            score decides. Only on pairs whose spectral gap
+            (`jfmaps.matching.select.spectral_gap`) is below ``finalist_gap``.
+            Defaults `DEFAULT_FINALIST_RESIDUAL`, `DEFAULT_FINALIST_MARGIN`,
+            `DEFAULT_FINALIST_GAP`.
 
     Example:
         >>> cfg = MatchConfig.from_flat(k=40, refine="icp", icp_iters=5)
@@ -487,11 +494,17 @@ class MatchConfig:
         "finalist_margin",
         "with finalists: how far below the best score a finalist with a smaller residual may be and be kept",
     )
+    finalist_gap: float = setting(
+        DEFAULT_FINALIST_GAP,
+        "finalist_gap",
+        "with finalists: ties are broken by the residuals only on pairs whose eigenvalues 1..50 differ by less "
+        "than this mean |log| ratio (near-isometric pairs)",
+    )
 
     def __post_init__(self):
         check_int(self, "shortlist", "finalists")
         check_int(self, "finish_steps", "repair_finalists", minimum=0)
-        check_number(self, "finalist_defect", "finalist_residual", "finalist_margin")
+        check_number(self, "finalist_defect", "finalist_residual", "finalist_margin", "finalist_gap")
         if self.search not in get_args(PrecisionKind):
             raise ValueError(f"search must be one of {get_args(PrecisionKind)}, got {self.search!r}")
         if not isinstance(self.refine, tuple(_REFINE_KINDS.values())):

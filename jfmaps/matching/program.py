@@ -51,6 +51,7 @@ from jfmaps.matching.select import (
     shortlist,
     signal_residual,
     spectral_defect,
+    spectral_gap,
 )
 from jfmaps.matching.shape import X64_REMEDY, Shape
 from jfmaps.spectral.basis import Basis, project, subsample, truncate
@@ -357,8 +358,9 @@ def compare_finalists(
     ``finals1``, ``finals2`` (s,), and compared there by the coverage of their point maps
     less ``config.finalist_defect`` times the spectral defect of their refined maps, near
     ties broken by the residuals of the fine signals when the shapes' ``curvature1``,
-    ``curvature2`` (n,) are given and ``config.finalist_residual > 0``
-    (`jfmaps.matching.select.residual_tiebreak`). The kept one's refined map is then
+    ``curvature2`` (n,) are given, ``config.finalist_residual > 0`` and the pair's spectral
+    gap is below ``config.finalist_gap`` (`jfmaps.matching.select.residual_tiebreak`,
+    `spectral_gap`). The kept one's refined map is then
     finished by `finish_finalist`.
 
     At the screening's size a start of the right basin and one turned front to back and
@@ -401,7 +403,8 @@ def compare_finalists(
         (h1, w1), (h2, w2) = fine_signals(basis1, curvature1), fine_signals(basis2, curvature2)
         h1, w1, h2, w2 = h1[finals1], w1[finals1], h2[finals2], w2[finals2]
         res = jax.vmap(lambda p: signal_residual(p, h1, h2) * signal_residual(p, w1, w2))(p2p)
-        best = residual_tiebreak(score, res, config.finalist_margin, config.finalist_residual)
+        near = spectral_gap(basis1.evals, basis2.evals) < config.finalist_gap
+        best = residual_tiebreak(score, res, config.finalist_margin, jnp.where(near, config.finalist_residual, 0.0))
         residual = spread(jnp.where(measured, res, -jnp.inf))
     else:
         best = jnp.argmax(score)

@@ -40,7 +40,9 @@ front to back is often the right map, and refined it covers more than the turned
 `residual_tiebreak` lets fine signals decide between finalists whose scores are close:
 the residual of the signed mean curvature and of the highest WKS energies carried by a
 point map (`fine_signals`, `signal_residual`); a turned map scores about as well as the
-right one on coverage and defect, but sends the chest to the back.
+right one on coverage and defect, but sends the chest to the back. Fine signals agree
+only across near-isometric shapes, so the tie-break is for pairs of a small
+`spectral_gap`.
 
 References: Ren, Poulenard, Wonka & Ovsjanikov, "Continuous and orientation-preserving
 correspondences via functional maps", SIGGRAPH Asia 2018; Melzi, Ren, Rodola, Sharma,
@@ -230,6 +232,22 @@ def select_candidate(orient: jax.Array, defect: jax.Array, coverage: jax.Array |
     return ranked_by_coverage(orient, defect, coverage, 1)[0][0]
 
 
+# eigenvalues (after the constant) that `spectral_gap` compares
+GAP_EIGENVALUES = 50
+
+
+def spectral_gap(evals1: jax.Array, evals2: jax.Array, m: int = GAP_EIGENVALUES) -> jax.Array:
+    """How far a pair is from an isometry by its spectra alone: the mean over eigenvalues
+    1..m of ``|log(mu_i / lambda_i)|`` (unit-area shapes; 0 for isometric shapes).
+    Measured: 0.01-0.04 on the FAUST and SCAPE bench pairs, a median of 0.09 on SMAL_r
+    pairs (bench/RESULTS.md, the default on shapes nobody tuned on).
+
+    Args:
+        evals1, evals2: (K,) ascending eigenvalues, K > m (the first, 0, is skipped).
+    """
+    return jnp.mean(jnp.abs(jnp.log(evals2[1 : m + 1] / evals1[1 : m + 1])))
+
+
 # WKS energies of the finalists' fine signals, of which the highest quarter is compared
 RESIDUAL_WKS = 100
 RESIDUAL_BAND = 25
@@ -268,7 +286,9 @@ def signal_residual(p2p_21: jax.Array, f1: jax.Array, f2: jax.Array) -> jax.Arra
     return jnp.mean(jnp.sum(diff**2, axis=1)) / jnp.mean(jnp.sum(f2.reshape(f2.shape[0], -1) ** 2, axis=1))
 
 
-def residual_tiebreak(score: jax.Array, residual: jax.Array, margin: float, ratio: float) -> jax.Array:
+def residual_tiebreak(
+    score: jax.Array, residual: jax.Array, margin: float | jax.Array, ratio: float | jax.Array
+) -> jax.Array:
     """The finalist kept: the one of largest ``score``, unless finalists whose score is
     within ``margin`` of it carry the fine signals markedly better (``residual`` below
     ``ratio`` times its residual): then the one of those of smallest residual.
@@ -284,7 +304,7 @@ def residual_tiebreak(score: jax.Array, residual: jax.Array, margin: float, rati
         residual: (f,) the product of their residuals (`signal_residual` of the two
             `fine_signals`); NaN never wins.
         margin: how far below the best score a finalist may be and still win.
-        ratio: how much smaller its residual must be (0: never).
+        ratio: how much smaller its residual must be (0: never); may be traced.
 
     Returns:
         int scalar, the index into ``score`` of the kept finalist.
