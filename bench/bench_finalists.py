@@ -57,9 +57,9 @@ from jfmaps.evaluate.geodesic import edge_graph
 from jfmaps.files import atomic_write
 from jfmaps.matching.config import (
     DEFAULT_FINALIST_DEFECT,
-    DEFAULT_FINALIST_GAP,
     DEFAULT_FINALIST_MARGIN,
     DEFAULT_FINALIST_RESIDUAL,
+    DEFAULT_ISOMETRY_GAP,
 )
 from jfmaps.matching.program import finish_finalist, match_pair, refine_fmap
 from jfmaps.matching.select import (
@@ -146,7 +146,7 @@ def kept_error(r: dict, rule: str) -> float:
 def tiebreak_kept(finalists: dict, gap: float) -> int:
     """The finalist the default keeps ({start: its scores}, in the program's order; the
     pair's spectral gap): the largest coverage less `DEFAULT_FINALIST_DEFECT` times the
-    defect, unless the gap is below `DEFAULT_FINALIST_GAP` and finalists within
+    defect, unless the gap is below `DEFAULT_ISOMETRY_GAP` and finalists within
     `DEFAULT_FINALIST_MARGIN` of it have a product of residuals below
     `DEFAULT_FINALIST_RESIDUAL` times its own (then the smallest of those), as
     `jfmaps.matching.select.residual_tiebreak`."""
@@ -156,7 +156,7 @@ def tiebreak_kept(finalists: dict, gap: float) -> int:
     close = [
         i
         for i in score
-        if gap < DEFAULT_FINALIST_GAP
+        if gap < DEFAULT_ISOMETRY_GAP
         and score[i] >= score[best] - DEFAULT_FINALIST_MARGIN
         and residual[i] < DEFAULT_FINALIST_RESIDUAL * residual[best]
     ]
@@ -199,7 +199,7 @@ def main() -> None:
             if "gap" not in r:  # (files scored before the gap: their bases again)
                 r["gap"] = pair_gap(d["sample"]["split"], name)
         d.update(table=rules_table(d["pairs"]), finalist_margin=DEFAULT_FINALIST_MARGIN)
-        d.update(finalist_residual=DEFAULT_FINALIST_RESIDUAL, finalist_gap=DEFAULT_FINALIST_GAP)
+        d.update(finalist_residual=DEFAULT_FINALIST_RESIDUAL, isometry_gap=DEFAULT_ISOMETRY_GAP)
         atomic_write(args.rescore, lambda tmp: Path(tmp).write_text(json.dumps(d, indent=1) + "\n"))
         return print(finalists_table(d["table"]))
     per_pair = score_sample(
@@ -218,7 +218,7 @@ def main() -> None:
         finalist_defect=DEFAULT_FINALIST_DEFECT,
         finalist_margin=DEFAULT_FINALIST_MARGIN,
         finalist_residual=DEFAULT_FINALIST_RESIDUAL,
-        finalist_gap=DEFAULT_FINALIST_GAP,
+        isometry_gap=DEFAULT_ISOMETRY_GAP,
         table=table,
         pairs=per_pair,
     )

@@ -4,8 +4,10 @@ pairs (FAUST_r, SCAPE_r, SMAL_r; none of them a bench shape) and on the bench se
 For each set and recipe: pairs, mean, median, pairs with a mean geodesic error above 0.1
 and above 0.2 (units: geodesic distance / sqrt(source area), Dijkstra on the edge graph,
 as `jfmaps evaluate`), and the wall time. Recipes: ``default`` (`jfmaps match`'s),
-``repaired-finalists`` (the finalists' near ties not broken by the fine signals,
-``finalist_residual=0``: the default before 2026-12-24, third version),
+``diagonal-seeds`` (the sign seeds never permuted, ``permute_seeds=False``: the default
+before 2026-12-24, fourth version), ``repaired-finalists`` (that recipe with the
+finalists' near ties not broken by the fine signals, ``finalist_residual=0``: the default
+before 2026-12-24, third version),
 ``coverage-finalists`` (the two finalists of largest screened coverage compared by their
 coverage alone, no repaired finalist, ``repair_finalists=0, finalist_defect=0``: the
 default before 2026-12-24, second version), ``whole-zoomout`` (that recipe refining the
@@ -57,13 +59,17 @@ from _common import (
 import jfmaps
 from jfmaps.evaluate.dataset import evaluate_dataset
 
+# the earlier defaults, each with the later steps turned off
+_D = {"permute_seeds": False}
+_R = {**_D, "finalist_residual": 0.0}
 RECIPES = {
     "default": {},
-    "repaired-finalists": {"finalist_residual": 0.0},
-    "coverage-finalists": {"repair_finalists": 0, "finalist_defect": 0.0, "finalist_residual": 0.0},
-    "whole-zoomout": {"finish_steps": 14, "repair_finalists": 0, "finalist_defect": 0.0, "finalist_residual": 0.0},
-    "screened-coverage": {"finalists": 1},
-    "smallest-defect": {"shortlist": 1},
+    "diagonal-seeds": _D,
+    "repaired-finalists": _R,
+    "coverage-finalists": {**_R, "repair_finalists": 0, "finalist_defect": 0.0},
+    "whole-zoomout": {**_R, "finish_steps": 14, "repair_finalists": 0, "finalist_defect": 0.0},
+    "screened-coverage": {**_D, "finalists": 1},
+    "smallest-defect": {**_D, "shortlist": 1},
     "one-fit": {"candidates": (), "seeds": 0},
     "bijective": {"bijective": 1.0},
     "pointcloud": {"triangulation": "pointcloud"},
@@ -122,11 +128,12 @@ def summary_cells(t: dict) -> list[str]:
 COST_PAIR = ("faust_5k", "tr_reg_080", "tr_reg_085")
 COST_RECIPES = {
     "default": {},
+    "diagonal-seeds": RECIPES["diagonal-seeds"],
     "repaired-finalists": RECIPES["repaired-finalists"],
     "coverage-finalists": RECIPES["coverage-finalists"],
     "whole-zoomout": RECIPES["whole-zoomout"],
-    "screened-coverage": {"finalists": 1},
-    "smallest-defect": {"shortlist": 1, "repairs": 0},
+    "screened-coverage": RECIPES["screened-coverage"],
+    "smallest-defect": {**RECIPES["smallest-defect"], "repairs": 0},
 }
 
 

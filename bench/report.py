@@ -620,7 +620,15 @@ def sample_words(d: dict) -> str:
     return f"{s['pairs']} pairs per train set (seed {s['seed']}{left})"
 
 
-ROBUST_RECIPES = ("default", "repaired-finalists", "screened-coverage", "smallest-defect", "one-fit", "pyfmaps")
+ROBUST_RECIPES = (
+    "default",
+    "diagonal-seeds",
+    "repaired-finalists",
+    "screened-coverage",
+    "smallest-defect",
+    "one-fit",
+    "pyfmaps",
+)
 
 
 def flips_line(samples, before: str, after: str) -> str | None:
@@ -652,7 +660,10 @@ def sec_default(results: Path) -> str | None:
         para("""
             `jfmaps match`'s default: two descriptor fits (commutativity weights 1 and 0.1,
             orientation term) and 16 sign seeds (`diag(c0, +-1, ..., +-1)` on the first 5
-            eigenfunctions), each screened by a fast ZoomOut on 300 samples up to k = 50; starts
+            eigenfunctions; on pairs far from an isometry, their spectral gap, the mean |log|
+            ratio of eigenvalues 1..50, at least 0.04, signed permutations of eigenfunctions 2..4
+            in the order their sign-free signatures give, `--permute-seeds`,
+            `refine.seed_permutation`), each screened by a fast ZoomOut on 300 samples up to k = 50; starts
             turned front to back are fitted again with a prior toward their own map and a ten times
             stronger orientation term (two repairs, `jfmaps.matching.program.repair_starts`); of the
             four starts of smallest spectral defect that pass the orientation filter, the two whose
@@ -662,20 +673,23 @@ def sec_default(results: Path) -> str | None:
             ZoomOut on 2,000 samples, the one of largest coverage less 0.15 times its spectral
             defect there is kept (`--finalist-defect 0.15`; at the screening's size the right start
             and one turned front to back and left to right cover alike, refined, the turned one
-            folds more), unless a finalist whose score is within 0.05 of it carries the fine
-            signals markedly better: the product of the residuals of the signed mean curvature and
-            of the highest quarter of 100 WKS energies under its point map below 0.64 times the
-            best-scored one's (`--finalist-residual 0.64 --finalist-margin 0.05`,
-            `select.residual_tiebreak`; a turned human can cover more and fold less than the right
-            map, but sends the chest to the back); its map is finished by the last three steps of
-            ZoomOut, 85 -> 100 on all vertices (`--finish-steps 3`)."""),
+            folds more), unless the pair is near-isometric (its eigenvalues 1..50 within a mean
+            |log| ratio of 0.04, `--isometry-gap 0.04`) and a finalist whose score is within 0.05
+            of it carries the fine signals markedly better: the product of the residuals of the
+            signed mean curvature and of the highest quarter of 100 WKS energies under its point
+            map below 0.64 times the best-scored one's (`--finalist-residual 0.64
+            --finalist-margin 0.05`, `select.residual_tiebreak`; a turned human can cover more and
+            fold less than the right map, but sends the chest to the back); its map is finished
+            by the last three steps of ZoomOut, 85 -> 100 on all vertices (`--finish-steps
+            3`)."""),
         para("""
             Errors: mean geodesic error / sqrt(source area) per pair, direct, Dijkstra on the edge
             graph, all ground-truth points; a pair fails above 0.1. Cells: mean / median (pairs above
-            0.1, above 0.2). Recipes: `repaired-finalists` (the default of 2026-12-24 before the
+            0.1, above 0.2). Recipes: `diagonal-seeds` (the default of 2026-12-24 before the
+            permuted seeds: `--no-permute-seeds`), `repaired-finalists` (that one before the
             tie-break by the fine signals: `--finalist-residual 0`), `coverage-finalists` (the
             default before the repaired finalist and the defect: `--repair-finalists 0
-            --finalist-defect 0 --finalist-residual 0`),
+            --finalist-defect 0`),
             `whole-zoomout` (the default before 2026-12-24: that recipe with the kept finalist
             refined by the whole ZoomOut from its (30, 30) block, `--finish-steps 14`),
             `screened-coverage` (the default before the finalists: the
@@ -691,6 +705,7 @@ def sec_default(results: Path) -> str | None:
             "",
             (
                 "default",
+                "diagonal-seeds",
                 "repaired-finalists",
                 "coverage-finalists",
                 "whole-zoomout",
@@ -726,7 +741,8 @@ def sec_default(results: Path) -> str | None:
                 else ""
             )
             + (f"{w['repaired-finalists']:.2f} s with the repaired finalist too, " if "repaired-finalists" in w else "")
-            + f"{w['default']:.2f} s with the tie-break by the fine signals (the default): "
+            + (f"{w['diagonal-seeds']:.2f} s with the tie-break by the fine signals, " if "diagonal-seeds" in w else "")
+            + f"{w['default']:.2f} s with the permuted seeds too (the default): "
             f"**{cost['ratio']:.2f}x** the smallest-defect recipe (target at most {cost['target_ratio']:.1f}x)"
         )
         parts += [line + ".", stamp(cost)]
@@ -734,7 +750,8 @@ def sec_default(results: Path) -> str | None:
         ("the finalists", "screened-coverage", "whole-zoomout"),
         ("finishing by the last steps", "whole-zoomout", "coverage-finalists"),
         ("the repaired finalist and the defect", "coverage-finalists", "repaired-finalists"),
-        ("the tie-break by the fine signals", "repaired-finalists", "default"),
+        ("the tie-break by the fine signals", "repaired-finalists", "diagonal-seeds"),
+        ("the permuted seeds", "diagonal-seeds", "default"),
     ):
         line = flips_line((choice, test, bench), before, new_recipe)
         if line:
@@ -851,7 +868,8 @@ def sec_finalists(results: Path) -> str | None:
             shortlisted starts of largest screened coverage and the repaired start of smallest
             defect; the largest coverage less {d["finalist_defect"]} times the defect of the refined
             map, near ties, within {d.get("finalist_margin", 0.05)}, broken by the product of the
-            two residuals below, {d.get("finalist_residual", 0.64)} times the best-scored one's),
+            two residuals below, {d.get("finalist_residual", 0.64)} times the best-scored one's, on
+            pairs of spectral gap below {d.get("isometry_gap", 0.04)}),
             `no-tiebreak` (the same, ties not broken: the default before), `coverage`, `curvature`
             and `wks` (the same finalists, that score alone: the residual of the signed mean
             curvature projected on the basis, and of the highest quarter of 100 WKS energies),

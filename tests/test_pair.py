@@ -327,7 +327,7 @@ def test_finalists_are_refined_on_the_final_samples_and_compared_by_coverage(sam
     score = {i: final[i] - cfg.finalist_defect * defect[i] for i in final}
     best = max(final, key=lambda i: (score[i], -list(final).index(i)))
     ev1, ev2 = np.asarray(s1.basis.evals)[1:51], np.asarray(s2.basis.evals)[1:51]
-    near = np.mean(np.abs(np.log(ev2 / ev1))) < cfg.finalist_gap
+    near = np.mean(np.abs(np.log(ev2 / ev1))) < cfg.isometry_gap
     close = [i for i in final if near and score[i] >= score[best] - cfg.finalist_margin]
     better = [i for i in close if residual[i] < cfg.finalist_residual * residual[best]]
     chosen = min(better, key=lambda i: residual[i]) if better else best

@@ -146,6 +146,26 @@ def test_sign_seeds_enumerate_the_sign_patterns():
     np.testing.assert_array_equal(seeds, np.array(expected))
 
 
+def test_seed_permutation_follows_reordered_eigenfunctions(sample_bases):
+    """A shape against itself: the identity; against its basis with eigenfunctions 2..4
+    reordered (and signs flipped, which the signatures do not see): that order."""
+    import dataclasses
+
+    from jfmaps.matching.refine import seed_permutation
+
+    b1, b2 = sample_bases
+    np.testing.assert_array_equal(np.asarray(seed_permutation(b1, b1, 5)), np.arange(5))
+    for order in ([0, 1, 3, 4, 2, 5], [0, 1, 4, 3, 2, 5], [0, 1, 2, 4, 3, 5]):
+        cols = order + list(range(6, b1.evecs.shape[1]))
+        signs = jnp.where(jnp.arange(len(cols)) % 2 == 0, 1.0, -1.0)
+        moved = dataclasses.replace(b1, evecs=b1.evecs[:, cols] * signs, evals=b1.evals[jnp.asarray(cols)])
+        # shape 2's eigenfunction i is shape 1's order[i]
+        np.testing.assert_array_equal(np.asarray(seed_permutation(b1, moved, 5)), order[:5])
+    # the wolf pair (an isometry): the identity; seeds of fewer than 5 functions: never moved
+    np.testing.assert_array_equal(np.asarray(seed_permutation(b1, b2, 5)), np.arange(5))
+    np.testing.assert_array_equal(np.asarray(seed_permutation(b1, moved, 4)), np.arange(4))
+
+
 def _noisy_start(b1, b2, k: int, noise: float, seed: int = 5):
     C0 = p2p_to_fmap(jnp.arange(b2.n), truncate(b1, k), truncate(b2, k))
     return C0 + noise * jnp.asarray(np.random.default_rng(seed).normal(size=C0.shape))

@@ -89,8 +89,9 @@ DEFAULT_FINALIST_MARGIN = 0.05
 DEFAULT_FINALIST_RESIDUAL = 0.64
 # ... on near-isometric pairs only: the mean |log| ratio of their eigenvalues 1..50 below
 # this (`jfmaps.matching.select.spectral_gap`; on the choice sample: below it for 97% of the
-# SCAPE_r pairs, above it for every SMAL_r pair, whose fine signals mislead)
-DEFAULT_FINALIST_GAP = 0.04
+# SCAPE_r pairs, above it for every SMAL_r pair, whose fine signals mislead); at or above
+# it, the sign seeds follow the eigenfunctions' order (``permute_seeds``)
+DEFAULT_ISOMETRY_GAP = 0.04
 
 # reversed starts of smallest defect that are refitted toward themselves with a stronger
 # orientation term (`jfmaps.matching.program.repair_starts`; bench/RESULTS.md)
@@ -428,15 +429,20 @@ class MatchConfig:
         finalist_defect: the finalists are compared by the coverage of their point maps
             less this weight times the spectral defect of their refined maps; 0: the
             coverage alone. Default `DEFAULT_FINALIST_DEFECT`.
+        permute_seeds: on pairs whose spectral gap is at least ``isometry_gap`` (far from
+            an isometry: animals of different species), the sign seeds are signed
+            permutations of the first eigenfunctions, in the order their signatures give
+            (`jfmaps.matching.refine.seed_permutation`), instead of signed diagonals; the
+            identity on near-isometric pairs. Default True.
         finalist_residual, finalist_margin: a finalist whose score is within
             ``finalist_margin`` of the best one's and whose residual of the fine signals
             (signed mean curvature, highest WKS energies) is below ``finalist_residual``
             times the best one's is kept instead
             (`jfmaps.matching.select.residual_tiebreak`); ``finalist_residual=0``: the
             score decides. Only on pairs whose spectral gap
-            (`jfmaps.matching.select.spectral_gap`) is below ``finalist_gap``.
+            (`jfmaps.matching.select.spectral_gap`) is below ``isometry_gap``.
             Defaults `DEFAULT_FINALIST_RESIDUAL`, `DEFAULT_FINALIST_MARGIN`,
-            `DEFAULT_FINALIST_GAP`.
+            `DEFAULT_ISOMETRY_GAP`.
 
     Example:
         >>> cfg = MatchConfig.from_flat(k=40, refine="icp", icp_iters=5)
@@ -494,17 +500,23 @@ class MatchConfig:
         "finalist_margin",
         "with finalists: how far below the best score a finalist with a smaller residual may be and be kept",
     )
-    finalist_gap: float = setting(
-        DEFAULT_FINALIST_GAP,
-        "finalist_gap",
-        "with finalists: ties are broken by the residuals only on pairs whose eigenvalues 1..50 differ by less "
-        "than this mean |log| ratio (near-isometric pairs)",
+    permute_seeds: bool = setting(
+        True,
+        "permute_seeds",
+        "on pairs whose spectral gap is at least isometry_gap, the sign seeds follow the order of the first "
+        "eigenfunctions that their signatures give",
+    )
+    isometry_gap: float = setting(
+        DEFAULT_ISOMETRY_GAP,
+        "isometry_gap",
+        "pairs whose eigenvalues 1..50 differ by less than this mean |log| ratio are near-isometric: their "
+        "finalists' ties are broken by the residuals; the others' sign seeds are permuted (permute_seeds)",
     )
 
     def __post_init__(self):
         check_int(self, "shortlist", "finalists")
         check_int(self, "finish_steps", "repair_finalists", minimum=0)
-        check_number(self, "finalist_defect", "finalist_residual", "finalist_margin", "finalist_gap")
+        check_number(self, "finalist_defect", "finalist_residual", "finalist_margin", "isometry_gap")
         if self.search not in get_args(PrecisionKind):
             raise ValueError(f"search must be one of {get_args(PrecisionKind)}, got {self.search!r}")
         if not isinstance(self.refine, tuple(_REFINE_KINDS.values())):

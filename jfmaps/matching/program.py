@@ -38,7 +38,7 @@ from jfmaps.fmap import (
 )
 from jfmaps.matching.config import DEFAULT_WEIGHTS, FitConfig, MatchConfig
 from jfmaps.matching.convert import fmap_to_p2p, fmap_to_p2p_cells
-from jfmaps.matching.refine import sign_seeds, zoomout_refine
+from jfmaps.matching.refine import seed_permutation, sign_seeds, zoomout_refine
 from jfmaps.matching.select import (
     fine_signals,
     orientation_score,
@@ -307,7 +307,14 @@ def screen_starts(
     starts = [jax.vmap(zoom)(C_fit)]
     if seeds and config.seed_count:
         c0 = constant_column(basis1, basis2)[0]
-        starts.append(jax.vmap(zoom)(sign_seeds(c0, config.seed_count)))
+        signed = sign_seeds(c0, config.seed_count)
+        if config.permute_seeds:
+            # on pairs far from an isometry, the seeds follow the eigenfunctions' order
+            k0 = config.seed_count
+            far = spectral_gap(basis1.evals, basis2.evals) >= config.isometry_gap
+            q = jnp.where(far, seed_permutation(basis1, basis2, k0), jnp.arange(k0))
+            signed = signed @ jnp.eye(k0, dtype=signed.dtype)[q]
+        starts.append(jax.vmap(zoom)(signed))
     return jnp.concatenate(starts)
 
 
@@ -359,7 +366,7 @@ def compare_finalists(
     less ``config.finalist_defect`` times the spectral defect of their refined maps, near
     ties broken by the residuals of the fine signals when the shapes' ``curvature1``,
     ``curvature2`` (n,) are given, ``config.finalist_residual > 0`` and the pair's spectral
-    gap is below ``config.finalist_gap`` (`jfmaps.matching.select.residual_tiebreak`,
+    gap is below ``config.isometry_gap`` (`jfmaps.matching.select.residual_tiebreak`,
     `spectral_gap`). The kept one's refined map is then
     finished by `finish_finalist`.
 
@@ -403,7 +410,7 @@ def compare_finalists(
         (h1, w1), (h2, w2) = fine_signals(basis1, curvature1), fine_signals(basis2, curvature2)
         h1, w1, h2, w2 = h1[finals1], w1[finals1], h2[finals2], w2[finals2]
         res = jax.vmap(lambda p: signal_residual(p, h1, h2) * signal_residual(p, w1, w2))(p2p)
-        near = spectral_gap(basis1.evals, basis2.evals) < config.finalist_gap
+        near = spectral_gap(basis1.evals, basis2.evals) < config.isometry_gap
         best = residual_tiebreak(score, res, config.finalist_margin, jnp.where(near, config.finalist_residual, 0.0))
         residual = spread(jnp.where(measured, res, -jnp.inf))
     else:
