@@ -634,21 +634,26 @@ ROBUST_RECIPES = (
 def flips_line(samples, before: str, after: str) -> str | None:
     """The pairs of ``samples`` (robust JSON files, None skipped) whose error crosses 0.1
     between recipes ``before`` and ``after``, as the end of a sentence: ``3 samples): fixed
-    n: ...; broken m: ...``; None when no sample holds both recipes."""
-    flips, seen = [], 0
+    n: ...; broken m: ...``, and the failing pairs that got worse by more than 0.1 without
+    crossing; None when no sample holds both recipes."""
+    flips, worse, seen = [], [], 0
     for d in samples:
         if d and {before, after} <= set(d["recipes"]):
             seen += 1
             new, old = (d["recipes"][r]["errors"] for r in (after, before))
             flips += [(n, old[n], new[n]) for n in new if (new[n] > 0.1) != (old[n] > 0.1)]
+            worse += [(n, old[n], new[n]) for n in new if old[n] > 0.1 and new[n] > old[n] + 0.1]
     if not seen:
         return None
     fixed = [f"{n} {a:.3f} -> {b:.3f}" for n, a, b in flips if b <= 0.1]
     broken = [f"{n} {a:.3f} -> {b:.3f}" for n, a, b in flips if b > 0.1]
-    return (
+    line = (
         f"{seen} sample{'s' * (seen > 1)}): fixed {len(fixed)}: {'; '.join(fixed) or 'none'}. "
         f"Broken {len(broken)}: {'; '.join(broken) or 'none'}."
     )
+    if worse:
+        line += f" Failing and worse by more than 0.1: {'; '.join(f'{n} {a:.3f} -> {b:.3f}' for n, a, b in worse)}."
+    return line
 
 
 def sec_default(results: Path) -> str | None:
@@ -762,10 +767,14 @@ def sec_default(results: Path) -> str | None:
         parts.append(
             para(f"""
                 Where it still fails: **SMAL_r** (test sample mean {smal["mean"]:.3f}, {smal["above_0.1"]} of
-                {smal["pairs"]} pairs above 0.1; targets 0.10 and 10%): even the best start, chosen with the
-                truth, fails there (the finalists study below), so better starts need descriptors that
-                agree across species. **Humans** ({humans["faust_r"]} FAUST_r and {humans["scape_r"]} SCAPE_r
-                test pairs above 0.1): the map turned front to back and left to right keeps the
+                {smal["pairs"]} pairs above 0.1; targets 0.10 and 10%): with the diagonal seeds even
+                the best start, chosen with the truth, failed there (the finalists study below, measured
+                before the permuted seeds); the permuted seeds start in the right basin when the
+                signatures give the eigenfunctions' order, which they do on 59% of the SMAL_r pairs
+                (seeded by the truth's own signed permutation, ZoomOut brought 12 failing test pairs to
+                0.035-0.14), so a better prediction of that order is the head-room. **Humans**
+                ({humans["faust_r"]} FAUST_r and {humans["scape_r"]} SCAPE_r test pairs above 0.1): the map
+                turned front to back and left to right keeps the
                 orientation, and on those pairs the right map is not among the finalists: the starts
                 near it are refused by the orientation filter (scores of 0.5-0.9, as a mirrored map's)
                 or there is none. Where the right map is a finalist, its coverage and defect can still
