@@ -50,9 +50,9 @@ def sign_seeds(c0: jax.Array, k0: int) -> jax.Array:
 
 
 # the eigenfunctions whose order `seed_permutation` may change (0: the constant, 1: the
-# first, kept), and the WKS energies of the signatures it compares
+# first, kept), and the descriptors of the signatures it compares
 PERMUTED_EIGENFUNCTIONS = (2, 3, 4)
-SIGNATURE_WKS = 100
+SIGNATURE_DESCRIPTORS = ("wks", 100)
 
 
 def seed_permutation(basis1: Basis, basis2: Basis, k0: int) -> jax.Array:
@@ -63,7 +63,7 @@ def seed_permutation(basis1: Basis, basis2: Basis, k0: int) -> jax.Array:
     eigenfunctions cross, and the ground truth's functional map is a signed permutation
     of them, not the signed diagonal the sign seeds assume (bench/RESULTS.md, the default
     on shapes nobody tuned on). Each eigenfunction's signature is where its energy lies in
-    descriptor space, ``(M phi_i^2)^T F`` for F the `SIGNATURE_WKS` automatic WKS
+    descriptor space, ``(M phi_i^2)^T F`` for F the `SIGNATURE_DESCRIPTORS` (automatic WKS)
     (normalised); q is the permutation of eigenfunctions `PERMUTED_EIGENFUNCTIONS` (the
     others kept) whose signatures agree best (sum of cosines).
 
@@ -87,7 +87,7 @@ def seed_permutation(basis1: Basis, basis2: Basis, k0: int) -> jax.Array:
     table = jnp.asarray(perms)  # (6, k0)
 
     def signatures(b: Basis) -> jax.Array:
-        F = compute_descriptors(b, "wks", SIGNATURE_WKS)
+        F = compute_descriptors(b, *SIGNATURE_DESCRIPTORS)
         S = (b.evecs[:, :k0] ** 2 * b.mass[:, None]).T @ F
         return S / jnp.linalg.norm(S, axis=1, keepdims=True)
 
