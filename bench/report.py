@@ -667,7 +667,7 @@ def sec_default(results: Path) -> str | None:
             orientation term) and 16 sign seeds (`diag(c0, +-1, ..., +-1)` on the first 5
             eigenfunctions; on pairs far from an isometry, their spectral gap, the mean |log|
             ratio of eigenvalues 1..50, at least 0.04, signed permutations of eigenfunctions 2..4
-            in the order their sign-free signatures give, `--permute-seeds`,
+            in the order the two fits' screened maps carry, `--permute-seeds`,
             `refine.seed_permutation`), each screened by a fast ZoomOut on 300 samples up to k = 50; starts
             turned front to back are fitted again with a prior toward their own map and a ten times
             stronger orientation term (two repairs, `jfmaps.matching.program.repair_starts`); of the
@@ -770,9 +770,11 @@ def sec_default(results: Path) -> str | None:
                 {smal["pairs"]} pairs above 0.1; targets 0.10 and 10%): with the diagonal seeds even
                 the best start, chosen with the truth, failed there (the finalists study below, measured
                 before the permuted seeds); the permuted seeds start in the right basin when the
-                signatures give the eigenfunctions' order, which they do on 59% of the SMAL_r pairs
-                (seeded by the truth's own signed permutation, ZoomOut brought 12 failing test pairs to
-                0.035-0.14), so a better prediction of that order is the head-room. **Humans**
+                fits' screened maps carry the eigenfunctions' order, which they do on 62 of 76 SMAL_r
+                pairs of the three samples (sign-free signatures of the eigenfunctions, (M phi^2)^T WKS:
+                44; seeded by the truth's own signed permutation, ZoomOut brought 12 failing test pairs
+                to 0.035-0.14), so the order is seldom what fails now: the selection among the
+                starts and the basins themselves are. **Humans**
                 ({humans["faust_r"]} FAUST_r and {humans["scape_r"]} SCAPE_r test pairs above 0.1): the map
                 turned front to back and left to right keeps the
                 orientation, and on those pairs the right map is not among the finalists: the starts

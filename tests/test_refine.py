@@ -146,24 +146,24 @@ def test_sign_seeds_enumerate_the_sign_patterns():
     np.testing.assert_array_equal(seeds, np.array(expected))
 
 
-def test_seed_permutation_follows_reordered_eigenfunctions(sample_bases):
-    """A shape against itself: the identity; against its basis with eigenfunctions 2..4
-    reordered (and signs flipped, which the signatures do not see): that order."""
-    import dataclasses
-
+def test_seed_permutation_is_the_order_the_fitted_maps_carry():
+    """The permutation of eigenfunctions 2..4 that puts most of the maps' summed absolute
+    leading block on its entries; signs do not matter; the other eigenfunctions stay."""
     from jfmaps.matching.refine import seed_permutation
 
-    b1, b2 = sample_bases
-    np.testing.assert_array_equal(np.asarray(seed_permutation(b1, b1, 5)), np.arange(5))
-    for order in ([0, 1, 3, 4, 2, 5], [0, 1, 4, 3, 2, 5], [0, 1, 2, 4, 3, 5]):
-        cols = order + list(range(6, b1.evecs.shape[1]))
-        signs = jnp.where(jnp.arange(len(cols)) % 2 == 0, 1.0, -1.0)
-        moved = dataclasses.replace(b1, evecs=b1.evecs[:, cols] * signs, evals=b1.evals[jnp.asarray(cols)])
-        # shape 2's eigenfunction i is shape 1's order[i]
-        np.testing.assert_array_equal(np.asarray(seed_permutation(b1, moved, 5)), order[:5])
-    # the wolf pair (an isometry): the identity; seeds of fewer than 5 functions: never moved
-    np.testing.assert_array_equal(np.asarray(seed_permutation(b1, b2, 5)), np.arange(5))
-    np.testing.assert_array_equal(np.asarray(seed_permutation(b1, moved, 4)), np.arange(4))
+    rng = np.random.default_rng(0)
+    eye = np.eye(8)
+    np.testing.assert_array_equal(np.asarray(seed_permutation(jnp.asarray(eye[None]), 5)), np.arange(5))
+    for order in ([0, 1, 3, 4, 2], [0, 1, 4, 3, 2], [0, 1, 2, 4, 3]):
+        block = np.zeros((8, 8))
+        block[np.arange(5), order] = rng.choice([-1.0, 1.0], size=5)
+        block[5:, 5:] = np.eye(3)
+        maps = np.stack([block + 0.3 * rng.normal(size=(8, 8)), block + 0.3 * rng.normal(size=(8, 8))])
+        np.testing.assert_array_equal(np.asarray(seed_permutation(jnp.asarray(maps), 5)), order)
+        # (one map alone: its own order)
+        np.testing.assert_array_equal(np.asarray(seed_permutation(jnp.asarray(maps[:1]), 5)), order)
+    # seeds of fewer than 5 functions: never moved
+    np.testing.assert_array_equal(np.asarray(seed_permutation(jnp.asarray(maps), 4)), np.arange(4))
 
 
 def _noisy_start(b1, b2, k: int, noise: float, seed: int = 5):

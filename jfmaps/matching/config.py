@@ -431,7 +431,7 @@ class MatchConfig:
             coverage alone. Default `DEFAULT_FINALIST_DEFECT`.
         permute_seeds: on pairs whose spectral gap is at least ``isometry_gap`` (far from
             an isometry: animals of different species), the sign seeds are signed
-            permutations of the first eigenfunctions, in the order their signatures give
+            permutations of the first eigenfunctions, in the order the descriptor fits carry
             (`jfmaps.matching.refine.seed_permutation`), instead of signed diagonals; the
             identity on near-isometric pairs. Default True.
         finalist_residual, finalist_margin: a finalist whose score is within
@@ -504,7 +504,7 @@ class MatchConfig:
         True,
         "permute_seeds",
         "on pairs whose spectral gap is at least isometry_gap, the sign seeds follow the order of the first "
-        "eigenfunctions that their signatures give",
+        "eigenfunctions that the screened descriptor fits carry",
     )
     isometry_gap: float = setting(
         DEFAULT_ISOMETRY_GAP,

@@ -312,7 +312,7 @@ def screen_starts(
             # on pairs far from an isometry, the seeds follow the eigenfunctions' order
             k0 = config.seed_count
             far = spectral_gap(basis1.evals, basis2.evals) >= config.isometry_gap
-            q = jnp.where(far, seed_permutation(basis1, basis2, k0), jnp.arange(k0))
+            q = jnp.where(far, seed_permutation(starts[0], k0), jnp.arange(k0))
             signed = signed @ jnp.eye(k0, dtype=signed.dtype)[q]
         starts.append(jax.vmap(zoom)(signed))
     return jnp.concatenate(starts)

@@ -50,50 +50,40 @@ def sign_seeds(c0: jax.Array, k0: int) -> jax.Array:
 
 
 # the eigenfunctions whose order `seed_permutation` may change (0: the constant, 1: the
-# first, kept), and the descriptors of the signatures it compares
+# first, kept)
 PERMUTED_EIGENFUNCTIONS = (2, 3, 4)
-SIGNATURE_DESCRIPTORS = ("wks", 100)
 
 
-def seed_permutation(basis1: Basis, basis2: Basis, k0: int) -> jax.Array:
-    """The order of the first eigenfunctions of shape 1 that those of shape 2 follow, by
-    sign-free signatures: (k0,) int q with ``phi2_i ~ +-phi1_q(i)``.
+def seed_permutation(maps: jax.Array, k0: int) -> jax.Array:
+    """The order of the first eigenfunctions of shape 1 that those of shape 2 follow in the
+    fitted maps: (k0,) int q with ``phi2_i ~ +-phi1_q(i)``.
 
     On non-isometric pairs (animals of different species) the eigenvalues of the first
     eigenfunctions cross, and the ground truth's functional map is a signed permutation
     of them, not the signed diagonal the sign seeds assume (bench/RESULTS.md, the default
-    on shapes nobody tuned on). Each eigenfunction's signature is where its energy lies in
-    descriptor space, ``(M phi_i^2)^T F`` for F the `SIGNATURE_DESCRIPTORS` (automatic WKS)
-    (normalised); q is the permutation of eigenfunctions `PERMUTED_EIGENFUNCTIONS` (the
-    others kept) whose signatures agree best (sum of cosines).
+    on shapes nobody tuned on). The descriptor fits, even where they end in a wrong basin,
+    mostly carry that order in their leading block: q is the permutation of eigenfunctions
+    `PERMUTED_EIGENFUNCTIONS` (the others kept) that puts the most of ``sum_c |maps[c]|``
+    on its entries.
 
     Args:
-        basis1, basis2: the shapes' bases (unit area), at least ``k0`` functions.
+        maps: (c, k, k) maps (C_12; e.g. the fits screened by ZoomOut), k >= k0.
         k0: the seeds' size (`sign_seeds`); below 5, the identity.
     """
     import itertools
 
-    from jfmaps.descriptors import compute_descriptors
-
-    ident = list(range(k0))
     if k0 <= max(PERMUTED_EIGENFUNCTIONS):
         return jnp.arange(k0)
     perms = []
     for q in itertools.permutations(PERMUTED_EIGENFUNCTIONS):
-        row = list(ident)
+        row = list(range(k0))
         for i, j in zip(PERMUTED_EIGENFUNCTIONS, q):
             row[i] = j
         perms.append(row)
     table = jnp.asarray(perms)  # (6, k0)
-
-    def signatures(b: Basis) -> jax.Array:
-        F = compute_descriptors(b, *SIGNATURE_DESCRIPTORS)
-        S = (b.evecs[:, :k0] ** 2 * b.mass[:, None]).T @ F
-        return S / jnp.linalg.norm(S, axis=1, keepdims=True)
-
-    sim = signatures(basis2) @ signatures(basis1).T  # (k0, k0): shape 2's i against shape 1's j
+    weight = jnp.sum(jnp.abs(maps[:, :k0, :k0]), axis=0)  # (k0, k0): shape 2's i against shape 1's j
     rows = jnp.asarray(PERMUTED_EIGENFUNCTIONS)
-    score = jnp.sum(sim[rows[None, :], table[:, rows]], axis=1)
+    score = jnp.sum(weight[rows[None, :], table[:, rows]], axis=1)
     return table[jnp.argmax(score)]
 
 
