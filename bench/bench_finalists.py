@@ -63,26 +63,19 @@ from jfmaps.matching.config import (
 )
 from jfmaps.matching.program import finish_finalist, match_pair, refine_fmap
 from jfmaps.matching.select import (
+    fine_signals,
     point_map_coverage,
     ranked_by_coverage,
     repaired_finalists,
+    residual_tiebreak,
+    signal_residual,
     spectral_defect,
     spectral_gap,
 )
 from jfmaps.matching.shape import prepare_pair
-from jfmaps.mesh.record import normalize_mesh
 from jfmaps.spectral.basis import subsample
-from jfmaps.spectral.curvature import CLIP_PERCENTILES, mean_curvature
 
 RULES = ("default", "no-tiebreak", "coverage", "curvature", "wks", "two-finalists", "best-finalist", "best-start")
-
-
-def _curvature(basis, mesh) -> np.ndarray:
-    """(n,) signed mean curvature of the unit-area mesh, clipped at its 1st and 99th
-    percentiles, projected on the basis."""
-    h = mean_curvature(normalize_mesh(mesh, center=False), CLIP_PERCENTILES)
-    E, M = np.asarray(basis.evecs), np.asarray(basis.mass)
-    return E @ (E.T @ (M * h))
 
 
 def score_pair(pair) -> dict:
@@ -95,8 +88,10 @@ def score_pair(pair) -> dict:
     sub1, sub2 = subsample(b1, s1.finals), subsample(b2, s2.finals)
     src, row = np.unique(pair.gt.idx1, return_inverse=True)
     dist = dijkstra(edge_graph(pair.mesh1), indices=src) / np.sqrt(pair.mesh1.area)
-    H1, H2 = (_curvature(b, m)[f] for b, m, f in ((b1, pair.mesh1, f1), (b2, pair.mesh2, f2)))
-    W1, W2 = (np.asarray(jfmaps.compute_descriptors(b, "wks", 100))[f, 75:] for b, f in ((b1, f1), (b2, f2)))
+    # the program's own fine signals on the final samples (the shapes carry their curvature)
+    h1, w1 = fine_signals(b1, s1.curvature)
+    h2, w2 = fine_signals(b2, s2.curvature)
+    H1, W1, H2, W2 = h1[f1], w1[f1], h2[f2], w2[f2]
     k = cfg.k_out
     starts = {}
     for i in np.flatnonzero(np.isfinite(np.asarray(sc.defect))):
@@ -108,8 +103,8 @@ def score_pair(pair) -> dict:
             "error": float(dist[row, p[pair.gt.idx2]].mean()),
             "coverage": float(point_map_coverage(jnp.asarray(q), sub1.mass)),
             "defect": float(spectral_defect(C, b1.evals[:k], b2.evals[:k])),
-            "curvature": float(np.mean((H1[q] - H2) ** 2) / np.mean(H2**2)),
-            "wks": float(np.mean(np.sum((W1[q] - W2) ** 2, 1)) / np.mean(np.sum(W2**2, 1))),
+            "curvature": float(signal_residual(jnp.asarray(q), H1, H2)),
+            "wks": float(signal_residual(jnp.asarray(q), W1, W2)),
         }
     ranked, measured = ranked_by_coverage(sc.orientation, sc.defect, sc.coverage, cfg.finalists)
     rep, kept = repaired_finalists(sc.orientation, sc.defect, cfg.n_repairs, cfg.repair_finalists)
@@ -148,19 +143,13 @@ def tiebreak_kept(finalists: dict, gap: float) -> int:
     pair's spectral gap): the largest coverage less `DEFAULT_FINALIST_DEFECT` times the
     defect, unless the gap is below `DEFAULT_ISOMETRY_GAP` and finalists within
     `DEFAULT_FINALIST_MARGIN` of it have a product of residuals below
-    `DEFAULT_FINALIST_RESIDUAL` times its own (then the smallest of those), as
-    `jfmaps.matching.select.residual_tiebreak`."""
-    score = {i: v["coverage"] - DEFAULT_FINALIST_DEFECT * v["defect"] for i, v in finalists.items()}
-    residual = {i: v["curvature"] * v["wks"] for i, v in finalists.items()}
-    best = max(score, key=lambda i: (score[i], -list(score).index(i)))
-    close = [
-        i
-        for i in score
-        if gap < DEFAULT_ISOMETRY_GAP
-        and score[i] >= score[best] - DEFAULT_FINALIST_MARGIN
-        and residual[i] < DEFAULT_FINALIST_RESIDUAL * residual[best]
-    ]
-    return min(close, key=lambda i: residual[i]) if close else best
+    `DEFAULT_FINALIST_RESIDUAL` times its own (then the smallest of those): the program's
+    `jfmaps.matching.select.residual_tiebreak` on the stored scores."""
+    starts = list(finalists)
+    score = jnp.asarray([v["coverage"] - DEFAULT_FINALIST_DEFECT * v["defect"] for v in finalists.values()])
+    residual = jnp.asarray([v["curvature"] * v["wks"] for v in finalists.values()])
+    ratio = DEFAULT_FINALIST_RESIDUAL if gap < DEFAULT_ISOMETRY_GAP else 0.0
+    return starts[int(residual_tiebreak(score, residual, DEFAULT_FINALIST_MARGIN, ratio))]
 
 
 def pair_gap(split: str, name: str) -> float:

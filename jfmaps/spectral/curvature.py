@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from jfmaps.mesh.record import Mesh
+from jfmaps.mesh.record import Mesh, area_weighted_normals
 from jfmaps.spectral.laplacian import laplacian
 
 # the signal kept by the finalists' residual is clipped at these percentiles (the
@@ -23,13 +23,9 @@ CLIP_PERCENTILES = (1.0, 99.0)
 
 
 def vertex_normals(mesh: Mesh) -> np.ndarray:
-    """(n, 3) unit area-weighted vertex normals (the faces' orientation; zero on a vertex
-    in no face of positive area)."""
-    v, f = np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces)
-    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    normals = np.zeros_like(v)
-    for i in range(3):
-        np.add.at(normals, f[:, i], n)
+    """(n, 3) unit area-weighted vertex normals (`jfmaps.mesh.record.area_weighted_normals`
+    normalised: the faces' orientation; zero on a vertex in no face of positive area)."""
+    normals = area_weighted_normals(mesh)
     return normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
 
 
