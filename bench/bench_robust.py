@@ -4,8 +4,10 @@ pairs (FAUST_r, SCAPE_r, SMAL_r; none of them a bench shape) and on the bench se
 For each set and recipe: pairs, mean, median, pairs with a mean geodesic error above 0.1
 and above 0.2 (units: geodesic distance / sqrt(source area), Dijkstra on the edge graph,
 as `jfmaps evaluate`), and the wall time. Recipes: ``default`` (`jfmaps match`'s),
-``diagonal-seeds`` (the sign seeds never permuted, ``permute_seeds=False``: the default
-before 2026-12-24, fourth version), ``repaired-finalists`` (that recipe with the
+``narrow-seeds`` (the seeds of pairs far from an isometry over the first five
+eigenfunctions, as the near pairs' ones, ``wide_seeds=False``: the default before
+2026-12-24, fifth version), ``diagonal-seeds`` (the sign seeds never permuted,
+``permute_seeds=False``: the default before 2026-12-24, fourth version), ``repaired-finalists`` (that recipe with the
 finalists' near ties not broken by the fine signals, ``finalist_residual=0``: the default
 before 2026-12-24, third version),
 ``coverage-finalists`` (the two finalists of largest screened coverage compared by their
@@ -64,6 +66,7 @@ _D = {"permute_seeds": False}
 _R = {**_D, "finalist_residual": 0.0}
 RECIPES = {
     "default": {},
+    "narrow-seeds": {"wide_seeds": False},
     "diagonal-seeds": _D,
     "repaired-finalists": _R,
     "coverage-finalists": {**_R, "repair_finalists": 0, "finalist_defect": 0.0},
@@ -124,10 +127,15 @@ def summary_cells(t: dict) -> list[str]:
     return [str(t["pairs"]), f"{t['mean']:.4f}", f"{t['median']:.4f}", *(str(t[f"above_{x}"]) for x in THRESHOLDS)]
 
 
-# the cost of the recipes: a warm match of this bench pair (5k FAUST), in one process
+# the cost of the recipes: a warm match of this bench pair (5k FAUST), in one process; and
+# of the default and narrow-seeds on a pair far from an isometry (SMAL_r), where the wide
+# seeds screen twice as many starts
 COST_PAIR = ("faust_5k", "tr_reg_080", "tr_reg_085")
+COST_FAR_PAIR = ("smal_r", "cow_alph", "hippo5")
+COST_FAR_RECIPES = ("default", "narrow-seeds")
 COST_RECIPES = {
     "default": {},
+    "narrow-seeds": RECIPES["narrow-seeds"],
     "diagonal-seeds": RECIPES["diagonal-seeds"],
     "repaired-finalists": RECIPES["repaired-finalists"],
     "coverage-finalists": RECIPES["coverage-finalists"],
@@ -145,20 +153,25 @@ def part_cost(root: Path, repeats: int, path: Path) -> None:
     import statistics
     import tempfile
 
-    pair = load_pair("bench", *COST_PAIR, root)
-    names = list(COST_RECIPES)
-    times: dict[str, list[float]] = {n: [] for n in names}
-    with tempfile.TemporaryDirectory() as cache:
-        for n in names:  # compile and cache the bases
-            jfmaps.match(pair.mesh1, pair.mesh2, cache_dir=cache, **COST_RECIPES[n])
-        for i in range(repeats):
-            for n in names if i % 2 == 0 else names[::-1]:
-                t0 = time.perf_counter()
+    def warm(names_pair, names):
+        pair = load_pair("bench", *names_pair, root)
+        times: dict[str, list[float]] = {n: [] for n in names}
+        with tempfile.TemporaryDirectory() as cache:
+            for n in names:  # compile and cache the bases
                 jfmaps.match(pair.mesh1, pair.mesh2, cache_dir=cache, **COST_RECIPES[n])
-                times[n].append(time.perf_counter() - t0)
-    med = {n: statistics.median(t) for n, t in times.items()}
+            for i in range(repeats):
+                for n in names if i % 2 == 0 else names[::-1]:
+                    t0 = time.perf_counter()
+                    jfmaps.match(pair.mesh1, pair.mesh2, cache_dir=cache, **COST_RECIPES[n])
+                    times[n].append(time.perf_counter() - t0)
+        return {n: statistics.median(t) for n, t in times.items()}
+
+    names = list(COST_RECIPES)
+    med = warm(COST_PAIR, names)
+    far = warm(COST_FAR_PAIR, list(COST_FAR_RECIPES))
     ratio = med["default"] / med["smallest-defect"]
     print(", ".join(f"{n} {t:.2f} s" for n, t in med.items()) + f"; default / smallest-defect {ratio:.2f}x")
+    print("far pair: " + ", ".join(f"{n} {t:.2f} s" for n, t in far.items()))
     write_results(
         path,
         units="seconds (warm jfmaps.match, basis cached)",
@@ -166,6 +179,8 @@ def part_cost(root: Path, repeats: int, path: Path) -> None:
         repeats=repeats,
         recipes={n: COST_RECIPES[n] for n in names},
         warm_match_s=med,
+        far_pair=":".join(COST_FAR_PAIR),
+        far_warm_match_s=far,
         ratio=ratio,
         target_ratio=1.3,
     )

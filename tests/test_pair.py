@@ -446,3 +446,54 @@ def test_reversed_starts_are_repaired_and_join_the_starts(sample_pair):
     assert np.isinf(np.asarray(out.scores.defect[c:])[~valid]).all()
     labels = start_labels(cfg, DEFAULT_WEIGHTS, source)
     assert len(labels) == c + 2 and all(x.startswith("repair") for x in labels[c:])
+
+
+@pytest.mark.slow
+def test_wide_seeds_span_one_more_eigenfunction_on_pairs_far_from_an_isometry(sample_pair):
+    """Wide seeds (``wide_seeds``): on the near-isometric wolves the match is that of the
+    permuted seeds, bit for bit, the spare slots repeat the seeds with infinite defect and
+    are never chosen; against the wolf stretched 1.6 times along x (far from an isometry)
+    the seeds are the 2^K sign patterns of the first K + 1 eigenfunctions in the order the
+    screened fits carry, each screened by the fast ZoomOut, and no slot is spare."""
+    from jfmaps.matching.api import start_labels
+    from jfmaps.matching.program import constant_column, pair_is_far, spare_seeds
+    from jfmaps.matching.refine import seed_permutation, sign_seeds, zoomout_refine
+    from jfmaps.spectral.basis import truncate
+
+    cfg = PAD_CFG.replace(seeds=4, screen_samples=150, screen_k=24, candidates=((0.1, 1e-3),), repairs=0)
+    wide = cfg.replace(wide_seeds=True)
+    assert (cfg.n_seeds, wide.n_seeds) == (8, 16) and wide.widens_seeds
+    assert not cfg.replace(permute_seeds=False, wide_seeds=True).widens_seeds
+    plan = PairPlan(method="exact", samples=400)
+    s1, s2 = (prepare_shape(m, cfg, plan=plan) for m in (sample_pair.mesh1, sample_pair.mesh2))
+    assert not bool(pair_is_far(s1.basis, s2.basis, cfg))
+    a, b = match_pair(s1, s2, cfg), match_pair(s1, s2, wide)
+    np.testing.assert_array_equal(a.p2p_21, b.p2p_21)
+    np.testing.assert_array_equal(a.C_12, b.C_12)
+    sa, sb = a.scores, b.scores
+    assert sb.C_12.shape == (2 + 16, 24, 24)
+    np.testing.assert_array_equal(sb.C_12[:10], sa.C_12)
+    np.testing.assert_array_equal(sb.C_12[10:], sb.C_12[2:10])
+    np.testing.assert_array_equal(np.asarray(sb.defect)[:10], np.asarray(sa.defect))
+    assert np.all(np.isinf(np.asarray(sb.defect)[10:])) and int(sb.chosen) == int(sa.chosen) < 10
+    np.testing.assert_array_equal(spare_seeds(s1.basis, s2.basis, wide, 2), np.arange(18) >= 10)
+    labels = start_labels(wide, DEFAULT_WEIGHTS, far=False)
+    assert labels[2:10] == start_labels(cfg, DEFAULT_WEIGHTS)[2:] and labels[10:] == ["seed (spare)"] * 8
+
+    v = np.asarray(sample_pair.mesh2.vertices) * np.array([1.6, 1.0, 1.0])
+    s3 = prepare_shape(make_mesh(v, sample_pair.mesh2.faces), cfg, plan=plan)
+    assert bool(pair_is_far(s1.basis, s3.basis, cfg))
+    far = match_pair(s1, s3, wide).scores
+    assert not np.any(np.asarray(spare_seeds(s1.basis, s3.basis, wide, 2)))
+    assert np.all(np.isfinite(np.asarray(far.defect)))
+    q = seed_permutation(far.C_12[:2], 5)
+    seeds = sign_seeds(constant_column(s1.basis, s3.basis)[0], 5) @ jnp.eye(5)[q]
+    b1, b3 = truncate(s1.basis, 24), truncate(s3.basis, 24)
+    for j in (0, 5, 15):
+        np.testing.assert_allclose(
+            far.C_12[2 + j],
+            zoomout_refine(seeds[j], b1, b3, k_final=24, step=1, nn_dtype=jnp.float32, sub1=s1.screen, sub2=s3.screen),
+            atol=1e-9,
+        )
+    labels = start_labels(wide, DEFAULT_WEIGHTS, far=True)
+    assert len(labels) == 18 and labels[2] == "seed ++++" and labels[17] == "seed ----"

@@ -21,6 +21,7 @@ from jfmaps.hostmem import no_numpy_huge_pages, release_compiled_programs
 from jfmaps.matching.checks import check_match
 from jfmaps.matching.config import DEFAULT_WEIGHTS, WEIGHT_FLAGS, MatchConfig, check_weights
 from jfmaps.matching.exported import match_pair_from
+from jfmaps.matching.program import pair_is_far
 from jfmaps.matching.refine import sign_seeds
 from jfmaps.matching.shape import prepare_pair
 from jfmaps.mesh.record import Mesh
@@ -59,10 +60,12 @@ class MatchResult:
     selection: dict | None = None
 
 
-def start_labels(config: MatchConfig, weights: FmapWeights, repaired=()) -> list[str]:
+def start_labels(config: MatchConfig, weights: FmapWeights, repaired=(), far: bool = False) -> list[str]:
     """A label per start of a match, in `jfmaps.matching.program.CandidateScores` order: the fits
     (``"w_comm=1 w_orient=0.001"``), then the sign seeds (``"seed +-+-"``: the signs of
-    eigenfunctions 2..K, `jfmaps.matching.refine.sign_seeds` order), then the repaired
+    eigenfunctions 2..K, `jfmaps.matching.refine.sign_seeds` order; with wide seeds,
+    ``MatchConfig.widens_seeds``, those of 2..K+1 on a pair ``far`` from an isometry and
+    ``"seed (spare)"`` in the unused slots of a near one), then the repaired
     starts (``"repair of seed +-+-"``; ``"repair (none)"`` for an empty slot), given
     ``repaired``, `CandidateScores.repaired`; per-descriptor weights (learned ones) are
     labelled ``per-descriptor``."""
@@ -73,8 +76,10 @@ def start_labels(config: MatchConfig, weights: FmapWeights, repaired=()) -> list
     fits = [(weights.comm, weights.orient)] + list(config.extra_candidates)
     labels = [f"w_comm={value(c)} w_orient={value(o)}" for c, o in fits]
     if config.n_seeds:
-        signs = np.diagonal(np.asarray(sign_seeds(jnp.ones(()), config.seed_count)), axis1=1, axis2=2)
+        wide = config.widens_seeds and far
+        signs = np.diagonal(np.asarray(sign_seeds(jnp.ones(()), config.seed_count + wide)), axis1=1, axis2=2)
         labels += ["seed " + "".join("+" if x > 0 else "-" for x in row[1:]) for row in signs]
+        labels += ["seed (spare)"] * (len(fits) + config.n_seeds - len(labels))
     return labels + [f"repair of {labels[i]}" if i >= 0 else "repair (none)" for i in np.asarray(repaired).tolist()]
 
 
@@ -182,8 +187,9 @@ def match(
     selection = None
     if config.extra_candidates or config.screens:
         sc = out.scores
+        far = config.widens_seeds and bool(pair_is_far(shape1.basis, shape2.basis, config))
         selection = {
-            "starts": start_labels(config, weights, sc.repaired),
+            "starts": start_labels(config, weights, sc.repaired, far=far),
             "orientation": np.asarray(sc.orientation).tolist(),
             "defect": np.asarray(sc.defect).tolist(),
             "coverage": np.asarray(sc.coverage).tolist(),

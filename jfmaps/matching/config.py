@@ -434,6 +434,11 @@ class MatchConfig:
             permutations of the first eigenfunctions, in the order the descriptor fits carry
             (`jfmaps.matching.refine.seed_permutation`), instead of signed diagonals; the
             identity on near-isometric pairs. Default True.
+        wide_seeds: with ``permute_seeds``, the seeds of those pairs span one more
+            eigenfunction: the ``2^K`` sign patterns of the first K + 1, in the fits'
+            order; a near-isometric pair keeps its ``2^(K-1)`` diagonal seeds, the other
+            slots spare (infinite defect, never chosen). One branch runs
+            (``jax.lax.cond``): the near pairs' maps and time are unchanged. Default True.
         finalist_residual, finalist_margin: a finalist whose score is within
             ``finalist_margin`` of the best one's and whose residual of the fine signals
             (signed mean curvature, highest WKS energies) is below ``finalist_residual``
@@ -505,6 +510,12 @@ class MatchConfig:
         "permute_seeds",
         "on pairs whose spectral gap is at least isometry_gap, the sign seeds follow the order of the first "
         "eigenfunctions that the screened descriptor fits carry",
+    )
+    wide_seeds: bool = setting(
+        True,
+        "wide_seeds",
+        "with permute_seeds: on those pairs the seeds span one more eigenfunction (twice as many; the near "
+        "pairs' seeds unchanged)",
     )
     isometry_gap: float = setting(
         DEFAULT_ISOMETRY_GAP,
@@ -580,8 +591,16 @@ class MatchConfig:
 
     @property
     def n_seeds(self) -> int:
-        """ZoomOut's sign seeds (`jfmaps.matching.refine.sign_seeds`): ``2^(K-1)``, or 0."""
-        return 2 ** (self.seed_count - 1) if self.seed_count else 0
+        """Slots of ZoomOut's sign seeds (`jfmaps.matching.refine.sign_seeds`): ``2^(K-1)``,
+        ``2^K`` with wide seeds (``permute_seeds`` and ``wide_seeds``), or 0."""
+        if not self.seed_count:
+            return 0
+        return 2 ** (self.seed_count - (0 if self.widens_seeds else 1))
+
+    @property
+    def widens_seeds(self) -> bool:
+        """True when the seeds of pairs far from an isometry span K + 1 eigenfunctions."""
+        return bool(self.seed_count) and self.permute_seeds and self.wide_seeds
 
     @property
     def screen_size(self) -> int:

@@ -275,6 +275,23 @@ def _candidate_weights(weights: FmapWeights, config: MatchConfig) -> tuple[jax.A
     return comm, orient
 
 
+def pair_is_far(basis1: Basis, basis2: Basis, config: MatchConfig) -> jax.Array:
+    """True (bool scalar) when the pair's `jfmaps.matching.select.spectral_gap` is at least
+    ``config.isometry_gap``: far from an isometry (animals of different species)."""
+    return spectral_gap(basis1.evals, basis2.evals) >= config.isometry_gap
+
+
+def spare_seeds(basis1: Basis, basis2: Basis, config: MatchConfig, c: int) -> jax.Array:
+    """(c + n_seeds,) bool: the seed slots `screen_starts` fills with repeats on a
+    near-isometric pair under wide seeds (``MatchConfig.widens_seeds``), after the c fits;
+    all False otherwise."""
+    n = config.n_seeds
+    slot = jnp.arange(c + n)
+    if not config.widens_seeds:
+        return jnp.zeros(slot.shape, bool)
+    return (slot >= c + n // 2) & ~pair_is_far(basis1, basis2, config)
+
+
 def screen_starts(
     C_fit: jax.Array,
     basis1: Basis,
@@ -287,7 +304,11 @@ def screen_starts(
 ) -> jax.Array:
     """ZoomOut's starts, each refined by the fast ZoomOut on the screening samples up to
     ``config.screen_size``: the fitted maps (c, k, k), then (with ``seeds``) the sign seeds
-    (`jfmaps.matching.refine.sign_seeds`, when ``config.seed_count``); (c + 2^(K-1), ks, ks)."""
+    (`jfmaps.matching.refine.sign_seeds`, when ``config.seed_count``): on pairs far from
+    an isometry (`pair_is_far`) with ``permute_seeds``, in the order of the eigenfunctions
+    the fits carry (`jfmaps.matching.refine.seed_permutation`), and with ``wide_seeds``
+    over one more eigenfunction, the near pairs' seeds then repeated into the spare slots
+    (`spare_seeds`); (c + ``config.n_seeds``, ks, ks)."""
     z, ks = config.refine, config.screen_size
     b1, b2 = truncate(basis1, ks), truncate(basis2, ks)
 
@@ -305,14 +326,27 @@ def screen_starts(
         )
 
     starts = [jax.vmap(zoom)(C_fit)]
-    if seeds and config.seed_count:
+    if seeds and config.widens_seeds:
+        c0 = constant_column(basis1, basis2)[0]
+        k0 = config.seed_count
+
+        def far_seeds():
+            # the 2^K patterns of one more eigenfunction, in the fits' order
+            q = seed_permutation(starts[0], k0 + 1)
+            return jax.vmap(zoom)(sign_seeds(c0, k0 + 1) @ jnp.eye(k0 + 1, dtype=c0.dtype)[q])
+
+        def near_seeds():
+            # the diagonal seeds, repeated into the spare slots (`spare_seeds`)
+            return jnp.tile(jax.vmap(zoom)(sign_seeds(c0, k0)), (2, 1, 1))
+
+        starts.append(jax.lax.cond(pair_is_far(basis1, basis2, config), far_seeds, near_seeds))
+    elif seeds and config.seed_count:
         c0 = constant_column(basis1, basis2)[0]
         signed = sign_seeds(c0, config.seed_count)
         if config.permute_seeds:
             # on pairs far from an isometry, the seeds follow the eigenfunctions' order
             k0 = config.seed_count
-            far = spectral_gap(basis1.evals, basis2.evals) >= config.isometry_gap
-            q = jnp.where(far, seed_permutation(starts[0], k0), jnp.arange(k0))
+            q = jnp.where(pair_is_far(basis1, basis2, config), seed_permutation(starts[0], k0), jnp.arange(k0))
             signed = signed @ jnp.eye(k0, dtype=signed.dtype)[q]
         starts.append(jax.vmap(zoom)(signed))
     return jnp.concatenate(starts)
@@ -559,6 +593,8 @@ def match_pair(
             )
         refined = screen_starts(C_fit, b1, b2, config, shape1.screen, shape2.screen)
         orient, defect = scores(refined)
+        # the spare seed slots are never chosen (nor repaired)
+        defect = jnp.where(spare_seeds(b1, b2, config, C_fit.shape[0]), jnp.inf, defect)
         if config.n_repairs:
             # the reversed starts of smallest defect, fitted again and screened; a slot
             # with no reversed start to repair is never chosen (infinite defect)

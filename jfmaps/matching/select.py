@@ -140,13 +140,13 @@ def _smallest_defect(defect: jax.Array, among: jax.Array, m: int) -> tuple[jax.A
 @partial(jax.jit, static_argnames=("r",))
 def reversed_candidates(orient: jax.Array, defect: jax.Array, r: int) -> tuple[jax.Array, jax.Array]:
     """The ``r`` candidates of smallest ``defect`` among those `orientation_allowed` drops
-    (the reversed and partly reversed ones), smallest defect first.
+    (the reversed and partly reversed ones) and of finite defect, smallest defect first.
 
     Returns:
         (indices (r',) int, reversed (r',) bool), r' = min(r, c): positions whose flag is
         False fill the list when fewer than r' candidates are reversed.
     """
-    return _smallest_defect(defect, ~orientation_allowed(orient), r)
+    return _smallest_defect(defect, ~orientation_allowed(orient) & jnp.isfinite(defect), r)
 
 
 @partial(jax.jit, static_argnames=("m",))
