@@ -57,8 +57,10 @@ def test_match_is_prepare_plus_match_pair(sample_pair, pad_shapes):
     np.testing.assert_array_equal(res.p2p_21, np.asarray(out.p2p_21))
     np.testing.assert_allclose(res.C_12, np.asarray(out.C_12), atol=1e-12)
     assert res.C_12.shape == (30, 30) and out.C_fit.shape == (16, 16)
-    # two fits, 16 sign seeds and 2 repaired starts, screened up to k_final
-    assert out.scores.C_12.shape == (2 + 16 + 2, 30, 30)
+    # two fits, 32 slots of sign seeds (16 on these near-isometric shapes, then 16
+    # spare) and 2 repaired starts, screened up to k_final
+    assert out.scores.C_12.shape == (2 + 32 + 2, 30, 30)
+    assert np.all(np.isinf(np.asarray(out.scores.defect)[18:34]))
 
 
 @pytest.mark.slow
@@ -232,7 +234,9 @@ def test_screening_keeps_the_best_start_and_refines_it_in_full(sample_pair):
     from jfmaps.spectral.basis import subsample, truncate
 
     # (no repairs: test_reversed_starts_are_repaired_and_join_the_starts covers them)
-    cfg = PAD_CFG.replace(seeds=3, screen_samples=150, screen_k=24, candidates=((0.1, 1e-3),), repairs=0)
+    cfg = PAD_CFG.replace(
+        seeds=3, screen_samples=150, screen_k=24, candidates=((0.1, 1e-3),), repairs=0, wide_seeds=False
+    )
     s1, s2 = (
         prepare_shape(m, cfg, plan=PairPlan(method="exact", samples=400))
         for m in (sample_pair.mesh1, sample_pair.mesh2)
@@ -460,7 +464,9 @@ def test_wide_seeds_span_one_more_eigenfunction_on_pairs_far_from_an_isometry(sa
     from jfmaps.matching.refine import seed_permutation, sign_seeds, zoomout_refine
     from jfmaps.spectral.basis import truncate
 
-    cfg = PAD_CFG.replace(seeds=4, screen_samples=150, screen_k=24, candidates=((0.1, 1e-3),), repairs=0)
+    cfg = PAD_CFG.replace(
+        seeds=4, screen_samples=150, screen_k=24, candidates=((0.1, 1e-3),), repairs=0, wide_seeds=False
+    )
     wide = cfg.replace(wide_seeds=True)
     assert (cfg.n_seeds, wide.n_seeds) == (8, 16) and wide.widens_seeds
     assert not cfg.replace(permute_seeds=False, wide_seeds=True).widens_seeds
