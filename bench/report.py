@@ -622,6 +622,7 @@ def sample_words(d: dict) -> str:
 
 ROBUST_RECIPES = (
     "default",
+    "narrow-seeds",
     "diagonal-seeds",
     "repaired-finalists",
     "screened-coverage",
@@ -668,7 +669,9 @@ def sec_default(results: Path) -> str | None:
             eigenfunctions; on pairs far from an isometry, their spectral gap, the mean |log|
             ratio of eigenvalues 1..50, at least 0.04, signed permutations of eigenfunctions 2..4
             in the order the two fits' screened maps carry, `--permute-seeds`,
-            `refine.seed_permutation`), each screened by a fast ZoomOut on 300 samples up to k = 50; starts
+            `refine.seed_permutation`, and over the first 6 eigenfunctions, 32 seeds, `--wide-seeds`:
+            the sign of eigenfunction 5 decides the basin there, and a near pair keeps its 16 seeds,
+            the program running one branch), each screened by a fast ZoomOut on 300 samples up to k = 50; starts
             turned front to back are fitted again with a prior toward their own map and a ten times
             stronger orientation term (two repairs, `jfmaps.matching.program.repair_starts`); of the
             four starts of smallest spectral defect that pass the orientation filter, the two whose
@@ -690,7 +693,8 @@ def sec_default(results: Path) -> str | None:
         para("""
             Errors: mean geodesic error / sqrt(source area) per pair, direct, Dijkstra on the edge
             graph, all ground-truth points; a pair fails above 0.1. Cells: mean / median (pairs above
-            0.1, above 0.2). Recipes: `diagonal-seeds` (the default of 2026-12-24 before the
+            0.1, above 0.2). Recipes: `narrow-seeds` (the default of 2026-12-24 before the wide
+            seeds: `--no-wide-seeds`), `diagonal-seeds` (that one before the
             permuted seeds: `--no-permute-seeds`), `repaired-finalists` (that one before the
             tie-break by the fine signals: `--finalist-residual 0`), `coverage-finalists` (the
             default before the repaired finalist and the defect: `--repair-finalists 0
@@ -710,6 +714,7 @@ def sec_default(results: Path) -> str | None:
             "",
             (
                 "default",
+                "narrow-seeds",
                 "diagonal-seeds",
                 "repaired-finalists",
                 "coverage-finalists",
@@ -747,16 +752,26 @@ def sec_default(results: Path) -> str | None:
             )
             + (f"{w['repaired-finalists']:.2f} s with the repaired finalist too, " if "repaired-finalists" in w else "")
             + (f"{w['diagonal-seeds']:.2f} s with the tie-break by the fine signals, " if "diagonal-seeds" in w else "")
-            + f"{w['default']:.2f} s with the permuted seeds too (the default): "
-            f"**{cost['ratio']:.2f}x** the smallest-defect recipe (target at most {cost['target_ratio']:.1f}x)"
+            + (f"{w['narrow-seeds']:.2f} s with the permuted seeds, " if "narrow-seeds" in w else "")
+            + f"{w['default']:.2f} s with the wide seeds too (the default; a near pair runs the same "
+            f"seeds): **{cost['ratio']:.2f}x** the smallest-defect recipe (target at most "
+            f"{cost['target_ratio']:.1f}x)"
         )
+        if "far_warm_match_s" in cost:
+            f = cost["far_warm_match_s"]
+            line += (
+                f". On a pair far from an isometry, {cost['far_pair']}, where the wide seeds screen 32 starts "
+                f"instead of 16: {f['narrow-seeds']:.2f} s with the narrow seeds, {f['default']:.2f} s with "
+                f"the wide ones ({f['default'] / f['narrow-seeds']:.2f}x)"
+            )
         parts += [line + ".", stamp(cost)]
     for what, before, new_recipe in (
         ("the finalists", "screened-coverage", "whole-zoomout"),
         ("finishing by the last steps", "whole-zoomout", "coverage-finalists"),
         ("the repaired finalist and the defect", "coverage-finalists", "repaired-finalists"),
         ("the tie-break by the fine signals", "repaired-finalists", "diagonal-seeds"),
-        ("the permuted seeds", "diagonal-seeds", "default"),
+        ("the permuted seeds", "diagonal-seeds", "narrow-seeds"),
+        ("the wide seeds", "narrow-seeds", "default"),
     ):
         line = flips_line((choice, test, bench), before, new_recipe)
         if line:
@@ -767,14 +782,16 @@ def sec_default(results: Path) -> str | None:
         parts.append(
             para(f"""
                 Where it still fails: **SMAL_r** (test sample mean {smal["mean"]:.3f}, {smal["above_0.1"]} of
-                {smal["pairs"]} pairs above 0.1; targets 0.10 and 10%): with the diagonal seeds even
-                the best start, chosen with the truth, failed there (the finalists study below, measured
-                before the permuted seeds); the permuted seeds start in the right basin when the
-                fits' screened maps carry the eigenfunctions' order, which they do on 62 of 76 SMAL_r
-                pairs of the three samples (sign-free signatures of the eigenfunctions, (M phi^2)^T WKS:
-                44; seeded by the truth's own signed permutation, ZoomOut brought 12 failing test pairs
-                to 0.035-0.14), so the order is seldom what fails now: the selection among the
-                starts and the basins themselves are. **Humans**
+                {smal["pairs"]} pairs above 0.1; targets 0.10 and 10%): the permuted seeds start in
+                the right basin when the fits' screened maps carry the eigenfunctions' order, which
+                they do on 62 of 76 SMAL_r pairs of the three samples (sign-free signatures of the
+                eigenfunctions, (M phi^2)^T WKS: 44). Seeded by the truth's own nearest signed
+                permutation of the first 5 eigenfunctions, ZoomOut (k 5 -> 100, 2,000 samples)
+                brought 4 of the narrow seeds' 29 failing pairs of the test and choice samples below
+                0.1; of the first 6, 22 (to 0.031-0.093): hence the wide seeds. What fails now: on
+                about a third of the failing pairs the fits carry a wrong order (the
+                hippo_alpha_mouthopen2 pairs), and with 32 seeds the selection keeps a wrong start
+                more often (the pairs broken above). **Humans**
                 ({humans["faust_r"]} FAUST_r and {humans["scape_r"]} SCAPE_r test pairs above 0.1): the map
                 turned front to back and left to right keeps the
                 orientation, and on those pairs the right map is not among the finalists: the starts
