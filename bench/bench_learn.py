@@ -10,8 +10,9 @@ second pair of those three sets, and tests on all the other pairs.
 Recipe: the default (k = 30, 20 WKS, full energy with orientation) with one weight
 candidate (learned weights replace the candidates) and uncompressed operators; errors
 are mean geodesic errors (x sqrt(area), Dijkstra on the edge graph) of the unrefined map
-and of the map after the default ZoomOut (30 -> 100), with uniform weights
-(`jfmaps.DEFAULT_WEIGHTS`) and with the learned ones; flips (maps closer to the
+and of the map after the default ZoomOut (its starts: the fit and the sign seeds), with
+uniform weights (`jfmaps.DEFAULT_WEIGHTS`) and with the learned ones, and of the default
+recipe itself (two weight candidates, uniform weights); flips (maps closer to the
 mirrored ground truth) are counted on the sets that have one (faust_5k, tosca_5k).
 
 Writes bench/figures/learned_weights_SPLIT.png (the learned weights against WKS energy) and
@@ -65,17 +66,23 @@ def bucket(n: int, q: int) -> int:
 
 
 VARIANTS = ("none/uniform", "none/learned", "zoomout/uniform", "zoomout/learned")
+# beside them, `jfmaps match`'s default (two weight candidates, uniform weights) on the same
+# prepared shapes
+DEFAULT_VARIANT = "default/uniform"
 
 
 def evaluate(test: dict, config, learned, cache) -> dict:
     """Mean error per set and variant: (refine, weights) in {none, zoomout} x {uniform,
-    learned}, and, where a mirrored ground truth exists, the number of flipped maps
-    (closer to the mirrored truth than to the direct one) of each variant."""
+    learned} (``config``: one fit; ZoomOut from its starts and the sign seeds), and the
+    default recipe (`DEFAULT_VARIANT`: ``jfmaps.MatchConfig()``, two fits); where a mirrored
+    ground truth exists, the number of flipped maps (closer to the mirrored truth than to
+    the direct one) of each variant."""
     variants = {
         ("none", "uniform"): (config.replace(refine="none"), jfmaps.DEFAULT_WEIGHTS),
         ("none", "learned"): (config.replace(refine="none"), learned),
         ("zoomout", "uniform"): (config, jfmaps.DEFAULT_WEIGHTS),
         ("zoomout", "learned"): (config, learned),
+        ("default", "uniform"): (jfmaps.MatchConfig(), jfmaps.DEFAULT_WEIGHTS),
     }
     out = {}
     for set_name, pairs in test.items():
@@ -235,9 +242,11 @@ def main() -> None:
         for refine, v in (("unrefined", "none"), ("zoomout", "zoomout")):
             out |= {f"{refine}_{w}": r[f"{v}/{w}"] for w in ("uniform", "learned")}
             out[f"{refine}_ratio"] = r[f"{v}/learned"] / r[f"{v}/uniform"]
+        out["default"] = r[DEFAULT_VARIANT]
+        out["default_ratio"] = r["zoomout/learned"] / r[DEFAULT_VARIANT]
         return out | {"flips": flips}
 
-    rows, allp = [], {k: [] for k in VARIANTS}
+    rows, allp = [], {k: [] for k in (*VARIANTS, DEFAULT_VARIANT)}
     for s, r in table.items():
         flips = "/".join(str(r[f"flips {v}"]) for v in VARIANTS) if f"flips {VARIANTS[0]}" in r else "-"
         rows.append(row(s, r["n"], r, flips))

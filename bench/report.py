@@ -467,24 +467,12 @@ LEARN_SETS: list[Column] = [
     ("ZoomOut uniform", "{zoomout_uniform:.4f}"),
     ("ZoomOut learned", "{zoomout_learned:.4f}"),
     ("ratio", "{zoomout_ratio:.3f}"),
+    ("default recipe", "{default:.4f}"),
+    ("ZoomOut learned / default", "{default_ratio:.3f}"),
     ("flips (unrefined u/l, ZoomOut u/l)", "{flips}"),
 ]
 LEARN_WKS: list[Column] = [
     (h.replace("learned", "learned (+WKS)"), t) if "learned" in h else (h, t) for h, t in LEARN_SETS
-]
-LEARN_SEEDS: list[Column] = [
-    ("recipe after ZoomOut", "{recipe}"),
-    *(
-        (s, f"{{{k}:.4f}}")
-        for s, k in (
-            ("faust_5k 7-9", "faust_5k"),
-            ("tosca_5k", "tosca_5k"),
-            ("faust_a", "faust_a"),
-            ("scape_a", "scape_a"),
-            ("smal_r", "smal_r"),
-            ("all 26", "all"),
-        )
-    ),
 ]
 EVAL_STRATEGIES: list[Column] = [
     ("strategy", "{strategy}"),
@@ -547,7 +535,6 @@ CARRIED: dict[tuple[str, str], tuple[list[Column], str | None]] = {
     ("mlp", "speed"): (MLP_SPEED, "rrrrl"),
     ("learn", "weights"): (LEARN_SETS, None),
     ("learn", "wks"): (LEARN_WKS, None),
-    ("learn", "seeds"): (LEARN_SEEDS, None),
     ("evaluate", "strategies"): (EVAL_STRATEGIES, None),
     ("evaluate", "cold"): (EVAL_COLD, None),
     ("evaluate", "round"): (EVAL_ROUND, None),
@@ -1652,6 +1639,25 @@ def sec_learn(results: Path) -> str | None:
     d = load(results, "learn")
     if d is None:
         return None
+
+    def gains(part: str) -> str:
+        p = d["parts"][part]
+        r = p["rows"][-1]  # all test pairs
+        line = (
+            f"on the {r['pairs']} test pairs the learned weights' error is {r['unrefined_ratio']:.3f}x the uniform "
+            f"weights' unrefined and {r['zoomout_ratio']:.3f}x after ZoomOut, {r['default_ratio']:.2f}x the "
+            "default recipe's"
+        )
+        if "step_s" in p:
+            line += (
+                f"; training (bases cached): preparation of the pairs {p['prepare_s']:.1f} s, compilation "
+                f"{p['compile_s']:.1f} s, {p['step_s']:.2f} s a step, best step {p['best_step']} of "
+                f"{p['steps_run']}"
+            )
+        if p.get("wks"):
+            line += f"; learned bandwidth x{p['wks']['sigma_scale']:.2f}"
+        return line + "."
+
     return section(
         "Learned descriptor weights",
         para("""
@@ -1661,27 +1667,16 @@ def sec_learn(results: Path) -> str | None:
             2017; 300 samples per target, tau = 0.3); Adam, lr 0.1, minibatches of 4, early
             stopping. Split **mixed**: train faust_5k 0-4 and one pair of each other set, validate
             faust_5k 5-6 and one more of each, test the other 26 pairs; mean geodesic error before
-            and after ZoomOut (one fit, no sign seeds), uniform against learned weights:"""),
+            and after ZoomOut (the default's ZoomOut from the one fit and the sign seeds), uniform
+            against learned weights, and the default recipe itself (two fits, uniform weights):"""),
         carried(d, "learn", "weights"),
-        para("""
-            The weights alone: 5.1% lower unrefined error (10% asked), a tie after ZoomOut; fitted
-            to the very pairs scored they gain 9.4%, so uniform weights are near the best
-            reweighting of 20 fixed WKS."""),
+        "The weights alone: " + gains("weights"),
         para("""
             **With the WKS energies and bandwidth learned too** (`--learn-descriptors`: the 20
             energies' positions in the log-eigenvalue range and the bandwidth's multiplier, the
             gradient flowing through the implicitly differentiated solve into the descriptors):"""),
         carried(d, "learn", "wks"),
-        para("""
-            **The target is reached: 18.9% lower unrefined error and 31.7% lower after ZoomOut** on
-            the 26 unseen pairs, on the sets with gross errors and TOSCA; learned bandwidth x1.32
-            (the bandwidth alone: faust_a 1.269 after ZoomOut)."""),
-        para("""
-            Training with `--learn-descriptors`, quiet, bases cached: preparation of the 13 pairs
-            14.7 s, compilation 4.4 s, 1.33 s a step, 17.7 s to the best step. **With ZoomOut's sign
-            seeds**, against the default recipe on the same 26 pairs:"""),
-        carried(d, "learn", "seeds"),
-        "With the seeds the learned weights are 0.88x the default recipe, all of it on smal_r.",
+        "With the descriptors: " + gains("wks"),
     )
 
 

@@ -132,9 +132,8 @@ def training_config(config: MatchConfig | None = None) -> MatchConfig:
     """The recipe that learned weights belong to: ``config`` (default `MatchConfig()`)
     with one operator per descriptor (``compress=False``) and no weight candidates
     (``candidates=()``), which per-descriptor weights need. ZoomOut's sign seeds stay as
-    ``config`` has them (by default on, the fit having an orientation term): with them the
-    learned weights' refined maps are 0.58x those without on the 26 unseen pairs of the
-    mixed split (bench/RESULTS.md; a wrong fit is then not the only start).
+    ``config`` has them (by default on, the fit having an orientation term): a wrong fit
+    is then not the only start (bench/RESULTS.md, learned descriptor weights).
 
     Raises:
         ValueError: the recipe asks for the classical solver, compression or candidates.
