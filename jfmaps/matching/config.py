@@ -438,7 +438,9 @@ class MatchConfig:
             eigenfunction: the ``2^K`` sign patterns of the first K + 1, in the fits'
             order; a near-isometric pair keeps its ``2^(K-1)`` diagonal seeds, the other
             slots spare (infinite defect, never chosen). One branch runs
-            (``jax.lax.cond``): the near pairs' maps and time are unchanged. Default True.
+            (``jax.lax.cond``): the near pairs' maps and run time are unchanged; under
+            ``jax.vmap`` (the batched strategy of `jfmaps.matching.batch` on GPUs) both
+            branches run, and compiling the program compiles both. Default True.
         finalist_residual, finalist_margin: a finalist whose score is within
             ``finalist_margin`` of the best one's and whose residual of the fine signals
             (signed mean curvature, highest WKS energies) is below ``finalist_residual``
