@@ -17,12 +17,16 @@ shortcuts never shorten an error. Recipes as `bench_robust.py`. Pairs whose targ
 contact are left out of the ``weld`` rows (the count says how many remain).
 
     python bench/bench_topology.py [--pairs 10] [--seed 0] [--sets faust_r,scape_r,smal_r]
-        [--recipes default,smallest-defect,one-fit,pyfmaps] [--json bench/results/topology.json]
+        [--recipes default,smallest-defect,one-fit,pyfmaps] [--keep] [--json bench/results/topology.json]
+
+``--keep`` keeps the recipes of an existing file of the same sample that this run does not
+measure, each with the commit and date that measured it (as `bench_robust.py --keep`).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
 import warnings
 
@@ -30,6 +34,7 @@ import numpy as np
 from _common import (
     add_json_flag,
     add_sample_flags,
+    commit,
     load_pair,
     print_table,
     pyfmaps_recipe,
@@ -64,6 +69,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_sample_flags(ap, pairs=10)
     ap.add_argument("--recipes", default="default,smallest-defect,one-fit,pyfmaps")
+    ap.add_argument("--keep", action="store_true", help="keep the other recipes of an existing file")
     add_json_flag(ap, "topology")
     args = ap.parse_args()
     root = shared_root()
@@ -93,6 +99,16 @@ def main() -> None:
         got = {r: {v: round(e.get(spec.name, np.nan), 3) for v, e in errors[r].items()} for r in recipes}
         print(spec.name, f"merged {merged[spec.name]}", got, flush=True)
 
+    stamps = {r: {"commit": commit(), "date": time.strftime("%Y-%m-%d")} for r in recipes}
+    if args.keep and args.json.exists():
+        old = json.loads(args.json.read_text())
+        if sorted(old["merged"]) != sorted(merged):
+            raise SystemExit(f"--keep: {args.json} holds another sample; measure all its recipes again")
+        for r in old["pairs"]:
+            if r not in errors:
+                errors[r], seconds[r] = old["pairs"][r], old["seconds"][r]
+                stamps[r] = old.get("recipes", {}).get(r, {"commit": old["commit"], "date": old["date"][:10]})
+    recipes = [r for r in RECIPES if r in errors] + ["pyfmaps"] * ("pyfmaps" in errors)
     sets = list(dict.fromkeys(p.set_name for p in dataset.pairs))
     table: dict = {}
     rows = []
@@ -115,6 +131,7 @@ def main() -> None:
         seconds=seconds,
         merged=merged,
         pairs=errors,
+        recipes=stamps,
     )
 
 

@@ -943,11 +943,17 @@ def sec_topology(results: Path) -> str | None:
         return None
     p = d["perturbation"]
     rows = []
+    shown = [r for r in ROBUST_RECIPES if r in next(iter(next(iter(d["table"].values())).values()))]
     for s, targets in d["table"].items():
         for target, t in targets.items():
-            rows.append(
-                [s, target, str(t["default"]["pairs"]), *(mmn(t[r], digits=3) for r in ROBUST_RECIPES if r in t)]
-            )
+            rows.append([s, target, str(t["default"]["pairs"]), *(mmn(t[r], digits=3) for r in shown)])
+    names = {"one-fit": "one fit", "pyfmaps": "pyfmaps 1.3.1"}
+    kept = d.get("recipes")
+    commits = (
+        " Recipes measured at: " + ", ".join(f"{r} {kept[r]['commit']} ({kept[r]['date']})" for r in shown) + "."
+        if kept
+        else ""
+    )
     return sub(
         "Topological noise and holes",
         para(f"""
@@ -957,8 +963,8 @@ def sec_topology(results: Path) -> str | None:
             without contacts left out) or with {p["holes"]} **holes** of geodesic radius
             {p["hole_radius"]} sqrt(area). Errors on the clean source; mean / median (pairs above
             0.1):"""),
-        table(["set", "target", "pairs", "default", "one fit", "pyfmaps 1.3.1"], rows),
-        stamp(d),
+        table(["set", "target", "pairs", *(names.get(r, r) for r in shown)], rows),
+        stamp(d) + commits,
         para("""
             On the humans the default fails no FAUST_r pair clean or welded; two SCAPE_r pairs
             turned front to back (about 0.5) fail already when clean and dominate its means (with
