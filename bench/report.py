@@ -943,7 +943,7 @@ def sec_topology(results: Path) -> str | None:
         return None
     p = d["perturbation"]
     rows = []
-    shown = [r for r in ROBUST_RECIPES if r in next(iter(next(iter(d["table"].values())).values()))]
+    shown = [r for r in ROBUST_RECIPES if r in d["pairs"]]
     for s, targets in d["table"].items():
         for target, t in targets.items():
             rows.append([s, target, str(t["default"]["pairs"]), *(mmn(t[r], digits=3) for r in shown)])

@@ -325,31 +325,30 @@ def screen_starts(
             sub2=screen2,
         )
 
-    starts = [jax.vmap(zoom)(C_fit)]
-    if seeds and config.widens_seeds:
-        c0 = constant_column(basis1, basis2)[0]
-        k0 = config.seed_count
+    fits = jax.vmap(zoom)(C_fit)
+    if not (seeds and config.seed_count):
+        return fits
+    c0, k0 = constant_column(basis1, basis2)[0], config.seed_count
+    if config.widens_seeds:
 
         def far_seeds():
             # the 2^K patterns of one more eigenfunction, in the fits' order
-            q = seed_permutation(starts[0], k0 + 1)
+            q = seed_permutation(fits, k0 + 1)
             return jax.vmap(zoom)(sign_seeds(c0, k0 + 1) @ jnp.eye(k0 + 1, dtype=c0.dtype)[q])
 
         def near_seeds():
             # the diagonal seeds, repeated into the spare slots (`spare_seeds`)
             return jnp.tile(jax.vmap(zoom)(sign_seeds(c0, k0)), (2, 1, 1))
 
-        starts.append(jax.lax.cond(pair_is_far(basis1, basis2, config), far_seeds, near_seeds))
-    elif seeds and config.seed_count:
-        c0 = constant_column(basis1, basis2)[0]
-        signed = sign_seeds(c0, config.seed_count)
+        screened = jax.lax.cond(pair_is_far(basis1, basis2, config), far_seeds, near_seeds)
+    else:
+        signed = sign_seeds(c0, k0)
         if config.permute_seeds:
             # on pairs far from an isometry, the seeds follow the eigenfunctions' order
-            k0 = config.seed_count
-            q = jnp.where(pair_is_far(basis1, basis2, config), seed_permutation(starts[0], k0), jnp.arange(k0))
+            q = jnp.where(pair_is_far(basis1, basis2, config), seed_permutation(fits, k0), jnp.arange(k0))
             signed = signed @ jnp.eye(k0, dtype=signed.dtype)[q]
-        starts.append(jax.vmap(zoom)(signed))
-    return jnp.concatenate(starts)
+        screened = jax.vmap(zoom)(signed)
+    return jnp.concatenate([fits, screened])
 
 
 # the repair's fit: a prior toward the start's own map of this strength, relative to the
@@ -444,8 +443,8 @@ def compare_finalists(
         (h1, w1), (h2, w2) = fine_signals(basis1, curvature1), fine_signals(basis2, curvature2)
         h1, w1, h2, w2 = h1[finals1], w1[finals1], h2[finals2], w2[finals2]
         res = jax.vmap(lambda p: signal_residual(p, h1, h2) * signal_residual(p, w1, w2))(p2p)
-        near = spectral_gap(basis1.evals, basis2.evals) < config.isometry_gap
-        best = residual_tiebreak(score, res, config.finalist_margin, jnp.where(near, config.finalist_residual, 0.0))
+        far = pair_is_far(basis1, basis2, config)
+        best = residual_tiebreak(score, res, config.finalist_margin, jnp.where(far, 0.0, config.finalist_residual))
         residual = spread(jnp.where(measured, res, -jnp.inf))
     else:
         best = jnp.argmax(score)
