@@ -4,6 +4,8 @@ pairs (FAUST_r, SCAPE_r, SMAL_r; none of them a bench shape) and on the bench se
 For each set and recipe: pairs, mean, median, pairs with a mean geodesic error above 0.1
 and above 0.2 (units: geodesic distance / sqrt(source area), Dijkstra on the edge graph,
 as `jfmaps evaluate`), and the wall time. Recipes: ``default`` (`jfmaps match`'s),
+``no-consensus`` (no start joins the finalists for its consensus with the others,
+``consensus_finalists=0``: the default before 2026-12-24, sixth version),
 ``narrow-seeds`` (the seeds of pairs far from an isometry over the first five
 eigenfunctions, as the near pairs' ones, ``wide_seeds=False``: the default before
 2026-12-24, fifth version), ``diagonal-seeds`` (the sign seeds never permuted,
@@ -62,11 +64,13 @@ import jfmaps
 from jfmaps.evaluate.dataset import evaluate_dataset
 
 # the earlier defaults, each with the later steps turned off
-_D = {"permute_seeds": False}
+_C = {"consensus_finalists": 0}
+_D = {**_C, "permute_seeds": False}
 _R = {**_D, "finalist_residual": 0.0}
 RECIPES = {
     "default": {},
-    "narrow-seeds": {"wide_seeds": False},
+    "no-consensus": _C,
+    "narrow-seeds": {**_C, "wide_seeds": False},
     "diagonal-seeds": _D,
     "repaired-finalists": _R,
     "coverage-finalists": {**_R, "repair_finalists": 0, "finalist_defect": 0.0},
@@ -132,9 +136,10 @@ def summary_cells(t: dict) -> list[str]:
 # seeds screen twice as many starts
 COST_PAIR = ("faust_5k", "tr_reg_080", "tr_reg_085")
 COST_FAR_PAIR = ("smal_r", "cow_alph", "hippo5")
-COST_FAR_RECIPES = ("default", "narrow-seeds")
+COST_FAR_RECIPES = ("default", "no-consensus", "narrow-seeds")
 COST_RECIPES = {
     "default": {},
+    "no-consensus": RECIPES["no-consensus"],
     "narrow-seeds": RECIPES["narrow-seeds"],
     "diagonal-seeds": RECIPES["diagonal-seeds"],
     "repaired-finalists": RECIPES["repaired-finalists"],

@@ -609,6 +609,7 @@ def sample_words(d: dict) -> str:
 
 ROBUST_RECIPES = (
     "default",
+    "no-consensus",
     "narrow-seeds",
     "diagonal-seeds",
     "repaired-finalists",
@@ -664,7 +665,13 @@ def sec_default(results: Path) -> str | None:
             four starts of smallest spectral defect that pass the orientation filter, the two whose
             point maps cover the most source area (`select.point_map_coverage`) are the finalists,
             and the repaired start of smallest defect that passes the filter joins them
-            (`--repair-finalists 1`): each is refined from its screened map to k = 100 by the fast
+            (`--repair-finalists 1`); on a pair far from an isometry the start whose screened point
+            map agrees most with the other starts' (the share of 2,000 final samples that both send
+            within 0.05 of each other on the unit-area source, mean over the starts that pass the
+            filter: `select.start_consensus`) joins them too (`--consensus-finalists 1`; the right
+            starts of a far pair tend to end near each other, the wrong ones each in its own
+            basin): each is refined
+            from its screened map to k = 100 by the fast
             ZoomOut on 2,000 samples, the one of largest coverage less 0.15 times its spectral
             defect there is kept (`--finalist-defect 0.15`; at the screening's size the right start
             and one turned front to back and left to right cover alike, refined, the turned one
@@ -680,7 +687,8 @@ def sec_default(results: Path) -> str | None:
         para("""
             Errors: mean geodesic error / sqrt(source area) per pair, direct, Dijkstra on the edge
             graph, all ground-truth points; a pair fails above 0.1. Cells: mean / median (pairs above
-            0.1, above 0.2). Recipes: `narrow-seeds` (the default of 2026-12-24 before the wide
+            0.1, above 0.2). Recipes: `no-consensus` (the default of 2026-12-24 before the
+            consensus: `--consensus-finalists 0`), `narrow-seeds` (that one before the wide
             seeds: `--no-wide-seeds`), `diagonal-seeds` (that one before the
             permuted seeds: `--no-permute-seeds`), `repaired-finalists` (that one before the
             tie-break by the fine signals: `--finalist-residual 0`), `coverage-finalists` (the
@@ -701,6 +709,7 @@ def sec_default(results: Path) -> str | None:
             "",
             (
                 "default",
+                "no-consensus",
                 "narrow-seeds",
                 "diagonal-seeds",
                 "repaired-finalists",
@@ -740,16 +749,23 @@ def sec_default(results: Path) -> str | None:
             + (f"{w['repaired-finalists']:.2f} s with the repaired finalist too, " if "repaired-finalists" in w else "")
             + (f"{w['diagonal-seeds']:.2f} s with the tie-break by the fine signals, " if "diagonal-seeds" in w else "")
             + (f"{w['narrow-seeds']:.2f} s with the permuted seeds, " if "narrow-seeds" in w else "")
-            + f"{w['default']:.2f} s with the wide seeds too (the default; a near pair runs the same "
-            f"seeds): **{cost['ratio']:.2f}x** the smallest-defect recipe (target at most "
+            + (f"{w['no-consensus']:.2f} s with the wide seeds, " if "no-consensus" in w else "")
+            + f"{w['default']:.2f} s with the consensus finalist too (the default; a near pair runs the same "
+            f"seeds and finalists): **{cost['ratio']:.2f}x** the smallest-defect recipe (target at most "
             f"{cost['target_ratio']:.1f}x)"
         )
         if "far_warm_match_s" in cost:
             f = cost["far_warm_match_s"]
             line += (
                 f". On a pair far from an isometry, {cost['far_pair']}, where the wide seeds screen 32 starts "
-                f"instead of 16: {f['narrow-seeds']:.2f} s with the narrow seeds, {f['default']:.2f} s with "
-                f"the wide ones ({f['default'] / f['narrow-seeds']:.2f}x)"
+                f"instead of 16: {f['narrow-seeds']:.2f} s with the narrow seeds, "
+                + (
+                    f"{f['no-consensus']:.2f} s with the wide ones ({f['no-consensus'] / f['narrow-seeds']:.2f}x), "
+                    f"{f['default']:.2f} s with the consensus finalist too "
+                    f"({f['default'] / f['no-consensus']:.2f}x)"
+                    if "no-consensus" in f
+                    else f"{f['default']:.2f} s with the wide ones ({f['default'] / f['narrow-seeds']:.2f}x)"
+                )
             )
         parts += [line + ".", stamp(cost)]
     for what, before, new_recipe in (
@@ -758,7 +774,8 @@ def sec_default(results: Path) -> str | None:
         ("the repaired finalist and the defect", "coverage-finalists", "repaired-finalists"),
         ("the tie-break by the fine signals", "repaired-finalists", "diagonal-seeds"),
         ("the permuted seeds", "diagonal-seeds", "narrow-seeds"),
-        ("the wide seeds", "narrow-seeds", "default"),
+        ("the wide seeds", "narrow-seeds", "no-consensus"),
+        ("the consensus", "no-consensus", "default"),
     ):
         line = flips_line((choice, test, bench), before, new_recipe)
         if line:
@@ -775,10 +792,15 @@ def sec_default(results: Path) -> str | None:
                 eigenfunctions, (M phi^2)^T WKS: 44). Seeded by the truth's own nearest signed
                 permutation of the first 5 eigenfunctions, ZoomOut (k 5 -> 100, 2,000 samples)
                 brought 4 of the narrow seeds' 29 failing pairs of the test and choice samples below
-                0.1; of the first 6, 22 (to 0.031-0.093): hence the wide seeds. What fails now: on
-                about a third of the failing pairs the fits carry a wrong order (the
-                hippo_alpha_mouthopen2 pairs), and with 32 seeds the selection keeps a wrong start
-                more often (the pairs broken above). **Humans**
+                0.1; of the first 6, 22 (to 0.031-0.093): hence the wide seeds. With 32 seeds the
+                selection kept a wrong start more often; the start of most consensus among the
+                finalists took back part of it. What fails now: on about a third of the failing pairs
+                the fits carry a wrong order (the hippo_alpha_mouthopen2 pairs; the truth's order
+                is the fits' second or third choice on most of them, and seeding from the two best
+                orders, 64 seeds, fixed one choice pair and broke another), and on most failing
+                pairs no start ends below 0.1: with every start refined as a finalist and the best
+                kept by the truth, 10 of the 40 test pairs still fail (a study script, not a bench
+                command). **Humans**
                 ({humans["faust_r"]} FAUST_r and {humans["scape_r"]} SCAPE_r test pairs above 0.1): the map
                 turned front to back and left to right keeps the
                 orientation, and on those pairs the right map is not among the finalists: the starts

@@ -355,6 +355,56 @@ def test_finalists_are_refined_on_the_final_samples_and_compared_by_coverage(sam
     assert int(single.scores.chosen) == int(idx[0]) and bool(np.all(np.isnan(single.scores.final_coverage)))
 
 
+@pytest.mark.slow
+def test_the_start_of_most_consensus_joins_the_finalists_on_pairs_far_from_an_isometry(sample_pair):
+    """Consensus (``consensus_finalists``): on the near-isometric wolves the match is the one
+    without it, bit for bit, and every consensus is 0; against the wolf stretched 1.6 times
+    along x (far from an isometry) each start's consensus is that of its screened point map
+    on the final samples (a NumPy reference), the two starts of most consensus among those
+    the orientation filter keeps are finalists, and the kept finalist has the largest
+    coverage less the weighted defect."""
+    import dataclasses
+
+    from jfmaps.matching.convert import fmap_to_p2p
+    from jfmaps.matching.program import pair_is_far
+    from jfmaps.matching.select import CONSENSUS_RADIUS, orientation_allowed
+    from jfmaps.spectral.basis import subsample, truncate
+
+    cfg = PAD_CFG.replace(seeds=3, screen_samples=150, screen_k=24, repairs=0, finalists=2, consensus_finalists=2)
+    off = cfg.replace(consensus_finalists=0)
+    assert cfg.nominates_by_consensus and not off.nominates_by_consensus and MatchConfig().consensus_finalists == 1
+    plan = PairPlan(method="exact", samples=400, finals=300)
+    s1, s2 = (prepare_shape(m, cfg, plan=plan) for m in (sample_pair.mesh1, sample_pair.mesh2))
+    assert s1.final_points.shape == (300, 3) and prepare_shape(sample_pair.mesh1, off, plan=plan).final_points is None
+    assert not bool(pair_is_far(s1.basis, s2.basis, cfg))
+    a = match_pair(s1, s2, cfg)
+    b = match_pair(*(dataclasses.replace(s, final_points=None) for s in (s1, s2)), off)
+    np.testing.assert_array_equal(a.p2p_21, b.p2p_21)
+    np.testing.assert_array_equal(a.C_12, b.C_12)
+    for field in ("chosen", "final_coverage", "final_defect", "final_residual"):
+        np.testing.assert_array_equal(getattr(a.scores, field), getattr(b.scores, field))
+    assert np.all(np.asarray(a.scores.consensus) == 0) and np.all(np.isnan(np.asarray(b.scores.consensus)))
+
+    unit = normalize_mesh(sample_pair.mesh1, center=False)
+    v = np.asarray(sample_pair.mesh2.vertices) * np.array([1.6, 1.0, 1.0])
+    s3 = prepare_shape(make_mesh(v, sample_pair.mesh2.faces), cfg, plan=plan)
+    assert bool(pair_is_far(s1.basis, s3.basis, cfg))
+    sc = match_pair(s1, s3, cfg).scores
+    t1, t3 = (subsample(truncate(s.basis, 24), s.finals) for s in (s1, s3))
+    x = np.asarray(unit.vertices)[np.asarray(s1.finals)]
+    np.testing.assert_allclose(s1.final_points, x, rtol=1e-12)
+    maps = [x[np.asarray(fmap_to_p2p(C, t1, t3, nn_dtype=jnp.float32))] for C in sc.C_12]
+    agree = np.array([[np.mean(np.linalg.norm(p - q, axis=1) < CONSENSUS_RADIUS) for q in maps] for p in maps])
+    votes = np.asarray(orientation_allowed(sc.orientation) & jnp.isfinite(sc.defect)).astype(float)
+    cons = (agree @ votes - votes) / max(votes.sum() - 1, 1)
+    np.testing.assert_allclose(sc.consensus, cons, atol=1e-12)
+    picks = np.argsort(-np.where(votes > 0, cons, -np.inf), kind="stable")[:2]
+    fc, fd = np.asarray(sc.final_coverage), np.asarray(sc.final_defect)
+    assert np.all(np.isfinite(fc[picks]))
+    score = np.where(np.isfinite(fc), fc - cfg.finalist_defect * fd, -np.inf)
+    assert score[int(sc.chosen)] == pytest.approx(np.max(score), abs=1e-12)
+
+
 def test_the_repaired_start_of_smallest_defect_joins_the_finalists(sample_pair):
     """With repairs, `repair_finalists` repaired starts join the ranked finalists: they are
     refined and compared with them, and the one that covers the most on the final samples

@@ -235,3 +235,26 @@ def test_spectral_gap_is_the_mean_log_ratio_of_eigenvalues_1_to_50():
     assert float(spectral_gap(ev, other)) == pytest.approx(np.log(1.1))
     assert float(spectral_gap(other, ev)) == pytest.approx(np.log(1.1))
     assert float(spectral_gap(ev, other, m=55)) > np.log(1.1)
+
+
+def test_start_consensus_is_the_mean_agreement_with_the_other_voters():
+    """Each start's share of target points sent within the radius of where another voting
+    start sends them, averaged over the other voters (a hand count on four points)."""
+    from jfmaps.matching.select import CONSENSUS_RADIUS, start_consensus
+
+    r = CONSENSUS_RADIUS
+    points = jnp.array([[0.0, 0, 0], [0.5 * r, 0, 0], [3 * r, 0, 0], [6 * r, 0, 0]])
+    maps = jnp.array(
+        [
+            [0, 2, 3, 3],  # start 0
+            [1, 2, 3, 0],  # start 1: agrees with 0 on 3 of 4 points (0 and 1 lie within r)
+            [3, 0, 0, 0],  # start 2: agrees with 0 on none, with 1 on 1 point (the last)
+            [0, 2, 3, 3],  # start 3: start 0's map, but does not vote
+        ]
+    )
+    among = jnp.array([True, True, True, False])
+    cons = np.asarray(start_consensus(maps, points, among))
+    np.testing.assert_allclose(cons, [(0.75 + 0.0) / 2, (0.75 + 0.25) / 2, (0.0 + 0.25) / 2, (1.0 + 0.75 + 0.0) / 2])
+    # one voter: the others' agreement with it, its own 0
+    cons = np.asarray(start_consensus(maps, points, jnp.array([True, False, False, False])))
+    np.testing.assert_allclose(cons, [0.0, 0.75, 0.0, 1.0])

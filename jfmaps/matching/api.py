@@ -196,6 +196,7 @@ def match(
             "final_coverage": np.asarray(sc.final_coverage).tolist(),
             "final_defect": np.asarray(sc.final_defect).tolist(),
             "final_residual": np.asarray(sc.final_residual).tolist(),
+            "consensus": np.asarray(sc.consensus).tolist(),
             "chosen": int(sc.chosen),
             "C_12": np.asarray(sc.C_12),
         }

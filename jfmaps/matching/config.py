@@ -92,6 +92,10 @@ DEFAULT_FINALIST_RESIDUAL = 0.64
 # SCAPE_r pairs, above it for every SMAL_r pair, whose fine signals mislead); at or above
 # it, the sign seeds follow the eigenfunctions' order (``permute_seeds``)
 DEFAULT_ISOMETRY_GAP = 0.04
+# on pairs at or above that gap, this many starts whose screened point maps agree most with
+# the other starts' join the finalists (`jfmaps.matching.select.start_consensus`;
+# bench/RESULTS.md, the default on shapes nobody tuned on)
+DEFAULT_CONSENSUS_FINALISTS = 1
 
 # reversed starts of smallest defect that are refitted toward themselves with a stronger
 # orientation term (`jfmaps.matching.program.repair_starts`; bench/RESULTS.md)
@@ -441,6 +445,13 @@ class MatchConfig:
             (``jax.lax.cond``): the near pairs' maps and run time are unchanged; under
             ``jax.vmap`` (the batched strategy of `jfmaps.matching.batch` on GPUs) both
             branches run, and compiling the program compiles both. Default True.
+        consensus_finalists: on pairs whose spectral gap is at least ``isometry_gap``, this
+            many starts whose screened point maps agree most with the other starts' (the
+            share of the final samples that two maps send within
+            `jfmaps.matching.select.CONSENSUS_RADIUS` of each other, mean over the starts the
+            orientation filter keeps; `jfmaps.matching.select.start_consensus`) join the
+            finalists, compared with them as they are; 0: none. Near pairs are unchanged
+            (one branch runs, ``jax.lax.cond``). Default `DEFAULT_CONSENSUS_FINALISTS`.
         finalist_residual, finalist_margin: a finalist whose score is within
             ``finalist_margin`` of the best one's and whose residual of the fine signals
             (signed mean curvature, highest WKS energies) is below ``finalist_residual``
@@ -519,6 +530,12 @@ class MatchConfig:
         "with permute_seeds: on those pairs the seeds span one more eigenfunction (twice as many; the near "
         "pairs' seeds unchanged)",
     )
+    consensus_finalists: int = setting(
+        DEFAULT_CONSENSUS_FINALISTS,
+        "consensus_finalists",
+        "with finalists, on pairs whose spectral gap is at least isometry_gap: the starts of most consensus "
+        "with the others that join the finalists (0: none)",
+    )
     isometry_gap: float = setting(
         DEFAULT_ISOMETRY_GAP,
         "isometry_gap",
@@ -528,7 +545,7 @@ class MatchConfig:
 
     def __post_init__(self):
         check_int(self, "shortlist", "finalists")
-        check_int(self, "finish_steps", "repair_finalists", minimum=0)
+        check_int(self, "finish_steps", "repair_finalists", "consensus_finalists", minimum=0)
         check_number(self, "finalist_defect", "finalist_residual", "finalist_margin", "isometry_gap")
         if self.search not in get_args(PrecisionKind):
             raise ValueError(f"search must be one of {get_args(PrecisionKind)}, got {self.search!r}")
@@ -626,6 +643,13 @@ class MatchConfig:
         """True when the finalists' near ties are broken by their fine-signal residuals
         (the shapes carry their curvature, ``Shape.curvature``)."""
         return self.compares_finalists and self.finalist_residual > 0
+
+    @property
+    def nominates_by_consensus(self) -> bool:
+        """True when, on pairs far from an isometry, the starts of most consensus join the
+        finalists (``consensus_finalists``; the shapes carry the positions of their final
+        samples, ``Shape.final_points``)."""
+        return self.compares_finalists and self.consensus_finalists > 0
 
     @property
     def compares_finalists(self) -> bool:

@@ -41,6 +41,7 @@ from jfmaps.matching.convert import fmap_to_p2p, fmap_to_p2p_cells
 from jfmaps.matching.refine import seed_permutation, sign_seeds, zoomout_refine
 from jfmaps.matching.select import (
     fine_signals,
+    orientation_allowed,
     orientation_score,
     point_map_coverage,
     ranked_by_coverage,
@@ -52,6 +53,7 @@ from jfmaps.matching.select import (
     signal_residual,
     spectral_defect,
     spectral_gap,
+    start_consensus,
 )
 from jfmaps.matching.shape import X64_REMEDY, Shape
 from jfmaps.spectral.basis import Basis, project, subsample, truncate
@@ -74,6 +76,9 @@ class CandidateScores:
         final_residual: (c,) the product of their residuals of the fine signals
             (`jfmaps.matching.select.residual_tiebreak`); NaN elsewhere, and all NaN
             when the ties are not broken (``finalist_residual=0``).
+        consensus: (c,) each screened start's consensus
+            (`jfmaps.matching.select.start_consensus`) on a pair far from an isometry
+            (``MatchConfig.nominates_by_consensus``); 0 on a near pair, NaN without.
         chosen: int scalar, the kept candidate.
         C_12: (c, k', k') refined map of each candidate: the screened maps (k' =
             ``screen_k``) when ZoomOut starts from several maps (the weight candidates'
@@ -90,6 +95,7 @@ class CandidateScores:
     final_coverage: jax.Array
     final_defect: jax.Array
     final_residual: jax.Array
+    consensus: jax.Array
     chosen: jax.Array
     C_12: jax.Array
     repaired: jax.Array
@@ -389,7 +395,8 @@ def compare_finalists(
     finals2: jax.Array,
     curvature1: jax.Array | None = None,
     curvature2: jax.Array | None = None,
-) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array]:
+    points1: jax.Array | None = None,
+) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array, jax.Array]:
     """The finalists among the screened starts (``config.finalists`` of largest coverage on
     the shortlist, `jfmaps.matching.select.ranked_by_coverage`, and
     ``config.repair_finalists`` repaired starts, `jfmaps.matching.select.repaired_finalists`;
@@ -400,8 +407,13 @@ def compare_finalists(
     ties broken by the residuals of the fine signals when the shapes' ``curvature1``,
     ``curvature2`` (n,) are given, ``config.finalist_residual > 0`` and the pair's spectral
     gap is below ``config.isometry_gap`` (`jfmaps.matching.select.residual_tiebreak`,
-    `spectral_gap`). The kept one's refined map is then
-    finished by `finish_finalist`.
+    `spectral_gap`). On a pair at or above that gap, with ``config.nominates_by_consensus`` and the
+    positions ``points1`` (s'', 3) of the source's final samples, the
+    ``config.consensus_finalists`` starts of most consensus among those the orientation
+    filter keeps (`jfmaps.matching.select.start_consensus` of the screened maps' point maps
+    on the final samples) join the finalists; a near pair runs the other branch
+    (``jax.lax.cond``), whose maps are those without them. The kept one's refined map is
+    then finished by `finish_finalist`.
 
     At the screening's size a start of the right basin and one turned front to back and
     left to right (on humans: orientation kept, about the same defect and coverage) can
@@ -413,21 +425,50 @@ def compare_finalists(
         (chosen start index, (c,) final coverages, (c,) final defects and (c,) residuals:
         NaN off the finalists (residuals: everywhere without the tie-break), -inf on a
         finalist whose screened coverage was not measured (or a repaired one the
-        orientation filter drops), the chosen finalist's refined map (k_out, k_out)).
+        orientation filter drops), (c,) consensus (NaN without), the chosen finalist's
+        refined map (k_out, k_out)).
     """
     idx, measured = ranked_by_coverage(orient, defect, coverage, config.finalists)
     if config.repair_finalists and config.n_repairs:
         rep, kept = repaired_finalists(orient, defect, config.n_repairs, config.repair_finalists)
         idx, measured = jnp.concatenate([idx, rep]), jnp.concatenate([measured, kept])
+    sub1, sub2 = subsample(basis1, finals1), subsample(basis2, finals2)
+    nn = dict(adjoint=config.adjoint, nn_dtype=jnp.dtype(config.search))
+    consensus = jnp.full(orient.shape, jnp.nan, orient.dtype)
+    nominates = config.nominates_by_consensus and points1 is not None
+    far = pair_is_far(basis1, basis2, config)
+    if nominates:
+        voters = orientation_allowed(orient) & jnp.isfinite(defect)
+        ks = refined.shape[-1]
+        t1, t2 = truncate(sub1, ks), truncate(sub2, ks)
+
+        def agreement():
+            p2p_starts = jax.lax.map(lambda C: fmap_to_p2p(C, t1, t2, **nn), refined)
+            return start_consensus(p2p_starts, points1, voters)
+
+        consensus = jax.lax.cond(far, agreement, lambda: jnp.zeros(orient.shape, orient.dtype))
+        # (a near pair's slots repeat the first finalist: its entries stay those of that one)
+        m = min(config.consensus_finalists, orient.shape[0])
+        top = jnp.argsort(-jnp.where(voters, consensus, -jnp.inf), stable=True)[:m]
+        pick = jnp.where(far, top, idx[0])
+        idx, measured = jnp.concatenate([idx, pick]), jnp.concatenate([measured, far & voters[pick]])
+
     # ZoomOut on from the screened maps themselves (ks, ks), where the screening stopped
     # (screened up to k_final already: they are compared as they are)
-    maps = refined[idx]
-    if maps.shape[-1] < config.k_out:
-        maps = jax.vmap(lambda C: refine_fmap(C, basis1, basis2, config, finals1, finals2))(maps)
-    sub1, sub2 = subsample(basis1, finals1), subsample(basis2, finals2)
-    p2p = jax.vmap(lambda C: fmap_to_p2p(C, sub1, sub2, adjoint=config.adjoint, nn_dtype=jnp.dtype(config.search)))(
-        maps
-    )
+    def refine_all(starts):
+        if starts.shape[-1] < config.k_out:
+            starts = jax.vmap(lambda C: refine_fmap(C, basis1, basis2, config, finals1, finals2))(starts)
+        return starts, jax.vmap(lambda C: fmap_to_p2p(C, sub1, sub2, **nn))(starts)
+
+    if nominates:
+        # a near pair refines the others only (its consensus slots repeat the first)
+        def refine_near(maps):
+            r, p = refine_all(maps[: maps.shape[0] - m])
+            return jnp.concatenate([r] + [r[:1]] * m), jnp.concatenate([p] + [p[:1]] * m)
+
+        maps, p2p = jax.lax.cond(far, refine_all, refine_near, refined[idx])
+    else:
+        maps, p2p = refine_all(refined[idx])
     cov = jax.vmap(lambda p: point_map_coverage(p, sub1.mass))(p2p)
     cov = jnp.where(measured, cov, -jnp.inf)
     k = maps.shape[-1]
@@ -443,13 +484,12 @@ def compare_finalists(
         (h1, w1), (h2, w2) = fine_signals(basis1, curvature1), fine_signals(basis2, curvature2)
         h1, w1, h2, w2 = h1[finals1], w1[finals1], h2[finals2], w2[finals2]
         res = jax.vmap(lambda p: signal_residual(p, h1, h2) * signal_residual(p, w1, w2))(p2p)
-        far = pair_is_far(basis1, basis2, config)
         best = residual_tiebreak(score, res, config.finalist_margin, jnp.where(far, 0.0, config.finalist_residual))
         residual = spread(jnp.where(measured, res, -jnp.inf))
     else:
         best = jnp.argmax(score)
         residual = jnp.full(orient.shape, jnp.nan, orient.dtype)
-    return idx[best], spread(cov), spread(jnp.where(measured, dfc, -jnp.inf)), residual, maps[best]
+    return idx[best], spread(cov), spread(jnp.where(measured, dfc, -jnp.inf)), residual, consensus, maps[best]
 
 
 def finish_finalist(
@@ -536,6 +576,10 @@ def match_pair(
         raise ValueError("one shape carries ZoomOut samples and the other not; prepare both with the same samples")
     if (shape1.finals is None) != (shape2.finals is None):
         raise ValueError("one shape carries final samples and the other not; prepare both with the same plan")
+    if (shape1.final_points is None) != (shape2.final_points is None):
+        raise ValueError(
+            "one shape carries its final samples' positions and the other not; prepare both with the same recipe"
+        )
     if (shape1.curvature is None) != (shape2.curvature is None):
         raise ValueError("one shape carries its curvature and the other not; prepare both with the same recipe")
     if (shape1.cells is None) != (shape2.cells is None):
@@ -614,8 +658,9 @@ def match_pair(
             repaired = jnp.where(is_reversed, source, -1).astype(jnp.int32)
         coverage, chosen = choose(refined, orient, defect)
         final_coverage = final_defect = final_residual = jnp.full(orient.shape, jnp.nan, orient.dtype)
+        consensus = final_residual
         if config.compares_finalists and shape1.finals is not None and shape2.finals is not None:
-            chosen, final_coverage, final_defect, final_residual, C_kept = compare_finalists(
+            chosen, final_coverage, final_defect, final_residual, consensus, C_kept = compare_finalists(
                 refined,
                 orient,
                 defect,
@@ -627,6 +672,7 @@ def match_pair(
                 shape2.finals,
                 shape1.curvature,
                 shape2.curvature,
+                shape1.final_points,
             )
             C_12 = finish_finalist(C_kept, refined[chosen], b1, b2, config, sub1, sub2)
         else:
@@ -636,7 +682,7 @@ def match_pair(
         refined = jax.vmap(refine)(C_fit) if stacked is not None else refine(C_fit[0])[None]
         orient, defect = scores(refined)
         coverage, chosen = choose(refined, orient, defect)
-        final_coverage = final_defect = final_residual = jnp.full(orient.shape, jnp.nan, orient.dtype)
+        final_coverage = final_defect = final_residual = consensus = jnp.full(orient.shape, jnp.nan, orient.dtype)
         C_12, fit_index = refined[chosen], chosen
     if shape1.cells is None:
         p2p_21 = fmap_to_p2p(C_12, b1, b2, adjoint=config.adjoint, nn_dtype=jnp.dtype(config.search))
@@ -656,6 +702,7 @@ def match_pair(
             final_coverage=final_coverage,
             final_defect=final_defect,
             final_residual=final_residual,
+            consensus=consensus,
             chosen=chosen,
             C_12=refined,
             repaired=repaired,

@@ -232,6 +232,35 @@ def select_candidate(orient: jax.Array, defect: jax.Array, coverage: jax.Array |
     return ranked_by_coverage(orient, defect, coverage, 1)[0][0]
 
 
+# two point maps agree at a target point when they send it within this distance of each
+# other on the unit-area source (`start_consensus`)
+CONSENSUS_RADIUS = 0.05
+
+
+def start_consensus(p2p_21: jax.Array, points1: jax.Array, among: jax.Array) -> jax.Array:
+    """How much each start's point map agrees with the others': (c,), for start a the mean
+    over the other starts b flagged in ``among`` of the share of target points that a and
+    b send within `CONSENSUS_RADIUS` of each other on the source (unit area).
+
+    Far from an isometry the starts that end in the right basin tend to end near each
+    other, the wrong ones each in its own (measured: bench/RESULTS.md, the default on
+    shapes nobody tuned on).
+
+    Args:
+        p2p_21: (c, s) int point maps of s target points into the rows of ``points1``.
+        points1: (s1, 3) positions of the source points (unit-area shape).
+        among: (c,) bool, the starts that vote (e.g. `orientation_allowed`).
+    """
+    x = points1[p2p_21]  # (c, s, 3)
+
+    def agreement(xa):
+        return jnp.mean(jnp.sum((x - xa[None]) ** 2, axis=-1) < CONSENSUS_RADIUS**2, axis=1)
+
+    votes = among.astype(x.dtype)
+    agree = jax.lax.map(agreement, x) @ votes  # (c,): each start's agreement summed over the voters
+    return (agree - votes) / jnp.maximum(jnp.sum(votes) - 1.0, 1.0)
+
+
 # eigenvalues (after the constant) that `spectral_gap` compares
 GAP_EIGENVALUES = 50
 

@@ -118,6 +118,9 @@ class Shape:
             by hand.
         features: (n, p') learned descriptors (`jfmaps.features.learned_descriptors` of
             a model), or None.
+        final_points: (s'', 3) positions of the final samples on the unit-area mesh
+            (``config.nominates_by_consensus``: the starts' consensus,
+            `jfmaps.matching.select.start_consensus`), or None.
         curvature: (n,) signed mean curvature of the unit-area mesh, clipped at its
             `jfmaps.spectral.curvature.CLIP_PERCENTILES` (``config.breaks_ties``: the
             finalists' fine signals, `jfmaps.matching.select.fine_signals`), or None.
@@ -132,6 +135,7 @@ class Shape:
     plan: PairPlan | None = dataclasses.field(default=None, metadata=dict(static=True))
     features: jax.Array | None = None
     curvature: jax.Array | None = None
+    final_points: jax.Array | None = None
 
     @property
     def n(self) -> int:
@@ -214,6 +218,7 @@ def prepare_shape(
 
         learned = learned_descriptors(features, mesh, cache_dir=cache_dir)
     curvature = jax.device_put(mean_curvature(unit, CLIP_PERCENTILES)) if config.breaks_ties else None
+    points = jnp.asarray(unit.vertices)[finals] if config.nominates_by_consensus and finals is not None else None
     return Shape(
         basis=basis,
         geom=geom,
@@ -224,6 +229,7 @@ def prepare_shape(
         plan=plan,
         features=learned,
         curvature=curvature,
+        final_points=points,
     )
 
 
