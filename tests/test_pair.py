@@ -396,13 +396,19 @@ def test_the_start_of_most_consensus_joins_the_finalists_on_pairs_far_from_an_is
     maps = [x[np.asarray(fmap_to_p2p(C, t1, t3, nn_dtype=jnp.float32))] for C in sc.C_12]
     agree = np.array([[np.mean(np.linalg.norm(p - q, axis=1) < CONSENSUS_RADIUS) for q in maps] for p in maps])
     votes = np.asarray(orientation_allowed(sc.orientation) & jnp.isfinite(sc.defect)).astype(float)
-    cons = (agree @ votes - votes) / max(votes.sum() - 1, 1)
+    cons = (agree @ votes - votes) / np.maximum(votes.sum() - votes, 1)
     np.testing.assert_allclose(sc.consensus, cons, atol=1e-12)
     picks = np.argsort(-np.where(votes > 0, cons, -np.inf), kind="stable")[:2]
     fc, fd = np.asarray(sc.final_coverage), np.asarray(sc.final_defect)
+    # the finalists are those without the consensus and the two picks
+    s1_, s3_ = (dataclasses.replace(s, final_points=None) for s in (s1, s3))
+    before = np.flatnonzero(~np.isnan(np.asarray(match_pair(s1_, s3_, off).scores.final_coverage)))
+    assert set(np.flatnonzero(~np.isnan(fc))) == set(before) | set(picks.tolist())
     assert np.all(np.isfinite(fc[picks]))
     score = np.where(np.isfinite(fc), fc - cfg.finalist_defect * fd, -np.inf)
     assert score[int(sc.chosen)] == pytest.approx(np.max(score), abs=1e-12)
+    with pytest.raises(ValueError, match="final_points"):
+        match_pair(dataclasses.replace(s1, final_points=s1.final_points[:10]), s3, cfg)
 
 
 def test_the_repaired_start_of_smallest_defect_joins_the_finalists(sample_pair):

@@ -254,7 +254,8 @@ def test_start_consensus_is_the_mean_agreement_with_the_other_voters():
     )
     among = jnp.array([True, True, True, False])
     cons = np.asarray(start_consensus(maps, points, among))
-    np.testing.assert_allclose(cons, [(0.75 + 0.0) / 2, (0.75 + 0.25) / 2, (0.0 + 0.25) / 2, (1.0 + 0.75 + 0.0) / 2])
-    # one voter: the others' agreement with it, its own 0
+    np.testing.assert_allclose(cons, [(0.75 + 0.0) / 2, (0.75 + 0.25) / 2, (0.0 + 0.25) / 2, (1.0 + 0.75 + 0.0) / 3])
+    # one voter: the others' agreement with it, its own 0 (no other voter); none: all 0
+    np.testing.assert_array_equal(start_consensus(maps, points, jnp.zeros(4, bool)), np.zeros(4))
     cons = np.asarray(start_consensus(maps, points, jnp.array([True, False, False, False])))
     np.testing.assert_allclose(cons, [0.0, 0.75, 0.0, 1.0])

@@ -42,11 +42,13 @@ class MatchResult:
         config: the `MatchConfig` used.
         weights: the `FmapWeights` used.
         selection: with several starts, ``{"starts": [...], "orientation": [...],
-            "defect": [...], "coverage": [...], "chosen": i, "C_12": (c, k', k')}``: each start's label (its
-            fit's weights ``"w_comm=.. w_orient=.."``, or ``"seed +-+-"``: the sign pattern
-            of eigenfunctions 2..K), the scores of `jfmaps.matching.select`, the chosen index and
-            each start's refined (or screened) map (`jfmaps.matching.program.CandidateScores`); None
-            with one.
+            "defect": [...], "coverage": [...], "final_coverage": [...], "final_defect":
+            [...], "final_residual": [...], "consensus": [...], "chosen": i, "C_12": (c, k',
+            k')}``: each start's label (its fit's weights ``"w_comm=.. w_orient=.."``, or
+            ``"seed +-+-"``: the sign pattern of eigenfunctions 2..K), the scores of
+            `jfmaps.matching.select` (the finalists' and the consensus as
+            `jfmaps.matching.program.CandidateScores` holds them), the chosen index and each
+            start's refined (or screened) map; None with one.
     """
 
     p2p_21: np.ndarray

@@ -449,9 +449,11 @@ class MatchConfig:
             many starts whose screened point maps agree most with the other starts' (the
             share of the final samples that two maps send within
             `jfmaps.matching.select.CONSENSUS_RADIUS` of each other, mean over the starts the
-            orientation filter keeps; `jfmaps.matching.select.start_consensus`) join the
-            finalists, compared with them as they are; 0: none. Near pairs are unchanged
-            (one branch runs, ``jax.lax.cond``). Default `DEFAULT_CONSENSUS_FINALISTS`.
+            orientation filter keeps and of finite defect;
+            `jfmaps.matching.select.start_consensus`) join the finalists, compared with them
+            as they are; 0: none. Near pairs are unchanged: one branch runs
+            (``jax.lax.cond``); under ``jax.vmap`` both run, and compiling compiles both.
+            Default `DEFAULT_CONSENSUS_FINALISTS`.
         finalist_residual, finalist_margin: a finalist whose score is within
             ``finalist_margin`` of the best one's and whose residual of the fine signals
             (signed mean curvature, highest WKS energies) is below ``finalist_residual``

@@ -78,7 +78,8 @@ class CandidateScores:
             when the ties are not broken (``finalist_residual=0``).
         consensus: (c,) each screened start's consensus
             (`jfmaps.matching.select.start_consensus`) on a pair far from an isometry
-            (``MatchConfig.nominates_by_consensus``); 0 on a near pair, NaN without.
+            (``MatchConfig.nominates_by_consensus``); 0 on a near pair; NaN without it
+            (no finalists, or shapes without ``final_points``).
         chosen: int scalar, the kept candidate.
         C_12: (c, k', k') refined map of each candidate: the screened maps (k' =
             ``screen_k``) when ZoomOut starts from several maps (the weight candidates'
@@ -410,8 +411,9 @@ def compare_finalists(
     `spectral_gap`). On a pair at or above that gap, with ``config.nominates_by_consensus`` and the
     positions ``points1`` (s'', 3) of the source's final samples, the
     ``config.consensus_finalists`` starts of most consensus among those the orientation
-    filter keeps (`jfmaps.matching.select.start_consensus` of the screened maps' point maps
-    on the final samples) join the finalists; a near pair runs the other branch
+    filter keeps and of finite defect (`jfmaps.matching.select.start_consensus` of the
+    screened maps' point maps on the final samples) join the finalists (with fewer such
+    starts, the others fill the slots, unmeasured); a near pair runs the other branch
     (``jax.lax.cond``), whose maps are those without them. The kept one's refined map is
     then finished by `finish_finalist`.
 
@@ -580,6 +582,14 @@ def match_pair(
         raise ValueError(
             "one shape carries its final samples' positions and the other not; prepare both with the same recipe"
         )
+    for shape in (shape1, shape2):
+        if shape.final_points is not None and (
+            shape.finals is None or shape.final_points.shape != (shape.finals.shape[0], 3)
+        ):
+            raise ValueError(
+                f"a shape's final_points have shape {shape.final_points.shape}, not (final samples, 3); "
+                "prepare the shapes with prepare_shape"
+            )
     if (shape1.curvature is None) != (shape2.curvature is None):
         raise ValueError("one shape carries its curvature and the other not; prepare both with the same recipe")
     if (shape1.cells is None) != (shape2.cells is None):

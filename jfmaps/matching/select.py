@@ -239,8 +239,9 @@ CONSENSUS_RADIUS = 0.05
 
 def start_consensus(p2p_21: jax.Array, points1: jax.Array, among: jax.Array) -> jax.Array:
     """How much each start's point map agrees with the others': (c,), for start a the mean
-    over the other starts b flagged in ``among`` of the share of target points that a and
-    b send within `CONSENSUS_RADIUS` of each other on the source (unit area).
+    over the starts b flagged in ``among`` (other than a) of the share of target points
+    that a and b send within `CONSENSUS_RADIUS` of each other on the source (unit area);
+    0 where no other start votes.
 
     Far from an isometry the starts that end in the right basin tend to end near each
     other, the wrong ones each in its own (measured: bench/RESULTS.md, the default on
@@ -254,11 +255,11 @@ def start_consensus(p2p_21: jax.Array, points1: jax.Array, among: jax.Array) -> 
     x = points1[p2p_21]  # (c, s, 3)
 
     def agreement(xa):
-        return jnp.mean(jnp.sum((x - xa[None]) ** 2, axis=-1) < CONSENSUS_RADIUS**2, axis=1)
+        return jnp.mean(jnp.sum((x - xa[None]) ** 2, axis=-1) < CONSENSUS_RADIUS**2, axis=1, dtype=x.dtype)
 
     votes = among.astype(x.dtype)
     agree = jax.lax.map(agreement, x) @ votes  # (c,): each start's agreement summed over the voters
-    return (agree - votes) / jnp.maximum(jnp.sum(votes) - 1.0, 1.0)
+    return (agree - votes) / jnp.maximum(jnp.sum(votes) - votes, 1.0)
 
 
 # eigenvalues (after the constant) that `spectral_gap` compares

@@ -120,7 +120,7 @@ class Shape:
             a model), or None.
         final_points: (s'', 3) positions of the final samples on the unit-area mesh
             (``config.nominates_by_consensus``: the starts' consensus,
-            `jfmaps.matching.select.start_consensus`), or None.
+            `jfmaps.matching.select.start_consensus`, measured on the source's), or None.
         curvature: (n,) signed mean curvature of the unit-area mesh, clipped at its
             `jfmaps.spectral.curvature.CLIP_PERCENTILES` (``config.breaks_ties``: the
             finalists' fine signals, `jfmaps.matching.select.fine_signals`), or None.
@@ -154,7 +154,9 @@ def prepare_shape(
     ``config.k_basis`` on the plan's path (`shape_basis`), face geometry when the fit has
     an orientation term, farthest-point samples for fast ZoomOut and, when ZoomOut starts
     from several maps (``config.screens``), for its screening and its finalists, and the
-    signed mean curvature when the finalists' ties are broken (``config.breaks_ties``); on
+    signed mean curvature when the finalists' ties are broken (``config.breaks_ties``), the
+    positions of the final samples when the starts' consensus nominates finalists
+    (``config.nominates_by_consensus``); on
     the dense path (plan
     method "reduced") the reduced basis, the vertex cells of the coarse-to-fine point map,
     and samples drawn by `jfmaps.mesh.sampling.farthest_samples`.
