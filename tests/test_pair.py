@@ -384,12 +384,14 @@ def test_the_start_of_most_consensus_joins_the_finalists_on_pairs_far_from_an_is
     for field in ("chosen", "final_coverage", "final_defect", "final_residual"):
         np.testing.assert_array_equal(getattr(a.scores, field), getattr(b.scores, field))
     assert np.all(np.asarray(a.scores.consensus) == 0) and np.all(np.isnan(np.asarray(b.scores.consensus)))
+    assert not bool(a.scores.far) and not bool(b.scores.far)
 
     unit = normalize_mesh(sample_pair.mesh1, center=False)
     v = np.asarray(sample_pair.mesh2.vertices) * np.array([1.6, 1.0, 1.0])
     s3 = prepare_shape(make_mesh(v, sample_pair.mesh2.faces), cfg, plan=plan)
     assert bool(pair_is_far(s1.basis, s3.basis, cfg))
     sc = match_pair(s1, s3, cfg).scores
+    assert bool(sc.far)
     t1, t3 = (subsample(truncate(s.basis, 24), s.finals) for s in (s1, s3))
     x = np.asarray(unit.vertices)[np.asarray(s1.finals)]
     np.testing.assert_allclose(s1.final_points, x, rtol=1e-12)

@@ -21,7 +21,6 @@ from jfmaps.hostmem import no_numpy_huge_pages, release_compiled_programs
 from jfmaps.matching.checks import check_match
 from jfmaps.matching.config import DEFAULT_WEIGHTS, WEIGHT_FLAGS, MatchConfig, check_weights
 from jfmaps.matching.exported import match_pair_from
-from jfmaps.matching.program import pair_is_far
 from jfmaps.matching.refine import sign_seeds
 from jfmaps.matching.shape import prepare_pair
 from jfmaps.mesh.record import Mesh
@@ -189,7 +188,7 @@ def match(
     selection = None
     if config.extra_candidates or config.screens:
         sc = out.scores
-        far = config.widens_seeds and bool(pair_is_far(shape1.basis, shape2.basis, config))
+        far = config.widens_seeds and bool(sc.far)
         selection = {
             "starts": start_labels(config, weights, sc.repaired, far=far),
             "orientation": np.asarray(sc.orientation).tolist(),

@@ -85,6 +85,9 @@ class CandidateScores:
             ``screen_k``) when ZoomOut starts from several maps (the weight candidates'
             fits first, then the sign seeds, then the repaired starts), else the refined
             maps (k' = k_out).
+        far: bool scalar, the pair is far from an isometry (`pair_is_far`): its wide seeds
+            and consensus finalists (``MatchConfig.widens_seeds``,
+            ``MatchConfig.nominates_by_consensus``) took the far branch.
         repaired: (r,) int, the start each of the last r candidates repairs
             (`repair_starts`; -1: no reversed start was left to repair, the slot has
             infinite defect); (0,) without repairs.
@@ -100,6 +103,7 @@ class CandidateScores:
     chosen: jax.Array
     C_12: jax.Array
     repaired: jax.Array
+    far: jax.Array
 
 
 @jax.tree_util.register_dataclass
@@ -716,5 +720,6 @@ def match_pair(
             chosen=chosen,
             C_12=refined,
             repaired=repaired,
+            far=pair_is_far(b1, b2, config),
         ),
     )
