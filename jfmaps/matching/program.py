@@ -440,24 +440,7 @@ def compare_finalists(
         idx, measured = jnp.concatenate([idx, rep]), jnp.concatenate([measured, kept])
     sub1, sub2 = subsample(basis1, finals1), subsample(basis2, finals2)
     nn = dict(adjoint=config.adjoint, nn_dtype=jnp.dtype(config.search))
-    consensus = jnp.full(orient.shape, jnp.nan, orient.dtype)
-    nominates = config.nominates_by_consensus and points1 is not None
     far = pair_is_far(basis1, basis2, config)
-    if nominates:
-        voters = orientation_allowed(orient) & jnp.isfinite(defect)
-        ks = refined.shape[-1]
-        t1, t2 = truncate(sub1, ks), truncate(sub2, ks)
-
-        def agreement():
-            p2p_starts = jax.lax.map(lambda C: fmap_to_p2p(C, t1, t2, **nn), refined)
-            return start_consensus(p2p_starts, points1, voters)
-
-        consensus = jax.lax.cond(far, agreement, lambda: jnp.zeros(orient.shape, orient.dtype))
-        # (a near pair's slots repeat the first finalist: its entries stay those of that one)
-        m = min(config.consensus_finalists, orient.shape[0])
-        top = jnp.argsort(-jnp.where(voters, consensus, -jnp.inf), stable=True)[:m]
-        pick = jnp.where(far, top, idx[0])
-        idx, measured = jnp.concatenate([idx, pick]), jnp.concatenate([measured, far & voters[pick]])
 
     # ZoomOut on from the screened maps themselves (ks, ks), where the screening stopped
     # (screened up to k_final already: they are compared as they are)
@@ -466,14 +449,28 @@ def compare_finalists(
             starts = jax.vmap(lambda C: refine_fmap(C, basis1, basis2, config, finals1, finals2))(starts)
         return starts, jax.vmap(lambda C: fmap_to_p2p(C, sub1, sub2, **nn))(starts)
 
-    if nominates:
-        # a near pair refines the others only (its consensus slots repeat the first)
-        def refine_near(maps):
-            r, p = refine_all(maps[: maps.shape[0] - m])
-            return jnp.concatenate([r] + [r[:1]] * m), jnp.concatenate([p] + [p[:1]] * m)
+    if config.nominates_by_consensus and points1 is not None:
+        voters = orientation_allowed(orient) & jnp.isfinite(defect)
+        ks, m = refined.shape[-1], min(config.consensus_finalists, orient.shape[0])
+        t1, t2 = truncate(sub1, ks), truncate(sub2, ks)
 
-        maps, p2p = jax.lax.cond(far, refine_all, refine_near, refined[idx])
+        def nominated():
+            p2p_starts = jax.lax.map(lambda C: fmap_to_p2p(C, t1, t2, **nn), refined)
+            agree = start_consensus(p2p_starts, points1, voters)
+            pick = jnp.argsort(-jnp.where(voters, agree, -jnp.inf), stable=True)[:m]
+            return (agree, pick, *refine_all(refined[jnp.concatenate([idx, pick])]))
+
+        def near():
+            # the others only: the consensus slots repeat the first finalist, whose
+            # entries they leave as they are
+            r, p = refine_all(refined[idx])
+            zero = jnp.zeros(orient.shape, orient.dtype)
+            return zero, jnp.full((m,), idx[0]), jnp.concatenate([r] + [r[:1]] * m), jnp.concatenate([p] + [p[:1]] * m)
+
+        consensus, pick, maps, p2p = jax.lax.cond(far, nominated, near)
+        idx, measured = jnp.concatenate([idx, pick]), jnp.concatenate([measured, far & voters[pick]])
     else:
+        consensus = jnp.full(orient.shape, jnp.nan, orient.dtype)
         maps, p2p = refine_all(refined[idx])
     cov = jax.vmap(lambda p: point_map_coverage(p, sub1.mass))(p2p)
     cov = jnp.where(measured, cov, -jnp.inf)
@@ -671,8 +668,7 @@ def match_pair(
             defect = jnp.concatenate([defect, jnp.where(is_reversed, d_fix, jnp.inf)])
             repaired = jnp.where(is_reversed, source, -1).astype(jnp.int32)
         coverage, chosen = choose(refined, orient, defect)
-        final_coverage = final_defect = final_residual = jnp.full(orient.shape, jnp.nan, orient.dtype)
-        consensus = final_residual
+        final_coverage = final_defect = final_residual = consensus = jnp.full(orient.shape, jnp.nan, orient.dtype)
         if config.compares_finalists and shape1.finals is not None and shape2.finals is not None:
             chosen, final_coverage, final_defect, final_residual, consensus, C_kept = compare_finalists(
                 refined,
