@@ -4,8 +4,10 @@ pairs (FAUST_r, SCAPE_r, SMAL_r; none of them a bench shape) and on the bench se
 For each set and recipe: pairs, mean, median, pairs with a mean geodesic error above 0.1
 and above 0.2 (units: geodesic distance / sqrt(source area), Dijkstra on the edge graph,
 as `jfmaps evaluate`), and the wall time. Recipes: ``default`` (`jfmaps match`'s),
-``no-consensus`` (no start joins the finalists for its consensus with the others,
-``consensus_finalists=0``: the default before 2026-12-24, sixth version),
+``no-coarse`` (a near pair's seeds screened with ZoomOut's step 1 only, no coarse
+finalist, ``coarse_step=0``: the default before 2026-12-24, seventh version),
+``no-consensus`` (that recipe with no start joining the finalists for its consensus with
+the others, ``consensus_finalists=0``: the default before 2026-12-24, sixth version),
 ``narrow-seeds`` (the seeds of pairs far from an isometry over the first five
 eigenfunctions, as the near pairs' ones, ``wide_seeds=False``: the default before
 2026-12-24, fifth version), ``diagonal-seeds`` (the sign seeds never permuted,
@@ -64,11 +66,13 @@ import jfmaps
 from jfmaps.evaluate.dataset import evaluate_dataset
 
 # the earlier defaults, each with the later steps turned off
-_C = {"consensus_finalists": 0}
+_S = {"coarse_step": 0}
+_C = {**_S, "consensus_finalists": 0}
 _D = {**_C, "permute_seeds": False}
 _R = {**_D, "finalist_residual": 0.0}
 RECIPES = {
     "default": {},
+    "no-coarse": _S,
     "no-consensus": _C,
     "narrow-seeds": {**_C, "wide_seeds": False},
     "diagonal-seeds": _D,
@@ -139,6 +143,7 @@ COST_FAR_PAIR = ("smal_r", "cow_alph", "hippo5")
 COST_FAR_RECIPES = ("default", "no-consensus", "narrow-seeds")
 COST_RECIPES = {
     "default": {},
+    "no-coarse": RECIPES["no-coarse"],
     "no-consensus": RECIPES["no-consensus"],
     "narrow-seeds": RECIPES["narrow-seeds"],
     "diagonal-seeds": RECIPES["diagonal-seeds"],

@@ -609,6 +609,7 @@ def sample_words(d: dict) -> str:
 
 ROBUST_RECIPES = (
     "default",
+    "no-coarse",
     "no-consensus",
     "narrow-seeds",
     "diagonal-seeds",
@@ -646,7 +647,7 @@ def flips_line(samples, before: str, after: str) -> str | None:
 
 
 def sec_default(results: Path) -> str | None:
-    choice, test, bench = (load(results, n) for n in ("robust_choice", "robust", "robust_bench"))
+    choice, test, bench, fresh = (load(results, n) for n in ("robust_choice", "robust", "robust_bench", "robust_fresh"))
     cost = load(results, "robust_cost")
     if not (choice or test or bench):
         return None
@@ -659,7 +660,9 @@ def sec_default(results: Path) -> str | None:
             in the order the two fits' screened maps carry, `--permute-seeds`,
             `refine.seed_permutation`, and over the first 6 eigenfunctions, 32 seeds, `--wide-seeds`:
             the sign of eigenfunction 5 decides the basin there, and a near pair keeps its 16 seeds,
-            the program running one branch), each screened by a fast ZoomOut on 300 samples up to k = 50; starts
+            the program running one branch; a near pair screens its 16 seeds again in the other
+            16 slots with ZoomOut's step 5, `--coarse-step 5`), each screened by a fast ZoomOut on
+            300 samples up to k = 50 in steps of 1; starts
             turned front to back are fitted again with a prior toward their own map and a ten times
             stronger orientation term (two repairs, `jfmaps.matching.program.repair_starts`); of the
             four starts of smallest spectral defect that pass the orientation filter, the two whose
@@ -670,7 +673,12 @@ def sec_default(results: Path) -> str | None:
             within 0.05 of each other on the unit-area source, mean over the starts that pass the
             filter: `select.start_consensus`) joins them too (`--consensus-finalists 1`; the right
             starts of a far pair tend to end near each other, the wrong ones each in its own
-            basin): each is refined
+            basin), and on a near pair the coarse seed of smallest defect that passes the filter
+            (from the same seed, the screening in steps of 1 can drift to a map turned front to
+            back where steps of 5 do not; the other starts, repairs and finalists are chosen as
+            without the coarse seeds; its score counts 0.015 less, `--coarse-margin 0.015`, as a
+            coarse seed in another finalist's basin scores within 0.013 of it on the choice
+            sample): each is refined
             from its screened map to k = 100 by the fast
             ZoomOut on 2,000 samples, the one of largest coverage less 0.15 times its spectral
             defect there is kept (`--finalist-defect 0.15`; at the screening's size the right start
@@ -687,7 +695,8 @@ def sec_default(results: Path) -> str | None:
         para("""
             Errors: mean geodesic error / sqrt(source area) per pair, direct, Dijkstra on the edge
             graph, all ground-truth points; a pair fails above 0.1. Cells: mean / median (pairs above
-            0.1, above 0.2). Recipes: `no-consensus` (the default of 2026-12-24 before the
+            0.1, above 0.2). Recipes: `no-coarse` (the default of 2026-12-24 before the coarse
+            seeds: `--coarse-step 0`), `no-consensus` (that one before the
             consensus: `--consensus-finalists 0`), `narrow-seeds` (that one before the wide
             seeds: `--no-wide-seeds`), `diagonal-seeds` (that one before the
             permuted seeds: `--no-permute-seeds`), `repaired-finalists` (that one before the
@@ -709,6 +718,7 @@ def sec_default(results: Path) -> str | None:
             "",
             (
                 "default",
+                "no-coarse",
                 "no-consensus",
                 "narrow-seeds",
                 "diagonal-seeds",
@@ -721,6 +731,13 @@ def sec_default(results: Path) -> str | None:
         ),
         (test, "**Tested on**", ", none of them a bench shape", ROBUST_RECIPES),
         (bench, "**And on the five bench sets**", "", ROBUST_RECIPES),
+        (
+            fresh,
+            "**And on a third sample**, humans only (it checks the coarse seeds, an idea read off the test "
+            "sample's failures),",
+            "",
+            ROBUST_RECIPES,
+        ),
     ):
         if d is None:
             continue
@@ -750,8 +767,9 @@ def sec_default(results: Path) -> str | None:
             + (f"{w['diagonal-seeds']:.2f} s with the tie-break by the fine signals, " if "diagonal-seeds" in w else "")
             + (f"{w['narrow-seeds']:.2f} s with the permuted seeds, " if "narrow-seeds" in w else "")
             + (f"{w['no-consensus']:.2f} s with the wide seeds, " if "no-consensus" in w else "")
-            + f"{w['default']:.2f} s with the consensus finalist too (the default; a near pair runs the same "
-            f"seeds and finalists): **{cost['ratio']:.2f}x** the smallest-defect recipe (target at most "
+            + (f"{w['no-coarse']:.2f} s with the consensus finalist too, " if "no-coarse" in w else "")
+            + f"{w['default']:.2f} s with the coarse seeds and their finalist too (the default): "
+            f"**{cost['ratio']:.2f}x** the smallest-defect recipe (target at most "
             f"{cost['target_ratio']:.1f}x)"
         )
         if "far_warm_match_s" in cost:
@@ -775,14 +793,24 @@ def sec_default(results: Path) -> str | None:
         ("the tie-break by the fine signals", "repaired-finalists", "diagonal-seeds"),
         ("the permuted seeds", "diagonal-seeds", "narrow-seeds"),
         ("the wide seeds", "narrow-seeds", "no-consensus"),
-        ("the consensus", "no-consensus", "default"),
+        ("the consensus", "no-consensus", "no-coarse"),
+        ("the coarse seeds", "no-coarse", "default"),
     ):
-        line = flips_line((choice, test, bench), before, new_recipe)
+        line = flips_line((choice, test, bench, fresh), before, new_recipe)
         if line:
             parts.append(f"**What {what} changed** (pairs crossing 0.1, `{new_recipe}` against `{before}`, {line}")
     if test:
         smal = test["table"]["smal_r"]["default"]
         humans = {s: test["table"][s]["default"]["above_0.1"] for s in ("faust_r", "scape_r")}
+        third = (
+            "; on the third sample "
+            + " and ".join(
+                f"{fresh['table'][s]['default']['above_0.1']} of {fresh['table'][s]['default']['pairs']} {name}"
+                for s, name in (("faust_r", "FAUST_r"), ("scape_r", "SCAPE_r"))
+            )
+            if fresh
+            else ""
+        )
         parts.append(
             para(f"""
                 Where it still fails: **SMAL_r** (test sample mean {smal["mean"]:.3f}, {smal["above_0.1"]} of
@@ -801,15 +829,20 @@ def sec_default(results: Path) -> str | None:
                 pairs no start ends below 0.1: with every start refined as a finalist and the best
                 kept by the truth, 10 of the 40 test pairs still fail (a study script, not a bench
                 command). **Humans**
-                ({humans["faust_r"]} FAUST_r and {humans["scape_r"]} SCAPE_r test pairs above 0.1): the map
-                turned front to back and left to right keeps the
-                orientation, and on those pairs the right map is not among the finalists: the starts
-                near it are refused by the orientation filter (scores of 0.5-0.9, as a mirrored map's)
-                or there is none. Where the right map is a finalist, its coverage and defect can still
-                lose to the turned one (on the failing pairs the ground truth's own map at k = 100 has
-                a larger defect than the turned map), and the tie-break by the fine signals keeps it;
-                as the finalists' last word alone those residuals keep wrong partial maps elsewhere
-                (the finalists study below).""")
+                ({humans["faust_r"]} FAUST_r and {humans["scape_r"]} SCAPE_r test pairs above 0.1{third}): the
+                map turned front to back and left to right keeps the orientation. Where the truth's
+                5 x 5 block is a signed diagonal, one sign seed is the right start, and the
+                coarse seeds recover it when the screening in steps of 1 drifts (two test pairs,
+                two of the third sample); on the pairs that still fail no start is right (from the
+                truth's own signs ZoomOut ends at 0.08-0.10 either way on the third sample's
+                failing pairs), or a turned finalist wins a near tie of the scores (FAUST_r
+                tr_reg_011-tr_reg_025 on the third sample: 0.816 against 0.806, the fine signals
+                short of the tie-break by a hair), or the pair is far enough to take the wide
+                seeds (SCAPE_r mesh007-mesh024, gap 0.043). Where the right map is a finalist,
+                its coverage and defect can still lose to the turned one (on the failing pairs the
+                ground truth's own map at k = 100 has a larger defect than the turned map), and
+                the tie-break by the fine signals keeps it; as the finalists' last word alone
+                those residuals keep wrong partial maps elsewhere (the finalists study below).""")
         )
     return section("The default recipe on shapes nobody tuned on", *parts)
 

@@ -57,10 +57,10 @@ def test_match_is_prepare_plus_match_pair(sample_pair, pad_shapes):
     np.testing.assert_array_equal(res.p2p_21, np.asarray(out.p2p_21))
     np.testing.assert_allclose(res.C_12, np.asarray(out.C_12), atol=1e-12)
     assert res.C_12.shape == (30, 30) and out.C_fit.shape == (16, 16)
-    # two fits, 32 slots of sign seeds (16 on these near-isometric shapes, then 16
-    # spare) and 2 repaired starts, screened up to k_final
+    # two fits, 32 slots of sign seeds (16 on these near-isometric shapes, then the same
+    # screened with ZoomOut's coarse step) and 2 repaired starts, screened up to k_final
     assert out.scores.C_12.shape == (2 + 32 + 2, 30, 30)
-    assert np.all(np.isinf(np.asarray(out.scores.defect)[18:34]))
+    assert np.all(np.isfinite(np.asarray(out.scores.defect)[18:34]))
 
 
 @pytest.mark.slow
@@ -468,9 +468,10 @@ def test_zoomout_and_screen_samples_are_their_own_farthest_point_draws(sample_pa
 def test_reversed_starts_are_repaired_and_join_the_starts(sample_pair):
     """ZoomOut's repairs: the reversed screened starts of smallest defect are fitted again
     toward themselves with the stronger orientation weight (`repair_starts`), screened, and
-    appended to the starts with their scores; the selection runs over all of them."""
+    appended to the starts with their scores; the selection runs over all of them (the
+    coarse seeds in the spare slots are never repaired)."""
     from jfmaps.matching.api import start_labels
-    from jfmaps.matching.program import pair_problem, repair_starts, screen_starts
+    from jfmaps.matching.program import pair_problem, repair_starts, screen_starts, spare_seeds, without_spare
     from jfmaps.matching.select import orientation_allowed, orientation_score, spectral_defect
     from jfmaps.spectral.basis import truncate
 
@@ -487,9 +488,12 @@ def test_reversed_starts_are_repaired_and_join_the_starts(sample_pair):
     assert out.scores.C_12.shape[0] == c + 2
     np.testing.assert_allclose(out.scores.C_12[:c], plain.scores.C_12, atol=1e-12)
     np.testing.assert_allclose(out.scores.defect[:c], plain.scores.defect, atol=1e-12)
-    dropped = ~np.asarray(orientation_allowed(plain.scores.orientation))
+    spare = spare_seeds(s1.basis, s2.basis, cfg, 2)
+    assert cfg.coarse_seeds and np.asarray(spare).sum() == 4
+    orient, defect = (np.asarray(x) for x in without_spare(spare, plain.scores.orientation, plain.scores.defect))
+    dropped = ~np.asarray(orientation_allowed(orient)) & np.isfinite(defect)
     source = np.asarray(out.scores.repaired)
-    expected = np.argsort(np.where(dropped, np.asarray(plain.scores.defect), np.inf), kind="stable")[:2]
+    expected = np.argsort(np.where(dropped, defect, np.inf), kind="stable")[:2]
     np.testing.assert_array_equal(source, np.where(dropped[expected], expected, -1))
     problem = pair_problem(s1, s2, cfg)
     valid = source >= 0
@@ -523,7 +527,7 @@ def test_wide_seeds_span_one_more_eigenfunction_on_pairs_far_from_an_isometry(sa
     from jfmaps.spectral.basis import truncate
 
     cfg = PAD_CFG.replace(
-        seeds=4, screen_samples=150, screen_k=24, candidates=((0.1, 1e-3),), repairs=0, wide_seeds=False
+        seeds=4, screen_samples=150, screen_k=24, candidates=((0.1, 1e-3),), repairs=0, wide_seeds=False, coarse_step=0
     )
     wide = cfg.replace(wide_seeds=True)
     assert (cfg.n_seeds, wide.n_seeds) == (8, 16) and wide.widens_seeds
@@ -561,3 +565,73 @@ def test_wide_seeds_span_one_more_eigenfunction_on_pairs_far_from_an_isometry(sa
         )
     labels = start_labels(wide, DEFAULT_WEIGHTS, far=True)
     assert len(labels) == 18 and labels[2] == "seed ++++" and labels[17] == "seed ----"
+
+
+def test_near_pairs_screen_the_seeds_again_with_a_coarse_step(sample_pair):
+    """Coarse seeds (``coarse_step``, under wide seeds): on the near-isometric wolves the
+    spare slots hold the diagonal seeds screened with ZoomOut's step ``coarse_step``
+    instead of repeats, the other starts, their repairs and the ranked finalists are those
+    without them, and the coarse seed of smallest screened defect that the orientation
+    filter keeps joins the finalists, its score less ``coarse_margin``; against the wolf
+    stretched 1.6 times along x (far from an isometry) the match is the one without them,
+    bit for bit."""
+    import dataclasses
+
+    from jfmaps.matching.api import start_labels
+    from jfmaps.matching.program import constant_column, spare_seeds
+    from jfmaps.matching.refine import sign_seeds, zoomout_refine
+    from jfmaps.matching.select import orientation_allowed
+    from jfmaps.spectral.basis import truncate
+
+    cfg = PAD_CFG.replace(seeds=4, screen_samples=150, screen_k=24, candidates=((0.1, 1e-3),), coarse_step=5)
+    off = cfg.replace(coarse_step=0)
+    assert cfg.coarse_seeds and not off.coarse_seeds and MatchConfig().coarse_seeds
+    assert not cfg.replace(wide_seeds=False).coarse_seeds and not cfg.replace(finalists=1).coarse_seeds
+    plan = PairPlan(method="exact", samples=400, finals=300)
+    s1, s2 = (prepare_shape(m, cfg, plan=plan) for m in (sample_pair.mesh1, sample_pair.mesh2))
+    a, b = match_pair(s1, s2, cfg).scores, match_pair(s1, s2, off).scores
+    n = 2 + cfg.n_seeds
+    spare = np.asarray(spare_seeds(s1.basis, s2.basis, cfg, 2))
+    assert spare.tolist() == (np.arange(n) >= 10).tolist() and not bool(a.far)
+    seeds = sign_seeds(constant_column(s1.basis, s2.basis)[0], 4)
+    b1, b2 = truncate(s1.basis, 24), truncate(s2.basis, 24)
+    for j in (0, 3, 7):
+        np.testing.assert_allclose(
+            a.C_12[10 + j],
+            zoomout_refine(seeds[j], b1, b2, k_final=24, step=5, nn_dtype=jnp.float32, sub1=s1.screen, sub2=s2.screen),
+            atol=1e-9,
+        )
+    # the other starts and their repairs as without
+    np.testing.assert_array_equal(a.C_12[:10], b.C_12[:10])
+    np.testing.assert_array_equal(a.C_12[n:], b.C_12[n:])
+    np.testing.assert_array_equal(a.repaired, b.repaired)
+    np.testing.assert_array_equal(np.asarray(a.defect)[:10], np.asarray(b.defect)[:10])
+    assert np.all(np.isfinite(np.asarray(a.defect)[10:n])) and np.all(np.isinf(np.asarray(b.defect)[10:n]))
+    # the finalists: those without, and the coarse seed of smallest defect the filter keeps
+    among = np.asarray(orientation_allowed(a.orientation) & jnp.isfinite(a.defect)) & np.r_[spare, [False] * 2]
+    pick = int(np.argmin(np.where(among, np.asarray(a.defect), np.inf)))
+    assert 10 <= pick < n
+    fa, fb = np.asarray(a.final_coverage), np.asarray(b.final_coverage)
+    assert set(np.flatnonzero(~np.isnan(fa))) == set(np.flatnonzero(~np.isnan(fb))) | {pick}
+    assert np.isfinite(fa[pick]) and np.all(np.asarray(a.consensus) == 0)
+    assert int(a.chosen) in np.flatnonzero(np.isfinite(fa))
+    # its score counts coarse_margin less: kept only when it beats the others by more
+    plain = cfg.replace(finalist_residual=0.0)
+    fd = np.asarray(a.final_defect)
+    for margin in (0.0, plain.coarse_margin, 1.0):
+        score, ok = np.full(fa.shape, -np.inf), np.isfinite(fa)
+        score[ok] = fa[ok] - plain.finalist_defect * fd[ok]
+        score[pick] -= margin
+        kept = int(match_pair(s1, s2, plain.replace(coarse_margin=margin)).scores.chosen)
+        assert score[kept] == pytest.approx(score.max(), abs=1e-12)
+        assert kept != pick or margin < 1
+    labels = start_labels(cfg, DEFAULT_WEIGHTS, far=False)
+    assert labels[10:n] == [f"{x} (step 5)" for x in labels[2:10]]
+
+    v = np.asarray(sample_pair.mesh2.vertices) * np.array([1.6, 1.0, 1.0])
+    s3 = prepare_shape(make_mesh(v, sample_pair.mesh2.faces), cfg, plan=plan)
+    c, d = match_pair(s1, s3, cfg), match_pair(s1, s3, off)
+    assert bool(c.scores.far)
+    np.testing.assert_array_equal(c.p2p_21, d.p2p_21)
+    for field in dataclasses.fields(c.scores):
+        np.testing.assert_array_equal(getattr(c.scores, field.name), getattr(d.scores, field.name))

@@ -214,7 +214,8 @@ def test_per_descriptor_weights_with_sign_seeds(sample_pair):
     w = dataclasses.replace(DEFAULT_WEIGHTS, desc=np.linspace(0.5, 1.5, p), comm=np.linspace(1.5, 0.5, p))
     res = match(sample_pair.mesh1, sample_pair.mesh2, config=cfg, weights=w)
     starts = res.selection["starts"]
-    # the fit, 4 seeds and 4 spare slots (near-isometric shapes, wide seeds), 2 repairs
+    # the fit, 4 seeds and the same with ZoomOut's coarse step (near-isometric shapes, wide
+    # seeds), 2 repairs
     assert starts[0] == "w_comm=per-descriptor w_orient=0.001" and len(starts) == 1 + 8 + 2
-    assert starts[5:9] == ["seed (spare)"] * 4
+    assert starts[5:9] == [f"{x} (step 5)" for x in starts[1:5]]
     assert starts[1].startswith("seed ")

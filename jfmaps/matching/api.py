@@ -66,7 +66,8 @@ def start_labels(config: MatchConfig, weights: FmapWeights, repaired=(), far: bo
     (``"w_comm=1 w_orient=0.001"``), then the sign seeds (``"seed +-+-"``: the signs of
     eigenfunctions 2..K, `jfmaps.matching.refine.sign_seeds` order; with wide seeds,
     ``MatchConfig.widens_seeds``, those of 2..K+1 on a pair ``far`` from an isometry and
-    ``"seed (spare)"`` in the unused slots of a near one), then the repaired
+    ``"seed (spare)"`` in the unused slots of a near one, or with coarse seeds,
+    ``MatchConfig.coarse_seeds``, ``"seed +-+- (step 5)"``), then the repaired
     starts (``"repair of seed +-+-"``; ``"repair (none)"`` for an empty slot), given
     ``repaired``, `CandidateScores.repaired`; per-descriptor weights (learned ones) are
     labelled ``per-descriptor``."""
@@ -80,7 +81,9 @@ def start_labels(config: MatchConfig, weights: FmapWeights, repaired=(), far: bo
         wide = config.widens_seeds and far
         signs = np.diagonal(np.asarray(sign_seeds(jnp.ones(()), config.seed_count + wide)), axis1=1, axis2=2)
         labels += ["seed " + "".join("+" if x > 0 else "-" for x in row[1:]) for row in signs]
-        labels += ["seed (spare)"] * (len(fits) + config.n_seeds - len(labels))
+        spare = len(fits) + config.n_seeds - len(labels)
+        step = getattr(config.refine, "coarse_step", 0) if config.coarse_seeds else 0
+        labels += [f"{x} (step {step})" for x in labels[len(fits) :]] if step else ["seed (spare)"] * spare
     return labels + [f"repair of {labels[i]}" if i >= 0 else "repair (none)" for i in np.asarray(repaired).tolist()]
 
 

@@ -62,6 +62,12 @@ DEFAULT_SEEDS = 5  # ZoomOut's sign seeds (README, "Defaults of jfmaps match and
 
 
 SCREEN_K = 50  # default size up to which ZoomOut's starts are screened
+# on a near pair the diagonal sign seeds are screened again with this step (the step-1
+# screening can drift from the right seed into another basin: bench/RESULTS.md, the
+# default on shapes nobody tuned on)
+DEFAULT_COARSE_STEP = 5
+# ... and the coarse finalist is kept only when it scores this much better than the others
+DEFAULT_COARSE_MARGIN = 0.015
 
 # starts of smallest spectral defect whose point maps are compared by their coverage
 # (bench/RESULTS.md, the score study)
@@ -297,6 +303,12 @@ class ZoomOut(_AtFitSize):
         f"auto: {SCREEN_K}, within k < screen_k <= k_final",
     )
     screen_step: int = setting(1, "screen_step", "step of the screening ZoomOut")
+    coarse_step: int = setting(
+        DEFAULT_COARSE_STEP,
+        "coarse_step",
+        "near pairs under wide seeds: the diagonal seeds screened again with this step, the one of smallest "
+        "defect a finalist (0: none)",
+    )
     repairs: int = setting(
         DEFAULT_REPAIRS,
         "repairs",
@@ -308,7 +320,7 @@ class ZoomOut(_AtFitSize):
 
     def __post_init__(self):
         check_int(self, "k_final", "zoomout_step", "screen_samples", "screen_step")
-        check_int(self, "repairs", minimum=0)
+        check_int(self, "repairs", "coarse_step", minimum=0)
         check_number(self, "bijective")
         for name, minimum in (("zoomout_subsample", 0), ("screen_k", 1), ("seeds", 0)):
             if getattr(self, name) is not None:
@@ -454,6 +466,11 @@ class MatchConfig:
             as they are; 0: none. Near pairs are unchanged: one branch runs
             (``jax.lax.cond``); under ``jax.vmap`` both run, and compiling compiles both.
             Default `DEFAULT_CONSENSUS_FINALISTS`.
+        coarse_margin: with coarse seeds (``coarse_seeds``), the coarse finalist's score
+            counts this much less: it is kept only when it beats the others clearly (a
+            coarse seed in the basin of another finalist scores within 0.013 of it on the
+            choice sample; the right starts it recovered, by 0.020-0.030). Default
+            `DEFAULT_COARSE_MARGIN`.
         finalist_residual, finalist_margin: a finalist whose score is within
             ``finalist_margin`` of the best one's and whose residual of the fine signals
             (signed mean curvature, highest WKS energies) is below ``finalist_residual``
@@ -538,6 +555,12 @@ class MatchConfig:
         "with finalists, on pairs whose spectral gap is at least isometry_gap: the starts of most consensus "
         "with the others that join the finalists (0: none)",
     )
+    coarse_margin: float = setting(
+        DEFAULT_COARSE_MARGIN,
+        "coarse_margin",
+        "with coarse seeds (coarse_step): the coarse finalist is kept only if its score beats the others' by more "
+        "than this",
+    )
     isometry_gap: float = setting(
         DEFAULT_ISOMETRY_GAP,
         "isometry_gap",
@@ -548,7 +571,7 @@ class MatchConfig:
     def __post_init__(self):
         check_int(self, "shortlist", "finalists")
         check_int(self, "finish_steps", "repair_finalists", "consensus_finalists", minimum=0)
-        check_number(self, "finalist_defect", "finalist_residual", "finalist_margin", "isometry_gap")
+        check_number(self, "finalist_defect", "finalist_residual", "finalist_margin", "coarse_margin", "isometry_gap")
         if self.search not in get_args(PrecisionKind):
             raise ValueError(f"search must be one of {get_args(PrecisionKind)}, got {self.search!r}")
         if not isinstance(self.refine, tuple(_REFINE_KINDS.values())):
@@ -645,6 +668,14 @@ class MatchConfig:
         """True when the finalists' near ties are broken by their fine-signal residuals
         (the shapes carry their curvature, ``Shape.curvature``)."""
         return self.compares_finalists and self.finalist_residual > 0
+
+    @property
+    def coarse_seeds(self) -> bool:
+        """True when a near pair's spare seed slots (under ``widens_seeds``) hold the
+        diagonal sign seeds screened again with ZoomOut's step ``refine.coarse_step``, and
+        the one of smallest screened defect that the orientation filter keeps joins the
+        finalists (`jfmaps.matching.program.compare_finalists`)."""
+        return self.widens_seeds and self.compares_finalists and bool(getattr(self.refine, "coarse_step", 0))
 
     @property
     def nominates_by_consensus(self) -> bool:

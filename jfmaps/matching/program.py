@@ -87,7 +87,9 @@ class CandidateScores:
             maps (k' = k_out).
         far: bool scalar, the pair is far from an isometry (`pair_is_far`): its wide seeds
             and consensus finalists (``MatchConfig.widens_seeds``,
-            ``MatchConfig.nominates_by_consensus``) took the far branch.
+            ``MatchConfig.nominates_by_consensus``) took the far branch; a near pair's
+            spare seed slots hold the coarse seeds (``MatchConfig.coarse_seeds``; without,
+            repeats of infinite defect).
         repaired: (r,) int, the start each of the last r candidates repairs
             (`repair_starts`; -1: no reversed start was left to repair, the slot has
             infinite defect); (0,) without repairs.
@@ -292,6 +294,14 @@ def pair_is_far(basis1: Basis, basis2: Basis, config: MatchConfig) -> jax.Array:
     return spectral_gap(basis1.evals, basis2.evals) >= config.isometry_gap
 
 
+def without_spare(spare: jax.Array, orient: jax.Array, defect: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The (c,) orientation scores and spectral defects with the ``spare`` (c,) slots
+    (`spare_seeds`) made reversed and of infinite defect: the selection among the other
+    starts, which those slots then neither join nor move (the orientation filter's least
+    score is the others')."""
+    return jnp.where(spare, 1.0, orient), jnp.where(spare, jnp.inf, defect)
+
+
 def spare_seeds(basis1: Basis, basis2: Basis, config: MatchConfig, c: int) -> jax.Array:
     """(c + n_seeds,) bool: the seed slots `screen_starts` fills with repeats on a
     near-isometric pair under wide seeds (``MatchConfig.widens_seeds``), after the c fits;
@@ -318,18 +328,19 @@ def screen_starts(
     (`jfmaps.matching.refine.sign_seeds`, when ``config.seed_count``): on pairs far from
     an isometry (`pair_is_far`) with ``permute_seeds``, in the order of the eigenfunctions
     the fits carry (`jfmaps.matching.refine.seed_permutation`), and with ``wide_seeds``
-    over one more eigenfunction, the near pairs' seeds then repeated into the spare slots
-    (`spare_seeds`); (c + ``config.n_seeds``, ks, ks)."""
+    over one more eigenfunction, the near pairs' seeds then screened again with ZoomOut's
+    step ``refine.coarse_step`` in the spare slots (`spare_seeds`; with
+    ``MatchConfig.coarse_seeds``, else repeated there); (c + ``config.n_seeds``, ks, ks)."""
     z, ks = config.refine, config.screen_size
     b1, b2 = truncate(basis1, ks), truncate(basis2, ks)
 
-    def zoom(C):
+    def zoom(C, step=z.screen_step):
         return zoomout_refine(
             C,
             b1,
             b2,
             k_final=ks,
-            step=z.screen_step,
+            step=step,
             adjoint=config.adjoint,
             nn_dtype=jnp.dtype(config.search),
             sub1=screen1,
@@ -348,8 +359,13 @@ def screen_starts(
             return jax.vmap(zoom)(sign_seeds(c0, k0 + 1) @ jnp.eye(k0 + 1, dtype=c0.dtype)[q])
 
         def near_seeds():
-            # the diagonal seeds, repeated into the spare slots (`spare_seeds`)
-            return jnp.tile(jax.vmap(zoom)(sign_seeds(c0, k0)), (2, 1, 1))
+            # the diagonal seeds, in the spare slots (`spare_seeds`) again
+            signed = sign_seeds(c0, k0)
+            if config.coarse_seeds:
+                # and again with a coarser step: from the same point map at size K, the
+                # step-1 screening can drift into another basin (bench/RESULTS.md)
+                return jnp.concatenate([jax.vmap(zoom)(signed), jax.vmap(lambda C: zoom(C, z.coarse_step))(signed)])
+            return jnp.tile(jax.vmap(zoom)(signed), (2, 1, 1))
 
         screened = jax.lax.cond(pair_is_far(basis1, basis2, config), far_seeds, near_seeds)
     else:
@@ -401,6 +417,7 @@ def compare_finalists(
     curvature1: jax.Array | None = None,
     curvature2: jax.Array | None = None,
     points1: jax.Array | None = None,
+    spare: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array, jax.Array]:
     """The finalists among the screened starts (``config.finalists`` of largest coverage on
     the shortlist, `jfmaps.matching.select.ranked_by_coverage`, and
@@ -418,8 +435,12 @@ def compare_finalists(
     filter keeps and of finite defect (`jfmaps.matching.select.start_consensus` of the
     screened maps' point maps on the final samples) join the finalists (with fewer such
     starts, the others fill the slots, unmeasured); a near pair runs the other branch
-    (``jax.lax.cond``), whose maps are those without them. The kept one's refined map is
-    then finished by `finish_finalist`.
+    (``jax.lax.cond``): there, with ``config.coarse_seeds`` and the ``spare`` (c,) slots
+    that hold the coarse seeds (`spare_seeds`), the coarse seed of smallest defect that the
+    orientation filter keeps joins the finalists instead (the other finalists are chosen
+    as if those slots were not there, `without_spare`); without coarse seeds a near pair's
+    finalists are those without consensus. The kept one's refined map is then finished by
+    `finish_finalist`.
 
     At the screening's size a start of the right basin and one turned front to back and
     left to right (on humans: orientation kept, about the same defect and coverage) can
@@ -434,6 +455,10 @@ def compare_finalists(
         orientation filter drops), (c,) consensus (NaN without), the chosen finalist's
         refined map (k_out, k_out)).
     """
+    coarse = spare if spare is not None and config.coarse_seeds else None
+    if coarse is not None:
+        coarse_allowed, coarse_defect = orientation_allowed(orient) & jnp.isfinite(defect), defect
+        orient, defect = without_spare(coarse, orient, defect)
     idx, measured = ranked_by_coverage(orient, defect, coverage, config.finalists)
     if config.repair_finalists and config.n_repairs:
         rep, kept = repaired_finalists(orient, defect, config.n_repairs, config.repair_finalists)
@@ -449,26 +474,47 @@ def compare_finalists(
             starts = jax.vmap(lambda C: refine_fmap(C, basis1, basis2, config, finals1, finals2))(starts)
         return starts, jax.vmap(lambda C: fmap_to_p2p(C, sub1, sub2, **nn))(starts)
 
-    if config.nominates_by_consensus and points1 is not None:
+    by_consensus = config.nominates_by_consensus and points1 is not None
+    m_far = min(config.consensus_finalists, orient.shape[0]) if by_consensus else 0
+    m_near = 1 if coarse is not None else 0
+    m = max(m_far, m_near)
+    if m:
         voters = orientation_allowed(orient) & jnp.isfinite(defect)
-        ks, m = refined.shape[-1], min(config.consensus_finalists, orient.shape[0])
+        ks = refined.shape[-1]
         t1, t2 = truncate(sub1, ks), truncate(sub2, ks)
+        pad = jnp.full((m,), idx[0])
 
         def nominated():
+            # the starts of most consensus
             p2p_starts = jax.lax.map(lambda C: fmap_to_p2p(C, t1, t2, **nn), refined)
             agree = start_consensus(p2p_starts, points1, voters)
-            pick = jnp.argsort(-jnp.where(voters, agree, -jnp.inf), stable=True)[:m]
-            return (agree, pick, *refine_all(refined[jnp.concatenate([idx, pick])]))
+            pick = jnp.argsort(-jnp.where(voters, agree, -jnp.inf), stable=True)[:m_far]
+            return agree, pick, voters[pick]
 
-        def near():
-            # the others only: the consensus slots repeat the first finalist, whose
-            # entries they leave as they are
-            r, p = refine_all(refined[idx])
-            zero = jnp.zeros(orient.shape, orient.dtype)
-            return zero, jnp.full((m,), idx[0]), jnp.concatenate([r] + [r[:1]] * m), jnp.concatenate([p] + [p[:1]] * m)
+        def coarsest():
+            # the coarse seed of smallest screened defect among those the filter keeps
+            among = coarse_allowed & coarse
+            pick = jnp.argmin(jnp.where(among, coarse_defect, jnp.inf), keepdims=True)
+            return jnp.zeros(orient.shape, orient.dtype), pick, among[pick]
 
-        consensus, pick, maps, p2p = jax.lax.cond(far, nominated, near)
-        idx, measured = jnp.concatenate([idx, pick]), jnp.concatenate([measured, far & voters[pick]])
+        def branch(choose, own):
+            def run():
+                if not own:
+                    # no nominee: the slots repeat the first finalist, whose entries they
+                    # leave as they are (unmeasured)
+                    r, p = refine_all(refined[idx])
+                    rep = lambda x: jnp.concatenate([x] + [x[:1]] * m)  # noqa: E731
+                    return jnp.zeros(orient.shape, orient.dtype), pad, jnp.zeros((m,), bool), rep(r), rep(p)
+                agree, pick, kept = choose()
+                pick, kept = pad.at[:own].set(pick), jnp.zeros((m,), bool).at[:own].set(kept)
+                return agree, pick, kept, *refine_all(refined[jnp.concatenate([idx, pick])])
+
+            return run
+
+        consensus, pick, kept, maps, p2p = jax.lax.cond(far, branch(nominated, m_far), branch(coarsest, m_near))
+        idx, measured = jnp.concatenate([idx, pick]), jnp.concatenate([measured, kept])
+        if not m_far:
+            consensus = jnp.full(orient.shape, jnp.nan, orient.dtype)
     else:
         consensus = jnp.full(orient.shape, jnp.nan, orient.dtype)
         maps, p2p = refine_all(refined[idx])
@@ -483,6 +529,9 @@ def compare_finalists(
         return jnp.where(touched, jnp.full(orient.shape, -jnp.inf, orient.dtype).at[idx].max(x), jnp.nan)
 
     score = cov - config.finalist_defect * dfc
+    if coarse is not None:
+        # the coarse finalist must beat the others clearly (`MatchConfig.coarse_margin`)
+        score = score - config.coarse_margin * coarse[idx]
     if config.finalist_residual and curvature1 is not None and curvature2 is not None:
         (h1, w1), (h2, w2) = fine_signals(basis1, curvature1), fine_signals(basis2, curvature2)
         h1, w1, h2, w2 = h1[finals1], w1[finals1], h2[finals2], w2[finals2]
@@ -647,12 +696,15 @@ def match_pair(
             )
         refined = screen_starts(C_fit, b1, b2, config, shape1.screen, shape2.screen)
         orient, defect = scores(refined)
-        # the spare seed slots are never chosen (nor repaired)
-        defect = jnp.where(spare_seeds(b1, b2, config, C_fit.shape[0]), jnp.inf, defect)
+        # the spare seed slots are never chosen nor repaired; with coarse seeds in them,
+        # only as the near pair's coarse finalist (`compare_finalists`)
+        spare = spare_seeds(b1, b2, config, C_fit.shape[0])
+        if not config.coarse_seeds:
+            defect = jnp.where(spare, jnp.inf, defect)
         if config.n_repairs:
             # the reversed starts of smallest defect, fitted again and screened; a slot
             # with no reversed start to repair is never chosen (infinite defect)
-            source, is_reversed = reversed_candidates(orient, defect, config.n_repairs)
+            source, is_reversed = reversed_candidates(*without_spare(spare, orient, defect), config.n_repairs)
             fixed = screen_starts(
                 repair_starts(problem, weights, refined[source], config),
                 b1,
@@ -667,7 +719,8 @@ def match_pair(
             orient = jnp.concatenate([orient, jnp.where(is_reversed, o_fix, 1.0)])
             defect = jnp.concatenate([defect, jnp.where(is_reversed, d_fix, jnp.inf)])
             repaired = jnp.where(is_reversed, source, -1).astype(jnp.int32)
-        coverage, chosen = choose(refined, orient, defect)
+            spare = jnp.concatenate([spare, jnp.zeros(fixed.shape[:1], bool)])
+        coverage, chosen = choose(refined, *without_spare(spare, orient, defect))
         final_coverage = final_defect = final_residual = consensus = jnp.full(orient.shape, jnp.nan, orient.dtype)
         if config.compares_finalists and shape1.finals is not None and shape2.finals is not None:
             chosen, final_coverage, final_defect, final_residual, consensus, C_kept = compare_finalists(
@@ -683,6 +736,7 @@ def match_pair(
                 shape1.curvature,
                 shape2.curvature,
                 shape1.final_points,
+                spare,
             )
             C_12 = finish_finalist(C_kept, refined[chosen], b1, b2, config, sub1, sub2)
         else:
