@@ -673,9 +673,10 @@ def sec_default(results: Path) -> str | None:
             within 0.05 of each other on the unit-area source, mean over the starts that pass the
             filter: `select.start_consensus`) joins them too (`--consensus-finalists 1`; the right
             starts of a far pair tend to end near each other, the wrong ones each in its own
-            basin), and on a near pair the coarse seed of smallest defect that passes the filter
-            (from the same seed, the screening in steps of 1 can drift to a map turned front to
-            back where steps of 5 do not; the other starts, repairs and finalists are chosen as
+            basin), and on a near pair the coarse seed of smallest defect that passes the filter,
+            if that defect is below every other start's there (from the same seed, the screening
+            in steps of 1 can drift to a map turned front to back where steps of 5 do not; the
+            other starts, repairs and finalists are chosen as
             without the coarse seeds; its score counts 0.015 less, `--coarse-margin 0.015`, as a
             coarse seed in another finalist's basin scores within 0.013 of it on the choice
             sample): each is refined

@@ -578,7 +578,7 @@ def test_near_pairs_screen_the_seeds_again_with_a_coarse_step(sample_pair):
     import dataclasses
 
     from jfmaps.matching.api import start_labels
-    from jfmaps.matching.program import constant_column, spare_seeds
+    from jfmaps.matching.program import compare_finalists, constant_column, spare_seeds
     from jfmaps.matching.refine import sign_seeds, zoomout_refine
     from jfmaps.matching.select import orientation_allowed
     from jfmaps.spectral.basis import truncate
@@ -607,24 +607,53 @@ def test_near_pairs_screen_the_seeds_again_with_a_coarse_step(sample_pair):
     np.testing.assert_array_equal(a.repaired, b.repaired)
     np.testing.assert_array_equal(np.asarray(a.defect)[:10], np.asarray(b.defect)[:10])
     assert np.all(np.isfinite(np.asarray(a.defect)[10:n])) and np.all(np.isinf(np.asarray(b.defect)[10:n]))
-    # the finalists: those without, and the coarse seed of smallest defect the filter keeps
+    # the finalists: those without, and perhaps the coarse seed of smallest defect the filter keeps
     among = np.asarray(orientation_allowed(a.orientation) & jnp.isfinite(a.defect)) & np.r_[spare, [False] * 2]
     pick = int(np.argmin(np.where(among, np.asarray(a.defect), np.inf)))
     assert 10 <= pick < n
+    spare = np.r_[spare, [False] * 2]
+    others = np.asarray(orientation_allowed(a.orientation) & jnp.isfinite(a.defect)) & ~spare
     fa, fb = np.asarray(a.final_coverage), np.asarray(b.final_coverage)
-    assert set(np.flatnonzero(~np.isnan(fa))) == set(np.flatnonzero(~np.isnan(fb))) | {pick}
-    assert np.isfinite(fa[pick]) and np.all(np.asarray(a.consensus) == 0)
-    assert int(a.chosen) in np.flatnonzero(np.isfinite(fa))
-    # its score counts coarse_margin less: kept only when it beats the others by more
+    before = set(np.flatnonzero(~np.isnan(fb)))
+    assert np.all(np.asarray(a.consensus) == 0)
+
+    def compare(defect, config):
+        return compare_finalists(
+            a.C_12,
+            a.orientation,
+            defect,
+            a.coverage,
+            s1.basis,
+            s2.basis,
+            config,
+            s1.finals,
+            s2.finals,
+            s1.curvature,
+            s2.curvature,
+            s1.final_points,
+            jnp.asarray(spare),
+        )
+
+    # it joins only when its screened defect is below every other start's the filter keeps
+    d = np.asarray(a.defect)
+    gate = d[pick] < d[others].min()
+    assert set(np.flatnonzero(~np.isnan(fa))) == (before | {pick} if gate else before)
+    assert int(compare(a.defect, cfg)[0]) == int(a.chosen)
+    lower = d.copy()
+    lower[pick] = 0.5 * d[others].min()
     plain = cfg.replace(finalist_residual=0.0)
-    fd = np.asarray(a.final_defect)
     for margin in (0.0, plain.coarse_margin, 1.0):
-        score, ok = np.full(fa.shape, -np.inf), np.isfinite(fa)
-        score[ok] = fa[ok] - plain.finalist_defect * fd[ok]
+        chosen, fc, fd = (np.asarray(x) for x in compare(jnp.asarray(lower), plain.replace(coarse_margin=margin))[:3])
+        assert set(np.flatnonzero(~np.isnan(fc))) == before | {pick} and np.isfinite(fc[pick])
+        # its score counts coarse_margin less: kept only when it beats the others by more
+        score, ok = np.full(fc.shape, -np.inf), np.isfinite(fc)
+        score[ok] = fc[ok] - plain.finalist_defect * fd[ok]
         score[pick] -= margin
-        kept = int(match_pair(s1, s2, plain.replace(coarse_margin=margin)).scores.chosen)
-        assert score[kept] == pytest.approx(score.max(), abs=1e-12)
-        assert kept != pick or margin < 1
+        assert score[int(chosen)] == pytest.approx(score.max(), abs=1e-12)
+        assert int(chosen) != pick or margin < 1
+    raised = d.copy()
+    raised[pick] = d[others].min()
+    assert set(np.flatnonzero(~np.isnan(np.asarray(compare(jnp.asarray(raised), cfg)[1])))) == before
     labels = start_labels(cfg, DEFAULT_WEIGHTS, far=False)
     assert labels[10:n] == [f"{x} (step 5)" for x in labels[2:10]]
 

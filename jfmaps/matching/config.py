@@ -307,7 +307,7 @@ class ZoomOut(_AtFitSize):
         DEFAULT_COARSE_STEP,
         "coarse_step",
         "near pairs under wide seeds: the diagonal seeds screened again with this step, the one of smallest "
-        "defect a finalist (0: none)",
+        "defect a finalist if below every other start's (0: none)",
     )
     repairs: int = setting(
         DEFAULT_REPAIRS,
@@ -674,7 +674,8 @@ class MatchConfig:
         """True when a near pair's spare seed slots (under ``widens_seeds``) hold the
         diagonal sign seeds screened again with ZoomOut's step ``refine.coarse_step``, and
         the one of smallest screened defect that the orientation filter keeps joins the
-        finalists (`jfmaps.matching.program.compare_finalists`)."""
+        finalists when that defect is below every other start's there
+        (`jfmaps.matching.program.compare_finalists`)."""
         return self.widens_seeds and self.compares_finalists and bool(getattr(self.refine, "coarse_step", 0))
 
     @property

@@ -437,8 +437,10 @@ def compare_finalists(
     starts, the others fill the slots, unmeasured); a near pair runs the other branch
     (``jax.lax.cond``): there, with ``config.coarse_seeds`` and the ``spare`` (c,) slots
     that hold the coarse seeds (`spare_seeds`), the coarse seed of smallest defect that the
-    orientation filter keeps joins the finalists instead (the other finalists are chosen
-    as if those slots were not there, `without_spare`); without coarse seeds a near pair's
+    orientation filter keeps joins the finalists instead when that defect is below every
+    other start's the filter keeps, its score less ``config.coarse_margin`` (the other
+    finalists are chosen as if those slots were not there, `without_spare`; when it does
+    not join, its refinement is skipped); without coarse seeds a near pair's
     finalists are those without consensus. The kept one's refined map is then finished by
     `finish_finalist`.
 
@@ -492,26 +494,40 @@ def compare_finalists(
             return agree, pick, voters[pick]
 
         def coarsest():
-            # the coarse seed of smallest screened defect among those the filter keeps
+            # the coarse seed of smallest screened defect among those the filter keeps, if
+            # below every other start's there (the step-1 screening lost a better start)
             among = coarse_allowed & coarse
             pick = jnp.argmin(jnp.where(among, coarse_defect, jnp.inf), keepdims=True)
-            return jnp.zeros(orient.shape, orient.dtype), pick, among[pick]
+            best_other = jnp.min(jnp.where(coarse_allowed & ~coarse, coarse_defect, jnp.inf))
+            kept = among[pick] & (coarse_defect[pick] < best_other)
+            # (one not kept leaves no entry: its slot repeats the first finalist)
+            return jnp.zeros(orient.shape, orient.dtype), jnp.where(kept, pick, idx[0]), kept
 
-        def branch(choose, own):
+        def repeated():
+            # no nominee: the slots repeat the first finalist, whose entries they leave as
+            # they are (unmeasured)
+            r, p = refine_all(refined[idx])
+            return tuple(jnp.concatenate([x] + [x[:1]] * m) for x in (r, p))
+
+        def branch(choose, own, skip):
             def run():
                 if not own:
-                    # no nominee: the slots repeat the first finalist, whose entries they
-                    # leave as they are (unmeasured)
-                    r, p = refine_all(refined[idx])
-                    rep = lambda x: jnp.concatenate([x] + [x[:1]] * m)  # noqa: E731
-                    return jnp.zeros(orient.shape, orient.dtype), pad, jnp.zeros((m,), bool), rep(r), rep(p)
+                    return jnp.zeros(orient.shape, orient.dtype), pad, jnp.zeros((m,), bool), *repeated()
                 agree, pick, kept = choose()
                 pick, kept = pad.at[:own].set(pick), jnp.zeros((m,), bool).at[:own].set(kept)
-                return agree, pick, kept, *refine_all(refined[jnp.concatenate([idx, pick])])
+
+                def nominees():
+                    return refine_all(refined[jnp.concatenate([idx, pick])])
+
+                # (``skip``: a nominee the rule does not keep is not refined)
+                maps = jax.lax.cond(jnp.any(kept), nominees, repeated) if skip else nominees()
+                return agree, pick, kept, *maps
 
             return run
 
-        consensus, pick, kept, maps, p2p = jax.lax.cond(far, branch(nominated, m_far), branch(coarsest, m_near))
+        consensus, pick, kept, maps, p2p = jax.lax.cond(
+            far, branch(nominated, m_far, skip=False), branch(coarsest, m_near, skip=True)
+        )
         idx, measured = jnp.concatenate([idx, pick]), jnp.concatenate([measured, kept])
         if not m_far:
             consensus = jnp.full(orient.shape, jnp.nan, orient.dtype)
