@@ -514,6 +514,23 @@ def test_reversed_starts_are_repaired_and_join_the_starts(sample_pair):
     assert len(labels) == c + 2 and all(x.startswith("repair") for x in labels[c:])
 
 
+def assert_screened(maps, seeds, picks, shape1, shape2, step: int) -> None:
+    """``maps[j]`` is ``seeds[j]`` screened by the fast ZoomOut on the shapes' screening
+    samples up to k = 24 in steps of ``step``, for each j of ``picks``."""
+    from jfmaps.matching.refine import zoomout_refine
+    from jfmaps.spectral.basis import truncate
+
+    b1, b2 = truncate(shape1.basis, 24), truncate(shape2.basis, 24)
+    for j in picks:
+        np.testing.assert_allclose(
+            maps[j],
+            zoomout_refine(
+                seeds[j], b1, b2, k_final=24, step=step, nn_dtype=jnp.float32, sub1=shape1.screen, sub2=shape2.screen
+            ),
+            atol=1e-9,
+        )
+
+
 @pytest.mark.slow
 def test_wide_seeds_span_one_more_eigenfunction_on_pairs_far_from_an_isometry(sample_pair):
     """Wide seeds (``wide_seeds``): on the near-isometric wolves the match is that of the
@@ -523,8 +540,7 @@ def test_wide_seeds_span_one_more_eigenfunction_on_pairs_far_from_an_isometry(sa
     screened fits carry, each screened by the fast ZoomOut, and no slot is spare."""
     from jfmaps.matching.api import start_labels
     from jfmaps.matching.program import constant_column, pair_is_far, spare_seeds
-    from jfmaps.matching.refine import seed_permutation, sign_seeds, zoomout_refine
-    from jfmaps.spectral.basis import truncate
+    from jfmaps.matching.refine import seed_permutation, sign_seeds
 
     cfg = PAD_CFG.replace(
         seeds=4, screen_samples=150, screen_k=24, candidates=((0.1, 1e-3),), repairs=0, wide_seeds=False, coarse_step=0
@@ -556,13 +572,7 @@ def test_wide_seeds_span_one_more_eigenfunction_on_pairs_far_from_an_isometry(sa
     assert np.all(np.isfinite(np.asarray(far.defect)))
     q = seed_permutation(far.C_12[:2], 5)
     seeds = sign_seeds(constant_column(s1.basis, s3.basis)[0], 5) @ jnp.eye(5)[q]
-    b1, b3 = truncate(s1.basis, 24), truncate(s3.basis, 24)
-    for j in (0, 5, 15):
-        np.testing.assert_allclose(
-            far.C_12[2 + j],
-            zoomout_refine(seeds[j], b1, b3, k_final=24, step=1, nn_dtype=jnp.float32, sub1=s1.screen, sub2=s3.screen),
-            atol=1e-9,
-        )
+    assert_screened(far.C_12[2:], seeds, (0, 5, 15), s1, s3, step=1)
     labels = start_labels(wide, DEFAULT_WEIGHTS, far=True)
     assert len(labels) == 18 and labels[2] == "seed ++++" and labels[17] == "seed ----"
 
@@ -579,9 +589,8 @@ def test_near_pairs_screen_the_seeds_again_with_a_coarse_step(sample_pair):
 
     from jfmaps.matching.api import start_labels
     from jfmaps.matching.program import compare_finalists, constant_column, spare_seeds
-    from jfmaps.matching.refine import sign_seeds, zoomout_refine
+    from jfmaps.matching.refine import sign_seeds
     from jfmaps.matching.select import orientation_allowed
-    from jfmaps.spectral.basis import truncate
 
     cfg = PAD_CFG.replace(seeds=4, screen_samples=150, screen_k=24, candidates=((0.1, 1e-3),), coarse_step=5)
     off = cfg.replace(coarse_step=0)
@@ -594,13 +603,7 @@ def test_near_pairs_screen_the_seeds_again_with_a_coarse_step(sample_pair):
     spare = np.asarray(spare_seeds(s1.basis, s2.basis, cfg, 2))
     assert spare.tolist() == (np.arange(n) >= 10).tolist() and not bool(a.far)
     seeds = sign_seeds(constant_column(s1.basis, s2.basis)[0], 4)
-    b1, b2 = truncate(s1.basis, 24), truncate(s2.basis, 24)
-    for j in (0, 3, 7):
-        np.testing.assert_allclose(
-            a.C_12[10 + j],
-            zoomout_refine(seeds[j], b1, b2, k_final=24, step=5, nn_dtype=jnp.float32, sub1=s1.screen, sub2=s2.screen),
-            atol=1e-9,
-        )
+    assert_screened(a.C_12[10:], seeds, (0, 3, 7), s1, s2, step=5)
     # the other starts and their repairs as without
     np.testing.assert_array_equal(a.C_12[:10], b.C_12[:10])
     np.testing.assert_array_equal(a.C_12[n:], b.C_12[n:])
