@@ -1022,9 +1022,11 @@ def sec_topology(results: Path) -> str | None:
         table(["set", "target", "pairs", *(names.get(r, r) for r in shown)], rows),
         stamp(d) + commits,
         para("""
-            On the humans the default fails no FAUST_r pair clean or welded; two SCAPE_r pairs
-            turned front to back (about 0.5) fail already when clean and dominate its means (with
-            holes, the same two fail); holes turn two FAUST_r pairs that are right when clean.
+            On the humans the default fails no FAUST_r pair clean or welded; of the two SCAPE_r
+            pairs turned front to back when clean, the coarse seeds fixed one (mesh032-mesh002
+            0.514 -> 0.028; with holes it still fails) and one still fails; with holes they
+            turned another (mesh001-mesh039 0.038 -> 0.231, right when clean);
+            holes turn two FAUST_r pairs that are right when clean.
             The medians carry the noise's effect: on
             humans welding moves them little, on the animals welding and holes break maps that
             were right. Nothing here treats glued regions or holes specially."""),
