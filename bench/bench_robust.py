@@ -25,7 +25,9 @@ alone, ``finalists=1``: the default before the finalists),
 ``shortlist=1``: the default before the coverage score), ``one-fit`` (``candidates=(),
 seeds=0``: one fit, ZoomOut from it), ``bijective`` (the default refining its kept start
 by bijective ZoomOut, ``bijective=1``), ``pointcloud`` (the default on each shape's
-vertices as a point cloud, ``triangulation="pointcloud"``: the basis from the points alone)
+vertices as a point cloud, ``triangulation="pointcloud"``: the basis from the points alone),
+``all-parts`` (a mesh in several connected parts prepared on all of them, ``parts="all"``:
+the default before 2026-12-24, eighth version; on connected meshes the default itself)
 and ``pyfmaps`` (pyfmaps 1.3.1's documented recipe, `_common.pyfmaps_recipe`). The jfmaps recipes run through
 `jfmaps.evaluate.dataset.evaluate_dataset` (batched, one process); pyfmaps pair by pair.
 
@@ -84,6 +86,7 @@ RECIPES = {
     "one-fit": {"candidates": (), "seeds": 0},
     "bijective": {"bijective": 1.0},
     "pointcloud": {"triangulation": "pointcloud"},
+    "all-parts": {"parts": "all"},
 }
 THRESHOLDS = (0.1, 0.2)
 

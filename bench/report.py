@@ -609,6 +609,7 @@ def sample_words(d: dict) -> str:
 
 ROBUST_RECIPES = (
     "default",
+    "all-parts",
     "no-coarse",
     "no-consensus",
     "narrow-seeds",

@@ -128,6 +128,9 @@ class BasisConfig:
             path (the reduced basis of `jfmaps.spectral.reduced` and the coarse-to-fine search
             `jfmaps.matching.convert.fmap_to_p2p_cells`), or ``"auto"``: reduced when a mesh of
             the pair has more than `DENSE_MIN_VERTICES` vertices.
+        parts: a mesh in several connected parts is prepared on its ``"largest"`` (by
+            area; the other parts' vertices follow their nearest vertex of it,
+            `jfmaps.mesh.parts`), or on ``"all"`` of them (each adds a zero eigenvalue).
     """
 
     mass: MassType = setting("barycentric", "mass", "lumped mass matrix")
@@ -141,6 +144,13 @@ class BasisConfig:
         "basis",
         f"exact basis and search, or the dense path (reduced basis, coarse-to-fine search); "
         f"auto: reduced above {DENSE_MIN_VERTICES:,} vertices",
+    )
+
+    parts: Literal["largest", "all"] = setting(
+        "largest",
+        "parts",
+        "a mesh in several connected parts: its basis on the largest part (the others follow their nearest "
+        "vertex of it), or on all of them",
     )
 
     def __post_init__(self):

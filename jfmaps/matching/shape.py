@@ -19,14 +19,16 @@ from typing import Literal
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jfmaps.fmap import FaceGeometry
 from jfmaps.fmap.geometry import compute_face_geometry
 from jfmaps.matching.cells import Cells, vertex_cells
 from jfmaps.matching.config import FAST_ZOOMOUT_SAMPLES, MatchConfig, ZoomOut
+from jfmaps.mesh.parts import largest_part
 from jfmaps.mesh.record import Mesh, normalize_mesh
 from jfmaps.mesh.sampling import farthest_point_sampling, farthest_samples
-from jfmaps.spectral.basis import Basis, pad_basis
+from jfmaps.spectral.basis import Basis, extend_basis, pad_basis
 from jfmaps.spectral.curvature import CLIP_PERCENTILES, mean_curvature
 from jfmaps.spectral.eigensolve import compute_basis
 
@@ -159,7 +161,11 @@ def prepare_shape(
     (``config.nominates_by_consensus``); on
     the dense path (plan
     method "reduced") the reduced basis, the vertex cells of the coarse-to-fine point map,
-    and samples drawn by `jfmaps.mesh.sampling.farthest_samples`.
+    and samples drawn by `jfmaps.mesh.sampling.farthest_samples`. A mesh in several
+    connected parts is prepared on its largest (``config.basis.parts``,
+    `jfmaps.mesh.parts.largest_part`, scaled to unit area itself): the other parts'
+    vertices take the basis rows and curvature of their nearest vertex of it, with zero
+    mass, and hold no samples and no faces of the orientation operators.
 
     Args:
         mesh: the shape.
@@ -196,8 +202,15 @@ def prepare_shape(
     if plan is None:
         plan = plan_pair(config, mesh.n_vertices, mesh.n_vertices)[1]
     unit = normalize_mesh(mesh, center=False)
-    basis = shape_basis(unit, config.k_basis, config, plan.method, cache_dir)
-    geom = jax.device_put(compute_face_geometry(unit)) if config.fit.orient != "none" else None
+    part = largest_part(unit) if config.basis.parts == "largest" else None
+    main = unit if part is None else normalize_mesh(part.mesh, center=False)  # (unit area itself)
+    if config.k_basis > main.n_vertices:
+        raise ValueError(
+            f"the recipe needs {config.k_basis} eigenpairs but the largest connected part of a mesh has only "
+            f"{main.n_vertices} vertices; lower k, or use --parts all"
+        )
+    basis = shape_basis(main, config.k_basis, config, plan.method, cache_dir)
+    geom = jax.device_put(compute_face_geometry(main)) if config.fit.orient != "none" else None
 
     # ZoomOut's samples, the screening's and the finalists' are prefixes of one
     # farthest-point sequence (same start, same candidates): one draw of the largest count
@@ -206,21 +219,35 @@ def prepare_shape(
         config.refine.screen_samples if isinstance(config.refine, ZoomOut) and config.screens else 0,
         plan.finals if config.compares_finalists else 0,
     ]
-    count = min(max(counts), mesh.n_vertices)
+    count = min(max(counts), main.n_vertices)
     order = None
     if count and plan.method == "reduced":
-        order = jax.device_put(farthest_samples(unit.vertices, unit.area, count).astype("int32"))
+        order = jax.device_put(farthest_samples(main.vertices, main.area, count).astype("int32"))
     elif count:
-        order = farthest_point_sampling(jax.device_put(unit.vertices), count)
+        order = farthest_point_sampling(jax.device_put(main.vertices), count)
+    if config.nominates_by_consensus and order is not None and counts[2]:
+        points = jnp.asarray(main.vertices)[order[: counts[2]]]
+    else:
+        points = None
+    curvature = jax.device_put(mean_curvature(main, CLIP_PERCENTILES)) if config.breaks_ties else None
+    positions = unit.vertices
+    if part is not None:  # the other parts' vertices follow their nearest vertex of the largest
+        positions = unit.vertices / np.sqrt(part.share)  # (the scale of ``main``)
+        inside = np.zeros(unit.n_vertices, dtype=bool)
+        inside[part.vertices] = True
+        basis = extend_basis(basis, part.nearest, inside)
+        index = jnp.asarray(part.vertices, dtype=jnp.int32)
+        if geom is not None:
+            geom = dataclasses.replace(geom, faces=index[geom.faces])
+        order = None if order is None else index[order]
+        curvature = None if curvature is None else curvature[part.nearest]
     sub, screen, finals = (order[:c] if c and order is not None else None for c in counts)  # c > 0: order drawn
-    cells = jax.device_put(vertex_cells(unit.vertices)) if plan.method == "reduced" else None
+    cells = jax.device_put(vertex_cells(positions)) if plan.method == "reduced" else None
     learned = None
     if features is not None:
         from jfmaps.features.model import learned_descriptors
 
         learned = learned_descriptors(features, mesh, cache_dir=cache_dir)
-    curvature = jax.device_put(mean_curvature(unit, CLIP_PERCENTILES)) if config.breaks_ties else None
-    points = jnp.asarray(unit.vertices)[finals] if config.nominates_by_consensus and finals is not None else None
     return Shape(
         basis=basis,
         geom=geom,

@@ -30,8 +30,8 @@ class MeshReport:
         nonmanifold_vertices: vertices whose faces form several fans ("bow-ties",
             warned).
         boundary_loops: number of boundary loops (information).
-        components: number of connected components (warned when > 1: each one adds a
-            zero eigenvalue).
+        components: number of connected components (warned when > 1: matching prepares
+            the largest, `jfmaps.mesh.parts`).
     """
 
     n_vertices: int
@@ -208,7 +208,7 @@ def validate_mesh(mesh: Mesh, *, name: str = "mesh", warn: bool = True) -> MeshR
 
 
 def _parts_note(count: int, what: str) -> str:
-    return f"{count} {what} (each adds a zero eigenvalue; descriptors cannot tell them apart)"
+    return f"{count} {what} (matching prepares the largest; the others follow its nearest vertices: --parts)"
 
 
 def _validate_cloud(mesh: Mesh, name: str, warn: bool) -> MeshReport:

@@ -6,7 +6,8 @@ eigenvectors are mass-orthonormal, ``Phi^T A Phi = I``, so the pseudo-inverse is
 
 Padding contract (for batching ragged meshes): extra vertices get zero mass and zero
 basis rows. Every mass-weighted product is then unchanged; steps that search over
-vertices (nearest neighbours) treat ``mass == 0`` as "not a vertex".
+vertices (nearest neighbours) treat ``mass == 0`` as "not a vertex". The vertices a
+mesh's largest part carries (`extend_basis`) follow the same contract with copied rows.
 """
 
 from __future__ import annotations
@@ -72,6 +73,18 @@ def subsample(basis: Basis, idx: jax.Array) -> Basis:
     """The basis restricted to the vertices ``idx`` (s,) int: evecs (s, k), the same
     evals, mass (s,) (the vertices' own lumped areas; no longer orthonormal)."""
     return Basis(evecs=basis.evecs[idx], evals=basis.evals, mass=basis.mass[idx])
+
+
+def extend_basis(basis: Basis, rows, inside) -> Basis:
+    """A basis of a mesh's part extended to the whole mesh (`jfmaps.mesh.parts.Part`):
+    vertex i takes the part's row ``rows[i]`` (n,) and keeps its mass where ``inside[i]``
+    (n,) bool (the part's own vertices, in the part's order), zero mass elsewhere; still
+    mass-orthonormal, as the extra vertices weigh nothing."""
+    return Basis(
+        evecs=jnp.asarray(basis.evecs)[rows],
+        evals=jnp.asarray(basis.evals),
+        mass=jnp.where(jnp.asarray(inside), jnp.asarray(basis.mass)[rows], 0.0),
+    )
 
 
 def pad_basis(basis: Basis, n: int) -> Basis:
