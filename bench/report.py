@@ -1028,6 +1028,14 @@ def sec_topology(results: Path) -> str | None:
             0.514 -> 0.028; with holes it still fails) and one still fails; with holes they
             turned another (mesh001-mesh039 0.038 -> 0.231, right when clean);
             holes turn two FAUST_r pairs that are right when clean.
+            Two holed targets fell apart: a hole cut off a few fingertips or an ear tip, and
+            each piece added a zero eigenvalue (faust_r tr_reg_061-tr_reg_012, smal_r
+            muybridge_030_02-grazing: 0.784 and 0.634 under `all-parts`). The default prepares
+            a mesh in several connected parts on its largest (`--parts largest`,
+            `jfmaps.mesh.parts`: the other parts' vertices follow their nearest vertex of it):
+            the SMAL_r pair is right again (0.032); the FAUST_r one fails still (0.543), as
+            its largest part turns front to back. No other target of the study is in pieces,
+            nor any shared mesh, so every other map is the same.
             The medians carry the noise's effect: on
             humans welding moves them little, on the animals welding and holes break maps that
             were right. Nothing here treats glued regions or holes specially."""),
