@@ -4,6 +4,8 @@ pairs (FAUST_r, SCAPE_r, SMAL_r; none of them a bench shape) and on the bench se
 For each set and recipe: pairs, mean, median, pairs with a mean geodesic error above 0.1
 and above 0.2 (units: geodesic distance / sqrt(source area), Dijkstra on the edge graph,
 as `jfmaps evaluate`), and the wall time. Recipes: ``default`` (`jfmaps match`'s),
+``no-far-coarse`` (a far pair's wide seeds screened with ZoomOut's step 1 only, no coarse
+finalist there, ``far_coarse=False``: the default before 2026-12-24, ninth version),
 ``no-coarse`` (a near pair's seeds screened with ZoomOut's step 1 only, no coarse
 finalist, ``coarse_step=0``: the default before 2026-12-24, seventh version),
 ``no-consensus`` (that recipe with no start joining the finalists for its consensus with
@@ -26,8 +28,9 @@ alone, ``finalists=1``: the default before the finalists),
 seeds=0``: one fit, ZoomOut from it), ``bijective`` (the default refining its kept start
 by bijective ZoomOut, ``bijective=1``), ``pointcloud`` (the default on each shape's
 vertices as a point cloud, ``triangulation="pointcloud"``: the basis from the points alone),
-``all-parts`` (a mesh in several connected parts prepared on all of them, ``parts="all"``:
-the default before 2026-12-24, eighth version; on connected meshes the default itself)
+``all-parts`` (a mesh in several connected parts prepared on all of them, ``parts="all"``,
+and ``far_coarse=False``: the default before 2026-12-24, eighth version; on connected
+meshes ``no-far-coarse``)
 and ``pyfmaps`` (pyfmaps 1.3.1's documented recipe, `_common.pyfmaps_recipe`). The jfmaps recipes run through
 `jfmaps.evaluate.dataset.evaluate_dataset` (batched, one process); pyfmaps pair by pair.
 
@@ -68,12 +71,14 @@ import jfmaps
 from jfmaps.evaluate.dataset import evaluate_dataset
 
 # the earlier defaults, each with the later steps turned off
+_F = {"far_coarse": False}
 _S = {"coarse_step": 0}
 _C = {**_S, "consensus_finalists": 0}
 _D = {**_C, "permute_seeds": False}
 _R = {**_D, "finalist_residual": 0.0}
 RECIPES = {
     "default": {},
+    "no-far-coarse": _F,
     "no-coarse": _S,
     "no-consensus": _C,
     "narrow-seeds": {**_C, "wide_seeds": False},
@@ -86,7 +91,7 @@ RECIPES = {
     "one-fit": {"candidates": (), "seeds": 0},
     "bijective": {"bijective": 1.0},
     "pointcloud": {"triangulation": "pointcloud"},
-    "all-parts": {"parts": "all"},
+    "all-parts": {**_F, "parts": "all"},
 }
 THRESHOLDS = (0.1, 0.2)
 
@@ -143,9 +148,10 @@ def summary_cells(t: dict) -> list[str]:
 # seeds screen twice as many starts
 COST_PAIR = ("faust_5k", "tr_reg_080", "tr_reg_085")
 COST_FAR_PAIR = ("smal_r", "cow_alph", "hippo5")
-COST_FAR_RECIPES = ("default", "no-consensus", "narrow-seeds")
+COST_FAR_RECIPES = ("default", "no-far-coarse", "no-consensus", "narrow-seeds")
 COST_RECIPES = {
     "default": {},
+    "no-far-coarse": RECIPES["no-far-coarse"],
     "no-coarse": RECIPES["no-coarse"],
     "no-consensus": RECIPES["no-consensus"],
     "narrow-seeds": RECIPES["narrow-seeds"],

@@ -667,3 +667,60 @@ def test_near_pairs_screen_the_seeds_again_with_a_coarse_step(sample_pair):
     np.testing.assert_array_equal(c.p2p_21, d.p2p_21)
     for field in dataclasses.fields(c.scores):
         np.testing.assert_array_equal(getattr(c.scores, field.name), getattr(d.scores, field.name))
+
+
+@pytest.mark.slow
+def test_far_pairs_screen_their_wide_seeds_again_with_a_coarse_step(sample_pair):
+    """Far coarse seeds (``far_coarse``, with coarse seeds): against the wolf stretched 1.6
+    times along x (far from an isometry) the wide seeds are screened again with ZoomOut's
+    step ``coarse_step`` in slots of their own; the other starts, their repairs, the
+    consensus and the ranked finalists are those without, and the coarse seed of smallest
+    screened defect that the orientation filter keeps joins the finalists only when that
+    defect is below every other start's it keeps. On the near-isometric wolves the match is
+    the one without, bit for bit (its coarse seeds repeated in the extra slots)."""
+    from jfmaps.matching.api import start_labels
+    from jfmaps.matching.program import constant_column, spare_seeds
+    from jfmaps.matching.refine import seed_permutation, sign_seeds
+    from jfmaps.matching.select import orientation_allowed
+
+    cfg = PAD_CFG.replace(seeds=4, screen_samples=150, screen_k=24, candidates=((0.1, 1e-3),), coarse_step=5)
+    fc = cfg.replace(far_coarse=True)
+    assert fc.coarse_far and not cfg.coarse_far and not fc.replace(coarse_step=0).coarse_far
+    assert (cfg.n_seeds, fc.n_seeds) == (16, 32)
+    plan = PairPlan(method="exact", samples=400, finals=300)
+    s1, s2 = (prepare_shape(m, cfg, plan=plan) for m in (sample_pair.mesh1, sample_pair.mesh2))
+    v = np.asarray(sample_pair.mesh2.vertices) * np.array([1.6, 1.0, 1.0])
+    s3 = prepare_shape(make_mesh(v, sample_pair.mesh2.faces), cfg, plan=plan)
+
+    a, b = match_pair(s1, s3, fc).scores, match_pair(s1, s3, cfg).scores
+    assert bool(a.far) and a.C_12.shape[0] == 2 + 32 + 2
+    spare = np.asarray(spare_seeds(s1.basis, s3.basis, fc, 2))
+    assert spare.tolist() == (np.arange(34) >= 18).tolist()
+    q = seed_permutation(b.C_12[:2], 5)
+    seeds = sign_seeds(constant_column(s1.basis, s3.basis)[0], 5) @ jnp.eye(5)[q]
+    assert_screened(a.C_12[18:34], seeds, (0, 7, 15), s1, s3, step=5)
+    np.testing.assert_array_equal(a.C_12[:18], b.C_12[:18])
+    np.testing.assert_array_equal(a.C_12[34:], b.C_12[18:])  # the repairs
+    np.testing.assert_array_equal(a.repaired, b.repaired)
+    for x, y in ((a.defect, b.defect), (a.consensus, b.consensus)):
+        np.testing.assert_array_equal(np.asarray(x)[:18], np.asarray(y)[:18])
+        np.testing.assert_array_equal(np.asarray(x)[34:], np.asarray(y)[18:])
+    slots = np.r_[spare, [False] * 2]
+    d = np.asarray(a.defect)
+    allowed = np.asarray(orientation_allowed(a.orientation)) & np.isfinite(d)
+    pick = int(np.argmin(np.where(allowed & slots, d, np.inf)))
+    gate = d[pick] < d[allowed & ~slots].min()
+    before = {i if i < 18 else i + 16 for i in np.flatnonzero(~np.isnan(np.asarray(b.final_coverage)))}
+    assert set(np.flatnonzero(~np.isnan(np.asarray(a.final_coverage)))) == (before | {pick} if gate else before)
+    labels = start_labels(fc, DEFAULT_WEIGHTS, far=True)
+    assert len(labels) == 34 and labels[18:34] == [f"{x} (step 5)" for x in labels[2:18]]
+    assert len(start_labels(cfg, DEFAULT_WEIGHTS, far=True)) == 18  # (no coarse slots on a far pair)
+
+    c, e = match_pair(s1, s2, fc), match_pair(s1, s2, cfg)
+    assert not bool(c.scores.far)
+    np.testing.assert_array_equal(c.p2p_21, e.p2p_21)
+    np.testing.assert_array_equal(c.scores.C_12[:18], e.scores.C_12[:18])
+    np.testing.assert_array_equal(c.scores.C_12[18:26], e.scores.C_12[10:18])
+    np.testing.assert_array_equal(c.scores.C_12[26:34], e.scores.C_12[10:18])
+    labels = start_labels(fc, DEFAULT_WEIGHTS, far=False)
+    assert labels[10:18] == [f"{x} (step 5)" for x in labels[2:10]] and labels[18:34] == ["seed (spare)"] * 16

@@ -80,10 +80,11 @@ def start_labels(config: MatchConfig, weights: FmapWeights, repaired=(), far: bo
     if config.n_seeds:
         wide = config.widens_seeds and far
         signs = np.diagonal(np.asarray(sign_seeds(jnp.ones(()), config.seed_count + wide)), axis1=1, axis2=2)
-        labels += ["seed " + "".join("+" if x > 0 else "-" for x in row[1:]) for row in signs]
-        spare = len(fits) + config.n_seeds - len(labels)
+        seeds = ["seed " + "".join("+" if x > 0 else "-" for x in row[1:]) for row in signs]
         step = getattr(config.refine, "coarse_step", 0) if config.coarse_seeds else 0
-        labels += [f"{x} (step {step})" for x in labels[len(fits) :]] if step else ["seed (spare)"] * spare
+        coarse = [f"{x} (step {step})" for x in seeds] if step and (config.coarse_far or not wide) else []
+        labels += seeds + coarse
+        labels += ["seed (spare)"] * (len(fits) + config.n_seeds - len(labels))  # (a near pair's under coarse_far)
     return labels + [f"repair of {labels[i]}" if i >= 0 else "repair (none)" for i in np.asarray(repaired).tolist()]
 
 

@@ -565,6 +565,12 @@ class MatchConfig:
         "with finalists, on pairs whose spectral gap is at least isometry_gap: the starts of most consensus "
         "with the others that join the finalists (0: none)",
     )
+    far_coarse: bool = setting(
+        True,
+        "far_coarse",
+        "with coarse seeds: pairs far from an isometry screen their wide seeds again with the coarse step too, "
+        "the one of smallest defect a finalist if below every other start's",
+    )
     coarse_margin: float = setting(
         DEFAULT_COARSE_MARGIN,
         "coarse_margin",
@@ -646,10 +652,11 @@ class MatchConfig:
     @property
     def n_seeds(self) -> int:
         """Slots of ZoomOut's sign seeds (`jfmaps.matching.refine.sign_seeds`): ``2^(K-1)``,
-        ``2^K`` with wide seeds (``permute_seeds`` and ``wide_seeds``), or 0."""
+        ``2^K`` with wide seeds (``permute_seeds`` and ``wide_seeds``), twice that with
+        ``coarse_far``, or 0."""
         if not self.seed_count:
             return 0
-        return 2 ** (self.seed_count - (0 if self.widens_seeds else 1))
+        return 2 ** (self.seed_count - (0 if self.widens_seeds else 1)) * (2 if self.coarse_far else 1)
 
     @property
     def widens_seeds(self) -> bool:
@@ -687,6 +694,23 @@ class MatchConfig:
         finalists when that defect is below every other start's there
         (`jfmaps.matching.program.compare_finalists`)."""
         return self.widens_seeds and self.compares_finalists and bool(getattr(self.refine, "coarse_step", 0))
+
+    @property
+    def coarse_far(self) -> bool:
+        """True when, beside the near pairs' coarse seeds (``coarse_seeds``), a pair far from
+        an isometry screens its wide seeds again with the coarse step in slots of their own
+        (``far_coarse``), the one of smallest screened defect the orientation filter keeps
+        joining its finalists by the near pairs' rule; the slots double."""
+        # (``coarse_seeds`` spelt out: ``compares_finalists`` counts the slots)
+        z = self.refine
+        return (
+            self.far_coarse
+            and self.widens_seeds
+            and bool(getattr(z, "coarse_step", 0))
+            and z.screens
+            and self.finalists > 1
+            and self.shortlist > 1
+        )
 
     @property
     def nominates_by_consensus(self) -> bool:

@@ -310,7 +310,10 @@ def spare_seeds(basis1: Basis, basis2: Basis, config: MatchConfig, c: int) -> ja
     slot = jnp.arange(c + n)
     if not config.widens_seeds:
         return jnp.zeros(slot.shape, bool)
-    return (slot >= c + n // 2) & ~pair_is_far(basis1, basis2, config)
+    if not config.coarse_far:
+        return (slot >= c + n // 2) & ~pair_is_far(basis1, basis2, config)
+    # (a far pair's wide seeds fill the first half, a near pair's diagonal ones a quarter)
+    return slot >= c + jnp.where(pair_is_far(basis1, basis2, config), n // 2, n // 4)
 
 
 def screen_starts(
@@ -353,18 +356,26 @@ def screen_starts(
     c0, k0 = constant_column(basis1, basis2)[0], config.seed_count
     if config.widens_seeds:
 
+        def coarse(signed):
+            return jax.vmap(lambda C: zoom(C, z.coarse_step))(signed)
+
         def far_seeds():
             # the 2^K patterns of one more eigenfunction, in the fits' order
             q = seed_permutation(fits, k0 + 1)
-            return jax.vmap(zoom)(sign_seeds(c0, k0 + 1) @ jnp.eye(k0 + 1, dtype=c0.dtype)[q])
+            signed = sign_seeds(c0, k0 + 1) @ jnp.eye(k0 + 1, dtype=c0.dtype)[q]
+            if config.coarse_far:
+                return jnp.concatenate([jax.vmap(zoom)(signed), coarse(signed)])
+            return jax.vmap(zoom)(signed)
 
         def near_seeds():
             # the diagonal seeds, in the spare slots (`spare_seeds`) again
             signed = sign_seeds(c0, k0)
             if config.coarse_seeds:
                 # and again with a coarser step: from the same point map at size K, the
-                # step-1 screening can drift into another basin (bench/RESULTS.md)
-                return jnp.concatenate([jax.vmap(zoom)(signed), jax.vmap(lambda C: zoom(C, z.coarse_step))(signed)])
+                # step-1 screening can drift into another basin (bench/RESULTS.md); with
+                # ``coarse_far``, the coarse ones repeated in the far pairs' extra slots
+                again = coarse(signed)
+                return jnp.concatenate([jax.vmap(zoom)(signed)] + [again] * (3 if config.coarse_far else 1))
             return jnp.tile(jax.vmap(zoom)(signed), (2, 1, 1))
 
         screened = jax.lax.cond(pair_is_far(basis1, basis2, config), far_seeds, near_seeds)
@@ -477,7 +488,8 @@ def compare_finalists(
         return starts, jax.vmap(lambda C: fmap_to_p2p(C, sub1, sub2, **nn))(starts)
 
     by_consensus = config.nominates_by_consensus and points1 is not None
-    m_far = min(config.consensus_finalists, orient.shape[0]) if by_consensus else 0
+    m_cons = min(config.consensus_finalists, orient.shape[0]) if by_consensus else 0
+    m_far = m_cons + (1 if config.coarse_far else 0)
     m_near = 1 if coarse is not None else 0
     m = max(m_far, m_near)
     if m:
@@ -486,12 +498,20 @@ def compare_finalists(
         t1, t2 = truncate(sub1, ks), truncate(sub2, ks)
         pad = jnp.full((m,), idx[0])
 
-        def nominated():
+        def by_agreement():
             # the starts of most consensus
             p2p_starts = jax.lax.map(lambda C: fmap_to_p2p(C, t1, t2, **nn), refined)
             agree = start_consensus(p2p_starts, points1, voters)
-            pick = jnp.argsort(-jnp.where(voters, agree, -jnp.inf), stable=True)[:m_far]
+            pick = jnp.argsort(-jnp.where(voters, agree, -jnp.inf), stable=True)[:m_cons]
             return agree, pick, voters[pick]
+
+        def nominated():
+            if not config.coarse_far:
+                return by_agreement()
+            if not m_cons:
+                return coarsest()
+            (agree, pick, kept), (_, pick_c, kept_c) = by_agreement(), coarsest()
+            return agree, jnp.concatenate([pick, pick_c]), jnp.concatenate([kept, kept_c])
 
         def coarsest():
             # the coarse seed of smallest screened defect among those the filter keeps, if
