@@ -609,6 +609,7 @@ def sample_words(d: dict) -> str:
 
 ROBUST_RECIPES = (
     "default",
+    "no-far-coarse",
     "all-parts",
     "no-coarse",
     "no-consensus",
@@ -647,6 +648,14 @@ def flips_line(samples, before: str, after: str) -> str | None:
     return line
 
 
+# the far pair's cost line: each recipe, and what it adds to the one before
+FAR_COST_STEPS = (
+    ("no-consensus", "with the wide ones"),
+    ("no-far-coarse", "with the consensus finalist too"),
+    ("default", "with the wide seeds screened again in steps of 5 and their coarse finalist"),
+)
+
+
 def sec_default(results: Path) -> str | None:
     choice, test, bench, fresh = (load(results, n) for n in ("robust_choice", "robust", "robust_bench", "robust_fresh"))
     cost = load(results, "robust_cost")
@@ -662,7 +671,8 @@ def sec_default(results: Path) -> str | None:
             `refine.seed_permutation`, and over the first 6 eigenfunctions, 32 seeds, `--wide-seeds`:
             the sign of eigenfunction 5 decides the basin there, and a near pair keeps its 16 seeds,
             the program running one branch; a near pair screens its 16 seeds again in the other
-            16 slots with ZoomOut's step 5, `--coarse-step 5`), each screened by a fast ZoomOut on
+            16 slots with ZoomOut's step 5, `--coarse-step 5`, and a far one its 32 wide seeds in
+            32 slots of their own, `--far-coarse`), each screened by a fast ZoomOut on
             300 samples up to k = 50 in steps of 1; starts
             turned front to back are fitted again with a prior toward their own map and a ten times
             stronger orientation term (two repairs, `jfmaps.matching.program.repair_starts`); of the
@@ -674,7 +684,7 @@ def sec_default(results: Path) -> str | None:
             within 0.05 of each other on the unit-area source, mean over the starts that pass the
             filter: `select.start_consensus`) joins them too (`--consensus-finalists 1`; the right
             starts of a far pair tend to end near each other, the wrong ones each in its own
-            basin), and on a near pair the coarse seed of smallest defect that passes the filter,
+            basin), and on either the coarse seed of smallest defect that passes the filter,
             if that defect is below every other start's there (from the same seed, the screening
             in steps of 1 can drift to a map turned front to back where steps of 5 do not; the
             other starts, repairs and finalists are chosen as
@@ -697,7 +707,8 @@ def sec_default(results: Path) -> str | None:
         para("""
             Errors: mean geodesic error / sqrt(source area) per pair, direct, Dijkstra on the edge
             graph, all ground-truth points; a pair fails above 0.1. Cells: mean / median (pairs above
-            0.1, above 0.2). Recipes: `no-coarse` (the default of 2026-12-24 before the coarse
+            0.1, above 0.2). Recipes: `no-far-coarse` (the default of 2026-12-24 before the far
+            pairs' coarse seeds: `--no-far-coarse`), `no-coarse` (that one before the coarse
             seeds: `--coarse-step 0`), `no-consensus` (that one before the
             consensus: `--consensus-finalists 0`), `narrow-seeds` (that one before the wide
             seeds: `--no-wide-seeds`), `diagonal-seeds` (that one before the
@@ -720,6 +731,7 @@ def sec_default(results: Path) -> str | None:
             "",
             (
                 "default",
+                "no-far-coarse",
                 "no-coarse",
                 "no-consensus",
                 "narrow-seeds",
@@ -770,22 +782,25 @@ def sec_default(results: Path) -> str | None:
             + (f"{w['narrow-seeds']:.2f} s with the permuted seeds, " if "narrow-seeds" in w else "")
             + (f"{w['no-consensus']:.2f} s with the wide seeds, " if "no-consensus" in w else "")
             + (f"{w['no-coarse']:.2f} s with the consensus finalist too, " if "no-coarse" in w else "")
-            + f"{w['default']:.2f} s with the coarse seeds and their finalist too (the default): "
+            + (
+                f"{w['no-far-coarse']:.2f} s with the coarse seeds and their finalist too, "
+                if "no-far-coarse" in w
+                else ""
+            )
+            + f"{w['default']:.2f} s with the far pairs' coarse seeds too (the default, the same branch here): "
             f"**{cost['ratio']:.2f}x** the smallest-defect recipe (target at most "
             f"{cost['target_ratio']:.1f}x)"
         )
         if "far_warm_match_s" in cost:
             f = cost["far_warm_match_s"]
+            steps = [("narrow-seeds", "with the narrow seeds")]
+            steps += [(r, w) for r, w in FAR_COST_STEPS if r in f]
+            said = [f"{f[r]:.2f} s {words}" for r, words in steps]
+            said += [f"({f[r] / f[q]:.2f}x)" for (q, _), (r, _) in zip(steps, steps[1:])]
+            n = len(steps)
             line += (
                 f". On a pair far from an isometry, {cost['far_pair']}, where the wide seeds screen 32 starts "
-                f"instead of 16: {f['narrow-seeds']:.2f} s with the narrow seeds, "
-                + (
-                    f"{f['no-consensus']:.2f} s with the wide ones ({f['no-consensus'] / f['narrow-seeds']:.2f}x), "
-                    f"{f['default']:.2f} s with the consensus finalist too "
-                    f"({f['default'] / f['no-consensus']:.2f}x)"
-                    if "no-consensus" in f
-                    else f"{f['default']:.2f} s with the wide ones ({f['default'] / f['narrow-seeds']:.2f}x)"
-                )
+                "instead of 16: " + ", ".join([said[0]] + [f"{said[i]} {said[n + i - 1]}" for i in range(1, n)])
             )
         parts += [line + ".", stamp(cost)]
     for what, before, new_recipe in (
@@ -796,7 +811,8 @@ def sec_default(results: Path) -> str | None:
         ("the permuted seeds", "diagonal-seeds", "narrow-seeds"),
         ("the wide seeds", "narrow-seeds", "no-consensus"),
         ("the consensus", "no-consensus", "no-coarse"),
-        ("the coarse seeds", "no-coarse", "default"),
+        ("the coarse seeds", "no-coarse", "no-far-coarse"),
+        ("the far pairs' coarse seeds", "no-far-coarse", "default"),
     ):
         line = flips_line((choice, test, bench, fresh), before, new_recipe)
         if line:

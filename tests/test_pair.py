@@ -57,9 +57,10 @@ def test_match_is_prepare_plus_match_pair(sample_pair, pad_shapes):
     np.testing.assert_array_equal(res.p2p_21, np.asarray(out.p2p_21))
     np.testing.assert_allclose(res.C_12, np.asarray(out.C_12), atol=1e-12)
     assert res.C_12.shape == (30, 30) and out.C_fit.shape == (16, 16)
-    # two fits, 32 slots of sign seeds (16 on these near-isometric shapes, then the same
-    # screened with ZoomOut's coarse step) and 2 repaired starts, screened up to k_final
-    assert out.scores.C_12.shape == (2 + 32 + 2, 30, 30)
+    # two fits, 64 slots of sign seeds (16 on these near-isometric shapes, then the same
+    # screened with ZoomOut's coarse step, three times: the far pairs' coarse slots) and 2
+    # repaired starts, screened up to k_final
+    assert out.scores.C_12.shape == (2 + 64 + 2, 30, 30)
     assert np.all(np.isfinite(np.asarray(out.scores.defect)[18:34]))
 
 
@@ -489,7 +490,8 @@ def test_reversed_starts_are_repaired_and_join_the_starts(sample_pair):
     np.testing.assert_allclose(out.scores.C_12[:c], plain.scores.C_12, atol=1e-12)
     np.testing.assert_allclose(out.scores.defect[:c], plain.scores.defect, atol=1e-12)
     spare = spare_seeds(s1.basis, s2.basis, cfg, 2)
-    assert cfg.coarse_seeds and np.asarray(spare).sum() == 4
+    # (a near pair's spare slots: all but its 4 diagonal seeds, `far_coarse` doubling them)
+    assert cfg.coarse_seeds and np.asarray(spare).sum() == cfg.n_seeds - 4 == 12
     orient, defect = (np.asarray(x) for x in without_spare(spare, plain.scores.orientation, plain.scores.defect))
     dropped = ~np.asarray(orientation_allowed(orient)) & np.isfinite(defect)
     source = np.asarray(out.scores.repaired)
@@ -592,7 +594,9 @@ def test_near_pairs_screen_the_seeds_again_with_a_coarse_step(sample_pair):
     from jfmaps.matching.refine import sign_seeds
     from jfmaps.matching.select import orientation_allowed
 
-    cfg = PAD_CFG.replace(seeds=4, screen_samples=150, screen_k=24, candidates=((0.1, 1e-3),), coarse_step=5)
+    cfg = PAD_CFG.replace(
+        seeds=4, screen_samples=150, screen_k=24, candidates=((0.1, 1e-3),), coarse_step=5, far_coarse=False
+    )
     off = cfg.replace(coarse_step=0)
     assert cfg.coarse_seeds and not off.coarse_seeds and MatchConfig().coarse_seeds
     assert not cfg.replace(wide_seeds=False).coarse_seeds and not cfg.replace(finalists=1).coarse_seeds
@@ -683,7 +687,9 @@ def test_far_pairs_screen_their_wide_seeds_again_with_a_coarse_step(sample_pair)
     from jfmaps.matching.refine import seed_permutation, sign_seeds
     from jfmaps.matching.select import orientation_allowed
 
-    cfg = PAD_CFG.replace(seeds=4, screen_samples=150, screen_k=24, candidates=((0.1, 1e-3),), coarse_step=5)
+    cfg = PAD_CFG.replace(
+        seeds=4, screen_samples=150, screen_k=24, candidates=((0.1, 1e-3),), coarse_step=5, far_coarse=False
+    )
     fc = cfg.replace(far_coarse=True)
     assert fc.coarse_far and not cfg.coarse_far and not fc.replace(coarse_step=0).coarse_far
     assert (cfg.n_seeds, fc.n_seeds) == (16, 32)

@@ -215,7 +215,7 @@ def test_per_descriptor_weights_with_sign_seeds(sample_pair):
     res = match(sample_pair.mesh1, sample_pair.mesh2, config=cfg, weights=w)
     starts = res.selection["starts"]
     # the fit, 4 seeds and the same with ZoomOut's coarse step (near-isometric shapes, wide
-    # seeds), 2 repairs
-    assert starts[0] == "w_comm=per-descriptor w_orient=0.001" and len(starts) == 1 + 8 + 2
-    assert starts[5:9] == [f"{x} (step 5)" for x in starts[1:5]]
+    # seeds), the 8 slots of a far pair's coarse seeds, 2 repairs
+    assert starts[0] == "w_comm=per-descriptor w_orient=0.001" and len(starts) == 1 + 16 + 2
+    assert starts[5:9] == [f"{x} (step 5)" for x in starts[1:5]] and starts[9:17] == ["seed (spare)"] * 8
     assert starts[1].startswith("seed ")

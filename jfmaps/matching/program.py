@@ -549,7 +549,7 @@ def compare_finalists(
             far, branch(nominated, m_far, skip=False), branch(coarsest, m_near, skip=True)
         )
         idx, measured = jnp.concatenate([idx, pick]), jnp.concatenate([measured, kept])
-        if not m_far:
+        if not m_cons:
             consensus = jnp.full(orient.shape, jnp.nan, orient.dtype)
     else:
         consensus = jnp.full(orient.shape, jnp.nan, orient.dtype)
