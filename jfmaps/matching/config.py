@@ -476,6 +476,11 @@ class MatchConfig:
             as they are; 0: none. Near pairs are unchanged: one branch runs
             (``jax.lax.cond``); under ``jax.vmap`` both run, and compiling compiles both.
             Default `DEFAULT_CONSENSUS_FINALISTS`.
+        far_coarse: with coarse seeds, pairs far from an isometry screen their wide seeds
+            a second time with ZoomOut's coarse step too, in slots of their own (the seed
+            slots double, ``coarse_far``), and the coarse seed of smallest screened defect
+            that the orientation filter keeps joins their finalists by the near pairs' rule;
+            near pairs' maps unchanged. Default True.
         coarse_margin: with coarse seeds (``coarse_seeds``), the coarse finalist's score
             counts this much less: it is kept only when it beats the others clearly (a
             coarse seed in the basin of another finalist scores within 0.013 of it on the
