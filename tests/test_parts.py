@@ -38,6 +38,20 @@ def test_a_connected_mesh_has_no_part_to_take():
     assert largest_part(bumpy()) is None
 
 
+def test_a_cloud_with_repeated_points_is_one_part():
+    """A cloud's merged copies lie in no triangle but join their first occurrence (as in
+    its geodesics): no part to take, so the cloud is prepared as before."""
+    from jfmaps.mesh.cloud import copies_of, point_cloud
+
+    x = np.random.default_rng(0).standard_normal((300, 3))
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cloud = point_cloud(np.vstack([x, x[:3]]))
+    assert copies_of(cloud)[0].tolist() == [300, 301, 302]
+    assert largest_part(cloud) is None
+
+
 def test_the_largest_part_is_the_largest_by_area():
     """A fine small patch (more vertices) loses to a coarse large one; every vertex of
     the small one follows the large one's vertex nearest in space."""

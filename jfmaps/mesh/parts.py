@@ -14,10 +14,10 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-import scipy.sparse as sp
 from scipy.sparse import csgraph
 from scipy.spatial import cKDTree
 
+from jfmaps.evaluate.geodesic import edge_graph
 from jfmaps.mesh.record import Mesh, face_areas, make_mesh
 
 
@@ -43,7 +43,7 @@ class Part:
 
 def largest_part(mesh: Mesh) -> Part | None:
     """The connected part of largest area of a mesh (parts joined through its faces'
-    edges), or None when the mesh is connected.
+    edges, `jfmaps.evaluate.geodesic.edge_graph`), or None when the mesh is connected.
 
     Args:
         mesh: a mesh whose every vertex is in a face (`jfmaps.mesh.validate_mesh`).
@@ -62,8 +62,9 @@ def largest_part(mesh: Mesh) -> Part | None:
     """
     f = np.asarray(mesh.faces, dtype=np.int64)
     n = mesh.n_vertices
-    edges = sp.coo_matrix((np.ones(f.size, dtype=np.int8), (f.ravel(), np.roll(f, 1, axis=1).ravel())), shape=(n, n))
-    count, labels = csgraph.connected_components(edges, directed=False)
+    # (the edge graph of the geodesics: a cloud's merged copies, in no triangle, join their
+    # first occurrence there)
+    count, labels = csgraph.connected_components(edge_graph(mesh), directed=False)
     if count == 1:
         return None
     areas = np.bincount(labels[f[:, 0]], weights=face_areas(mesh), minlength=count)
