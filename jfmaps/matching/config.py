@@ -698,7 +698,17 @@ class MatchConfig:
         the one of smallest screened defect that the orientation filter keeps joins the
         finalists when that defect is below every other start's there
         (`jfmaps.matching.program.compare_finalists`)."""
-        return self.widens_seeds and self.compares_finalists and bool(getattr(self.refine, "coarse_step", 0))
+        # (``compares_finalists`` spelt out: under wide seeds the recipe has seeds, so it
+        # screens if its refinement does; and ``compares_finalists`` counts the slots, which
+        # `coarse_far` doubles)
+        z = self.refine
+        return (
+            self.widens_seeds
+            and bool(getattr(z, "coarse_step", 0))
+            and z.screens
+            and self.finalists > 1
+            and self.shortlist > 1
+        )
 
     @property
     def coarse_far(self) -> bool:
@@ -706,16 +716,7 @@ class MatchConfig:
         an isometry screens its wide seeds again with the coarse step in slots of their own
         (``far_coarse``), the one of smallest screened defect the orientation filter keeps
         joining its finalists by the near pairs' rule; the slots double."""
-        # (``coarse_seeds`` spelt out: ``compares_finalists`` counts the slots)
-        z = self.refine
-        return (
-            self.far_coarse
-            and self.widens_seeds
-            and bool(getattr(z, "coarse_step", 0))
-            and z.screens
-            and self.finalists > 1
-            and self.shortlist > 1
-        )
+        return self.far_coarse and self.coarse_seeds
 
     @property
     def nominates_by_consensus(self) -> bool:
