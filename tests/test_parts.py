@@ -92,6 +92,18 @@ def test_a_shape_with_an_island_is_prepared_on_its_largest_part():
     np.testing.assert_array_equal(np.asarray(with_samples.screen), np.asarray(alone_samples.screen) + n_island)
     np.testing.assert_array_equal(np.asarray(shape.geom.faces), np.asarray(alone.geom.faces) + n_island)
 
+    # learned descriptors too: on the part, the island's vertices copying their nearest's
+    import jax
+
+    from jfmaps.features import FeatureModel, FeatureSettings, init_diffusionnet
+
+    settings = FeatureSettings(input="wks", n_input=8, k_diffusion=16, k=8, c_out=4, width=8, blocks=1, samples=50)
+    params = init_diffusionnet(jax.random.key(0), c_in=8, c_out=4, width=8, blocks=1)
+    model = FeatureModel(params=params, settings=settings, training={})
+    learned, learned_alone = (np.asarray(prepare_shape(m, cfg, features=model).features) for m in (mesh, main))
+    np.testing.assert_allclose(learned[real], learned_alone, rtol=1e-4, atol=1e-5)
+    np.testing.assert_array_equal(learned[:n_island], learned[real[part.nearest[:n_island]]])
+
     every = prepare_shape(mesh, cfg.replace(parts="all"))
     assert np.all(np.asarray(every.basis.mass) > 0)
     assert np.asarray(every.basis.evals)[1] < 1e-8 < np.asarray(b.evals)[1]

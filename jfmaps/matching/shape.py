@@ -247,7 +247,10 @@ def prepare_shape(
     if features is not None:
         from jfmaps.features.model import learned_descriptors
 
-        learned = learned_descriptors(features, mesh, cache_dir=cache_dir)
+        if part is None:
+            learned = learned_descriptors(features, mesh, cache_dir=cache_dir)
+        else:  # on the largest part, as the basis: the other vertices copy their nearest's
+            learned = learned_descriptors(features, main, cache_dir=cache_dir)[part.nearest]
     return Shape(
         basis=basis,
         geom=geom,
