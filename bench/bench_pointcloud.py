@@ -5,7 +5,9 @@ memory by size.
 ``--part spectrum``: every distinct source mesh of the five bench sets, its vertices taken
 as a cloud (faces dropped), unit area: the relative error of eigenvalues 1..49 of the cloud
 against the mesh's (cotangent Laplacian, barycentric mass), median and worst per shape,
-and the cloud's area; plus 5,000 random points on the unit sphere against l (l + 1).
+and the cloud's area; the same with the mesh's vertex normals given (the triangulations
+keep each point's side, `jfmaps.mesh.cloud.local_fans`); plus 5,000 random points on the
+unit sphere against l (l + 1).
 ``--part time``: n random points on the unit sphere (k = 30), each size in a fresh process:
 the cloud record (`jfmaps.mesh.cloud.point_cloud`: local triangles and their orientation)
 and its Laplacian (`jfmaps.spectral.laplacian.laplacian`), wall seconds of each and the
@@ -14,7 +16,9 @@ process's peak RSS; then, in the same process, pyfmaps' point-cloud Laplacian (S
 ``--part match``: the 39 bench pairs matched by the default recipe (`match_files`, one
 call per variant) as meshes, as clouds of their vertices (``points=True``: faces dropped,
 the orientation term on the clouds' own oriented triangles) and as clouds of 5,000 random
-area-weighted surface samples per shape (seeded; written as .npy and read back), and
+area-weighted surface samples per shape (seeded; written as .npy and read back), each
+also with normals (an (n, 6) .npy: the mesh's vertex normals, a sample's those of its
+nearest vertex, as a scanner gives them), and
 pyfmaps 1.3.1's point-cloud path on the same clouds (`_common.pyfmaps_cloud_recipe`). All
 errors on the meshes (geodesic / sqrt(area), Dijkstra on the edge graph); a sampled
 cloud's ground truth is by nearest vertex: the sample nearest each ground-truth vertex of
@@ -58,6 +62,7 @@ from jfmaps.evaluate.dataset import match_files
 from jfmaps.evaluate.geodesic import pair_geodesics
 from jfmaps.mesh.cloud import point_cloud
 from jfmaps.mesh.sampling import surface_samples
+from jfmaps.spectral.curvature import vertex_normals
 from jfmaps.spectral.laplacian import laplacian
 from jfmaps.spectral.pointcloud import point_cloud_laplacian
 
@@ -89,12 +94,17 @@ def part_spectrum(root: Path) -> dict:
         seconds = time.perf_counter() - t0
         em, ec = spectrum(*laplacian(mesh)), spectrum(Wc, Ac)
         rel = np.abs(ec[1:] / em[1:] - 1)
+        _, first = np.unique(np.asarray(mesh.vertices), axis=0, return_index=True)
+        en = spectrum(*laplacian(point_cloud(cloud, normals=vertex_normals(mesh)[first])))
+        rel_n = np.abs(en[1:] / em[1:] - 1)
         out[f"{set_name}:{a}"] = {
             "vertices": mesh.n_vertices,
             "points": int(cloud.shape[0]),
             "area": float(Ac.sum()),
             "median_rel": float(np.median(rel)),
             "max_rel": float(rel.max()),
+            "normals_median_rel": float(np.median(rel_n)),
+            "normals_max_rel": float(rel_n.max()),
             "seconds": seconds,
         }
         r = out[f"{set_name}:{a}"]
@@ -179,13 +189,26 @@ def part_match(root: Path, samples: int, tmp: Path) -> dict:
             key = f"{set_name}:{name}"
             if key not in clouds:
                 clouds[key] = surface_samples(mesh, samples, rng)
+                normals = vertex_normals(mesh)
+                nearest = cKDTree(mesh.vertices).query(clouds[key])[1]
                 np.save(tmp / f"{set_name}-{name}.npy", clouds[key])
+                np.save(tmp / f"{set_name}-{name}-vn.npy", np.hstack([mesh.vertices, normals]))
+                np.save(tmp / f"{set_name}-{name}-sn.npy", np.hstack([clouds[key], normals[nearest]]))
         pairs.append((set_name, a, b, pair))
         files.append((spec.path1, spec.path2))
-    sampled_files = [(tmp / f"{s}-{a}.npy", tmp / f"{s}-{b}.npy") for s, a, b, _ in pairs]
+
+    def named(suffix: str) -> list[tuple[Path, Path]]:
+        return [(tmp / f"{s}-{a}{suffix}.npy", tmp / f"{s}-{b}{suffix}.npy") for s, a, b, _ in pairs]
+
     errors: dict[str, dict[str, float]] = {}
     seconds: dict[str, float] = {}
-    runs = {"mesh": (files, False), "vertices": (files, True), "sampled": (sampled_files, False)}
+    runs = {
+        "mesh": (files, False),
+        "vertices": (files, True),
+        "vertices-normals": (named("-vn"), False),
+        "sampled": (named(""), False),
+        "sampled-normals": (named("-sn"), False),
+    }
     for variant, (paths, points) in runs.items():
         t0 = time.perf_counter()
         results, _ = match_files(paths, progress=False, points=points, workers=0)
@@ -193,7 +216,7 @@ def part_match(root: Path, samples: int, tmp: Path) -> dict:
         errors[variant] = {}
         for (s, a, b, pair), r in zip(pairs, results):
             key = f"{s}:{a}-{b}"
-            if variant == "sampled":
+            if variant.startswith("sampled"):
                 x1, x2 = clouds[f"{s}:{a}"], clouds[f"{s}:{b}"]
                 errors[variant][key] = float(_sampled_errors(pair, x1, x2, r.p2p_21).mean())
             else:

@@ -1515,7 +1515,9 @@ def set_summary(errors: dict, prefix: str = "") -> dict:
 CLOUD_VARIANTS = (
     ("mesh", "mesh (default)"),
     ("vertices", "vertex cloud"),
+    ("vertices-normals", "vertex cloud, normals"),
     ("sampled", "5,000 samples"),
+    ("sampled-normals", "5,000 samples, normals"),
     ("pyfmaps-vertices", "pyfmaps, vertex cloud"),
     ("pyfmaps-sampled", "pyfmaps, 5,000 samples"),
     ("floor", "floor (samples)"),
@@ -1546,10 +1548,12 @@ def sec_pointcloud(results: Path) -> str | None:
         parts += [
             para(f"""
                 **Matching** the 39 bench pairs with the default recipe as meshes, as clouds of their
-                vertices (`--points`), as clouds of {m["samples"]:,} area-weighted surface samples, and
-                with pyfmaps 1.3.1's point-cloud path (`robust_laplacian`, no orientation term) on
-                the same clouds; errors on the mesh, a sampled cloud's truth by nearest vertex
-                (`floor`: that truth's own error); mean / median (pairs above 0.1):"""),
+                vertices (`--points`), as clouds of {m["samples"]:,} area-weighted surface samples,
+                each cloud also with normals (an (n, 6) `.npy`: the mesh's vertex normals, a sample's
+                those of its nearest vertex, as a scanner gives them), and with pyfmaps 1.3.1's
+                point-cloud path (`robust_laplacian`, no orientation term, no normals) on the same
+                clouds; errors on the mesh, a sampled cloud's truth by nearest vertex (`floor`:
+                that truth's own error); mean / median (pairs above 0.1):"""),
             table(["set", "pairs", *(h for _, h in variants)], rows),
             stamp(d, m),
             para("""
@@ -1558,7 +1562,15 @@ def sec_pointcloud(results: Path) -> str | None:
                 lose where whole maps fail: the 30-point neighbourhoods bridge parts that come close
                 in space (the spectrum below); with the faces kept and only the basis from the
                 vertices (the `pointcloud` recipe of `robust_bench.json`) the orientation is as good:
-                the basis is what fails."""),
+                the basis is what fails. A file's normals mend most of it: each point's
+                triangulation then leaves out the neighbours whose normal faces the other way, the
+                other side of such a gap (`jfmaps.mesh.cloud.local_fans`). With them the vertex
+                clouds come within 1.3x of the meshes on faust_5k and scape_a, not on tosca_5k,
+                faust_a and smal_r, whose remaining failures are on thin parts (fingers, tails,
+                ears) a few points across. Without normals the filter is not applied: with normals
+                estimated (PCA of 12 or 30 neighbours, made consistent; 85-95% agree in sign with
+                the meshes') it cut good neighbours on those thin parts, and on faust_5k and faust_a
+                it lost as many maps as it mended (measured in a study, not tabled)."""),
         ]
     if "spectrum" in d:
         sp = d["spectrum"]
@@ -1569,7 +1581,14 @@ def sec_pointcloud(results: Path) -> str | None:
             def rng(key, shapes=shapes):
                 return f"{min(v[key] for v in shapes):.3f}-{max(v[key] for v in shapes):.3f}"
 
-            rows.append([s, str(len(shapes)), rng("area"), rng("median_rel"), rng("max_rel")])
+            row = [s, str(len(shapes)), rng("area"), rng("median_rel"), rng("max_rel")]
+            if all("normals_max_rel" in v for v in shapes):
+                row += [rng("normals_median_rel"), rng("normals_max_rel")]
+            rows.append(row)
+        header = ["set", "shapes", "cloud area", "median rel. error", "worst rel. error"]
+        with_normals = all(len(r) == 7 for r in rows)
+        if with_normals:
+            header += ["median, normals", "worst, normals"]
         if "sphere_5000" in sp:
             sph = sp["sphere_5000"]
             area = f"{sph['area'] / (4 * math.pi):.3f} (of 4 pi)"
@@ -1580,19 +1599,23 @@ def sec_pointcloud(results: Path) -> str | None:
                     area,
                     f"{sph['median_rel']:.3f}",
                     f"{sph['max_rel']:.3f}",
+                    *(["-", "-"] if with_normals else []),
                 ]
             )
         parts += [
             para("""
                 **Spectrum**: each distinct bench source mesh's vertices as a cloud against the
                 mesh's cotangent Laplacian: relative error of eigenvalues 1..49 (range over the
-                shapes) and the cloud's area:"""),
-            table(["set", "shapes", "cloud area", "median rel. error", "worst rel. error"], rows),
+                shapes) and the cloud's area; then with the mesh's vertex normals given, so that
+                each local triangulation keeps the neighbours facing its side:"""),
+            table(header, rows),
             stamp(d, sp),
         ]
     if "time" in d:
         rows = []
-        for r in d["time"].values():
+        for size, r in d["time"].items():
+            if size == "measured":  # the stamp of a part kept from an earlier run
+                continue
             theirs = r.get("robust_laplacian_s")
             rows.append(
                 [

@@ -61,6 +61,28 @@ def test_normals_are_made_consistent_and_outward():
     assert _outward(point_cloud(x, normals=-true)) == 0.0
 
 
+def test_given_normals_keep_each_triangulation_on_its_side_of_a_gap():
+    """Two sheets facing each other across a gap narrower than a neighbourhood (a hand by a
+    thigh): with their normals (each facing the other sheet) no local triangle bridges the
+    gap and the Laplacian has two zero eigenvalues, one per sheet; without normals the
+    neighbourhoods span both sheets and join them (one zero eigenvalue)."""
+    rng = np.random.default_rng(3)
+    lower = np.c_[rng.random((600, 2)), np.zeros(600)]
+    upper = np.c_[rng.random((600, 2)), np.full(600, 0.03)]
+    x = np.vstack([lower, upper])
+    side = np.r_[np.zeros(600, dtype=bool), np.ones(600, dtype=bool)]
+    normals = np.where(side[:, None], [0.0, 0.0, -1.0], [0.0, 0.0, 1.0])
+    bridges = lambda cloud: int((side[cloud.faces].any(axis=1) & ~side[cloud.faces].all(axis=1)).sum())  # noqa: E731
+    kept, joined = point_cloud(x, normals=normals), point_cloud(x)
+    assert bridges(kept) == 0 and bridges(joined) > 100
+    assert np.sum(_spectrum(*laplacian(kept), k=4) < 1e-8) == 2
+    assert np.sum(_spectrum(*laplacian(joined), k=4) < 1e-8) == 1
+    # each sheet's triangles face its normal
+    v, f = kept.vertices, kept.faces
+    g = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])[:, 2]
+    assert np.all((g < 0) == side[f[:, 0]])
+
+
 def test_coincident_points_are_merged_and_keep_their_indices():
     """Copies stay vertices (the input's indices) in no triangle; the Laplacian ties them
     to their first occurrence, geodesics join them, and validation says so."""

@@ -12,7 +12,9 @@ samples are those of the sampled surface. Each fan is turned to agree with its c
 point's normal: the file's normals when it has them, else the PCA normals made consistent
 by propagation along a minimum spanning tree of the neighbour graph (Hoppe et al.,
 "Surface reconstruction from unorganized points", SIGGRAPH 1992; `orient_normals`), each
-connected part facing outwards. Everything downstream is the mesh
+connected part facing outwards. With the file's normals, each triangulation also leaves out
+the neighbours that face the other way (the other side of a gap between two parts that come
+close: `local_fans`). Everything downstream is the mesh
 pipeline's: the Laplacian (`jfmaps.spectral.pointcloud`), the descriptors, the fit, the
 point maps, the geodesics (the soup's edge graph: the local Delaunay neighbours) and the
 pictures (drawn as points).
@@ -52,12 +54,34 @@ def _check_points(x: np.ndarray, k: int) -> None:
         raise ValueError(f"a point cloud needs more than k={k} points (one neighbourhood), got {x.shape[0]}")
 
 
-def local_fans(points, k: int = DEFAULT_NEIGHBOURS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _fan(flat: np.ndarray) -> np.ndarray | None:
+    """The triangles (t, 3) of a 2D Delaunay triangulation of ``flat`` (m, 2) that hold
+    its first point (indices into ``flat``), or None: a degenerate (collinear)
+    neighbourhood, or no triangle holds it."""
+    try:
+        simplices = Delaunay(flat).simplices
+    except QhullError:
+        return None
+    fan = simplices[(simplices == 0).any(axis=1)]
+    return fan if len(fan) else None
+
+
+def local_fans(points, k: int = DEFAULT_NEIGHBOURS, normals=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Each point's fan of its local Delaunay triangulation (module docstring).
+
+    With oriented ``normals``, a point's triangulation holds only the neighbours whose
+    normal faces its own side (``n_i . n_j > 0``): across the gap between two parts that
+    come close (a hand by a thigh, a leg by a leg) the surfaces face each other, so the
+    other part's points are left out and no triangle bridges the gap. A point with fewer
+    than 3 such neighbours, or whose triangulation of them is degenerate, keeps its whole
+    neighbourhood. (The 39 bench pairs' vertex clouds with their meshes' vertex normals:
+    `bench/RESULTS.md`, Point clouds; with estimated normals the filter cuts good edges
+    where the estimate is wrong, on thin parts, and `point_cloud` does not apply it.)
 
     Args:
         points: (n, 3) coordinates, n > k, distinct.
         k: neighbours of each point, itself excluded (>= 3).
+        normals: (n, 3) oriented normals (any length), or None: no filter.
 
     Returns:
         triangles (m, 3) int64 point indices (about 6 n: each point's fan, unoriented),
@@ -82,13 +106,23 @@ def local_fans(points, k: int = DEFAULT_NEIGHBOURS) -> tuple[np.ndarray, np.ndar
     centred = local - local.mean(axis=1, keepdims=True)
     _, _, vt = np.linalg.svd(centred, full_matrices=False)  # (n, 3, 3), rows by variance
     flat = np.einsum("nkd,npd->nkp", local, vt[:, :2, :])  # (n, k + 1, 2)
+    if normals is None:
+        facing = np.ones(nbr.shape, dtype=bool)
+    else:
+        nrm = np.asarray(normals, dtype=np.float64)
+        facing = np.einsum("nd,nkd->nk", nrm, nrm[nbr]) > 0
+        facing[:, 0] = True  # the point itself, whatever its normal
     tris, centres = [], []
     for i in range(x.shape[0]):
-        try:
-            simplices = Delaunay(flat[i]).simplices
-        except QhullError:  # a degenerate (collinear) neighbourhood contributes nothing
+        fan = None
+        if 3 < facing[i].sum() < facing.shape[1]:  # 3 neighbours or more face its side, not all
+            same = np.flatnonzero(facing[i])  # the point itself first
+            fan = _fan(flat[i][same])
+            fan = None if fan is None else same[fan]
+        if fan is None:
+            fan = _fan(flat[i])
+        if fan is None:  # a degenerate (collinear) neighbourhood contributes nothing
             continue
-        fan = simplices[(simplices == 0).any(axis=1)]
         tris.append(nbr[i][fan])
         centres.append(np.full(len(fan), i))
     if not tris:
@@ -173,7 +207,9 @@ def point_cloud(points, normals=None, k: int = DEFAULT_NEIGHBOURS) -> Mesh:
 
     Args:
         points: (n, 3) coordinates.
-        normals: (n, 3) oriented normals (a file's), or None: estimated (`orient_normals`).
+        normals: (n, 3) oriented normals (a file's): they orient the fans and leave the
+            neighbours facing the other way out of each triangulation (`local_fans`); or
+            None: estimated (`orient_normals`), orienting the fans only.
         k: neighbours per local triangulation.
 
     Raises:
@@ -190,15 +226,16 @@ def point_cloud(points, normals=None, k: int = DEFAULT_NEIGHBOURS) -> Mesh:
         raise MeshError(str(exc)) from None
     _, first, inverse = np.unique(x, axis=0, return_index=True, return_inverse=True)
     inverse = inverse.ravel()
-    tri, centre, pca = local_fans(x[first], k)
-    tri, centre = first[tri], first[centre]  # indices of the input's points
     if normals is None:
+        tri, centre, pca = local_fans(x[first], k)
         nrm = np.zeros_like(x)
         nrm[first] = orient_normals(x[first], pca)
     else:
         nrm = np.asarray(normals, dtype=np.float64)
         if nrm.shape != x.shape or not np.isfinite(nrm).all():
             raise MeshError(f"normals must be finite and of the points' shape {x.shape}, got {nrm.shape}")
+        tri, centre, _ = local_fans(x[first], k, normals=nrm[first])
+    tri, centre = first[tri], first[centre]  # indices of the input's points
     p = x[tri]
     facing = np.einsum("md,md->m", np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), nrm[centre])
     tri = np.where((facing < 0)[:, None], tri[:, [0, 2, 1]], tri)
