@@ -1418,8 +1418,9 @@ def sec_whole(results: Path) -> str | None:
                 The maps are {same} file by file: the list call pays start-up once, prepares the
                 meshes in worker processes and runs the device stages in padded buckets, each
                 padded size's program read back from the exported programs
-                (`jfmaps.evaluate.dataset.match_files`). What is left is the device program
-                itself, about 0.8 s a pair on this CPU."""),
+                (`jfmaps.evaluate.dataset.match_files`). What is left is mostly the device
+                program itself: {ms["list"] / len(lst["pairs"]):.1f} s a pair in the list call,
+                against {ms["each"] / len(lst["pairs"]):.1f} s for a call of its own."""),
         ]
     return section("Speed: the whole pipeline", *parts)
 
