@@ -730,3 +730,34 @@ def test_far_pairs_screen_their_wide_seeds_again_with_a_coarse_step(sample_pair)
     np.testing.assert_array_equal(c.scores.C_12[26:34], e.scores.C_12[10:18])
     labels = start_labels(fc, DEFAULT_WEIGHTS, far=False)
     assert labels[10:18] == [f"{x} (step 5)" for x in labels[2:10]] and labels[18:34] == ["seed (spare)"] * 16
+
+
+def test_a_static_branch_gives_the_traced_maps(sample_pair):
+    """`match_pair` with the host's near / far answer (`host_pair_is_far`, static: only that
+    branch is traced) gives the point map and choices of the branch taken in the program
+    (``jax.lax.cond``) bit for bit, its maps and scores to round-off (XLA fuses a branch's
+    operations differently inside and outside a conditional: 1e-16 seen), on the near
+    wolves and against the wolf stretched 1.6 times along x (far); `match_pair_from`,
+    what `jfmaps.match` calls, passes it."""
+    from jfmaps.matching.exported import match_pair_from
+    from jfmaps.matching.program import host_pair_is_far
+
+    cfg = PAD_CFG.replace(seeds=4, screen_samples=150, screen_k=24, candidates=((0.1, 1e-3),), coarse_step=5)
+    plan = PairPlan(method="exact", samples=400, finals=300)
+    s1, s2 = (prepare_shape(m, cfg, plan=plan) for m in (sample_pair.mesh1, sample_pair.mesh2))
+    v = np.asarray(sample_pair.mesh2.vertices) * np.array([1.6, 1.0, 1.0])
+    s3 = prepare_shape(make_mesh(v, sample_pair.mesh2.faces), cfg, plan=plan)
+    kinds = []
+    for target in (s2, s3):
+        far = host_pair_is_far(s1.basis, target.basis, cfg)
+        traced, static = match_pair(s1, target, cfg), match_pair(s1, target, cfg, far=far)
+        assert isinstance(far, bool) and bool(traced.scores.far) == far == bool(static.scores.far)
+        for a, b in zip(jax.tree_util.tree_leaves(traced), jax.tree_util.tree_leaves(static)):
+            a, b = np.asarray(a), np.asarray(b)
+            if np.issubdtype(a.dtype, np.floating):
+                np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-14)
+            else:
+                np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(match_pair_from(None, s1, target, cfg, DEFAULT_WEIGHTS).p2p_21, static.p2p_21)
+        kinds.append(far)
+    assert kinds == [False, True]

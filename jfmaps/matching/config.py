@@ -463,18 +463,19 @@ class MatchConfig:
         wide_seeds: with ``permute_seeds``, the seeds of those pairs span one more
             eigenfunction: the ``2^K`` sign patterns of the first K + 1, in the fits'
             order; a near-isometric pair keeps its ``2^(K-1)`` diagonal seeds, the other
-            slots spare (infinite defect, never chosen). One branch runs
-            (``jax.lax.cond``): the near pairs' maps and run time are unchanged; under
-            ``jax.vmap`` (the batched strategy of `jfmaps.matching.batch` on GPUs) both
-            branches run, and compiling the program compiles both. Default True.
+            slots spare (infinite defect, never chosen). One branch runs: `jfmaps.match`
+            and the loop strategy decide it on the host and compile only it
+            (`jfmaps.matching.program.host_pair_is_far`); under ``jax.vmap`` (the batched
+            strategy of `jfmaps.matching.batch` on GPUs) it is a ``jax.lax.cond`` and both
+            branches run. The near pairs' maps are unchanged. Default True.
         consensus_finalists: on pairs whose spectral gap is at least ``isometry_gap``, this
             many starts whose screened point maps agree most with the other starts' (the
             share of the final samples that two maps send within
             `jfmaps.matching.select.CONSENSUS_RADIUS` of each other, mean over the starts the
             orientation filter keeps and of finite defect;
             `jfmaps.matching.select.start_consensus`) join the finalists, compared with them
-            as they are; 0: none. Near pairs are unchanged: one branch runs
-            (``jax.lax.cond``); under ``jax.vmap`` both run, and compiling compiles both.
+            as they are; 0: none. Near pairs are unchanged: one branch runs (as for
+            ``wide_seeds``); under ``jax.vmap`` both run.
             Default `DEFAULT_CONSENSUS_FINALISTS`.
         far_coarse: with coarse seeds, pairs far from an isometry screen their wide seeds
             a second time with ZoomOut's coarse step too, in slots of their own (the seed

@@ -31,7 +31,7 @@ import numpy as np
 from jfmaps.files import atomic_write
 from jfmaps.fmap import FmapWeights, SolveInfo
 from jfmaps.matching.config import MatchConfig
-from jfmaps.matching.program import CandidateScores, PairMatch, match_pair
+from jfmaps.matching.program import CandidateScores, PairMatch, host_pair_is_far, match_pair
 from jfmaps.matching.shape import Shape
 
 SUFFIX = ".jaxexport"
@@ -74,10 +74,10 @@ def program_file(folder: str | os.PathLike, key: str) -> Path:
     return Path(folder) / f"match-{key}{SUFFIX}"
 
 
-def program_key(config: MatchConfig, leaves: list, in_tree) -> str:
+def program_key(config: MatchConfig, leaves: list, in_tree, far: bool | None = None) -> str:
     """The file key of a match program: a hash of this jfmaps' sources, the JAX and jaxlib
-    versions, the backend and its device kind, the 64-bit flag, the static recipe, the
-    inputs' tree and their shapes and dtypes."""
+    versions, the backend and its device kind, the 64-bit flag, the static recipe and
+    branch (``far``), the inputs' tree and their shapes and dtypes."""
     parts = [
         source_digest(),
         jax.__version__,
@@ -86,16 +86,17 @@ def program_key(config: MatchConfig, leaves: list, in_tree) -> str:
         jax.devices()[0].device_kind,
         str(jax.config.read("jax_enable_x64")),
         repr(config),
+        f"far={far}",
         str(in_tree),
         repr([(tuple(np.shape(x)), str(jnp.result_type(x))) for x in leaves]),
     ]
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:32]
 
 
-def _export(config: MatchConfig, in_tree, avals: list) -> jax.export.Exported:
+def _export(config: MatchConfig, in_tree, avals: list, far: bool | None) -> jax.export.Exported:
     def program(*leaves):
         shape1, shape2, weights, landmarks = jax.tree_util.tree_unflatten(in_tree, leaves)
-        return match_pair(shape1, shape2, config, weights, landmarks)
+        return match_pair(shape1, shape2, config, weights, landmarks, far)
 
     return jax.export.export(jax.jit(program))(*avals)
 
@@ -135,6 +136,7 @@ def exported_match_pair(
     weights: FmapWeights,
     landmarks: jax.Array | None,
     folder: str | os.PathLike,
+    far: bool | None = None,
 ) -> PairMatch:
     """`match_pair` through the exported program kept in ``folder`` (module docstring):
     exported and written there on a first call, read back on later ones (also by later
@@ -148,12 +150,12 @@ def exported_match_pair(
     leaves, in_tree = jax.tree_util.tree_flatten((shape1, shape2, weights, landmarks))
     leaves = [jnp.asarray(x) for x in leaves]
     avals = [jax.ShapeDtypeStruct(x.shape, x.dtype) for x in leaves]
-    key = program_key(config, leaves, in_tree)
+    key = program_key(config, leaves, in_tree, far)
     path = program_file(folder, key)
     if key not in _PROGRAMS:
         exported = read_program(path, key)
         if exported is None:
-            exported = _export(config, in_tree, avals)
+            exported = _export(config, in_tree, avals, far)
         else:
             initialize_lapack()
         if len(_PROGRAMS) >= MAX_CALLS:
@@ -174,8 +176,10 @@ def match_pair_from(
     landmarks: jax.Array | None = None,
 ) -> PairMatch:
     """`match_pair`, through the exported programs of ``folder`` when one is given
-    (`exported_match_pair`; None: traced as ``jax.jit`` does): what `jfmaps.match` and the
-    loop of `jfmaps.matching.batch.iter_match_pairs` call."""
+    (`exported_match_pair`; None: traced as ``jax.jit`` does), its near / far branch
+    decided on the host (`jfmaps.matching.program.host_pair_is_far`: one branch compiled):
+    what `jfmaps.match` and the loop of `jfmaps.matching.batch.iter_match_pairs` call."""
+    far = host_pair_is_far(shape1.basis, shape2.basis, config)
     if folder is None:
-        return match_pair(shape1, shape2, config, weights, landmarks)
-    return exported_match_pair(shape1, shape2, config, weights, landmarks, folder)
+        return match_pair(shape1, shape2, config, weights, landmarks, far)
+    return exported_match_pair(shape1, shape2, config, weights, landmarks, folder, far)

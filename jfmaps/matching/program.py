@@ -17,7 +17,9 @@ source vertex, ``C_12`` maps coefficients of shape 1 to shape 2.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from functools import partial
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -288,10 +290,32 @@ def _candidate_weights(weights: FmapWeights, config: MatchConfig) -> tuple[jax.A
     return comm, orient
 
 
-def pair_is_far(basis1: Basis, basis2: Basis, config: MatchConfig) -> jax.Array:
+def pair_is_far(basis1: Basis, basis2: Basis, config: MatchConfig, far: bool | None = None) -> jax.Array | bool:
     """True (bool scalar) when the pair's `jfmaps.matching.select.spectral_gap` is at least
-    ``config.isometry_gap``: far from an isometry (animals of different species)."""
+    ``config.isometry_gap``: far from an isometry (animals of different species). With
+    ``far`` given (the host's answer, `host_pair_is_far`), that Python bool: the program's
+    near / far branches are then static (`on_branch`)."""
+    if far is not None:
+        return far
     return spectral_gap(basis1.evals, basis2.evals) >= config.isometry_gap
+
+
+def host_pair_is_far(basis1: Basis, basis2: Basis, config: MatchConfig) -> bool:
+    """`pair_is_far` evaluated on the host (the eigenvalues only), as a Python bool: the
+    static ``far`` of `match_pair`, so that a call compiles and runs only its pair's branch
+    (a near pair's first call on a 5k pair: 11.4-11.7 s against 13.8-16.4 s with both
+    branches compiled). The point maps are those of the traced decision (the 39 bench
+    pairs and 20 train pairs compared bit for bit), the scores equal to round-off."""
+    return bool(pair_is_far(basis1, basis2, config))
+
+
+def on_branch(far, if_far: Callable[[], Any], if_near: Callable[[], Any]):
+    """``if_far()`` or ``if_near()``: chosen in Python when ``far`` is a Python bool (only
+    that branch is traced and compiled), else by ``jax.lax.cond`` (under ``jax.vmap``, both
+    run)."""
+    if isinstance(far, bool):
+        return if_far() if far else if_near()
+    return jax.lax.cond(far, if_far, if_near)
 
 
 def without_spare(spare: jax.Array, orient: jax.Array, defect: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -302,7 +326,7 @@ def without_spare(spare: jax.Array, orient: jax.Array, defect: jax.Array) -> tup
     return jnp.where(spare, 1.0, orient), jnp.where(spare, jnp.inf, defect)
 
 
-def spare_seeds(basis1: Basis, basis2: Basis, config: MatchConfig, c: int) -> jax.Array:
+def spare_seeds(basis1: Basis, basis2: Basis, config: MatchConfig, c: int, far: bool | None = None) -> jax.Array:
     """(c + n_seeds,) bool: the seed slots `screen_starts` fills with repeats on a
     near-isometric pair under wide seeds (``MatchConfig.widens_seeds``), after the c fits;
     all False otherwise."""
@@ -311,9 +335,9 @@ def spare_seeds(basis1: Basis, basis2: Basis, config: MatchConfig, c: int) -> ja
     if not config.widens_seeds:
         return jnp.zeros(slot.shape, bool)
     if not config.coarse_far:
-        return (slot >= c + n // 2) & ~pair_is_far(basis1, basis2, config)
+        return (slot >= c + n // 2) & jnp.logical_not(pair_is_far(basis1, basis2, config, far))
     # (a far pair's wide seeds fill the first half, a near pair's diagonal ones a quarter)
-    return slot >= c + jnp.where(pair_is_far(basis1, basis2, config), n // 2, n // 4)
+    return slot >= c + jnp.where(pair_is_far(basis1, basis2, config, far), n // 2, n // 4)
 
 
 def screen_starts(
@@ -325,6 +349,7 @@ def screen_starts(
     screen2: jax.Array,
     *,
     seeds: bool = True,
+    far: bool | None = None,
 ) -> jax.Array:
     """ZoomOut's starts, each refined by the fast ZoomOut on the screening samples up to
     ``config.screen_size``: the fitted maps (c, k, k), then (with ``seeds``) the sign seeds
@@ -378,12 +403,12 @@ def screen_starts(
                 return jnp.concatenate([jax.vmap(zoom)(signed)] + [again] * (3 if config.coarse_far else 1))
             return jnp.tile(jax.vmap(zoom)(signed), (2, 1, 1))
 
-        screened = jax.lax.cond(pair_is_far(basis1, basis2, config), far_seeds, near_seeds)
+        screened = on_branch(pair_is_far(basis1, basis2, config, far), far_seeds, near_seeds)
     else:
         signed = sign_seeds(c0, k0)
         if config.permute_seeds:
             # on pairs far from an isometry, the seeds follow the eigenfunctions' order
-            q = jnp.where(pair_is_far(basis1, basis2, config), seed_permutation(fits, k0), jnp.arange(k0))
+            q = jnp.where(pair_is_far(basis1, basis2, config, far), seed_permutation(fits, k0), jnp.arange(k0))
             signed = signed @ jnp.eye(k0, dtype=signed.dtype)[q]
         screened = jax.vmap(zoom)(signed)
     return jnp.concatenate([fits, screened])
@@ -429,6 +454,7 @@ def compare_finalists(
     curvature2: jax.Array | None = None,
     points1: jax.Array | None = None,
     spare: jax.Array | None = None,
+    far: bool | None = None,
 ) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array, jax.Array, jax.Array]:
     """The finalists among the screened starts (``config.finalists`` of largest coverage on
     the shortlist, `jfmaps.matching.select.ranked_by_coverage`, and
@@ -478,7 +504,7 @@ def compare_finalists(
         idx, measured = jnp.concatenate([idx, rep]), jnp.concatenate([measured, kept])
     sub1, sub2 = subsample(basis1, finals1), subsample(basis2, finals2)
     nn = dict(adjoint=config.adjoint, nn_dtype=jnp.dtype(config.search))
-    far = pair_is_far(basis1, basis2, config)
+    is_far = pair_is_far(basis1, basis2, config, far)
 
     # ZoomOut on from the screened maps themselves (ks, ks), where the screening stopped
     # (screened up to k_final already: they are compared as they are)
@@ -545,8 +571,8 @@ def compare_finalists(
 
             return run
 
-        consensus, pick, kept, maps, p2p = jax.lax.cond(
-            far, branch(nominated, m_far, skip=False), branch(coarsest, m_near, skip=True)
+        consensus, pick, kept, maps, p2p = on_branch(
+            is_far, branch(nominated, m_far, skip=False), branch(coarsest, m_near, skip=True)
         )
         idx, measured = jnp.concatenate([idx, pick]), jnp.concatenate([measured, kept])
         if not m_cons:
@@ -572,7 +598,7 @@ def compare_finalists(
         (h1, w1), (h2, w2) = fine_signals(basis1, curvature1), fine_signals(basis2, curvature2)
         h1, w1, h2, w2 = h1[finals1], w1[finals1], h2[finals2], w2[finals2]
         res = jax.vmap(lambda p: signal_residual(p, h1, h2) * signal_residual(p, w1, w2))(p2p)
-        best = residual_tiebreak(score, res, config.finalist_margin, jnp.where(far, 0.0, config.finalist_residual))
+        best = residual_tiebreak(score, res, config.finalist_margin, jnp.where(is_far, 0.0, config.finalist_residual))
         residual = spread(jnp.where(measured, res, -jnp.inf))
     else:
         best = jnp.argmax(score)
@@ -606,13 +632,14 @@ def finish_finalist(
     return refine_fmap(start, basis1, basis2, config, sub1, sub2)
 
 
-@partial(jax.jit, static_argnames=("config",))
+@partial(jax.jit, static_argnames=("config", "far"))
 def match_pair(
     shape1: Shape,
     shape2: Shape,
     config: MatchConfig,
     weights: FmapWeights = DEFAULT_WEIGHTS,
     landmarks: jax.Array | None = None,
+    far: bool | None = None,
 ) -> PairMatch:
     """The device part of a match (module docstring): a pure function of two prepared
     shapes, the static recipe and the traced weights.
@@ -638,6 +665,9 @@ def match_pair(
             (``FitConfig(compress=False)``); ``weights.wks`` (e.g. learned WKS scales)
             replaces the automatic WKS scales.
         landmarks: optional (L, 2) int (source vertex, target vertex).
+        far: static, the pair's `host_pair_is_far` (only its branch is traced and
+            compiled; the maps are those of None), or None: decided in the program
+            (``jax.lax.cond``; what ``jax.vmap`` over pairs of both kinds needs).
 
     Returns:
         `PairMatch`. Host checks (convergence, finiteness) are the caller's: see
@@ -730,11 +760,11 @@ def match_pair(
                 "the recipe screens ZoomOut's starts but a shape carries no screening samples; "
                 "prepare both shapes with this recipe"
             )
-        refined = screen_starts(C_fit, b1, b2, config, shape1.screen, shape2.screen)
+        refined = screen_starts(C_fit, b1, b2, config, shape1.screen, shape2.screen, far=far)
         orient, defect = scores(refined)
         # the spare seed slots are never chosen nor repaired; with coarse seeds in them,
         # only as the near pair's coarse finalist (`compare_finalists`)
-        spare = spare_seeds(b1, b2, config, C_fit.shape[0])
+        spare = spare_seeds(b1, b2, config, C_fit.shape[0], far)
         if not config.coarse_seeds:
             defect = jnp.where(spare, jnp.inf, defect)
         if config.n_repairs:
@@ -773,6 +803,7 @@ def match_pair(
                 shape2.curvature,
                 shape1.final_points,
                 spare,
+                far,
             )
             C_12 = finish_finalist(C_kept, refined[chosen], b1, b2, config, sub1, sub2)
         else:
@@ -806,6 +837,6 @@ def match_pair(
             chosen=chosen,
             C_12=refined,
             repaired=repaired,
-            far=pair_is_far(b1, b2, config),
+            far=jnp.asarray(pair_is_far(b1, b2, config, far)),
         ),
     )
