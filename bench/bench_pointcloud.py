@@ -88,13 +88,12 @@ def part_spectrum(root: Path) -> dict:
             continue
         seen.add((set_name, a))
         mesh = normalize_mesh(pair.mesh1)
-        cloud = np.unique(np.asarray(mesh.vertices), axis=0)  # coincident vertices merged
+        cloud, first = np.unique(np.asarray(mesh.vertices), axis=0, return_index=True)  # coincident merged
         t0 = time.perf_counter()
         Wc, Ac = point_cloud_laplacian(cloud)
         seconds = time.perf_counter() - t0
         em, ec = spectrum(*laplacian(mesh)), spectrum(Wc, Ac)
         rel = np.abs(ec[1:] / em[1:] - 1)
-        _, first = np.unique(np.asarray(mesh.vertices), axis=0, return_index=True)
         en = spectrum(*laplacian(point_cloud(cloud, normals=vertex_normals(mesh)[first])))
         rel_n = np.abs(en[1:] / em[1:] - 1)
         out[f"{set_name}:{a}"] = {

@@ -761,3 +761,5 @@ def test_a_static_branch_gives_the_traced_maps(sample_pair):
         np.testing.assert_array_equal(match_pair_from(None, s1, target, cfg, DEFAULT_WEIGHTS).p2p_21, static.p2p_21)
         kinds.append(far)
     assert kinds == [False, True]
+    # a recipe without the branch: no static answer, one program for near and far pairs
+    assert host_pair_is_far(s1.basis, s3.basis, cfg.replace(wide_seeds=False, consensus_finalists=0)) is None

@@ -300,12 +300,16 @@ def pair_is_far(basis1: Basis, basis2: Basis, config: MatchConfig, far: bool | N
     return spectral_gap(basis1.evals, basis2.evals) >= config.isometry_gap
 
 
-def host_pair_is_far(basis1: Basis, basis2: Basis, config: MatchConfig) -> bool:
+def host_pair_is_far(basis1: Basis, basis2: Basis, config: MatchConfig) -> bool | None:
     """`pair_is_far` evaluated on the host (the eigenvalues only), as a Python bool: the
     static ``far`` of `match_pair`, so that a call compiles and runs only its pair's branch
     (a near pair's first call on a 5k pair: 11.4-11.7 s against 13.8-16.4 s with both
     branches compiled). The point maps are those of the traced decision (the 39 bench
-    pairs and 20 train pairs compared bit for bit), the scores equal to round-off."""
+    pairs and 20 train pairs compared bit for bit), the scores equal to round-off. None
+    when the recipe's program holds no branch on it (no wide seeds, no consensus
+    finalists): near and far pairs then share one program."""
+    if not (config.widens_seeds or config.nominates_by_consensus):
+        return None
     return bool(pair_is_far(basis1, basis2, config))
 
 
