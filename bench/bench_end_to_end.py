@@ -20,7 +20,9 @@ Parts:
   and lowering (to StableHLO) as `jax.jit` does, or reading the exported program back
   (`jfmaps.matching.exported`, what `jfmaps match` does) and lowering the call to it; the
   compilation (a load from the persistent cache) and the first and second runs of the
-  compiled program; medians (written to ``end_to_end_program.json``).
+  compiled program; and the resident memory after each stage (``VmRSS``), the peak
+  (``VmHWM``) and the compiled program's temporaries (XLA's memory analysis); medians
+  (written to ``end_to_end_program.json``).
 - ``compile``: what a cold call's compilation costs and what XLA's CPU options trade
   against it: in fresh processes (no persistent cache), the default program lowered, then
   compiled with each option set of `COMPILE_OPTIONS` (``compiler_options``), the compile
@@ -123,44 +125,53 @@ def part_imports(repeats: int) -> dict:
 # writes that folder's program first.
 PROGRAM_PROBE = """
 import json, sys, time
-t = [time.perf_counter()]
+def rss():  # resident MiB now (VmRSS) and at the peak so far (VmHWM)
+    status = dict(l.split(":", 1) for l in open("/proc/self/status").read().splitlines() if ":" in l)
+    return [int(status[k].split()[0]) / 1024 for k in ("VmRSS", "VmHWM")]
+t, mib = [time.perf_counter()], [rss()]
+def stage():
+    t.append(time.perf_counter())
+    mib.append(rss())
 import jax
 import jax.numpy as jnp
 from jfmaps.cli.common import program_cache, setup_jax
 from jfmaps import MatchConfig, load_mesh
 from jfmaps.matching import exported
 from jfmaps.matching.config import DEFAULT_WEIGHTS
-from jfmaps.matching.program import match_pair
+from jfmaps.matching.program import host_pair_is_far, match_pair
 from jfmaps.matching.shape import prepare_pair
 from jfmaps.spectral.eigensolve import default_cache_dir
 setup_jax()
-t.append(time.perf_counter())
+stage()
 m1, m2 = load_mesh(sys.argv[1]), load_mesh(sys.argv[2])
 s1, s2, cfg = prepare_pair(m1, m2, MatchConfig(), cache_dir=default_cache_dir() / "bases")
+far = host_pair_is_far(s1.basis, s2.basis, cfg)  # as jfmaps match: one branch compiled
 args = (s1, s2, DEFAULT_WEIGHTS, None)
-t.append(time.perf_counter())
+stage()
 if sys.argv[3] == "fill":
-    exported.exported_match_pair(s1, s2, cfg, DEFAULT_WEIGHTS, None, program_cache())
+    exported.exported_match_pair(s1, s2, cfg, DEFAULT_WEIGHTS, None, program_cache(), far)
     raise SystemExit
 if sys.argv[3] == "jit":
-    program = match_pair.trace(s1, s2, cfg, DEFAULT_WEIGHTS, None)
+    program = match_pair.trace(s1, s2, cfg, DEFAULT_WEIGHTS, None, far)
     call = program.lower
 else:
     leaves, in_tree = jax.tree_util.tree_flatten(args)
     args = [jnp.asarray(x) for x in leaves]
-    key = exported.program_key(cfg, args, in_tree)
+    key = exported.program_key(cfg, args, in_tree, far)
     program = exported.read_program(exported.program_file(program_cache(), key), key)
     exported.initialize_lapack()
     call = lambda: jax.jit(program.call).lower(*args)
-t.append(time.perf_counter())
+stage()
 lowered = call()
-t.append(time.perf_counter())
+stage()
 compiled = lowered.compile()
-t.append(time.perf_counter())
+stage()
 for _ in range(2):
     jax.block_until_ready(compiled(*args))
-    t.append(time.perf_counter())
-print(json.dumps([b - a for a, b in zip(t, t[1:])]))
+    stage()
+temporaries = compiled.memory_analysis().temp_size_in_bytes / 2**20
+print(json.dumps({"s": [b - a for a, b in zip(t, t[1:])], "mib": [m[0] for m in mib[1:]],
+                  "peak_mib": mib[-1][1], "temporaries_mib": temporaries}))
 """
 PROGRAM_STAGES = (
     "imports_s",
@@ -190,7 +201,10 @@ def part_program(root: Path, repeats: int) -> dict:
                     raise SystemExit(f"the program probe failed:\n{r.stderr}")
                 if path == "fill":
                     return None
-                return dict(zip(PROGRAM_STAGES, json.loads(r.stdout.strip().splitlines()[-1]), strict=True))
+                out = json.loads(r.stdout.strip().splitlines()[-1])
+                mib = {f"{n[:-2]}_mib": v for n, v in zip(PROGRAM_STAGES, out["mib"], strict=True)}
+                rest = {"peak_mib": out["peak_mib"], "temporaries_mib": out["temporaries_mib"]}
+                return {**dict(zip(PROGRAM_STAGES, out["s"], strict=True)), **mib, **rest}
 
             probe("fill")  # fills the basis cache, the exported program and both compilation cache entries
             for path in PROGRAM_PATHS:
@@ -200,7 +214,7 @@ def part_program(root: Path, repeats: int) -> dict:
                 for path in PROGRAM_PATHS:
                     runs[path].append(probe(path))
         for path in PROGRAM_PATHS:
-            med = {n: statistics.median(r[n] for r in runs[path]) for n in PROGRAM_STAGES}
+            med = {n: statistics.median(r[n] for r in runs[path]) for n in runs[path][0]}
             rows.append({"set": set_name, "pair": f"{a}-{b}", "path": path, **med})
             print(f"{set_name} {a}-{b} {path}: " + ", ".join(f"{n} {v:.2f}" for n, v in med.items()), flush=True)
     return {"repeats": repeats, "pairs": rows}
@@ -329,7 +343,7 @@ def main() -> None:
         results["memory"] = part_memory(root)
     if "program" in parts:
         program = part_program(root, args.repeats)
-        write_results(args.json.with_name("end_to_end_program.json"), units="seconds (wall)", **program)
+        write_results(args.json.with_name("end_to_end_program.json"), units="seconds (wall), MiB (resident)", **program)
     if "compile" in parts:
         comp = part_compile(root, args.repeats)
         write_results(args.json.with_name("end_to_end_compile.json"), units="seconds (wall)", **comp)

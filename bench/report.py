@@ -1317,6 +1317,45 @@ def program_parts(d: dict) -> list[str]:
         + "; reading the exported program and lowering its call "
         + " and ".join(f"{after[p]:.2f} s" for p in after)
         + ", with the same compiled program and maps.",
+    ] + program_memory_parts(d)
+
+
+def program_memory_parts(d: dict) -> list[str]:
+    """Where the warm call's megabytes go, stage by stage (the ``program`` part's resident
+    memory, where it recorded it)."""
+    rows = [r for r in d["pairs"] if r["path"] == "exported" and "peak_mib" in r]
+    if not rows:
+        return []
+    keys = ("imports_mib", "load_and_prepare_mib", "lower_mib", "compile_mib", "first_run_mib", "second_run_mib")
+    names = (
+        "imports",
+        "meshes prepared",
+        "program read and lowered",
+        "compiled (cache load)",
+        "first run",
+        "second run",
+    )
+    body = [
+        [
+            f"{r['set']} {r['pair']}",
+            *(f"{r[k]:.0f}" for k in keys),
+            f"{r['peak_mib']:.0f}",
+            f"{r['temporaries_mib']:.0f}",
+        ]
+        for r in rows
+    ]
+    grow = [r["compile_mib"] - r["lower_mib"] for r in rows]
+    return [
+        "**Where the warm call's memory goes** (the exported path above: resident MiB after each "
+        "stage, `VmRSS`; the peak, `VmHWM`; the program's temporaries by XLA's memory analysis, "
+        "`Compiled.memory_analysis`):",
+        table(["pair", *names, "peak", "temporaries"], body),
+        para(f"""
+            Loading the compiled program from the persistent cache adds
+            {min(grow):.0f}-{max(grow):.0f} MiB (the executable's code and XLA's runtime
+            structures; its cache entry is a few hundred kB), the first run its temporaries and
+            outputs; the imports (JAX's runtime with jaxlib's code, SciPy, trimesh) are the
+            largest share."""),
     ]
 
 

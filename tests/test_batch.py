@@ -65,6 +65,26 @@ def test_padded_batch_equals_per_pair(pairs, strategy):
         assert res.converged and res.iterations == int(one.info.iterations)
 
 
+@pytest.mark.slow
+def test_a_stacked_bucket_runs_its_pairs_branch(pairs, monkeypatch):
+    """Near and far pairs of one padded size stack in buckets of their own, each compiled
+    with its static branch (`host_pair_is_far`), with the maps of the branch taken in the
+    program (``jax.lax.cond``, both branches run under ``jax.vmap``)."""
+    from jfmaps.matching import batch
+    from jfmaps.matching.program import host_pair_is_far
+
+    b = bumpy(20, 15, 0.25)
+    stretched = prepare_shape(make_mesh(np.asarray(b.vertices) * np.array([1.6, 1.0, 1.0]), b.faces), CONFIG)
+    mixed = [pairs[0], (pairs[0][0], stretched)]
+    assert [host_pair_is_far(s1.basis, s2.basis, CONFIG) for s1, s2 in mixed] == [False, True]
+    seen, program = [], batch._program
+    monkeypatch.setattr(batch, "_program", lambda c, s, far=None: seen.append(far) or program(c, s, far))
+    res = match_pairs(mixed, CONFIG, strategy="vmap", max_waste=1.0)
+    assert sorted(seen) == [False, True]
+    for (s1, s2), r in zip(mixed, res):
+        np.testing.assert_array_equal(r.p2p_21, np.asarray(match_pair(s1, s2, CONFIG).p2p_21))
+
+
 SHARDED = textwrap.dedent("""
     import json, sys
     import jax

@@ -47,7 +47,7 @@ __all__ = [
 
 OP_CHUNK = 4  # operators built and applied together; chunks past the numerical rank are skipped
 # (4 rather than 8: faster fits with 20 WKS at k = 50 and 100 in float32, measured A/B)
-_CHUNK_ELEMENTS = 1 << 22  # cap on the (n, chunk, k) intermediate of one chunk (32 MiB in float64)
+_CHUNK_ELEMENTS = 1 << 20  # cap on the (n, chunk, k) intermediate of one chunk (8 MiB in float64)
 # meshes with more vertices build their operators in blocks of rows (`_row_blocked`): the
 # default recipe's maps on smaller meshes are those of the chunk-of-descriptors build
 BLOCKED_MIN_VERTICES = 60_000
@@ -166,7 +166,7 @@ def multiplication_operators(basis: Basis, f: jax.Array, n_active: jax.Array | N
     """Operators ``X_p = Phi^T Diag(A f_p) Phi`` for each column of f, (p, k, k).
 
     Built a chunk of descriptors at a time as one GEMM (an (n, chunk, k) intermediate of
-    at most 4M entries, never an n x n array).
+    at most 1M entries, never an n x n array).
 
     Args:
         basis: (n, k) basis.

@@ -5,7 +5,9 @@ device kind, sharding over devices (device side).
 
 1. pairs are bucketed by size (`bucket_pairs`: sorted by vertex count, a bucket closes when
    padding would add more than ``max_waste`` of its vertices), so that padding stays small
-   and each bucket is one padded size, i.e. one compiled program;
+   and each bucket is one padded size, i.e. one compiled program; a stacked bucket holds
+   pairs of one branch, near or far (`jfmaps.matching.program.host_pair_is_far`), and
+   compiles and runs that branch only;
 2. both shapes of every pair of a bucket are padded to the bucket's size
    (`jfmaps.matching.shape.pad_shape`: zero mass, zero basis rows, zero-area faces; padded vertices
    are never returned by nearest neighbours nor sampled), so every mass-weighted product
@@ -134,13 +136,16 @@ def resolve_strategy(strategy: Strategy, devices: Sequence | None = None) -> Res
 
 
 @functools.lru_cache(maxsize=32)
-def _program(config, strategy: str):
+def _program(config, strategy: str, far: bool | None = None):
     """The compiled program of a stacked bucket on one device: (stacked shapes 1, stacked
-    shapes 2, weights) -> stacked `PairMatch`, cached per (config, strategy)."""
+    shapes 2, weights) -> stacked `PairMatch`, cached per (config, strategy, far): ``far``
+    the bucket's pairs' common `jfmaps.matching.program.host_pair_is_far` (only that
+    branch compiled and run), None a ``jax.lax.cond`` per pair (under ``jax.vmap`` both
+    branches run)."""
     from jfmaps.matching.program import match_pair
 
     def one(s1, s2, w):
-        return match_pair(s1, s2, config, w)
+        return match_pair(s1, s2, config, w, far=far)
 
     if strategy == "vmap":
         return jax.jit(jax.vmap(one, in_axes=(0, 0, None)))
@@ -158,9 +163,10 @@ def _per_device(tree, devices) -> list:
     return [jax.tree_util.tree_map(lambda x: block(x, d), tree) for d in devices]
 
 
-def _run_sharded(S1, S2, weights, config, strategy: str, devices) -> object:
+def _run_sharded(S1, S2, weights, config, strategy: str, devices, far: bool | None = None) -> object:
     """Shard the stacked pairs along the pair axis (`NamedSharding` over a 1-D mesh
-    ``"pairs"``) and run each device's block with the one-device program; the blocks run
+    ``"pairs"``) and run each device's block with the one-device program (of branch
+    ``far``, as `_program`); the blocks run
     concurrently (asynchronous dispatch) and are gathered in order on the host.
 
     (Not one SPMD program over the mesh, by `jax.shard_map` or by jit's partitioner, and on
@@ -170,7 +176,7 @@ def _run_sharded(S1, S2, weights, config, strategy: str, devices) -> object:
     mesh = DeviceMesh(np.array(devices), ("pairs",))
     shard = NamedSharding(mesh, PartitionSpec("pairs"))
     S1, S2 = jax.device_put(S1, shard), jax.device_put(S2, shard)
-    prog = _program(config, strategy)
+    prog = _program(config, strategy, far)
     wait = jax.block_until_ready if devices[0].platform == "cpu" else (lambda out: out)
     outs = [
         wait(prog(a, b, jax.device_put(weights, d)))
@@ -227,6 +233,7 @@ def iter_match_pairs(
     """
     from jfmaps.matching.config import DEFAULT_WEIGHTS
     from jfmaps.matching.exported import match_pair_from
+    from jfmaps.matching.program import host_pair_is_far
     from jfmaps.matching.shape import pad_shape
 
     weights = DEFAULT_WEIGHTS if weights is None else weights
@@ -241,16 +248,19 @@ def iter_match_pairs(
     looping = strategy == "loop" and n_dev == 1
     if looping:
         max_bucket = max(len(rest), 1)  # a loop's compiled call is one pair: no memory bound
-    # pairs of different plans (ZoomOut's and the finalists' sample counts) never stack
-    by_plan: dict = {}
+    # pairs of different plans (ZoomOut's and the finalists' sample counts) never stack,
+    # nor near and far pairs: a stacked bucket runs its pairs' branch only (the loop
+    # decides each pair's branch itself, `match_pair_from`)
+    groups: dict = {}
     for i in rest:
-        by_plan.setdefault(pairs[i][0].plan, []).append(i)
+        far = None if looping else host_pair_is_far(pairs[i][0].basis, pairs[i][1].basis, config)
+        groups.setdefault((pairs[i][0].plan, far), []).append(i)
     buckets = [
-        [group[j] for j in b]
-        for group in by_plan.values()
+        (far, [group[j] for j in b])
+        for (_, far), group in groups.items()
         for b in bucket_pairs([sizes[i] for i in group], max_waste=max_waste, max_bucket=max_bucket)
     ]
-    for bucket in buckets + [[i] for i in dense]:
+    for far, bucket in buckets + [(None, [i]) for i in dense]:
         release_compiled_programs()  # (each bucket's padded size compiles its own programs)
         if pairs[bucket[0]][0].cells is not None:
             padded = [pairs[bucket[0]]]
@@ -276,9 +286,9 @@ def iter_match_pairs(
         padded = padded + [padded[-1]] * fill
         S1, S2 = stack_shapes([a for a, _ in padded]), stack_shapes([b for _, b in padded])
         if n_dev > 1:
-            out = _run_sharded(S1, S2, weights, config, strategy, local[:n_dev])
+            out = _run_sharded(S1, S2, weights, config, strategy, local[:n_dev], far)
         else:
-            out = jax.device_get(_program(config, strategy)(S1, S2, weights))
+            out = jax.device_get(_program(config, strategy, far)(S1, S2, weights))
         yield bucket, [_to_result(_index(out, j), sizes[i][1]) for j, i in enumerate(bucket)]
 
 

@@ -25,7 +25,10 @@ import jax.numpy as jnp
 from jfmaps.matching.cells import Cells
 from jfmaps.spectral.basis import Basis
 
-NN_BLOCK_ELEMS = 1 << 23  # 8M distances per block: 32 MiB in float32, 64 MiB in float64
+NN_BLOCK_ELEMS = 1 << 20  # 1M distances per block: 4 MiB in float32, 8 MiB in float64
+# (1M rather than 8M: the default program's temporaries on a 5k pair 64 MiB against 174,
+# the same maps and time; bench/RESULTS.md, Speed: the whole pipeline)
+CELLS_BLOCK_ELEMS = 1 << 23  # the dense path's candidate search (`fmap_to_p2p_cells`), one pair of 50k+ vertices
 
 
 _ARGMIN_BLOCK = 128  # columns per block of the two-level argmin
@@ -114,11 +117,11 @@ def _search_candidates(query, db, db_valid, cand):
     """For each group g, the index in ``cand[g]`` of the nearest ``db`` row to each row of
     ``query[g]``: query (G, q, d), cand (G, r) int (-1: none), result (G, q) positions in
     cand (ties to the lowest position). Groups are processed in blocks of at most
-    `NN_BLOCK_ELEMS` distances."""
+    `CELLS_BLOCK_ELEMS` distances."""
     G, q, d = query.shape
     r = cand.shape[1]
     # a block holds (per, q, r) distances and (per, r, d) gathered rows
-    per = max(1, min(G, NN_BLOCK_ELEMS // max(max(q, d) * r, 1)))
+    per = max(1, min(G, CELLS_BLOCK_ELEMS // max(max(q, d) * r, 1)))
     n_blocks = -(-G // per)
     pad = n_blocks * per - G
     query = jnp.pad(query, ((0, pad), (0, 0), (0, 0))).reshape(n_blocks, per, q, -1)
