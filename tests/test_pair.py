@@ -763,3 +763,32 @@ def test_a_static_branch_gives_the_traced_maps(sample_pair):
     assert kinds == [False, True]
     # a recipe without the branch: no static answer, one program for near and far pairs
     assert host_pair_is_far(s1.basis, s3.basis, cfg.replace(wide_seeds=False, consensus_finalists=0)) is None
+
+
+COMPILES = """
+import logging, sys
+import jax
+jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_log_compiles", True)
+names = []
+class Compiles(logging.Handler):
+    def emit(self, record):
+        if record.getMessage().startswith("Compiling "):
+            names.append(record.getMessage().split()[1])
+logging.getLogger("jax").addHandler(Compiles())
+import jfmaps
+pair = jfmaps.load_sample_pair()
+cfg = jfmaps.MatchConfig.from_flat(k=10, k_final=20, seeds=2, screen_samples=100, screen_k=12)
+jfmaps.match(pair.mesh1, pair.mesh2, cfg)
+print(" ".join(names))
+"""
+
+
+@pytest.mark.slow
+def test_a_match_compiles_only_its_programs():
+    """A match in a fresh process compiles the farthest-point sampling and its program,
+    nothing else: the host steps (samples, the near / far answer, the start labels, the
+    checks) stay in NumPy, where each eager jax.numpy operation would compile (and, warm,
+    load from the persistent cache) a program of its own."""
+    out = subprocess.run([sys.executable, "-c", COMPILES], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["jit(farthest_point_sampling)", "jit(match_pair)"], out.stdout

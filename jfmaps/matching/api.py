@@ -13,7 +13,6 @@ import os
 import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from jfmaps.fmap import FmapWeights, SolveInfo
@@ -21,7 +20,7 @@ from jfmaps.hostmem import no_numpy_huge_pages, release_compiled_programs
 from jfmaps.matching.checks import check_match
 from jfmaps.matching.config import DEFAULT_WEIGHTS, WEIGHT_FLAGS, MatchConfig, check_weights
 from jfmaps.matching.exported import match_pair_from
-from jfmaps.matching.refine import sign_seeds
+from jfmaps.matching.refine import sign_patterns
 from jfmaps.matching.shape import prepare_pair
 from jfmaps.mesh.record import Mesh
 from jfmaps.spectral.basis import Basis
@@ -79,8 +78,8 @@ def start_labels(config: MatchConfig, weights: FmapWeights, repaired=(), far: bo
     labels = [f"w_comm={value(c)} w_orient={value(o)}" for c, o in fits]
     if config.n_seeds:
         wide = config.widens_seeds and far
-        signs = np.diagonal(np.asarray(sign_seeds(jnp.ones(()), config.seed_count + wide)), axis1=1, axis2=2)
-        seeds = ["seed " + "".join("+" if x > 0 else "-" for x in row[1:]) for row in signs]
+        patterns = sign_patterns(config.seed_count + wide)
+        seeds = ["seed " + "".join("+" if x > 0 else "-" for x in row) for row in patterns]
         step = getattr(config.refine, "coarse_step", 0) if config.coarse_seeds else 0
         coarse = [f"{x} (step {step})" for x in seeds] if step and (config.coarse_far or not wide) else []
         labels += seeds + coarse

@@ -27,7 +27,7 @@ def check_match(converged, residual, iterations, *maps, pair: str | None = None)
         RuntimeError: faust:a-b: the map solver did not converge (relative residual 1.00e-02 ...
     """
     where = f"{pair}: " if pair else ""
-    if not bool(np.all(converged)):
+    if not bool(np.all(np.asarray(converged))):  # (NumPy's reductions of a jax.Array compile programs)
         raise RuntimeError(
             f"{where}the map solver did not converge (relative residual {float(np.max(residual)):.2e} "
             f"after {int(np.max(iterations))} iterations); lower k or the weights' spread"

@@ -23,6 +23,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jfmaps.descriptors import WksParams, compute_descriptors, normalize_descriptors
 from jfmaps.fmap import (
@@ -310,7 +311,8 @@ def host_pair_is_far(basis1: Basis, basis2: Basis, config: MatchConfig) -> bool 
     finalists): near and far pairs then share one program."""
     if not (config.widens_seeds or config.nominates_by_consensus):
         return None
-    return bool(pair_is_far(basis1, basis2, config))
+    gap = spectral_gap(np.asarray(basis1.evals), np.asarray(basis2.evals), xp=np)  # (in NumPy: no program)
+    return bool(gap >= config.isometry_gap)
 
 
 def on_branch(far, if_far: Callable[[], Any], if_near: Callable[[], Any]):

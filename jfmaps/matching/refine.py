@@ -19,6 +19,7 @@ from functools import partial
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax.scipy.linalg import solve_triangular
 
 from jfmaps.matching.convert import fmap_to_p2p, nn_search, p2p_to_fmap
@@ -28,6 +29,18 @@ from jfmaps.spectral.basis import Basis
 # each width compiles its own search (~0.1-0.15 s), which pays off from about 4k x 4k
 # vertices (measured: on FAUST 5k pairs a second width saves about what it costs to compile)
 WIDTH_BUCKETS_BY_PAIRS = ((10_000 * 10_000, 4), (4_000 * 4_000, 2), (0, 1))
+
+
+def sign_patterns(k0: int) -> np.ndarray:
+    """(2^(k0-1), k0-1) float signs +-1 of eigenfunctions 2..k0, one row per seed of
+    `sign_seeds` in its order (row b: ``-1`` at j when bit ``k0 - 2 - j`` of b is set).
+
+    Example:
+        >>> sign_patterns(3).tolist()
+        [[1.0, 1.0], [1.0, -1.0], [-1.0, 1.0], [-1.0, -1.0]]
+    """
+    bits = (np.arange(2 ** (k0 - 1))[:, None] >> np.arange(k0 - 2, -1, -1)[None, :]) & 1
+    return 1.0 - 2.0 * bits
 
 
 def sign_seeds(c0: jax.Array, k0: int) -> jax.Array:
@@ -44,8 +57,8 @@ def sign_seeds(c0: jax.Array, k0: int) -> jax.Array:
         (2^(k0-1), k0, k0) maps, pattern b's sign of eigenfunction j + 1 being ``-1`` when
         bit ``k0 - 2 - j`` of b is set (``itertools.product`` order, ``+1`` first).
     """
-    bits = (jnp.arange(2 ** (k0 - 1))[:, None] >> jnp.arange(k0 - 2, -1, -1)[None, :]) & 1
-    signs = jnp.concatenate([jnp.full((bits.shape[0], 1), c0), 1.0 - 2.0 * bits.astype(c0.dtype)], axis=1)
+    patterns = jnp.asarray(sign_patterns(k0), c0.dtype)
+    signs = jnp.concatenate([jnp.full((patterns.shape[0], 1), c0), patterns], axis=1)
     return jax.vmap(jnp.diag)(signs)
 
 

@@ -52,6 +52,7 @@ Wonka & Ovsjanikov, "ZoomOut", SIGGRAPH Asia 2019 (the energy ZoomOut decreases)
 from __future__ import annotations
 
 from functools import partial
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -266,16 +267,19 @@ def start_consensus(p2p_21: jax.Array, points1: jax.Array, among: jax.Array) -> 
 GAP_EIGENVALUES = 50
 
 
-def spectral_gap(evals1: jax.Array, evals2: jax.Array, m: int = GAP_EIGENVALUES) -> jax.Array:
+def spectral_gap(evals1: Any, evals2: Any, m: int = GAP_EIGENVALUES, xp: Any = jnp) -> jax.Array:
     """How far a pair is from an isometry by its spectra alone: the mean over eigenvalues
     1..m of ``|log(mu_i / lambda_i)|`` (unit-area shapes; 0 for isometric shapes).
     Measured: 0.01-0.04 on the FAUST and SCAPE bench pairs, a median of 0.09 on SMAL_r
     pairs (bench/RESULTS.md, the default on shapes nobody tuned on).
 
     Args:
-        evals1, evals2: (K,) ascending eigenvalues, K > m (the first, 0, is skipped).
+        evals1, evals2: (K,) ascending eigenvalues, K > m (the first, 0, is skipped):
+            jax arrays, or NumPy arrays with ``xp=numpy``.
+        xp: the array namespace: ``jax.numpy`` (in programs), or ``numpy`` for NumPy
+            arrays on the host (no program compiled).
     """
-    return jnp.mean(jnp.abs(jnp.log(evals2[1 : m + 1] / evals1[1 : m + 1])))
+    return xp.mean(xp.abs(xp.log(evals2[1 : m + 1] / evals1[1 : m + 1])))
 
 
 # WKS energies of the finalists' fine signals, of which the highest quarter is compared

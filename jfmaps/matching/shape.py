@@ -220,28 +220,33 @@ def prepare_shape(
         plan.finals if config.compares_finalists else 0,
     ]
     count = min(max(counts), main.n_vertices)
+    # (the samples and their indexing stay on the host, in NumPy, until the record is
+    # built: eager jax.numpy operations would each compile a small program, which a fresh
+    # process loads from the persistent cache at some 10 ms each)
     order = None
     if count and plan.method == "reduced":
-        order = jax.device_put(farthest_samples(main.vertices, main.area, count).astype("int32"))
+        order = farthest_samples(main.vertices, main.area, count).astype("int32")
     elif count:
-        order = farthest_point_sampling(jax.device_put(main.vertices), count)
+        order = np.asarray(farthest_point_sampling(jax.device_put(main.vertices), count))
     if config.nominates_by_consensus and order is not None and counts[2]:
-        points = jnp.asarray(main.vertices)[order[: counts[2]]]
+        points = jax.device_put(np.asarray(main.vertices)[order[: counts[2]]])
     else:
         points = None
-    curvature = jax.device_put(mean_curvature(main, CLIP_PERCENTILES)) if config.breaks_ties else None
+    curvature = mean_curvature(main, CLIP_PERCENTILES) if config.breaks_ties else None
     positions = unit.vertices
     if part is not None:  # the other parts' vertices follow their nearest vertex of the largest
         positions = unit.vertices / np.sqrt(part.share)  # (the scale of ``main``)
         inside = np.zeros(unit.n_vertices, dtype=bool)
         inside[part.vertices] = True
         basis = extend_basis(basis, part.nearest, inside)
-        index = jnp.asarray(part.vertices, dtype=jnp.int32)
+        index = np.asarray(part.vertices, dtype=np.int32)
         if geom is not None:
-            geom = dataclasses.replace(geom, faces=index[geom.faces])
+            geom = dataclasses.replace(geom, faces=jax.device_put(index[np.asarray(geom.faces)]))
         order = None if order is None else index[order]
         curvature = None if curvature is None else curvature[part.nearest]
-    sub, screen, finals = (order[:c] if c and order is not None else None for c in counts)  # c > 0: order drawn
+    curvature = None if curvature is None else jax.device_put(curvature)
+    # c > 0: order drawn
+    sub, screen, finals = (jax.device_put(order[:c]) if c and order is not None else None for c in counts)
     cells = jax.device_put(vertex_cells(positions)) if plan.method == "reduced" else None
     learned = None
     if features is not None:
