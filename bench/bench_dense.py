@@ -4,6 +4,7 @@ coarse-to-fine point map) on the TOSCA high-resolution cat pair, subdivided 0-3 
 
 Usage:
     python bench/bench_dense.py --part scale [--levels 0 1 2] [--paths exact reduced] [--repeats 1]
+    python bench/bench_dense.py --part default [--levels 1 2] [--repeats 3]
     python bench/bench_dense.py --part basis [--levels 0 1]
     python bench/bench_dense.py --part search [--levels 0 1]
     python bench/bench_dense.py --part stages [--levels 0 1 2]
@@ -11,7 +12,7 @@ Usage:
     python bench/bench_dense.py --part resolution [--levels 2] [--paths reduced] [--pairs 3]
     python bench/bench_dense.py --part anchor [--levels 0 1] --anchor-python PY --anchor-dir Scalable_FM
 
-Writes scale, basis, faust, resolution and anchor to ``--json`` (default
+Writes scale, default, basis, faust, resolution and anchor to ``--json`` (default
 bench/results/dense.json, parts of those names; the other parts of that file kept) and
 prints every part's table.
 
@@ -22,6 +23,8 @@ geodesic error / sqrt(area) at 1,000 random vertices against the identity ground
 with the load average at the end of each run (the machine is shared: times are upper
 bounds); medians, and NumPy's huge-page advice ("huge" where ``NUMPY_MADVISE_HUGEPAGE=1``
 is set, else jfmaps' "no advice").
+``default``: the ``scale`` rows of the dense path measured again with the default recipe
+of the day (the scale part keeps the measurements that set the dense path's targets).
 ``basis``: the reduced basis (default samples) against the exact one, k = 100, on cat0:
 eigenvalue relative errors, the eigenspace alignment (mean squared cosine of the
 principal angles between the first j exact and reduced eigenvectors, and the smallest
@@ -378,7 +381,9 @@ def part_anchor(root, levels, tmp, anchor_python, anchor_dir):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument(
-        "--part", choices=("scale", "basis", "search", "stages", "faust", "resolution", "anchor"), required=True
+        "--part",
+        choices=("scale", "default", "basis", "search", "stages", "faust", "resolution", "anchor"),
+        required=True,
     )
     ap.add_argument("--levels", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--paths", nargs="+", choices=("exact", "reduced"), default=["exact", "reduced"])
@@ -403,6 +408,8 @@ def main():
         parts = {}
         if args.part == "scale":
             parts = part_scale(root, args.levels, args.paths, tmp, args.repeats)
+        elif args.part == "default":  # the scale rows again, with the default recipe of today
+            parts = {"default": part_scale(root, args.levels, ["reduced"], tmp, args.repeats)["scale"]}
         elif args.part == "basis":
             parts = part_basis(root, args.levels, tmp)
         elif args.part == "search":

@@ -519,6 +519,7 @@ CARRIED: dict[tuple[str, str], tuple[list[Column], str | None]] = {
     ("scale", "levels"): (SCALE, None),
     ("dense", "targets"): (DENSE_TARGETS, None),
     ("dense", "scale"): (DENSE_SCALE, None),
+    ("dense", "default"): (DENSE_SCALE, None),
     ("dense", "anchor"): (DENSE_ANCHOR, None),
     ("dense", "resolution"): (DENSE_RESOLUTION, None),
     ("dense", "basis"): (DENSE_BASIS, None),
@@ -1461,7 +1462,38 @@ def sec_whole(results: Path) -> str | None:
                 program itself: {ms["list"] / len(lst["pairs"]):.1f} s a pair in the list call,
                 against {ms["each"] / len(lst["pairs"]):.1f} s for a call of its own."""),
         ]
+    sizes = load(results, "sizes")
+    if sizes:
+        parts += sizes_parts(sizes)
     return section("Speed: the whole pipeline", *parts)
+
+
+def sizes_parts(d: dict) -> list[str]:
+    """New pairs of sizes matched before (`bench_sizes.py`): the size grid against a commit without it."""
+    rows = d["pairs"]
+    n_sizes = len({tuple(r["vertices"]) for r in rows})
+    n_padded = len({r["padded"] for r in rows})
+    same = "identical" if d["identical_maps"] else "**not** identical"
+    t, c = d["total_s"], d["compiled"]
+    return [
+        para(f"""
+            **New pairs of sizes matched before**: the {len(rows)} bench pairs of SCAPE_a, SMAL_r
+            and FAUST_a ({n_sizes} pairs of vertex counts), one `jfmaps match` per pair in fresh
+            processes, in order, from an empty cache folder, so that a call compiles only when no
+            earlier one left a program for its sizes; this tree, whose `jfmaps match` pads a pair
+            to a grid of sizes (`jfmaps.matching.shape.padded_size`, at most 6.25% more vertices
+            and faces: {n_padded} padded sizes here), against commit {d["baseline"]} without it,
+            alternating pair by pair:"""),
+        table(
+            [f"{len(rows)} pairs", "calls that compiled", "wall, all calls"],
+            [
+                [f"commit {d['baseline']}", str(c["baseline"]), f"{t['baseline']:.1f} s"],
+                ["the size grid", str(c["this"]), f"{t['this']:.1f} s (**{d['ratio']:.2f}x** faster)"],
+            ],
+        ),
+        stamp(d),
+        f"The maps are {same} file by file.",
+    ]
 
 
 def slope(xs: Sequence[float], ys: Sequence[float]) -> float:
@@ -1517,6 +1549,7 @@ def sec_dense(results: Path) -> str | None:
             6.1-11.1 s with huge pages against 0.27-0.38 s without. "huge" is NumPy's default,
             "no advice" jfmaps' (the same maps):"""),
         carried(d, "dense", "scale"),
+        *dense_default_parts(d),
         para("""
             **The anchor** (Magnet & Ovsjanikov's RobinMagnet/Scalable_FM at bb0dd88, unmodified,
             run by `bench/anchor_scalable_fm.py` as its Demo does), from the Demo's start (nearest
@@ -1542,6 +1575,38 @@ def sec_dense(results: Path) -> str | None:
         "**faust_a** (three pairs subdivided twice to ~93k vertices; truth on the template vertices):",
         table([h for h, _ in DENSE_FAUST], faust_rows),
         stamp(d, faust),
+    )
+
+
+def dense_default_parts(d: dict) -> list[str]:
+    """The dense path's scale rows measured again with the default recipe of their day
+    (`bench_dense.py --part default`), where measured."""
+    if "default" not in d["parts"]:
+        return []
+    return [
+        para("""
+            **With today's default recipe** (the many-start default of `jfmaps match`: two fits,
+            16-32 sign seeds screened, the repairs and finalists; the tables above and their
+            targets were measured with the single-fit recipe of 2026-12-16), the same fresh
+            processes with empty caches, so every compilation is included:"""),
+        carried(d, "dense", "default"),
+        dense_default_ratios(d),
+    ]
+
+
+def dense_default_ratios(d: dict) -> str:
+    """Today's default against the recipe of the scale table, per size both measured."""
+    then = {r["vertices"]: r for r in d["parts"]["scale"]["rows"] if r["advice"] == "no advice"}
+    now = [r for r in d["parts"]["default"]["rows"] if r["vertices"] in then]
+    parts = [
+        f"{r['vertices']:,} vertices {r['wall_s'] / then[r['vertices']]['wall_s']:.2f}x the wall and "
+        f"{max(r['rss_gb']) / max(then[r['vertices']]['rss_gb']):.2f}x the peak memory"
+        for r in now
+    ]
+    return (
+        "Against the recipe of the table above: " + "; ".join(parts) + ". The many starts' screening "
+        "and finalists compile and run on the dense path too, so the targets of wall time and memory at "
+        "111k and 446k vertices no longer hold with the default."
     )
 
 

@@ -65,6 +65,27 @@ def test_match_is_prepare_plus_match_pair(sample_pair, pad_shapes):
 
 
 @pytest.mark.slow
+def test_pairs_of_similar_sizes_share_one_program(sample_pair, tmp_path):
+    """`match` pads a pair to `padded_size`: a pair of other vertex and face counts in the
+    same size step reads back the program the first one exported, and its map is that of
+    its unpadded shapes."""
+    from jfmaps.matching.shape import padded_size, prepare_pair
+    from jfmaps.mesh.perturb import cut_holes
+
+    m1, m2 = sample_pair.mesh1, sample_pair.mesh2
+    extent = [float(np.ptp(np.asarray(m.vertices), axis=0).max()) for m in (m1, m2)]
+    small = [cut_holes(m, [0], 0.1 * e).mesh for m, e in zip((m1, m2), extent)]  # (some 30 vertices fewer)
+    n, f = max(m.n_vertices for m in small), max(m.faces.shape[0] for m in small)
+    assert n < m1.n_vertices and padded_size(n) == padded_size(m1.n_vertices)
+    assert f < m1.faces.shape[0] and padded_size(f) == padded_size(m1.faces.shape[0])
+    match(m1, m2, PAD_CFG, zoomout_subsample=400, program_cache=tmp_path)
+    res = match(*small, PAD_CFG, zoomout_subsample=400, program_cache=tmp_path)
+    assert len(list(tmp_path.iterdir())) == 1
+    s1, s2, cfg = prepare_pair(*small, PAD_CFG.replace(zoomout_subsample=400))
+    np.testing.assert_array_equal(res.p2p_21, np.asarray(match_pair(s1, s2, cfg, DEFAULT_WEIGHTS).p2p_21))
+
+
+@pytest.mark.slow
 def test_grad_through_match_pair_matches_finite_differences(grad_shapes):
     """d loss / d weights through descriptors, operators and the exact solve (implicit
     differentiation) equals central differences, per-descriptor weights included."""

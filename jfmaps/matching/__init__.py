@@ -52,7 +52,9 @@ from jfmaps.matching.select import ORIENT_SLACK, SWAP_THRESHOLD, orientation_sco
 from jfmaps.matching.shape import (
     PairPlan,
     Shape,
+    pad_pair,
     pad_shape,
+    padded_size,
     plan_pair,
     prepare_pair,
     prepare_shape,

@@ -21,7 +21,7 @@ from jfmaps.matching.checks import check_match
 from jfmaps.matching.config import DEFAULT_WEIGHTS, WEIGHT_FLAGS, MatchConfig, check_weights
 from jfmaps.matching.exported import match_pair_from
 from jfmaps.matching.refine import sign_patterns
-from jfmaps.matching.shape import prepare_pair
+from jfmaps.matching.shape import pad_pair, prepare_pair
 from jfmaps.mesh.record import Mesh
 from jfmaps.spectral.basis import Basis
 
@@ -128,7 +128,8 @@ def match(
     ``(w_comm, w_orient)`` candidate; refinement (by default ZoomOut to k_final) of each;
     with several candidates, the one with the best ground-truth-free scores
     (`jfmaps.matching.select`); conversion to a point map by nearest neighbours in the spectral
-    embedding.
+    embedding. The device program runs on the pair padded to `jfmaps.matching.shape.padded_size`
+    (the same maps), so that pairs of similar sizes share one compiled program.
 
     Args:
         mesh1: source shape (shape 1).
@@ -184,7 +185,9 @@ def match(
     timings = {"basis_s": time.perf_counter() - t_start}
     t0 = time.perf_counter()
     lm_device = None if lm is None else jax.device_put(lm)
-    out = jax.block_until_ready(match_pair_from(program_cache, shape1, shape2, config, weights, lm_device))
+    # padded to a size grid, so that a pair of similar sizes reuses this one's program
+    padded1, padded2 = pad_pair(shape1, shape2)
+    out = jax.block_until_ready(match_pair_from(program_cache, padded1, padded2, config, weights, lm_device))
     timings["match_s"] = time.perf_counter() - t0
     info = out.info
     check_match(info.converged, info.residual, info.iterations, out.C_fit, out.C_12)
@@ -206,7 +209,7 @@ def match(
         }
     timings["total_s"] = time.perf_counter() - t_start
     return MatchResult(
-        p2p_21=np.asarray(out.p2p_21),
+        p2p_21=np.asarray(out.p2p_21)[: shape2.n],
         C_12=np.asarray(out.C_12),
         info=info,
         basis1=shape1.basis,

@@ -6,8 +6,9 @@ basis path and the ZoomOut samples); `prepare_pair` prepares both shapes under i
 dense path's two shapes at once); `prepare_shape` prepares one mesh (unit area, eigenbasis
 by `shape_basis`, face geometry, samples, cells) and records its plan in the `Shape`
 (a pytree); `pad_shape` pads a shape for batches of ragged meshes (zero mass, zero basis
-rows, zero-area faces). `jfmaps.match`, `jfmaps.evaluate.dataset`, `jfmaps.learn` and
-`jfmaps.transfer.meshes` all prepare through these functions.
+rows, zero-area faces), and `pad_pair` a single pair to the size grid of `padded_size`.
+`jfmaps.match`, `jfmaps.evaluate.dataset`, `jfmaps.learn` and `jfmaps.transfer.meshes` all
+prepare through these functions.
 """
 
 from __future__ import annotations
@@ -18,7 +19,6 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import Literal
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from jfmaps.fmap import FaceGeometry
@@ -309,30 +309,58 @@ def prepare_pair(
     return shape1, shape2, config
 
 
+def _pad_rows(x, rows: int) -> jax.Array:
+    """``x`` with ``rows`` zero rows appended, padded on the host (no program compiled)."""
+    x = np.asarray(x)
+    return jax.device_put(np.pad(x, [(0, rows)] + [(0, 0)] * (x.ndim - 1)))
+
+
 def pad_shape(shape: Shape, n_vertices: int, n_faces: int | None = None) -> Shape:
     """Pad a shape to ``n_vertices`` vertices (zero mass, zero basis rows) and, with a
     face geometry, to ``n_faces`` faces (zero area, zero normals and gradients, corner
     0); the samples are unchanged (they index real vertices). Padded pairs give the same
-    maps as unpadded ones (on the real vertices)."""
+    maps as unpadded ones (on the real vertices). A host step (NumPy)."""
     geom = shape.geom
     if geom is not None:
         m = geom.faces.shape[0]
         n_faces = m if n_faces is None else n_faces
         if n_faces < m:
             raise ValueError(f"cannot pad {m} faces to n_faces={n_faces}")
-        pad = n_faces - m
-        geom = FaceGeometry(
-            faces=jnp.pad(geom.faces, ((0, pad), (0, 0))),
-            areas=jnp.pad(geom.areas, (0, pad)),
-            normals=jnp.pad(geom.normals, ((0, pad), (0, 0))),
-            grad_bary=jnp.pad(geom.grad_bary, ((0, pad), (0, 0), (0, 0))),
-        )
+        rows = n_faces - m
+        geom = FaceGeometry(*(_pad_rows(x, rows) for x in (geom.faces, geom.areas, geom.normals, geom.grad_bary)))
     features = shape.features
     if features is not None:
-        features = jnp.pad(features, ((0, n_vertices - features.shape[0]), (0, 0)))
+        features = _pad_rows(features, n_vertices - features.shape[0])
     curvature = shape.curvature
     if curvature is not None:
-        curvature = jnp.pad(curvature, (0, n_vertices - curvature.shape[0]))
+        curvature = _pad_rows(curvature, n_vertices - curvature.shape[0])
     return dataclasses.replace(
         shape, basis=pad_basis(shape.basis, n_vertices), geom=geom, features=features, curvature=curvature
     )
+
+
+def padded_size(n: int) -> int:
+    """The size `jfmaps.match` pads a pair's ``n`` vertices (or faces) to: ``n`` rounded up
+    to a multiple of 1/16 of the power of two at or below it (at least 16), so at most
+    6.25% more. Pairs of similar sizes then share one compiled program (JAX's persistent
+    cache and the exported programs are keyed by the arrays' shapes): a new pair of a
+    size seen before runs without compiling.
+
+    Example:
+        >>> [padded_size(n) for n in (300, 4096, 5000, 5225, 8191)]
+        [304, 4096, 5120, 5376, 8192]
+    """
+    step = max(16, 1 << max(0, int(n).bit_length() - 5))
+    return -(-int(n) // step) * step
+
+
+def pad_pair(shape1: Shape, shape2: Shape) -> tuple[Shape, Shape]:
+    """Both shapes of a pair padded to `padded_size` of the larger one's vertices (and of
+    faces): the maps are those of the unpadded pair on the real vertices (`pad_shape`).
+    The dense path's shapes (with cells, which do not pad) are returned as they are."""
+    if shape1.cells is not None or shape2.cells is not None:
+        return shape1, shape2
+    n = padded_size(max(shape1.n, shape2.n))
+    faces = [s.geom.faces.shape[0] for s in (shape1, shape2) if s.geom is not None]
+    n_faces = padded_size(max(faces)) if faces else None
+    return pad_shape(shape1, n, n_faces), pad_shape(shape2, n, n_faces)

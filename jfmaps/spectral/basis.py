@@ -16,6 +16,7 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 @jax.tree_util.register_dataclass
@@ -88,12 +89,13 @@ def extend_basis(basis: Basis, rows, inside) -> Basis:
 
 
 def pad_basis(basis: Basis, n: int) -> Basis:
-    """Pad a basis to ``n`` vertices with zero rows and zero mass (see the module doc)."""
+    """Pad a basis to ``n`` vertices with zero rows and zero mass (see the module doc); a
+    host step (padded in NumPy, then put on the device: no program compiled)."""
     extra = n - basis.n
     if extra < 0:
         raise ValueError(f"cannot pad a basis of {basis.n} vertices to n={n}")
     return Basis(
-        evecs=jnp.pad(jnp.asarray(basis.evecs), ((0, extra), (0, 0))),
-        evals=jnp.asarray(basis.evals),
-        mass=jnp.pad(jnp.asarray(basis.mass), (0, extra)),
+        evecs=jax.device_put(np.pad(np.asarray(basis.evecs), ((0, extra), (0, 0)))),
+        evals=jax.device_put(np.asarray(basis.evals)),
+        mass=jax.device_put(np.pad(np.asarray(basis.mass), (0, extra))),
     )
