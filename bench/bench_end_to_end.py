@@ -139,13 +139,14 @@ from jfmaps import MatchConfig, load_mesh
 from jfmaps.matching import exported
 from jfmaps.matching.config import DEFAULT_WEIGHTS
 from jfmaps.matching.program import host_pair_is_far, match_pair
-from jfmaps.matching.shape import prepare_pair
+from jfmaps.matching.shape import pad_pair, prepare_pair
 from jfmaps.spectral.eigensolve import default_cache_dir
 setup_jax()
 stage()
 m1, m2 = load_mesh(sys.argv[1]), load_mesh(sys.argv[2])
 s1, s2, cfg = prepare_pair(m1, m2, MatchConfig(), cache_dir=default_cache_dir() / "bases")
-far = host_pair_is_far(s1.basis, s2.basis, cfg)  # as jfmaps match: one branch compiled
+far = host_pair_is_far(s1.basis, s2.basis, cfg)  # as jfmaps match: one branch compiled,
+s1, s2 = pad_pair(s1, s2)  # on the pair padded to its size grid
 args = (s1, s2, DEFAULT_WEIGHTS, None)
 stage()
 if sys.argv[3] == "fill":

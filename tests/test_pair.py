@@ -78,7 +78,10 @@ def test_pairs_of_similar_sizes_share_one_program(sample_pair, tmp_path):
     n, f = max(m.n_vertices for m in small), max(m.faces.shape[0] for m in small)
     assert n < m1.n_vertices and padded_size(n) == padded_size(m1.n_vertices)
     assert f < m1.faces.shape[0] and padded_size(f) == padded_size(m1.faces.shape[0])
+    from jfmaps.matching import exported
+
     match(m1, m2, PAD_CFG, zoomout_subsample=400, program_cache=tmp_path)
+    exported._PROGRAMS.clear()  # (read back from the folder, as a later process does)
     res = match(*small, PAD_CFG, zoomout_subsample=400, program_cache=tmp_path)
     assert len(list(tmp_path.iterdir())) == 1
     s1, s2, cfg = prepare_pair(*small, PAD_CFG.replace(zoomout_subsample=400))

@@ -119,6 +119,10 @@ def test_point_map_coverage_is_the_area_fraction_hit():
     assert float(point_map_coverage(jnp.array([0, 1, 2, 3, 3]), mass)) == pytest.approx(1.0)
     assert float(point_map_coverage(jnp.array([3, 3, 3]), mass)) == pytest.approx(0.4)
     assert float(point_map_coverage(jnp.array([0, 2, 0, 2]), mass)) == pytest.approx(0.4)
+    # padded target vertices (zero mass) hit nothing: a padded map scores as the unpadded one
+    p2p, mass2 = jnp.array([0, 2, 0, 2, 3, 3]), jnp.array([1.0, 1.0, 1.0, 1.0, 0.0, 0.0])
+    assert float(point_map_coverage(p2p, mass, mass2)) == float(point_map_coverage(p2p[:4], mass))
+    assert float(point_map_coverage(p2p, mass)) == pytest.approx(0.8)  # (what the mask removes)
 
 
 def test_coverage_of_a_bijection_beats_a_folded_map(sample_pair):

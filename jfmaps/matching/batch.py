@@ -260,7 +260,8 @@ def iter_match_pairs(
         for (_, far), group in groups.items()
         for b in bucket_pairs([sizes[i] for i in group], max_waste=max_waste, max_bucket=max_bucket)
     ]
-    for far, bucket in buckets + [(None, [i]) for i in dense]:
+    dense_far = [None if looping else host_pair_is_far(pairs[i][0].basis, pairs[i][1].basis, config) for i in dense]
+    for far, bucket in buckets + [(f, [i]) for f, i in zip(dense_far, dense)]:
         release_compiled_programs()  # (each bucket's padded size compiles its own programs)
         if pairs[bucket[0]][0].cells is not None:
             padded = [pairs[bucket[0]]]

@@ -755,7 +755,7 @@ def match_pair(
                 lambda C: fmap_to_p2p(C, cov1, cov2, adjoint=config.adjoint, nn_dtype=jnp.dtype(config.search)),
                 maps[short],
             )
-            coverage = coverage.at[short].set(jax.vmap(lambda p: point_map_coverage(p, cov1.mass))(p2p))
+            coverage = coverage.at[short].set(jax.vmap(lambda p: point_map_coverage(p, cov1.mass, cov2.mass))(p2p))
         return coverage, select_candidate(orient, defect, coverage)
 
     repaired = jnp.zeros((0,), jnp.int32)

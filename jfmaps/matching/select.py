@@ -112,15 +112,18 @@ def spectral_defect(C_12: jax.Array, evals1: jax.Array, evals2: jax.Array) -> ja
 
 
 @jax.jit
-def point_map_coverage(p2p_21: jax.Array, mass1: jax.Array) -> jax.Array:
+def point_map_coverage(p2p_21: jax.Array, mass1: jax.Array, mass2: jax.Array | None = None) -> jax.Array:
     """Fraction of shape 1's area hit by a point map: ``sum(mass1[unique(p2p_21)]) /
     sum(mass1)``, in (0, 1] (1: every source vertex is some target vertex's image).
 
     Args:
         p2p_21: (n2,) int point map (of all target vertices, or of samples of them).
         mass1: (n1,) lumped vertex areas of shape 1 (0 on padded vertices).
+        mass2: optional (n2,) lumped areas of the mapped target vertices: those of zero
+            mass (padding) hit nothing, so that a padded pair scores as the unpadded one.
     """
-    hit = jnp.zeros(mass1.shape[0], mass1.dtype).at[p2p_21].set(1.0)
+    hits = jnp.ones(p2p_21.shape, mass1.dtype) if mass2 is None else (mass2 > 0).astype(mass1.dtype)
+    hit = jnp.zeros(mass1.shape[0], mass1.dtype).at[p2p_21].max(hits)
     return jnp.sum(hit * mass1) / jnp.sum(mass1)
 
 

@@ -341,8 +341,8 @@ def pad_shape(shape: Shape, n_vertices: int, n_faces: int | None = None) -> Shap
 
 def padded_size(n: int) -> int:
     """The size `jfmaps.match` pads a pair's ``n`` vertices (or faces) to: ``n`` rounded up
-    to a multiple of 1/16 of the power of two at or below it (at least 16), so at most
-    6.25% more. Pairs of similar sizes then share one compiled program (JAX's persistent
+    to a multiple of 1/16 of the power of two at or below it (at least 16): at most 6.25%
+    more from 256 on. Pairs of similar sizes then share one compiled program (JAX's persistent
     cache and the exported programs are keyed by the arrays' shapes): a new pair of a
     size seen before runs without compiling.
 
