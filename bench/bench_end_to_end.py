@@ -32,10 +32,16 @@ Parts:
   pages by mapping (``/proc/self/smaps``: jaxlib's shared library, other libraries,
   anonymous memory and the heap), the peak (``VmHWM``), and the default program's
   buffers by XLA's memory analysis (temporaries, arguments, outputs).
+- ``exit``: what the interpreter's exit costs a warm call: `jfmaps match` (caches filled
+  by a first call) in fresh processes as it runs (``frozen``: `jfmaps.cli.main` freezes
+  the objects at exit, the last collections skipped) and with that undone (``collected``:
+  the freeze unregistered after `main` returns), alternating; the wall seconds, CPU
+  seconds and the seconds from `main`'s return to the measuring parent's end (the exit);
+  medians (``end_to_end_exit.json``).
 
     python bench/bench_end_to_end.py [--part whole,imports,memory] [--repeats 5]
         [--json bench/results/end_to_end.json]
-    python bench/bench_end_to_end.py --part program,compile --repeats 5
+    python bench/bench_end_to_end.py --part program,compile,exit --repeats 5
 """
 
 from __future__ import annotations
@@ -327,6 +333,49 @@ def part_memory(root: Path) -> dict:
     return {"pair": f"{set_name}:{a}-{b}", "resident_mib": mib, "peak_mib": hwm / 1024, "program_mib": program_mib}
 
 
+# `jfmaps match` with the exit as it is (``frozen``) or with the freeze at exit unregistered
+# (``collected``; argv[1]); prints the time at which main returned
+EXIT_PROBE = """
+import atexit, gc, sys, time
+variant = sys.argv.pop(1)
+from jfmaps.cli.main import main
+status = main(sys.argv[1:])
+if variant == "collected":
+    atexit.unregister(gc.freeze)
+print("returned", time.time())
+sys.exit(status)
+"""
+
+
+def part_exit(root: Path, repeats: int) -> dict:
+    import json
+    import time
+
+    rows = []
+    for set_name, a, b in PAIRS:
+        src, tgt = (root / "bench" / set_name / f"{x}.off" for x in (a, b))
+        runs: dict[str, list[dict]] = {"frozen": [], "collected": []}
+        with tempfile.TemporaryDirectory() as tmp:
+            env = dict(os.environ, JFMAPS_CACHE_DIR=tmp + "/cache")
+            args = ["match", str(src), str(tgt), "--out", "m.txt", "--json"]
+            measured([sys.executable, "-m", "jfmaps.cli", *args], env, tmp)  # fills the caches
+            for i in range(repeats):
+                for variant in list(runs) if i % 2 == 0 else list(runs)[::-1]:
+                    r = measured([sys.executable, "-c", EXIT_PROBE, variant, *args], env, tmp)
+                    end = time.time()
+                    lines = r["stdout"].splitlines()
+                    returned = float(next(x for x in lines if x.startswith("returned")).split()[1])
+                    report = json.loads(lines[0])
+                    runs[variant].append({**r, "exit_s": end - returned, "total_s": report["total_s"]})
+        med = {
+            v: {m: statistics.median(x[m] for x in rs) for m in ("wall_s", "cpu_s", "exit_s", "total_s")}
+            for v, rs in runs.items()
+        }
+        rows.append({"set": set_name, "pair": f"{a}-{b}", **med})
+        print(f"{set_name} {a}-{b}: {med}", flush=True)
+    return {"repeats": repeats, "pairs": rows}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--part", default="whole,imports,memory")
@@ -348,6 +397,9 @@ def main() -> None:
     if "compile" in parts:
         comp = part_compile(root, args.repeats)
         write_results(args.json.with_name("end_to_end_compile.json"), units="seconds (wall)", **comp)
+    if "exit" in parts:
+        ended = part_exit(root, args.repeats)
+        write_results(args.json.with_name("end_to_end_exit.json"), units="seconds (wall, CPU)", **ended)
     if results:
         write_results(args.json, units="seconds (wall, CPU), MiB (peak resident set)", **results)
 

@@ -273,6 +273,23 @@ def test_cli_turns_numpys_huge_pages_off_unless_told(env, expected):
     assert r.stdout.split() == expected.split()
 
 
+@pytest.mark.slow
+def test_cli_leaves_the_last_collections_to_the_os_and_runs_the_atexit_handlers():
+    # a fresh process; the handler registered before main runs after main's (atexit is LIFO):
+    # it sees the objects frozen (no collection at exit walks them), and it still runs
+    code = (
+        "import atexit, gc\n"
+        "from jfmaps.cli import main\n"
+        "atexit.register(lambda: print('frozen', gc.get_freeze_count() > 0))\n"
+        "main(['eval', 'missing.off', 'missing.off', 'missing.txt', '--gt', 'identity'])\n"
+        "main(['eval', 'missing.off', 'missing.off', 'missing.txt', '--gt', 'identity'])\n"
+        "print('before exit', gc.get_freeze_count())\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["before", "exit", "0", "frozen", "True"]
+
+
 def test_settings_file_round_trip_and_bad_files(pair_files, tmp_path, capsys):
     """``--print-config`` writes the settings a call would use; ``--config`` reads them
     back (flags given on the command line win); a bad file is one line and exit 2, and the

@@ -6,6 +6,8 @@ the commands (one module each in `jfmaps.cli`, shared parts in `jfmaps.cli.commo
 from __future__ import annotations
 
 import argparse
+import atexit
+import gc
 import sys
 import warnings
 
@@ -30,6 +32,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``jfmaps`` console script; returns the exit status."""
+    # The interpreter's last collections at exit walk every object JAX, SciPy and jfmaps
+    # made (0.3-0.4 s of a warm match's wall on this machine, `bench_end_to_end --part
+    # exit`); frozen at exit, they are left to the operating system. The atexit handlers
+    # (JAX's included) still run and the streams are flushed; only finalizers that Python
+    # does not promise at exit are skipped (as spack does, spack/spack#53020).
+    atexit.unregister(gc.freeze)  # (once, however often main runs in one process)
+    atexit.register(gc.freeze)
     parser = build_parser()
     args = parser.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)  # the command as given (training records keep it)
