@@ -1389,6 +1389,30 @@ def compile_parts(d: dict) -> list[str]:
     ]
 
 
+def exit_parts(d: dict) -> list[str]:
+    """What the interpreter's exit costs a warm call (`bench_end_to_end.py --part exit`)."""
+    rows = [
+        [
+            f"{r['set']} {r['pair']}",
+            f"{r['collected']['exit_s']:.2f} / {r['frozen']['exit_s']:.2f}",
+            f"{r['collected']['wall_s']:.2f} / {r['frozen']['wall_s']:.2f}",
+            f"{r['collected']['cpu_s']:.2f} / {r['frozen']['cpu_s']:.2f}",
+        ]
+        for r in d["pairs"]
+    ]
+    return [
+        para(f"""
+            **The exit of a warm call**: after `main` returns, the interpreter's last garbage
+            collections walk every object JAX, SciPy and jfmaps made; `jfmaps.cli.main` freezes
+            them at exit (`gc.freeze` as the last atexit handler registered, so it runs first;
+            the other handlers, JAX's included, still run) and leaves the memory to the operating
+            system. Fresh processes, caches filled, the two alternating, medians of
+            {d["repeats"]}; exit = from `main`'s return to the end of the measuring parent:"""),
+        table(["pair", "exit s: collected / frozen", "wall s", "CPU s"], rows),
+        stamp(d),
+    ]
+
+
 def sec_whole(results: Path) -> str | None:
     vs, many, demo, lst, e2e = (load(results, n) for n in ("zoomout", "defaults", "demo", "list", "end_to_end"))
     if not (vs or many or demo or lst or e2e):
@@ -1400,6 +1424,9 @@ def sec_whole(results: Path) -> str | None:
     compiled = load(results, "end_to_end_compile")
     if compiled:
         parts += compile_parts(compiled)
+    ended = load(results, "end_to_end_exit")
+    if ended:
+        parts += exit_parts(ended)
     if vs and not e2e:
         parts += [
             para("""
