@@ -7,13 +7,19 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 from typing import Any, Literal, get_args, get_type_hints
+
+
+# a record class's resolved annotations, once per class (resolving them per flag was half
+# of the parser's construction, 0.1 s of every command)
+_type_hints = functools.cache(get_type_hints)
 
 
 def flag_kwargs(cls: type, f: dataclasses.Field) -> dict[str, Any]:
     """argparse keywords of one record field: the type from its annotation, its help and
     default from the record."""
-    hint = get_type_hints(cls)[f.name]
+    hint = _type_hints(cls)[f.name]
     default: Any = f.default
     help_text = f.metadata["help"]
     if f.metadata["flat"] == "candidates":
