@@ -1413,6 +1413,29 @@ def exit_parts(d: dict) -> list[str]:
     ]
 
 
+def stages_parts(d: dict) -> list[str]:
+    """The device program's time by stage (`bench_stages.py`)."""
+    total = sum(d["stages"].values())
+    rows = [[name, f"{sec:.3f}", f"{100 * sec / total:.0f}%"] for name, sec in d["stages"].items()]
+    return [
+        para(f"""
+            **The device program by stage** ({d["pair"]}, the default recipe as `jfmaps match`
+            runs it, {"far" if d["far"] else "near"} branch): each XLA operation's self time in JAX's
+            profiler trace, attributed to the stage of `match_pair` that emitted it (its named
+            scope, ``stage:NAME``), CPU seconds summed over the threads, medians of {d["runs"]}
+            runs; the traced run's wall {d["wall_s"]:.2f} s (the profiler adds to it):"""),
+        table(["stage", "CPU s", "share"], rows + [["all", f"{total:.3f}", "100%"]]),
+        stamp(d),
+        para("""
+            The finalists (three or four starts refined to k = 100 on 2,000 samples) and the
+            screening of the 18-34 starts (fast ZoomOut on 300 samples to k = 50) take two
+            thirds. The nearest-neighbour searches inside them are matrix products (a 2,048 x
+            2,048 search at k = 100 in 7 ms, some 120 GFLOP/s on the two cores, the same
+            within the noise for argmin blocks of 16 to 256 columns): what is left to gain
+            is in running fewer of them."""),
+    ]
+
+
 def sec_whole(results: Path) -> str | None:
     vs, many, demo, lst, e2e = (load(results, n) for n in ("zoomout", "defaults", "demo", "list", "end_to_end"))
     if not (vs or many or demo or lst or e2e):
@@ -1427,6 +1450,9 @@ def sec_whole(results: Path) -> str | None:
     ended = load(results, "end_to_end_exit")
     if ended:
         parts += exit_parts(ended)
+    staged = load(results, "stages")
+    if staged:
+        parts += stages_parts(staged)
     if vs and not e2e:
         parts += [
             para("""

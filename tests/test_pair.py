@@ -26,6 +26,7 @@ from jfmaps import (
 )
 from jfmaps.matching import PairPlan
 from jfmaps.matching.config import FLAT_NAMES, ZoomOut
+from jfmaps.matching.shape import prepare_pair
 from jfmaps.mesh.record import make_mesh
 from jfmaps.spectral.basis import Basis
 
@@ -65,11 +66,21 @@ def test_match_is_prepare_plus_match_pair(sample_pair, pad_shapes):
 
 
 @pytest.mark.slow
+def test_the_program_names_its_stages_for_profilers(sample_pair):
+    """Each stage of the default program runs under a named scope ``stage:NAME``, which the
+    lowered module carries in its locations (and a profile's operations in their names)."""
+    s1, s2, cfg = prepare_pair(sample_pair.mesh1, sample_pair.mesh2, MatchConfig())
+    text = match_pair.trace(s1, s2, cfg, DEFAULT_WEIGHTS, None, False).lower().as_text(debug_info=True)
+    stages = ("problem", "fits", "screening", "repairs", "choice", "finalists", "finish", "point_map")
+    assert all(f"stage:{name}/" in text for name in stages), [n for n in stages if f"stage:{n}/" not in text]
+
+
+@pytest.mark.slow
 def test_pairs_of_similar_sizes_share_one_program(sample_pair, tmp_path):
     """`match` pads a pair to `padded_size`: a pair of other vertex and face counts in the
     same size step reads back the program the first one exported, and its map is that of
     its unpadded shapes."""
-    from jfmaps.matching.shape import padded_size, prepare_pair
+    from jfmaps.matching.shape import padded_size
     from jfmaps.mesh.perturb import cut_holes
 
     m1, m2 = sample_pair.mesh1, sample_pair.mesh2

@@ -660,7 +660,11 @@ def match_pair(
     comparison (`compare_finalists`) and the kept one's last ZoomOut steps
     (`finish_finalist`), or, without finalists, the full ZoomOut of the chosen start from
     the (k, k) block of its screened map; the point map (exact search, or the
-    coarse-to-fine search when both shapes carry cells).
+    coarse-to-fine search when both shapes carry cells). Each stage runs under a named
+    scope, ``stage:NAME`` (problem, fits, screening, repairs, choice, finalists, finish,
+    point_map; refinement without screening), which profiles and the compiled module's
+    operation names carry (`jax.profiler`; `bench/bench_stages.py` reads the device
+    time by stage from them).
 
     Args:
         shape1, shape2: `prepare_shape` outputs (padded or not; the fast ZoomOut runs when
@@ -719,17 +723,19 @@ def match_pair(
             "one shape carries the dense path's cells and the other not; prepare both with the same basis method"
         )
     b1, b2 = shape1.basis, shape2.basis
-    problem = pair_problem(shape1, shape2, config, landmarks, weights.wks)
+    with jax.named_scope("stage:problem"):
+        problem = pair_problem(shape1, shape2, config, landmarks, weights.wks)
     stacked = _candidate_weights(weights, config)
-    if stacked is None:
-        C_fit, info = fit_fmap(problem, weights, config.fit)
-        C_fit, info = jax.tree_util.tree_map(lambda x: x[None], (C_fit, info))
-    else:
-        C_fit, info = jax.vmap(
-            lambda wc, wo: fit_fmap(
-                problem, FmapWeights(desc=weights.desc, lap=weights.lap, comm=wc, orient=wo), config.fit
-            )
-        )(*stacked)
+    with jax.named_scope("stage:fits"):
+        if stacked is None:
+            C_fit, info = fit_fmap(problem, weights, config.fit)
+            C_fit, info = jax.tree_util.tree_map(lambda x: x[None], (C_fit, info))
+        else:
+            C_fit, info = jax.vmap(
+                lambda wc, wo: fit_fmap(
+                    problem, FmapWeights(desc=weights.desc, lap=weights.lap, comm=wc, orient=wo), config.fit
+                )
+            )(*stacked)
     sub1, sub2 = shape1.samples, shape2.samples  # (None, or ZoomOut's samples)
 
     def refine(C):
@@ -766,67 +772,75 @@ def match_pair(
                 "the recipe screens ZoomOut's starts but a shape carries no screening samples; "
                 "prepare both shapes with this recipe"
             )
-        refined = screen_starts(C_fit, b1, b2, config, shape1.screen, shape2.screen, far=far)
-        orient, defect = scores(refined)
+        with jax.named_scope("stage:screening"):
+            refined = screen_starts(C_fit, b1, b2, config, shape1.screen, shape2.screen, far=far)
+            orient, defect = scores(refined)
         # the spare seed slots are never chosen nor repaired; with coarse seeds in them,
         # only as the near pair's coarse finalist (`compare_finalists`)
         spare = spare_seeds(b1, b2, config, C_fit.shape[0], far)
         if not config.coarse_seeds:
             defect = jnp.where(spare, jnp.inf, defect)
-        if config.n_repairs:
-            # the reversed starts of smallest defect, fitted again and screened; a slot
-            # with no reversed start to repair is never chosen (infinite defect)
-            source, is_reversed = reversed_candidates(*without_spare(spare, orient, defect), config.n_repairs)
-            fixed = screen_starts(
-                repair_starts(problem, weights, refined[source], config),
-                b1,
-                b2,
-                config,
-                shape1.screen,
-                shape2.screen,
-                seeds=False,
-            )
-            o_fix, d_fix = scores(fixed)
-            refined = jnp.concatenate([refined, fixed])
-            orient = jnp.concatenate([orient, jnp.where(is_reversed, o_fix, 1.0)])
-            defect = jnp.concatenate([defect, jnp.where(is_reversed, d_fix, jnp.inf)])
-            repaired = jnp.where(is_reversed, source, -1).astype(jnp.int32)
-            spare = jnp.concatenate([spare, jnp.zeros(fixed.shape[:1], bool)])
-        coverage, chosen = choose(refined, *without_spare(spare, orient, defect))
+        with jax.named_scope("stage:repairs"):
+            if config.n_repairs:
+                # the reversed starts of smallest defect, fitted again and screened; a slot
+                # with no reversed start to repair is never chosen (infinite defect)
+                source, is_reversed = reversed_candidates(*without_spare(spare, orient, defect), config.n_repairs)
+                fixed = screen_starts(
+                    repair_starts(problem, weights, refined[source], config),
+                    b1,
+                    b2,
+                    config,
+                    shape1.screen,
+                    shape2.screen,
+                    seeds=False,
+                )
+                o_fix, d_fix = scores(fixed)
+                refined = jnp.concatenate([refined, fixed])
+                orient = jnp.concatenate([orient, jnp.where(is_reversed, o_fix, 1.0)])
+                defect = jnp.concatenate([defect, jnp.where(is_reversed, d_fix, jnp.inf)])
+                repaired = jnp.where(is_reversed, source, -1).astype(jnp.int32)
+                spare = jnp.concatenate([spare, jnp.zeros(fixed.shape[:1], bool)])
+        with jax.named_scope("stage:choice"):
+            coverage, chosen = choose(refined, *without_spare(spare, orient, defect))
         final_coverage = final_defect = final_residual = consensus = jnp.full(orient.shape, jnp.nan, orient.dtype)
         if config.compares_finalists and shape1.finals is not None and shape2.finals is not None:
-            chosen, final_coverage, final_defect, final_residual, consensus, C_kept = compare_finalists(
-                refined,
-                orient,
-                defect,
-                coverage,
-                b1,
-                b2,
-                config,
-                shape1.finals,
-                shape2.finals,
-                shape1.curvature,
-                shape2.curvature,
-                shape1.final_points,
-                spare,
-                far,
-            )
-            C_12 = finish_finalist(C_kept, refined[chosen], b1, b2, config, sub1, sub2)
+            with jax.named_scope("stage:finalists"):
+                chosen, final_coverage, final_defect, final_residual, consensus, C_kept = compare_finalists(
+                    refined,
+                    orient,
+                    defect,
+                    coverage,
+                    b1,
+                    b2,
+                    config,
+                    shape1.finals,
+                    shape2.finals,
+                    shape1.curvature,
+                    shape2.curvature,
+                    shape1.final_points,
+                    spare,
+                    far,
+                )
+            with jax.named_scope("stage:finish"):
+                C_12 = finish_finalist(C_kept, refined[chosen], b1, b2, config, sub1, sub2)
         else:
-            C_12 = refine(refined[chosen][: config.fit.k, : config.fit.k])
+            with jax.named_scope("stage:finish"):
+                C_12 = refine(refined[chosen][: config.fit.k, : config.fit.k])
         fit_index = jnp.where(chosen < C_fit.shape[0], chosen, 0)
     else:
-        refined = jax.vmap(refine)(C_fit) if stacked is not None else refine(C_fit[0])[None]
-        orient, defect = scores(refined)
-        coverage, chosen = choose(refined, orient, defect)
+        with jax.named_scope("stage:refinement"):
+            refined = jax.vmap(refine)(C_fit) if stacked is not None else refine(C_fit[0])[None]
+            orient, defect = scores(refined)
+            coverage, chosen = choose(refined, orient, defect)
         final_coverage = final_defect = final_residual = consensus = jnp.full(orient.shape, jnp.nan, orient.dtype)
         C_12, fit_index = refined[chosen], chosen
-    if shape1.cells is None:
-        p2p_21 = fmap_to_p2p(C_12, b1, b2, adjoint=config.adjoint, nn_dtype=jnp.dtype(config.search))
-    else:
-        p2p_21 = fmap_to_p2p_cells(
-            C_12, b1, b2, shape1.cells, shape2.cells, adjoint=config.adjoint, nn_dtype=jnp.dtype(config.search)
-        )
+    with jax.named_scope("stage:point_map"):
+        if shape1.cells is None:
+            p2p_21 = fmap_to_p2p(C_12, b1, b2, adjoint=config.adjoint, nn_dtype=jnp.dtype(config.search))
+        else:
+            p2p_21 = fmap_to_p2p_cells(
+                C_12, b1, b2, shape1.cells, shape2.cells, adjoint=config.adjoint, nn_dtype=jnp.dtype(config.search)
+            )
     return PairMatch(
         C_12=C_12,
         p2p_21=p2p_21,
