@@ -1441,18 +1441,16 @@ def sec_whole(results: Path) -> str | None:
     if not (vs or many or demo or lst or e2e):
         return None
     parts = end_to_end_parts(e2e) if e2e else []
-    program = load(results, "end_to_end_program")
-    if program:
-        parts += program_parts(program)
-    compiled = load(results, "end_to_end_compile")
-    if compiled:
-        parts += compile_parts(compiled)
-    ended = load(results, "end_to_end_exit")
-    if ended:
-        parts += exit_parts(ended)
-    staged = load(results, "stages")
-    if staged:
-        parts += stages_parts(staged)
+    # the optional files of bench_end_to_end's parts and of bench_stages, each with its section
+    for name, parts_of in (
+        ("end_to_end_program", program_parts),
+        ("end_to_end_compile", compile_parts),
+        ("end_to_end_exit", exit_parts),
+        ("stages", stages_parts),
+    ):
+        found = load(results, name)
+        if found:
+            parts += parts_of(found)
     if vs and not e2e:
         parts += [
             para("""
