@@ -32,12 +32,14 @@ Parts:
   pages by mapping (``/proc/self/smaps``: jaxlib's shared library, other libraries,
   anonymous memory and the heap), the peak (``VmHWM``), and the default program's
   buffers by XLA's memory analysis (temporaries, arguments, outputs).
-- ``exit``: what the interpreter's exit costs a warm call: `jfmaps match` (caches filled
-  by a first call) in fresh processes as it runs (``frozen``: `jfmaps.cli.main` freezes
-  the objects at exit, the last collections skipped) and with that undone (``collected``:
-  the freeze unregistered after `main` returns), alternating; the wall seconds, CPU
-  seconds and the seconds from `main`'s return to the measuring parent's end (the exit);
-  medians (``end_to_end_exit.json``).
+- ``exit``: what the interpreter's start and exit cost a warm call: `jfmaps match`
+  (caches filled by a first call) in fresh processes as it runs (``frozen``:
+  `jfmaps.cli.main` freezes the objects at exit, the last collections skipped) and with
+  that undone (``collected``: the freeze unregistered after `main` returns), alternating;
+  the wall seconds, CPU seconds, the seconds from the launch to the first stage (the first
+  call of `jfmaps.mesh.io.load_mesh`: interpreter, imports, parser, JAX's set-up) and from
+  `main`'s return to the measuring parent's end (the exit); medians
+  (``end_to_end_exit.json``).
 
     python bench/bench_end_to_end.py [--part whole,imports,memory] [--repeats 5]
         [--json bench/results/end_to_end.json]
@@ -338,10 +340,17 @@ def part_memory(root: Path) -> dict:
 EXIT_PROBE = """
 import atexit, gc, sys, time
 variant = sys.argv.pop(1)
+import jfmaps.mesh.io as io
+read, first = io.load_mesh, []
+def load_mesh(*args, **kwargs):  # the first stage: the time of its first call
+    first.append(time.time())
+    return read(*args, **kwargs)
+io.load_mesh = load_mesh
 from jfmaps.cli.main import main
 status = main(sys.argv[1:])
 if variant == "collected":
     atexit.unregister(gc.freeze)
+print("first", first[0])
 print("returned", time.time())
 sys.exit(status)
 """
@@ -361,16 +370,22 @@ def part_exit(root: Path, repeats: int) -> dict:
             measured([sys.executable, "-m", "jfmaps.cli", *args], env, tmp)  # fills the caches
             for i in range(repeats):
                 for variant in list(runs) if i % 2 == 0 else list(runs)[::-1]:
+                    launched = time.time()
                     r = measured([sys.executable, "-c", EXIT_PROBE, variant, *args], env, tmp)
                     end = time.time()
                     lines = r["stdout"].splitlines()
-                    returned = float(next(x for x in lines if x.startswith("returned")).split()[1])
+                    at = {x.split()[0]: float(x.split()[1]) for x in lines if x.startswith(("first", "returned"))}
                     report = json.loads(lines[0])
-                    runs[variant].append({**r, "exit_s": end - returned, "total_s": report["total_s"]})
-        med = {
-            v: {m: statistics.median(x[m] for x in rs) for m in ("wall_s", "cpu_s", "exit_s", "total_s")}
-            for v, rs in runs.items()
-        }
+                    runs[variant].append(
+                        {
+                            **r,
+                            "first_stage_s": at["first"] - launched,
+                            "exit_s": end - at["returned"],
+                            "total_s": report["total_s"],
+                        }
+                    )
+        keys = ("wall_s", "cpu_s", "first_stage_s", "exit_s", "total_s")
+        med = {v: {m: statistics.median(x[m] for x in rs) for m in keys} for v, rs in runs.items()}
         rows.append({"set": set_name, "pair": f"{a}-{b}", **med})
         print(f"{set_name} {a}-{b}: {med}", flush=True)
     return {"repeats": repeats, "pairs": rows}

@@ -1394,6 +1394,7 @@ def exit_parts(d: dict) -> list[str]:
     rows = [
         [
             f"{r['set']} {r['pair']}",
+            *([f"{r['frozen']['first_stage_s']:.2f}"] if "first_stage_s" in r["frozen"] else []),
             f"{r['collected']['exit_s']:.2f} / {r['frozen']['exit_s']:.2f}",
             f"{r['collected']['wall_s']:.2f} / {r['frozen']['wall_s']:.2f}",
             f"{r['collected']['cpu_s']:.2f} / {r['frozen']['cpu_s']:.2f}",
@@ -1407,8 +1408,19 @@ def exit_parts(d: dict) -> list[str]:
             them at exit (`gc.freeze` as the last atexit handler registered, so it runs first;
             the other handlers, JAX's included, still run) and leaves the memory to the operating
             system. Fresh processes, caches filled, the two alternating, medians of
-            {d["repeats"]}; exit = from `main`'s return to the end of the measuring parent:"""),
-        table(["pair", "exit s: collected / frozen", "wall s", "CPU s"], rows),
+            {d["repeats"]}; first stage = from the launch to the mesh read (interpreter,
+            imports, the parser and JAX's set-up), exit = from `main`'s return to the end of
+            the measuring parent:"""),
+        table(
+            [
+                "pair",
+                *(["first stage s"] if "first_stage_s" in d["pairs"][0]["frozen"] else []),
+                "exit s: collected / frozen",
+                "wall s",
+                "CPU s",
+            ],
+            rows,
+        ),
         stamp(d),
     ]
 
