@@ -34,11 +34,12 @@ Parts:
   buffers by XLA's memory analysis (temporaries, arguments, outputs).
 - ``exit``: what the interpreter's start and exit cost a warm call: `jfmaps match`
   (caches filled by a first call) in fresh processes as it runs (``frozen``:
-  `jfmaps.cli.main` freezes the objects at exit, the last collections skipped) and with
+  `jfmaps.cli.main.console_main` freezes the objects at exit, the last collections skipped) and with
   that undone (``collected``: the freeze unregistered after `main` returns), alternating;
-  the wall seconds, CPU seconds, the seconds from the launch to the first stage (the first
-  call of `jfmaps.mesh.io.load_mesh`: interpreter, imports, parser, JAX's set-up) and from
-  `main`'s return to the measuring parent's end (the exit); medians
+  the wall seconds, CPU seconds, the seconds from the launch of the measuring parent (a
+  tiny interpreter that starts the call) to the first stage (the first call of
+  `jfmaps.mesh.io.load_mesh`: interpreter, imports, parser, JAX's set-up) and from the
+  return of `console_main` to the measuring parent's end (the exit); medians
   (``end_to_end_exit.json``).
 
     python bench/bench_end_to_end.py [--part whole,imports,memory] [--repeats 5]
@@ -335,8 +336,9 @@ def part_memory(root: Path) -> dict:
     return {"pair": f"{set_name}:{a}-{b}", "resident_mib": mib, "peak_mib": hwm / 1024, "program_mib": program_mib}
 
 
-# `jfmaps match` with the exit as it is (``frozen``) or with the freeze at exit unregistered
-# (``collected``; argv[1]); prints the time at which main returned
+# `jfmaps match` as the console script runs it, with the exit as it is (``frozen``) or with
+# the freeze at exit unregistered (``collected``; argv[1]); prints the times of the first
+# mesh read and of console_main's return
 EXIT_PROBE = """
 import atexit, gc, sys, time
 variant = sys.argv.pop(1)
@@ -346,8 +348,8 @@ def load_mesh(*args, **kwargs):  # the first stage: the time of its first call
     first.append(time.time())
     return read(*args, **kwargs)
 io.load_mesh = load_mesh
-from jfmaps.cli.main import main
-status = main(sys.argv[1:])
+from jfmaps.cli.main import console_main
+status = console_main(sys.argv[1:])
 if variant == "collected":
     atexit.unregister(gc.freeze)
 print("first", first[0])

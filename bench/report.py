@@ -1403,14 +1403,15 @@ def exit_parts(d: dict) -> list[str]:
     ]
     return [
         para(f"""
-            **The exit of a warm call**: after `main` returns, the interpreter's last garbage
-            collections walk every object JAX, SciPy and jfmaps made; `jfmaps.cli.main` freezes
-            them at exit (`gc.freeze` as the last atexit handler registered, so it runs first;
-            the other handlers, JAX's included, still run) and leaves the memory to the operating
+            **The start and the exit of a warm call**: after the command returns, the
+            interpreter's last garbage collections walk every object JAX, SciPy and jfmaps
+            made; the console script (`jfmaps.cli.main.console_main`) freezes them at exit
+            (`gc.freeze` as the last atexit handler registered, so it runs first; the other
+            handlers, JAX's included, still run) and leaves the memory to the operating
             system. Fresh processes, caches filled, the two alternating, medians of
-            {d["repeats"]}; first stage = from the launch to the mesh read (interpreter,
-            imports, the parser and JAX's set-up), exit = from `main`'s return to the end of
-            the measuring parent:"""),
+            {d["repeats"]}; first stage = from the launch of the measuring parent to the mesh
+            read (interpreters, imports, the parser and JAX's set-up), exit = from the return
+            of `console_main` to the end of the measuring parent:"""),
         table(
             [
                 "pair",
@@ -1427,24 +1428,27 @@ def exit_parts(d: dict) -> list[str]:
 
 def stages_parts(d: dict) -> list[str]:
     """The device program's time by stage (`bench_stages.py`)."""
-    total = sum(d["stages"].values())
-    rows = [[name, f"{sec:.3f}", f"{100 * sec / total:.0f}%"] for name, sec in d["stages"].items()]
+    st = d["stages"]
+    total = sum(st.values())
+    rows = [[name, f"{sec:.3f}", f"{100 * sec / total:.0f}%"] for name, sec in st.items()]
+    big = (st.get("finalists", 0.0) + st.get("screening", 0.0)) / total
     return [
         para(f"""
             **The device program by stage** ({d["pair"]}, the default recipe as `jfmaps match`
             runs it, {"far" if d["far"] else "near"} branch): each XLA operation's self time in JAX's
             profiler trace, attributed to the stage of `match_pair` that emitted it (its named
-            scope, ``stage:NAME``), CPU seconds summed over the threads, medians of {d["runs"]}
-            runs; the traced run's wall {d["wall_s"]:.2f} s (the profiler adds to it):"""),
+            scope, `stage:NAME`; "other": the glue between them), CPU seconds summed over the
+            threads, medians of {d["runs"]} runs; the traced call's wall {d["wall_s"]:.2f} s (the
+            profiler slows it):"""),
         table(["stage", "CPU s", "share"], rows + [["all", f"{total:.3f}", "100%"]]),
         stamp(d),
-        para("""
+        para(f"""
             The finalists (three or four starts refined to k = 100 on 2,000 samples) and the
-            screening of the 18-34 starts (fast ZoomOut on 300 samples to k = 50) take two
-            thirds. The nearest-neighbour searches inside them are matrix products (a 2,048 x
-            2,048 search at k = 100 in 7 ms, some 120 GFLOP/s on the two cores, the same
-            within the noise for argmin blocks of 16 to 256 columns): what is left to gain
-            is in running fewer of them."""),
+            screening of the 18-34 starts (fast ZoomOut on 300 samples to k = 50) take
+            {100 * big:.0f}% between them. The nearest-neighbour searches inside them are matrix
+            products (a 2,048 x 2,048 search at k = 100 in 7 ms, some 120 GFLOP/s on the two
+            cores, the same within the noise for argmin blocks of 16 to 256 columns): what is
+            left to gain is in running fewer of them."""),
     ]
 
 

@@ -274,20 +274,22 @@ def test_cli_turns_numpys_huge_pages_off_unless_told(env, expected):
 
 
 @pytest.mark.slow
-def test_cli_leaves_the_last_collections_to_the_os_and_runs_the_atexit_handlers():
-    # a fresh process; the handler registered before main runs after main's (atexit is LIFO):
-    # it sees the objects frozen (no collection at exit walks them), and it still runs
+@pytest.mark.parametrize("entry, frozen", [("console_main", "True"), ("main", "False")])
+def test_console_script_leaves_the_last_collections_to_the_os_and_runs_the_atexit_handlers(entry, frozen):
+    # a fresh process; the handler registered before the call runs after console_main's
+    # (atexit is LIFO): it sees the objects frozen (no collection at exit walks them), and it
+    # still runs; main alone (a notebook's, a test's) leaves the collector as it is
     code = (
         "import atexit, gc\n"
-        "from jfmaps.cli import main\n"
+        f"from jfmaps.cli import {entry} as run\n"
         "atexit.register(lambda: print('frozen', gc.get_freeze_count() > 0))\n"
-        "main(['eval', 'missing.off', 'missing.off', 'missing.txt', '--gt', 'identity'])\n"
-        "main(['eval', 'missing.off', 'missing.off', 'missing.txt', '--gt', 'identity'])\n"
+        "run(['eval', 'missing.off', 'missing.off', 'missing.txt', '--gt', 'identity'])\n"
+        "run(['eval', 'missing.off', 'missing.off', 'missing.txt', '--gt', 'identity'])\n"
         "print('before exit', gc.get_freeze_count())\n"
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.split() == ["before", "exit", "0", "frozen", "True"]
+    assert r.stdout.split() == ["before", "exit", "0", "frozen", frozen]
 
 
 def test_settings_file_round_trip_and_bad_files(pair_files, tmp_path, capsys):

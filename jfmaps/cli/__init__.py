@@ -1,3 +1,3 @@
 """The ``jfmaps`` command line (host)."""
 
-from jfmaps.cli.main import build_parser, main
+from jfmaps.cli.main import build_parser, console_main, main

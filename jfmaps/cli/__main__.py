@@ -1,7 +1,7 @@
-"""``python -m jfmaps.cli``: the ``jfmaps`` command (`jfmaps.cli.main.main`), host-only."""
+"""``python -m jfmaps.cli``: the ``jfmaps`` command (`jfmaps.cli.main.console_main`), host-only."""
 
 import sys
 
-from jfmaps.cli.main import main
+from jfmaps.cli.main import console_main
 
-sys.exit(main())
+sys.exit(console_main())

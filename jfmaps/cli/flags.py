@@ -10,8 +10,8 @@ import dataclasses
 import functools
 from typing import Any, Literal, get_args, get_type_hints
 
-# a record class's resolved annotations, once per class (resolving them per flag was half
-# of the parser's construction, 0.1 s of every command)
+# a record class's resolved annotations, once per class (resolved per flag, they took
+# 0.12 of the parser's 0.19 s under cProfile)
 _type_hints = functools.cache(get_type_hints)
 
 

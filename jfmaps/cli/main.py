@@ -30,15 +30,25 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``jfmaps`` console script; returns the exit status."""
-    # The interpreter's last collections at exit walk every object JAX, SciPy and jfmaps
-    # made (0.3-0.4 s of a warm match's wall on this machine, `bench_end_to_end --part
-    # exit`); frozen at exit, they are left to the operating system. The atexit handlers
-    # (JAX's included) still run and the streams are flushed; only finalizers that Python
-    # does not promise at exit are skipped (as spack does, spack/spack#53020).
-    atexit.unregister(gc.freeze)  # (once, however often main runs in one process)
+def console_main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``jfmaps`` console script and of ``python -m jfmaps.cli``:
+    `main`, with the interpreter's last garbage collections left to the operating system.
+
+    At exit they walk every object JAX, SciPy and jfmaps made (0.3-0.4 s of a warm match's
+    wall on this machine, `bench_end_to_end --part exit`); `gc.freeze`, registered here
+    as an atexit handler after JAX's (atexit runs the last registered first), moves them
+    out of the collector's reach. The other handlers (JAX's included) still run and the
+    streams are flushed; only finalizers that Python does not promise at exit are skipped
+    (as spack does, spack/spack#53020). A process that calls `main` itself (a notebook, a
+    test) keeps its collections."""
+    atexit.unregister(gc.freeze)  # (once, however often it runs in one process)
     atexit.register(gc.freeze)
+    return main(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The ``jfmaps`` command line on ``argv`` (default ``sys.argv[1:]``); returns the exit
+    status. The console script runs it through `console_main`."""
     parser = build_parser()
     args = parser.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)  # the command as given (training records keep it)
@@ -69,4 +79,4 @@ def _warning_line(message, category, filename, lineno, file=None, line=None):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(console_main())
