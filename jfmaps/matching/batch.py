@@ -251,17 +251,16 @@ def iter_match_pairs(
     # pairs of different plans (ZoomOut's and the finalists' sample counts) never stack,
     # nor near and far pairs: a stacked bucket runs its pairs' branch only (the loop
     # decides each pair's branch itself, `match_pair_from`)
+    branch = [None if looping else host_pair_is_far(a.basis, b.basis, config) for a, b in pairs]
     groups: dict = {}
     for i in rest:
-        far = None if looping else host_pair_is_far(pairs[i][0].basis, pairs[i][1].basis, config)
-        groups.setdefault((pairs[i][0].plan, far), []).append(i)
+        groups.setdefault((pairs[i][0].plan, branch[i]), []).append(i)
     buckets = [
         (far, [group[j] for j in b])
         for (_, far), group in groups.items()
         for b in bucket_pairs([sizes[i] for i in group], max_waste=max_waste, max_bucket=max_bucket)
     ]
-    dense_far = [None if looping else host_pair_is_far(pairs[i][0].basis, pairs[i][1].basis, config) for i in dense]
-    for far, bucket in buckets + [(f, [i]) for f, i in zip(dense_far, dense)]:
+    for far, bucket in buckets + [(branch[i], [i]) for i in dense]:
         release_compiled_programs()  # (each bucket's padded size compiles its own programs)
         if pairs[bucket[0]][0].cells is not None:
             padded = [pairs[bucket[0]]]

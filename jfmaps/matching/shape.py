@@ -28,7 +28,7 @@ from jfmaps.matching.config import FAST_ZOOMOUT_SAMPLES, MatchConfig, ZoomOut
 from jfmaps.mesh.parts import largest_part
 from jfmaps.mesh.record import Mesh, normalize_mesh
 from jfmaps.mesh.sampling import farthest_point_sampling, farthest_samples
-from jfmaps.spectral.basis import Basis, extend_basis, pad_basis
+from jfmaps.spectral.basis import Basis, extend_basis, pad_basis, pad_rows
 from jfmaps.spectral.curvature import CLIP_PERCENTILES, mean_curvature
 from jfmaps.spectral.eigensolve import compute_basis
 
@@ -309,12 +309,6 @@ def prepare_pair(
     return shape1, shape2, config
 
 
-def _pad_rows(x, rows: int) -> jax.Array:
-    """``x`` with ``rows`` zero rows appended, padded on the host (no program compiled)."""
-    x = np.asarray(x)
-    return jax.device_put(np.pad(x, [(0, rows)] + [(0, 0)] * (x.ndim - 1)))
-
-
 def pad_shape(shape: Shape, n_vertices: int, n_faces: int | None = None) -> Shape:
     """Pad a shape to ``n_vertices`` vertices (zero mass, zero basis rows) and, with a
     face geometry, to ``n_faces`` faces (zero area, zero normals and gradients, corner
@@ -327,13 +321,13 @@ def pad_shape(shape: Shape, n_vertices: int, n_faces: int | None = None) -> Shap
         if n_faces < m:
             raise ValueError(f"cannot pad {m} faces to n_faces={n_faces}")
         rows = n_faces - m
-        geom = FaceGeometry(*(_pad_rows(x, rows) for x in (geom.faces, geom.areas, geom.normals, geom.grad_bary)))
+        geom = FaceGeometry(*(pad_rows(x, rows) for x in (geom.faces, geom.areas, geom.normals, geom.grad_bary)))
     features = shape.features
     if features is not None:
-        features = _pad_rows(features, n_vertices - features.shape[0])
+        features = pad_rows(features, n_vertices - features.shape[0])
     curvature = shape.curvature
     if curvature is not None:
-        curvature = _pad_rows(curvature, n_vertices - curvature.shape[0])
+        curvature = pad_rows(curvature, n_vertices - curvature.shape[0])
     return dataclasses.replace(
         shape, basis=pad_basis(shape.basis, n_vertices), geom=geom, features=features, curvature=curvature
     )

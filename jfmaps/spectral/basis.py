@@ -88,14 +88,21 @@ def extend_basis(basis: Basis, rows, inside) -> Basis:
     )
 
 
+def pad_rows(x, rows: int) -> jax.Array:
+    """``x`` (n, ...) with ``rows`` zero rows appended, on the device: padded on the host,
+    in NumPy (no program compiled)."""
+    x = np.asarray(x)
+    return jax.device_put(np.pad(x, [(0, rows)] + [(0, 0)] * (x.ndim - 1)))
+
+
 def pad_basis(basis: Basis, n: int) -> Basis:
     """Pad a basis to ``n`` vertices with zero rows and zero mass (see the module doc); a
-    host step (padded in NumPy, then put on the device: no program compiled)."""
+    host step (`pad_rows`)."""
     extra = n - basis.n
     if extra < 0:
         raise ValueError(f"cannot pad a basis of {basis.n} vertices to n={n}")
     return Basis(
-        evecs=jax.device_put(np.pad(np.asarray(basis.evecs), ((0, extra), (0, 0)))),
+        evecs=pad_rows(basis.evecs, extra),
         evals=jax.device_put(np.asarray(basis.evals)),
-        mass=jax.device_put(np.pad(np.asarray(basis.mass), (0, extra))),
+        mass=pad_rows(basis.mass, extra),
     )
