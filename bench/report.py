@@ -1390,11 +1390,11 @@ def compile_parts(d: dict) -> list[str]:
 
 
 def exit_parts(d: dict) -> list[str]:
-    """What the interpreter's exit costs a warm call (`bench_end_to_end.py --part exit`)."""
+    """What the interpreter's start and exit cost a warm call (`bench_end_to_end.py --part exit`)."""
     rows = [
         [
             f"{r['set']} {r['pair']}",
-            *([f"{r['frozen']['first_stage_s']:.2f}"] if "first_stage_s" in r["frozen"] else []),
+            f"{r['frozen']['first_stage_s']:.2f}",
             f"{r['collected']['exit_s']:.2f} / {r['frozen']['exit_s']:.2f}",
             f"{r['collected']['wall_s']:.2f} / {r['frozen']['wall_s']:.2f}",
             f"{r['collected']['cpu_s']:.2f} / {r['frozen']['cpu_s']:.2f}",
@@ -1415,10 +1415,10 @@ def exit_parts(d: dict) -> list[str]:
         table(
             [
                 "pair",
-                *(["first stage s"] if "first_stage_s" in d["pairs"][0]["frozen"] else []),
+                "first stage s",
                 "exit s: collected / frozen",
-                "wall s",
-                "CPU s",
+                "wall s: collected / frozen",
+                "CPU s: collected / frozen",
             ],
             rows,
         ),
