@@ -116,3 +116,65 @@ def test_a_loop_over_pairs_reads_its_programs_from_the_folder(shapes, tmp_path, 
         np.testing.assert_array_equal(a.p2p_21, b.p2p_21)
         np.testing.assert_array_equal(a.C_12, b.C_12)
     assert len(program_files(tmp_path)) == 1  # both pairs pad to one size
+
+
+def hint_files(folder):
+    return sorted(folder.glob("hint-*.txt"))
+
+
+def test_a_hinted_program_is_loaded_ahead_and_run(shapes, tmp_path, fresh_process, monkeypatch):
+    """A call with a hint records its program's key under it; a later process loads that
+    program in a thread (`prefetch_program`) and the call runs it, reading nothing itself."""
+    ref = match_pair(*shapes, CFG, DEFAULT_WEIGHTS, None)
+    hint = exported.pair_hint(CFG, "sizes")
+    assert exported.prefetch_program(tmp_path, hint) is None  # no hint file yet
+    exported.exported_match_pair(*shapes, CFG, DEFAULT_WEIGHTS, None, tmp_path, hint=hint)
+    (path,) = program_files(tmp_path)
+    assert [f.read_text().strip() for f in hint_files(tmp_path)] == [path.name[len("match-") : -len(exported.SUFFIX)]]
+
+    monkeypatch.setattr(exported, "_PROGRAMS", {})
+    ahead = exported.prefetch_program(tmp_path, hint)
+    assert ahead is not None and ahead.result()[0] in path.name
+    monkeypatch.setattr(exported, "read_program", lambda *a: pytest.fail("read again instead of prefetched"))
+    monkeypatch.setattr(exported, "_export", lambda *a: pytest.fail("exported again instead of prefetched"))
+    out = exported.exported_match_pair(*shapes, CFG, DEFAULT_WEIGHTS, None, tmp_path, hint=hint, prefetched=ahead)
+    assert_same(out, ref)
+    assert exported.prefetch_program(tmp_path, hint) is None  # this process holds it now
+
+
+def test_a_wrong_or_broken_hint_costs_nothing_but_time(shapes, tmp_path, fresh_process, monkeypatch):
+    """A hint naming another inputs' program: the call runs its own and the hint is
+    rewritten to it; an unreadable hint or one naming no program loads nothing."""
+    other = CFG.replace(k_final=23)
+    hint = exported.pair_hint(CFG, "sizes")
+    exported.exported_match_pair(*shapes, other, DEFAULT_WEIGHTS, None, tmp_path, hint=hint)
+    (wrong,) = hint_files(tmp_path)
+    wrong_key = wrong.read_text()
+    monkeypatch.setattr(exported, "_PROGRAMS", {})
+    ahead = exported.prefetch_program(tmp_path, hint)
+    out = exported.exported_match_pair(*shapes, CFG, DEFAULT_WEIGHTS, None, tmp_path, hint=hint, prefetched=ahead)
+    assert_same(out, match_pair(*shapes, CFG, DEFAULT_WEIGHTS, None))
+    assert ahead.result() is not None and wrong.read_text() != wrong_key
+
+    monkeypatch.setattr(exported, "_PROGRAMS", {})
+    for content in ("not a key", "0" * 32, ""):
+        wrong.write_text(content)
+        ahead = exported.prefetch_program(tmp_path, hint)
+        assert ahead is None or ahead.result() is None
+
+
+def test_match_loads_the_program_of_its_last_call_ahead(sample_pair, tmp_path, fresh_process, monkeypatch):
+    """`jfmaps.match` with a program folder: a second process's call of the same recipe and
+    sizes prefetches the program while it prepares the meshes; the same maps."""
+    from jfmaps import match
+
+    meshes = (sample_pair.mesh1, sample_pair.mesh2)
+    first = match(*meshes, CFG, program_cache=tmp_path)
+    calls = []
+    real = exported._load_compiled
+    monkeypatch.setattr(exported, "_PROGRAMS", {})
+    monkeypatch.setattr(exported, "_load_compiled", lambda *a: calls.append(a) or real(*a))
+    again = match(*meshes, CFG, program_cache=tmp_path)
+    assert len(calls) == 1
+    np.testing.assert_array_equal(again.p2p_21, first.p2p_21)
+    np.testing.assert_array_equal(again.C_12, first.C_12)

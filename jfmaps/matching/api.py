@@ -19,7 +19,7 @@ from jfmaps.fmap import FmapWeights, SolveInfo
 from jfmaps.hostmem import no_numpy_huge_pages, release_compiled_programs
 from jfmaps.matching.checks import check_match
 from jfmaps.matching.config import DEFAULT_WEIGHTS, WEIGHT_FLAGS, MatchConfig, check_weights
-from jfmaps.matching.exported import match_pair_from
+from jfmaps.matching.exported import match_pair_from, pair_hint, prefetch_program
 from jfmaps.matching.refine import sign_patterns
 from jfmaps.matching.shape import pad_pair, prepare_pair
 from jfmaps.mesh.record import Mesh
@@ -142,7 +142,8 @@ def match(
         cache_dir: basis cache folder (None: no cache).
         program_cache: folder of exported device programs
             (`jfmaps.matching.exported`): a later process skips tracing and lowering the
-            match program (None: trace it, as ``jax.jit`` does).
+            match program, and a later call of the same recipe and mesh sizes loads it in
+            a thread while the meshes are prepared (None: trace it, as ``jax.jit`` does).
         features: a learned-descriptor model (`jfmaps.features.load_model`): its
             descriptors replace or join the WKS / HKS (``config.descriptors.learned``).
         **flat: flat recipe names replacing fields of ``config`` (`MatchConfig.replace`:
@@ -179,15 +180,29 @@ def match(
     lm = check_landmarks(landmarks, mesh1.n_vertices, mesh2.n_vertices)
     release_compiled_programs()  # (each new pair of vertex counts compiles its own programs)
     t_start = time.perf_counter()
-    # (compiling the device program in a thread during the eigensolve is slower: XLA's
-    # compiler and the eigensolver's BLAS then compete for the cores)
+    hint = prefetched = None
+    if program_cache is not None:
+        # the program a call of this recipe and these sizes ran last is loaded in a thread
+        # while the shapes are prepared (`exported.prefetch_program`; a first call has none:
+        # compiling in a thread during the eigensolve is slower, as XLA's compiler and the
+        # eigensolver's BLAS then compete for the cores)
+        sizes = [(m.n_vertices, m.n_faces) for m in (mesh1, mesh2)]
+        hint = pair_hint(
+            config,
+            sizes,
+            None if lm is None else lm.shape,
+            jax.tree_util.tree_map(np.shape, weights),
+            None if features is None else features.settings,
+        )
+        prefetched = prefetch_program(program_cache, hint)
     shape1, shape2, config = prepare_pair(mesh1, mesh2, config, cache_dir=cache_dir, features=features)
     timings = {"basis_s": time.perf_counter() - t_start}
     t0 = time.perf_counter()
     lm_device = None if lm is None else jax.device_put(lm)
     # padded to a size grid, so that a pair of similar sizes reuses this one's program
     padded1, padded2 = pad_pair(shape1, shape2)
-    out = jax.block_until_ready(match_pair_from(program_cache, padded1, padded2, config, weights, lm_device))
+    out = match_pair_from(program_cache, padded1, padded2, config, weights, lm_device, hint, prefetched)
+    out = jax.block_until_ready(out)
     timings["match_s"] = time.perf_counter() - t0
     info = out.info
     check_match(info.converged, info.residual, info.iterations, out.C_fit, out.C_12)

@@ -14,6 +14,15 @@ bit (tests/test_exported.py).
 
 A file starts with a line naming its key; it is written atomically, and a file that is
 unreadable or holds another key's program is rewritten, never run.
+
+A warm call's program load (reading, lowering the call, and the executable's load from the
+persistent cache: about 0.35 s on a 5k pair) needs the prepared shapes' sizes, which are
+known only after the host preparation (about 0.3 s). `prefetch_program` starts it before:
+a *hint* file, named by what is known before the preparation (`pair_hint`: the recipe and
+the meshes' sizes), holds the key of the program the last call with that hint ran; a
+thread loads that program while the shapes are prepared, and `exported_match_pair` runs it
+when the prepared pair's key is the hinted one (else it loads its own as without a hint:
+the hint is a guess, never trusted for the program's inputs).
 """
 
 from __future__ import annotations
@@ -21,7 +30,9 @@ from __future__ import annotations
 import functools
 import hashlib
 import os
+import re
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import jax
@@ -93,6 +104,73 @@ def program_key(config: MatchConfig, leaves: list, in_tree, far: bool | None = N
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:32]
 
 
+def pair_hint(config: MatchConfig, *sizes: object) -> str:
+    """The hint of a pair (module docstring): a hash of this jfmaps' sources, the JAX and
+    jaxlib versions, the backend, the 64-bit flag, the recipe as given and ``sizes``
+    (the caller's: what else decides the prepared inputs' shapes, known before the
+    preparation, e.g. the meshes' vertex and face counts)."""
+    parts = [
+        source_digest(),
+        jax.__version__,
+        jax.lib.__version__,
+        jax.default_backend(),
+        str(jax.config.read("jax_enable_x64")),
+        repr(config),
+        repr(sizes),
+    ]
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:32]
+
+
+def hint_file(folder: str | os.PathLike, hint: str) -> Path:
+    """The file in ``folder`` that holds the key of the program last run under ``hint``."""
+    return Path(folder) / f"hint-{hint}.txt"
+
+
+# A program loaded by `prefetch_program`: its key, its jitted call compiled ahead of time
+# for its inputs, and its file's bytes.
+Prefetched = tuple[str, Callable[..., PairMatch], bytes]
+
+
+def _load_compiled(folder: str | os.PathLike, key: str) -> Prefetched | None:
+    """The program of ``key`` read from ``folder``, its call lowered and compiled (from
+    JAX's persistent cache when it holds it); None when the file is absent or unreadable."""
+    exported = read_program(program_file(folder, key), key)
+    if exported is None:
+        return None
+    initialize_lapack()
+    avals = [jax.ShapeDtypeStruct(a.shape, a.dtype) for a in exported.in_avals]
+    compiled = jax.jit(exported.call).trace(*avals).lower().compile()
+    return key, compiled, _header(key) + exported.serialize()
+
+
+def _result(prefetched: Future[Prefetched | None]) -> Prefetched | None:
+    """A prefetch's program, or None when its load failed (the call then loads its own)."""
+    try:
+        return prefetched.result()
+    except Exception:  # noqa: BLE001 (a guess that failed costs the time it took, nothing else)
+        return None
+
+
+def prefetch_program(folder: str | os.PathLike, hint: str) -> Future[Prefetched | None] | None:
+    """Start loading, in a thread, the program the last call under ``hint`` ran (module
+    docstring); None when no hint file names one (a first call) or this process holds it.
+    Pass the future to `exported_match_pair`.
+
+    Example:
+        >>> ahead = prefetch_program("programs", pair_hint(cfg, 5000, 9996, 5000, 9996))  # doctest: +SKIP
+    """
+    try:
+        key = hint_file(folder, hint).read_text().strip()
+    except (OSError, UnicodeDecodeError):
+        return None
+    if not re.fullmatch(r"[0-9a-f]{32}", key) or key in _PROGRAMS:
+        return None
+    pool = ThreadPoolExecutor(1, thread_name_prefix="jfmaps-prefetch")
+    future = pool.submit(_load_compiled, folder, key)
+    pool.shutdown(wait=False)
+    return future
+
+
 def _export(config: MatchConfig, in_tree, avals: list, far: bool | None) -> jax.export.Exported:
     def program(*leaves):
         shape1, shape2, weights, landmarks = jax.tree_util.tree_unflatten(in_tree, leaves)
@@ -137,11 +215,15 @@ def exported_match_pair(
     landmarks: jax.Array | None,
     folder: str | os.PathLike,
     far: bool | None = None,
+    hint: str | None = None,
+    prefetched: Future[Prefetched | None] | None = None,
 ) -> PairMatch:
     """`match_pair` through the exported program kept in ``folder`` (module docstring):
     exported and written there on a first call, read back on later ones (also by later
     processes). Same arguments and result as `match_pair`, whose maps it gives bit for bit;
-    not differentiable (call `match_pair` itself for gradients).
+    not differentiable (call `match_pair` itself for gradients). With ``hint``
+    (`pair_hint`) the program's key is recorded under it, and ``prefetched``
+    (`prefetch_program`'s future) is run when it loaded this program.
 
     Example:
         >>> s1, s2, cfg = prepare_pair(mesh1, mesh2, MatchConfig())  # doctest: +SKIP
@@ -152,18 +234,25 @@ def exported_match_pair(
     avals = [jax.ShapeDtypeStruct(x.shape, x.dtype) for x in leaves]
     key = program_key(config, leaves, in_tree, far)
     path = program_file(folder, key)
+    ahead = None if prefetched is None else _result(prefetched)
     if key not in _PROGRAMS:
-        exported = read_program(path, key)
-        if exported is None:
-            exported = _export(config, in_tree, avals, far)
+        if ahead is not None and ahead[0] == key:  # (the same key: the same inputs' shapes)
+            entry = ahead[1:]
         else:
-            initialize_lapack()
+            exported = read_program(path, key)
+            if exported is None:
+                exported = _export(config, in_tree, avals, far)
+            else:
+                initialize_lapack()
+            entry = jax.jit(exported.call), _header(key) + exported.serialize()
         if len(_PROGRAMS) >= MAX_CALLS:
             del _PROGRAMS[next(iter(_PROGRAMS))]
-        _PROGRAMS[key] = jax.jit(exported.call), _header(key) + exported.serialize()
+        _PROGRAMS[key] = entry
     call, data = _PROGRAMS[key]
     if not path.exists():
         atomic_write(path, lambda tmp: Path(tmp).write_bytes(data))
+    if hint is not None and (ahead is None or ahead[0] != key):
+        atomic_write(hint_file(folder, hint), lambda tmp: Path(tmp).write_text(key + "\n"))
     return call(*leaves)
 
 
@@ -174,12 +263,15 @@ def match_pair_from(
     config: MatchConfig,
     weights: FmapWeights,
     landmarks: jax.Array | None = None,
+    hint: str | None = None,
+    prefetched: Future[Prefetched | None] | None = None,
 ) -> PairMatch:
     """`match_pair`, through the exported programs of ``folder`` when one is given
-    (`exported_match_pair`; None: traced as ``jax.jit`` does), its near / far branch
-    decided on the host (`jfmaps.matching.program.host_pair_is_far`: one branch compiled):
-    what `jfmaps.match` and the loop of `jfmaps.matching.batch.iter_match_pairs` call."""
+    (`exported_match_pair`, with its ``hint`` and ``prefetched``; None: traced as
+    ``jax.jit`` does), its near / far branch decided on the host
+    (`jfmaps.matching.program.host_pair_is_far`: one branch compiled): what `jfmaps.match`
+    and the loop of `jfmaps.matching.batch.iter_match_pairs` call."""
     far = host_pair_is_far(shape1.basis, shape2.basis, config)
     if folder is None:
         return match_pair(shape1, shape2, config, weights, landmarks, far)
-    return exported_match_pair(shape1, shape2, config, weights, landmarks, folder, far)
+    return exported_match_pair(shape1, shape2, config, weights, landmarks, folder, far, hint, prefetched)
