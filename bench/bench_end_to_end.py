@@ -41,10 +41,17 @@ Parts:
   `jfmaps.mesh.io.load_mesh`: interpreter, imports, parser, JAX's set-up) and from the
   return of `console_main` to the measuring parent's end (the exit); medians
   (``end_to_end_exit.json``).
+- ``prefetch``: what loading the device program in a thread while the meshes are prepared
+  gains a warm call (`jfmaps.matching.exported.prefetch_program`): `jfmaps match` (caches
+  filled by a first call) in fresh processes with the hint file of its recipe and sizes
+  (``prefetched``) and with the hint files removed before the call (``unhinted``: the
+  program loaded after the preparation, as before), alternating; the wall and CPU
+  seconds and the calls' own ``basis_s`` and ``match_s``; medians
+  (``end_to_end_prefetch.json``).
 
     python bench/bench_end_to_end.py [--part whole,imports,memory] [--repeats 5]
         [--json bench/results/end_to_end.json]
-    python bench/bench_end_to_end.py --part program,compile,exit --repeats 5
+    python bench/bench_end_to_end.py --part program,compile,exit,prefetch --repeats 5
 """
 
 from __future__ import annotations
@@ -393,6 +400,32 @@ def part_exit(root: Path, repeats: int) -> dict:
     return {"repeats": repeats, "pairs": rows}
 
 
+def part_prefetch(root: Path, repeats: int) -> dict:
+    import json
+
+    rows = []
+    for set_name, a, b in PAIRS:
+        src, tgt = (root / "bench" / set_name / f"{x}.off" for x in (a, b))
+        runs: dict[str, list[dict]] = {"prefetched": [], "unhinted": []}
+        with tempfile.TemporaryDirectory() as tmp:
+            env = dict(os.environ, JFMAPS_CACHE_DIR=tmp + "/cache")
+            cmd = [sys.executable, "-m", "jfmaps.cli", "match", str(src), str(tgt), "--out", "m.txt", "--json"]
+            measured(cmd, env, tmp)  # fills the caches and writes the hint
+            for i in range(repeats):
+                for variant in list(runs) if i % 2 == 0 else list(runs)[::-1]:
+                    if variant == "unhinted":
+                        for hint in Path(tmp, "cache", "programs").glob("hint-*.txt"):
+                            hint.unlink()
+                    r = measured(cmd, env, tmp)
+                    report = json.loads(r["stdout"])
+                    runs[variant].append({**r, "basis_s": report["basis_s"], "match_s": report["match_s"]})
+        keys = ("wall_s", "cpu_s", "basis_s", "match_s")
+        med = {v: {m: statistics.median(x[m] for x in rs) for m in keys} for v, rs in runs.items()}
+        rows.append({"set": set_name, "pair": f"{a}-{b}", **med})
+        print(f"{set_name} {a}-{b}: {med}", flush=True)
+    return {"repeats": repeats, "pairs": rows}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--part", default="whole,imports,memory")
@@ -417,6 +450,9 @@ def main() -> None:
     if "exit" in parts:
         ended = part_exit(root, args.repeats)
         write_results(args.json.with_name("end_to_end_exit.json"), units="seconds (wall, CPU)", **ended)
+    if "prefetch" in parts:
+        ahead = part_prefetch(root, args.repeats)
+        write_results(args.json.with_name("end_to_end_prefetch.json"), units="seconds (wall, CPU)", **ahead)
     if results:
         write_results(args.json, units="seconds (wall, CPU), MiB (peak resident set)", **results)
 

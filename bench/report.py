@@ -1426,6 +1426,42 @@ def exit_parts(d: dict) -> list[str]:
     ]
 
 
+def prefetch_parts(d: dict) -> list[str]:
+    """What loading the program ahead gains a warm call (`bench_end_to_end.py --part prefetch`)."""
+    rows = [
+        [
+            f"{r['set']} {r['pair']}",
+            *(f"{r['prefetched'][m]:.2f} / {r['unhinted'][m]:.2f}" for m in ("wall_s", "cpu_s", "basis_s", "match_s")),
+            f"{r['unhinted']['wall_s'] - r['prefetched']['wall_s']:+.2f}",
+        ]
+        for r in d["pairs"]
+    ]
+    return [
+        para(f"""
+            **The program loaded ahead**: a warm call reads its device program back, lowers the
+            call to it and loads the executable from the persistent cache (about 0.35 s), which
+            needs the prepared shapes' sizes; `jfmaps match` starts that load in a thread while
+            it prepares the meshes, for the program that the last call of the same recipe and
+            mesh sizes ran (`jfmaps.matching.exported.prefetch_program`, named in a hint file).
+            Fresh processes, caches filled, with the hint (prefetched) and with the hint files
+            removed before the call (unhinted: the load after the preparation), alternating,
+            medians of {d["repeats"]}; basis and match seconds are the calls' own report (the
+            preparation is slower beside the load, the device stage shorter):"""),
+        table(
+            [
+                "pair",
+                "wall s: prefetched / unhinted",
+                "CPU s",
+                "basis s",
+                "match s",
+                "wall saved s",
+            ],
+            rows,
+        ),
+        stamp(d),
+    ]
+
+
 def stages_parts(d: dict) -> list[str]:
     """The device program's time by stage (`bench_stages.py`)."""
     st = d["stages"]
@@ -1462,6 +1498,7 @@ def sec_whole(results: Path) -> str | None:
         ("end_to_end_program", program_parts),
         ("end_to_end_compile", compile_parts),
         ("end_to_end_exit", exit_parts),
+        ("end_to_end_prefetch", prefetch_parts),
         ("stages", stages_parts),
     ):
         found = load(results, name)
