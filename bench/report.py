@@ -664,66 +664,73 @@ def sec_default(results: Path) -> str | None:
         return None
     parts = [
         para("""
-            `jfmaps match`'s default: two descriptor fits (commutativity weights 1 and 0.1,
-            orientation term) and 16 sign seeds (`diag(c0, +-1, ..., +-1)` on the first 5
-            eigenfunctions; on pairs far from an isometry, their spectral gap, the mean |log|
-            ratio of eigenvalues 1..50, at least 0.04, signed permutations of eigenfunctions 2..4
-            in the order the two fits' screened maps carry, `--permute-seeds`,
-            `refine.seed_permutation`, and over the first 6 eigenfunctions, 32 seeds, `--wide-seeds`:
-            the sign of eigenfunction 5 decides the basin there, and a near pair keeps its 16 seeds,
-            the program running one branch; a near pair screens its 16 seeds again in the other
-            16 slots with ZoomOut's step 5, `--coarse-step 5`, and a far one its 32 wide seeds in
-            32 slots of their own, `--far-coarse`), each screened by a fast ZoomOut on
-            300 samples up to k = 50 in steps of 1; starts
-            turned front to back are fitted again with a prior toward their own map and a ten times
-            stronger orientation term (two repairs, `jfmaps.matching.program.repair_starts`); of the
-            four starts of smallest spectral defect that pass the orientation filter, the two whose
-            point maps cover the most source area (`select.point_map_coverage`) are the finalists,
-            and the repaired start of smallest defect that passes the filter joins them
-            (`--repair-finalists 1`); on a pair far from an isometry the start whose screened point
-            map agrees most with the other starts' (the share of 2,000 final samples that both send
+            `jfmaps match`'s default recipe, stage by stage, each with its flag:"""),
+        para("""
+            - **Starts.** Two descriptor fits (commutativity weights 1 and 0.1, orientation
+            term) and 16 sign seeds, `diag(c0, +-1, ..., +-1)` on the first 5 eigenfunctions. A
+            pair far from an isometry (its spectral gap, the mean |log| ratio of eigenvalues
+            1..50, at least 0.04, `--isometry-gap 0.04`) takes instead the signed permutations
+            of eigenfunctions 2..4 in the order the two fits' screened maps carry
+            (`--permute-seeds`, `refine.seed_permutation`) over the first 6 eigenfunctions: 32
+            seeds (`--wide-seeds`; the sign of eigenfunction 5 decides the basin there). The
+            program runs one of the two branches.
+            - **Coarse seeds.** A near pair screens its 16 seeds again in 16 more slots with
+            ZoomOut's step 5 (`--coarse-step 5`), a far one its 32 wide seeds in 32 slots of their
+            own (`--far-coarse`): from the same seed, steps of 1 can drift to a map turned front
+            to back where steps of 5 do not.
+            - **Screening.** Every start refined by a fast ZoomOut on 300 samples up to k = 50 in
+            steps of 1.
+            - **Repairs.** The two starts of smallest spectral defect among those the
+            orientation filter drops (turned front to back) are fitted again with a prior toward
+            their own map and a ten times stronger orientation term
+            (`jfmaps.matching.program.repair_starts`).
+            - **Finalists.** Of the four starts of smallest spectral defect that pass the
+            orientation filter, the two whose point maps cover the most source area
+            (`select.point_map_coverage`); the repaired start of smallest defect that passes the
+            filter (`--repair-finalists 1`); on a far pair, the start whose screened point map
+            agrees most with the other starts' (the share of 2,000 final samples that both send
             within 0.05 of each other on the unit-area source, mean over the starts that pass the
-            filter: `select.start_consensus`) joins them too (`--consensus-finalists 1`; the right
-            starts of a far pair tend to end near each other, the wrong ones each in its own
-            basin), and on either the coarse seed of smallest defect that passes the filter,
-            if that defect is below every other start's there (from the same seed, the screening
-            in steps of 1 can drift to a map turned front to back where steps of 5 do not; the
-            other starts, repairs and finalists are chosen as
-            without the coarse seeds; its score counts 0.015 less, `--coarse-margin 0.015`, as a
-            coarse seed in another finalist's basin scores within 0.013 of it on the choice
-            sample): each is refined
-            from its screened map to k = 100 by the fast
-            ZoomOut on 2,000 samples, the one of largest coverage less 0.15 times its spectral
-            defect there is kept (`--finalist-defect 0.15`; at the screening's size the right start
-            and one turned front to back and left to right cover alike, refined, the turned one
-            folds more), unless the pair is near-isometric (its eigenvalues 1..50 within a mean
-            |log| ratio of 0.04, `--isometry-gap 0.04`) and a finalist whose score is within 0.05
-            of it carries the fine signals markedly better: the product of the residuals of the
-            signed mean curvature and of the highest quarter of 100 WKS energies under its point
-            map below 0.64 times the best-scored one's (`--finalist-residual 0.64
-            --finalist-margin 0.05`, `select.residual_tiebreak`; a turned human can cover more and
-            fold less than the right map, but sends the chest to the back); its map is finished
-            by the last three steps of ZoomOut, 85 -> 100 on all vertices (`--finish-steps
-            3`)."""),
+            filter: `select.start_consensus`, `--consensus-finalists 1`; the right starts of a far
+            pair tend to end near each other, the wrong ones each in its own basin); and the
+            coarse seed of smallest defect that passes the filter, if that defect is below every
+            other start's (its score counts 0.015 less, `--coarse-margin 0.015`, as a coarse seed
+            in another finalist's basin scores within 0.013 of it on the choice sample).
+            - **Choice.** Each finalist refined from its screened map to k = 100 by the fast
+            ZoomOut on 2,000 samples; kept: the largest coverage less 0.15 times its spectral
+            defect there (`--finalist-defect 0.15`; at the screening's size the right start and
+            one turned front to back and left to right cover alike, refined, the turned one folds
+            more). On a near pair, a finalist whose score is within 0.05 of the best wins if it
+            carries the fine signals markedly better: the product of the residuals of the signed
+            mean curvature and of the highest quarter of 100 WKS energies under its point map
+            below 0.64 times the best-scored one's (`--finalist-residual 0.64 --finalist-margin
+            0.05`, `select.residual_tiebreak`; a turned human can cover more and fold less than
+            the right map, but sends the chest to the back).
+            - **Finish.** The kept map is finished by the last three steps of ZoomOut, 85 -> 100
+            on all vertices (`--finish-steps 3`)."""),
         para("""
             Errors: mean geodesic error / sqrt(source area) per pair, direct, Dijkstra on the edge
-            graph, all ground-truth points; a pair fails above 0.1. Cells: mean / median (pairs above
-            0.1, above 0.2). Recipes: `no-far-coarse` (the default of 2026-12-24 before the far
-            pairs' coarse seeds: `--no-far-coarse`), `no-coarse` (that one before the coarse
-            seeds: `--coarse-step 0`), `no-consensus` (that one before the
-            consensus: `--consensus-finalists 0`), `narrow-seeds` (that one before the wide
-            seeds: `--no-wide-seeds`), `diagonal-seeds` (that one before the
-            permuted seeds: `--no-permute-seeds`), `repaired-finalists` (that one before the
-            tie-break by the fine signals: `--finalist-residual 0`), `coverage-finalists` (the
-            default before the repaired finalist and the defect: `--repair-finalists 0
-            --finalist-defect 0`),
-            `whole-zoomout` (the default before 2026-12-24: that recipe with the kept finalist
-            refined by the whole ZoomOut from its (30, 30) block, `--finish-steps 14`),
-            `screened-coverage` (the default before the finalists: the
-            screened coverage decides, `--finalists 1`), `smallest-defect` (no
-            shortlist, no repairs: `--shortlist 1 --repairs 0`), `one-fit` (`--candidates none
-            --seeds 0`), `pyfmaps` (pyfmaps 1.3.1's documented recipe, ZoomOut 30 -> 100). Per-pair
-            errors and wall times are in the JSON files."""),
+            graph, all ground-truth points; a pair fails above 0.1. Cells: mean / median (pairs
+            above 0.1, above 0.2). Per-pair errors and wall times are in the JSON files. The other
+            recipes: the earlier defaults, newest first, each the one above it less one stage, then
+            the baselines:"""),
+        para("""
+            - `no-far-coarse`: the default of 2026-12-24 before the far pairs' coarse seeds
+            (`--no-far-coarse`);
+            - `no-coarse`: that one before the coarse seeds (`--coarse-step 0`);
+            - `no-consensus`: that one before the consensus finalist (`--consensus-finalists 0`);
+            - `narrow-seeds`: that one before the wide seeds (`--no-wide-seeds`);
+            - `diagonal-seeds`: that one before the permuted seeds (`--no-permute-seeds`);
+            - `repaired-finalists`: that one before the tie-break by the fine signals
+            (`--finalist-residual 0`);
+            - `coverage-finalists`: that one before the repaired finalist and the defect
+            (`--repair-finalists 0 --finalist-defect 0`);
+            - `whole-zoomout`: the default before 2026-12-24, its kept finalist refined by the
+            whole ZoomOut from its (30, 30) block (`--finish-steps 14`);
+            - `screened-coverage`: the default before the finalists, the screened coverage
+            decides (`--finalists 1`);
+            - `smallest-defect`: no shortlist, no repairs (`--shortlist 1 --repairs 0`);
+            - `one-fit`: one fit and ZoomOut (`--candidates none --seeds 0`);
+            - `pyfmaps`: pyfmaps 1.3.1's documented recipe, ZoomOut 30 -> 100."""),
     ]
     for d, words, tail, recipes in (
         (
