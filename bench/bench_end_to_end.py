@@ -45,8 +45,9 @@ Parts:
   gains a warm call (`jfmaps.matching.exported.prefetch_program`): `jfmaps match` (caches
   filled by a first call) in fresh processes with the hint file of its recipe and sizes
   (``prefetched``) and with the hint files removed before the call (``unhinted``: the
-  program loaded after the preparation, as before), alternating; the wall and CPU
-  seconds and the calls' own ``basis_s`` and ``match_s``; medians
+  program loaded after the preparation, as before), alternating (a prefetched call that
+  rewrites its hint, having run another program than hinted, stops the run); the wall and
+  CPU seconds and the calls' own ``basis_s`` and ``match_s``; medians
   (``end_to_end_prefetch.json``).
 
     python bench/bench_end_to_end.py [--part whole,imports,memory] [--repeats 5]
@@ -413,10 +414,14 @@ def part_prefetch(root: Path, repeats: int) -> dict:
             measured(cmd, env, tmp)  # fills the caches and writes the hint
             for i in range(repeats):
                 for variant in list(runs) if i % 2 == 0 else list(runs)[::-1]:
+                    hints = list(Path(tmp, "cache", "programs").glob("hint-*.txt"))
                     if variant == "unhinted":
-                        for hint in Path(tmp, "cache", "programs").glob("hint-*.txt"):
+                        for hint in hints:
                             hint.unlink()
+                    before = [h.stat().st_mtime_ns for h in hints]
                     r = measured(cmd, env, tmp)
+                    if variant == "prefetched" and [h.stat().st_mtime_ns for h in hints] != before:
+                        raise SystemExit("the prefetched call rewrote its hint: it ran another program than hinted")
                     report = json.loads(r["stdout"])
                     runs[variant].append({**r, "basis_s": report["basis_s"], "match_s": report["match_s"]})
         keys = ("wall_s", "cpu_s", "basis_s", "match_s")

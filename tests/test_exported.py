@@ -3,6 +3,7 @@
 
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -122,59 +123,113 @@ def hint_files(folder):
     return sorted(folder.glob("hint-*.txt"))
 
 
-def test_a_hinted_program_is_loaded_ahead_and_run(shapes, tmp_path, fresh_process, monkeypatch):
+@pytest.fixture
+def hint_writes(monkeypatch):
+    """The hint files `exported_match_pair` writes, in order."""
+    written = []
+    real = exported.atomic_write
+
+    def spy(path, write):
+        if Path(path).name.startswith("hint-"):
+            written.append(Path(path).name)
+        return real(path, write)
+
+    monkeypatch.setattr(exported, "atomic_write", spy)
+    return written
+
+
+def test_a_hinted_program_is_loaded_ahead_and_run(shapes, tmp_path, fresh_process, monkeypatch, hint_writes):
     """A call with a hint records its program's key under it; a later process loads that
-    program in a thread (`prefetch_program`) and the call runs it, reading nothing itself."""
+    program in a thread (`prefetch_program`) and the call runs it, reading nothing itself
+    and leaving the hint as it is."""
     ref = match_pair(*shapes, CFG, DEFAULT_WEIGHTS, None)
     hint = exported.pair_hint(CFG, "sizes")
     assert exported.prefetch_program(tmp_path, hint) is None  # no hint file yet
     exported.exported_match_pair(*shapes, CFG, DEFAULT_WEIGHTS, None, tmp_path, hint=hint)
     (path,) = program_files(tmp_path)
-    assert [f.read_text().strip() for f in hint_files(tmp_path)] == [path.name[len("match-") : -len(exported.SUFFIX)]]
+    key = path.name[len("match-") : -len(exported.SUFFIX)]
+    assert [f.read_text().strip() for f in hint_files(tmp_path)] == [key] and len(hint_writes) == 1
 
     monkeypatch.setattr(exported, "_PROGRAMS", {})
     ahead = exported.prefetch_program(tmp_path, hint)
-    assert ahead is not None and ahead.result()[0] in path.name
+    assert ahead.key == key and ahead.future.result() is not None
     monkeypatch.setattr(exported, "read_program", lambda *a: pytest.fail("read again instead of prefetched"))
     monkeypatch.setattr(exported, "_export", lambda *a: pytest.fail("exported again instead of prefetched"))
     out = exported.exported_match_pair(*shapes, CFG, DEFAULT_WEIGHTS, None, tmp_path, hint=hint, prefetched=ahead)
     assert_same(out, ref)
-    assert exported.prefetch_program(tmp_path, hint) is None  # this process holds it now
+    held = exported.prefetch_program(tmp_path, hint)  # this process holds it now: nothing to load
+    assert held.key == key and held.future is None
+    exported.exported_match_pair(*shapes, CFG, DEFAULT_WEIGHTS, None, tmp_path, hint=hint, prefetched=held)
+    assert len(hint_writes) == 1  # a right hint is never rewritten
 
 
-def test_a_wrong_or_broken_hint_costs_nothing_but_time(shapes, tmp_path, fresh_process, monkeypatch):
-    """A hint naming another inputs' program: the call runs its own and the hint is
-    rewritten to it; an unreadable hint or one naming no program loads nothing."""
-    other = CFG.replace(k_final=23)
+def test_a_wrong_hint_is_rewritten_and_a_broken_one_names_nothing(shapes, tmp_path, fresh_process, hint_writes):
+    """A hint naming another inputs' program: the call runs its own and the hint then names
+    it; an unreadable hint names nothing, one naming a missing program loads nothing."""
     hint = exported.pair_hint(CFG, "sizes")
-    exported.exported_match_pair(*shapes, other, DEFAULT_WEIGHTS, None, tmp_path, hint=hint)
-    (wrong,) = hint_files(tmp_path)
-    wrong_key = wrong.read_text()
-    monkeypatch.setattr(exported, "_PROGRAMS", {})
+    exported.exported_match_pair(*shapes, CFG.replace(k_final=23), DEFAULT_WEIGHTS, None, tmp_path, hint=hint)
+    (file,) = hint_files(tmp_path)
+    wrong = file.read_text().strip()
+    exported._PROGRAMS.clear()
     ahead = exported.prefetch_program(tmp_path, hint)
+    assert ahead.key == wrong
     out = exported.exported_match_pair(*shapes, CFG, DEFAULT_WEIGHTS, None, tmp_path, hint=hint, prefetched=ahead)
     assert_same(out, match_pair(*shapes, CFG, DEFAULT_WEIGHTS, None))
-    assert ahead.result() is not None and wrong.read_text() != wrong_key
+    assert len(hint_writes) == 2 and file.read_text().strip() not in ("", wrong)
 
-    monkeypatch.setattr(exported, "_PROGRAMS", {})
-    for content in ("not a key", "0" * 32, ""):
-        wrong.write_text(content)
-        ahead = exported.prefetch_program(tmp_path, hint)
-        assert ahead is None or ahead.result() is None
+    exported._PROGRAMS.clear()
+    for content in ("not a key", "", "\xff"):
+        file.write_text(content)
+        assert exported.prefetch_program(tmp_path, hint) is None
+    file.write_text("0" * 32)
+    assert exported.prefetch_program(tmp_path, hint).future.result() is None
+
+
+def test_a_failed_load_ahead_warns_and_the_call_loads_its_own(shapes, tmp_path, fresh_process, monkeypatch):
+    hint = exported.pair_hint(CFG, "sizes")
+    ref = exported.exported_match_pair(*shapes, CFG, DEFAULT_WEIGHTS, None, tmp_path, hint=hint)
+    exported._PROGRAMS.clear()
+
+    def broken(*a):
+        raise RuntimeError("no such executable")
+
+    monkeypatch.setattr(exported, "_load_compiled", broken)
+    ahead = exported.prefetch_program(tmp_path, hint)
+    with pytest.warns(RuntimeWarning, match="loading the match program ahead failed"):
+        out = exported.exported_match_pair(*shapes, CFG, DEFAULT_WEIGHTS, None, tmp_path, hint=hint, prefetched=ahead)
+    assert_same(out, ref)
 
 
 def test_match_loads_the_program_of_its_last_call_ahead(sample_pair, tmp_path, fresh_process, monkeypatch):
-    """`jfmaps.match` with a program folder: a second process's call of the same recipe and
-    sizes prefetches the program while it prepares the meshes; the same maps."""
+    """`jfmaps.match` with a program folder and JAX's persistent cache on: a later
+    process's call of the same recipe and sizes starts loading the program before it
+    prepares the meshes, and reads it in the prefetching thread only; the same maps. Without
+    the persistent cache it loads nothing ahead."""
+    import threading
+
+    import jax
+
     from jfmaps import match
+    from jfmaps.matching import api
 
     meshes = (sample_pair.mesh1, sample_pair.mesh2)
+    assert api._program_hint(CFG, *meshes, None, DEFAULT_WEIGHTS, None) is None  # no persistent cache
+    jax.config.update("jax_compilation_cache_dir", str(tmp_path / "xla"))  # (restored after the test)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     first = match(*meshes, CFG, program_cache=tmp_path)
-    calls = []
-    real = exported._load_compiled
-    monkeypatch.setattr(exported, "_PROGRAMS", {})
-    monkeypatch.setattr(exported, "_load_compiled", lambda *a: calls.append(a) or real(*a))
+
+    exported._PROGRAMS.clear()
+    order, readers = [], []
+    real_read, real_prefetch, real_prepare = exported.read_program, api.prefetch_program, api.prepare_pair
+    monkeypatch.setattr(
+        exported, "read_program", lambda *a: readers.append(threading.current_thread().name) or real_read(*a)
+    )
+    monkeypatch.setattr(exported, "_export", lambda *a: pytest.fail("exported again instead of prefetched"))
+    monkeypatch.setattr(api, "prefetch_program", lambda *a: order.append("prefetch") or real_prefetch(*a))
+    monkeypatch.setattr(api, "prepare_pair", lambda *a, **k: order.append("prepare") or real_prepare(*a, **k))
     again = match(*meshes, CFG, program_cache=tmp_path)
-    assert len(calls) == 1
+    assert order == ["prefetch", "prepare"]
+    assert len(readers) == 1 and readers[0].startswith("jfmaps-prefetch")
     np.testing.assert_array_equal(again.p2p_21, first.p2p_21)
     np.testing.assert_array_equal(again.C_12, first.C_12)

@@ -19,9 +19,9 @@ from jfmaps.fmap import FmapWeights, SolveInfo
 from jfmaps.hostmem import no_numpy_huge_pages, release_compiled_programs
 from jfmaps.matching.checks import check_match
 from jfmaps.matching.config import DEFAULT_WEIGHTS, WEIGHT_FLAGS, MatchConfig, check_weights
-from jfmaps.matching.exported import match_pair_from, pair_hint, prefetch_program
+from jfmaps.matching.exported import forget_programs, match_pair_from, pair_hint, prefetch_program
 from jfmaps.matching.refine import sign_patterns
-from jfmaps.matching.shape import pad_pair, prepare_pair
+from jfmaps.matching.shape import pad_pair, plan_pair, prepare_pair
 from jfmaps.mesh.record import Mesh
 from jfmaps.spectral.basis import Basis
 
@@ -106,6 +106,28 @@ def check_landmarks(landmarks, n1: int, n2: int) -> np.ndarray | None:
     return lm.astype(np.int64)
 
 
+def _program_hint(
+    config: MatchConfig, mesh1: Mesh, mesh2: Mesh, landmarks, weights: FmapWeights, features
+) -> str | None:
+    """The `jfmaps.matching.exported.pair_hint` of a match, from what decides its program's
+    inputs before the preparation (the meshes' vertex and face counts, the landmarks',
+    weights' and learned features' shapes), or None where loading the program ahead is not
+    worth it: without JAX's persistent compilation cache (the thread would compile it, which
+    is slower beside the eigensolve, whose BLAS it competes with) and on the dense path (its
+    two preparing threads hold both cores; not measured)."""
+    if not jax.config.jax_compilation_cache_dir:  # type: ignore[attr-defined]
+        return None
+    if plan_pair(config, mesh1.n_vertices, mesh2.n_vertices)[1].method == "reduced":
+        return None
+    sizes = (
+        [(m.n_vertices, m.n_faces) for m in (mesh1, mesh2)],
+        None if landmarks is None else landmarks.shape,
+        jax.tree_util.tree_map(np.shape, weights),
+        None if features is None else features.settings,
+    )
+    return pair_hint(config, sizes)
+
+
 @no_numpy_huge_pages()  # (their first touch can stall: `jfmaps.hostmem`)
 def match(
     mesh1: Mesh,
@@ -178,23 +200,13 @@ def match(
             "descriptors; drop --weights or --features"
         )
     lm = check_landmarks(landmarks, mesh1.n_vertices, mesh2.n_vertices)
-    release_compiled_programs()  # (each new pair of vertex counts compiles its own programs)
+    if release_compiled_programs():  # (each new pair of vertex counts compiles its own programs)
+        forget_programs()
     t_start = time.perf_counter()
-    hint = prefetched = None
-    if program_cache is not None:
-        # the program a call of this recipe and these sizes ran last is loaded in a thread
-        # while the shapes are prepared (`exported.prefetch_program`; a first call has none:
-        # compiling in a thread during the eigensolve is slower, as XLA's compiler and the
-        # eigensolver's BLAS then compete for the cores)
-        sizes = [(m.n_vertices, m.n_faces) for m in (mesh1, mesh2)]
-        hint = pair_hint(
-            config,
-            sizes,
-            None if lm is None else lm.shape,
-            jax.tree_util.tree_map(np.shape, weights),
-            None if features is None else features.settings,
-        )
-        prefetched = prefetch_program(program_cache, hint)
+    hint, prefetched = None, None
+    if program_cache is not None:  # (the program the last such call ran, loaded during the preparation)
+        hint = _program_hint(config, mesh1, mesh2, lm, weights, features)
+        prefetched = None if hint is None else prefetch_program(program_cache, hint)
     shape1, shape2, config = prepare_pair(mesh1, mesh2, config, cache_dir=cache_dir, features=features)
     timings = {"basis_s": time.perf_counter() - t_start}
     t0 = time.perf_counter()

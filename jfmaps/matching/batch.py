@@ -232,7 +232,7 @@ def iter_match_pairs(
         (indices into ``pairs``, their `PairResult` s).
     """
     from jfmaps.matching.config import DEFAULT_WEIGHTS
-    from jfmaps.matching.exported import match_pair_from
+    from jfmaps.matching.exported import forget_programs, match_pair_from
     from jfmaps.matching.program import host_pair_is_far
     from jfmaps.matching.shape import pad_shape
 
@@ -261,7 +261,8 @@ def iter_match_pairs(
         for b in bucket_pairs([sizes[i] for i in group], max_waste=max_waste, max_bucket=max_bucket)
     ]
     for far, bucket in buckets + [(branch[i], [i]) for i in dense]:
-        release_compiled_programs()  # (each bucket's padded size compiles its own programs)
+        if release_compiled_programs():  # (each bucket's padded size compiles its own programs)
+            forget_programs()
         if pairs[bucket[0]][0].cells is not None:
             padded = [pairs[bucket[0]]]
         else:

@@ -21,16 +21,21 @@ known only after the host preparation (about 0.3 s). `prefetch_program` starts i
 a *hint* file, named by what is known before the preparation (`pair_hint`: the recipe and
 the meshes' sizes), holds the key of the program the last call with that hint ran; a
 thread loads that program while the shapes are prepared, and `exported_match_pair` runs it
-when the prepared pair's key is the hinted one (else it loads its own as without a hint:
-the hint is a guess, never trusted for the program's inputs).
+when the prepared pair's key is the hinted one (else it loads its own as without a hint,
+not waiting for the thread, and the hint then names its program: the hint is a guess,
+never trusted for the program's inputs). `jfmaps.match` loads ahead only where JAX's
+persistent compilation cache is on (the thread then loads, not compiles) and on the exact
+path (the dense path's preparation holds both cores).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import os
 import re
+import warnings
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
@@ -85,40 +90,45 @@ def program_file(folder: str | os.PathLike, key: str) -> Path:
     return Path(folder) / f"match-{key}{SUFFIX}"
 
 
-def program_key(config: MatchConfig, leaves: list, in_tree, far: bool | None = None) -> str:
-    """The file key of a match program: a hash of this jfmaps' sources, the JAX and jaxlib
-    versions, the backend and its device kind, the 64-bit flag, the static recipe and
-    branch (``far``), the inputs' tree and their shapes and dtypes."""
-    parts = [
+def _environment() -> list[str]:
+    """What every key of this module hashes first: this jfmaps' sources, the JAX and jaxlib
+    versions, the backend and its device kind, the 64-bit flag."""
+    return [
         source_digest(),
         jax.__version__,
         jax.lib.__version__,
         jax.default_backend(),
         jax.devices()[0].device_kind,
         str(jax.config.read("jax_enable_x64")),
-        repr(config),
-        f"far={far}",
-        str(in_tree),
-        repr([(tuple(np.shape(x)), str(jnp.result_type(x))) for x in leaves]),
     ]
+
+
+def _digest(parts: list[str]) -> str:
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:32]
 
 
-def pair_hint(config: MatchConfig, *sizes: object) -> str:
-    """The hint of a pair (module docstring): a hash of this jfmaps' sources, the JAX and
-    jaxlib versions, the backend, the 64-bit flag, the recipe as given and ``sizes``
-    (the caller's: what else decides the prepared inputs' shapes, known before the
-    preparation, e.g. the meshes' vertex and face counts)."""
-    parts = [
-        source_digest(),
-        jax.__version__,
-        jax.lib.__version__,
-        jax.default_backend(),
-        str(jax.config.read("jax_enable_x64")),
-        repr(config),
-        repr(sizes),
-    ]
-    return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:32]
+def program_key(config: MatchConfig, leaves: list, in_tree, far: bool | None = None) -> str:
+    """The file key of a match program: a hash of `_environment`, the static recipe and
+    branch (``far``), the inputs' tree and their shapes and dtypes."""
+    inputs = repr([(tuple(np.shape(x)), str(jnp.result_type(x))) for x in leaves])
+    return _digest([*_environment(), repr(config), f"far={far}", str(in_tree), inputs])
+
+
+def pair_hint(config: MatchConfig, sizes: object) -> str:
+    """The hint of a pair (module docstring): a hash of `_environment`, the recipe as given
+    and ``sizes``.
+
+    Args:
+        config: the recipe before it is settled for the pair.
+        sizes: whatever else decides the prepared inputs' shapes and is known before the
+            preparation, as a value with a faithful ``repr`` (`jfmaps.matching.api` gives
+            the meshes' vertex and face counts, the landmarks', weights' and learned
+            features' shapes).
+
+    Returns:
+        32 hex digits, the name of the hint file (`hint_file`).
+    """
+    return _digest([*_environment(), repr(config), repr(sizes)])
 
 
 def hint_file(folder: str | os.PathLike, hint: str) -> Path:
@@ -126,49 +136,80 @@ def hint_file(folder: str | os.PathLike, hint: str) -> Path:
     return Path(folder) / f"hint-{hint}.txt"
 
 
-# A program loaded by `prefetch_program`: its key, its jitted call compiled ahead of time
-# for its inputs, and its file's bytes.
-Prefetched = tuple[str, Callable[..., PairMatch], bytes]
+@dataclasses.dataclass(frozen=True)
+class Prefetch:
+    """A program named by a hint file (`prefetch_program`).
+
+    Attributes:
+        key: the program's key, as the hint file gives it.
+        future: its load in a thread: the jitted call compiled ahead of time for the
+            program's inputs and the file's bytes (None: the file is absent or unreadable);
+            None when this process held the program already (nothing to load).
+    """
+
+    key: str
+    future: Future[tuple[Callable[..., PairMatch], bytes] | None] | None
 
 
-def _load_compiled(folder: str | os.PathLike, key: str) -> Prefetched | None:
+def _load_compiled(folder: str | os.PathLike, key: str) -> tuple[Callable[..., PairMatch], bytes] | None:
     """The program of ``key`` read from ``folder``, its call lowered and compiled (from
-    JAX's persistent cache when it holds it); None when the file is absent or unreadable."""
+    JAX's persistent cache when it holds it), and the file's bytes; None when the file is
+    absent or unreadable. (In a thread: JAX context managers of the caller, which are
+    per thread, do not reach it; the key does not hold a default device.)"""
     exported = read_program(program_file(folder, key), key)
     if exported is None:
         return None
     initialize_lapack()
     avals = [jax.ShapeDtypeStruct(a.shape, a.dtype) for a in exported.in_avals]
     compiled = jax.jit(exported.call).trace(*avals).lower().compile()
-    return key, compiled, _header(key) + exported.serialize()
+    return compiled, _header(key) + exported.serialize()
 
 
-def _result(prefetched: Future[Prefetched | None]) -> Prefetched | None:
-    """A prefetch's program, or None when its load failed (the call then loads its own)."""
+def _loaded_or_none(future: Future) -> tuple[Callable[..., PairMatch], bytes] | None:
+    """A prefetch's program, or None when its load failed (with a warning: the call then
+    loads its own, as without a hint)."""
     try:
-        return prefetched.result()
-    except Exception:  # noqa: BLE001 (a guess that failed costs the time it took, nothing else)
+        return future.result()
+    except Exception as exc:  # noqa: BLE001 (a guess that failed costs the time it took, nothing else)
+        warnings.warn(f"loading the match program ahead failed ({exc!r}); loading it now", RuntimeWarning, stacklevel=3)
         return None
 
 
-def prefetch_program(folder: str | os.PathLike, hint: str) -> Future[Prefetched | None] | None:
+def prefetch_program(folder: str | os.PathLike, hint: str) -> Prefetch | None:
     """Start loading, in a thread, the program the last call under ``hint`` ran (module
-    docstring); None when no hint file names one (a first call) or this process holds it.
-    Pass the future to `exported_match_pair`.
+    docstring). The load runs to its end even when the caller raises meanwhile (the
+    interpreter waits for it at exit: about 0.3 s from JAX's persistent cache).
+
+    Args:
+        folder: the folder of exported programs.
+        hint: `pair_hint` of the call to come.
+
+    Returns:
+        `Prefetch` (pass it to `exported_match_pair`), or None when no hint file names a
+        program (a first call, or an unreadable file).
 
     Example:
-        >>> ahead = prefetch_program("programs", pair_hint(cfg, 5000, 9996, 5000, 9996))  # doctest: +SKIP
+        >>> ahead = prefetch_program("programs", pair_hint(cfg, ((5000, 9996), (5000, 9996))))  # doctest: +SKIP
     """
     try:
         key = hint_file(folder, hint).read_text().strip()
     except (OSError, UnicodeDecodeError):
         return None
-    if not re.fullmatch(r"[0-9a-f]{32}", key) or key in _PROGRAMS:
+    if not re.fullmatch(r"[0-9a-f]{32}", key):
         return None
+    if key in _PROGRAMS:
+        return Prefetch(key, None)
     pool = ThreadPoolExecutor(1, thread_name_prefix="jfmaps-prefetch")
     future = pool.submit(_load_compiled, folder, key)
     pool.shutdown(wait=False)
-    return future
+    return Prefetch(key, future)
+
+
+def forget_programs() -> None:
+    """Drop the programs this process holds (`_PROGRAMS`): what a prefetch compiled ahead
+    of time holds its executable itself, which ``jax.clear_caches()`` does not release
+    (`jfmaps.hostmem.release_compiled_programs`); later calls read them back."""
+    _PROGRAMS.clear()
 
 
 def _export(config: MatchConfig, in_tree, avals: list, far: bool | None) -> jax.export.Exported:
@@ -201,8 +242,9 @@ def read_program(path: Path, key: str) -> jax.export.Exported | None:
 
 
 # The programs this process has read or exported, by key (the last `MAX_CALLS`): their
-# jitted calls and serialized bytes, so that a second match of the same sizes in one
-# process runs at once, as with `match_pair` (and a new folder gets the file).
+# jitted calls (or, prefetched, compiled calls: `forget_programs`) and serialized bytes,
+# so that a second match of the same sizes in one process runs at once, as with
+# `match_pair` (and a new folder gets the file).
 _PROGRAMS: dict[str, tuple[Callable[..., PairMatch], bytes]] = {}
 MAX_CALLS = 8
 
@@ -216,14 +258,15 @@ def exported_match_pair(
     folder: str | os.PathLike,
     far: bool | None = None,
     hint: str | None = None,
-    prefetched: Future[Prefetched | None] | None = None,
+    prefetched: Prefetch | None = None,
 ) -> PairMatch:
     """`match_pair` through the exported program kept in ``folder`` (module docstring):
     exported and written there on a first call, read back on later ones (also by later
     processes). Same arguments and result as `match_pair`, whose maps it gives bit for bit;
     not differentiable (call `match_pair` itself for gradients). With ``hint``
-    (`pair_hint`) the program's key is recorded under it, and ``prefetched``
-    (`prefetch_program`'s future) is run when it loaded this program.
+    (`pair_hint`) the program's key is recorded under it, unless ``prefetched``
+    (`prefetch_program` of that hint) named it already; the prefetched program is run when
+    it is this one (waited for only then).
 
     Example:
         >>> s1, s2, cfg = prepare_pair(mesh1, mesh2, MatchConfig())  # doctest: +SKIP
@@ -234,10 +277,14 @@ def exported_match_pair(
     avals = [jax.ShapeDtypeStruct(x.shape, x.dtype) for x in leaves]
     key = program_key(config, leaves, in_tree, far)
     path = program_file(folder, key)
-    ahead = None if prefetched is None else _result(prefetched)
+    # the prefetched program runs when its key is this one (the same key: the same inputs'
+    # shapes); a wrong guess is not waited for
+    hinted = prefetched is not None and prefetched.key == key
     if key not in _PROGRAMS:
-        if ahead is not None and ahead[0] == key:  # (the same key: the same inputs' shapes)
-            entry = ahead[1:]
+        loading = prefetched.future if hinted and prefetched is not None else None
+        loaded = None if loading is None else _loaded_or_none(loading)
+        if loaded is not None:
+            entry = loaded
         else:
             exported = read_program(path, key)
             if exported is None:
@@ -251,7 +298,7 @@ def exported_match_pair(
     call, data = _PROGRAMS[key]
     if not path.exists():
         atomic_write(path, lambda tmp: Path(tmp).write_bytes(data))
-    if hint is not None and (ahead is None or ahead[0] != key):
+    if hint is not None and not hinted:
         atomic_write(hint_file(folder, hint), lambda tmp: Path(tmp).write_text(key + "\n"))
     return call(*leaves)
 
@@ -264,7 +311,7 @@ def match_pair_from(
     weights: FmapWeights,
     landmarks: jax.Array | None = None,
     hint: str | None = None,
-    prefetched: Future[Prefetched | None] | None = None,
+    prefetched: Prefetch | None = None,
 ) -> PairMatch:
     """`match_pair`, through the exported programs of ``folder`` when one is given
     (`exported_match_pair`, with its ``hint`` and ``prefetched``; None: traced as
