@@ -415,10 +415,10 @@ def part_prefetch(root: Path, repeats: int) -> dict:
             for i in range(repeats):
                 for variant in list(runs) if i % 2 == 0 else list(runs)[::-1]:
                     hints = list(Path(tmp, "cache", "programs").glob("hint-*.txt"))
+                    before = [h.stat().st_mtime_ns for h in hints]
                     if variant == "unhinted":
                         for hint in hints:
                             hint.unlink()
-                    before = [h.stat().st_mtime_ns for h in hints]
                     r = measured(cmd, env, tmp)
                     if variant == "prefetched" and [h.stat().st_mtime_ns for h in hints] != before:
                         raise SystemExit("the prefetched call rewrote its hint: it ran another program than hinted")

@@ -32,9 +32,14 @@ _BLOCK_ELEMS = (
 
 def edge_graph(mesh: Mesh) -> sp.csr_matrix:
     """Symmetric sparse (n, n) matrix of edge lengths."""
-    f = np.asarray(mesh.faces)
+    f = np.asarray(mesh.faces, dtype=np.int64)
     v = np.asarray(mesh.vertices, dtype=np.float64)
-    e = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0)
+    n = mesh.n_vertices
+    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    # the distinct edges in lexicographic order, by one int64 each (a 1D sort: np.unique's
+    # rows are sorted as byte strings, 3x slower on a 93k mesh)
+    ids = np.unique(e[:, 0] * n + e[:, 1])
+    e = np.column_stack([ids // n, ids % n])
     e = e[e[:, 0] != e[:, 1]]
     length = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1)
     if mesh.is_cloud:  # a merged copy lies in no triangle: join it to its first occurrence
@@ -44,7 +49,6 @@ def edge_graph(mesh: Mesh) -> sp.csr_matrix:
         tiny = 1e-12 * max(float(np.ptp(v, axis=0).max()), np.finfo(float).tiny)  # an edge (0 is none)
         e = np.concatenate([e, np.column_stack([copies, rep])])
         length = np.concatenate([length, np.full(copies.size, tiny)])
-    n = mesh.n_vertices
     g = sp.coo_matrix((length, (e[:, 0], e[:, 1])), shape=(n, n))
     return (g + g.T).tocsr()
 
