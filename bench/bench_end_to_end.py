@@ -49,10 +49,17 @@ Parts:
   rewrites its hint, having run another program than hinted, stops the run); the wall and
   CPU seconds and the calls' own ``basis_s`` and ``match_s``; medians
   (``end_to_end_prefetch.json``).
+- ``dense``: the dense pair, faust_a tr_reg_086-tr_reg_089 subdivided twice (93,321 and
+  91,587 vertices, trimesh's midpoint subdivision, OFF files): `jfmaps match` in fresh
+  processes, a first call with empty caches (cold), then ``repeats`` calls with JAX's
+  compilation cache and the exported programs filled and the basis cache emptied before
+  each (the setting of issue 32: the basis not cached, the compilation cache warm); wall,
+  CPU, peak RSS, the calls' own stage seconds, and whether every call wrote the same map;
+  medians (``end_to_end_dense.json``).
 
     python bench/bench_end_to_end.py [--part whole,imports,memory] [--repeats 5]
         [--json bench/results/end_to_end.json]
-    python bench/bench_end_to_end.py --part program,compile,exit,prefetch --repeats 5
+    python bench/bench_end_to_end.py --part program,compile,exit,prefetch,dense --repeats 5
 """
 
 from __future__ import annotations
@@ -431,6 +438,61 @@ def part_prefetch(root: Path, repeats: int) -> dict:
     return {"repeats": repeats, "pairs": rows}
 
 
+DENSE_PAIR = ("faust_a", "tr_reg_086", "tr_reg_089")
+
+
+def part_dense(root: Path, repeats: int) -> dict:
+    import hashlib
+    import json
+    import shutil
+    import warnings
+
+    from bench_scale import subdivided
+
+    from jfmaps import Mesh, load_mesh, save_mesh
+
+    set_name, a, b = DENSE_PAIR
+    with tempfile.TemporaryDirectory() as tmp:
+        paths = []
+        for name in (a, b):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # (the shared meshes' known defects)
+                mesh = load_mesh(root / "bench" / set_name / f"{name}.off")
+            paths.append(Path(tmp) / f"{name}_l2.off")
+            save_mesh(Mesh(*subdivided(mesh, 2)), paths[-1])
+        env = dict(os.environ, JFMAPS_CACHE_DIR=tmp + "/cache")
+        cmd = [sys.executable, "-m", "jfmaps.cli", "match", *map(str, paths), "--out", "m.txt", "--json"]
+
+        def call() -> dict:
+            r = measured(cmd, env, tmp)
+            report = json.loads(r["stdout"])
+            digest = hashlib.sha256(Path(tmp, "m.txt").read_bytes()).hexdigest()
+            stages = {k: report[k] for k in STAGES_S}
+            return {**{k: r[k] for k in ("wall_s", "cpu_s", "peak_mib")}, **stages, "map": digest}
+
+        cold = call()
+        warm = []
+        for _ in range(repeats):
+            shutil.rmtree(Path(tmp, "cache", "bases"))
+            warm.append(call())
+        n = [load_mesh(p, validate=False).n_vertices for p in paths]
+    keys = ("wall_s", "cpu_s", "peak_mib", *STAGES_S)
+    med = {k: statistics.median(r[k] for r in warm) for k in keys}
+    row = {
+        "pair": f"{set_name}:{a}-{b} subdivided twice",
+        "vertices": n,
+        "cold": {k: cold[k] for k in keys},
+        "warm": med,
+        "warm_wall_runs": [r["wall_s"] for r in warm],
+        "same_map": len({r["map"] for r in [cold, *warm]}) == 1,
+    }
+    print(f"dense {row['pair']} {n}: cold {cold['wall_s']:.1f} s, warm {med}, runs {row['warm_wall_runs']}", flush=True)
+    return {"repeats": repeats, **row}
+
+
+STAGES_S = ("load_s", "basis_s", "match_s", "total_s")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--part", default="whole,imports,memory")
@@ -458,6 +520,9 @@ def main() -> None:
     if "prefetch" in parts:
         ahead = part_prefetch(root, args.repeats)
         write_results(args.json.with_name("end_to_end_prefetch.json"), units="seconds (wall, CPU)", **ahead)
+    if "dense" in parts:
+        dense = part_dense(root, args.repeats)
+        write_results(args.json.with_name("end_to_end_dense.json"), units="seconds (wall, CPU), MiB (peak)", **dense)
     if results:
         write_results(args.json, units="seconds (wall, CPU), MiB (peak resident set)", **results)
 

@@ -1469,6 +1469,33 @@ def prefetch_parts(d: dict) -> list[str]:
     ]
 
 
+def dense_pair_parts(d: dict) -> list[str]:
+    """The dense pair from the shell (`bench_end_to_end.py --part dense`)."""
+    cold, warm = d["cold"], d["warm"]
+    rows = [
+        [
+            name,
+            f"{r['wall_s']:.1f}",
+            f"{r['cpu_s']:.1f}",
+            f"{r['peak_mib']:.0f}",
+            *(f"{r[k]:.2f}" for k in ("load_s", "basis_s", "match_s")),
+        ]
+        for name, r in (("cold: empty caches", cold), ("basis not cached, compilation cache warm", warm))
+    ]
+    runs = ", ".join(f"{w:.1f}" for w in d["warm_wall_runs"])
+    return [
+        para(f"""
+            **The dense pair from the shell** ({d["pair"]}, {d["vertices"][0]:,} and
+            {d["vertices"][1]:,} vertices, OFF files, the dense path of the default recipe):
+            `jfmaps match` in fresh processes, a first call with empty caches, then
+            {d["repeats"]} calls with the basis cache emptied before each and JAX's compilation
+            cache and the exported programs kept (medians; walls {runs} s); the map the same in
+            every call: {"yes" if d["same_map"] else "**no**"}:"""),
+        table(["call", "wall s", "CPU s", "peak MiB", "load s", "basis s", "device program s"], rows),
+        stamp(d),
+    ]
+
+
 def stages_parts(d: dict) -> list[str]:
     """The device program's time by stage (`bench_stages.py`)."""
     st = d["stages"]
@@ -1506,6 +1533,7 @@ def sec_whole(results: Path) -> str | None:
         ("end_to_end_compile", compile_parts),
         ("end_to_end_exit", exit_parts),
         ("end_to_end_prefetch", prefetch_parts),
+        ("end_to_end_dense", dense_pair_parts),
         ("stages", stages_parts),
     ):
         found = load(results, name)
