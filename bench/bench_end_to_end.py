@@ -373,69 +373,67 @@ sys.exit(status)
 """
 
 
-def part_exit(root: Path, repeats: int) -> dict:
-    import json
-    import time
-
+def warm_alternating(root: Path, repeats: int, variants: tuple[str, ...], measure, keys: tuple[str, ...]) -> dict:
+    """Per pair of `PAIRS`, in a cache folder filled by a first `jfmaps match SRC TGT --out
+    m.txt --json`, ``measure(variant, args, env, folder)`` (a dict with ``keys``) of each
+    variant, ``repeats`` rounds, the order alternating; medians per variant."""
     rows = []
     for set_name, a, b in PAIRS:
         src, tgt = (root / "bench" / set_name / f"{x}.off" for x in (a, b))
-        runs: dict[str, list[dict]] = {"frozen": [], "collected": []}
+        runs: dict[str, list[dict]] = {v: [] for v in variants}
         with tempfile.TemporaryDirectory() as tmp:
             env = dict(os.environ, JFMAPS_CACHE_DIR=tmp + "/cache")
             args = ["match", str(src), str(tgt), "--out", "m.txt", "--json"]
             measured([sys.executable, "-m", "jfmaps.cli", *args], env, tmp)  # fills the caches
             for i in range(repeats):
-                for variant in list(runs) if i % 2 == 0 else list(runs)[::-1]:
-                    launched = time.time()
-                    r = measured([sys.executable, "-c", EXIT_PROBE, variant, *args], env, tmp)
-                    end = time.time()
-                    lines = r["stdout"].splitlines()
-                    at = {x.split()[0]: float(x.split()[1]) for x in lines if x.startswith(("first", "returned"))}
-                    report = json.loads(lines[0])
-                    runs[variant].append(
-                        {
-                            **r,
-                            "first_stage_s": at["first"] - launched,
-                            "exit_s": end - at["returned"],
-                            "total_s": report["total_s"],
-                        }
-                    )
-        keys = ("wall_s", "cpu_s", "first_stage_s", "exit_s", "total_s")
+                for variant in variants if i % 2 == 0 else variants[::-1]:
+                    runs[variant].append(measure(variant, args, env, tmp))
         med = {v: {m: statistics.median(x[m] for x in rs) for m in keys} for v, rs in runs.items()}
         rows.append({"set": set_name, "pair": f"{a}-{b}", **med})
         print(f"{set_name} {a}-{b}: {med}", flush=True)
     return {"repeats": repeats, "pairs": rows}
+
+
+def part_exit(root: Path, repeats: int) -> dict:
+    import json
+    import time
+
+    def measure(variant, args, env, tmp):
+        launched = time.time()
+        r = measured([sys.executable, "-c", EXIT_PROBE, variant, *args], env, tmp)
+        end = time.time()
+        lines = r["stdout"].splitlines()
+        at = {x.split()[0]: float(x.split()[1]) for x in lines if x.startswith(("first", "returned"))}
+        report = json.loads(lines[0])
+        return {
+            **r,
+            "first_stage_s": at["first"] - launched,
+            "exit_s": end - at["returned"],
+            "total_s": report["total_s"],
+        }
+
+    keys = ("wall_s", "cpu_s", "first_stage_s", "exit_s", "total_s")
+    return warm_alternating(root, repeats, ("frozen", "collected"), measure, keys)
 
 
 def part_prefetch(root: Path, repeats: int) -> dict:
     import json
 
-    rows = []
-    for set_name, a, b in PAIRS:
-        src, tgt = (root / "bench" / set_name / f"{x}.off" for x in (a, b))
-        runs: dict[str, list[dict]] = {"prefetched": [], "unhinted": []}
-        with tempfile.TemporaryDirectory() as tmp:
-            env = dict(os.environ, JFMAPS_CACHE_DIR=tmp + "/cache")
-            cmd = [sys.executable, "-m", "jfmaps.cli", "match", str(src), str(tgt), "--out", "m.txt", "--json"]
-            measured(cmd, env, tmp)  # fills the caches and writes the hint
-            for i in range(repeats):
-                for variant in list(runs) if i % 2 == 0 else list(runs)[::-1]:
-                    hints = list(Path(tmp, "cache", "programs").glob("hint-*.txt"))
-                    before = [h.stat().st_mtime_ns for h in hints]
-                    if variant == "unhinted":
-                        for hint in hints:
-                            hint.unlink()
-                    r = measured(cmd, env, tmp)
-                    if variant == "prefetched" and [h.stat().st_mtime_ns for h in hints] != before:
-                        raise SystemExit("the prefetched call rewrote its hint: it ran another program than hinted")
-                    report = json.loads(r["stdout"])
-                    runs[variant].append({**r, "basis_s": report["basis_s"], "match_s": report["match_s"]})
-        keys = ("wall_s", "cpu_s", "basis_s", "match_s")
-        med = {v: {m: statistics.median(x[m] for x in rs) for m in keys} for v, rs in runs.items()}
-        rows.append({"set": set_name, "pair": f"{a}-{b}", **med})
-        print(f"{set_name} {a}-{b}: {med}", flush=True)
-    return {"repeats": repeats, "pairs": rows}
+    def measure(variant, args, env, tmp):
+        hints = list(Path(tmp, "cache", "programs").glob("hint-*.txt"))
+        before = [h.stat().st_mtime_ns for h in hints]
+        if variant == "unhinted":
+            for hint in hints:
+                hint.unlink()
+        r = measured([sys.executable, "-m", "jfmaps.cli", *args], env, tmp)
+        if variant == "prefetched" and [h.stat().st_mtime_ns for h in hints] != before:
+            raise SystemExit("the prefetched call rewrote its hint: it ran another program than hinted")
+        report = json.loads(r["stdout"])
+        return {**r, "basis_s": report["basis_s"], "match_s": report["match_s"]}
+
+    return warm_alternating(
+        root, repeats, ("prefetched", "unhinted"), measure, ("wall_s", "cpu_s", "basis_s", "match_s")
+    )
 
 
 DENSE_PAIR = ("faust_a", "tr_reg_086", "tr_reg_089")
@@ -508,21 +506,17 @@ def main() -> None:
         results["whole"] = part_whole(root, args.repeats)
     if "memory" in parts:
         results["memory"] = part_memory(root)
-    if "program" in parts:
-        program = part_program(root, args.repeats)
-        write_results(args.json.with_name("end_to_end_program.json"), units="seconds (wall), MiB (resident)", **program)
-    if "compile" in parts:
-        comp = part_compile(root, args.repeats)
-        write_results(args.json.with_name("end_to_end_compile.json"), units="seconds (wall)", **comp)
-    if "exit" in parts:
-        ended = part_exit(root, args.repeats)
-        write_results(args.json.with_name("end_to_end_exit.json"), units="seconds (wall, CPU)", **ended)
-    if "prefetch" in parts:
-        ahead = part_prefetch(root, args.repeats)
-        write_results(args.json.with_name("end_to_end_prefetch.json"), units="seconds (wall, CPU)", **ahead)
-    if "dense" in parts:
-        dense = part_dense(root, args.repeats)
-        write_results(args.json.with_name("end_to_end_dense.json"), units="seconds (wall, CPU), MiB (peak)", **dense)
+    # the parts written to files of their own: name -> (measure, units)
+    own_files = {
+        "program": (part_program, "seconds (wall), MiB (resident)"),
+        "compile": (part_compile, "seconds (wall)"),
+        "exit": (part_exit, "seconds (wall, CPU)"),
+        "prefetch": (part_prefetch, "seconds (wall, CPU)"),
+        "dense": (part_dense, "seconds (wall, CPU), MiB (peak)"),
+    }
+    for name, (part, units) in own_files.items():
+        if name in parts:
+            write_results(args.json.with_name(f"end_to_end_{name}.json"), units=units, **part(root, args.repeats))
     if results:
         write_results(args.json, units="seconds (wall, CPU), MiB (peak resident set)", **results)
 
