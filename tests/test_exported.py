@@ -213,8 +213,9 @@ def test_match_loads_the_program_of_its_last_call_ahead(sample_pair, tmp_path, f
     from jfmaps.matching import api
 
     meshes = (sample_pair.mesh1, sample_pair.mesh2)
+    jax.config.update("jax_compilation_cache_dir", None)  # (the options are restored after the test)
     assert api._program_hint(CFG, *meshes, None, DEFAULT_WEIGHTS, None) is None  # no persistent cache
-    jax.config.update("jax_compilation_cache_dir", str(tmp_path / "xla"))  # (restored after the test)
+    jax.config.update("jax_compilation_cache_dir", str(tmp_path / "xla"))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     first = match(*meshes, CFG, program_cache=tmp_path)

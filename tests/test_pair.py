@@ -94,7 +94,7 @@ def test_pairs_of_similar_sizes_share_one_program(sample_pair, tmp_path):
     match(m1, m2, PAD_CFG, zoomout_subsample=400, program_cache=tmp_path)
     exported._PROGRAMS.clear()  # (read back from the folder, as a later process does)
     res = match(*small, PAD_CFG, zoomout_subsample=400, program_cache=tmp_path)
-    assert len(list(tmp_path.iterdir())) == 1
+    assert len(list(tmp_path.glob(f"match-*{exported.SUFFIX}"))) == 1  # (beside it, hint files)
     s1, s2, cfg = prepare_pair(*small, PAD_CFG.replace(zoomout_subsample=400))
     np.testing.assert_array_equal(res.p2p_21, np.asarray(match_pair(s1, s2, cfg, DEFAULT_WEIGHTS).p2p_21))
 
