@@ -94,12 +94,9 @@ _PERSISTENT_CACHE_OPTIONS = (
 )
 
 
-@pytest.fixture(autouse=True)
-def jax_persistent_cache_restored():
-    """An in-process `jfmaps.cli.main` turns JAX's persistent compilation cache on for its
-    process, in the test's own folder (`jfmaps.cli.common.setup_jax`): after each test the
-    options are as before and JAX's cache object is dropped, so that no later test
-    compiles into (or loads from) a folder that another test made."""
+def _persistent_cache_restored():
+    """JAX's persistent-cache options as they were before, and its cache object dropped
+    when they changed (the body of the two fixtures below)."""
     from jax._src import compilation_cache
 
     before = {name: getattr(jax.config, name) for name in _PERSISTENT_CACHE_OPTIONS}
@@ -109,6 +106,22 @@ def jax_persistent_cache_restored():
         for name, value in before.items():
             jax.config.update(name, value)
         compilation_cache.reset_cache()
+
+
+@pytest.fixture(autouse=True)
+def jax_persistent_cache_restored():
+    """An in-process `jfmaps.cli.main` turns JAX's persistent compilation cache on for its
+    process, in the test's own folder (`jfmaps.cli.common.setup_jax`): after each test the
+    options are as before and JAX's cache object is dropped, so that no later test
+    compiles into (or loads from) a folder that another test made."""
+    yield from _persistent_cache_restored()
+
+
+@pytest.fixture(scope="module", autouse=True)
+def jax_persistent_cache_restored_per_module():
+    """The same around each module, for the CLI calls of module-scoped fixtures (a model
+    trained once for a module's tests), which the per-test fixture does not see."""
+    yield from _persistent_cache_restored()
 
 
 @pytest.fixture
