@@ -1949,7 +1949,7 @@ def sec_features(results: Path) -> str | None:
             stamp(recipe),
             "The human sets are matched as well as with the WKS; not the default, since SMAL_r does not improve.",
         ]
-    return section("Learned descriptors", *parts, *pretrained_parts(results))
+    return section("Learned descriptors", *parts, *pretrained_parts(results), *feature_cost_parts(results))
 
 
 def pretrained_parts(results: Path) -> list[str]:
@@ -1993,6 +1993,96 @@ def pretrained_parts(results: Path) -> list[str]:
             from the learned descriptors leave no pair above 0.1 on {", ".join(clean) or "no set"}.
             {verdict}."""),
     ]
+
+
+def feature_cost_parts(results: Path) -> list[str]:
+    """What the shipped model's network costs (`bench_features_cost.py`): training steps
+    by batch size, and inference per shape, vmapped and inside `jfmaps.match`."""
+    d = load(results, "features_cost")
+    if d is None:
+        return []
+    out = []
+    step = d["parts"].get("step")
+    if step:
+        rows = step["rows"]
+        n = rows[0]["vertices"]
+        out += [
+            para(f"""
+                **Cost.** Training steps of the shipped model's network on {step["shapes"]} FAUST_r
+                train shapes ({min(n):,}-{max(n):,} vertices), unsupervised, a fresh process per
+                batch size; a batch is one vmapped program over its padded pairs:"""),
+            table(
+                [
+                    "batch (pairs)",
+                    "prepare s / shape",
+                    "first step s (compiles)",
+                    "step s",
+                    "s per pair",
+                    "per pair / batch of 1",
+                    "peak RSS GB",
+                ],
+                [
+                    [
+                        str(r["batch"]),
+                        f"{r['prepare_s']:.2f}",
+                        f"{r['first_step_s']:.1f}",
+                        f"{r['step_s']:.2f}",
+                        f"{r['per_pair_s']:.2f}",
+                        "-" if r["per_pair_vs_batch1"] is None else f"{r['per_pair_vs_batch1']:.2f}x",
+                        f"{r['peak_rss_gb']:.2f}",
+                    ]
+                    for r in rows
+                ],
+                "lrrrrrr",
+            ),
+            stamp(d, step),
+        ]
+    inf = d["parts"].get("inference")
+    if inf:
+        m = inf["match_s"]
+        gap = inf["vmap_max_gap"]
+        same = "equal to" if gap == 0 else f"within {gap:.0e} of"
+        out += [
+            para(f"""
+                Inference: the descriptors of {len(inf["rows"])} faust_5k bench shapes (preparation:
+                unit area, 128 eigenpairs, gradient operators, WKS, samples, on the host), the
+                network's first call at each size (compiling) and warm (median of {inf["repeats"]}):"""),
+            table(
+                ["shape", "vertices", "prepare s", "network first call s", "network warm s"],
+                [
+                    [
+                        r["shape"],
+                        f"{r['vertices']:,}",
+                        f"{r['prepare_s']:.2f}",
+                        f"{r['first_s']:.2f}",
+                        f"{r['warm_s']:.3f}",
+                    ]
+                    for r in inf["rows"]
+                ],
+                "lrrrr",
+            ),
+            para(f"""
+                The network vmapped over the {len(inf["rows"])} shapes padded to one size:
+                {inf["vmap_s"]:.3f} s against {inf["loop_s"]:.3f} s for the loop of single calls
+                ({inf["loop_s"] / inf["vmap_s"]:.2f}x; the padded features on each shape's own
+                vertices {same} the single calls'). A warm
+                `jfmaps.match` of {inf["match_pair"]}: {m["learned"]:.2f} s with `--features
+                pretrained` against {m["axiomatic"]:.2f} s with the WKS ({m["learned"] / m["axiomatic"]:.2f}x;
+                medians of {inf["repeats"]}, alternating); the process's peak RSS
+                {inf["peak_rss_gb"]:.2f} GB."""),
+            stamp(d, inf),
+        ]
+    if out:
+        out.append(
+            para("""
+                On this CPU a batch buys nothing per pair in training (each pair's step is
+                already large enough to fill both cores; the batch's memory grows with it) and a
+                little in inference. The shipped model's whole training run (1000 steps in batches of 2 over 540 pairs,
+                validation every 100) took 28 min on this machine (the run's log, commit 1db163a).
+                No GPU was lent to the sessions that measured these; the same code runs there
+                unchanged (`jax.jit` and `jax.vmap` only), unmeasured.""")
+        )
+    return out
 
 
 def sec_learn(results: Path) -> str | None:
