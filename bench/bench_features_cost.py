@@ -36,7 +36,7 @@ import time
 
 import jax
 import numpy as np
-from _common import add_json_flag, load_pair, machine, median_time, print_table, shared_root, write_parts
+from _common import add_json_flag, load_pair, machine, median_time, print_part, shared_root, write_parts
 
 import jfmaps
 from jfmaps.data.datasets import open_dataset
@@ -89,24 +89,10 @@ def part_step(batches: list[int], steps: int) -> dict:
         ).stdout
         rows.append(json.loads(out.strip().splitlines()[-1]))
         print(json.dumps(rows[-1]), flush=True)
-    one = next((r for r in rows if r["batch"] == 1), None)
+    one = next(r for r in rows if r["batch"] == 1)
     for r in rows:
-        r["per_pair_vs_batch1"] = r["per_pair_s"] / one["per_pair_s"] if one else None
-    print_table(
-        ["batch", "prepare s / shape", "first step s", "step s", "s per pair", "per pair / batch of 1", "peak RSS GB"],
-        [
-            [
-                str(r["batch"]),
-                f"{r['prepare_s']:.2f}",
-                f"{r['first_step_s']:.1f}",
-                f"{r['step_s']:.2f}",
-                f"{r['per_pair_s']:.2f}",
-                "-" if r["per_pair_vs_batch1"] is None else f"{r['per_pair_vs_batch1']:.2f}x",
-                f"{r['peak_rss_gb']:.2f}",
-            ]
-            for r in rows
-        ],
-    )
+        r["per_pair_vs_batch1"] = r["per_pair_s"] / one["per_pair_s"]
+    print_part("features_cost", "step", rows)
     return {"step": {"rows": rows, "shapes": N_SHAPES}}
 
 
@@ -167,13 +153,7 @@ def part_inference(repeats: int) -> dict:
                 jfmaps.match(pair.mesh1, pair.mesh2, cache_dir=cache, features=features)
                 times[label].append(time.perf_counter() - t0)
     match = {k: statistics.median(v) for k, v in times.items()}
-    print_table(
-        ["shape", "vertices", "prepare s", "network first call s", "network warm s"],
-        [
-            [r["shape"], str(r["vertices"]), f"{r['prepare_s']:.2f}", f"{r['first_s']:.2f}", f"{r['warm_s']:.3f}"]
-            for r in rows
-        ],
-    )
+    print_part("features_cost", "inference", rows)
     print(
         f"vmapped over {len(shapes)}: {statistics.median(vmap_t):.3f} s (first {vmap_first:.1f} s), "
         f"loop {statistics.median(loop_t):.3f} s; max |vmapped - single| {gap:.2e}; "
@@ -209,6 +189,8 @@ def main() -> None:
     print(f"machine: {machine()}")
     parts = {}
     if args.part in ("step", "all"):
+        if "1" not in args.batches.split(","):
+            raise SystemExit("--batches must hold 1: the batch of one pair is the reference")
         parts |= part_step([int(b) for b in args.batches.split(",")], args.steps)
     if args.part in ("inference", "all"):
         parts |= part_inference(args.repeats)

@@ -501,6 +501,23 @@ EVAL_ROUND: list[Column] = [
 
 # the part tables: (file, part) -> (columns, alignment); the transcription, the tests and
 # the scripts that write these parts (`_common.print_part`) read this too
+FEATURE_STEPS: list[Column] = [
+    ("batch (pairs)", "{batch}"),
+    ("prepare s / shape", "{prepare_s:.2f}"),
+    ("first step s (compiles)", "{first_step_s:.1f}"),
+    ("step s", "{step_s:.2f}"),
+    ("s per pair", "{per_pair_s:.2f}"),
+    ("per pair / batch of 1", "{per_pair_vs_batch1:.2f}x"),
+    ("peak RSS GB", "{peak_rss_gb:.2f}"),
+]
+FEATURE_INFER: list[Column] = [
+    ("shape", "{shape}"),
+    ("vertices", "{vertices:,}"),
+    ("prepare s", "{prepare_s:.2f}"),
+    ("network first call s", "{first_s:.2f}"),
+    ("network warm s", "{warm_s:.3f}"),
+]
+
 CARRIED: dict[tuple[str, str], tuple[list[Column], str | None]] = {
     ("foundation", "basis"): (FOUNDATION_BASIS, None),
     ("foundation", "descriptors"): (FOUNDATION_DESCR, None),
@@ -539,6 +556,8 @@ CARRIED: dict[tuple[str, str], tuple[list[Column], str | None]] = {
     ("evaluate", "strategies"): (EVAL_STRATEGIES, None),
     ("evaluate", "cold"): (EVAL_COLD, None),
     ("evaluate", "round"): (EVAL_ROUND, None),
+    ("features_cost", "step"): (FEATURE_STEPS, "lrrrrrr"),
+    ("features_cost", "inference"): (FEATURE_INFER, "lrrrr"),
 }
 
 
@@ -1956,12 +1975,20 @@ def pretrained_parts(results: Path) -> list[str]:
     """The model shipped as ``--features pretrained`` on the bench sets (`bench_features.py
     --model jfmaps/data/features_pretrained.npz`, with and without ``--recipe``)."""
     d, recipe = load(results, "features_pretrained"), load(results, "features_pretrained_recipe")
+    adapt = load(results, "features_pretrained_adapt")
     if not (d and recipe):
         return []
     tr = d["training"]
     in_recipe = {t["set"]: t["recipe"] for t in recipe["table"]}
     sets = [{**t, "recipe": in_recipe[t["set"]]} for t in d["table"]]  # both runs' columns, by set
-    rows = [[t["set"], str(t["pairs"]), *(mmn(t[k]) for k in ("default", "layer", "zoomout", "recipe"))] for t in sets]
+    columns = ["default", "layer", "zoomout", "recipe"]
+    titles = ["axiomatic default", "learned, layer", "learned + ZoomOut", "default recipe, learned"]
+    if adapt:  # its default column is the newer run's (the default of its date)
+        adapted = {t["set"]: t for t in adapt["table"]}
+        sets = [{**t, "default": adapted[t["set"]]["default"], "adapted": adapted[t["set"]]["zoomout"]} for t in sets]
+        columns.insert(3, "adapted")
+        titles.insert(3, f"learned, adapted {adapt['adapt']} steps, + ZoomOut")
+    rows = [[t["set"], str(t["pairs"]), *(mmn(t[k]) for k in columns)] for t in sets]
 
     def close(col: str) -> str:  # the sets where a column's mean is within 5% of the default's
         near = [t["set"] for t in sets if t[col]["mean"] <= 1.05 * t["default"]["mean"]]
@@ -1981,12 +2008,10 @@ def pretrained_parts(results: Path) -> list[str]:
             {", ".join(tr["sets"])} ({tr["train_pairs"]} pairs, {tr["val_pairs"]} for validation),
             {tr["steps_run"]} steps, the parameters of step {tr["best_step"]} kept (validation loss
             {tr["best_val"]:.0f}). Bench pairs, as above, and inside the default recipe:"""),
-        table(
-            ["set", "pairs", "axiomatic default", "learned, layer", "learned + ZoomOut", "default recipe, learned"],
-            rows,
-        ),
+        table(["set", "pairs", *titles], rows),
         stamp(d),
         stamp(recipe),
+        *([stamp(adapt)] if adapt else []),
         para(f"""
             Within 5% of the axiomatic default's mean: one layer fit and ZoomOut on {close("zoomout")};
             the default recipe with the learned descriptors on {close("recipe")}. One fit and ZoomOut
@@ -2011,31 +2036,7 @@ def feature_cost_parts(results: Path) -> list[str]:
                 **Cost.** Training steps of the shipped model's network on {step["shapes"]} FAUST_r
                 train shapes ({min(n):,}-{max(n):,} vertices), unsupervised, a fresh process per
                 batch size; a batch is one vmapped program over its padded pairs:"""),
-            table(
-                [
-                    "batch (pairs)",
-                    "prepare s / shape",
-                    "first step s (compiles)",
-                    "step s",
-                    "s per pair",
-                    "per pair / batch of 1",
-                    "peak RSS GB",
-                ],
-                [
-                    [
-                        str(r["batch"]),
-                        f"{r['prepare_s']:.2f}",
-                        f"{r['first_step_s']:.1f}",
-                        f"{r['step_s']:.2f}",
-                        f"{r['per_pair_s']:.2f}",
-                        "-" if r["per_pair_vs_batch1"] is None else f"{r['per_pair_vs_batch1']:.2f}x",
-                        f"{r['peak_rss_gb']:.2f}",
-                    ]
-                    for r in rows
-                ],
-                "lrrrrrr",
-            ),
-            stamp(d, step),
+            carried(d, "features_cost", "step"),
         ]
     inf = d["parts"].get("inference")
     if inf:
@@ -2047,20 +2048,7 @@ def feature_cost_parts(results: Path) -> list[str]:
                 Inference: the descriptors of {len(inf["rows"])} faust_5k bench shapes (preparation:
                 unit area, 128 eigenpairs, gradient operators, WKS, samples, on the host), the
                 network's first call at each size (compiling) and warm (median of {inf["repeats"]}):"""),
-            table(
-                ["shape", "vertices", "prepare s", "network first call s", "network warm s"],
-                [
-                    [
-                        r["shape"],
-                        f"{r['vertices']:,}",
-                        f"{r['prepare_s']:.2f}",
-                        f"{r['first_s']:.2f}",
-                        f"{r['warm_s']:.3f}",
-                    ]
-                    for r in inf["rows"]
-                ],
-                "lrrrr",
-            ),
+            carried(d, "features_cost", "inference", with_stamp=False),
             para(f"""
                 The network vmapped over the {len(inf["rows"])} shapes padded to one size:
                 {inf["vmap_s"]:.3f} s against {inf["loop_s"]:.3f} s for the loop of single calls
