@@ -1995,7 +1995,20 @@ def pretrained_parts(results: Path) -> list[str]:
         return ", ".join(near) or "no set"
 
     clean = [t["set"] for t in sets if t["zoomout"]["above_0.1"] == 0]
-    better = [t["set"] for t in sets if min(t["zoomout"]["mean"], t["recipe"]["mean"]) < 0.95 * t["default"]["mean"]]
+    learned = [c for c in columns if c not in ("default", "layer")]
+    better = [t["set"] for t in sets if min(t[c]["mean"] for c in learned) < 0.95 * t["default"]["mean"]]
+    adapted_line = ""
+    if adapt:
+        ratio = {t["set"]: t["adapted"]["mean"] / t["zoomout"]["mean"] for t in sets}
+        lower = ", ".join(f"{s} ({r:.2f}x)" for s, r in ratio.items() if r < 0.95) or "no set"
+        higher = ", ".join(f"{s} ({r:.2f}x)" for s, r in ratio.items() if r > 1.05) or "no set"
+        adapted_line = (
+            f"Adapted to each pair by {adapt['adapt']} unsupervised steps before the layer (`--adapt "
+            f"{adapt['adapt']}`), the mean after ZoomOut is lower by more than 5% on {lower} and higher "
+            f"by more than 5% on {higher}. The axiomatic default's column is the Point clouds table's mesh "
+            "column (the default recipe as it is now); the tables above it hold the default of their "
+            "own dates."
+        )
     verdict = (
         f"It improves the mean by more than 5% on {', '.join(better)}"
         if better
@@ -2016,7 +2029,7 @@ def pretrained_parts(results: Path) -> list[str]:
             Within 5% of the axiomatic default's mean: one layer fit and ZoomOut on {close("zoomout")};
             the default recipe with the learned descriptors on {close("recipe")}. One fit and ZoomOut
             from the learned descriptors leave no pair above 0.1 on {", ".join(clean) or "no set"}.
-            {verdict}."""),
+            {adapted_line} {verdict}."""),
     ]
 
 
