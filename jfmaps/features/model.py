@@ -81,11 +81,15 @@ def load_model(path: str | os.PathLike) -> FeatureModel:
 
     Raises:
         ValueError: missing, foreign, corrupt or incompatible file (one line, naming it).
+        RuntimeError: JAX's 64-bit mode is off (the parameters are float64), with the remedy.
 
     Example:
         >>> load_model("pretrained").settings.input
         'wks'
     """
+    from jfmaps.matching.shape import require_x64
+
+    require_x64()
     p = PRETRAINED_FILE if str(path) == PRETRAINED else Path(path)
     if not p.is_file():
         raise ValueError(f"{p}: no such model file; train one with `jfmaps train` or check the path")

@@ -108,8 +108,12 @@ def prepare_feature_shape(mesh: Mesh, settings: FeatureSettings, *, cache_dir=No
 
     Raises:
         ValueError: fewer vertices than ``k_diffusion`` or ``samples``.
+        RuntimeError: JAX's 64-bit mode is off, with the remedy.
     """
+    from jfmaps.matching.shape import require_x64
     from jfmaps.spectral.eigensolve import compute_basis
+
+    require_x64()
 
     if mesh.n_vertices <= max(settings.k_diffusion, settings.samples):
         raise ValueError(
