@@ -2060,7 +2060,8 @@ def feature_cost_parts(results: Path) -> list[str]:
             para(f"""
                 Inference: the descriptors of {len(inf["rows"])} faust_5k bench shapes (preparation:
                 unit area, 128 eigenpairs, gradient operators, WKS, samples, on the host), the
-                network's first call at each size (compiling) and warm (median of {inf["repeats"]}):"""),
+                network's first call on each shape (compiling at a size not met before) and warm (median
+                of {inf["repeats"]}):"""),
             carried(d, "features_cost", "inference", with_stamp=False),
             para(f"""
                 The network vmapped over the {len(inf["rows"])} shapes padded to one size:
