@@ -3,6 +3,8 @@ cleanly when absent)."""
 
 import hashlib
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import jax
@@ -16,6 +18,22 @@ from jfmaps.data.shared import find_shared_data  # noqa: E402
 from jfmaps.mesh.record import make_mesh  # noqa: E402
 
 SHARED = find_shared_data() or find_shared_data(Path(__file__).parent)
+
+
+def without_x64(setup: str, calls: list[str]) -> tuple[list[str], str]:
+    """In a fresh Python (JAX's 64-bit mode off, as after a bare ``import jfmaps``): run
+    ``setup``, then each expression of ``calls``; returns one stdout line per call,
+    ``accepted`` or ``refused: MESSAGE`` (a RuntimeError), and stderr."""
+    code = (
+        setup
+        + "for call in ("
+        + "".join(f"lambda: {c}, " for c in calls)
+        + "):\n    try:\n        call()\n        print('accepted')\n"
+        + "    except RuntimeError as e:\n        print('refused:', e)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    return out.stdout.splitlines(), out.stderr
 
 
 def shared_path(rel: str) -> Path:

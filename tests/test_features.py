@@ -3,15 +3,13 @@ block against a NumPy / SciPy reference, padding, gradients against central diff
 and the invariances of intrinsic inputs."""
 
 import dataclasses
-import subprocess
-import sys
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from conftest import grid, icosphere
+from conftest import grid, icosphere, without_x64
 
 from jfmaps import compute_basis, normalize_mesh
 from jfmaps.features import (
@@ -335,22 +333,14 @@ def test_training_refuses_bad_requests(tiny_shapes):
 def test_x64_off_is_refused_with_the_remedy():
     """Without JAX's 64-bit mode, reading a model and preparing a shape name the remedy
     (instead of some fifty warnings and float32 parameters)."""
-    code = (
+    lines, stderr = without_x64(
         "import jfmaps\n"
         "from jfmaps.features import FeatureSettings, load_model, prepare_feature_shape\n"
-        "mesh = jfmaps.load_sample_pair().mesh1\n"
-        "for call in (lambda: load_model('pretrained'), lambda: prepare_feature_shape(mesh, FeatureSettings())):\n"
-        "    try:\n"
-        "        call()\n"
-        "        print('accepted')\n"
-        "    except RuntimeError as e:\n"
-        "        print('refused:', e)\n"
+        "mesh = jfmaps.load_sample_pair().mesh1\n",
+        ["load_model('pretrained')", "prepare_feature_shape(mesh, FeatureSettings())"],
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stderr
-    lines = out.stdout.splitlines()
     assert len(lines) == 2 and all(line.startswith("refused:") and "jax_enable_x64" in line for line in lines), lines
-    assert "float64 is not available" not in out.stderr
+    assert "float64 is not available" not in stderr
 
 
 def test_model_files_round_trip_and_bad_files_are_named(tiny_shapes, tmp_path):

@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import icosphere
+from conftest import icosphere, without_x64
 
 from jfmaps import (
     DEFAULT_WEIGHTS,
@@ -225,18 +225,13 @@ def test_float32_bases_are_refused_with_the_remedy(grad_shapes):
 def test_x64_off_is_a_clear_error_and_import_is_light():
     """Without 64-bit JAX, prepare_shape names the remedy; `import jfmaps` loads none of
     the optional dependencies (matplotlib, plotly, optax)."""
-    code = (
+    lines, _ = without_x64(
         "import sys, jfmaps\n"
         "heavy = [m for m in ('matplotlib', 'plotly', 'optax', 'nbformat') if m in sys.modules]\n"
-        "assert not heavy, heavy\n"
-        "try:\n"
-        "    jfmaps.prepare_shape(jfmaps.load_sample_pair().mesh1)\n"
-        "except RuntimeError as e:\n"
-        "    print(e)\n"
+        "assert not heavy, heavy\n",
+        ["jfmaps.prepare_shape(jfmaps.load_sample_pair().mesh1)"],
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stderr
-    assert "jax_enable_x64" in out.stdout
+    assert len(lines) == 1 and lines[0].startswith("refused:") and "jax_enable_x64" in lines[0], lines
 
 
 def test_flat_names_round_trip_and_generate_the_cli_flags():
