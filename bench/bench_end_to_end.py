@@ -437,6 +437,7 @@ def part_prefetch(root: Path, repeats: int) -> dict:
 
 
 DENSE_PAIR = ("faust_a", "tr_reg_086", "tr_reg_089")
+STAGES_S = ("load_s", "basis_s", "match_s", "total_s")  # a call's own stage seconds (--json)
 
 
 def part_dense(root: Path, repeats: int) -> dict:
@@ -451,13 +452,15 @@ def part_dense(root: Path, repeats: int) -> dict:
 
     set_name, a, b = DENSE_PAIR
     with tempfile.TemporaryDirectory() as tmp:
-        paths = []
+        paths, n = [], []
         for name in (a, b):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # (the shared meshes' known defects)
                 mesh = load_mesh(root / "bench" / set_name / f"{name}.off")
             paths.append(Path(tmp) / f"{name}_l2.off")
-            save_mesh(Mesh(*subdivided(mesh, 2)), paths[-1])
+            dense = Mesh(*subdivided(mesh, 2))
+            save_mesh(dense, paths[-1])
+            n.append(dense.n_vertices)
         env = dict(os.environ, JFMAPS_CACHE_DIR=tmp + "/cache")
         cmd = [sys.executable, "-m", "jfmaps.cli", "match", *map(str, paths), "--out", "m.txt", "--json"]
 
@@ -473,7 +476,6 @@ def part_dense(root: Path, repeats: int) -> dict:
         for _ in range(repeats):
             shutil.rmtree(Path(tmp, "cache", "bases"))
             warm.append(call())
-        n = [load_mesh(p, validate=False).n_vertices for p in paths]
     keys = ("wall_s", "cpu_s", "peak_mib", *STAGES_S)
     med = {k: statistics.median(r[k] for r in warm) for k in keys}
     row = {
@@ -486,9 +488,6 @@ def part_dense(root: Path, repeats: int) -> dict:
     }
     print(f"dense {row['pair']} {n}: cold {cold['wall_s']:.1f} s, warm {med}, runs {row['warm_wall_runs']}", flush=True)
     return {"repeats": repeats, **row}
-
-
-STAGES_S = ("load_s", "basis_s", "match_s", "total_s")
 
 
 def main() -> None:

@@ -99,8 +99,9 @@ def part_step(batches: list[int], steps: int) -> dict:
 def part_inference(repeats: int) -> dict:
     root = shared_root()
     model = load_model("pretrained")
-    loaded = {}
-    for a, b in jfmaps.shared_pairs("bench", "faust_5k", root=root):
+    pairs = jfmaps.shared_pairs("bench", "faust_5k", root=root)
+    loaded = {}  # the first pairs' distinct shapes, by name
+    for a, b in pairs:
         pair = load_pair("bench", "faust_5k", a, b, root)
         loaded.setdefault(a, pair.mesh1)
         loaded.setdefault(b, pair.mesh2)
@@ -141,16 +142,16 @@ def part_inference(repeats: int) -> dict:
         float(np.abs(np.asarray(feats[i, : s.n]) - np.asarray(network(model.params, s.ops, s.x))).max())
         for i, s in enumerate(shapes)
     )
-    a, b = next(iter(jfmaps.shared_pairs("bench", "faust_5k", root=root)))
-    pair = load_pair("bench", "faust_5k", a, b, root)
+    a, b = pairs[0]
+    meshes = (loaded[a], loaded[b])  # the first pair, read above
     with tempfile.TemporaryDirectory() as cache:
         for features in (None, model):  # fill the basis and compilation caches
-            jfmaps.match(pair.mesh1, pair.mesh2, cache_dir=cache, features=features)
+            jfmaps.match(*meshes, cache_dir=cache, features=features)
         times: dict[str, list[float]] = {"axiomatic": [], "learned": []}
         for _ in range(repeats):
             for label, features in (("axiomatic", None), ("learned", model)):
                 t0 = time.perf_counter()
-                jfmaps.match(pair.mesh1, pair.mesh2, cache_dir=cache, features=features)
+                jfmaps.match(*meshes, cache_dir=cache, features=features)
                 times[label].append(time.perf_counter() - t0)
     match = {k: statistics.median(v) for k, v in times.items()}
     print_part("features_cost", "inference", rows)

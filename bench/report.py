@@ -499,8 +499,6 @@ EVAL_ROUND: list[Column] = [
     ("load avg (start-end)", "{load}"),
 ]
 
-# the part tables: (file, part) -> (columns, alignment); the transcription, the tests and
-# the scripts that write these parts (`_common.print_part`) read this too
 FEATURE_STEPS: list[Column] = [
     ("batch (pairs)", "{batch}"),
     ("prepare s / shape", "{prepare_s:.2f}"),
@@ -518,6 +516,8 @@ FEATURE_INFER: list[Column] = [
     ("network warm s", "{warm_s:.3f}"),
 ]
 
+# the part tables: (file, part) -> (columns, alignment); the transcription, the tests and
+# the scripts that write these parts (`_common.print_part`) read this too
 CARRIED: dict[tuple[str, str], tuple[list[Column], str | None]] = {
     ("foundation", "basis"): (FOUNDATION_BASIS, None),
     ("foundation", "descriptors"): (FOUNDATION_DESCR, None),
@@ -1983,7 +1983,7 @@ def pretrained_parts(results: Path) -> list[str]:
     sets = [{**t, "recipe": in_recipe[t["set"]]} for t in d["table"]]  # both runs' columns, by set
     columns = ["default", "layer", "zoomout", "recipe"]
     titles = ["axiomatic default", "learned, layer", "learned + ZoomOut", "default recipe, learned"]
-    if adapt:  # its default column is the newer run's (the default of its date)
+    if adapt:  # its default column is the newer run's (the default recipe as it is now)
         adapted = {t["set"]: t for t in adapt["table"]}
         sets = [{**t, "default": adapted[t["set"]]["default"], "adapted": adapted[t["set"]]["zoomout"]} for t in sets]
         columns.insert(3, "adapted")
@@ -2077,9 +2077,9 @@ def feature_cost_parts(results: Path) -> list[str]:
     if out:
         out.append(
             para("""
-                On this CPU a batch buys nothing per pair in training (each pair's step is
-                already large enough to fill both cores; the batch's memory grows with it) and a
-                little in inference. The shipped model's whole training run (1000 steps in batches of 2 over 540 pairs,
+                On this CPU a batch buys nothing per pair in training (the time per pair grows
+                with the batch, and so does the memory) and a little in inference. The shipped
+                model's whole training run (1000 steps in batches of 2 over 540 pairs,
                 validation every 100) took 28 min on this machine (the run's log, commit 1db163a).
                 No GPU was lent to the sessions that measured these; the same code runs there
                 unchanged (`jax.jit` and `jax.vmap` only), unmeasured.""")
